@@ -2,8 +2,9 @@
 
 Used as ``trainer = "tests.study_plugins:RANDOM_SEARCH"`` (the repository root is on
 ``sys.path`` under pytest, and the workers inherit it). Options ``fail_at`` / ``nan_at`` make a
-run raise or report a NaN loss at that episode; ``exit_at`` kills the worker; ``started_marker``
-/ ``sleep`` let a test kill the runner mid-run.
+run raise or report a NaN loss at that episode; ``exit_at`` kills the worker; ``keep_best``
+returns the best periodic evaluation's policy as the best checkpoint; ``started_marker`` /
+``sleep`` let a test kill the runner mid-run.
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ class RandomSearchConfig(BaseModel):
     started_marker: str | None = None
     sleep: float = Field(0.0, ge=0)
     exit_at: int | None = None
+    keep_best: bool = False
 
 
 class LinearPolicy:
@@ -57,6 +59,7 @@ def train(ctx: RunContext) -> TrainedAgent:
     best_w = rng.normal(size=(4, 2))
     best_r = -np.inf
     steps = 0
+    best_eval, best_policy = -np.inf, None
     begin = time.perf_counter()
     try:
         for episode in range(1, ctx.episodes + 1):
@@ -86,11 +89,13 @@ def train(ctx: RunContext) -> TrainedAgent:
                 wall_seconds=time.perf_counter() - begin,
             )
             if ctx.evaluation_due(episode):
-                ctx.evaluate(LinearPolicy(best_w), episode, steps)
+                result = ctx.evaluate(LinearPolicy(best_w), episode, steps)
+                if cfg.keep_best and result.returns.mean() > best_eval:
+                    best_eval, best_policy = result.returns.mean(), LinearPolicy(best_w)
     finally:
         env.close()
     (ctx.model_dir / "weights.json").write_text(json.dumps(best_w.tolist()))
-    return TrainedAgent(LinearPolicy(best_w), info={"best_return": best_r})
+    return TrainedAgent(LinearPolicy(best_w), info={"best_return": best_r}, best_policy=best_policy)
 
 
 def train_ensemble(ctxs: list[RunContext]) -> list[TrainedAgent | BaseException]:

@@ -42,9 +42,11 @@ def test_records_layout_and_resume(tmp_path: Path) -> None:
     assert int(episodes[-1]["env_steps"]) == sum(int(r["length"]) for r in episodes)
     evaluations = rows(run_dir / "evaluations.csv")
     assert [int(r["train_episode"]) for r in evaluations] == [3, 6]
-    assert [int(r["episodes"]) for r in evaluations] == [3, 3] and evaluations[0]["seed"] == "1000000"
+    # periodic evaluations use the selection episodes, disjoint from the final ones
+    assert [int(r["episodes"]) for r in evaluations] == [3, 3] and evaluations[0]["seed"] == "2000000"
     final = rows(run_dir / "final.csv")
     assert len(final) == 100 and {r["condition"] for r in final} == {"variant"}
+    assert {r["checkpoint"] for r in final} == {"last"} and final[0]["seed"] == "1000000"
     assert (run_dir / "model" / "weights.json").is_file()
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["status"] == "complete" and summary["training"]["episodes"] == 6
@@ -236,3 +238,25 @@ noise = 0.2
     assert len(one.completed) == len(two.completed) == 6
     a, b = comparable_records(tmp_path / "one" / "mini"), comparable_records(tmp_path / "two" / "mini")
     assert a == b
+
+
+def test_best_checkpoint_scored_on_the_final_episodes(tmp_path: Path) -> None:
+    text = MINI.replace('trainer = "tests.study_plugins:RANDOM_SEARCH"',
+                        'trainer = "tests.study_plugins:RANDOM_SEARCH"\nkeep_best = true')  # fmt: skip
+    spec = load_study(write_study(tmp_path, text))
+    result = run_study(spec, runs_dir=tmp_path / "runs", jobs=1)
+    assert not result.failed
+    agent = next(r for r in result.runs if r.method == "search")
+    run_dir = tmp_path / "runs" / "mini" / agent.run_id
+    final = rows(run_dir / "final.csv")
+    last = [r for r in final if r["checkpoint"] == "last"]
+    best = [r for r in final if r["checkpoint"] == "best"]
+    assert len(last) == len(best) == 100
+    assert [r["seed"] for r in best] == [r["seed"] for r in last]  # the same final episodes
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["final_best"]["variant"]["mean_return"] == pytest.approx(
+        sum(float(r["return"]) for r in best) / 100
+    )
+    # controllers have no best checkpoint
+    ctrl = next(r for r in result.runs if r.method == "lqr")
+    assert {r["checkpoint"] for r in rows(tmp_path / "runs" / "mini" / ctrl.run_id / "final.csv")} == {"last"}

@@ -172,3 +172,12 @@ def test_shipped_studies_validate(path: Path) -> None:
 
 def test_baselines_runs_today() -> None:
     assert check_study(load_study(STUDIES / "baselines.toml")) == []
+
+
+def test_selection_episodes_must_not_overlap_the_final_ones(tmp_path: Path) -> None:
+    text = BASE + "[evaluation]\nseed = 100\nselection_seed = 150\nfinal_episodes = 100\nepisodes = 10\n"
+    found = problems(text, tmp_path)
+    assert any("selection_seed" in p and "overlap" in p for p in found)
+    ok = BASE + "[evaluation]\nseed = 100\nselection_seed = 200\nfinal_episodes = 100\nepisodes = 10\n"
+    (tmp_path / "ok.toml").write_text(ok)
+    assert load_study(tmp_path / "ok.toml").evaluation.selection_seed == 200

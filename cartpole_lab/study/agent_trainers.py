@@ -25,7 +25,13 @@ from typing import Any
 
 from pydantic import TypeAdapter, ValidationError
 
-from cartpole_lab.study.methods import NonFiniteLossError, RunContext, TrainedAgent, register_trainer
+from cartpole_lab.study.methods import (
+    NonFiniteLossError,
+    RunContext,
+    TrainedAgent,
+    register_trainer,
+    selection_seed,
+)
 
 OWNED = {
     "episodes": "the study's [training] episodes",
@@ -184,6 +190,8 @@ class _Forward:
                 seed=record.seed,
                 std_return=record.std_return,
                 min_return=record.min_return,
+                max_return=getattr(record, "max_return", None),
+                teacher_steps=getattr(record, "teacher_steps", None),
                 wall_seconds=record.wall_seconds,
             )
 
@@ -193,7 +201,7 @@ def _protocol(ctx: RunContext) -> dict[str, Any]:
     return {
         "eval_every": ev["every"],
         "eval_episodes": ev["episodes"],
-        "eval_seed": ev["seed"],
+        "eval_seed": selection_seed(ev),
         "final_eval": False,
     }
 
@@ -216,8 +224,14 @@ def _finish(ctx: RunContext, result: Any, extra: dict[str, Any] | None = None) -
         raise NonFiniteLossError(ctx.nonfinite)
     save_model(result, ctx.model_dir, extra={"run_id": ctx.run_id, **(extra or {})})
     info = {k: v for k, v in result.summary().items() if k not in ("wall_seconds", "failed")}
+    best = getattr(result, "best_evaluation", None)
+    if best is not None:
+        info["best_checkpoint"] = {"train_episode": best.episode, "env_steps": best.env_steps,
+                                   "mean_return": best.mean_return}  # fmt: skip
     return TrainedAgent(
-        result.policy, info={"method": result.method, "teacher": result.teacher, **info, **(extra or {})}
+        result.policy,
+        info={"method": result.method, "teacher": result.teacher, **info, **(extra or {})},
+        best_policy=getattr(result, "best_policy", None),
     )
 
 

@@ -118,7 +118,11 @@ def expand(spec: StudySpec) -> list[Run]:
                     training = spec.training.model_dump()
                     training.update(method.training.model_dump(exclude_none=True))
                     config.update(trainer=method.trainer, training=training, shaping=dict(variant.shaping))
-                    evaluation.update(every=spec.evaluation.every, episodes=spec.evaluation.episodes)
+                    evaluation.update(
+                        every=spec.evaluation.every,
+                        episodes=spec.evaluation.episodes,
+                        selection_seed=spec.evaluation.selection_seed,
+                    )
                 config["evaluation"] = evaluation
                 config = json.loads(canonical_json(config))  # plain JSON types only
                 runs.append(

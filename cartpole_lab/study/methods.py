@@ -61,7 +61,7 @@ class TrainedAgent:
     Attributes
     ----------
     policy : Policy
-        The greedy policy (``act_batch``), evaluated by the runner.
+        The greedy policy at the end of training (the last checkpoint), evaluated by the runner.
     info : dict
         JSON-able facts about the training for ``summary.json`` (``teacher_steps``,
         ``gradient_steps``, ...). The model itself is saved by the trainer into ``ctx.model_dir``.
@@ -69,6 +69,9 @@ class TrainedAgent:
 
     policy: Any
     info: dict[str, Any] = field(default_factory=dict)
+    best_policy: Any = None
+    """The best checkpoint (selected on the periodic greedy evaluations), if the trainer kept one;
+    the runner scores it on the same final episodes as ``policy`` (``checkpoint = "best"`` rows)."""
 
 
 @runtime_checkable
@@ -277,12 +280,25 @@ def _stats(result: Any) -> dict[str, Any]:
     return {k: v for k, v in result.summary().items() if k not in records.WALL_CLOCK_COLUMNS}
 
 
-def final_evaluation(
-    policy: Any, config: Mapping[str, Any], progress: ProgressFn | None = None
-) -> tuple[list[dict[str, Any]], dict[str, Any], float]:
-    """Evaluate ``policy`` on the run's environment and every evaluation condition.
+def selection_seed(evaluation: Mapping[str, Any]) -> int:
+    """First episode seed of a run's periodic greedy evaluations (disjoint from the final ones).
 
-    Returns the rows of ``final.csv``, the per-condition statistics and the seconds it took.
+    Records written before the protocol had ``selection_seed`` used the final evaluation's seed.
+    """
+    return int(evaluation.get("selection_seed", evaluation["seed"]))
+
+
+def final_evaluation(
+    policy: Any,
+    config: Mapping[str, Any],
+    progress: ProgressFn | None = None,
+    checkpoint: str = "last",
+) -> tuple[list[dict[str, Any]], dict[str, Any], float]:
+    """Evaluate ``policy`` on the run's final episodes.
+
+    The last checkpoint (``checkpoint="last"``) is evaluated on the run's environment and every
+    evaluation condition; the best one (``"best"``) on the run's environment only, on the same
+    episodes. Returns the rows of ``final.csv``, the per-condition statistics and the seconds it took.
     """
     from cartpole_lab.evaluation import evaluate
 
@@ -290,7 +306,9 @@ def final_evaluation(
     rows: list[dict[str, Any]] = []
     stats: dict[str, Any] = {}
     seconds = 0.0
-    targets = [(OWN_CONDITION, config["env"])] + [(c["name"], c) for c in ev["conditions"]]
+    targets = [(OWN_CONDITION, config["env"])]
+    if checkpoint == "last":
+        targets += [(c["name"], c) for c in ev["conditions"]]
     for name, env in targets:
         if progress:
             progress({"type": "final_evaluation", "run_id": config.get("run_id"), "condition": name})
@@ -298,7 +316,7 @@ def final_evaluation(
             policy, env["id"], episodes=ev["final_episodes"], seed=ev["seed"], **env_kwargs(env)
         )
         seconds += result.wall_seconds
-        rows.extend({"condition": name, **row} for row in _per_episode_rows(result))
+        rows.extend({"condition": name, "checkpoint": checkpoint, **row} for row in _per_episode_rows(result))
         stats[name] = _stats(result)
     return rows, stats, seconds
 
@@ -437,7 +455,7 @@ class RunContext:
 
         ev = self.config["evaluation"]
         result = evaluate(
-            policy, self.env["id"], episodes=ev["episodes"], seed=ev["seed"], **self.env_kwargs()
+            policy, self.env["id"], episodes=ev["episodes"], seed=selection_seed(ev), **self.env_kwargs()
         )
         self.evaluation_seconds += result.wall_seconds
         summary = result.summary()
@@ -503,6 +521,13 @@ def execute_agent(config: Mapping[str, Any], run_dir: Path, progress: ProgressFn
 def finish_agent(ctx: RunContext, trained: TrainedAgent, progress: ProgressFn | None = None) -> dict:
     """Final evaluation and records of a trained run; returns the summary."""
     rows, stats, seconds = final_evaluation(trained.policy, ctx.config, progress)
+    best_stats = None
+    if trained.best_policy is not None:
+        best_rows, best_stats, best_seconds = final_evaluation(
+            trained.best_policy, ctx.config, progress, checkpoint="best"
+        )
+        rows += best_rows
+        seconds += best_seconds
     _write_common(ctx.run_dir, ctx.episode_rows, ctx.evaluation_rows, rows)
     last = ctx.episode_rows[-1] if ctx.episode_rows else {}
     training = {
@@ -513,7 +538,10 @@ def finish_agent(ctx: RunContext, trained: TrainedAgent, progress: ProgressFn | 
     }
     wall = float(last.get("wall_seconds") or 0.0)  # seconds since training began
     timing = {"evaluation_seconds": seconds + ctx.evaluation_seconds, "training_seconds": wall}
-    return {"final": stats, "training": training, "timing": timing}
+    summary = {"final": stats, "training": training, "timing": timing}
+    if best_stats is not None:
+        summary["final_best"] = best_stats
+    return summary
 
 
 def execute_agent_ensemble(

@@ -68,12 +68,15 @@ EVALUATION_COLUMNS = (
     "min_return",
     "max_return",
     "mean_length",
+    "teacher_steps",
     "wall_seconds",
 )
 """Leading columns of ``evaluations.csv``, one row per periodic greedy evaluation (extra keys follow)."""
 
-FINAL_COLUMNS = ("condition", "episode", "seed", "return", "length", "terminated", "truncated")
-"""Leading columns of ``final.csv`` (further per-episode arrays of the harness follow)."""
+FINAL_COLUMNS = ("condition", "checkpoint", "episode", "seed", "return", "length", "terminated", "truncated")
+"""Leading columns of ``final.csv`` (further per-episode arrays of the harness follow). ``checkpoint``
+is ``last`` (the policy at the end of training; controllers) or ``best`` (the best periodic greedy
+evaluation's weights, on the run's own environment only)."""
 
 WALL_CLOCK_COLUMNS = ("wall_seconds", "steps_per_second")
 """Columns and summary keys that measure time: the only ones allowed to differ between backends."""

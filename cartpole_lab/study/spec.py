@@ -159,10 +159,26 @@ class Evaluation(_Strict):
     final_episodes: PositiveInt = MIN_FINAL_EPISODES
     """Episodes of the final evaluation (at least 100 unless quick)."""
     seed: NonNegativeInt = 1_000_000
-    """Evaluation episode ``i`` uses seed ``seed + i`` in every run (paired: the same starts for every
-    method and seed), far from the training seeds."""
+    """Final-evaluation episode ``i`` uses seed ``seed + i`` in every run (paired: the same starts for
+    every method and seed), far from the training seeds."""
+    selection_seed: NonNegativeInt = 2_000_000
+    """Periodic (in-training) greedy evaluation episode ``i`` uses seed ``selection_seed + i``. These
+    episodes pick the best checkpoint, so they must be disjoint from the final ones: a final score
+    is never measured on the episodes a checkpoint was selected on."""
     conditions: list[EvalCondition] = Field(default_factory=list)
     """Extra environments the final policy is also evaluated on (robustness)."""
+
+    @model_validator(mode="after")
+    def _disjoint_episodes(self) -> Evaluation:
+        final = range(self.seed, self.seed + self.final_episodes)
+        selection = range(self.selection_seed, self.selection_seed + self.episodes)
+        if final.start < selection.stop and selection.start < final.stop:
+            raise ValueError(
+                f"selection_seed: the periodic evaluation's episode seeds {selection.start}.."
+                f"{selection.stop - 1} overlap the final evaluation's {final.start}..{final.stop - 1}; "
+                "a checkpoint must not be selected on the episodes it is finally scored on"
+            )
+        return self
 
     @field_validator("conditions")
     @classmethod
@@ -182,6 +198,7 @@ class EvaluationOverride(_Strict):
     episodes: PositiveInt | None = None
     final_episodes: PositiveInt | None = None
     seed: NonNegativeInt | None = None
+    selection_seed: NonNegativeInt | None = None
 
 
 class _Method(BaseModel):

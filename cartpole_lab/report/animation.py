@@ -202,7 +202,12 @@ def animate_study(
     elif env.get("params"):
         options.setdefault("params", env["params"])
     files = animate_policies(
-        policies, Path(directory) / "animation" / "policies.gif", env_id=env_id, seed=seed, steps=steps, **options
+        policies,
+        Path(directory) / "animation" / "policies.gif",
+        env_id=env_id,
+        seed=seed,
+        steps=steps,
+        **options,
     )
     note = f"left out: {'; '.join(left_out)}" if left_out else ""
     return files, note

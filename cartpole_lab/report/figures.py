@@ -1,4 +1,4 @@
-"""The report's figures, drawn with matplotlib (Agg) and saved as PNG and SVG.
+"""The report's figures, drawn with matplotlib (Agg) and saved as PNG (and SVG on demand).
 
 Every figure function takes a :class:`~cartpole_lab.report.analysis.StudyAnalysis` and an output
 directory, and returns the :class:`Figure` it wrote, or ``None`` when the records hold nothing to
@@ -18,17 +18,21 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from cartpole_lab.report import stats
+from cartpole_lab.report import measures, stats
 from cartpole_lab.report.analysis import (
     Group,
     StudyAnalysis,
     improvement_table,
     learning_curves,
+    metric_values,
 )
 from cartpole_lab.report.records import load_roa
 
-FORMATS = ("png", "svg")
-DPI = 120
+FORMATS = ("png",)
+"""Formats written by default; :func:`all_figures` takes ``formats=("png", "svg")`` for the HTML page."""
+DPI = 100
+PANEL_METHODS = 4
+"""At most this many methods per panel of a small-multiples figure (the reference method repeated in each)."""
 SMOOTH = 10
 """Trailing mean (episodes) applied to each seed's training returns before the statistics."""
 
@@ -48,13 +52,16 @@ class Figure:
         return next(f for f in self.files if f.endswith(".png"))
 
 
+_formats: tuple[str, ...] = FORMATS
+
+
 def _save(fig: plt.Figure, out_dir: Path, name: str, title: str, caption: str) -> Figure:
     sub = out_dir / "figures"
     sub.mkdir(parents=True, exist_ok=True)
     files = []
-    for fmt in FORMATS:
+    for fmt in _formats:
         path = sub / f"{name}.{fmt}"
-        # SVG without a date, so a rebuild of the same records gives the same file.
+        # No date or software version in the files: a rebuild of the same records gives the same bytes.
         meta = {"Date": None} if fmt == "svg" else {"Software": None}
         fig.savefig(path, dpi=DPI, format=fmt, metadata=meta, bbox_inches="tight")
         files.append(f"figures/{name}.{fmt}")
@@ -104,79 +111,92 @@ def _draw_curves(
         ax.fill_between(xs, band.low * scale, band.high * scale, color=color, alpha=0.2, lw=0)
 
 
-def learning_curves_figure(
-    analysis: StudyAnalysis, out_dir: Path, x: str = "episode", accuracy: bool = False
-) -> Figure | None:
-    """Training return (or accuracy = return / 500) against episodes or env steps, per variant."""
-    variants = [v for v in analysis.variants if _trained(analysis, v)]
-    if not variants:
+def _chunks(analysis: StudyAnalysis, variant: str) -> list[list[Group]]:
+    """Panels of at most :data:`PANEL_METHODS` trained groups, the variant's reference in every panel."""
+    groups = _trained(analysis, variant)
+    ref = analysis.reference(variant)
+    if ref is None or ref not in groups:
+        return [groups[i : i + PANEL_METHODS] for i in range(0, len(groups), PANEL_METHODS)]
+    others = [g for g in groups if g is not ref]
+    step = PANEL_METHODS - 1
+    return [[ref, *others[i : i + step]] for i in range(0, len(others), step)] or [[ref]]
+
+
+def _small_multiples(
+    analysis: StudyAnalysis, width: float = 5.2, height: float = 3.4
+) -> tuple[plt.Figure, list[tuple[plt.Axes, str, list[Group]]]] | None:
+    layout = [(v, chunk) for v in analysis.variants for chunk in _chunks(analysis, v) if chunk]
+    if not layout:
         return None
+    cols = min(3, len(layout))
+    rows = -(-len(layout) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(width * cols, height * rows), squeeze=False)
+    flat = list(axes.ravel())
+    for ax in flat[len(layout) :]:
+        ax.set_visible(False)
+    return fig, [(ax, v, chunk) for ax, (v, chunk) in zip(flat, layout, strict=False)]
+
+
+def greedy_curves_figure(analysis: StudyAnalysis, out_dir: Path, points: int = 200) -> Figure | None:
+    """Greedy evaluation return against environment steps (teacher charged), small multiples."""
+    made = _small_multiples(analysis)
+    if made is None:
+        return None
+    fig, panels = made
     colors = _colors(analysis.methods)
-    fig, axes = _panels(len(variants))
-    scale = 1.0 / stats.MAX_RETURN if accuracy else 1.0
-    for ax, variant in zip(axes, variants, strict=True):
-        groups = _trained(analysis, variant)
-        xs, curves = learning_curves(groups, x=x, smooth=SMOOTH)
-        _draw_curves(ax, xs, groups, curves, colors, analysis.statistic, scale)
-        for name, threshold in stats.SOLVE_THRESHOLDS.items():
-            ax.axhline(threshold * scale, color="grey", ls="--", lw=0.8)
-            ax.text(xs[0] if xs.size else 0, threshold * scale, f" {name}: {threshold:g}", va="bottom",
-                    fontsize=7, color="grey")  # fmt: skip
-        ax.set_xlabel("training episode" if x == "episode" else "environment steps (teacher steps included)")
-        ax.set_ylabel("accuracy (return / 500)" if accuracy else "original return")
-        ax.set_title(variant)
-        ax.legend(fontsize=7, loc="best")
+    drawn = False
+    for ax, variant, groups in panels:
+        groups = [g for g in groups if any(m.curve.size for m in g.metrics)]
+        top = max((float(m.curve.steps[-1]) for g in groups for m in g.metrics if m.curve.size), default=0.0)
+        if not groups or top <= 0:
+            ax.set_visible(False)
+            continue
+        drawn = True
+        xs = np.linspace(0.0, top, points)
+        curves = [np.stack([measures.curve_on_grid(m.curve, xs) for m in g.metrics]) for g in groups]
+        _draw_curves(ax, xs, groups, curves, colors, analysis.statistic)
+        task = groups[0].task
+        if task is not None and np.isfinite(task.threshold):
+            ax.axhline(task.threshold, color="grey", ls="--", lw=0.8)
+        ax.set_xlabel("environment steps (teacher steps charged)")
+        ax.set_ylabel("greedy return")
+        ax.set_title(variant if len(analysis.variants) > 1 else "greedy evaluations", fontsize=9)
+        ax.legend(fontsize=7, loc="lower right")
         ax.grid(alpha=0.3)
-    what = "accuracy" if accuracy else "learning_curves"
-    name = f"{what}_{'episodes' if x == 'episode' else 'steps'}"
-    title = ("Accuracy (return / 500)" if accuracy else "Learning curves") + (
-        " against training episodes" if x == "episode" else " against environment steps"
-    )
-    caption = (
-        f"Training return on the original reward ({SMOOTH}-episode trailing mean per seed); thick line: "
-        f"{analysis.statistic.upper()} across seeds, band: 95% percentile-bootstrap CI over seeds, thin "
-        "lines: individual seeds. Steps include the teacher's. The statistic is drawn where at least half "
-        "of the seeds have data (a seed may stop early or take fewer steps)."
-    )
-    return _save(fig, out_dir, name, title, caption)
-
-
-def evaluations_figure(analysis: StudyAnalysis, out_dir: Path) -> Figure | None:
-    """Mean return of the periodic greedy evaluations against training episodes."""
-    variants = [
-        v
-        for v in analysis.variants
-        if any(m.run.evaluations for g in _trained(analysis, v) for m in g.metrics)
-    ]
-    if not variants:
+    if not drawn:
+        plt.close(fig)
         return None
+    caption = (
+        "Mean return of each periodic greedy evaluation (on episodes disjoint from the final ones) against "
+        "environment steps, the teacher's charged (a teacher-assisted method's curve starts after them). "
+        f"Thick line: {analysis.statistic.upper()} across seeds where at least half of them have data, band: "
+        "95% percentile-bootstrap CI, thin lines: seeds. Dashed: the task's threshold. At most four "
+        "methods per panel; the reference learner is repeated in each."
+    )
+    return _save(fig, out_dir, "greedy_curves", "Greedy evaluations during training", caption)
+
+
+def training_curves_figure(analysis: StudyAnalysis, out_dir: Path) -> Figure | None:
+    """Secondary: epsilon-greedy training returns against training episodes, small multiples."""
+    made = _small_multiples(analysis)
+    if made is None:
+        return None
+    fig, panels = made
     colors = _colors(analysis.methods)
-    fig, axes = _panels(len(variants))
-    for ax, variant in zip(axes, variants, strict=True):
-        groups = [g for g in _trained(analysis, variant) if any(m.run.evaluations for m in g.metrics)]
-        curves = []
-        grid = sorted(
-            {float(e) for g in groups for m in g.metrics for e in m.run.evaluations.get("train_episode", [])}
-        )
-        xs = np.asarray(grid)
-        for g in groups:
-            c = np.full((len(g.metrics), xs.size), np.nan)
-            for i, m in enumerate(g.metrics):
-                ev = m.run.evaluations
-                if "train_episode" in ev:
-                    c[i, np.searchsorted(xs, ev["train_episode"])] = ev["mean_return"]
-            curves.append(c)
+    for ax, variant, groups in panels:
+        xs, curves = learning_curves(groups, x="episode", smooth=SMOOTH)
         _draw_curves(ax, xs, groups, curves, colors, analysis.statistic)
         ax.set_xlabel("training episode")
-        ax.set_ylabel("greedy evaluation return (mean over its episodes)")
-        ax.set_title(variant)
+        ax.set_ylabel("training return (epsilon-greedy)")
+        ax.set_title(variant if len(analysis.variants) > 1 else "training returns", fontsize=9)
         ax.legend(fontsize=7, loc="best")
         ax.grid(alpha=0.3)
     caption = (
-        f"Greedy (epsilon = 0) evaluations during training; {analysis.statistic.upper()} across seeds with "
-        "95% bootstrap CI, thin lines: seeds."
+        f"Secondary measure: the epsilon-greedy training return on the original reward ({SMOOTH}-episode "
+        f"trailing mean per seed); thick line: {analysis.statistic.upper()} across seeds, band: 95% bootstrap "
+        "CI, thin lines: seeds. It mixes exploration into the score; the greedy evaluations judge the learner."
     )
-    return _save(fig, out_dir, "greedy_evaluations", "Greedy evaluations during training", caption)
+    return _save(fig, out_dir, "training_curves", "Training returns (epsilon-greedy, secondary)", caption)
 
 
 def _interval_plot(
@@ -217,54 +237,117 @@ def _interval_plot(
 
 
 def final_performance_figure(analysis: StudyAnalysis, out_dir: Path) -> Figure | None:
-    """Final greedy return per method: the statistic with its 95% CI and one dot per seed."""
-    return _interval_plot(
-        analysis,
-        out_dir,
-        "final_performance",
-        "Final greedy return",
-        f"Mean return of each seed's final greedy evaluation (dots); black: {analysis.statistic.upper()} "
-        "across seeds, bar: 95% bootstrap CI.",
-        lambda g: g.values("final_return"),
-        "final greedy return (original reward)",
-    )
-
-
-def steps_to_solve_figure(analysis: StudyAnalysis, out_dir: Path) -> Figure | None:
-    """Env steps to solve, both criteria, with how many seeds solved."""
-    trained = [g for g in analysis.groups if g.role != "controller" and g.metrics]
-    if not trained:
+    """Final greedy return per group, last and best checkpoint side by side."""
+    groups = [g for g in analysis.groups if np.isfinite(g.values("final_return")).any()]
+    if not groups:
         return None
-    colors = _colors(analysis.methods)
-    fig, axes = _panels(len(stats.SOLVE_THRESHOLDS), 6.0, 0.45 * len(trained) + 1.6)
-    fig.subplots_adjust(wspace=0.7)
-    for ax, (crit, threshold) in zip(axes, stats.SOLVE_THRESHOLDS.items(), strict=True):
-        counts = []
-        for i, g in enumerate(trained):
-            v = g.values("steps_to_solve", crit)
-            n_all = int((~np.isnan(v)).sum())
-            solved = v[np.isfinite(v)]
-            y = len(trained) - 1 - i
-            est = stats.aggregate(solved, analysis.statistic)
-            if solved.size:
-                ax.scatter(solved, np.full(solved.size, y), s=10, color=colors[g.method], alpha=0.5)
-                ax.plot([est.value], [y], "o", color="black", ms=5)
-            if np.isfinite(est.low):
-                ax.plot([est.low, est.high], [y, y], color=colors[g.method], lw=3, alpha=0.6)
-            counts.append(f"{solved.size}/{n_all} solved")
-        labels = [f"{g.method} / {g.variant}" if len(analysis.variants) > 1 else g.method for g in trained]
-        labels = [f"{label} ({c})" for label, c in zip(labels, counts, strict=True)]
-        ax.set_yticks(range(len(trained))[::-1], labels)
-        ax.set_xlim(0, ax.get_xlim()[1] * 1.05)
-        ax.set_xlabel("environment steps to solve (teacher steps included)")
-        ax.set_title(f"mean return >= {threshold:g} over 100 episodes ({crit})")
-        ax.grid(alpha=0.3, axis="x")
+    best = any(np.isfinite(g.values("final_best_return")).any() for g in groups)
+    panels = [("final_return", "last checkpoint")]
+    if best:
+        panels.append(("final_best_return", "best checkpoint"))
+    fig, axes = _panels(len(panels), 5.6, 0.42 * len(groups) + 1.5)
+    fig.subplots_adjust(wspace=0.05)
+    for k, (ax, (attr, title)) in enumerate(zip(axes, panels, strict=True)):
+        _dots(ax, analysis, groups, lambda g, a=attr: g.values(a), labels=k == 0)
+        ax.set_title(title, fontsize=9)
+        ax.set_xlabel("mean return over the final episodes")
     caption = (
-        "First full 100-episode window of training returns whose mean reaches the threshold; x: cumulative "
-        f"environment steps at its last episode, teacher steps charged. Dots: seeds that solved; black: "
-        f"{analysis.statistic.upper()} over those seeds, bar: 95% bootstrap CI; in brackets: seeds solved."
+        "Each seed's mean greedy return over the final evaluation episodes (dots), for the policy at the "
+        "end of training (last) and the best periodic evaluation's weights (best; selected on other "
+        f"episodes); black: {analysis.statistic.upper()} across seeds, bar: 95% bootstrap CI."
     )
-    return _save(fig, out_dir, "steps_to_solve", "Environment steps to solve", caption)
+    return _save(fig, out_dir, "final_performance", "Final greedy return, last and best checkpoint", caption)
+
+
+def _labels(analysis: StudyAnalysis, groups: Sequence[Group]) -> list[str]:
+    return [f"{g.method} / {g.variant}" if len(analysis.variants) > 1 else g.method for g in groups]
+
+
+def _dots(
+    ax: plt.Axes,
+    analysis: StudyAnalysis,
+    groups: Sequence[Group],
+    value: Callable[[Group], np.ndarray],
+    labels: bool = True,
+    suffix: Callable[[Group], str] | None = None,
+) -> None:
+    colors = _colors(analysis.methods)
+    for i, g in enumerate(groups):
+        v = value(g)
+        v = v[np.isfinite(v)]
+        y = len(groups) - 1 - i
+        if v.size:
+            jitter = np.linspace(-0.15, 0.15, v.size) if v.size > 1 else np.zeros(1)
+            ax.scatter(v, y + jitter, s=10, color=colors[g.method], alpha=0.5)
+        est = stats.aggregate(v, analysis.statistic)
+        if np.isfinite(est.low):
+            ax.plot([est.low, est.high], [y, y], color=colors[g.method], lw=3, alpha=0.6)
+        if np.isfinite(est.value):
+            ax.plot([est.value], [y], "o", color="black", ms=5)
+    names = _labels(analysis, groups)
+    if suffix is not None:
+        names = [f"{n} ({suffix(g)})" for n, g in zip(names, groups, strict=True)]
+    ax.set_yticks(range(len(groups))[::-1], names if labels else [""] * len(groups))
+    ax.grid(alpha=0.3, axis="x")
+
+
+def sample_efficiency_figure(analysis: StudyAnalysis, out_dir: Path) -> Figure | None:
+    """Greedy steps to the threshold per seed, teacher charged and own steps, with solved counts."""
+    groups = [g for g in analysis.groups if g.trained]
+    if not groups:
+        return None
+
+    def solved(g: Group) -> str:
+        v = metric_values(g, "greedy", "steps")
+        return f"{int(np.isfinite(v).sum())}/{int((~np.isnan(v)).sum())} solved"
+
+    fig, axes = _panels(2, 5.6, 0.42 * len(groups) + 1.6)
+    fig.subplots_adjust(wspace=0.05)
+    for k, (ax, key, title) in enumerate(
+        zip(axes, ("steps", "own_steps"), ("teacher steps charged", "own steps only"), strict=True)
+    ):
+        _dots(ax, analysis, groups, lambda g, kk=key: metric_values(g, "greedy", kk), labels=k == 0,
+              suffix=solved if k == 0 else None)  # fmt: skip
+        ax.set_xlim(left=0)
+        ax.set_title(title, fontsize=9)
+        ax.set_xlabel("environment steps to the first greedy evaluation >= threshold")
+    caption = (
+        "Environment steps until the first periodic greedy evaluation whose mean return reaches the task's "
+        "threshold (475 on the balance tasks), with the teacher's steps charged (left) and the learner's "
+        f"own steps only (right). Dots: seeds that solved; black: {analysis.statistic.upper()} over them, "
+        "bar: 95% bootstrap CI; in brackets: seeds solved (a seed that never solved is not drawn and ranks "
+        "last in every comparison)."
+    )
+    return _save(fig, out_dir, "sample_efficiency", "Greedy sample efficiency", caption)
+
+
+def stability_figure(analysis: StudyAnalysis, out_dir: Path) -> Figure | None:
+    """Stability after the first solve, and the best-vs-last gap, per trained group."""
+    groups = [g for g in analysis.groups if g.trained]
+    if not groups or not any(np.isfinite(g.values("best_last_gap")).any() for g in groups):
+        return None
+    fig, axes = _panels(2, 5.6, 0.42 * len(groups) + 1.6)
+    fig.subplots_adjust(wspace=0.05)
+
+    def measured(g: Group) -> str:
+        v = g.values("stability")
+        return f"{int((~np.isnan(v)).sum())} measured"
+
+    _dots(axes[0], analysis, groups, lambda g: g.values("stability"), suffix=measured)
+    axes[0].set_xlim(-0.03, 1.03)
+    axes[0].set_title("stability after the first solve", fontsize=9)
+    axes[0].set_xlabel("fraction of later greedy evaluations >= threshold")
+    _dots(axes[1], analysis, groups, lambda g: g.values("best_last_gap"), labels=False)
+    axes[1].set_xlim(left=0)
+    axes[1].set_title("best - last greedy evaluation", fontsize=9)
+    axes[1].set_xlabel("return lost between the best and the last evaluation")
+    caption = (
+        "Left: after a seed's first greedy evaluation at the threshold, the fraction of its later "
+        "evaluations still there (seeds that never solved, or solved at their last evaluation, are not "
+        "measured). Right: the best periodic evaluation's mean return minus the last one's (0: the seed "
+        f"ended at its best). Black: {analysis.statistic.upper()} across seeds, bar: 95% bootstrap CI."
+    )
+    return _save(fig, out_dir, "stability", "Stability", caption)
 
 
 def improvement_figure(analysis: StudyAnalysis, out_dir: Path) -> Figure | None:
@@ -294,17 +377,20 @@ def improvement_figure(analysis: StudyAnalysis, out_dir: Path) -> Figure | None:
 
 
 def effort_figure(analysis: StudyAnalysis, out_dir: Path) -> Figure | None:
-    """Control effort of the final evaluation per method (when recorded)."""
-    return _interval_plot(
-        analysis,
-        out_dir,
-        "control_effort",
-        "Control effort",
-        f"Control effort of the final greedy evaluation per seed (dots), "
-        f"{analysis.statistic.upper()} (black) and 95% bootstrap CI.",
-        lambda g: g.values("control_effort"),
-        "control effort (as recorded by the evaluation harness)",
+    """Mean |F| per step of the final evaluation, where it discriminates (not on bang-bang tasks)."""
+    groups = [g for g in analysis.groups if g.task is not None and not g.task.bang_bang]
+    groups = [g for g in groups if np.isfinite(g.values("mean_abs_force")).any()]
+    if not groups:
+        return None
+    fig, ax = plt.subplots(figsize=(7.5, 0.45 * len(groups) + 1.4))
+    _dots(ax, analysis, groups, lambda g: g.values("mean_abs_force"))
+    ax.set_xlabel("mean |F| per step over the final episodes (N)")
+    caption = (
+        f"Mean absolute force per step of each seed's final greedy evaluation (dots), "
+        f"{analysis.statistic.upper()} (black) and 95% bootstrap CI. Not drawn for two-action (bang-bang) "
+        "tasks, where |F| is the force magnitude at every step."
     )
+    return _save(fig, out_dir, "control_effort", "Control effort", caption)
 
 
 def robustness_figure(analysis: StudyAnalysis, out_dir: Path) -> Figure | None:
@@ -395,13 +481,12 @@ def defects_figure(analysis: StudyAnalysis, out_dir: Path) -> Figure | None:
 
 
 FIGURES: tuple[Callable[[StudyAnalysis, Path], Figure | None], ...] = (
-    lambda a, d: learning_curves_figure(a, d, "episode"),
-    lambda a, d: learning_curves_figure(a, d, "env_steps"),
-    lambda a, d: learning_curves_figure(a, d, "episode", accuracy=True),
-    evaluations_figure,
+    greedy_curves_figure,
+    sample_efficiency_figure,
+    stability_figure,
     final_performance_figure,
-    steps_to_solve_figure,
     improvement_figure,
+    training_curves_figure,
     effort_figure,
     robustness_figure,
     roa_figure,
@@ -410,11 +495,16 @@ FIGURES: tuple[Callable[[StudyAnalysis, Path], Figure | None], ...] = (
 """Every figure of a study report, in the order the report shows them."""
 
 
-def all_figures(analysis: StudyAnalysis, out_dir: Path) -> list[Figure]:
-    """Draw every figure the records allow; returns those written."""
-    out = []
-    for draw in FIGURES:
-        fig = draw(analysis, Path(out_dir))
-        if fig is not None:
-            out.append(fig)
-    return out
+def all_figures(analysis: StudyAnalysis, out_dir: Path, formats: Sequence[str] = FORMATS) -> list[Figure]:
+    """Draw every figure the records allow (PNG; ``formats`` adds e.g. SVG); returns those written."""
+    global _formats
+    previous, _formats = _formats, tuple(formats)
+    try:
+        out = []
+        for draw in FIGURES:
+            fig = draw(analysis, Path(out_dir))
+            if fig is not None:
+                out.append(fig)
+        return out
+    finally:
+        _formats = previous

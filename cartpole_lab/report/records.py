@@ -12,12 +12,14 @@ The study runner (``cartpole_lab.study``, ``docs/studies.md``) writes one direct
     included), ``return`` (original reward), ``length``, ``terminated``, ``truncated``,
     ``epsilon``, ``loss``, ``wall_seconds``, then a trainer's extra columns.
 ``evaluations.csv``
-    One row per episode of each periodic greedy evaluation: ``eval_index``, ``train_episode``,
-    ``env_steps``, ``episode``, ``seed``, ``return``, ...
+    One row per periodic greedy evaluation: ``eval_index``, ``train_episode`` (0: before the first
+    own step, after any prefill or pretraining), ``env_steps`` (teacher steps included),
+    ``teacher_steps``, ``episodes``, ``seed`` (the selection episodes), ``mean_return``, ...
 ``final.csv``
     One row per episode of the final evaluation, per ``condition`` (``variant`` is the run's own
-    environment, the others are the study's evaluation conditions): ``return``, ``length``, ...
-    and any further per-episode arrays of the evaluation harness (control effort).
+    environment, the others are the study's evaluation conditions) and ``checkpoint`` (``last``, or
+    ``best`` on the own environment): ``return``, ``length``, ... and any further per-episode arrays
+    of the evaluation harness (control effort).
 ``summary.json``
     Written last, so its presence marks a complete run: ``final`` (statistics per condition),
     ``training``, ``timing``.
@@ -64,7 +66,7 @@ OWN_CONDITION = "variant"
 EFFORT_COLUMNS = ("control_effort", "effort", "mean_abs_force", "abs_force")
 """Per-episode control-effort columns of ``final.csv`` (first one present wins)."""
 
-_STRING_COLUMNS = {"condition", "phase"}
+_STRING_COLUMNS = {"condition", "phase", "checkpoint"}
 
 
 @dataclass
@@ -87,7 +89,10 @@ class RunRecord:
     evaluations : dict of str to ndarray
         One entry per periodic greedy evaluation: ``train_episode``, ``env_steps``, ``mean_return``.
     final : dict of str to dict of str to ndarray
-        Final-evaluation columns per condition (``"variant"``: the run's own environment).
+        Final-evaluation columns per condition (``"variant"``: the run's own environment) of the
+        last checkpoint.
+    final_best : dict of str to dict of str to ndarray
+        The same for the best checkpoint (selected on the periodic evaluations; empty if none).
     summary : dict
         The parsed ``summary.json``.
     error : str
@@ -105,6 +110,7 @@ class RunRecord:
     episodes: dict[str, np.ndarray] = field(default_factory=dict)
     evaluations: dict[str, np.ndarray] = field(default_factory=dict)
     final: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
+    final_best: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
     summary: dict[str, Any] = field(default_factory=dict)
     error: str = ""
 
@@ -143,6 +149,28 @@ class RunRecord:
         stats = (self.summary.get("final") or {}).get(OWN_CONDITION) or {}
         value = stats.get("mean_return") if isinstance(stats, Mapping) else None
         return float(value) if isinstance(value, (int, float)) else None
+
+    @property
+    def final_best_mean(self) -> float | None:
+        """Mean final greedy return of the best checkpoint on the run's own environment."""
+        own = self.final_best.get(OWN_CONDITION)
+        if own is None or "return" not in own or not own["return"].size:
+            return None
+        return float(own["return"].mean())
+
+    @property
+    def env_id(self) -> str:
+        """Gymnasium id of the run's environment (``""`` if not recorded)."""
+        env = self.config.get("env")
+        return str(env.get("id", "")) if isinstance(env, Mapping) else ""
+
+    @property
+    def dt(self) -> float:
+        """The plant's time step in seconds (CartPole-v1's 0.02 unless the run's params say otherwise)."""
+        env = self.config.get("env")
+        params = env.get("params") if isinstance(env, Mapping) else None
+        value = params.get("dt") if isinstance(params, Mapping) else None
+        return float(value) if isinstance(value, (int, float)) and value > 0 else 0.02
 
     @property
     def control_effort(self) -> float | None:
@@ -312,24 +340,42 @@ def read_csv(path: Path) -> dict[str, np.ndarray]:
     return out
 
 
+EVALUATION_KEYS = ("train_episode", "env_steps", "teacher_steps", "min_return", "max_return", "std_return")
+"""Per-evaluation columns kept from ``evaluations.csv`` besides ``mean_return``."""
+
+
 def _evaluations(cols: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-    """Mean return of each periodic evaluation (rows are evaluation episodes)."""
-    if "return" not in cols or not cols["return"].size:
+    """One entry per periodic greedy evaluation, in the order made.
+
+    The runner writes one row per evaluation (``mean_return``); records with one row per
+    evaluation *episode* (a ``return`` column) are averaged per ``eval_index``.
+    """
+    if "mean_return" in cols and cols["mean_return"].size:
+        out = {"mean_return": cols["mean_return"]}
+        out.update({k: cols[k] for k in EVALUATION_KEYS if k in cols})
+    elif "return" in cols and cols["return"].size:
+        key = cols.get("eval_index", cols.get("train_episode"))
+        if key is None:
+            return {}
+        _, first, index = np.unique(key, return_index=True, return_inverse=True)
+        out = {"mean_return": np.bincount(index, weights=cols["return"]) / np.bincount(index)}
+        out.update({k: cols[k][first] for k in ("train_episode", "env_steps", "teacher_steps") if k in cols})
+    else:
         return {}
-    key = cols.get("eval_index", cols.get("train_episode"))
-    if key is None:
-        return {}
-    _, first, index = np.unique(key, return_index=True, return_inverse=True)
-    mean = np.bincount(index, weights=cols["return"]) / np.bincount(index)
-    out = {"mean_return": mean}
-    for name in ("train_episode", "env_steps"):
-        if name in cols:
-            out[name] = cols[name][first]
-    return out
+    order = np.argsort(out["env_steps"], kind="stable") if "env_steps" in out else None
+    return {k: v[order] for k, v in out.items()} if order is not None else out
 
 
-def _final(cols: dict[str, np.ndarray]) -> dict[str, dict[str, np.ndarray]]:
+def _final(cols: dict[str, np.ndarray], checkpoint: str = "last") -> dict[str, dict[str, np.ndarray]]:
+    """Final-evaluation columns per condition, for one checkpoint (rows without one are ``last``)."""
     if not cols or "condition" not in cols:
+        return {}
+    if "checkpoint" in cols:
+        keep = cols["checkpoint"] == checkpoint
+        if checkpoint == "last":
+            keep |= cols["checkpoint"] == ""
+        cols = {k: v[keep] for k, v in cols.items() if k != "checkpoint"}
+    elif checkpoint != "last":
         return {}
     out: dict[str, dict[str, np.ndarray]] = {}
     for name in _unique(cols["condition"].tolist()):
@@ -377,7 +423,9 @@ def load_run(path: str | Path) -> RunRecord:
             episodes["env_steps"] = np.cumsum(episodes["length"])
         record.episodes = episodes
     record.evaluations = _evaluations(read_csv(path / EVALUATIONS))
-    record.final = _final(read_csv(path / FINAL))
+    final = read_csv(path / FINAL)
+    record.final = _final(final)
+    record.final_best = _final(final, "best")
     return record
 
 

@@ -11,6 +11,13 @@ variant ``nominal``, seeds 0..4 (``ddqn`` seed 4 failed). Known values:
   ``ddqn-hc`` solves both at episode 100, env step 55,000 with the teacher's 5,000),
   ``ddqn-report`` and ``hc`` 50 throughout (never solve);
 - env steps = cumulative lengths (length = return) plus ``TEACHER_STEPS`` for ``ddqn-hc``;
+- greedy evaluations (one row each, as the runner writes them) at training episodes 0, 50, ...,
+  300 (:data:`GREEDY`): ``ddqn-hc`` 500 from episode 0 (reached after the teacher's 5,000 steps,
+  own steps 0), ``ddqn`` 10, 100, 100, 500, 500, 200, 500 (first at 475 at episode 150, env step
+  35,000; stability 2/3 after it; best - last gap 0), ``hc`` and ``ddqn-report`` 50 (never); the
+  common AUC budget is 15,000 steps (``hc``'s last evaluation), where the normalised areas are
+  ``ddqn`` 0.14, ``ddqn-hc`` 2/3 and ``hc`` 0.1;
+- best checkpoint (agents): final return + 20 on the same final episodes;
 - robustness condition ``heavy`` = final return - 100; control effort 2 + method index;
 - every complete run took 2 s, all between 00:00:00 and 00:01:40 (100 s elapsed).
 """
@@ -46,6 +53,17 @@ METHODS = {
 }
 FAILED = ("ddqn", 4)
 ERROR_MESSAGE = "episode 17: loss is nan"
+
+
+EVAL_EVERY = 50
+GREEDY = {
+    "ddqn-hc": [500.0] * 7,
+    "ddqn": [10.0, 100.0, 100.0, 500.0, 500.0, 200.0, 500.0],
+    "hc": [50.0] * 7,
+    "ddqn-report": [50.0] * 7,
+}
+"""Mean greedy return at training episodes 0, 50, ..., 300."""
+BEST_BONUS = 20.0
 
 
 def train_returns(method: str) -> np.ndarray:
@@ -88,36 +106,42 @@ def write_synthetic_study(runs_dir: Path, with_failure: bool = True, teacher: st
             if spec["kind"] == "agent":
                 r = train_returns(method)
                 steps = np.cumsum(r) + (TEACHER_STEPS if method == "ddqn-hc" else 0)
+                charged = TEACHER_STEPS if method == "ddqn-hc" else 0
                 for i in range(EPISODES):
                     ep_rows.append(
-                        [i + 1, int(steps[i]), r[i], int(r[i]), False, r[i] == 500, 0.1, 0.5, 0.01]
+                        [i + 1, int(steps[i]), r[i], int(r[i]), False, r[i] == 500, 0.1, 0.5, 0.01, charged]
                     )
-                    if (i + 1) % 50 == 0:
-                        for k in range(2):
-                            ev_rows.append(
-                                [i // 50, i + 1, int(steps[i]), k, 1000 + k, r[i], int(r[i]), False, False]
-                            )
+                for k, value in enumerate(GREEDY[method]):
+                    episode = k * EVAL_EVERY
+                    at = charged if episode == 0 else int(steps[episode - 1])
+                    ev_rows.append([k, episode, at, 10, 2_000_000, value, 0.0, value, value, charged])
             _write_csv(
                 d / "episodes.csv",
                 ["episode", "env_steps", "return", "length", "terminated", "truncated", "epsilon", "loss",
-                 "wall_seconds"],
+                 "wall_seconds", "teacher_steps"],
                 ep_rows,
             )  # fmt: skip
             _write_csv(
                 d / "evaluations.csv",
-                ["eval_index", "train_episode", "env_steps", "episode", "seed", "return", "length",
-                 "terminated", "truncated"],
+                ["eval_index", "train_episode", "env_steps", "episodes", "seed", "mean_return", "std_return",
+                 "min_return", "max_return", "teacher_steps"],
                 ev_rows,
             )  # fmt: skip
             final = FINAL[method] + 10 * seed
             rows = []
-            for cond, value in (("variant", final), ("heavy", final - 100)):
+            targets = [("variant", "last", final), ("heavy", "last", final - 100)]
+            if spec["kind"] == "agent":
+                targets.append(("variant", "best", final + BEST_BONUS))
+            for cond, checkpoint, value in targets:
                 for k in range(FINAL_EPISODES):
-                    rows.append([cond, k, 2000 + k, value, int(value), False, value == 500, 2.0 + mi])
+                    rows.append(
+                        [cond, checkpoint, k, 2000 + k, value, int(value), False, value == 500, 2.0 + mi]
+                    )
             _write_csv(
                 d / "final.csv",
                 [
                     "condition",
+                    "checkpoint",
                     "episode",
                     "seed",
                     "return",

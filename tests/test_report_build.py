@@ -12,6 +12,7 @@ from cartpole_lab.report import build_report, load_study_records
 from cartpole_lab.report.document import referenced_files
 from cartpole_lab.report.stats import iqm
 from tests.report_synthetic import (
+    BEST_BONUS,
     ERROR_MESSAGE,
     FINAL,
     SEEDS,
@@ -56,7 +57,8 @@ def test_records_loader_reads_the_runner_layout(tmp_path):
     assert run.train_steps[0] == TEACHER_STEPS + 500
     assert run.conditions == {"heavy": FINAL["ddqn-hc"] + 20 - 100}
     assert run.control_effort == 4.0
-    assert run.evaluations["train_episode"].tolist() == [50, 100, 150, 200, 250, 300]
+    assert run.evaluations["train_episode"].tolist() == [0, 50, 100, 150, 200, 250, 300]
+    assert run.final_best_mean == FINAL["ddqn-hc"] + 20 + BEST_BONUS
     with pytest.raises(FileNotFoundError, match="no run records"):
         load_study_records("nope", tmp_path / "runs")
 
@@ -68,28 +70,48 @@ def test_tables_show_exactly_the_known_values(built):
     for method, base in FINAL.items():
         seeds = [s for s in SEEDS if not (method == "ddqn" and s == 4)]
         assert int(final[method]["runs"]) == len(seeds)
-        assert float(final[method]["final_return_iqm"]) == pytest.approx(iqm([base + 10 * s for s in seeds]))
-    assert float(final["hc"]["final_return_iqm"]) == 170.0
+        assert float(final[method]["last_iqm"]) == pytest.approx(iqm([base + 10 * s for s in seeds]))
+        if method != "lqr":  # agents: the best checkpoint, on the same final episodes
+            expected = iqm([base + 10 * s + BEST_BONUS for s in seeds])
+            assert float(final[method]["best_iqm"]) == pytest.approx(expected)
+    assert final["lqr"]["best_iqm"] == "nan"
+    assert float(final["hc"]["last_iqm"]) == 170.0
     assert final["ddqn"]["failed"] == "1"
 
-    solve = {(r["method"], r["criterion"]): r for r in read_csv(tables / "steps_to_solve.csv")}
-    assert (
-        solve["ddqn-hc", "report"]["solved"] == "5"
-        and float(solve["ddqn-hc", "report"]["steps_iqm"]) == 55_000
-    )
-    assert float(solve["ddqn-hc", "v1"]["steps_iqm"]) == 55_000  # teacher steps charged
-    assert solve["ddqn", "report"]["solved"] == "4" and float(solve["ddqn", "report"]["steps_iqm"]) == 22_000
-    assert float(solve["ddqn", "v1"]["steps_iqm"]) == 57_000
-    assert float(solve["ddqn", "v1"]["median_episodes_solved"]) == 194
-    assert solve["hc", "v1"]["solved"] == "0" and solve["hc", "v1"]["steps_iqm"] == "nan"
-    assert ("lqr", "v1") not in solve  # controllers are not trained
+    # Greedy sample efficiency: teacher steps charged, and own steps only.
+    eff = {r["method"]: r for r in read_csv(tables / "sample_efficiency.csv")}
+    assert eff["ddqn-hc"]["solved"] == "5" and float(eff["ddqn-hc"]["steps_iqm"]) == TEACHER_STEPS
+    assert float(eff["ddqn-hc"]["own_steps_iqm"]) == 0.0 and float(eff["ddqn-hc"]["episodes_iqm"]) == 0
+    assert eff["ddqn"]["solved"] == "4" and float(eff["ddqn"]["steps_iqm"]) == 35_000
+    assert float(eff["ddqn"]["own_steps_iqm"]) == 35_000 and float(eff["ddqn"]["episodes_iqm"]) == 150
+    assert eff["hc"]["solved"] == "0" and eff["hc"]["steps_iqm"] == "nan"
+    assert float(eff["hc"]["median_steps_all_seeds"]) == float("inf")
+    assert float(eff["ddqn"]["auc_budget_steps"]) == 15_000
+    assert float(eff["ddqn"]["auc_iqm"]) == pytest.approx(0.14)
+    assert float(eff["ddqn-hc"]["auc_iqm"]) == pytest.approx(2 / 3)
+    assert float(eff["hc"]["auc_iqm"]) == pytest.approx(0.1)
+    assert float(eff["ddqn-hc"]["first_eval_iqm"]) == 500 and float(eff["ddqn"]["first_eval_iqm"]) == 10
+    assert "lqr" not in eff  # controllers are not trained
+
+    stab = {r["method"]: r for r in read_csv(tables / "stability.csv")}
+    assert float(stab["ddqn"]["stability_iqm"]) == pytest.approx(2 / 3)
+    assert stab["ddqn"]["seeds_measured"] == "4" and stab["ddqn"]["seeds_stability_ge_0.9"] == "0"
+    assert float(stab["ddqn-hc"]["stability_iqm"]) == 1.0 and stab["hc"]["seeds_measured"] == "0"
+    assert float(stab["ddqn"]["best_last_gap_iqm"]) == 0.0
+
+    # Secondary: the training-return criteria (full 100-episode windows).
+    train = {r["method"]: r for r in read_csv(tables / "training_returns.csv")}
+    assert train["ddqn-hc"]["solved_195"] == "5" and float(train["ddqn-hc"]["steps_195_iqm"]) == 55_000
+    assert float(train["ddqn"]["steps_195_iqm"]) == 22_000 and float(train["ddqn"]["steps_475_iqm"]) == 57_000
+    assert float(train["ddqn"]["episodes_195_iqm"]) == 124
+    assert train["hc"]["solved_475"] == "0"
 
     robust = {r["method"]: r for r in read_csv(tables / "robustness.csv")}
     assert float(robust["lqr"]["return_iqm"]) == pytest.approx(
         iqm([FINAL["lqr"] + 10 * s - 100 for s in SEEDS])
     )
-    effort = {r["method"]: float(r["effort"]) for r in read_csv(tables / "control_effort.csv")}
-    assert effort == {"hc": 2.0, "ddqn": 3.0, "ddqn-hc": 4.0, "ddqn-report": 5.0, "lqr": 6.0}
+    # CartPole-v1 has two actions: |F| is the force magnitude at every step, so no effort table.
+    assert not (tables / "control_effort.csv").exists()
 
     runs = read_csv(tables / "runs.csv")
     assert len(runs) == 25
@@ -98,76 +120,101 @@ def test_tables_show_exactly_the_known_values(built):
 
     markdown = report.markdown.read_text()
     assert "470.0 [" in markdown  # ddqn-hc's final IQM
-    assert "55,000" in markdown and "57,000" in markdown
+    assert (
+        "35,000 [35,000, 35,000] (4/4 solved)" in markdown and "5,000 [5,000, 5,000] (5/5 solved)" in markdown
+    )
     assert "(4/4 solved)" in markdown and "(0/5 solved)" in markdown
+    assert "accuracy (/500)" not in markdown and "mean abs force" not in markdown
 
 
 def test_claims_are_computed_from_the_records(built):
     _, report = built
     verdicts = {c.claim: c.verdict for c in report.claims}
-    by_start = {k.split(" in fewer")[0]: v for k, v in verdicts.items()}
-    # Teacher steps charged: the hybrid is slower to 195 (55,000 vs 22,000) but faster to 475.
-    assert by_start["ddqn-hc reaches the report's criterion (mean 195 over 100 episodes)"] == "did not hold"
-    assert by_start["ddqn-hc reaches CartPole-v1's criterion (mean 475 over 100 episodes)"] == "held"
-    assert verdicts["ddqn-hc ends with a higher final greedy return than ddqn"] == "held"
-    accuracy = [c for c in report.claims if "overall training accuracy" in c.claim]
-    assert {c.verdict for c in accuracy} == {"did not hold"}
-    # The as-in-the-report method is not taken as evidence about the corrected method's claims.
-    assert not any("ddqn-report" in c.claim for c in report.claims)
+    # The seed report's convergence claim in its own units (training episodes to 195) and in steps.
+    assert verdicts[
+        "ddqn-hc reaches the report's solved criterion (195) in fewer training episodes than ddqn"
+    ] == (
+        "held"  # 100 episodes against 124
+    )
+    steps_claim = "ddqn-hc reaches the report's solved criterion (195) in fewer env steps, teacher charged"
+    assert verdicts[f"{steps_claim} than ddqn"] == "did not hold"  # 55,000 against 22,000
+    assert verdicts["ddqn-hc is more stable than ddqn (greedy evaluations after the first solve)"] == "held"
+    claim = next(c for c in report.claims if c.claim.startswith("ddqn-hc reaches the report's solved"))
+    assert claim.section.startswith("5.3") and "solved" in claim.words
+    # The printed accuracies belong to the as-in-the-report methods; the synthetic study has one (DDQN).
+    [accuracy] = [c for c in report.claims if "overall training accuracy" in c.claim]
+    assert accuracy.claim.startswith("ddqn-report") and "80.74%" in accuracy.claim
+    assert accuracy.verdict == "did not hold" and "per-seed range 10.0% to 10.0%" in accuracy.evidence
+    questions = {c.claim: c.verdict for c in report.questions}
+    assert questions["ddqn-hc reaches greedy 475 in fewer env steps, teacher charged than ddqn"] == "held"
+    assert questions["ddqn-hc ends with a higher final greedy return than ddqn (best checkpoint)"] == "held"
     rows = read_csv(report.directory / "tables" / "claims.csv")
     assert [r["verdict"] for r in rows] == [c.verdict for c in report.claims]
-    assert "did not hold" in report.markdown.read_text()
+    assert [r["section"] for r in rows] == [c.section for c in report.claims]
+    markdown = report.markdown.read_text()
+    assert "## Claims of the project report" in markdown and "## Our questions" in markdown
 
 
 def test_hybrid_against_its_teacher(tmp_path):
     from cartpole_lab.report.analysis import analyse
-    from cartpole_lab.report.claims import evaluate_claims
+    from cartpole_lab.report.claims import evaluate_questions
 
     write_synthetic_study(tmp_path / "runs", teacher="lqr")
-    claims = evaluate_claims(analyse(load_study_records(STUDY, tmp_path / "runs")))
-    [claim] = [c for c in claims if "surpasses its teacher" in c.claim]
-    assert claim.claim == "ddqn-hc surpasses its teacher lqr (final greedy return)"
+    questions = evaluate_questions(analyse(load_study_records(STUDY, tmp_path / "runs")))
+    last = next(c for c in questions if "surpasses its teacher" in c.claim and "last" in c.claim)
+    assert last.claim == "ddqn-hc surpasses its teacher lqr (final greedy return, last checkpoint)"
     # Hybrid 450 + 10 s against LQR 460 + 10 s: 6 wins and 4 ties of 25 pairs.
-    assert claim.estimate.value == pytest.approx(8 / 25)
+    assert last.estimate.value == pytest.approx(8 / 25)
+    best = next(c for c in questions if "surpasses its teacher" in c.claim and "best" in c.claim)
+    # Best checkpoint 470 + 10 s against 460 + 10 s: 15 wins and 4 ties of 25 pairs.
+    assert best.estimate.value == pytest.approx(17 / 25)
 
 
 def test_every_figure_is_a_valid_image(built):
     _, report = built
     names = {f.name for f in report.figures}
     for expected in (
-        "learning_curves_episodes",
-        "learning_curves_steps",
-        "accuracy_episodes",
+        "greedy_curves",
+        "sample_efficiency",
+        "stability",
         "final_performance",
-        "steps_to_solve",
         "probability_of_improvement",
-        "control_effort",
+        "training_curves",
         "robustness_heatmap",
         "defects",
     ):
         assert expected in names
+    assert "control_effort" not in names  # bang-bang task
     for fig in report.figures:
-        assert len(fig.files) == 2
-        for rel in fig.files:
-            path = report.directory / rel
-            assert path.stat().st_size > 1000, path
-            if rel.endswith(".png"):
-                assert path.read_bytes()[:8] == PNG_MAGIC
-                image = matplotlib.image.imread(path)
-                assert image.shape[0] > 100 and image.shape[1] > 100
-                assert np.ptp(image[..., :3]) > 0  # not a blank canvas
-            else:
-                assert "<svg" in path.read_text()[:2000]
+        assert fig.files == (f"figures/{fig.name}.png",)  # text first: one PNG per figure
+        path = report.directory / fig.png
+        assert path.stat().st_size > 1000, path
+        assert path.read_bytes()[:8] == PNG_MAGIC
+        image = matplotlib.image.imread(path)
+        assert image.shape[0] > 100 and image.shape[1] > 100
+        assert np.ptp(image[..., :3]) > 0  # not a blank canvas
+    assert report.html is None and not (report.directory / "index.html").exists()
 
 
-def test_html_is_self_contained_and_references_only_existing_files(built):
-    _, report = built
+def test_rebuild_of_the_same_records_gives_the_same_files(built, tmp_path):
+    root, report = built
+    again = build_report(STUDY, root / "runs", tmp_path / "again", animation=False)
+    for path in sorted(report.directory.rglob("*")):
+        if path.is_file() and path.name != "report.json":
+            twin = again.directory / path.relative_to(report.directory)
+            assert twin.read_bytes() == path.read_bytes(), path.name
+
+
+def test_html_is_built_on_demand_and_references_only_existing_files(built, tmp_path):
+    root, _ = built
+    report = build_report(STUDY, root / "runs", tmp_path / "html", animation=False, html=True)
     page = report.html.read_text()
     targets = referenced_files(page)
     assert targets, "the page links its CSV and SVG files"
     for target in targets:
         assert (report.directory / target).is_file(), target
     assert page.count("data:image/png;base64,") == len(report.figures)
+    assert all(len(f.files) == 2 for f in report.figures)  # PNG and SVG
     assert ERROR_MESSAGE in page and "ddqn-nominal-s4" in page
     markdown = report.markdown.read_text()
     for link in re.findall(r"\]\(([^)]+)\)", markdown):
@@ -177,9 +224,13 @@ def test_html_is_self_contained_and_references_only_existing_files(built):
 def test_report_states_provenance_and_index(built):
     root, report = built
     markdown = report.markdown.read_text()
-    for needle in ("Study spec", "Code version", "Date:", "Machine:", "Wall time:", "1 failed"):
+    for needle in ("Study spec", "records written by code version", "report.json", "1 failed"):
         assert needle in markdown
-    assert "Wall time: 100 s from the first run's start to the last run's end, 48.0 s of run time" in markdown
+    assert "Date:" not in markdown  # build date and timings live in report.json only
+    digest = json.loads((report.directory / "report.json").read_text())
+    prov = digest["provenance"]
+    assert prov["study_wall_seconds"] == 100 and prov["compute_seconds"] == 48.0
+    assert {"date", "machine", "code_version", "report_seconds"} <= set(prov)
     index = (root / "report" / "README.md").read_text()
     assert f"[{STUDY}]({STUDY}/index.md)" in index
     assert "## Headline" in index and "470.0 [" in index and "ddqn-report" in index
@@ -205,7 +256,7 @@ def test_cli_quick_report_from_spec_file(tmp_path, capsys):
     assert (out_dir / "_quick" / "README.md").is_file() and not (out_dir / "README.md").exists()
     assert "(quick)" in markdown and "Synthetic records." in markdown
     assert 'policy = "lqr"' in markdown  # the spec, verbatim
-    assert "MEDIAN [95% CI]" in markdown
+    assert "MEDIAN of solved [95% CI]" in markdown
     # The spec's method order comes first.
     assert markdown.index("| lqr |") < markdown.index("| hc |") < markdown.index("| ddqn |")
     code = main(["report", "missing-study", "--runs-dir", str(tmp_path / "runs"), "--out", str(out_dir)])
@@ -216,7 +267,7 @@ def test_several_variants_are_strata_and_panels(tmp_path):
     import shutil
 
     from cartpole_lab.report.analysis import analyse, headline_rows
-    from cartpole_lab.report.figures import learning_curves_figure
+    from cartpole_lab.report.figures import greedy_curves_figure
 
     root = write_synthetic_study(tmp_path / "runs")
     (root / "study.json").unlink()
@@ -229,9 +280,10 @@ def test_several_variants_are_strata_and_panels(tmp_path):
     assert analysis.variants == ["heavy", "nominal"]
     head = {r["method"]: r for r in headline_rows(analysis)}
     # Both variants' seeds pooled (stratified bootstrap): 10 runs, the same IQM as one variant.
-    assert head["hc"]["runs"] == 10 and head["hc"]["final_return"] == pytest.approx(170.0)
+    assert head["hc"]["runs"] == 10 and head["hc"]["final_last"] == pytest.approx(170.0)
     assert head["ddqn"]["runs"] == 8 and head["ddqn"]["failed"] == 2
-    assert head["ddqn-hc"]["solved_v1"] == 10 and head["ddqn-hc"]["steps_to_solve_v1"] == 55_000
-    fig = learning_curves_figure(analysis, tmp_path / "out")
+    assert head["ddqn-hc"]["solved"] == 10 and head["ddqn-hc"]["greedy_steps"] == TEACHER_STEPS
+    assert head["ddqn"]["stability"] == pytest.approx(2 / 3)
+    fig = greedy_curves_figure(analysis, tmp_path / "out")
     wide = matplotlib.image.imread(tmp_path / "out" / fig.png)
-    assert wide.shape[1] > 2.5 * wide.shape[0]  # two panels side by side (one is about 1.6:1)
+    assert wide.shape[1] > 2.5 * wide.shape[0]  # the variants' panels side by side

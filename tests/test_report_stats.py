@@ -99,11 +99,25 @@ def test_steps_to_solve_claim_verdicts() -> None:
 
     inf = np.inf
     both_never = _compare(
-        "c", _FakeGroup("a", [inf] * 5), _FakeGroup("b", [inf] * 5), "steps_to_solve", "475", False, 0
+        "c",
+        _FakeGroup("a", [inf] * 5),
+        _FakeGroup("b", [inf] * 5),
+        "steps_to_solve",
+        "475",
+        False,
+        0,
+        solve=True,
     )
     assert both_never.verdict == "inconclusive" and "neither solved" in both_never.evidence
     x_never = _compare(
-        "c", _FakeGroup("a", [inf] * 5), _FakeGroup("b", [1e4] * 5), "steps_to_solve", "475", False, 0
+        "c",
+        _FakeGroup("a", [inf] * 5),
+        _FakeGroup("b", [1e4] * 5),
+        "steps_to_solve",
+        "475",
+        False,
+        0,
+        solve=True,
     )
     assert x_never.verdict == "did not hold" and "a never solved" in x_never.evidence
     x_faster = _compare(

@@ -68,8 +68,9 @@ def _compare(
     section: str = "",
     words: str = "",
     solve: bool = False,
+    y_attr: str | None = None,
 ) -> ClaimResult | None:
-    a, b = metric_values(x, attr, key), metric_values(y, attr, key)
+    a, b = metric_values(x, attr, key), metric_values(y, y_attr or attr, key)
     if np.isnan(a).all() or np.isnan(b).all():
         return None
     est = stats.probability_of_improvement(a, b, seed=seed, higher_is_better=higher)
@@ -81,6 +82,9 @@ def _compare(
         if sa == 0 and sb == 0:
             verdict = "inconclusive"
             note += "; neither solved within the budget"
+        elif sa == 0:
+            verdict = "did not hold"
+            note += f"; {x.method} never solved"
     elif attr == "stability":
         na, nb = int((~np.isnan(a)).sum()), int((~np.isnan(b)).sum())
         note = f"; over the seeds that solved before their last evaluation ({na} vs {nb})"
@@ -290,5 +294,6 @@ def evaluate_questions(analysis: StudyAnalysis, seed: int = 0) -> list[ClaimResu
                 text = (
                     f"{x.method} surpasses its teacher {y.method} (final greedy return, {which} checkpoint)"
                 )
-                out.append(_compare(text, x, y, attr, None, True, seed))
+                # a controller has one policy: its final return is compared with either checkpoint
+                out.append(_compare(text, x, y, attr, None, True, seed, y_attr="final_return"))
     return [c for c in out if c is not None]

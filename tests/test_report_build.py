@@ -287,3 +287,24 @@ def test_several_variants_are_strata_and_panels(tmp_path):
     fig = greedy_curves_figure(analysis, tmp_path / "out")
     wide = matplotlib.image.imread(tmp_path / "out" / fig.png)
     assert wide.shape[1] > 2.5 * wide.shape[0]  # the variants' panels side by side
+
+
+def test_readme_headline_block_is_generated_from_the_digests(built, tmp_path, capsys):
+    from cartpole_lab.report.readme import END, START
+
+    root, _ = built
+    readme = root / "README.md"
+    readme.write_text(f"# Project\n\nintro\n\n{START}\nstale text\n{END}\n\nafter\n")
+    code = main(["report", "--readme", str(readme), "--out", str(root / "report")])
+    assert code == 0, capsys.readouterr().err
+    text = readme.read_text()
+    assert "stale text" not in text and text.startswith("# Project") and text.endswith("after\n")
+    block = text.split(START)[1].split(END)[0]
+    assert "[synth](report/synth/index.md)" in block
+    assert "| ddqn-hc | 5/5 | 5,000 [5,000, 5,000] | 1.00 [1.00, 1.00] | 470.0 [" in block
+    assert "| lqr | — |" in block
+    assert main(["report", "--readme", str(readme), "--out", str(root / "report")]) == 0
+    assert readme.read_text() == text  # idempotent
+    readme.write_text("# no markers\n")
+    assert main(["report", "--readme", str(readme), "--out", str(root / "report")]) == 2
+    assert "expected one line" in capsys.readouterr().err

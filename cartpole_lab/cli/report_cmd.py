@@ -11,12 +11,17 @@ def register(sub: argparse._SubParsersAction) -> None:
         "report",
         help="build a study's report (figures, tables, claims) from its run records",
         description=(
-            "Read the run records of a study (runs/NAME/) and write report/NAME/index.md, a "
-            "self-contained index.html, figures (PNG and SVG) and tables (CSV); then rewrite "
-            "report/README.md, the index of every study report."
+            "Read the run records of a study (runs/NAME/) and write report/NAME/index.md, "
+            "report.json, figures (PNG) and tables (CSV) -- with --html also index.html and SVG "
+            "figures; then rewrite report/README.md, the index of every study report. --readme "
+            "rewrites the README's headline block from the reports."
         ),
     )
-    p.add_argument("study", help="the study spec (studies/NAME.toml) or the study's name")
+    p.add_argument(
+        "study",
+        nargs="?",
+        help="the study spec (studies/NAME.toml) or the study's name (optional with --readme)",
+    )
     p.add_argument("--runs-dir", default="runs", help="root of the run records (runs)")
     p.add_argument("--out", default="report", help="root of the reports (report)")
     p.add_argument(
@@ -27,21 +32,39 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--statistic", choices=("iqm", "median", "mean"), default="iqm", help="aggregate across seeds (iqm)"
     )
-    p.add_argument("--no-animation", action="store_true", help="skip the side-by-side animation")
+    p.add_argument("--animation", action="store_true", help="also render the side-by-side animation (GIF)")
+    p.add_argument("--no-animation", action="store_true", help=argparse.SUPPRESS)  # the default now
+    p.add_argument(
+        "--html",
+        action="store_true",
+        help="also write index.html, SVG figures (and the animation's MP4); built on demand, git-ignored",
+    )
+    p.add_argument(
+        "--readme",
+        nargs="?",
+        const="README.md",
+        metavar="README",
+        help="rewrite the headline block of README (README.md) from the reports under --out",
+    )
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    """Build the report and print where it is."""
+    """Build the report and print where it is (and/or rewrite the README's headline block)."""
     from cartpole_lab.report.build import build_report
 
+    if args.study is None and args.readme is None:
+        raise ValueError("report: give a study (studies/NAME.toml or NAME), --readme, or both")
+    if args.study is None:
+        return _readme(args)
     built = build_report(
         args.study,
         runs_dir=args.runs_dir,
         out_dir=args.out,
         quick=args.quick,
         statistic=args.statistic,
-        animation=not args.no_animation,
+        animation=args.animation and not args.no_animation,
+        html=args.html,
     )
     records = built.records
     verdicts = [c.verdict for c in built.claims]
@@ -56,5 +79,18 @@ def run(args: argparse.Namespace) -> int:
             f"  claims of the project report: {verdicts.count('held')} held, "
             f"{verdicts.count('did not hold')} did not hold, {verdicts.count('inconclusive')} inconclusive"
         )
-    print(f"  {built.markdown}\n  {built.html}")
+    print(f"  {built.markdown}" + (f"\n  {built.html}" if built.html else ""))
+    return _readme(args) if args.readme is not None else 0
+
+
+def _readme(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from cartpole_lab.report.readme import update_readme
+
+    readme = Path(args.readme)
+    if not readme.is_file():
+        raise ValueError(f"--readme: {readme} is not a file")
+    update_readme(readme, args.out)
+    print(f"  headline block of {readme} rewritten from {args.out}/*/report.json")
     return 0

@@ -30,8 +30,14 @@ ENV_IDS: dict[str, str] = {
 _SPECS = (
     ("balance", "BalanceEnv", "BalanceVectorEnv", balance.HORIZON, 475.0),
     ("balance-continuous", "BalanceContinuousEnv", "BalanceContinuousVectorEnv", balance.HORIZON, 475.0),
-    ("swingup", "SwingUpEnv", "SwingUpVectorEnv", swingup.HORIZON, None),
-    ("swingup-continuous", "SwingUpContinuousEnv", "SwingUpContinuousVectorEnv", swingup.HORIZON, None),
+    ("swingup", "SwingUpEnv", "SwingUpVectorEnv", swingup.HORIZON, swingup.REWARD_THRESHOLD),
+    (
+        "swingup-continuous",
+        "SwingUpContinuousEnv",
+        "SwingUpContinuousVectorEnv",
+        swingup.HORIZON,
+        swingup.REWARD_THRESHOLD,
+    ),
 )
 
 

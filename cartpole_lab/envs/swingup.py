@@ -32,6 +32,11 @@ HORIZON = 1000
 FORCE_PENALTY = 0.01
 """Default weight of the squared normalized force in the reward."""
 
+REWARD_THRESHOLD = 800.0
+"""The swing-up task's "solved" return (its Gymnasium ``reward_threshold``): a step's reward is at
+most 1 (upright, centred, no force), so 800 of the 1000 possible means the pole was brought up and
+held near the centre for at least 80% of the 20 s episode."""
+
 
 def swingup_task(
     continuous: bool = False,

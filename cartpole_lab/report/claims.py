@@ -178,6 +178,9 @@ def evaluate_claims(analysis: StudyAnalysis, seed: int = 0) -> list[ClaimResult]
     out: list[ClaimResult | None] = []
     st = analysis.statistic
     for variant in analysis.variants:
+        out.extend(_shaping_claims(analysis, variant, seed))
+        if _shaped(analysis, variant):
+            continue  # the report's comparisons are about its unshaped setup
         hybrids = analysis.by_role("hybrid", variant)
         ddqns = analysis.by_role("ddqn", variant)
         dqns = analysis.by_role("dqn", variant)
@@ -218,9 +221,12 @@ def evaluate_claims(analysis: StudyAnalysis, seed: int = 0) -> list[ClaimResult]
                     "(share of final episodes at 500)"
                 )
                 out.append(_compare(text, y, g, "share_at_max", None, True, seed, sec, words))
-        out.extend(_shaping_claims(analysis, variant, seed))
     out.extend(_printed_accuracies(analysis))
     return [c for c in out if c is not None]
+
+
+def _shaped(analysis: StudyAnalysis, variant: str) -> bool:
+    return any(g.shaping for g in analysis.groups if g.variant == variant)
 
 
 def _shaping_claims(analysis: StudyAnalysis, variant: str, seed: int) -> list[ClaimResult | None]:

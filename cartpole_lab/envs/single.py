@@ -3,14 +3,15 @@
 The state is kept as four Python floats and stepped with
 :func:`cartpole_lab.model.step_components` on :data:`~cartpole_lab.model.SCALAR_OPS`: with every
 effect off, a step is that call, the task's termination and reward, and one small array for the
-observation. Effects (:class:`~cartpole_lab.envs.options.Effects`) run on a separate path.
+observation (the fast path, CartPole-v1 bit for bit). With an effect on (or a push pending), the
+step runs the effects pipeline of the vector env, :class:`~cartpole_lab.envs.effects.EffectsPipeline`,
+with N = 1 around the same scalar model step, so the two envs share every effect's code.
 """
 
 from __future__ import annotations
 
 import logging
 import math
-from collections import deque
 from collections.abc import Mapping
 from typing import Any, ClassVar
 
@@ -18,15 +19,8 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.envs.classic_control import utils as gym_utils
 
-from cartpole_lab.envs.draws import (
-    RESET_HIGH,
-    RESET_LOW,
-    SINGLE_NOISE_BLOCK,
-    noise_key,
-    noise_rows,
-    push_probability,
-    reset_draws,
-)
+from cartpole_lab.envs.draws import RESET_HIGH, RESET_LOW, SINGLE_NOISE_BLOCK, reset_draws
+from cartpole_lab.envs.effects import ALL, EffectsPipeline, apply_pushes
 from cartpole_lab.envs.options import Effects, ScheduledPush, split_options
 from cartpole_lab.envs.task import Task
 from cartpole_lab.model.dynamics import SCALAR_OPS, step_components
@@ -92,9 +86,9 @@ class CartPoleLabEnv(gym.Env):
         self.observation_space = task.observation_space()
         self._continuous = task.unit_forces is None
         self._effects_active = self.effects.active
-        self._n_pushes = len(self.effects.pushes)
-        self._noisy = self.effects.noisy
-        self._sensor_noise = self.effects.sensor_noise if any(self.effects.sensor_noise) else None
+        self._dt_randomized = "dt" in self.effects.randomize
+        self._pipeline = EffectsPipeline(self.effects, 1, self.base_params.dt, block=SINGLE_NOISE_BLOCK)
+        self._step_index = np.zeros(1, dtype=np.int64)  # the pipeline's view of the elapsed steps
         self._set_forces()
         self._state: tuple[float, float, float, float] | None = None
         self._elapsed = 0
@@ -102,11 +96,6 @@ class CartPoleLabEnv(gym.Env):
         self._drawn: dict[str, float] = {}
         self._renderer: Any = None
         self._last: dict[str, Any] = {}
-        self._noise_key: np.uint64 | None = None
-        self._noise_counter = 0
-        self._push_probability = 0.0
-        self._push_dt = math.nan
-        self._next_push = 0
         self._pending_push: tuple[float, float] | None = None
 
     # --- public state ----------------------------------------------------------------------
@@ -148,20 +137,17 @@ class CartPoleLabEnv(gym.Env):
                 self._set_forces()
                 self._drawn = drawn
                 info["params"] = dict(drawn)
-            if eff.noisy and (seed is not None or self._noise_key is None):
-                self._noise_key = noise_key(seed)
-                self._noise_counter = 0
-                self._noise_ptr = SINGLE_NOISE_BLOCK
-            if self.params.dt != self._push_dt:  # depends on dt only
-                self._push_probability = float(push_probability(eff, self.params.dt))
-                self._push_dt = self.params.dt
-            self._next_push = 0
-            self._force_queue = deque([0.0] * eff.actuator_latency)
-            self._obs_queue = deque([self._state] * eff.observation_delay)
-            obs, noise = self._observe(self._state, self._noise_row() if eff.noisy else None)
+            pipeline = self._pipeline
+            if seed is not None or not pipeline.seeded:
+                pipeline.seed([seed])
+            states = np.array((self._state,))
+            pipeline.reset(ALL, states, self.params.dt if self._dt_randomized else None)
+            pipeline.next_row()
+            raw: dict[str, Any] = {}
+            obs = self.task.observe_states(pipeline.sense(states, raw))[0]
             info["state"] = self._state
-            if noise is not None:
-                info["sensor_noise"] = noise
+            if "sensor_noise" in raw:
+                info["sensor_noise"] = tuple(raw["sensor_noise"][0].tolist())
         else:
             obs = self.task.observe(*self._state)
         self._last = {"action": None, "force": 0.0, "push": None, "status": "running"}
@@ -221,98 +207,44 @@ class CartPoleLabEnv(gym.Env):
         self._steps_beyond_terminated += 1
         return 0.0
 
-    def _noise_row(self) -> list[float]:
-        if self._noise_ptr == SINGLE_NOISE_BLOCK:
-            start = self._noise_counter
-            counters = np.arange(start, start + SINGLE_NOISE_BLOCK, dtype=np.uint64)
-            keys = np.array([self._noise_key], dtype=np.uint64)
-            rows = noise_rows(keys, counters, self.effects)
-            zeros = np.zeros(SINGLE_NOISE_BLOCK)
-            sensor = rows.sensor[:, 0] if rows.sensor is not None else np.zeros((SINGLE_NOISE_BLOCK, 4))
-            cols = [None if c is None else c[:, 0] for c in (rows.force, rows.push_u, rows.push_sign)]
-            block = np.column_stack([sensor, *(zeros if c is None else c for c in cols)])
-            self._noise_block = block.tolist()
-            self._noise_counter += SINGLE_NOISE_BLOCK
-            self._noise_ptr = 0
-        row = self._noise_block[self._noise_ptr]
-        self._noise_ptr += 1
-        return row
-
-    def _observe(
-        self, state: tuple[float, float, float, float], row: list[float] | None
-    ) -> tuple[np.ndarray, tuple[float, float, float, float] | None]:
-        eff = self.effects
-        if eff.observation_delay:
-            self._obs_queue.append(state)
-            state = self._obs_queue.popleft()
-        std = self._sensor_noise
-        if row is None or std is None:
-            return self.task.observe(*state), None
-        n0, n1, n2, n3 = std[0] * row[0], std[1] * row[1], std[2] * row[2], std[3] * row[3]
-        x, x_dot, theta, theta_dot = state
-        obs = self.task.observe(x + n0, x_dot + n1, theta + n2, theta_dot + n3)
-        return obs, (n0, n1, n2, n3)
-
     def _step_effects(
         self, action: Any, commanded: float
     ) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        eff = self.effects
+        """:meth:`step` through the effects pipeline with N = 1 (as the vector env's sub-envs)."""
+        pipeline = self._pipeline
         params = self.params
-        info: dict[str, Any] = {}
-        row = self._noise_row() if self._noisy else None
-        force = commanded
-        if eff.actuator_latency:
-            self._force_queue.append(commanded)
-            force = self._force_queue.popleft()
-            info["commanded_force"] = commanded
-        if eff.force_noise:
-            noise = eff.force_noise * row[4]
-            force = force + noise
-            info["force_noise"] = noise
-        if eff.force_limit is not None:
-            lim = eff.force_limit
-            clipped = -lim if force < -lim else (lim if force > lim else force)
-            info["saturated"] = clipped != force
-            force = clipped
-        # pushes
-        cart_impulse = 0.0
-        pole_kick = 0.0
-        pushes = eff.pushes
-        while self._next_push < self._n_pushes and pushes[self._next_push].step <= self._elapsed:
-            p = pushes[self._next_push]
-            self._next_push += 1
-            if p.step == self._elapsed:
-                if p.target == "cart":
-                    cart_impulse += p.magnitude
-                else:
-                    pole_kick += p.magnitude
-        if self._pending_push is not None:
-            cart_impulse += self._pending_push[0]
-            pole_kick += self._pending_push[1]
-            self._pending_push = None
-        if row is not None and row[5] < self._push_probability:
-            rp = eff.random_pushes
-            m = rp.magnitude * row[6]
-            if rp.target == "cart":
-                cart_impulse += m
-            else:
-                pole_kick += m
+        raw: dict[str, Any] = {}
+        pipeline.next_row()
+        force = pipeline.actuate(np.array((commanded,)), raw).item()
+        self._step_index[0] = self._elapsed
+        pushes = pipeline.pushes(self._step_index, raw, self._pending_push)
+        self._pending_push = None
         x, x_dot, theta, theta_dot = self._state
+        total = force
         push = None
-        if cart_impulse or pole_kick:
-            push = {"cart": cart_impulse, "pole": pole_kick}
-            info["push"] = push
-            theta_dot = theta_dot + pole_kick
-        total_force = force + cart_impulse / params.dt if cart_impulse else force
-        self._state = step_components((x, x_dot, theta, theta_dot), total_force, params, SCALAR_OPS)
+        if pushes is not None:
+            cart, pole = pushes[0].item(), pushes[1].item()
+            if cart or pole:
+                push = {"cart": cart, "pole": pole}
+            theta_dot, total = apply_pushes(theta_dot, force, cart, pole, params.dt)
+        self._state = step_components((x, x_dot, theta, theta_dot), total, params, SCALAR_OPS)
         x, _, theta, _ = self._state
         terminated = self.task.terminated(x, theta)
         reward = self._reward(x, theta, force, terminated)
         self._elapsed += 1
         truncated = self._elapsed >= self.max_episode_steps
-        obs, noise = self._observe(self._state, row)
-        if noise is not None:
-            info["sensor_noise"] = noise
+        obs = self.task.observe_states(pipeline.observe(np.array((self._state,)), raw))[0]
+        info: dict[str, Any] = {}
+        if "commanded_force" in raw:
+            info["commanded_force"] = commanded
+        if "force_noise" in raw:
+            info["force_noise"] = raw["force_noise"].item()
+        if "saturated" in raw:
+            info["saturated"] = bool(raw["saturated"][0])
+        if push is not None:
+            info["push"] = push
+        if "sensor_noise" in raw:
+            info["sensor_noise"] = tuple(raw["sensor_noise"][0].tolist())
         info["force"] = force
         info["state"] = self._state
         if self._drawn:

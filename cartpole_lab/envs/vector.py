@@ -26,16 +26,8 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from cartpole_lab.envs.draws import (
-    NOISE_BLOCK,
-    RESET_HIGH,
-    RESET_LOW,
-    NoiseRows,
-    noise_key,
-    noise_rows,
-    push_probability,
-    unit_doubles,
-)
+from cartpole_lab.envs.draws import RESET_HIGH, RESET_LOW, unit_doubles
+from cartpole_lab.envs.effects import EffectsPipeline, apply_pushes
 from cartpole_lab.envs.options import Effects, split_options
 from cartpole_lab.envs.single import check_horizon
 from cartpole_lab.envs.task import Task
@@ -104,7 +96,6 @@ class CartPoleLabVectorEnv(VectorEnv):
         eff = self.effects
         self._continuous = task.unit_forces is None
         self._effects_active = eff.active
-        self._noisy = eff.noisy
         self.params: CartPoleParams | BatchParams = (
             BatchParams(self.base_params, n, list(eff.randomize)) if eff.randomize else self.base_params
         )
@@ -125,18 +116,8 @@ class CartPoleLabVectorEnv(VectorEnv):
         if eff.randomize:
             bounds = np.array(list(eff.randomize.values()), dtype=np.float64)
             self._rand_low, self._rand_range = bounds[:, 0], bounds[:, 1] - bounds[:, 0]
-        if eff.noisy:
-            self._noise_keys = np.zeros(n, dtype=np.uint64)
-            self._noise_counter = 0  # rows used by every sub-env (always equal)
-            self._noise_block: NoiseRows | None = None
-        self._push_probability: Any = 0.0
-        self._sensor_std = np.asarray(eff.sensor_noise)
-        self._clock = 0
-        self._latency_clock = 0
-        if eff.actuator_latency:
-            self._force_buf = np.zeros((eff.actuator_latency + 1, n))  # ring of forces, slot-major
-        if eff.observation_delay:
-            self._obs_buf = np.zeros((eff.observation_delay + 1, n, 4))  # ring of states, slot-major
+        self._effects = EffectsPipeline(eff, n, self.params.dt)
+        self._dt_randomized = "dt" in eff.randomize
         self._arange = np.arange(n)
         self._last_force = np.zeros(n)
 
@@ -184,7 +165,7 @@ class CartPoleLabVectorEnv(VectorEnv):
         return states, drawn
 
     def _reset_envs(self, idx: np.ndarray, cols: tuple[np.ndarray, ...]) -> None:
-        """Reset sub-envs ``idx`` in place: state columns, parameters, buffers."""
+        """Reset sub-envs ``idx`` in place: state columns, parameters, effects."""
         eff = self.effects
         states, drawn = self._draw_resets(idx)
         for c in range(4):
@@ -194,22 +175,8 @@ class CartPoleLabVectorEnv(VectorEnv):
                 getattr(self.params, name)[idx] = drawn[:, k]
             self.params.update()
             self._refresh_forces()
-            if eff.noisy and "dt" in eff.randomize and np.ndim(self._push_probability):
-                self._push_probability[idx] = push_probability(eff, self.params.dt[idx])
-        if eff.actuator_latency:
-            self._force_buf[:, idx] = 0.0
-        if eff.observation_delay:
-            self._obs_buf[:, idx] = states[None, :, :]
-
-    def _noise_rows(self) -> NoiseRows:
-        """The next noise row of every sub-env."""
-        t = self._noise_counter % NOISE_BLOCK
-        if t == 0 or self._noise_block is None:
-            start = self._noise_counter - t
-            counters = np.arange(start, start + NOISE_BLOCK, dtype=np.uint64)
-            self._noise_block = noise_rows(self._noise_keys, counters, self.effects)
-        self._noise_counter += 1
-        return self._noise_block.at(t)
+        if self._effects_active:
+            self._effects.reset(idx, states, self.params.dt[idx] if self._dt_randomized else None)
 
     # --- reset -------------------------------------------------------------------------------
     def reset(
@@ -231,31 +198,22 @@ class CartPoleLabVectorEnv(VectorEnv):
         if seeds is not None:
             self._rngs = [seeding.np_random(None if s is None else int(s))[0] for s in seeds]
             self._raw_ptr[:] = self._raw_size  # fetch afresh
-            if eff.noisy:
-                self._noise_keys = np.array([noise_key(s) for s in seeds], dtype=np.uint64)
-                self._noise_counter = 0
-                self._noise_block = None
+            self._effects.seed(seeds)
         self._low, self._high = gym_utils.maybe_parse_reset_bounds(options, RESET_LOW, RESET_HIGH)
         cols = tuple(np.empty(n) for _ in range(4))
         self._reset_envs(self._arange, cols)
-        if eff.noisy:
-            self._push_probability = push_probability(eff, self.params.dt)
         self._state = cols
         self.steps[:] = 0
         self.prev_done[:] = False
         self._last_force = np.zeros(n)
         info: dict[str, Any] = {"state": np.stack(cols, axis=1)}
-        obs_cols = cols
-        if self._effects_active:
-            if eff.randomize:
-                info["params"] = {k: getattr(self.params, k).copy() for k in eff.randomize}
-            if eff.noisy:
-                rows = self._noise_rows()
-                if any(eff.sensor_noise):
-                    noise = np.asarray(eff.sensor_noise) * rows.sensor
-                    obs_cols = tuple(c + noise[:, k] for k, c in enumerate(cols))
-                    info["sensor_noise"] = noise
-        return self.task.observe_batch(*obs_cols), info
+        if not self._effects_active:
+            return self.task.observe_batch(*cols), info
+        if eff.randomize:
+            info["params"] = {k: getattr(self.params, k).copy() for k in eff.randomize}
+        self._effects.next_row()
+        seen = self._effects.sense(info["state"], info)
+        return self.task.observe_states(seen), info
 
     # --- step --------------------------------------------------------------------------------
     def _commanded(self, actions: Any) -> np.ndarray:
@@ -329,65 +287,23 @@ class CartPoleLabVectorEnv(VectorEnv):
         return force
 
     def _step_effects(self, commanded: np.ndarray) -> tuple[np.ndarray, ...]:
-        """:meth:`step` with effects: latency, force noise, saturation, pushes, delay, sensor noise."""
-        eff = self.effects
+        """:meth:`step` with effects: the stages of :class:`EffectsPipeline` around the model step."""
+        effects = self._effects
         info: dict[str, Any] = {}
-        rows = self._noise_rows() if self._noisy else None
-        force = commanded
-        if eff.actuator_latency:
-            size = eff.actuator_latency + 1
-            self._latency_clock += 1
-            c = self._latency_clock
-            self._force_buf[c % size] = commanded
-            force = self._force_buf[(c + 1) % size].copy()
-            info["commanded_force"] = commanded
-        if eff.force_noise:
-            noise = eff.force_noise * rows.force
-            force = force + noise
-            info["force_noise"] = noise
-        if eff.force_limit is not None:
-            lim = eff.force_limit
-            clipped = np.minimum(np.maximum(force, -lim), lim)
-            info["saturated"] = clipped != force
-            force = clipped
+        effects.next_row()
+        force = effects.actuate(commanded, info)
         x, x_dot, theta, theta_dot = self._state
         total = force
-        random_push = rows is not None and rows.push_u is not None
-        if eff.pushes or random_push:
-            n = self.num_envs
-            cart = np.zeros(n)
-            pole = np.zeros(n)
-            for p in eff.pushes:
-                hit = self.steps == p.step
-                if hit.any():
-                    (cart if p.target == "cart" else pole)[hit] += p.magnitude
-            if random_push:
-                rp = eff.random_pushes
-                kick = np.where(rows.push_u < self._push_probability, rows.push_sign, 0.0) * rp.magnitude
-                if rp.target == "cart":
-                    cart += kick
-                else:
-                    pole += kick
-            info["push_cart"] = cart
-            info["push_pole"] = pole
-            theta_dot = theta_dot + pole
-            total = force + cart / self.params.dt
+        pushes = effects.pushes(self.steps, info)
+        if pushes is not None:
+            theta_dot, total = apply_pushes(theta_dot, force, *pushes, self.params.dt)
         new = step_components((x, x_dot, theta, theta_dot), total, self.params, np)
         states, reward, terminated, truncated, force = self._advance(new, force)
-        seen = states
-        if eff.observation_delay:
-            size = eff.observation_delay + 1
-            self._clock += 1
-            self._obs_buf[self._clock % size] = states
-            seen = self._obs_buf[(self._clock + 1) % size]
-        if rows is not None and rows.sensor is not None:
-            noise = self._sensor_std * rows.sensor
-            seen = seen + noise
-            info["sensor_noise"] = noise
+        seen = effects.observe(states, info)
         info["force"] = force
         info["state"] = states
-        if eff.randomize:
-            info["params"] = {k: getattr(self.params, k).copy() for k in eff.randomize}
+        if self.effects.randomize:
+            info["params"] = {k: getattr(self.params, k).copy() for k in self.effects.randomize}
         return self.task.observe_states(seen), reward, terminated, truncated, info
 
     # --- rendering ---------------------------------------------------------------------------

@@ -93,6 +93,8 @@ class EffectsPipeline:
         self._forces = np.zeros((self.latency + 1, n))
         self._force_clock = 0
         self.limit = eff.force_limit
+        if self.limit is not None:  # as arrays: faster than a Python float operand for small N
+            self._low, self._high = np.full(n, -self.limit), np.full(n, self.limit)
         # pushes: scheduled ones as a table by step index (a zero row past the last one)
         self._schedule_len = eff.pushes[-1].step + 1 if eff.pushes else 0
         self._cart_at = np.zeros(self._schedule_len + 1)
@@ -172,15 +174,16 @@ class EffectsPipeline:
             size = self.latency + 1
             self._force_clock = c = self._force_clock + 1
             self._forces[c % size] = commanded
-            force = self._forces[(c + 1) % size].copy()
+            force = self._forces[(c + 1) % size]  # a view of the ring: copied below
             info["commanded_force"] = commanded
+            if self._force_noise is None and self.limit is None:
+                force = force.copy()
         if self._force_noise is not None:
             noise = self._force_noise[self._t]
             force = force + noise
             info["force_noise"] = noise
         if self.limit is not None:
-            lim = self.limit
-            clipped = np.minimum(np.maximum(force, -lim), lim)
+            clipped = np.minimum(np.maximum(force, self._low), self._high)
             info["saturated"] = clipped != force
             force = clipped
         return force
@@ -200,9 +203,9 @@ class EffectsPipeline:
         """
         if not self.pushing and external is None:
             return None
-        if self._schedule_len:
-            k = np.minimum(steps, self._schedule_len)
-            cart, pole = self._cart_at[k], self._pole_at[k]
+        if self._schedule_len:  # steps past the table's end read its last row, zero
+            cart = self._cart_at.take(steps, mode="clip")
+            pole = self._pole_at.take(steps, mode="clip")
         else:
             cart, pole = np.zeros(self.num_envs), np.zeros(self.num_envs)
         if external is not None:

@@ -88,7 +88,10 @@ class CartPoleLabEnv(gym.Env):
         self._effects_active = self.effects.active
         self._dt_randomized = "dt" in self.effects.randomize
         self._pipeline = EffectsPipeline(self.effects, 1, self.base_params.dt, block=SINGLE_NOISE_BLOCK)
-        self._step_index = np.zeros(1, dtype=np.int64)  # the pipeline's view of the elapsed steps
+        # inputs of the pipeline (it copies what it keeps, so they are reused)
+        self._step_index = np.zeros(1, dtype=np.int64)
+        self._commanded = np.zeros(1)
+        self._states = np.zeros((1, 4))
         self._set_forces()
         self._state: tuple[float, float, float, float] | None = None
         self._elapsed = 0
@@ -215,7 +218,8 @@ class CartPoleLabEnv(gym.Env):
         params = self.params
         raw: dict[str, Any] = {}
         pipeline.next_row()
-        force = pipeline.actuate(np.array((commanded,)), raw).item()
+        self._commanded[0] = commanded
+        force = pipeline.actuate(self._commanded, raw).item()
         self._step_index[0] = self._elapsed
         pushes = pipeline.pushes(self._step_index, raw, self._pending_push)
         self._pending_push = None
@@ -233,7 +237,8 @@ class CartPoleLabEnv(gym.Env):
         reward = self._reward(x, theta, force, terminated)
         self._elapsed += 1
         truncated = self._elapsed >= self.max_episode_steps
-        obs = self.task.observe_states(pipeline.observe(np.array((self._state,)), raw))[0]
+        self._states[0] = self._state
+        obs = self.task.observe_states(pipeline.observe(self._states, raw))[0]
         info: dict[str, Any] = {}
         if "commanded_force" in raw:
             info["commanded_force"] = commanded

@@ -96,10 +96,6 @@ class NoiseRows(NamedTuple):
     push_u: np.ndarray | None
     push_sign: np.ndarray | None
 
-    def at(self, t: int) -> NoiseRows:
-        """Row index ``t`` of every stream (contiguous views, leading shape ``(M,)``)."""
-        return NoiseRows(*(None if a is None else a[t] for a in self))
-
 
 def noise_rows(keys: np.ndarray, counters: np.ndarray, effects: Effects) -> NoiseRows:
     """Noise rows ``counters`` (uint64 ``(B,)``) of the streams ``keys`` (uint64 ``(M,)``).

@@ -19,11 +19,12 @@ import dataclasses
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal, get_args
 
 from cartpole_lab.model.params import CartPoleParams
 
-PUSH_TARGETS: tuple[str, ...] = ("cart", "pole")
+PushTarget = Literal["cart", "pole"]
+PUSH_TARGETS: tuple[str, ...] = get_args(PushTarget)
 """What a push acts on: ``"cart"`` (an impulse, N s) or ``"pole"`` (a kick of angular velocity, rad/s)."""
 
 RANDOMIZABLE: tuple[str, ...] = tuple(
@@ -55,10 +56,10 @@ def _steps(option: str, value: Any) -> int:
     return int(value)
 
 
-def _target(option: str, value: Any) -> str:
+def _target(option: str, value: Any) -> PushTarget:
     if value not in PUSH_TARGETS:
         raise ValueError(f"{option}: expected one of {', '.join(PUSH_TARGETS)}, got {value!r}")
-    return str(value)
+    return value
 
 
 def _from_mapping(cls: type, option: str, data: Any) -> Any:
@@ -97,7 +98,7 @@ class ScheduledPush:
 
     step: int
     magnitude: float
-    target: str = "cart"
+    target: PushTarget = "cart"
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "step", _steps("pushes.step", self.step))
@@ -115,7 +116,7 @@ class RandomPushes:
 
     rate: float
     magnitude: float
-    target: str = "cart"
+    target: PushTarget = "cart"
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "rate", _non_negative("random_pushes.rate", self.rate))

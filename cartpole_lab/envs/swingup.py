@@ -17,7 +17,7 @@
 from __future__ import annotations
 
 import math
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Literal
 
 from cartpole_lab.envs.single import CartPoleLabEnv
 from cartpole_lab.envs.task import Task
@@ -36,7 +36,7 @@ FORCE_PENALTY = 0.01
 def swingup_task(
     continuous: bool = False,
     x_limit: float = X_LIMIT,
-    observation: str = "angle",
+    observation: Literal["angle", "trig"] = "angle",
     force_penalty: float = FORCE_PENALTY,
 ) -> Task:
     """The swing-up task (see the module docstring)."""
@@ -76,7 +76,7 @@ class SwingUpEnv(CartPoleLabEnv):
         self,
         render_mode: str | None = None,
         x_limit: float = X_LIMIT,
-        observation: str = "angle",
+        observation: Literal["angle", "trig"] = "angle",
         force_penalty: float = FORCE_PENALTY,
         **kwargs: Any,
     ) -> None:
@@ -99,7 +99,7 @@ class SwingUpVectorEnv(CartPoleLabVectorEnv):
         self,
         num_envs: int = 1,
         x_limit: float = X_LIMIT,
-        observation: str = "angle",
+        observation: Literal["angle", "trig"] = "angle",
         force_penalty: float = FORCE_PENALTY,
         **kwargs: Any,
     ) -> None:

@@ -11,11 +11,18 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Literal, get_args
 
 import numpy as np
 from gymnasium import spaces
 
 TWO_PI = 2.0 * math.pi
+
+Observation = Literal["state", "angle", "trig"]
+"""What a task observes: the state as integrated, with the angle wrapped, or with cos / sin of it."""
+
+Reward = Literal["alive", "swingup"]
+"""A task's reward: +1 per step (CartPole-v1's), or the swing-up reward."""
 
 
 def wrap(theta: float) -> float:
@@ -63,15 +70,19 @@ class Task:
     horizon: int
     start_angle: float = 0.0
     unit_forces: tuple[float, ...] | None = (-1.0, 1.0)
-    observation: str = "state"
-    reward: str = "alive"
+    observation: Observation = "state"
+    reward: Reward = "alive"
     force_penalty: float = 0.0
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.x_limit) and self.x_limit > 0):
             raise ValueError(f"x_limit: expected a positive number of metres, got {self.x_limit!r}")
-        if self.observation not in ("state", "angle", "trig"):
-            raise ValueError(f"observation: expected 'angle' or 'trig', got {self.observation!r}")
+        if self.observation not in get_args(Observation):
+            raise ValueError(
+                f"observation: expected one of {', '.join(get_args(Observation))}, got {self.observation!r}"
+            )
+        if self.reward not in get_args(Reward):
+            raise ValueError(f"reward: expected one of {', '.join(get_args(Reward))}, got {self.reward!r}")
         if not (math.isfinite(self.force_penalty) and self.force_penalty >= 0):
             raise ValueError(f"force_penalty: expected a non-negative number, got {self.force_penalty!r}")
 

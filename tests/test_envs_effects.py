@@ -83,7 +83,10 @@ def test_scheduled_pushes_table_by_step_index():
 
 def test_apply_pushes_on_floats_and_arrays():
     assert apply_pushes(1.0, 10.0, 0.2, -0.5, 0.02) == (0.5, 10.0 + 0.2 / 0.02)
-    theta_dot, force = apply_pushes(np.ones(2), np.full(2, 3.0), np.array([0.0, 0.1]), np.zeros(2), 0.02)
+    theta_dot, force = apply_pushes(
+        np.ones(2), np.full(2, 3.0), np.array([0.0, 0.1]), np.array([0.5, 0.0]), 0.02
+    )
+    np.testing.assert_array_equal(theta_dot, [1.5, 1.0])
     np.testing.assert_array_equal(force, [3.0, 3.0 + 0.1 / 0.02])
 
 

@@ -2,15 +2,11 @@ import imageio.v3 as iio
 import numpy as np
 import pytest
 
-from tests.report_synthetic import STUDY, write_synthetic_study
-
-pytest.importorskip("cartpole_lab.envs", reason="needs the environments' renderer")
-pytest.importorskip("pygame")
-
 from cartpole_lab.model.params import CartPoleParams
 from cartpole_lab.policies import load_policy
 from cartpole_lab.report.animation import animate_policies, animate_study
 from cartpole_lab.report.records import load_study_records
+from tests.report_synthetic import STUDY, write_synthetic_study
 
 
 @pytest.fixture(autouse=True)

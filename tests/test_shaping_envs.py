@@ -6,8 +6,6 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-pytest.importorskip("cartpole_lab.envs")
-
 from cartpole_lab.shaping import ShapedReward, ShapedRewardVector
 
 IDS = (

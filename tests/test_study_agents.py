@@ -1,20 +1,13 @@
-"""The agents' trainers (issue 4) as study methods. Skipped until ``cartpole_lab.agents`` exists."""
+"""The agents' trainers as study methods (a package that fails to import fails these tests)."""
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
 
-import pytest
-
+from cartpole_lab import evaluate, load_policy
+from cartpole_lab.study import check_study, load_study, run_study
 from tests.study_helpers import write_study
-
-agents = pytest.importorskip("cartpole_lab.agents")
-if not hasattr(agents, "DDQNConfig"):  # pragma: no cover - an older agents package
-    pytest.skip("cartpole_lab.agents has no DDQNConfig", allow_module_level=True)
-
-from cartpole_lab import evaluate, load_policy  # noqa: E402
-from cartpole_lab.study import check_study, load_study, run_study  # noqa: E402
 
 STUDY = """
 name = "learners"

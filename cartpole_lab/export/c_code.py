@@ -1,0 +1,294 @@
+"""Dependency-free C99 from a policy description: one header and one source file.
+
+The source keeps every weight in ``static const float`` arrays and computes in ``float``
+(IEEE single precision); it needs only ``<math.h>`` (link with ``-lm``). The interface::
+
+    int   cartpole_policy_action(const float obs[4]);  /* discrete policies: the action index */
+    float cartpole_policy_force(const float obs[4]);   /* continuous policies: the force, N */
+    void  cartpole_policy_reset(void);                 /* stateful policies: start an episode */
+
+``obs`` is ``[x, x_dot, theta, theta_dot]`` in SI units (see the header).
+"""
+
+from __future__ import annotations
+
+import textwrap
+from types import SimpleNamespace
+from typing import Any
+
+from cartpole_lab.export.cexpr import CExpr, c_float
+from cartpole_lab.export.describe import parameter_summary
+from cartpole_lab.model.params import CartPoleParams
+
+HEADER_NAME = "cartpole_policy.h"
+SOURCE_NAME = "cartpole_policy.c"
+
+
+def _array(name: str, values: Any) -> str:
+    flat: list[float] = []
+
+    def walk(v: Any) -> None:
+        if isinstance(v, (list, tuple)):
+            for item in v:
+                walk(item)
+        else:
+            flat.append(float(v))
+
+    walk(values)
+    rows = [", ".join(c_float(v) for v in flat[i : i + 6]) for i in range(0, len(flat), 6)]
+    body = ",\n    ".join(rows)
+    return f"static const float {name}[{len(flat)}] = {{\n    {body}\n}};\n"
+
+
+_HELPERS = """\
+static inline float cp_clip(float v, float limit) { return v < -limit ? -limit : (v > limit ? limit : v); }
+static inline float cp_sign(float v) { return v > 0.0f ? 1.0f : (v < 0.0f ? -1.0f : 0.0f); }
+static inline float cp_wrap(float theta) {
+    /* into [-pi, pi), as cartpole_lab.controllers.wrap_angle */
+    float t = fmodf(theta + CP_PI, 2.0f * CP_PI);
+    if (t < 0.0f) t += 2.0f * CP_PI;
+    return t - CP_PI;
+}
+"""
+
+
+def _lqr_source(law: dict[str, Any], prefix: str) -> str:
+    return (
+        _array(f"{prefix}K", law["K"])
+        + f"""
+static float {prefix}force(const float s[4]) {{
+    float u = -({prefix}K[0] * s[0] + {prefix}K[1] * s[1] + {prefix}K[2] * cp_wrap(s[2]) + {prefix}K[3] * s[3]);
+    return cp_clip(u, {c_float(law["force_mag"])});
+}}
+"""
+    )
+
+
+def _pid_source(law: dict[str, Any]) -> str:
+    f = {k: c_float(law[k]) for k in law if isinstance(law[k], float)}
+    return f"""
+static float pid_angle_integral = 0.0f;    /* rad s */
+static float pid_position_integral = 0.0f; /* m s */
+
+static float law_force(const float s[4]) {{
+    float x_err = s[0] - {f["x_ref"]};
+    float lean, theta_ref, err;
+    pid_position_integral = cp_clip(pid_position_integral + x_err * {f["dt"]}, {f["integral_limit"]});
+    lean = {f["kp_x"]} * x_err + {f["kd_x"]} * s[1] + {f["ki_x"]} * pid_position_integral;
+    theta_ref = -cp_clip(lean, {f["max_lean"]});
+    err = cp_wrap(s[2]) - theta_ref;
+    pid_angle_integral = cp_clip(pid_angle_integral + err * {f["dt"]}, {f["integral_limit"]});
+    return cp_clip({f["kp"]} * err + {f["ki"]} * pid_angle_integral + {f["kd"]} * s[3], {f["force_mag"]});
+}}
+
+static void law_reset(void) {{
+    pid_angle_integral = 0.0f;
+    pid_position_integral = 0.0f;
+}}
+"""
+
+
+def _energy_source(law: dict[str, Any]) -> str:
+    params = CartPoleParams.from_dict(law["model"])
+    m, l, g = params.pole_mass, params.pole_half_length, params.gravity  # noqa: E741
+    ops = SimpleNamespace(
+        sin=lambda e: CExpr("st"), cos=lambda e: CExpr("ct"), sign=lambda e: CExpr(f"cp_sign({e.text})")
+    )
+    from cartpole_lab.model.dynamics import accelerations
+
+    def acc(force: float) -> str:
+        x_acc, _ = accelerations(CExpr("s[1]"), CExpr("s[2]"), CExpr("s[3]"), force, params, ops)
+        return CExpr.wrap(x_acc).text
+
+    f = {k: c_float(law[k]) for k in law if isinstance(law[k], float)}
+    lqr = law["lqr"]
+    return (
+        _lqr_source(lqr, "lqr_")
+        + _array("lqr_P", lqr["P"])
+        + f"""
+static int energy_catching = 0; /* 1 while the LQR is in charge */
+
+static float law_force(const float s[4]) {{
+    const float st = sinf(s[2]), ct = cosf(s[2]);
+    float w[4], v = 0.0f, direction, energy, error, pump, acc, a0, b, swing, lqr;
+    int i, j;
+    /* mode: hysteresis on V(s) = s'Ps (angle wrapped) */
+    w[0] = s[0]; w[1] = s[1]; w[2] = cp_wrap(s[2]); w[3] = s[3];
+    for (i = 0; i < 4; ++i)
+        for (j = 0; j < 4; ++j) v += w[i] * lqr_P[4 * i + j] * w[j];
+    energy_catching = energy_catching ? (v <= {f["release_level"]}) : (v < {f["catch_level"]});
+    lqr = lqr_force(s);
+    /* swing-up: commanded cart acceleration from the normalised energy error */
+    direction = cp_sign(s[3] * ct);
+    if (direction == 0.0f) direction = 1.0f;
+    energy = {c_float(2.0 / 3.0 * m * l * l)} * s[3] * s[3] + {c_float(m * g * l)} * (1.0f + ct);
+    error = (energy - {c_float(2.0 * m * g * l)}) / {c_float(m * g * l)} - {f["energy_margin"]};
+    pump = cp_clip({c_float(law["energy_gain"] * g)} * error * direction, {f["swing_acceleration"]});
+    acc = cp_clip(pump - {f["position_gain"]} * s[0] - {f["velocity_gain"]} * s[1], {f["max_acceleration"]});
+    /* exact inverse dynamics: x_ddot = a0 + b F (generated from the model's equations) */
+    a0 = {acc(0.0)};
+    b = {acc(1.0)} - a0;
+    swing = (acc - a0) / b;
+    return cp_clip(energy_catching ? lqr : swing, {f["force_mag"]});
+}}
+
+static void law_reset(void) {{ energy_catching = 0; }}
+"""
+    )
+
+
+def _linear_source(law: dict[str, Any]) -> str:
+    n_in, n_out = len(law["W"]), len(law["W"][0])
+    return _array("lin_W", law["W"]) + f"""
+static int law_action(const float obs[4]) {{
+    int i, j, best = 0;
+    float best_value = 0.0f;
+    for (j = 0; j < {n_out}; ++j) {{
+        float v = 0.0f;
+        for (i = 0; i < {n_in}; ++i) v += obs[i] * lin_W[{n_out} * i + j];
+        if (j == 0 || v > best_value) {{ best = j; best_value = v; }}
+    }}
+    return best;
+}}
+"""
+
+
+def _mlp_source(law: dict[str, Any]) -> str:
+    sizes = law["sizes"]
+    parts = []
+    for k, layer in enumerate(law["layers"]):
+        parts.append(_array(f"mlp_W{k}", layer["W"]))
+        parts.append(_array(f"mlp_b{k}", layer["b"]))
+    width = max(sizes)
+    body = [f"    float a[{width}], h[{width}];", "    int i, j, best = 0;"]
+    body.append(f"    for (i = 0; i < {sizes[0]}; ++i) a[i] = obs[i];")
+    last = len(sizes) - 2
+    for k in range(len(sizes) - 1):
+        n_in, n_out = sizes[k], sizes[k + 1]
+        relu = "h[j] = v > 0.0f ? v : 0.0f;" if k < last else "h[j] = v;"
+        body.append(
+            f"    for (j = 0; j < {n_out}; ++j) {{\n"
+            f"        float v = mlp_b{k}[j];\n"
+            f"        for (i = 0; i < {n_in}; ++i) v += a[i] * mlp_W{k}[{n_out} * i + j];\n"
+            f"        {relu}\n    }}"
+        )
+        body.append(f"    for (j = 0; j < {n_out}; ++j) a[j] = h[j];")
+    body.append(f"    for (j = 1; j < {sizes[-1]}; ++j) if (a[j] > a[best]) best = j;")
+    body.append("    return best;")
+    return "".join(parts) + "\nstatic int law_action(const float obs[4]) {\n" + "\n".join(body) + "\n}\n"
+
+
+def _adapter_source(adapter: dict[str, Any]) -> str:
+    forces = adapter["forces"]
+    lines = [_array("adapter_forces", forces)]
+    sigma = adapter["kind"] == "sigma-delta"
+    if sigma:
+        lines.append("static float adapter_error = 0.0f; /* carried rounding error, N */\n")
+    target = "u + adapter_error" if sigma else "u"
+    lines.append(f"""
+static int adapter_action(float u) {{
+    /* index of the allowed force nearest to the target; a tie goes to the lower index */
+    float target = {target}, best_gap = fabsf(target - adapter_forces[0]);
+    int i, best = 0;
+    for (i = 1; i < {len(forces)}; ++i) {{
+        float gap = fabsf(target - adapter_forces[i]);
+        if (gap < best_gap) {{ best = i; best_gap = gap; }}
+    }}
+{"    adapter_error = target - adapter_forces[best];" if sigma else ""}
+    return best;
+}}
+""")
+    return "".join(lines)
+
+
+def _comment_lines(lines: list[str]) -> str:
+    out = []
+    for line in lines:
+        for piece in textwrap.wrap(line, 96) or [""]:
+            out.append(f" * {piece}".rstrip())
+    return "\n".join(out)
+
+
+def c_sources(desc: dict[str, Any]) -> dict[str, str]:
+    """``{file name: text}`` of the header and the source for description ``desc``."""
+    law, adapter = desc["law"], desc["adapter"]
+    kind = law["type"]
+    discrete = desc["output"] == "action"
+    stateful = bool(desc["stateful"])
+    source = desc.get("source") or {}
+    ident = [
+        f"Policy: {desc['name']} ({kind}), exported by cartpole-lab",
+        f"Hash: {desc['hash']} (SHA-256 of the canonical JSON description, as in --format json)",
+    ]
+    for key in ("path", "method", "weights_sha256", "package_version"):
+        if key in source:
+            ident.append(f"Source {key}: {source[key]}")
+    ident += parameter_summary(desc)
+    ident += [
+        "",
+        "State order: obs[4] = [x, x_dot, theta, theta_dot]: cart position m, cart velocity m/s,",
+        "pole angle rad (0 upright, positive leans towards +x; any angle, wrapped where the law needs it),",
+        "pole angular velocity rad/s. Forces in N, positive towards +x.",
+    ]
+    if discrete:
+        ident.append(f"Discrete: cartpole_policy_action returns an index in [0, {desc['n_actions']}).")
+        if adapter is not None:
+            ident.append(f"Action i applies the force adapter forces[i] = {adapter['forces']} N.")
+        else:
+            ident.append("For the balance task action 0 pushes left (-F), action 1 right (+F).")
+    else:
+        ident.append("Continuous: cartpole_policy_force returns the force on the cart, N (saturated).")
+    if stateful:
+        ident.append("Stateful: call cartpole_policy_reset() at the start of every episode.")
+    ident.append("Computes in IEEE single precision (float); link with -lm.")
+    guard = "CARTPOLE_POLICY_H"
+    protos = []
+    if discrete:
+        protos.append("/* Action index for one observation. */\nint cartpole_policy_action(const float obs[4]);")
+    else:
+        protos.append("/* Force, N, for one observation. */\nfloat cartpole_policy_force(const float obs[4]);")
+    if stateful:
+        protos.append("/* Forget the policy's state (integrators, mode, carried error): a new episode. */\n"
+                      "void cartpole_policy_reset(void);")
+    header = (
+        f"/*\n{_comment_lines(ident)}\n */\n#ifndef {guard}\n#define {guard}\n\n"
+        f"#define CARTPOLE_POLICY_HASH \"{desc['hash']}\"\n"
+        f"#define CARTPOLE_POLICY_DISCRETE {int(discrete)}\n"
+        f"#define CARTPOLE_POLICY_STATEFUL {int(stateful)}\n"
+        + (f"#define CARTPOLE_POLICY_N_ACTIONS {desc['n_actions']}\n" if discrete else "")
+        + "\n#ifdef __cplusplus\nextern \"C\" {\n#endif\n\n"
+        + "\n\n".join(protos)
+        + "\n\n#ifdef __cplusplus\n}\n#endif\n\n#endif /* " + guard + " */\n"
+    )
+    body = [
+        f"/* {desc['name']}: generated by cartpole-lab from the policy's parameters; see {HEADER_NAME}. */\n",
+        f'#include "{HEADER_NAME}"\n#include <math.h>\n\n#define CP_PI 3.14159265358979323846f\n\n',
+        _HELPERS,
+    ]
+    if kind == "lqr":
+        body.append(_lqr_source(law, "law_"))
+    elif kind == "pid":
+        body.append(_pid_source(law))
+    elif kind == "energy-lqr":
+        body.append(_energy_source(law))
+    elif kind == "linear":
+        body.append(_linear_source(law))
+    elif kind == "mlp":
+        body.append(_mlp_source(law))
+    else:  # pragma: no cover - describe_policy only makes the kinds above
+        raise ValueError(f"no C writer for law {kind!r}")
+    if adapter is not None:
+        body.append(_adapter_source(adapter))
+    if discrete:
+        call = "adapter_action(law_force(obs))" if adapter is not None else "law_action(obs)"
+        body.append(f"\nint cartpole_policy_action(const float obs[4]) {{ return {call}; }}\n")
+    else:
+        body.append("\nfloat cartpole_policy_force(const float obs[4]) { return law_force(obs); }\n")
+    if stateful:
+        resets = []
+        if kind in ("pid", "energy-lqr"):
+            resets.append("law_reset();")
+        if adapter is not None and adapter["kind"] == "sigma-delta":
+            resets.append("adapter_error = 0.0f;")
+        body.append(f"\nvoid cartpole_policy_reset(void) {{ {' '.join(resets)} }}\n")
+    return {HEADER_NAME: header, SOURCE_NAME: "".join(body)}

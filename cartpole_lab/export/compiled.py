@@ -1,0 +1,106 @@
+"""Compile exported C with the system compiler and call it through ``ctypes``.
+
+Used by the tests (the C against the Python policy) and by ``benchmarks/bench_export.py``.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+
+from cartpole_lab.export.c_code import HEADER_NAME, SOURCE_NAME
+
+CFLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-pedantic", "-Werror", "-fPIC", "-shared")
+"""Flags of :func:`compile_c`: strict C99, every warning an error."""
+
+
+def find_compiler() -> str | None:
+    """Path of the system C compiler (``cc``, else ``gcc`` or ``clang``), or ``None``."""
+    for name in ("cc", "gcc", "clang"):
+        path = shutil.which(name)
+        if path:
+            return path
+    return None
+
+
+def compile_c(directory: str | Path, output: str | Path | None = None, compiler: str | None = None) -> Path:
+    """Build the exported ``cartpole_policy.c`` in ``directory`` into a shared library.
+
+    Raises
+    ------
+    RuntimeError
+        No C compiler, or the compiler failed (its messages included).
+    """
+    directory = Path(directory)
+    cc = compiler or find_compiler()
+    if cc is None:
+        raise RuntimeError("no C compiler found (cc, gcc, clang)")
+    out = Path(output) if output is not None else directory / "libcartpole_policy.so"
+    cmd = [cc, *CFLAGS, "-I", str(directory), str(directory / SOURCE_NAME), "-o", str(out), "-lm"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    if proc.returncode != 0:
+        raise RuntimeError(f"{' '.join(cmd)} failed:\n{proc.stderr}")
+    return out
+
+
+class CompiledPolicy:
+    """An exported policy compiled into a shared library, acting through ``ctypes``.
+
+    Parameters
+    ----------
+    library : str or Path
+        The shared library built by :func:`compile_c`.
+    discrete : bool
+        Whether it exports ``cartpole_policy_action`` (else ``cartpole_policy_force``).
+    """
+
+    def __init__(self, library: str | Path, discrete: bool) -> None:
+        self.lib = ctypes.CDLL(str(library))
+        self.discrete = bool(discrete)
+        self._obs = (ctypes.c_float * 4)()
+        if self.discrete:
+            self._fn = self.lib.cartpole_policy_action
+            self._fn.restype = ctypes.c_int
+        else:
+            self._fn = self.lib.cartpole_policy_force
+            self._fn.restype = ctypes.c_float
+        self._fn.argtypes = [ctypes.c_float * 4]
+        self._reset = getattr(self.lib, "cartpole_policy_reset", None)
+        if self._reset is not None:
+            self._reset.restype = None
+            self._reset.argtypes = []
+
+    @property
+    def stateful(self) -> bool:
+        """Whether the library exports ``cartpole_policy_reset``."""
+        return self._reset is not None
+
+    def reset(self) -> None:
+        """Call ``cartpole_policy_reset`` (stateless policies: nothing)."""
+        if self._reset is not None:
+            self._reset()
+
+    def act(self, obs: np.ndarray) -> int | float:
+        """The action index (discrete) or the force, N (continuous) for one observation."""
+        o = self._obs
+        o[0], o[1], o[2], o[3] = (float(v) for v in obs)
+        return self._fn(o)
+
+    def act_sequence(self, states: np.ndarray) -> np.ndarray:
+        """Outputs for ``states`` (N, 4) fed one after another (the policy's state carries over)."""
+        out = np.empty(len(states), dtype=np.int64 if self.discrete else np.float64)
+        for i, s in enumerate(np.asarray(states, dtype=np.float32)):
+            out[i] = self.act(s)
+        return out
+
+
+def load_compiled(directory: str | Path) -> CompiledPolicy:
+    """Compile the export in ``directory`` and load it (discrete or continuous from its header)."""
+    directory = Path(directory)
+    header = (directory / HEADER_NAME).read_text()
+    discrete = "#define CARTPOLE_POLICY_DISCRETE 1" in header
+    return CompiledPolicy(compile_c(directory), discrete)

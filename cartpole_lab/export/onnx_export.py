@@ -8,6 +8,7 @@ DDQN network, or ``obs @ W`` of the linear policy, float32 ``(N, n_actions)``) a
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -75,15 +76,19 @@ def export_onnx(desc: dict[str, Any], out: str | Path) -> Path:
     module = _module(desc)
     path = Path(out) / ONNX_NAME
     example = torch.zeros(1, 4, dtype=torch.float32)
-    torch.onnx.export(
-        module,
-        (example,),
-        str(path),
-        input_names=["obs"],
-        output_names=["scores", "action"],
-        dynamic_axes={"obs": {0: "batch"}, "scores": {0: "batch"}, "action": {0: "batch"}},
-        dynamo=False,
-    )
+    with warnings.catch_warnings():
+        # The TorchScript exporter (one self-contained file, no console output) is deprecated
+        # in favour of torch.export, which writes external data files and logs to stderr.
+        warnings.simplefilter("ignore", DeprecationWarning)
+        torch.onnx.export(
+            module,
+            (example,),
+            str(path),
+            input_names=["obs"],
+            output_names=["scores", "action"],
+            dynamic_axes={"obs": {0: "batch"}, "scores": {0: "batch"}, "action": {0: "batch"}},
+            dynamo=False,
+        )
     model = onnx.load(str(path))
     for key, value in (("cartpole_policy_name", desc["name"]), ("cartpole_policy_hash", desc["hash"])):
         prop = model.metadata_props.add()

@@ -1,0 +1,153 @@
+"""Exported C and ONNX against the Python policies they came from (10,000 random states)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cartpole_lab import load_policy
+from cartpole_lab.export import (
+    ExportError,
+    describe_policy,
+    description_hash,
+    export_policy,
+    find_compiler,
+    load_compiled,
+    policy_source,
+)
+
+N_STATES = 10_000
+
+needs_cc = pytest.mark.skipif(find_compiler() is None, reason="no system C compiler (cc/gcc/clang) on PATH")
+
+CASES = [
+    ("lqr", {"action": "discrete"}),
+    ("lqr", {"action": "continuous"}),
+    ("lqr-continuous", {"action": "continuous"}),
+    ("lqr", {"action": "discrete", "forces": (-10.0, 0.0, 10.0)}),
+    ("pid", {"action": "discrete"}),
+    ("pid", {"action": "continuous"}),
+    ("energy-lqr", {"action": "continuous"}),
+    ("energy-lqr", {"action": "discrete", "forces": (-10.0, 0.0, 10.0)}),  # sigma-delta
+    ("energy-lqr", {"action": "discrete", "modulation": "nearest"}),
+    ("models/hc-seed0", {}),
+    ("models/ddqn-seed0", {}),
+]
+
+
+def random_states(seed: int, n: int = N_STATES) -> np.ndarray:
+    """Half near upright (where the catch and the bang-bang sign matter), half over the whole circle."""
+    rng = np.random.default_rng(seed)
+    wide = rng.uniform([-2.4, -3.0, -np.pi, -6.0], [2.4, 3.0, np.pi, 6.0], size=(n, 4))
+    wide[: n // 2] *= 0.03
+    rng.shuffle(wide)
+    # float32 inputs for both sides: the C policy sees exactly the same observation
+    return wide.astype(np.float32).astype(np.float64)
+
+
+def python_sequence(policy, states: np.ndarray) -> np.ndarray:
+    """Outputs of the Python policy for ``states`` fed one at a time (its state carries over)."""
+    if hasattr(policy, "reset"):
+        policy.reset(1)
+    out = []
+    for s in states:
+        a = policy.act(s)
+        out.append(float(np.asarray(a).reshape(-1)[0]))
+    return np.asarray(out)
+
+
+@needs_cc
+@pytest.mark.parametrize(("name", "kwargs"), CASES, ids=[f"{n}-{k}" for n, k in CASES])
+def test_c_export_agrees_with_python(tmp_path, name, kwargs):
+    export_policy(name, "c", tmp_path, **kwargs)
+    compiled = load_compiled(tmp_path)
+    policy = load_policy(name, **kwargs)
+    desc = describe_policy(policy)
+    assert compiled.discrete == (desc["output"] == "action")
+    assert compiled.stateful == desc["stateful"]
+    states = random_states(1)
+    expected = python_sequence(policy, states)
+    compiled.reset()
+    got = compiled.act_sequence(states)
+    if compiled.discrete:
+        agree = np.mean(got == expected)
+        assert agree >= 0.9999, f"{name}: actions agree on {agree:.4%} of {N_STATES} states"
+        assert len(np.unique(expected)) > 1  # the states exercise more than one action
+    else:
+        np.testing.assert_allclose(got, expected, rtol=1e-4, atol=1e-4)
+        assert np.std(expected) > 1.0
+
+
+@needs_cc
+def test_c_reset_restarts_the_state(tmp_path):
+    export_policy("pid", "c", tmp_path, action="continuous")
+    compiled = load_compiled(tmp_path)
+    s = np.array([0.5, 0.0, 0.05, 0.0])
+    first = [compiled.act(s) for _ in range(20)]
+    compiled.reset()
+    again = [compiled.act(s) for _ in range(20)]
+    assert first == again
+    assert first[0] != first[-1]  # the integrators moved the force
+
+
+@needs_cc
+def test_header_documents_identity_and_units(tmp_path):
+    export_policy("models/ddqn-seed0", "c", tmp_path)
+    header = (tmp_path / "cartpole_policy.h").read_text()
+    meta = json.loads(Path("models/ddqn-seed0/metadata.json").read_text())
+    desc = describe_policy(load_policy("models/ddqn-seed0"), {"name": "x"})
+    assert meta["sha256"] in header
+    assert "int cartpole_policy_action(const float obs[4]);" in header
+    assert "cartpole_policy_reset" not in header
+    assert "[x, x_dot, theta, theta_dot]" in header and "rad/s" in header
+    assert "4-64-64-2" in header
+    assert len(desc["hash"]) == 64
+    lqr_dir = tmp_path / "lqr"
+    export_policy("lqr", "c", lqr_dir, action="continuous")
+    assert "float cartpole_policy_force(const float obs[4]);" in (lqr_dir / "cartpole_policy.h").read_text()
+    assert "static const float law_K[4]" in (lqr_dir / "cartpole_policy.c").read_text()
+
+
+def test_json_description_hash_and_parameters(tmp_path):
+    (path,) = export_policy("lqr", "json", tmp_path, action="continuous")
+    desc = json.loads(path.read_text())
+    assert desc["hash"] == description_hash(desc)
+    np.testing.assert_allclose(desc["law"]["K"], load_policy("lqr").controller.K[0])
+    other = describe_policy(load_policy("lqr", q=(1, 1, 20, 1), action="continuous"), desc["source"])
+    assert other["hash"] != desc["hash"]
+    # the description alone reproduces the force: F = clip(-K s)
+    s = np.array([0.1, -0.2, 0.05, 0.3])
+    expected = load_policy("lqr", action="continuous").act(s)[0]
+    assert np.clip(-np.dot(desc["law"]["K"], s), -10, 10) == pytest.approx(expected, rel=1e-6)
+
+
+@pytest.mark.parametrize("name", ["mpc", "random"])
+def test_policies_without_an_explicit_law_are_refused(tmp_path, name):
+    with pytest.raises(ExportError, match="not exportable"):
+        export_policy(name, "c", tmp_path)
+
+
+def test_onnx_is_for_networks_only(tmp_path):
+    with pytest.raises(ExportError, match="networks"):
+        export_policy("lqr", "onnx", tmp_path)
+
+
+@pytest.mark.parametrize("name", ["models/ddqn-seed0", "models/hc-seed0"])
+def test_onnx_export_agrees_with_python(tmp_path, name):
+    pytest.importorskip("onnx", reason="onnx is not installed (the 'export' extra)")
+    pytest.importorskip("onnxruntime", reason="onnxruntime is not installed (the 'export' extra)")
+    from cartpole_lab.export import OnnxPolicy
+
+    (path,) = export_policy(name, "onnx", tmp_path)
+    onnx_policy = OnnxPolicy(path)
+    states = random_states(2)
+    expected = load_policy(name).act_batch(states)
+    got = onnx_policy.act_batch(states)
+    assert np.mean(got == expected) >= 0.9999
+    import onnx
+
+    props = {p.key: p.value for p in onnx.load(str(path)).metadata_props}
+    assert props["cartpole_policy_hash"] == describe_policy(load_policy(name), policy_source(name))["hash"]

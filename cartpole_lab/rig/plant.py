@@ -1,0 +1,268 @@
+"""Plants: what the fixed-rate loop drives. The :class:`Plant` protocol and a simulated rig.
+
+A plant is reset to a state, reports an observation with its timestamp (:meth:`Plant.read`),
+takes a force for the next period (:meth:`Plant.apply`) and can be told to stop pushing
+(:meth:`Plant.stop`, the fail-safe zero force). :class:`SimulatedPlant` is the model plus the
+declared effects of the environments (:class:`~cartpole_lab.envs.options.Effects`) plus what a
+real rig adds (:class:`RigEffects`: encoder quantisation, a first-order motor lag, a dead band,
+a force limit). The serial rig is :class:`cartpole_lab.rig.serial_plant.SerialPlant`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections import deque
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+from cartpole_lab.envs.options import Effects
+from cartpole_lab.model.dynamics import SCALAR_OPS, step_components
+from cartpole_lab.model.params import CartPoleParams
+
+
+class PlantError(RuntimeError):
+    """The plant failed (a broken link, a malformed answer)."""
+
+
+class PlantTimeout(PlantError):
+    """The plant did not answer in time."""
+
+
+@dataclass(frozen=True)
+class Reading:
+    """One observation: ``obs`` = ``[x, x_dot, theta, theta_dot]`` (float64) at ``timestamp`` seconds.
+
+    The timestamp is on the plant's own clock (a simulated plant: time since its reset; the
+    serial rig: the time the rig stamped on its state frame).
+    """
+
+    timestamp: float
+    obs: np.ndarray
+
+
+@runtime_checkable
+class Plant(Protocol):
+    """What :func:`cartpole_lab.rig.run_loop` drives."""
+
+    def reset(self, state: np.ndarray | None = None) -> Reading:
+        """Start an episode (from ``state`` or the plant's own start) and return its first reading."""
+        ...
+
+    def read(self) -> Reading:
+        """The latest observation (the state after the last applied force)."""
+        ...
+
+    def apply(self, force: float) -> float:
+        """Apply ``force`` (N) for the next period; returns the force the plant applied (or ``force``)."""
+        ...
+
+    def stop(self) -> None:
+        """Fail safe: zero force from now on, without advancing the episode."""
+        ...
+
+    def close(self) -> None:
+        """Release the plant's resources."""
+        ...
+
+
+def _non_negative(name: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+        raise ValueError(f"{name}: expected a non-negative number, got {value!r}")
+    return float(value)
+
+
+@dataclass(frozen=True)
+class RigEffects:
+    """What a physical rig adds to the model (all off by default).
+
+    Parameters
+    ----------
+    x_resolution : float
+        Cart encoder resolution, m per count: the observed ``x`` is rounded to a multiple (0: exact).
+    theta_resolution : float
+        Pole encoder resolution, rad per count (e.g. ``2 pi / 4096``); 0: exact.
+    motor_time_constant : float
+        First-order lag of the motor, s: the applied force moves towards the command by
+        ``1 - exp(-dt / tau)`` of the gap every step (0: no lag).
+    dead_band : float
+        Commands with ``|F| <= dead_band`` (N) apply no force (static friction of the drive).
+    force_limit : float
+        The drive's saturation, N (0: none; :class:`Effects`' ``force_limit`` applies as well).
+    """
+
+    x_resolution: float = 0.0
+    theta_resolution: float = 0.0
+    motor_time_constant: float = 0.0
+    dead_band: float = 0.0
+    force_limit: float = 0.0
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            object.__setattr__(self, f.name, _non_negative(f.name, getattr(self, f.name)))
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> RigEffects:
+        """Build from a mapping; unknown keys raise ``ValueError`` naming them."""
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ValueError(f"rig effects: unknown key(s) {', '.join(unknown)}; known are {', '.join(sorted(known))}")
+        return cls(**data)
+
+
+RIG_FIELDS: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(RigEffects))
+
+
+class SimulatedPlant:
+    """The model as a plant, one ``params.dt`` per :meth:`apply`, with declared and rig effects.
+
+    The force of one step goes: actuator latency, force noise (:class:`Effects`), dead band,
+    motor lag, force limits (the rig's and :class:`Effects`' ``force_limit``), then scheduled and
+    random pushes are added and the model integrates one step (:func:`cartpole_lab.model.step`'s
+    equations). The observation is the state ``observation_delay`` steps ago plus Gaussian
+    ``sensor_noise``, with ``x`` and ``theta`` rounded to the encoder resolutions (velocities are
+    reported as the model's, with their noise). Randomized parameters are drawn at each reset.
+
+    Parameters
+    ----------
+    params : CartPoleParams, optional
+        The plant's physics (CartPole-v1's by default); ``params.dt`` is the period of one step.
+    effects : Effects or mapping, optional
+        The environments' declared effects.
+    rig : RigEffects or mapping, optional
+        Encoder, motor and drive effects.
+    seed : int
+        Seed of the plant's generator (start states, noise, randomization, random pushes).
+    """
+
+    def __init__(
+        self,
+        params: CartPoleParams | None = None,
+        effects: Effects | Mapping[str, Any] | None = None,
+        rig: RigEffects | Mapping[str, Any] | None = None,
+        seed: int = 0,
+    ) -> None:
+        self.base_params = params or CartPoleParams()
+        self.params = self.base_params
+        self.effects = Effects.coerce(effects)
+        self.rig = rig if isinstance(rig, RigEffects) else RigEffects.from_dict(rig or {})
+        self.rng = np.random.default_rng(seed)
+        self._state: tuple[float, float, float, float] | None = None
+        self._steps = 0
+        self._applied = 0.0
+        self._reading: Reading | None = None
+
+    @property
+    def dt(self) -> float:
+        """Period of one step, s."""
+        return self.base_params.dt
+
+    @property
+    def state(self) -> np.ndarray:
+        """The true state (float64), before any sensor effect."""
+        if self._state is None:
+            raise PlantError("the plant has not been reset")
+        return np.array(self._state)
+
+    def reset(self, state: np.ndarray | None = None) -> Reading:
+        """Start from ``state`` (default: uniform in ``+-0.05``, as CartPole-v1) and read it."""
+        eff = self.effects
+        if eff.randomize:
+            drawn = {k: float(self.rng.uniform(lo, hi)) for k, (lo, hi) in eff.randomize.items()}
+            self.params = self.base_params.replace(**drawn)
+        if state is None:
+            start = self.rng.uniform(-0.05, 0.05, size=4)
+        else:
+            start = np.asarray(state, dtype=np.float64).reshape(4)
+        self._state = tuple(float(v) for v in start)  # type: ignore[assignment]
+        self._steps = 0
+        self._applied = 0.0
+        self._force_queue: deque[float] = deque([0.0] * eff.actuator_latency)
+        self._obs_queue: deque[tuple[float, float, float, float]] = deque(
+            [self._state] * eff.observation_delay  # type: ignore[list-item]
+        )
+        self._reading = self._observe()
+        return self._reading
+
+    def read(self) -> Reading:
+        """The observation of the current state (the same until the next :meth:`apply`)."""
+        if self._reading is None:
+            raise PlantError("the plant has not been reset")
+        return self._reading
+
+    def _force(self, command: float) -> float:
+        eff, rig = self.effects, self.rig
+        force = float(command)
+        if eff.actuator_latency:
+            self._force_queue.append(force)
+            force = self._force_queue.popleft()
+        if eff.force_noise:
+            force += eff.force_noise * float(self.rng.standard_normal())
+        if rig.dead_band and abs(force) <= rig.dead_band:
+            force = 0.0
+        if rig.motor_time_constant:
+            alpha = -math.expm1(-self.params.dt / rig.motor_time_constant)
+            force = self._applied + alpha * (force - self._applied)
+        for limit in (rig.force_limit or None, eff.force_limit):
+            if limit is not None:
+                force = min(max(force, -limit), limit)
+        return force
+
+    def apply(self, force: float) -> float:
+        """Hold ``force`` for one step ``dt`` (through the effects); returns the applied force."""
+        if self._state is None:
+            raise PlantError("the plant has not been reset")
+        if not math.isfinite(force):
+            raise PlantError(f"force: expected a finite number, got {force!r}")
+        applied = self._force(force)
+        self._applied = applied
+        x, x_dot, theta, theta_dot = self._state
+        cart_impulse = 0.0
+        for push in self.effects.pushes:
+            if push.step == self._steps:
+                if push.target == "cart":
+                    cart_impulse += push.magnitude
+                else:
+                    theta_dot += push.magnitude
+        rp = self.effects.random_pushes
+        if rp is not None and rp.rate > 0 and self.rng.random() < rp.probability(self.params.dt):
+            kick = rp.magnitude * (1.0 if self.rng.random() < 0.5 else -1.0)
+            if rp.target == "cart":
+                cart_impulse += kick
+            else:
+                theta_dot += kick
+        total = applied + cart_impulse / self.params.dt
+        self._state = step_components((x, x_dot, theta, theta_dot), total, self.params, SCALAR_OPS)
+        self._steps += 1
+        self._reading = self._observe()
+        return applied
+
+    def stop(self) -> None:
+        """Zero force: the motor is switched off (no lag, nothing queued)."""
+        self._applied = 0.0
+        if self._state is not None:
+            self._force_queue = deque([0.0] * self.effects.actuator_latency)
+
+    def close(self) -> None:
+        """Nothing to release."""
+
+    def _observe(self) -> Reading:
+        state = self._state
+        assert state is not None
+        if self.effects.observation_delay:
+            self._obs_queue.append(state)
+            state = self._obs_queue.popleft()
+        obs = np.array(state, dtype=np.float64)
+        std = np.asarray(self.effects.sensor_noise)
+        if np.any(std > 0):
+            obs = obs + std * self.rng.standard_normal(4)
+        rig = self.rig
+        if rig.x_resolution:
+            obs[0] = round(obs[0] / rig.x_resolution) * rig.x_resolution
+        if rig.theta_resolution:
+            obs[2] = round(obs[2] / rig.theta_resolution) * rig.theta_resolution
+        return Reading(self._steps * self.params.dt, obs)

@@ -14,7 +14,10 @@ from collections.abc import Sequence
 from cartpole_lab.cli import (
     compare_cmd,
     evaluate_cmd,
+    export_cmd,
+    fake_rig_cmd,
     linearize_cmd,
+    loop_cmd,
     policies_cmd,
     report_cmd,
     roa_cmd,
@@ -33,6 +36,9 @@ SUBCOMMANDS = (
     study_cmd,
     report_cmd,
     train_cmd,
+    export_cmd,
+    loop_cmd,
+    fake_rig_cmd,
 )
 """Modules that contribute a sub-command, in the order of ``--help``."""
 

@@ -87,6 +87,8 @@ class FakeRig:
         self.last_seq: int | None = None
         self.last_reply = b""
         self.stopped = False
+        self.stops = 0
+        self.steps = 0
 
     def _transmit(self, frame: bytes) -> None:
         f = self.faults
@@ -123,12 +125,14 @@ class FakeRig:
                     continue
                 if frame.seq != self.last_seq:
                     self.plant.apply(frame.values[0])
+                    self.steps += 1
                     self.last_seq = frame.seq
                     self.last_reply = self._state_frame(frame.seq, self.plant.read())
                 self._transmit(self.last_reply)
             elif frame.type == STOP:
                 self.plant.stop()
                 self.stopped = True
+                self.stops += 1
 
     def serve(self, stop: threading.Event | None = None, poll: float = 0.1) -> None:
         """Answer frames until ``stop`` is set (or forever)."""

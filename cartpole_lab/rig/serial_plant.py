@@ -45,7 +45,7 @@ class SerialPlant:
         self,
         port: str,
         baudrate: int = 115200,
-        timeout: float = 0.05,
+        timeout: float = 0.02,
         retries: int = 3,
         link: Any = None,
     ) -> None:
@@ -120,6 +120,14 @@ class SerialPlant:
     def stop(self) -> None:
         """Send ``STOP`` (zero force); a failing link is reported as :class:`PlantError`."""
         self._send(encode(STOP, self.seq))
+
+    def stats(self) -> dict[str, int]:
+        """Link statistics: requests resent, frames with a bad CRC, bytes discarded while resynchronising."""
+        return {
+            "resends": self.resends,
+            "crc_errors": self.decoder.crc_errors,
+            "discarded_bytes": self.decoder.discarded,
+        }
 
     def close(self) -> None:
         """Close the serial port."""

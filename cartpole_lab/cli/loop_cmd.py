@@ -1,0 +1,173 @@
+"""``cartpole-lab loop POLICY --plant sim|serial:PORT``: run a policy in the fixed-rate loop."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the ``loop`` sub-command."""
+    from cartpole_lab.cli import non_negative_int, positive_int
+
+    p = sub.add_parser(
+        "loop",
+        help="run a policy at a fixed rate on a simulated or serial plant",
+        description="Run a policy at a fixed rate on a plant (the model with rig effects, or a rig on a "
+        "serial line), with deadline misses, jitter and a per-step CSV log. On a fault (the plant stops "
+        "answering, repeated overruns, the cart beyond the track) it sends zero force, keeps the log "
+        "and exits with code 1.",
+    )
+    p.add_argument("policy", help="a policy name (see 'cartpole-lab policies') or a saved model path")
+    p.add_argument("--plant", default="sim", metavar="sim|serial:PORT", help="the plant (sim)")
+    p.add_argument("--rate", type=float, default=50.0, metavar="HZ", help="loop rate, Hz (50)")
+    p.add_argument("--seconds", type=float, default=30.0, help="duration, s (30)")
+    p.add_argument("--log", metavar="CSV", help="per-step log (CSV with a header naming units)")
+    p.add_argument(
+        "--param",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="the simulated plant's parameters: a physical parameter (pole_mass=0.2), an effect "
+        "(sensor_noise, force_noise, actuator_latency, observation_delay, force_limit) or a rig effect "
+        "(x_resolution, theta_resolution, motor_time_constant, dead_band, force_limit) (repeatable); "
+        "the policy stays designed on the nominal model",
+    )
+    p.add_argument("--json", action="store_true", help="print the run's statistics as JSON")
+    p.add_argument(
+        "--no-realtime",
+        action="store_true",
+        help="run the schedule on a simulated clock (no sleeping; as fast as the plant answers)",
+    )
+    p.add_argument("--excite", metavar="prbs:A|chirp:A", help="seeded PRBS or chirp force, N, added to the policy's")
+    p.add_argument("--seed", type=non_negative_int, default=0, help="seed of the plant and the excitation (0)")
+    p.add_argument(
+        "--action",
+        choices=("continuous", "discrete"),
+        help="controllers: the force itself (default) or the balance task's +-F",
+    )
+    p.add_argument("--initial-state", metavar="X,XDOT,THETA,THETADOT", help="start state (sim: default random +-0.05)")
+    p.add_argument("--track-limit", type=float, default=2.4, metavar="M", help="|x| beyond this is a fault (2.4)")
+    p.add_argument("--max-overruns", type=positive_int, default=5, help="deadline misses in a row that fault (5)")
+    p.add_argument("--timeout", type=float, default=0.02, metavar="S", help="serial: wait per answer, s (0.02)")
+    p.add_argument("--retries", type=non_negative_int, default=3, help="serial: resends before a fault (3)")
+    p.set_defaults(func=run)
+
+
+def _floats(option: str, text: str, n: int) -> list[float]:
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        raise ValueError(f"{option} {text!r}: expected {n} numbers separated by commas") from None
+    if len(values) != n:
+        raise ValueError(f"{option} {text!r}: expected {n} numbers separated by commas")
+    return values
+
+
+def sim_plant_options(items: list[str], nominal):
+    """``(params, effects, rig)`` of a simulated plant from ``--param NAME=VALUE`` items."""
+    from cartpole_lab.envs.options import EFFECT_FIELDS, PARAM_FIELDS
+    from cartpole_lab.rig.plant import RIG_FIELDS
+
+    params, effects, rig = {}, {}, {}
+    for item in items:
+        name, sep, raw = item.partition("=")
+        if not sep:
+            raise ValueError(f"--param {item!r}: expected NAME=VALUE")
+        if name == "dt":
+            raise ValueError("--param dt: the plant's dt is 1 / --rate; set --rate instead")
+        if name == "integrator":
+            params[name] = raw
+            continue
+        try:
+            value: object = float(raw)
+        except ValueError:
+            raise ValueError(f"--param {name}: expected a number, got {raw!r}") from None
+        if name in ("observation_delay", "actuator_latency"):
+            if float(value) != int(value):  # type: ignore[arg-type]
+                raise ValueError(f"--param {name}: expected a whole number of steps, got {raw!r}")
+            value = int(value)  # type: ignore[arg-type]
+        if name in RIG_FIELDS and name != "force_limit":
+            rig[name] = value
+        elif name == "force_limit":
+            effects[name] = value
+        elif name in PARAM_FIELDS:
+            params[name] = value
+        elif name in EFFECT_FIELDS and name not in ("randomize", "pushes", "random_pushes"):
+            effects[name] = value
+        else:
+            known = sorted(set(PARAM_FIELDS) - {"dt"} | set(RIG_FIELDS) | {
+                "sensor_noise", "force_noise", "actuator_latency", "observation_delay"})
+            raise ValueError(f"--param {name}: unknown; known names are {', '.join(known)}")
+    return nominal.replace(**params), effects, rig
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the loop and print its statistics; exit 1 on a fault."""
+    import math
+
+    import numpy as np
+
+    from cartpole_lab.model.params import CartPoleParams
+    from cartpole_lab.policies import known_policies, load_policy
+    from cartpole_lab.rig import SerialPlant, SimulatedPlant, parse_excitation, run_loop
+    from cartpole_lab.rig.plant import PlantError
+
+    for option, value in (("--rate", args.rate), ("--seconds", args.seconds), ("--timeout", args.timeout)):
+        if not (math.isfinite(value) and value > 0):
+            raise ValueError(f"{option}: expected a positive number, got {value!r}")
+    nominal = CartPoleParams(dt=1.0 / args.rate)
+    if args.policy in known_policies():
+        policy = load_policy(args.policy, params=nominal, action=args.action or "continuous")
+    else:
+        if args.action == "continuous":
+            raise ValueError(f"{args.policy}: a saved model acts on the discrete task (drop --action continuous)")
+        policy = load_policy(args.policy, params=nominal)
+    initial = np.array(_floats("--initial-state", args.initial_state, 4)) if args.initial_state else None
+    excitation = parse_excitation(args.excite, args.rate, args.seconds, args.seed) if args.excite else None
+    if args.plant == "sim":
+        params, effects, rig = sim_plant_options(args.param, nominal)
+        plant = SimulatedPlant(params, effects, rig, seed=args.seed)
+    elif args.plant.startswith("serial:") and len(args.plant) > len("serial:"):
+        if args.param:
+            raise ValueError("--param sets the simulated plant; a serial rig has its own parameters")
+        try:
+            plant = SerialPlant(args.plant[len("serial:"):], timeout=args.timeout, retries=args.retries)
+        except PlantError as exc:
+            raise ValueError(str(exc)) from None
+    else:
+        raise ValueError(f"--plant {args.plant!r}: expected sim or serial:PORT")
+    try:
+        result = run_loop(
+            policy,
+            plant,
+            args.rate,
+            args.seconds,
+            log=args.log,
+            realtime=not args.no_realtime,
+            excitation=excitation,
+            forces=(-nominal.force_mag, nominal.force_mag),
+            initial_state=initial,
+            track_limit=args.track_limit,
+            max_overruns=args.max_overruns,
+        )
+    finally:
+        plant.close()
+    summary = {"policy": args.policy, "plant": args.plant, **result.summary()}
+    if hasattr(plant, "stats"):
+        summary["link"] = plant.stats()
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        print(
+            f"{args.policy} on {args.plant} at {args.rate:g} Hz: {result.steps} steps, "
+            f"{result.deadline_misses} deadline misses, jitter p50 {result.jitter_p50_ms:.3f} ms / "
+            f"p99 {result.jitter_p99_ms:.3f} ms, compute p99 {result.compute_p99_ms:.3f} ms, "
+            f"return {result.episode_return:g}" + (f"; log {args.log}" if args.log else "")
+        )
+    if result.fault is not None:
+        kept = f"; log kept in {args.log}" if args.log else ""
+        print(f"cartpole-lab: loop fault: {result.fault}; zero force sent{kept}", file=sys.stderr)
+        return 1
+    return 0

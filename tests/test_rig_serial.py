@@ -1,0 +1,122 @@
+"""The serial plant against the fake rig on a pseudo-terminal (Linux/macOS), through the CLI."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import selectors
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cartpole_lab import load_policy
+from cartpole_lab.cli import main
+from cartpole_lab.rig import FakeRig, LinkFaults, SerialPlant, SimulatedPlant, open_pty, run_loop
+
+pytestmark = pytest.mark.skipif(not hasattr(os, "openpty"), reason="pseudo-terminals need a POSIX system")
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def start_rig(*flags: str):
+    """``cartpole-lab fake-rig --pty FLAGS`` in a subprocess; returns (process, device path)."""
+    env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "cartpole_lab.cli", "fake-rig", "--pty", *flags],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+        cwd=ROOT,
+    )
+    sel = selectors.DefaultSelector()
+    sel.register(proc.stdout, selectors.EVENT_READ)
+    if not sel.select(timeout=120):  # the import of the package is slow on a loaded machine
+        proc.kill()
+        pytest.fail("fake-rig did not print its device path within 120 s")
+    path = proc.stdout.readline().strip()
+    assert path.startswith("/dev/"), path
+    return proc, path
+
+
+def stop_rig(proc) -> str:
+    proc.terminate()
+    try:
+        _, err = proc.communicate(timeout=30)
+    except subprocess.TimeoutExpired:  # pragma: no cover - a hung rig
+        proc.kill()
+        _, err = proc.communicate()
+    return err
+
+
+def log_rows(path):
+    with open(path, newline="") as f:
+        return list(csv.reader(f))
+
+
+def test_loop_over_a_lossy_link_recovers(tmp_path, capsys):
+    proc, path = start_rig("--drop-bytes", "0.003", "--corrupt", "0.05", "--garbage", "0.05", "--seed", "2")
+    try:
+        log = tmp_path / "run.csv"
+        rc = main(["loop", "lqr", "--plant", f"serial:{path}", "--seconds", "5", "--no-realtime", "--json",
+                   "--log", str(log), "--timeout", "0.05", "--retries", "5", "--max-overruns", "100000"])
+        out = json.loads(capsys.readouterr().out)
+    finally:
+        err = stop_rig(proc)
+    assert rc == 0, out
+    assert out["steps"] == 250 and out["fault"] is None and out["return"] == 250
+    assert out["link"]["resends"] > 0 and out["link"]["crc_errors"] > 0  # faults happened, and were survived
+    rows = log_rows(log)
+    assert rows[0][:4] == ["step", "t_s", "x_m", "x_dot_m_s"] and len(rows) == 251
+    t = np.array([float(r[1]) for r in rows[1:]])
+    np.testing.assert_allclose(np.diff(t), 0.02, atol=1e-5)  # the rig's timestamps: no step lost or doubled
+    assert "250 steps" in err and "1 stop frames" in err
+
+
+def test_a_rig_that_goes_silent_fails_safe(tmp_path, capsys):
+    proc, path = start_rig("--silent-after", "40")
+    try:
+        log = tmp_path / "run.csv"
+        rc = main(["loop", "lqr", "--plant", f"serial:{path}", "--seconds", "5", "--no-realtime",
+                   "--log", str(log), "--max-overruns", "100000"])
+        captured = capsys.readouterr()
+    finally:
+        err = stop_rig(proc)
+    assert rc == 1
+    assert "did not answer COMMAND seq 41" in captured.err and "zero force sent" in captured.err
+    assert "log kept" in captured.err
+    assert len(log_rows(log)) == 1 + 40  # the header and the 40 answered steps
+    assert "1 stop frames" in err
+
+
+def test_serial_plant_in_process_matches_the_simulation():
+    master, slave, path = open_pty()
+    rig = FakeRig(SimulatedPlant(), master, LinkFaults())
+    stop = threading.Event()
+    thread = threading.Thread(target=rig.serve, args=(stop, 0.01), daemon=True)
+    thread.start()
+    try:
+        plant = SerialPlant(path, timeout=0.2)
+        start = np.array([0.0, 0.0, 0.05, 0.0])
+        result = run_loop(load_policy("lqr", action="continuous"), plant, 50, 2, realtime=False,
+                          initial_state=start, max_overruns=100000)
+        plant.close()
+        reference = run_loop(load_policy("lqr", action="continuous"), SimulatedPlant(), 50, 2,
+                             realtime=False, initial_state=start)
+    finally:
+        stop.set()
+        thread.join(timeout=5)
+        os.close(master)
+        os.close(slave)
+    assert result.fault is None and result.steps == 100
+    # float32 on the wire: the same trajectory to single precision
+    np.testing.assert_allclose(result.final_obs, reference.final_obs, atol=1e-4)
+
+
+def test_unopenable_port_is_a_usage_error(capsys):
+    assert main(["loop", "lqr", "--plant", "serial:/dev/does-not-exist", "--seconds", "1"]) == 2
+    assert "cannot open serial port" in capsys.readouterr().err

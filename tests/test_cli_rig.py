@@ -15,10 +15,28 @@ def test_export_c_and_json(tmp_path, capsys):
     assert main(["export", "pid", "--format", "json", "--out", str(tmp_path / "j")]) == 0
     desc = json.loads((tmp_path / "j" / "cartpole_policy.json").read_text())
     assert desc["law"]["type"] == "pid" and desc["output"] == "action" and desc["stateful"]
-    assert main(["export", "lqr", "--format", "c", "--out", str(tmp_path / "c"), "--action", "continuous",
-                 "--param", "pole_mass=0.2"]) == 0
+    assert (
+        main(
+            [
+                "export",
+                "lqr",
+                "--format",
+                "c",
+                "--out",
+                str(tmp_path / "c"),
+                "--action",
+                "continuous",
+                "--param",
+                "pole_mass=0.2",
+            ]
+        )
+        == 0
+    )
     printed = capsys.readouterr().out.split()
-    assert printed[-2:] == [str(tmp_path / "c" / "cartpole_policy.h"), str(tmp_path / "c" / "cartpole_policy.c")]
+    assert printed[-2:] == [
+        str(tmp_path / "c" / "cartpole_policy.h"),
+        str(tmp_path / "c" / "cartpole_policy.c"),
+    ]
     assert "pole_mass 0.2" in (tmp_path / "c" / "cartpole_policy.h").read_text()
     if find_compiler() is not None:
         assert load_compiled(tmp_path / "c").act([0.0, 0.0, 0.1, 0.0]) > 0
@@ -42,9 +60,30 @@ def test_export_user_errors(tmp_path, capsys, argv, message):
 
 def test_loop_json_log_params_and_excitation(tmp_path, capsys):
     log = tmp_path / "run.csv"
-    rc = main(["loop", "lqr", "--plant", "sim", "--rate", "50", "--seconds", "30", "--log", str(log),
-               "--param", "pole_mass=0.15", "--param", "theta_resolution=0.0015", "--param", "sensor_noise=0.001",
-               "--excite", "chirp:1", "--json", "--no-realtime"])
+    rc = main(
+        [
+            "loop",
+            "lqr",
+            "--plant",
+            "sim",
+            "--rate",
+            "50",
+            "--seconds",
+            "30",
+            "--log",
+            str(log),
+            "--param",
+            "pole_mass=0.15",
+            "--param",
+            "theta_resolution=0.0015",
+            "--param",
+            "sensor_noise=0.001",
+            "--excite",
+            "chirp:1",
+            "--json",
+            "--no-realtime",
+        ]
+    )
     out = json.loads(capsys.readouterr().out)
     assert rc == 0
     assert out["steps"] == 1500 and out["return"] == 1500  # (misses depend on the machine's load)
@@ -64,8 +103,19 @@ def test_loop_at_another_rate_designs_at_that_rate(capsys):
 
 def test_loop_fault_exits_1_with_the_log(tmp_path, capsys):
     log = tmp_path / "run.csv"
-    rc = main(["loop", "lqr", "--seconds", "5", "--no-realtime", "--log", str(log),
-               "--initial-state", "2.3,1.5,0,0"])
+    rc = main(
+        [
+            "loop",
+            "lqr",
+            "--seconds",
+            "5",
+            "--no-realtime",
+            "--log",
+            str(log),
+            "--initial-state",
+            "2.3,1.5,0,0",
+        ]
+    )
     err = capsys.readouterr().err
     assert rc == 1 and "beyond the track" in err and "zero force sent" in err
     assert log.read_text().startswith("step,t_s,")

@@ -50,8 +50,13 @@ def test_simulated_plant_steps_the_model_exactly():
 
 
 def test_rig_effects_quantise_lag_dead_band_and_limit():
-    rig = RigEffects(x_resolution=0.001, theta_resolution=2 * math.pi / 4096, motor_time_constant=0.05,
-                     dead_band=0.5, force_limit=3.0)
+    rig = RigEffects(
+        x_resolution=0.001,
+        theta_resolution=2 * math.pi / 4096,
+        motor_time_constant=0.05,
+        dead_band=0.5,
+        force_limit=3.0,
+    )
     plant = SimulatedPlant(rig=rig)
     obs = plant.reset(np.array([0.12345, 0.0, 0.0123, 0.0])).obs
     assert obs[0] == pytest.approx(0.123)
@@ -96,8 +101,7 @@ def test_loop_balances_and_logs_the_fixed_columns(tmp_path):
 def test_loop_records_excitation_and_rig_forces(tmp_path):
     log = tmp_path / "run.csv"
     plant = SimulatedPlant(rig={"motor_time_constant": 0.03})
-    run_loop(load_policy("lqr", **LQR), plant, 50, 4, log=log, realtime=False,
-             excitation=PRBS(1.5, seed=4))
+    run_loop(load_policy("lqr", **LQR), plant, 50, 4, log=log, realtime=False, excitation=PRBS(1.5, seed=4))
     _, rows = read_log(log)
     assert set(np.round(np.abs(rows[:, 8]), 9)) == {1.5}
     assert len(set(np.sign(rows[:, 8]))) == 2
@@ -264,4 +268,3 @@ def test_decoder_resynchronises_after_garbage_and_corruption():
     assert decoder.crc_errors > 0
     good = {fr.seq: fr for fr in got}
     assert good[7].values[4] == 7.0 and good[7].values[1] == pytest.approx(0.1)
-

@@ -62,8 +62,26 @@ def test_loop_over_a_lossy_link_recovers(tmp_path, capsys):
     proc, path = start_rig("--drop-bytes", "0.003", "--corrupt", "0.05", "--garbage", "0.05", "--seed", "2")
     try:
         log = tmp_path / "run.csv"
-        rc = main(["loop", "lqr", "--plant", f"serial:{path}", "--seconds", "5", "--no-realtime", "--json",
-                   "--log", str(log), "--timeout", "0.05", "--retries", "5", "--max-overruns", "100000"])
+        rc = main(
+            [
+                "loop",
+                "lqr",
+                "--plant",
+                f"serial:{path}",
+                "--seconds",
+                "5",
+                "--no-realtime",
+                "--json",
+                "--log",
+                str(log),
+                "--timeout",
+                "0.05",
+                "--retries",
+                "5",
+                "--max-overruns",
+                "100000",
+            ]
+        )
         out = json.loads(capsys.readouterr().out)
     finally:
         err = stop_rig(proc)
@@ -81,8 +99,21 @@ def test_a_rig_that_goes_silent_fails_safe(tmp_path, capsys):
     proc, path = start_rig("--silent-after", "40")
     try:
         log = tmp_path / "run.csv"
-        rc = main(["loop", "lqr", "--plant", f"serial:{path}", "--seconds", "5", "--no-realtime",
-                   "--log", str(log), "--max-overruns", "100000"])
+        rc = main(
+            [
+                "loop",
+                "lqr",
+                "--plant",
+                f"serial:{path}",
+                "--seconds",
+                "5",
+                "--no-realtime",
+                "--log",
+                str(log),
+                "--max-overruns",
+                "100000",
+            ]
+        )
         captured = capsys.readouterr()
     finally:
         err = stop_rig(proc)
@@ -102,11 +133,24 @@ def test_serial_plant_in_process_matches_the_simulation():
     try:
         plant = SerialPlant(path, timeout=0.2)
         start = np.array([0.0, 0.0, 0.05, 0.0])
-        result = run_loop(load_policy("lqr", action="continuous"), plant, 50, 2, realtime=False,
-                          initial_state=start, max_overruns=100000)
+        result = run_loop(
+            load_policy("lqr", action="continuous"),
+            plant,
+            50,
+            2,
+            realtime=False,
+            initial_state=start,
+            max_overruns=100000,
+        )
         plant.close()
-        reference = run_loop(load_policy("lqr", action="continuous"), SimulatedPlant(), 50, 2,
-                             realtime=False, initial_state=start)
+        reference = run_loop(
+            load_policy("lqr", action="continuous"),
+            SimulatedPlant(),
+            50,
+            2,
+            realtime=False,
+            initial_state=start,
+        )
     finally:
         stop.set()
         thread.join(timeout=5)

@@ -51,8 +51,10 @@ def run(args: argparse.Namespace) -> int:
             except ValueError:
                 raise ValueError(f"--forces {args.forces!r}: expected numbers separated by commas") from None
     elif args.action == "continuous" or args.forces or args.param:
-        raise ValueError(f"{args.policy}: a saved model acts on the discrete task; --action, --forces and "
-                         "--param apply to named controllers only")
+        raise ValueError(
+            f"{args.policy}: a saved model acts on the discrete task; --action, --forces and "
+            "--param apply to named controllers only"
+        )
     for path in export_policy(args.policy, args.format, args.out, **kwargs):
         print(path)
     return 0

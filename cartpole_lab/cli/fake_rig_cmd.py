@@ -39,10 +39,18 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="the simulated rig's parameters, as 'loop --param' (repeatable)",
     )
     p.add_argument("--seed", type=non_negative_int, default=0, help="seed of the plant and the faults (0)")
-    p.add_argument("--drop-bytes", type=_probability, default=0.0, metavar="P", help="lose each sent byte with P")
-    p.add_argument("--corrupt", type=_probability, default=0.0, metavar="P", help="flip a bit of a frame with P")
-    p.add_argument("--garbage", type=_probability, default=0.0, metavar="P", help="random bytes before a frame with P")
-    p.add_argument("--silent-after", type=non_negative_int, metavar="N", help="stop answering after N commands")
+    p.add_argument(
+        "--drop-bytes", type=_probability, default=0.0, metavar="P", help="lose each sent byte with P"
+    )
+    p.add_argument(
+        "--corrupt", type=_probability, default=0.0, metavar="P", help="flip a bit of a frame with P"
+    )
+    p.add_argument(
+        "--garbage", type=_probability, default=0.0, metavar="P", help="random bytes before a frame with P"
+    )
+    p.add_argument(
+        "--silent-after", type=non_negative_int, metavar="N", help="stop answering after N commands"
+    )
     p.set_defaults(func=run)
 
 
@@ -71,6 +79,8 @@ def run(args: argparse.Namespace) -> int:
     finally:
         os.close(master)
         os.close(slave)
-    print(f"fake-rig: {rig.commands} commands received, {rig.steps} steps, {rig.stops} stop frames",
-          file=sys.stderr)
+    print(
+        f"fake-rig: {rig.commands} commands received, {rig.steps} steps, {rig.stops} stop frames",
+        file=sys.stderr,
+    )
     return 0

@@ -40,17 +40,29 @@ def register(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="run the schedule on a simulated clock (no sleeping; as fast as the plant answers)",
     )
-    p.add_argument("--excite", metavar="prbs:A|chirp:A", help="seeded PRBS or chirp force, N, added to the policy's")
-    p.add_argument("--seed", type=non_negative_int, default=0, help="seed of the plant and the excitation (0)")
+    p.add_argument(
+        "--excite", metavar="prbs:A|chirp:A", help="seeded PRBS or chirp force, N, added to the policy's"
+    )
+    p.add_argument(
+        "--seed", type=non_negative_int, default=0, help="seed of the plant and the excitation (0)"
+    )
     p.add_argument(
         "--action",
         choices=("continuous", "discrete"),
         help="controllers: the force itself (default) or the balance task's +-F",
     )
-    p.add_argument("--initial-state", metavar="X,XDOT,THETA,THETADOT", help="start state (sim: default random +-0.05)")
-    p.add_argument("--track-limit", type=float, default=2.4, metavar="M", help="|x| beyond this is a fault (2.4)")
-    p.add_argument("--max-overruns", type=positive_int, default=5, help="deadline misses in a row that fault (5)")
-    p.add_argument("--timeout", type=float, default=0.02, metavar="S", help="serial: wait per answer, s (0.02)")
+    p.add_argument(
+        "--initial-state", metavar="X,XDOT,THETA,THETADOT", help="start state (sim: default random +-0.05)"
+    )
+    p.add_argument(
+        "--track-limit", type=float, default=2.4, metavar="M", help="|x| beyond this is a fault (2.4)"
+    )
+    p.add_argument(
+        "--max-overruns", type=positive_int, default=5, help="deadline misses in a row that fault (5)"
+    )
+    p.add_argument(
+        "--timeout", type=float, default=0.02, metavar="S", help="serial: wait per answer, s (0.02)"
+    )
     p.add_argument("--retries", type=non_negative_int, default=3, help="serial: resends before a fault (3)")
     p.set_defaults(func=run)
 
@@ -97,8 +109,11 @@ def sim_plant_options(items: list[str], nominal):
         elif name in EFFECT_FIELDS and name not in ("randomize", "pushes", "random_pushes"):
             effects[name] = value
         else:
-            known = sorted(set(PARAM_FIELDS) - {"dt"} | set(RIG_FIELDS) | {
-                "sensor_noise", "force_noise", "actuator_latency", "observation_delay"})
+            known = sorted(
+                set(PARAM_FIELDS) - {"dt"}
+                | set(RIG_FIELDS)
+                | {"sensor_noise", "force_noise", "actuator_latency", "observation_delay"}
+            )
             raise ValueError(f"--param {name}: unknown; known names are {', '.join(known)}")
     return nominal.replace(**params), effects, rig
 
@@ -122,7 +137,9 @@ def run(args: argparse.Namespace) -> int:
         policy = load_policy(args.policy, params=nominal, action=args.action or "continuous")
     else:
         if args.action == "continuous":
-            raise ValueError(f"{args.policy}: a saved model acts on the discrete task (drop --action continuous)")
+            raise ValueError(
+                f"{args.policy}: a saved model acts on the discrete task (drop --action continuous)"
+            )
         policy = load_policy(args.policy, params=nominal)
     initial = np.array(_floats("--initial-state", args.initial_state, 4)) if args.initial_state else None
     excitation = parse_excitation(args.excite, args.rate, args.seconds, args.seed) if args.excite else None
@@ -133,7 +150,7 @@ def run(args: argparse.Namespace) -> int:
         if args.param:
             raise ValueError("--param sets the simulated plant; a serial rig has its own parameters")
         try:
-            plant = SerialPlant(args.plant[len("serial:"):], timeout=args.timeout, retries=args.retries)
+            plant = SerialPlant(args.plant[len("serial:") :], timeout=args.timeout, retries=args.retries)
         except PlantError as exc:
             raise ValueError(str(exc)) from None
     else:

@@ -143,7 +143,9 @@ def describe_policy(policy: Any, source: dict[str, Any] | None = None) -> dict[s
             f"{name}: not exportable (explicit laws only: lqr, lqr-continuous, pid, energy-lqr and their "
             "discrete adapters, hill-climbing and DDQN models)"
         )
-    stateful = law["type"] in ("pid", "energy-lqr") or (adapter is not None and adapter["kind"] == "sigma-delta")
+    stateful = law["type"] in ("pid", "energy-lqr") or (
+        adapter is not None and adapter["kind"] == "sigma-delta"
+    )
     desc: dict[str, Any] = {
         "format": FORMAT,
         "format_version": FORMAT_VERSION,
@@ -176,25 +178,43 @@ def parameter_summary(desc: dict[str, Any]) -> list[str]:
     if kind == "lqr":
         lines = [f"F = clip(-K s, +-{law['force_mag']:g} N), K = [{fmt(f'{k:.6g}' for k in law['K'])}]"]
         q = np.diag(np.asarray(law["Q"]))
-        lines.append(f"designed {'discrete' if law['discrete_design'] else 'continuous'}-time, "
-                     f"Q = diag({fmt(f'{v:g}' for v in q)}), R = {law['R']:g}")
+        lines.append(
+            f"designed {'discrete' if law['discrete_design'] else 'continuous'}-time, "
+            f"Q = diag({fmt(f'{v:g}' for v in q)}), R = {law['R']:g}"
+        )
     elif kind == "pid":
         gains = fmt(f"{k} {law[k]:g}" for k in ("kp", "ki", "kd", "kp_x", "ki_x", "kd_x"))
-        lines = [f"cascaded PID: {gains}", f"x_ref {law['x_ref']:g} m, max_lean {law['max_lean']:g} rad, "
-                 f"integral_limit {law['integral_limit']:g}, dt {law['dt']:g} s, force limit {law['force_mag']:g} N"]
+        lines = [
+            f"cascaded PID: {gains}",
+            f"x_ref {law['x_ref']:g} m, max_lean {law['max_lean']:g} rad, "
+            f"integral_limit {law['integral_limit']:g}, dt {law['dt']:g} s, "
+            f"force limit {law['force_mag']:g} N",
+        ]
     elif kind == "energy-lqr":
-        names = ("energy_gain", "swing_acceleration", "max_acceleration", "position_gain", "velocity_gain",
-                 "energy_margin", "catch_level", "release_level")
-        lines = ["energy swing-up, LQR catch with hysteresis on V = s'Ps:",
-                 fmt(f"{k} {law[k]:g}" for k in names),
-                 f"LQR K = [{fmt(f'{k:.6g}' for k in law['lqr']['K'])}], force limit {law['force_mag']:g} N"]
+        names = (
+            "energy_gain",
+            "swing_acceleration",
+            "max_acceleration",
+            "position_gain",
+            "velocity_gain",
+            "energy_margin",
+            "catch_level",
+            "release_level",
+        )
+        lines = [
+            "energy swing-up, LQR catch with hysteresis on V = s'Ps:",
+            fmt(f"{k} {law[k]:g}" for k in names),
+            f"LQR K = [{fmt(f'{k:.6g}' for k in law['lqr']['K'])}], force limit {law['force_mag']:g} N",
+        ]
     elif kind == "linear":
         lines = [f"action = argmax(obs @ W), W {len(law['W'])}x{len(law['W'][0])}"]
     else:
         lines = [f"ReLU MLP {'-'.join(map(str, law['sizes']))}, action = argmax Q(obs, .)"]
     if desc["adapter"] is not None:
         forces = fmt(f"{f:g}" for f in desc["adapter"]["forces"])
-        lines.append(f"discrete adapter: {desc['adapter']['kind']}, action i applies forces[i] = [{forces}] N")
+        lines.append(
+            f"discrete adapter: {desc['adapter']['kind']}, action i applies forces[i] = [{forces}] N"
+        )
     model = law.get("model")
     if model:
         lines.append("design model: " + fmt(f"{k} {v}" for k, v in model.items()))

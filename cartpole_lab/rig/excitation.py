@@ -50,8 +50,15 @@ class Chirp:
         if not (math.isfinite(amplitude) and amplitude >= 0):
             raise ValueError(f"chirp amplitude: expected a non-negative number of newtons, got {amplitude!r}")
         if not (0 < f0 and 0 < f1 and duration > 0):
-            raise ValueError(f"chirp: expected positive frequencies and duration, got {f0!r}, {f1!r}, {duration!r}")
-        self.amplitude, self.f0, self.f1, self.duration = float(amplitude), float(f0), float(f1), float(duration)
+            raise ValueError(
+                f"chirp: expected positive frequencies and duration, got {f0!r}, {f1!r}, {duration!r}"
+            )
+        self.amplitude, self.f0, self.f1, self.duration = (
+            float(amplitude),
+            float(f0),
+            float(f1),
+            float(duration),
+        )
 
     def __call__(self, step: int, t: float) -> float:
         """``A sin(2 pi (f0 t + (f1 - f0) t^2 / (2 T)))``."""

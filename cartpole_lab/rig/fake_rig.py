@@ -51,7 +51,9 @@ class LinkFaults:
             if not 0.0 <= value <= 1.0:
                 raise ValueError(f"{name}: expected a probability in [0, 1], got {value!r}")
         if self.silent_after is not None and self.silent_after < 0:
-            raise ValueError(f"silent_after: expected a non-negative number of commands, got {self.silent_after!r}")
+            raise ValueError(
+                f"silent_after: expected a non-negative number of commands, got {self.silent_after!r}"
+            )
 
 
 def open_pty() -> tuple[int, int, str]:
@@ -77,7 +79,9 @@ class FakeRig:
         Seed of the faults' generator.
     """
 
-    def __init__(self, plant: SimulatedPlant, fd: int, faults: LinkFaults | None = None, seed: int = 0) -> None:
+    def __init__(
+        self, plant: SimulatedPlant, fd: int, faults: LinkFaults | None = None, seed: int = 0
+    ) -> None:
         self.plant = plant
         self.fd = fd
         self.faults = faults or LinkFaults()
@@ -100,7 +104,10 @@ class FakeRig:
             keep = self.rng.random(len(data)) >= f.drop_bytes
             data = bytearray(b for b, k in zip(data, keep, strict=True) if k)
         if f.garbage and self.rng.random() < f.garbage:
-            data = bytearray(self.rng.integers(0, 256, int(self.rng.integers(1, 9)), dtype=np.uint8).tobytes()) + data
+            data = (
+                bytearray(self.rng.integers(0, 256, int(self.rng.integers(1, 9)), dtype=np.uint8).tobytes())
+                + data
+            )
         if data:
             os.write(self.fd, bytes(data))
 

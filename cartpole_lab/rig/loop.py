@@ -158,7 +158,7 @@ def run_loop(
             f"(rate {rate_hz:g} Hz): make params.dt = 1 / rate"
         )
     n_steps = max(1, round(seconds * rate_hz))
-    handle = open(log, "w", newline="") if log is not None else None  # noqa: SIM115
+    handle = open(log, "w", newline="") if log is not None else None
     writer = csv.writer(handle) if handle is not None else None
     if writer is not None:
         writer.writerow(LOG_COLUMNS)
@@ -200,7 +200,9 @@ def run_loop(
                     fault = f"step {k}: the plant reported a non-finite state {obs.tolist()}"
                     break
                 if abs(obs[0]) > track_limit:
-                    fault = f"step {k}: cart at x = {obs[0]:.3f} m, beyond the track (|x| <= {track_limit:g} m)"
+                    fault = (
+                        f"step {k}: cart at x = {obs[0]:.3f} m, beyond the track (|x| <= {track_limit:g} m)"
+                    )
                     break
                 c0 = clock()
                 force = action_to_force(policy.act(obs), forces)

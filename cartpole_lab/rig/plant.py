@@ -70,7 +70,12 @@ class Plant(Protocol):
 
 
 def _non_negative(name: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, (int, float))
+        or not math.isfinite(value)
+        or value < 0
+    ):
         raise ValueError(f"{name}: expected a non-negative number, got {value!r}")
     return float(value)
 
@@ -110,7 +115,9 @@ class RigEffects:
         known = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(data) - known)
         if unknown:
-            raise ValueError(f"rig effects: unknown key(s) {', '.join(unknown)}; known are {', '.join(sorted(known))}")
+            raise ValueError(
+                f"rig effects: unknown key(s) {', '.join(unknown)}; known are {', '.join(sorted(known))}"
+            )
         return cls(**data)
 
 

@@ -112,7 +112,7 @@ class SerialPlant:
         return self._reading
 
     def apply(self, force: float) -> float:
-        """Send ``COMMAND`` and wait for the rig's next state; returns ``force`` (the host cannot know more)."""
+        """Send ``COMMAND``, wait for the rig's next state; returns ``force`` (the host cannot know more)."""
         self.seq = (self.seq + 1) & 0xFFFF
         self._exchange(encode(COMMAND, self.seq, (float(force),)), self.seq, "COMMAND")
         return float(force)

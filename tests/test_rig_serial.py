@@ -58,70 +58,48 @@ def log_rows(path):
         return list(csv.reader(f))
 
 
-def test_loop_over_a_lossy_link_recovers(tmp_path, capsys):
-    proc, path = start_rig("--drop-bytes", "0.003", "--corrupt", "0.05", "--garbage", "0.05", "--seed", "2")
+def loop_against_rig(rig_flags, loop_flags, log, capsys):
+    """Run ``cartpole-lab loop lqr --plant serial:PTY`` against a fresh fake rig.
+
+    Returns the loop's exit code, its stdout and stderr, and the rig's stderr.
+    """
+    proc, path = start_rig(*rig_flags)
     try:
-        log = tmp_path / "run.csv"
-        rc = main(
-            [
-                "loop",
-                "lqr",
-                "--plant",
-                f"serial:{path}",
-                "--seconds",
-                "5",
-                "--no-realtime",
-                "--json",
-                "--log",
-                str(log),
-                "--timeout",
-                "0.05",
-                "--retries",
-                "5",
-                "--max-overruns",
-                "100000",
-            ]
-        )
-        out = json.loads(capsys.readouterr().out)
+        argv = ["loop", "lqr", "--plant", f"serial:{path}", "--seconds", "5", "--no-realtime"]
+        # overruns are not under test here (the machine may be loaded): only the link's faults
+        rc = main([*argv, "--log", str(log), "--max-overruns", "100000", *loop_flags])
+        captured = capsys.readouterr()
     finally:
-        err = stop_rig(proc)
-    assert rc == 0, out
-    assert out["steps"] == 250 and out["fault"] is None and out["return"] == 250
-    assert out["link"]["resends"] > 0 and out["link"]["crc_errors"] > 0  # faults happened, and were survived
+        rig_err = stop_rig(proc)
+    return rc, captured.out, captured.err, rig_err
+
+
+def test_loop_over_a_lossy_link_recovers(tmp_path, capsys):
+    log = tmp_path / "run.csv"
+    faults = ("--drop-bytes", "0.003", "--corrupt", "0.05", "--garbage", "0.05", "--seed", "2")
+    rc, out, _, rig_err = loop_against_rig(
+        faults, ("--json", "--timeout", "0.05", "--retries", "5"), log, capsys
+    )
+    summary = json.loads(out)
+    assert rc == 0, summary
+    assert summary["steps"] == 250 and summary["fault"] is None and summary["return"] == 250
+    link = summary["link"]
+    assert link["resends"] > 0 and link["crc_errors"] > 0  # faults happened, and were survived
     rows = log_rows(log)
     assert rows[0][:4] == ["step", "t_s", "x_m", "x_dot_m_s"] and len(rows) == 251
     t = np.array([float(r[1]) for r in rows[1:]])
     np.testing.assert_allclose(np.diff(t), 0.02, atol=1e-5)  # the rig's timestamps: no step lost or doubled
-    assert "250 steps" in err and "1 stop frames" in err
+    assert "250 steps" in rig_err and "1 stop frames" in rig_err
 
 
 def test_a_rig_that_goes_silent_fails_safe(tmp_path, capsys):
-    proc, path = start_rig("--silent-after", "40")
-    try:
-        log = tmp_path / "run.csv"
-        rc = main(
-            [
-                "loop",
-                "lqr",
-                "--plant",
-                f"serial:{path}",
-                "--seconds",
-                "5",
-                "--no-realtime",
-                "--log",
-                str(log),
-                "--max-overruns",
-                "100000",
-            ]
-        )
-        captured = capsys.readouterr()
-    finally:
-        err = stop_rig(proc)
+    log = tmp_path / "run.csv"
+    rc, _, err, rig_err = loop_against_rig(("--silent-after", "40"), (), log, capsys)
     assert rc == 1
-    assert "did not answer COMMAND seq 41" in captured.err and "zero force sent" in captured.err
-    assert "log kept" in captured.err
+    assert "did not answer COMMAND seq 41" in err and "zero force sent" in err
+    assert "log kept" in err
     assert len(log_rows(log)) == 1 + 40  # the header and the 40 answered steps
-    assert "1 stop frames" in err
+    assert "1 stop frames" in rig_err
 
 
 def test_serial_plant_in_process_matches_the_simulation():

@@ -19,7 +19,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from cartpole_lab.envs.options import Effects
+from cartpole_lab.envs.options import Effects, _from_mapping
 from cartpole_lab.model.dynamics import SCALAR_OPS, step_components
 from cartpole_lab.model.params import CartPoleParams
 
@@ -112,13 +112,7 @@ class RigEffects:
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> RigEffects:
         """Build from a mapping; unknown keys raise ``ValueError`` naming them."""
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise ValueError(
-                f"rig effects: unknown key(s) {', '.join(unknown)}; known are {', '.join(sorted(known))}"
-            )
-        return cls(**data)
+        return _from_mapping(cls, "rig", data)
 
 
 RIG_FIELDS: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(RigEffects))

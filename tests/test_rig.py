@@ -268,3 +268,12 @@ def test_decoder_resynchronises_after_garbage_and_corruption():
     assert decoder.crc_errors > 0
     good = {fr.seq: fr for fr in got}
     assert good[7].values[4] == 7.0 and good[7].values[1] == pytest.approx(0.1)
+
+
+def test_swing_up_on_the_loop_counts_upright_steps_after_a_turn():
+    policy = load_policy("energy-lqr", action="continuous")
+    start = np.array([0.0, 0.0, np.pi, 0.0])
+    result = run_loop(policy, SimulatedPlant(), 50, 20, realtime=False, initial_state=start, track_limit=3.0)
+    assert result.fault is None
+    assert result.episode_return > 400  # swung up within ~10 s and held
+    assert abs(np.cos(result.final_obs[2]) - 1.0) < 1e-3

@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from cartpole_lab.controllers.base import wrap_angle
 from cartpole_lab.rig.excitation import Excitation
 from cartpole_lab.rig.plant import Plant, PlantError
 
@@ -74,7 +75,7 @@ class LoopResult:
     final_obs: list[float] = field(default_factory=list)
 
     def summary(self) -> dict[str, Any]:
-        """JSON-friendly ``dict`` (``return`` is the count of steps inside CartPole-v1's bounds)."""
+        """JSON-friendly ``dict`` (``return``: the steps inside CartPole-v1's bounds, angle wrapped)."""
         return {
             "steps": self.steps,
             "rate_hz": self.rate_hz,
@@ -223,7 +224,7 @@ def run_loop(
             lateness.append((start - scheduled) * 1e3)
             compute.append((c1 - c0) * 1e3)
             step_ms.append(work * 1e3)
-            if abs(obs[0]) <= 2.4 and abs(obs[2]) <= BALANCE_THETA:
+            if abs(obs[0]) <= 2.4 and abs(wrap_angle(obs[2])) <= BALANCE_THETA:
                 episode_return += 1.0
             steps_done = k + 1
             if writer is not None:
@@ -242,6 +243,8 @@ def run_loop(
                         f"{step_ms[-1]:.4f}",
                     )
                 )
+                if k % 50 == 49:
+                    handle.flush()  # type: ignore[union-attr]  (a crash keeps all but the last rows)
             if consecutive >= max_overruns:
                 fault = f"step {k}: {consecutive} deadline misses in a row (period {period * 1e3:g} ms)"
                 break
@@ -253,7 +256,7 @@ def run_loop(
         if handle is not None:
             handle.close()
     if fault is not None:
-        logger.error("loop stopped, zero force sent: %s", fault)
+        logger.info("loop stopped, zero force sent: %s", fault)
     return LoopResult(
         steps=steps_done,
         rate_hz=float(rate_hz),

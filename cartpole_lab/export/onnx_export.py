@@ -61,7 +61,9 @@ def _module(desc: dict[str, Any]) -> Any:
 def export_onnx(desc: dict[str, Any], out: str | Path) -> Path:
     """Write the network of description ``desc`` as ONNX into ``out`` (a directory); returns the file.
 
-    The policy's name and hash go into the model's metadata properties.
+    The policy's name and hash go into the model's metadata properties. Where onnxruntime is
+    installed, the written graph is run on 1,000 random states and must choose the description's
+    actions (``ExportError`` otherwise).
 
     Raises
     ------
@@ -95,7 +97,29 @@ def export_onnx(desc: dict[str, Any], out: str | Path) -> Path:
         prop.key, prop.value = key, value
     onnx.checker.check_model(model)
     onnx.save(model, str(path))
+    _verify(desc, path)
     return path
+
+
+def _verify(desc: dict[str, Any], path: Path, n: int = 1000) -> None:
+    """Where onnxruntime is installed: the graph's actions equal the description's on random states."""
+    try:
+        import onnxruntime  # noqa: F401
+    except ModuleNotFoundError:
+        return
+    rng = np.random.default_rng(0)
+    obs = rng.uniform([-2.4, -3.0, -0.5, -3.0], [2.4, 3.0, 0.5, 3.0], size=(n, 4)).astype(np.float32)
+    scores = obs.astype(np.float64)
+    law = desc["law"]
+    layers = [(law["W"], None)] if law["type"] == "linear" else [(x["W"], x["b"]) for x in law["layers"]]
+    for i, (w, b) in enumerate(layers):
+        scores = scores @ np.asarray(w) + (0.0 if b is None else np.asarray(b))
+        if i < len(layers) - 1:
+            scores = np.maximum(scores, 0.0)
+    got = OnnxPolicy(path).act_batch(obs)
+    agree = float(np.mean(got == np.argmax(scores, axis=1)))
+    if agree < 0.999:
+        raise ExportError(f"{path}: onnxruntime's actions match the policy's on only {agree:.1%} of states")
 
 
 class OnnxPolicy:

@@ -277,3 +277,14 @@ def test_swing_up_on_the_loop_counts_upright_steps_after_a_turn():
     assert result.fault is None
     assert result.episode_return > 400  # swung up within ~10 s and held
     assert abs(np.cos(result.final_obs[2]) - 1.0) < 1e-3
+
+
+def test_realtime_loop_sleeps_to_the_wall_clock_schedule():
+    import time
+
+    t0 = time.perf_counter()
+    result = run_loop(load_policy("lqr", **LQR), SimulatedPlant(), 50, 0.5, max_overruns=1000)
+    elapsed = time.perf_counter() - t0
+    assert result.steps == 25 and result.fault is None
+    assert elapsed >= 24 * 0.02  # the last step starts at its scheduled time, not before
+    assert result.jitter_p50_ms >= 0.0

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cartpole_lab import load_policy
+from cartpole_lab import CartPoleParams, load_policy
 from cartpole_lab.export import (
     ExportError,
     describe_policy,
@@ -33,6 +33,11 @@ CASES = [
     ("energy-lqr", {"action": "continuous"}),
     ("energy-lqr", {"action": "discrete", "forces": (-10.0, 0.0, 10.0)}),  # sigma-delta
     ("energy-lqr", {"action": "discrete", "modulation": "nearest"}),
+    # friction: the generated inverse dynamics takes the Coulomb branch of the model's equations
+    (
+        "energy-lqr",
+        {"action": "continuous", "params": CartPoleParams(cart_friction=0.05, pole_friction=0.002)},
+    ),
     ("models/hc-seed0", {}),
     ("models/ddqn-seed0", {}),
 ]

@@ -189,6 +189,7 @@ def _adapter_source(adapter: dict[str, Any]) -> str:
     if sigma:
         lines.append("static float adapter_error = 0.0f; /* carried rounding error, N */\n")
     target = "u + adapter_error" if sigma else "u"
+    carry = "    adapter_error = target - adapter_forces[best];\n" if sigma else ""
     lines.append(f"""
 static int adapter_action(float u) {{
     /* index of the allowed force nearest to the target; a tie goes to the lower index */
@@ -198,8 +199,7 @@ static int adapter_action(float u) {{
         float gap = fabsf(target - adapter_forces[i]);
         if (gap < best_gap) {{ best = i; best_gap = gap; }}
     }}
-{"    adapter_error = target - adapter_forces[best];" if sigma else ""}
-    return best;
+{carry}    return best;
 }}
 """)
     return "".join(lines)

@@ -70,7 +70,7 @@ def test_same_seed_same_returns_and_records():
     last = a.episodes[-1]
     assert last.env_steps == sum(r.length for r in a.episodes) and last.teacher_steps == 0
     assert a.episodes[0].epsilon == 1.0 and math.isclose(a.episodes[1].epsilon, 0.995)
-    assert [e.episode for e in a.evaluations] == [4, 8]
+    assert [e.episode for e in a.evaluations] == [0, 4, 8]
 
 
 def _same(x, y):

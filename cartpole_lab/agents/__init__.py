@@ -22,7 +22,7 @@ from cartpole_lab.policies import register_model_loader
 register_model_loader("ddqn", load_ddqn)
 register_model_loader("hill-climbing", load_linear)
 
-_LAZY = {"train_ddqn", "train_ddqn_ensemble", "ddqn_targets"}
+_LAZY = {"train_ddqn", "train_ddqn_ensemble", "ddqn_targets", "dqn_targets"}
 
 
 def __getattr__(name: str) -> Any:
@@ -45,6 +45,7 @@ __all__ = [
     "TrainingResult",
     "collect_teacher_episodes",
     "ddqn_targets",
+    "dqn_targets",
     "load_ddqn",
     "load_linear",
     "read_metadata",

@@ -72,7 +72,9 @@ class HillClimbingConfig(_Config):
     init_scale : float
         Standard deviation of the initial W (report: 1, ``randn``).
     eval_every, eval_episodes, eval_seed, final_eval
-        Greedy evaluation of the best W, as for :class:`DDQNConfig` (default: only at the end).
+        Greedy evaluation of the best W, as for :class:`DDQNConfig` (default: only at the end);
+        with ``eval_every > 0`` the initial W is evaluated at episode 0. The evaluated W with the
+        highest mean return is the best checkpoint (``TrainingResult.best_policy``).
     """
 
     episodes: int = 300
@@ -109,7 +111,7 @@ class HillClimbingConfig(_Config):
 
 @dataclass(frozen=True)
 class DDQNConfig(_Config):
-    """Double DQN (van Hasselt et al. 2016) and its teacher-assisted variants.
+    """Double DQN (van Hasselt et al. 2016), plain DQN, and their teacher-assisted variants.
 
     Defaults are the report's hyper-parameters with its defects fixed.
 
@@ -125,6 +127,10 @@ class DDQNConfig(_Config):
         Adam learning rate (report: 1e-3).
     gamma : float
         Discount (report: 0.99).
+    double : bool
+        Double-DQN target ``r + gamma (1 - terminal) Q_target(s', argmax_a Q_online(s', a))``
+        (default); ``False`` gives plain DQN's ``r + gamma (1 - terminal) max_a Q_target(s', a)``
+        (Mnih et al. 2015: the target network both selects and evaluates the next action).
     buffer_size : int
         Replay memory capacity (report: 10,000).
     batch_size : int
@@ -160,7 +166,11 @@ class DDQNConfig(_Config):
     stop_on_solved : bool
         Stop a seed once solved (report: yes).
     eval_every : int
-        Greedy evaluation every this many training episodes (0: never; a final one always runs).
+        Greedy evaluation every this many training episodes, and once at episode 0 (after any
+        prefill and pretraining, before the first own step); 0: none of these (``final_eval``
+        still applies). The evaluation with the highest mean return is kept as the best
+        checkpoint (``TrainingResult.best_policy``). The episode-0 evaluation never stops a seed
+        (``eval_stop_threshold`` is tested from the first training episode on).
     eval_episodes : int
         Episodes per greedy evaluation.
     final_eval : bool
@@ -205,6 +215,7 @@ class DDQNConfig(_Config):
     hidden: tuple[int, ...] = (64, 64)
     lr: float = 1e-3
     gamma: float = 0.99
+    double: bool = True
     buffer_size: int = 10_000
     batch_size: int = 64
     learning_starts: int | None = None
@@ -249,6 +260,7 @@ class DDQNConfig(_Config):
         )
         _check(self.lr > 0, "lr", "a positive number", self.lr)
         _check(0 <= self.gamma <= 1, "gamma", "a number in [0, 1]", self.gamma)
+        _check(isinstance(self.double, bool), "double", "true or false", self.double)
         _check(self.batch_size > 0, "batch_size", pos, self.batch_size)
         _check(self.buffer_size >= self.batch_size, "buffer_size", "at least batch_size", self.buffer_size)
         _check(

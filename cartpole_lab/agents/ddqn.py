@@ -1,4 +1,4 @@
-"""Double DQN, alone or as a batched ensemble of independent seeds, with optional teacher help.
+"""Double DQN (or plain DQN), alone or as a batched ensemble of independent seeds, with optional teacher help.
 
 One implementation trains ``K`` seeds in lockstep: each seed has its own environment, replay
 memory, numpy generator, torch generator, network, target network and Adam state; the networks of
@@ -10,7 +10,13 @@ Per environment step of every seed: act (epsilon-greedy, greedy values from a nu
 or the teacher during a guided start), step its environment, store the transition, and take one
 gradient step on a minibatch of 64 (the report's schedule). The Double-DQN target is
 ``r + gamma * (1 - terminated) * Q_target(s', argmax_a Q_online(s', a))``: only true termination
-cuts it, time-limit truncation bootstraps (unless ``truncation_as_terminal``).
+cuts it, time-limit truncation bootstraps (unless ``truncation_as_terminal``). With
+``double=False`` it is DQN's ``r + gamma * (1 - terminated) * max_a Q_target(s', a)``.
+
+With ``eval_every > 0`` each seed is evaluated greedily at episode 0 (after any prefill and
+pretraining) and every ``eval_every`` episodes; the network of the evaluation with the highest mean
+return is copied out as the best checkpoint (only when it improves, so it costs nothing per step).
+Evaluations use their own seeded episodes and consume none of the training's randomness.
 """
 
 from __future__ import annotations
@@ -36,6 +42,7 @@ from cartpole_lab.agents.records import (
     EvaluationRecord,
     TrainingDiverged,
     TrainingResult,
+    keeps_best,
 )
 from cartpole_lab.agents.replay import Batch, ReplayBuffers
 from cartpole_lab.controllers.base import Policy
@@ -67,6 +74,16 @@ def ddqn_targets(
     next_a = q_next_online.argmax(dim=-1, keepdim=True)
     next_v = q_next_target.gather(-1, next_a).squeeze(-1)
     return rewards + gamma * (1.0 - terminal) * next_v
+
+
+def dqn_targets(
+    q_next_target: torch.Tensor, rewards: torch.Tensor, terminal: torch.Tensor, gamma: float
+) -> torch.Tensor:
+    """DQN targets ``r + gamma * (1 - terminal) * max_a Q_target(s', a)`` (``double=False``).
+
+    Arguments as :func:`ddqn_targets`; the target network both selects and evaluates.
+    """
+    return rewards + gamma * (1.0 - terminal) * q_next_target.amax(dim=-1)
 
 
 def resolve_device(name: str) -> torch.device:
@@ -102,6 +119,8 @@ class _Seed:
     loss_count: int = 0
     returns: list[float] = field(default_factory=list)
     result: TrainingResult | None = None
+    best: EvaluationRecord | None = None
+    best_policy: QNetworkPolicy | None = None
 
 
 class _Stack:
@@ -270,10 +289,14 @@ class _Trainer:
         term = torch.from_numpy(batch.terminal).to(dev)
         b = cfg.batch_size
         net, target = self.stack.net, self.stack.target
-        q, fc = net.forward(torch.cat([s, s2], dim=1), cache=True)
-        q_s = q[:, :b]
         q_next_target, _ = target.forward(s2)
-        y = ddqn_targets(q[:, b:], q_next_target, r, term, cfg.gamma)
+        if cfg.double:
+            q, fc = net.forward(torch.cat([s, s2], dim=1), cache=True)
+            q_s = q[:, :b]
+            y = ddqn_targets(q[:, b:], q_next_target, r, term, cfg.gamma)
+        else:  # the online net's values of s' are not needed
+            q_s, fc = net.forward(s, cache=True)
+            y = dqn_targets(q_next_target, r, term, cfg.gamma)
         q_sa = q_s.gather(2, a).squeeze(2)
         diff = q_sa - y
         if cfg.loss == "mse":
@@ -391,21 +414,25 @@ class _Trainer:
                 s.teacher.reset(1)  # type: ignore[union-attr]
 
     def _evaluate(self, s: _Seed, row: int) -> None:
+        """Greedy evaluation of stack row ``row``; keeps its weights when it is the best so far."""
         cfg = self.cfg
-        res = evaluate(
-            self.stack.policy(row), self.env_id, cfg.eval_episodes, cfg.eval_seed, **self.env_kwargs
-        )
+        policy = self.stack.policy(row)  # a copy of the row's weights
+        res = evaluate(policy, self.env_id, cfg.eval_episodes, cfg.eval_seed, **self.env_kwargs)
         record = EvaluationRecord(
             episode=s.episode,
             env_steps=s.env_steps,
+            teacher_steps=s.teacher_steps,
             mean_return=float(res.returns.mean()),
             std_return=float(res.returns.std()),
             min_return=float(res.returns.min()),
+            max_return=float(res.returns.max()),
             episodes=cfg.eval_episodes,
             seed=cfg.eval_seed,
             wall_seconds=time.perf_counter() - self.start,
         )
         s.result.evaluations.append(record)  # type: ignore[union-attr]
+        if keeps_best(record, s.best):
+            s.best, s.best_policy = record, policy
         if self.callback:
             self.callback(s.seed, record)
 
@@ -466,6 +493,7 @@ class _Trainer:
     def _finish(self, s: _Seed, row: int) -> None:
         result = s.result
         result.policy = self.stack.policy(row)  # type: ignore[union-attr]
+        result.best_policy, result.best_evaluation = s.best_policy, s.best  # type: ignore[union-attr]
         result.wall_seconds = time.perf_counter() - self.start  # type: ignore[union-attr]
         s.env.close()
 
@@ -482,6 +510,9 @@ class _Trainer:
                 teacher=self.teacher_name,
             )
         self.prefill()
+        if cfg.eval_every:  # episode 0: what the prefill/pretraining alone achieved
+            for row, s in enumerate(self.active):
+                self._evaluate(s, row)
         for s in self.seeds:
             self._start_episode(s)
         start = cfg.start_learning_at

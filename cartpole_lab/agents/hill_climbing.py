@@ -5,6 +5,10 @@ Keep the best W found so far. Judge each candidate by its mean return over
 otherwise double it (cap ``max_noise``); the next candidate is the best W plus that much Gaussian
 noise. Stop when the mean of the last ``solved_window`` episode returns reaches the threshold or
 the episode budget is spent; the result's policy is the best W.
+
+Greedy evaluations (``eval_every > 0``: the initial W at episode 0, then the best W every
+``eval_every`` episodes) use their own seeded episodes and none of the training's randomness; the
+evaluated W with the highest mean return is the best checkpoint (``TrainingResult.best_policy``).
 """
 
 from __future__ import annotations
@@ -17,7 +21,13 @@ import numpy as np
 
 from cartpole_lab.agents.config import HillClimbingConfig
 from cartpole_lab.agents.greedy import LinearPolicy
-from cartpole_lab.agents.records import Callback, EpisodeRecord, EvaluationRecord, TrainingResult
+from cartpole_lab.agents.records import (
+    Callback,
+    EpisodeRecord,
+    EvaluationRecord,
+    TrainingResult,
+    keeps_best,
+)
 from cartpole_lab.evaluation import evaluate
 
 DEFAULT_ENV_ID = "cartpole_lab/Balance-v0"
@@ -87,19 +97,24 @@ def train_hill_climbing(
         if callback:
             callback(int(seed), record)
 
-    def run_evaluation(best: np.ndarray, episode: int, steps: int) -> None:
-        res = evaluate(LinearPolicy(best), env_id, cfg.eval_episodes, cfg.eval_seed, **env_kwargs)
+    def run_evaluation(weights: np.ndarray, episode: int, steps: int) -> None:
+        policy = LinearPolicy(weights.copy())
+        res = evaluate(policy, env_id, cfg.eval_episodes, cfg.eval_seed, **env_kwargs)
         record = EvaluationRecord(
             episode=episode,
             env_steps=steps,
+            teacher_steps=0,
             mean_return=float(res.returns.mean()),
             std_return=float(res.returns.std()),
             min_return=float(res.returns.min()),
+            max_return=float(res.returns.max()),
             episodes=cfg.eval_episodes,
             seed=cfg.eval_seed,
             wall_seconds=time.perf_counter() - start,
         )
         result.evaluations.append(record)
+        if keeps_best(record, result.best_evaluation):
+            result.best_evaluation, result.best_policy = record, policy
         emit(record)
 
     env.reset(seed=int(rng.integers(2**31 - 1)))
@@ -109,6 +124,8 @@ def train_hill_climbing(
     returns: list[float] = []
     steps = 0
     last_eval = 0
+    if cfg.eval_every:
+        run_evaluation(w, 0, 0)
     try:
         while len(returns) < cfg.episodes:
             candidate: list[float] = []

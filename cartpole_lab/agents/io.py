@@ -4,13 +4,18 @@ A saved model is a directory::
 
     models/NAME/
         metadata.json        method, format, hyper-parameters, seed, environment, training
-                             summary, package version, and the SHA-256 of the weights file
+                             summary, package version, and the SHA-256 of the weights file(s)
         model.safetensors    DDQN: tensors W0, b0, W1, b1, ... (float32; W_i of shape (in, out))
         weights.json         hill climbing: {"W": [[...], ...]} (obs_dim x n_actions)
+        best.safetensors     DDQN best checkpoint (same layout), when an evaluation ran
+        best_weights.json    hill-climbing best checkpoint (same layout), when an evaluation ran
         records.jsonl        the training records (episodes and evaluations), one JSON per line
 
-:func:`cartpole_lab.load_policy` ("models/NAME") picks the loader from ``metadata["method"]``.
-A missing, corrupted or mismatched file raises :class:`cartpole_lab.policies.PolicyLoadError`.
+The weights files are the last checkpoint; ``metadata["best"]`` (``file``, ``sha256`` and the
+``evaluation`` record that selected it) describes the best one, ``null`` when none was kept.
+:func:`cartpole_lab.load_policy` ("models/NAME", ``checkpoint="last"`` or ``"best"``) picks the
+loader from ``metadata["method"]``. A missing, corrupted or mismatched file raises
+:class:`cartpole_lab.policies.PolicyLoadError`.
 """
 
 from __future__ import annotations
@@ -31,6 +36,8 @@ from cartpole_lab.policies import PolicyLoadError
 FORMAT_VERSION = 1
 DDQN_FILE = "model.safetensors"
 LINEAR_FILE = "weights.json"
+BEST_FILES = {DDQN_FILE: "best.safetensors", LINEAR_FILE: "best_weights.json"}
+CHECKPOINTS = ("last", "best")
 
 
 def _sha256(path: Path) -> str:
@@ -59,26 +66,23 @@ def save_model(result: TrainingResult, path: str | Path, extra: dict[str, Any] |
 
     out = Path(path)
     out.mkdir(parents=True, exist_ok=True)
-    policy = result.policy
-    if isinstance(policy, QNetworkPolicy):
-        from safetensors.numpy import save
-
-        tensors = {}
-        for i in range(0, len(policy.weights), 2):
-            tensors[f"W{i // 2}"] = policy.weights[i]
-            tensors[f"b{i // 2}"] = policy.weights[i + 1]
-        file, arch = DDQN_FILE, {"sizes": list(policy.sizes), "activation": "relu"}
-        _atomic_write(out / file, save(tensors))
-    elif isinstance(policy, LinearPolicy):
-        file, arch = LINEAR_FILE, {"shape": list(policy.weights.shape)}
-        _atomic_write(out / file, json.dumps({"W": policy.weights.tolist()}).encode())
-    else:
-        raise ValueError(f"result.policy: cannot save a {type(policy).__name__}")
+    file, arch = _write_policy(result.policy, out, last=True)
+    best = None
+    best_path = out / BEST_FILES[file]
+    if result.best_policy is not None:
+        best_file, best_arch = _write_policy(result.best_policy, out, last=False)
+        if best_arch != arch:
+            raise ValueError(f"result.best_policy: architecture {best_arch} differs from the last {arch}")
+        evaluation = result.best_evaluation.to_dict() if result.best_evaluation is not None else None
+        best = {"file": best_file, "sha256": _sha256(out / best_file), "evaluation": evaluation}
+    elif best_path.exists():  # a stale best checkpoint of an earlier save would not match
+        best_path.unlink()
     meta = {
         "method": result.method,
         "format_version": FORMAT_VERSION,
         "file": file,
         "sha256": _sha256(out / file),
+        "best": best,
         "architecture": arch,
         "seed": result.seed,
         "env_id": result.env_id,
@@ -95,6 +99,26 @@ def save_model(result: TrainingResult, path: str | Path, extra: dict[str, Any] |
     return out
 
 
+def _write_policy(policy: Policy | None, out: Path, last: bool) -> tuple[str, dict[str, Any]]:
+    """Write ``policy``'s weights (last or best checkpoint); returns the file name and architecture."""
+    which = "result.policy" if last else "result.best_policy"
+    if isinstance(policy, QNetworkPolicy):
+        from safetensors.numpy import save
+
+        tensors = {}
+        for i in range(0, len(policy.weights), 2):
+            tensors[f"W{i // 2}"] = policy.weights[i]
+            tensors[f"b{i // 2}"] = policy.weights[i + 1]
+        file = DDQN_FILE if last else BEST_FILES[DDQN_FILE]
+        _atomic_write(out / file, save(tensors))
+        return file, {"sizes": list(policy.sizes), "activation": "relu"}
+    if isinstance(policy, LinearPolicy):
+        file = LINEAR_FILE if last else BEST_FILES[LINEAR_FILE]
+        _atomic_write(out / file, json.dumps({"W": policy.weights.tolist()}).encode())
+        return file, {"shape": list(policy.weights.shape)}
+    raise ValueError(f"{which}: cannot save a {type(policy).__name__}")
+
+
 def read_metadata(path: str | Path) -> dict[str, Any]:
     """The metadata sidecar of a saved model directory."""
     meta_path = Path(path) / "metadata.json"
@@ -109,15 +133,26 @@ def read_metadata(path: str | Path) -> dict[str, Any]:
     return meta
 
 
-def _weights_file(path: Path, meta: dict[str, Any], expected: str) -> Path:
+def _weights_file(path: Path, meta: dict[str, Any], expected: str, checkpoint: str = "last") -> Path:
+    if checkpoint not in CHECKPOINTS:
+        raise ValueError(f"checkpoint: expected one of {', '.join(CHECKPOINTS)}, got {checkpoint!r}")
     if meta.get("format_version") != FORMAT_VERSION:
         raise PolicyLoadError(
             f"{path}: format_version {meta.get('format_version')!r} (this version reads {FORMAT_VERSION})"
         )
-    file = path / str(meta.get("file", expected))
+    entry = meta
+    if checkpoint == "best":
+        entry = meta.get("best")
+        if not isinstance(entry, dict):
+            raise PolicyLoadError(
+                f"{path}: saved without a best checkpoint (no greedy evaluation during training); "
+                "use checkpoint='last'"
+            )
+        expected = BEST_FILES[expected]
+    file = path / str(entry.get("file", expected))
     if not file.is_file():
         raise PolicyLoadError(f"{path}: weights file {file.name} is missing")
-    digest = meta.get("sha256")
+    digest = entry.get("sha256")
     if digest is not None and _sha256(file) != digest:
         raise PolicyLoadError(f"{file}: corrupted (SHA-256 does not match metadata.json)")
     return file
@@ -128,15 +163,19 @@ def _check_action(path: Path, kwargs: dict[str, Any]) -> None:
         raise PolicyLoadError(f"{path}: a trained agent acts on the discrete task (action='discrete')")
 
 
-def load_ddqn(path: str | Path, **kwargs: Any) -> Policy:
-    """Load a saved DDQN model as a :class:`QNetworkPolicy`."""
+def load_ddqn(path: str | Path, checkpoint: str = "last", **kwargs: Any) -> Policy:
+    """Load a saved DDQN model as a :class:`QNetworkPolicy`.
+
+    ``checkpoint``: ``"last"`` (the weights at the end of training) or ``"best"`` (those of the
+    greedy evaluation with the highest mean return; :class:`PolicyLoadError` if none was saved).
+    """
     from safetensors import SafetensorError
     from safetensors.numpy import load_file
 
     path = Path(path)
     _check_action(path, kwargs)
     meta = read_metadata(path)
-    file = _weights_file(path, meta, DDQN_FILE)
+    file = _weights_file(path, meta, DDQN_FILE, checkpoint)
     try:
         tensors = load_file(str(file))
     except (SafetensorError, OSError, ValueError) as exc:
@@ -153,12 +192,12 @@ def load_ddqn(path: str | Path, **kwargs: Any) -> Policy:
     return policy
 
 
-def load_linear(path: str | Path, **kwargs: Any) -> Policy:
-    """Load a saved hill-climbing model as a :class:`LinearPolicy`."""
+def load_linear(path: str | Path, checkpoint: str = "last", **kwargs: Any) -> Policy:
+    """Load a saved hill-climbing model as a :class:`LinearPolicy` (``checkpoint`` as :func:`load_ddqn`)."""
     path = Path(path)
     _check_action(path, kwargs)
     meta = read_metadata(path)
-    file = _weights_file(path, meta, LINEAR_FILE)
+    file = _weights_file(path, meta, LINEAR_FILE, checkpoint)
     try:
         w = np.asarray(json.loads(file.read_text())["W"], dtype=np.float64)
         policy = LinearPolicy(w)

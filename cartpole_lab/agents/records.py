@@ -63,13 +63,33 @@ class EpisodeRecord:
 
 @dataclass(frozen=True)
 class EvaluationRecord:
-    """A greedy evaluation (``cartpole_lab.evaluate``) after ``episode`` training episodes."""
+    """A greedy evaluation (``cartpole_lab.evaluate``) after ``episode`` training episodes.
+
+    Attributes
+    ----------
+    episode : int
+        Training episodes before it; 0 for the evaluation made before the first own environment
+        step (after any teacher prefill and pretraining, when ``eval_every > 0``).
+    env_steps : int
+        Environment steps so far, teacher steps included.
+    teacher_steps : int
+        Of those, the teacher's (prefill, guided starts, charged teacher training): own steps are
+        ``env_steps - teacher_steps``.
+    mean_return, std_return, min_return, max_return : float
+        Statistics of the greedy returns (original reward).
+    episodes, seed : int
+        Evaluation episodes; episode ``i`` is reset with seed ``seed + i``.
+    wall_seconds : float
+        Wall-clock seconds since training began.
+    """
 
     episode: int
     env_steps: int
+    teacher_steps: int
     mean_return: float
     std_return: float
     min_return: float
+    max_return: float
     episodes: int
     seed: int
     wall_seconds: float
@@ -101,9 +121,16 @@ class TrainingResult:
     env_id : str
         Training environment; ``env_kwargs`` its keyword arguments.
     policy : Policy
-        The trained greedy policy (can be saved with :func:`cartpole_lab.agents.save_model`).
+        The trained greedy policy, last checkpoint (can be saved with
+        :func:`cartpole_lab.agents.save_model`).
     episodes : list of EpisodeRecord
     evaluations : list of EvaluationRecord
+    best_policy : Policy or None
+        The best checkpoint: the policy of the greedy evaluation with the highest mean return (the
+        first one reached wins ties, as Stable-Baselines3's ``EvalCallback``); ``None`` when no
+        evaluation ran. It is selected on the evaluation episodes, so score it on other ones.
+    best_evaluation : EvaluationRecord or None
+        That evaluation.
     teacher : str or None
         Name of the teacher, for hybrids.
     solved_at_episode : int or None
@@ -122,6 +149,8 @@ class TrainingResult:
     policy: Policy
     episodes: list[EpisodeRecord] = field(default_factory=list)
     evaluations: list[EvaluationRecord] = field(default_factory=list)
+    best_policy: Policy | None = None
+    best_evaluation: EvaluationRecord | None = None
     teacher: str | None = None
     solved_at_episode: int | None = None
     failed: str | None = None
@@ -147,6 +176,7 @@ class TrainingResult:
     def summary(self) -> dict[str, Any]:
         """Short JSON-ready summary (saved in the model's metadata)."""
         last = self.evaluations[-1] if self.evaluations else None
+        best = self.best_evaluation
         returns = self.returns
         tail = returns[-100:]
         return {
@@ -157,6 +187,9 @@ class TrainingResult:
             "mean_return_last_100": (sum(tail) / len(tail)) if tail else None,
             "final_eval_mean_return": last.mean_return if last else None,
             "final_eval_episodes": last.episodes if last else None,
+            "best_eval_mean_return": best.mean_return if best else None,
+            "best_eval_episode": best.episode if best else None,
+            "best_eval_env_steps": best.env_steps if best else None,
             "steps_to_475": self.steps_to_threshold(475.0),
             "failed": self.failed,
             "wall_seconds": self.wall_seconds,
@@ -167,6 +200,11 @@ class TrainingResult:
         items: list[Record] = [*self.episodes, *self.evaluations]
         items.sort(key=lambda r: (r.episode, 0 if r.kind == "episode" else 1))
         return [r.to_dict() for r in items]
+
+
+def keeps_best(record: EvaluationRecord, best: EvaluationRecord | None) -> bool:
+    """Whether ``record`` becomes the best checkpoint: its mean return is strictly above ``best``'s."""
+    return best is None or record.mean_return > best.mean_return
 
 
 def finite_or_none(value: float) -> float | None:

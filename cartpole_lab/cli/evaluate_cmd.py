@@ -28,6 +28,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=non_negative_int, default=0, help="episode i uses seed SEED+i (0)")
     p.add_argument("--env", default="CartPole-v1", help=ENV_HELP)
     p.add_argument("--json", action="store_true", help="machine-readable output")
+    p.add_argument(
+        "--checkpoint",
+        choices=("last", "best"),
+        help="a saved agent's checkpoint: last (default) or best (its best greedy evaluation in training)",
+    )
     add_params_arguments(p)
     g = p.add_argument_group("real-world effects (cartpole_lab environments)")
     g.add_argument(
@@ -141,15 +146,24 @@ def env_options_from_args(args: argparse.Namespace) -> dict[str, Any]:
     return options
 
 
-def policy_for_env(name: str, env_id: str, env_options: dict[str, Any]) -> Any:
+def policy_for_env(
+    name: str, env_id: str, env_options: dict[str, Any], checkpoint: str | None = None
+) -> Any:
     """Load policy ``name`` with the adapter that the environment's action space needs.
 
     ``Discrete(2)``: ``{0: -F, 1: +F}``; another ``Discrete(n)`` of a cartpole_lab task: its
     forces (``(-F, 0, +F)`` for swing-up); ``Box``: the force itself (``action="continuous"``).
+    ``checkpoint`` (``"last"`` or ``"best"``) picks a saved agent's checkpoint.
     """
     import gymnasium as gym
 
-    from cartpole_lab.policies import action_kwargs_for, load_policy
+    from cartpole_lab.policies import action_kwargs_for, known_policies, load_policy
+
+    extra: dict[str, Any] = {}
+    if checkpoint is not None:
+        if name in known_policies():
+            raise ValueError(f"--checkpoint: only for a saved agent, {name!r} is a controller")
+        extra["checkpoint"] = checkpoint
 
     try:
         env = gym.make(env_id, **env_options)
@@ -157,7 +171,7 @@ def policy_for_env(name: str, env_id: str, env_options: dict[str, Any]) -> Any:
         raise ValueError(f"--env {env_id}: unsupported option(s) for this environment ({exc})") from None
     try:
         params = env_options.get("params") or getattr(env.unwrapped, "base_params", None)
-        return load_policy(name, params=params, **action_kwargs_for(env))
+        return load_policy(name, params=params, **action_kwargs_for(env), **extra)
     finally:
         env.close()
 
@@ -169,7 +183,7 @@ def run(args: argparse.Namespace) -> int:
 
     env_id = resolve_env_id(args.env)
     options = env_options_from_args(args)
-    policy = policy_for_env(args.policy, env_id, options)
+    policy = policy_for_env(args.policy, env_id, options, args.checkpoint)
     try:
         result = evaluate(policy, env_id, episodes=args.episodes, seed=args.seed, **options)
     except TypeError as exc:

@@ -26,7 +26,7 @@ def test_records_and_determinism():
     assert a.env_steps == sum(r.length for r in a.episodes)
     assert all(r.epsilon is None and r.teacher_steps == 0 for r in a.episodes)
     assert ("episode" in {k for _, k in seen}) and all(s == 7 for s, _ in seen)
-    assert [e.episode for e in a.evaluations][:2] == [20, 40] or a.solved_at_episode is not None
+    assert [e.episode for e in a.evaluations][:3] == [0, 20, 40] or a.solved_at_episode is not None
 
 
 def test_report_judging_on_one_episode_is_available():

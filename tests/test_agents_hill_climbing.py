@@ -56,3 +56,38 @@ def test_random_policy_is_seeded():
     assert np.array_equal(a, load_policy("random", seed=3).act_batch(obs))
     assert not np.array_equal(a, load_policy("random", seed=4).act_batch(obs))
     assert set(np.unique(a)) == {0, 1}
+
+
+def test_noise_halves_on_improvement_doubles_otherwise_and_candidates_perturb_the_best(monkeypatch):
+    from cartpole_lab.agents import hill_climbing
+
+    scores = [10.0, 20.0, 15.0, 15.0, 15.0, 15.0, 30.0, 5.0, 40.0, 40.0]
+    tried = []
+
+    def scripted(env, w):  # candidate k scores scores[k]; ties (episode 9) are no improvement
+        tried.append(w.copy())
+        return scores[len(tried) - 1], 10, True, False
+
+    monkeypatch.setattr(hill_climbing, "_episode", scripted)
+    cfg = HillClimbingConfig(
+        episodes=len(scores),
+        episodes_per_candidate=1,
+        initial_noise=0.01,
+        min_noise=0.005,
+        max_noise=0.04,
+        solved_threshold=1e9,
+        eval_every=0,
+        final_eval=False,
+    )
+    result = hill_climbing.train_hill_climbing(cfg, seed=11)
+    # 0.01 -> halve (0.005), halve but floored (0.005), double x3 (0.01, 0.02, 0.04), capped (0.04),
+    # halve (0.02), double (0.04), halve (0.02), tie: double (0.04)
+    noise = [0.005, 0.005, 0.01, 0.02, 0.04, 0.04, 0.02, 0.04, 0.02, 0.04]
+    best = [0, 1, 1, 1, 1, 1, 6, 6, 8, 8]  # index of the best candidate after each judgement
+    rng = np.random.default_rng(11)  # the run's draws: reset seed, initial W, then one z per candidate
+    rng.integers(2**31 - 1)
+    assert np.array_equal(tried[0], rng.standard_normal((4, 2)) * cfg.init_scale)
+    for k in range(len(scores) - 1):
+        z = rng.standard_normal((4, 2))
+        assert np.allclose(tried[k + 1], tried[best[k]] + noise[k] * z, rtol=0, atol=1e-12), k
+    assert np.array_equal(result.policy.weights, tried[8])

@@ -148,9 +148,10 @@ def test_double_flag_is_validated_and_changes_training():
     with pytest.raises(ValueError, match="double"):
         DDQNConfig(double="no")
     cfg = DDQNConfig(episodes=6, **QUIET)
-    assert train_ddqn(cfg, seed=0).episodes[-1].mean_loss != train_ddqn(
-        cfg.replace(double=False), seed=0
-    ).episodes[-1].mean_loss
+    assert (
+        train_ddqn(cfg, seed=0).episodes[-1].mean_loss
+        != train_ddqn(cfg.replace(double=False), seed=0).episodes[-1].mean_loss
+    )
 
 
 # ----- the main interaction loop -----
@@ -313,8 +314,8 @@ def test_hill_climbing_best_checkpoint_round_trip(tmp_path):
     assert again.mean() == best.mean_return
 
 
-def test_cli_train_no_double(tmp_path, capsys):
+def test_cli_train_no_double(tmp_path):
     out = tmp_path / "dqn"
-    code = main(["train", "ddqn", "--no-double", "--episodes", "1", "--eval-episodes", "1", "--out", str(out)])
-    assert code == 0
+    args = ["train", "ddqn", "--no-double", "--episodes", "1", "--eval-episodes", "1", "--out", str(out)]
+    assert main(args) == 0
     assert read_metadata(out)["config"]["double"] is False

@@ -146,9 +146,7 @@ def env_options_from_args(args: argparse.Namespace) -> dict[str, Any]:
     return options
 
 
-def policy_for_env(
-    name: str, env_id: str, env_options: dict[str, Any], checkpoint: str | None = None
-) -> Any:
+def policy_for_env(name: str, env_id: str, env_options: dict[str, Any], checkpoint: str | None = None) -> Any:
     """Load policy ``name`` with the adapter that the environment's action space needs.
 
     ``Discrete(2)``: ``{0: -F, 1: +F}``; another ``Discrete(n)`` of a cartpole_lab task: its

@@ -108,40 +108,33 @@ def _flat_order(trainer):
     return lambda g: torch.cat([g[o : o + math.prod(s)] for o, s in trainer.stack.net.entries])
 
 
-def test_double_dqn_update_uses_online_argmax_valued_by_target():
-    trainer, loss, grad, online, target, batch = _update_case(double=True)
+@pytest.mark.parametrize(
+    ("double", "right", "wrong"),
+    [(True, _double, (_swapped, _dqn)), (False, _dqn, (_double, _swapped))],
+    ids=["double-dqn", "plain-dqn"],
+)
+def test_full_update_matches_autograd_of_the_right_target_only(double, right, wrong):
+    """Double DQN: the online net's argmax valued by the target net; DQN: the target net's max."""
+    trainer, loss, grad, online, target, batch = _update_case(double)
     s2 = torch.from_numpy(batch.next_obs[0])
     disagree = _mlp(online, s2).argmax(1) != _mlp(target, s2).argmax(1)
     assert 3 <= int(disagree.sum()) < len(disagree)  # the case separates the candidate rules
     cfg = trainer.cfg
-    ref_loss, ref_grad, ref_params = _reference(online, target, batch, cfg.gamma, cfg.lr, _double)
+    ref_loss, ref_grad, ref_params = _reference(online, target, batch, cfg.gamma, cfg.lr, right)
     mine = _flat_order(trainer)(grad)
     assert math.isclose(loss, ref_loss, rel_tol=1e-5)
     assert torch.allclose(mine, ref_grad, atol=1e-6)
     for w, ref in zip(trainer.stack.net.numpy_weights(0), ref_params, strict=True):
         assert np.allclose(w, ref.numpy(), atol=1e-6)
-    # A trainer that swapped the networks (or used plain DQN) would give another loss and gradient.
-    for wrong in (_swapped, _dqn):
-        bad_loss, bad_grad, _ = _reference(online, target, batch, cfg.gamma, cfg.lr, wrong)
+    # A trainer with the networks swapped (or the other rule) would give another loss and gradient.
+    for rule in wrong:
+        bad_loss, bad_grad, _ = _reference(online, target, batch, cfg.gamma, cfg.lr, rule)
         assert abs(bad_loss - loss) > 1e-3 and (bad_grad - mine).abs().max() > 1e-3
     # The target network is not trained by the update.
     assert all(
         np.array_equal(w, t.numpy())
         for w, t in zip(trainer.stack.target.numpy_weights(0), target, strict=True)
     )
-
-
-def test_plain_dqn_update_uses_the_target_networks_max():
-    trainer, loss, grad, online, target, batch = _update_case(double=False)
-    cfg = trainer.cfg
-    ref_loss, ref_grad, ref_params = _reference(online, target, batch, cfg.gamma, cfg.lr, _dqn)
-    mine = _flat_order(trainer)(grad)
-    assert math.isclose(loss, ref_loss, rel_tol=1e-5)
-    assert torch.allclose(mine, ref_grad, atol=1e-6)
-    for w, ref in zip(trainer.stack.net.numpy_weights(0), ref_params, strict=True):
-        assert np.allclose(w, ref.numpy(), atol=1e-6)
-    double_loss, _, _ = _reference(online, target, batch, cfg.gamma, cfg.lr, _double)
-    assert abs(double_loss - loss) > 1e-3
 
 
 def test_double_flag_is_validated_and_changes_training():

@@ -52,7 +52,10 @@ def test_hill_climbing_and_prefilled_ddqn_run_as_study_methods(tmp_path: Path) -
     assert summary["training"]["episodes"] == 12 and summary["training"]["teacher_steps"] > 0
     episodes = (run_dir / "episodes.csv").read_text().splitlines()
     assert len(episodes) == 13 and "teacher_steps" in episodes[0]
-    assert len((run_dir / "evaluations.csv").read_text().splitlines()) == 3  # header + 2 evaluations
+    evaluations = (run_dir / "evaluations.csv").read_text().splitlines()
+    assert len(evaluations) == 4  # header, episode 0 (after the prefill), 2 periodic evaluations
+    header = evaluations[0].split(",")
+    assert evaluations[1].split(",")[header.index("train_episode")] == "0"
     policy = load_policy(run_dir / "model")  # the saved model reproduces the final evaluation
     again = evaluate(policy, "CartPole-v1", episodes=100, seed=1_000_000)
     assert again.summary()["mean_return"] == summary["final"]["variant"]["mean_return"]

@@ -43,6 +43,15 @@ def test_short_window_solved_flag():
     assert short.solved_at_episode == cfg.episodes_per_candidate
 
 
+def test_stop_on_solved_off_trains_the_whole_budget():
+    cfg = HillClimbingConfig(episodes=120, solved_threshold=1.0, final_eval=False)
+    stopped = train_hill_climbing(cfg, seed=0)
+    full = train_hill_climbing(cfg.replace(stop_on_solved=False), seed=0)
+    assert len(stopped.episodes) == 100 and len(full.episodes) == 120
+    assert full.solved_at_episode == stopped.solved_at_episode == 100  # the first solve is kept
+    assert full.returns[:100] == stopped.returns  # the same run up to the solve
+
+
 def test_bad_config_is_a_clear_error():
     with pytest.raises(ValueError, match="episodes_per_candidate"):
         HillClimbingConfig(episodes_per_candidate=0)

@@ -69,6 +69,9 @@ class HillClimbingConfig(_Config):
     short_window_solved : bool
         Reproduce defect 3: test the mean over the episodes so far even when fewer than
         ``solved_window`` exist.
+    stop_on_solved : bool
+        Stop once solved (report: yes); ``False`` trains the whole budget (the greedy curve,
+        stability and best checkpoint then cover it).
     init_scale : float
         Standard deviation of the initial W (report: 1, ``randn``).
     eval_every, eval_episodes, eval_seed, final_eval
@@ -85,6 +88,7 @@ class HillClimbingConfig(_Config):
     solved_threshold: float = 180.0
     solved_window: int = 100
     short_window_solved: bool = False
+    stop_on_solved: bool = True
     init_scale: float = 1.0
     eval_every: int = 0
     eval_episodes: int = 20

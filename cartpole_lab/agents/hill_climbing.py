@@ -3,8 +3,9 @@
 Keep the best W found so far. Judge each candidate by its mean return over
 ``episodes_per_candidate`` episodes. On improvement, halve the noise scale (floor ``min_noise``);
 otherwise double it (cap ``max_noise``); the next candidate is the best W plus that much Gaussian
-noise. Stop when the mean of the last ``solved_window`` episode returns reaches the threshold or
-the episode budget is spent; the result's policy is the best W.
+noise. Stop when the mean of the last ``solved_window`` episode returns reaches the threshold
+(unless ``stop_on_solved`` is off) or the episode budget is spent; the result's policy is the
+best W.
 
 Greedy evaluations (``eval_every > 0``: the initial W at episode 0, then the best W every
 ``eval_every`` episodes) use their own seeded episodes and none of the training's randomness; the
@@ -162,8 +163,10 @@ def train_hill_climbing(
             if (len(window) == cfg.solved_window or cfg.short_window_solved) and (
                 np.mean(window) >= cfg.solved_threshold
             ):
-                result.solved_at_episode = len(returns)
-                break
+                if result.solved_at_episode is None:
+                    result.solved_at_episode = len(returns)
+                if cfg.stop_on_solved:
+                    break
     finally:
         env.close()
     if cfg.final_eval and last_eval != len(returns):

@@ -190,8 +190,8 @@ class _Forward:
                 seed=record.seed,
                 std_return=record.std_return,
                 min_return=record.min_return,
-                max_return=getattr(record, "max_return", None),
-                teacher_steps=getattr(record, "teacher_steps", None),
+                max_return=record.max_return,
+                teacher_steps=record.teacher_steps,
                 wall_seconds=record.wall_seconds,
             )
 
@@ -224,14 +224,14 @@ def _finish(ctx: RunContext, result: Any, extra: dict[str, Any] | None = None) -
         raise NonFiniteLossError(ctx.nonfinite)
     save_model(result, ctx.model_dir, extra={"run_id": ctx.run_id, **(extra or {})})
     info = {k: v for k, v in result.summary().items() if k not in ("wall_seconds", "failed")}
-    best = getattr(result, "best_evaluation", None)
+    best = result.best_evaluation
     if best is not None:
         info["best_checkpoint"] = {"train_episode": best.episode, "env_steps": best.env_steps,
                                    "mean_return": best.mean_return}  # fmt: skip
     return TrainedAgent(
         result.policy,
         info={"method": result.method, "teacher": result.teacher, **info, **(extra or {})},
-        best_policy=getattr(result, "best_policy", None),
+        best_policy=result.best_policy,
     )
 
 

@@ -9,6 +9,7 @@ import gymnasium as gym
 import numpy as np
 
 from cartpole_lab.controllers.base import Policy
+from cartpole_lab.envs.registration import resolve_env_id
 
 UPRIGHT_ANGLE = 0.2
 """The pole counts as upright while ``|theta| < UPRIGHT_ANGLE`` rad (theta wrapped into [-pi, pi))."""
@@ -171,8 +172,6 @@ def evaluate(
         shaped env).
     """
     import time
-
-    from cartpole_lab.envs.registration import resolve_env_id
 
     if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes <= 0:
         raise ValueError(f"episodes: expected a positive integer, got {episodes!r}")

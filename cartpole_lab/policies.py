@@ -1,50 +1,104 @@
 """``load_policy``: one entry point for every controller and every trained agent.
 
 Controllers are known by name (``"lqr"``, …); trained agents by the path of their saved model
-(a directory or file under ``models/`` with a ``metadata.json`` sidecar). Other modules add names
-with :func:`register_policy` and saved-model formats with :func:`register_model_loader`.
+(a directory or file under ``models/`` with a ``metadata.json`` sidecar). Both registries are
+static tables of entry points (:data:`BUILTIN_POLICIES`, :data:`BUILTIN_MODEL_LOADERS`) resolved
+when a name is loaded; plugins add names with :func:`register_policy` and saved-model formats
+with :func:`register_model_loader`.
 """
 
 from __future__ import annotations
 
 import json
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from cartpole_lab.controllers.base import ForceController, Policy
+from cartpole_lab.entry_points import resolve
+from cartpole_lab.errors import PolicyLoadError, UnknownPolicyError
 from cartpole_lab.model.params import CartPoleParams
 
 ACTION_KINDS = ("discrete", "continuous")
 
 
-class UnknownPolicyError(ValueError):
-    """Raised for a policy name that is neither registered nor an existing saved model."""
-
-
-class PolicyLoadError(ValueError):
-    """Raised when a saved model cannot be loaded (missing, corrupted or mismatched files)."""
-
-
 @dataclass(frozen=True)
 class PolicyEntry:
-    """A named policy: its factory and a one-line description."""
+    """A named policy: its factory (a callable or a ``module:attribute`` entry point), a one-line
+    description, and the keyword arguments the name fixes."""
 
     name: str
     description: str
-    factory: Callable[..., ForceController | Policy]
+    factory: Callable[..., ForceController | Policy] | str
+    defaults: Mapping[str, Any] = field(default_factory=dict)
 
+    def make(self, **kwargs: Any) -> ForceController | Policy:
+        """Call the factory (resolving its entry point) with the name's defaults and ``kwargs``."""
+        factory = resolve(self.factory) if isinstance(self.factory, str) else self.factory
+        return factory(**{**self.defaults, **kwargs})
+
+
+BUILTIN_POLICIES: dict[str, PolicyEntry] = {
+    entry.name: entry
+    for entry in (
+        PolicyEntry(
+            "lqr",
+            "discrete-time LQR on the exact linearization, Q=diag(1,1,10,1), R=0.1",
+            "cartpole_lab.controllers.lqr:LQRController",
+        ),
+        PolicyEntry(
+            "lqr-continuous",
+            "continuous-time LQR (control.lqr), Q=diag(1,1,10,1), R=0.1",
+            "cartpole_lab.controllers.lqr:LQRController",
+            {"discrete": False},
+        ),
+        PolicyEntry(
+            "energy-lqr",
+            "Åström–Furuta energy swing-up through the exact inverse dynamics, LQR catch with "
+            "hysteresis on s'Ps",
+            "cartpole_lab.controllers.energy:EnergySwingUpController",
+        ),
+        PolicyEntry(
+            "mpc",
+            "nonlinear MPC (CasADi Opti + IPOPT), horizon 30 steps, track |x| <= 2.4 m, balance",
+            "cartpole_lab.controllers.mpc:MPCController",
+        ),
+        PolicyEntry(
+            "mpc-swingup",
+            "nonlinear MPC with a periodic angle cost, horizon 60 steps, track |x| <= 3 m: swings "
+            "up and balances",
+            "cartpole_lab.policies_builtin:mpc_swingup",
+        ),
+        PolicyEntry(
+            "pid",
+            "cascaded PID: angle PID inside a cart-position PD loop (documented gains)",
+            "cartpole_lab.controllers.pid:CascadedPIDController",
+        ),
+        PolicyEntry(
+            "random",
+            "uniformly random discrete actions, seeded (seed=0 by default)",
+            "cartpole_lab.policies_builtin:random_policy",
+        ),
+    )
+}
+"""The named controllers and baselines (entry points resolved when a name is loaded)."""
+
+BUILTIN_MODEL_LOADERS: dict[str, str] = {
+    "ddqn": "cartpole_lab.agents.io:load_ddqn",
+    "hill-climbing": "cartpole_lab.agents.io:load_linear",
+}
+"""Saved-model loaders by ``metadata["method"]``: ``loader(path, **kwargs) -> Policy``."""
 
 _REGISTRY: dict[str, PolicyEntry] = {}
-_MODEL_LOADERS: dict[str, Callable[..., Policy]] = {}
+_MODEL_LOADERS: dict[str, Callable[..., Policy] | str] = {}
 
 
 def register_policy(name: str, description: str) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
-    """Decorator registering ``factory(params=..., **kwargs)`` under ``name``.
+    """Decorator registering ``factory(params=..., **kwargs)`` under ``name`` (a plugin's names).
 
     The factory returns a :class:`ForceController` (adapted to the requested action kind by
-    :func:`load_policy`) or a ready :class:`Policy`.
+    :func:`load_policy`) or a ready :class:`Policy`. A plugin's name shadows a built-in one.
     """
 
     def decorate(factory: Callable[..., Any]) -> Callable[..., Any]:
@@ -54,15 +108,19 @@ def register_policy(name: str, description: str) -> Callable[[Callable[..., Any]
     return decorate
 
 
-def register_model_loader(method: str, loader: Callable[..., Policy]) -> None:
-    """Register ``loader(path, **kwargs) -> Policy`` for saved models whose metadata says ``method``."""
+def register_model_loader(method: str, loader: Callable[..., Policy] | str) -> None:
+    """Register ``loader(path, **kwargs) -> Policy`` (or its entry point) for saved models whose
+    metadata says ``method``."""
     _MODEL_LOADERS[method] = loader
+
+
+def _entries() -> dict[str, PolicyEntry]:
+    return {**BUILTIN_POLICIES, **_REGISTRY}
 
 
 def known_policies() -> dict[str, str]:
     """Registered policy names and their descriptions."""
-    _ensure_builtins()
-    return {name: entry.description for name, entry in sorted(_REGISTRY.items())}
+    return {name: entry.description for name, entry in sorted(_entries().items())}
 
 
 def load_policy(
@@ -99,10 +157,10 @@ def load_policy(
     """
     if action not in ACTION_KINDS:
         raise ValueError(f"action: expected one of {', '.join(ACTION_KINDS)}, got {action!r}")
-    _ensure_builtins()
     key = str(name_or_path)
-    if key in _REGISTRY:
-        made = _REGISTRY[key].factory(params=params, **kwargs)
+    entries = _entries()
+    if key in entries:
+        made = entries[key].make(params=params, **kwargs)
         if isinstance(made, ForceController):
             return made.discrete(forces) if action == "discrete" else made.continuous()
         return made
@@ -149,23 +207,11 @@ def _load_saved(path: Path, **kwargs: Any) -> Policy:
     except (OSError, json.JSONDecodeError) as exc:
         raise PolicyLoadError(f"{meta_path}: unreadable metadata ({exc})") from exc
     method = meta.get("method") if isinstance(meta, dict) else None
-    _ensure_model_loaders()
-    if method not in _MODEL_LOADERS:
-        known = ", ".join(sorted(_MODEL_LOADERS)) or "none"
+    loaders = {**BUILTIN_MODEL_LOADERS, **_MODEL_LOADERS}
+    if method not in loaders:
+        known = ", ".join(sorted(loaders))
         raise PolicyLoadError(
             f"{meta_path}: unknown method {method!r} in metadata (loadable methods: {known})"
         )
-    return _MODEL_LOADERS[method](path, **kwargs)
-
-
-def _ensure_builtins() -> None:
-    # Importing the modules runs their @register_policy decorators.
-    import cartpole_lab.policies_builtin  # noqa: F401
-
-
-def _ensure_model_loaders() -> None:
-    try:
-        import cartpole_lab.agents  # noqa: F401  (registers its loaders when present)
-    except ModuleNotFoundError as exc:  # pragma: no cover - before agents exist
-        if exc.name != "cartpole_lab.agents":
-            raise
+    loader = loaders[method]
+    return (resolve(loader) if isinstance(loader, str) else loader)(path, **kwargs)

@@ -1,4 +1,8 @@
-"""The named controllers known to :func:`cartpole_lab.load_policy`."""
+"""The built-in policies of :func:`cartpole_lab.load_policy` that are not a controller class.
+
+``"mpc-swingup"`` (an MPC with the swing-up options) and ``"random"`` (:class:`RandomPolicy`);
+the names themselves are listed in :data:`cartpole_lab.policies.BUILTIN_POLICIES`.
+"""
 
 from __future__ import annotations
 
@@ -6,49 +10,14 @@ from typing import Any
 
 import numpy as np
 
-from cartpole_lab.controllers.energy import EnergySwingUpController
-from cartpole_lab.controllers.lqr import LQRController
 from cartpole_lab.controllers.mpc import MPC_SWINGUP_OPTIONS, MPCController
-from cartpole_lab.controllers.pid import CascadedPIDController
 from cartpole_lab.model.params import CartPoleParams
-from cartpole_lab.policies import register_policy
 
 
-@register_policy("lqr", "discrete-time LQR on the exact linearization, Q=diag(1,1,10,1), R=0.1")
-def _lqr(params: CartPoleParams | None = None, **kwargs: Any) -> LQRController:
-    return LQRController(params, **kwargs)
-
-
-@register_policy("lqr-continuous", "continuous-time LQR (control.lqr), Q=diag(1,1,10,1), R=0.1")
-def _lqr_continuous(params: CartPoleParams | None = None, **kwargs: Any) -> LQRController:
-    return LQRController(params, discrete=False, **kwargs)
-
-
-@register_policy(
-    "energy-lqr",
-    "Åström–Furuta energy swing-up through the exact inverse dynamics, LQR catch with hysteresis on s'Ps",
-)
-def _energy_lqr(params: CartPoleParams | None = None, **kwargs: Any) -> EnergySwingUpController:
-    return EnergySwingUpController(params, **kwargs)
-
-
-@register_policy("mpc", "nonlinear MPC (CasADi Opti + IPOPT), horizon 30 steps, track |x| <= 2.4 m, balance")
-def _mpc(params: CartPoleParams | None = None, **kwargs: Any) -> MPCController:
-    return MPCController(params, **kwargs)
-
-
-@register_policy(
-    "mpc-swingup",
-    "nonlinear MPC with a periodic angle cost, horizon 60 steps, track |x| <= 3 m: swings up and balances",
-)
-def _mpc_swingup(params: CartPoleParams | None = None, **kwargs: Any) -> MPCController:
+def mpc_swingup(params: CartPoleParams | None = None, **kwargs: Any) -> MPCController:
+    """The ``"mpc-swingup"`` controller: :data:`MPC_SWINGUP_OPTIONS` overridden by ``kwargs``."""
     options = {**MPC_SWINGUP_OPTIONS, **kwargs}
     return MPCController(params, **options)
-
-
-@register_policy("pid", "cascaded PID: angle PID inside a cart-position PD loop (documented gains)")
-def _pid(params: CartPoleParams | None = None, **kwargs: Any) -> CascadedPIDController:
-    return CascadedPIDController(params, **kwargs)
 
 
 class RandomPolicy:
@@ -80,6 +49,6 @@ class RandomPolicy:
         return int(self.rng.integers(0, self.n_actions))
 
 
-@register_policy("random", "uniformly random discrete actions, seeded (seed=0 by default)")
-def _random(params: CartPoleParams | None = None, n_actions: int = 2, seed: int = 0) -> RandomPolicy:
+def random_policy(params: CartPoleParams | None = None, n_actions: int = 2, seed: int = 0) -> RandomPolicy:
+    """The ``"random"`` policy (``params`` is ignored)."""
     return RandomPolicy(n_actions, seed)

@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from cartpole_lab.study import check_study, load_study
-from cartpole_lab.study.methods import shaping_kwargs
+from cartpole_lab.study.environment import shaping_kwargs
 
 STUDIES = Path(__file__).resolve().parent.parent / "studies"
 

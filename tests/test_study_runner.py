@@ -188,7 +188,7 @@ nan_at = 3
     assert "planned failure" in crash["error"]["traceback"] and "Traceback" in crash["error"]["traceback"]
     diverge_dir = runs_dir / "mini" / by_method["diverge"]
     diverge = json.loads((diverge_dir / "error.json").read_text())
-    assert diverge["error"]["type"] == "NonFiniteLossError"
+    assert diverge["error"]["type"] == "TrainingDiverged"
     assert diverge["error"]["message"] == "episode 3: loss is nan"
     assert not (diverge_dir / "summary.json").exists()
     assert [r["episode"] for r in rows(diverge_dir / "episodes.csv")] == ["1", "2", "3"]  # kept for diagnosis

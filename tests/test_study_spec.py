@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from cartpole_lab.study import StudySpecError, check_study, load_study, parse_study
-from cartpole_lab.study.methods import preflight
+from cartpole_lab.study.preflight import preflight
 
 STUDIES = Path(__file__).resolve().parent.parent / "studies"
 

@@ -15,7 +15,7 @@ The weights files are the last checkpoint; ``metadata["best"]`` (``file``, ``sha
 ``evaluation`` record that selected it) describes the best one, ``null`` when none was kept.
 :func:`cartpole_lab.load_policy` ("models/NAME", ``checkpoint="last"`` or ``"best"``) picks the
 loader from ``metadata["method"]``. A missing, corrupted or mismatched file raises
-:class:`cartpole_lab.policies.PolicyLoadError`.
+:class:`cartpole_lab.errors.PolicyLoadError`.
 """
 
 from __future__ import annotations
@@ -28,10 +28,11 @@ from typing import Any
 
 import numpy as np
 
+from cartpole_lab._version import __version__
 from cartpole_lab.agents.greedy import LinearPolicy, QNetworkPolicy
 from cartpole_lab.agents.records import TrainingResult
 from cartpole_lab.controllers.base import Policy
-from cartpole_lab.policies import PolicyLoadError
+from cartpole_lab.errors import PolicyLoadError
 
 FORMAT_VERSION = 1
 DDQN_FILE = "model.safetensors"
@@ -62,8 +63,6 @@ def save_model(result: TrainingResult, path: str | Path, extra: dict[str, Any] |
     extra : dict, optional
         More metadata (e.g. the command line that trained it).
     """
-    from cartpole_lab import __version__
-
     out = Path(path)
     out.mkdir(parents=True, exist_ok=True)
     file, arch = _write_policy(result.policy, out, last=True)

@@ -9,10 +9,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from cartpole_lab.controllers.base import Policy
-
-
-class TrainingDiverged(FloatingPointError):
-    """The loss became NaN or infinite; the message names the seed and the episode."""
+from cartpole_lab.errors import TrainingDiverged as TrainingDiverged  # re-exported (one class everywhere)
 
 
 @dataclass(frozen=True)

@@ -8,39 +8,30 @@ with code 2 and a one-line message.
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
 from collections.abc import Sequence
 
-from cartpole_lab.cli import (
-    compare_cmd,
-    evaluate_cmd,
-    export_cmd,
-    fake_rig_cmd,
-    linearize_cmd,
-    loop_cmd,
-    policies_cmd,
-    report_cmd,
-    roa_cmd,
-    robustness_cmd,
-    study_cmd,
-    train_cmd,
-)
+from cartpole_lab._version import __version__
+from cartpole_lab.errors import PolicyLoadError, UnknownPolicyError
+from cartpole_lab.model.params import CartPoleParams
 
 SUBCOMMANDS = (
-    linearize_cmd,
-    policies_cmd,
-    evaluate_cmd,
-    roa_cmd,
-    robustness_cmd,
-    compare_cmd,
-    study_cmd,
-    report_cmd,
-    train_cmd,
-    export_cmd,
-    loop_cmd,
-    fake_rig_cmd,
+    "linearize_cmd",
+    "policies_cmd",
+    "evaluate_cmd",
+    "roa_cmd",
+    "robustness_cmd",
+    "compare_cmd",
+    "study_cmd",
+    "report_cmd",
+    "train_cmd",
+    "export_cmd",
+    "loop_cmd",
+    "fake_rig_cmd",
 )
-"""Modules that contribute a sub-command, in the order of ``--help``."""
+"""Modules of this package that contribute a sub-command, in the order of ``--help`` (imported by
+:func:`build_parser`; each imports the helpers below from this package)."""
 
 
 class UsageError(Exception):
@@ -54,23 +45,19 @@ class _Parser(argparse.ArgumentParser):
 
 def build_parser() -> argparse.ArgumentParser:
     """The full argument parser."""
-    from cartpole_lab import __version__
-
     parser = _Parser(
         prog="cartpole-lab",
         description="Classical control and reinforcement learning on one cart-pole model.",
     )
     parser.add_argument("--version", action="version", version=f"cartpole-lab {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
-    for module in SUBCOMMANDS:
-        module.register(sub)
+    for name in SUBCOMMANDS:
+        importlib.import_module(f"{__name__}.{name}").register(sub)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit code."""
-    from cartpole_lab.policies import PolicyLoadError, UnknownPolicyError
-
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
@@ -124,7 +111,6 @@ def add_params_arguments(parser: argparse.ArgumentParser) -> None:
 
 def params_from_args(args: argparse.Namespace):
     """Build :class:`CartPoleParams` from ``--param`` flags (``ValueError`` names a bad one)."""
-    from cartpole_lab.model.params import CartPoleParams
 
     values: dict[str, object] = {}
     for item in args.param:

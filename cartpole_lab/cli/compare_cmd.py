@@ -6,12 +6,17 @@ import argparse
 import math
 import sys
 
+from cartpole_lab.cli import add_params_arguments, non_negative_int, params_from_args
+from cartpole_lab.interactive import CompareSession, record, save_frames
+from cartpole_lab.interactive.panels import check_panel_size
+from cartpole_lab.interactive.recording import DEFAULT_DURATION, frame_stride
+from cartpole_lab.interactive.window import HINT, CompareWindow
+
 ENV_HELP = "environment: balance (default), swingup, balance-continuous, swingup-continuous"
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``compare`` sub-command."""
-    from cartpole_lab.cli import add_params_arguments, non_negative_int
 
     p = sub.add_parser(
         "compare",
@@ -91,10 +96,6 @@ def _panel_size(text: str) -> tuple[int, int]:
 
 def run(args: argparse.Namespace) -> int:
     """Open the window, or record to ``--save``; print each panel's outcome."""
-    from cartpole_lab.cli import params_from_args
-    from cartpole_lab.interactive import CompareSession, record, save_frames
-    from cartpole_lab.interactive.panels import check_panel_size
-    from cartpole_lab.interactive.recording import DEFAULT_DURATION, frame_stride
 
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise ValueError(f"--duration: expected a positive number of seconds, got {args.duration!r}")
@@ -118,8 +119,6 @@ def run(args: argparse.Namespace) -> int:
             print(f"saved {len(frames)} frames ({width}x{height}, {fps:g} fps) of {duration:g} s to {path}")
         else:
             import pygame
-
-            from cartpole_lab.interactive.window import HINT, CompareWindow
 
             try:
                 window = CompareWindow(

@@ -7,6 +7,11 @@ import json
 import math
 from typing import Any
 
+from cartpole_lab.cli import add_params_arguments, non_negative_int, params_from_args, positive_int
+from cartpole_lab.envs.registration import resolve_env_id
+from cartpole_lab.evaluation import evaluate
+from cartpole_lab.policies import action_kwargs_for, known_policies, load_policy
+
 ENV_HELP = (
     "environment: balance, balance-continuous, swingup, swingup-continuous, or a Gymnasium id "
     "(default CartPole-v1)"
@@ -15,7 +20,6 @@ ENV_HELP = (
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``eval`` sub-command."""
-    from cartpole_lab.cli import add_params_arguments, non_negative_int, positive_int
 
     p = sub.add_parser(
         "eval",
@@ -92,7 +96,6 @@ def _float(option: str, text: str) -> float:
 
 def env_options_from_args(args: argparse.Namespace) -> dict[str, Any]:
     """The environment keyword arguments that the effect flags declare (``ValueError`` on bad ones)."""
-    from cartpole_lab.cli import params_from_args
 
     options: dict[str, Any] = {}
     if args.param:
@@ -155,8 +158,6 @@ def policy_for_env(name: str, env_id: str, env_options: dict[str, Any], checkpoi
     """
     import gymnasium as gym
 
-    from cartpole_lab.policies import action_kwargs_for, known_policies, load_policy
-
     extra: dict[str, Any] = {}
     if checkpoint is not None:
         if name in known_policies():
@@ -176,8 +177,6 @@ def policy_for_env(name: str, env_id: str, env_options: dict[str, Any], checkpoi
 
 def run(args: argparse.Namespace) -> int:
     """Evaluate and print the summary."""
-    from cartpole_lab.envs.registration import resolve_env_id
-    from cartpole_lab.evaluation import evaluate
 
     env_id = resolve_env_id(args.env)
     options = env_options_from_args(args)

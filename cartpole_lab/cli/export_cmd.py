@@ -4,10 +4,13 @@ from __future__ import annotations
 
 import argparse
 
+from cartpole_lab.cli import add_params_arguments, params_from_args
+from cartpole_lab.export import export_policy
+from cartpole_lab.policies import known_policies
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``export`` sub-command."""
-    from cartpole_lab.cli import add_params_arguments
 
     p = sub.add_parser(
         "export",
@@ -37,9 +40,6 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Export and print the files written."""
-    from cartpole_lab.cli import params_from_args
-    from cartpole_lab.export import export_policy
-    from cartpole_lab.policies import known_policies
 
     kwargs: dict = {}
     if args.policy in known_policies():

@@ -7,6 +7,11 @@ import signal
 import sys
 import threading
 
+from cartpole_lab.cli import non_negative_int
+from cartpole_lab.cli.loop_cmd import sim_plant_options
+from cartpole_lab.model.params import CartPoleParams
+from cartpole_lab.rig import FakeRig, LinkFaults, SimulatedPlant, open_pty
+
 
 def _probability(text: str) -> float:
     try:
@@ -20,7 +25,6 @@ def _probability(text: str) -> float:
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``fake-rig`` sub-command."""
-    from cartpole_lab.cli import non_negative_int
 
     p = sub.add_parser(
         "fake-rig",
@@ -58,10 +62,6 @@ def run(args: argparse.Namespace) -> int:
     """Open the pty, print its path, serve until SIGINT/SIGTERM."""
     import math
     import os
-
-    from cartpole_lab.cli.loop_cmd import sim_plant_options
-    from cartpole_lab.model.params import CartPoleParams
-    from cartpole_lab.rig import FakeRig, LinkFaults, SimulatedPlant, open_pty
 
     if not (math.isfinite(args.rate) and args.rate > 0):
         raise ValueError(f"--rate: expected a positive number, got {args.rate!r}")

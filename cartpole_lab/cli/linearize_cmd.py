@@ -7,10 +7,13 @@ import json
 
 import numpy as np
 
+from cartpole_lab.cli import add_params_arguments, params_from_args
+from cartpole_lab.controllers.lqr import LQRController
+from cartpole_lab.model.linearize import HANGING, UPRIGHT, linearize
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``linearize`` sub-command."""
-    from cartpole_lab.cli import add_params_arguments
 
     p = sub.add_parser("linearize", help="print A, B, the LQR gain K and the closed-loop poles")
     p.add_argument("--at", choices=("upright", "hanging"), default="upright", help="equilibrium")
@@ -22,9 +25,6 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Compute and print the linearization."""
-    from cartpole_lab.cli import params_from_args
-    from cartpole_lab.controllers.lqr import LQRController
-    from cartpole_lab.model.linearize import HANGING, UPRIGHT, linearize
 
     params = params_from_args(args)
     point = UPRIGHT if args.at == "upright" else HANGING

@@ -6,10 +6,16 @@ import argparse
 import json
 import sys
 
+from cartpole_lab.cli import non_negative_int, positive_int
+from cartpole_lab.envs.options import EFFECT_FIELDS, PARAM_FIELDS
+from cartpole_lab.model.params import CartPoleParams
+from cartpole_lab.policies import known_policies, load_policy
+from cartpole_lab.rig import SerialPlant, SimulatedPlant, parse_excitation, run_loop
+from cartpole_lab.rig.plant import RIG_FIELDS, PlantError
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``loop`` sub-command."""
-    from cartpole_lab.cli import non_negative_int, positive_int
 
     p = sub.add_parser(
         "loop",
@@ -79,8 +85,6 @@ def _floats(option: str, text: str, n: int) -> list[float]:
 
 def sim_plant_options(items: list[str], nominal):
     """``(params, effects, rig)`` of a simulated plant from ``--param NAME=VALUE`` items."""
-    from cartpole_lab.envs.options import EFFECT_FIELDS, PARAM_FIELDS
-    from cartpole_lab.rig.plant import RIG_FIELDS
 
     params, effects, rig = {}, {}, {}
     for item in items:
@@ -123,11 +127,6 @@ def run(args: argparse.Namespace) -> int:
     import math
 
     import numpy as np
-
-    from cartpole_lab.model.params import CartPoleParams
-    from cartpole_lab.policies import known_policies, load_policy
-    from cartpole_lab.rig import SerialPlant, SimulatedPlant, parse_excitation, run_loop
-    from cartpole_lab.rig.plant import PlantError
 
     for option, value in (("--rate", args.rate), ("--seconds", args.seconds), ("--timeout", args.timeout)):
         if not (math.isfinite(value) and value > 0):

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import json
 
+from cartpole_lab.policies import known_policies
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``policies`` sub-command."""
@@ -15,7 +17,6 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Print the registered policy names."""
-    from cartpole_lab.policies import known_policies
 
     known = known_policies()
     if args.json:

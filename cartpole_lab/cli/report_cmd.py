@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import argparse
 
+from cartpole_lab.report.build import build_report
+from cartpole_lab.report.readme import update_readme
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``report`` sub-command."""
@@ -51,7 +54,6 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Build the report and print where it is (and/or rewrite the README's headline block)."""
-    from cartpole_lab.report.build import build_report
 
     if args.study is None and args.readme is None:
         raise ValueError("report: give a study (studies/NAME.toml or NAME), --readme, or both")
@@ -85,8 +87,6 @@ def run(args: argparse.Namespace) -> int:
 
 def _readme(args: argparse.Namespace) -> int:
     from pathlib import Path
-
-    from cartpole_lab.report.readme import update_readme
 
     readme = Path(args.readme)
     if not readme.is_file():

@@ -6,6 +6,10 @@ import argparse
 import math
 from pathlib import Path
 
+from cartpole_lab.analysis.roa import SuccessCriteria, region_of_attraction
+from cartpole_lab.cli import add_params_arguments, params_from_args, positive_int
+from cartpole_lab.policies import load_policy
+
 
 def _positive_float(text: str) -> float:
     try:
@@ -19,7 +23,6 @@ def _positive_float(text: str) -> float:
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``roa`` sub-command."""
-    from cartpole_lab.cli import add_params_arguments, positive_int
 
     p = sub.add_parser("roa", help="map the initial angles and rates from which a policy balances")
     p.add_argument("policy", help="a policy name (lqr, pid, mpc, ...) or a saved model path")
@@ -45,10 +48,6 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     """Compute, save and summarize the map."""
     import numpy as np
-
-    from cartpole_lab.analysis.roa import SuccessCriteria, region_of_attraction
-    from cartpole_lab.cli import params_from_args
-    from cartpole_lab.policies import load_policy
 
     params = params_from_args(args)
     forces = None

@@ -5,13 +5,16 @@ from __future__ import annotations
 import argparse
 import json
 
+from cartpole_lab.analysis import robustness as rb
+from cartpole_lab.cli import non_negative_int, positive_int
+from cartpole_lab.policies import load_policy
+
 NOISE_LEVELS = (0.0, 5.0, 10.0, 20.0, 30.0, 50.0)
 PUSHES = (0.0, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``robustness`` sub-command."""
-    from cartpole_lab.cli import non_negative_int, positive_int
 
     p = sub.add_parser(
         "robustness", help="success rates when the plant differs from the model, with noise, pushes"
@@ -36,9 +39,6 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     """Run the sweeps and print them."""
     import numpy as np
-
-    from cartpole_lab.analysis import robustness as rb
-    from cartpole_lab.policies import load_policy
 
     forces = None
     if args.forces is not None:

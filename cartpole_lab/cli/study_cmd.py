@@ -9,13 +9,18 @@ import time
 from pathlib import Path
 from typing import Any
 
+from cartpole_lab.cli import _Parser, positive_int
+from cartpole_lab.report import build_report
+from cartpole_lab.study import StudySpecError, check_study, expand, load_study, records, run_study
+from cartpole_lab.study.preflight import preflight
+from cartpole_lab.study.runner import plan
+
 DEFAULT_STUDIES_DIR = "studies"
 DEFAULT_RUNS_DIR = "runs"
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``study`` sub-command and its own sub-commands."""
-    from cartpole_lab.cli import _Parser, positive_int
 
     p = sub.add_parser("study", help="run a study (methods x variants x seeds) and see its state")
     actions = p.add_subparsers(dest="study_command", metavar="ACTION", parser_class=_Parser)
@@ -75,7 +80,6 @@ def study_path(name_or_path: str, studies_dir: str | Path = DEFAULT_STUDIES_DIR)
 
 def run_cmd(args: argparse.Namespace) -> int:
     """Run the study, render progress, build the report if the report module exists."""
-    from cartpole_lab.study import load_study, run_study
 
     path = study_path(args.study, args.studies_dir)
     spec = load_study(path, quick=args.quick)
@@ -104,7 +108,6 @@ def run_cmd(args: argparse.Namespace) -> int:
 
 def _build_report(path: Path, args: argparse.Namespace) -> None:
     """Build the study's report from its records (``--no-report`` skips it)."""
-    from cartpole_lab.report import build_report
 
     out = build_report(path, quick=args.quick, runs_dir=args.runs_dir)
     print(f"report: {out}")
@@ -211,8 +214,6 @@ class _RichRenderer:
 
 def status_rows(spec: Any, runs_dir: str | Path) -> list[dict[str, Any]]:
     """One dict per run of ``spec``: id, method, variant, seed, status, and result or error."""
-    from cartpole_lab.study import records
-    from cartpole_lab.study.runner import plan
 
     directory = records.study_dir(runs_dir, spec.name, spec.is_quick)
     runs, status = plan(spec, runs_dir)
@@ -242,7 +243,6 @@ def status_rows(spec: Any, runs_dir: str | Path) -> list[dict[str, Any]]:
 
 def status_cmd(args: argparse.Namespace) -> int:
     """Print the state of every run of a study."""
-    from cartpole_lab.study import load_study, records
 
     spec = load_study(study_path(args.study, args.studies_dir), quick=args.quick)
     rows = status_rows(spec, args.runs_dir)
@@ -269,8 +269,6 @@ def status_cmd(args: argparse.Namespace) -> int:
 
 def check_cmd(args: argparse.Namespace) -> int:
     """Validate a study and run the preflight checks; print what would run."""
-    from cartpole_lab.study import expand, load_study
-    from cartpole_lab.study.methods import preflight
 
     path = study_path(args.study, args.studies_dir)
     spec = load_study(path, quick=args.quick)
@@ -285,8 +283,6 @@ def check_cmd(args: argparse.Namespace) -> int:
 
 def list_cmd(args: argparse.Namespace) -> int:
     """List the study files with their size, whether they can run today, and how many runs are done."""
-    from cartpole_lab.study import StudySpecError, check_study, load_study, records
-    from cartpole_lab.study.runner import plan
 
     files = sorted(Path(args.studies_dir).glob("*.toml"))
     if not files:

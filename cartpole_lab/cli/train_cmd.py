@@ -19,6 +19,13 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from cartpole_lab.agents import save_model, train_hill_climbing
+from cartpole_lab.agents.config import DDQNConfig, HillClimbingConfig
+from cartpole_lab.cli import non_negative_int, positive_int
+from cartpole_lab.envs.registration import resolve_env_id
+from cartpole_lab.policies import load_policy
+from cartpole_lab.shaping import known_shapings, shaping_env_kwargs
+
 METHODS = ("hill-climbing", "ddqn", "ddqn-hc", "ddqn-lqr")
 _PRESET_TEACHER = {"ddqn-hc": "hill-climbing", "ddqn-lqr": "lqr"}
 # Options with their own flag (not generated from the config fields).
@@ -26,7 +33,6 @@ _OWN = {"episodes", "prefill_episodes"}
 
 
 def _config_classes():
-    from cartpole_lab.agents.config import DDQNConfig, HillClimbingConfig
 
     return {"hill-climbing": HillClimbingConfig, "ddqn": DDQNConfig}
 
@@ -46,7 +52,6 @@ def _parser_for(name: str, default: Any, annotation: str):
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``train`` sub-command."""
-    from cartpole_lab.cli import non_negative_int, positive_int
 
     p = sub.add_parser(
         "train",
@@ -68,7 +73,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--env", default="cartpole_lab/Balance-v0", help="Gymnasium environment id (cartpole_lab/Balance-v0)"
     )
-    from cartpole_lab.shaping import known_shapings
 
     p.add_argument(
         "--shaping",
@@ -187,9 +191,6 @@ def _shaped_env_kwargs(args: argparse.Namespace, base: str, gamma: float | None)
     """The training env's ``shaping=`` / ``shaping_options=`` (``{}`` without ``--shaping``)."""
     import gymnasium as gym
 
-    from cartpole_lab.envs.registration import resolve_env_id
-    from cartpole_lab.shaping import shaping_env_kwargs
-
     options = _shaping_options(args.shaping_option)
     if not args.shaping or args.shaping == "none":
         if options:
@@ -213,9 +214,6 @@ def _shaped_env_kwargs(args: argparse.Namespace, base: str, gamma: float | None)
 
 def run(args: argparse.Namespace) -> int:
     """Train, save, print the summary."""
-    from cartpole_lab.agents import save_model, train_hill_climbing
-    from cartpole_lab.agents.config import DDQNConfig, HillClimbingConfig
-    from cartpole_lab.policies import load_policy
 
     method = args.method
     base = "hill-climbing" if method == "hill-climbing" else "ddqn"
@@ -234,7 +232,7 @@ def run(args: argparse.Namespace) -> int:
         with _Bar(cfg.episodes, f"hill climbing seed {args.seed}", show) as bar:
             result = train_hill_climbing(cfg, seed=args.seed, env_id=args.env, callback=bar)
     else:
-        from cartpole_lab.agents import train_ddqn
+        from cartpole_lab.agents import train_ddqn  # lazy: torch loads only when DDQN trains
 
         teacher = None
         charged = 0

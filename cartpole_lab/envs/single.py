@@ -22,6 +22,7 @@ from gymnasium.envs.classic_control import utils as gym_utils
 from cartpole_lab.envs.draws import RESET_HIGH, RESET_LOW, SINGLE_NOISE_BLOCK, reset_draws
 from cartpole_lab.envs.effects import ALL, EffectsPipeline, apply_pushes
 from cartpole_lab.envs.options import Effects, ScheduledPush, split_options
+from cartpole_lab.envs.rendering import CartPoleRenderer, SceneState
 from cartpole_lab.envs.task import Task
 from cartpole_lab.model.dynamics import SCALAR_OPS, step_components
 from cartpole_lab.model.params import CartPoleParams
@@ -294,7 +295,6 @@ class CartPoleLabEnv(gym.Env):
             return None
         if self._state is None:
             return None
-        from cartpole_lab.envs.rendering import CartPoleRenderer, SceneState
 
         if self._renderer is None:
             self._renderer = CartPoleRenderer(self.render_mode, fps=self.metadata["render_fps"])

@@ -29,6 +29,7 @@ from gymnasium.vector.utils import batch_space
 from cartpole_lab.envs.draws import RESET_HIGH, RESET_LOW, unit_doubles
 from cartpole_lab.envs.effects import EffectsPipeline, apply_pushes
 from cartpole_lab.envs.options import Effects, split_options
+from cartpole_lab.envs.rendering import CartPoleRenderer, SceneState
 from cartpole_lab.envs.single import check_horizon
 from cartpole_lab.envs.task import Task
 from cartpole_lab.model.dynamics import step_components
@@ -311,7 +312,6 @@ class CartPoleLabVectorEnv(VectorEnv):
         """One RGB frame per sub-environment (``render_mode="rgb_array"``)."""
         if self.render_mode is None or self._state is None:
             return None
-        from cartpole_lab.envs.rendering import CartPoleRenderer, SceneState
 
         if getattr(self, "_renderer", None) is None:
             self._renderer = CartPoleRenderer("rgb_array", fps=self.metadata["render_fps"])

@@ -15,10 +15,12 @@ import json
 from pathlib import Path
 from typing import Any
 
+from cartpole_lab._version import __version__
 from cartpole_lab.export.c_code import HEADER_NAME, SOURCE_NAME, c_sources
 from cartpole_lab.export.compiled import CompiledPolicy, compile_c, find_compiler, load_compiled
 from cartpole_lab.export.describe import ExportError, describe_policy, description_hash
 from cartpole_lab.export.onnx_export import ONNX_NAME, OnnxPolicy, export_onnx
+from cartpole_lab.policies import load_policy
 
 FORMATS = ("c", "onnx", "json")
 JSON_NAME = "cartpole_policy.json"
@@ -46,7 +48,6 @@ __all__ = [
 
 def policy_source(name_or_path: str | Path) -> dict[str, Any]:
     """Identity of a named controller or a saved model (its metadata's method and weights hash)."""
-    from cartpole_lab import __version__
 
     source: dict[str, Any] = {"name": str(name_or_path), "package_version": __version__}
     path = Path(name_or_path)
@@ -92,8 +93,6 @@ def export_policy(
     if fmt not in FORMATS:
         raise ExportError(f"format: expected one of {', '.join(FORMATS)}, got {fmt!r}")
     if isinstance(policy, (str, Path)):
-        from cartpole_lab.policies import load_policy
-
         source = source or policy_source(policy)
         policy = load_policy(policy, **load_kwargs)
     desc = describe_policy(policy, source)

@@ -18,6 +18,7 @@ from typing import Any
 
 from cartpole_lab.export.cexpr import CExpr, c_float
 from cartpole_lab.export.describe import parameter_summary
+from cartpole_lab.model.dynamics import accelerations
 from cartpole_lab.model.params import CartPoleParams
 
 HEADER_NAME = "cartpole_policy.h"
@@ -95,7 +96,6 @@ def _energy_source(law: dict[str, Any]) -> str:
     ops = SimpleNamespace(
         sin=lambda e: CExpr("st"), cos=lambda e: CExpr("ct"), sign=lambda e: CExpr(f"cp_sign({e.text})")
     )
-    from cartpole_lab.model.dynamics import accelerations
 
     def acc(force: float) -> str:
         x_acc, _ = accelerations(CExpr("s[1]"), CExpr("s[2]"), CExpr("s[3]"), force, params, ops)

@@ -11,6 +11,7 @@ from __future__ import annotations
 from types import SimpleNamespace
 from typing import Any
 
+from cartpole_lab.model.dynamics import accelerations
 from cartpole_lab.model.params import CartPoleParams
 
 
@@ -77,7 +78,6 @@ C_OPS = SimpleNamespace(
 
 def cart_acceleration_c(params: CartPoleParams, x_dot: str, theta: str, theta_dot: str, force: str) -> str:
     """C expression of the cart's acceleration for the given C operand names and force."""
-    from cartpole_lab.model.dynamics import accelerations
 
     x_acc, _ = accelerations(CExpr(x_dot), CExpr(theta), CExpr(theta_dot), CExpr(force), params, C_OPS)
     return CExpr.wrap(x_acc).text

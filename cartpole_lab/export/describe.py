@@ -22,6 +22,14 @@ from typing import Any
 
 import numpy as np
 
+from cartpole_lab.agents.greedy import LinearPolicy, QNetworkPolicy
+from cartpole_lab.controllers.base import ContinuousForcePolicy, DiscreteForcePolicy, ForceController
+from cartpole_lab.controllers.energy import EnergySwingUpController
+from cartpole_lab.controllers.lqr import LQRController
+from cartpole_lab.controllers.modulation import SigmaDeltaDiscretePolicy
+from cartpole_lab.controllers.mpc import MPCController
+from cartpole_lab.controllers.pid import CascadedPIDController
+
 FORMAT = "cartpole-lab-policy"
 FORMAT_VERSION = 1
 STATE_ORDER = ("x", "x_dot", "theta", "theta_dot")
@@ -43,10 +51,6 @@ def _floats(a: Any) -> list[Any]:
 
 
 def _controller_law(controller: Any) -> dict[str, Any]:
-    from cartpole_lab.controllers.energy import EnergySwingUpController
-    from cartpole_lab.controllers.lqr import LQRController
-    from cartpole_lab.controllers.mpc import MPCController
-    from cartpole_lab.controllers.pid import CascadedPIDController
 
     if isinstance(controller, EnergySwingUpController):
         return {
@@ -116,9 +120,6 @@ def describe_policy(policy: Any, source: dict[str, Any] | None = None) -> dict[s
     ExportError
         The policy has no explicit law (MPC, random) or an unknown type.
     """
-    from cartpole_lab.agents.greedy import LinearPolicy, QNetworkPolicy
-    from cartpole_lab.controllers.base import ContinuousForcePolicy, DiscreteForcePolicy, ForceController
-    from cartpole_lab.controllers.modulation import SigmaDeltaDiscretePolicy
 
     adapter: dict[str, Any] | None = None
     if isinstance(policy, LinearPolicy):

@@ -28,6 +28,7 @@ from cartpole_lab.envs.registration import resolve_env_id
 from cartpole_lab.envs.rendering import SceneState
 from cartpole_lab.envs.single import CartPoleLabEnv
 from cartpole_lab.interactive.pushes import Push, coerce_pushes
+from cartpole_lab.policies import action_kwargs_for, load_policy
 
 DEFAULT_NOISE = 0.02
 """Standard deviation of the sensor noise (each state component) that ``n`` switches on when the
@@ -158,7 +159,6 @@ class CompareSession:
         return inner
 
     def _load(self, policy: str | Path, environment: CartPoleLabEnv) -> Policy:
-        from cartpole_lab.policies import action_kwargs_for, load_policy
 
         # the parameters and per-field overrides, resolved; the adapter the action space needs
         return load_policy(policy, params=environment.base_params, **action_kwargs_for(environment))

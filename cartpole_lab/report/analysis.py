@@ -15,6 +15,7 @@ import numpy as np
 
 from cartpole_lab.report import measures, stats
 from cartpole_lab.report.records import RunRecord, StudyRecords
+from cartpole_lab.model.params import CartPoleParams
 
 EARLY_EPISODES = 50
 """Early learning: the mean original return over the first this many training episodes."""
@@ -201,7 +202,6 @@ class Group:
         env = self.metrics[0].run.config.get("env")
         if not isinstance(env, Mapping):
             return True  # records without an env description: nothing says otherwise
-        from cartpole_lab.model.params import CartPoleParams
 
         nominal = CartPoleParams().to_dict()
         params = env.get("params") or nominal

@@ -19,6 +19,10 @@ from typing import Any
 import numpy as np
 
 from cartpole_lab.report.records import RunRecord, StudyRecords
+from cartpole_lab.envs.registration import register_envs
+from cartpole_lab.model.params import CartPoleParams
+from cartpole_lab.policies import load_policy
+from cartpole_lab.study.environment import make_controller
 
 logger = logging.getLogger(__name__)
 
@@ -65,7 +69,6 @@ def rollout_frames(
     pixel) and how it ended (``"failed at step 45"``, ``"balanced 400 steps"``)."""
     import gymnasium as gym
 
-    from cartpole_lab.envs.registration import register_envs
 
     register_envs()
     env = gym.make(env_id, render_mode="rgb_array", pushes=[dict(p) for p in pushes], **env_options)
@@ -148,23 +151,12 @@ def animate_policies(
 
 def policy_of_run(run: RunRecord) -> Any:
     """The policy of a complete run: a controller from its config, an agent from its saved model."""
-    from cartpole_lab.model.params import CartPoleParams
-    from cartpole_lab.policies import load_policy
 
-    try:  # registers the saved-model loaders of the agents, where they exist
-        import cartpole_lab.agents  # noqa: F401
-    except ModuleNotFoundError as exc:
-        if exc.name != "cartpole_lab.agents":
-            raise
     config = run.config
     env = config.get("env") or {}
     design = CartPoleParams.from_dict(env.get("design_params") or env.get("params") or {})
     if run.kind == "controller":
-        try:  # the runner's own construction (resolves action="auto" from the env's action space)
-            from cartpole_lab.study.methods import make_controller
-        except ModuleNotFoundError:
-            make_controller = None
-        if make_controller is not None and "env" in config:
+        if "env" in config:  # the runner's own construction (resolves action="auto" from the env)
             return make_controller(config)
         forces = tuple(config["forces"]) if config.get("forces") else None
         action = config.get("action", "auto")

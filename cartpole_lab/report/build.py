@@ -35,6 +35,7 @@ from cartpole_lab.report import stats
 from cartpole_lab.report.claims import ClaimResult, evaluate_claims, evaluate_questions
 from cartpole_lab.report.figures import Figure, all_figures
 from cartpole_lab.report.records import StudyRecords, load_study_records
+from cartpole_lab.report.animation import animate_study
 
 logger = logging.getLogger(__name__)
 
@@ -398,14 +399,7 @@ def _records_version(manifest: Mapping[str, Any]) -> str:
 
 
 def _animate(records: StudyRecords, directory: Path, video: bool = False) -> tuple[list[Path], str]:
-    import importlib.util
 
-    if importlib.util.find_spec("cartpole_lab.envs") is None:
-        return [], "not made: it needs the environments' renderer (cartpole_lab.envs)"
-    try:
-        from cartpole_lab.report.animation import animate_study
-    except ImportError as exc:  # pragma: no cover - depends on optional pieces
-        return [], f"not made: {exc}"
     try:
         files, note = animate_study(records, directory)
         if not video:  # the MP4 twin is for the HTML page only

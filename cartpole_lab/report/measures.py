@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from cartpole_lab.report.records import RunRecord
+from cartpole_lab.envs.registration import register_envs
 
 SOLVE_TOLERANCE = 1e-9
 """A mean return counts as reaching the threshold within this (means of integers divided by n)."""
@@ -63,7 +64,6 @@ def task_of(env_id: str) -> Task:
     """The :class:`Task` of a Gymnasium id (the project's environments are registered first)."""
     import gymnasium as gym
 
-    from cartpole_lab.envs.registration import register_envs
 
     register_envs()
     try:

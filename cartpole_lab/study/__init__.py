@@ -8,20 +8,14 @@
 See ``docs/studies.md`` for the spec format, the runner's semantics and the records layout.
 """
 
+from cartpole_lab.errors import TrainingDiverged as NonFiniteLossError
+from cartpole_lab.study.context import RunContext, TrainedAgent, Trainer
 from cartpole_lab.study.expand import Run, config_hash, expand
-from cartpole_lab.study.methods import (
-    NonFiniteLossError,
-    RunContext,
-    TrainedAgent,
-    Trainer,
-    TrainerEntry,
-    check_study,
-    known_trainers,
-    register_trainer,
-)
+from cartpole_lab.study.preflight import check_study
 from cartpole_lab.study.records import RunStatus, study_dir
 from cartpole_lab.study.runner import StudyResult, plan, run_study
 from cartpole_lab.study.spec import StudySpec, StudySpecError, load_study, parse_study, validation_messages
+from cartpole_lab.study.trainers import TrainerEntry, known_trainers, register_trainer
 
 __all__ = [
     "NonFiniteLossError",

@@ -1,7 +1,7 @@
 """The learning agents of :mod:`cartpole_lab.agents` as study methods: ``hill-climbing`` and ``ddqn``.
 
-Registered by :func:`register_available` (the first time a trainer is looked up) when
-``cartpole_lab.agents`` provides them. A method's keys are the fields of ``HillClimbingConfig``
+:data:`HILL_CLIMBING` and :data:`DDQN` are the entries that
+:data:`cartpole_lab.study.trainers.BUILTIN_TRAINERS` names. A method's keys are the fields of ``HillClimbingConfig``
 / ``DDQNConfig`` except those the study owns:
 
 - ``episodes``, ``max_env_steps``: the study's ``[training]`` (or the method's ``training``);
@@ -21,17 +21,16 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
 
 from pydantic import TypeAdapter, ValidationError
 
-from cartpole_lab.study.methods import (
-    NonFiniteLossError,
-    RunContext,
-    TrainedAgent,
-    register_trainer,
-    selection_seed,
-)
+from cartpole_lab.agents import DDQNConfig, HillClimbingConfig, save_model, train_hill_climbing
+from cartpole_lab.errors import TrainingDiverged
+from cartpole_lab.policies import known_policies
+from cartpole_lab.study.context import RunContext, TrainedAgent, selection_seed
+from cartpole_lab.study.trainers import TrainerEntry
 
 OWNED = {
     "episodes": "the study's [training] episodes",
@@ -46,34 +45,6 @@ OWNED = {
 
 TEACHER_KEYS = ("teacher", "teacher_options")
 HC_TEACHER = "hill-climbing"
-
-_registered = False
-
-
-def register_available() -> None:
-    """Register ``hill-climbing`` and ``ddqn`` if :mod:`cartpole_lab.agents` has them."""
-    global _registered
-    if _registered:
-        return
-    import importlib
-
-    try:
-        agents = importlib.import_module("cartpole_lab.agents")
-    except ModuleNotFoundError as exc:
-        if exc.name != "cartpole_lab.agents":
-            raise
-        return
-    needed = ("HillClimbingConfig", "DDQNConfig", "train_hill_climbing", "save_model")
-    if not all(hasattr(agents, name) for name in needed):
-        return
-    _registered = True
-    # hill climbing scores its candidates on the original return, so a shaping would change nothing:
-    # shaping=False makes a study asking for it fail preflight. DDQN trains on the shaped reward.
-    register_trainer("hill-climbing", train_hill_climbing_run, validate=validate_hill_climbing, shaping=False)
-    register_trainer(
-        "ddqn", train_ddqn_run, validate=validate_ddqn, train_ensemble=train_ddqn_ensemble_runs, shaping=True
-    )
-
 
 # --- validation -----------------------------------------------------------------------------------
 
@@ -118,16 +89,11 @@ def _validate_config(cls: type, options: Mapping[str, Any], prefix: tuple = ()) 
 
 def validate_hill_climbing(options: Mapping[str, Any]) -> None:
     """Check a ``hill-climbing`` method's keys (``HillClimbingConfig`` fields)."""
-    from cartpole_lab.agents import HillClimbingConfig
-
     _validate_config(HillClimbingConfig, options)
 
 
 def validate_ddqn(options: Mapping[str, Any]) -> None:
     """Check a ``ddqn`` method's keys (``DDQNConfig`` fields, ``teacher``, ``teacher_options``)."""
-    from cartpole_lab.agents import DDQNConfig, HillClimbingConfig
-    from cartpole_lab.policies import known_policies
-
     config = {k: v for k, v in options.items() if k not in TEACHER_KEYS}
     _validate_config(DDQNConfig, config)
     cfg = DDQNConfig.from_dict(config)
@@ -149,8 +115,6 @@ def validate_ddqn(options: Mapping[str, Any]) -> None:
     if teacher == HC_TEACHER:
         _validate_config(HillClimbingConfig, teacher_options, prefix=("teacher_options",))
     elif teacher not in known_policies():
-        from pathlib import Path
-
         if not Path(teacher).exists():
             raise ValueError(
                 f"teacher: unknown policy {teacher!r} (known: {HC_TEACHER}, {', '.join(known_policies())})"
@@ -216,12 +180,10 @@ def _training_env(ctx: RunContext, gamma: float | None = None) -> tuple[str, dic
 
 
 def _finish(ctx: RunContext, result: Any, extra: dict[str, Any] | None = None) -> TrainedAgent:
-    from cartpole_lab.agents import TrainingDiverged, save_model
-
     if result.failed:
         raise TrainingDiverged(result.failed)
     if ctx.nonfinite:
-        raise NonFiniteLossError(ctx.nonfinite)
+        raise TrainingDiverged(ctx.nonfinite)
     save_model(result, ctx.model_dir, extra={"run_id": ctx.run_id, **(extra or {})})
     info = {k: v for k, v in result.summary().items() if k not in ("wall_seconds", "failed")}
     best = result.best_evaluation
@@ -237,8 +199,6 @@ def _finish(ctx: RunContext, result: Any, extra: dict[str, Any] | None = None) -
 
 def train_hill_climbing_run(ctx: RunContext) -> TrainedAgent:
     """One ``hill-climbing`` run."""
-    from cartpole_lab.agents import HillClimbingConfig, train_hill_climbing
-
     if ctx.max_env_steps is not None:
         raise ValueError("hill-climbing: max_env_steps is not supported (budget in episodes only)")
     cfg = HillClimbingConfig.from_dict({**ctx.options, "episodes": ctx.episodes, **_protocol(ctx)})
@@ -260,7 +220,7 @@ def train_ddqn_run(ctx: RunContext) -> TrainedAgent:
 
 def train_ddqn_ensemble_runs(ctxs: list[RunContext]) -> list[TrainedAgent | BaseException]:
     """Several seeds of one ``ddqn`` method and variant, trained together."""
-    from cartpole_lab.agents import DDQNConfig, HillClimbingConfig, train_ddqn_ensemble, train_hill_climbing
+    from cartpole_lab.agents.ddqn import train_ddqn_ensemble  # lazy: torch loads only when DDQN trains
 
     first = ctxs[0]
     for ctx in ctxs[1:]:
@@ -313,3 +273,18 @@ def train_ddqn_ensemble_runs(ctxs: list[RunContext]) -> list[TrainedAgent | Base
         except Exception as exc:
             out.append(exc)
     return out
+
+
+# --- the entries -------------------------------------------------------------------------------------
+
+# Hill climbing scores its candidates on the original return, so a shaping would change nothing:
+# shaping=False makes a study asking for it fail preflight. DDQN trains on the shaped reward.
+HILL_CLIMBING = TrainerEntry(
+    "hill-climbing", train_hill_climbing_run, validate=validate_hill_climbing, shaping=False
+)
+"""The ``hill-climbing`` trainer."""
+
+DDQN = TrainerEntry(
+    "ddqn", train_ddqn_run, validate=validate_ddqn, train_ensemble=train_ddqn_ensemble_runs, shaping=True
+)
+"""The ``ddqn`` trainer (seeds of one method and variant trained together)."""

@@ -27,11 +27,19 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
+from cartpole_lab._version import __version__
 from cartpole_lab.study import records
 from cartpole_lab.study.expand import Run, expand
-from cartpole_lab.study.methods import preflight, supports_ensemble
+from cartpole_lab.study.preflight import preflight
 from cartpole_lab.study.spec import StudySpec
-from cartpole_lab.study.worker import THREAD_VARIABLES, THREADS_PER_RUN, execute_task, init_worker
+from cartpole_lab.study.trainers import supports_ensemble
+from cartpole_lab.study.worker import (
+    THREAD_VARIABLES,
+    THREADS_PER_RUN,
+    execute_task,
+    init_worker,
+    limit_threads,
+)
 
 EventFn = Callable[[dict[str, Any]], None]
 BACKENDS = ("local", "ray")
@@ -238,7 +246,6 @@ def _crashed(run: Run, exc: BaseException) -> records.RunOutcome:
 
 
 def _manifest(spec: StudySpec, runs: list[Run], spec_path: str | Path | None) -> dict[str, Any]:
-    from cartpole_lab import __version__
 
     return {
         "study": spec.name,
@@ -371,7 +378,6 @@ class _LocalBackend(_Backend):
 
 
 def _ray_task(task: list[Run], study: str, progress_queue: Any) -> list[records.RunOutcome]:
-    from cartpole_lab.study.worker import limit_threads
 
     limit_threads()
     return execute_task(task, study, progress_queue)

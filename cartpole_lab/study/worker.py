@@ -20,7 +20,8 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from cartpole_lab.study import records
+from cartpole_lab._version import __version__
+from cartpole_lab.study import methods, records
 from cartpole_lab.study.expand import Run
 
 THREADS_PER_RUN = 1
@@ -68,7 +69,6 @@ def execute_task(runs: Sequence[Run], study: str, progress_queue: Any = None) ->
     global _progress_queue
     if progress_queue is not None:
         _progress_queue = progress_queue
-    from cartpole_lab.study import methods
 
     started = time.time()
     with tempfile.TemporaryDirectory(prefix="cartpole-lab-run-") as scratch:
@@ -101,7 +101,6 @@ def _budget(run: Run) -> int | None:
 def _outcome(
     run: Run, run_dir: Path, result: dict | BaseException, study: str, started: float, finished: float
 ) -> records.RunOutcome:
-    from cartpole_lab import __version__
 
     timing = {
         "started_at": datetime.fromtimestamp(started, UTC).isoformat(timespec="seconds"),

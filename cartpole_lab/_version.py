@@ -1,0 +1,3 @@
+"""The package version (a leaf module, so that any module can import it without a circle)."""
+
+__version__ = "0.1.0"

@@ -1,0 +1,149 @@
+"""Checks before anything runs: every method, trainer and environment of a study exists and
+accepts its options (:func:`check_study` lists the problems, :func:`preflight` raises them)."""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from pydantic import ValidationError
+
+from cartpole_lab.policies import known_policies
+from cartpole_lab.study.environment import make_controller, make_env, shaping_kwargs
+from cartpole_lab.study.expand import resolve_env
+from cartpole_lab.study.spec import StudySpec, StudySpecError, attach_field, validation_messages
+from cartpole_lab.study.trainers import get_trainer
+
+
+def check_study(spec: StudySpec) -> list[str]:
+    """Problems that stop ``spec`` from running today (empty when it can run); see :func:`preflight`."""
+    problems: list[str] = []
+    envs: list[tuple[str, dict[str, Any]]] = [
+        (f"variants[{i}]", resolve_env(v)) for i, v in enumerate(spec.variants)
+    ]
+    envs += [
+        (f"evaluation.conditions[{i}]", resolve_env(c)) for i, c in enumerate(spec.evaluation.conditions)
+    ]
+    env_ok: dict[str, bool] = {}
+    for path, env in envs:
+        try:
+            make_env(env).close()
+            env_ok[path] = True
+        except Exception as exc:  # any failure to build is a problem of the spec
+            env_ok[path] = False
+            if type(exc).__name__ in ("NamespaceNotFound", "NameNotFound", "VersionNotFound"):
+                problems.append(
+                    f"{path}.env: unknown environment {env['id']!r} (not registered with Gymnasium)"
+                )
+            else:
+                problems.append(f"{path}: cannot make env {env['id']!r} with its options: {_one_line(exc)}")
+    for j, variant in enumerate(spec.variants):
+        if not variant.shaping or not env_ok.get(f"variants[{j}]", False):
+            continue
+        try:
+            extra = shaping_kwargs(variant.shaping)
+            if extra:
+                make_env(envs[j][1], **extra).close()
+        except TypeError as exc:
+            if "shaping" not in str(exc):
+                raise
+            problems.append(
+                f"variants[{j}].shaping: env {envs[j][1]['id']!r} takes no shaping (use a cartpole_lab/... "
+                "environment, e.g. cartpole_lab/Balance-v0 for CartPole-v1)"
+            )
+        except ValueError as exc:
+            problems.append(f"variants[{j}].shaping: {_one_line(exc)}")
+    for i, method in enumerate(spec.methods):
+        path = f"methods[{i}]"
+        if method.kind == "controller":
+            known = known_policies()
+            if method.policy not in known and not Path(method.policy).exists():
+                problems.append(
+                    f"{path}.policy: unknown controller {method.policy!r} "
+                    f"(known: {', '.join(known)}; or the path of a saved model)"
+                )
+                continue
+            index = next(
+                (
+                    j
+                    for j, v in enumerate(spec.variants)
+                    if method.variants is None or v.name in method.variants
+                ),
+                0,
+            )
+            if not env_ok.get(f"variants[{index}]", False):
+                continue
+            config = {
+                "policy": method.policy,
+                "action": method.action,
+                "forces": method.forces,
+                "options": method.options,
+                "env": resolve_env(spec.variants[index]),
+            }
+            try:
+                make_controller(config)
+            except Exception as exc:
+                problems.append(_controller_problem(path, method.policy, method.options, exc))
+        else:
+            try:
+                entry = get_trainer(method.trainer)
+            except ValueError as exc:
+                problems.append(f"{path}.trainer: {exc}")
+                continue
+            if not entry.shaping:
+                for j, variant in enumerate(spec.variants):
+                    used = method.variants is None or variant.name in method.variants
+                    if used and variant.shaping:
+                        problems.append(
+                            f"variants[{j}].shaping: trainer {method.trainer!r} ({path}) does not apply "
+                            "reward shaping"
+                        )
+            if entry.validate is None:
+                continue
+            model = entry.validate if isinstance(entry.validate, type) else None
+            try:
+                if model is not None:
+                    model.model_validate(method.options)
+                else:
+                    entry.validate(method.options)
+            except ValidationError as exc:
+                problems.extend(validation_messages(exc, prefix=path, model=model))
+            except (ValueError, TypeError) as exc:
+                problems.append("{}: {}".format(*attach_field(path, _one_line(exc))))
+    return problems
+
+
+def _controller_problem(path: str, policy: str, options: Mapping[str, Any], exc: BaseException) -> str:
+    """A controller's complaint about its options, with the option's path where it can be told."""
+    text = _one_line(exc)
+    unexpected = re.search(r"unexpected keyword argument '(\w+)'", str(exc))
+    if isinstance(exc, TypeError) and unexpected:
+        return f"{path}.{unexpected.group(1)}: unknown option of controller {policy!r}"
+    field, message = attach_field(path, text)
+    if field != path and field.rsplit(".", 1)[1] in options:  # LQR's "r: expected a positive number"
+        return f"{field}: {message}"
+    return f"{path}: controller {policy!r} rejects its options: {text}"
+
+
+def _one_line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split())
+    return f"{type(exc).__name__}: {text}" if not isinstance(exc, ValueError) else text
+
+
+def preflight(spec: StudySpec, source: str | None = None) -> None:
+    """Check that every method and environment of ``spec`` exists and accepts its options.
+
+    Controllers must be known to ``load_policy`` and build with their options; trainers must be
+    registered (their ``validate`` checks the hyper-parameters); every environment must build
+    with its options. All problems are reported together.
+
+    Raises
+    ------
+    StudySpecError
+        One line per problem, each naming the path of the key, e.g. ``methods[1].policy``.
+    """
+    problems = check_study(spec)
+    if problems:
+        raise StudySpecError(source or spec.name, problems)

@@ -47,36 +47,41 @@ def _is_type_checking(node: ast.AST) -> bool:
     )
 
 
+def _targets(node: ast.Import | ast.ImportFrom, package: str, modules: dict) -> tuple[str, ...]:
+    """The project modules an import statement runs (``package``: the importer's package)."""
+    if isinstance(node, ast.Import):
+        names = [a.name for a in node.names]
+    else:
+        base = node.module or ""
+        if node.level:
+            anchor = package.split(".")[: len(package.split(".")) - node.level + 1]
+            base = ".".join(anchor + ([node.module] if node.module else []))
+        # ``from X import a``: the submodule X.a where it is one, else the names of X
+        subs = [f"{base}.{a.name}" for a in node.names if f"{base}.{a.name}" in modules]
+        names = subs if len(subs) == len(node.names) else [base, *subs]
+    return tuple(n for n in names if n in modules)
+
+
+def _walk(node: ast.AST, in_function: bool, out: list[tuple[ast.Import | ast.ImportFrom, bool]]) -> None:
+    for child in ast.iter_child_nodes(node):
+        if _is_type_checking(child):
+            continue
+        if isinstance(child, ast.Import | ast.ImportFrom):
+            out.append((child, in_function))
+        inner = in_function or isinstance(child, ast.FunctionDef | ast.AsyncFunctionDef | ast.Lambda)
+        _walk(child, inner, out)
+
+
 def _imports(modules: dict[str, tuple[Path, bool]]) -> list[Import]:
     found: list[Import] = []
     for name, (path, is_package) in modules.items():
         package = name if is_package else name.rpartition(".")[0]
-
-        def targets(node: ast.Import | ast.ImportFrom) -> tuple[str, ...]:
-            if isinstance(node, ast.Import):
-                names = [a.name for a in node.names]
-            else:
-                base = node.module or ""
-                if node.level:
-                    anchor = package.split(".")[: len(package.split(".")) - node.level + 1]
-                    base = ".".join(anchor + ([node.module] if node.module else []))
-                # ``from X import a``: the submodule X.a where it is one, else the names of X
-                subs = [f"{base}.{a.name}" for a in node.names if f"{base}.{a.name}" in modules]
-                names = subs if len(subs) == len(node.names) else [base, *subs]
-            return tuple(n for n in names if n in modules)
-
-        def visit(node: ast.AST, in_function: bool, name: str = name) -> None:
-            for child in ast.iter_child_nodes(node):
-                if _is_type_checking(child):
-                    continue
-                if isinstance(child, ast.Import | ast.ImportFrom):
-                    hit = targets(child)
-                    if hit:
-                        found.append(Import(name, child.lineno, hit, in_function))
-                inner = in_function or isinstance(child, ast.FunctionDef | ast.AsyncFunctionDef | ast.Lambda)
-                visit(child, inner)
-
-        visit(ast.parse(path.read_text(), str(path)), False)
+        statements: list[tuple[ast.Import | ast.ImportFrom, bool]] = []
+        _walk(ast.parse(path.read_text(), str(path)), False, statements)
+        for node, lazy in statements:
+            hit = _targets(node, package, modules)
+            if hit:
+                found.append(Import(name, node.lineno, hit, lazy))
     return found
 
 

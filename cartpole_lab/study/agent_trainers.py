@@ -1,8 +1,8 @@
 """The learning agents of :mod:`cartpole_lab.agents` as study methods: ``hill-climbing`` and ``ddqn``.
 
 :data:`HILL_CLIMBING` and :data:`DDQN` are the entries that
-:data:`cartpole_lab.study.trainers.BUILTIN_TRAINERS` names. A method's keys are the fields of ``HillClimbingConfig``
-/ ``DDQNConfig`` except those the study owns:
+:data:`cartpole_lab.study.trainers.BUILTIN_TRAINERS` names. A method's keys are the fields of
+``HillClimbingConfig`` / ``DDQNConfig`` except those the study owns:
 
 - ``episodes``, ``max_env_steps``: the study's ``[training]`` (or the method's ``training``);
 - ``eval_every``, ``eval_episodes``, ``eval_seed``: the study's ``[evaluation]``;

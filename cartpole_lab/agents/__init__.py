@@ -18,6 +18,7 @@ from cartpole_lab.agents.hill_climbing import train_hill_climbing
 from cartpole_lab.agents.io import load_ddqn, load_linear, read_metadata, save_model
 from cartpole_lab.agents.prefill import TeacherEpisodes, collect_teacher_episodes
 from cartpole_lab.agents.records import EpisodeRecord, EvaluationRecord, TrainingResult
+from cartpole_lab.agents.teachers import Teacher, make_teacher
 from cartpole_lab.errors import TrainingDiverged
 
 _LAZY = {"train_ddqn", "train_ddqn_ensemble", "ddqn_targets", "dqn_targets"}
@@ -38,6 +39,7 @@ __all__ = [
     "HillClimbingConfig",
     "LinearPolicy",
     "QNetworkPolicy",
+    "Teacher",
     "TeacherEpisodes",
     "TrainingDiverged",
     "TrainingResult",
@@ -46,6 +48,7 @@ __all__ = [
     "dqn_targets",
     "load_ddqn",
     "load_linear",
+    "make_teacher",
     "read_metadata",
     "save_model",
     "train_ddqn",

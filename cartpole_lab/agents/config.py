@@ -3,26 +3,60 @@
 Each ``*_defect`` style flag (``epsilon_decay_per_update``, ``truncation_as_terminal``,
 ``short_window_solved``, ``episodes_per_candidate=1``) reproduces one known defect of the report's
 code (see ``docs/agents.md``); the defaults are the corrected behaviour.
+
+Both configs are pydantic dataclasses: the field types (``Literal`` choices, ``Field``
+constraints) and the few checks across fields are the one validation, run by the constructor,
+``from_dict``, ``replace``, the CLI's flags and a study's preflight alike. A bad value raises
+:class:`pydantic.ValidationError` (a ``ValueError``) whose errors carry the field's name as their
+location; :func:`cartpole_lab.study.spec.validation_messages` words them as one line each.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
-from typing import Any
+from typing import Annotated, Any, Literal, get_args
 
-EPSILON_SCHEDULES = ("episode", "step")
-TARGET_UPDATES = ("episode", "periodic", "soft")
-LOSSES = ("mse", "huber")
+from pydantic import ConfigDict, Field, StrictBool, ValidationError, model_validator
+from pydantic.dataclasses import dataclass
+from pydantic_core import InitErrorDetails, PydanticCustomError
+
+PositiveInt = Annotated[int, Field(gt=0)]
+NonNegativeInt = Annotated[int, Field(ge=0)]
+PositiveFloat = Annotated[float, Field(gt=0)]
+NonNegativeFloat = Annotated[float, Field(ge=0)]
+Fraction = Annotated[float, Field(gt=0, le=1)]
+"""A number in (0, 1]."""
+
+Loss = Literal["mse", "huber"]
+EpsilonSchedule = Literal["episode", "step"]
+TargetUpdate = Literal["episode", "periodic", "soft"]
+Device = Literal["auto", "cpu", "cuda"]
+OnDivergence = Literal["raise", "record"]
+
+EPSILON_SCHEDULES = get_args(EpsilonSchedule)
+TARGET_UPDATES = get_args(TargetUpdate)
+LOSSES = get_args(Loss)
+
+_PYDANTIC = ConfigDict(extra="forbid")
 
 
-def _check(condition: bool, name: str, expected: str, value: Any) -> None:
-    if not condition:
-        raise ValueError(f"{name}: expected {expected}, got {value!r}")
+def _problem(cls: type, field: str, value: Any, expected: str) -> ValidationError:
+    """A check across fields, reported on ``field`` (as pydantic reports its own checks)."""
+    error = PydanticCustomError(
+        "value_error", "expected {expected}, got {value}", {"expected": expected, "value": repr(value)}
+    )
+    return ValidationError.from_exception_data(
+        cls.__name__, [InitErrorDetails(type=error, loc=(field,), input=value)]
+    )
 
 
 class _Config:
     """Shared helpers: ``to_dict``, ``from_dict`` (unknown keys are an error) and ``replace``."""
+
+    @classmethod
+    def field_names(cls) -> list[str]:
+        """The config's fields, in order."""
+        return [f.name for f in dataclasses.fields(cls)]  # type: ignore[arg-type]
 
     def to_dict(self) -> dict[str, Any]:
         """Plain JSON-ready dict of the fields."""
@@ -44,7 +78,7 @@ class _Config:
         return dataclasses.replace(self, **changes)  # type: ignore[type-var]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, config=_PYDANTIC)
 class HillClimbingConfig(_Config):
     """Hill climbing on a linear policy ``argmax(obs @ W)`` with adaptive noise.
 
@@ -80,40 +114,29 @@ class HillClimbingConfig(_Config):
         highest mean return is the best checkpoint (``TrainingResult.best_policy``).
     """
 
-    episodes: int = 300
-    initial_noise: float = 1e-2
-    min_noise: float = 1e-3
-    max_noise: float = 2.0
-    episodes_per_candidate: int = 5
+    episodes: PositiveInt = 300
+    initial_noise: PositiveFloat = 1e-2
+    min_noise: PositiveFloat = 1e-3
+    max_noise: PositiveFloat = 2.0
+    episodes_per_candidate: PositiveInt = 5
     solved_threshold: float = 180.0
-    solved_window: int = 100
-    short_window_solved: bool = False
-    stop_on_solved: bool = True
-    init_scale: float = 1.0
-    eval_every: int = 0
-    eval_episodes: int = 20
+    solved_window: PositiveInt = 100
+    short_window_solved: StrictBool = False
+    stop_on_solved: StrictBool = True
+    init_scale: PositiveFloat = 1.0
+    eval_every: NonNegativeInt = 0
+    eval_episodes: PositiveInt = 20
     eval_seed: int = 1_000_000
-    final_eval: bool = True
+    final_eval: StrictBool = True
 
-    def __post_init__(self) -> None:
-        _check(self.episodes > 0, "episodes", "a positive integer", self.episodes)
-        _check(
-            self.episodes_per_candidate > 0,
-            "episodes_per_candidate",
-            "a positive integer",
-            self.episodes_per_candidate,
-        )
-        _check(
-            0 < self.min_noise <= self.max_noise, "min_noise", "0 < min_noise <= max_noise", self.min_noise
-        )
-        _check(self.initial_noise > 0, "initial_noise", "a positive number", self.initial_noise)
-        _check(self.solved_window > 0, "solved_window", "a positive integer", self.solved_window)
-        _check(self.init_scale > 0, "init_scale", "a positive number", self.init_scale)
-        _check(self.eval_every >= 0, "eval_every", "a non-negative integer", self.eval_every)
-        _check(self.eval_episodes > 0, "eval_episodes", "a positive integer", self.eval_episodes)
+    @model_validator(mode="after")
+    def _across_fields(self) -> HillClimbingConfig:
+        if self.min_noise > self.max_noise:
+            raise _problem(type(self), "min_noise", self.min_noise, "0 < min_noise <= max_noise")
+        return self
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, config=_PYDANTIC)
 class DDQNConfig(_Config):
     """Double DQN (van Hasselt et al. 2016), plain DQN, and their teacher-assisted variants.
 
@@ -214,109 +237,58 @@ class DDQNConfig(_Config):
         that seed failed and lets the others go on.
     """
 
-    episodes: int = 300
-    max_env_steps: int | None = None
-    hidden: tuple[int, ...] = (64, 64)
-    lr: float = 1e-3
-    gamma: float = 0.99
-    double: bool = True
-    buffer_size: int = 10_000
-    batch_size: int = 64
-    learning_starts: int | None = None
-    train_freq: int = 1
-    loss: str = "mse"
-    epsilon_start: float = 1.0
-    epsilon_min: float = 0.01
-    epsilon_decay: float = 0.995
-    epsilon_schedule: str = "episode"
-    epsilon_decay_per_update: bool = False
-    truncation_as_terminal: bool = False
-    target_update: str = "episode"
-    target_update_interval: int = 500
-    tau: float = 0.005
+    episodes: PositiveInt = 300
+    max_env_steps: PositiveInt | None = None
+    hidden: Annotated[tuple[PositiveInt, ...], Field(min_length=1)] = (64, 64)
+    lr: PositiveFloat = 1e-3
+    gamma: Annotated[float, Field(ge=0, le=1)] = 0.99
+    double: StrictBool = True
+    buffer_size: PositiveInt = 10_000
+    batch_size: PositiveInt = 64
+    learning_starts: PositiveInt | None = None
+    train_freq: PositiveInt = 1
+    loss: Loss = "mse"
+    epsilon_start: Annotated[float, Field(ge=0, le=1)] = 1.0
+    epsilon_min: Annotated[float, Field(ge=0, le=1)] = 0.01
+    epsilon_decay: Fraction = 0.995
+    epsilon_schedule: EpsilonSchedule = "episode"
+    epsilon_decay_per_update: StrictBool = False
+    truncation_as_terminal: StrictBool = False
+    target_update: TargetUpdate = "episode"
+    target_update_interval: PositiveInt = 500
+    tau: Fraction = 0.005
     solved_threshold: float = 195.0
-    solved_window: int = 100
-    short_window_solved: bool = False
-    stop_on_solved: bool = True
-    eval_every: int = 10
-    eval_episodes: int = 20
-    final_eval: bool = True
+    solved_window: PositiveInt = 100
+    short_window_solved: StrictBool = False
+    stop_on_solved: StrictBool = True
+    eval_every: NonNegativeInt = 10
+    eval_episodes: PositiveInt = 20
+    final_eval: StrictBool = True
     eval_seed: int = 1_000_000
     eval_stop_threshold: float | None = None
-    prefill_episodes: int = 0
-    demo_buffer: bool = False
-    demo_fraction: float = 0.25
-    pretrain_steps: int = 0
-    margin_loss_weight: float = 0.0
+    prefill_episodes: NonNegativeInt = 0
+    demo_buffer: StrictBool = False
+    demo_fraction: Annotated[float, Field(gt=0, lt=1)] = 0.25
+    pretrain_steps: NonNegativeInt = 0
+    margin_loss_weight: NonNegativeFloat = 0.0
     margin: float = 0.8
-    guided_steps: int = 0
-    guided_episodes: int = 100
-    device: str = "auto"
-    num_threads: int | None = 1
-    on_divergence: str = "raise"
+    guided_steps: NonNegativeInt = 0
+    guided_episodes: PositiveInt = 100
+    device: Device = "auto"
+    num_threads: PositiveInt | None = 1
+    on_divergence: OnDivergence = "raise"
 
-    def __post_init__(self) -> None:
-        pos = "a positive integer"
-        _check(self.episodes > 0, "episodes", pos, self.episodes)
-        _check(self.max_env_steps is None or self.max_env_steps > 0, "max_env_steps", pos, self.max_env_steps)
-        _check(
-            len(self.hidden) > 0 and all(h > 0 for h in self.hidden), "hidden", "positive widths", self.hidden
-        )
-        _check(self.lr > 0, "lr", "a positive number", self.lr)
-        _check(0 <= self.gamma <= 1, "gamma", "a number in [0, 1]", self.gamma)
-        _check(isinstance(self.double, bool), "double", "true or false", self.double)
-        _check(self.batch_size > 0, "batch_size", pos, self.batch_size)
-        _check(self.buffer_size >= self.batch_size, "buffer_size", "at least batch_size", self.buffer_size)
-        _check(
-            self.learning_starts is None or self.learning_starts >= self.batch_size,
-            "learning_starts",
-            "at least batch_size",
-            self.learning_starts,
-        )
-        _check(self.train_freq > 0, "train_freq", pos, self.train_freq)
-        _check(self.loss in LOSSES, "loss", " or ".join(LOSSES), self.loss)
-        _check(
-            0 <= self.epsilon_min <= self.epsilon_start <= 1,
-            "epsilon_start",
-            "0 <= epsilon_min <= epsilon_start <= 1",
-            self.epsilon_start,
-        )
-        _check(0 < self.epsilon_decay <= 1, "epsilon_decay", "a number in (0, 1]", self.epsilon_decay)
-        _check(
-            self.epsilon_schedule in EPSILON_SCHEDULES,
-            "epsilon_schedule",
-            " or ".join(EPSILON_SCHEDULES),
-            self.epsilon_schedule,
-        )
-        _check(
-            self.target_update in TARGET_UPDATES,
-            "target_update",
-            ", ".join(TARGET_UPDATES),
-            self.target_update,
-        )
-        _check(self.target_update_interval > 0, "target_update_interval", pos, self.target_update_interval)
-        _check(0 < self.tau <= 1, "tau", "a number in (0, 1]", self.tau)
-        _check(self.solved_window > 0, "solved_window", pos, self.solved_window)
-        _check(self.eval_every >= 0, "eval_every", "a non-negative integer", self.eval_every)
-        _check(self.eval_episodes > 0, "eval_episodes", pos, self.eval_episodes)
-        _check(
-            self.prefill_episodes >= 0, "prefill_episodes", "a non-negative integer", self.prefill_episodes
-        )
-        _check(0 < self.demo_fraction < 1, "demo_fraction", "a number in (0, 1)", self.demo_fraction)
-        _check(self.pretrain_steps >= 0, "pretrain_steps", "a non-negative integer", self.pretrain_steps)
-        _check(
-            self.margin_loss_weight >= 0,
-            "margin_loss_weight",
-            "a non-negative number",
-            self.margin_loss_weight,
-        )
-        _check(self.guided_steps >= 0, "guided_steps", "a non-negative integer", self.guided_steps)
-        _check(self.guided_episodes > 0, "guided_episodes", pos, self.guided_episodes)
-        _check(self.device in ("auto", "cpu", "cuda"), "device", "auto, cpu or cuda", self.device)
-        _check(self.num_threads is None or self.num_threads > 0, "num_threads", pos, self.num_threads)
-        _check(
-            self.on_divergence in ("raise", "record"), "on_divergence", "raise or record", self.on_divergence
-        )
+    @model_validator(mode="after")
+    def _across_fields(self) -> DDQNConfig:
+        if self.buffer_size < self.batch_size:
+            raise _problem(type(self), "buffer_size", self.buffer_size, "at least batch_size")
+        if self.learning_starts is not None and self.learning_starts < self.batch_size:
+            raise _problem(type(self), "learning_starts", self.learning_starts, "at least batch_size")
+        if self.epsilon_min > self.epsilon_start:
+            raise _problem(
+                type(self), "epsilon_start", self.epsilon_start, "0 <= epsilon_min <= epsilon_start <= 1"
+            )
+        return self
 
     @property
     def start_learning_at(self) -> int:

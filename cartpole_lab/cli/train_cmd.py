@@ -2,7 +2,9 @@
 
 Methods: ``hill-climbing``, ``ddqn``, and the report's hybrids as presets ``ddqn-hc`` (prefill 50
 episodes of a hill-climbing teacher trained first with the same seed) and ``ddqn-lqr`` (prefill
-50 LQR episodes). ``ddqn --prefill TEACHER`` takes any policy name or saved model as teacher.
+50 LQR episodes). ``ddqn --prefill TEACHER`` takes any policy name or saved model as teacher,
+or ``hill-climbing``; ``--teacher-option KEY=VALUE`` (repeatable) are the teacher's options (its
+``HillClimbingConfig`` keys, or the policy's keyword arguments), as ``teacher_options`` in a study.
 Every hyper-parameter of :class:`DDQNConfig` / :class:`HillClimbingConfig` is a flag
 (``--lr 5e-4``, ``--hidden 128,128``, ``--truncation-as-terminal``, ...).
 ``--shaping NAME`` (``--shaping-option KEY=VALUE``, repeatable) trains DDQN on a shaped reward
@@ -16,15 +18,19 @@ import argparse
 import dataclasses
 import json
 import sys
+import typing
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
+
+from pydantic import ValidationError
 
 from cartpole_lab.agents import save_model, train_hill_climbing
 from cartpole_lab.agents.config import DDQNConfig, HillClimbingConfig
+from cartpole_lab.agents.teachers import make_teacher
 from cartpole_lab.cli import non_negative_int, positive_int
 from cartpole_lab.envs.registration import resolve_env_id
-from cartpole_lab.policies import load_policy
 from cartpole_lab.shaping import known_shapings, shaping_env_kwargs
+from cartpole_lab.study.spec import validation_messages
 
 METHODS = ("hill-climbing", "ddqn", "ddqn-hc", "ddqn-lqr")
 _PRESET_TEACHER = {"ddqn-hc": "hill-climbing", "ddqn-lqr": "lqr"}
@@ -33,19 +39,22 @@ _OWN = {"episodes", "prefill_episodes"}
 
 
 def _config_classes():
-
     return {"hill-climbing": HillClimbingConfig, "ddqn": DDQNConfig}
 
 
-def _parser_for(name: str, default: Any, annotation: str):
-    """argparse keyword arguments for a config field."""
+def _parser_for(default: Any, annotation: Any) -> dict[str, Any]:
+    """argparse keyword arguments for a config field (``annotation``: its type, extras stripped)."""
+    args = [a for a in typing.get_args(annotation) if a is not type(None)]
+    base = args[0] if typing.get_origin(annotation) is not Literal and len(args) == 1 else annotation
     if isinstance(default, bool):
         return {"action": argparse.BooleanOptionalAction}
     if isinstance(default, tuple):
         return {"type": lambda text: tuple(int(x) for x in text.split(",")), "metavar": "N,N"}
-    if "float" in annotation:
-        return {"type": float}
-    if "int" in annotation:
+    if typing.get_origin(base) is Literal:
+        return {"choices": list(typing.get_args(base))}
+    if base is float:
+        return {"type": lambda text: None if text.lower() == "none" else float(text)}
+    if base is int:
         return {"type": lambda text: None if text.lower() == "none" else int(text)}
     return {"type": str}
 
@@ -71,6 +80,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--prefill-episodes", type=non_negative_int, help="teacher episodes (50 with a teacher)")
     p.add_argument(
+        "--teacher-option",
+        metavar="KEY=VALUE",
+        action="append",
+        default=[],
+        help="an option of the teacher, e.g. episodes=200 for hill-climbing, or q=... for a controller "
+        "(repeatable)",
+    )
+    p.add_argument(
         "--env", default="cartpole_lab/Balance-v0", help="Gymnasium environment id (cartpole_lab/Balance-v0)"
     )
 
@@ -94,12 +111,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     groups = {m: p.add_argument_group(f"{m} hyper-parameters") for m in ("ddqn", "hill-climbing")}
     seen: set[str] = set(_OWN)
     for method, cls in _config_classes().items():
+        hints = typing.get_type_hints(cls)
         for f in dataclasses.fields(cls):
             if f.name in seen:
                 continue
             seen.add(f.name)
             default = f.default
-            kwargs = _parser_for(f.name, default, str(f.type))
+            kwargs = _parser_for(default, hints[f.name])
             shown = ",".join(map(str, default)) if isinstance(default, tuple) else default
             groups[method].add_argument(
                 "--" + f.name.replace("_", "-"),
@@ -118,7 +136,20 @@ def _config(cls, args: argparse.Namespace, method: str):
     if wrong:
         flags = ", ".join("--" + k.replace("_", "-") for k in wrong)
         raise ValueError(f"{flags}: not an option of {method}")
-    return cls(**given)
+    return _validated(cls, given)
+
+
+def _validated(cls, values: dict[str, Any], flag_prefix: str = "--"):
+    """``cls(**values)``; a bad value is a one-line ``ValueError`` naming its flag."""
+    try:
+        return cls(**values)
+    except ValidationError as exc:
+        lines = []
+        for line in validation_messages(exc):
+            name, _, message = line.partition(": ")
+            flag = flag_prefix + name.split("[")[0].split(".")[0].replace("_", "-")
+            lines.append(f"{flag}: {message}")
+        raise ValueError("; ".join(lines)) from None
 
 
 def _config_fields_all() -> set[str]:
@@ -173,13 +204,13 @@ class _Bar:
             self.progress.update(self.task, ev=f"{record.mean_return:.0f}")
 
 
-def _shaping_options(pairs: list[str]) -> dict[str, Any]:
+def _key_values(pairs: list[str], flag: str = "--shaping-option") -> dict[str, Any]:
     """``KEY=VALUE`` pairs; values are JSON (numbers, true/false) or else plain strings."""
     options: dict[str, Any] = {}
     for pair in pairs:
         key, sep, text = pair.partition("=")
         if not sep or not key:
-            raise ValueError(f"--shaping-option: expected KEY=VALUE, got {pair!r}")
+            raise ValueError(f"{flag}: expected KEY=VALUE, got {pair!r}")
         try:
             options[key] = json.loads(text)
         except json.JSONDecodeError:
@@ -191,7 +222,7 @@ def _shaped_env_kwargs(args: argparse.Namespace, base: str, gamma: float | None)
     """The training env's ``shaping=`` / ``shaping_options=`` (``{}`` without ``--shaping``)."""
     import gymnasium as gym
 
-    options = _shaping_options(args.shaping_option)
+    options = _key_values(args.shaping_option)
     if not args.shaping or args.shaping == "none":
         if options:
             raise ValueError("--shaping-option: given without --shaping")
@@ -236,19 +267,29 @@ def run(args: argparse.Namespace) -> int:
 
         teacher = None
         charged = 0
+        teacher_options = _key_values(args.teacher_option, "--teacher-option")
         if teacher_name:
             n = args.prefill_episodes if args.prefill_episodes is not None else 50
             cfg = cfg.replace(prefill_episodes=n)
-            if teacher_name == "hill-climbing":
-                hc_cfg = HillClimbingConfig()
-                with _Bar(hc_cfg.episodes, f"teacher: hill climbing seed {args.seed}", show) as bar:
-                    hc = train_hill_climbing(hc_cfg, seed=args.seed, env_id=args.env, callback=bar)
-                teacher, charged = hc.policy, hc.env_steps
-                extra["teacher_training"] = {"method": "hill-climbing", "config": hc.config, **hc.summary()}
-            else:
-                teacher = load_policy(teacher_name)
+            budget = teacher_options.get("episodes", HillClimbingConfig().episodes)
+            with _Bar(
+                budget, f"teacher: {teacher_name} seed {args.seed}", show and teacher_name == "hill-climbing"
+            ) as bar:
+                try:
+                    made = make_teacher(
+                        teacher_name, seed=args.seed, env_id=args.env, options=teacher_options, callback=bar
+                    )
+                except ValidationError as exc:
+                    raise ValueError(
+                        "; ".join(f"--teacher-option {line}" for line in validation_messages(exc))
+                    ) from None
+            teacher, charged = made.policy, made.env_steps
+            if made.training is not None:
+                extra["teacher_training"] = made.training
         elif args.prefill_episodes:
             raise ValueError("--prefill-episodes: needs a teacher (--prefill TEACHER)")
+        elif teacher_options:
+            raise ValueError("--teacher-option: given without a teacher (--prefill TEACHER)")
         with _Bar(cfg.episodes, f"{method} seed {args.seed}", show) as bar:
             result = train_ddqn(
                 cfg,

@@ -27,6 +27,7 @@ from typing import Any
 from pydantic import TypeAdapter, ValidationError
 
 from cartpole_lab.agents import DDQNConfig, HillClimbingConfig, save_model, train_hill_climbing
+from cartpole_lab.agents.teachers import HC_TEACHER, make_teacher
 from cartpole_lab.errors import TrainingDiverged
 from cartpole_lab.policies import known_policies
 from cartpole_lab.study.context import RunContext, TrainedAgent, selection_seed
@@ -44,7 +45,6 @@ OWNED = {
 """Config fields a study sets itself, with where."""
 
 TEACHER_KEYS = ("teacher", "teacher_options")
-HC_TEACHER = "hill-climbing"
 
 # --- validation -----------------------------------------------------------------------------------
 
@@ -243,17 +243,21 @@ def train_ddqn_ensemble_runs(ctxs: list[RunContext]) -> list[TrainedAgent | Base
     teachers: list[Any] | None = None
     charges = [0] * len(ctxs)
     extras: list[dict[str, Any]] = [{} for _ in ctxs]
-    if teacher_name == HC_TEACHER:
-        hc_cfg = HillClimbingConfig.from_dict({**teacher_options, "eval_every": 0, "final_eval": False})
+    if teacher_name is not None:
         teachers = []
-        for i, ctx in enumerate(ctxs):  # each seed's own teacher, from its own seed
-            hc = train_hill_climbing(hc_cfg, seed=ctx.seed, env_id=env_id, env_kwargs=plain_kwargs)
-            teachers.append(hc.policy)
-            charges[i] = hc.env_steps
-            extras[i] = {"teacher_training": {"episodes": len(hc.episodes), "env_steps": hc.env_steps,
-                                              "solved_at_episode": hc.solved_at_episode}}  # fmt: skip
-    elif teacher_name is not None:
-        teachers = [ctx.load_policy(teacher_name, **teacher_options) for ctx in ctxs]
+        for i, ctx in enumerate(ctxs):  # each seed's own teacher (a trained one from its own seed)
+            teacher = make_teacher(
+                teacher_name,
+                seed=ctx.seed,
+                env_id=env_id,
+                env_kwargs=plain_kwargs,
+                options=teacher_options,
+                params=ctx.design_params(),
+            )
+            teachers.append(teacher.policy)
+            charges[i] = teacher.env_steps
+            if teacher.training is not None:
+                extras[i] = {"teacher_training": teacher.training}
     for ctx in ctxs:
         ctx.raise_on_nonfinite = False
     results = train_ddqn_ensemble(

@@ -92,6 +92,12 @@ def validate_hill_climbing(options: Mapping[str, Any]) -> None:
     _validate_config(HillClimbingConfig, options)
 
 
+def _invalid(key: str, message: str, value: Any) -> ValidationError:
+    """A problem of the method's key ``key``, located on it (as pydantic locates its own)."""
+    error = {"type": "value_error", "loc": (key,), "input": value, "ctx": {"error": ValueError(message)}}
+    return _errors("ddqn", [error])
+
+
 def validate_ddqn(options: Mapping[str, Any]) -> None:
     """Check a ``ddqn`` method's keys (``DDQNConfig`` fields, ``teacher``, ``teacher_options``)."""
     config = {k: v for k, v in options.items() if k not in TEACHER_KEYS}
@@ -102,23 +108,22 @@ def validate_ddqn(options: Mapping[str, Any]) -> None:
     needs = cfg.prefill_episodes > 0 or cfg.guided_steps > 0
     if teacher is None:
         if needs:
-            raise ValueError("teacher: expected a teacher policy for prefill_episodes / guided_steps")
+            raise _invalid("teacher", "expected a teacher policy for prefill_episodes / guided_steps", None)
         if "teacher_options" in options:
-            raise ValueError("teacher_options: given without a teacher")
+            raise _invalid("teacher_options", "given without a teacher", teacher_options)
         return
     if not isinstance(teacher, str):
-        raise ValueError(f"teacher: expected a policy name, got {teacher!r}")
+        raise _invalid("teacher", f"expected a policy name, got {teacher!r}", teacher)
     if not needs:
-        raise ValueError(f"teacher: {teacher!r} is unused: set prefill_episodes or guided_steps")
+        raise _invalid("teacher", f"{teacher!r} is unused: set prefill_episodes or guided_steps", teacher)
     if not isinstance(teacher_options, dict):
-        raise ValueError(f"teacher_options: expected a table, got {teacher_options!r}")
+        raise _invalid("teacher_options", f"expected a table, got {teacher_options!r}", teacher_options)
     if teacher == HC_TEACHER:
         _validate_config(HillClimbingConfig, teacher_options, prefix=("teacher_options",))
     elif teacher not in known_policies():
         if not Path(teacher).exists():
-            raise ValueError(
-                f"teacher: unknown policy {teacher!r} (known: {HC_TEACHER}, {', '.join(known_policies())})"
-            )
+            known = f"{HC_TEACHER}, {', '.join(known_policies())}"
+            raise _invalid("teacher", f"unknown policy {teacher!r} (known: {known})", teacher)
 
 
 # --- training ---------------------------------------------------------------------------------------

@@ -8,7 +8,7 @@ Both configs are pydantic dataclasses: the field types (``Literal`` choices, ``F
 constraints) and the few checks across fields are the one validation, run by the constructor,
 ``from_dict``, ``replace``, the CLI's flags and a study's preflight alike. A bad value raises
 :class:`pydantic.ValidationError` (a ``ValueError``) whose errors carry the field's name as their
-location; :func:`cartpole_lab.study.spec.validation_messages` words them as one line each.
+location; :func:`cartpole_lab.validation.validation_messages` words them as one line each.
 """
 
 from __future__ import annotations

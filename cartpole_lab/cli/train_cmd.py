@@ -30,7 +30,7 @@ from cartpole_lab.agents.teachers import make_teacher
 from cartpole_lab.cli import non_negative_int, positive_int
 from cartpole_lab.envs.registration import resolve_env_id
 from cartpole_lab.shaping import known_shapings, shaping_env_kwargs
-from cartpole_lab.study.spec import validation_messages
+from cartpole_lab.validation import validation_messages
 
 METHODS = ("hill-climbing", "ddqn", "ddqn-hc", "ddqn-lqr")
 _PRESET_TEACHER = {"ddqn-hc": "hill-climbing", "ddqn-lqr": "lqr"}

@@ -13,8 +13,9 @@ from pydantic import ValidationError
 from cartpole_lab.policies import known_policies
 from cartpole_lab.study.environment import make_controller, make_env, shaping_kwargs
 from cartpole_lab.study.expand import resolve_env
-from cartpole_lab.study.spec import StudySpec, StudySpecError, attach_field, validation_messages
+from cartpole_lab.study.spec import StudySpec, StudySpecError
 from cartpole_lab.study.trainers import get_trainer
+from cartpole_lab.validation import attach_field, validation_messages
 
 
 def check_study(spec: StudySpec) -> list[str]:

@@ -12,11 +12,8 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-import json
 import re
 import tomllib
-import types
-import typing
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -36,6 +33,7 @@ from pydantic import (
 )
 
 from cartpole_lab.model.params import CartPoleParams
+from cartpole_lab.validation import validation_messages
 
 OWN_CONDITION = "variant"
 """``final.csv``'s ``condition`` of the run's own environment (evaluation conditions have their names)."""
@@ -408,200 +406,6 @@ def _validate(data: dict[str, Any], source: str, quick: bool) -> StudySpec:
         return StudySpec.model_validate(data, context={"quick": quick})
     except ValidationError as exc:
         raise StudySpecError(source, validation_messages(exc, model=StudySpec)) from None
-
-
-def validation_messages(
-    exc: ValidationError, prefix: str = "", model: type[BaseModel] | None = None
-) -> list[str]:
-    """One ``path: expected ..., got ...`` line per error of a pydantic ``ValidationError``.
-
-    Parameters
-    ----------
-    exc : ValidationError
-        The error (of a study spec or of any method's configuration model).
-    prefix : str
-        Path of the validated object inside the study, e.g. ``"methods[2]"``.
-    model : pydantic model class, optional
-        The model that was validated: a type error on a constrained field then says so
-        (``expected a positive number, got "fast"`` rather than ``expected a number``).
-    """
-    lines = []
-    for err in exc.errors(include_url=False):
-        loc = _location(err["loc"], prefix)
-        message = _explain(err, _sign_constraint(model, err["loc"]) if model is not None else None)
-        if err["type"] == "value_error":  # a model's own check naming its field: "lr: expected ..."
-            loc, message = attach_field(loc, message)
-        if err["type"] in ("union_tag_invalid", "union_tag_not_found"):
-            loc = f"{loc}.{err.get('ctx', {}).get('discriminator', 'kind').strip(chr(39))}"
-        lines.append(f"{loc}: {message}" if loc else message)
-    return lines
-
-
-def attach_field(path: str, message: str) -> tuple[str, str]:
-    """Move a field named at the start of ``message`` (``"lr: ..."``, ``"CartPoleParams.dt: ..."``)
-    into ``path``: ``("methods[1]", "lr: expected ...")`` -> ``("methods[1].lr", "expected ...")``."""
-    field = re.match(r"^(?:[A-Z]\w*\.)?([a-z_][a-z0-9_]*): (.*)$", message, re.S)
-    if not field:
-        return path, message
-    return (f"{path}.{field.group(1)}" if path else field.group(1)), field.group(2)
-
-
-_TAGS = {"controller", "agent"}
-
-
-def _location(loc: Sequence[Any], prefix: str = "") -> str:
-    text = prefix
-    parts = list(loc)
-    for i, part in enumerate(parts):
-        if isinstance(part, int):
-            text += f"[{part}]"
-        elif part in _TAGS and i > 0 and isinstance(parts[i - 1], int):
-            continue  # the discriminated union's tag is not a key of the file
-        elif part.startswith("function-") or part in ("list[...]",):
-            continue
-        else:
-            text += f".{part}" if text else str(part)
-    return text
-
-
-def _sign_constraint(model: Any, loc: Sequence[Any]) -> str | None:
-    """``"positive"`` / ``"non-negative"`` when the field at ``loc`` of ``model`` has ``gt=0`` / ``ge=0``."""
-    current: Any = model
-    info = None
-    for part in loc:
-        current = _unwrap(current)
-        if isinstance(part, int):
-            if typing.get_origin(current) not in (list, tuple):
-                return None
-            current = typing.get_args(current)[0]
-            continue
-        if typing.get_origin(current) in (typing.Union, types.UnionType):
-            members = [m for m in typing.get_args(current) if _is_model(m) and _tag(m) == part]
-            if members:  # the discriminated union's tag
-                current = members[0]
-                continue
-        if not _is_model(current) or part not in current.model_fields:
-            return None
-        info = current.model_fields[part]
-        current = info.annotation
-    if info is None:
-        return None
-    metadata = list(info.metadata)
-    tp = info.annotation
-    if typing.get_origin(tp) in (typing.Union, types.UnionType):
-        args = [a for a in typing.get_args(tp) if a is not type(None)]
-        tp = args[0] if len(args) == 1 else tp
-    if typing.get_origin(tp) is Annotated:
-        for extra in typing.get_args(tp)[1:]:
-            metadata.extend(getattr(extra, "metadata", [extra]))
-    for meta in metadata:
-        if getattr(meta, "gt", None) == 0:
-            return "positive"
-        if getattr(meta, "ge", None) == 0:
-            return "non-negative"
-    return None
-
-
-def _unwrap(tp: Any) -> Any:
-    while True:
-        origin = typing.get_origin(tp)
-        if origin is Annotated:
-            tp = typing.get_args(tp)[0]
-        elif origin in (typing.Union, types.UnionType):
-            args = [a for a in typing.get_args(tp) if a is not type(None)]
-            if len(args) != 1:
-                return tp
-            tp = args[0]
-        else:
-            return tp
-
-
-def _is_model(tp: Any) -> bool:
-    return isinstance(tp, type) and issubclass(tp, BaseModel)
-
-
-def _tag(model: type[BaseModel]) -> Any:
-    field = model.model_fields.get("kind")
-    args = typing.get_args(field.annotation) if field is not None else ()
-    return args[0] if args else None
-
-
-_TYPE_ERRORS = {
-    "int_type": "integer",
-    "int_parsing": "integer",
-    "int_from_float": "integer",
-    "float_type": "number",
-    "float_parsing": "number",
-}
-
-_EXPECTED = {
-    "int_type": "expected an integer",
-    "int_parsing": "expected an integer",
-    "int_from_float": "expected an integer",
-    "float_type": "expected a number",
-    "float_parsing": "expected a number",
-    "string_type": "expected a string",
-    "bool_type": "expected true or false",
-    "list_type": "expected a list",
-    "dict_type": "expected a table",
-    "model_type": "expected a table",
-    "model_attributes_type": "expected a table",
-    "finite_number": "expected a finite number",
-}
-
-
-def _explain(err: Mapping[str, Any], sign: str | None = None) -> str:
-    kind = err["type"]
-    ctx = err.get("ctx") or {}
-    got = f", got {_show(err.get('input'))}"
-    if sign and kind in _TYPE_ERRORS:
-        return f"expected a {sign} {_TYPE_ERRORS[kind]}{got}"
-    if kind == "missing":
-        return "missing required key"
-    if kind == "extra_forbidden":
-        return "unknown key"
-    if kind == "union_tag_not_found":
-        return "missing required key (expected one of 'controller', 'agent')"
-    if kind == "union_tag_invalid":
-        tags = ctx.get("expected_tags", "")
-        found = ctx.get("tag")
-        return f"expected one of {tags}" + (f", got {_show(found)}" if found is not None else "")
-    if kind in ("greater_than", "greater_than_equal", "less_than", "less_than_equal"):
-        return _bound(kind, ctx) + got
-    if kind == "literal_error":
-        return f"expected one of {ctx.get('expected', '')}{got}"
-    if kind == "string_pattern_mismatch":
-        return f"expected a name of letters, digits and _ . + - (starting with a letter or digit){got}"
-    if kind == "too_short":
-        return f"expected at least {ctx.get('min_length')} item(s){got}"
-    if kind == "value_error":
-        return str(ctx.get("error", err.get("msg", "")))
-    if kind in _EXPECTED:
-        return _EXPECTED[kind] + got
-    return f"{err.get('msg', kind)[0].lower()}{err.get('msg', kind)[1:]}{got}"
-
-
-def _bound(kind: str, ctx: Mapping[str, Any]) -> str:
-    for key in ("gt", "ge", "lt", "le"):
-        if key in ctx:
-            value = ctx[key]
-            break
-    else:  # pragma: no cover - pydantic always gives the bound
-        return "out of range"
-    if kind == "greater_than" and value == 0:
-        return "expected a positive number"
-    if kind == "greater_than_equal" and value == 0:
-        return "expected a non-negative number"
-    words = {"greater_than": ">", "greater_than_equal": ">=", "less_than": "<", "less_than_equal": "<="}
-    return f"expected a number {words[kind]} {value}"
-
-
-def _show(value: Any) -> str:
-    try:
-        text = json.dumps(value)
-    except (TypeError, ValueError):
-        text = repr(value)
-    return text if len(text) <= 60 else text[:57] + "..."
 
 
 def study_name_from_path(path: str | Path) -> str:

@@ -99,7 +99,7 @@ def write_synthetic_study(runs_dir: Path, with_failure: bool = True, teacher: st
             (d / "config.json").write_text(json.dumps(config))
             if with_failure and (method, seed) == FAILED:
                 (d / "error.json").write_text(
-                    json.dumps({"type": "NonFiniteLossError", "message": ERROR_MESSAGE})
+                    json.dumps({"type": "TrainingDiverged", "message": ERROR_MESSAGE})
                 )
                 continue
             ep_rows, ev_rows = [], []

@@ -46,6 +46,22 @@ def _mpc_swingup(params: CartPoleParams | None = None, **kwargs: Any) -> MPCCont
     return MPCController(params, **options)
 
 
+@register_policy(
+    "mpc-rti",
+    "nonlinear MPC as `mpc`, solved by one SQP real-time iteration per step (condensed QP, DAQP)",
+)
+def _mpc_rti(params: CartPoleParams | None = None, **kwargs: Any) -> MPCController:
+    return MPCController(params, **{"solver": "sqp-rti", **kwargs})
+
+
+@register_policy(
+    "mpc-swingup-rti",
+    "`mpc-swingup` solved by one SQP real-time iteration per step (condensed QP, DAQP)",
+)
+def _mpc_swingup_rti(params: CartPoleParams | None = None, **kwargs: Any) -> MPCController:
+    return MPCController(params, **{**MPC_SWINGUP_OPTIONS, "solver": "sqp-rti", **kwargs})
+
+
 @register_policy("pid", "cascaded PID: angle PID inside a cart-position PD loop (documented gains)")
 def _pid(params: CartPoleParams | None = None, **kwargs: Any) -> CascadedPIDController:
     return CascadedPIDController(params, **kwargs)

@@ -1,4 +1,4 @@
-"""Nonlinear model-predictive control with CasADi ``Opti`` and IPOPT.
+"""Nonlinear model-predictive control with CasADi: IPOPT, or real-time iterations (SQP-RTI).
 
 At every step the controller solves, from the observed state ``s_0``,
 
@@ -13,8 +13,18 @@ is (``angle_cost="quadratic"``, for balance) or replaced by ``2 sin(theta / 2)``
 (``angle_cost="cosine"``: its square ``2 (1 - cos theta)`` is periodic, for swing-up).
 
 Each episode keeps its last solution; the next solve starts from it shifted by one step (warm
-start). The problem is built once and compiled into a ``casadi.Function`` (``Opti.to_function``)
-whose inputs are the initial state and the initial guess.
+start). Two solvers:
+
+- ``solver="ipopt"``: the problem is built once with ``Opti`` and compiled into a
+  ``casadi.Function`` (``Opti.to_function``) that IPOPT solves to convergence at every step.
+- ``solver="sqp-rti"``: a real-time iteration (Diehl's RTI, as in acados): one Gauss-Newton SQP
+  step per control step from the shifted plan. The model is linearized along the plan, the
+  states are eliminated (condensing: the predicted states are affine in the force corrections),
+  and the dense QP over the ``H`` force corrections, with the force and track bounds as box and
+  linear constraints, is solved by a QP solver that ships in the CasADi wheel (DAQP by
+  default; qpOASES or qrqp). The linearization, the condensing, the QP and the rollout of the new
+  forces through the model form one ``casadi.Function``: one call per step. A cold start (the
+  first step of an episode) runs ``cold_iterations`` of these steps.
 """
 
 from __future__ import annotations
@@ -30,6 +40,10 @@ from cartpole_lab.model.params import CartPoleParams
 from cartpole_lab.model.symbolic import step_function
 
 ANGLE_COSTS = ("quadratic", "cosine")
+SOLVERS = ("ipopt", "sqp-rti")
+"""Solvers of :class:`MPCController`: IPOPT to convergence, or one SQP real-time iteration per step."""
+QP_SOLVERS = ("daqp", "qpoases", "qrqp")
+"""Dense QP solvers (shipped in the CasADi wheel) that the real-time iteration can use."""
 """How the MPC's cost measures the angle (see :class:`MPCController`)."""
 
 MPC_SWINGUP_OPTIONS: dict[str, Any] = {
@@ -44,7 +58,7 @@ from hanging in one plan with 10 N."""
 
 
 class MPCController(ForceController):
-    """Nonlinear MPC over the model's discrete step, solved by IPOPT at every step.
+    """Nonlinear MPC over the model's discrete step, solved at every step (IPOPT or SQP-RTI).
 
     Parameters
     ----------
@@ -68,6 +82,12 @@ class MPCController(ForceController):
         IPOPT iteration limit per solve.
     tol : float
         IPOPT convergence tolerance.
+    solver : {"ipopt", "sqp-rti"}
+        IPOPT to convergence at every step, or one real-time SQP iteration per step.
+    qp_solver : {"daqp", "qpoases", "qrqp"}
+        QP solver of the real-time iteration.
+    cold_iterations : int
+        SQP iterations of the real-time solver on an episode's first step (no plan to shift yet).
 
     Attributes
     ----------
@@ -90,6 +110,9 @@ class MPCController(ForceController):
         angle_cost: str = "quadratic",
         max_iter: int = 100,
         tol: float = 1e-6,
+        solver: str = "ipopt",
+        qp_solver: str = "daqp",
+        cold_iterations: int = 20,
     ) -> None:
         super().__init__(params)
         if isinstance(horizon, bool) or not isinstance(horizon, int) or horizon < 1:
@@ -113,6 +136,12 @@ class MPCController(ForceController):
             raise ValueError(f"track_limit: expected a positive number, got {track_limit!r}")
         if isinstance(max_iter, bool) or not isinstance(max_iter, int) or max_iter < 1:
             raise ValueError(f"max_iter: expected a positive integer, got {max_iter!r}")
+        if solver not in SOLVERS:
+            raise ValueError(f"solver: expected one of {', '.join(SOLVERS)}, got {solver!r}")
+        if qp_solver not in QP_SOLVERS:
+            raise ValueError(f"qp_solver: expected one of {', '.join(QP_SOLVERS)}, got {qp_solver!r}")
+        if isinstance(cold_iterations, bool) or not isinstance(cold_iterations, int) or cold_iterations < 1:
+            raise ValueError(f"cold_iterations: expected a positive integer, got {cold_iterations!r}")
         self.horizon = horizon
         self.q = q_arr
         self.r = float(r)
@@ -122,8 +151,11 @@ class MPCController(ForceController):
         self.angle_cost = angle_cost
         self.max_iter = max_iter
         self.tol = float(tol)
+        self.solver = solver
+        self.qp_solver = qp_solver
+        self.cold_iterations = cold_iterations
         self.terminal_P = LQRController(self.params, q=q_arr, r=r).P * self.terminal_weight
-        self._solve = self._build()
+        self._solve = self._build() if solver == "ipopt" else self._build_rti()
         self.last_solution: tuple[np.ndarray, np.ndarray] | None = None
         self._guess_x = np.zeros((1, 4, horizon + 1))
         self._guess_u = np.zeros((1, horizon))
@@ -160,6 +192,74 @@ class MPCController(ForceController):
         )
         return opti.to_function("cartpole_mpc", [s0, xs, us], [xs, us])
 
+    def _build_rti(self) -> casadi.Function:
+        h = self.horizon
+        f = step_function(self.params)
+        sx, su = casadi.SX.sym("s", 4), casadi.SX.sym("u")
+        nxt = f(sx, su)
+        z = self._cost_state(sx)
+        # the model's step, its Jacobians, and the cost's state map with its Jacobian
+        lin = casadi.Function("lin", [sx, su], [nxt, casadi.jacobian(nxt, sx), casadi.jacobian(nxt, su)])
+        zf = casadi.Function("zf", [sx], [z, casadi.jacobian(z, sx)])
+        sqrt_q = np.sqrt(self.q)
+        # terminal cost z' P z = |L' z|^2 (P is positive definite; a zero weight leaves no term)
+        chol = np.linalg.cholesky(self.terminal_P).T if self.terminal_weight > 0 else np.zeros((0, 4))
+
+        s0 = casadi.SX.sym("s0", 4)
+        xb = casadi.SX.sym("X", 4, h + 1)
+        ub = casadi.SX.sym("U", 1, h)
+        # predicted state deviation dx_k = gam_mat_k du + gam_k (condensing, with the plan's gaps)
+        gam = s0 - xb[:, 0]
+        gam_mat = casadi.SX(4, h)
+        rows, rhs, track_rows, track_val = [], [], [], []
+        for k in range(h):
+            zk, jk = zf(xb[:, k])
+            rows.append(sqrt_q[:, None] * casadi.mtimes(jk, gam_mat))
+            rhs.append(sqrt_q * (zk + casadi.mtimes(jk, gam)))
+            unit = casadi.SX(1, h)
+            unit[0, k] = np.sqrt(self.r)
+            rows.append(unit)
+            rhs.append(np.sqrt(self.r) * ub[0, k])
+            fk, ak, bk = lin(xb[:, k], ub[0, k])
+            gam_mat = casadi.mtimes(ak, gam_mat)
+            gam_mat[:, k] += bk
+            gam = casadi.mtimes(ak, gam) + fk - xb[:, k + 1]
+            track_rows.append(gam_mat[0, :])
+            track_val.append(xb[0, k + 1] + gam[0])
+        zh, jh = zf(xb[:, h])
+        rows.append(casadi.mtimes(chol, casadi.mtimes(jh, gam_mat)))
+        rhs.append(casadi.mtimes(chol, zh + casadi.mtimes(jh, gam)))
+        m = casadi.vertcat(*rows)
+        r0 = casadi.vertcat(*rhs)
+        a = casadi.vertcat(*track_rows)
+        c = casadi.vertcat(*track_val)
+        lim, track = self.force_limit, self.track_limit
+        qp_data = casadi.Function(
+            "qp_data",
+            [s0, xb, ub],
+            [casadi.mtimes(m.T, m), casadi.mtimes(m.T, r0), a, -track - c, track - c, -lim - ub.T, lim - ub.T],
+        )
+        options: dict[str, Any] = {"error_on_fail": False}
+        if self.qp_solver == "qpoases":
+            options["printLevel"] = "none"
+        elif self.qp_solver == "qrqp":
+            options.update(print_iter=False, print_header=False, print_info=False)
+        dense = casadi.Sparsity.dense(h, h)
+        qp = casadi.conic("cartpole_mpc_qp", self.qp_solver, {"h": dense, "a": dense}, options)
+
+        s0m = casadi.MX.sym("s0", 4)
+        xm = casadi.MX.sym("X", 4, h + 1)
+        um = casadi.MX.sym("U", 1, h)
+        hh, gg, aa, lba, uba, lbx, ubx = qp_data(s0m, xm, um)
+        du = qp(h=hh, g=gg, a=aa, lba=lba, uba=uba, lbx=lbx, ubx=ubx)["x"]
+        # clip: the QP's box is exact, but an unsolved QP must not push the plan out of bounds
+        u_new = casadi.fmin(casadi.fmax(um + du.T, -lim), lim)
+        # the new plan: the corrected forces rolled out through the model from the observed state
+        states = [s0m]
+        for k in range(h):
+            states.append(f(states[-1], u_new[0, k]))
+        return casadi.Function("cartpole_mpc_rti", [s0m, xm, um], [casadi.horzcat(*states), u_new])
+
     def reset(self, n: int = 1) -> None:
         """Start ``n`` episodes: forget the warm starts."""
         self._guess_x = np.zeros((int(n), 4, self.horizon + 1))
@@ -183,6 +283,9 @@ class MPCController(ForceController):
             guess_x = np.repeat(s[:, None], self.horizon + 1, axis=1)
             guess_u = np.zeros(self.horizon)
         xs, us = self._solve(s, guess_x, guess_u[None, :])
+        if self.solver == "sqp-rti" and not self._warm[episode]:
+            for _ in range(self.cold_iterations - 1):
+                xs, us = self._solve(s, xs, us)
         xs = np.asarray(xs, dtype=np.float64)
         us = np.asarray(us, dtype=np.float64).reshape(self.horizon)
         self._guess_x[episode, :, :-1] = xs[:, 1:]

@@ -237,7 +237,15 @@ class MPCController(ForceController):
         qp_data = casadi.Function(
             "qp_data",
             [s0, xb, ub],
-            [casadi.mtimes(m.T, m), casadi.mtimes(m.T, r0), a, -track - c, track - c, -lim - ub.T, lim - ub.T],
+            [
+                casadi.mtimes(m.T, m),
+                casadi.mtimes(m.T, r0),
+                a,
+                -track - c,
+                track - c,
+                -lim - ub.T,
+                lim - ub.T,
+            ],
         )
         options: dict[str, Any] = {"error_on_fail": False}
         if self.qp_solver == "qpoases":

@@ -17,7 +17,12 @@ from cartpole_lab.model.linearize import (
     upright_closed_form,
 )
 from cartpole_lab.model.params import INTEGRATORS, CartPoleParams
-from cartpole_lab.model.symbolic import dynamics_function, step_function
+from cartpole_lab.model.symbolic import (
+    SymbolicParams,
+    dynamics_function,
+    parametric_step_function,
+    step_function,
+)
 
 __all__ = [
     "HANGING",
@@ -25,11 +30,13 @@ __all__ = [
     "SCALAR_OPS",
     "UPRIGHT",
     "CartPoleParams",
+    "SymbolicParams",
     "accelerations",
     "derivatives",
     "dynamics_function",
     "linearize",
     "linearize_discrete",
+    "parametric_step_function",
     "pole_energy",
     "step",
     "step_components",

@@ -1,0 +1,56 @@
+"""Test fixture: loop-schema logs made with the model, for the identification tests.
+
+Not a plant: a stand-in for ``cartpole-lab loop`` on a simulated plant until that exists here.
+The true state follows :func:`cartpole_lab.model.step` with known parameters; a stabilising LQR
+(designed on the nominal model) plus a seeded PRBS drives it; the logged observation adds
+Gaussian sensor noise and encoder quantisation.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from cartpole_lab.controllers import LQRController
+from cartpole_lab.model import CartPoleParams, step
+from cartpole_lab.sysid import TrajectoryLog, actuator_response, write_log
+
+NOISE = (2e-4, 5e-3, 5e-4, 1e-2)  # m, m/s, rad, rad/s
+QUANTUM = (1e-4, 0.0, 2 * np.pi / 4096, 0.0)  # encoder steps of x and theta
+
+
+def make_log(
+    true: CartPoleParams,
+    seconds: float = 20.0,
+    amplitude: float = 3.0,
+    seed: int = 0,
+    gain: float = 1.0,
+    lag: float = 0.0,
+    log_applied: bool = True,
+) -> tuple[TrajectoryLog, np.ndarray]:
+    """Simulate the closed loop; returns the log and the true states ``(N, 4)``."""
+    rng = np.random.default_rng(seed)
+    n = round(seconds / true.dt)
+    lqr = LQRController(CartPoleParams(dt=true.dt))
+    prbs = amplitude * np.repeat(rng.choice([-1.0, 1.0], size=n // 3 + 1), 3)[:n]
+    s = np.array([0.0, 0.0, 0.05, 0.0])
+    states, obs, cmd = np.empty((n, 4)), np.empty((n, 4)), np.empty(n)
+    applied_so_far: list[float] = []
+    for k in range(n):
+        states[k] = s
+        o = s + rng.normal(0.0, NOISE)
+        obs[k] = [np.round(v / q) * q if q else v for v, q in zip(o, QUANTUM, strict=True)]
+        cmd[k] = np.clip(lqr.force(obs[k]) + prbs[k], -true.force_mag, true.force_mag)
+        applied_so_far = actuator_response(cmd[: k + 1], gain, lag, true.dt)
+        s = step(s, applied_so_far[-1], true)
+    applied = np.asarray(applied_so_far) if log_applied else cmd.copy()
+    t = np.arange(n) * true.dt
+    return TrajectoryLog(t=t, obs=obs, force_cmd=cmd, force_applied=applied), states
+
+
+def write_fixture(path: Path, true: CartPoleParams, **kwargs) -> Path:
+    """Write :func:`make_log`'s log as a loop CSV at ``path``."""
+    log, _ = make_log(true, **kwargs)
+    write_log(path, log)
+    return path

@@ -20,6 +20,7 @@ from cartpole_lab.cli import (
     roa_cmd,
     robustness_cmd,
     study_cmd,
+    sysid_cmd,
     train_cmd,
 )
 
@@ -33,6 +34,7 @@ SUBCOMMANDS = (
     study_cmd,
     report_cmd,
     train_cmd,
+    sysid_cmd,
 )
 """Modules that contribute a sub-command, in the order of ``--help``."""
 

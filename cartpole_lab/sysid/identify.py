@@ -135,8 +135,9 @@ class IdentificationResult:
     chi2_dof : float
         Sum of squared normalised residuals over the degrees of freedom.
     null_directions : list of dict
-        Combinations of parameters the data cannot tell apart (weights of the normalised
-        eigenvector), one dict per near-null direction.
+        Combinations of parameters the data cannot tell apart, one dict per near-null direction:
+        the weights of a unit vector of relative changes (each parameter divided by its starting
+        magnitude) along which the fit does not change.
     force_source : str
         ``"applied"`` (the logged applied force drove the model) or ``"command"`` (the command,
         through the actuator model).
@@ -410,7 +411,7 @@ def _schur_covariance(j: np.ndarray, n_p: int, n_seg: int) -> tuple[np.ndarray, 
     """``(J'J)^-1`` of the first ``n_p`` variables, the block-diagonal segment states eliminated.
 
     Returns the (pseudo-)inverse of the reduced information matrix and its near-null directions
-    (unit vectors in the normalised parameters).
+    (unit vectors of the scaled parameters, i.e. of relative changes).
     """
     jp = j[:, :n_p]
     info = jp.T @ jp
@@ -424,7 +425,11 @@ def _schur_covariance(j: np.ndarray, n_p: int, n_seg: int) -> tuple[np.ndarray, 
     d_safe = np.where(d > 0, d, 1.0)
     normalised = info / np.outer(d_safe, d_safe)
     eig, vec = np.linalg.eigh(normalised)
-    null = [vec[:, k] for k in range(len(eig)) if eig[k] < _NULL_TOL * max(eig.max(), 1.0)]
+    null = []
+    for k in range(len(eig)):
+        if eig[k] < _NULL_TOL * max(eig.max(), 1.0):
+            v = vec[:, k] / d_safe  # back to the scaled parameters (relative changes)
+            null.append(v / np.linalg.norm(v))
     null += [np.eye(n_p)[i] for i in range(n_p) if d[i] == 0]
     keep = eig >= _NULL_TOL * max(eig.max(), 1.0)
     inv_norm = (vec[:, keep] / eig[keep]) @ vec[:, keep].T

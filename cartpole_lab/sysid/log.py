@@ -63,7 +63,7 @@ class TrajectoryLog:
     @property
     def dt(self) -> float:
         """The control period, s: the median spacing of the timestamps."""
-        return float(np.median(np.diff(self.t)))
+        return round(float(np.median(np.diff(self.t))), 9)
 
     @property
     def applied_logged(self) -> bool:

@@ -1,0 +1,127 @@
+"""``cartpole-lab sysid LOG.csv``: fit the model's parameters to a logged trajectory."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the ``sysid`` sub-command."""
+    from cartpole_lab.cli import add_params_arguments, positive_int
+    from cartpole_lab.sysid import DEFAULT_FIT, FITTABLE
+
+    p = sub.add_parser(
+        "sysid",
+        help="identify the model's parameters from a loop log (multiple-shooting least squares)",
+        description=(
+            "Fit CartPoleParams (and the actuator's gain and lag) to a log of 'cartpole-lab loop' by "
+            "multiple-shooting least squares over the model's own equations; report the estimates "
+            "with standard errors and the residuals. --param sets the starting values and the "
+            "parameters that are not fitted."
+        ),
+    )
+    p.add_argument("log", type=Path, help="the loop's CSV log")
+    p.add_argument(
+        "--fit",
+        default=",".join(DEFAULT_FIT),
+        help=f"comma-separated parameters to fit, of {', '.join(FITTABLE)} (default {','.join(DEFAULT_FIT)})",
+    )
+    p.add_argument("--segment", type=positive_int, default=25, help="steps per shooting segment (25)")
+    p.add_argument(
+        "--noise",
+        default=None,
+        metavar="STD,STD,STD,STD",
+        help="sensor noise of x, x_dot, theta, theta_dot (default: estimated from the residuals)",
+    )
+    p.add_argument("--actuator-gain", type=float, default=1.0, help="actuator gain: start or fixed value (1)")
+    p.add_argument(
+        "--actuator-lag", type=float, default=0.0, help="actuator time constant, s: start or fixed (0)"
+    )
+    p.add_argument("--out", type=Path, default=None, help="write the identified CartPoleParams as JSON here")
+    p.add_argument("--redesign", choices=("lqr",), default=None, help="print the gains designed on the fit")
+    p.add_argument("--json", action="store_true", help="machine-readable output")
+    add_params_arguments(p)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Read the log, fit, print the report."""
+    from cartpole_lab.cli import params_from_args
+    from cartpole_lab.sysid import identify, read_log
+
+    initial = params_from_args(args)
+    fit = [name.strip() for name in args.fit.split(",") if name.strip()]
+    noise = None
+    if args.noise is not None:
+        try:
+            noise = [float(v) for v in args.noise.split(",")]
+        except ValueError:
+            raise ValueError(f"--noise: expected 4 comma-separated numbers, got {args.noise!r}") from None
+    log = read_log(args.log)
+    result = identify(
+        log,
+        fit,
+        initial=initial,
+        actuator_gain=args.actuator_gain,
+        actuator_lag=args.actuator_lag,
+        segment=args.segment,
+        noise_std=noise,
+    )
+    out = result.to_dict()
+    out["log"] = str(args.log)
+    if args.redesign == "lqr":
+        out["lqr"] = _lqr_gains(initial.replace(dt=result.base.dt), result.to_params())
+    if args.out is not None:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps(result.to_params().to_dict(), indent=2) + "\n")
+    if args.json:
+        print(json.dumps(out, indent=2))
+        return 0
+    _print(result, out, args)
+    return 0
+
+
+def _lqr_gains(nominal, identified) -> dict:
+    from cartpole_lab.controllers.lqr import LQRController
+
+    k_nom = LQRController(nominal).K[0]
+    k_fit = LQRController(identified).K[0]
+    return {"K_nominal": k_nom.tolist(), "K_identified": k_fit.tolist()}
+
+
+def _print(result, out: dict, args: argparse.Namespace) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    console = Console()
+    table = Table(
+        title=f"system identification: {args.log} ({result.n_samples} steps, dt {result.base.dt:g} s)"
+    )
+    for col in ("parameter", "initial", "estimate", "std", "rel. std", "identifiable"):
+        table.add_column(col, justify="left" if col == "parameter" else "right")
+    for e in result.estimates.values():
+        std = f"{e.std:.3g}" if e.std != float("inf") else "inf"
+        rel = f"{100 * e.rel_std:.2f}%" if e.rel_std != float("inf") else "-"
+        table.add_row(
+            e.name, f"{e.initial:.6g}", f"{e.value:.6g}", std, rel, "yes" if e.identifiable else "NO"
+        )
+    console.print(table)
+    for combo in result.null_directions:
+        terms = " ".join(f"{w:+.2f}·{n}" for n, w in combo.items())
+        console.print(f"[bold red]not identifiable[/]: the data do not determine the combination {terms}")
+    rms = ", ".join(f"{k} {v:.3g}" for k, v in out["residuals"]["rms"].items())
+    console.print(
+        f"residual RMS: {rms}   chi²/dof {result.chi2_dof:.3f}   model driven by the {result.force_source} force"
+    )
+    if result.actuator_rms is not None:
+        console.print(f"actuator fit to the logged applied force: residual RMS {result.actuator_rms:.3g} N")
+    if not result.converged:
+        console.print("[bold red]warning[/]: the solver did not report convergence")
+    if args.out is not None:
+        console.print(f"identified parameters written to {args.out}")
+    if "lqr" in out:
+        fmt = lambda k: "[" + ", ".join(f"{v:.4f}" for v in k) + "]"  # noqa: E731
+        console.print(f"LQR K on the nominal model:    {fmt(out['lqr']['K_nominal'])}")
+        console.print(f"LQR K on the identified model: {fmt(out['lqr']['K_identified'])}   (force = -K s)")

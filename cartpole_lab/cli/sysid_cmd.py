@@ -28,7 +28,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=",".join(DEFAULT_FIT),
         help=f"comma-separated parameters to fit, of {', '.join(FITTABLE)} (default {','.join(DEFAULT_FIT)})",
     )
-    p.add_argument("--segment", type=positive_int, default=25, help="steps per shooting segment (25)")
+    p.add_argument("--segment", type=positive_int, default=50, help="steps per shooting segment (50)")
     p.add_argument(
         "--noise",
         default=None,
@@ -113,7 +113,8 @@ def _print(result, out: dict, args: argparse.Namespace) -> None:
         console.print(f"[bold red]not identifiable[/]: the data do not determine the combination {terms}")
     rms = ", ".join(f"{k} {v:.3g}" for k, v in out["residuals"]["rms"].items())
     console.print(
-        f"residual RMS: {rms}   chi²/dof {result.chi2_dof:.3f}   model driven by the {result.force_source} force"
+        f"residual RMS: {rms}   chi²/dof {result.chi2_dof:.3f}   "
+        f"model driven by the {result.force_source} force"
     )
     if result.actuator_rms is not None:
         console.print(f"actuator fit to the logged applied force: residual RMS {result.actuator_rms:.3g} N")

@@ -55,7 +55,7 @@ CHANNELS: tuple[str, ...] = ("x", "x_dot", "theta", "theta_dot")
 
 _POSITIVE = {"gravity", "cart_mass", "pole_mass", "pole_half_length", "actuator_gain"}
 _DEFAULT_SCALE = {"cart_friction": 0.01, "pole_friction": 0.01, "actuator_lag": 0.02}
-_NULL_TOL = 1e-9  # eigenvalue of the normalised information matrix below which a direction is null
+_NULL_TOL = 1e-5  # singular value of the normalised Jacobian (relative) below which a direction is null
 
 
 def actuator_response(command: Sequence[Any], gain: Any, lag: Any, dt: float) -> list[Any]:
@@ -136,8 +136,8 @@ class IdentificationResult:
         Sum of squared normalised residuals over the degrees of freedom.
     null_directions : list of dict
         Combinations of parameters the data cannot tell apart, one dict per near-null direction:
-        the weights of a unit vector of relative changes (each parameter divided by its starting
-        magnitude) along which the fit does not change.
+        the weights of a unit vector of relative changes of the estimates along which the fit
+        does not change.
     force_source : str
         ``"applied"`` (the logged applied force drove the model) or ``"command"`` (the command,
         through the actuator model).
@@ -216,7 +216,11 @@ def _least_squares(
         "sysid",
         "ipopt",
         {"x": w, "p": weights, "f": objective},
-        {"print_time": False, "ipopt": {"print_level": 0, "sb": "yes", "max_iter": 200, "tol": 1e-8}},
+        {
+            "print_time": False,
+            "show_eval_warnings": False,
+            "ipopt": {"print_level": 0, "sb": "yes", "max_iter": 200, "tol": 1e-8},
+        },
     )
 
 
@@ -234,7 +238,7 @@ def identify(
     initial: CartPoleParams | None = None,
     actuator_gain: float = 1.0,
     actuator_lag: float = 0.0,
-    segment: int = 25,
+    segment: int = 50,
     noise_std: Sequence[float] | None = None,
     dt: float | None = None,
 ) -> IdentificationResult:
@@ -344,12 +348,13 @@ def identify(
 
     noise = given_noise
     if noise is None:
-        # first pass: channels weighted by their step-to-step spread, then by the residuals' scale
+        # first pass: channels weighted by their step-to-step spread; second: by its residuals
         rough = np.maximum(np.std(np.diff(obs, axis=0), axis=0), 1e-9)
         w0, ok = _solve(solver, w0, lbw, ubw, 1.0 / rough)
         converged &= ok
         res = obs - np.asarray(pred_fn(w0))
-        noise = np.maximum(np.sqrt(np.mean(res**2, axis=0)), 1e-12)
+        # each segment's initial state takes one degree of freedom from every channel
+        noise = np.maximum(np.sqrt(np.sum(res**2, axis=0) / max(n - n_seg - n_p, 1)), 1e-12)
     w_hat, ok = _solve(solver, w0, lbw, ubw, 1.0 / noise)
     converged &= ok
     residuals = obs - np.asarray(pred_fn(w_hat))
@@ -368,12 +373,17 @@ def identify(
             p_cov[ia, ib] = cov_z[a, b] * s2 * scale[ia] * scale[ib]
     null_weight = np.zeros(len(names))
     null_report = []
+    z_hat = w_hat[:n_p]
     for vec in null_dirs:
+        # as relative changes of the estimates: d(theta_i) / |theta_i|
+        estimate = np.abs(theta0[idx] + scale[idx] * z_hat)
+        rel = vec * scale[idx] / np.where(estimate > 0, estimate, scale[idx])
+        rel /= np.linalg.norm(rel)
         combo = {}
         for a, na in enumerate(model_names):
-            null_weight[names.index(na)] = max(null_weight[names.index(na)], abs(vec[a]))
-            if abs(vec[a]) > 0.05:
-                combo[na] = float(vec[a])
+            null_weight[names.index(na)] = max(null_weight[names.index(na)], abs(rel[a]))
+            if abs(rel[a]) > 0.05:
+                combo[na] = float(rel[a])
         null_report.append(combo)
     for i, name in enumerate(names):
         if name in act_est:
@@ -410,29 +420,27 @@ def identify(
 def _schur_covariance(j: np.ndarray, n_p: int, n_seg: int) -> tuple[np.ndarray, list[np.ndarray]]:
     """``(J'J)^-1`` of the first ``n_p`` variables, the block-diagonal segment states eliminated.
 
-    Returns the (pseudo-)inverse of the reduced information matrix and its near-null directions
-    (unit vectors of the scaled parameters, i.e. of relative changes).
+    Each segment's parameter columns are projected off its state columns (by QR, without forming
+    ``J'J``, for accuracy), the result's columns normalised and decomposed by SVD. Returns the
+    (pseudo-)inverse of the reduced information matrix and its near-null directions (unit vectors
+    of the first ``n_p`` variables).
     """
-    jp = j[:, :n_p]
-    info = jp.T @ jp
-    for s in range(n_seg):
-        js = j[:, n_p + 4 * s : n_p + 4 * s + 4]
+    jp = j[:, :n_p].copy()
+    for seg in range(n_seg):
+        js = j[:, n_p + 4 * seg : n_p + 4 * seg + 4]
         rows = np.flatnonzero(np.any(js != 0, axis=1))
-        jsr, jpr = js[rows], jp[rows]
-        gram = jsr.T @ jsr
-        info -= jpr.T @ jsr @ np.linalg.solve(gram, jsr.T @ jpr)
-    d = np.sqrt(np.maximum(np.diag(info), 0.0))
+        q, _ = np.linalg.qr(js[rows])
+        jp[rows] -= q @ (q.T @ jp[rows])
+    d = np.linalg.norm(jp, axis=0)
     d_safe = np.where(d > 0, d, 1.0)
-    normalised = info / np.outer(d_safe, d_safe)
-    eig, vec = np.linalg.eigh(normalised)
+    _, sv, vt = np.linalg.svd(jp / d_safe, full_matrices=False)
+    keep = sv > _NULL_TOL * max(sv.max(), 1e-300)
     null = []
-    for k in range(len(eig)):
-        if eig[k] < _NULL_TOL * max(eig.max(), 1.0):
-            v = vec[:, k] / d_safe  # back to the scaled parameters (relative changes)
-            null.append(v / np.linalg.norm(v))
+    for k in np.flatnonzero(~keep):
+        v = vt[k] / d_safe  # back from the normalised columns
+        null.append(v / np.linalg.norm(v))
     null += [np.eye(n_p)[i] for i in range(n_p) if d[i] == 0]
-    keep = eig >= _NULL_TOL * max(eig.max(), 1.0)
-    inv_norm = (vec[:, keep] / eig[keep]) @ vec[:, keep].T
+    inv_norm = (vt[keep].T / sv[keep] ** 2) @ vt[keep]
     return inv_norm / np.outer(d_safe, d_safe), null
 
 

@@ -57,3 +57,52 @@ def test_validation():
         MPCController(force_limit=20.0)
     with pytest.raises(ValueError, match="angle_cost"):
         MPCController(angle_cost="abs")
+
+
+# --- the real-time iteration (solver="sqp-rti") ---
+
+
+def test_rti_follows_ipopt_in_closed_loop():
+    starts = np.array([[0.0, 0.0, 0.2, 0.0], [0.1, 0.3, -0.15, 0.2]])
+    ref = simulate(MPCController(horizon=30), starts, 150, record=True)
+    rti = simulate(MPCController(horizon=30, solver="sqp-rti"), starts, 150, record=True)
+    np.testing.assert_allclose(rti.forces, ref.forces, atol=1e-3)
+    np.testing.assert_allclose(rti.states, ref.states, atol=1e-4)
+
+
+def test_rti_respects_force_and_track_bounds():
+    track = 0.3
+    c = MPCController(horizon=25, track_limit=track, solver="sqp-rti")
+    starts = np.array([[0.0, 0.0, 0.25, 0.0], [-0.2, -0.3, -0.2, -0.5], [0.1, 0.5, 0.1, 0.3]])
+    r = simulate(c, starts, 150, record=True)
+    assert np.all(np.abs(r.forces) <= c.force_limit)
+    assert np.abs(r.forces).max() == pytest.approx(c.force_limit, abs=1e-6)
+    assert np.abs(r.states[:, :, 0]).max() <= track + 1e-6
+    assert np.abs(r.states[:, :, 0]).max() > track - 1e-2
+    assert np.all(np.abs(r.final_state[:, 2]) < 0.02)
+
+
+@pytest.mark.parametrize("qp_solver", ["daqp", "qrqp"])
+def test_rti_qp_solvers_agree(qp_solver):
+    obs = np.array([0.05, -0.1, 0.12, 0.3])
+    ref = MPCController(horizon=20).force(obs)
+    assert MPCController(horizon=20, solver="sqp-rti", qp_solver=qp_solver).force(obs) == pytest.approx(
+        ref, abs=1e-4
+    )
+
+
+def test_rti_swings_up():
+    c = load_policy("mpc-swingup-rti", action="continuous").controller
+    assert c.solver == "sqp-rti" and c.horizon == 60
+    r = simulate(c, np.array([[0.0, 0.0, np.pi - 0.01, 0.0]]), 130, upright_angle=0.1)
+    assert r.last_unsettled[0] < 100
+    assert r.max_abs_x[0] <= c.track_limit + 1e-2 and r.max_abs_force[0] <= c.force_limit
+
+
+def test_rti_validation():
+    with pytest.raises(ValueError, match="solver"):
+        MPCController(solver="snopt")
+    with pytest.raises(ValueError, match="qp_solver"):
+        MPCController(solver="sqp-rti", qp_solver="gurobi")
+    with pytest.raises(ValueError, match="cold_iterations"):
+        MPCController(solver="sqp-rti", cold_iterations=0)

@@ -234,19 +234,16 @@ class MPCController(ForceController):
         a = casadi.vertcat(*track_rows)
         c = casadi.vertcat(*track_val)
         lim, track = self.force_limit, self.track_limit
-        qp_data = casadi.Function(
-            "qp_data",
-            [s0, xb, ub],
-            [
-                casadi.mtimes(m.T, m),
-                casadi.mtimes(m.T, r0),
-                a,
-                -track - c,
-                track - c,
-                -lim - ub.T,
-                lim - ub.T,
-            ],
+        # the condensed least-squares rows (SX); their products M'M and M'r are left to the MX
+        # graph, whose sparse numeric products cost far fewer operations than symbolic ones
+        qp_rows = casadi.Function(
+            "qp_rows", [s0, xb, ub], [m, r0, a, -track - c, track - c, -lim - ub.T, lim - ub.T]
         )
+        u_sym = casadi.SX.sym("u", 1, h)
+        rolled = [s0]
+        for k in range(h):
+            rolled.append(f(rolled[-1], u_sym[0, k]))
+        rollout = casadi.Function("rollout", [s0, u_sym], [casadi.horzcat(*rolled)])
         options: dict[str, Any] = {"error_on_fail": False}
         if self.qp_solver == "qpoases":
             options["printLevel"] = "none"
@@ -258,15 +255,14 @@ class MPCController(ForceController):
         s0m = casadi.MX.sym("s0", 4)
         xm = casadi.MX.sym("X", 4, h + 1)
         um = casadi.MX.sym("U", 1, h)
-        hh, gg, aa, lba, uba, lbx, ubx = qp_data(s0m, xm, um)
-        du = qp(h=hh, g=gg, a=aa, lba=lba, uba=uba, lbx=lbx, ubx=ubx)["x"]
+        mm, rr, aa, lba, uba, lbx, ubx = qp_rows(s0m, xm, um)
+        du = qp(
+            h=casadi.mtimes(mm.T, mm), g=casadi.mtimes(mm.T, rr), a=aa, lba=lba, uba=uba, lbx=lbx, ubx=ubx
+        )["x"]
         # clip: the QP's box is exact, but an unsolved QP must not push the plan out of bounds
         u_new = casadi.fmin(casadi.fmax(um + du.T, -lim), lim)
         # the new plan: the corrected forces rolled out through the model from the observed state
-        states = [s0m]
-        for k in range(h):
-            states.append(f(states[-1], u_new[0, k]))
-        return casadi.Function("cartpole_mpc_rti", [s0m, xm, um], [casadi.horzcat(*states), u_new])
+        return casadi.Function("cartpole_mpc_rti", [s0m, xm, um], [rollout(s0m, u_new), u_new])
 
     def reset(self, n: int = 1) -> None:
         """Start ``n`` episodes: forget the warm starts."""

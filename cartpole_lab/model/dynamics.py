@@ -16,7 +16,9 @@ short of a pole whipping around at many revolutions per second.
 
 All functions take an *ops* namespace that provides ``sin``, ``cos`` and ``sign``: the ``numpy``
 module, the ``casadi`` module, or :data:`SCALAR_OPS` (the ``math`` module on Python floats, the
-fastest path for one environment).
+fastest path for one environment). The parameters are read by attribute, so a
+:class:`cartpole_lab.model.SymbolicParams` (some fields CasADi symbols) gives the same equations as
+functions of the parameters, for system identification.
 """
 
 from __future__ import annotations

@@ -48,15 +48,9 @@ class SymbolicParams:
         for name, value in base.to_dict().items():
             setattr(self, name, symbols.get(name, value))
 
-    @property
-    def total_mass(self) -> Any:
-        """Cart plus pole mass."""
-        return self.cart_mass + self.pole_mass
-
-    @property
-    def pole_mass_length(self) -> Any:
-        """Pole mass times half-length."""
-        return self.pole_mass * self.pole_half_length
+    # the derived quantities, computed by CartPoleParams' own definitions
+    total_mass = CartPoleParams.total_mass
+    pole_mass_length = CartPoleParams.pole_mass_length
 
 
 @functools.lru_cache(maxsize=64)

@@ -113,7 +113,8 @@ def test_actuator_fitted_to_a_logged_applied_force():
 
 def test_actuator_response():
     u = actuator_response([1.0] * 200, 2.0, 0.1, 0.02)
-    assert u[0] == pytest.approx(2.0 * 0.02 / 0.12)
+    assert u[0] == pytest.approx(2.0 * (1.0 - np.exp(-0.2)))
+    assert u[1] == pytest.approx(u[0] + (1.0 - np.exp(-0.2)) * (2.0 - u[0]))
     assert u[-1] == pytest.approx(2.0, rel=1e-6)
     assert actuator_response([3.0, -1.0], 1.0, 0.0, 0.02) == [3.0, -1.0]
 

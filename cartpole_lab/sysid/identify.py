@@ -21,14 +21,16 @@ error, instead of a value.
 
 Actuator: the logged ``force_applied_N`` drives the model wherever it differs from the command
 (a simulated plant knows what it applied). Otherwise the model is driven by the command through a
-first-order actuator ``u_k = u_{k-1} + dt / (lag + dt) (gain c_k - u_{k-1})`` (backward Euler,
-starting at rest), whose ``actuator_gain`` and ``actuator_lag`` can be fitted with the rest. Where
-the applied force is logged, they are fitted to it from the command directly.
+first-order actuator ``u_k = u_{k-1} + (1 - exp(-dt / lag)) (gain c_k - u_{k-1})`` (the motor
+lag of the loop's ``SimulatedPlant``, with a gain, starting at rest), whose ``actuator_gain`` and
+``actuator_lag`` can be fitted with the rest. Where the applied force is logged, they are fitted
+to it from the command directly.
 """
 
 from __future__ import annotations
 
 import logging
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -61,10 +63,14 @@ _NULL_TOL = 1e-5  # singular value of the normalised Jacobian (relative) below w
 def actuator_response(command: Sequence[Any], gain: Any, lag: Any, dt: float) -> list[Any]:
     """Forces of the first-order actuator for the commands ``command`` (floats or CasADi symbols).
 
-    ``u_k = u_{k-1} + dt / (lag + dt) * (gain * c_k - u_{k-1})`` with ``u_{-1} = 0``: backward
-    Euler of ``lag * du/dt = gain * c - u``, exact pass-through at ``lag = 0``.
+    ``u_k = u_{k-1} + (1 - exp(-dt / lag)) * (gain * c_k - u_{k-1})`` with ``u_{-1} = 0``: the
+    step response of ``lag * du/dt = gain * c - u`` over one step, exact pass-through at
+    ``lag = 0``.
     """
-    alpha = dt / (lag + dt)
+    if isinstance(lag, (int, float)):
+        alpha: Any = 1.0 if lag == 0 else -math.expm1(-dt / lag)
+    else:
+        alpha = 1.0 - casadi.exp(-dt / lag)
     out: list[Any] = []
     u: Any = 0.0
     for c in command:
@@ -285,13 +291,20 @@ def identify(
         raise ValueError(f"noise_std: expected 4 positive numbers, got {noise_std!r}")
 
     start = {**base.to_dict(), "actuator_gain": float(actuator_gain), "actuator_lag": float(actuator_lag)}
+    if "actuator_lag" in names:  # at lag 0 the step's response is flat in the lag: start at dt
+        start["actuator_lag"] = max(start["actuator_lag"], step_dt)
     theta0 = np.array([start[n] for n in names], dtype=np.float64)
     scale = np.array(
         [abs(v) if v != 0 else _DEFAULT_SCALE.get(n, 1.0) for n, v in zip(names, theta0, strict=True)]
     )
     if "actuator_lag" in names:
         scale[names.index("actuator_lag")] = max(scale[names.index("actuator_lag")], step_dt)
-    lower = np.array([(1e-3 * v if n in _POSITIVE else 0.0) for n, v in zip(names, theta0, strict=True)])
+    lower = np.array(
+        [
+            (1e-3 * v if n in _POSITIVE else 1e-4 * step_dt if n == "actuator_lag" else 0.0)
+            for n, v in zip(names, theta0, strict=True)
+        ]
+    )
     zlb = (lower - theta0) / scale
     phys = [n for n in names if n in SYMBOLIC_FIELDS]
     act = [n for n in names if n in ACTUATOR_FIELDS]
@@ -462,7 +475,10 @@ def _fit_actuator(
     )
     r = casadi.DM(log.force_applied) - casadi.vertcat(*model)
     lb = np.array(
-        [(1e-3 - start[n]) / scale[n] if n == "actuator_gain" else -start[n] / scale[n] for n in act]
+        [
+            (1e-3 - start[n]) / scale[n] if n == "actuator_gain" else (1e-4 * dt - start[n]) / scale[n]
+            for n in act
+        ]
     )
     solver = _least_squares(r, z, casadi.SX.sym("unused", 0), len(act), prior=1e-6)
     z_hat, ok = _solve(solver, np.zeros(len(act)), lb, np.full(len(act), np.inf), casadi.DM.zeros(0, 1))

@@ -57,6 +57,9 @@ CHANNELS: tuple[str, ...] = ("x", "x_dot", "theta", "theta_dot")
 
 _POSITIVE = {"gravity", "cart_mass", "pole_mass", "pole_half_length", "actuator_gain"}
 _DEFAULT_SCALE = {"cart_friction": 0.01, "pole_friction": 0.01, "actuator_lag": 0.02}
+_CONVERGED = ("Solve_Succeeded", "Solved_To_Acceptable_Level", "Search_Direction_Becomes_Too_Small")
+"""IPOPT's statuses that mean the fit is at its optimum (the last: warm-started at it already)."""
+_REWEIGHTINGS = 4  # at most this many fits to estimate the noise, before the final one
 _NULL_TOL = 1e-5  # singular value of the normalised Jacobian (relative) below which a direction is null
 
 
@@ -234,7 +237,8 @@ def _solve(
     solver: casadi.Function, w0: np.ndarray, lbw: np.ndarray, ubw: np.ndarray, p: Any
 ) -> tuple[np.ndarray, bool]:
     sol = solver(x0=w0, lbx=lbw, ubx=ubw, p=p)
-    return np.asarray(sol["x"], dtype=np.float64).ravel(), bool(solver.stats()["success"])
+    status = solver.stats()["return_status"]
+    return np.asarray(sol["x"], dtype=np.float64).ravel(), status in _CONVERGED
 
 
 def identify(
@@ -359,15 +363,21 @@ def identify(
     lbw = np.concatenate([zlb[idx], np.full(4 * n_seg, -np.inf)])
     ubw = np.full_like(lbw, np.inf)
 
+    # noise: given, or estimated by re-weighting: a first fit weights each channel by its
+    # step-to-step spread, each next one by the previous fit's residuals, until they agree
     noise = given_noise
     if noise is None:
-        # first pass: channels weighted by their step-to-step spread; second: by its residuals
-        rough = np.maximum(np.std(np.diff(obs, axis=0), axis=0), 1e-9)
-        w0, ok = _solve(solver, w0, lbw, ubw, 1.0 / rough)
-        converged &= ok
-        res = obs - np.asarray(pred_fn(w0))
-        # each segment's initial state takes one degree of freedom from every channel
-        noise = np.maximum(np.sqrt(np.sum(res**2, axis=0) / max(n - n_seg - n_p, 1)), 1e-12)
+        noise = np.maximum(np.std(np.diff(obs, axis=0), axis=0), 1e-9)
+        for _ in range(_REWEIGHTINGS):
+            w0, ok = _solve(solver, w0, lbw, ubw, 1.0 / noise)
+            converged &= ok
+            res = obs - np.asarray(pred_fn(w0))
+            # each segment's initial state takes one degree of freedom from every channel
+            new = np.maximum(np.sqrt(np.sum(res**2, axis=0) / max(n - n_seg - n_p, 1)), 1e-12)
+            done = bool(np.all(np.abs(new / noise - 1.0) < 0.05))
+            noise = new
+            if done:
+                break
     w_hat, ok = _solve(solver, w0, lbw, ubw, 1.0 / noise)
     converged &= ok
     residuals = obs - np.asarray(pred_fn(w_hat))

@@ -23,6 +23,7 @@ from cartpole_lab.cli import (
     roa_cmd,
     robustness_cmd,
     study_cmd,
+    sysid_cmd,
     train_cmd,
 )
 
@@ -39,6 +40,7 @@ SUBCOMMANDS = (
     export_cmd,
     loop_cmd,
     fake_rig_cmd,
+    sysid_cmd,
 )
 """Modules that contribute a sub-command, in the order of ``--help``."""
 

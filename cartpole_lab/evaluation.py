@@ -158,6 +158,10 @@ def evaluate(
     ----------
     policy : Policy
         Any object with ``act_batch(obs[N, 4]) -> actions[N]`` (and ``reset(n)`` if stateful).
+        A controller's adapter is re-made for the env's action space; a policy that declares
+        another observation layout or other actions raises
+        :class:`~cartpole_lab.policies.PolicyMismatchError` (see
+        :func:`cartpole_lab.policies.fit_policy`).
     env_id : str
         A Gymnasium id (``"CartPole-v1"``, ``"cartpole_lab/SwingUp-v0"``, …) or a short name
         (``"balance"``, ``"balance-continuous"``, ``"swingup"``, ``"swingup-continuous"``).
@@ -173,6 +177,7 @@ def evaluate(
     import time
 
     from cartpole_lab.envs.registration import resolve_env_id
+    from cartpole_lab.policies import fit_policy
 
     if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes <= 0:
         raise ValueError(f"episodes: expected a positive integer, got {episodes!r}")
@@ -183,6 +188,7 @@ def evaluate(
         envs = gym.make_vec(env_id, num_envs=episodes, vectorization_mode="sync", **env_options)
     start = time.perf_counter()
     try:
+        policy = fit_policy(policy, envs)
         obs, info = envs.reset(seed=seed)
         if hasattr(policy, "reset"):
             policy.reset(episodes)

@@ -13,7 +13,17 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from cartpole_lab.controllers.base import ForceController, Policy
+import numpy as np
+
+from cartpole_lab.controllers.base import (
+    STATE_OBSERVATION,
+    TRIG_OBSERVATION,
+    ContinuousForcePolicy,
+    DiscreteForcePolicy,
+    ForceController,
+    Policy,
+    PolicyInterface,
+)
 from cartpole_lab.model.params import CartPoleParams
 
 ACTION_KINDS = ("discrete", "continuous")
@@ -25,6 +35,10 @@ class UnknownPolicyError(ValueError):
 
 class PolicyLoadError(ValueError):
     """Raised when a saved model cannot be loaded (missing, corrupted or mismatched files)."""
+
+
+class PolicyMismatchError(ValueError):
+    """Raised when a policy cannot act on an environment (observation layout or actions differ)."""
 
 
 @dataclass(frozen=True)
@@ -108,7 +122,16 @@ def load_policy(
         return made
     path = Path(key)
     if path.exists():
-        return _load_saved(path, params=params, action=action, **kwargs)
+        policy = _load_saved(path, params=params, **kwargs)
+        interface = policy_interface(policy)
+        if interface is not None and (action != "discrete" or forces is not None):
+            n = len(forces) if forces is not None else None
+            wanted = PolicyInterface(None, action, tuple(forces) if forces is not None else None, n)
+            if interface.mismatch(wanted):
+                raise PolicyMismatchError(
+                    f"{key} was trained on {interface.describe()}; asked for {wanted.describe()}"
+                )
+        return policy
     known = ", ".join(known_policies())
     raise UnknownPolicyError(
         f"unknown policy {key!r}: not a registered name ({known}) and no saved model at that path"
@@ -126,7 +149,7 @@ def action_kwargs_for(env: Any) -> dict[str, Any]:
     """
     import gymnasium as gym
 
-    space = env.action_space
+    space = getattr(env, "single_action_space", None) or env.action_space
     if isinstance(space, gym.spaces.Box):
         return {"action": "continuous"}
     if isinstance(space, gym.spaces.Discrete) and space.n == 2:
@@ -138,6 +161,155 @@ def action_kwargs_for(env: Any) -> dict[str, Any]:
         raise ValueError(f"{name}: no force adapter for the action space {space}")
     force_mag = inner.base_params.force_mag
     return {"action": "discrete", "forces": tuple(float(u * force_mag) for u in task.unit_forces)}
+
+
+def _single_env(env: Any) -> Any:
+    """The env itself, or the first sub-env of a Gymnasium vector env that has no task of its own."""
+    inner = getattr(env, "unwrapped", env)
+    if hasattr(inner, "task") or not hasattr(inner, "envs"):
+        return env
+    return inner.envs[0]
+
+
+def _env_label(env: Any) -> str:
+    spec = getattr(env, "spec", None) or getattr(getattr(env, "unwrapped", env), "spec", None)
+    return getattr(spec, "id", None) or type(getattr(env, "unwrapped", env)).__name__
+
+
+def env_interface(env: Any) -> PolicyInterface:
+    """What ``env`` (a Gymnasium env or vector env, wrapped or not) gives and takes.
+
+    The observation layout of a cartpole_lab env comes from its task (``observation="trig"``:
+    :data:`TRIG_OBSERVATION`, else :data:`STATE_OBSERVATION`); another env with a ``(4,)``
+    observation is taken to follow CartPole's ``[x, x_dot, theta, theta_dot]``; any other shape
+    gets generic names ``obs[i]``. Discrete forces come from the task's ``unit_forces`` or a
+    ``force_mag`` attribute (CartPole-v1's ``{0: -F, 1: +F}``).
+    """
+    import gymnasium as gym
+
+    single = _single_env(env)
+    inner = getattr(single, "unwrapped", single)
+    obs_space = getattr(env, "single_observation_space", None) or env.observation_space
+    act_space = getattr(env, "single_action_space", None) or env.action_space
+    task = getattr(inner, "task", None)
+    shape = tuple(getattr(obs_space, "shape", None) or ())
+    if task is not None:
+        observation = TRIG_OBSERVATION if task.observation == "trig" else STATE_OBSERVATION
+    elif shape == (4,):
+        observation = STATE_OBSERVATION
+    else:
+        observation = tuple(f"obs[{i}]" for i in range(int(np.prod(shape)) if shape else 0))
+    if isinstance(act_space, gym.spaces.Box):
+        low, high = float(np.min(act_space.low)), float(np.max(act_space.high))
+        return PolicyInterface(observation, "continuous", force_range=(low, high))
+    if isinstance(act_space, gym.spaces.Discrete):
+        n = int(act_space.n)
+        forces = None
+        base = getattr(inner, "base_params", None)
+        if task is not None and task.unit_forces is not None and base is not None:
+            forces = tuple(float(u * base.force_mag) for u in task.unit_forces)
+        elif n == 2 and getattr(inner, "force_mag", None) is not None:
+            f = float(inner.force_mag)
+            forces = (-f, f)
+        return PolicyInterface(observation, "discrete", forces, n)
+    return PolicyInterface(observation, f"unsupported ({act_space})")
+
+
+def policy_interface(policy: Any) -> PolicyInterface | None:
+    """What ``policy`` consumes and produces: its ``interface`` attribute (controllers' adapters,
+    loaded models) or, for in-memory greedy policies, what their weights' shapes say; ``None``
+    when unknown (then nothing is checked)."""
+    declared = getattr(policy, "interface", None)
+    if isinstance(declared, PolicyInterface):
+        return declared
+    sizes = None
+    if hasattr(policy, "sizes"):  # QNetworkPolicy
+        sizes = (policy.sizes[0], policy.sizes[-1])
+    elif getattr(policy, "name", None) == "linear" and hasattr(policy, "weights"):
+        sizes = tuple(np.shape(policy.weights))
+    if sizes is not None and len(sizes) == 2:
+        return PolicyInterface(_layout_of(int(sizes[0])), "discrete", None, int(sizes[1]))
+    if getattr(policy, "name", None) == "random" and hasattr(policy, "n_actions"):
+        return PolicyInterface(None, "discrete", None, int(policy.n_actions))
+    return None
+
+
+def _layout_of(n: int) -> tuple[str, ...]:
+    if n == len(STATE_OBSERVATION):
+        return STATE_OBSERVATION
+    if n == len(TRIG_OBSERVATION):
+        return TRIG_OBSERVATION
+    return tuple(f"obs[{i}]" for i in range(n))
+
+
+def fit_policy(policy: Policy, env: Any, name: str | None = None) -> Policy:
+    """``policy`` ready to act on ``env``, or :class:`PolicyMismatchError` naming both sides.
+
+    A force controller's adapter (``load_policy("lqr")``) adapts itself: it is re-made with the
+    adapter that ``env``'s action space needs (:func:`action_kwargs_for`). Any other policy (a
+    trained model) must already fit: same observation layout, same action kind, as many actions
+    pushing the same ways. Policies that declare nothing are passed through.
+
+    Parameters
+    ----------
+    policy : Policy
+        The policy.
+    env : gymnasium.Env or gymnasium.vector.VectorEnv
+        The environment it is to act on.
+    name : str, optional
+        How to call the policy in the message (default: its ``source`` or ``name``).
+    """
+    target = env_interface(env)
+    label = name or getattr(policy, "source", None) or getattr(policy, "name", type(policy).__name__)
+    if isinstance(policy, DiscreteForcePolicy | ContinuousForcePolicy):
+        if target.observation != STATE_OBSERVATION:
+            raise PolicyMismatchError(
+                f"{label} is a controller of observation [{', '.join(STATE_OBSERVATION)}]; "
+                f"{_env_label(env)} has {target.describe()}"
+            )
+        if policy.interface.mismatch(target) is None:
+            return policy
+        try:
+            kwargs = action_kwargs_for(_single_env(env))
+        except ValueError as exc:
+            raise PolicyMismatchError(f"{label}: {exc}") from None
+        controller = policy.controller
+        return (
+            controller.continuous()
+            if kwargs["action"] == "continuous"
+            else controller.discrete(kwargs.get("forces"))
+        )
+    interface = policy_interface(policy)
+    if interface is not None and interface.mismatch(target) is not None:
+        raise PolicyMismatchError(
+            f"{label} was trained on {interface.describe()}; {_env_label(env)} has {target.describe()}"
+        )
+    return policy
+
+
+def policy_for_env(name_or_policy: str | Path | Policy, env: Any, **kwargs: Any) -> Policy:
+    """Load (by name or path) or take a policy, adapted to ``env`` (see :func:`fit_policy`).
+
+    The one helper that ``evaluate``, the study runner, ``compare`` and the CLI use. Controllers
+    are designed on ``params`` (keyword) or on the env's own parameters.
+    """
+    if isinstance(name_or_policy, str | Path):
+        single = _single_env(env)
+        params = kwargs.pop("params", None) or getattr(
+            getattr(single, "unwrapped", single), "base_params", None
+        )
+        try:
+            adapter = action_kwargs_for(single)
+        except ValueError:
+            adapter = {}
+        key = str(name_or_policy)
+        _ensure_builtins()
+        if key in _REGISTRY:
+            policy = load_policy(key, params=params, **adapter, **kwargs)
+        else:
+            policy = load_policy(key, params=params, **kwargs)
+        return fit_policy(policy, env, name=key)
+    return fit_policy(name_or_policy, env)
 
 
 def _load_saved(path: Path, **kwargs: Any) -> Policy:

@@ -123,9 +123,46 @@ def _weights_file(path: Path, meta: dict[str, Any], expected: str) -> Path:
     return file
 
 
-def _check_action(path: Path, kwargs: dict[str, Any]) -> None:
-    if kwargs.get("action", "discrete") != "discrete":
-        raise PolicyLoadError(f"{path}: a trained agent acts on the discrete task (action='discrete')")
+def _declare(policy: Any, path: Path, meta: dict[str, Any]) -> Any:
+    """Give a loaded policy its ``source`` and ``interface`` (what it was trained on: the env of
+    its metadata; failing that, what its weights' shapes say), and refuse non-finite weights."""
+    from cartpole_lab.policies import env_interface, policy_interface
+
+    weights = policy.weights if isinstance(policy.weights, list) else [policy.weights]
+    if not all(np.isfinite(w).all() for w in weights):
+        raise PolicyLoadError(f"{path}: the weights contain NaN or infinite values (a diverged training?)")
+    policy.source = str(path)
+    shaped = policy_interface(policy)
+    interface = shaped
+    env_id = meta.get("env_id")
+    if isinstance(env_id, str):
+        try:
+            import gymnasium as gym
+
+            import cartpole_lab.envs  # noqa: F401  (registers the cartpole_lab/ ids)
+
+            kwargs = meta.get("env_kwargs") if isinstance(meta.get("env_kwargs"), dict) else {}
+            env = gym.make(env_id, **kwargs)
+            try:
+                interface = env_interface(env)
+            finally:
+                env.close()
+        except Exception:  # an env this version cannot build: the shapes are all we know
+            interface = shaped
+    if (
+        shaped is not None
+        and interface is not None
+        and (
+            len(interface.observation or ()) != len(shaped.observation or ())
+            or interface.n_actions != shaped.n_actions
+        )
+    ):
+        raise PolicyLoadError(
+            f"{path}: the weights take {len(shaped.observation or ())} inputs and give {shaped.n_actions} "
+            f"actions, but metadata's env {env_id!r} has {interface.describe()}"
+        )
+    policy.interface = interface
+    return policy
 
 
 def load_ddqn(path: str | Path, **kwargs: Any) -> Policy:
@@ -134,7 +171,6 @@ def load_ddqn(path: str | Path, **kwargs: Any) -> Policy:
     from safetensors.numpy import load_file
 
     path = Path(path)
-    _check_action(path, kwargs)
     meta = read_metadata(path)
     file = _weights_file(path, meta, DDQN_FILE)
     try:
@@ -147,16 +183,15 @@ def load_ddqn(path: str | Path, **kwargs: Any) -> Policy:
         policy = QNetworkPolicy(weights)
     except (KeyError, ValueError) as exc:
         raise PolicyLoadError(f"{file}: unexpected tensors ({exc})") from exc
-    sizes = meta.get("architecture", {}).get("sizes")
+    sizes = _architecture(path, meta).get("sizes")
     if sizes is not None and list(policy.sizes) != list(sizes):
         raise PolicyLoadError(f"{path}: weights have sizes {list(policy.sizes)}, metadata says {sizes}")
-    return policy
+    return _declare(policy, path, meta)
 
 
 def load_linear(path: str | Path, **kwargs: Any) -> Policy:
     """Load a saved hill-climbing model as a :class:`LinearPolicy`."""
     path = Path(path)
-    _check_action(path, kwargs)
     meta = read_metadata(path)
     file = _weights_file(path, meta, LINEAR_FILE)
     try:
@@ -164,7 +199,20 @@ def load_linear(path: str | Path, **kwargs: Any) -> Policy:
         policy = LinearPolicy(w)
     except (OSError, json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError, ValueError) as exc:
         raise PolicyLoadError(f"{file}: unreadable linear weights ({exc})") from exc
-    shape = meta.get("architecture", {}).get("shape")
+    shape = _architecture(path, meta).get("shape")
     if shape is not None and list(w.shape) != list(shape):
         raise PolicyLoadError(f"{path}: weights have shape {list(w.shape)}, metadata says {shape}")
-    return policy
+    return _declare(policy, path, meta)
+
+
+def _architecture(path: Path, meta: dict[str, Any]) -> dict[str, Any]:
+    arch = meta.get("architecture", {})
+    if not isinstance(arch, dict):
+        raise PolicyLoadError(f"{path}: metadata 'architecture' must be a JSON object, got {arch!r}")
+    for key in ("sizes", "shape"):
+        value = arch.get(key)
+        if value is not None and not (isinstance(value, list) and all(isinstance(v, int) for v in value)):
+            raise PolicyLoadError(
+                f"{path}: metadata architecture.{key} must be a list of integers, got {value!r}"
+            )
+    return arch

@@ -61,26 +61,98 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Run the command line; returns the exit code."""
-    from cartpole_lab.policies import PolicyLoadError, UnknownPolicyError
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, turned into an interruption like Ctrl-C (so every ``finally`` runs)."""
 
-    parser = build_parser()
+
+def _on_sigterm(signum: int, frame: object) -> None:
+    raise Terminated()
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line; returns the exit code.
+
+    The one place that turns errors into exit codes, each reported in one line: 2 for what the
+    user can fix (a bad flag, file, model or environment), 1 for a failed computation (a
+    diverged training, a full disk) or an internal error, 130 after Ctrl-C and 143 after SIGTERM.
+    ``CARTPOLE_LAB_TRACEBACK=1`` prints the traceback of an internal error too.
+    """
+    import signal
+    import threading
+
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGTERM, _on_sigterm)
     try:
+        return _run(argv)
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _run(argv: Sequence[str] | None) -> int:
+    import os
+
+    import gymnasium as gym
+
+    from cartpole_lab.agents.records import TrainingDiverged
+
+    try:
+        parser = build_parser()
         args = parser.parse_args(argv)
+        _check_finite(args)
         if not getattr(args, "func", None):
             parser.print_help()
             return 2
         return int(args.func(args) or 0)
     except UsageError as exc:
-        print(exc, file=sys.stderr)
-        return 2
-    except (UnknownPolicyError, PolicyLoadError, ValueError, FileNotFoundError) as exc:
-        print(f"cartpole-lab: error: {exc}", file=sys.stderr)
-        return 2
+        return _fail(str(exc), 2)
+    except Terminated:
+        return _fail("cartpole-lab: terminated", 143)
     except KeyboardInterrupt:
-        print("cartpole-lab: interrupted", file=sys.stderr)
-        return 130
+        return _fail("cartpole-lab: interrupted", 130)
+    except TrainingDiverged as exc:
+        return _fail(f"cartpole-lab: training failed: {exc}", 1)
+    except (ValueError, gym.error.Error, OverflowError) as exc:
+        return _fail(f"cartpole-lab: error: {exc}", 2)
+    except MemoryError:
+        return _fail("cartpole-lab: error: out of memory (ask for a smaller grid, panel or recording)", 2)
+    except OSError as exc:
+        user = isinstance(exc, PermissionError | FileExistsError | FileNotFoundError | NotADirectoryError
+                          | IsADirectoryError)  # fmt: skip
+        return _fail(f"cartpole-lab: error: {_os_message(exc)}", 2 if user else 1)
+    except Exception as exc:  # a bug: still one line, the traceback on request
+        if os.environ.get("CARTPOLE_LAB_TRACEBACK"):
+            import traceback
+
+            traceback.print_exc()
+        text = " ".join(str(exc).split())
+        hint = "(CARTPOLE_LAB_TRACEBACK=1 shows where)"
+        return _fail(f"cartpole-lab: internal error: {type(exc).__name__}: {text} {hint}", 1)
+
+
+def _fail(message: str, code: int) -> int:
+    print(message, file=sys.stderr)
+    return code
+
+
+def _os_message(exc: OSError) -> str:
+    if exc.strerror and exc.filename is not None:
+        return f"{exc.filename}: {exc.strerror.lower()}"
+    return " ".join(str(exc).split())
+
+
+def _check_finite(args: argparse.Namespace) -> None:
+    """Every number of the command line must be finite (``--lr inf``, ``--fps nan`` are refused)."""
+    import math
+
+    for name, value in vars(args).items():
+        values = value if isinstance(value, list | tuple) else [value]
+        for v in values:
+            if isinstance(v, float) and not math.isfinite(v):
+                raise UsageError(
+                    f"cartpole-lab: --{name.replace('_', '-')}: expected a finite number, got {v}"
+                )
 
 
 def positive_int(text: str) -> int:

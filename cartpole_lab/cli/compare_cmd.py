@@ -105,6 +105,14 @@ def run(args: argparse.Namespace) -> int:
 
         if Path(args.save).suffix.lower() not in (".gif", ".mp4"):
             raise ValueError(f"--save {args.save!r}: expected a .gif or .mp4 file name")
+    from cartpole_lab.interactive.pushes import coerce_pushes
+
+    end = DEFAULT_DURATION if args.save and args.duration is None else args.duration
+    late = [p for p in coerce_pushes(args.push) if end is not None and p.time >= end]
+    if late:
+        raise ValueError(
+            f"--push at {late[0].time:g} s: after the end of the {end:g} s simulation (set --duration)"
+        )
     session = CompareSession(
         args.policies, args.env, seed=args.seed, noise=_noise(args.noise), pushes=args.push, **options
     )

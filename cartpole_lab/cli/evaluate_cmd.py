@@ -142,22 +142,19 @@ def env_options_from_args(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def policy_for_env(name: str, env_id: str, env_options: dict[str, Any]) -> Any:
-    """Load policy ``name`` with the adapter that the environment's action space needs.
-
-    ``Discrete(2)``: ``{0: -F, 1: +F}``; another ``Discrete(n)`` of a cartpole_lab task: its
-    forces (``(-F, 0, +F)`` for swing-up); ``Box``: the force itself (``action="continuous"``).
-    """
+    """Load policy ``name`` adapted to the environment (:func:`cartpole_lab.policies.policy_for_env`):
+    controllers get the adapter its action space needs, a trained model that does not fit it is
+    refused with :class:`~cartpole_lab.policies.PolicyMismatchError`."""
     import gymnasium as gym
 
-    from cartpole_lab.policies import action_kwargs_for, load_policy
+    from cartpole_lab import policies
 
     try:
         env = gym.make(env_id, **env_options)
     except TypeError as exc:
         raise ValueError(f"--env {env_id}: unsupported option(s) for this environment ({exc})") from None
     try:
-        params = env_options.get("params") or getattr(env.unwrapped, "base_params", None)
-        return load_policy(name, params=params, **action_kwargs_for(env))
+        return policies.policy_for_env(name, env, params=env_options.get("params"))
     finally:
         env.close()
 

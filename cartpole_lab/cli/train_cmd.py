@@ -38,10 +38,23 @@ def _parser_for(name: str, default: Any, annotation: str):
     if isinstance(default, tuple):
         return {"type": lambda text: tuple(int(x) for x in text.split(",")), "metavar": "N,N"}
     if "float" in annotation:
-        return {"type": float}
+        return {"type": _finite_float}
     if "int" in annotation:
         return {"type": lambda text: None if text.lower() == "none" else int(text)}
     return {"type": str}
+
+
+def _finite_float(text: str) -> float:
+    """argparse type: a finite number (``nan`` and ``inf`` are refused)."""
+    import math
+
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
+    return value
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -226,8 +239,15 @@ def run(args: argparse.Namespace) -> int:
     cfg = _config(cls, args, method)
     if args.episodes:
         cfg = cfg.replace(episodes=args.episodes)
+    from cartpole_lab.envs.registration import resolve_env_id
+
+    args.env = resolve_env_id(args.env)  # an unknown id: one line, before anything trains
     env_kwargs = _shaped_env_kwargs(args, base, getattr(cfg, "gamma", None))
-    out = Path(args.out or f"models/{method}-seed{args.seed}")
+    if args.out is not None and not args.out.strip():
+        raise ValueError("--out: expected a directory name, got an empty string")
+    out = Path(args.out if args.out is not None else f"models/{method}-seed{args.seed}")
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out}: exists and is not a directory")
     show = not args.no_progress and sys.stderr.isatty()
     extra: dict[str, Any] = {"command": "cartpole-lab " + " ".join(sys.argv[1:]) if sys.argv else None}
     if base == "hill-climbing":
@@ -262,6 +282,10 @@ def run(args: argparse.Namespace) -> int:
                 callback=bar,
                 charge_steps=charged,
             )
+    if result.failed:
+        from cartpole_lab.agents.records import TrainingDiverged
+
+        raise TrainingDiverged(f"{method} seed {args.seed}: {result.failed} (nothing saved)")
     save_model(result, out, extra=extra)
     summary = {"method": method, "seed": args.seed, "out": str(out), **result.summary()}
     if args.json:

@@ -9,11 +9,81 @@ continuous one (the force itself).
 from __future__ import annotations
 
 import abc
+from dataclasses import dataclass
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
 from cartpole_lab.model.params import CartPoleParams
+
+STATE_OBSERVATION = ("x", "x_dot", "theta", "theta_dot")
+"""The observation layout of the balance tasks, Gymnasium's CartPole and the swing-up's ``"angle"``."""
+
+TRIG_OBSERVATION = ("x", "x_dot", "cos theta", "sin theta", "theta_dot")
+"""The observation layout of an environment made with ``observation="trig"``."""
+
+
+@dataclass(frozen=True)
+class PolicyInterface:
+    """What a policy consumes and produces, or what an environment gives and takes.
+
+    Attributes
+    ----------
+    observation : tuple of str or None
+        The names of the observation's components, in order; ``None``: any observation.
+    action : {"discrete", "continuous"}
+        Action indices, or the force in newtons.
+    forces : tuple of float or None
+        Discrete: the force of each action, N (``None``: only their number is known).
+    n_actions : int or None
+        Discrete: the number of actions.
+    force_range : tuple of float or None
+        Continuous: the lowest and highest force, N.
+    """
+
+    observation: tuple[str, ...] | None
+    action: str
+    forces: tuple[float, ...] | None = None
+    n_actions: int | None = None
+    force_range: tuple[float, float] | None = None
+
+    def describe(self) -> str:
+        """E.g. ``"2 actions {-10 N, +10 N} with observation [x, x_dot, theta, theta_dot]"``."""
+        if self.action == "continuous":
+            low, high = self.force_range if self.force_range is not None else (None, None)
+            head = "a continuous force" + (f" in [{low:g}, {high:g}] N" if low is not None else "")
+        else:
+            n = self.n_actions if self.n_actions is not None else len(self.forces or ())
+            head = f"{n} action{'s' if n != 1 else ''}"
+            if self.forces is not None:
+                head += " {" + ", ".join(f"{f:+g} N" if f else "0 N" for f in self.forces) + "}"
+        obs = (
+            "any observation" if self.observation is None else f"observation [{', '.join(self.observation)}]"
+        )
+        return f"{head} with {obs}"
+
+    def mismatch(self, env: PolicyInterface) -> str | None:
+        """Why a policy with this interface cannot act on an environment with interface ``env``.
+
+        ``None`` when it can: same observation layout, same action kind and, for discrete
+        actions, as many actions pushing the same ways (the forces' signs; their strength may
+        differ, as on a plant with another ``force_mag``).
+        """
+        if (
+            self.observation is not None
+            and env.observation is not None
+            and self.observation != env.observation
+        ):
+            return "observation"
+        if self.action != env.action:
+            return "action kind"
+        if self.action == "discrete":
+            if self.n_actions is not None and env.n_actions is not None and self.n_actions != env.n_actions:
+                return "number of actions"
+            if self.forces is not None and env.forces is not None:
+                if [np.sign(f) for f in self.forces] != [np.sign(f) for f in env.forces]:
+                    return "action forces"
+        return None
 
 
 @runtime_checkable
@@ -89,6 +159,9 @@ class DiscreteForcePolicy:
         if self.forces.ndim != 1 or len(self.forces) < 2:
             raise ValueError(f"forces: expected at least two allowed forces, got {forces!r}")
         self.name = controller.name
+        self.interface = PolicyInterface(
+            STATE_OBSERVATION, "discrete", tuple(float(f) for f in self.forces), len(self.forces)
+        )
 
     def reset(self, n: int = 1) -> None:
         """Start ``n`` new episodes."""
@@ -110,6 +183,8 @@ class ContinuousForcePolicy:
     def __init__(self, controller: ForceController):
         self.controller = controller
         self.name = controller.name
+        f = float(controller.params.force_mag)
+        self.interface = PolicyInterface(STATE_OBSERVATION, "continuous", force_range=(-f, f))
 
     def reset(self, n: int = 1) -> None:
         """Start ``n`` new episodes."""

@@ -27,6 +27,10 @@ SEPARATOR = (200, 200, 200)
 BAR = (235, 235, 235)
 
 
+MAX_PANEL_SIDE = 4096
+"""Largest panel width or height, pixels."""
+
+
 def check_panel_size(size: Any) -> tuple[int, int]:
     """``(width, height)`` of a panel, validated (``ValueError`` naming ``panel_size``)."""
     try:
@@ -35,6 +39,8 @@ def check_panel_size(size: Any) -> tuple[int, int]:
         raise ValueError(f"panel_size: expected (width, height) in pixels, got {size!r}") from None
     if width < 160 or height < 120:
         raise ValueError(f"panel_size: expected at least 160 x 120 pixels, got {size!r}")
+    if width > MAX_PANEL_SIDE or height > MAX_PANEL_SIDE:
+        raise ValueError(f"panel_size: expected at most {MAX_PANEL_SIDE} pixels a side, got {size!r}")
     return width, height
 
 

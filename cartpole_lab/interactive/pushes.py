@@ -13,6 +13,13 @@ from dataclasses import dataclass
 from typing import Any
 
 
+MAX_PUSH_TIME = 1e6
+"""Latest push time, s (a push at 1e308 s would overflow the step index)."""
+
+MAX_PUSH_FORCE = 1e6
+"""Largest push force, N (larger ones overflow the simulation within a step)."""
+
+
 @dataclass(frozen=True)
 class Push:
     """A push of every cart at ``time`` seconds (of the shared clock) with ``force`` newtons.
@@ -29,8 +36,10 @@ class Push:
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
                 raise ValueError(f"push {name}: expected a finite number, got {value!r}")
             object.__setattr__(self, name, float(value))
-        if self.time < 0:
-            raise ValueError(f"push time: expected a non-negative number of seconds, got {self.time!r}")
+        if not 0 <= self.time <= MAX_PUSH_TIME:
+            raise ValueError(f"push time: expected 0 to {MAX_PUSH_TIME:g} seconds, got {self.time!r}")
+        if abs(self.force) > MAX_PUSH_FORCE:
+            raise ValueError(f"push force: expected at most {MAX_PUSH_FORCE:g} N in size, got {self.force!r}")
 
     def step(self, dt: float) -> int:
         """Index of the shared step during which the push acts (the step that starts at ``time``)."""

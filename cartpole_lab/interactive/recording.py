@@ -21,6 +21,13 @@ DEFAULT_DURATION = 10.0
 VIDEO_SUFFIXES = (".gif", ".mp4")
 
 
+MAX_RECORDING_BYTES = 2 * 2**30
+"""Largest recording kept in memory, bytes of raw frames."""
+
+MAX_RECORDING_STEPS = 1_000_000
+"""Longest recording, simulation steps."""
+
+
 def frame_stride(rate: int, fps: float) -> int:
     """Steps between two frames for a recording at ``fps`` of an environment stepping at ``rate`` Hz."""
     if isinstance(fps, bool) or not isinstance(fps, (int, float)) or not (math.isfinite(fps) and fps > 0):
@@ -47,8 +54,18 @@ def record(
     if duration <= 0:
         raise ValueError(f"duration: expected a positive number of seconds, got {duration!r}")
     stride = frame_stride(session.rate, fps)
+    if duration * session.rate > MAX_RECORDING_STEPS:
+        raise ValueError(
+            f"duration: at most {MAX_RECORDING_STEPS / session.rate:g} s of recording, got {duration!r}"
+        )
     count = max(1, round(duration * session.rate) // stride)
     layout = PanelLayout(len(session.panels), panel_size)
+    width, height = layout.new_surface().get_size()
+    if count * width * height * 3 > MAX_RECORDING_BYTES:
+        raise ValueError(
+            f"recording: {count} frames of {width}x{height} would take {count * width * height * 3 / 2**30:.1f} GiB "
+            f"(at most {MAX_RECORDING_BYTES / 2**30:g}); ask for a shorter --duration, lower --fps or smaller panels"
+        )
     if not pygame.font.get_init():
         pygame.font.init()
     surface = layout.new_surface()

@@ -158,10 +158,10 @@ class CompareSession:
         return inner
 
     def _load(self, policy: str | Path, environment: CartPoleLabEnv) -> Policy:
-        from cartpole_lab.policies import action_kwargs_for, load_policy
+        from cartpole_lab.policies import policy_for_env
 
         # the parameters and per-field overrides, resolved; the adapter the action space needs
-        return load_policy(policy, params=environment.base_params, **action_kwargs_for(environment))
+        return policy_for_env(policy, environment, params=environment.base_params)
 
     def _steps_of(self, schedule: Sequence[Push]) -> dict[int, float]:
         steps: dict[int, float] = {}

@@ -88,8 +88,27 @@ def final_evaluation_seed(base: int, kind: str, seed: int) -> int:
     return base + CONTROLLER_SEED_STRIDE * seed if kind == "controller" else base
 
 
+MAX_RUNS = 100_000
+"""The most runs a study may expand into (methods x variants x seeds)."""
+
+
+def count_runs(spec: StudySpec) -> int:
+    """How many runs :func:`expand` gives, computed without expanding."""
+    total = 0
+    for method in spec.methods:
+        variants = sum(method.variants is None or v.name in method.variants for v in spec.variants)
+        total += variants * len(method.seeds if method.seeds is not None else spec.seeds)
+    return total
+
+
 def expand(spec: StudySpec) -> list[Run]:
-    """All runs of ``spec`` (already resolved for quick if wanted), method-major order."""
+    """All runs of ``spec`` (already resolved for quick if wanted), method-major order.
+
+    Raises ``ValueError`` past :data:`MAX_RUNS` runs (before expanding anything).
+    """
+    n = count_runs(spec)
+    if n > MAX_RUNS:
+        raise ValueError(f"study {spec.name}: {n} runs, more than the {MAX_RUNS} a study may have")
     runs = []
     conditions = [{"name": c.name, **resolve_env(c)} for c in spec.evaluation.conditions]
     for method in spec.methods:

@@ -574,7 +574,7 @@ METHOD_KINDS: dict[str, MethodKind] = {"controller": execute_controller, "agent"
 
 def check_study(spec: StudySpec) -> list[str]:
     """Problems that stop ``spec`` from running today (empty when it can run); see :func:`preflight`."""
-    from cartpole_lab.policies import known_policies
+    from cartpole_lab.policies import env_interface, known_policies
     from cartpole_lab.study.expand import resolve_env
 
     problems: list[str] = []
@@ -585,9 +585,14 @@ def check_study(spec: StudySpec) -> list[str]:
         (f"evaluation.conditions[{i}]", resolve_env(c)) for i, c in enumerate(spec.evaluation.conditions)
     ]
     env_ok: dict[str, bool] = {}
+    interfaces: dict[str, Any] = {}
     for path, env in envs:
         try:
-            make_env(env).close()
+            made = make_env(env)
+            try:
+                interfaces[path] = (env["id"], env_interface(made))
+            finally:
+                made.close()
             env_ok[path] = True
         except Exception as exc:  # any failure to build is a problem of the spec
             env_ok[path] = False
@@ -641,9 +646,11 @@ def check_study(spec: StudySpec) -> list[str]:
                 "env": resolve_env(spec.variants[index]),
             }
             try:
-                make_controller(config)
+                policy = make_controller(config)
             except Exception as exc:
                 problems.append(_controller_problem(path, method.policy, method.options, exc))
+                continue
+            problems.extend(_fit_problems(path, method, policy, spec, interfaces))
         else:
             try:
                 entry = get_trainer(method.trainer)
@@ -658,6 +665,7 @@ def check_study(spec: StudySpec) -> list[str]:
                             f"variants[{j}].shaping: trainer {method.trainer!r} ({path}) does not apply "
                             "reward shaping"
                         )
+            problems.extend(_fit_problems(path, method, None, spec, interfaces))
             if entry.validate is None:
                 continue
             model = entry.validate if isinstance(entry.validate, type) else None
@@ -670,6 +678,68 @@ def check_study(spec: StudySpec) -> list[str]:
                 problems.extend(validation_messages(exc, prefix=path, model=model))
             except (ValueError, TypeError) as exc:
                 problems.append("{}: {}".format(*attach_field(path, _one_line(exc))))
+    return problems
+
+
+def _fit_problems(
+    path: str, method: Any, policy: Any, spec: StudySpec, interfaces: Mapping[str, tuple[str, Any]]
+) -> list[str]:
+    """Environments of the study that ``method`` cannot act on (see :func:`cartpole_lab.policies.fit_policy`).
+
+    A controller with ``action = "auto"`` adapts to each env's actions (it only needs the
+    ``[x, x_dot, theta, theta_dot]`` observation); one with a declared action or a saved model
+    must fit every variant it runs on and every evaluation condition. An agent acts like the env
+    of its variant, so every evaluation condition must offer the same observation and actions.
+    """
+    from cartpole_lab.controllers.base import STATE_OBSERVATION, PolicyInterface
+    from cartpole_lab.policies import policy_interface
+
+    used = [
+        f"variants[{j}]"
+        for j, v in enumerate(spec.variants)
+        if method.variants is None or v.name in method.variants
+    ]
+    conditions = [f"evaluation.conditions[{k}]" for k in range(len(spec.evaluation.conditions))]
+    problems = []
+    if policy is not None:
+        declared = policy_interface(policy)
+        if declared is None:
+            return []
+        if method.action == "auto" and hasattr(policy, "controller"):
+            declared = PolicyInterface(STATE_OBSERVATION, "any")
+        for where in [*used, *conditions]:
+            if where not in interfaces:
+                continue
+            env_id, target = interfaces[where]
+            why = (
+                declared.mismatch(target)
+                if declared.action != "any"
+                else ("observation" if target.observation != STATE_OBSERVATION else None)
+            )
+            if why is not None:
+                what = (
+                    f"a controller of observation [{', '.join(STATE_OBSERVATION)}]"
+                    if declared.action == "any"
+                    else declared.describe()
+                )
+                problems.append(
+                    f"{path}: {method.policy!r} acts with {what} (action = {method.action!r}); "
+                    f"{where} env {env_id!r} has {target.describe()}"
+                )
+        return problems
+    for where in used:
+        if where not in interfaces:
+            continue
+        env_id, trained = interfaces[where]
+        for cond in conditions:
+            if cond not in interfaces:
+                continue
+            cond_id, target = interfaces[cond]
+            if trained.mismatch(target) is not None:
+                problems.append(
+                    f"{cond}: env {cond_id!r} has {target.describe()}, but {path} ({method.name!r}) "
+                    f"trains on {where} env {env_id!r} with {trained.describe()}"
+                )
     return problems
 
 

@@ -10,8 +10,11 @@ Layout (see ``docs/studies.md``)::
             evaluations.csv       one row per periodic greedy evaluation (agents)
             final.csv             one row per episode of the final evaluation, per condition
             model/                the trained model (agents), as the trainer saved it
-            summary.json          WRITTEN LAST: its presence means the run is complete
+            summary.json          WRITTEN LAST: the completion marker; its "checksums" give the
+                                  SHA-256 of every file above, and "config_sha256" that of the
+                                  run's canonical config; a run is complete only when they verify
             error.json            instead of summary.json when the run failed (retried on rerun)
+        .claims/<run_id>.lock     the lock a runner holds while it executes that run (fcntl)
 
 Every file is written to a temporary file in the same directory and moved into place with
 ``os.replace``, so a reader never sees half a file; the driver process is the only writer.
@@ -19,8 +22,11 @@ Every file is written to a temporary file in the same directory and moved into p
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import enum
+import fcntl
+import hashlib
 import io
 import json
 import math
@@ -43,6 +49,7 @@ SUMMARY = "summary.json"
 ERROR = "error.json"
 MANIFEST = "study.json"
 QUICK_DIR = "_quick"
+CLAIMS_DIR = ".claims"
 
 EPISODE_COLUMNS = (
     "episode",
@@ -86,6 +93,8 @@ class RunStatus(enum.StrEnum):
     """State of a run's directory."""
 
     COMPLETE = "complete"
+    BROKEN = "broken"
+    """``summary.json`` exists but the files it vouches for do not verify (redone on rerun)."""
     FAILED = "failed"
     INCOMPLETE = "incomplete"
     MISSING = "missing"
@@ -182,15 +191,76 @@ def _finite(data: Any) -> Any:
     return data
 
 
-def run_status(run_dir: Path) -> RunStatus:
-    """State of one run directory: complete (summary), failed (error), incomplete, missing."""
+def run_status(run_dir: Path, config: Mapping[str, Any] | None = None) -> RunStatus:
+    """State of one run directory: complete (verified summary), broken, failed (error), incomplete,
+    missing. ``config``: the run's expected config (see :func:`verify_run`)."""
     if (run_dir / SUMMARY).is_file():
-        return RunStatus.COMPLETE
+        return RunStatus.BROKEN if verify_run(run_dir, config) else RunStatus.COMPLETE
     if (run_dir / ERROR).is_file():
         return RunStatus.FAILED
     if run_dir.is_dir():
         return RunStatus.INCOMPLETE
     return RunStatus.MISSING
+
+
+def sha256_hex(data: bytes) -> str:
+    """Hex SHA-256 of ``data``."""
+    return hashlib.sha256(data).hexdigest()
+
+
+def config_sha256(config: Mapping[str, Any]) -> str:
+    """SHA-256 of a run config's canonical JSON (key-sorted, compact)."""
+    text = json.dumps(config, sort_keys=True, separators=(",", ":"), allow_nan=False, ensure_ascii=True)
+    return sha256_hex(text.encode())
+
+
+def verify_run(run_dir: Path, config: Mapping[str, Any] | None = None) -> list[str]:
+    """Why the completion marker of ``run_dir`` cannot be trusted (empty: it verifies).
+
+    ``summary.json`` must be a JSON object with status ``complete``; every file its
+    ``checksums`` name must exist with that SHA-256; ``config.json`` must hold the config whose
+    hash is ``config_sha256`` and, when ``config`` is given, equal it. A summary of an older
+    version without checksums is checked for its ``files`` list and its config only.
+    """
+    summary_path = run_dir / SUMMARY
+    try:
+        summary = read_json(summary_path)
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        return [f"{summary_path}: unreadable ({' '.join(str(exc).split())})"]
+    if not isinstance(summary, dict) or summary.get("status") != "complete":
+        return [f"{summary_path}: not a completion marker (no status 'complete')"]
+    problems: list[str] = []
+    checksums = summary.get("checksums")
+    if isinstance(checksums, dict) and checksums:
+        for rel, digest in sorted(checksums.items()):
+            path = run_dir / rel
+            if ".." in Path(rel).parts or not path.is_file():
+                problems.append(f"{path}: missing")
+            elif sha256_hex(path.read_bytes()) != digest:
+                problems.append(f"{path}: changed since the run completed (SHA-256 differs)")
+    else:
+        listed = summary.get("files")
+        if not isinstance(listed, list) or not listed:
+            return [f"{summary_path}: lists no files (neither 'checksums' nor 'files')"]
+        for rel in listed:
+            if not isinstance(rel, str) or not (run_dir / rel).is_file():
+                problems.append(f"{run_dir / str(rel)}: missing")
+    if problems:
+        return problems
+    try:
+        on_disk = read_json(run_dir / CONFIG)
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        return [f"{run_dir / CONFIG}: unreadable ({' '.join(str(exc).split())})"]
+    expected_hash = summary.get("config_sha256")
+    try:
+        actual_hash = config_sha256(on_disk) if isinstance(on_disk, dict) else None
+    except ValueError:
+        actual_hash = None
+    if expected_hash is not None and actual_hash != expected_hash:
+        problems.append(f"{run_dir / CONFIG}: not the config the run completed with")
+    elif config is not None and _finite(on_disk) != _finite(dict(config)):
+        problems.append(f"{run_dir / CONFIG}: not this run's config")
+    return problems
 
 
 def commit_run(run_dir: Path, outcome: RunOutcome) -> None:
@@ -210,7 +280,61 @@ def commit_run(run_dir: Path, outcome: RunOutcome) -> None:
     if outcome.error is not None:
         atomic_write_json(run_dir / ERROR, outcome.error)
     else:
-        atomic_write_json(run_dir / SUMMARY, outcome.summary)
+        written = {CONFIG: json_bytes(outcome.config)}
+        written.update(
+            {rel: data for rel, data in outcome.files.items() if rel not in (SUMMARY, ERROR, CONFIG)}
+        )
+        summary = dict(outcome.summary or {})
+        summary["checksums"] = {rel: sha256_hex(data) for rel, data in sorted(written.items())}
+        summary["config_sha256"] = config_sha256(outcome.config)
+        atomic_write_json(run_dir / SUMMARY, summary)
+
+
+class RunClaim:
+    """An exclusive ``fcntl`` lock on one run of a study directory, held while a runner executes it.
+
+    Locks live in ``<study dir>/.claims/<run_id>.lock``; the kernel drops them when the process
+    dies, so a killed runner never leaves a run claimed. Several runners (or machines sharing the
+    directory over a filesystem with POSIX locks) take only runs nobody holds.
+    """
+
+    def __init__(self, path: Path, fd: int) -> None:
+        self.path = path
+        self._fd: int | None = fd
+
+    @classmethod
+    def try_take(cls, directory: Path, run_id: str) -> RunClaim | None:
+        """The claim of ``run_id``, or ``None`` when another process holds it."""
+        path = directory / CLAIMS_DIR / f"{run_id}.lock"
+        while True:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            try:
+                fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+            except FileNotFoundError:  # another runner removed the empty .claims meanwhile
+                continue
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                os.close(fd)
+                return None
+            try:  # a holder may have removed the file between our open and our lock: retry
+                same = os.fstat(fd).st_ino == os.stat(path).st_ino
+            except FileNotFoundError:
+                same = False
+            if same:
+                return cls(path, fd)
+            os.close(fd)
+
+    def release(self) -> None:
+        """Remove the lock file and unlock (idempotent)."""
+        if self._fd is None:
+            return
+        with contextlib.suppress(OSError):
+            self.path.unlink()
+        os.close(self._fd)
+        self._fd = None
+        with contextlib.suppress(OSError):
+            self.path.parent.rmdir()  # only when empty: the last runner leaves no .claims behind
 
 
 def collect_files(root: Path) -> dict[str, bytes]:
@@ -228,7 +352,11 @@ def stale_run_dirs(directory: Path, current: Iterable[str]) -> list[str]:
     keep = set(current)
     if not directory.is_dir():
         return []
-    return sorted(p.name for p in directory.iterdir() if p.is_dir() and p.name not in keep)
+    return sorted(
+        p.name
+        for p in directory.iterdir()
+        if p.is_dir() and p.name not in keep and not p.name.startswith(".")
+    )
 
 
 def comparable_records(directory: Path) -> dict[str, dict[str, Any]]:
@@ -241,7 +369,7 @@ def comparable_records(directory: Path) -> dict[str, dict[str, Any]]:
     is not included.
     """
     out: dict[str, dict[str, Any]] = {}
-    for run_dir in sorted(p for p in Path(directory).iterdir() if p.is_dir()):
+    for run_dir in sorted(p for p in Path(directory).iterdir() if p.is_dir() and not p.name.startswith(".")):
         files: dict[str, Any] = {}
         for path in sorted(run_dir.rglob("*")):
             if not path.is_file():

@@ -37,6 +37,10 @@ EventFn = Callable[[dict[str, Any]], None]
 BACKENDS = ("local", "ray")
 
 
+class BrokenRecordsError(ValueError):
+    """Runs whose ``summary.json`` does not verify, with ``redo_broken=False`` (``--no-redo``)."""
+
+
 @dataclass
 class StudyResult:
     """What ``run_study`` did."""
@@ -49,6 +53,10 @@ class StudyResult:
     completed: list[str] = field(default_factory=list)
     failed: dict[str, str] = field(default_factory=dict)
     """Run id -> ``"Type: message"`` of the runs that failed in this call."""
+    broken: dict[str, list[str]] = field(default_factory=dict)
+    """Run id -> problems of the runs whose records did not verify (redone in this call)."""
+    elsewhere: list[str] = field(default_factory=list)
+    """Runs that another runner on the same directory completed while this one ran."""
     wall_seconds: float = 0.0
 
 
@@ -64,7 +72,7 @@ def plan(spec: StudySpec, runs_dir: str | Path = "runs") -> tuple[list[Run], dic
     """The study's runs and the status of each on disk."""
     directory = records.study_dir(runs_dir, spec.name, spec.is_quick)
     runs = expand(spec)
-    return runs, {r.run_id: records.run_status(directory / r.run_id) for r in runs}
+    return runs, {r.run_id: records.run_status(directory / r.run_id, r.config) for r in runs}
 
 
 def make_tasks(runs: Sequence[Run], jobs: int) -> list[list[Run]]:
@@ -96,12 +104,17 @@ def run_study(
     address: str | None = None,
     on_event: EventFn | None = None,
     spec_path: str | Path | None = None,
+    redo_broken: bool = True,
 ) -> StudyResult:
     """Run every run of ``spec`` that is not complete yet; return what happened.
 
-    Complete runs (``summary.json`` present) are skipped; failed and incomplete ones are run
-    again from scratch. A run that raises or reports a non-finite loss is recorded as failed
-    (``error.json``) and the study goes on.
+    Complete runs (a ``summary.json`` whose checksums and config verify, see
+    :func:`~cartpole_lab.study.records.verify_run`) are skipped; broken, failed and incomplete
+    ones are run again from scratch. Each run is claimed with a file lock before it is executed
+    (:class:`~cartpole_lab.study.records.RunClaim`): several runners on one runs directory share
+    the work, none executes a run that another holds or has completed, and one whose runs are all
+    held by others waits for them (taking over any whose runner died). A run that raises or
+    reports a non-finite loss is recorded as failed (``error.json``) and the study goes on.
 
     Parameters
     ----------
@@ -121,10 +134,16 @@ def run_study(
     spec_path : path, optional
         The study file, recorded in the manifest.
 
+    redo_broken : bool
+        Redo runs whose records do not verify (default); ``False`` raises
+        :class:`BrokenRecordsError` naming them instead (nothing has run).
+
     Raises
     ------
     StudySpecError
         A method or environment that does not exist or rejects its options (nothing has run).
+    BrokenRecordsError
+        ``redo_broken=False`` and some records do not verify.
     """
     if backend not in BACKENDS:
         raise ValueError(f"backend: expected one of {', '.join(BACKENDS)}, got {backend!r}")
@@ -139,6 +158,17 @@ def run_study(
     directory.mkdir(parents=True, exist_ok=True)
     records.write_manifest(directory, _manifest(spec, runs, spec_path))
     result = StudyResult(spec.name, directory, runs)
+    for r in runs:
+        if status[r.run_id] is records.RunStatus.BROKEN:
+            result.broken[r.run_id] = records.verify_run(directory / r.run_id, r.config)
+    if result.broken and not redo_broken:
+        first, problems = next(iter(result.broken.items()))
+        raise BrokenRecordsError(
+            f"{len(result.broken)} run(s) of {spec.name} have records that do not verify, e.g. {first}: "
+            f"{problems[0]} (run without --no-redo to redo them)"
+        )
+    for run_id, problems in result.broken.items():
+        emit({"type": "run_broken", "run_id": run_id, "problems": problems})
     result.skipped = [r.run_id for r in runs if status[r.run_id] is records.RunStatus.COMPLETE]
     todo = [r for r in runs if status[r.run_id] is not records.RunStatus.COMPLETE]
     tasks = make_tasks(todo, jobs)
@@ -149,6 +179,7 @@ def run_study(
             "total": len(runs),
             "skipped": len(result.skipped),
             "todo": len(todo),
+            "broken": len(result.broken),
             "jobs": jobs,
             "backend": backend,
         }
@@ -157,7 +188,7 @@ def run_study(
         pool: _Backend = _LocalBackend(jobs) if backend == "local" else _RayBackend(jobs, address)
         finished = False
         try:
-            _drive(pool, tasks, spec.name, directory, jobs, emit, result)
+            _drive(pool, tasks, spec.name, directory, jobs, emit, result, status)
             finished = True
         finally:
             pool.close(stop_workers=not finished)
@@ -169,6 +200,7 @@ def run_study(
             "completed": len(result.completed),
             "failed": len(result.failed),
             "skipped": len(result.skipped),
+            "elsewhere": len(result.elsewhere),
             "wall_seconds": result.wall_seconds,
         }
     )
@@ -183,10 +215,14 @@ def _drive(
     jobs: int,
     emit: EventFn,
     result: StudyResult,
+    planned: dict[str, records.RunStatus],
 ) -> None:
     pending = deque(tasks)
     inflight: dict[Any, list[Run]] = {}
     finished: set[str] = set()
+    claims: dict[str, records.RunClaim] = {}
+    waiting: list[Run] = []  # held by another runner: retried until done there or free
+    last_retry = time.monotonic()
 
     def forward_events() -> None:
         # Progress events travel apart from results: drop the late ones of finished runs, so
@@ -195,32 +231,69 @@ def _drive(
             if event.get("run_id") not in finished:
                 emit(event)
 
-    while pending or inflight:
-        while pending and len(inflight) < jobs:
-            task = pending.popleft()
-            inflight[pool.submit(task, study)] = task
-        forward_events()
-        done = pool.wait(list(inflight), timeout=0.1)
-        if done:
+    def done_elsewhere(run_id: str) -> tuple[records.RunStatus, ...]:
+        if planned.get(run_id) is records.RunStatus.FAILED:
+            return (records.RunStatus.COMPLETE,)
+        return (records.RunStatus.COMPLETE, records.RunStatus.FAILED)
+
+    def claimed(task: list[Run]) -> list[Run]:
+        mine = []
+        for run in task:
+            claim = records.RunClaim.try_take(directory, run.run_id)
+            if claim is None:
+                waiting.append(run)
+            elif records.run_status(directory / run.run_id, run.config) in done_elsewhere(run.run_id):
+                claim.release()  # another runner finished it (or saw it fail) since we planned
+                result.elsewhere.append(run.run_id)
+                emit({"type": "run_elsewhere", "run_id": run.run_id})
+            else:
+                claims[run.run_id] = claim
+                mine.append(run)
+        return mine
+
+    try:
+        while pending or inflight or waiting:
+            while pending and len(inflight) < jobs:
+                task = claimed(pending.popleft())
+                if task:
+                    inflight[pool.submit(task, study)] = task
+            if not pending and waiting and time.monotonic() - last_retry > 0.5:
+                pending.extend([run] for run in waiting)
+                waiting.clear()
+                last_retry = time.monotonic()
             forward_events()
-        for handle, outcomes in done:
-            task = inflight.pop(handle)
-            if isinstance(outcomes, BaseException):
-                outcomes = [_crashed(run, outcomes) for run in task]
-            for outcome in outcomes:
-                records.commit_run(directory / outcome.run_id, outcome)
-                finished.add(outcome.run_id)
-                if outcome.error is not None:
-                    err = outcome.error["error"]
-                    message = f"{err['type']}: {err['message']}"
-                    result.failed[outcome.run_id] = message
-                    emit({"type": "run_failed", "run_id": outcome.run_id, "error": message})
-                else:
-                    result.completed.append(outcome.run_id)
-                    emit(
-                        {"type": "run_finished", "run_id": outcome.run_id, "final": outcome.summary["final"]}
-                    )
-    forward_events()
+            if not inflight:
+                time.sleep(0.1)
+                continue
+            done = pool.wait(list(inflight), timeout=0.1)
+            if done:
+                forward_events()
+            for handle, outcomes in done:
+                task = inflight.pop(handle)
+                if isinstance(outcomes, BaseException):
+                    outcomes = [_crashed(run, outcomes) for run in task]
+                for outcome in outcomes:
+                    records.commit_run(directory / outcome.run_id, outcome)
+                    finished.add(outcome.run_id)
+                    claims.pop(outcome.run_id).release()
+                    if outcome.error is not None:
+                        err = outcome.error["error"]
+                        message = f"{err['type']}: {err['message']}"
+                        result.failed[outcome.run_id] = message
+                        emit({"type": "run_failed", "run_id": outcome.run_id, "error": message})
+                    else:
+                        result.completed.append(outcome.run_id)
+                        emit(
+                            {
+                                "type": "run_finished",
+                                "run_id": outcome.run_id,
+                                "final": outcome.summary["final"],
+                            }
+                        )
+        forward_events()
+    finally:
+        for claim in claims.values():
+            claim.release()
 
 
 def _crashed(run: Run, exc: BaseException) -> records.RunOutcome:

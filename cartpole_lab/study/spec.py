@@ -48,15 +48,21 @@ PositiveInt = Annotated[int, Field(gt=0)]
 NonNegativeInt = Annotated[int, Field(ge=0)]
 
 
+MAX_SEEDS = 10_000
+"""The most seeds a study or method may have (``seeds = 10**8`` is refused, not expanded)."""
+
+
 def _seeds(value: Any) -> Any:
     if isinstance(value, int) and not isinstance(value, bool):
         if value <= 0:
             raise ValueError(f"expected a positive number of seeds or a list of seeds, got {value}")
+        if value > MAX_SEEDS:
+            raise ValueError(f"expected at most {MAX_SEEDS} seeds, got {value}")
         return list(range(value))
     return value
 
 
-Seeds = Annotated[list[NonNegativeInt], BeforeValidator(_seeds), Field(min_length=1)]
+Seeds = Annotated[list[NonNegativeInt], BeforeValidator(_seeds), Field(min_length=1, max_length=MAX_SEEDS)]
 """``seeds = [0, 1, 2]`` or ``seeds = 10`` (meaning 0..9)."""
 
 

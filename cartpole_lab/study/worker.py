@@ -37,7 +37,30 @@ def init_worker(progress_queue: Any = None) -> None:
     global _progress_queue
     _progress_queue = progress_queue
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    die_with_parent()
     limit_threads()
+
+
+PR_SET_PDEATHSIG = 1
+
+
+def die_with_parent() -> None:
+    """Ask the kernel to SIGKILL this process when its parent dies (Linux ``prctl``).
+
+    A worker's parent is the fork server, which exits as soon as the driver dies (its pipe to
+    the driver closes), so a driver killed even by SIGKILL leaves no worker computing runs that
+    nobody records. Where ``prctl`` is unavailable (not Linux) this does nothing.
+    """
+    parent = os.getppid()
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+    except (OSError, AttributeError):  # pragma: no cover - not Linux
+        return
+    if os.getppid() != parent:  # the parent died before the request took effect
+        os._exit(1)
 
 
 def limit_threads() -> None:

@@ -6,7 +6,6 @@ import argparse
 import math
 from pathlib import Path
 
-
 MAX_GRID = 1_000_000
 """Most grid points of a map (each one is a simulated episode)."""
 
@@ -57,10 +56,9 @@ def run(args: argparse.Namespace) -> int:
     from cartpole_lab.cli import params_from_args
     from cartpole_lab.policies import load_policy
 
-    if args.n_theta * args.n_theta_dot > MAX_GRID:
-        raise ValueError(
-            f"--n-theta x --n-theta-dot: at most {MAX_GRID:,} grid points, got {args.n_theta * args.n_theta_dot:,}"
-        )
+    points = args.n_theta * args.n_theta_dot
+    if points > MAX_GRID:
+        raise ValueError(f"--n-theta x --n-theta-dot: at most {MAX_GRID:,} grid points, got {points:,}")
     if args.steps > MAX_STEPS:
         raise ValueError(f"--steps: at most {MAX_STEPS:,}, got {args.steps:,}")
     params = params_from_args(args)

@@ -12,7 +12,6 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Any
 
-
 MAX_PUSH_TIME = 1e6
 """Latest push time, s (a push at 1e308 s would overflow the step index)."""
 

@@ -61,10 +61,11 @@ def record(
     count = max(1, round(duration * session.rate) // stride)
     layout = PanelLayout(len(session.panels), panel_size)
     width, height = layout.new_surface().get_size()
-    if count * width * height * 3 > MAX_RECORDING_BYTES:
+    size = count * width * height * 3
+    if size > MAX_RECORDING_BYTES:
         raise ValueError(
-            f"recording: {count} frames of {width}x{height} would take {count * width * height * 3 / 2**30:.1f} GiB "
-            f"(at most {MAX_RECORDING_BYTES / 2**30:g}); ask for a shorter --duration, lower --fps or smaller panels"
+            f"recording: {count} frames of {width}x{height} would take {size / 2**30:.1f} GiB (at most "
+            f"{MAX_RECORDING_BYTES / 2**30:g}); ask for a shorter --duration, lower --fps or smaller panels"
         )
     if not pygame.font.get_init():
         pygame.font.init()

@@ -26,6 +26,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--backend", choices=("local", "ray"), default="local", help="process pool or Ray")
     r.add_argument("--address", default=None, help="Ray cluster address (default: a local Ray instance)")
     _common(r)
+    r.add_argument(
+        "--no-redo",
+        action="store_true",
+        help="refuse to start when records do not verify (default: report and redo those runs)",
+    )
     r.add_argument("--no-report", action="store_true", help="do not build the report at the end")
     r.add_argument("--no-progress", action="store_true", help="one line per finished run, no live display")
     r.set_defaults(func=run_cmd)
@@ -89,10 +94,13 @@ def run_cmd(args: argparse.Namespace) -> int:
             address=args.address,
             on_event=renderer.handle,
             spec_path=path,
+            redo_broken=not args.no_redo,
         )
+    elsewhere = f", {len(result.elsewhere)} done by another runner" if result.elsewhere else ""
+    redone = f", {len(result.broken)} redone (records did not verify)" if result.broken else ""
     print(
         f"study {spec.name}{' (quick)' if spec.is_quick else ''}: {len(result.completed)} run(s) done, "
-        f"{len(result.skipped)} already complete, {len(result.failed)} failed, "
+        f"{len(result.skipped)} already complete{elsewhere}{redone}, {len(result.failed)} failed, "
         f"{result.wall_seconds:.1f} s; records in {result.records_dir}"
     )
     for run_id, error in result.failed.items():
@@ -131,6 +139,10 @@ class _LineRenderer:
             print(f"done   {event['run_id']}: {_final_text(event.get('final'))}", flush=True)
         elif kind == "run_failed":
             print(f"FAILED {event['run_id']}: {event['error']}", flush=True)
+        elif kind == "run_broken":
+            print(f"broken {event['run_id']}: {event['problems'][0]} (redoing it)", flush=True)
+        elif kind == "run_elsewhere":
+            print(f"taken  {event['run_id']}: completed by another runner", flush=True)
 
 
 def _final_text(final: dict[str, Any] | None) -> str:
@@ -190,6 +202,12 @@ class _RichRenderer:
             )
         elif kind == "final_evaluation" and event.get("run_id") in self.running:
             p.update(self.running[event["run_id"]], note=f"final evaluation ({event['condition']})")
+        elif kind == "run_broken":
+            p.console.print(f"[yellow]broken[/] {event['run_id']}: {event['problems'][0]} (redoing it)")
+        elif kind == "run_elsewhere":
+            self.todo -= 1
+            if self.overall is not None:
+                p.update(self.overall, total=self.todo)
         elif kind in ("run_finished", "run_failed"):
             task = self.running.pop(event["run_id"], None)
             if task is not None:
@@ -228,10 +246,18 @@ def status_rows(spec: Any, runs_dir: str | Path) -> list[dict[str, Any]]:
         run_dir = directory / run.run_id
         if status[run.run_id] is records.RunStatus.COMPLETE:
             final = records.read_json(run_dir / records.SUMMARY).get("final", {})
-            row["detail"] = _final_text(final)
+            row["detail"] = _final_text(final) if isinstance(final, dict) else ""
+        elif status[run.run_id] is records.RunStatus.BROKEN:
+            problems = records.verify_run(run_dir, run.config)
+            row["problems"] = problems
+            more = f" (+{len(problems) - 1} more)" if len(problems) > 1 else ""
+            row["detail"] = f"{problems[0]}{more} (will be redone)"
         elif status[run.run_id] is records.RunStatus.FAILED:
-            err = records.read_json(run_dir / records.ERROR).get("error", {})
-            row["detail"] = f"{err.get('type')}: {err.get('message')}"
+            try:
+                err = records.read_json(run_dir / records.ERROR).get("error", {})
+                row["detail"] = f"{err.get('type')}: {err.get('message')}"
+            except (OSError, ValueError, AttributeError):
+                row["detail"] = f"{run_dir / records.ERROR}: unreadable (will be rerun)"
         elif status[run.run_id] is records.RunStatus.INCOMPLETE:
             row["detail"] = "started but not finished (will be rerun)"
         else:
@@ -248,7 +274,8 @@ def status_cmd(args: argparse.Namespace) -> int:
     rows = status_rows(spec, args.runs_dir)
     directory = records.study_dir(args.runs_dir, spec.name, spec.is_quick)
     stale = records.stale_run_dirs(directory, [r["run_id"] for r in rows])
-    counts = {s: sum(r["status"] == s for r in rows) for s in ("complete", "failed", "incomplete", "missing")}
+    states = ("complete", "broken", "failed", "incomplete", "missing")
+    counts = {s: sum(r["status"] == s for r in rows) for s in states}
     if args.json:
         print(json.dumps({"study": spec.name, "quick": spec.is_quick, "counts": counts, "runs": rows,
                           "stale": stale}, indent=2))  # fmt: skip
@@ -256,10 +283,16 @@ def status_cmd(args: argparse.Namespace) -> int:
     print(
         f"study {spec.name}{' (quick)' if spec.is_quick else ''} in {directory}: {len(rows)} runs: "
         f"{counts['complete']} done, {counts['failed']} failed, {counts['incomplete']} incomplete, "
-        f"{counts['missing']} missing"
+        f"{counts['missing']} missing" + (f", {counts['broken']} broken" if counts["broken"] else "")
     )
+    label = {
+        "complete": "done",
+        "broken": "BROKEN",
+        "failed": "FAILED",
+        "incomplete": "incomplete",
+        "missing": "missing",
+    }
     for r in rows:
-        label = {"complete": "done", "failed": "FAILED", "incomplete": "incomplete", "missing": "missing"}
         print(f"  {label[r['status']]:<10} {r['run_id']}  {r['detail']}".rstrip())
     if stale:
         print(f"  ({len(stale)} directories of runs whose config has changed since: {', '.join(stale[:5])}"

@@ -85,8 +85,9 @@ FINAL_COLUMNS = ("condition", "episode", "seed", "return", "length", "terminated
 WALL_CLOCK_COLUMNS = ("wall_seconds", "steps_per_second")
 """Columns and summary keys that measure time: the only ones allowed to differ between backends."""
 
-WALL_CLOCK_SUMMARY_KEYS = ("timing",)
-"""Top-level ``summary.json`` / ``error.json`` keys that hold wall-clock data."""
+WALL_CLOCK_SUMMARY_KEYS = ("timing", "checksums")
+"""Top-level ``summary.json`` / ``error.json`` keys that hold wall-clock data (the checksums are
+of files with wall-clock columns)."""
 
 
 class RunStatus(enum.StrEnum):

@@ -8,6 +8,7 @@ Ray worker on another machine needs no shared filesystem.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import platform
 import signal
@@ -47,10 +48,20 @@ PR_SET_PDEATHSIG = 1
 def die_with_parent() -> None:
     """Ask the kernel to SIGKILL this process when its parent dies (Linux ``prctl``).
 
-    A worker's parent is the fork server, which exits as soon as the driver dies (its pipe to
-    the driver closes), so a driver killed even by SIGKILL leaves no worker computing runs that
-    nobody records. Where ``prctl`` is unavailable (not Linux) this does nothing.
+    A worker's parent is the fork server, which exits as soon as the driver dies: its "alive"
+    pipe from the driver reaches end-of-file. Every forked worker inherits a copy of that pipe's
+    write end, which would keep the server (and so the workers) alive; the worker closes it here.
+    So a driver killed even by SIGKILL leaves no worker computing runs that nobody records. Where
+    ``prctl`` is unavailable (not Linux) only the pipe is closed.
     """
+    from multiprocessing import forkserver
+
+    server = getattr(forkserver, "_forkserver", None)
+    alive = getattr(server, "_forkserver_alive_fd", None)
+    if alive is not None:
+        with contextlib.suppress(OSError):
+            os.close(alive)
+        server._forkserver_alive_fd = None
     parent = os.getppid()
     try:
         import ctypes

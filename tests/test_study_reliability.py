@@ -108,7 +108,8 @@ def test_a_claimed_run_is_not_claimed_twice(tmp_path: Path) -> None:
     assert first is not None
     code = (
         "import sys; from pathlib import Path; from cartpole_lab.study.records import RunClaim; "
-        "c = RunClaim.try_take(Path(sys.argv[1]), 'run-a'); c and c.release(); sys.exit(0 if c is None else 1)"
+        "c = RunClaim.try_take(Path(sys.argv[1]), 'run-a'); c and c.release(); "
+        "sys.exit(0 if c is None else 1)"
     )
     held = subprocess.run([sys.executable, "-c", code, str(tmp_path)], cwd=ROOT, timeout=120)
     assert held.returncode == 0  # another process sees the claim

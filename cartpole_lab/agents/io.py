@@ -54,12 +54,25 @@ def save_model(result: TrainingResult, path: str | Path, extra: dict[str, Any] |
         The model directory, conventionally ``models/NAME``.
     extra : dict, optional
         More metadata (e.g. the command line that trained it).
+
+    Raises
+    ------
+    TrainingDiverged
+        The weights are not all finite (nothing is written).
     """
     from cartpole_lab import __version__
+    from cartpole_lab.agents.records import TrainingDiverged
 
+    policy = result.policy
+    weights = getattr(policy, "weights", None)
+    arrays = weights if isinstance(weights, list) else [weights] if weights is not None else []
+    if not all(np.isfinite(w).all() for w in arrays):
+        raise TrainingDiverged(
+            f"{result.method} seed {result.seed}: the trained weights contain NaN or infinite values "
+            "(the training diverged; try a smaller learning rate); nothing saved"
+        )
     out = Path(path)
     out.mkdir(parents=True, exist_ok=True)
-    policy = result.policy
     if isinstance(policy, QNetworkPolicy):
         from safetensors.numpy import save
 
@@ -118,7 +131,11 @@ def _weights_file(path: Path, meta: dict[str, Any], expected: str) -> Path:
     if not file.is_file():
         raise PolicyLoadError(f"{path}: weights file {file.name} is missing")
     digest = meta.get("sha256")
-    if digest is not None and _sha256(file) != digest:
+    if not isinstance(digest, str):
+        raise PolicyLoadError(
+            f"{path}: metadata.json has no 'sha256' of {file.name} (cannot verify the weights)"
+        )
+    if _sha256(file) != digest:
         raise PolicyLoadError(f"{file}: corrupted (SHA-256 does not match metadata.json)")
     return file
 

@@ -85,6 +85,32 @@ def _float(option: str, text: str) -> float:
     return value
 
 
+MAX_PUSH = 1e6
+"""Largest push, N s or rad/s (beyond it the state overflows within a step)."""
+
+MAX_PUSH_RATE = 1e3
+"""Largest rate of random pushes, per second."""
+
+
+def _bounded(option: str, text: str, limit: float) -> float:
+    value = _float(option, text)
+    if abs(value) > limit:
+        raise ValueError(f"{option}: expected at most {limit:g} in size, got {text!r}")
+    return value
+
+
+def check_pushes_in_episode(env_id: str, options: dict[str, Any]) -> None:
+    """``ValueError`` for a ``--push`` at a step the episodes never reach (their time limit)."""
+    import gymnasium as gym
+
+    limit = gym.spec(env_id).max_episode_steps
+    late = [p for p in options.get("pushes", []) if limit is not None and not 0 <= p["step"] < limit]
+    if late:
+        raise ValueError(
+            f"--push at step {late[0]['step']}: outside the episodes of {env_id} (steps 0 to {limit - 1})"
+        )
+
+
 def env_options_from_args(args: argparse.Namespace) -> dict[str, Any]:
     """The environment keyword arguments that the effect flags declare (``ValueError`` on bad ones)."""
     from cartpole_lab.cli import params_from_args
@@ -116,7 +142,7 @@ def env_options_from_args(args: argparse.Namespace) -> dict[str, Any]:
                 step = int(fields[0])
             except ValueError:
                 raise ValueError(f"--push {item!r}: STEP must be an integer") from None
-            push = {"step": step, "magnitude": _float("--push", fields[1])}
+            push = {"step": step, "magnitude": _bounded("--push", fields[1], MAX_PUSH)}
             if len(fields) == 3:
                 push["target"] = fields[2]
             pushes.append(push)
@@ -124,8 +150,8 @@ def env_options_from_args(args: argparse.Namespace) -> dict[str, Any]:
     if args.random_pushes is not None:
         fields = _split("--random-pushes", args.random_pushes, 3, optional=1)
         rp: dict[str, Any] = {
-            "rate": _float("--random-pushes", fields[0]),
-            "magnitude": _float("--random-pushes", fields[1]),
+            "rate": _bounded("--random-pushes RATE", fields[0], MAX_PUSH_RATE),
+            "magnitude": _bounded("--random-pushes MAGNITUDE", fields[1], MAX_PUSH),
         }
         if len(fields) == 3:
             rp["target"] = fields[2]
@@ -166,6 +192,7 @@ def run(args: argparse.Namespace) -> int:
 
     env_id = resolve_env_id(args.env)
     options = env_options_from_args(args)
+    check_pushes_in_episode(env_id, options)
     policy = policy_for_env(args.policy, env_id, options)
     try:
         result = evaluate(policy, env_id, episodes=args.episodes, seed=args.seed, **options)

@@ -281,8 +281,9 @@ def fit_policy(policy: Policy, env: Any, name: str | None = None) -> Policy:
         )
     interface = policy_interface(policy)
     if interface is not None and interface.mismatch(target) is not None:
+        verb = "was trained on" if getattr(policy, "source", None) else "acts with"
         raise PolicyMismatchError(
-            f"{label} was trained on {interface.describe()}; {_env_label(env)} has {target.describe()}"
+            f"{label} {verb} {interface.describe()}; {_env_label(env)} has {target.describe()}"
         )
     return policy
 
@@ -318,7 +319,7 @@ def _load_saved(path: Path, **kwargs: Any) -> Policy:
         raise PolicyLoadError(f"{path}: no metadata sidecar ({meta_path.name}) next to the model")
     try:
         meta = json.loads(meta_path.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise PolicyLoadError(f"{meta_path}: unreadable metadata ({exc})") from exc
     method = meta.get("method") if isinstance(meta, dict) else None
     _ensure_model_loaders()

@@ -152,20 +152,25 @@ def _declare(policy: Any, path: Path, meta: dict[str, Any]) -> Any:
     shaped = policy_interface(policy)
     interface = shaped
     env_id = meta.get("env_id")
-    if isinstance(env_id, str):
+    kwargs = meta.get("env_kwargs") or {}
+    if env_id is not None:
+        if not isinstance(env_id, str) or not isinstance(kwargs, dict):
+            raise PolicyLoadError(f"{path}: metadata 'env_id' / 'env_kwargs' must be a string and an object")
         try:
             import gymnasium as gym
 
             import cartpole_lab.envs  # noqa: F401  (registers the cartpole_lab/ ids)
 
-            kwargs = meta.get("env_kwargs") if isinstance(meta.get("env_kwargs"), dict) else {}
             env = gym.make(env_id, **kwargs)
-            try:
-                interface = env_interface(env)
-            finally:
-                env.close()
-        except Exception:  # an env this version cannot build: the shapes are all we know
-            interface = shaped
+        except Exception as exc:  # what it was trained on cannot be told: refuse rather than guess
+            text = " ".join(str(exc).split())
+            raise PolicyLoadError(
+                f"{path}: cannot make the env it was trained on ({env_id!r} with {kwargs}): {text}"
+            ) from None
+        try:
+            interface = env_interface(env)
+        finally:
+            env.close()
     if (
         shaped is not None
         and interface is not None

@@ -69,14 +69,20 @@ def collect_teacher_episodes(
 ) -> TeacherEpisodes:
     """Run ``teacher`` for ``episodes`` episodes (episode ``i`` reset with seed ``seed + i``).
 
-    The teacher is copied first, so a stateful teacher shared between seeds stays untouched.
+    The teacher is copied first, so a stateful teacher shared between seeds stays untouched. A
+    controller's adapter is re-made for the env's actions; a teacher that cannot act on the env
+    raises :class:`~cartpole_lab.policies.PolicyMismatchError`.
     """
     if episodes <= 0:
         raise ValueError(f"episodes: expected a positive integer, got {episodes!r}")
-    teacher = copy.deepcopy(teacher)
+    from cartpole_lab.policies import fit_policy
+
     envs = _make_vec(env_id, episodes, dict(env_kwargs or {}))
     steps: list[tuple[np.ndarray, ...]] = []
     try:
+        teacher = copy.deepcopy(
+            fit_policy(teacher, envs)
+        )  # a controller adapts, a mismatched model is refused
         obs, _ = envs.reset(seed=seed)
         if hasattr(teacher, "reset"):
             teacher.reset(episodes)

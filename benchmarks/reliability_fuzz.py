@@ -23,8 +23,8 @@ from hypothesis import strategies as st
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from cartpole_lab.cli import main  # noqa: E402
-from tests.test_cli_fuzz import HANG_SECONDS, Hang, _alarm, cli_args, study_text  # noqa: E402
+from cartpole_lab.cli import main
+from tests.test_cli_fuzz import HANG_SECONDS, Hang, _alarm, cli_args, study_text
 
 
 def classify(argv: list[str], scratch: Path) -> str:

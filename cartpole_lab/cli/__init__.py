@@ -166,6 +166,18 @@ def positive_int(text: str) -> int:
     return value
 
 
+MAX_EPISODES = 1_000_000
+"""Most episodes one command runs side by side (each is a row of a vector env)."""
+
+
+def episode_count(text: str) -> int:
+    """argparse type: a number of parallel episodes, 1 to :data:`MAX_EPISODES`."""
+    value = positive_int(text)
+    if value > MAX_EPISODES:
+        raise argparse.ArgumentTypeError(f"expected at most {MAX_EPISODES:,} episodes, got {text!r}")
+    return value
+
+
 def non_negative_int(text: str) -> int:
     """argparse type: an integer >= 0."""
     try:

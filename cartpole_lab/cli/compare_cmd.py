@@ -62,6 +62,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+MAX_PANELS = 16
+"""Most policies side by side (one panel each)."""
+
+
 def _noise(text: str | None) -> float | list[float] | None:
     if text is None:
         return None
@@ -98,6 +102,8 @@ def run(args: argparse.Namespace) -> int:
 
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise ValueError(f"--duration: expected a positive number of seconds, got {args.duration!r}")
+    if len(args.policies) > MAX_PANELS:
+        raise ValueError(f"at most {MAX_PANELS} policies side by side, got {len(args.policies)}")
     panel_size = check_panel_size(_panel_size(args.panel_size))
     options = {"params": params_from_args(args)} if args.param else {}
     if args.save:

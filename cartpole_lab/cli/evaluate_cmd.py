@@ -15,7 +15,7 @@ ENV_HELP = (
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``eval`` sub-command."""
-    from cartpole_lab.cli import add_params_arguments, non_negative_int, positive_int
+    from cartpole_lab.cli import add_params_arguments, episode_count, non_negative_int
 
     p = sub.add_parser(
         "eval",
@@ -24,7 +24,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "all run side by side in the environment's batched implementation.",
     )
     p.add_argument("policy", help="a policy name (see 'cartpole-lab policies') or a saved model path")
-    p.add_argument("--episodes", type=positive_int, default=100, help="number of episodes (100)")
+    p.add_argument("--episodes", type=episode_count, default=100, help="number of episodes (100)")
     p.add_argument("--seed", type=non_negative_int, default=0, help="episode i uses seed SEED+i (0)")
     p.add_argument("--env", default="CartPole-v1", help=ENV_HELP)
     p.add_argument("--json", action="store_true", help="machine-readable output")

@@ -11,7 +11,7 @@ PUSHES = (0.0, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0)
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``robustness`` sub-command."""
-    from cartpole_lab.cli import non_negative_int, positive_int
+    from cartpole_lab.cli import episode_count, non_negative_int
 
     p = sub.add_parser(
         "robustness", help="success rates when the plant differs from the model, with noise, pushes"
@@ -25,7 +25,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--action", choices=("discrete", "continuous"), default="discrete", help="action kind")
     p.add_argument("--forces", default=None, help="discrete task's forces, comma-separated")
-    p.add_argument("--episodes", type=positive_int, default=100, help="starts per condition (100)")
+    p.add_argument("--episodes", type=episode_count, default=100, help="starts per condition (100)")
     p.add_argument(
         "--seed", type=non_negative_int, default=0, help="seed of the starts, plants and noise (0)"
     )

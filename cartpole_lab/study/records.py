@@ -259,7 +259,7 @@ def verify_run(run_dir: Path, config: Mapping[str, Any] | None = None) -> list[s
         actual_hash = None
     if expected_hash is not None and actual_hash != expected_hash:
         problems.append(f"{run_dir / CONFIG}: not the config the run completed with")
-    elif config is not None and _finite(on_disk) != _finite(dict(config)):
+    if config is not None and _finite(on_disk) != _finite(dict(config)):
         problems.append(f"{run_dir / CONFIG}: not this run's config")
     return problems
 

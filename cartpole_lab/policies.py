@@ -219,19 +219,18 @@ def policy_interface(policy: Any) -> PolicyInterface | None:
     """What ``policy`` consumes and produces: its ``interface`` attribute (controllers' adapters,
     loaded models) or, for in-memory greedy policies, what their weights' shapes say; ``None``
     when unknown (then nothing is checked)."""
+    from cartpole_lab.agents.greedy import LinearPolicy, QNetworkPolicy
+
     declared = getattr(policy, "interface", None)
     if isinstance(declared, PolicyInterface):
         return declared
-    sizes = None
-    if hasattr(policy, "sizes"):  # QNetworkPolicy
-        sizes = (policy.sizes[0], policy.sizes[-1])
-    elif getattr(policy, "name", None) == "linear" and hasattr(policy, "weights"):
-        sizes = tuple(np.shape(policy.weights))
-    if sizes is not None and len(sizes) == 2:
-        return PolicyInterface(_layout_of(int(sizes[0])), "discrete", None, int(sizes[1]))
-    if getattr(policy, "name", None) == "random" and hasattr(policy, "n_actions"):
-        return PolicyInterface(None, "discrete", None, int(policy.n_actions))
-    return None
+    if isinstance(policy, QNetworkPolicy):
+        inputs, actions = policy.sizes[0], policy.sizes[-1]
+    elif isinstance(policy, LinearPolicy):
+        inputs, actions = policy.weights.shape
+    else:
+        return None
+    return PolicyInterface(_layout_of(int(inputs)), "discrete", None, int(actions))
 
 
 def _layout_of(n: int) -> tuple[str, ...]:

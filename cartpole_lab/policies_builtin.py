@@ -6,6 +6,7 @@ from typing import Any
 
 import numpy as np
 
+from cartpole_lab.controllers.base import PolicyInterface
 from cartpole_lab.controllers.energy import EnergySwingUpController
 from cartpole_lab.controllers.lqr import LQRController
 from cartpole_lab.controllers.mpc import MPC_SWINGUP_OPTIONS, MPCController
@@ -70,6 +71,7 @@ class RandomPolicy:
             raise ValueError(f"n_actions: expected a positive integer, got {n_actions!r}")
         self.n_actions = int(n_actions)
         self.rng = np.random.default_rng(seed)
+        self.interface = PolicyInterface(None, "discrete", None, self.n_actions)  # any observation
 
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
         """Random actions ``(N,)``."""

@@ -208,3 +208,29 @@ def test_an_unusable_runs_dir_is_one_line(tmp_path: Path, capsys) -> None:
     code = main(["study", "run", str(study), "--runs-dir", str(tmp_path / "file"), "--no-report"])
     err = capsys.readouterr().err
     assert code == 2 and len(err.strip().splitlines()) == 1 and "not a directory" in err
+
+
+def test_a_runner_waits_for_a_held_run_and_takes_it_over_when_its_holder_dies(
+    done_study: tuple[Path, Path],
+) -> None:
+    study, runs_dir = done_study
+    run_dir = _first_run(study, runs_dir)
+    (run_dir / rec.SUMMARY).unlink()  # to be redone, but another process holds it for a while
+    code = (
+        "import sys, time; from pathlib import Path; from cartpole_lab.study.records import RunClaim; "
+        "c = RunClaim.try_take(Path(sys.argv[1]), sys.argv[2]); print('held', flush=True); time.sleep(2)"
+    )
+    holder = subprocess.Popen(
+        [sys.executable, "-c", code, str(run_dir.parent), run_dir.name],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        start = time.monotonic()
+        result = run_study(load_study(study), runs_dir=runs_dir, jobs=1)
+        assert time.monotonic() - start > 1.0  # it waited for the holder
+        assert result.completed == [run_dir.name]  # and then ran it, the holder having died
+    finally:
+        holder.wait(timeout=60)

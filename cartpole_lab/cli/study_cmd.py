@@ -328,12 +328,15 @@ def list_cmd(args: argparse.Namespace) -> int:
     for path in files:
         try:
             spec = load_study(path)
+            runs, status = plan(spec, args.runs_dir)
+            quick = len(plan(spec.resolved(True), args.runs_dir)[0])
         except StudySpecError as exc:
             print(f"{path.stem:<20} INVALID: {exc.problems[0]}")
             continue
-        runs, status = plan(spec, args.runs_dir)
+        except ValueError as exc:  # e.g. more runs than a study may have
+            print(f"{path.stem:<20} INVALID: {exc}")
+            continue
         done = sum(s is records.RunStatus.COMPLETE for s in status.values())
-        quick = len(plan(spec.resolved(True), args.runs_dir)[0])
         problems = check_study(spec)
         more = f" (+{len(problems) - 1} more)" if len(problems) > 1 else ""
         state = "runnable" if not problems else f"not runnable yet: {problems[0]}{more}"

@@ -137,9 +137,15 @@ class FakeRig:
                     self.last_reply = self._state_frame(frame.seq, self.plant.read())
                 self._transmit(self.last_reply)
             elif frame.type == STOP:
-                self.plant.stop()
+                self.plant.stop()  # zero force first, whatever happens to the answer
                 self.stopped = True
                 self.stops += 1
+                silent = self.faults.silent_after
+                if silent is not None and self.commands > silent:
+                    continue
+                self.last_seq = frame.seq
+                self.last_reply = self._state_frame(frame.seq, self.plant.read())
+                self._transmit(self.last_reply)
 
     def serve(self, stop: threading.Event | None = None, poll: float = 0.1) -> None:
         """Answer frames until ``stop`` is set (or forever)."""

@@ -308,3 +308,16 @@ def test_readme_headline_block_is_generated_from_the_digests(built, tmp_path, ca
     readme.write_text("# no markers\n")
     assert main(["report", "--readme", str(readme), "--out", str(root / "report")]) == 2
     assert "expected one line" in capsys.readouterr().err
+
+
+def test_auc_budget_ignores_methods_that_stop_by_the_reports_rule(tmp_path):
+    from cartpole_lab.report.analysis import analyse
+
+    write_synthetic_study(tmp_path / "runs")
+    records = load_study_records(STUDY, tmp_path / "runs")
+    for run in records.select("ddqn-report", "nominal"):  # as if it had stopped at its 195 rule
+        run.evaluations = {k: v[:2] for k, v in run.evaluations.items()}
+    analysis = analyse(records)
+    assert analysis.auc_budget("nominal") == 15_000  # hc's last evaluation, not ddqn-report's 2,500
+    assert np.isnan(analysis.group("ddqn-report", "nominal").values("auc")).all()
+    assert analysis.group("ddqn", "nominal").values("auc") == pytest.approx([0.14] * 4)

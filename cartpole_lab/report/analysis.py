@@ -255,14 +255,12 @@ class StudyAnalysis:
         """The common step budget of a variant's greedy curves: the shortest trained run's last evaluation.
 
         Every trained run has greedy evaluations over ``[0, budget]`` (teacher steps included).
+        Methods "as in the report" stop early on purpose (its stopping rule): they set the budget
+        only when the variant has no other learner (their area is then NaN where they stopped first).
         """
-        ends = [
-            float(m.curve.steps[-1])
-            for g in self.groups
-            if g.variant == variant and g.trained
-            for m in g.metrics
-            if m.curve.size
-        ]
+        trained = [g for g in self.groups if g.variant == variant and g.trained]
+        corrected = [g for g in trained if not g.as_in_report] or trained
+        ends = [float(m.curve.steps[-1]) for g in corrected for m in g.metrics if m.curve.size]
         return min(ends) if ends else np.nan
 
     def reference(self, variant: str) -> Group | None:

@@ -62,11 +62,32 @@ def _save(fig: plt.Figure, out_dir: Path, name: str, title: str, caption: str) -
     for fmt in _formats:
         path = sub / f"{name}.{fmt}"
         # No date or software version in the files: a rebuild of the same records gives the same bytes.
-        meta = {"Date": None} if fmt == "svg" else {"Software": None}
-        fig.savefig(path, dpi=DPI, format=fmt, metadata=meta, bbox_inches="tight")
+        if fmt == "png":
+            _save_png(fig, path)
+        else:
+            meta = {"Date": None} if fmt == "svg" else {}
+            fig.savefig(path, dpi=DPI, format=fmt, metadata=meta, bbox_inches="tight")
         files.append(f"figures/{name}.{fmt}")
     plt.close(fig)
     return Figure(name, title, caption, tuple(files))
+
+
+def _save_png(fig: plt.Figure, path: Path) -> None:
+    """A palette PNG (256 colours, no dithering; about a third of the RGBA file's size, the same look).
+
+    The committed reports hold one PNG per figure, so their size matters; the quantisation is
+    deterministic, and no date or software version is written.
+    """
+    import io
+
+    from PIL import Image
+
+    buffer = io.BytesIO()
+    fig.savefig(buffer, dpi=DPI, format="png", metadata={"Software": None}, bbox_inches="tight")
+    with Image.open(buffer) as image:
+        rgb = image.convert("RGB")
+    palette = rgb.quantize(colors=256, method=Image.Quantize.FASTOCTREE, dither=Image.Dither.NONE)
+    palette.save(path, format="PNG", optimize=True)
 
 
 def _colors(names: Sequence[str]) -> dict[str, str]:

@@ -524,7 +524,8 @@ def _blocks(
             doc.Paragraph(
                 "Area under the greedy curve: the greedy return as a step function of environment steps "
                 "(teacher charged; 0 before the first evaluation), integrated over the variant's common budget "
-                "(the shortest run's last evaluation) and divided by budget x maximum return. First greedy "
+                "(the last evaluation of the shortest run that trained its whole budget; n/a for a run that "
+                "stopped before it) and divided by budget x maximum return. First greedy "
                 "evaluation: before the first own step (after any prefill or pretraining)."
             )
         )

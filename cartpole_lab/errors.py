@@ -2,6 +2,8 @@
 
 - :class:`UnknownPolicyError`, :class:`PolicyLoadError`: :func:`cartpole_lab.load_policy` and the
   saved-model loaders of :mod:`cartpole_lab.agents`;
+- :class:`PolicyMismatchError`: :func:`cartpole_lab.policies.fit_policy` (a policy that cannot act
+  on an environment);
 - :class:`TrainingDiverged`: a NaN or infinite loss (or return) in an agent's training, raised by
   the agents and by a study's run context alike (``cartpole_lab.study.NonFiniteLossError`` is
   the same class).
@@ -18,6 +20,10 @@ class PolicyLoadError(ValueError):
     """Raised when a saved model cannot be loaded (missing, corrupted or mismatched files)."""
 
 
+class PolicyMismatchError(ValueError):
+    """Raised when a policy cannot act on an environment (observation layout or actions differ)."""
+
+
 class TrainingDiverged(FloatingPointError):
     """The loss (or a return) became NaN or infinite; the message names the seed and the episode.
 
@@ -25,4 +31,4 @@ class TrainingDiverged(FloatingPointError):
     """
 
 
-__all__ = ["PolicyLoadError", "TrainingDiverged", "UnknownPolicyError"]
+__all__ = ["PolicyLoadError", "PolicyMismatchError", "TrainingDiverged", "UnknownPolicyError"]

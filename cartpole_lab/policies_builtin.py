@@ -1,6 +1,7 @@
 """The built-in policies of :func:`cartpole_lab.load_policy` that are not a controller class.
 
-``"mpc-swingup"`` (an MPC with the swing-up options) and ``"random"`` (:class:`RandomPolicy`);
+``"mpc-swingup"`` and ``"mpc-swingup-rti"`` (an MPC with the swing-up options) and ``"random"``
+(:class:`RandomPolicy`);
 the names themselves are listed in :data:`cartpole_lab.policies.BUILTIN_POLICIES`.
 """
 
@@ -10,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from cartpole_lab.controllers.base import PolicyInterface
 from cartpole_lab.controllers.mpc import MPC_SWINGUP_OPTIONS, MPCController
 from cartpole_lab.model.params import CartPoleParams
 
@@ -39,6 +41,7 @@ class RandomPolicy:
             raise ValueError(f"n_actions: expected a positive integer, got {n_actions!r}")
         self.n_actions = int(n_actions)
         self.rng = np.random.default_rng(seed)
+        self.interface = PolicyInterface(None, "discrete", None, self.n_actions)  # any observation
 
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
         """Random actions ``(N,)``."""

@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import json
 import os
+import re
 import selectors
 import subprocess
 import sys
@@ -41,6 +42,13 @@ def start_rig(*flags: str):
     path = proc.stdout.readline().strip()
     assert path.startswith("/dev/"), path
     return proc, path
+
+
+def stop_frames(rig_err: str) -> int:
+    """The number of STOP frames the fake rig reports it received."""
+    match = re.search(r"(\d+) stop frames", rig_err)
+    assert match, rig_err
+    return int(match.group(1))
 
 
 def stop_rig(proc) -> str:
@@ -89,7 +97,7 @@ def test_loop_over_a_lossy_link_recovers(tmp_path, capsys):
     assert rows[0][:4] == ["step", "t_s", "x_m", "x_dot_m_s"] and len(rows) == 251
     t = np.array([float(r[1]) for r in rows[1:]])
     np.testing.assert_allclose(np.diff(t), 0.02, atol=1e-5)  # the rig's timestamps: no step lost or doubled
-    assert "250 steps" in rig_err and "1 stop frames" in rig_err
+    assert "250 steps" in rig_err and stop_frames(rig_err) >= 1  # resent until acknowledged
 
 
 def test_a_rig_that_goes_silent_fails_safe(tmp_path, capsys):
@@ -99,7 +107,7 @@ def test_a_rig_that_goes_silent_fails_safe(tmp_path, capsys):
     assert "did not answer COMMAND seq 41" in err and "zero force sent" in err
     assert "log kept" in err
     assert len(log_rows(log)) == 1 + 40  # the header and the 40 answered steps
-    assert "1 stop frames" in rig_err
+    assert stop_frames(rig_err) == 4  # a silent rig never acknowledges: sent 1 + 3 retries
 
 
 def test_serial_plant_in_process_matches_the_simulation():

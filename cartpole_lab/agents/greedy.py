@@ -22,6 +22,10 @@ class LinearPolicy:
             raise ValueError(f"weights: expected shape (obs_dim, n_actions >= 2), got {w.shape}")
         self.weights = w
 
+    def greedy_shape(self) -> tuple[int, int]:
+        """``(observation size, number of actions)`` that the weights take and give."""
+        return int(self.weights.shape[0]), int(self.weights.shape[1])
+
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
         """Actions ``(N,)`` for observations ``(N, obs_dim)``."""
         return np.argmax(np.asarray(obs, dtype=np.float64) @ self.weights, axis=1)
@@ -58,6 +62,10 @@ class QNetworkPolicy:
     def sizes(self) -> tuple[int, ...]:
         """Layer widths, input first."""
         return (self.weights[0].shape[0], *(w.shape[1] for w in self.weights[0::2]))
+
+    def greedy_shape(self) -> tuple[int, int]:
+        """``(observation size, number of actions)`` that the weights take and give."""
+        return int(self.sizes[0]), int(self.sizes[-1])
 
     def q_values(self, obs: np.ndarray) -> np.ndarray:
         """Q-values ``(N, n_actions)`` for observations ``(N, obs_dim)``."""

@@ -9,6 +9,7 @@ import sys
 from cartpole_lab.cli import add_params_arguments, non_negative_int, params_from_args
 from cartpole_lab.interactive import CompareSession, record, save_frames
 from cartpole_lab.interactive.panels import check_panel_size
+from cartpole_lab.interactive.pushes import coerce_pushes
 from cartpole_lab.interactive.recording import DEFAULT_DURATION, frame_stride
 from cartpole_lab.interactive.window import HINT, CompareWindow
 
@@ -67,6 +68,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+MAX_PANELS = 16
+"""Most policies side by side (one panel each)."""
+
+
 def _noise(text: str | None) -> float | list[float] | None:
     if text is None:
         return None
@@ -99,6 +104,8 @@ def run(args: argparse.Namespace) -> int:
 
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise ValueError(f"--duration: expected a positive number of seconds, got {args.duration!r}")
+    if len(args.policies) > MAX_PANELS:
+        raise ValueError(f"at most {MAX_PANELS} policies side by side, got {len(args.policies)}")
     panel_size = check_panel_size(_panel_size(args.panel_size))
     options = {"params": params_from_args(args)} if args.param else {}
     if args.save:
@@ -106,6 +113,12 @@ def run(args: argparse.Namespace) -> int:
 
         if Path(args.save).suffix.lower() not in (".gif", ".mp4"):
             raise ValueError(f"--save {args.save!r}: expected a .gif or .mp4 file name")
+    end = DEFAULT_DURATION if args.save and args.duration is None else args.duration
+    late = [p for p in coerce_pushes(args.push) if end is not None and p.time >= end]
+    if late:
+        raise ValueError(
+            f"--push at {late[0].time:g} s: after the end of the {end:g} s simulation (set --duration)"
+        )
     session = CompareSession(
         args.policies, args.env, seed=args.seed, noise=_noise(args.noise), pushes=args.push, **options
     )

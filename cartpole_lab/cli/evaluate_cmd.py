@@ -7,10 +7,17 @@ import json
 import math
 from typing import Any
 
-from cartpole_lab.cli import add_params_arguments, non_negative_int, params_from_args, positive_int
+import gymnasium as gym
+
+from cartpole_lab import policies
+from cartpole_lab.cli import (
+    add_params_arguments,
+    episode_count,
+    non_negative_int,
+    params_from_args,
+)
 from cartpole_lab.envs.registration import resolve_env_id
 from cartpole_lab.evaluation import evaluate
-from cartpole_lab.policies import action_kwargs_for, known_policies, load_policy
 
 ENV_HELP = (
     "environment: balance, balance-continuous, swingup, swingup-continuous, or a Gymnasium id "
@@ -28,7 +35,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "all run side by side in the environment's batched implementation.",
     )
     p.add_argument("policy", help="a policy name (see 'cartpole-lab policies') or a saved model path")
-    p.add_argument("--episodes", type=positive_int, default=100, help="number of episodes (100)")
+    p.add_argument("--episodes", type=episode_count, default=100, help="number of episodes (100)")
     p.add_argument("--seed", type=non_negative_int, default=0, help="episode i uses seed SEED+i (0)")
     p.add_argument("--env", default="CartPole-v1", help=ENV_HELP)
     p.add_argument("--json", action="store_true", help="machine-readable output")
@@ -94,6 +101,30 @@ def _float(option: str, text: str) -> float:
     return value
 
 
+MAX_PUSH = 1e6
+"""Largest push, N s or rad/s (beyond it the state overflows within a step)."""
+
+MAX_PUSH_RATE = 1e3
+"""Largest rate of random pushes, per second."""
+
+
+def _bounded(option: str, text: str, limit: float) -> float:
+    value = _float(option, text)
+    if abs(value) > limit:
+        raise ValueError(f"{option}: expected at most {limit:g} in size, got {text!r}")
+    return value
+
+
+def check_pushes_in_episode(env_id: str, options: dict[str, Any]) -> None:
+    """``ValueError`` for a ``--push`` at a step the episodes never reach (their time limit)."""
+    limit = gym.spec(env_id).max_episode_steps
+    late = [p for p in options.get("pushes", []) if limit is not None and not 0 <= p["step"] < limit]
+    if late:
+        raise ValueError(
+            f"--push at step {late[0]['step']}: outside the episodes of {env_id} (steps 0 to {limit - 1})"
+        )
+
+
 def env_options_from_args(args: argparse.Namespace) -> dict[str, Any]:
     """The environment keyword arguments that the effect flags declare (``ValueError`` on bad ones)."""
 
@@ -124,7 +155,7 @@ def env_options_from_args(args: argparse.Namespace) -> dict[str, Any]:
                 step = int(fields[0])
             except ValueError:
                 raise ValueError(f"--push {item!r}: STEP must be an integer") from None
-            push = {"step": step, "magnitude": _float("--push", fields[1])}
+            push = {"step": step, "magnitude": _bounded("--push", fields[1], MAX_PUSH)}
             if len(fields) == 3:
                 push["target"] = fields[2]
             pushes.append(push)
@@ -132,8 +163,8 @@ def env_options_from_args(args: argparse.Namespace) -> dict[str, Any]:
     if args.random_pushes is not None:
         fields = _split("--random-pushes", args.random_pushes, 3, optional=1)
         rp: dict[str, Any] = {
-            "rate": _float("--random-pushes", fields[0]),
-            "magnitude": _float("--random-pushes", fields[1]),
+            "rate": _bounded("--random-pushes RATE", fields[0], MAX_PUSH_RATE),
+            "magnitude": _bounded("--random-pushes MAGNITUDE", fields[1], MAX_PUSH),
         }
         if len(fields) == 3:
             rp["target"] = fields[2]
@@ -150,17 +181,13 @@ def env_options_from_args(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def policy_for_env(name: str, env_id: str, env_options: dict[str, Any], checkpoint: str | None = None) -> Any:
-    """Load policy ``name`` with the adapter that the environment's action space needs.
-
-    ``Discrete(2)``: ``{0: -F, 1: +F}``; another ``Discrete(n)`` of a cartpole_lab task: its
-    forces (``(-F, 0, +F)`` for swing-up); ``Box``: the force itself (``action="continuous"``).
-    ``checkpoint`` (``"last"`` or ``"best"``) picks a saved agent's checkpoint.
-    """
-    import gymnasium as gym
-
+    """Load policy ``name`` adapted to the environment (:func:`cartpole_lab.policies.policy_for_env`):
+    controllers get the adapter its action space needs, a trained model that does not fit it is
+    refused with :class:`~cartpole_lab.policies.PolicyMismatchError`. ``checkpoint`` (``"last"`` or
+    ``"best"``) picks a saved agent's checkpoint."""
     extra: dict[str, Any] = {}
     if checkpoint is not None:
-        if name in known_policies():
+        if name in policies.known_policies():
             raise ValueError(f"--checkpoint: only for a saved agent, {name!r} is a controller")
         extra["checkpoint"] = checkpoint
 
@@ -169,8 +196,7 @@ def policy_for_env(name: str, env_id: str, env_options: dict[str, Any], checkpoi
     except TypeError as exc:
         raise ValueError(f"--env {env_id}: unsupported option(s) for this environment ({exc})") from None
     try:
-        params = env_options.get("params") or getattr(env.unwrapped, "base_params", None)
-        return load_policy(name, params=params, **action_kwargs_for(env), **extra)
+        return policies.policy_for_env(name, env, params=env_options.get("params"), **extra)
     finally:
         env.close()
 
@@ -180,6 +206,7 @@ def run(args: argparse.Namespace) -> int:
 
     env_id = resolve_env_id(args.env)
     options = env_options_from_args(args)
+    check_pushes_in_episode(env_id, options)
     policy = policy_for_env(args.policy, env_id, options, args.checkpoint)
     try:
         result = evaluate(policy, env_id, episodes=args.episodes, seed=args.seed, **options)

@@ -10,6 +10,12 @@ from cartpole_lab.analysis.roa import SuccessCriteria, region_of_attraction
 from cartpole_lab.cli import add_params_arguments, params_from_args, positive_int
 from cartpole_lab.policies import load_policy
 
+MAX_GRID = 1_000_000
+"""Most grid points of a map (each one is a simulated episode)."""
+
+MAX_STEPS = 100_000
+"""Longest horizon of a map, steps."""
+
 
 def _positive_float(text: str) -> float:
     try:
@@ -49,6 +55,11 @@ def run(args: argparse.Namespace) -> int:
     """Compute, save and summarize the map."""
     import numpy as np
 
+    points = args.n_theta * args.n_theta_dot
+    if points > MAX_GRID:
+        raise ValueError(f"--n-theta x --n-theta-dot: at most {MAX_GRID:,} grid points, got {points:,}")
+    if args.steps > MAX_STEPS:
+        raise ValueError(f"--steps: at most {MAX_STEPS:,}, got {args.steps:,}")
     params = params_from_args(args)
     forces = None
     if args.forces is not None:

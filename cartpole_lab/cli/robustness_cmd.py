@@ -6,7 +6,7 @@ import argparse
 import json
 
 from cartpole_lab.analysis import robustness as rb
-from cartpole_lab.cli import non_negative_int, positive_int
+from cartpole_lab.cli import episode_count, non_negative_int
 from cartpole_lab.policies import load_policy
 
 NOISE_LEVELS = (0.0, 5.0, 10.0, 20.0, 30.0, 50.0)
@@ -28,7 +28,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--action", choices=("discrete", "continuous"), default="discrete", help="action kind")
     p.add_argument("--forces", default=None, help="discrete task's forces, comma-separated")
-    p.add_argument("--episodes", type=positive_int, default=100, help="starts per condition (100)")
+    p.add_argument("--episodes", type=episode_count, default=100, help="starts per condition (100)")
     p.add_argument(
         "--seed", type=non_negative_int, default=0, help="seed of the starts, plants and noise (0)"
     )

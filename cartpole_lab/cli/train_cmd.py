@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import sys
 import typing
 from pathlib import Path
@@ -29,6 +30,7 @@ from cartpole_lab.agents.config import DDQNConfig, HillClimbingConfig
 from cartpole_lab.agents.teachers import make_teacher
 from cartpole_lab.cli import non_negative_int, positive_int
 from cartpole_lab.envs.registration import resolve_env_id
+from cartpole_lab.errors import TrainingDiverged
 from cartpole_lab.shaping import known_shapings, shaping_env_kwargs
 from cartpole_lab.validation import validation_messages
 
@@ -53,10 +55,21 @@ def _parser_for(default: Any, annotation: Any) -> dict[str, Any]:
     if typing.get_origin(base) is Literal:
         return {"choices": list(typing.get_args(base))}
     if base is float:
-        return {"type": lambda text: None if text.lower() == "none" else float(text)}
+        return {"type": lambda text: None if text.lower() == "none" else _finite_float(text)}
     if base is int:
         return {"type": lambda text: None if text.lower() == "none" else int(text)}
     return {"type": str}
+
+
+def _finite_float(text: str) -> float:
+    """argparse type: a finite number (``nan`` and ``inf`` are refused)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
+    return value
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -255,8 +268,13 @@ def run(args: argparse.Namespace) -> int:
     cfg = _config(cls, args, method)
     if args.episodes:
         cfg = cfg.replace(episodes=args.episodes)
+    args.env = resolve_env_id(args.env)  # an unknown id: one line, before anything trains
     env_kwargs = _shaped_env_kwargs(args, base, getattr(cfg, "gamma", None))
-    out = Path(args.out or f"models/{method}-seed{args.seed}")
+    if args.out is not None and not args.out.strip():
+        raise ValueError("--out: expected a directory name, got an empty string")
+    out = Path(args.out if args.out is not None else f"models/{method}-seed{args.seed}")
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out}: exists and is not a directory")
     show = not args.no_progress and sys.stderr.isatty()
     extra: dict[str, Any] = {"command": "cartpole-lab " + " ".join(sys.argv[1:]) if sys.argv else None}
     if base == "hill-climbing":
@@ -301,6 +319,8 @@ def run(args: argparse.Namespace) -> int:
                 callback=bar,
                 charge_steps=charged,
             )
+    if result.failed:
+        raise TrainingDiverged(f"{method} seed {args.seed}: {result.failed} (nothing saved)")
     save_model(result, out, extra=extra)
     summary = {"method": method, "seed": args.seed, "out": str(out), **result.summary()}
     if args.json:

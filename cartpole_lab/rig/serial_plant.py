@@ -6,7 +6,8 @@ theta, theta_dot]``, ``t`` the rig's time in seconds since the reset). Each loop
 sends ``COMMAND`` with the next sequence number (payload ``[force]``); the rig applies it for
 one period and answers ``STATE`` with that number. A command the rig has already applied (the
 same number again) is answered with the same ``STATE`` without stepping, so the host may resend a
-command whose answer was lost. ``STOP`` (no payload, no answer) sets the force to zero.
+command whose answer was lost. ``STOP`` (no payload) sets the force to zero and is answered with
+``STATE`` of its sequence number; it is resent like any request until it is answered.
 """
 
 from __future__ import annotations
@@ -118,8 +119,10 @@ class SerialPlant:
         return float(force)
 
     def stop(self) -> None:
-        """Send ``STOP`` (zero force); a failing link is reported as :class:`PlantError`."""
-        self._send(encode(STOP, self.seq))
+        """Send ``STOP`` (zero force) until the rig acknowledges it; a rig that never does is
+        reported as :class:`PlantTimeout` (it has still been sent ``retries + 1`` times)."""
+        self.seq = (self.seq + 1) & 0xFFFF
+        self._exchange(encode(STOP, self.seq), self.seq, "STOP")
 
     def stats(self) -> dict[str, int]:
         """Link statistics: requests resent, frames with a bad CRC, bytes discarded while resynchronising."""

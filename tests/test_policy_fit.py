@@ -23,7 +23,7 @@ from cartpole_lab.policies import (
 )
 from cartpole_lab.policies_builtin import RandomPolicy
 from cartpole_lab.study import StudySpecError, load_study
-from cartpole_lab.study.methods import preflight
+from cartpole_lab.study.preflight import preflight
 from tests.study_helpers import write_study
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -15,7 +15,7 @@ The weights files are the last checkpoint; ``metadata["best"]`` (``file``, ``sha
 ``evaluation`` record that selected it) describes the best one, ``null`` when none was kept.
 :func:`cartpole_lab.load_policy` ("models/NAME", ``checkpoint="last"`` or ``"best"``) picks the
 loader from ``metadata["method"]``. A missing, corrupted or mismatched file raises
-:class:`cartpole_lab.policies.PolicyLoadError`.
+:class:`cartpole_lab.errors.PolicyLoadError`.
 """
 
 from __future__ import annotations
@@ -26,12 +26,16 @@ import os
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 
+from cartpole_lab._version import __version__
 from cartpole_lab.agents.greedy import LinearPolicy, QNetworkPolicy
 from cartpole_lab.agents.records import TrainingResult
 from cartpole_lab.controllers.base import Policy
-from cartpole_lab.policies import PolicyLoadError
+from cartpole_lab.envs.registration import register_envs
+from cartpole_lab.errors import PolicyLoadError, TrainingDiverged
+from cartpole_lab.policies import env_interface, policy_interface
 
 FORMAT_VERSION = 1
 DDQN_FILE = "model.safetensors"
@@ -67,9 +71,6 @@ def save_model(result: TrainingResult, path: str | Path, extra: dict[str, Any] |
     TrainingDiverged
         The weights are not all finite (nothing is written).
     """
-    from cartpole_lab import __version__
-    from cartpole_lab.agents.records import TrainingDiverged
-
     arrays = []
     for policy in (result.policy, result.best_policy):
         weights = getattr(policy, "weights", None)
@@ -180,8 +181,6 @@ def _weights_file(path: Path, meta: dict[str, Any], expected: str, checkpoint: s
 def _declare(policy: Any, path: Path, meta: dict[str, Any]) -> Any:
     """Give a loaded policy its ``source`` and ``interface`` (what it was trained on: the env of
     its metadata; failing that, what its weights' shapes say), and refuse non-finite weights."""
-    from cartpole_lab.policies import env_interface, policy_interface
-
     weights = policy.weights if isinstance(policy.weights, list) else [policy.weights]
     if not all(np.isfinite(w).all() for w in weights):
         raise PolicyLoadError(f"{path}: the weights contain NaN or infinite values (a diverged training?)")
@@ -193,11 +192,8 @@ def _declare(policy: Any, path: Path, meta: dict[str, Any]) -> Any:
     if env_id is not None:
         if not isinstance(env_id, str) or not isinstance(kwargs, dict):
             raise PolicyLoadError(f"{path}: metadata 'env_id' / 'env_kwargs' must be a string and an object")
+        register_envs()  # the cartpole_lab/ ids it may name
         try:
-            import gymnasium as gym
-
-            import cartpole_lab.envs  # noqa: F401  (registers the cartpole_lab/ ids)
-
             env = gym.make(env_id, **kwargs)
         except Exception as exc:  # what it was trained on cannot be told: refuse rather than guess
             text = " ".join(str(exc).split())

@@ -16,6 +16,7 @@ import gymnasium as gym
 import numpy as np
 
 from cartpole_lab.controllers.base import Policy
+from cartpole_lab.policies import fit_policy
 
 
 @dataclass
@@ -75,8 +76,6 @@ def collect_teacher_episodes(
     """
     if episodes <= 0:
         raise ValueError(f"episodes: expected a positive integer, got {episodes!r}")
-    from cartpole_lab.policies import fit_policy
-
     envs = _make_vec(env_id, episodes, dict(env_kwargs or {}))
     steps: list[tuple[np.ndarray, ...]] = []
     try:

@@ -8,41 +8,38 @@ with code 2 and a one-line message.
 from __future__ import annotations
 
 import argparse
+import importlib
+import math
+import os
+import signal
 import sys
+import threading
+import traceback
 from collections.abc import Sequence
 
-from cartpole_lab.cli import (
-    compare_cmd,
-    evaluate_cmd,
-    export_cmd,
-    fake_rig_cmd,
-    linearize_cmd,
-    loop_cmd,
-    policies_cmd,
-    report_cmd,
-    roa_cmd,
-    robustness_cmd,
-    study_cmd,
-    sysid_cmd,
-    train_cmd,
-)
+import gymnasium as gym
+
+from cartpole_lab._version import __version__
+from cartpole_lab.errors import TrainingDiverged
+from cartpole_lab.model.params import CartPoleParams
 
 SUBCOMMANDS = (
-    linearize_cmd,
-    policies_cmd,
-    evaluate_cmd,
-    roa_cmd,
-    robustness_cmd,
-    compare_cmd,
-    study_cmd,
-    report_cmd,
-    train_cmd,
-    export_cmd,
-    loop_cmd,
-    fake_rig_cmd,
-    sysid_cmd,
+    "linearize_cmd",
+    "policies_cmd",
+    "evaluate_cmd",
+    "roa_cmd",
+    "robustness_cmd",
+    "compare_cmd",
+    "study_cmd",
+    "report_cmd",
+    "train_cmd",
+    "export_cmd",
+    "loop_cmd",
+    "fake_rig_cmd",
+    "sysid_cmd",
 )
-"""Modules that contribute a sub-command, in the order of ``--help``."""
+"""Modules of this package that contribute a sub-command, in the order of ``--help`` (imported by
+:func:`build_parser`; each imports the helpers below from this package)."""
 
 
 class UsageError(Exception):
@@ -56,16 +53,14 @@ class _Parser(argparse.ArgumentParser):
 
 def build_parser() -> argparse.ArgumentParser:
     """The full argument parser."""
-    from cartpole_lab import __version__
-
     parser = _Parser(
         prog="cartpole-lab",
         description="Classical control and reinforcement learning on one cart-pole model.",
     )
     parser.add_argument("--version", action="version", version=f"cartpole-lab {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
-    for module in SUBCOMMANDS:
-        module.register(sub)
+    for name in SUBCOMMANDS:
+        importlib.import_module(f"{__name__}.{name}").register(sub)
     return parser
 
 
@@ -85,9 +80,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     diverged training, a full disk) or an internal error, 130 after Ctrl-C and 143 after SIGTERM.
     ``CARTPOLE_LAB_TRACEBACK=1`` prints the traceback of an internal error too.
     """
-    import signal
-    import threading
-
     previous = None
     if threading.current_thread() is threading.main_thread():
         previous = signal.signal(signal.SIGTERM, _on_sigterm)
@@ -99,12 +91,6 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _run(argv: Sequence[str] | None) -> int:
-    import os
-
-    import gymnasium as gym
-
-    from cartpole_lab.agents.records import TrainingDiverged
-
     try:
         parser = build_parser()
         args = parser.parse_args(argv)
@@ -131,8 +117,6 @@ def _run(argv: Sequence[str] | None) -> int:
         return _fail(f"cartpole-lab: error: {_os_message(exc)}", 2 if user else 1)
     except Exception as exc:  # a bug: still one line, the traceback on request
         if os.environ.get("CARTPOLE_LAB_TRACEBACK"):
-            import traceback
-
             traceback.print_exc()
         text = " ".join(str(exc).split())
         hint = "(CARTPOLE_LAB_TRACEBACK=1 shows where)"
@@ -152,8 +136,6 @@ def _os_message(exc: OSError) -> str:
 
 def _check_finite(args: argparse.Namespace) -> None:
     """Every number of the command line must be finite (``--lr inf``, ``--fps nan`` are refused)."""
-    import math
-
     for name, value in vars(args).items():
         values = value if isinstance(value, list | tuple) else [value]
         for v in values:
@@ -210,7 +192,6 @@ def add_params_arguments(parser: argparse.ArgumentParser) -> None:
 
 def params_from_args(args: argparse.Namespace):
     """Build :class:`CartPoleParams` from ``--param`` flags (``ValueError`` names a bad one)."""
-    from cartpole_lab.model.params import CartPoleParams
 
     values: dict[str, object] = {}
     for item in args.param:

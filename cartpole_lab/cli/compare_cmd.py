@@ -6,12 +6,18 @@ import argparse
 import math
 import sys
 
+from cartpole_lab.cli import add_params_arguments, non_negative_int, params_from_args
+from cartpole_lab.interactive import CompareSession, record, save_frames
+from cartpole_lab.interactive.panels import check_panel_size
+from cartpole_lab.interactive.pushes import coerce_pushes
+from cartpole_lab.interactive.recording import DEFAULT_DURATION, frame_stride
+from cartpole_lab.interactive.window import HINT, CompareWindow
+
 ENV_HELP = "environment: balance (default), swingup, balance-continuous, swingup-continuous"
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``compare`` sub-command."""
-    from cartpole_lab.cli import add_params_arguments, non_negative_int
 
     p = sub.add_parser(
         "compare",
@@ -95,10 +101,6 @@ def _panel_size(text: str) -> tuple[int, int]:
 
 def run(args: argparse.Namespace) -> int:
     """Open the window, or record to ``--save``; print each panel's outcome."""
-    from cartpole_lab.cli import params_from_args
-    from cartpole_lab.interactive import CompareSession, record, save_frames
-    from cartpole_lab.interactive.panels import check_panel_size
-    from cartpole_lab.interactive.recording import DEFAULT_DURATION, frame_stride
 
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise ValueError(f"--duration: expected a positive number of seconds, got {args.duration!r}")
@@ -111,8 +113,6 @@ def run(args: argparse.Namespace) -> int:
 
         if Path(args.save).suffix.lower() not in (".gif", ".mp4"):
             raise ValueError(f"--save {args.save!r}: expected a .gif or .mp4 file name")
-    from cartpole_lab.interactive.pushes import coerce_pushes
-
     end = DEFAULT_DURATION if args.save and args.duration is None else args.duration
     late = [p for p in coerce_pushes(args.push) if end is not None and p.time >= end]
     if late:
@@ -132,8 +132,6 @@ def run(args: argparse.Namespace) -> int:
             print(f"saved {len(frames)} frames ({width}x{height}, {fps:g} fps) of {duration:g} s to {path}")
         else:
             import pygame
-
-            from cartpole_lab.interactive.window import HINT, CompareWindow
 
             try:
                 window = CompareWindow(

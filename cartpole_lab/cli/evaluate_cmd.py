@@ -7,6 +7,18 @@ import json
 import math
 from typing import Any
 
+import gymnasium as gym
+
+from cartpole_lab import policies
+from cartpole_lab.cli import (
+    add_params_arguments,
+    episode_count,
+    non_negative_int,
+    params_from_args,
+)
+from cartpole_lab.envs.registration import resolve_env_id
+from cartpole_lab.evaluation import evaluate
+
 ENV_HELP = (
     "environment: balance, balance-continuous, swingup, swingup-continuous, or a Gymnasium id "
     "(default CartPole-v1)"
@@ -15,7 +27,6 @@ ENV_HELP = (
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``eval`` sub-command."""
-    from cartpole_lab.cli import add_params_arguments, episode_count, non_negative_int
 
     p = sub.add_parser(
         "eval",
@@ -106,8 +117,6 @@ def _bounded(option: str, text: str, limit: float) -> float:
 
 def check_pushes_in_episode(env_id: str, options: dict[str, Any]) -> None:
     """``ValueError`` for a ``--push`` at a step the episodes never reach (their time limit)."""
-    import gymnasium as gym
-
     limit = gym.spec(env_id).max_episode_steps
     late = [p for p in options.get("pushes", []) if limit is not None and not 0 <= p["step"] < limit]
     if late:
@@ -118,7 +127,6 @@ def check_pushes_in_episode(env_id: str, options: dict[str, Any]) -> None:
 
 def env_options_from_args(args: argparse.Namespace) -> dict[str, Any]:
     """The environment keyword arguments that the effect flags declare (``ValueError`` on bad ones)."""
-    from cartpole_lab.cli import params_from_args
 
     options: dict[str, Any] = {}
     if args.param:
@@ -177,10 +185,6 @@ def policy_for_env(name: str, env_id: str, env_options: dict[str, Any], checkpoi
     controllers get the adapter its action space needs, a trained model that does not fit it is
     refused with :class:`~cartpole_lab.policies.PolicyMismatchError`. ``checkpoint`` (``"last"`` or
     ``"best"``) picks a saved agent's checkpoint."""
-    import gymnasium as gym
-
-    from cartpole_lab import policies
-
     extra: dict[str, Any] = {}
     if checkpoint is not None:
         if name in policies.known_policies():
@@ -199,8 +203,6 @@ def policy_for_env(name: str, env_id: str, env_options: dict[str, Any], checkpoi
 
 def run(args: argparse.Namespace) -> int:
     """Evaluate and print the summary."""
-    from cartpole_lab.envs.registration import resolve_env_id
-    from cartpole_lab.evaluation import evaluate
 
     env_id = resolve_env_id(args.env)
     options = env_options_from_args(args)

@@ -6,12 +6,13 @@ import argparse
 import json
 from pathlib import Path
 
+from cartpole_lab.cli import add_params_arguments, params_from_args, positive_int
+from cartpole_lab.controllers.lqr import LQRController
+from cartpole_lab.sysid import DEFAULT_FIT, FITTABLE, identify, read_log
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``sysid`` sub-command."""
-    from cartpole_lab.cli import add_params_arguments, positive_int
-    from cartpole_lab.sysid import DEFAULT_FIT, FITTABLE
-
     p = sub.add_parser(
         "sysid",
         help="identify the model's parameters from a loop log (multiple-shooting least squares)",
@@ -48,9 +49,6 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Read the log, fit, print the report."""
-    from cartpole_lab.cli import params_from_args
-    from cartpole_lab.sysid import identify, read_log
-
     initial = params_from_args(args)
     fit = [name.strip() for name in args.fit.split(",") if name.strip()]
     noise = None
@@ -84,8 +82,6 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _lqr_gains(nominal, identified) -> dict:
-    from cartpole_lab.controllers.lqr import LQRController
-
     k_nom = LQRController(nominal).K[0]
     k_fit = LQRController(identified).K[0]
     return {"K_nominal": k_nom.tolist(), "K_identified": k_fit.tolist()}

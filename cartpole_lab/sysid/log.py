@@ -1,4 +1,8 @@
-"""Trajectory logs of the fixed-rate loop (``cartpole-lab loop --log``), read for identification."""
+"""Trajectory logs of the fixed-rate loop (``cartpole-lab loop --log``), read for identification.
+
+The schema is the loop's: :data:`cartpole_lab.rig.loop.LOG_COLUMNS` (re-exported here as
+:data:`LOG_COLUMNS`), defined once where the log is written.
+"""
 
 from __future__ import annotations
 
@@ -8,20 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-LOG_COLUMNS: tuple[str, ...] = (
-    "step",
-    "t_s",
-    "x_m",
-    "x_dot_m_s",
-    "theta_rad",
-    "theta_dot_rad_s",
-    "force_cmd_N",
-    "force_applied_N",
-    "excitation_N",
-    "compute_ms",
-    "deadline_miss",
-)
-"""Columns of the loop's CSV log, in order (further columns may follow them)."""
+from cartpole_lab.rig.loop import LOG_COLUMNS  # the loop owns the log it writes
 
 STATE_COLUMNS: tuple[str, ...] = ("x_m", "x_dot_m_s", "theta_rad", "theta_dot_rad_s")
 """The four state columns: the observation the plant reported at each step."""
@@ -109,7 +100,10 @@ def read_log(path: str | Path) -> TrajectoryLog:
 
 
 def write_log(path: str | Path, log: TrajectoryLog, excitation: np.ndarray | None = None) -> None:
-    """Write ``log`` in the loop's CSV schema (compute time and deadline misses as zero)."""
+    """Write ``log`` in the loop's CSV schema (:data:`LOG_COLUMNS`; the timing columns as an ideal loop's).
+
+    Compute time, deadline misses, lateness and step time are zero; ``t_sched_s`` is ``t``.
+    """
     n = len(log)
     exc = np.zeros(n) if excitation is None else np.asarray(excitation, dtype=np.float64)
     with Path(path).open("w", newline="") as fh:
@@ -126,5 +120,8 @@ def write_log(path: str | Path, log: TrajectoryLog, excitation: np.ndarray | Non
                     repr(float(exc[k])),
                     0.0,
                     0,
+                    repr(float(log.t[k])),
+                    0.0,
+                    0.0,
                 ]
             )

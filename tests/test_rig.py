@@ -19,6 +19,7 @@ from cartpole_lab.rig import (
     PlantTimeout,
     RigEffects,
     SimulatedPlant,
+    action_to_force,
     crc16_ccitt,
     encode,
     parse_excitation,
@@ -288,3 +289,52 @@ def test_realtime_loop_sleeps_to_the_wall_clock_schedule():
     assert result.steps == 25 and result.fault is None
     assert elapsed >= 24 * 0.02  # the last step starts at its scheduled time, not before
     assert result.jitter_p50_ms >= 0.0
+
+
+EVERY_EFFECT = {
+    "randomize": {"pole_mass": (0.08, 0.2), "cart_mass": (0.9, 1.3)},
+    "sensor_noise": (1e-3, 1e-2, 2e-3, 2e-2),
+    "observation_delay": 1,
+    "actuator_latency": 2,
+    "force_noise": 0.5,
+    "force_limit": 8.0,
+    "pushes": [{"step": 30, "magnitude": 0.3}, {"step": 60, "magnitude": -0.4, "target": "pole"}],
+    "random_pushes": {"rate": 2.0, "magnitude": 0.1},
+}
+
+
+@pytest.mark.parametrize("effects", [EVERY_EFFECT, {"sensor_noise": 0.01}, {}])
+def test_plant_and_balance_env_agree_on_the_declared_effects(effects):
+    from cartpole_lab.envs.balance import BalanceContinuousEnv
+
+    params = CartPoleParams(pole_half_length=0.6)
+    plant = SimulatedPlant(params, effects, seed=11)
+    env = BalanceContinuousEnv(params=params, effects=effects)
+    lqr = load_policy("lqr", **LQR)
+    forces = np.random.default_rng(5).uniform(-3.0, 3.0, size=150)
+    for episode in range(2):  # the second reset continues both noise streams
+        obs, info = env.reset(seed=11) if episode == 0 else env.reset()
+        reading = plant.reset()
+        np.testing.assert_array_equal(plant.state, env.state)
+        assert plant.params == env.params  # the same randomized parameters
+        np.testing.assert_array_equal(reading.obs.astype(np.float32), obs)
+        for k in range(150):
+            force = action_to_force(lqr.act(reading.obs), ()) + forces[k]
+            force = float(np.float32(np.clip(force, -10.0, 10.0)))  # the env's action is float32
+            applied = plant.apply(force)
+            reading = plant.read()
+            obs, _, _, _, info = env.step(np.array([force], dtype=np.float32))
+            assert applied == info["force"], k
+            np.testing.assert_array_equal(plant.state, env.state)
+            np.testing.assert_array_equal(reading.obs.astype(np.float32), obs)
+    if effects:
+        assert not np.array_equal(reading.obs, plant.state)  # the effects acted
+
+
+def test_rig_stages_act_after_the_declared_ones():
+    plant = SimulatedPlant(effects={"force_limit": 5.0, "actuator_latency": 1}, rig={"dead_band": 1.0})
+    plant.reset(np.zeros(4))
+    assert [plant.apply(f) for f in (9.0, 0.5, 3.0, 0.0)] == [0.0, 5.0, 0.0, 3.0]
+    plant.apply(4.0)
+    plant.stop()  # nothing queued any more
+    assert plant.apply(0.0) == 0.0

@@ -166,6 +166,11 @@ class EffectsPipeline:
                     self._push_u[r:, idx] < self._probability[idx], self._signed[r:, idx], 0.0
                 )
 
+    def clear_actuator(self, idx: Index = ALL) -> None:
+        """Empty the actuator's ring of sub-envs ``idx``: 0 N queued (a plant's fail-safe stop)."""
+        if self.latency:
+            self._forces[:, idx] = 0.0
+
     # --- actuator --------------------------------------------------------------------------
     def actuate(self, commanded: np.ndarray, info: dict[str, Any]) -> np.ndarray:
         """The actuator force ``(N,)`` of this step: latency, then force noise, then saturation."""

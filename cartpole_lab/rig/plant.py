@@ -12,13 +12,14 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections import deque
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from cartpole_lab.envs.draws import RESET_HIGH, RESET_LOW, SINGLE_NOISE_BLOCK, reset_draws
+from cartpole_lab.envs.effects import ALL, EffectsPipeline, apply_pushes
 from cartpole_lab.envs.options import Effects, _from_mapping
 from cartpole_lab.model.dynamics import SCALAR_OPS, step_components
 from cartpole_lab.model.params import CartPoleParams
@@ -121,12 +122,18 @@ RIG_FIELDS: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(RigEffect
 class SimulatedPlant:
     """The model as a plant, one ``params.dt`` per :meth:`apply`, with declared and rig effects.
 
-    The force of one step goes: actuator latency, force noise (:class:`Effects`), dead band,
-    motor lag, force limits (the rig's and :class:`Effects`' ``force_limit``), then scheduled and
-    random pushes are added and the model integrates one step (:func:`cartpole_lab.model.step`'s
+    The declared effects run on the environments' own pipeline,
+    :class:`~cartpole_lab.envs.effects.EffectsPipeline` with N = 1, so a plant and an environment
+    with the same effects and seed compute the same numbers (tested against ``BalanceEnv``). The
+    force of one step goes: actuator latency, force noise, :class:`Effects`' ``force_limit`` (the
+    pipeline), then the rig's dead band, motor lag and force limit; scheduled and random pushes
+    (the pipeline) are added and the model integrates one step (:func:`cartpole_lab.model.step`'s
     equations). The observation is the state ``observation_delay`` steps ago plus Gaussian
-    ``sensor_noise``, with ``x`` and ``theta`` rounded to the encoder resolutions (velocities are
-    reported as the model's, with their noise). Randomized parameters are drawn at each reset.
+    ``sensor_noise`` (the pipeline), with ``x`` and ``theta`` then rounded to the encoder
+    resolutions (velocities are reported as the model's, with their noise). The start state and
+    randomized parameters are drawn at each reset as the single env draws them
+    (:func:`~cartpole_lab.envs.draws.reset_draws`); the noise follows the env's counter-based
+    stream keyed by ``seed``, continued across resets.
 
     Parameters
     ----------
@@ -137,7 +144,8 @@ class SimulatedPlant:
     rig : RigEffects or mapping, optional
         Encoder, motor and drive effects.
     seed : int
-        Seed of the plant's generator (start states, noise, randomization, random pushes).
+        Seed of the plant: its generator (start states, randomization: as ``env.reset(seed=seed)``)
+        and its noise stream (sensor and force noise, random pushes).
     """
 
     def __init__(
@@ -152,6 +160,12 @@ class SimulatedPlant:
         self.effects = Effects.coerce(effects)
         self.rig = rig if isinstance(rig, RigEffects) else RigEffects.from_dict(rig or {})
         self.rng = np.random.default_rng(seed)
+        self._pipeline = EffectsPipeline(self.effects, 1, self.base_params.dt, block=SINGLE_NOISE_BLOCK)
+        self._pipeline.seed([seed])
+        self._dt_randomized = "dt" in self.effects.randomize
+        self._commanded = np.zeros(1)
+        self._step_index = np.zeros(1, dtype=np.int64)
+        self._states = np.zeros((1, 4))
         self._state: tuple[float, float, float, float] | None = None
         self._steps = 0
         self._applied = 0.0
@@ -171,22 +185,17 @@ class SimulatedPlant:
 
     def reset(self, state: np.ndarray | None = None) -> Reading:
         """Start from ``state`` (default: uniform in ``+-0.05``, as CartPole-v1) and read it."""
-        eff = self.effects
-        if eff.randomize:
-            drawn = {k: float(self.rng.uniform(lo, hi)) for k, (lo, hi) in eff.randomize.items()}
-            self.params = self.base_params.replace(**drawn)
-        if state is None:
-            start = self.rng.uniform(-0.05, 0.05, size=4)
-        else:
-            start = np.asarray(state, dtype=np.float64).reshape(4)
+        drawn_state, drawn = reset_draws(self.rng, self.effects, RESET_LOW, RESET_HIGH)
+        self.params = self.base_params.replace(**drawn) if drawn else self.base_params
+        start = drawn_state if state is None else np.asarray(state, dtype=np.float64).reshape(4)
         self._state = tuple(float(v) for v in start)  # type: ignore[assignment]
         self._steps = 0
         self._applied = 0.0
-        self._force_queue: deque[float] = deque([0.0] * eff.actuator_latency)
-        self._obs_queue: deque[tuple[float, float, float, float]] = deque(
-            [self._state] * eff.observation_delay  # type: ignore[list-item]
-        )
-        self._reading = self._observe()
+        self._states[0] = self._state
+        pipeline = self._pipeline
+        pipeline.reset(ALL, self._states, self.params.dt if self._dt_randomized else None)
+        pipeline.next_row()
+        self._reading = self._quantised(pipeline.sense(self._states, {})[0])
         return self._reading
 
     def read(self) -> Reading:
@@ -195,22 +204,15 @@ class SimulatedPlant:
             raise PlantError("the plant has not been reset")
         return self._reading
 
-    def _force(self, command: float) -> float:
-        eff, rig = self.effects, self.rig
-        force = float(command)
-        if eff.actuator_latency:
-            self._force_queue.append(force)
-            force = self._force_queue.popleft()
-        if eff.force_noise:
-            force += eff.force_noise * float(self.rng.standard_normal())
+    def _rig_force(self, force: float) -> float:
+        rig = self.rig
         if rig.dead_band and abs(force) <= rig.dead_band:
             force = 0.0
         if rig.motor_time_constant:
             alpha = -math.expm1(-self.params.dt / rig.motor_time_constant)
             force = self._applied + alpha * (force - self._applied)
-        for limit in (rig.force_limit or None, eff.force_limit):
-            if limit is not None:
-                force = min(max(force, -limit), limit)
+        if rig.force_limit:
+            force = min(max(force, -rig.force_limit), rig.force_limit)
         return force
 
     def apply(self, force: float) -> float:
@@ -219,48 +221,36 @@ class SimulatedPlant:
             raise PlantError("the plant has not been reset")
         if not math.isfinite(force):
             raise PlantError(f"force: expected a finite number, got {force!r}")
-        applied = self._force(force)
+        pipeline = self._pipeline
+        info: dict[str, Any] = {}
+        pipeline.next_row()
+        self._commanded[0] = force
+        applied = self._rig_force(pipeline.actuate(self._commanded, info).item())
         self._applied = applied
+        self._step_index[0] = self._steps
         x, x_dot, theta, theta_dot = self._state
-        cart_impulse = 0.0
-        for push in self.effects.pushes:
-            if push.step == self._steps:
-                if push.target == "cart":
-                    cart_impulse += push.magnitude
-                else:
-                    theta_dot += push.magnitude
-        rp = self.effects.random_pushes
-        if rp is not None and rp.rate > 0 and self.rng.random() < rp.probability(self.params.dt):
-            kick = rp.magnitude * (1.0 if self.rng.random() < 0.5 else -1.0)
-            if rp.target == "cart":
-                cart_impulse += kick
-            else:
-                theta_dot += kick
-        total = applied + cart_impulse / self.params.dt
+        total = applied
+        pushes = pipeline.pushes(self._step_index, info)
+        if pushes is not None:
+            theta_dot, total = apply_pushes(
+                theta_dot, applied, pushes[0].item(), pushes[1].item(), self.params.dt
+            )
         self._state = step_components((x, x_dot, theta, theta_dot), total, self.params, SCALAR_OPS)
         self._steps += 1
-        self._reading = self._observe()
+        self._states[0] = self._state
+        self._reading = self._quantised(pipeline.observe(self._states, info)[0])
         return applied
 
     def stop(self) -> None:
         """Zero force: the motor is switched off (no lag, nothing queued)."""
         self._applied = 0.0
-        if self._state is not None:
-            self._force_queue = deque([0.0] * self.effects.actuator_latency)
+        self._pipeline.clear_actuator()
 
     def close(self) -> None:
         """Nothing to release."""
 
-    def _observe(self) -> Reading:
-        state = self._state
-        assert state is not None
-        if self.effects.observation_delay:
-            self._obs_queue.append(state)
-            state = self._obs_queue.popleft()
-        obs = np.array(state, dtype=np.float64)
-        std = np.asarray(self.effects.sensor_noise)
-        if np.any(std > 0):
-            obs = obs + std * self.rng.standard_normal(4)
+    def _quantised(self, observed: np.ndarray) -> Reading:
+        obs = np.array(observed, dtype=np.float64)
         rig = self.rig
         if rig.x_resolution:
             obs[0] = round(obs[0] / rig.x_resolution) * rig.x_resolution

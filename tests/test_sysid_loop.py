@@ -49,28 +49,45 @@ def test_one_log_schema_written_by_the_loop_read_by_sysid(tmp_path):
     np.testing.assert_array_equal(read_log(again).obs, log.obs)
 
 
-def test_loop_logs_identify_the_plant_within_3_percent(tmp_path, capsys):
-    """The issue's test: ``loop ... --excite prbs`` on a noisy, quantised plant, then ``sysid``."""
+@pytest.mark.parametrize(
+    ("extra", "rig_extra"),
+    [
+        ({}, []),
+        # Coulomb cart friction and a 30 ms motor lag (the applied force is logged: no lag to fit)
+        ({"cart_friction": 0.01}, ["--param=motor_time_constant=0.03"]),
+    ],
+    ids=["frictionless", "cart-friction"],
+)
+def test_loop_logs_identify_the_plant_within_3_percent(tmp_path, capsys, extra, rig_extra):
+    """The issue's test: ``loop ... --excite prbs`` on a noisy, quantised plant, then ``sysid``.
+
+    The PRBS holds each level 3 steps (``prbs:6:3``): with friction, a level per step makes the
+    cart's velocity change sign about twice as often, and the pole mass came out 5-7 % off on
+    some seeds (``docs/sysid.md``).
+    """
+    true = {**TRUE, **extra}
     log = tmp_path / "run.csv"
-    plant = [f"--param={name}={value}" for name, value in TRUE.items()]
+    plant = [f"--param={name}={value}" for name, value in true.items()]
     rig = [
         "--param=sensor_noise=0.002",
         "--param=x_resolution=0.0001",
         f"--param=theta_resolution={THETA_COUNT!r}",
+        *rig_extra,
     ]
-    argv = ["loop", "lqr", "--plant", "sim", "--no-realtime", "--seconds", "10", "--excite", "prbs:8"]
+    argv = ["loop", "lqr", "--plant", "sim", "--no-realtime", "--seconds", "10", "--excite", "prbs:6:3"]
     assert main([*argv, *plant, *rig, "--log", str(log), "--json"]) == 0
     run = json.loads(capsys.readouterr().out)
     assert run["fault"] is None and run["steps"] == 500
     theta = read_log(log).obs[:, 2]
     np.testing.assert_allclose(theta / THETA_COUNT, np.round(theta / THETA_COUNT), atol=1e-6)  # quantised
 
-    fit = ",".join(TRUE)
+    fit = ",".join(true)
     assert main(["sysid", str(log), "--fit", fit, "--json", "--redesign", "lqr"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["converged"] and out["identifiable"]
-    for name, true in TRUE.items():
-        assert out["estimates"][name]["value"] == pytest.approx(true, rel=0.03), name
+    assert out["force_source"] == ("applied" if rig_extra else "command")
+    for name, value in true.items():
+        assert out["estimates"][name]["value"] == pytest.approx(value, rel=0.03), name
         assert out["estimates"][name]["initial"] == getattr(CartPoleParams(), name)  # started off
     # the noise estimate sees the sensor noise of the velocity channels
     assert out["residuals"]["noise_std"]["x_dot"] == pytest.approx(0.002, rel=0.15)

@@ -26,6 +26,7 @@ from cartpole_lab.rig import (
     run_loop,
 )
 from cartpole_lab.rig.frame import COMMAND, STATE
+from tests.test_envs_semantics import ALL_EFFECTS  # every effect, dt randomized too
 
 LQR = {"action": "continuous"}
 FIXED = LOG_COLUMNS[:11]
@@ -291,19 +292,7 @@ def test_realtime_loop_sleeps_to_the_wall_clock_schedule():
     assert result.jitter_p50_ms >= 0.0
 
 
-EVERY_EFFECT = {
-    "randomize": {"pole_mass": (0.08, 0.2), "cart_mass": (0.9, 1.3)},
-    "sensor_noise": (1e-3, 1e-2, 2e-3, 2e-2),
-    "observation_delay": 1,
-    "actuator_latency": 2,
-    "force_noise": 0.5,
-    "force_limit": 8.0,
-    "pushes": [{"step": 30, "magnitude": 0.3}, {"step": 60, "magnitude": -0.4, "target": "pole"}],
-    "random_pushes": {"rate": 2.0, "magnitude": 0.1},
-}
-
-
-@pytest.mark.parametrize("effects", [EVERY_EFFECT, {"sensor_noise": 0.01}, {}])
+@pytest.mark.parametrize("effects", [ALL_EFFECTS, {"sensor_noise": 0.01}, {}])
 def test_plant_and_balance_env_agree_on_the_declared_effects(effects):
     from cartpole_lab.envs.balance import BalanceContinuousEnv
 

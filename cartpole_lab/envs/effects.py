@@ -4,7 +4,9 @@
 per (sub-)environment, as arrays with a leading axis of length N, and runs them stage by stage.
 The vector env (:mod:`cartpole_lab.envs.vector`) runs it for its N sub-environments; the single env
 (:mod:`cartpole_lab.envs.single`) runs it with N = 1 whenever an effect is on or a push is pending
-(with every effect off it keeps its scalar fast path). Both therefore compute the very same numbers.
+(with every effect off it keeps its scalar fast path), and so does the loop's simulated plant
+(:class:`cartpole_lab.rig.SimulatedPlant`, its rig-only stages around it). All therefore compute
+the very same numbers.
 
 One step, in this order (``docs/environments.md``); the env calls each stage:
 

@@ -119,7 +119,7 @@ def test_prefill_fills_buffer_counts_teacher_steps_and_keeps_epsilon():
     # LQR balances: 3 episodes of 500 steps, stored as truncated (not terminal): they bootstrap.
     assert trainer.buffers.sizes()[0] == 1500
     assert trainer.buffers.main.terminal[0, :1500].sum() == 0 and trainer.buffers.main.demo[0, :1500].all()
-    assert trainer.seeds[0].epsilon == 1.0 and trainer.seeds[0].teacher_steps == 1500
+    assert trainer.seeds[0].epsilon == 1.0 and trainer.seeds[0].counts.teacher_steps == 1500
 
     result = train_ddqn(cfg, seed=0, teacher=lqr, teacher_name="lqr")
     first = result.episodes[0]

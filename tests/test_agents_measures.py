@@ -72,7 +72,7 @@ def _update_case(double: bool):
     online = [torch.from_numpy(w) for w in trainer.stack.net.numpy_weights(0)]
     target = [torch.from_numpy(w) for w in trainer.stack.target.numpy_weights(0)]
     trainer.update([0])
-    return trainer, trainer.seeds[0].loss_sum, grads[0][0], online, target, batch
+    return trainer, trainer.seeds[0].loss.total, grads[0][0], online, target, batch
 
 
 def _reference(online, target, batch, gamma, lr, target_of):
@@ -174,7 +174,7 @@ def test_main_loop_epsilon_decays_per_gradient_step_with_the_flag():
     for e in result.episodes:  # one gradient step per environment step once 64 are stored
         n = max(0, e.env_steps - start + 1)
         assert math.isclose(e.epsilon, max(cfg.epsilon_min, cfg.epsilon_start * cfg.epsilon_decay**n))
-    assert trainer.seeds[0].updates == result.env_steps - start + 1
+    assert trainer.seeds[0].counts.updates == result.env_steps - start + 1
     eps = [e.epsilon for e in result.episodes]
     assert eps[0] == 1.0 and any(cfg.epsilon_min < x < 1 for x in eps) and eps[-1] == cfg.epsilon_min
 

@@ -1,21 +1,26 @@
 """Double DQN (or plain DQN), alone or as a batched ensemble of independent seeds, with optional teacher help.
 
-One implementation trains ``K`` seeds in lockstep: each seed has its own environment, replay
-memory, numpy generator, torch generator, network, target network and Adam state; the networks of
-all seeds are the rows of one parameter stack (:mod:`cartpole_lab.agents.networks`), so a gradient
-step of ten seeds costs little more than one. :func:`train_ddqn` is the K = 1 case. A seed's
-results do not depend on which other seeds train beside it.
-
-Per environment step of every seed: act (epsilon-greedy, greedy values from a numpy forward pass;
-or the teacher during a guided start), step its environment, store the transition, and take one
-gradient step on a minibatch of 64 (the report's schedule). The Double-DQN target is
+The algorithm, per environment step of a seed: act epsilon-greedily (or let the teacher act
+during a guided start), step the environment, store the transition, and take one gradient step
+on a minibatch of 64 drawn from the replay memory. The Double-DQN target is
 ``r + gamma * (1 - terminated) * Q_target(s', argmax_a Q_online(s', a))``: only true termination
-cuts it, time-limit truncation bootstraps (unless ``truncation_as_terminal``). With
-``double=False`` it is DQN's ``r + gamma * (1 - terminated) * max_a Q_target(s', a)``.
+cuts it, time-limit truncation bootstraps. With ``double=False`` it is DQN's
+``r + gamma * (1 - terminated) * max_a Q_target(s', a)``. After each episode: copy the target
+network (the report's schedule), decay epsilon, test "solved", and every ``eval_every`` episodes
+evaluate greedily, keeping the network of the best evaluation as the best checkpoint.
 
-With ``eval_every > 0`` each seed is evaluated greedily at episode 0 (after any prefill and
-pretraining) and every ``eval_every`` episodes; the network of the evaluation with the highest mean
-return is copied out as the best checkpoint (only when it improves, so it costs nothing per step).
+:mod:`cartpole_lab.agents.reference` is the same algorithm for one seed written the plain way
+(``torch.nn.Sequential``, autograd, ``torch.optim.Adam``); a test checks that both take the same
+updates. This module is its fast form: ``K`` seeds train in lockstep, each with its own
+environment, replay memory, numpy generator, torch generator, network, target network and Adam
+state, and the networks of all seeds are the rows of one parameter stack
+(:mod:`cartpole_lab.agents.networks`) with a hand-derived backward pass, so a gradient step of ten
+seeds costs little more than one. :func:`train_ddqn` is the K = 1 case. A seed's results do not
+depend on which other seeds train beside it.
+
+The report's defects (epsilon decaying per gradient step with a prefill that learns, truncation
+stored as terminal, "solved" on a short window) are not in this loop: it asks
+:class:`~cartpole_lab.agents.defects.SeedReportDefects` the few questions they change.
 Evaluations use their own seeded episodes and consume none of the training's randomness.
 """
 
@@ -26,13 +31,14 @@ import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 import gymnasium as gym
 import numpy as np
 import torch
 
 from cartpole_lab.agents.config import DDQNConfig
+from cartpole_lab.agents.defects import SeedReportDefects, prefill_with_learning
 from cartpole_lab.agents.greedy import QNetworkPolicy
 from cartpole_lab.agents.networks import StackedAdam, StackedMLP, init_row
 from cartpole_lab.agents.prefill import TeacherEpisodes, collect_teacher_episodes
@@ -86,6 +92,66 @@ def dqn_targets(
     return rewards + gamma * (1.0 - terminal) * q_next_target.amax(dim=-1)
 
 
+def loss_and_output_gradient(
+    q_s: torch.Tensor,
+    actions: torch.Tensor,
+    y: torch.Tensor,
+    demo: torch.Tensor | None,
+    cfg: DDQNConfig,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """The loss of each network and its gradient with respect to the network's outputs.
+
+    Parameters
+    ----------
+    q_s : torch.Tensor
+        ``Q(s_i, .)``, shape ``(K, B, n_actions)``.
+    actions : torch.Tensor
+        ``a_i``, shape ``(K, B, 1)`` int64.
+    y : torch.Tensor
+        The TD targets, ``(K, B)``: constants (no gradient flows through them).
+    demo : torch.Tensor or None
+        ``(K, B)``, 1 where the teacher acted (needed when ``margin_loss_weight > 0``).
+    cfg : DDQNConfig
+        ``loss`` (``"mse"`` or ``"huber"``), ``margin_loss_weight``, ``margin``.
+
+    Returns
+    -------
+    loss : torch.Tensor
+        ``(K,)``, the mean over the batch.
+    dq : torch.Tensor
+        ``dLoss/dQ(s_i, a)``, ``(K, B, n_actions)``, what :meth:`StackedMLP.backward` takes.
+    """
+    b = q_s.shape[1]
+    q_sa = q_s.gather(2, actions).squeeze(2)
+    diff = q_sa - y  # d_i = Q(s_i, a_i) - y_i
+    if cfg.loss == "mse":
+        # L = (1/B) sum_i d_i^2  =>  dL/dQ(s_i, a_i) = 2 d_i / B.
+        loss = (diff * diff).mean(dim=1)
+        g = diff * (2.0 / b)
+    else:
+        # Huber (delta 1): l(d) = d^2/2 for |d| < 1, |d| - 1/2 beyond, so l'(d) = d inside and
+        # sign(d) outside, i.e. clamp(d, -1, 1); L = (1/B) sum_i l(d_i).
+        ad = diff.abs()
+        loss = torch.where(ad < 1.0, 0.5 * diff * diff, ad - 0.5).mean(dim=1)
+        g = diff.clamp(-1.0, 1.0) * (1.0 / b)
+    # Only the taken action's output enters the TD loss: dL/dQ(s_i, a) = 0 for a != a_i.
+    dq = torch.zeros_like(q_s).scatter_(2, actions, g[..., None])
+    if cfg.margin_loss_weight > 0:
+        # DQfD margin on demo transitions: M_i = max_a [Q(s_i, a) + m (a != a_i)] - Q(s_i, a_i),
+        # added as (lambda/B) sum_i demo_i M_i. Its (sub)gradient is +lambda demo_i / B at the
+        # maximising action a*_i and -lambda demo_i / B at a_i (they cancel when a*_i = a_i).
+        assert demo is not None
+        margins = torch.full_like(q_s, cfg.margin).scatter_(2, actions, 0.0)
+        augmented = q_s + margins
+        a_star = augmented.argmax(dim=2, keepdim=True)
+        margin_loss = (augmented.gather(2, a_star).squeeze(2) - q_sa) * demo
+        loss = loss + cfg.margin_loss_weight * margin_loss.mean(dim=1)
+        w = (cfg.margin_loss_weight / b) * demo[..., None]
+        dq.scatter_add_(2, a_star, w)
+        dq.scatter_add_(2, actions, -w)
+    return loss, dq
+
+
 def resolve_device(name: str) -> torch.device:
     """``"auto"`` → CUDA when available, else CPU."""
     if name == "auto":
@@ -95,32 +161,78 @@ def resolve_device(name: str) -> torch.device:
     return torch.device(name)
 
 
+class Step(NamedTuple):
+    """What one environment step of one seed produced."""
+
+    action: int
+    reward: float  # the reward the agent learns from (shaped, when a wrapper shapes it)
+    next_obs: np.ndarray
+    terminated: bool
+    truncated: bool
+    by_teacher: bool
+
+    @property
+    def ends_episode(self) -> bool:
+        """Whether the episode is over (terminated or truncated)."""
+        return bool(self.terminated or self.truncated)
+
+
+@dataclass
+class _Episode:
+    """The episode a seed is in."""
+
+    obs: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.float32))
+    ret: float = 0.0  # return on the original reward
+    length: int = 0
+    horizon: int = 0  # guided start: the teacher acts for the first ``horizon`` steps
+
+
+@dataclass
+class _Counts:
+    """A seed's running totals."""
+
+    env_steps: int = 0  # teacher steps included
+    teacher_steps: int = 0
+    own_steps: int = 0  # steps in the training episodes (teacher-guided ones included)
+    updates: int = 0  # gradient steps
+
+
+@dataclass
+class _LossMeter:
+    """Sum of the value losses since the last episode end."""
+
+    total: float = 0.0
+    count: int = 0
+
+    def take_mean(self, seed: int, where: str) -> float | None:
+        """The mean since the last call (``None``: no gradient step); raises when not finite."""
+        if self.count == 0:
+            return None
+        mean = self.total / self.count
+        self.total, self.count = 0.0, 0
+        if not math.isfinite(mean):
+            raise TrainingDiverged(f"DDQN seed {seed}: loss became {mean} ({where})")
+        return mean
+
+
 @dataclass
 class _Seed:
     """Everything one seed owns (never touched by another seed)."""
 
-    index: int
+    index: int  # position in the call's seed list (its replay memory's slot)
     seed: int
     rng: np.random.Generator
     env: gym.Env
     teacher: Policy | None
     epsilon: float
-    obs: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    episode: int = 0
-    ep_return: float = 0.0
-    ep_length: int = 0
-    ep_teacher_steps: int = 0
-    horizon: int = 0
-    env_steps: int = 0
-    teacher_steps: int = 0
-    own_steps: int = 0
-    updates: int = 0
-    loss_sum: float = 0.0
-    loss_count: int = 0
-    returns: list[float] = field(default_factory=list)
-    result: TrainingResult | None = None
-    best: EvaluationRecord | None = None
-    best_policy: QNetworkPolicy | None = None
+    result: TrainingResult
+    episode: _Episode = field(default_factory=_Episode)
+    counts: _Counts = field(default_factory=_Counts)
+    loss: _LossMeter = field(default_factory=_LossMeter)
+
+    @property
+    def episodes_done(self) -> int:
+        return len(self.result.episodes)
 
 
 class _Stack:
@@ -159,6 +271,29 @@ class _Stack:
                 if i < last:
                     np.maximum(h, 0.0, out=h)
         return np.argmax(h[:, 0, :], axis=1)
+
+    def learn(self, batch: Batch, cfg: DDQNConfig, mask: np.ndarray | None) -> torch.Tensor:
+        """One gradient step of every row on its minibatch (rows where ``mask`` is False keep their
+        weights and Adam state); returns each row's loss, ``(K,)``."""
+        dev = self.device
+        s = torch.from_numpy(batch.obs).to(dev)
+        s2 = torch.from_numpy(batch.next_obs).to(dev)
+        a = torch.from_numpy(batch.actions).to(dev)[..., None]
+        r = torch.from_numpy(batch.rewards).to(dev)
+        term = torch.from_numpy(batch.terminal).to(dev)
+        b = cfg.batch_size
+        q_next_target, _ = self.target.forward(s2)
+        if cfg.double:  # one forward pass of the online net over s and s' together
+            q, fc = self.net.forward(torch.cat([s, s2], dim=1), cache=True)
+            q_s = q[:, :b]
+            y = ddqn_targets(q[:, b:], q_next_target, r, term, cfg.gamma)
+        else:  # the online net's values of s' are not needed
+            q_s, fc = self.net.forward(s, cache=True)
+            y = dqn_targets(q_next_target, r, term, cfg.gamma)
+        demo = torch.from_numpy(batch.demo).to(dev).to(q_s.dtype) if cfg.margin_loss_weight > 0 else None
+        loss, dq = loss_and_output_gradient(q_s, a, y, demo, cfg)
+        self.opt.step(self.net.backward(fc, dq, rows=b), mask)  # rows=b: s' carries no loss
+        return loss
 
     def keep(self, rows: list[int]) -> None:
         """Drop every row not in ``rows`` (seeds that finished)."""
@@ -207,17 +342,13 @@ class _Trainer:
             raise ValueError("teacher: prefill_episodes or guided_steps need a teacher policy")
         if cfg.demo_buffer and cfg.prefill_episodes == 0:
             raise ValueError("demo_buffer: needs prefill_episodes > 0 (the demos come from the prefill)")
-        if cfg.demo_buffer and cfg.epsilon_decay_per_update:
-            raise ValueError(
-                "epsilon_decay_per_update: reproduces the report's prefill, which has no demo buffer "
-                "(use it without demo_buffer)"
-            )
+        self.defects = SeedReportDefects.of(cfg)
         if cfg.pretrain_steps and cfg.prefill_episodes == 0:
             raise ValueError("pretrain_steps: needs prefill_episodes > 0 (pretraining uses the demos)")
         self.cfg = cfg
+        self.decay_at = self.defects.epsilon_decays_on(cfg.epsilon_schedule)  # type: ignore[arg-type]
         self.env_id = env_id
         self.env_kwargs = env_kwargs
-        self.teacher_name = teacher_name
         self.callback = callback
         self.device = resolve_device(cfg.device)
         self.start = time.perf_counter()
@@ -236,8 +367,17 @@ class _Trainer:
             n_actions = int(env.action_space.n)
             self.sizes = (obs_dim, *cfg.hidden, n_actions)
             rows.append(init_row(self.sizes, gen))
-            s = _Seed(i, int(seed), rng, env, copy.deepcopy(teachers[i]), cfg.epsilon_start)
-            self.seeds.append(s)
+            result = TrainingResult(
+                method="ddqn",
+                seed=int(seed),
+                config=cfg.to_dict(),
+                env_id=env_id,
+                env_kwargs=dict(env_kwargs),
+                policy=None,  # type: ignore[arg-type]  # set when the seed finishes
+                teacher=teacher_name,
+            )
+            teacher_i = copy.deepcopy(teachers[i])
+            self.seeds.append(_Seed(i, int(seed), rng, env, teacher_i, cfg.epsilon_start, result))
         self.n_actions = n_actions
         self.stack = _Stack(self.sizes, rows, cfg, self.device)
         self.active: list[_Seed] = list(self.seeds)  # row r of the stack is active[r]
@@ -255,7 +395,7 @@ class _Trainer:
         )
         self.demo_count = round(cfg.demo_fraction * cfg.batch_size) if cfg.demo_buffer else 0
 
-    # ----- one gradient step for the rows in ``mask`` (all rows when None) -----
+    # ----- one gradient step of the seeds at some stack rows -----
     def _batch(self, rows: list[int], demo_only: bool = False) -> Batch:
         slots = [self.active[r].index for r in rows]
         rngs = [self.active[r].rng for r in rows]
@@ -276,70 +416,25 @@ class _Trainer:
         return Batch(*full)
 
     def update(self, rows: list[int], demo_only: bool = False) -> None:
-        """One gradient step of the seeds at stack ``rows``."""
+        """One gradient step of the seeds at stack ``rows`` (``demo_only``: on demos alone)."""
         cfg = self.cfg
         k = len(self.active)
         mask = None if len(rows) == k else np.isin(np.arange(k), rows)
-        batch = self._batch(rows, demo_only)
-        dev = self.device
-        s = torch.from_numpy(batch.obs).to(dev)
-        s2 = torch.from_numpy(batch.next_obs).to(dev)
-        a = torch.from_numpy(batch.actions).to(dev)[..., None]
-        r = torch.from_numpy(batch.rewards).to(dev)
-        term = torch.from_numpy(batch.terminal).to(dev)
-        b = cfg.batch_size
-        net, target = self.stack.net, self.stack.target
-        q_next_target, _ = target.forward(s2)
-        if cfg.double:
-            q, fc = net.forward(torch.cat([s, s2], dim=1), cache=True)
-            q_s = q[:, :b]
-            y = ddqn_targets(q[:, b:], q_next_target, r, term, cfg.gamma)
-        else:  # the online net's values of s' are not needed
-            q_s, fc = net.forward(s, cache=True)
-            y = dqn_targets(q_next_target, r, term, cfg.gamma)
-        q_sa = q_s.gather(2, a).squeeze(2)
-        diff = q_sa - y
-        if cfg.loss == "mse":
-            loss = (diff * diff).mean(dim=1)
-            g = diff * (2.0 / b)
-        else:
-            ad = diff.abs()
-            loss = torch.where(ad < 1.0, 0.5 * diff * diff, ad - 0.5).mean(dim=1)
-            g = diff.clamp(-1.0, 1.0) * (1.0 / b)
-        dq = torch.zeros_like(q_s).scatter_(2, a, g[..., None])
-        if cfg.margin_loss_weight > 0:
-            demo = torch.from_numpy(batch.demo).to(dev).to(q_s.dtype)
-            margins = torch.full_like(q_s, cfg.margin).scatter_(2, a, 0.0)
-            augmented = q_s + margins
-            a_star = augmented.argmax(dim=2, keepdim=True)
-            margin_loss = (augmented.gather(2, a_star).squeeze(2) - q_sa) * demo
-            loss = loss + cfg.margin_loss_weight * margin_loss.mean(dim=1)
-            w = (cfg.margin_loss_weight / b) * demo[..., None]
-            dq.scatter_add_(2, a_star, w)
-            dq.scatter_add_(2, a, -w)
-        grad = net.backward(fc, dq, rows=b)
-        self.stack.opt.step(grad, mask)
-        losses = loss.detach().cpu().numpy()
+        losses = self.stack.learn(self._batch(rows, demo_only), cfg, mask).detach().cpu().numpy()
         for row in rows:
             seed = self.active[row]
-            seed.loss_sum += float(losses[row])
-            seed.loss_count += 1
-            seed.updates += 1
-            if cfg.epsilon_decay_per_update:
-                seed.epsilon = max(cfg.epsilon_min, seed.epsilon * cfg.epsilon_decay)
-            if cfg.target_update == "periodic" and seed.updates % cfg.target_update_interval == 0:
+            seed.loss.total += float(losses[row])
+            seed.loss.count += 1
+            seed.counts.updates += 1
+            if self.decay_at == "update":
+                self._decay_epsilon(seed)
+            if cfg.target_update == "periodic" and seed.counts.updates % cfg.target_update_interval == 0:
                 self.stack.copy_target(row)
         if cfg.target_update == "soft":
             self.stack.soft_target(cfg.tau, mask)
 
-    def _check_loss(self, seed: _Seed, where: str) -> float | None:
-        if seed.loss_count == 0:
-            return None
-        mean = seed.loss_sum / seed.loss_count
-        seed.loss_sum, seed.loss_count = 0.0, 0
-        if not math.isfinite(mean):
-            raise TrainingDiverged(f"DDQN seed {seed.seed}: loss became {mean} ({where})")
-        return mean
+    def _decay_epsilon(self, s: _Seed) -> None:
+        s.epsilon = max(self.cfg.epsilon_min, s.epsilon * self.cfg.epsilon_decay)
 
     # ----- before interaction: teacher prefill and pretraining -----
     def prefill(self) -> None:
@@ -348,70 +443,70 @@ class _Trainer:
             data = self.teacher_data[s.index]
             if data is None:
                 continue
-            s.env_steps += data.steps
-            s.teacher_steps += data.steps
-            terminal = data.terminated | data.truncated if cfg.truncation_as_terminal else data.terminated
-            if not cfg.epsilon_decay_per_update:
+            s.counts.env_steps += data.steps
+            s.counts.teacher_steps += data.steps
+            if not self.defects.prefill_learns:
                 self.buffers.extend(
                     s.index,
                     data.obs,
                     data.actions,
                     data.rewards,
                     data.next_obs,
-                    terminal.astype(np.float32),
+                    self.defects.terminal_flag(data.terminated, data.truncated),
                     demo=True,
                     to_demo_buffer=cfg.demo_buffer,
                 )
-        if cfg.epsilon_decay_per_update and cfg.prefill_episodes:
-            self._prefill_learning()
+        if self.defects.prefill_learns and cfg.prefill_episodes:
+            prefill_with_learning(self)
         for _ in range(cfg.pretrain_steps):
             self.update(list(range(len(self.active))), demo_only=True)
         for s in self.seeds:
-            self._check_loss(s, "prefill/pretraining")
-
-    def _prefill_learning(self) -> None:
-        """Defect 1 as the report has it: prefill adds one transition at a time and learns after
-        each (epsilon decaying per gradient step)."""
-        cfg = self.cfg
-        start = cfg.start_learning_at
-        data = [self.teacher_data[s.index] for s in self.active]
-        longest = max(d.steps for d in data if d is not None)
-        for t in range(longest):
-            rows = []
-            for row, (s, d) in enumerate(zip(self.active, data, strict=True)):
-                if d is None or t >= d.steps:
-                    continue
-                term = d.terminated[t] or (cfg.truncation_as_terminal and d.truncated[t])
-                self.buffers.extend(
-                    s.index,
-                    d.obs[t : t + 1],
-                    d.actions[t : t + 1],
-                    d.rewards[t : t + 1],
-                    d.next_obs[t : t + 1],
-                    np.array([term], dtype=np.float32),
-                    demo=True,
-                    to_demo_buffer=cfg.demo_buffer,
-                )
-                size = self.buffers.demo_sizes() if cfg.demo_buffer else self.buffers.sizes()
-                if size[s.index] >= start:
-                    rows.append(row)
-            if rows:
-                self.update(rows)
+            s.loss.take_mean(s.seed, "prefill/pretraining")
 
     # ----- the interaction loop -----
     def _start_episode(self, s: _Seed) -> None:
         cfg = self.cfg
-        if s.episode == 0:
-            s.obs, _ = s.env.reset(seed=int(s.rng.integers(2**31 - 1)))
-        else:
-            s.obs, _ = s.env.reset()
-        s.obs = np.asarray(s.obs, dtype=np.float32)
-        s.ep_return, s.ep_length, s.ep_teacher_steps = 0.0, 0, 0
+        first = s.episodes_done == 0
+        obs, _ = s.env.reset(seed=int(s.rng.integers(2**31 - 1))) if first else s.env.reset()
+        s.episode = _Episode(obs=np.asarray(obs, dtype=np.float32))
         if cfg.guided_steps:
-            frac = max(0.0, 1.0 - s.episode / cfg.guided_episodes)
-            s.horizon = round(cfg.guided_steps * frac)
-            if s.horizon and hasattr(s.teacher, "reset"):
+            frac = max(0.0, 1.0 - s.episodes_done / cfg.guided_episodes)
+            s.episode.horizon = round(cfg.guided_steps * frac)
+            if s.episode.horizon and hasattr(s.teacher, "reset"):
                 s.teacher.reset(1)  # type: ignore[union-attr]
+
+    def _act(self, s: _Seed, greedy_action: int) -> tuple[int, bool]:
+        """The action of seed ``s`` and whether the teacher chose it (guided start)."""
+        if s.episode.length < s.episode.horizon:
+            return int(s.teacher.act(s.episode.obs)), True  # type: ignore[union-attr]
+        if s.rng.random() < s.epsilon:
+            return int(s.rng.integers(self.n_actions)), False
+        return int(greedy_action), False
+
+    def _env_step(self, s: _Seed, action: int, by_teacher: bool) -> Step:
+        next_obs, reward, terminated, truncated, info = s.env.step(action)
+        s.episode.ret += float(info.get("original_reward", reward))
+        s.episode.length += 1
+        s.counts.env_steps += 1
+        s.counts.teacher_steps += by_teacher
+        s.counts.own_steps += 1
+        if self.decay_at == "step":
+            self._decay_epsilon(s)
+        return Step(action, float(reward), next_obs, terminated, truncated, by_teacher)
+
+    def _store(self, seeds: list[_Seed], obs: np.ndarray, steps: list[Step]) -> None:
+        """Write each seed's transition ``(obs, step)`` into its replay memory."""
+        self.buffers.add(
+            np.array([s.index for s in seeds]),
+            obs,
+            np.array([st.action for st in steps]),
+            np.array([st.reward for st in steps]),
+            np.stack([st.next_obs for st in steps]),
+            self.defects.terminal_flag(
+                np.array([st.terminated for st in steps]), np.array([st.truncated for st in steps])
+            ),
+            np.array([st.by_teacher for st in steps]),
+        )
 
     def _evaluate(self, s: _Seed, row: int) -> None:
         """Greedy evaluation of stack row ``row``; keeps its weights when it is the best so far."""
@@ -419,9 +514,9 @@ class _Trainer:
         policy = self.stack.policy(row)  # a copy of the row's weights
         res = evaluate(policy, self.env_id, cfg.eval_episodes, cfg.eval_seed, **self.env_kwargs)
         record = EvaluationRecord(
-            episode=s.episode,
-            env_steps=s.env_steps,
-            teacher_steps=s.teacher_steps,
+            episode=s.episodes_done,
+            env_steps=s.counts.env_steps,
+            teacher_steps=s.counts.teacher_steps,
             mean_return=float(res.returns.mean()),
             std_return=float(res.returns.std()),
             min_return=float(res.returns.min()),
@@ -430,143 +525,97 @@ class _Trainer:
             seed=cfg.eval_seed,
             wall_seconds=time.perf_counter() - self.start,
         )
-        s.result.evaluations.append(record)  # type: ignore[union-attr]
-        if keeps_best(record, s.best):
-            s.best, s.best_policy = record, policy
+        s.result.evaluations.append(record)
+        if keeps_best(record, s.result.best_evaluation):
+            s.result.best_evaluation, s.result.best_policy = record, policy
         if self.callback:
             self.callback(s.seed, record)
 
     def _solved(self, s: _Seed) -> bool:
+        """The report's criterion: mean training return of the last ``solved_window`` episodes."""
         cfg = self.cfg
-        window = s.returns[-cfg.solved_window :]
-        if len(window) < cfg.solved_window and not cfg.short_window_solved:
+        if not self.defects.can_judge_solved(s.episodes_done, cfg.solved_window):
             return False
+        window = [e.episode_return for e in s.result.episodes[-cfg.solved_window :]]
         return sum(window) / len(window) >= cfg.solved_threshold
 
-    def _end_episode(self, s: _Seed, row: int, terminated: bool, truncated: bool) -> bool:
+    def _end_episode(self, s: _Seed, row: int, step: Step) -> bool:
         """Record the episode; returns True when this seed is finished."""
         cfg = self.cfg
-        s.episode += 1
-        s.returns.append(s.ep_return)
+        number = s.episodes_done + 1
         try:
-            mean_loss = self._check_loss(s, f"episode {s.episode}")
+            mean_loss = s.loss.take_mean(s.seed, f"episode {number}")
         except TrainingDiverged as exc:
             if cfg.on_divergence == "raise":
                 raise
-            s.result.failed = str(exc)  # type: ignore[union-attr]
+            s.result.failed = str(exc)
             return True
         record = EpisodeRecord(
-            episode=s.episode,
-            env_steps=s.env_steps,
-            teacher_steps=s.teacher_steps,
-            episode_return=s.ep_return,
-            length=s.ep_length,
-            terminated=bool(terminated),
-            truncated=bool(truncated and not terminated),
+            episode=number,
+            env_steps=s.counts.env_steps,
+            teacher_steps=s.counts.teacher_steps,
+            episode_return=s.episode.ret,
+            length=s.episode.length,
+            terminated=bool(step.terminated),
+            truncated=bool(step.truncated and not step.terminated),
             epsilon=s.epsilon,
             mean_loss=mean_loss,
             wall_seconds=time.perf_counter() - self.start,
         )
-        s.result.episodes.append(record)  # type: ignore[union-attr]
+        s.result.episodes.append(record)
         if self.callback:
             self.callback(s.seed, record)
         if cfg.target_update == "episode":
             self.stack.copy_target(row)
-        if cfg.epsilon_schedule == "episode" and not cfg.epsilon_decay_per_update:
-            s.epsilon = max(cfg.epsilon_min, s.epsilon * cfg.epsilon_decay)
+        if self.decay_at == "episode":
+            self._decay_epsilon(s)
         solved = self._solved(s)
-        if solved and s.result.solved_at_episode is None:  # type: ignore[union-attr]
-            s.result.solved_at_episode = s.episode  # type: ignore[union-attr]
+        if solved and s.result.solved_at_episode is None:
+            s.result.solved_at_episode = number
         done = (
-            s.episode >= cfg.episodes
-            or (cfg.max_env_steps is not None and s.env_steps >= cfg.max_env_steps)
+            number >= cfg.episodes
+            or (cfg.max_env_steps is not None and s.counts.env_steps >= cfg.max_env_steps)
             or (solved and cfg.stop_on_solved)
         )
-        if (cfg.eval_every and s.episode % cfg.eval_every == 0) or (done and cfg.final_eval):
+        if (cfg.eval_every and number % cfg.eval_every == 0) or (done and cfg.final_eval):
             self._evaluate(s, row)
             if cfg.eval_stop_threshold is not None:
-                done = done or s.result.evaluations[-1].mean_return >= cfg.eval_stop_threshold  # type: ignore[union-attr]
+                done = done or s.result.evaluations[-1].mean_return >= cfg.eval_stop_threshold
         if not done:
             self._start_episode(s)
         return done
 
     def _finish(self, s: _Seed, row: int) -> None:
-        result = s.result
-        result.policy = self.stack.policy(row)  # type: ignore[union-attr]
-        result.best_policy, result.best_evaluation = s.best_policy, s.best  # type: ignore[union-attr]
-        result.wall_seconds = time.perf_counter() - self.start  # type: ignore[union-attr]
+        s.result.policy = self.stack.policy(row)
+        s.result.wall_seconds = time.perf_counter() - self.start
         s.env.close()
 
     def run(self) -> list[TrainingResult]:
         cfg = self.cfg
-        for s in self.seeds:
-            s.result = TrainingResult(
-                method="ddqn",
-                seed=s.seed,
-                config=cfg.to_dict(),
-                env_id=self.env_id,
-                env_kwargs=dict(self.env_kwargs),
-                policy=None,  # type: ignore[arg-type]
-                teacher=self.teacher_name,
-            )
         self.prefill()
         if cfg.eval_every:  # episode 0: what the prefill/pretraining alone achieved
             for row, s in enumerate(self.active):
                 self._evaluate(s, row)
         for s in self.seeds:
             self._start_episode(s)
-        start = cfg.start_learning_at
-        n_actions = self.n_actions
         while self.active:
             active = self.active
-            obs = np.stack([s.obs for s in active])
+            obs = np.stack([s.episode.obs for s in active])
             greedy = self.stack.greedy(obs)
-            steps = []
-            for row, s in enumerate(active):
-                if s.ep_length < s.horizon:
-                    action = int(s.teacher.act(s.obs))  # type: ignore[union-attr]
-                    s.teacher_steps += 1
-                    s.ep_teacher_steps += 1
-                    by_teacher = True
-                else:
-                    by_teacher = False
-                    if s.rng.random() < s.epsilon:
-                        action = int(s.rng.integers(n_actions))
-                    else:
-                        action = int(greedy[row])
-                next_obs, reward, terminated, truncated, info = s.env.step(action)
-                s.ep_return += float(info.get("original_reward", reward))
-                s.ep_length += 1
-                s.env_steps += 1
-                s.own_steps += 1
-                steps.append((action, float(reward), next_obs, terminated, truncated, by_teacher))
-                if cfg.epsilon_schedule == "step" and not cfg.epsilon_decay_per_update:
-                    s.epsilon = max(cfg.epsilon_min, s.epsilon * cfg.epsilon_decay)
-            slots = np.array([s.index for s in active])
-            term = np.array(
-                [st[3] or (cfg.truncation_as_terminal and st[4]) for st in steps], dtype=np.float32
-            )
-            self.buffers.add(
-                slots,
-                obs,
-                np.array([st[0] for st in steps]),
-                np.array([st[1] for st in steps]),
-                np.stack([st[2] for st in steps]),
-                term,
-                np.array([st[5] for st in steps]),
-            )
+            steps = [self._env_step(s, *self._act(s, greedy[row])) for row, s in enumerate(active)]
+            self._store(active, obs, steps)
             sizes = self.buffers.sizes()
-            rows = [
+            learning = [
                 row
                 for row, s in enumerate(active)
-                if sizes[s.index] >= start and s.own_steps % cfg.train_freq == 0
+                if sizes[s.index] >= cfg.start_learning_at and s.counts.own_steps % cfg.train_freq == 0
             ]
-            if rows:
-                self.update(rows)
+            if learning:
+                self.update(learning)
             finished = []
-            for row, (s, st) in enumerate(zip(active, steps, strict=True)):
-                s.obs = np.asarray(st[2], dtype=np.float32)
-                if (st[3] or st[4]) and self._end_episode(s, row, st[3], st[4]):
+            for row, (s, step) in enumerate(zip(active, steps, strict=True)):
+                s.episode.obs = np.asarray(step.next_obs, dtype=np.float32)
+                if step.ends_episode and self._end_episode(s, row, step):
                     finished.append(row)
             if finished:
                 for row in finished:
@@ -575,7 +624,7 @@ class _Trainer:
                 self.active = [active[row] for row in keep]
                 if keep:
                     self.stack.keep(keep)
-        return [s.result for s in self.seeds]  # type: ignore[misc]
+        return [s.result for s in self.seeds]
 
 
 def _sample_demos(buffers: ReplayBuffers, slots, rngs, batch_size: int) -> Batch:
@@ -649,7 +698,7 @@ def train_ddqn_ensemble(
         if len(charges) != len(seeds):
             raise ValueError(f"charge_steps: expected one number per seed ({len(seeds)}), got {len(charges)}")
         for s, charge in zip(trainer.seeds, charges, strict=True):
-            s.env_steps = s.teacher_steps = int(charge)
+            s.counts.env_steps = s.counts.teacher_steps = int(charge)
         return trainer.run()
     finally:
         torch.set_num_threads(previous)

@@ -131,20 +131,26 @@ class StackedMLP:
         rows : int, optional
             ``R`` when only the first rows of the cached forward pass carry a loss.
         """
+        # Layer i computes z_i = h_i W_i + b_i (h_i: (R, in), one row per sample) and, below the
+        # last layer, h_{i+1} = relu(z_i). With g = dL/dz_i (R, out), the chain rule gives
+        #   dL/dW_i = sum_n h_i[n]^T g[n] = h_i^T g,   dL/db_i = sum_n g[n] = 1^T g,
+        #   dL/dh_i = g W_i^T,   and through the ReLU   dL/dz_{i-1} = dL/dh_i * [z_{i-1} > 0]
+        # (threshold_backward; its subgradient at z = 0 is 0, as autograd's). Each bmm does this
+        # for all K networks of the stack at once.
         r = grad_out.shape[1] if rows is None else rows
         ones = torch.ones(grad_out.shape[0], 1, r, dtype=grad_out.dtype, device=grad_out.device)
         parts: list[torch.Tensor] = [torch.empty(0)] * (2 * len(self.weights))
-        g = grad_out
+        g = grad_out  # dL/dz of the last layer: the loss's gradient w.r.t. the outputs
         for i in range(len(self.weights) - 1, -1, -1):
             h = fc.inputs[i][:, :r]
             if g.shape[2] < 8:  # narrow output: (g^T h)^T is several times faster than h^T g
                 parts[2 * i] = torch.bmm(g.transpose(1, 2), h).transpose(1, 2).flatten(1)
             else:
-                parts[2 * i] = torch.bmm(h.transpose(1, 2), g).flatten(1)
-            parts[2 * i + 1] = torch.bmm(ones, g).flatten(1)
+                parts[2 * i] = torch.bmm(h.transpose(1, 2), g).flatten(1)  # dL/dW_i = h_i^T g
+            parts[2 * i + 1] = torch.bmm(ones, g).flatten(1)  # dL/db_i = 1^T g
             if i > 0:
-                g = torch.bmm(g, self.weights[i].transpose(1, 2))
-                g = torch.ops.aten.threshold_backward(g, fc.preacts[i - 1][:, :r], 0.0)
+                g = torch.bmm(g, self.weights[i].transpose(1, 2))  # dL/dh_i = g W_i^T
+                g = torch.ops.aten.threshold_backward(g, fc.preacts[i - 1][:, :r], 0.0)  # * [z > 0]
         used = sum(p.shape[1] for p in parts)
         if used < self.width:
             parts.append(torch.zeros(g.shape[0], self.width - used, dtype=g.dtype, device=g.device))
@@ -158,6 +164,9 @@ class StackedMLP:
 
 class StackedAdam:
     """Adam (Kingma & Ba 2015, exactly PyTorch's) over the rows of a ``(K, P)`` parameter tensor.
+
+    Per element, with gradient ``g`` at step ``t``: ``m <- b1 m + (1 - b1) g``,
+    ``v <- b2 v + (1 - b2) g^2``, ``p <- p - lr (m / (1 - b1^t)) / (sqrt(v / (1 - b2^t)) + eps)``.
 
     One call of PyTorch's fused Adam kernel (``torch._fused_adam_``) updates all rows; each row is
     its own parameter tensor with its own step count, so a row can sit out an update (``mask``)

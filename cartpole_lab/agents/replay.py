@@ -9,6 +9,7 @@ permanently, and a fixed part of each minibatch can be drawn from it.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -25,6 +26,10 @@ class Batch:
     next_obs: np.ndarray
     terminal: np.ndarray
     demo: np.ndarray
+
+    def of_seed(self, k: int) -> Batch:
+        """The minibatch of seed ``k`` alone: arrays of shape ``(B, ...)``."""
+        return Batch(*(getattr(self, f.name)[k] for f in dataclasses.fields(self)))
 
 
 class _Ring:

@@ -1,0 +1,196 @@
+"""A single-seed reference DDQN, written the plain way: ``nn.Sequential``, autograd, ``torch.optim.Adam``.
+
+This is the algorithm of :mod:`cartpole_lab.agents.ddqn` without its batching and hand-written
+backward pass, small enough to read top to bottom. Tests check that the two agree: fed the same
+minibatches from the same initial weights, the stacked trainer's parameters stay within 1e-6 of
+:class:`ReferenceDDQN`'s over hundreds of updates (MSE, Huber and the DQfD margin loss; Double DQN
+and DQN), and :func:`train_reference_ddqn` gives a seed the same episode returns as
+:func:`cartpole_lab.agents.train_ddqn`. It is slower (one seed, autograd) and covers plain DDQN
+only: no teacher options, no evaluations, none of the report's defects.
+
+Example::
+
+    from cartpole_lab.agents import DDQNConfig
+    from cartpole_lab.agents.reference import train_reference_ddqn
+    returns = train_reference_ddqn(DDQNConfig(episodes=50), seed=0)
+"""
+
+from __future__ import annotations
+
+import copy
+import itertools
+from collections.abc import Sequence
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from cartpole_lab.agents.config import DDQNConfig
+from cartpole_lab.agents.defects import REPORT_DEFECT_FLAGS
+from cartpole_lab.agents.networks import init_row
+from cartpole_lab.agents.replay import Batch, ReplayBuffers
+
+DEFAULT_ENV_ID = "cartpole_lab/Balance-v0"
+
+
+def mlp_from_row(sizes: Sequence[int], row: torch.Tensor) -> nn.Sequential:
+    """A ReLU ``nn.Sequential`` MLP holding the weights of one stack row (:func:`init_row` layout).
+
+    The stack stores ``W`` as ``(in, out)`` for ``h @ W + b``; ``nn.Linear.weight`` is ``W.T``.
+    """
+    layers: list[nn.Module] = []
+    offset = 0
+    with torch.no_grad():
+        for fan_in, fan_out in itertools.pairwise(sizes):
+            linear = nn.Linear(fan_in, fan_out)
+            linear.weight.copy_(row[offset : offset + fan_in * fan_out].view(fan_in, fan_out).T)
+            offset += fan_in * fan_out
+            linear.bias.copy_(row[offset : offset + fan_out])
+            offset += fan_out
+            layers += [linear, nn.ReLU()]
+    return nn.Sequential(*layers[:-1])
+
+
+def row_of(net: nn.Sequential, width: int | None = None) -> torch.Tensor:
+    """The parameters of ``net`` as one flat row in the stack's layout (zero-padded to ``width``)."""
+    parts = []
+    for layer in net:
+        if isinstance(layer, nn.Linear):
+            parts += [layer.weight.detach().T.flatten(), layer.bias.detach()]
+    flat = torch.cat(parts)
+    return flat if width is None else F.pad(flat, (0, width - flat.numel()))
+
+
+class ReferenceDDQN:
+    """One DDQN agent: online and target network, Adam, and the update of the configured loss.
+
+    Parameters
+    ----------
+    cfg : DDQNConfig
+        ``lr``, ``gamma``, ``double``, ``loss``, ``margin_loss_weight`` and ``margin`` are used.
+    sizes : sequence of int
+        Layer widths, input first.
+    row : torch.Tensor
+        Initial parameters, one row of the stack (e.g. ``init_row(sizes, generator)``).
+    """
+
+    def __init__(self, cfg: DDQNConfig, sizes: Sequence[int], row: torch.Tensor) -> None:
+        self.cfg = cfg
+        self.q = mlp_from_row(sizes, row)
+        self.target = copy.deepcopy(self.q)
+        self.optimizer = torch.optim.Adam(self.q.parameters(), lr=cfg.lr)  # betas 0.9/0.999, eps 1e-8
+
+    def act(self, obs: np.ndarray, epsilon: float, rng: np.random.Generator) -> int:
+        """Epsilon-greedy action (one ``rng.random()`` draw, then ``rng.integers`` if exploring)."""
+        if rng.random() < epsilon:
+            return int(rng.integers(self.q[-1].out_features))
+        with torch.no_grad():
+            return int(self.q(torch.from_numpy(obs)).argmax())
+
+    def loss(self, batch: Batch) -> torch.Tensor:
+        """The loss of one seed's minibatch (arrays ``(B, ...)``), differentiable in ``self.q``."""
+        cfg = self.cfg
+        s, s2 = torch.from_numpy(batch.obs), torch.from_numpy(batch.next_obs)
+        a = torch.from_numpy(batch.actions)[:, None]
+        r, terminal = torch.from_numpy(batch.rewards), torch.from_numpy(batch.terminal)
+        with torch.no_grad():  # the TD target is a constant
+            q_next = self.target(s2)
+            if cfg.double:  # the online network chooses a', the target network values it
+                next_v = q_next.gather(1, self.q(s2).argmax(1, keepdim=True)).squeeze(1)
+            else:  # DQN: the target network does both
+                next_v = q_next.max(1).values
+            y = r + cfg.gamma * (1.0 - terminal) * next_v
+        q_s = self.q(s)
+        q_sa = q_s.gather(1, a).squeeze(1)
+        loss = F.mse_loss(q_sa, y) if cfg.loss == "mse" else F.huber_loss(q_sa, y, delta=1.0)
+        if cfg.margin_loss_weight > 0:  # DQfD: max_a [Q(s, a) + margin (a != a_E)] - Q(s, a_E)
+            margins = torch.full_like(q_s, cfg.margin).scatter_(1, a, 0.0)
+            demo = torch.from_numpy(batch.demo).to(q_s.dtype)
+            margin_loss = ((q_s + margins).max(1).values - q_sa) * demo
+            loss = loss + cfg.margin_loss_weight * margin_loss.mean()
+        return loss
+
+    def update(self, batch: Batch) -> float:
+        """One gradient step on one seed's minibatch; returns the loss."""
+        loss = self.loss(batch)
+        self.optimizer.zero_grad()
+        loss.backward()
+        self.optimizer.step()
+        return float(loss.detach())
+
+    def copy_target(self) -> None:
+        """Target network <- online network."""
+        self.target.load_state_dict(self.q.state_dict())
+
+    def soft_target(self, tau: float) -> None:
+        """Polyak averaging: target <- (1 - tau) target + tau online."""
+        with torch.no_grad():
+            for t, p in zip(self.target.parameters(), self.q.parameters(), strict=True):
+                t.copy_(t * (1.0 - tau) + p * tau)
+
+
+def train_reference_ddqn(
+    cfg: DDQNConfig | None = None,
+    seed: int = 0,
+    env_id: str = DEFAULT_ENV_ID,
+    env_kwargs: dict[str, Any] | None = None,
+) -> list[float]:
+    """Train one DDQN agent the plain way; returns the training-episode returns.
+
+    It draws its randomness in the order :func:`~cartpole_lab.agents.train_ddqn` does (network
+    initialisation, first reset, exploration, minibatches), so the same seed gives the same returns.
+    Evaluations are not run (in ``train_ddqn`` they consume no training randomness).
+
+    Raises
+    ------
+    ValueError
+        ``cfg`` uses a teacher option or one of the report's defects (the reference has neither).
+    """
+    cfg = cfg or DDQNConfig()
+    extras = cfg.uses_teacher or cfg.demo_buffer or cfg.pretrain_steps > 0
+    if extras or any(getattr(cfg, flag) for flag in REPORT_DEFECT_FLAGS):
+        raise ValueError("cfg: the reference DDQN has no teacher options and none of the report's defects")
+    rng = np.random.default_rng(seed)
+    generator = torch.Generator().manual_seed(int(rng.integers(2**63 - 1)))
+    env = gym.make(env_id, disable_env_checker=True, **(env_kwargs or {}))
+    obs_dim, n_actions = int(np.prod(env.observation_space.shape)), int(env.action_space.n)
+    sizes = (obs_dim, *cfg.hidden, n_actions)
+    agent = ReferenceDDQN(cfg, sizes, init_row(sizes, generator))
+    memory = ReplayBuffers(1, cfg.buffer_size, obs_dim)
+    epsilon, steps, updates, returns = cfg.epsilon_start, 0, 0, []
+    obs, _ = env.reset(seed=int(rng.integers(2**31 - 1)))
+    for episode in range(cfg.episodes):
+        if episode > 0:
+            obs, _ = env.reset()
+        obs, episode_return, done = np.asarray(obs, dtype=np.float32), 0.0, False
+        while not done:
+            action = agent.act(obs, epsilon, rng)
+            next_obs, reward, terminated, truncated, info = env.step(action)
+            episode_return += float(info.get("original_reward", reward))
+            steps += 1
+            if cfg.epsilon_schedule == "step":
+                epsilon = max(cfg.epsilon_min, epsilon * cfg.epsilon_decay)
+            # Only true termination is terminal: a time-limit truncation bootstraps.
+            memory.add(np.array([0]), obs[None], [action], [reward], next_obs[None], [float(terminated)])
+            if memory.sizes()[0] >= cfg.start_learning_at and steps % cfg.train_freq == 0:
+                agent.update(memory.sample([0], [rng], cfg.batch_size).of_seed(0))
+                updates += 1
+                if cfg.target_update == "periodic" and updates % cfg.target_update_interval == 0:
+                    agent.copy_target()
+                elif cfg.target_update == "soft":
+                    agent.soft_target(cfg.tau)
+            obs, done = np.asarray(next_obs, dtype=np.float32), terminated or truncated
+        returns.append(episode_return)
+        if cfg.target_update == "episode":
+            agent.copy_target()
+        if cfg.epsilon_schedule == "episode":
+            epsilon = max(cfg.epsilon_min, epsilon * cfg.epsilon_decay)
+        window = returns[-cfg.solved_window :]
+        solved = len(window) == cfg.solved_window and sum(window) / len(window) >= cfg.solved_threshold
+        if (solved and cfg.stop_on_solved) or (cfg.max_env_steps is not None and steps >= cfg.max_env_steps):
+            break
+    env.close()
+    return returns

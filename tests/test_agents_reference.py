@@ -1,0 +1,121 @@
+"""The stacked DDQN against the plain single-seed reference (autograd, ``torch.optim.Adam``)."""
+
+import numpy as np
+import pytest
+import torch
+
+from cartpole_lab.agents import DDQNConfig, train_ddqn
+from cartpole_lab.agents.ddqn import _Trainer
+from cartpole_lab.agents.reference import ReferenceDDQN, mlp_from_row, row_of, train_reference_ddqn
+
+QUIET = {"eval_every": 0, "final_eval": False, "stop_on_solved": False}
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    """These networks are tiny: threads only add contention (train_ddqn uses one thread too)."""
+    previous = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(previous)
+
+
+def _filled_trainer(cfg, seeds):
+    """A trainer whose replay memories hold 500 random transitions, half marked demo; rewards
+    N(0, 2), so Huber's TD errors fall on both sides of 1."""
+    trainer = _Trainer(cfg, seeds, "CartPole-v1", {}, None, None, None)
+    rng = np.random.default_rng(11)
+    for s in trainer.seeds:
+        n = 500
+        obs = (rng.normal(size=(n, 4)) * [1.0, 1.0, 0.1, 1.0]).astype(np.float32)
+        nxt = (obs + 0.05 * rng.normal(size=(n, 4))).astype(np.float32)
+        trainer.buffers.extend(
+            s.index,
+            obs,
+            rng.integers(0, 2, n),
+            rng.normal(0.0, 2.0, n).astype(np.float32),
+            nxt,
+            (rng.random(n) < 0.05).astype(np.float32),
+            demo=False,
+        )
+        trainer.buffers.main.demo[s.index, :n] = rng.random(n) < 0.5
+    return trainer
+
+
+CASES = {
+    "mse-double": {},
+    "huber-double": {"loss": "huber"},
+    "margin-double": {"margin_loss_weight": 1.0},
+    "mse-dqn": {"double": False},
+    "huber-margin-dqn": {"loss": "huber", "double": False, "margin_loss_weight": 0.5},
+}
+
+
+@pytest.mark.parametrize("options", CASES.values(), ids=CASES.keys())
+def test_stacked_updates_match_the_reference_update_after_update(options):
+    """Same initial weights, same minibatches: parameters within 1e-6 after each of 300 updates."""
+    cfg = DDQNConfig(**QUIET, **options)
+    trainer = _filled_trainer(cfg, [4, 9])  # two seeds in the stack, each beside its own reference
+    stack = trainer.stack
+    refs = [ReferenceDDQN(cfg, trainer.sizes, stack.net.flat[k].clone()) for k in range(2)]
+    rngs = [np.random.default_rng(k) for k in range(2)]
+    start = stack.net.flat.clone()
+    for n in range(300):
+        batch = trainer.buffers.sample([0, 1], rngs, cfg.batch_size)
+        losses = stack.learn(batch, cfg, None)
+        for k, ref in enumerate(refs):
+            assert ref.update(batch.of_seed(k)) == pytest.approx(float(losses[k]), rel=1e-5, abs=1e-6)
+        if n % 50 == 49:  # the target network moves too
+            for k, ref in enumerate(refs):
+                stack.copy_target(k)
+                ref.copy_target()
+        for k, ref in enumerate(refs):
+            gap = (row_of(ref.q, stack.net.width) - stack.net.flat[k]).abs().max().item()
+            assert gap <= 1e-6, f"update {n}, seed row {k}: parameters differ by {gap:.2e}"
+    # The parameters did move (not two idle copies compared), and the two seeds differently.
+    assert (stack.net.flat - start).abs().amax(dim=1).min() > 1e-2
+    assert not torch.allclose(stack.net.flat[0] - start[0], stack.net.flat[1] - start[1])
+
+
+def test_margin_loss_changes_the_update():
+    """The margin cases above test something: the margin term moves the parameters."""
+    rows = []
+    for weight in (0.0, 1.0):
+        cfg = DDQNConfig(**QUIET, margin_loss_weight=weight)
+        trainer = _filled_trainer(cfg, [4])
+        trainer.stack.learn(trainer.buffers.sample([0], [np.random.default_rng(0)], 64), cfg, None)
+        rows.append(trainer.stack.net.flat[0].clone())
+    assert (rows[0] - rows[1]).abs().max() > 1e-5
+
+
+def test_row_layout_round_trip():
+    from cartpole_lab.agents.networks import StackedMLP, init_row
+
+    sizes = (4, 8, 3)
+    row = init_row(sizes, torch.Generator().manual_seed(0))
+    net = mlp_from_row(sizes, row)
+    x = torch.randn(5, 4)
+    stacked, _ = StackedMLP(sizes, row[None].clone()).forward(x[None])
+    assert torch.allclose(net(x), stacked[0], atol=1e-6)
+    assert torch.equal(row_of(net, row.numel()), row)
+
+
+@pytest.mark.parametrize(
+    "options",
+    [{}, {"loss": "huber", "double": False, "target_update": "periodic", "target_update_interval": 100}],
+    ids=["ddqn-mse", "dqn-huber-periodic"],
+)
+def test_reference_training_gives_train_ddqn_returns(options):
+    """The whole loop: same seed, same randomness order, the same episode returns as train_ddqn."""
+    cfg = DDQNConfig(episodes=25, epsilon_decay=0.9, **QUIET, **options)
+    ref = train_reference_ddqn(cfg, seed=2)
+    fast = train_ddqn(cfg, seed=2).returns
+    assert len(ref) == 25 and sum(ref) > 300  # several hundred gradient steps
+    assert ref == fast
+
+
+def test_reference_refuses_what_it_does_not_implement():
+    with pytest.raises(ValueError, match="reference"):
+        train_reference_ddqn(DDQNConfig(truncation_as_terminal=True))
+    with pytest.raises(ValueError, match="reference"):
+        train_reference_ddqn(DDQNConfig(prefill_episodes=2))

@@ -8,8 +8,10 @@ from 64 transitions on:
   learning_starts=64)`` (needs ``pip install -e .[bench]``);
 - cartpole-lab ``train_ddqn`` on the same Gymnasium ``CartPole-v1`` (one seed) and
   ``train_ddqn_ensemble`` with K = 10 seeds (total seed-steps per second);
-- and, for the update alone, a tight eager PyTorch update (``nn.Sequential`` + autograd +
-  ``torch.optim.Adam``) beside cartpole-lab's stacked update at K = 1 and K = 10.
+- for the update alone, a tight eager PyTorch update (``nn.Sequential`` + autograd +
+  ``torch.optim.Adam``) beside cartpole-lab's stacked update at K = 1 and K = 10;
+- and the stacked update with its hand-written backward pass beside the same update with the
+  backward done by ``torch.func`` (``stack_module_state`` + ``vmap`` + ``grad``), K = 1 and K = 10.
 
 Run: ``python benchmarks/bench_agents.py [--steps N]`` (prints a Markdown section for RESULTS.md).
 """
@@ -111,11 +113,85 @@ def eager_update_rate(calls: int) -> float:
 
 def stacked_update_rate(calls: int, k: int) -> float:
     """Updates per second (of all K networks together) of cartpole-lab's stacked update."""
+    trainer = _filled_trainer(k)
+    rows = list(range(k))
+    for _ in range(50):
+        trainer.update(rows)
+    start = time.perf_counter()
+    for _ in range(calls):
+        trainer.update(rows)
+    return calls / (time.perf_counter() - start)
+
+
+class FuncUpdate:
+    """The stacked update of ``trainer`` with the backward pass done by ``torch.func`` instead of by
+    hand: ``stack_module_state`` of K ``nn.Sequential`` copies of the stack's rows, ``vmap`` of
+    ``grad_and_value`` of the autograd loss over the K networks, then the same fused Adam kernel."""
+
+    def __init__(self, trainer) -> None:
+        from torch.func import functional_call, grad_and_value, stack_module_state, vmap
+
+        from cartpole_lab.agents.ddqn import ddqn_targets
+        from cartpole_lab.agents.reference import mlp_from_row
+
+        self.trainer, cfg = trainer, trainer.cfg
+        stack = trainer.stack
+        nets = [mlp_from_row(trainer.sizes, row) for row in stack.net.flat]
+        targets = [mlp_from_row(trainer.sizes, row) for row in stack.target.flat]
+        self.params = {k: v.detach() for k, v in stack_module_state(nets)[0].items()}
+        self.target = {k: v.detach() for k, v in stack_module_state(targets)[0].items()}
+        self.m = [torch.zeros_like(p) for p in self.params.values()]
+        self.v = [torch.zeros_like(p) for p in self.params.values()]
+        self.step_count = torch.zeros(())
+        base = copy.deepcopy(nets[0]).to("meta")
+        b, gamma = cfg.batch_size, cfg.gamma
+
+        def loss(params, target, s, a, r, s2, term):
+            q = functional_call(base, params, (torch.cat([s, s2]),))
+            q_next_target = functional_call(base, target, (s2,))
+            y = ddqn_targets(q[b:].detach(), q_next_target, r, term, gamma).detach()
+            return torch.nn.functional.mse_loss(q[:b].gather(1, a).squeeze(1), y)
+
+        self.grad = vmap(grad_and_value(loss))
+
+    def update(self, rows: list[int]) -> np.ndarray:
+        batch = self.trainer._batch(rows)
+        s, s2 = torch.from_numpy(batch.obs), torch.from_numpy(batch.next_obs)
+        a = torch.from_numpy(batch.actions)[..., None]
+        r, term = torch.from_numpy(batch.rewards), torch.from_numpy(batch.terminal)
+        grads, losses = self.grad(self.params, self.target, s, a, r, s2, term)
+        self.step_count.add_(1.0)
+        params = list(self.params.values())
+        torch._fused_adam_(
+            params,
+            [grads[k] for k in self.params],
+            self.m,
+            self.v,
+            [],
+            [self.step_count] * len(params),
+            lr=self.trainer.cfg.lr,
+            beta1=0.9,
+            beta2=0.999,
+            weight_decay=0.0,
+            eps=1e-8,
+            amsgrad=False,
+            maximize=False,
+        )
+        return losses.detach().cpu().numpy()
+
+    def row(self, k: int) -> torch.Tensor:
+        """Network ``k``'s parameters in the stack's layout (to compare with the hand-written path)."""
+        parts = [p[k].T.flatten() if p.ndim == 3 else p[k] for p in self.params.values()]
+        flat = torch.cat(parts)
+        return torch.nn.functional.pad(flat, (0, self.trainer.stack.net.width - flat.numel()))
+
+
+def _filled_trainer(k: int, seed: int = 0):
+    """A trainer of K seeds whose replay memories hold 1,000 random transitions each."""
     from cartpole_lab.agents.ddqn import _Trainer
 
-    cfg = DDQNConfig(eval_every=0)
-    trainer = _Trainer(cfg, list(range(k)), "CartPole-v1", {}, None, None, None)
-    rng = np.random.default_rng(0)
+    trainer = _Trainer(DDQNConfig(eval_every=0), list(range(k)), "CartPole-v1", {}, None, None, None)
+    rng = np.random.default_rng(seed)
     for s in trainer.seeds:
         n = 1000
         obs = rng.normal(size=(n, 4)).astype(np.float32)
@@ -128,13 +204,31 @@ def stacked_update_rate(calls: int, k: int) -> float:
             np.zeros(n, np.float32),
             demo=False,
         )
+    return trainer
+
+
+def func_update_rate(calls: int, k: int) -> float:
+    """Updates per second (of all K networks together) with the ``torch.func`` backward."""
+    func = FuncUpdate(_filled_trainer(k))
     rows = list(range(k))
     for _ in range(50):
-        trainer.update(rows)
+        func.update(rows)
     start = time.perf_counter()
     for _ in range(calls):
-        trainer.update(rows)
+        func.update(rows)
     return calls / (time.perf_counter() - start)
+
+
+def func_matches_hand_written(k: int, updates: int = 50) -> float:
+    """Largest parameter difference between the two backward passes after ``updates`` updates from
+    the same weights on the same minibatches (two trainers with identically seeded generators)."""
+    hand, other = _filled_trainer(k), _filled_trainer(k)
+    func = FuncUpdate(other)
+    rows = list(range(k))
+    for _ in range(updates):
+        hand.update(rows)
+        func.update(rows)
+    return max((func.row(i) - hand.stack.net.flat[i]).abs().max().item() for i in rows)
 
 
 def main() -> None:
@@ -156,10 +250,14 @@ def main() -> None:
             ("eager", lambda: eager_update_rate(2000)),
             ("up1", lambda: stacked_update_rate(2000, 1)),
             ("upk", lambda: stacked_update_rate(500, args.k)),
+            ("func1", lambda: func_update_rate(2000, 1)),
+            ("funck", lambda: func_update_rate(500, args.k)),
         ):
             rates[name] = max(rates.get(name, 0.0), fn())
     sb3, single, ens = rates["sb3"], rates["single"], rates["ens"]
     eager, up1, upk = rates["eager"], rates["up1"], rates["upk"]
+    func1, funck = rates["func1"], rates["funck"]
+    gap = max(func_matches_hand_written(1), func_matches_hand_written(args.k))
 
     import stable_baselines3
 
@@ -190,6 +288,19 @@ def main() -> None:
     print(
         f"| cartpole-lab stacked update, K = {args.k} (network-updates/s: {upk * args.k:,.0f}) | "
         f"{upk:,.0f} | {upk / eager:.2f}x |"
+    )
+    print()
+    print(f"| backward pass of the stacked update | K = 1 updates/s | K = {args.k} updates/s |")
+    print("| --- | ---: | ---: |")
+    print(f"| hand-written (`StackedMLP.backward`) | {up1:,.0f} | {upk:,.0f} |")
+    print(
+        "| `torch.func`: `stack_module_state` + `vmap(grad_and_value(loss))`, same fused Adam | "
+        f"{func1:,.0f} | {funck:,.0f} |"
+    )
+    print(f"| ratio torch.func / hand-written | {func1 / up1:.2f}x | {funck / upk:.2f}x |")
+    print(
+        f"\nBoth backward passes from the same weights on the same minibatches: largest parameter "
+        f"difference after 50 updates {gap:.1e} (K = 1 and K = {args.k})."
     )
 
 

@@ -5,7 +5,10 @@ overhead, not arithmetic. :class:`StackedMLP` therefore keeps the parameters of 
 networks in one flat ``(K, P)`` tensor (weights and biases are views into it), computes forward and
 backward passes by hand with ``torch.baddbmm`` / ``torch.bmm`` over the stack, and updates all of
 them with one fused Adam step over the flat tensor (:class:`StackedAdam`). K = 1 is a single
-network; K = 10 trains ten seeds for little more than the cost of one.
+network; K = 10 trains ten seeds for little more than the cost of one. (``torch.func``'s
+``vmap(grad(...))`` over a module stack computes the same gradients with autograd, but
+``benchmarks/bench_agents.py`` measures it several times slower here, at K = 1 and at K = 10;
+:mod:`cartpole_lab.agents.reference` is the autograd form the tests compare this one with.)
 
 Each network's numbers depend only on its own row: every operation is either a per-matrix product
 of the stack or elementwise, and the flat width ``P`` is padded to a multiple of 64 so vectorised

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import copy
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import gymnasium as gym
 import numpy as np
@@ -53,6 +53,18 @@ class TeacherEpisodes:
         return int(self.lengths.sum())
 
 
+class _VecStep(NamedTuple):
+    """One step of the vector environment: a row per teacher episode."""
+
+    alive: np.ndarray  # the episode was still running at this step (the row is a real transition)
+    obs: np.ndarray
+    actions: np.ndarray
+    rewards: np.ndarray
+    next_obs: np.ndarray
+    terminated: np.ndarray
+    truncated: np.ndarray  # time limit only (a step that also terminated counts as terminated)
+
+
 def _make_vec(env_id: str, n: int, env_kwargs: dict[str, Any]) -> gym.vector.VectorEnv:
     try:
         return gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", **env_kwargs)
@@ -75,7 +87,7 @@ def collect_teacher_episodes(
         raise ValueError(f"episodes: expected a positive integer, got {episodes!r}")
     teacher = copy.deepcopy(teacher)
     envs = _make_vec(env_id, episodes, dict(env_kwargs or {}))
-    steps: list[tuple[np.ndarray, ...]] = []
+    steps: list[_VecStep] = []
     try:
         obs, _ = envs.reset(seed=seed)
         if hasattr(teacher, "reset"):
@@ -87,25 +99,25 @@ def collect_teacher_episodes(
             next_obs, reward, term, trunc, info = envs.step(actions)
             original = np.asarray(info.get("original_reward", reward), dtype=np.float64)
             returns += np.where(running, original, 0.0)
-            steps.append((running.copy(), obs, actions, reward, next_obs, term, trunc & ~term))
+            steps.append(_VecStep(running.copy(), obs, actions, reward, next_obs, term, trunc & ~term))
             running &= ~(term | trunc)
             obs = next_obs
     finally:
         envs.close()
-    alive = np.stack([s[0] for s in steps], axis=1)  # (episodes, T): step t of episode i happened
+    alive = np.stack([s.alive for s in steps], axis=1)  # (episodes, T): step t of episode i happened
     lengths = alive.sum(axis=1)
 
-    def episode_major(k: int, dtype: Any) -> np.ndarray:
-        arr = np.stack([np.asarray(s[k]) for s in steps], axis=1)  # (episodes, T, ...)
+    def episode_major(name: str, dtype: Any) -> np.ndarray:
+        arr = np.stack([np.asarray(getattr(s, name)) for s in steps], axis=1)  # (episodes, T, ...)
         return arr[alive].astype(dtype)  # boolean mask keeps episode order, then time order
 
     return TeacherEpisodes(
-        obs=episode_major(1, np.float32),
-        actions=episode_major(2, np.int64),
-        rewards=episode_major(3, np.float32),
-        next_obs=episode_major(4, np.float32),
-        terminated=episode_major(5, bool),
-        truncated=episode_major(6, bool),
+        obs=episode_major("obs", np.float32),
+        actions=episode_major("actions", np.int64),
+        rewards=episode_major("rewards", np.float32),
+        next_obs=episode_major("next_obs", np.float32),
+        terminated=episode_major("terminated", bool),
+        truncated=episode_major("truncated", bool),
         lengths=lengths.astype(np.int64),
         returns=returns,
     )

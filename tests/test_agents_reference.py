@@ -57,9 +57,9 @@ def test_stacked_updates_match_the_reference_update_after_update(options):
     cfg = DDQNConfig(**QUIET, **options)
     trainer = _filled_trainer(cfg, [4, 9])  # two seeds in the stack, each beside its own reference
     stack = trainer.stack
-    refs = [ReferenceDDQN(cfg, trainer.sizes, stack.net.flat[k].clone()) for k in range(2)]
+    refs = [ReferenceDDQN(cfg, trainer.sizes, stack.net.flat[k].cpu()) for k in range(2)]
     rngs = [np.random.default_rng(k) for k in range(2)]
-    start = stack.net.flat.clone()
+    start = stack.net.flat.cpu().clone()
     for n in range(300):
         batch = trainer.buffers.sample([0, 1], rngs, cfg.batch_size)
         losses = stack.learn(batch, cfg, None)
@@ -70,11 +70,12 @@ def test_stacked_updates_match_the_reference_update_after_update(options):
                 stack.copy_target(k)
                 ref.copy_target()
         for k, ref in enumerate(refs):
-            gap = (row_of(ref.q, stack.net.width) - stack.net.flat[k]).abs().max().item()
+            gap = (row_of(ref.q, stack.net.width) - stack.net.flat[k].cpu()).abs().max().item()
             assert gap <= 1e-6, f"update {n}, seed row {k}: parameters differ by {gap:.2e}"
     # The parameters did move (not two idle copies compared), and the two seeds differently.
-    assert (stack.net.flat - start).abs().amax(dim=1).min() > 1e-2
-    assert not torch.allclose(stack.net.flat[0] - start[0], stack.net.flat[1] - start[1])
+    moved = stack.net.flat.cpu() - start
+    assert moved.abs().amax(dim=1).min() > 1e-2
+    assert not torch.allclose(moved[0], moved[1])
 
 
 def test_margin_loss_changes_the_update():
@@ -84,7 +85,7 @@ def test_margin_loss_changes_the_update():
         cfg = DDQNConfig(**QUIET, margin_loss_weight=weight)
         trainer = _filled_trainer(cfg, [4])
         trainer.stack.learn(trainer.buffers.sample([0], [np.random.default_rng(0)], 64), cfg, None)
-        rows.append(trainer.stack.net.flat[0].clone())
+        rows.append(trainer.stack.net.flat[0].cpu().clone())
     assert (rows[0] - rows[1]).abs().max() > 1e-5
 
 

@@ -103,24 +103,22 @@ def eager_update_rate(calls: int) -> float:
         loss.backward()
         opt.step()
 
-    for _ in range(50):
-        update()
+    return _calls_per_second(update, calls)
+
+
+def _calls_per_second(fn, calls: int, warmup: int = 50) -> float:
+    for _ in range(warmup):
+        fn()
     start = time.perf_counter()
     for _ in range(calls):
-        update()
+        fn()
     return calls / (time.perf_counter() - start)
 
 
 def stacked_update_rate(calls: int, k: int) -> float:
     """Updates per second (of all K networks together) of cartpole-lab's stacked update."""
-    trainer = _filled_trainer(k)
-    rows = list(range(k))
-    for _ in range(50):
-        trainer.update(rows)
-    start = time.perf_counter()
-    for _ in range(calls):
-        trainer.update(rows)
-    return calls / (time.perf_counter() - start)
+    trainer, rows = _filled_trainer(k), list(range(k))
+    return _calls_per_second(lambda: trainer.update(rows), calls)
 
 
 class FuncUpdate:
@@ -209,14 +207,8 @@ def _filled_trainer(k: int, seed: int = 0):
 
 def func_update_rate(calls: int, k: int) -> float:
     """Updates per second (of all K networks together) with the ``torch.func`` backward."""
-    func = FuncUpdate(_filled_trainer(k))
-    rows = list(range(k))
-    for _ in range(50):
-        func.update(rows)
-    start = time.perf_counter()
-    for _ in range(calls):
-        func.update(rows)
-    return calls / (time.perf_counter() - start)
+    func, rows = FuncUpdate(_filled_trainer(k)), list(range(k))
+    return _calls_per_second(lambda: func.update(rows), calls)
 
 
 def func_matches_hand_written(k: int, updates: int = 50) -> float:

@@ -103,15 +103,19 @@ def test_row_layout_round_trip():
 
 @pytest.mark.parametrize(
     "options",
-    [{}, {"loss": "huber", "double": False, "target_update": "periodic", "target_update_interval": 100}],
-    ids=["ddqn-mse", "dqn-huber-periodic"],
+    [
+        {},
+        {"loss": "huber", "double": False, "target_update": "periodic", "target_update_interval": 100},
+        {"target_update": "soft", "epsilon_schedule": "step", "train_freq": 2},
+    ],
+    ids=["ddqn-mse", "dqn-huber-periodic", "soft-step-freq2"],
 )
 def test_reference_training_gives_train_ddqn_returns(options):
     """The whole loop: same seed, same randomness order, the same episode returns as train_ddqn."""
     cfg = DDQNConfig(episodes=25, epsilon_decay=0.9, **QUIET, **options)
     ref = train_reference_ddqn(cfg, seed=2)
     fast = train_ddqn(cfg, seed=2).returns
-    assert len(ref) == 25 and sum(ref) > 300  # several hundred gradient steps
+    assert len(ref) == 25 and sum(ref) > 200  # at least about a hundred gradient steps
     assert ref == fast
 
 

@@ -35,8 +35,9 @@ hill climbing only 72.36%, DDQN only 80.74%, DDQN + HC prefill 87.49%."""
 HC_THRESHOLD = 180.0
 """The return the seed report's hill climbing is said to reach (section 5.1)."""
 
-SEED_SOLVED = 195.0
-"""The seed report's "solved" criterion: mean training return >= 195 over 100 consecutive episodes."""
+HC_TEACHER = "hill-climbing"
+"""The teacher of the seed report's hybrid (a method with another teacher is not the report's hybrid)."""
+
 
 
 @dataclass(frozen=True)
@@ -181,7 +182,8 @@ def evaluate_claims(analysis: StudyAnalysis, seed: int = 0) -> list[ClaimResult]
         out.extend(_shaping_claims(analysis, variant, seed))
         if _shaped(analysis, variant):
             continue  # the report's comparisons are about its unshaped setup
-        hybrids = analysis.by_role("hybrid", variant)
+        # the report's hybrid is DDQN with a hill-climbing prefill: other teachers are our questions
+        hybrids = [g for g in analysis.by_role("hybrid", variant) if g.teacher == HC_TEACHER]
         ddqns = analysis.by_role("ddqn", variant)
         dqns = analysis.by_role("dqn", variant)
         hcs = analysis.by_role("hill-climbing", variant)
@@ -258,7 +260,8 @@ def _printed_accuracies(analysis: StudyAnalysis) -> list[ClaimResult | None]:
     out: list[ClaimResult | None] = []
     for variant in analysis.variants:
         for role, printed in PRINTED_ACCURACY.items():
-            for g in [g for g in analysis.by_role(role, variant, as_in_report=True) if g.on_report_setup]:
+            mine = [g for g in analysis.by_role(role, variant, as_in_report=True) if g.on_report_setup]
+            for g in [g for g in mine if role != "hybrid" or g.teacher == HC_TEACHER]:
                 beside = [c for c in analysis.by_role(role, variant) if c.on_report_setup]
                 label = {"hill-climbing": "Hill Climbing Only", "ddqn": "DDQN Only (no HC)",
                          "hybrid": "DDQN + HC Prefill"}[role]  # fmt: skip

@@ -6,6 +6,7 @@ from typing import Any
 
 import numpy as np
 
+from cartpole_lab.controllers.delay import DelayLQRController
 from cartpole_lab.controllers.energy import EnergySwingUpController
 from cartpole_lab.controllers.lqr import LQRController
 from cartpole_lab.controllers.mpc import MPC_SWINGUP_OPTIONS, MPCController
@@ -22,6 +23,14 @@ def _lqr(params: CartPoleParams | None = None, **kwargs: Any) -> LQRController:
 @register_policy("lqr-continuous", "continuous-time LQR (control.lqr), Q=diag(1,1,10,1), R=0.1")
 def _lqr_continuous(params: CartPoleParams | None = None, **kwargs: Any) -> LQRController:
     return LQRController(params, discrete=False, **kwargs)
+
+
+@register_policy(
+    "lqr-delay",
+    "LQR on the delay-augmented model (state + pending commands), latency=STEPS (eval: the env's)",
+)
+def _lqr_delay(params: CartPoleParams | None = None, **kwargs: Any) -> DelayLQRController:
+    return DelayLQRController(params, **kwargs)
 
 
 @register_policy(

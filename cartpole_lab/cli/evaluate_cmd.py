@@ -34,6 +34,15 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="a saved agent's checkpoint: last (default) or best (its best greedy evaluation in training)",
     )
     add_params_arguments(p)
+    add_effect_arguments(p)
+    p.set_defaults(func=run)
+
+
+def add_effect_arguments(p: argparse.ArgumentParser) -> None:
+    """The real-world effect flags (``--sensor-noise``, ``--actuator-latency``, ...; read by
+    :func:`env_options_from_args`)."""
+    from cartpole_lab.cli import non_negative_int
+
     g = p.add_argument_group("real-world effects (cartpole_lab environments)")
     g.add_argument(
         "--randomize",
@@ -64,13 +73,18 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="pushes at random times, RATE per second, of size MAGNITUDE and random sign",
     )
     g.add_argument(
+        "--history-actions",
+        type=non_negative_int,
+        metavar="K",
+        help="append the last K commanded actions (force / force_mag) to the observation",
+    )
+    g.add_argument(
         "--env-arg",
         action="append",
         default=[],
         metavar="NAME=VALUE",
         help="any other keyword of the environment, VALUE as JSON or text, e.g. x_limit=3 (repeatable)",
     )
-    p.set_defaults(func=run)
 
 
 def _split(option: str, text: str, parts: int, optional: int = 0) -> list[str]:
@@ -109,7 +123,7 @@ def env_options_from_args(args: argparse.Namespace) -> dict[str, Any]:
     if args.sensor_noise is not None:
         values = [_float("--sensor-noise", v) for v in args.sensor_noise.split(",")]
         options["sensor_noise"] = values[0] if len(values) == 1 else values
-    for name in ("observation_delay", "actuator_latency", "force_noise", "force_limit"):
+    for name in ("observation_delay", "actuator_latency", "force_noise", "force_limit", "history_actions"):
         value = getattr(args, name)
         if value is not None:
             options[name] = value
@@ -155,6 +169,7 @@ def policy_for_env(name: str, env_id: str, env_options: dict[str, Any], checkpoi
     """
     import gymnasium as gym
 
+    from cartpole_lab.controllers.delay import ENV_DESIGNED, delay_design_options
     from cartpole_lab.policies import action_kwargs_for, known_policies, load_policy
 
     extra: dict[str, Any] = {}
@@ -169,6 +184,8 @@ def policy_for_env(name: str, env_id: str, env_options: dict[str, Any], checkpoi
         raise ValueError(f"--env {env_id}: unsupported option(s) for this environment ({exc})") from None
     try:
         params = env_options.get("params") or getattr(env.unwrapped, "base_params", None)
+        if name in ENV_DESIGNED:  # designed on the env's delay (lqr-delay)
+            extra.update(delay_design_options(getattr(env.unwrapped, "effects", None)))
         return load_policy(name, params=params, **action_kwargs_for(env), **extra)
     finally:
         env.close()

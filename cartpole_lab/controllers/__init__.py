@@ -7,6 +7,7 @@ from cartpole_lab.controllers.base import (
     Policy,
     wrap_angle,
 )
+from cartpole_lab.controllers.delay import DelayLQRController
 from cartpole_lab.controllers.energy import EnergySwingUpController
 from cartpole_lab.controllers.lqr import DEFAULT_Q, DEFAULT_R, LQRController
 from cartpole_lab.controllers.modulation import SigmaDeltaDiscretePolicy
@@ -18,6 +19,7 @@ __all__ = [
     "DEFAULT_R",
     "CascadedPIDController",
     "ContinuousForcePolicy",
+    "DelayLQRController",
     "DiscreteForcePolicy",
     "EnergySwingUpController",
     "ForceController",

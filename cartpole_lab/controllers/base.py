@@ -3,7 +3,10 @@
 A *policy* maps observations to actions of one task: ``act(obs) -> action`` and, batched,
 ``act_batch(obs[N, 4]) -> actions[N]``. A *force controller* maps observations to forces on the
 cart in newtons; adapters turn it into a policy for a discrete task (nearest allowed force) or a
-continuous one (the force itself).
+continuous one (the force itself). The adapters hand the controller the first
+:data:`STATE_DIM` entries of each observation (the state), so a controller also acts on an
+observation that carries more after the state (``history_actions``), and tell it the force
+they commanded (:meth:`ForceController.commanded`).
 """
 
 from __future__ import annotations
@@ -14,6 +17,15 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from cartpole_lab.model.params import CartPoleParams
+
+STATE_DIM = 4
+"""Entries of the state ``[x, x_dot, theta, theta_dot]`` at the start of every observation."""
+
+
+def state_columns(obs: np.ndarray) -> np.ndarray:
+    """The state part of a batch of observations: ``obs[:, :STATE_DIM]`` as float64."""
+    o = np.asarray(obs, dtype=np.float64)
+    return o[:, :STATE_DIM] if o.ndim == 2 and o.shape[1] > STATE_DIM else o
 
 
 @runtime_checkable
@@ -52,6 +64,14 @@ class ForceController(abc.ABC):
 
     def reset(self, n: int = 1) -> None:  # noqa: B027 - stateless controllers need nothing
         """Start ``n`` new episodes (stateless controllers ignore it)."""
+
+    def commanded(self, forces: np.ndarray) -> None:  # noqa: B027 - most controllers need nothing
+        """The forces ``(N,)`` an adapter actually commanded after the last :meth:`force_batch`.
+
+        Called by the adapters at every step (a discrete task's allowed force, a continuous
+        task's force as the env receives it); controllers that remember their own commands
+        (:class:`~cartpole_lab.controllers.delay.DelayLQRController`) override it.
+        """
 
     def saturate(self, force: np.ndarray) -> np.ndarray:
         """Clip forces to ``[-force_mag, +force_mag]``."""
@@ -96,8 +116,10 @@ class DiscreteForcePolicy:
 
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
         """Action indices of shape ``(N,)`` for observations of shape ``(N, 4)``."""
-        u = self.controller.force_batch(np.asarray(obs, dtype=np.float64))
-        return np.argmin(np.abs(u[:, None] - self.forces[None, :]), axis=1)
+        u = self.controller.force_batch(state_columns(obs))
+        index = np.argmin(np.abs(u[:, None] - self.forces[None, :]), axis=1)
+        self.controller.commanded(self.forces[index])
+        return index
 
     def act(self, obs: np.ndarray) -> int:
         """Action index for one observation."""
@@ -117,8 +139,9 @@ class ContinuousForcePolicy:
 
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
         """Forces of shape ``(N, 1)`` (float32, the continuous envs' action dtype)."""
-        u = self.controller.force_batch(np.asarray(obs, dtype=np.float64))
-        return u.astype(np.float32)[:, None]
+        u = self.controller.force_batch(state_columns(obs)).astype(np.float32)
+        self.controller.commanded(u.astype(np.float64))
+        return u[:, None]
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         """Force of shape ``(1,)``."""

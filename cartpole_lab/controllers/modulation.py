@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from cartpole_lab.controllers.base import DiscreteForcePolicy, ForceController
+from cartpole_lab.controllers.base import DiscreteForcePolicy, ForceController, state_columns
 
 
 class SigmaDeltaDiscretePolicy(DiscreteForcePolicy):
@@ -41,10 +41,11 @@ class SigmaDeltaDiscretePolicy(DiscreteForcePolicy):
 
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
         """Action indices of shape ``(N,)`` for observations of shape ``(N, 4)``."""
-        u = self.controller.force_batch(np.asarray(obs, dtype=np.float64))
+        u = self.controller.force_batch(state_columns(obs))
         if self.error.shape != u.shape:
             self.error = np.zeros(u.shape)
         target = u + self.error
         index = np.argmin(np.abs(target[:, None] - self.forces[None, :]), axis=1)
         self.error = target - self.forces[index]
+        self.controller.commanded(self.forces[index])
         return index

@@ -18,7 +18,10 @@ One step, in this order (``docs/environments.md``); the env calls each stage:
    :func:`apply_pushes` turns them into the model's inputs;
 4. the model step, termination and reward (the env's);
 5. :meth:`~EffectsPipeline.observe`: the state of ``observation_delay`` steps ago (a ring of the
-   last states), plus ``sensor_noise`` (:meth:`~EffectsPipeline.sense`).
+   last states), plus ``sensor_noise`` (:meth:`~EffectsPipeline.sense`);
+6. :meth:`~EffectsPipeline.augment`: the task's observation followed by the last
+   ``history_actions`` commanded actions (:mod:`cartpole_lab.envs.history`), which
+   :meth:`~EffectsPipeline.remember` records at stage 2.
 
 :meth:`~EffectsPipeline.reset` resets the rings of some sub-envs (an index array or mask, as the
 vector env's autoresets need) and, when ``dt`` is randomized, their push probability.
@@ -111,6 +114,9 @@ class EffectsPipeline:
         self.delay = eff.observation_delay
         self._states = np.zeros((self.delay + 1, n, 4))
         self._obs_clock = 0
+        # history observation: the last commanded actions (force / force_mag), most recent first
+        self.history = eff.history_actions
+        self._history = np.zeros((n, self.history))
 
     # --- noise -----------------------------------------------------------------------------
     def seed(self, seeds: Sequence[int | None]) -> None:
@@ -158,6 +164,8 @@ class EffectsPipeline:
             self._forces[:, idx] = 0.0
         if self.delay:
             self._states[:, idx] = states[None]
+        if self.history:
+            self._history[idx] = 0.0
         if dt is not None and self._random:
             self._probability[idx] = push_probability(self.effects, dt)
             if self._kick is not None:  # the rows still to come use the new probability
@@ -187,6 +195,13 @@ class EffectsPipeline:
             info["saturated"] = clipped != force
             force = clipped
         return force
+
+    def remember(self, units: np.ndarray) -> None:
+        """Record this step's commanded actions ``(N,)`` (force / force_mag) in the history."""
+        if self.history:
+            h = self._history
+            h[:, 1:] = h[:, :-1]
+            h[:, 0] = units
 
     # --- pushes ----------------------------------------------------------------------------
     def pushes(
@@ -237,3 +252,12 @@ class EffectsPipeline:
         noise = self._sensor[self._t]
         info["sensor_noise"] = noise
         return states + noise
+
+    def augment(self, obs: np.ndarray) -> np.ndarray:
+        """The task's observations ``(N, d)`` followed by the history, ``(N, d + history_actions)``."""
+        if not self.history:
+            return obs
+        out = np.empty((len(obs), obs.shape[1] + self.history), dtype=obs.dtype)
+        out[:, : obs.shape[1]] = obs
+        out[:, obs.shape[1] :] = self._history
+        return out

@@ -2,7 +2,8 @@
 
 An :class:`Effects` value says which effects act on an environment: domain randomization of the
 physical parameters, sensor noise, observation delay, actuator latency, force noise and
-saturation, and pushes. It is plain data (build it from a ``dict`` with :meth:`Effects.from_dict`),
+saturation, pushes, and the history of commanded actions appended to the observation. It is plain
+data (build it from a ``dict`` with :meth:`Effects.from_dict`),
 validated on construction: a bad option raises ``ValueError`` naming it. All effects are off by
 default, and an environment with every effect off runs its plain fast path.
 
@@ -10,7 +11,8 @@ The order in which the effects act on one step is documented in ``docs/environme
 the action becomes a commanded force, which waits ``actuator_latency`` steps, gets Gaussian
 ``force_noise`` and is clipped at ``force_limit`` (saturation); a cart push adds its force over
 the step, a pole push kicks the pole's angular velocity; the model integrates one step; the
-observation is the state of ``observation_delay`` steps ago plus Gaussian ``sensor_noise``.
+observation is the state of ``observation_delay`` steps ago plus Gaussian ``sensor_noise``, followed
+by the last ``history_actions`` commanded actions (:mod:`cartpole_lab.envs.history`).
 """
 
 from __future__ import annotations
@@ -153,6 +155,13 @@ class Effects:
         Pushes at fixed steps of every episode.
     random_pushes : RandomPushes (or mapping) or None
         Pushes at random times.
+    history_actions : int
+        Append the last ``history_actions`` commanded actions to the observation, most recent
+        first, each as its force divided by ``force_mag`` (a discrete action's unit force, e.g.
+        -1 / +1; a continuous force in [-1, 1]), 0 before the episode's first steps. They are the
+        commands as sent, before latency, noise and saturation: with ``actuator_latency`` d <= k
+        the observation holds every command still in flight, so a delayed plant is Markov in it.
+        The observation space grows by ``history_actions`` entries after the task's own.
     """
 
     randomize: Mapping[str, tuple[float, float]] = field(default_factory=dict)
@@ -163,6 +172,7 @@ class Effects:
     force_limit: float | None = None
     pushes: tuple[ScheduledPush, ...] = ()
     random_pushes: RandomPushes | None = None
+    history_actions: int = 0
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -170,6 +180,7 @@ class Effects:
         set_(self, "sensor_noise", _validate_sensor_noise(self.sensor_noise))
         set_(self, "observation_delay", _steps("observation_delay", self.observation_delay))
         set_(self, "actuator_latency", _steps("actuator_latency", self.actuator_latency))
+        set_(self, "history_actions", _steps("history_actions", self.history_actions))
         set_(self, "force_noise", _non_negative("force_noise", self.force_noise))
         if self.force_limit is not None:
             limit = _number("force_limit", self.force_limit)
@@ -209,6 +220,7 @@ class Effects:
             "force_limit": self.force_limit,
             "pushes": [dataclasses.asdict(p) for p in self.pushes],
             "random_pushes": dataclasses.asdict(self.random_pushes) if self.random_pushes else None,
+            "history_actions": self.history_actions,
         }
 
     # --- what is on ---------------------------------------------------------------------
@@ -235,6 +247,7 @@ class Effects:
             or self.actuator_latency
             or self.force_limit is not None
             or self.pushes
+            or self.history_actions
         )
 
 

@@ -21,6 +21,7 @@ from gymnasium.envs.classic_control import utils as gym_utils
 
 from cartpole_lab.envs.draws import RESET_HIGH, RESET_LOW, SINGLE_NOISE_BLOCK, reset_draws
 from cartpole_lab.envs.effects import ALL, EffectsPipeline, apply_pushes
+from cartpole_lab.envs.history import extend_space
 from cartpole_lab.envs.options import Effects, ScheduledPush, split_options
 from cartpole_lab.envs.task import Task
 from cartpole_lab.model.dynamics import SCALAR_OPS, step_components
@@ -83,7 +84,9 @@ class CartPoleLabEnv(gym.Env):
         self.metadata = {**self.metadata, "render_fps": round(1.0 / self.base_params.dt)}
 
         self.action_space = task.action_space(self.base_params.force_mag)
-        self.observation_space = task.observation_space()
+        self.observation_space = extend_space(
+            task.observation_space(), self.effects.history_actions, task.unit_forces
+        )
         self._continuous = task.unit_forces is None
         self._effects_active = self.effects.active
         self._dt_randomized = "dt" in self.effects.randomize
@@ -147,7 +150,7 @@ class CartPoleLabEnv(gym.Env):
             pipeline.reset(ALL, states, self.params.dt if self._dt_randomized else None)
             pipeline.next_row()
             raw: dict[str, Any] = {}
-            obs = self.task.observe_states(pipeline.sense(states, raw))[0]
+            obs = pipeline.augment(self.task.observe_states(pipeline.sense(states, raw)))[0]
             info["state"] = self._state
             if "sensor_noise" in raw:
                 info["sensor_noise"] = tuple(raw["sensor_noise"][0].tolist())
@@ -220,6 +223,7 @@ class CartPoleLabEnv(gym.Env):
         pipeline.next_row()
         self._commanded[0] = commanded
         force = pipeline.actuate(self._commanded, raw).item()
+        pipeline.remember(self._commanded / self._force_mag)
         self._step_index[0] = self._elapsed
         pushes = pipeline.pushes(self._step_index, raw, self._pending_push)
         self._pending_push = None
@@ -238,7 +242,7 @@ class CartPoleLabEnv(gym.Env):
         self._elapsed += 1
         truncated = self._elapsed >= self.max_episode_steps
         self._states[0] = self._state
-        obs = self.task.observe_states(pipeline.observe(self._states, raw))[0]
+        obs = pipeline.augment(self.task.observe_states(pipeline.observe(self._states, raw)))[0]
         info: dict[str, Any] = {}
         if "commanded_force" in raw:
             info["commanded_force"] = commanded

@@ -28,6 +28,7 @@ from gymnasium.vector.utils import batch_space
 
 from cartpole_lab.envs.draws import RESET_HIGH, RESET_LOW, unit_doubles
 from cartpole_lab.envs.effects import EffectsPipeline, apply_pushes
+from cartpole_lab.envs.history import extend_space
 from cartpole_lab.envs.options import Effects, split_options
 from cartpole_lab.envs.single import check_horizon
 from cartpole_lab.envs.task import Task
@@ -90,7 +91,9 @@ class CartPoleLabVectorEnv(VectorEnv):
 
         self.single_action_space = task.action_space(self.base_params.force_mag)
         self.action_space = batch_space(self.single_action_space, n)
-        self.single_observation_space = task.observation_space()
+        self.single_observation_space = extend_space(
+            task.observation_space(), self.effects.history_actions, task.unit_forces
+        )
         self.observation_space = batch_space(self.single_observation_space, n)
 
         eff = self.effects
@@ -213,7 +216,7 @@ class CartPoleLabVectorEnv(VectorEnv):
             info["params"] = {k: getattr(self.params, k).copy() for k in eff.randomize}
         self._effects.next_row()
         seen = self._effects.sense(info["state"], info)
-        return self.task.observe_states(seen), info
+        return self._effects.augment(self.task.observe_states(seen)), info
 
     # --- step --------------------------------------------------------------------------------
     def _commanded(self, actions: Any) -> np.ndarray:
@@ -292,6 +295,7 @@ class CartPoleLabVectorEnv(VectorEnv):
         info: dict[str, Any] = {}
         effects.next_row()
         force = effects.actuate(commanded, info)
+        effects.remember(commanded / self.params.force_mag)
         x, x_dot, theta, theta_dot = self._state
         total = force
         pushes = effects.pushes(self.steps, info)
@@ -304,7 +308,7 @@ class CartPoleLabVectorEnv(VectorEnv):
         info["state"] = states
         if self.effects.randomize:
             info["params"] = {k: getattr(self.params, k).copy() for k in self.effects.randomize}
-        return self.task.observe_states(seen), reward, terminated, truncated, info
+        return effects.augment(self.task.observe_states(seen)), reward, terminated, truncated, info
 
     # --- rendering ---------------------------------------------------------------------------
     def render(self) -> list[np.ndarray] | None:

@@ -11,6 +11,10 @@ A saved model is a directory::
         best_weights.json    hill-climbing best checkpoint (same layout), when an evaluation ran
         records.jsonl        the training records (episodes and evaluations), one JSON per line
 
+``metadata["observation"]`` is ``{"history_actions": k, "action_values": [...]}`` for a model
+trained on the action-history observation (``null`` otherwise); the loaders then wrap the policy
+in :class:`~cartpole_lab.envs.history.ActionHistoryPolicy`, so it acts on a plain environment.
+
 The weights files are the last checkpoint; ``metadata["best"]`` (``file``, ``sha256`` and the
 ``evaluation`` record that selected it) describes the best one, ``null`` when none was kept.
 :func:`cartpole_lab.load_policy` ("models/NAME", ``checkpoint="last"`` or ``"best"``) picks the
@@ -31,6 +35,7 @@ import numpy as np
 from cartpole_lab.agents.greedy import LinearPolicy, QNetworkPolicy
 from cartpole_lab.agents.records import TrainingResult
 from cartpole_lab.controllers.base import Policy
+from cartpole_lab.envs.history import METADATA_KEY, observation_metadata, wrap_saved_policy
 from cartpole_lab.policies import PolicyLoadError
 
 FORMAT_VERSION = 1
@@ -87,6 +92,7 @@ def save_model(result: TrainingResult, path: str | Path, extra: dict[str, Any] |
         "seed": result.seed,
         "env_id": result.env_id,
         "env_kwargs": result.env_kwargs,
+        METADATA_KEY: observation_metadata(result.env_id, result.env_kwargs),
         "teacher": result.teacher,
         "config": result.config,
         "summary": result.summary(),
@@ -189,7 +195,7 @@ def load_ddqn(path: str | Path, checkpoint: str = "last", **kwargs: Any) -> Poli
     sizes = meta.get("architecture", {}).get("sizes")
     if sizes is not None and list(policy.sizes) != list(sizes):
         raise PolicyLoadError(f"{path}: weights have sizes {list(policy.sizes)}, metadata says {sizes}")
-    return policy
+    return wrap_saved_policy(policy, meta)
 
 
 def load_linear(path: str | Path, checkpoint: str = "last", **kwargs: Any) -> Policy:
@@ -206,4 +212,4 @@ def load_linear(path: str | Path, checkpoint: str = "last", **kwargs: Any) -> Po
     shape = meta.get("architecture", {}).get("shape")
     if shape is not None and list(w.shape) != list(shape):
         raise PolicyLoadError(f"{path}: weights have shape {list(w.shape)}, metadata says {shape}")
-    return policy
+    return wrap_saved_policy(policy, meta)

@@ -8,6 +8,9 @@ Every hyper-parameter of :class:`DDQNConfig` / :class:`HillClimbingConfig` is a 
 ``--shaping NAME`` (``--shaping-option KEY=VALUE``, repeatable) trains DDQN on a shaped reward
 (``docs/shaping.md``; the shaping's discount is the agent's ``--gamma``); every reported return,
 evaluation and "solved" test stays on the environment's original reward.
+The real-world effect flags of ``eval`` (``--actuator-latency 4``, ``--sensor-noise 0.02``,
+``--history-actions 4``, ``--param NAME=VALUE``, ...) set the training environment; they are
+saved in the model's metadata.
 """
 
 from __future__ import annotations
@@ -46,7 +49,8 @@ def _parser_for(name: str, default: Any, annotation: str):
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``train`` sub-command."""
-    from cartpole_lab.cli import non_negative_int, positive_int
+    from cartpole_lab.cli import add_params_arguments, non_negative_int, positive_int
+    from cartpole_lab.cli.evaluate_cmd import add_effect_arguments
 
     p = sub.add_parser(
         "train",
@@ -66,8 +70,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--prefill-episodes", type=non_negative_int, help="teacher episodes (50 with a teacher)")
     p.add_argument(
-        "--env", default="cartpole_lab/Balance-v0", help="Gymnasium environment id (cartpole_lab/Balance-v0)"
+        "--env",
+        default="cartpole_lab/Balance-v0",
+        help="environment: balance, swingup, or a Gymnasium id (cartpole_lab/Balance-v0)",
     )
+    add_params_arguments(p)
+    add_effect_arguments(p)
     from cartpole_lab.shaping import known_shapings
 
     p.add_argument(
@@ -211,10 +219,24 @@ def _shaped_env_kwargs(args: argparse.Namespace, base: str, gamma: float | None)
     return kwargs
 
 
+def _effect_env_kwargs(args: argparse.Namespace, env_id: str) -> dict[str, Any]:
+    """The training env's effect and ``params`` keywords from the flags (``params`` as a dict)."""
+    from cartpole_lab.cli.evaluate_cmd import env_options_from_args
+
+    options = env_options_from_args(args)
+    if "params" in options:
+        options["params"] = options["params"].to_dict()  # JSON-able (the model's metadata)
+    if options and not env_id.startswith("cartpole_lab/"):
+        raise ValueError(f"--env {env_id}: effect and --param flags need a cartpole_lab environment")
+    return options
+
+
 def run(args: argparse.Namespace) -> int:
     """Train, save, print the summary."""
     from cartpole_lab.agents import save_model, train_hill_climbing
     from cartpole_lab.agents.config import DDQNConfig, HillClimbingConfig
+    from cartpole_lab.controllers.delay import ENV_DESIGNED, delay_design_options
+    from cartpole_lab.envs.registration import resolve_env_id
     from cartpole_lab.policies import load_policy
 
     method = args.method
@@ -226,13 +248,17 @@ def run(args: argparse.Namespace) -> int:
     cfg = _config(cls, args, method)
     if args.episodes:
         cfg = cfg.replace(episodes=args.episodes)
-    env_kwargs = _shaped_env_kwargs(args, base, getattr(cfg, "gamma", None))
+    env_id = resolve_env_id(args.env)
+    effect_kwargs = _effect_env_kwargs(args, env_id)
+    env_kwargs = {**effect_kwargs, **_shaped_env_kwargs(args, base, getattr(cfg, "gamma", None))}
     out = Path(args.out or f"models/{method}-seed{args.seed}")
     show = not args.no_progress and sys.stderr.isatty()
     extra: dict[str, Any] = {"command": "cartpole-lab " + " ".join(sys.argv[1:]) if sys.argv else None}
     if base == "hill-climbing":
         with _Bar(cfg.episodes, f"hill climbing seed {args.seed}", show) as bar:
-            result = train_hill_climbing(cfg, seed=args.seed, env_id=args.env, callback=bar)
+            result = train_hill_climbing(
+                cfg, seed=args.seed, env_id=env_id, env_kwargs=env_kwargs, callback=bar
+            )
     else:
         from cartpole_lab.agents import train_ddqn
 
@@ -244,18 +270,22 @@ def run(args: argparse.Namespace) -> int:
             if teacher_name == "hill-climbing":
                 hc_cfg = HillClimbingConfig()
                 with _Bar(hc_cfg.episodes, f"teacher: hill climbing seed {args.seed}", show) as bar:
-                    hc = train_hill_climbing(hc_cfg, seed=args.seed, env_id=args.env, callback=bar)
+                    hc = train_hill_climbing(
+                        hc_cfg, seed=args.seed, env_id=env_id, env_kwargs=effect_kwargs, callback=bar
+                    )
                 teacher, charged = hc.policy, hc.env_steps
                 extra["teacher_training"] = {"method": "hill-climbing", "config": hc.config, **hc.summary()}
             else:
-                teacher = load_policy(teacher_name)
+                # the nominal design; lqr-delay is designed on the training env's delay
+                design = delay_design_options(effect_kwargs) if teacher_name in ENV_DESIGNED else {}
+                teacher = load_policy(teacher_name, **design)
         elif args.prefill_episodes:
             raise ValueError("--prefill-episodes: needs a teacher (--prefill TEACHER)")
         with _Bar(cfg.episodes, f"{method} seed {args.seed}", show) as bar:
             result = train_ddqn(
                 cfg,
                 seed=args.seed,
-                env_id=args.env,
+                env_id=env_id,
                 env_kwargs=env_kwargs,
                 teacher=teacher,
                 teacher_name=teacher_name,

@@ -164,11 +164,14 @@ def delay_design_options(effects: Any) -> dict[str, Any]:
     """The :class:`DelayLQRController` options an environment's effects imply.
 
     ``latency``: actuator latency plus observation delay; ``force_limit``: the effects' saturation
-    (when set). ``effects`` is an :class:`~cartpole_lab.envs.options.Effects`, a mapping of its
-    fields, or ``None`` (no effect: ``{"latency": 0}``).
+    (when set). ``effects`` is an :class:`~cartpole_lab.envs.options.Effects`, a mapping of
+    environment keywords (its keys that are not effect fields are ignored), or ``None`` (no
+    effect: ``{"latency": 0}``).
     """
-    from cartpole_lab.envs.options import Effects
+    from cartpole_lab.envs.options import EFFECT_FIELDS, Effects
 
+    if isinstance(effects, Mapping):
+        effects = {k: v for k, v in effects.items() if k in EFFECT_FIELDS}
     eff = Effects.coerce(effects if isinstance(effects, (Effects, Mapping)) else None)
     options: dict[str, Any] = {"latency": eff.actuator_latency + eff.observation_delay}
     if eff.force_limit is not None:

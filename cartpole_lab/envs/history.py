@@ -59,6 +59,8 @@ def observation_metadata(env_id: str, env_kwargs: Mapping[str, Any]) -> dict[str
     ``gymnasium.make(env_id, **env_kwargs)``: ``k`` its ``history_actions``, ``action_values[i]``
     the history entry of discrete action ``i`` (its unit force; ``None`` for a continuous task).
     """
+    if "history_actions" not in env_kwargs and "effects" not in env_kwargs:
+        return None
     import gymnasium as gym
 
     import cartpole_lab.envs  # noqa: F401  (registers the environments)

@@ -32,9 +32,8 @@ def test_models_without_history_record_none_and_load_bare(tmp_path):
     path = save_model(result, tmp_path / "hc")
     assert read_metadata(path)["observation"] is None
     assert not isinstance(load_policy(str(path)), ActionHistoryPolicy)
-    linear = train_hill_climbing(
-        HillClimbingConfig(episodes=3, eval_every=0, final_eval=False), seed=0, env_kwargs={"history_actions": 2}
-    )
+    cfg = HillClimbingConfig(episodes=3, eval_every=0, final_eval=False)
+    linear = train_hill_climbing(cfg, seed=0, env_kwargs={"history_actions": 2})
     loaded = load_policy(str(save_model(linear, tmp_path / "hc2")))
     assert isinstance(loaded, ActionHistoryPolicy) and loaded.base_dim == 4
 
@@ -49,7 +48,8 @@ def test_cli_train_with_effects_then_eval_without_the_history_flag(tmp_path, cap
     meta = read_metadata(out)
     assert meta["env_id"] == "cartpole_lab/Balance-v0"
     assert meta["env_kwargs"] == {"actuator_latency": 4, "sensor_noise": 0.02, "history_actions": 4}
-    plant = ["--env", "balance", "--actuator-latency", "4", "--sensor-noise", "0.02", "--episodes", "5", "--json"]
+    plant = ["--env", "balance", "--actuator-latency", "4", "--sensor-noise", "0.02"]
+    plant += ["--episodes", "5", "--json"]
     assert main(["eval", str(out), *plant]) == 0
     without = json.loads(capsys.readouterr().out)
     assert main(["eval", str(out), *plant, "--history-actions", "4"]) == 0

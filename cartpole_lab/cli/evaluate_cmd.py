@@ -58,6 +58,11 @@ def add_effect_arguments(p: argparse.ArgumentParser) -> None:
     )
     g.add_argument("--observation-delay", type=non_negative_int, metavar="STEPS", help="observation delay")
     g.add_argument("--actuator-latency", type=non_negative_int, metavar="STEPS", help="actuator latency")
+    g.add_argument(
+        "--randomize-latency",
+        metavar="LOW:HIGH",
+        help="draw the actuator latency uniformly from the integers LOW..HIGH at each reset",
+    )
     g.add_argument("--force-noise", type=float, metavar="STD", help="std of Gaussian noise on the force, N")
     g.add_argument("--force-limit", type=float, metavar="N", help="actuator saturation, N")
     g.add_argument(
@@ -127,6 +132,12 @@ def env_options_from_args(args: argparse.Namespace) -> dict[str, Any]:
         value = getattr(args, name)
         if value is not None:
             options[name] = value
+    if args.randomize_latency is not None:
+        low, high = _split("--randomize-latency", args.randomize_latency, 2)
+        try:
+            options["randomize_latency"] = (int(low), int(high))
+        except ValueError:
+            raise ValueError(f"--randomize-latency {args.randomize_latency!r}: expected LOW:HIGH") from None
     if args.push:
         pushes = []
         for item in args.push:

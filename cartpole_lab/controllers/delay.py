@@ -31,7 +31,7 @@ import numpy as np
 import scipy.linalg
 
 from cartpole_lab.controllers.base import ForceController, wrap_angle
-from cartpole_lab.controllers.lqr import DEFAULT_Q, DEFAULT_R
+from cartpole_lab.controllers.lqr import DEFAULT_Q, DEFAULT_R, lqr_weights
 from cartpole_lab.model.linearize import linearize_discrete
 from cartpole_lab.model.params import CartPoleParams
 
@@ -105,12 +105,7 @@ class DelayLQRController(ForceController):
         super().__init__(params)
         if isinstance(latency, bool) or not isinstance(latency, (int, np.integer)) or latency < 0:
             raise ValueError(f"latency: expected a non-negative integer number of steps, got {latency!r}")
-        q_arr = np.asarray(q, dtype=float)
-        q_mat = np.diag(q_arr) if q_arr.ndim == 1 else q_arr
-        if q_mat.shape != (4, 4):
-            raise ValueError(f"q: expected 4 weights or a 4x4 matrix, got shape {q_arr.shape}")
-        if not (np.isfinite(r) and r > 0):
-            raise ValueError(f"r: expected a positive number, got {r!r}")
+        q_mat, self.R = lqr_weights(q, r)
         if not (np.isfinite(pending_weight) and pending_weight >= 0):
             raise ValueError(f"pending_weight: expected a non-negative number, got {pending_weight!r}")
         if force_limit is not None and not (np.isfinite(force_limit) and force_limit > 0):
@@ -120,7 +115,6 @@ class DelayLQRController(ForceController):
         self.plant = linearize_discrete(self.params)
         self.A, self.B = augmented_model(self.plant.A, self.plant.B, d)
         self.Q = scipy.linalg.block_diag(q_mat, pending_weight * np.eye(d))
-        self.R = np.array([[float(r)]])
         k, p, e = control.dlqr(self.A, self.B, self.Q, self.R)
         self.K = np.asarray(k, dtype=float).reshape(1, 4 + d)
         self.P = np.asarray(p, dtype=float)
@@ -164,15 +158,20 @@ def delay_design_options(effects: Any) -> dict[str, Any]:
     """The :class:`DelayLQRController` options an environment's effects imply.
 
     ``latency``: actuator latency plus observation delay; ``force_limit``: the effects' saturation
-    (when set). ``effects`` is an :class:`~cartpole_lab.envs.options.Effects`, a mapping of
-    environment keywords (its keys that are not effect fields are ignored), or ``None`` (no
-    effect: ``{"latency": 0}``).
+    (when set); a randomized latency raises ``ValueError``. ``effects`` is an
+    :class:`~cartpole_lab.envs.options.Effects`, a mapping of environment keywords (its keys that
+    are not effect fields are ignored), or ``None`` (no effect: ``{"latency": 0}``).
     """
     from cartpole_lab.envs.options import EFFECT_FIELDS, Effects
 
     if isinstance(effects, Mapping):
         effects = {k: v for k, v in effects.items() if k in EFFECT_FIELDS}
     eff = Effects.coerce(effects if isinstance(effects, (Effects, Mapping)) else None)
+    if eff.randomize_latency is not None:
+        raise ValueError(
+            f"lqr-delay: designed on one latency, the env draws it from {list(eff.randomize_latency)}; "
+            "give latency=STEPS"
+        )
     options: dict[str, Any] = {"latency": eff.actuator_latency + eff.observation_delay}
     if eff.force_limit is not None:
         options["force_limit"] = eff.force_limit

@@ -18,6 +18,17 @@ DEFAULT_R = 0.1
 """Default force weight ``R`` (per N^2)."""
 
 
+def lqr_weights(q: Any, r: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(Q, R)`` from 4 state weights or a 4x4 matrix and a force weight (``ValueError`` on bad ones)."""
+    q_arr = np.asarray(q, dtype=float)
+    q_mat = np.diag(q_arr) if q_arr.ndim == 1 else q_arr
+    if q_mat.shape != (4, 4):
+        raise ValueError(f"q: expected 4 weights or a 4x4 matrix, got shape {q_arr.shape}")
+    if not (np.isfinite(r) and r > 0):
+        raise ValueError(f"r: expected a positive number, got {r!r}")
+    return q_mat, np.array([[float(r)]])
+
+
 class LQRController(ForceController):
     """State feedback ``F = -K s`` about the upright equilibrium, clipped to ``+- force_mag``.
 
@@ -61,13 +72,7 @@ class LQRController(ForceController):
         discrete: bool = True,
     ) -> None:
         super().__init__(params)
-        q_arr = np.asarray(q, dtype=float)
-        self.Q = np.diag(q_arr) if q_arr.ndim == 1 else q_arr
-        if self.Q.shape != (4, 4):
-            raise ValueError(f"q: expected 4 weights or a 4x4 matrix, got shape {q_arr.shape}")
-        if not (np.isfinite(r) and r > 0):
-            raise ValueError(f"r: expected a positive number, got {r!r}")
-        self.R = np.array([[float(r)]])
+        self.Q, self.R = lqr_weights(q, r)
         self.discrete_design = discrete
         if discrete:
             self.plant = linearize_discrete(self.params)

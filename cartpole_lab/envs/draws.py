@@ -4,8 +4,9 @@ Each (sub-)environment owns two generators:
 
 - its Gymnasium generator ``np_random`` (seeded by ``reset(seed=...)``), from which every reset
   draws, in this order, the 4 components of the start state (uniform in ``[low, high]``, exactly
-  as Gymnasium's CartPole does) and then one uniform value per randomized parameter (in sorted
-  name order): ``4 + len(randomize)`` doubles, each one 64-bit output of the bit generator;
+  as Gymnasium's CartPole does), then one uniform value per randomized parameter (in sorted
+  name order) and, with ``randomize_latency``, one for the latency: ``4 + len(randomize)
+  (+ 1)`` doubles, each one 64-bit output of the bit generator;
 - a *noise key* (64 bits, from ``SeedSequence([seed, NOISE_STREAM])`` at a seeded reset, kept
   across episodes otherwise) and a counter of the noise rows used so far. Row ``k`` of the noise
   stream is a pure function of ``(key, k)``, :func:`noise_rows`: two 64-bit words from the
@@ -48,14 +49,27 @@ def unit_doubles(raw: np.ndarray) -> np.ndarray:
 
 def reset_draws(
     rng: np.random.Generator, effects: Effects, low: float, high: float
-) -> tuple[np.ndarray, dict]:
-    """Start-state perturbation ``(4,)`` and randomized parameters of one reset (the single env's way)."""
+) -> tuple[np.ndarray, dict, int | None]:
+    """Start-state perturbation ``(4,)``, randomized parameters and latency of one reset (single env).
+
+    The latency is ``None`` unless ``effects.randomize_latency`` is set.
+    """
     state = rng.uniform(low=low, high=high, size=(4,))
-    if not effects.randomize:
-        return state, {}
-    bounds = np.array(list(effects.randomize.values()))
-    values = rng.uniform(bounds[:, 0], bounds[:, 1])  # one draw per parameter, in order
-    return state, dict(zip(effects.randomize, values.tolist(), strict=True))
+    drawn: dict = {}
+    if effects.randomize:
+        bounds = np.array(list(effects.randomize.values()))
+        values = rng.uniform(bounds[:, 0], bounds[:, 1])  # one draw per parameter, in order
+        drawn = dict(zip(effects.randomize, values.tolist(), strict=True))
+    latency = None
+    if effects.randomize_latency is not None:
+        latency = int(latency_from_unit(np.array([rng.random()]), effects.randomize_latency)[0])
+    return state, drawn, latency
+
+
+def latency_from_unit(u: np.ndarray, bounds: tuple[int, int]) -> np.ndarray:
+    """Latencies uniform on the integers ``low..high`` from doubles ``u`` in ``[0, 1)``."""
+    low, high = bounds
+    return np.minimum(low + np.floor(u * (high - low + 1)).astype(np.int64), high)
 
 
 NOISE_BLOCK = 64

@@ -91,8 +91,12 @@ class EffectsPipeline:
         self._sensor_std = np.asarray(eff.sensor_noise) if any(eff.sensor_noise) else None
         self._sensor: np.ndarray | None = None  # block of sensor noise (B, N, 4)
         self._force_noise: np.ndarray | None = None  # block of force noise (B, N)
-        # actuator: ring of the last commanded forces, slot-major
-        self.latency = eff.actuator_latency
+        # actuator: ring of the last commanded forces, slot-major; with randomize_latency the
+        # ring holds the largest latency and each sub-env reads its own slot
+        self._per_env = eff.randomize_latency is not None
+        self.latency = eff.randomize_latency[1] if self._per_env else eff.actuator_latency
+        self.latencies = np.full(n, eff.randomize_latency[0] if self._per_env else self.latency)
+        self._columns = np.arange(n)
         self._forces = np.zeros((self.latency + 1, n))
         self._force_clock = 0
         self.limit = eff.force_limit
@@ -154,14 +158,23 @@ class EffectsPipeline:
             self._kick = np.where(self._push_u < self._probability, self._signed, 0.0)
 
     # --- reset -----------------------------------------------------------------------------
-    def reset(self, idx: Index, states: np.ndarray, dt: float | np.ndarray | None = None) -> None:
+    def reset(
+        self,
+        idx: Index,
+        states: np.ndarray,
+        dt: float | np.ndarray | None = None,
+        latency: int | np.ndarray | None = None,
+    ) -> None:
         """Reset sub-envs ``idx`` to the start ``states`` (``(k, 4)``).
 
         The actuator's ring holds 0 N, the observation's ring the start state; ``dt``, when
-        given (``dt`` is randomized), is their new time step and sets their push probability.
+        given (``dt`` is randomized), is their new time step and sets their push probability;
+        ``latency``, when given (``randomize_latency``), their new actuator latency.
         """
         if self.latency:
             self._forces[:, idx] = 0.0
+        if latency is not None:
+            self.latencies[idx] = latency
         if self.delay:
             self._states[:, idx] = states[None]
         if self.history:
@@ -182,9 +195,12 @@ class EffectsPipeline:
             size = self.latency + 1
             self._force_clock = c = self._force_clock + 1
             self._forces[c % size] = commanded
-            force = self._forces[(c + 1) % size]  # a view of the ring: copied below
+            if self._per_env:  # each sub-env's own latency (a new array)
+                force = self._forces[(c - self.latencies) % size, self._columns]
+            else:
+                force = self._forces[(c + 1) % size]  # a view of the ring: copied below
             info["commanded_force"] = commanded
-            if self._force_noise is None and self.limit is None:
+            if self._force_noise is None and self.limit is None and not self._per_env:
                 force = force.copy()
         if self._force_noise is not None:
             noise = self._force_noise[self._t]

@@ -147,6 +147,11 @@ class Effects:
         The observation is the (noisy) state of this many steps ago (the initial state until then).
     actuator_latency : int
         The force applied is the one commanded this many steps ago (0 N until then).
+    randomize_latency : (int, int) or None
+        Domain randomization of the actuator latency: at each reset the latency is drawn uniformly
+        from the integers ``low, ..., high`` with the environment's generator (after the
+        randomized parameters), reported in ``info["actuator_latency"]`` at reset. Exclusive with
+        a non-zero ``actuator_latency``.
     force_noise : float
         Standard deviation of zero-mean Gaussian noise added to the commanded force, N.
     force_limit : float or None
@@ -168,6 +173,7 @@ class Effects:
     sensor_noise: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
     observation_delay: int = 0
     actuator_latency: int = 0
+    randomize_latency: tuple[int, int] | None = None
     force_noise: float = 0.0
     force_limit: float | None = None
     pushes: tuple[ScheduledPush, ...] = ()
@@ -181,6 +187,9 @@ class Effects:
         set_(self, "observation_delay", _steps("observation_delay", self.observation_delay))
         set_(self, "actuator_latency", _steps("actuator_latency", self.actuator_latency))
         set_(self, "history_actions", _steps("history_actions", self.history_actions))
+        if self.randomize_latency is not None:
+            bounds = _validate_latency_range(self.randomize_latency, self.actuator_latency)
+            set_(self, "randomize_latency", bounds)
         set_(self, "force_noise", _non_negative("force_noise", self.force_noise))
         if self.force_limit is not None:
             limit = _number("force_limit", self.force_limit)
@@ -216,6 +225,7 @@ class Effects:
             "sensor_noise": list(self.sensor_noise),
             "observation_delay": self.observation_delay,
             "actuator_latency": self.actuator_latency,
+            "randomize_latency": list(self.randomize_latency) if self.randomize_latency else None,
             "force_noise": self.force_noise,
             "force_limit": self.force_limit,
             "pushes": [dataclasses.asdict(p) for p in self.pushes],
@@ -245,6 +255,7 @@ class Effects:
             or self.noisy
             or self.observation_delay
             or self.actuator_latency
+            or self.randomize_latency
             or self.force_limit is not None
             or self.pushes
             or self.history_actions
@@ -272,6 +283,18 @@ def _validate_randomize(value: Any) -> dict[str, tuple[float, float]]:
                 raise ValueError(f"{option}: bound {bound!r} is not a valid value ({exc})") from None
         out[name] = (low, high)
     return out
+
+
+def _validate_latency_range(value: Any, fixed: int) -> tuple[int, int]:
+    option = "randomize_latency"
+    if isinstance(value, (str, bytes)) or not isinstance(value, Sequence) or len(value) != 2:
+        raise ValueError(f"{option}: expected a (low, high) pair of steps, got {value!r}")
+    low, high = _steps(f"{option}.low", value[0]), _steps(f"{option}.high", value[1])
+    if low > high:
+        raise ValueError(f"{option}: low {low} is greater than high {high}")
+    if fixed:
+        raise ValueError(f"{option}: given with actuator_latency={fixed}; give one of them")
+    return low, high
 
 
 def _validate_sensor_noise(value: Any) -> tuple[float, float, float, float]:

@@ -128,7 +128,7 @@ class CartPoleLabEnv(gym.Env):
         super().reset(seed=seed)
         eff = self.effects
         low, high = gym_utils.maybe_parse_reset_bounds(options, RESET_LOW, RESET_HIGH)
-        state, drawn = reset_draws(self.np_random, eff, low, high)
+        state, drawn, latency = reset_draws(self.np_random, eff, low, high)
         if self.task.start_angle:
             state[2] += self.task.start_angle
         self._state = (float(state[0]), float(state[1]), float(state[2]), float(state[3]))
@@ -147,7 +147,9 @@ class CartPoleLabEnv(gym.Env):
             if seed is not None or not pipeline.seeded:
                 pipeline.seed([seed])
             states = np.array((self._state,))
-            pipeline.reset(ALL, states, self.params.dt if self._dt_randomized else None)
+            pipeline.reset(ALL, states, self.params.dt if self._dt_randomized else None, latency)
+            if latency is not None:
+                info["actuator_latency"] = latency
             pipeline.next_row()
             raw: dict[str, Any] = {}
             obs = pipeline.augment(self.task.observe_states(pipeline.sense(states, raw)))[0]

@@ -12,7 +12,8 @@ action, resets it and returns the first observation of the new episode with rewa
 N, shape ``(N,)``, 0 on an autoreset step), ``"state"`` (the true states, ``(N, 4)``) and, for the
 effects that are on, ``"commanded_force"``, ``"force_noise"``, ``"saturated"``, ``"push_cart"``
 (impulse, N s), ``"push_pole"`` (angular-velocity kick, rad/s), ``"sensor_noise"`` (``(N, 4)``)
-and ``"params"`` (a dict of ``(N,)`` arrays of the randomized parameters).
+``"params"`` (a dict of ``(N,)`` arrays of the randomized parameters) and, at reset with
+``randomize_latency``, ``"actuator_latency"`` (``(N,)`` integers).
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from cartpole_lab.envs.draws import RESET_HIGH, RESET_LOW, unit_doubles
+from cartpole_lab.envs.draws import RESET_HIGH, RESET_LOW, latency_from_unit, unit_doubles
 from cartpole_lab.envs.effects import EffectsPipeline, apply_pushes
 from cartpole_lab.envs.history import extend_space
 from cartpole_lab.envs.options import Effects, split_options
@@ -111,7 +112,7 @@ class CartPoleLabVectorEnv(VectorEnv):
         self.prev_done = np.zeros(n, dtype=bool)
         self._low, self._high = RESET_LOW, RESET_HIGH
         # uniform doubles from the raw 64-bit outputs of each sub-env's generator, in blocks
-        self._draws_per_reset = 4 + len(eff.randomize)
+        self._draws_per_reset = 4 + len(eff.randomize) + (eff.randomize_latency is not None)
         self._raw_size = 64 * self._draws_per_reset
         self._unit = np.zeros((n, self._raw_size))  # the doubles they stand for
         self._raw_ptr = np.zeros(n, dtype=np.int64)
@@ -145,6 +146,8 @@ class CartPoleLabVectorEnv(VectorEnv):
     def _draw_resets(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Start states ``(k, 4)`` and randomized parameters ``(k, r)`` of sub-envs ``idx``.
 
+        With ``randomize_latency`` the last column of the parameters is the latency's uniform.
+
         The same numbers as :func:`~cartpole_lab.envs.draws.reset_draws` on each sub-env's
         generator, computed from raw outputs fetched in blocks.
         """
@@ -164,8 +167,10 @@ class CartPoleLabVectorEnv(VectorEnv):
         states = self._low + (self._high - self._low) * u[:, :4]
         if self.task.start_angle:
             states[:, 2] += self.task.start_angle
-        drawn = self._rand_low + self._rand_range * u[:, 4:] if self.effects.randomize else u[:, 4:]
-        return states, drawn
+        r = len(self.effects.randomize)
+        if r:
+            u[:, 4 : 4 + r] = self._rand_low + self._rand_range * u[:, 4 : 4 + r]
+        return states, u[:, 4:]
 
     def _reset_envs(self, idx: np.ndarray, cols: tuple[np.ndarray, ...]) -> None:
         """Reset sub-envs ``idx`` in place: state columns, parameters, effects."""
@@ -179,7 +184,10 @@ class CartPoleLabVectorEnv(VectorEnv):
             self.params.update()
             self._refresh_forces()
         if self._effects_active:
-            self._effects.reset(idx, states, self.params.dt[idx] if self._dt_randomized else None)
+            latency = None
+            if eff.randomize_latency is not None:
+                latency = latency_from_unit(drawn[:, -1], eff.randomize_latency)
+            self._effects.reset(idx, states, self.params.dt[idx] if self._dt_randomized else None, latency)
 
     # --- reset -------------------------------------------------------------------------------
     def reset(
@@ -214,6 +222,8 @@ class CartPoleLabVectorEnv(VectorEnv):
             return self.task.observe_batch(*cols), info
         if eff.randomize:
             info["params"] = {k: getattr(self.params, k).copy() for k in eff.randomize}
+        if eff.randomize_latency is not None:
+            info["actuator_latency"] = self._effects.latencies.copy()
         self._effects.next_row()
         seen = self._effects.sense(info["state"], info)
         return self._effects.augment(self.task.observe_states(seen)), info

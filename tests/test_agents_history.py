@@ -62,3 +62,11 @@ def test_cli_train_with_effects_then_eval_without_the_history_flag(tmp_path, cap
 def test_cli_train_refuses_effects_on_gymnasiums_cartpole(capsys):
     assert main(["train", "ddqn", "--env", "CartPole-v1", "--actuator-latency", "2", "--episodes", "1"]) == 2
     assert "cartpole_lab environment" in capsys.readouterr().err
+
+
+def test_cli_teacher_adapter_follows_the_envs_actions():
+    from cartpole_lab.cli.train_cmd import _teacher_actions
+
+    swingup = _teacher_actions("cartpole_lab/SwingUp-v0", {})
+    assert swingup == {"action": "discrete", "forces": (-10.0, 0.0, 10.0)}
+    assert _teacher_actions("cartpole_lab/Balance-v0", {"history_actions": 2}) == {"action": "discrete"}

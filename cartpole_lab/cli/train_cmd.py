@@ -231,6 +231,19 @@ def _effect_env_kwargs(args: argparse.Namespace, env_id: str) -> dict[str, Any]:
     return options
 
 
+def _teacher_actions(env_id: str, env_kwargs: dict[str, Any]) -> dict[str, Any]:
+    """The ``load_policy`` adapter keywords of the training env's action space."""
+    import gymnasium as gym
+
+    from cartpole_lab.policies import action_kwargs_for
+
+    env = gym.make(env_id, **env_kwargs)
+    try:
+        return action_kwargs_for(env)
+    finally:
+        env.close()
+
+
 def run(args: argparse.Namespace) -> int:
     """Train, save, print the summary."""
     from cartpole_lab.agents import save_model, train_hill_climbing
@@ -276,9 +289,10 @@ def run(args: argparse.Namespace) -> int:
                 teacher, charged = hc.policy, hc.env_steps
                 extra["teacher_training"] = {"method": "hill-climbing", "config": hc.config, **hc.summary()}
             else:
-                # the nominal design; lqr-delay is designed on the training env's delay
+                # the nominal design; lqr-delay is designed on the training env's delay; the
+                # adapter follows the env's actions (swing-up: -F, 0, +F)
                 design = delay_design_options(effect_kwargs) if teacher_name in ENV_DESIGNED else {}
-                teacher = load_policy(teacher_name, **design)
+                teacher = load_policy(teacher_name, **_teacher_actions(env_id, effect_kwargs), **design)
         elif args.prefill_episodes:
             raise ValueError("--prefill-episodes: needs a teacher (--prefill TEACHER)")
         with _Bar(cfg.episodes, f"{method} seed {args.seed}", show) as bar:

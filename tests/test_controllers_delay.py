@@ -92,3 +92,14 @@ def test_cli_eval_designs_lqr_delay_on_the_envs_latency(capsys):
     assert summary["min_return"] == 500
     assert main(["eval", "lqr", *args[2:]]) == 0
     assert json.loads(capsys.readouterr().out)["mean_return"] < 300
+
+
+def test_studies_design_lqr_delay_on_each_variants_delay():
+    from cartpole_lab.study.methods import make_controller
+
+    env = {"id": "cartpole_lab/Balance-v0", "params": {}, "design_params": {},
+           "options": {"actuator_latency": 5, "observation_delay": 1}}
+    config = {"policy": "lqr-delay", "action": "auto", "options": {}, "env": env}
+    assert make_controller(config).controller.latency == 6
+    assert make_controller({**config, "options": {"latency": 2}}).controller.latency == 2
+    assert make_controller({**config, "policy": "lqr"}).controller.K.shape == (1, 4)

@@ -84,3 +84,10 @@ def test_lqr_delay_refuses_a_randomized_latency_and_the_cli_flag(capsys):
     assert main(["eval", "lqr", "--env", "balance", "--randomize-latency", "3:x"]) == 2
     assert "--randomize-latency" in capsys.readouterr().err
     assert main(["eval", "lqr-delay", "--env", "balance", "--randomize-latency", "0:3"]) == 2
+
+
+def test_the_simulated_plant_refuses_a_randomized_latency():
+    from cartpole_lab.rig import SimulatedPlant
+
+    with pytest.raises(ValueError, match="randomize_latency"):
+        SimulatedPlant(effects={"randomize_latency": (1, 3)})

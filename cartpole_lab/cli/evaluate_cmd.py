@@ -180,7 +180,7 @@ def policy_for_env(name: str, env_id: str, env_options: dict[str, Any], checkpoi
     """
     import gymnasium as gym
 
-    from cartpole_lab.controllers.delay import ENV_DESIGNED, delay_design_options
+    from cartpole_lab.controllers.delay import env_designed_options
     from cartpole_lab.policies import action_kwargs_for, known_policies, load_policy
 
     extra: dict[str, Any] = {}
@@ -195,8 +195,7 @@ def policy_for_env(name: str, env_id: str, env_options: dict[str, Any], checkpoi
         raise ValueError(f"--env {env_id}: unsupported option(s) for this environment ({exc})") from None
     try:
         params = env_options.get("params") or getattr(env.unwrapped, "base_params", None)
-        if name in ENV_DESIGNED:  # designed on the env's delay (lqr-delay)
-            extra.update(delay_design_options(getattr(env.unwrapped, "effects", None)))
+        extra = env_designed_options(name, getattr(env.unwrapped, "effects", None), extra)  # lqr-delay
         return load_policy(name, params=params, **action_kwargs_for(env), **extra)
     finally:
         env.close()

@@ -248,7 +248,7 @@ def run(args: argparse.Namespace) -> int:
     """Train, save, print the summary."""
     from cartpole_lab.agents import save_model, train_hill_climbing
     from cartpole_lab.agents.config import DDQNConfig, HillClimbingConfig
-    from cartpole_lab.controllers.delay import ENV_DESIGNED, delay_design_options
+    from cartpole_lab.controllers.delay import env_designed_options
     from cartpole_lab.envs.registration import resolve_env_id
     from cartpole_lab.policies import load_policy
 
@@ -291,7 +291,7 @@ def run(args: argparse.Namespace) -> int:
             else:
                 # the nominal design; lqr-delay is designed on the training env's delay; the
                 # adapter follows the env's actions (swing-up: -F, 0, +F)
-                design = delay_design_options(effect_kwargs) if teacher_name in ENV_DESIGNED else {}
+                design = env_designed_options(teacher_name, effect_kwargs)
                 teacher = load_policy(teacher_name, **_teacher_actions(env_id, effect_kwargs), **design)
         elif args.prefill_episodes:
             raise ValueError("--prefill-episodes: needs a teacher (--prefill TEACHER)")

@@ -176,3 +176,17 @@ def delay_design_options(effects: Any) -> dict[str, Any]:
     if eff.force_limit is not None:
         options["force_limit"] = eff.force_limit
     return options
+
+
+def env_designed_options(name: str, effects: Any, given: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """The options that policy ``name`` takes from an environment's effects, merged with ``given``.
+
+    For the names of :data:`ENV_DESIGNED` (``lqr-delay``) without a ``latency`` in ``given``:
+    :func:`delay_design_options` under ``given``; otherwise ``given`` alone. The command line and
+    the study runner call it, so ``lqr-delay`` is designed on each plant's delay unless its
+    options name one.
+    """
+    given = dict(given or {})
+    if name not in ENV_DESIGNED or "latency" in given:
+        return given
+    return {**delay_design_options(effects), **given}

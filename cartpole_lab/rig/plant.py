@@ -150,6 +150,8 @@ class SimulatedPlant:
         self.base_params = params or CartPoleParams()
         self.params = self.base_params
         self.effects = Effects.coerce(effects)
+        if self.effects.randomize_latency is not None:
+            raise ValueError("randomize_latency: the simulated plant has a fixed actuator_latency")
         self.rig = rig if isinstance(rig, RigEffects) else RigEffects.from_dict(rig or {})
         self.rng = np.random.default_rng(seed)
         self._state: tuple[float, float, float, float] | None = None

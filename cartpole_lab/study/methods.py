@@ -244,12 +244,16 @@ def make_controller(config: Mapping[str, Any]) -> Any:
     if action == "auto":
         action, env_forces = _action_kind(config["env"])
         forces = forces if forces is not None else env_forces
+    from cartpole_lab.controllers.delay import env_designed_options
+
+    # lqr-delay: designed on the variant's delay unless its options name a latency
+    options = env_designed_options(config["policy"], env_kwargs(config["env"]), config["options"])
     return load_policy(
         config["policy"],
         params=design_params(config["env"]),
         action=action,
         forces=forces,
-        **config["options"],
+        **options,
     )
 
 
@@ -388,9 +392,11 @@ class RunContext:
 
     def load_policy(self, name: str, **kwargs: Any) -> Any:
         """A teacher or other named policy, designed on :meth:`design_params`."""
+        from cartpole_lab.controllers.delay import env_designed_options
         from cartpole_lab.policies import load_policy
 
-        return load_policy(name, params=self.design_params(), **kwargs)
+        options = env_designed_options(name, self.env_kwargs(), kwargs)  # lqr-delay's latency
+        return load_policy(name, params=self.design_params(), **options)
 
     # records
     def log_episode(

@@ -8,7 +8,7 @@ from cartpole_lab import evaluate, load_policy
 from cartpole_lab.agents import DDQNConfig, read_metadata, save_model, train_ddqn, train_hill_climbing
 from cartpole_lab.agents.config import HillClimbingConfig
 from cartpole_lab.cli import main
-from cartpole_lab.envs.history import ActionHistoryPolicy
+from cartpole_lab.envs.history import HistoryPolicy
 
 PLANT = {"actuator_latency": 3, "sensor_noise": 0.01}
 
@@ -19,9 +19,10 @@ def test_ddqn_on_the_history_observation_saves_and_restores_it(tmp_path):
     assert result.policy.sizes[0] == 4 + 3
     path = save_model(result, tmp_path / "m")
     meta = read_metadata(path)
-    assert meta["observation"] == {"history_actions": 3, "action_values": [-1.0, 1.0]}
+    expected = {"history_actions": 3, "history_observations": 0, "action_values": [-1.0, 1.0]}
+    assert meta["observation"] == expected
     loaded = load_policy(str(path))
-    assert isinstance(loaded, ActionHistoryPolicy) and loaded.k == 3
+    assert isinstance(loaded, HistoryPolicy) and loaded.k == 3
     plain = evaluate(loaded, "balance", episodes=10, seed=2, **PLANT)
     direct = evaluate(result.policy, "balance", episodes=10, seed=2, **kwargs)
     np.testing.assert_array_equal(plain.returns, direct.returns)
@@ -31,11 +32,11 @@ def test_models_without_history_record_none_and_load_bare(tmp_path):
     result = train_hill_climbing(HillClimbingConfig(episodes=3, eval_every=0, final_eval=False), seed=0)
     path = save_model(result, tmp_path / "hc")
     assert read_metadata(path)["observation"] is None
-    assert not isinstance(load_policy(str(path)), ActionHistoryPolicy)
+    assert not isinstance(load_policy(str(path)), HistoryPolicy)
     cfg = HillClimbingConfig(episodes=3, eval_every=0, final_eval=False)
     linear = train_hill_climbing(cfg, seed=0, env_kwargs={"history_actions": 2})
     loaded = load_policy(str(save_model(linear, tmp_path / "hc2")))
-    assert isinstance(loaded, ActionHistoryPolicy) and loaded.base_dim == 4
+    assert isinstance(loaded, HistoryPolicy) and loaded.base_dim == 4
 
 
 def test_cli_train_with_effects_then_eval_without_the_history_flag(tmp_path, capsys):

@@ -8,7 +8,7 @@ import cartpole_lab  # noqa: F401
 from cartpole_lab import evaluate, load_policy
 from cartpole_lab.agents.greedy import QNetworkPolicy
 from cartpole_lab.envs import Effects
-from cartpole_lab.envs.history import ActionHistoryPolicy, wrap_saved_policy
+from cartpole_lab.envs.history import HistoryPolicy, wrap_saved_policy
 
 
 @pytest.mark.parametrize("bad", [-1, 1.5, True, "2"])
@@ -87,6 +87,7 @@ def test_vector_equals_single_envs_seeded_seed_plus_i_across_autoresets(env_id):
     kwargs = {
         "actuator_latency": 2,
         "history_actions": 3,
+        "history_observations": 2,
         "sensor_noise": 0.01,
         "randomize": {"force_mag": (6.0, 12.0)},
     }
@@ -111,7 +112,9 @@ def test_vector_equals_single_envs_seeded_seed_plus_i_across_autoresets(env_id):
             if done[i]:
                 o, _ = env.reset()
                 resets += 1
-                np.testing.assert_array_equal(o[-3:], 0.0)
+                width = len(o) // 3 - 1  # (1 + 2 past) * d + 3
+                np.testing.assert_array_equal(o[width : width + 3], 0.0)
+                np.testing.assert_array_equal(o[width + 3 :], np.tile(o[:width], 2))
             else:
                 o, r, te, tr, _ = env.step(int(actions[i]) if discrete else actions[i])
                 assert (reward[i], term[i], trunc[i]) == (r, te, tr)
@@ -131,7 +134,7 @@ def test_policy_side_history_equals_the_envs():
     net = _random_network(4 + 2, seed=3)
     kwargs = {"actuator_latency": 2, "sensor_noise": 0.005}
     with_env = evaluate(net, "balance", episodes=20, seed=4, history_actions=2, **kwargs)
-    wrapped = ActionHistoryPolicy(net, 2)
+    wrapped = HistoryPolicy(net, 2)
     on_plain = evaluate(wrapped, "balance", episodes=20, seed=4, **kwargs)
     on_history = evaluate(wrapped, "balance", episodes=20, seed=4, history_actions=2, **kwargs)
     assert len(set(with_env.returns.tolist())) > 1  # the episodes differ: a comparison that can fail
@@ -141,11 +144,37 @@ def test_policy_side_history_equals_the_envs():
         wrapped.act_batch(np.zeros((3, 5)))
 
 
+def test_observation_history_is_the_previous_observations_most_recent_first():
+    env = gym.make("cartpole_lab/Balance-v0", history_observations=2, sensor_noise=0.01).unwrapped
+    first, _ = env.reset(seed=0)
+    assert env.observation_space.shape == (12,) and env.observation_space.contains(first)
+    np.testing.assert_array_equal(first[4:], np.tile(first[:4], 2))  # the first one repeated
+    seen = [first[:4]]
+    for a in (1, 0, 1, 1):
+        obs, *_ = env.step(a)
+        np.testing.assert_array_equal(obs[4:8], seen[-1])
+        np.testing.assert_array_equal(obs[8:], seen[-2] if len(seen) > 1 else seen[-1])
+        seen.append(obs[:4])
+
+
+def test_policy_side_history_with_past_observations_equals_the_envs():
+    net = _random_network(4 + 1 + 2 * 4, seed=7)
+    kwargs = {"actuator_latency": 1, "sensor_noise": 0.01}
+    history = {"history_actions": 1, "history_observations": 2}
+    with_env = evaluate(net, "balance", episodes=20, seed=1, **history, **kwargs)
+    on_plain = evaluate(HistoryPolicy(net, 1, past=2), "balance", episodes=20, seed=1, **kwargs)
+    assert len(set(with_env.returns.tolist())) > 1
+    np.testing.assert_array_equal(on_plain.returns, with_env.returns)
+    meta = {"observation": {"history_actions": 1, "history_observations": 2, "action_values": [-1, 1]}}
+    wrapped = wrap_saved_policy(net, meta)
+    assert (wrapped.base_dim, wrapped.k, wrapped.past, wrapped.width) == (4, 1, 2, 13)
+
+
 def test_wrap_saved_policy_from_metadata():
     net = _random_network(4 + 3)
     assert wrap_saved_policy(net, {"observation": None}) is net
     wrapped = wrap_saved_policy(net, {"observation": {"history_actions": 3, "action_values": [-1.0, 1.0]}})
-    assert isinstance(wrapped, ActionHistoryPolicy) and wrapped.base_dim == 4 and wrapped.k == 3
+    assert isinstance(wrapped, HistoryPolicy) and wrapped.base_dim == 4 and wrapped.k == 3
 
 
 def test_controllers_read_the_state_columns_of_a_history_observation():

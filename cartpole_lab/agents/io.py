@@ -13,7 +13,7 @@ A saved model is a directory::
 
 ``metadata["observation"]`` is ``{"history_actions": k, "action_values": [...]}`` for a model
 trained on the action-history observation (``null`` otherwise); the loaders then wrap the policy
-in :class:`~cartpole_lab.envs.history.ActionHistoryPolicy`, so it acts on a plain environment.
+in :class:`~cartpole_lab.envs.history.HistoryPolicy`, so it acts on a plain environment.
 
 The weights files are the last checkpoint; ``metadata["best"]`` (``file``, ``sha256`` and the
 ``evaluation`` record that selected it) describes the best one, ``null`` when none was kept.

@@ -84,6 +84,12 @@ def add_effect_arguments(p: argparse.ArgumentParser) -> None:
         help="append the last K commanded actions (force / force_mag) to the observation",
     )
     g.add_argument(
+        "--history-observations",
+        type=non_negative_int,
+        metavar="M",
+        help="then append the previous M observations (a frame stack)",
+    )
+    g.add_argument(
         "--env-arg",
         action="append",
         default=[],
@@ -128,7 +134,8 @@ def env_options_from_args(args: argparse.Namespace) -> dict[str, Any]:
     if args.sensor_noise is not None:
         values = [_float("--sensor-noise", v) for v in args.sensor_noise.split(",")]
         options["sensor_noise"] = values[0] if len(values) == 1 else values
-    for name in ("observation_delay", "actuator_latency", "force_noise", "force_limit", "history_actions"):
+    fields = ("observation_delay", "actuator_latency", "force_noise", "force_limit")
+    for name in (*fields, "history_actions", "history_observations"):
         value = getattr(args, name)
         if value is not None:
             options[name] = value

@@ -20,8 +20,9 @@ One step, in this order (``docs/environments.md``); the env calls each stage:
 5. :meth:`~EffectsPipeline.observe`: the state of ``observation_delay`` steps ago (a ring of the
    last states), plus ``sensor_noise`` (:meth:`~EffectsPipeline.sense`);
 6. :meth:`~EffectsPipeline.augment`: the task's observation followed by the last
-   ``history_actions`` commanded actions (:mod:`cartpole_lab.envs.history`), which
-   :meth:`~EffectsPipeline.remember` records at stage 2.
+   ``history_actions`` commanded actions, which :meth:`~EffectsPipeline.remember` records at
+   stage 2, and the previous ``history_observations`` observations
+   (:mod:`cartpole_lab.envs.history`).
 
 :meth:`~EffectsPipeline.reset` resets the rings of some sub-envs (an index array or mask, as the
 vector env's autoresets need) and, when ``dt`` is randomized, their push probability.
@@ -121,6 +122,10 @@ class EffectsPipeline:
         # history observation: the last commanded actions (force / force_mag), most recent first
         self.history = eff.history_actions
         self._history = np.zeros((n, self.history))
+        # and the previous observations (allocated at the first augment, when their width is known)
+        self.past = eff.history_observations
+        self._past: np.ndarray | None = None  # (past, N, d), most recent first
+        self._fresh = np.ones(n, dtype=bool)  # sub-envs whose next observation starts an episode
 
     # --- noise -----------------------------------------------------------------------------
     def seed(self, seeds: Sequence[int | None]) -> None:
@@ -179,6 +184,8 @@ class EffectsPipeline:
             self._states[:, idx] = states[None]
         if self.history:
             self._history[idx] = 0.0
+        if self.past:
+            self._fresh[idx] = True
         if dt is not None and self._random:
             self._probability[idx] = push_probability(self.effects, dt)
             if self._kick is not None:  # the rows still to come use the new probability
@@ -270,10 +277,27 @@ class EffectsPipeline:
         return states + noise
 
     def augment(self, obs: np.ndarray) -> np.ndarray:
-        """The task's observations ``(N, d)`` followed by the history, ``(N, d + history_actions)``."""
-        if not self.history:
+        """The task's observations ``(N, d)`` followed by the action history and the previous observations.
+
+        ``(N, d + history_actions + history_observations * d)``; each call is one step (it
+        records ``obs`` as the previous observation of the next one).
+        """
+        if not (self.history or self.past):
             return obs
-        out = np.empty((len(obs), obs.shape[1] + self.history), dtype=obs.dtype)
-        out[:, : obs.shape[1]] = obs
-        out[:, obs.shape[1] :] = self._history
+        n, d = obs.shape
+        width = d + self.history + self.past * d
+        out = np.empty((n, width), dtype=obs.dtype)
+        out[:, :d] = obs
+        out[:, d : d + self.history] = self._history
+        if self.past:
+            if self._past is None:
+                self._past = np.empty((self.past, n, d), dtype=obs.dtype)
+            past = self._past
+            fresh = self._fresh
+            if fresh.any():  # a new episode: its first observation stands for the ones before it
+                past[:, fresh] = obs[fresh]
+                fresh[:] = False
+            out[:, d + self.history :] = past.transpose(1, 0, 2).reshape(n, self.past * d)
+            past[1:] = past[:-1]
+            past[0] = obs
         return out

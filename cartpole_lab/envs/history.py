@@ -1,11 +1,12 @@
-"""The action-history observation: the last k commanded actions appended to the observation.
+"""The history observation: the last k commanded actions (and past observations) appended.
 
 A plant with actuator latency is not Markov in its bare state: the next few steps are decided by
 commands already sent but not yet applied. With ``history_actions=k`` (an
 :class:`~cartpole_lab.envs.options.Effects` option) the environments append the last ``k``
-commanded actions to the observation, most recent first::
+commanded actions to the observation, most recent first; with ``history_observations=m`` then
+the previous ``m`` observations (a frame stack, for noisy sensors)::
 
-    [obs of the task (4 numbers, 5 for the "trig" swing-up) , a(t-1), a(t-2), ..., a(t-k)]
+    [obs(t) (4 numbers, 5 for the "trig" swing-up), a(t-1), ..., a(t-k), obs(t-1), ..., obs(t-m)]
 
 Each action is its commanded force divided by ``force_mag``: a discrete action's unit force
 (``-1`` / ``+1`` for balance, ``-1`` / ``0`` / ``+1`` for swing-up), a continuous force in
@@ -14,10 +15,12 @@ so the pending force is what a learner needs, in one input per step for every ac
 one-hot code of the two balance actions would carry the same information in twice the inputs,
 and would lose the order of swing-up's ``-F, 0, +F``). Before an episode's first steps the
 entries are 0, which is also what the actuator's latency ring holds. The entries are exact (no
-sensor noise, no delay): an agent knows what it sent.
+sensor noise, no delay): an agent knows what it sent. The past observations are the task's
+observations as observed (delayed, noisy); before the episode's first step they repeat its first
+observation.
 
 The environments (single and vector) build the entries in their effects pipeline
-(:class:`~cartpole_lab.envs.effects.EffectsPipeline`). :class:`ActionHistoryPolicy` builds the
+(:class:`~cartpole_lab.envs.effects.EffectsPipeline`). :class:`HistoryPolicy` builds the
 same entries on the policy's side, from its own actions, so that a model trained on the history
 observation acts on a plain environment too (``load_policy`` wraps saved models in it from their
 metadata, ``docs/environments.md``).
@@ -42,24 +45,26 @@ def history_bound(unit_forces: Sequence[float] | None) -> float:
     return max(1.0, *(abs(float(u)) for u in unit_forces))
 
 
-def extend_space(space: spaces.Box, k: int, unit_forces: Sequence[float] | None) -> spaces.Box:
-    """The observation space ``space`` followed by ``k`` history entries in ``[-bound, bound]``."""
-    if k == 0:
+def extend_space(
+    space: spaces.Box, k: int, unit_forces: Sequence[float] | None, past: int = 0
+) -> spaces.Box:
+    """``space`` followed by ``k`` history entries in ``[-bound, bound]`` and ``past`` copies of ``space``."""
+    if k == 0 and past == 0:
         return space
     bound = np.float32(history_bound(unit_forces))
-    low = np.concatenate((space.low, np.full(k, -bound, dtype=np.float32)))
-    high = np.concatenate((space.high, np.full(k, bound, dtype=np.float32)))
+    low = np.concatenate((space.low, np.full(k, -bound, dtype=np.float32), *([space.low] * past)))
+    high = np.concatenate((space.high, np.full(k, bound, dtype=np.float32), *([space.high] * past)))
     return spaces.Box(low, high, dtype=np.float32)
 
 
 def observation_metadata(env_id: str, env_kwargs: Mapping[str, Any]) -> dict[str, Any] | None:
     """What a saved model records about its observation, ``None`` without a history.
 
-    ``{"history_actions": k, "action_values": [...]}``, read from the training environment
-    ``gymnasium.make(env_id, **env_kwargs)``: ``k`` its ``history_actions``, ``action_values[i]``
+    ``{"history_actions": k, "history_observations": past, "action_values": [...]}``, read from
+    the training environment ``gymnasium.make(env_id, **env_kwargs)``: ``action_values[i]`` is
     the history entry of discrete action ``i`` (its unit force; ``None`` for a continuous task).
     """
-    if "history_actions" not in env_kwargs and "effects" not in env_kwargs:
+    if not {"history_actions", "history_observations", "effects"} & set(env_kwargs):
         return None
     import gymnasium as gym
 
@@ -68,72 +73,100 @@ def observation_metadata(env_id: str, env_kwargs: Mapping[str, Any]) -> dict[str
     env = gym.make(env_id, disable_env_checker=True, **env_kwargs)
     try:
         inner = env.unwrapped
-        k = int(getattr(getattr(inner, "effects", None), "history_actions", 0))
+        effects = getattr(inner, "effects", None)
+        k = int(getattr(effects, "history_actions", 0))
+        past = int(getattr(effects, "history_observations", 0))
         task = getattr(inner, "task", None)
     finally:
         env.close()
-    if not k:
+    if not (k or past):
         return None
     values = None if task is None or task.unit_forces is None else [float(u) for u in task.unit_forces]
-    return {"history_actions": k, "action_values": values}
+    return {"history_actions": k, "history_observations": past, "action_values": values}
 
 
-class ActionHistoryPolicy:
+class HistoryPolicy:
     """A policy of the history observation, acting on observations with or without the history.
 
-    Observations of ``base_dim + k`` entries (an environment with ``history_actions=k``) pass
-    through unchanged. Observations of ``base_dim`` entries (a plain environment) get the history
-    appended from this policy's own last ``k`` actions, exactly as the environment would build it
-    (most recent first, action ``i`` as ``action_values[i]``, 0 before the first steps). Call
-    :meth:`reset` at the start of every episode (the evaluation harness does).
+    Observations of the full width ``base_dim + k + past * base_dim`` (an environment with
+    ``history_actions=k``, ``history_observations=past``) pass through unchanged. Plain
+    observations (``base_dim`` entries) get the history built from this policy's own last ``k``
+    actions and the ``past`` observations it saw, exactly as the environment builds it (actions
+    most recent first as ``action_values[i]``, 0 before the first steps; observations most
+    recent first, the episode's first one before it). Call :meth:`reset` at the start of every
+    episode (the evaluation harness does).
 
     Parameters
     ----------
     policy : Policy
         The policy trained on the history observation (a discrete-action policy).
     k : int
-        History length.
+        Action-history length (``history_actions``).
     action_values : sequence of float
         The history entry of each discrete action (the task's unit forces, ``(-1, 1)`` for balance).
     base_dim : int
         Width of the plain observation (4).
+    past : int
+        Observation-history length (``history_observations``).
     """
 
     def __init__(
-        self, policy: Any, k: int, action_values: Sequence[float] = (-1.0, 1.0), base_dim: int = 4
+        self,
+        policy: Any,
+        k: int,
+        action_values: Sequence[float] = (-1.0, 1.0),
+        base_dim: int = 4,
+        past: int = 0,
     ) -> None:
-        if isinstance(k, bool) or not isinstance(k, int) or k <= 0:
-            raise ValueError(f"history_actions: expected a positive integer, got {k!r}")
+        for option, value in (("history_actions", k), ("history_observations", past)):
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                raise ValueError(f"{option}: expected a non-negative integer, got {value!r}")
+        if k == 0 and past == 0:
+            raise ValueError("history_actions, history_observations: expected at least one history")
         self.policy = policy
         self.k = k
+        self.past = past
         self.values = np.asarray(action_values, dtype=np.float64)
         self.base_dim = int(base_dim)
+        self.width = self.base_dim * (1 + past) + k
         self.name = getattr(policy, "name", "policy")
-        self._history = np.zeros((1, k))
+        self._episodes = 0
+        self.reset(1)
 
     def reset(self, n: int = 1) -> None:
-        """Start ``n`` new episodes with an empty (zero) history."""
+        """Start ``n`` new episodes with an empty history."""
         self._history = np.zeros((int(n), self.k))
+        self._past: np.ndarray | None = None
         if hasattr(self.policy, "reset"):
             self.policy.reset(n)
 
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
-        """Actions ``(N,)`` for observations ``(N, base_dim)`` or ``(N, base_dim + k)``."""
+        """Actions ``(N,)`` for plain observations ``(N, base_dim)`` or full ones ``(N, width)``."""
         o = np.asarray(obs)
         width = o.shape[1] if o.ndim == 2 else -1
-        if width == self.base_dim + self.k:
+        if width == self.width:
             return self.policy.act_batch(o)
         if width != self.base_dim:
             raise ValueError(
-                f"obs: expected {self.base_dim} entries (the plain observation) or {self.base_dim + self.k} "
-                f"(with history_actions={self.k}), got shape {o.shape}"
+                f"obs: expected {self.base_dim} entries (the plain observation) or {self.width} (with "
+                f"history_actions={self.k}, history_observations={self.past}), got shape {o.shape}"
             )
-        if self._history.shape[0] != len(o):
-            self._history = np.zeros((len(o), self.k))
-        full = np.concatenate((o.astype(np.float32), self._history.astype(np.float32)), axis=1)
-        actions = np.asarray(self.policy.act_batch(full))
-        self._history[:, 1:] = self._history[:, :-1]
-        self._history[:, 0] = self.values[actions]
+        n, d = o.shape
+        if self._history.shape[0] != n:
+            self.reset(n)
+        o32 = o.astype(np.float32)
+        parts = [o32, self._history.astype(np.float32)]
+        if self.past:
+            if self._past is None:  # the episode's first observation stands for the ones before it
+                self._past = np.repeat(o32[None], self.past, axis=0)
+            parts.append(self._past.transpose(1, 0, 2).reshape(n, self.past * d))
+        actions = np.asarray(self.policy.act_batch(np.concatenate(parts, axis=1)))
+        if self.k:
+            self._history[:, 1:] = self._history[:, :-1]
+            self._history[:, 0] = self.values[actions]
+        if self.past:
+            self._past[1:] = self._past[:-1]
+            self._past[0] = o32
         return actions
 
     def act(self, obs: np.ndarray) -> int:
@@ -142,12 +175,14 @@ class ActionHistoryPolicy:
 
 
 def wrap_saved_policy(policy: Any, meta: Mapping[str, Any]) -> Any:
-    """``policy`` wrapped in :class:`ActionHistoryPolicy` when its metadata records a history."""
+    """``policy`` wrapped in :class:`HistoryPolicy` when its metadata records a history."""
     obs = meta.get(METADATA_KEY)
-    if not isinstance(obs, Mapping) or not obs.get("history_actions"):
+    if not isinstance(obs, Mapping):
         return policy
-    k = int(obs["history_actions"])
+    k, past = int(obs.get("history_actions") or 0), int(obs.get("history_observations") or 0)
+    if not (k or past):
+        return policy
     values = obs.get("action_values") or (-1.0, 1.0)
     sizes = getattr(policy, "sizes", None)
-    width = int(sizes[0]) if sizes else int(np.shape(getattr(policy, "weights", np.zeros((4 + k, 2))))[0])
-    return ActionHistoryPolicy(policy, k, values, base_dim=width - k)
+    width = int(sizes[0]) if sizes else int(np.shape(policy.weights)[0])
+    return HistoryPolicy(policy, k, values, base_dim=(width - k) // (1 + past), past=past)

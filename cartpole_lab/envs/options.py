@@ -167,6 +167,10 @@ class Effects:
         commands as sent, before latency, noise and saturation: with ``actuator_latency`` d <= k
         the observation holds every command still in flight, so a delayed plant is Markov in it.
         The observation space grows by ``history_actions`` entries after the task's own.
+    history_observations : int
+        Then append the previous ``history_observations`` observations of the task (as observed:
+        delayed and noisy), most recent first; at the start of an episode they repeat its first
+        observation.
     """
 
     randomize: Mapping[str, tuple[float, float]] = field(default_factory=dict)
@@ -179,6 +183,7 @@ class Effects:
     pushes: tuple[ScheduledPush, ...] = ()
     random_pushes: RandomPushes | None = None
     history_actions: int = 0
+    history_observations: int = 0
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -187,6 +192,7 @@ class Effects:
         set_(self, "observation_delay", _steps("observation_delay", self.observation_delay))
         set_(self, "actuator_latency", _steps("actuator_latency", self.actuator_latency))
         set_(self, "history_actions", _steps("history_actions", self.history_actions))
+        set_(self, "history_observations", _steps("history_observations", self.history_observations))
         if self.randomize_latency is not None:
             bounds = _validate_latency_range(self.randomize_latency, self.actuator_latency)
             set_(self, "randomize_latency", bounds)
@@ -231,6 +237,7 @@ class Effects:
             "pushes": [dataclasses.asdict(p) for p in self.pushes],
             "random_pushes": dataclasses.asdict(self.random_pushes) if self.random_pushes else None,
             "history_actions": self.history_actions,
+            "history_observations": self.history_observations,
         }
 
     # --- what is on ---------------------------------------------------------------------
@@ -259,6 +266,7 @@ class Effects:
             or self.force_limit is not None
             or self.pushes
             or self.history_actions
+            or self.history_observations
         )
 
 

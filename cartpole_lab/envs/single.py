@@ -85,7 +85,10 @@ class CartPoleLabEnv(gym.Env):
 
         self.action_space = task.action_space(self.base_params.force_mag)
         self.observation_space = extend_space(
-            task.observation_space(), self.effects.history_actions, task.unit_forces
+            task.observation_space(),
+            self.effects.history_actions,
+            task.unit_forces,
+            self.effects.history_observations,
         )
         self._continuous = task.unit_forces is None
         self._effects_active = self.effects.active

@@ -93,7 +93,10 @@ class CartPoleLabVectorEnv(VectorEnv):
         self.single_action_space = task.action_space(self.base_params.force_mag)
         self.action_space = batch_space(self.single_action_space, n)
         self.single_observation_space = extend_space(
-            task.observation_space(), self.effects.history_actions, task.unit_forces
+            task.observation_space(),
+            self.effects.history_actions,
+            task.unit_forces,
+            self.effects.history_observations,
         )
         self.observation_space = batch_space(self.single_observation_space, n)
 

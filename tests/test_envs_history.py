@@ -8,7 +8,7 @@ import cartpole_lab  # noqa: F401
 from cartpole_lab import evaluate, load_policy
 from cartpole_lab.agents.greedy import QNetworkPolicy
 from cartpole_lab.envs import Effects
-from cartpole_lab.envs.history import HistoryPolicy, wrap_saved_policy
+from cartpole_lab.envs.history import HistoryPolicy, history_layout, wrap_saved_policy
 
 
 @pytest.mark.parametrize("bad", [-1, 1.5, True, "2"])
@@ -185,3 +185,10 @@ def test_controllers_read_the_state_columns_of_a_history_observation():
     pid = evaluate(load_policy("pid", action="continuous"), "balance-continuous", episodes=5, seed=0,
                    history_actions=2)
     assert pid.returns.min() == 500
+
+
+def test_history_layout_names_every_entry_of_the_observation():
+    env = gym.make("cartpole_lab/Balance-v0", history_actions=2, history_observations=1)
+    names = history_layout(("x", "x_dot", "theta", "theta_dot"), 2, 1)
+    assert len(names) == env.observation_space.shape[0]
+    assert names[4:7] == ("a(t-1)", "a(t-2)", "x(t-1)") and names[-1] == "theta_dot(t-1)"

@@ -57,6 +57,18 @@ def extend_space(
     return spaces.Box(low, high, dtype=np.float32)
 
 
+def history_layout(base: Sequence[str], k: int, past: int = 0) -> tuple[str, ...]:
+    """The names of a history observation's entries, in order.
+
+    ``base`` (the task's, e.g. ``("x", "x_dot", "theta", "theta_dot")``), then ``a(t-1)`` ...
+    ``a(t-k)``, then each base name at ``t-1`` ... ``t-past`` (``"x(t-1)"``, ...).
+    """
+    names = list(base)
+    names += [f"a(t-{i})" for i in range(1, k + 1)]
+    names += [f"{name}(t-{j})" for j in range(1, past + 1) for name in base]
+    return tuple(names)
+
+
 def observation_metadata(env_id: str, env_kwargs: Mapping[str, Any]) -> dict[str, Any] | None:
     """What a saved model records about its observation, ``None`` without a history.
 

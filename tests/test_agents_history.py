@@ -7,6 +7,8 @@ import numpy as np
 from cartpole_lab import evaluate, load_policy
 from cartpole_lab.agents import DDQNConfig, read_metadata, save_model, train_ddqn, train_hill_climbing
 from cartpole_lab.agents.config import HillClimbingConfig
+from cartpole_lab.agents.prefill import collect_teacher_episodes
+from cartpole_lab.agents.teachers import make_teacher
 from cartpole_lab.cli import main
 from cartpole_lab.envs.history import HistoryPolicy
 
@@ -65,9 +67,17 @@ def test_cli_train_refuses_effects_on_gymnasiums_cartpole(capsys):
     assert "cartpole_lab environment" in capsys.readouterr().err
 
 
-def test_cli_teacher_adapter_follows_the_envs_actions():
-    from cartpole_lab.cli.train_cmd import _teacher_actions
-
-    swingup = _teacher_actions("cartpole_lab/SwingUp-v0", {})
-    assert swingup == {"action": "discrete", "forces": (-10.0, 0.0, 10.0)}
-    assert _teacher_actions("cartpole_lab/Balance-v0", {"history_actions": 2}) == {"action": "discrete"}
+def test_teacher_lqr_delay_is_designed_on_the_training_env_and_fitted_to_its_actions():
+    delayed = {"actuator_latency": 3, "history_actions": 2}
+    teacher = make_teacher("lqr-delay", seed=0, env_id="cartpole_lab/Balance-v0", env_kwargs=delayed)
+    assert teacher.policy.controller.latency == 3 and teacher.env_steps == 0
+    given = make_teacher(
+        "lqr-delay", seed=0, env_id="cartpole_lab/Balance-v0", env_kwargs=delayed, options={"latency": 1}
+    )
+    assert given.policy.controller.latency == 1
+    # prefill fits the adapter to the env: 6 observation entries (state first), swing-up's 3 actions
+    episodes = collect_teacher_episodes(teacher.policy, "cartpole_lab/Balance-v0", 3, 0, delayed)
+    assert episodes.obs.shape[1] == 6 and episodes.returns.min() == 500
+    swing = make_teacher("lqr", seed=0, env_id="cartpole_lab/SwingUp-v0")
+    actions = collect_teacher_episodes(swing.policy, "cartpole_lab/SwingUp-v0", 2, 0).actions
+    assert set(np.unique(actions)) <= {0, 1, 2} and 2 in actions

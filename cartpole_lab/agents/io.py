@@ -19,7 +19,7 @@ The weights files are the last checkpoint; ``metadata["best"]`` (``file``, ``sha
 ``evaluation`` record that selected it) describes the best one, ``null`` when none was kept.
 :func:`cartpole_lab.load_policy` ("models/NAME", ``checkpoint="last"`` or ``"best"``) picks the
 loader from ``metadata["method"]``. A missing, corrupted or mismatched file raises
-:class:`cartpole_lab.policies.PolicyLoadError`.
+:class:`cartpole_lab.errors.PolicyLoadError`.
 """
 
 from __future__ import annotations
@@ -30,13 +30,17 @@ import os
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 
+from cartpole_lab._version import __version__
 from cartpole_lab.agents.greedy import LinearPolicy, QNetworkPolicy
 from cartpole_lab.agents.records import TrainingResult
 from cartpole_lab.controllers.base import Policy
 from cartpole_lab.envs.history import METADATA_KEY, observation_metadata, wrap_saved_policy
-from cartpole_lab.policies import PolicyLoadError
+from cartpole_lab.envs.registration import register_envs
+from cartpole_lab.errors import PolicyLoadError, TrainingDiverged
+from cartpole_lab.policies import env_interface, policy_interface
 
 FORMAT_VERSION = 1
 DDQN_FILE = "model.safetensors"
@@ -66,9 +70,21 @@ def save_model(result: TrainingResult, path: str | Path, extra: dict[str, Any] |
         The model directory, conventionally ``models/NAME``.
     extra : dict, optional
         More metadata (e.g. the command line that trained it).
-    """
-    from cartpole_lab import __version__
 
+    Raises
+    ------
+    TrainingDiverged
+        The weights are not all finite (nothing is written).
+    """
+    arrays = []
+    for policy in (result.policy, result.best_policy):
+        weights = getattr(policy, "weights", None)
+        arrays += weights if isinstance(weights, list) else [weights] if weights is not None else []
+    if not all(np.isfinite(w).all() for w in arrays):
+        raise TrainingDiverged(
+            f"{result.method} seed {result.seed}: the trained weights contain NaN or infinite values "
+            "(the training diverged; try a smaller learning rate); nothing saved"
+        )
     out = Path(path)
     out.mkdir(parents=True, exist_ok=True)
     file, arch = _write_policy(result.policy, out, last=True)
@@ -82,6 +98,7 @@ def save_model(result: TrainingResult, path: str | Path, extra: dict[str, Any] |
         best = {"file": best_file, "sha256": _sha256(out / best_file), "evaluation": evaluation}
     elif best_path.exists():  # a stale best checkpoint of an earlier save would not match
         best_path.unlink()
+    register_envs()  # the cartpole_lab/ id observation_metadata makes
     meta = {
         "method": result.method,
         "format_version": FORMAT_VERSION,
@@ -159,14 +176,55 @@ def _weights_file(path: Path, meta: dict[str, Any], expected: str, checkpoint: s
     if not file.is_file():
         raise PolicyLoadError(f"{path}: weights file {file.name} is missing")
     digest = entry.get("sha256")
-    if digest is not None and _sha256(file) != digest:
+    if not isinstance(digest, str):
+        raise PolicyLoadError(
+            f"{path}: metadata.json has no 'sha256' of {file.name} (cannot verify the weights)"
+        )
+    if _sha256(file) != digest:
         raise PolicyLoadError(f"{file}: corrupted (SHA-256 does not match metadata.json)")
     return file
 
 
-def _check_action(path: Path, kwargs: dict[str, Any]) -> None:
-    if kwargs.get("action", "discrete") != "discrete":
-        raise PolicyLoadError(f"{path}: a trained agent acts on the discrete task (action='discrete')")
+def _declare(policy: Any, path: Path, meta: dict[str, Any]) -> Any:
+    """Give a loaded policy its ``source`` and ``interface`` (what it was trained on: the env of
+    its metadata; failing that, what its weights' shapes say), and refuse non-finite weights."""
+    weights = policy.weights if isinstance(policy.weights, list) else [policy.weights]
+    if not all(np.isfinite(w).all() for w in weights):
+        raise PolicyLoadError(f"{path}: the weights contain NaN or infinite values (a diverged training?)")
+    policy.source = str(path)
+    shaped = policy_interface(policy)
+    interface = shaped
+    env_id = meta.get("env_id")
+    kwargs = meta.get("env_kwargs") or {}
+    if env_id is not None:
+        if not isinstance(env_id, str) or not isinstance(kwargs, dict):
+            raise PolicyLoadError(f"{path}: metadata 'env_id' / 'env_kwargs' must be a string and an object")
+        register_envs()  # the cartpole_lab/ ids it may name
+        try:
+            env = gym.make(env_id, **kwargs)
+        except Exception as exc:  # what it was trained on cannot be told: refuse rather than guess
+            text = " ".join(str(exc).split())
+            raise PolicyLoadError(
+                f"{path}: cannot make the env it was trained on ({env_id!r} with {kwargs}): {text}"
+            ) from None
+        try:
+            interface = env_interface(env)
+        finally:
+            env.close()
+    if (
+        shaped is not None
+        and interface is not None
+        and (
+            len(interface.observation or ()) != len(shaped.observation or ())
+            or interface.n_actions != shaped.n_actions
+        )
+    ):
+        raise PolicyLoadError(
+            f"{path}: the weights take {len(shaped.observation or ())} inputs and give {shaped.n_actions} "
+            f"actions, but metadata's env {env_id!r} has {interface.describe()}"
+        )
+    policy.interface = interface
+    return policy
 
 
 def load_ddqn(path: str | Path, checkpoint: str = "last", **kwargs: Any) -> Policy:
@@ -179,7 +237,6 @@ def load_ddqn(path: str | Path, checkpoint: str = "last", **kwargs: Any) -> Poli
     from safetensors.numpy import load_file
 
     path = Path(path)
-    _check_action(path, kwargs)
     meta = read_metadata(path)
     file = _weights_file(path, meta, DDQN_FILE, checkpoint)
     try:
@@ -192,16 +249,15 @@ def load_ddqn(path: str | Path, checkpoint: str = "last", **kwargs: Any) -> Poli
         policy = QNetworkPolicy(weights)
     except (KeyError, ValueError) as exc:
         raise PolicyLoadError(f"{file}: unexpected tensors ({exc})") from exc
-    sizes = meta.get("architecture", {}).get("sizes")
+    sizes = _architecture(path, meta).get("sizes")
     if sizes is not None and list(policy.sizes) != list(sizes):
         raise PolicyLoadError(f"{path}: weights have sizes {list(policy.sizes)}, metadata says {sizes}")
-    return wrap_saved_policy(policy, meta)
+    return wrap_saved_policy(_declare(policy, path, meta), meta)
 
 
 def load_linear(path: str | Path, checkpoint: str = "last", **kwargs: Any) -> Policy:
     """Load a saved hill-climbing model as a :class:`LinearPolicy` (``checkpoint`` as :func:`load_ddqn`)."""
     path = Path(path)
-    _check_action(path, kwargs)
     meta = read_metadata(path)
     file = _weights_file(path, meta, LINEAR_FILE, checkpoint)
     try:
@@ -209,7 +265,20 @@ def load_linear(path: str | Path, checkpoint: str = "last", **kwargs: Any) -> Po
         policy = LinearPolicy(w)
     except (OSError, json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError, ValueError) as exc:
         raise PolicyLoadError(f"{file}: unreadable linear weights ({exc})") from exc
-    shape = meta.get("architecture", {}).get("shape")
+    shape = _architecture(path, meta).get("shape")
     if shape is not None and list(w.shape) != list(shape):
         raise PolicyLoadError(f"{path}: weights have shape {list(w.shape)}, metadata says {shape}")
-    return wrap_saved_policy(policy, meta)
+    return wrap_saved_policy(_declare(policy, path, meta), meta)
+
+
+def _architecture(path: Path, meta: dict[str, Any]) -> dict[str, Any]:
+    arch = meta.get("architecture", {})
+    if not isinstance(arch, dict):
+        raise PolicyLoadError(f"{path}: metadata 'architecture' must be a JSON object, got {arch!r}")
+    for key in ("sizes", "shape"):
+        value = arch.get(key)
+        if value is not None and not (isinstance(value, list) and all(isinstance(v, int) for v in value)):
+            raise PolicyLoadError(
+                f"{path}: metadata architecture.{key} must be a list of integers, got {value!r}"
+            )
+    return arch

@@ -159,23 +159,37 @@ def delay_design_options(effects: Any) -> dict[str, Any]:
 
     ``latency``: actuator latency plus observation delay; ``force_limit``: the effects' saturation
     (when set); a randomized latency raises ``ValueError``. ``effects`` is an
-    :class:`~cartpole_lab.envs.options.Effects`, a mapping of environment keywords (its keys that
-    are not effect fields are ignored), or ``None`` (no effect: ``{"latency": 0}``).
+    :class:`~cartpole_lab.envs.options.Effects` (or anything with its attributes), a mapping of
+    environment keywords (an ``effects=`` entry and the per-field keywords over it; other keys
+    are ignored), or ``None`` (no effect: ``{"latency": 0}``). Read by name, so this module
+    need not import the environments (which import the controllers).
     """
-    from cartpole_lab.envs.options import EFFECT_FIELDS, Effects
-
-    if isinstance(effects, Mapping):
-        effects = {k: v for k, v in effects.items() if k in EFFECT_FIELDS}
-    eff = Effects.coerce(effects if isinstance(effects, (Effects, Mapping)) else None)
-    if eff.randomize_latency is not None:
+    values = _design_fields(effects)
+    randomized = values.get("randomize_latency")
+    if randomized is not None:
         raise ValueError(
-            f"lqr-delay: designed on one latency, the env draws it from {list(eff.randomize_latency)}; "
+            f"lqr-delay: designed on one latency, the env draws it from {list(randomized)}; "
             "give latency=STEPS"
         )
-    options: dict[str, Any] = {"latency": eff.actuator_latency + eff.observation_delay}
-    if eff.force_limit is not None:
-        options["force_limit"] = eff.force_limit
+    latency = int(values.get("actuator_latency") or 0) + int(values.get("observation_delay") or 0)
+    options: dict[str, Any] = {"latency": latency}
+    if values.get("force_limit") is not None:
+        options["force_limit"] = float(values["force_limit"])
     return options
+
+
+_DESIGN_FIELDS = ("actuator_latency", "observation_delay", "force_limit", "randomize_latency")
+
+
+def _design_fields(effects: Any) -> dict[str, Any]:
+    """The effect fields a delay design reads, from an ``Effects``, a keyword mapping or ``None``."""
+    if effects is None:
+        return {}
+    if isinstance(effects, Mapping):
+        values = _design_fields(effects.get("effects"))
+        values.update({k: effects[k] for k in _DESIGN_FIELDS if k in effects})
+        return values
+    return {k: getattr(effects, k, None) for k in _DESIGN_FIELDS}
 
 
 def env_designed_options(name: str, effects: Any, given: Mapping[str, Any] | None = None) -> dict[str, Any]:

@@ -31,6 +31,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
@@ -75,13 +76,10 @@ def observation_metadata(env_id: str, env_kwargs: Mapping[str, Any]) -> dict[str
     ``{"history_actions": k, "history_observations": past, "action_values": [...]}``, read from
     the training environment ``gymnasium.make(env_id, **env_kwargs)``: ``action_values[i]`` is
     the history entry of discrete action ``i`` (its unit force; ``None`` for a continuous task).
+    A ``cartpole_lab/`` id must be registered first (``cartpole_lab.envs.register_envs()``).
     """
     if not {"history_actions", "history_observations", "effects"} & set(env_kwargs):
         return None
-    import gymnasium as gym
-
-    import cartpole_lab.envs  # noqa: F401  (registers the environments)
-
     env = gym.make(env_id, disable_env_checker=True, **env_kwargs)
     try:
         inner = env.unwrapped

@@ -28,6 +28,7 @@ from cartpole_lab.envs.registration import resolve_env_id
 from cartpole_lab.envs.rendering import SceneState
 from cartpole_lab.envs.single import CartPoleLabEnv
 from cartpole_lab.interactive.pushes import Push, coerce_pushes
+from cartpole_lab.policies import policy_for_env
 
 DEFAULT_NOISE = 0.02
 """Standard deviation of the sensor noise (each state component) that ``n`` switches on when the
@@ -158,10 +159,9 @@ class CompareSession:
         return inner
 
     def _load(self, policy: str | Path, environment: CartPoleLabEnv) -> Policy:
-        from cartpole_lab.policies import action_kwargs_for, load_policy
 
         # the parameters and per-field overrides, resolved; the adapter the action space needs
-        return load_policy(policy, params=environment.base_params, **action_kwargs_for(environment))
+        return policy_for_env(policy, environment, params=environment.base_params)
 
     def _steps_of(self, schedule: Sequence[Push]) -> dict[int, float]:
         steps: dict[int, float] = {}

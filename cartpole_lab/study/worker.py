@@ -8,6 +8,7 @@ Ray worker on another machine needs no shared filesystem.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import platform
 import signal
@@ -20,7 +21,8 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from cartpole_lab.study import records
+from cartpole_lab._version import __version__
+from cartpole_lab.study import methods, records
 from cartpole_lab.study.expand import Run
 
 THREADS_PER_RUN = 1
@@ -37,7 +39,40 @@ def init_worker(progress_queue: Any = None) -> None:
     global _progress_queue
     _progress_queue = progress_queue
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    die_with_parent()
     limit_threads()
+
+
+PR_SET_PDEATHSIG = 1
+
+
+def die_with_parent() -> None:
+    """Ask the kernel to SIGKILL this process when its parent dies (Linux ``prctl``).
+
+    A worker's parent is the fork server, which exits as soon as the driver dies: its "alive"
+    pipe from the driver reaches end-of-file. Every forked worker inherits a copy of that pipe's
+    write end, which would keep the server (and so the workers) alive; the worker closes it here.
+    So a driver killed even by SIGKILL leaves no worker computing runs that nobody records. Where
+    ``prctl`` is unavailable (not Linux) only the pipe is closed.
+    """
+    from multiprocessing import forkserver
+
+    server = getattr(forkserver, "_forkserver", None)
+    alive = getattr(server, "_forkserver_alive_fd", None)
+    if alive is not None:
+        with contextlib.suppress(OSError):
+            os.close(alive)
+        server._forkserver_alive_fd = None
+    parent = os.getppid()
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+    except (OSError, AttributeError):  # pragma: no cover - not Linux
+        return
+    if os.getppid() != parent:  # the parent died before the request took effect
+        os._exit(1)
 
 
 def limit_threads() -> None:
@@ -68,7 +103,6 @@ def execute_task(runs: Sequence[Run], study: str, progress_queue: Any = None) ->
     global _progress_queue
     if progress_queue is not None:
         _progress_queue = progress_queue
-    from cartpole_lab.study import methods
 
     started = time.time()
     with tempfile.TemporaryDirectory(prefix="cartpole-lab-run-") as scratch:
@@ -101,7 +135,6 @@ def _budget(run: Run) -> int | None:
 def _outcome(
     run: Run, run_dir: Path, result: dict | BaseException, study: str, started: float, finished: float
 ) -> records.RunOutcome:
-    from cartpole_lab import __version__
 
     timing = {
         "started_at": datetime.fromtimestamp(started, UTC).isoformat(timespec="seconds"),

@@ -9,6 +9,7 @@ with :func:`register_model_loader`.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -28,6 +29,7 @@ from cartpole_lab.controllers.base import (
     PolicyInterface,
 )
 from cartpole_lab.entry_points import resolve
+from cartpole_lab.envs.history import history_layout
 from cartpole_lab.errors import PolicyLoadError, PolicyMismatchError, UnknownPolicyError
 from cartpole_lab.model.params import CartPoleParams
 
@@ -63,6 +65,12 @@ BUILTIN_POLICIES: dict[str, PolicyEntry] = {
             "continuous-time LQR (control.lqr), Q=diag(1,1,10,1), R=0.1",
             "cartpole_lab.controllers.lqr:LQRController",
             {"discrete": False},
+        ),
+        PolicyEntry(
+            "lqr-delay",
+            "LQR on the delay-augmented model (state + pending commands), latency=STEPS (eval: the "
+            "env's)",
+            "cartpole_lab.controllers.delay:DelayLQRController",
         ),
         PolicyEntry(
             "energy-lqr",
@@ -245,7 +253,9 @@ def env_interface(env: Any) -> PolicyInterface:
     """What ``env`` (a Gymnasium env or vector env, wrapped or not) gives and takes.
 
     The observation layout of a cartpole_lab env comes from its task (``observation="trig"``:
-    :data:`TRIG_OBSERVATION`, else :data:`STATE_OBSERVATION`); another env with a ``(4,)``
+    :data:`TRIG_OBSERVATION`, else :data:`STATE_OBSERVATION`, followed by the history entries
+    of :func:`~cartpole_lab.envs.history.history_layout` when the env has ``history_actions`` /
+    ``history_observations``); another env with a ``(4,)``
     observation is taken to follow CartPole's ``[x, x_dot, theta, theta_dot]``; any other shape
     gets generic names ``obs[i]``. Discrete forces come from the task's ``unit_forces`` or a
     ``force_mag`` attribute (CartPole-v1's ``{0: -F, 1: +F}``).
@@ -258,6 +268,10 @@ def env_interface(env: Any) -> PolicyInterface:
     shape = tuple(getattr(obs_space, "shape", None) or ())
     if task is not None:
         observation = TRIG_OBSERVATION if task.observation == "trig" else STATE_OBSERVATION
+        effects = getattr(inner, "effects", None)
+        k, past = getattr(effects, "history_actions", 0), getattr(effects, "history_observations", 0)
+        if k or past:  # the history observation (cartpole_lab.envs.history)
+            observation = history_layout(observation, k, past)
     elif shape == (4,):
         observation = STATE_OBSERVATION
     else:
@@ -321,12 +335,13 @@ def fit_policy(policy: Policy, env: Any, name: str | None = None) -> Policy:
     target = env_interface(env)
     label = name or getattr(policy, "source", None) or getattr(policy, "name", type(policy).__name__)
     if isinstance(policy, DiscreteForcePolicy | ContinuousForcePolicy):
-        if target.observation != STATE_OBSERVATION:
+        if tuple(target.observation or ())[: len(STATE_OBSERVATION)] != STATE_OBSERVATION:
             raise PolicyMismatchError(
                 f"{label} is a controller of observation [{', '.join(STATE_OBSERVATION)}]; "
                 f"{_env_label(env)} has {target.describe()}"
             )
-        if policy.interface.mismatch(target) is None:
+        # controllers read the state, the first entries of the observation (state_columns)
+        if policy.interface.mismatch(dataclasses.replace(target, observation=STATE_OBSERVATION)) is None:
             return policy
         try:
             kwargs = action_kwargs_for(_single_env(env))

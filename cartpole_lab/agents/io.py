@@ -11,6 +11,10 @@ A saved model is a directory::
         best_weights.json    hill-climbing best checkpoint (same layout), when an evaluation ran
         records.jsonl        the training records (episodes and evaluations), one JSON per line
 
+``metadata["observation"]`` is ``{"history_actions": k, "action_values": [...]}`` for a model
+trained on the action-history observation (``null`` otherwise); the loaders then wrap the policy
+in :class:`~cartpole_lab.envs.history.HistoryPolicy`, so it acts on a plain environment.
+
 The weights files are the last checkpoint; ``metadata["best"]`` (``file``, ``sha256`` and the
 ``evaluation`` record that selected it) describes the best one, ``null`` when none was kept.
 :func:`cartpole_lab.load_policy` ("models/NAME", ``checkpoint="last"`` or ``"best"``) picks the
@@ -33,6 +37,7 @@ from cartpole_lab._version import __version__
 from cartpole_lab.agents.greedy import LinearPolicy, QNetworkPolicy
 from cartpole_lab.agents.records import TrainingResult
 from cartpole_lab.controllers.base import Policy
+from cartpole_lab.envs.history import METADATA_KEY, observation_metadata, wrap_saved_policy
 from cartpole_lab.envs.registration import register_envs
 from cartpole_lab.errors import PolicyLoadError, TrainingDiverged
 from cartpole_lab.policies import env_interface, policy_interface
@@ -93,6 +98,7 @@ def save_model(result: TrainingResult, path: str | Path, extra: dict[str, Any] |
         best = {"file": best_file, "sha256": _sha256(out / best_file), "evaluation": evaluation}
     elif best_path.exists():  # a stale best checkpoint of an earlier save would not match
         best_path.unlink()
+    register_envs()  # the cartpole_lab/ id observation_metadata makes
     meta = {
         "method": result.method,
         "format_version": FORMAT_VERSION,
@@ -103,6 +109,7 @@ def save_model(result: TrainingResult, path: str | Path, extra: dict[str, Any] |
         "seed": result.seed,
         "env_id": result.env_id,
         "env_kwargs": result.env_kwargs,
+        METADATA_KEY: observation_metadata(result.env_id, result.env_kwargs),
         "teacher": result.teacher,
         "config": result.config,
         "summary": result.summary(),
@@ -245,7 +252,7 @@ def load_ddqn(path: str | Path, checkpoint: str = "last", **kwargs: Any) -> Poli
     sizes = _architecture(path, meta).get("sizes")
     if sizes is not None and list(policy.sizes) != list(sizes):
         raise PolicyLoadError(f"{path}: weights have sizes {list(policy.sizes)}, metadata says {sizes}")
-    return _declare(policy, path, meta)
+    return wrap_saved_policy(_declare(policy, path, meta), meta)
 
 
 def load_linear(path: str | Path, checkpoint: str = "last", **kwargs: Any) -> Policy:
@@ -261,7 +268,7 @@ def load_linear(path: str | Path, checkpoint: str = "last", **kwargs: Any) -> Po
     shape = _architecture(path, meta).get("shape")
     if shape is not None and list(w.shape) != list(shape):
         raise PolicyLoadError(f"{path}: weights have shape {list(w.shape)}, metadata says {shape}")
-    return _declare(policy, path, meta)
+    return wrap_saved_policy(_declare(policy, path, meta), meta)
 
 
 def _architecture(path: Path, meta: dict[str, Any]) -> dict[str, Any]:

@@ -16,6 +16,7 @@ from cartpole_lab.agents.config import HillClimbingConfig
 from cartpole_lab.agents.hill_climbing import train_hill_climbing
 from cartpole_lab.agents.records import Callback
 from cartpole_lab.controllers.base import Policy
+from cartpole_lab.controllers.delay import env_designed_options
 from cartpole_lab.model.params import CartPoleParams
 from cartpole_lab.policies import load_policy
 
@@ -67,7 +68,9 @@ def make_teacher(
     seed : int
         The learner's seed (a trained teacher's own).
     env_id, env_kwargs
-        The environment a trained teacher learns on.
+        The environment a trained teacher learns on; its effects also design a named controller
+        that needs them (``lqr-delay``: on the env's delay, unless ``options`` name a
+        ``latency``).
     options : dict, optional
         ``HillClimbingConfig`` keys for ``"hill-climbing"`` (it is not evaluated:
         ``eval_every = 0``, ``final_eval = False``), else the policy's keyword arguments.
@@ -83,7 +86,8 @@ def make_teacher(
     """
     options = dict(options or {})
     if name != HC_TEACHER:
-        return Teacher(name, load_policy(name, params=params, **options))
+        designed = env_designed_options(name, env_kwargs, options)  # lqr-delay: the env's delay
+        return Teacher(name, load_policy(name, params=params, **designed))
     config = HillClimbingConfig.from_dict({**options, "eval_every": 0, "final_eval": False})
     result = train_hill_climbing(
         config, seed=seed, env_id=env_id, env_kwargs=dict(env_kwargs or {}), callback=callback

@@ -16,6 +16,7 @@ from cartpole_lab.cli import (
     non_negative_int,
     params_from_args,
 )
+from cartpole_lab.controllers.delay import env_designed_options
 from cartpole_lab.envs.registration import resolve_env_id
 from cartpole_lab.evaluation import evaluate
 
@@ -45,6 +46,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="a saved agent's checkpoint: last (default) or best (its best greedy evaluation in training)",
     )
     add_params_arguments(p)
+    add_effect_arguments(p)
+    p.set_defaults(func=run)
+
+
+def add_effect_arguments(p: argparse.ArgumentParser) -> None:
+    """The real-world effect flags (``--sensor-noise``, ``--actuator-latency``, ...; read by
+    :func:`env_options_from_args`)."""
     g = p.add_argument_group("real-world effects (cartpole_lab environments)")
     g.add_argument(
         "--randomize",
@@ -60,6 +68,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     g.add_argument("--observation-delay", type=non_negative_int, metavar="STEPS", help="observation delay")
     g.add_argument("--actuator-latency", type=non_negative_int, metavar="STEPS", help="actuator latency")
+    g.add_argument(
+        "--randomize-latency",
+        metavar="LOW:HIGH",
+        help="draw the actuator latency uniformly from the integers LOW..HIGH at each reset",
+    )
     g.add_argument("--force-noise", type=float, metavar="STD", help="std of Gaussian noise on the force, N")
     g.add_argument("--force-limit", type=float, metavar="N", help="actuator saturation, N")
     g.add_argument(
@@ -75,13 +88,24 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="pushes at random times, RATE per second, of size MAGNITUDE and random sign",
     )
     g.add_argument(
+        "--history-actions",
+        type=non_negative_int,
+        metavar="K",
+        help="append the last K commanded actions (force / force_mag) to the observation",
+    )
+    g.add_argument(
+        "--history-observations",
+        type=non_negative_int,
+        metavar="M",
+        help="then append the previous M observations (a frame stack)",
+    )
+    g.add_argument(
         "--env-arg",
         action="append",
         default=[],
         metavar="NAME=VALUE",
         help="any other keyword of the environment, VALUE as JSON or text, e.g. x_limit=3 (repeatable)",
     )
-    p.set_defaults(func=run)
 
 
 def _split(option: str, text: str, parts: int, optional: int = 0) -> list[str]:
@@ -143,10 +167,17 @@ def env_options_from_args(args: argparse.Namespace) -> dict[str, Any]:
     if args.sensor_noise is not None:
         values = [_float("--sensor-noise", v) for v in args.sensor_noise.split(",")]
         options["sensor_noise"] = values[0] if len(values) == 1 else values
-    for name in ("observation_delay", "actuator_latency", "force_noise", "force_limit"):
+    fields = ("observation_delay", "actuator_latency", "force_noise", "force_limit")
+    for name in (*fields, "history_actions", "history_observations"):
         value = getattr(args, name)
         if value is not None:
             options[name] = value
+    if args.randomize_latency is not None:
+        low, high = _split("--randomize-latency", args.randomize_latency, 2)
+        try:
+            options["randomize_latency"] = (int(low), int(high))
+        except ValueError:
+            raise ValueError(f"--randomize-latency {args.randomize_latency!r}: expected LOW:HIGH") from None
     if args.push:
         pushes = []
         for item in args.push:
@@ -196,6 +227,7 @@ def policy_for_env(name: str, env_id: str, env_options: dict[str, Any], checkpoi
     except TypeError as exc:
         raise ValueError(f"--env {env_id}: unsupported option(s) for this environment ({exc})") from None
     try:
+        extra = env_designed_options(name, getattr(env.unwrapped, "effects", None), extra)  # lqr-delay
         return policies.policy_for_env(name, env, params=env_options.get("params"), **extra)
     finally:
         env.close()

@@ -10,6 +10,9 @@ Every hyper-parameter of :class:`DDQNConfig` / :class:`HillClimbingConfig` is a 
 ``--shaping NAME`` (``--shaping-option KEY=VALUE``, repeatable) trains DDQN on a shaped reward
 (``docs/shaping.md``; the shaping's discount is the agent's ``--gamma``); every reported return,
 evaluation and "solved" test stays on the environment's original reward.
+The real-world effect flags of ``eval`` (``--actuator-latency 4``, ``--sensor-noise 0.02``,
+``--history-actions 4``, ``--param NAME=VALUE``, ...) set the training environment; they are
+saved in the model's metadata.
 """
 
 from __future__ import annotations
@@ -28,7 +31,8 @@ from pydantic import ValidationError
 from cartpole_lab.agents import save_model, train_hill_climbing
 from cartpole_lab.agents.config import DDQNConfig, HillClimbingConfig
 from cartpole_lab.agents.teachers import make_teacher
-from cartpole_lab.cli import non_negative_int, positive_int
+from cartpole_lab.cli import add_params_arguments, non_negative_int, positive_int
+from cartpole_lab.cli.evaluate_cmd import add_effect_arguments, env_options_from_args
 from cartpole_lab.envs.registration import resolve_env_id
 from cartpole_lab.errors import TrainingDiverged
 from cartpole_lab.shaping import known_shapings, shaping_env_kwargs
@@ -101,8 +105,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         "(repeatable)",
     )
     p.add_argument(
-        "--env", default="cartpole_lab/Balance-v0", help="Gymnasium environment id (cartpole_lab/Balance-v0)"
+        "--env",
+        default="cartpole_lab/Balance-v0",
+        help="environment: balance, swingup, or a Gymnasium id (cartpole_lab/Balance-v0)",
     )
+    add_params_arguments(p)
+    add_effect_arguments(p)
 
     p.add_argument(
         "--shaping",
@@ -256,6 +264,16 @@ def _shaped_env_kwargs(args: argparse.Namespace, base: str, gamma: float | None)
     return kwargs
 
 
+def _effect_env_kwargs(args: argparse.Namespace, env_id: str) -> dict[str, Any]:
+    """The training env's effect and ``params`` keywords from the flags (``params`` as a dict)."""
+    options = env_options_from_args(args)
+    if "params" in options:
+        options["params"] = options["params"].to_dict()  # JSON-able (the model's metadata)
+    if options and not env_id.startswith("cartpole_lab/"):
+        raise ValueError(f"--env {env_id}: effect and --param flags need a cartpole_lab environment")
+    return options
+
+
 def run(args: argparse.Namespace) -> int:
     """Train, save, print the summary."""
 
@@ -275,11 +293,16 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out if args.out is not None else f"models/{method}-seed{args.seed}")
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out {out}: exists and is not a directory")
+    env_id = args.env
+    effect_kwargs = _effect_env_kwargs(args, env_id)
+    env_kwargs = {**effect_kwargs, **env_kwargs}
     show = not args.no_progress and sys.stderr.isatty()
     extra: dict[str, Any] = {"command": "cartpole-lab " + " ".join(sys.argv[1:]) if sys.argv else None}
     if base == "hill-climbing":
         with _Bar(cfg.episodes, f"hill climbing seed {args.seed}", show) as bar:
-            result = train_hill_climbing(cfg, seed=args.seed, env_id=args.env, callback=bar)
+            result = train_hill_climbing(
+                cfg, seed=args.seed, env_id=env_id, env_kwargs=env_kwargs, callback=bar
+            )
     else:
         from cartpole_lab.agents import train_ddqn  # lazy: torch loads only when DDQN trains
 
@@ -294,8 +317,15 @@ def run(args: argparse.Namespace) -> int:
                 budget, f"teacher: {teacher_name} seed {args.seed}", show and teacher_name == "hill-climbing"
             ) as bar:
                 try:
+                    # lqr-delay is designed on the training env's delay; prefill fits the
+                    # adapter to the env's actions (swing-up: -F, 0, +F)
                     made = make_teacher(
-                        teacher_name, seed=args.seed, env_id=args.env, options=teacher_options, callback=bar
+                        teacher_name,
+                        seed=args.seed,
+                        env_id=env_id,
+                        env_kwargs=effect_kwargs,
+                        options=teacher_options,
+                        callback=bar,
                     )
                 except ValidationError as exc:
                     raise ValueError(
@@ -312,7 +342,7 @@ def run(args: argparse.Namespace) -> int:
             result = train_ddqn(
                 cfg,
                 seed=args.seed,
-                env_id=args.env,
+                env_id=env_id,
                 env_kwargs=env_kwargs,
                 teacher=teacher,
                 teacher_name=teacher_name,

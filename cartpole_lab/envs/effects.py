@@ -20,7 +20,11 @@ One step, in this order (``docs/environments.md``); the env calls each stage:
    :func:`apply_pushes` turns them into the model's inputs;
 4. the model step, termination and reward (the env's);
 5. :meth:`~EffectsPipeline.observe`: the state of ``observation_delay`` steps ago (a ring of the
-   last states), plus ``sensor_noise`` (:meth:`~EffectsPipeline.sense`).
+   last states), plus ``sensor_noise`` (:meth:`~EffectsPipeline.sense`);
+6. :meth:`~EffectsPipeline.augment`: the task's observation followed by the last
+   ``history_actions`` commanded actions, which :meth:`~EffectsPipeline.remember` records at
+   stage 2, and the previous ``history_observations`` observations
+   (:mod:`cartpole_lab.envs.history`).
 
 :meth:`~EffectsPipeline.reset` resets the rings of some sub-envs (an index array or mask, as the
 vector env's autoresets need) and, when ``dt`` is randomized, their push probability.
@@ -90,8 +94,12 @@ class EffectsPipeline:
         self._sensor_std = np.asarray(eff.sensor_noise) if any(eff.sensor_noise) else None
         self._sensor: np.ndarray | None = None  # block of sensor noise (B, N, 4)
         self._force_noise: np.ndarray | None = None  # block of force noise (B, N)
-        # actuator: ring of the last commanded forces, slot-major
-        self.latency = eff.actuator_latency
+        # actuator: ring of the last commanded forces, slot-major; with randomize_latency the
+        # ring holds the largest latency and each sub-env reads its own slot
+        self._per_env = eff.randomize_latency is not None
+        self.latency = eff.randomize_latency[1] if self._per_env else eff.actuator_latency
+        self.latencies = np.full(n, eff.randomize_latency[0] if self._per_env else self.latency)
+        self._columns = np.arange(n)
         self._forces = np.zeros((self.latency + 1, n))
         self._force_clock = 0
         self.limit = eff.force_limit
@@ -113,6 +121,13 @@ class EffectsPipeline:
         self.delay = eff.observation_delay
         self._states = np.zeros((self.delay + 1, n, 4))
         self._obs_clock = 0
+        # history observation: the last commanded actions (force / force_mag), most recent first
+        self.history = eff.history_actions
+        self._history = np.zeros((n, self.history))
+        # and the previous observations (allocated at the first augment, when their width is known)
+        self.past = eff.history_observations
+        self._past: np.ndarray | None = None  # (past, N, d), most recent first
+        self._fresh = np.ones(n, dtype=bool)  # sub-envs whose next observation starts an episode
 
     # --- noise -----------------------------------------------------------------------------
     def seed(self, seeds: Sequence[int | None]) -> None:
@@ -150,16 +165,29 @@ class EffectsPipeline:
             self._kick = np.where(self._push_u < self._probability, self._signed, 0.0)
 
     # --- reset -----------------------------------------------------------------------------
-    def reset(self, idx: Index, states: np.ndarray, dt: float | np.ndarray | None = None) -> None:
+    def reset(
+        self,
+        idx: Index,
+        states: np.ndarray,
+        dt: float | np.ndarray | None = None,
+        latency: int | np.ndarray | None = None,
+    ) -> None:
         """Reset sub-envs ``idx`` to the start ``states`` (``(k, 4)``).
 
         The actuator's ring holds 0 N, the observation's ring the start state; ``dt``, when
-        given (``dt`` is randomized), is their new time step and sets their push probability.
+        given (``dt`` is randomized), is their new time step and sets their push probability;
+        ``latency``, when given (``randomize_latency``), their new actuator latency.
         """
         if self.latency:
             self._forces[:, idx] = 0.0
+        if latency is not None:
+            self.latencies[idx] = latency
         if self.delay:
             self._states[:, idx] = states[None]
+        if self.history:
+            self._history[idx] = 0.0
+        if self.past:
+            self._fresh[idx] = True
         if dt is not None and self._random:
             self._probability[idx] = push_probability(self.effects, dt)
             if self._kick is not None:  # the rows still to come use the new probability
@@ -181,9 +209,12 @@ class EffectsPipeline:
             size = self.latency + 1
             self._force_clock = c = self._force_clock + 1
             self._forces[c % size] = commanded
-            force = self._forces[(c + 1) % size]  # a view of the ring: copied below
+            if self._per_env:  # each sub-env's own latency (a new array)
+                force = self._forces[(c - self.latencies) % size, self._columns]
+            else:
+                force = self._forces[(c + 1) % size]  # a view of the ring: copied below
             info["commanded_force"] = commanded
-            if self._force_noise is None and self.limit is None:
+            if self._force_noise is None and self.limit is None and not self._per_env:
                 force = force.copy()
         if self._force_noise is not None:
             noise = self._force_noise[self._t]
@@ -194,6 +225,13 @@ class EffectsPipeline:
             info["saturated"] = clipped != force
             force = clipped
         return force
+
+    def remember(self, units: np.ndarray) -> None:
+        """Record this step's commanded actions ``(N,)`` (force / force_mag) in the history."""
+        if self.history:
+            h = self._history
+            h[:, 1:] = h[:, :-1]
+            h[:, 0] = units
 
     # --- pushes ----------------------------------------------------------------------------
     def pushes(
@@ -244,3 +282,29 @@ class EffectsPipeline:
         noise = self._sensor[self._t]
         info["sensor_noise"] = noise
         return states + noise
+
+    def augment(self, obs: np.ndarray) -> np.ndarray:
+        """The task's observations ``(N, d)`` followed by the action history and the previous observations.
+
+        ``(N, d + history_actions + history_observations * d)``; each call is one step (it
+        records ``obs`` as the previous observation of the next one).
+        """
+        if not (self.history or self.past):
+            return obs
+        n, d = obs.shape
+        width = d + self.history + self.past * d
+        out = np.empty((n, width), dtype=obs.dtype)
+        out[:, :d] = obs
+        out[:, d : d + self.history] = self._history
+        if self.past:
+            if self._past is None:
+                self._past = np.empty((self.past, n, d), dtype=obs.dtype)
+            past = self._past
+            fresh = self._fresh
+            if fresh.any():  # a new episode: its first observation stands for the ones before it
+                past[:, fresh] = obs[fresh]
+                fresh[:] = False
+            out[:, d + self.history :] = past.transpose(1, 0, 2).reshape(n, self.past * d)
+            past[1:] = past[:-1]
+            past[0] = obs
+        return out

@@ -2,7 +2,8 @@
 
 An :class:`Effects` value says which effects act on an environment: domain randomization of the
 physical parameters, sensor noise, observation delay, actuator latency, force noise and
-saturation, and pushes. It is plain data (build it from a ``dict`` with :meth:`Effects.from_dict`),
+saturation, pushes, and the history of commanded actions appended to the observation. It is plain
+data (build it from a ``dict`` with :meth:`Effects.from_dict`),
 validated on construction: a bad option raises ``ValueError`` naming it. All effects are off by
 default, and an environment with every effect off runs its plain fast path.
 
@@ -10,7 +11,8 @@ The order in which the effects act on one step is documented in ``docs/environme
 the action becomes a commanded force, which waits ``actuator_latency`` steps, gets Gaussian
 ``force_noise`` and is clipped at ``force_limit`` (saturation); a cart push adds its force over
 the step, a pole push kicks the pole's angular velocity; the model integrates one step; the
-observation is the state of ``observation_delay`` steps ago plus Gaussian ``sensor_noise``.
+observation is the state of ``observation_delay`` steps ago plus Gaussian ``sensor_noise``, followed
+by the last ``history_actions`` commanded actions (:mod:`cartpole_lab.envs.history`).
 """
 
 from __future__ import annotations
@@ -145,6 +147,11 @@ class Effects:
         The observation is the (noisy) state of this many steps ago (the initial state until then).
     actuator_latency : int
         The force applied is the one commanded this many steps ago (0 N until then).
+    randomize_latency : (int, int) or None
+        Domain randomization of the actuator latency: at each reset the latency is drawn uniformly
+        from the integers ``low, ..., high`` with the environment's generator (after the
+        randomized parameters), reported in ``info["actuator_latency"]`` at reset. Exclusive with
+        a non-zero ``actuator_latency``.
     force_noise : float
         Standard deviation of zero-mean Gaussian noise added to the commanded force, N.
     force_limit : float or None
@@ -153,16 +160,30 @@ class Effects:
         Pushes at fixed steps of every episode.
     random_pushes : RandomPushes (or mapping) or None
         Pushes at random times.
+    history_actions : int
+        Append the last ``history_actions`` commanded actions to the observation, most recent
+        first, each as its force divided by ``force_mag`` (a discrete action's unit force, e.g.
+        -1 / +1; a continuous force in [-1, 1]), 0 before the episode's first steps. They are the
+        commands as sent, before latency, noise and saturation: with ``actuator_latency`` d <= k
+        the observation holds every command still in flight, so a delayed plant is Markov in it.
+        The observation space grows by ``history_actions`` entries after the task's own.
+    history_observations : int
+        Then append the previous ``history_observations`` observations of the task (as observed:
+        delayed and noisy), most recent first; at the start of an episode they repeat its first
+        observation.
     """
 
     randomize: Mapping[str, tuple[float, float]] = field(default_factory=dict)
     sensor_noise: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
     observation_delay: int = 0
     actuator_latency: int = 0
+    randomize_latency: tuple[int, int] | None = None
     force_noise: float = 0.0
     force_limit: float | None = None
     pushes: tuple[ScheduledPush, ...] = ()
     random_pushes: RandomPushes | None = None
+    history_actions: int = 0
+    history_observations: int = 0
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -170,6 +191,11 @@ class Effects:
         set_(self, "sensor_noise", _validate_sensor_noise(self.sensor_noise))
         set_(self, "observation_delay", _steps("observation_delay", self.observation_delay))
         set_(self, "actuator_latency", _steps("actuator_latency", self.actuator_latency))
+        set_(self, "history_actions", _steps("history_actions", self.history_actions))
+        set_(self, "history_observations", _steps("history_observations", self.history_observations))
+        if self.randomize_latency is not None:
+            bounds = _validate_latency_range(self.randomize_latency, self.actuator_latency)
+            set_(self, "randomize_latency", bounds)
         set_(self, "force_noise", _non_negative("force_noise", self.force_noise))
         if self.force_limit is not None:
             limit = _number("force_limit", self.force_limit)
@@ -205,10 +231,13 @@ class Effects:
             "sensor_noise": list(self.sensor_noise),
             "observation_delay": self.observation_delay,
             "actuator_latency": self.actuator_latency,
+            "randomize_latency": list(self.randomize_latency) if self.randomize_latency else None,
             "force_noise": self.force_noise,
             "force_limit": self.force_limit,
             "pushes": [dataclasses.asdict(p) for p in self.pushes],
             "random_pushes": dataclasses.asdict(self.random_pushes) if self.random_pushes else None,
+            "history_actions": self.history_actions,
+            "history_observations": self.history_observations,
         }
 
     # --- what is on ---------------------------------------------------------------------
@@ -233,8 +262,11 @@ class Effects:
             or self.noisy
             or self.observation_delay
             or self.actuator_latency
+            or self.randomize_latency
             or self.force_limit is not None
             or self.pushes
+            or self.history_actions
+            or self.history_observations
         )
 
 
@@ -259,6 +291,18 @@ def _validate_randomize(value: Any) -> dict[str, tuple[float, float]]:
                 raise ValueError(f"{option}: bound {bound!r} is not a valid value ({exc})") from None
         out[name] = (low, high)
     return out
+
+
+def _validate_latency_range(value: Any, fixed: int) -> tuple[int, int]:
+    option = "randomize_latency"
+    if isinstance(value, (str, bytes)) or not isinstance(value, Sequence) or len(value) != 2:
+        raise ValueError(f"{option}: expected a (low, high) pair of steps, got {value!r}")
+    low, high = _steps(f"{option}.low", value[0]), _steps(f"{option}.high", value[1])
+    if low > high:
+        raise ValueError(f"{option}: low {low} is greater than high {high}")
+    if fixed:
+        raise ValueError(f"{option}: given with actuator_latency={fixed}; give one of them")
+    return low, high
 
 
 def _validate_sensor_noise(value: Any) -> tuple[float, float, float, float]:

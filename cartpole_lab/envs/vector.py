@@ -12,7 +12,8 @@ action, resets it and returns the first observation of the new episode with rewa
 N, shape ``(N,)``, 0 on an autoreset step), ``"state"`` (the true states, ``(N, 4)``) and, for the
 effects that are on, ``"commanded_force"``, ``"force_noise"``, ``"saturated"``, ``"push_cart"``
 (impulse, N s), ``"push_pole"`` (angular-velocity kick, rad/s), ``"sensor_noise"`` (``(N, 4)``)
-and ``"params"`` (a dict of ``(N,)`` arrays of the randomized parameters).
+``"params"`` (a dict of ``(N,)`` arrays of the randomized parameters) and, at reset with
+``randomize_latency``, ``"actuator_latency"`` (``(N,)`` integers).
 """
 
 from __future__ import annotations
@@ -26,8 +27,9 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from cartpole_lab.envs.draws import RESET_HIGH, RESET_LOW, unit_doubles
+from cartpole_lab.envs.draws import RESET_HIGH, RESET_LOW, latency_from_unit, unit_doubles
 from cartpole_lab.envs.effects import EffectsPipeline, apply_pushes
+from cartpole_lab.envs.history import extend_space
 from cartpole_lab.envs.options import Effects, split_options
 from cartpole_lab.envs.rendering import CartPoleRenderer, SceneState
 from cartpole_lab.envs.single import check_horizon
@@ -91,7 +93,12 @@ class CartPoleLabVectorEnv(VectorEnv):
 
         self.single_action_space = task.action_space(self.base_params.force_mag)
         self.action_space = batch_space(self.single_action_space, n)
-        self.single_observation_space = task.observation_space()
+        self.single_observation_space = extend_space(
+            task.observation_space(),
+            self.effects.history_actions,
+            task.unit_forces,
+            self.effects.history_observations,
+        )
         self.observation_space = batch_space(self.single_observation_space, n)
 
         eff = self.effects
@@ -109,7 +116,7 @@ class CartPoleLabVectorEnv(VectorEnv):
         self.prev_done = np.zeros(n, dtype=bool)
         self._low, self._high = RESET_LOW, RESET_HIGH
         # uniform doubles from the raw 64-bit outputs of each sub-env's generator, in blocks
-        self._draws_per_reset = 4 + len(eff.randomize)
+        self._draws_per_reset = 4 + len(eff.randomize) + (eff.randomize_latency is not None)
         self._raw_size = 64 * self._draws_per_reset
         self._unit = np.zeros((n, self._raw_size))  # the doubles they stand for
         self._raw_ptr = np.zeros(n, dtype=np.int64)
@@ -143,6 +150,8 @@ class CartPoleLabVectorEnv(VectorEnv):
     def _draw_resets(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Start states ``(k, 4)`` and randomized parameters ``(k, r)`` of sub-envs ``idx``.
 
+        With ``randomize_latency`` the last column of the parameters is the latency's uniform.
+
         The same numbers as :func:`~cartpole_lab.envs.draws.reset_draws` on each sub-env's
         generator, computed from raw outputs fetched in blocks.
         """
@@ -162,8 +171,10 @@ class CartPoleLabVectorEnv(VectorEnv):
         states = self._low + (self._high - self._low) * u[:, :4]
         if self.task.start_angle:
             states[:, 2] += self.task.start_angle
-        drawn = self._rand_low + self._rand_range * u[:, 4:] if self.effects.randomize else u[:, 4:]
-        return states, drawn
+        r = len(self.effects.randomize)
+        if r:
+            u[:, 4 : 4 + r] = self._rand_low + self._rand_range * u[:, 4 : 4 + r]
+        return states, u[:, 4:]
 
     def _reset_envs(self, idx: np.ndarray, cols: tuple[np.ndarray, ...]) -> None:
         """Reset sub-envs ``idx`` in place: state columns, parameters, effects."""
@@ -177,7 +188,10 @@ class CartPoleLabVectorEnv(VectorEnv):
             self.params.update()
             self._refresh_forces()
         if self._effects_active:
-            self._effects.reset(idx, states, self.params.dt[idx] if self._dt_randomized else None)
+            latency = None
+            if eff.randomize_latency is not None:
+                latency = latency_from_unit(drawn[:, -1], eff.randomize_latency)
+            self._effects.reset(idx, states, self.params.dt[idx] if self._dt_randomized else None, latency)
 
     # --- reset -------------------------------------------------------------------------------
     def reset(
@@ -212,9 +226,11 @@ class CartPoleLabVectorEnv(VectorEnv):
             return self.task.observe_batch(*cols), info
         if eff.randomize:
             info["params"] = {k: getattr(self.params, k).copy() for k in eff.randomize}
+        if eff.randomize_latency is not None:
+            info["actuator_latency"] = self._effects.latencies.copy()
         self._effects.next_row()
         seen = self._effects.sense(info["state"], info)
-        return self.task.observe_states(seen), info
+        return self._effects.augment(self.task.observe_states(seen)), info
 
     # --- step --------------------------------------------------------------------------------
     def _commanded(self, actions: Any) -> np.ndarray:
@@ -293,6 +309,7 @@ class CartPoleLabVectorEnv(VectorEnv):
         info: dict[str, Any] = {}
         effects.next_row()
         force = effects.actuate(commanded, info)
+        effects.remember(commanded / self.params.force_mag)
         x, x_dot, theta, theta_dot = self._state
         total = force
         pushes = effects.pushes(self.steps, info)
@@ -305,7 +322,7 @@ class CartPoleLabVectorEnv(VectorEnv):
         info["state"] = states
         if self.effects.randomize:
             info["params"] = {k: getattr(self.params, k).copy() for k in self.effects.randomize}
-        return self.task.observe_states(seen), reward, terminated, truncated, info
+        return effects.augment(self.task.observe_states(seen)), reward, terminated, truncated, info
 
     # --- rendering ---------------------------------------------------------------------------
     def render(self) -> list[np.ndarray] | None:

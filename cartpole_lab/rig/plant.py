@@ -158,6 +158,8 @@ class SimulatedPlant:
         self.base_params = params or CartPoleParams()
         self.params = self.base_params
         self.effects = Effects.coerce(effects)
+        if self.effects.randomize_latency is not None:
+            raise ValueError("randomize_latency: the simulated plant has a fixed actuator_latency")
         self.rig = rig if isinstance(rig, RigEffects) else RigEffects.from_dict(rig or {})
         self.rng = np.random.default_rng(seed)
         self._pipeline = EffectsPipeline(self.effects, 1, self.base_params.dt, block=SINGLE_NOISE_BLOCK)
@@ -185,7 +187,8 @@ class SimulatedPlant:
 
     def reset(self, state: np.ndarray | None = None) -> Reading:
         """Start from ``state`` (default: uniform in ``+-0.05``, as CartPole-v1) and read it."""
-        drawn_state, drawn = reset_draws(self.rng, self.effects, RESET_LOW, RESET_HIGH)
+        # the latency draw is None: randomize_latency is refused in __init__
+        drawn_state, drawn, _ = reset_draws(self.rng, self.effects, RESET_LOW, RESET_HIGH)
         self.params = self.base_params.replace(**drawn) if drawn else self.base_params
         start = drawn_state if state is None else np.asarray(state, dtype=np.float64).reshape(4)
         self._state = tuple(float(v) for v in start)  # type: ignore[assignment]

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
+from cartpole_lab.controllers.delay import env_designed_options
 from cartpole_lab.errors import TrainingDiverged
 from cartpole_lab.evaluation import evaluate
 from cartpole_lab.policies import load_policy
@@ -134,8 +135,10 @@ class RunContext:
         return design_params(self.env)
 
     def load_policy(self, name: str, **kwargs: Any) -> Any:
-        """A teacher or other named policy, designed on :meth:`design_params`."""
-        return load_policy(name, params=self.design_params(), **kwargs)
+        """A teacher or other named policy, designed on :meth:`design_params` (``lqr-delay``: on
+        the variant's delay unless ``kwargs`` name a ``latency``)."""
+        options = env_designed_options(name, self.env_kwargs(), kwargs)
+        return load_policy(name, params=self.design_params(), **options)
 
     # records
     def log_episode(

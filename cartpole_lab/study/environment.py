@@ -12,6 +12,7 @@ from typing import Any
 
 import gymnasium as gym
 
+from cartpole_lab.controllers.delay import env_designed_options
 from cartpole_lab.envs import register_envs
 from cartpole_lab.model.params import CartPoleParams
 from cartpole_lab.policies import action_kwargs_for, load_policy
@@ -76,10 +77,12 @@ def make_controller(config: Mapping[str, Any]) -> Any:
     if action == "auto":
         action, env_forces = _action_kind(config["env"])
         forces = forces if forces is not None else env_forces
+    # lqr-delay: designed on the variant's delay unless its options name a latency
+    options = env_designed_options(config["policy"], env_kwargs(config["env"]), config["options"])
     return load_policy(
         config["policy"],
         params=design_params(config["env"]),
         action=action,
         forces=forces,
-        **config["options"],
+        **options,
     )

@@ -39,7 +39,6 @@ HC_TEACHER = "hill-climbing"
 """The teacher of the seed report's hybrid (a method with another teacher is not the report's hybrid)."""
 
 
-
 @dataclass(frozen=True)
 class ClaimResult:
     """One claim (or question) and what the records say about it."""
@@ -89,7 +88,12 @@ def _compare(
     elif attr == "stability":
         na, nb = int((~np.isnan(a)).sum()), int((~np.isnan(b)).sum())
         note = f"; over the seeds that solved before their last evaluation ({na} vs {nb})"
-    evidence = f"P({x.method} better than {y.method}) = {est.format(2)}{note}"
+    xn, yn = (
+        (x.method, y.method)
+        if x.method != y.method
+        else (f"{x.method} [{x.variant}]", f"{y.method} [{y.variant}]")
+    )
+    evidence = f"P({xn} better than {yn}) = {est.format(2)}{note}"
     return ClaimResult(claim, x.variant, verdict, evidence, est, section, words)
 
 

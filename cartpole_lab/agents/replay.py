@@ -3,7 +3,7 @@
 :class:`ReplayBuffers` holds ``K`` independent ring buffers in arrays of shape ``(K, capacity, ...)``
 (for a single seed, K = 1). Each seed draws its minibatch indices from its own
 ``numpy.random.Generator``; the transitions of all seeds are then gathered with one fancy-indexing
-operation per field. An optional *demo* buffer (same layout) keeps a teacher's transitions
+operation (all fields of a transition sit side by side in one float32 array). An optional *demo* buffer (same layout) keeps a teacher's transitions
 permanently, and a fixed part of each minibatch can be drawn from it.
 """
 
@@ -33,16 +33,25 @@ class Batch:
 
 
 class _Ring:
-    """``K`` ring buffers of one capacity (the storage of :class:`ReplayBuffers`)."""
+    """``K`` ring buffers of one capacity (the storage of :class:`ReplayBuffers`).
+
+    Every field of a transition lives in one float32 array ``data`` of shape ``(K, capacity, W)``
+    (``obs``, ``next_obs``, then action, reward, terminal flag and demo flag, each exact in
+    float32), so a minibatch is one fancy-indexing gather instead of one per field; ``obs``,
+    ``actions``, ... are views of its columns.
+    """
 
     def __init__(self, n: int, capacity: int, obs_dim: int) -> None:
         self.capacity = int(capacity)
-        self.obs = np.zeros((n, self.capacity, obs_dim), dtype=np.float32)
-        self.next_obs = np.zeros((n, self.capacity, obs_dim), dtype=np.float32)
-        self.actions = np.zeros((n, self.capacity), dtype=np.int64)
-        self.rewards = np.zeros((n, self.capacity), dtype=np.float32)
-        self.terminal = np.zeros((n, self.capacity), dtype=np.float32)
-        self.demo = np.zeros((n, self.capacity), dtype=bool)
+        d = int(obs_dim)
+        self.obs_dim = d
+        self.data = np.zeros((n, self.capacity, 2 * d + 4), dtype=np.float32)
+        self.obs = self.data[..., :d]
+        self.next_obs = self.data[..., d : 2 * d]
+        self.actions = self.data[..., 2 * d]
+        self.rewards = self.data[..., 2 * d + 1]
+        self.terminal = self.data[..., 2 * d + 2]
+        self.demo = self.data[..., 2 * d + 3]
         self.pos = np.zeros(n, dtype=np.int64)
         self.size = np.zeros(n, dtype=np.int64)
 
@@ -78,14 +87,17 @@ class _Ring:
         self.size[slot] = min(self.size[slot] + n, self.capacity)
 
     def gather(self, slots: np.ndarray, idx: np.ndarray) -> tuple[np.ndarray, ...]:
-        s = slots[:, None]
+        """The transitions ``idx[k]`` of slot ``slots[k]``: (obs, actions, rewards, next_obs,
+        terminal, demo), arrays of shape ``(K, B, ...)`` (actions int64, demo bool)."""
+        block = self.data[slots[:, None], idx]  # one gather for every field
+        d = self.obs_dim
         return (
-            self.obs[s, idx],
-            self.actions[s, idx],
-            self.rewards[s, idx],
-            self.next_obs[s, idx],
-            self.terminal[s, idx],
-            self.demo[s, idx],
+            block[..., :d],
+            block[..., 2 * d].astype(np.int64),
+            block[..., 2 * d + 1],
+            block[..., d : 2 * d],
+            block[..., 2 * d + 2],
+            block[..., 2 * d + 3] > 0.5,
         )
 
 

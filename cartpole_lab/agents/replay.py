@@ -2,9 +2,10 @@
 
 :class:`ReplayBuffers` holds ``K`` independent ring buffers in arrays of shape ``(K, capacity, ...)``
 (for a single seed, K = 1). Each seed draws its minibatch indices from its own
-``numpy.random.Generator``; the transitions of all seeds are then gathered with one fancy-indexing
-operation (all fields of a transition sit side by side in one float32 array). An optional *demo* buffer (same layout) keeps a teacher's transitions
-permanently, and a fixed part of each minibatch can be drawn from it.
+``numpy.random.Generator``; the transitions of all seeds are then gathered with one
+fancy-indexing operation (all fields of a transition sit side by side in one float32 array). An
+optional *demo* buffer (same layout) keeps a teacher's transitions permanently, and a fixed part
+of each minibatch can be drawn from it.
 """
 
 from __future__ import annotations

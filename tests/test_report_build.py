@@ -321,3 +321,26 @@ def test_auc_budget_ignores_methods_that_stop_by_the_reports_rule(tmp_path):
     assert analysis.auc_budget("nominal") == 15_000  # hc's last evaluation, not ddqn-report's 2,500
     assert np.isnan(analysis.group("ddqn-report", "nominal").values("auc")).all()
     assert analysis.group("ddqn", "nominal").values("auc") == pytest.approx([0.14] * 4)
+
+
+def test_code_version_is_dirty_only_for_code_changes(tmp_path):
+    import subprocess
+
+    from cartpole_lab.report.build import git_commit
+
+    def git(*args):
+        subprocess.run(["git", *args], cwd=tmp_path, check=True, capture_output=True)
+
+    git("init", "-q")
+    (tmp_path / "cartpole_lab").mkdir()
+    (tmp_path / "cartpole_lab" / "code.py").write_text("x = 1\n")
+    (tmp_path / "report").mkdir()
+    (tmp_path / "report" / "report.json").write_text("{}\n")
+    git("add", "-A")
+    git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "init")
+    clean = git_commit(tmp_path)
+    assert len(clean) == 40 and not clean.endswith("+dirty")
+    (tmp_path / "report" / "report.json").write_text('{"built": 1}\n')  # a report being rebuilt
+    assert git_commit(tmp_path) == clean
+    (tmp_path / "cartpole_lab" / "code.py").write_text("x = 2\n")
+    assert git_commit(tmp_path) == clean + "+dirty"

@@ -67,21 +67,28 @@ class BuiltReport:
 # --- provenance ------------------------------------------------------------------------------------
 
 
+CODE_PATHS = ("cartpole_lab", "studies", "pyproject.toml", "constraints.txt")
+"""What the numbers of a report depend on, relative to the checkout: ``+dirty`` means one of these
+has uncommitted changes (the reports themselves, docs or benchmarks being edited do not count, so
+building several reports in a row from a clean tree does not mark the later ones dirty)."""
+
+
 def git_commit(path: Path | None = None) -> str:
-    """``<sha>`` of the checkout holding this package (``+dirty`` with uncommitted changes); ``unknown``."""
+    """``<sha>`` of the checkout holding this package (``+dirty`` when its code or study specs have
+    uncommitted changes, see :data:`CODE_PATHS`); ``unknown`` outside a git checkout."""
     where = path or Path(__file__).resolve().parent
+
+    def git(*args: str) -> str:
+        return subprocess.run(
+            ["git", *args], cwd=where, capture_output=True, text=True, timeout=10, check=True
+        ).stdout.strip()
+
     try:
-        sha = subprocess.run(
-            ["git", "rev-parse", "HEAD"], cwd=where, capture_output=True, text=True, timeout=10, check=True
-        ).stdout.strip()
-        dirty = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=no"],
-            cwd=where,
-            capture_output=True,
-            text=True,
-            timeout=10,
-            check=True,
-        ).stdout.strip()
+        sha = git("rev-parse", "HEAD")
+        top = Path(git("rev-parse", "--show-toplevel"))
+        dirty = git(
+            "status", "--porcelain", "--untracked-files=no", "--", *(str(top / p) for p in CODE_PATHS)
+        )
     except (OSError, subprocess.SubprocessError):
         return "unknown"
     return sha + ("+dirty" if dirty else "")

@@ -266,8 +266,9 @@ def test_cli_quick_report_from_spec_file(tmp_path, capsys):
 def test_several_variants_are_strata_and_panels(tmp_path):
     import shutil
 
-    from cartpole_lab.report.analysis import analyse, headline_rows
+    from cartpole_lab.report.analysis import analyse
     from cartpole_lab.report.figures import greedy_curves_figure
+    from cartpole_lab.report.tables import headline_rows
 
     root = write_synthetic_study(tmp_path / "runs")
     (root / "study.json").unlink()

@@ -18,10 +18,10 @@ from typing import Any
 
 import numpy as np
 
-from cartpole_lab.report.records import RunRecord, StudyRecords
 from cartpole_lab.envs.registration import register_envs
 from cartpole_lab.model.params import CartPoleParams
 from cartpole_lab.policies import load_policy
+from cartpole_lab.report.records import RunRecord, StudyRecords
 from cartpole_lab.study.environment import make_controller
 
 logger = logging.getLogger(__name__)
@@ -68,7 +68,6 @@ def rollout_frames(
     """Frames of one seeded episode of ``policy`` (every ``frame_every``-th step, every ``scale``-th
     pixel) and how it ended (``"failed at step 45"``, ``"balanced 400 steps"``)."""
     import gymnasium as gym
-
 
     register_envs()
     env = gym.make(env_id, render_mode="rgb_array", pushes=[dict(p) for p in pushes], **env_options)
@@ -166,9 +165,12 @@ def policy_of_run(run: RunRecord) -> Any:
 
 
 def animate_study(
-    records: StudyRecords, directory: str | Path, steps: int = 400, seed: int = 0
+    records: StudyRecords, directory: str | Path, steps: int = 400, seed: int = 0, mp4: bool = True
 ) -> tuple[list[Path], str]:
-    """Animate one run per method of the study's first variant; returns (files, note on what was left out)."""
+    """Animate one run per method of the study's first variant; returns (files, note on what was left out).
+
+    ``mp4``: also write the MP4 twin (when ffmpeg is available), as :func:`animate_policies`.
+    """
     variant = records.variants[0] if records.variants else None
     policies: dict[str, Any] = {}
     left_out: list[str] = []
@@ -199,6 +201,7 @@ def animate_study(
         env_id=env_id,
         seed=seed,
         steps=steps,
+        mp4=mp4,
         **options,
     )
     note = f"left out: {'; '.join(left_out)}" if left_out else ""

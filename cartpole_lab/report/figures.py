@@ -22,11 +22,11 @@ from cartpole_lab.report import measures, stats
 from cartpole_lab.report.analysis import (
     Group,
     StudyAnalysis,
-    improvement_table,
     learning_curves,
     metric_values,
 )
 from cartpole_lab.report.records import load_roa
+from cartpole_lab.report.tables import improvement_table
 
 FORMATS = ("png",)
 """Formats written by default; :func:`all_figures` takes ``formats=("png", "svg")`` for the HTML page."""
@@ -205,7 +205,7 @@ def training_curves_figure(analysis: StudyAnalysis, out_dir: Path) -> Figure | N
     fig, panels = made
     colors = _colors(analysis.methods)
     for ax, variant, groups in panels:
-        xs, curves = learning_curves(groups, x="episode", smooth=SMOOTH)
+        xs, curves = learning_curves(groups, smooth=SMOOTH)
         _draw_curves(ax, xs, groups, curves, colors, analysis.statistic)
         ax.set_xlabel("training episode")
         ax.set_ylabel("training return (epsilon-greedy)")
@@ -218,43 +218,6 @@ def training_curves_figure(analysis: StudyAnalysis, out_dir: Path) -> Figure | N
         "CI, thin lines: seeds. It mixes exploration into the score; the greedy evaluations judge the learner."
     )
     return _save(fig, out_dir, "training_curves", "Training returns (epsilon-greedy, secondary)", caption)
-
-
-def _interval_plot(
-    analysis: StudyAnalysis,
-    out_dir: Path,
-    name: str,
-    title: str,
-    caption: str,
-    value: Callable[[Group], np.ndarray],
-    xlabel: str,
-    annotate: Callable[[Group, np.ndarray], str] | None = None,
-    groups: Sequence[Group] | None = None,
-) -> Figure | None:
-    groups = [g for g in (groups if groups is not None else analysis.groups) if np.isfinite(value(g)).any()]
-    if not groups:
-        return None
-    colors = _colors(analysis.methods)
-    fig, ax = plt.subplots(figsize=(7.5, 0.45 * len(groups) + 1.4))
-    for i, g in enumerate(groups):
-        v = value(g)
-        v = v[np.isfinite(v)]
-        est = stats.aggregate(v, analysis.statistic)
-        y = len(groups) - 1 - i
-        ax.scatter(
-            v, np.full(v.size, y) + np.linspace(-0.15, 0.15, v.size), s=10, color=colors[g.method], alpha=0.5
-        )
-        if np.isfinite(est.low):
-            ax.plot([est.low, est.high], [y, y], color=colors[g.method], lw=3, alpha=0.6)
-        ax.plot([est.value], [y], "o", color="black", ms=5)
-        if annotate:
-            ax.annotate(annotate(g, v), (1.0, y), xycoords=("axes fraction", "data"), xytext=(4, 0),
-                        textcoords="offset points", va="center", fontsize=8)  # fmt: skip
-    labels = [f"{g.method} / {g.variant}" if len(analysis.variants) > 1 else g.method for g in groups]
-    ax.set_yticks(range(len(groups))[::-1], labels)
-    ax.set_xlabel(xlabel)
-    ax.grid(alpha=0.3, axis="x")
-    return _save(fig, out_dir, name, title, caption)
 
 
 def final_performance_figure(analysis: StudyAnalysis, out_dir: Path) -> Figure | None:
@@ -481,7 +444,7 @@ def defects_figure(analysis: StudyAnalysis, out_dir: Path) -> Figure | None:
         return None
     fig, axes = _panels(len(pairs), 5.5, 4.0)
     for ax, (fixed, report) in zip(axes, pairs, strict=True):
-        xs, curves = learning_curves([fixed, report], x="episode", smooth=SMOOTH)
+        xs, curves = learning_curves([fixed, report], smooth=SMOOTH)
         colors = {fixed.method: "tab:blue", report.method: "tab:red"}
         _draw_curves(ax, xs, [fixed], curves[:1], colors, analysis.statistic, label_suffix=" corrected")
         _draw_curves(

@@ -24,8 +24,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cartpole_lab.report.records import RunRecord
 from cartpole_lab.envs.registration import register_envs
+from cartpole_lab.report.records import RunRecord
 
 SOLVE_TOLERANCE = 1e-9
 """A mean return counts as reaching the threshold within this (means of integers divided by n)."""
@@ -63,7 +63,6 @@ class Task:
 def task_of(env_id: str) -> Task:
     """The :class:`Task` of a Gymnasium id (the project's environments are registered first)."""
     import gymnasium as gym
-
 
     register_envs()
     try:
@@ -214,9 +213,9 @@ def curve_on_grid(curve: GreedyCurve, grid: np.ndarray, own: bool = False) -> np
     return out
 
 
-def share_at_max(run: RunRecord, max_return: float, best: bool = False) -> float:
-    """Fraction of the final-evaluation episodes that reached the maximum return."""
-    own = (run.final_best if best else run.final).get("variant") or {}
+def share_at_max(run: RunRecord, max_return: float) -> float:
+    """Fraction of the final-evaluation episodes (last checkpoint) that reached the maximum return."""
+    own = run.final.get("variant") or {}
     returns = own.get("return")
     if returns is None or not returns.size or not np.isfinite(max_return):
         return np.nan

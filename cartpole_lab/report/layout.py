@@ -1,0 +1,314 @@
+"""How a study report reads: the Markdown blocks of ``index.md`` and the headline table.
+
+:func:`report_blocks` lays out what :func:`~cartpole_lab.report.build.build_report` computed
+(provenance, headline, the claims and our questions, figures, tables, the spec) as
+:mod:`~cartpole_lab.report.document` blocks; :func:`headline_table` is shared with the index
+(``report/README.md``) and the README's generated headline block.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cartpole_lab.report import analysis as an
+from cartpole_lab.report import document as doc
+from cartpole_lab.report import stats
+from cartpole_lab.report.claims import ClaimResult
+from cartpole_lab.report.figures import Figure
+from cartpole_lab.report.records import StudyRecords
+
+
+def format_value(x: Any, digits: int = 1) -> str:
+    if x is None:
+        return ""
+    if isinstance(x, float):
+        if math.isnan(x):
+            return "n/a"
+        if math.isinf(x):
+            return "never" if x > 0 else "-inf"
+        return f"{x:,.{digits}f}"
+    return str(x)
+
+
+def format_ci(row: Mapping[str, Any], key: str, digits: int = 1, scale: float = 1.0) -> str:
+    nan = float("nan")  # a digest of an older report may lack a column
+    est = stats.Estimate(row.get(key, nan), row.get(f"{key}_ci_low", nan), row.get(f"{key}_ci_high", nan), 0)
+    if not np.isfinite(est.value):
+        return "n/a"
+    v, lo, hi = est.value * scale, est.low * scale, est.high * scale
+    if not (np.isfinite(lo) and np.isfinite(hi)):
+        return f"{v:,.{digits}f}"
+    return f"{v:,.{digits}f} [{lo:,.{digits}f}, {hi:,.{digits}f}]"
+
+
+def _solved(r: Mapping[str, Any], key: str) -> str:
+    return f"{format_ci(r, key, 0)} ({r['solved']}/{r['seeds']} solved)"
+
+
+def headline_table(rows: Sequence[Mapping[str, Any]], statistic: str) -> doc.Table:
+    """The per-method headline: greedy sample efficiency with solved counts, stability, last and best
+    final return, control effort (where it discriminates) and robustness, with 95% CIs."""
+    s = statistic.upper()
+    effort = any(np.isfinite(r.get("mean_abs_force", np.nan)) for r in rows)
+    robust = any(np.isfinite(r.get("robustness", np.nan)) for r in rows)
+    header = [
+        "method",
+        "runs",
+        f"greedy env steps to threshold, teacher charged ({s} of solved [95% CI])",
+        "own env steps",
+        "stability after solve",
+        f"final greedy return, last ({s} [95% CI])",
+        "best checkpoint",
+    ]
+    header += ["mean abs force (N)"] * effort + ["robustness (mean return over conditions)"] * robust
+    out = []
+    for r in rows:
+        runs = f"{r['runs']}" + (f" ({r['failed']} failed)" if r["failed"] else "")
+        if r.get("trained", r.get("role") != "controller"):
+            steps, own = (
+                _solved(r, "greedy_steps") if "solved" in r else "n/a",
+                format_ci(r, "greedy_own_steps", 0),
+            )
+            stab, best = format_ci(r, "stability", 2), format_ci(r, "final_best")
+        else:
+            steps = own = stab = best = "— (not trained)"
+        row = [r["method"], runs, steps, own, stab, format_ci(r, "final_last"), best]
+        row += [format_ci(r, "mean_abs_force", 2)] * effort + [format_ci(r, "robustness")] * robust
+        out.append(tuple(row))
+    return doc.Table(tuple(header), tuple(out))
+
+
+def claims_table(claims: Sequence[ClaimResult], multi_variant: bool, seed_report: bool) -> doc.Table:
+    if seed_report:
+        header = (
+            "claim, tested as stated",
+            "seed report (section: its words)",
+            "verdict",
+            "evidence (95% CI)",
+        )
+    else:
+        header = ("question", "verdict", "evidence (95% CI)")
+    rows = []
+    for c in claims:
+        claim = f"{c.claim} [{c.variant}]" if multi_variant else c.claim
+        if seed_report:
+            rows.append((claim, f"§{c.section}: “{c.words}”", f"**{c.verdict}**", c.evidence))
+        else:
+            rows.append((claim, f"**{c.verdict}**", c.evidence))
+    return doc.Table(header, tuple(rows), "tables/claims.csv" if seed_report else "tables/questions.csv")
+
+
+def report_blocks(
+    name: str,
+    spec: Mapping[str, Any],
+    spec_text: str,
+    records: StudyRecords,
+    analysis: an.StudyAnalysis,
+    tables: Mapping[str, list[dict[str, Any]]],
+    claims: Sequence[ClaimResult],
+    questions: Sequence[ClaimResult],
+    figures: Sequence[Figure],
+    anim_files: Sequence[Path],
+    anim_note: str,
+    prov: Mapping[str, Any],
+    directory: Path,
+) -> list[doc.Block]:
+    st = analysis.statistic
+    s = st.upper()
+    multi = len(analysis.variants) > 1
+    b: list[doc.Block] = [doc.Heading(f"Study report: {name}" + (" (quick)" if prov["quick"] else ""), 1)]
+    if spec.get("description"):
+        b.append(doc.Paragraph(str(spec["description"]).strip()))
+    # Only what changes with the numbers: the build's date, machine and timings are in report.json.
+    b.append(
+        doc.Bullets(
+            (
+                f"Study spec: `{prov['spec']}`; records written by code version "
+                f"`{prov['records_code_version']}` (the report's own build, date, machine and timings: "
+                "[report.json](report.json))",
+                f"Runs: {len(records.complete)} complete, {len(records.failed)} failed, "
+                f"{len(records.incomplete)} incomplete, over {len(analysis.methods)} methods x "
+                f"{len(analysis.variants)} variants",
+                f"Statistics: {s} across seeds; 95% percentile-bootstrap confidence intervals over seeds "
+                "(scipy.stats.bootstrap); probability of improvement from the Mann-Whitney U statistic. "
+                "Every measure is defined in docs/report.md.",
+            )
+        )
+    )
+    if records.failed or records.incomplete:
+        b.append(doc.Heading("Runs that did not complete"))
+        rows = [(r.run_id, r.method, r.variant, str(r.seed), r.status, r.error) for r in records.failed]
+        rows += [(r.run_id, r.method, r.variant, str(r.seed), r.status, "") for r in records.incomplete]
+        b.append(doc.Table(("run", "method", "variant", "seed", "status", "error"), tuple(rows)))
+        b.append(doc.Paragraph("The statistics below use the complete runs only."))
+
+    b.append(doc.Heading("Headline"))
+    b.append(headline_table(tables["headline"], st))
+    thresholds = sorted({f"{g.task.threshold:g}" for g in analysis.groups if g.task and g.trained})
+    b.append(
+        doc.Paragraph(
+            "Greedy env steps: environment steps until the first periodic greedy evaluation whose mean "
+            f"return reaches the task's threshold ({', '.join(thresholds) or 'n/a'}), the teacher's steps "
+            f"charged; the {s} is over the seeds that solved, and the solved count is beside it. Own env "
+            "steps: the same without the teacher's. Stability: after the first solve, the share of later "
+            "greedy evaluations still at the threshold. Final: the last checkpoint and the best one "
+            "(selected on the periodic evaluations, whose episodes are disjoint from the final ones), "
+            "both on the same final episodes."
+        )
+    )
+
+    b.append(doc.Heading("Claims of the project report"))
+    if claims:
+        b.append(doc.Paragraph(_verdict_counts(claims) + " " + _RULE))
+        b.append(claims_table(claims, multi, True))
+    else:
+        b.append(doc.Paragraph("This study has none of the methods the project report's claims are about."))
+    if questions:
+        b.append(doc.Heading("Our questions"))
+        b.append(doc.Paragraph(_verdict_counts(questions) + " Not claims of the project report. " + _RULE))
+        b.append(claims_table(questions, multi, False))
+
+    b.append(doc.Heading("Figures"))
+    for f in figures:
+        b.append(doc.Image(f.title, f.caption, f.png, tuple(x for x in f.files if x != f.png)))
+    if anim_files:
+        gif = next((p for p in anim_files if p.suffix == ".gif"), None)
+        others = tuple(p.relative_to(directory).as_posix() for p in anim_files if p != gif)
+        if gif is not None:
+            b.append(
+                doc.Image(
+                    "Policies side by side",
+                    "The study's policies from the same initial state, with the same pushes.",
+                    gif.relative_to(directory).as_posix(),
+                    others,
+                )
+            )
+    if anim_note:
+        b.append(doc.Paragraph(f"Animation: {anim_note}."))
+
+    b.append(doc.Heading("Tables"))
+    eff = tables["sample_efficiency"]
+    if eff:
+        b.append(doc.Heading("Greedy sample efficiency", 3))
+        rows = [
+            (r["method"], r["variant"], f"{r['threshold']:g}", f"{r['solved']}/{r['seeds']}",
+             format_ci(r, f"steps_{st}", 0), format_ci(r, f"own_steps_{st}", 0), format_ci(r, f"episodes_{st}", 0),
+             format_value(r["median_steps_all_seeds"], 0), format_ci(r, f"auc_{st}", 3), format_ci(r, f"first_eval_{st}"))
+            for r in eff
+        ]  # fmt: skip
+        header = ("method", "variant", "threshold", "solved", f"env steps, teacher charged ({s} of solved)",
+                  "own env steps", "training episodes", "median env steps, all seeds",
+                  "area under greedy curve", "first greedy evaluation")  # fmt: skip
+        b.append(doc.Table(header, tuple(rows), "tables/sample_efficiency.csv"))
+        b.append(
+            doc.Paragraph(
+                "Area under the greedy curve: the greedy return as a step function of environment steps "
+                "(teacher charged; 0 before the first evaluation), integrated over the variant's common budget "
+                "(the last evaluation of the shortest run that trained its whole budget; n/a for a run that "
+                "stopped before it) and divided by budget x maximum return. First greedy "
+                "evaluation: before the first own step (after any prefill or pretraining)."
+            )
+        )
+    stab = tables["stability"]
+    if stab:
+        b.append(doc.Heading("Stability", 3))
+        rows = [
+            (r["method"], r["variant"], f"{r['seeds_measured']}/{r['seeds']}", format_ci(r, f"stability_{st}", 2),
+             str(r["seeds_stability_ge_0.9"]), format_ci(r, f"best_last_gap_{st}"))
+            for r in stab
+        ]  # fmt: skip
+        header = ("method", "variant", "seeds measured", f"stability ({s} [95% CI])",
+                  "seeds with stability >= 0.9", "best - last greedy evaluation")  # fmt: skip
+        b.append(doc.Table(header, tuple(rows), "tables/stability.csv"))
+    final = tables["final_performance"]
+    if final:
+        b.append(doc.Heading("Final greedy return", 3))
+        rows = [
+            (r["method"], r["variant"], str(r["runs"]), format_ci(r, f"last_{st}"), format_ci(r, f"best_{st}"),
+             f"{r['seeds_at_threshold_last']}/{r['runs']}", format_value(r["median_last"]))
+            for r in final
+        ]  # fmt: skip
+        header = ("method", "variant", "runs", f"last checkpoint ({s} [95% CI])", "best checkpoint",
+                  "seeds at threshold (last)", "median (last)")  # fmt: skip
+        b.append(doc.Table(header, tuple(rows), "tables/final_performance.csv"))
+    poi = tables["probability_of_improvement"]
+    if poi:
+        b.append(doc.Heading("Probability of improvement over the reference learner", 3))
+        rows = [(r["x"], r["y"], r["measure"], format_ci(r, "p_improvement", 2), r["verdict"]) for r in poi]
+        header = ("X", "Y (reference)", "measure", "P(X better than Y) [95% CI]", "X better?")
+        b.append(doc.Table(header, tuple(rows), "tables/probability_of_improvement.csv"))
+    train = tables["training_returns"]
+    if train:
+        b.append(doc.Heading("Secondary: epsilon-greedy training returns", 3))
+        horizon_500 = any(g.task and g.task.horizon == int(stats.MAX_RETURN) for g in analysis.groups)
+        rows = []
+        for r in train:
+            row = [
+                r["method"],
+                r["variant"],
+                f"{r['solved_195']}/{r['seeds']}",
+                format_ci(r, f"episodes_195_{st}", 0),
+                f"{r['solved_475']}/{r['seeds']}",
+                format_ci(r, f"steps_475_{st}", 0),
+                format_ci(r, f"early_return_{st}"),
+            ]
+            if horizon_500:
+                row.append(format_ci(r, f"overall_accuracy_{st}", 1, 100.0))
+            rows.append(tuple(row))  # fmt: skip
+        header = [
+            "method",
+            "variant",
+            "solved 195 (100-episode mean)",
+            "training episodes to 195",
+            "solved 475",
+            "env steps to 475",
+            f"mean return, first {an.EARLY_EPISODES} episodes",
+        ]
+        if horizon_500:
+            header.append("overall accuracy (% of 500)")  # fmt: skip
+        b.append(doc.Table(tuple(header), tuple(rows), "tables/training_returns.csv"))
+        b.append(
+            doc.Paragraph(
+                "Measured on the training episodes, exploration included: full 100-episode windows only "
+                "(the report's code also accepted shorter ones, defect 3), steps counted with the teacher's."
+            )
+        )
+    rob = tables["robustness"]
+    if rob:
+        b.append(doc.Heading("Robustness", 3))
+        rows = [
+            (r["method"], r["variant"], r["condition"], str(r["runs"]), format_ci(r, f"return_{st}"))
+            for r in rob
+        ]  # fmt: skip
+        header = ("method", "variant", "condition", "runs", f"final return, {s} [95% CI]")
+        b.append(doc.Table(header, tuple(rows), "tables/robustness.csv"))
+    effort = tables["control_effort"]
+    if effort:
+        b.append(doc.Heading("Control effort", 3))
+        rows = [
+            (r["method"], r["variant"], str(r["runs"]), format_ci(r, "mean_abs_force", 3)) for r in effort
+        ]
+        header = ("method", "variant", "runs", f"mean abs force per step, N ({s} [95% CI])")
+        b.append(doc.Table(header, tuple(rows), "tables/control_effort.csv"))
+    b.append(doc.Paragraph("Every run: [tables/runs.csv](tables/runs.csv)."))
+    if spec_text:
+        b.append(doc.Heading("Study spec"))
+        b.append(doc.Code(spec_text, "toml"))
+    return b
+
+
+_RULE = (
+    "A comparison holds when the 95% CI of the probability of improvement lies above 0.5, does not hold "
+    "when it lies below, and is inconclusive when it contains 0.5."
+)
+
+
+def _verdict_counts(claims: Sequence[ClaimResult]) -> str:
+    held = sum(c.verdict == "held" for c in claims)
+    failed = sum(c.verdict == "did not hold" for c in claims)
+    return f"{held} held, {failed} did not hold, {len(claims) - held - failed} inconclusive."

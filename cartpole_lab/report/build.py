@@ -38,6 +38,7 @@ from cartpole_lab.report.claims import ClaimResult, evaluate_claims, evaluate_qu
 from cartpole_lab.report.figures import Figure, all_figures
 from cartpole_lab.report.layout import headline_table, report_blocks
 from cartpole_lab.report.records import StudyRecords, load_study_records
+from cartpole_lab.report.teacher import moonshot, teacher_rows
 
 logger = logging.getLogger(__name__)
 
@@ -252,6 +253,7 @@ def build_report(
         "control_effort": tb.effort_table(analysis, seed),
         "robustness": tb.robustness_table(analysis, seed),
         "headline": tb.headline_rows(analysis, seed),
+        "who_wins": teacher_rows(analysis, seed),  # empty unless a hybrid's teacher is a controller method
     }
     claims = evaluate_claims(analysis, seed)
     questions = evaluate_questions(analysis, seed)
@@ -313,6 +315,10 @@ def build_report(
         "claims": tables["claims"],
         "questions": tables["questions"],
     }
+    if tables["who_wins"]:
+        answer = moonshot(tables["who_wins"], statistic)
+        digest["moonshot"] = {"met": answer.met, "plants": answer.plants, "won": answer.won,
+                              "text": answer.text}  # fmt: skip
     (directory / SUMMARY_FILE).write_text(json.dumps(_json_safe(digest), indent=2) + "\n", encoding="utf-8")
     write_index(root)
     return BuiltReport(

@@ -21,6 +21,7 @@ from cartpole_lab.report import stats
 from cartpole_lab.report.claims import ClaimResult
 from cartpole_lab.report.figures import Figure
 from cartpole_lab.report.records import StudyRecords
+from cartpole_lab.report.teacher import moonshot
 
 
 def format_value(x: Any, digits: int = 1) -> str:
@@ -162,6 +163,8 @@ def report_blocks(
         )
     )
 
+    b.extend(who_wins_blocks(tables.get("who_wins", []), st))
+
     b.append(doc.Heading("Claims of the project report"))
     if claims:
         b.append(doc.Paragraph(_verdict_counts(claims) + " " + _RULE))
@@ -300,6 +303,70 @@ def report_blocks(
         b.append(doc.Heading("Study spec"))
         b.append(doc.Code(spec_text, "toml"))
     return b
+
+
+def who_wins_blocks(rows: Sequence[Mapping[str, Any]], statistic: str) -> list[doc.Block]:
+    """The "who wins on each plant" section (:func:`~cartpole_lab.report.teacher.teacher_rows`)
+    and the answer to issue 14's moonshot; nothing for a study without a teacher."""
+    if not rows:
+        return []
+    s = statistic.upper()
+    st = statistic
+    out: list[doc.Block] = [doc.Heading("Who wins on each plant")]
+    out.append(
+        doc.Paragraph(
+            f"Per plant (variant with the teacher controller `{rows[0]['teacher']}`): every method's {s} "
+            "across seeds with its 95% CI. The score of a learner trained on the plant is its best "
+            "checkpoint (selected on the periodic evaluations, scored on the final episodes), its last "
+            "checkpoint beside it; a learner trained elsewhere (no teacher on its variant, e.g. domain "
+            "randomised) is scored by its last checkpoint under the evaluation condition named like the "
+            "plant; a controller by its final return. Margin: score minus the teacher's. P: probability "
+            "that a run of the method scores above a run of the teacher, with its 95% CI. "
+            "**Bold**: the winner (highest score)."
+        )
+    )
+    table = []
+    for r in rows:
+        name = f"**{r['method']}**" if r["winner"] else str(r["method"])
+        trained = (
+            "" if not r["trained_on"] or r["trained_on"] == r["variant"] else f"trained on {r['trained_on']}"
+        )
+        role = str(r["role"]) + (" (taught)" if r["taught"] else "")
+        teacher = r["role"] == "teacher"
+        table.append(
+            (
+                str(r["variant"]),
+                name,
+                ", ".join(x for x in (role, trained) if x),
+                str(r["runs"]),
+                format_ci(r, f"score_{st}"),
+                format_ci(r, f"last_{st}"),
+                "" if teacher else f"{r['margin']:+.1f}",
+                "" if teacher else format_ci(r, "p_improvement", 2),
+                "" if teacher else str(r["verdict"]),
+            )
+        )
+    header = ("plant", "method", "role", "runs", f"score ({s} [95% CI])", "last checkpoint",
+              "margin over teacher", "P(better than teacher)", "beats teacher?")  # fmt: skip
+    out.append(doc.Table(header, tuple(table), "tables/who_wins.csv"))
+    answer = moonshot(rows, statistic)
+    out.append(doc.Heading("The moonshot (issue 14)", 3))
+    out.append(
+        doc.Paragraph(
+            "Target: on at least two plants where the nominal teacher's mean return is below 300, a learner "
+            f"taught by it ends (best checkpoint, 100 final episodes, 10 seeds) with an {s} above the "
+            "teacher's, with the 95% CI of the probability of improvement above 0.5. " + answer.text
+        )
+    )
+    if answer.reasons:
+        out.append(
+            doc.Bullets(
+                tuple(
+                    f"{v}: no taught learner beats the teacher: {why}." for v, why in answer.reasons.items()
+                )
+            )
+        )
+    return out
 
 
 _RULE = (

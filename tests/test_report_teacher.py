@@ -48,21 +48,52 @@ def _run(root: Path, method: str, variant: str, seed: int, config: dict, finals:
     run_id = f"{method}-{variant}-s{seed}-abcd{seed:04d}"
     d = root / run_id
     d.mkdir(parents=True)
-    (d / "config.json").write_text(json.dumps({"schema": 1, "method": method, "variant": variant,
-                                               "seed": seed, **config}))  # fmt: skip
+    (d / "config.json").write_text(
+        json.dumps({"schema": 1, "method": method, "variant": variant, "seed": seed, **config})
+    )
     agent = config["kind"] == "agent"
     ep = [[i + 1, demo + 100 * (i + 1), 100.0, 100, False, False, 0.1, 0.5, 0.0, demo] for i in range(20)]
-    _csv(d / "episodes.csv", ["episode", "env_steps", "return", "length", "terminated", "truncated", "epsilon",
-                              "loss", "wall_seconds", "teacher_steps"], ep if agent else [])  # fmt: skip
+    _csv(
+        d / "episodes.csv",
+        [
+            "episode",
+            "env_steps",
+            "return",
+            "length",
+            "terminated",
+            "truncated",
+            "epsilon",
+            "loss",
+            "wall_seconds",
+            "teacher_steps",
+        ],
+        ep if agent else [],
+    )
     ev = [[k, 10 * k, demo + 1000 * k, 10, 2_000_000, 100.0, 0.0, 100.0, 100.0, demo] for k in range(3)]
-    _csv(d / "evaluations.csv", ["eval_index", "train_episode", "env_steps", "episodes", "seed", "mean_return",
-                                 "std_return", "min_return", "max_return", "teacher_steps"],
-         ev if agent else [])  # fmt: skip
+    _csv(
+        d / "evaluations.csv",
+        [
+            "eval_index",
+            "train_episode",
+            "env_steps",
+            "episodes",
+            "seed",
+            "mean_return",
+            "std_return",
+            "min_return",
+            "max_return",
+            "teacher_steps",
+        ],
+        ev if agent else [],
+    )
     rows = []
     for (cond, checkpoint), value in finals.items():
         rows += [[cond, checkpoint, k, 1000 + k, value + seed, int(value), True, False] for k in range(100)]
-    _csv(d / "final.csv", ["condition", "checkpoint", "episode", "seed", "return", "length", "terminated",
-                           "truncated"], rows)  # fmt: skip
+    _csv(
+        d / "final.csv",
+        ["condition", "checkpoint", "episode", "seed", "return", "length", "terminated", "truncated"],
+        rows,
+    )
     (d / "summary.json").write_text(json.dumps({"status": "complete"}))
     return run_id
 
@@ -73,7 +104,11 @@ def write_teacher_study(runs_dir: Path, values: dict = VALUES, seeds: int = 10) 
     configs = {
         "lqr": {"kind": "controller", "policy": "lqr", "options": {}},
         "ddqn": {"kind": "agent", "trainer": "ddqn", "options": {}},
-        "hyb": {"kind": "agent", "trainer": "ddqn", "options": {"teacher": "lqr", "prefill_episodes": PREFILL}},
+        "hyb": {
+            "kind": "agent",
+            "trainer": "ddqn",
+            "options": {"teacher": "lqr", "prefill_episodes": PREFILL},
+        },
     }
     for method, plants in values.items():
         for plant, (last, best) in plants.items():

@@ -1,4 +1,4 @@
-"""``cartpole-lab study run|status|list|check``: declarative studies, run in parallel, resumable."""
+"""``cartpole-lab study run|status|list|check|export-best``: declarative studies, resumable."""
 
 from __future__ import annotations
 
@@ -12,6 +12,7 @@ from typing import Any
 from cartpole_lab.cli import _Parser, positive_int
 from cartpole_lab.report import build_report
 from cartpole_lab.study import StudySpecError, check_study, expand, load_study, records, run_study
+from cartpole_lab.study.best import CHECKPOINTS, export_best
 from cartpole_lab.study.preflight import preflight
 from cartpole_lab.study.runner import plan
 
@@ -55,6 +56,22 @@ def register(sub: argparse._SubParsersAction) -> None:
     ls.add_argument("--studies-dir", default=DEFAULT_STUDIES_DIR, help="where study files are (studies)")
     ls.add_argument("--runs-dir", default=DEFAULT_RUNS_DIR, help="root of the run records (runs)")
     ls.set_defaults(func=list_cmd)
+    e = actions.add_parser(
+        "export-best", help="copy the model of a study's best learner on a variant (e.g. into models/)"
+    )
+    e.add_argument("study", help="a study file or name")
+    e.add_argument("--variant", required=True, help="the variant (plant) whose best learner is shipped")
+    e.add_argument("--to", required=True, help="destination directory of the model (e.g. models/NAME)")
+    e.add_argument("--method", default=None, help="only this agent method's runs (default: every agent)")
+    e.add_argument(
+        "--checkpoint",
+        choices=CHECKPOINTS,
+        default="best",
+        help="rank and ship this checkpoint (best, default: it becomes the model's default weights)",
+    )
+    e.add_argument("--force", action="store_true", help="replace an existing model directory")
+    _common(e)
+    e.set_defaults(func=export_best_cmd)
     p.set_defaults(func=lambda args: _help(p))
 
 
@@ -339,4 +356,16 @@ def list_cmd(args: argparse.Namespace) -> int:
         print(f"{path.stem:<20} {len(runs):>4} runs ({quick} quick), {done} done; {state}")
         if spec.description:
             print(f"{'':<20} {spec.description}")
+    return 0
+
+
+def export_best_cmd(args: argparse.Namespace) -> int:
+    """Copy the best learner's model on a variant to ``--to``."""
+
+    spec = load_study(study_path(args.study, args.studies_dir), quick=args.quick)
+    best = export_best(spec, args.variant, args.to, args.runs_dir, args.method, args.checkpoint, args.force)
+    print(
+        f"{args.to}: {best.run_id} ({best.method}, seed {best.seed}), {best.checkpoint} checkpoint, "
+        f"mean final return {best.score:.1f}, best of {best.candidates} complete run(s) on {best.variant}"
+    )
     return 0

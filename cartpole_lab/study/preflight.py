@@ -155,7 +155,8 @@ def _fit_problems(
             why = (
                 declared.mismatch(target)
                 if declared.action != "any"
-                else ("observation" if target.observation != STATE_OBSERVATION else None)
+                # a controller reads the state, the first entries (a history may follow: fit_policy)
+                else ("observation" if tuple(target.observation)[:4] != STATE_OBSERVATION else None)
             )
             if why is not None:
                 what = (

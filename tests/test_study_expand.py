@@ -110,3 +110,27 @@ def test_controller_seeds_evaluate_distinct_episodes_agents_share_them() -> None
     base = parse_study(STUDY).evaluation.seed
     assert [first[("lqr", "nominal", s)] for s in range(3)] == [base, base + 10_000, base + 20_000]
     assert {first[("search", "nominal", s)] for s in range(3)} == {base}
+
+
+def test_a_condition_can_be_limited_to_some_methods() -> None:
+    import pytest
+
+    from cartpole_lab.study import StudySpecError
+
+    heavy = {"name": "heavy", "env": "cartpole_lab/Balance-v0", "params": {"pole_mass": 0.2}}
+    data = copy.deepcopy(STUDY)
+    data["evaluation"] = {"conditions": [heavy]}
+    everyone = ids(data)
+    data["evaluation"]["conditions"] = [{**heavy, "methods": ["search"]}]
+    runs = {(r.method, r.variant, r.seed): r for r in expand(parse_study(data))}
+    assert [c["name"] for c in runs[("search", "nominal", 0)].config["evaluation"]["conditions"]] == ["heavy"]
+    assert runs[("lqr", "nominal", 0)].config["evaluation"]["conditions"] == []
+    # the methods it still applies to keep their run ids; the others get new ones
+    assert runs[("search", "heavy", 1)].run_id == everyone[("search", "heavy", 1)]
+    assert runs[("lqr", "heavy", 1)].run_id != everyone[("lqr", "heavy", 1)]
+    data["quick"] = {"methods": ["lqr"]}
+    quick = parse_study(data).resolved(True)
+    assert quick.evaluation.conditions[0].methods == []
+    data["evaluation"]["conditions"] = [{**heavy, "methods": ["nope"]}]
+    with pytest.raises(StudySpecError, match=r"evaluation.conditions\[0\].methods: unknown method 'nope'"):
+        parse_study(data)

@@ -110,8 +110,9 @@ def expand(spec: StudySpec) -> list[Run]:
     if n > MAX_RUNS:
         raise ValueError(f"study {spec.name}: {n} runs, more than the {MAX_RUNS} a study may have")
     runs = []
-    conditions = [{"name": c.name, **resolve_env(c)} for c in spec.evaluation.conditions]
+    resolved = [(c.methods, {"name": c.name, **resolve_env(c)}) for c in spec.evaluation.conditions]
     for method in spec.methods:
+        conditions = [c for names, c in resolved if names is None or method.name in names]
         for variant in spec.variants:
             if method.variants is not None and variant.name not in method.variants:
                 continue

@@ -140,7 +140,11 @@ def _fit_problems(
         for j, v in enumerate(spec.variants)
         if method.variants is None or v.name in method.variants
     ]
-    conditions = [f"evaluation.conditions[{k}]" for k in range(len(spec.evaluation.conditions))]
+    conditions = [
+        f"evaluation.conditions[{k}]"
+        for k, c in enumerate(spec.evaluation.conditions)
+        if c.methods is None or method.name in c.methods
+    ]
     problems = []
     if policy is not None:
         declared = policy_interface(policy)

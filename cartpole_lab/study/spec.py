@@ -127,6 +127,8 @@ class EvalCondition(EnvSpec):
     """A named environment of the final evaluation only."""
 
     name: Name
+    methods: list[Name] | None = None
+    """Only these methods are evaluated under it (default: every method)."""
 
 
 class Variant(EnvSpec):
@@ -317,6 +319,13 @@ class StudySpec(_Strict):
                     raise ValueError(
                         f"quick.{key}: unknown method {n!r} (methods: {', '.join(sorted(names))})"
                     )
+        for k, c in enumerate(self.evaluation.conditions):
+            for n in c.methods or ():
+                if n not in names:
+                    raise ValueError(
+                        f"evaluation.conditions[{k}].methods: unknown method {n!r} "
+                        f"(methods: {', '.join(sorted(names))})"
+                    )
         variant_names = {v.name for v in self.variants}
         known = ", ".join(sorted(variant_names))
         for i, m in enumerate(self.methods):
@@ -340,6 +349,9 @@ class StudySpec(_Strict):
             data["seeds"] = list(q.seeds)
         if q.methods is not None:
             data["methods"] = [m for m in data["methods"] if m["name"] in q.methods]
+            for c in data["evaluation"]["conditions"]:
+                if "methods" in c:
+                    c["methods"] = [n for n in c["methods"] if n in q.methods]
         if q.variants is not None:
             data["variants"] = [v for v in data["variants"] if v["name"] in q.variants]
             for m in data["methods"]:

@@ -167,7 +167,7 @@ def test_moonshot_not_met_says_why(tmp_path):
     assert answer.won == {"fail": "hyb"} and not answer.met
     # plain ddqn beats the teacher on fail2, but it is not taught by it
     why = answer.reasons["fail2"]
-    assert "hyb" in why and "17.0 steps" in why and "not met" in answer.text
+    assert "hyb" in why and "17.0 steps" in why and "2,170 env steps" in why and "not met" in answer.text
 
 
 def test_moonshot_met_on_two_plants_and_needs_the_protocol(tmp_path):

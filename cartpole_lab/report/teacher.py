@@ -138,7 +138,8 @@ def teacher_rows(analysis: StudyAnalysis, seed: int = 0) -> list[dict[str, Any]]
     the ranking value), ``last_<st>`` (+ CI), ``teacher_mean`` (the teacher's mean return over
     its seeds), ``margin`` (score minus the teacher's statistic), ``p_improvement`` (+ CI, the
     score against the teacher's final returns), ``verdict``, ``winner`` (highest score on the
-    plant), ``demo_length`` (a prefill's mean demonstration length, teacher-steps per episode).
+    plant), ``demo_length`` (a prefill's mean demonstration length, teacher-steps per episode),
+    ``env_steps`` (a learner's median training budget spent, teacher steps included).
     """
     st = analysis.statistic
     rows: list[dict[str, Any]] = []
@@ -183,9 +184,16 @@ def teacher_rows(analysis: StudyAnalysis, seed: int = 0) -> list[dict[str, Any]]
                     "verdict": "" if e is teacher else stats.verdict(poi),
                     "winner": best is not None and e is best[0],
                     "demo_length": _demo_length(e.group) if e.taught else np.nan,
+                    "env_steps": _env_steps(e.group) if e.role not in ("teacher", "controller") else np.nan,
                 }
             )
     return rows
+
+
+def _env_steps(g: Group | None) -> float:
+    """Median over seeds of a learner's training budget spent (env steps, teacher's included)."""
+    steps = [float(m.run.train_steps[-1]) for m in (g.metrics if g else []) if m.run.train_steps.size]
+    return float(np.median(steps)) if steps else np.nan
 
 
 def _final_episodes(e: PlantEntry) -> int:
@@ -256,6 +264,8 @@ def moonshot(rows: Sequence[Mapping[str, Any]], statistic: str = "iqm") -> Moons
             f"{t_text}; the best taught learner {b['method']} has {s} {b[f'score_{statistic}']:.1f} "
             f"(best checkpoint), P(better than the teacher) = {_fmt_p(b)}"
         )
+        if np.isfinite(b.get("env_steps", np.nan)):
+            why += f", after {b['env_steps']:,.0f} env steps (median, teacher's included)"
         demos = [r["demo_length"] for r in taught if np.isfinite(r["demo_length"])]
         if demos:
             why += f"; the teacher's prefill demonstrations lasted {np.mean(demos):.1f} steps on average"

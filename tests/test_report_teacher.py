@@ -19,6 +19,7 @@ from cartpole_lab.report import build_report, load_study_records
 from cartpole_lab.report.analysis import analyse
 from cartpole_lab.report.stats import iqm
 from cartpole_lab.report.teacher import moonshot, teacher_rows
+from cartpole_lab.study.records import EPISODE_COLUMNS, EVALUATION_COLUMNS, FINAL_COLUMNS
 from tests.report_synthetic import write_synthetic_study
 
 STUDY = "teach"
@@ -53,47 +54,16 @@ def _run(root: Path, method: str, variant: str, seed: int, config: dict, finals:
     )
     agent = config["kind"] == "agent"
     ep = [[i + 1, demo + 100 * (i + 1), 100.0, 100, False, False, 0.1, 0.5, 0.0, demo] for i in range(20)]
-    _csv(
-        d / "episodes.csv",
-        [
-            "episode",
-            "env_steps",
-            "return",
-            "length",
-            "terminated",
-            "truncated",
-            "epsilon",
-            "loss",
-            "wall_seconds",
-            "teacher_steps",
-        ],
-        ep if agent else [],
-    )
-    ev = [[k, 10 * k, demo + 1000 * k, 10, 2_000_000, 100.0, 0.0, 100.0, 100.0, demo] for k in range(3)]
-    _csv(
-        d / "evaluations.csv",
-        [
-            "eval_index",
-            "train_episode",
-            "env_steps",
-            "episodes",
-            "seed",
-            "mean_return",
-            "std_return",
-            "min_return",
-            "max_return",
-            "teacher_steps",
-        ],
-        ev if agent else [],
-    )
+    _csv(d / "episodes.csv", [*EPISODE_COLUMNS, "teacher_steps"], ep if agent else [])
+    ev = [
+        [k, 10 * k, demo + 1000 * k, 10, 2_000_000, 100.0, 0.0, 100.0, 100.0, 100.0, demo, 0.0]
+        for k in range(3)
+    ]
+    _csv(d / "evaluations.csv", list(EVALUATION_COLUMNS), ev if agent else [])
     rows = []
     for (cond, checkpoint), value in finals.items():
         rows += [[cond, checkpoint, k, 1000 + k, value + seed, int(value), True, False] for k in range(100)]
-    _csv(
-        d / "final.csv",
-        ["condition", "checkpoint", "episode", "seed", "return", "length", "terminated", "truncated"],
-        rows,
-    )
+    _csv(d / "final.csv", list(FINAL_COLUMNS), rows)
     (d / "summary.json").write_text(json.dumps({"status": "complete"}))
     return run_id
 

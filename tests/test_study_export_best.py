@@ -134,60 +134,23 @@ def test_exported_model_uses_the_best_weights_and_restores_the_history(study, tm
 
 def test_export_best_errors_are_one_line(study, tmp_path, capsys):
     root, path, _ = study
-    runs = ["--runs-dir", str(root / "runs")]
-    assert (
-        main(["study", "export-best", str(path), "--variant", "nope", "--to", str(tmp_path / "m"), *runs])
-        == 2
-    )
+
+    def export(variant: str, to: Path, *extra: str, runs: Path = root / "runs") -> int:
+        args = ["study", "export-best", str(path), "--variant", variant, "--to", str(to)]
+        return main([*args, *extra, "--runs-dir", str(runs)])
+
+    assert export("nope", tmp_path / "m") == 2
     assert "unknown variant 'nope'" in capsys.readouterr().err
-    assert (
-        main(
-            [
-                "study",
-                "export-best",
-                str(path),
-                "--variant",
-                "lat2",
-                "--method",
-                "lqr",
-                "--to",
-                str(tmp_path / "m"),
-                *runs,
-            ]
-        )
-        == 2
-    )
+    assert export("lat2", tmp_path / "m", "--method", "lqr") == 2
     assert "no agent method 'lqr'" in capsys.readouterr().err
     dest = tmp_path / "m"
-    assert main(["study", "export-best", str(path), "--variant", "plain", "--to", str(dest), *runs]) == 0
-    assert main(["study", "export-best", str(path), "--variant", "plain", "--to", str(dest), *runs]) == 2
+    assert export("plain", dest) == 0
+    assert export("plain", dest) == 2
     assert "--force" in capsys.readouterr().err
-    assert (
-        main(["study", "export-best", str(path), "--variant", "plain", "--to", str(dest), "--force", *runs])
-        == 0
-    )
+    assert export("plain", dest, "--force") == 0
     other = tmp_path / "notamodel"
     other.mkdir()
-    assert (
-        main(["study", "export-best", str(path), "--variant", "plain", "--to", str(other), "--force", *runs])
-        == 2
-    )
+    assert export("plain", other, "--force") == 2
     assert "not a saved model directory" in capsys.readouterr().err
-    empty = tmp_path / "empty-runs"
-    assert (
-        main(
-            [
-                "study",
-                "export-best",
-                str(path),
-                "--variant",
-                "lat2",
-                "--to",
-                str(tmp_path / "x"),
-                "--runs-dir",
-                str(empty),
-            ]
-        )
-        == 2
-    )
+    assert export("lat2", tmp_path / "x", runs=tmp_path / "empty-runs") == 2
     assert "run the study first" in capsys.readouterr().err

@@ -154,3 +154,52 @@ def test_export_best_errors_are_one_line(study, tmp_path, capsys):
     assert "not a saved model directory" in capsys.readouterr().err
     assert export("lat2", tmp_path / "x", runs=tmp_path / "empty-runs") == 2
     assert "run the study first" in capsys.readouterr().err
+
+
+def test_the_beat_the_teacher_quick_run_ships_its_best_learner(tmp_path, capsys):
+    spec_path = Path(__file__).resolve().parents[1] / "studies" / "beat_the_teacher.toml"
+    runs, dest = tmp_path / "runs", tmp_path / "models" / "beat-the-teacher-latency4"
+    spec = load_study(spec_path, quick=True)
+    assert not run_study(spec, runs_dir=runs, jobs=1).failed
+    assert (
+        main(
+            [
+                "study",
+                "export-best",
+                str(spec_path),
+                "--quick",
+                "--variant",
+                "lat4-noise",
+                "--to",
+                str(dest),
+                "--runs-dir",
+                str(runs),
+            ]
+        )
+        == 0
+    )
+    best = best_run(spec, "lat4-noise", runs)
+    assert best.candidates == 4  # ddqn, prefill, dqfd, jsrl (the randomised learner trains elsewhere)
+    capsys.readouterr()
+    # no history flag: the model's metadata restores its 6-action history
+    assert (
+        main(
+            [
+                "eval",
+                str(dest),
+                "--env",
+                "balance",
+                "--actuator-latency",
+                "4",
+                "--sensor-noise",
+                "0.02",
+                "--episodes",
+                "10",
+                "--seed",
+                "1000000",
+                "--json",
+            ]
+        )
+        == 0
+    )
+    assert json.loads(capsys.readouterr().out)["mean_return"] == pytest.approx(best.score)

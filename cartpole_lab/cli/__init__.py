@@ -37,6 +37,7 @@ SUBCOMMANDS = (
     "loop_cmd",
     "fake_rig_cmd",
     "sysid_cmd",
+    "tune_cmd",
 )
 """Modules of this package that contribute a sub-command, in the order of ``--help`` (imported by
 :func:`build_parser`; each imports the helpers below from this package)."""

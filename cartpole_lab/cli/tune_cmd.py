@@ -1,0 +1,106 @@
+"""``cartpole-lab tune SPACE --trials N``: tune DDQN's hyper-parameters with Optuna."""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+from pathlib import Path
+
+from cartpole_lab.cli import non_negative_int, positive_int
+from cartpole_lab.tune import presets as presets_mod
+from cartpole_lab.tune.report import REPORT_DIR, best_trials, trial_config, write_report
+from cartpole_lab.tune.runner import default_storage, open_study, tune
+from cartpole_lab.tune.space import load_space
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the ``tune`` sub-command."""
+    p = sub.add_parser(
+        "tune",
+        help="tune DDQN's hyper-parameters with Optuna on a search-space TOML",
+        description=(
+            "Run an Optuna study of a search space (studies/tune/NAME.toml or a path) until it holds "
+            "--trials finished trials: each trial trains the space's seeds together and is judged by "
+            "the IQM of their normalised area under the greedy curve; trials are pruned on "
+            "intermediate values. The study is stored (SQLite at runs/tune/STUDY.db by default), so "
+            "the same command resumes a killed run. --report writes report/tune/STUDY/; "
+            "--save-preset writes the best trial into the presets file."
+        ),
+    )
+    p.add_argument("space", help="search space: studies/tune/NAME.toml, a path, or NAME")
+    p.add_argument(
+        "--trials",
+        type=non_negative_int,
+        required=True,
+        help="finished (complete or pruned) trials the study should hold; 0: run none (e.g. with --report)",
+    )
+    p.add_argument("--storage", help="Optuna RDB storage URL (default sqlite:///runs/tune/STUDY.db)")
+    p.add_argument("--study-name", help="the study's name (default: the space's name)")
+    p.add_argument("--jobs", type=positive_int, default=1, help="trials in parallel, one process each (1)")
+    p.add_argument("--report", action="store_true", help="write report/tune/STUDY/ (index.md, trials.csv, best.json, PNGs)")
+    p.add_argument("--report-dir", default=str(REPORT_DIR), help=argparse.SUPPRESS)
+    p.add_argument("--save-preset", metavar="NAME", help="write the best trial into the presets file as preset NAME")
+    p.add_argument("--presets-file", default=str(presets_mod.PRESETS_PATH), help=argparse.SUPPRESS)
+    p.set_defaults(func=run)
+
+
+def _print_trial(study, trial) -> None:
+    value = "" if trial.value is None else f" objective {trial.value:.4f}"
+    step = f" at {trial.last_step:,} steps" if trial.state.name == "PRUNED" and trial.last_step else ""
+    print(f"trial {trial.number}: {trial.state.name.lower()}{step}{value}", flush=True)
+
+
+def _command(args: argparse.Namespace) -> str:
+    """The command line that makes this report (the options that change it)."""
+    words = ["cartpole-lab", "tune", args.space, "--trials", str(args.trials)]
+    if args.storage:
+        words += ["--storage", args.storage]
+    if args.study_name:
+        words += ["--study-name", args.study_name]
+    if args.jobs != 1:
+        words += ["--jobs", str(args.jobs)]
+    words.append("--report")
+    return " ".join(shlex.quote(w) for w in words)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Tune, then report and save the preset as asked."""
+    import optuna  # optuna: only tuning needs it
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    space = load_space(args.space)
+    name = args.study_name or space.name
+    storage = args.storage or default_storage(name)
+    if args.trials:
+        study = tune(space, args.trials, storage, name, jobs=args.jobs, callback=_print_trial)
+    else:
+        study = open_study(space, storage, name)
+    best = best_trials(study, 1)
+    counts = {s: 0 for s in ("COMPLETE", "PRUNED", "FAIL")}
+    for t in study.get_trials(deepcopy=False):
+        if t.state.name in counts:
+            counts[t.state.name] += 1
+    print(
+        f"study {name} ({storage}): {counts['COMPLETE']} complete, {counts['PRUNED']} pruned, "
+        f"{counts['FAIL']} failed"
+        + (f"; best trial {best[0].number}, objective {best[0].value:.4f}" if best else "")
+    )
+    if args.report:
+        out = write_report(space, study, args.report_dir, command=_command(args))
+        print(f"report: {out / 'index.md'}")
+    if args.save_preset:
+        if not best:
+            raise ValueError(f"--save-preset: study {name!r} has no complete trial yet")
+        b = best[0]
+        path = presets_mod.save_preset(
+            args.save_preset,
+            trial_config(space, b),
+            description=space.description or f"tuned on {space.name}",
+            source=(
+                f"tuning study {name} (space {Path(args.space).name if Path(args.space).suffix else args.space}), "
+                f"trial {b.number} of {len(study.trials)}, objective {b.value:.4f}"
+            ),
+            path=args.presets_file,
+        )
+        print(f"preset {args.save_preset}: trial {b.number} written to {path}")
+    return 0

@@ -1,0 +1,150 @@
+"""One tuning trial: the seeds of a space trained together, judged by the area under their greedy curves.
+
+The objective of a trial is an aggregate (IQM, median or mean; ``[objective] statistic``) over
+the space's seeds of :func:`cartpole_lab.report.measures.normalised_auc`, the area under the
+greedy-evaluation curve over the budget in environment steps, the teacher's charged, divided by
+``budget * max_return`` (1: the maximum return from step 0). It is the report's own measure, so
+tuning and report measure the same thing. Every ``report_every`` environment steps (once every
+seed has an evaluation at or past that point) the aggregate of the area so far (normalised by
+the steps so far) goes to Optuna as an intermediate value, and a trial the pruner stops raises
+``optuna.TrialPruned`` from inside the training.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from cartpole_lab.agents.records import EvaluationRecord, TrainingDiverged, TrainingResult
+from cartpole_lab.agents.teachers import make_teacher
+from cartpole_lab.envs.registration import register_envs
+from cartpole_lab.report.measures import GreedyCurve, normalised_auc, sample_efficiency, task_of
+from cartpole_lab.report.stats import STATISTICS
+from cartpole_lab.tune.space import TuneSpace, choice_label, choice_value
+
+
+def suggest(trial: Any, space: TuneSpace) -> dict[str, Any]:
+    """The trial's values of the space's parameters (``trial``: an ``optuna.Trial``)."""
+    values: dict[str, Any] = {}
+    for name, p in space.params.items():
+        if p.type == "float":
+            values[name] = trial.suggest_float(name, p.low, p.high, log=p.log, step=p.step)
+        elif p.type == "int":
+            step = int(p.step) if p.step is not None else 1
+            values[name] = trial.suggest_int(name, int(p.low), int(p.high), log=p.log, step=step)  # type: ignore[arg-type]
+        else:
+            label = trial.suggest_categorical(name, [choice_label(c) for c in p.choices or []])
+            values[name] = choice_value(p, label)
+    return values
+
+
+def curve_of(records: list[EvaluationRecord]) -> GreedyCurve:
+    """The greedy curve of one seed's evaluation records (the report's :class:`GreedyCurve`)."""
+    steps = np.array([r.env_steps for r in records], dtype=float)
+    teacher = np.array([r.teacher_steps for r in records], dtype=float)
+    episodes = np.array([r.episode for r in records], dtype=float)
+    means = np.array([r.mean_return for r in records], dtype=float)
+    return GreedyCurve(steps, steps - teacher, episodes, means)
+
+
+@dataclass
+class _Progress:
+    """Collects each seed's evaluations and reports the aggregate area so far at each checkpoint."""
+
+    space: TuneSpace
+    trial: Any
+    max_return: float
+    evaluations: dict[int, list[EvaluationRecord]] = field(default_factory=dict)
+    next_checkpoint: int = 0
+
+    def __post_init__(self) -> None:
+        self.evaluations = {s: [] for s in self.space.seeds}
+        self.next_checkpoint = min(self.space.report_every, self.space.budget)
+
+    def aggregate(self, upto: float) -> float:
+        """The statistic over seeds of the normalised area over ``[0, upto]`` steps."""
+        aucs = [normalised_auc(curve_of(ev), upto, self.max_return) for ev in self.evaluations.values()]
+        return float(STATISTICS[self.space.objective.statistic](np.asarray(aucs)))
+
+    def __call__(self, seed: int, record: object) -> None:
+        if not isinstance(record, EvaluationRecord):
+            return
+        self.evaluations[seed].append(record)
+        import optuna  # optuna: only tuning needs it
+
+        reached = min((ev[-1].env_steps if ev else 0) for ev in self.evaluations.values())
+        while self.next_checkpoint <= min(reached, self.space.budget):
+            step = self.next_checkpoint
+            self.trial.report(self.aggregate(step), step)
+            if self.next_checkpoint >= self.space.budget:
+                self.next_checkpoint = self.space.budget + 1
+            else:
+                self.next_checkpoint = min(step + self.space.report_every, self.space.budget)
+            if self.trial.should_prune():
+                raise optuna.TrialPruned(f"pruned at {step} environment steps")
+
+
+def run_trial(trial: Any, space: TuneSpace) -> float:
+    """Train the space's seeds with the trial's parameters; returns the objective.
+
+    Records on the trial (user attributes): each seed's normalised area (``auc``), greedy
+    environment steps to the task's threshold (``steps_to_threshold``, ``None``: never) and the
+    wall seconds.
+
+    Raises
+    ------
+    optuna.TrialPruned
+        The pruner stopped the trial.
+    TrainingDiverged
+        A seed's loss became NaN/inf (the trial then fails; the tuning goes on).
+    """
+    from cartpole_lab.agents.ddqn import train_ddqn_ensemble  # torch: loaded only to train
+
+    register_envs()
+    start = time.perf_counter()
+    params = suggest(trial, space)
+    config = space.base_config(**params)
+    task = task_of(space.env)
+    if not math.isfinite(task.max_return):
+        raise ValueError(f"env {space.env!r}: no maximum return (max_episode_steps) to normalise by")
+    teachers, charges = None, [0] * len(space.seeds)
+    if space.teacher is not None:
+        made = [
+            make_teacher(
+                space.teacher,
+                seed=s,
+                env_id=space.env,
+                env_kwargs=space.env_options,
+                options=space.teacher_options,
+            )
+            for s in space.seeds
+        ]
+        teachers, charges = [t.policy for t in made], [t.env_steps for t in made]
+    progress = _Progress(space, trial, task.max_return)
+    results: list[TrainingResult] = train_ddqn_ensemble(
+        config,
+        space.seeds,
+        env_id=space.env,
+        env_kwargs=space.env_options,
+        teacher=teachers,
+        teacher_name=space.teacher,
+        callback=progress,
+        charge_steps=charges,
+    )
+    failed = [f"seed {r.seed}: {r.failed}" for r in results if r.failed]
+    if failed:
+        raise TrainingDiverged("; ".join(failed))
+    curves = [curve_of(r.evaluations) for r in results]
+    aucs = [normalised_auc(c, space.budget, task.max_return) for c in curves]
+    solves = [sample_efficiency(c, task.threshold).steps for c in curves]
+    trial.set_user_attr("auc", [round(a, 6) for a in aucs])
+    trial.set_user_attr("steps_to_threshold", [int(s) if math.isfinite(s) else None for s in solves])
+    trial.set_user_attr("wall_seconds", round(time.perf_counter() - start, 3))
+    value = float(STATISTICS[space.objective.statistic](np.asarray(aucs)))
+    if not math.isfinite(value):
+        raise TrainingDiverged(f"objective is {value} (an evaluation curve ended before the budget)")
+    return value

@@ -1,0 +1,234 @@
+"""Optuna studies of a search space: storage, sampler, pruner, resuming, parallel workers.
+
+A tuning study lives in an RDB storage: SQLite at ``runs/tune/<study-name>.db`` by default, or
+any SQLAlchemy URL (``postgresql://...``) so several machines can share one study. The storage
+keeps a heartbeat of each running trial: a trial whose process was killed stops beating, is
+marked failed when a later run starts its next trial, and its parameters are tried once more
+(Optuna's ``RetryFailedTrialCallback``). ``trials`` is the number of finished (complete or
+pruned) trials the study should hold, so re-running the same command resumes where it stopped.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import multiprocessing
+import warnings
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from cartpole_lab.errors import TrainingDiverged
+from cartpole_lab.tune.objective import run_trial
+from cartpole_lab.tune.space import TuneSpace
+
+log = logging.getLogger(__name__)
+
+DEFAULT_DIR = Path("runs") / "tune"
+"""Where the default SQLite storages live."""
+
+HEARTBEAT_SECONDS = 60
+"""How often a running trial records that it is alive."""
+
+GRACE_SECONDS = 180
+"""A running trial without a heartbeat for this long is taken as killed (failed, then retried)."""
+
+
+def default_storage(study_name: str, root: str | Path = DEFAULT_DIR) -> str:
+    """``sqlite:///runs/tune/<study_name>.db`` (the folder is created)."""
+    root = Path(root)
+    root.mkdir(parents=True, exist_ok=True)
+    return f"sqlite:///{root / study_name}.db"
+
+
+def make_storage(url: str, heartbeat_interval: int = HEARTBEAT_SECONDS, grace_period: int = GRACE_SECONDS) -> Any:
+    """An ``optuna.storages.RDBStorage`` on ``url`` with heartbeats and one retry of killed trials."""
+    import optuna  # optuna: only tuning needs it
+    from optuna import storages
+
+    engine_kwargs = {"connect_args": {"timeout": 60}} if url.startswith("sqlite") else None
+    with warnings.catch_warnings():  # heartbeats are "experimental" in Optuna's wording
+        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+        if hasattr(storages, "RetryHeartbeatStaleTrialCallback"):  # Optuna >= 4.9
+            retry = {"heartbeat_stale_trial_callback": storages.RetryHeartbeatStaleTrialCallback(max_retry=1)}
+        else:
+            retry = {"failed_trial_callback": storages.RetryFailedTrialCallback(max_retry=1)}
+        return storages.RDBStorage(
+            url,
+            engine_kwargs=engine_kwargs,
+            heartbeat_interval=heartbeat_interval,
+            grace_period=grace_period,
+            **retry,
+        )
+
+
+def make_sampler(space: TuneSpace, worker: int = 0) -> Any:
+    """The space's sampler; worker ``i`` of a parallel run is seeded ``seed + i``."""
+    import optuna  # optuna: only tuning needs it
+
+    s = space.sampler
+    if s.kind == "random":
+        return optuna.samplers.RandomSampler(seed=s.seed + worker)
+    return optuna.samplers.TPESampler(seed=s.seed + worker, n_startup_trials=s.n_startup_trials)
+
+
+def make_pruner(space: TuneSpace) -> Any:
+    """The space's pruner (``MedianPruner`` with its settings, or none)."""
+    import optuna  # optuna: only tuning needs it
+
+    p = space.pruner
+    if p.kind == "none":
+        return optuna.pruners.NopPruner()
+    return optuna.pruners.MedianPruner(
+        n_startup_trials=p.n_startup_trials, n_warmup_steps=p.n_warmup_steps, interval_steps=1
+    )
+
+
+def space_record(space: TuneSpace) -> str:
+    """The space as canonical JSON (stored in the study, compared on resume)."""
+    return json.dumps(space.model_dump(mode="json"), sort_keys=True)
+
+
+def open_study(
+    space: TuneSpace,
+    storage: str | None = None,
+    study_name: str | None = None,
+    *,
+    pruner: Any = None,
+    worker: int = 0,
+    heartbeat_interval: int = HEARTBEAT_SECONDS,
+    grace_period: int = GRACE_SECONDS,
+) -> Any:
+    """Create or load the study ``study_name`` (default: the space's name) of ``space``.
+
+    Raises
+    ------
+    ValueError
+        The stored study was made with a different space (use another study name).
+    """
+    import optuna  # optuna: only tuning needs it
+
+    name = study_name or space.name
+    url = storage or default_storage(name)
+    study = optuna.create_study(
+        storage=make_storage(url, heartbeat_interval, grace_period),
+        study_name=name,
+        direction="maximize",
+        sampler=make_sampler(space, worker),
+        pruner=pruner if pruner is not None else make_pruner(space),
+        load_if_exists=True,
+    )
+    record = space_record(space)
+    stored = study.user_attrs.get("space")
+    if stored is None:
+        study.set_user_attr("space", record)
+    elif stored != record:
+        raise ValueError(
+            f"study {name!r} in {url} was made with a different search space; give another --study-name"
+        )
+    return study
+
+
+def finished_trials(study: Any) -> int:
+    """Complete and pruned trials of ``study``."""
+    from optuna.trial import TrialState
+
+    return len(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE, TrialState.PRUNED)))
+
+
+def tune(
+    space: TuneSpace,
+    trials: int,
+    storage: str | None = None,
+    study_name: str | None = None,
+    *,
+    jobs: int = 1,
+    pruner: Any = None,
+    callback: Callable[[Any, Any], None] | None = None,
+    heartbeat_interval: int = HEARTBEAT_SECONDS,
+    grace_period: int = GRACE_SECONDS,
+) -> Any:
+    """Run the study until it holds ``trials`` finished trials; returns the ``optuna.Study``.
+
+    Parameters
+    ----------
+    space : TuneSpace
+        The search space (:func:`cartpole_lab.tune.load_space`).
+    trials : int
+        Finished (complete or pruned) trials the study should hold; a resumed study runs only
+        the rest, ``0`` runs none. Failed trials (a diverged training, a killed process) do not
+        count. With ``jobs > 1`` up to ``jobs - 1`` extra trials may finish.
+    storage : str, optional
+        An RDB URL; default ``sqlite:///runs/tune/<study_name>.db``.
+    study_name : str, optional
+        Default: the space's name.
+    jobs : int
+        Trials run in parallel, one process each, sharing the storage (one torch thread each).
+    pruner : optuna pruner, optional
+        Overrides the space's ``[pruner]``.
+    callback : callable, optional
+        ``callback(study, frozen_trial)`` after each trial (of this process; ``jobs = 1`` only).
+    """
+    if trials < 0:
+        raise ValueError(f"trials: expected a non-negative integer, got {trials}")
+    if jobs < 1:
+        raise ValueError(f"jobs: expected a positive integer, got {jobs}")
+    name = study_name or space.name
+    url = storage or default_storage(name)
+    study = open_study(
+        space, url, name, pruner=pruner, heartbeat_interval=heartbeat_interval, grace_period=grace_period
+    )
+    remaining = trials - finished_trials(study)
+    if remaining <= 0:
+        return study
+    if jobs == 1:
+        _optimize(study, space, trials, remaining, [callback] if callback else [])
+        return study
+    ctx = multiprocessing.get_context("spawn")
+    workers = [
+        ctx.Process(
+            target=_worker,
+            args=(space.model_dump(mode="json"), url, name, trials, remaining, i, heartbeat_interval, grace_period),
+        )
+        for i in range(min(jobs, remaining))
+    ]
+    for w in workers:
+        w.start()
+    try:
+        for w in workers:
+            w.join()
+    finally:
+        for w in workers:
+            if w.is_alive():
+                w.terminate()
+                w.join()
+    bad = [w.exitcode for w in workers if w.exitcode not in (0, None)]
+    if bad:
+        raise RuntimeError(f"{len(bad)} tuning worker(s) failed (exit codes {bad})")
+    return study
+
+
+def _optimize(study: Any, space: TuneSpace, trials: int, remaining: int, callbacks: list) -> None:
+    from optuna.study import MaxTrialsCallback
+    from optuna.trial import TrialState
+
+    stop = MaxTrialsCallback(trials, states=(TrialState.COMPLETE, TrialState.PRUNED))
+    study.optimize(
+        lambda trial: run_trial(trial, space),
+        n_trials=remaining,
+        callbacks=[stop, *callbacks],
+        catch=(TrainingDiverged,),
+        gc_after_trial=False,
+    )
+
+
+def _worker(
+    space_data: dict, url: str, name: str, trials: int, remaining: int, index: int, heartbeat: int, grace: int
+) -> None:
+    """One process of a parallel run (its own sampler seed ``seed + index``)."""
+    import optuna  # optuna: only tuning needs it
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    space = TuneSpace.model_validate(space_data)
+    study = open_study(space, url, name, worker=index, heartbeat_interval=heartbeat, grace_period=grace)
+    _optimize(study, space, trials, remaining, [])

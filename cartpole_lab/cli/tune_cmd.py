@@ -4,13 +4,12 @@ from __future__ import annotations
 
 import argparse
 import shlex
-from pathlib import Path
 
 from cartpole_lab.cli import non_negative_int, positive_int
 from cartpole_lab.tune import presets as presets_mod
 from cartpole_lab.tune.report import REPORT_DIR, best_trials, trial_config, write_report
 from cartpole_lab.tune.runner import default_storage, open_study, tune
-from cartpole_lab.tune.space import load_space
+from cartpole_lab.tune.space import load_space, resolve_space_path
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -37,9 +36,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--storage", help="Optuna RDB storage URL (default sqlite:///runs/tune/STUDY.db)")
     p.add_argument("--study-name", help="the study's name (default: the space's name)")
     p.add_argument("--jobs", type=positive_int, default=1, help="trials in parallel, one process each (1)")
-    p.add_argument("--report", action="store_true", help="write report/tune/STUDY/ (index.md, trials.csv, best.json, PNGs)")
+    p.add_argument(
+        "--report",
+        action="store_true",
+        help="write report/tune/STUDY/ (index.md, trials.csv, best.json, PNGs)",
+    )
     p.add_argument("--report-dir", default=str(REPORT_DIR), help=argparse.SUPPRESS)
-    p.add_argument("--save-preset", metavar="NAME", help="write the best trial into the presets file as preset NAME")
+    p.add_argument(
+        "--save-preset", metavar="NAME", help="write the best trial into the presets file as preset NAME"
+    )
     p.add_argument("--presets-file", default=str(presets_mod.PRESETS_PATH), help=argparse.SUPPRESS)
     p.set_defaults(func=run)
 
@@ -65,8 +70,10 @@ def _command(args: argparse.Namespace) -> str:
 
 def run(args: argparse.Namespace) -> int:
     """Tune, then report and save the preset as asked."""
-    import optuna  # optuna: only tuning needs it
-
+    try:
+        import optuna  # optuna: only tuning needs it
+    except ImportError:
+        raise ValueError("tune: needs Optuna: pip install -e '.[tune]'") from None
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     space = load_space(args.space)
     name = args.study_name or space.name
@@ -92,12 +99,13 @@ def run(args: argparse.Namespace) -> int:
         if not best:
             raise ValueError(f"--save-preset: study {name!r} has no complete trial yet")
         b = best[0]
+        space_path = resolve_space_path(args.space).as_posix()
         path = presets_mod.save_preset(
             args.save_preset,
             trial_config(space, b),
             description=space.description or f"tuned on {space.name}",
             source=(
-                f"tuning study {name} (space {Path(args.space).name if Path(args.space).suffix else args.space}), "
+                f"tuning study {name} (space {space_path}), "
                 f"trial {b.number} of {len(study.trials)}, objective {b.value:.4f}"
             ),
             path=args.presets_file,

@@ -13,7 +13,6 @@ from __future__ import annotations
 import csv
 import json
 import logging
-import math
 import warnings
 from pathlib import Path
 from typing import Any
@@ -51,11 +50,7 @@ def trial_config(space: TuneSpace, trial: Any) -> dict[str, Any]:
     full = space.base_config(**params).to_dict()
     defaults = DDQNConfig().to_dict()
     chosen = set(space.base) | set(params)
-    return {
-        k: v
-        for k, v in full.items()
-        if k not in FORCED_FIELDS and (k in chosen or v != defaults[k])
-    }
+    return {k: v for k, v in full.items() if k not in FORCED_FIELDS and (k in chosen or v != defaults[k])}
 
 
 def _states(study: Any) -> dict[str, int]:
@@ -106,7 +101,10 @@ def _write_trials_csv(path: Path, space: TuneSpace, study: Any) -> None:
                     t.number,
                     t.state.name.lower(),
                     "" if t.value is None else repr(t.value),
-                    *[json.dumps(params[n]) if isinstance(params.get(n), list) else params.get(n, "") for n in names],
+                    *[
+                        json.dumps(params[n]) if isinstance(params.get(n), list) else params.get(n, "")
+                        for n in names
+                    ],
                     t.last_step if t.last_step is not None else "",
                     json.dumps(t.user_attrs.get("auc", "")),
                     json.dumps(t.user_attrs.get("steps_to_threshold", "")),
@@ -191,7 +189,8 @@ def write_report(
         "the greedy curve over the budget (1: the maximum return from step 0); higher is better.",
         "",
         f"Trials: {counts.get('complete', 0)} complete, {counts.get('pruned', 0)} pruned, "
-        f"{counts.get('fail', 0)} failed, {counts.get('running', 0)} running, {counts.get('waiting', 0)} waiting.",
+        f"{counts.get('fail', 0)} failed, {counts.get('running', 0)} running, "
+        f"{counts.get('waiting', 0)} waiting.",
         "",
     ]
     if command:
@@ -216,7 +215,11 @@ def write_report(
                 + " | ".join(_fmt(params.get(n, "")) for n in names)
                 + f" | {solve_text} |"
             )
-        lines += ["", f"Best: trial {best[0].number} (objective {best[0].value:.4f}); `best.json` has its config.", ""]
+        lines += [
+            "",
+            f"Best: trial {best[0].number} (objective {best[0].value:.4f}); `best.json` has its config.",
+            "",
+        ]
     else:
         lines += ["No complete trial yet.", ""]
     if figures:
@@ -225,5 +228,3 @@ def write_report(
             lines += [f"![{title}]({path})", ""]
     (out / "index.md").write_text("\n".join(lines).rstrip("\n") + "\n", encoding="utf-8")
     return out
-
-

@@ -41,7 +41,9 @@ def default_storage(study_name: str, root: str | Path = DEFAULT_DIR) -> str:
     return f"sqlite:///{root / study_name}.db"
 
 
-def make_storage(url: str, heartbeat_interval: int = HEARTBEAT_SECONDS, grace_period: int = GRACE_SECONDS) -> Any:
+def make_storage(
+    url: str, heartbeat_interval: int = HEARTBEAT_SECONDS, grace_period: int = GRACE_SECONDS
+) -> Any:
     """An ``optuna.storages.RDBStorage`` on ``url`` with heartbeats and one retry of killed trials."""
     import optuna  # optuna: only tuning needs it
     from optuna import storages
@@ -188,7 +190,16 @@ def tune(
     workers = [
         ctx.Process(
             target=_worker,
-            args=(space.model_dump(mode="json"), url, name, trials, remaining, i, heartbeat_interval, grace_period),
+            args=(
+                space.model_dump(mode="json"),
+                url,
+                name,
+                trials,
+                remaining,
+                i,
+                heartbeat_interval,
+                grace_period,
+            ),
         )
         for i in range(min(jobs, remaining))
     ]

@@ -192,7 +192,7 @@ class TuneSpace(_Strict):
         return self.objective.report_every or max(1, self.budget // 10)
 
     def base_config(self, **params: Any) -> DDQNConfig:
-        """The ``DDQNConfig`` of a trial: the base (or its preset), then ``params``, then the forced fields."""
+        """A trial's ``DDQNConfig``: the base (or its preset), then ``params``, then the forced fields."""
         base = dict(self.base)
         preset = base.pop("preset", None)
         values = {**base, **params, **self.forced()}

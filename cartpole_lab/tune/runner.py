@@ -10,11 +10,12 @@ pruned) trials the study should hold, so re-running the same command resumes whe
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import multiprocessing
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -32,6 +33,19 @@ HEARTBEAT_SECONDS = 60
 
 GRACE_SECONDS = 180
 """A running trial without a heartbeat for this long is taken as killed (failed, then retried)."""
+
+
+@contextlib.contextmanager
+def quiet_optuna() -> Iterator[None]:
+    """Optuna's own INFO lines (study created, trial finished) silenced: library code does not print."""
+    import optuna  # optuna: only tuning needs it
+
+    previous = optuna.logging.get_verbosity()
+    optuna.logging.set_verbosity(min(max(previous, optuna.logging.WARNING), optuna.logging.CRITICAL))
+    try:
+        yield
+    finally:
+        optuna.logging.set_verbosity(previous)
 
 
 def default_storage(study_name: str, root: str | Path = DEFAULT_DIR) -> str:
@@ -112,14 +126,15 @@ def open_study(
 
     name = study_name or space.name
     url = storage or default_storage(name)
-    study = optuna.create_study(
-        storage=make_storage(url, heartbeat_interval, grace_period),
-        study_name=name,
-        direction="maximize",
-        sampler=make_sampler(space, worker),
-        pruner=pruner if pruner is not None else make_pruner(space),
-        load_if_exists=True,
-    )
+    with quiet_optuna():
+        study = optuna.create_study(
+            storage=make_storage(url, heartbeat_interval, grace_period),
+            study_name=name,
+            direction="maximize",
+            sampler=make_sampler(space, worker),
+            pruner=pruner if pruner is not None else make_pruner(space),
+            load_if_exists=True,
+        )
     record = space_record(space)
     stored = study.user_attrs.get("space")
     if stored is None:
@@ -224,22 +239,20 @@ def _optimize(study: Any, space: TuneSpace, trials: int, remaining: int, callbac
     from optuna.trial import TrialState
 
     stop = MaxTrialsCallback(trials, states=(TrialState.COMPLETE, TrialState.PRUNED))
-    study.optimize(
-        lambda trial: run_trial(trial, space),
-        n_trials=remaining,
-        callbacks=[stop, *callbacks],
-        catch=(TrainingDiverged,),
-        gc_after_trial=False,
-    )
+    with quiet_optuna():
+        study.optimize(
+            lambda trial: run_trial(trial, space),
+            n_trials=remaining,
+            callbacks=[stop, *callbacks],
+            catch=(TrainingDiverged,),
+            gc_after_trial=False,
+        )
 
 
 def _worker(
     space_data: dict, url: str, name: str, trials: int, remaining: int, index: int, heartbeat: int, grace: int
 ) -> None:
     """One process of a parallel run (its own sampler seed ``seed + index``)."""
-    import optuna  # optuna: only tuning needs it
-
-    optuna.logging.set_verbosity(optuna.logging.WARNING)
     space = TuneSpace.model_validate(space_data)
     study = open_study(space, url, name, worker=index, heartbeat_interval=heartbeat, grace_period=grace)
     _optimize(study, space, trials, remaining, [])

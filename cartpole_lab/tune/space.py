@@ -14,13 +14,14 @@ import json
 import math
 import re
 import tomllib
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from cartpole_lab.agents.config import DDQNConfig
+from cartpole_lab.study.spec import StudySpecError
 from cartpole_lab.validation import validation_messages
 
 SPACES_DIR = Path("studies") / "tune"
@@ -46,17 +47,8 @@ Scalar = bool | int | float | str
 Choice = Scalar | list[int]
 
 
-class SpaceError(ValueError):
-    """A search space that cannot be used; one ``path: what is wrong`` per problem."""
-
-    def __init__(self, source: str, problems: Sequence[str]) -> None:
-        self.source = source
-        self.problems = list(problems)
-        if len(self.problems) == 1:
-            text = f"{source}: {self.problems[0]}"
-        else:
-            text = f"{source}: {len(self.problems)} problems: " + "; ".join(self.problems)
-        super().__init__(text)
+class SpaceError(StudySpecError):
+    """A search space that cannot be used; ``problems`` lists one ``path: what is wrong`` per line."""
 
 
 class _Strict(BaseModel):

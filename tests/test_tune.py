@@ -290,3 +290,51 @@ def test_cli_save_preset_creates_the_file(tmp_path, capsys):
 @pytest.mark.parametrize("value", ['a "b" \\ c', "ünï", 1e-4, 0.1, 3, True, [64, 64], ["a", "b"]])
 def test_toml_value_round_trips(value):
     assert tomllib.loads(f"v = {toml_value(value)}")["v"] == value
+
+
+def test_parallel_jobs_share_the_storage(tmp_path, space):
+    study = tune(space, 2, _url(tmp_path), jobs=2)
+    trials = study.get_trials(deepcopy=False)
+    assert [t.state for t in trials].count(TrialState.COMPLETE) >= 2
+    assert len({t.params["lr"] for t in trials}) == len(trials)  # workers seeded apart
+
+
+def test_base_preset_is_used_when_the_config_has_presets(monkeypatch, tmp_path):
+    data = tiny()
+    data["base"] = {"preset": "p", "hidden": [16]}
+    if not hasattr(DDQNConfig, "preset"):
+        with pytest.raises(SpaceError, match=r"base\.preset"):
+            parse_space(data)
+
+    def fake_preset(cls, name, **overrides):
+        assert name == "p"
+        return cls.from_dict({"loss": "huber", "stop_on_solved": False, **overrides})
+
+    monkeypatch.setattr(DDQNConfig, "preset", classmethod(fake_preset), raising=False)
+    space = parse_space(data)
+    assert space.base_config().loss == "huber" and space.base_config().max_env_steps == 400
+    (trial,) = tune(space, 1, _url(tmp_path)).trials
+    config = trial_config(space, trial)
+    assert config["loss"] == "huber" and config["stop_on_solved"] is False  # the preset's own fields
+    assert "preset" not in config and "max_env_steps" not in config and config["hidden"] == [16]
+
+
+def test_save_preset_replaces_a_table_between_others(tmp_path):
+    presets = tmp_path / "presets.toml"
+    presets.write_text(
+        '# header\n\n[seed-report]\ndescription = "d"\nsource = "s"\n\n[seed-report.config]\n\n'
+        '[stable]\ndescription = "old"\nsource = "hand-set"\n\n[stable.config]\nlr = 0.1\nloss = "mse"\n\n'
+        '[dqfd]\ndescription = "q"\nsource = "hand-set"\n\n[dqfd.config]\ndemo_buffer = true\n'
+    )
+    before = tomllib.loads(presets.read_text())
+    save_preset("stable", {"lr": 0.002, "hidden": [128, 128]}, description="tuned", source="t", path=presets)
+    after = tomllib.loads(presets.read_text())
+    assert after["stable"] == {
+        "description": "tuned",
+        "source": "t",
+        "config": {"lr": 0.002, "hidden": [128, 128]},
+    }
+    assert {k: after[k] for k in ("seed-report", "dqfd")} == {k: before[k] for k in ("seed-report", "dqfd")}
+    assert presets.read_text().startswith("# header\n")
+    with pytest.raises(ValueError, match="preset name"):
+        save_preset("a b", {}, description="", source="", path=presets)

@@ -19,7 +19,7 @@ from typing import Any
 
 from cartpole_lab.agents.config import DDQNConfig
 from cartpole_lab.report.figures import _save_png
-from cartpole_lab.tune.space import FORCED_FIELDS, TuneSpace, choice_value
+from cartpole_lab.tune.space import TuneSpace, choice_value
 
 log = logging.getLogger(__name__)
 
@@ -40,17 +40,17 @@ def trial_params(space: TuneSpace, trial: Any) -> dict[str, Any]:
 
 
 def trial_config(space: TuneSpace, trial: Any) -> dict[str, Any]:
-    """The configuration a preset keeps: base and parameters, less the tuning protocol's fields.
+    """The configuration a preset keeps: the base (and its preset) with the trial's parameters.
 
     Every field the base or the trial set, and every field the base's preset changed from the
-    defaults; the budget and evaluation fields (:data:`FORCED_FIELDS`) are the tuning's, not the
-    preset's.
+    defaults; the budget and evaluation fields the tuning forced on each trial
+    (``FORCED_FIELDS``) are left out unless the base's preset set them.
     """
     params = trial_params(space, trial)
-    full = space.base_config(**params).to_dict()
+    full = space.config(params, forced=False).to_dict()
     defaults = DDQNConfig().to_dict()
-    chosen = set(space.base) | set(params)
-    return {k: v for k, v in full.items() if k not in FORCED_FIELDS and (k in chosen or v != defaults[k])}
+    chosen = (set(space.base) - {"preset"}) | set(params)
+    return {k: v for k, v in full.items() if k in chosen or v != defaults[k]}
 
 
 def _states(study: Any) -> dict[str, int]:

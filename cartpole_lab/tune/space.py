@@ -185,9 +185,14 @@ class TuneSpace(_Strict):
 
     def base_config(self, **params: Any) -> DDQNConfig:
         """A trial's ``DDQNConfig``: the base (or its preset), then ``params``, then the forced fields."""
+        return self.config(params, forced=True)
+
+    def config(self, params: Mapping[str, Any], forced: bool = True) -> DDQNConfig:
+        """The base (its preset, then its fields), then ``params``; with ``forced``, the budget and
+        evaluation fields of :meth:`forced` on top (a trial's config; without: a preset's)."""
         base = dict(self.base)
         preset = base.pop("preset", None)
-        values = {**base, **params, **self.forced()}
+        values = {**base, **params, **(self.forced() if forced else {})}
         values = {k: tuple(v) if isinstance(v, list) else v for k, v in values.items()}
         if preset is not None:
             make = getattr(DDQNConfig, "preset", None)

@@ -225,8 +225,8 @@ class TuneSpace(_Strict):
                 try:
                     self.base_config(**{name: v})
                 except ValidationError as exc:
-                    lines = validation_messages(exc, model=None)
-                    raise ValueError(f"params.{name} = {v!r}: {'; '.join(lines)}") from None
+                    lines = [m.removeprefix(f"{name}: ") for m in validation_messages(exc)]
+                    raise ValueError(f"params.{name}: at {v!r}: {'; '.join(lines)}") from None
 
 
 def choice_label(choice: Choice) -> Scalar:
@@ -280,7 +280,7 @@ def parse_space(data: Mapping[str, Any], source: str = "<space>") -> TuneSpace:
     try:
         space.check()
     except ValidationError as exc:
-        raise SpaceError(source, ["base: " + m for m in validation_messages(exc)]) from None
+        raise SpaceError(source, ["base." + m for m in validation_messages(exc)]) from None
     except ValueError as exc:
         raise SpaceError(source, [str(exc)]) from None
     return space

@@ -1,0 +1,505 @@
+"""Stable-Baselines3 peers, trained and judged by the same protocol as this project's agents.
+
+:func:`train_sb3` trains SB3's ``DQN``, ``PPO`` or ``A2C`` (or sb3-contrib's ``QRDQN``) on any
+environment of the project (``gymnasium.make(env_id, **env_kwargs)``; ``n_envs`` copies in a
+``DummyVecEnv``), with rl-baselines3-zoo's CartPole-v1 hyper-parameters as defaults
+(:data:`ZOO_HYPERPARAMS`). Like :func:`cartpole_lab.agents.train_ddqn` it records every training
+episode (on the original reward) and a greedy evaluation (:func:`cartpole_lab.evaluate` of the
+deterministic policy) at step 0 and every ``eval_every_steps`` environment steps (counted over all
+``n_envs`` copies), keeps the best evaluation's weights, and returns a :class:`TrainingResult`::
+
+    from cartpole_lab.agents.peers import train_sb3, save_sb3_model
+    result = train_sb3("PPO", seed=0, budget_steps=50_000)
+    save_sb3_model(result, "models/ppo-seed0")   # load_policy("models/ppo-seed0", checkpoint="best")
+
+Needs the optional extra ``peers`` (``pip install -c constraints.txt -e ".[peers]"``); importing
+this module does not import SB3 (:func:`missing_packages` says what is absent).
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import importlib.util
+import inspect
+import json
+import time
+import warnings
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cartpole_lab._version import __version__
+from cartpole_lab.agents.records import (
+    Callback,
+    EpisodeRecord,
+    EvaluationRecord,
+    TrainingResult,
+    keeps_best,
+)
+from cartpole_lab.controllers.base import Policy
+from cartpole_lab.envs.registration import register_envs
+from cartpole_lab.errors import PolicyLoadError
+from cartpole_lab.evaluation import evaluate
+
+ALGOS: dict[str, tuple[str, str]] = {
+    "DQN": ("stable_baselines3", "stable-baselines3"),
+    "PPO": ("stable_baselines3", "stable-baselines3"),
+    "A2C": ("stable_baselines3", "stable-baselines3"),
+    "QRDQN": ("sb3_contrib", "sb3-contrib"),
+}
+"""Algorithm -> (module it is imported from, the PyPI package that provides it)."""
+
+INSTALL = 'pip install -c constraints.txt -e ".[peers]"'
+"""The command that installs the optional ``peers`` extra (SB3 and sb3-contrib)."""
+
+METHOD = "sb3"
+"""``metadata["method"]`` of a saved SB3 model (what :func:`cartpole_lab.load_policy` dispatches on)."""
+
+DEFAULT_EVAL_EVERY_STEPS = 1000
+
+_DQN_ZOO: dict[str, Any] = {
+    "learning_rate": 2.3e-3,
+    "batch_size": 64,
+    "buffer_size": 100_000,
+    "learning_starts": 1000,
+    "gamma": 0.99,
+    "target_update_interval": 10,
+    "train_freq": 256,
+    "gradient_steps": 128,
+    "exploration_fraction": 0.16,
+    "exploration_final_eps": 0.04,
+    "policy_kwargs": {"net_arch": [256, 256]},
+}
+
+ZOO_HYPERPARAMS: dict[str, dict[str, Any]] = {
+    "DQN": {"n_envs": 1, **_DQN_ZOO},
+    "QRDQN": {"n_envs": 1, **_DQN_ZOO, "policy_kwargs": {"net_arch": [256, 256], "n_quantiles": 10}},
+    "PPO": {
+        "n_envs": 8,
+        "n_steps": 32,
+        "batch_size": 256,
+        "gae_lambda": 0.8,
+        "gamma": 0.98,
+        "n_epochs": 20,
+        "ent_coef": 0.0,
+        "learning_rate": "lin_0.001",
+        "clip_range": "lin_0.2",
+    },
+    "A2C": {"n_envs": 8, "ent_coef": 0.0},
+}
+"""rl-baselines3-zoo's CartPole-v1 hyper-parameters (``hyperparams/<algo>.yml``) per algorithm.
+
+``n_envs`` is the number of environment copies (all their steps count against the budget);
+``"lin_X"`` is the zoo's linear schedule from ``X`` to 0 over the training budget. The zoo trains
+for 5e4 (DQN, QR-DQN), 1e5 (PPO) and 5e5 (A2C) steps; the budget is :func:`train_sb3`'s."""
+
+RESERVED = ("policy", "env", "seed", "verbose", "tensorboard_log", "_init_setup_model")
+"""Constructor arguments :func:`train_sb3` sets itself (never hyper-parameters)."""
+
+SCHEDULES = ("learning_rate", "clip_range", "clip_range_vf")
+"""Hyper-parameters that accept the zoo's ``"lin_X"`` schedules."""
+
+
+def missing_packages(algo: str) -> list[str]:
+    """PyPI packages needed for ``algo`` that are not installed (empty when it can run)."""
+    if algo not in ALGOS:
+        raise ValueError(f"unknown SB3 algorithm {algo!r} (known: {', '.join(ALGOS)})")
+    needed = {"stable_baselines3": "stable-baselines3", ALGOS[algo][0]: ALGOS[algo][1]}
+    return [package for module, package in needed.items() if not _installed(module)]
+
+
+def _installed(module: str) -> bool:
+    return importlib.util.find_spec(module) is not None
+
+
+def algorithm_class(algo: str) -> type:
+    """The SB3 class of ``algo`` (``ImportError`` naming the install command when missing)."""
+    missing = missing_packages(algo)
+    if missing:
+        raise ImportError(f"SB3 {algo} needs {' and '.join(missing)}: {INSTALL}")
+    module = importlib.import_module(ALGOS[algo][0])
+    return getattr(module, algo)
+
+
+def known_hyperparams(algo: str) -> list[str]:
+    """Keys a hyper-parameter table of ``algo`` may hold: the class's constructor arguments
+    (less :data:`RESERVED`) and ``n_envs``."""
+    params = inspect.signature(algorithm_class(algo).__init__).parameters
+    return sorted({*(p for p in params if p != "self" and p not in RESERVED), "n_envs"})
+
+
+def resolve_hyperparams(algo: str, overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """The zoo's hyper-parameters of ``algo`` with ``overrides`` applied, checked.
+
+    Raises
+    ------
+    ValueError
+        A key the algorithm does not take (the message lists the known ones), a bad ``n_envs``
+        or a string that is not a ``"lin_X"`` schedule of a schedulable key.
+    """
+    overrides = dict(overrides or {})
+    known = known_hyperparams(algo)
+    unknown = sorted(k for k in overrides if k not in known)
+    if unknown:
+        reserved = [k for k in unknown if k in RESERVED]
+        why = f" ({', '.join(reserved)}: set by the trainer)" if reserved else ""
+        raise ValueError(
+            f"{unknown[0]}: unknown hyper-parameter of SB3 {algo}{why} (known: {', '.join(known)})"
+        )
+    hp = {**copy.deepcopy(ZOO_HYPERPARAMS[algo]), **overrides}
+    n_envs = hp.get("n_envs", 1)
+    if not isinstance(n_envs, int) or isinstance(n_envs, bool) or n_envs < 1:
+        raise ValueError(f"n_envs: expected a positive integer, got {n_envs!r}")
+    for key, value in hp.items():
+        if isinstance(value, str) and key in SCHEDULES:
+            _schedule(key, value)
+    return hp
+
+
+@dataclass(frozen=True)
+class LinearSchedule:
+    """The zoo's ``lin_X``: ``X * progress_remaining`` (``X`` at the start, 0 at the end of the budget)."""
+
+    initial: float
+
+    def __call__(self, progress_remaining: float) -> float:
+        return progress_remaining * self.initial
+
+
+def _schedule(key: str, value: str) -> LinearSchedule:
+    try:
+        if not value.startswith("lin_"):
+            raise ValueError
+        return LinearSchedule(float(value[4:]))
+    except ValueError:
+        raise ValueError(f"{key}: expected a number or a schedule \"lin_X\", got {value!r}") from None
+
+
+def _constructor_kwargs(hp: Mapping[str, Any]) -> dict[str, Any]:
+    out = {}
+    for key, value in hp.items():
+        if key == "n_envs":
+            continue
+        # a copy: SB3 adds entries (e.g. the optimizer's class) to the dicts it is given
+        out[key] = _schedule(key, value) if isinstance(value, str) and key in SCHEDULES else copy.deepcopy(value)
+    return out
+
+
+class SB3Policy:
+    """The deterministic (greedy) action of an SB3 policy network, as a cartpole_lab :class:`Policy`.
+
+    Parameters
+    ----------
+    net : stable_baselines3.common.policies.BasePolicy
+        ``model.policy`` (or a copy of it with other weights).
+    algo : str
+        The algorithm's name (shown by ``name``).
+    """
+
+    def __init__(self, net: Any, algo: str) -> None:
+        self.net = net
+        self.name = f"sb3-{algo.lower()}"
+
+    def act_batch(self, obs: np.ndarray) -> np.ndarray:
+        """Actions for observations ``(N, obs_dim)``."""
+        return self.net.predict(np.asarray(obs, dtype=np.float32), deterministic=True)[0]
+
+    def act(self, obs: np.ndarray) -> Any:
+        """Action for one observation."""
+        action = self.act_batch(np.asarray(obs)[None])[0]
+        return int(action) if np.ndim(action) == 0 else action
+
+    def greedy_shape(self) -> tuple[int, int] | None:
+        """``(observation size, number of actions)`` of a discrete policy (what ``fit_policy`` checks)."""
+        n = getattr(self.net.action_space, "n", None)
+        if n is None:
+            return None
+        return int(np.prod(self.net.observation_space.shape)), int(n)
+
+
+@dataclass
+class SB3TrainingResult(TrainingResult):
+    """A :class:`TrainingResult` of :func:`train_sb3`, with the SB3 model.
+
+    Attributes
+    ----------
+    model : stable_baselines3 algorithm
+        The trained model (its weights are :attr:`policy`'s).
+    best_state : dict or None
+        A copy of the policy's ``state_dict`` at the best greedy evaluation.
+    """
+
+    model: Any = None
+    best_state: dict[str, Any] | None = None
+
+
+def _make_vec_env(env_id: str, env_kwargs: Mapping[str, Any], n_envs: int) -> Any:
+    import gymnasium as gym
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    register_envs()
+    kwargs = dict(env_kwargs)
+    return DummyVecEnv([lambda: gym.make(env_id, **kwargs) for _ in range(n_envs)])
+
+
+def train_sb3(
+    algo: str,
+    seed: int = 0,
+    env_id: str = "CartPole-v1",
+    env_kwargs: Mapping[str, Any] | None = None,
+    hyperparams: Mapping[str, Any] | None = None,
+    budget_steps: int = 50_000,
+    eval_every_steps: int = DEFAULT_EVAL_EVERY_STEPS,
+    eval_episodes: int = 10,
+    eval_seed: int = 2_000_000,
+    max_episodes: int | None = None,
+    eval_env_kwargs: Mapping[str, Any] | None = None,
+    callback: Callback | None = None,
+) -> SB3TrainingResult:
+    """Train an SB3 algorithm for ``budget_steps`` environment steps with greedy evaluations.
+
+    Parameters
+    ----------
+    algo : {"DQN", "PPO", "A2C", "QRDQN"}
+    seed : int
+        SB3's ``seed`` (networks, exploration, the environments' resets: ``seed + i`` for copy i).
+    env_id, env_kwargs : str, dict
+        The training environment (``gymnasium.make``), e.g. with a shaping.
+    hyperparams : dict, optional
+        Replace the zoo's values (:data:`ZOO_HYPERPARAMS`); constructor arguments and ``n_envs``.
+    budget_steps : int
+        Environment steps over all ``n_envs`` copies; training stops there exactly.
+    eval_every_steps, eval_episodes, eval_seed : int
+        A greedy evaluation of ``eval_episodes`` episodes (episode i reset with ``eval_seed + i``)
+        before the first step and whenever another ``eval_every_steps`` steps have passed; 0: none.
+    max_episodes : int, optional
+        Also stop after this many completed training episodes.
+    eval_env_kwargs : dict, optional
+        Keyword arguments of the evaluation env (default ``env_kwargs``; give them without the
+        shaping so that evaluations score the original reward either way).
+    callback : callable, optional
+        ``callback(seed, record)`` for every episode and evaluation record as it is made.
+
+    Returns
+    -------
+    SB3TrainingResult
+        Episodes (returns on ``info["original_reward"]`` where a shaping provides it), evaluations
+        (``teacher_steps = 0``), the last and best greedy policies, wall seconds.
+    """
+    import torch
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    if budget_steps <= 0:
+        raise ValueError(f"budget_steps: expected a positive number, got {budget_steps}")
+    if eval_every_steps < 0:
+        raise ValueError(f"eval_every_steps: expected 0 or more, got {eval_every_steps}")
+    cls = algorithm_class(algo)
+    hp = resolve_hyperparams(algo, hyperparams)
+    env_kwargs = dict(env_kwargs or {})
+    eval_kwargs = dict(env_kwargs if eval_env_kwargs is None else eval_env_kwargs)
+    n_envs = int(hp["n_envs"])
+    episodes: list[EpisodeRecord] = []
+    evaluations: list[EvaluationRecord] = []
+    best: dict[str, Any] = {"record": None, "state": None}
+    started = time.monotonic()
+
+    def greedy_evaluation(model: Any, steps: int) -> None:
+        res = evaluate(SB3Policy(model.policy, algo), env_id, episodes=eval_episodes, seed=eval_seed, **eval_kwargs)
+        r = res.returns
+        record = EvaluationRecord(
+            episode=len(episodes), env_steps=int(steps), teacher_steps=0, mean_return=float(r.mean()),
+            std_return=float(r.std()), min_return=float(r.min()), max_return=float(r.max()),
+            episodes=eval_episodes, seed=eval_seed, wall_seconds=time.monotonic() - started,
+        )  # fmt: skip
+        evaluations.append(record)
+        if keeps_best(record, best["record"]):
+            best["record"] = record
+            best["state"] = {k: v.detach().clone() for k, v in model.policy.state_dict().items()}
+        if callback is not None:
+            callback(seed, record)
+
+    class Recorder(BaseCallback):
+        def _on_training_start(self) -> None:
+            self.returns = np.zeros(n_envs)
+            self.lengths = np.zeros(n_envs, dtype=np.int64)
+            self.next_eval = 0
+            self._maybe_evaluate(0)
+
+        def _maybe_evaluate(self, steps: int) -> None:
+            if eval_every_steps and steps >= self.next_eval:
+                greedy_evaluation(self.model, steps)
+                self.next_eval = (steps // eval_every_steps + 1) * eval_every_steps
+
+        def _on_step(self) -> bool:
+            rewards, dones, infos = self.locals["rewards"], self.locals["dones"], self.locals["infos"]
+            steps = int(self.num_timesteps)
+            for i in range(n_envs):
+                self.returns[i] += float(infos[i].get("original_reward", rewards[i]))
+                self.lengths[i] += 1
+                if dones[i]:
+                    truncated = bool(infos[i].get("TimeLimit.truncated", False))
+                    record = EpisodeRecord(
+                        episode=len(episodes) + 1, env_steps=steps, teacher_steps=0,
+                        episode_return=float(self.returns[i]), length=int(self.lengths[i]),
+                        terminated=not truncated, truncated=truncated,
+                        epsilon=getattr(self.model, "exploration_rate", None), mean_loss=None,
+                        wall_seconds=time.monotonic() - started,
+                    )  # fmt: skip
+                    episodes.append(record)
+                    if callback is not None:
+                        callback(seed, record)
+                    self.returns[i], self.lengths[i] = 0.0, 0
+            self._maybe_evaluate(steps)
+            if steps >= budget_steps:
+                return False
+            return max_episodes is None or len(episodes) < max_episodes
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        env = _make_vec_env(env_id, env_kwargs, n_envs)
+        device = "cuda" if torch.cuda.is_available() else "cpu"
+        kwargs = {"device": device, **_constructor_kwargs(hp)}
+        model = cls("MlpPolicy", env, seed=seed, verbose=0, **kwargs)
+        model.learn(total_timesteps=budget_steps, callback=Recorder())
+        env.close()
+    finally:
+        torch.set_num_threads(threads)
+    wall = time.monotonic() - started
+    best_policy = None
+    if best["state"] is not None:
+        net = copy.deepcopy(model.policy)
+        net.load_state_dict(best["state"])
+        best_policy = SB3Policy(net, algo)
+    config = {
+        "algo": algo,
+        "hyperparams": hp,
+        "budget_steps": budget_steps,
+        "eval_every_steps": eval_every_steps,
+        "eval_episodes": eval_episodes,
+        "eval_seed": eval_seed,
+        "max_episodes": max_episodes,
+        "device": device,
+    }
+    return SB3TrainingResult(
+        method=f"sb3-{algo.lower()}",
+        seed=seed,
+        config=config,
+        env_id=env_id,
+        env_kwargs=env_kwargs,
+        policy=SB3Policy(model.policy, algo),
+        episodes=episodes,
+        evaluations=evaluations,
+        best_policy=best_policy,
+        best_evaluation=best["record"],
+        wall_seconds=wall,
+        model=model,
+        best_state=best["state"],
+    )
+
+
+# --- saving and loading ----------------------------------------------------------------------------
+
+LAST_FILE = "model.safetensors"
+BEST_FILE = "best.safetensors"
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _save_state(state: Mapping[str, Any], path: Path) -> None:
+    from safetensors.torch import save_file
+
+    save_file({k: v.detach().cpu().contiguous() for k, v in state.items()}, str(path))
+
+
+def save_sb3_model(result: SB3TrainingResult, path: str | Path, extra: dict[str, Any] | None = None) -> Path:
+    """Save an SB3 result into directory ``path``: the policy's weights (safetensors, no pickle),
+    the best checkpoint's, ``metadata.json`` (``method = "sb3"``, algorithm, hyper-parameters,
+    environment, summary) and ``records.jsonl``; :func:`load_sb3` reads it back."""
+    out = Path(path)
+    out.mkdir(parents=True, exist_ok=True)
+    _save_state(result.model.policy.state_dict(), out / LAST_FILE)
+    best = None
+    if result.best_state is not None:
+        _save_state(result.best_state, out / BEST_FILE)
+        evaluation = result.best_evaluation.to_dict() if result.best_evaluation is not None else None
+        best = {"file": BEST_FILE, "sha256": _sha256(out / BEST_FILE), "evaluation": evaluation}
+    elif (out / BEST_FILE).exists():
+        (out / BEST_FILE).unlink()
+    meta = {
+        "method": METHOD,
+        "algo": result.config["algo"],
+        "hyperparams": result.config["hyperparams"],
+        "file": LAST_FILE,
+        "sha256": _sha256(out / LAST_FILE),
+        "best": best,
+        "seed": result.seed,
+        "env_id": result.env_id,
+        "env_kwargs": result.env_kwargs,
+        "config": result.config,
+        "summary": result.summary(),
+        "package_version": __version__,
+        **(extra or {}),
+    }
+    (out / "metadata.json").write_text(json.dumps(meta, indent=2, sort_keys=True) + "\n")
+    (out / "records.jsonl").write_text("".join(json.dumps(r) + "\n" for r in result.records()))
+    return out
+
+
+def load_sb3(path: str | Path, checkpoint: str = "last", **kwargs: Any) -> Policy:
+    """Load a model saved by :func:`save_sb3_model` as an :class:`SB3Policy` (``checkpoint``:
+    ``"last"`` or ``"best"``); what ``load_policy(path)`` calls for ``method = "sb3"``."""
+    from safetensors.torch import load_file
+
+    path = Path(path)
+    try:
+        meta = json.loads((path / "metadata.json").read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise PolicyLoadError(f"{path}: unreadable metadata ({exc})") from exc
+    if checkpoint not in ("last", "best"):
+        raise PolicyLoadError(f"checkpoint: expected 'last' or 'best', got {checkpoint!r}")
+    entry = {"file": meta["file"], "sha256": meta["sha256"]} if checkpoint == "last" else meta.get("best")
+    if not entry:
+        raise PolicyLoadError(f"{path}: no best checkpoint was saved")
+    file = path / entry["file"]
+    if not file.is_file() or _sha256(file) != entry["sha256"]:
+        raise PolicyLoadError(f"{file}: missing or does not match its SHA-256 in metadata.json")
+    algo = meta["algo"]
+    hp = dict(meta["hyperparams"])
+    hp.pop("n_envs", None)
+    try:
+        cls = algorithm_class(algo)
+    except ImportError as exc:
+        raise PolicyLoadError(str(exc)) from None
+    env = _make_vec_env(meta["env_id"], meta["env_kwargs"], 1)
+    hp["buffer_size"] = 1 if "buffer_size" in hp else None  # no replay memory is needed to act
+    hp = {k: v for k, v in hp.items() if v is not None}
+    with warnings.catch_warnings():  # e.g. PPO's batch size against one env's rollout: irrelevant to acting
+        warnings.simplefilter("ignore")
+        model = cls("MlpPolicy", env, seed=0, verbose=0, device="cpu", **_constructor_kwargs(hp))
+    env.close()
+    model.policy.load_state_dict(load_file(str(file)))
+    return SB3Policy(model.policy, algo)
+
+
+__all__ = [
+    "ALGOS",
+    "INSTALL",
+    "ZOO_HYPERPARAMS",
+    "LinearSchedule",
+    "SB3Policy",
+    "SB3TrainingResult",
+    "algorithm_class",
+    "known_hyperparams",
+    "load_sb3",
+    "missing_packages",
+    "resolve_hyperparams",
+    "save_sb3_model",
+    "train_sb3",
+]

@@ -55,7 +55,7 @@ def attach_field(path: str, message: str) -> tuple[str, str]:
     return (f"{path}.{field.group(1)}" if path else field.group(1)), field.group(2)
 
 
-_TAGS = {"controller", "agent"}
+_TAGS = {"controller", "agent", "sb3"}
 
 
 def _location(loc: Sequence[Any], prefix: str = "") -> str:

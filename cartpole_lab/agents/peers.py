@@ -185,7 +185,8 @@ def _constructor_kwargs(hp: Mapping[str, Any]) -> dict[str, Any]:
         if key == "n_envs":
             continue
         # a copy: SB3 adds entries (e.g. the optimizer's class) to the dicts it is given
-        out[key] = _schedule(key, value) if isinstance(value, str) and key in SCHEDULES else copy.deepcopy(value)
+        scheduled = isinstance(value, str) and key in SCHEDULES
+        out[key] = _schedule(key, value) if scheduled else copy.deepcopy(value)
     return out
 
 
@@ -308,7 +309,8 @@ def train_sb3(
     started = time.monotonic()
 
     def greedy_evaluation(model: Any, steps: int) -> None:
-        res = evaluate(SB3Policy(model.policy, algo), env_id, episodes=eval_episodes, seed=eval_seed, **eval_kwargs)
+        greedy = SB3Policy(model.policy, algo)
+        res = evaluate(greedy, env_id, episodes=eval_episodes, seed=eval_seed, **eval_kwargs)
         r = res.returns
         record = EvaluationRecord(
             episode=len(episodes), env_steps=int(steps), teacher_steps=0, mean_return=float(r.mean()),

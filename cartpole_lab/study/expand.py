@@ -136,9 +136,14 @@ def expand(spec: StudySpec) -> list[Run]:
                 else:
                     training = spec.training.model_dump()
                     training.update(method.training.model_dump(exclude_none=True))
-                    config.update(trainer=method.trainer, training=training, shaping=dict(variant.shaping))
+                    config.update(training=training, shaping=dict(variant.shaping))
+                    if method.kind == "sb3":
+                        config.update(algo=method.algo)
+                    else:
+                        config.update(trainer=method.trainer)
+                    own_every = method.evaluation.every if method.kind == "agent" else None
                     evaluation.update(
-                        every=spec.evaluation.every,
+                        every=own_every or spec.evaluation.every,
                         episodes=spec.evaluation.episodes,
                         selection_seed=spec.evaluation.selection_seed,
                     )

@@ -1,6 +1,6 @@
 """Executing one run of each method kind: ``execute(run_config, run_dir, progress) -> summary``.
 
-Two kinds exist (:data:`METHOD_KINDS`):
+Three kinds exist (:data:`METHOD_KINDS`):
 
 ``controller``
     Any :func:`cartpole_lab.load_policy` name (or saved model), designed on the variant's
@@ -10,6 +10,9 @@ Two kinds exist (:data:`METHOD_KINDS`):
     :class:`~cartpole_lab.study.context.RunContext` and returns a
     :class:`~cartpole_lab.study.context.TrainedAgent`; then the greedy policy (and the best
     checkpoint, if kept) is evaluated on the run's final episodes.
+``sb3``
+    A Stable-Baselines3 algorithm (see :mod:`cartpole_lab.study.sb3_trainer`), recorded and
+    evaluated as an agent.
 
 An executor writes its records into ``run_dir`` (a scratch directory of the worker; the runner
 commits it) and returns the deterministic part of the summary.
@@ -28,6 +31,7 @@ from cartpole_lab.evaluation import evaluate
 from cartpole_lab.study import records
 from cartpole_lab.study.context import ProgressFn, RunContext, TrainedAgent, write_run_files
 from cartpole_lab.study.environment import env_kwargs, make_controller
+from cartpole_lab.study.sb3_trainer import train_sb3_run
 from cartpole_lab.study.spec import OWN_CONDITION
 from cartpole_lab.study.trainers import get_trainer
 
@@ -133,6 +137,18 @@ def finish_agent(ctx: RunContext, trained: TrainedAgent, progress: ProgressFn | 
     return summary
 
 
+def execute_sb3(config: Mapping[str, Any], run_dir: Path, progress: ProgressFn | None = None) -> dict:
+    """Train a Stable-Baselines3 algorithm (:mod:`cartpole_lab.study.sb3_trainer`), then evaluate
+    its greedy policy like an agent's; returns the summary."""
+    ctx = RunContext(config, run_dir, progress)
+    try:
+        trained = train_sb3_run(ctx)
+    except Exception:
+        ctx.write_partial()
+        raise
+    return finish_agent(ctx, trained, progress)
+
+
 def execute_agent_ensemble(
     configs: Sequence[Mapping[str, Any]], run_dirs: Sequence[Path], progress: ProgressFn | None = None
 ) -> list[dict | BaseException]:
@@ -164,5 +180,9 @@ def execute_agent_ensemble(
 MethodKind = Callable[[Mapping[str, Any], Path, ProgressFn | None], dict]
 
 
-METHOD_KINDS: dict[str, MethodKind] = {"controller": execute_controller, "agent": execute_agent}
+METHOD_KINDS: dict[str, MethodKind] = {
+    "controller": execute_controller,
+    "agent": execute_agent,
+    "sb3": execute_sb3,
+}
 """Method kind -> ``execute(run_config, run_dir, progress) -> summary``."""

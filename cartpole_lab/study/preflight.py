@@ -14,6 +14,7 @@ from cartpole_lab.controllers.base import STATE_OBSERVATION, PolicyInterface
 from cartpole_lab.policies import env_interface, known_policies, policy_interface
 from cartpole_lab.study.environment import make_controller, make_env, shaping_kwargs
 from cartpole_lab.study.expand import resolve_env
+from cartpole_lab.study.sb3_trainer import method_problems
 from cartpole_lab.study.spec import StudySpec, StudySpecError
 from cartpole_lab.study.trainers import get_trainer
 from cartpole_lab.validation import attach_field, validation_messages
@@ -95,6 +96,10 @@ def check_study(spec: StudySpec) -> list[str]:
                 problems.append(_controller_problem(path, method.policy, method.options, exc))
                 continue
             problems.extend(_fit_problems(path, method, policy, spec, interfaces))
+        elif method.kind == "sb3":
+            budget = method.training.max_env_steps or spec.training.max_env_steps
+            problems.extend(f"{path}.{p}" for p in method_problems(method.algo, method.options, budget))
+            problems.extend(_fit_problems(path, method, None, spec, interfaces))
         else:
             try:
                 entry = get_trainer(method.trainer)

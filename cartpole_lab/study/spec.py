@@ -205,6 +205,14 @@ class EvaluationOverride(_Strict):
     selection_seed: NonNegativeInt | None = None
 
 
+class MethodEvaluation(_Strict):
+    """A method's own periodic-evaluation interval (the study's ``[evaluation]`` keeps the rest)."""
+
+    every: PositiveInt | None = None
+    """Greedy evaluation after every ``every`` training episodes, instead of the study's ``every``
+    (e.g. hill climbing beside learners evaluated every N steps, whose study ``every`` is off)."""
+
+
 class _Method(BaseModel):
     # Extra keys are the method's own options (controller keyword arguments, agent
     # hyper-parameters), validated by the method at preflight.
@@ -244,11 +252,28 @@ class AgentMethod(_Method):
     """Registered trainer name (``hill-climbing``, ``ddqn``, ...) or ``package.module:callable``."""
     training: TrainingOverride = Field(default_factory=TrainingOverride)
     """Per-method training budget (overrides the study's ``[training]`` keys given)."""
+    evaluation: MethodEvaluation = Field(default_factory=MethodEvaluation)
+    """Per-method ``every`` (overrides the study's ``[evaluation] every``)."""
     ensemble: bool = True
     """Let a trainer that supports it train this method's seeds together in one process."""
 
 
-Method = Annotated[ControllerMethod | AgentMethod, Field(discriminator="kind")]
+class Sb3Method(_Method):
+    """A Stable-Baselines3 algorithm (the optional extra ``peers``), trained and evaluated like an agent.
+
+    Extra keys replace rl-baselines3-zoo's CartPole-v1 hyper-parameters (constructor arguments of
+    the algorithm and ``n_envs``); ``eval_every_steps`` (default 1000) sets the environment steps
+    between greedy evaluations. The budget is the study's ``[training] max_env_steps``.
+    """
+
+    kind: Literal["sb3"]
+    algo: Literal["DQN", "PPO", "A2C", "QRDQN"]
+    """``DQN``, ``PPO``, ``A2C`` (stable-baselines3) or ``QRDQN`` (sb3-contrib)."""
+    training: TrainingOverride = Field(default_factory=TrainingOverride)
+    """Per-method training budget (overrides the study's ``[training]`` keys given)."""
+
+
+Method = Annotated[ControllerMethod | AgentMethod | Sb3Method, Field(discriminator="kind")]
 
 
 class Quick(_Strict):
@@ -351,7 +376,7 @@ class StudySpec(_Strict):
             if q.seeds is not None and "seeds" in m:
                 m["seeds"] = m["seeds"][:1]  # a method's own seeds shrink to its first one
             m.update(copy.deepcopy(q.overrides.get(m["name"], {})))
-            if m["kind"] == "agent" and "training" in m:
+            if m["kind"] in ("agent", "sb3") and "training" in m:
                 m["training"].update(q.training.model_dump(exclude_none=True))
         data["quick"] = {}
         spec = _validate(data, f"{self.name} [quick]", quick=True)

@@ -118,6 +118,7 @@ BUILTIN_POLICIES: dict[str, PolicyEntry] = {
 BUILTIN_MODEL_LOADERS: dict[str, str] = {
     "ddqn": "cartpole_lab.agents.io:load_ddqn",
     "hill-climbing": "cartpole_lab.agents.io:load_linear",
+    "sb3": "cartpole_lab.agents.peers:load_sb3",
 }
 """Saved-model loaders by ``metadata["method"]``: ``loader(path, **kwargs) -> Policy``."""
 

@@ -176,7 +176,7 @@ def _schedule(key: str, value: str) -> LinearSchedule:
             raise ValueError
         return LinearSchedule(float(value[4:]))
     except ValueError:
-        raise ValueError(f"{key}: expected a number or a schedule \"lin_X\", got {value!r}") from None
+        raise ValueError(f'{key}: expected a number or a schedule "lin_X", got {value!r}') from None
 
 
 def _constructor_kwargs(hp: Mapping[str, Any]) -> dict[str, Any]:

@@ -170,7 +170,7 @@ def _explain(err: Mapping[str, Any], sign: str | None = None) -> str:
     if kind == "extra_forbidden":
         return "unknown key"
     if kind == "union_tag_not_found":
-        return "missing required key (expected one of 'controller', 'agent')"
+        return "missing required key (expected one of 'controller', 'agent', 'sb3')"
     if kind == "union_tag_invalid":
         tags = ctx.get("expected_tags", "")
         found = ctx.get("tag")

@@ -89,7 +89,7 @@ def test_unknown_key(tmp_path: Path) -> None:
 def test_missing_key(tmp_path: Path) -> None:
     text = BASE.replace('kind = "controller"\n', "")
     assert problems(text, tmp_path) == [
-        "methods[0].kind: missing required key (expected one of 'controller', 'agent')"
+        "methods[0].kind: missing required key (expected one of 'controller', 'agent', 'sb3')"
     ]
     text = BASE.replace('policy = "lqr"\n', "")
     assert problems(text, tmp_path) == ["methods[0].policy: missing required key"]

@@ -20,6 +20,7 @@ Run: ``python benchmarks/sample_efficiency.py [--seeds 10] [--budget 100000] [--
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import sys
 import time
@@ -33,25 +34,14 @@ from _timing import machine
 
 from cartpole_lab import evaluate, load_policy
 from cartpole_lab.agents import DDQNConfig, HillClimbingConfig, train_ddqn_ensemble, train_hill_climbing
+from cartpole_lab.agents.peers import ZOO_HYPERPARAMS
 
 THRESHOLD = 475.0
 EVAL_EPISODES = 100
 EVAL_SEED = 1_000_000
 
-# rl-baselines3-zoo hyperparams/dqn.yml, CartPole-v1
-ZOO = {
-    "learning_rate": 2.3e-3,
-    "batch_size": 64,
-    "buffer_size": 100_000,
-    "learning_starts": 1000,
-    "gamma": 0.99,
-    "target_update_interval": 10,
-    "train_freq": 256,
-    "gradient_steps": 128,
-    "exploration_fraction": 0.16,
-    "exploration_final_eps": 0.04,
-    "policy_kwargs": {"net_arch": [256, 256]},
-}
+# rl-baselines3-zoo hyperparams/dqn.yml, CartPole-v1 (one env)
+ZOO = {k: copy.deepcopy(v) for k, v in ZOO_HYPERPARAMS["DQN"].items() if k != "n_envs"}
 ZOO_TIMESTEPS = 50_000
 
 

@@ -182,3 +182,16 @@ def test_an_sb3_study_writes_the_agents_records(tmp_path: Path) -> None:
     policy = load_policy(run_dir / "model", checkpoint="best")  # the saved model gives the final score
     again = evaluate(policy, "CartPole-v1", episodes=20, seed=1_000_000)
     assert again.summary()["mean_return"] == summary["final_best"]["variant"]["mean_return"]
+
+
+def test_training_on_a_shaped_reward_records_the_original_return() -> None:
+    pytest.importorskip("stable_baselines3")
+    from cartpole_lab.study.environment import shaping_kwargs
+
+    shaped = shaping_kwargs({"name": "lyapunov"}, gamma=0.99)
+    result = peers.train_sb3(
+        "A2C", seed=0, env_id="cartpole_lab/Balance-v0", env_kwargs=shaped, eval_env_kwargs={},
+        budget_steps=160, eval_every_steps=0, hyperparams={"n_envs": 2},
+    )  # fmt: skip
+    assert result.episodes and not result.evaluations
+    assert all(e.episode_return == e.length for e in result.episodes)  # +1 a step, not the shaped reward

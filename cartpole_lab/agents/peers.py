@@ -132,6 +132,14 @@ def known_hyperparams(algo: str) -> list[str]:
     return sorted({*(p for p in params if p != "self" and p not in RESERVED), "n_envs"})
 
 
+def default_hyperparam(algo: str, key: str) -> Any:
+    """SB3's own default of a constructor argument of ``algo`` (``None`` when it has none)."""
+    parameter = inspect.signature(algorithm_class(algo).__init__).parameters.get(key)
+    if parameter is None or parameter.default is inspect.Parameter.empty:
+        return None
+    return parameter.default
+
+
 def resolve_hyperparams(algo: str, overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """The zoo's hyper-parameters of ``algo`` with ``overrides`` applied, checked.
 
@@ -498,6 +506,7 @@ __all__ = [
     "SB3Policy",
     "SB3TrainingResult",
     "algorithm_class",
+    "default_hyperparam",
     "known_hyperparams",
     "load_sb3",
     "missing_packages",

@@ -68,7 +68,7 @@ def train_sb3_run(ctx: RunContext) -> TrainedAgent:
         raise ValueError("an sb3 method needs [training] max_env_steps (its budget in environment steps)")
     hp, every = split_options(ctx.options)
     ev = ctx.config["evaluation"]
-    gamma = peers.resolve_hyperparams(algo, hp).get("gamma")
+    gamma = peers.resolve_hyperparams(algo, hp).get("gamma", peers.default_hyperparam(algo, "gamma"))
     ctx.raise_on_nonfinite = False
     result = peers.train_sb3(
         algo,

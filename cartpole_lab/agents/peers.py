@@ -281,7 +281,8 @@ def train_sb3(
     hyperparams : dict, optional
         Replace the zoo's values (:data:`ZOO_HYPERPARAMS`); constructor arguments and ``n_envs``.
     budget_steps : int
-        Environment steps over all ``n_envs`` copies; training stops there exactly.
+        Environment steps over all ``n_envs`` copies; training stops at the first (vector) step
+        that reaches it: exactly there when it is a multiple of ``n_envs``.
     eval_every_steps, eval_episodes, eval_seed : int
         A greedy evaluation of ``eval_episodes`` episodes (episode i reset with ``eval_seed + i``)
         before the first step and whenever another ``eval_every_steps`` steps have passed; 0: none.

@@ -27,11 +27,11 @@ from typing import Any
 
 import numpy as np
 
+from cartpole_lab.entry_points import resolve
 from cartpole_lab.evaluation import evaluate
 from cartpole_lab.study import records
 from cartpole_lab.study.context import ProgressFn, RunContext, TrainedAgent, write_run_files
 from cartpole_lab.study.environment import env_kwargs, make_controller
-from cartpole_lab.study.sb3_trainer import train_sb3_run
 from cartpole_lab.study.spec import OWN_CONDITION
 from cartpole_lab.study.trainers import get_trainer
 
@@ -137,16 +137,15 @@ def finish_agent(ctx: RunContext, trained: TrainedAgent, progress: ProgressFn | 
     return summary
 
 
+SB3_EXECUTOR = "cartpole_lab.study.sb3_trainer:execute_sb3"
+"""Entry point of the ``sb3`` kind's executor (resolved when an sb3 run executes, so that the
+study package does not import the agents to list or check anything else)."""
+
+
 def execute_sb3(config: Mapping[str, Any], run_dir: Path, progress: ProgressFn | None = None) -> dict:
-    """Train a Stable-Baselines3 algorithm (:mod:`cartpole_lab.study.sb3_trainer`), then evaluate
-    its greedy policy like an agent's; returns the summary."""
-    ctx = RunContext(config, run_dir, progress)
-    try:
-        trained = train_sb3_run(ctx)
-    except Exception:
-        ctx.write_partial()
-        raise
-    return finish_agent(ctx, trained, progress)
+    """Train a Stable-Baselines3 algorithm, then evaluate its greedy policy like an agent's
+    (:func:`cartpole_lab.study.sb3_trainer.execute_sb3`); returns the summary."""
+    return resolve(SB3_EXECUTOR)(config, run_dir, progress)
 
 
 def execute_agent_ensemble(

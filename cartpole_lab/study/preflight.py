@@ -11,13 +11,16 @@ from typing import Any
 from pydantic import ValidationError
 
 from cartpole_lab.controllers.base import STATE_OBSERVATION, PolicyInterface
+from cartpole_lab.entry_points import resolve
 from cartpole_lab.policies import env_interface, known_policies, policy_interface
 from cartpole_lab.study.environment import make_controller, make_env, shaping_kwargs
 from cartpole_lab.study.expand import resolve_env
-from cartpole_lab.study.sb3_trainer import method_problems
 from cartpole_lab.study.spec import StudySpec, StudySpecError
 from cartpole_lab.study.trainers import get_trainer
 from cartpole_lab.validation import attach_field, validation_messages
+
+SB3_PROBLEMS = "cartpole_lab.study.sb3_trainer:method_problems"
+"""Entry point of the ``sb3`` methods' checks (packages, budget, hyper-parameters)."""
 
 
 def check_study(spec: StudySpec) -> list[str]:
@@ -98,6 +101,7 @@ def check_study(spec: StudySpec) -> list[str]:
             problems.extend(_fit_problems(path, method, policy, spec, interfaces))
         elif method.kind == "sb3":
             budget = method.training.max_env_steps or spec.training.max_env_steps
+            method_problems = resolve(SB3_PROBLEMS)  # resolved here: listing studies imports no agent
             problems.extend(f"{path}.{p}" for p in method_problems(method.algo, method.options, budget))
             problems.extend(_fit_problems(path, method, None, spec, interfaces))
         else:

@@ -14,12 +14,14 @@ hyper-parameters (:data:`cartpole_lab.agents.peers.ZOO_HYPERPARAMS`).
 from __future__ import annotations
 
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
 
 from cartpole_lab.agents import peers
 from cartpole_lab.errors import TrainingDiverged
 from cartpole_lab.study.agent_trainers import _Forward
-from cartpole_lab.study.context import RunContext, TrainedAgent, selection_seed
+from cartpole_lab.study.context import ProgressFn, RunContext, TrainedAgent, selection_seed
+from cartpole_lab.study.methods import finish_agent
 
 EVAL_EVERY_STEPS = "eval_every_steps"
 """The method key of the steps between greedy evaluations (not an SB3 hyper-parameter)."""
@@ -59,6 +61,17 @@ def method_problems(algo: str, options: Mapping[str, Any], max_env_steps: int | 
     except ValueError as exc:
         problems.append(str(exc))
     return problems
+
+
+def execute_sb3(config: Mapping[str, Any], run_dir: Path, progress: ProgressFn | None = None) -> dict:
+    """Train and evaluate one ``sb3`` run (the kind's executor); returns the summary."""
+    ctx = RunContext(config, run_dir, progress)
+    try:
+        trained = train_sb3_run(ctx)
+    except Exception:
+        ctx.write_partial()
+        raise
+    return finish_agent(ctx, trained, progress)
 
 
 def train_sb3_run(ctx: RunContext) -> TrainedAgent:

@@ -55,7 +55,7 @@ def attach_field(path: str, message: str) -> tuple[str, str]:
     return (f"{path}.{field.group(1)}" if path else field.group(1)), field.group(2)
 
 
-_TAGS = {"controller", "agent"}
+_TAGS = {"controller", "agent", "sb3"}
 
 
 def _location(loc: Sequence[Any], prefix: str = "") -> str:
@@ -170,7 +170,7 @@ def _explain(err: Mapping[str, Any], sign: str | None = None) -> str:
     if kind == "extra_forbidden":
         return "unknown key"
     if kind == "union_tag_not_found":
-        return "missing required key (expected one of 'controller', 'agent')"
+        return "missing required key (expected one of 'controller', 'agent', 'sb3')"
     if kind == "union_tag_invalid":
         tags = ctx.get("expected_tags", "")
         found = ctx.get("tag")

@@ -32,9 +32,13 @@ EpsilonSchedule = Literal["episode", "step"]
 TargetUpdate = Literal["episode", "periodic", "soft"]
 Device = Literal["auto", "cpu", "cuda"]
 OnDivergence = Literal["raise", "record"]
+LrSchedule = Literal["constant", "linear"]
+GuidedSchedule = Literal["linear", "performance"]
 
 EPSILON_SCHEDULES = get_args(EpsilonSchedule)
 TARGET_UPDATES = get_args(TargetUpdate)
+LR_SCHEDULES = get_args(LrSchedule)
+GUIDED_SCHEDULES = get_args(GuidedSchedule)
 LOSSES = get_args(Loss)
 
 _PYDANTIC = ConfigDict(extra="forbid")
@@ -151,7 +155,17 @@ class DDQNConfig(_Config):
     hidden : tuple of int
         Hidden layer widths (report: 64, 64), ReLU.
     lr : float
-        Adam learning rate (report: 1e-3).
+        Adam learning rate (report: 1e-3); the start of the schedule when ``lr_schedule="linear"``.
+    lr_schedule : {"constant", "linear"}
+        ``"constant"`` (report) or a linear decay from ``lr`` to ``lr_final`` over the seed's
+        budget: its progress is ``env_steps / max_env_steps`` (teacher steps included) when
+        ``max_env_steps`` is set, else ``episodes_done / episodes``; the learning rate stays at
+        ``lr_final`` once the budget is spent (a seed stopped early never gets there).
+    lr_final : float
+        The learning rate at the end of a linear schedule (default 0, as SB3's linear schedules).
+    grad_clip_norm : float or None
+        Clip each seed's gradient to this global L2 norm (over all its parameters) before the Adam
+        step, as ``torch.nn.utils.clip_grad_norm_`` (SB3's DQN: 10); ``None`` (report): no clipping.
     gamma : float
         Discount (report: 0.99).
     double : bool
@@ -182,7 +196,11 @@ class DDQNConfig(_Config):
         Copy the online net into the target after each episode (report), every
         ``target_update_interval`` gradient steps, or Polyak-average with ``tau`` every step.
     target_update_interval : int
-        Gradient steps between copies for ``"periodic"``.
+        Gradient steps between copies for ``"periodic"`` (pretraining updates count too).
+    pretrain_target_interval : int or None
+        Also copy the online net into the target every this many pretraining updates (DQfD's
+        setting; with ``target_update="episode"`` the target never moves during pretraining
+        otherwise); ``None`` (report): no extra copies.
     tau : float
         Polyak rate for ``"soft"``.
     solved_threshold, solved_window : float, int
@@ -198,6 +216,11 @@ class DDQNConfig(_Config):
         still applies). The evaluation with the highest mean return is kept as the best
         checkpoint (``TrainingResult.best_policy``). The episode-0 evaluation never stops a seed
         (``eval_stop_threshold`` is tested from the first training episode on).
+    eval_every_steps : int
+        Also a greedy evaluation at the first episode end after each multiple of this many
+        environment steps (teacher steps included, so prefill, guided starts and a charged
+        teacher's training count), and once at episode 0 as with ``eval_every``; 0 (report): off.
+        With both set, an episode end that is due by either is evaluated once.
     eval_episodes : int
         Episodes per greedy evaluation.
     final_eval : bool
@@ -224,9 +247,19 @@ class DDQNConfig(_Config):
         The margin of that loss (DQfD: 0.8).
     guided_steps : int
         Jump-start: the teacher acts for the first ``h`` steps of each training episode, ``h``
-        shrinking linearly from ``guided_steps`` to 0 over ``guided_episodes`` episodes (0: off).
+        starting at ``guided_steps`` (0: off) and shrinking as ``guided_schedule`` says.
+    guided_schedule : {"linear", "performance"}
+        ``"linear"``: ``h`` shrinks linearly to 0 over ``guided_episodes`` episodes. ``"performance"``
+        (Jump-Start RL, Uchendu et al. 2023): ``h`` drops by ``guided_steps / guided_stages``
+        each time a greedy evaluation of the learner reaches ``guided_threshold``, a curriculum
+        on performance (needs ``eval_every`` or ``eval_every_steps``).
     guided_episodes : int
-        Episodes over which the guided horizon shrinks to 0.
+        Episodes over which the guided horizon shrinks to 0 (``"linear"``).
+    guided_stages : int
+        Steps of the ``"performance"`` curriculum from ``guided_steps`` to 0 (default 4).
+    guided_threshold : float
+        Greedy mean return that moves the ``"performance"`` curriculum one stage on (default
+        475, Gymnasium CartPole-v1's ``reward_threshold``).
     device : str
         ``"auto"`` (CUDA when available), ``"cpu"`` or ``"cuda"``.
     num_threads : int or None
@@ -241,6 +274,9 @@ class DDQNConfig(_Config):
     max_env_steps: PositiveInt | None = None
     hidden: Annotated[tuple[PositiveInt, ...], Field(min_length=1)] = (64, 64)
     lr: PositiveFloat = 1e-3
+    lr_schedule: LrSchedule = "constant"
+    lr_final: NonNegativeFloat = 0.0
+    grad_clip_norm: PositiveFloat | None = None
     gamma: Annotated[float, Field(ge=0, le=1)] = 0.99
     double: StrictBool = True
     buffer_size: PositiveInt = 10_000
@@ -257,11 +293,13 @@ class DDQNConfig(_Config):
     target_update: TargetUpdate = "episode"
     target_update_interval: PositiveInt = 500
     tau: Fraction = 0.005
+    pretrain_target_interval: PositiveInt | None = None
     solved_threshold: float = 195.0
     solved_window: PositiveInt = 100
     short_window_solved: StrictBool = False
     stop_on_solved: StrictBool = True
     eval_every: NonNegativeInt = 10
+    eval_every_steps: NonNegativeInt = 0
     eval_episodes: PositiveInt = 20
     final_eval: StrictBool = True
     eval_seed: int = 1_000_000
@@ -273,7 +311,10 @@ class DDQNConfig(_Config):
     margin_loss_weight: NonNegativeFloat = 0.0
     margin: float = 0.8
     guided_steps: NonNegativeInt = 0
+    guided_schedule: GuidedSchedule = "linear"
     guided_episodes: PositiveInt = 100
+    guided_stages: PositiveInt = 4
+    guided_threshold: float = 475.0
     device: Device = "auto"
     num_threads: PositiveInt | None = 1
     on_divergence: OnDivergence = "raise"
@@ -288,7 +329,34 @@ class DDQNConfig(_Config):
             raise _problem(
                 type(self), "epsilon_start", self.epsilon_start, "0 <= epsilon_min <= epsilon_start <= 1"
             )
+        if self.guided_schedule == "performance" and self.guided_steps and not (
+            self.eval_every or self.eval_every_steps
+        ):
+            raise _problem(
+                type(self), "guided_schedule", self.guided_schedule,
+                "'linear' without greedy evaluations (eval_every or eval_every_steps > 0)",
+            )  # fmt: skip
         return self
+
+    @classmethod
+    def preset(cls, name: str, **overrides: Any) -> DDQNConfig:
+        """The config of the preset ``name`` (see :mod:`cartpole_lab.agents.presets`), with ``overrides``.
+
+        Raises
+        ------
+        ValueError
+            Unknown preset (the message names the known ones), or a bad override
+            (:class:`pydantic.ValidationError`).
+        """
+        from cartpole_lab.agents.presets import preset_config
+
+        return cls.from_dict({**preset_config(name), **overrides})
+
+    def lr_at(self, progress: float) -> float:
+        """The learning rate at ``progress`` (the spent fraction of the budget, see ``lr_schedule``)."""
+        if self.lr_schedule == "constant":
+            return self.lr
+        return self.lr + (self.lr_final - self.lr) * min(1.0, max(0.0, progress))
 
     @property
     def start_learning_at(self) -> int:

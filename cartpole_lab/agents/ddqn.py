@@ -40,7 +40,7 @@ import torch
 from cartpole_lab.agents.config import DDQNConfig
 from cartpole_lab.agents.defects import SeedReportDefects, prefill_with_learning
 from cartpole_lab.agents.greedy import QNetworkPolicy
-from cartpole_lab.agents.networks import StackedAdam, StackedMLP, init_row
+from cartpole_lab.agents.networks import StackedAdam, StackedMLP, clip_rows_, init_row
 from cartpole_lab.agents.prefill import TeacherEpisodes, collect_teacher_episodes
 from cartpole_lab.agents.records import (
     Callback,
@@ -229,6 +229,8 @@ class _Seed:
     episode: _Episode = field(default_factory=_Episode)
     counts: _Counts = field(default_factory=_Counts)
     loss: _LossMeter = field(default_factory=_LossMeter)
+    next_step_eval: int = 0  # eval_every_steps: evaluate at the first episode end at or past this
+    guide_horizon: float = 0.0  # guided_schedule="performance": the curriculum's current horizon
 
     @property
     def episodes_done(self) -> int:
@@ -272,9 +274,12 @@ class _Stack:
                     np.maximum(h, 0.0, out=h)
         return np.argmax(h[:, 0, :], axis=1)
 
-    def learn(self, batch: Batch, cfg: DDQNConfig, mask: np.ndarray | None) -> torch.Tensor:
+    def learn(
+        self, batch: Batch, cfg: DDQNConfig, mask: np.ndarray | None, lrs: list[float] | None = None
+    ) -> torch.Tensor:
         """One gradient step of every row on its minibatch (rows where ``mask`` is False keep their
-        weights and Adam state); returns each row's loss, ``(K,)``."""
+        weights and Adam state; ``lrs``: each row's learning rate, when scheduled); returns each
+        row's loss, ``(K,)``."""
         dev = self.device
         s = torch.from_numpy(batch.obs).to(dev)
         s2 = torch.from_numpy(batch.next_obs).to(dev)
@@ -292,7 +297,10 @@ class _Stack:
             y = dqn_targets(q_next_target, r, term, cfg.gamma)
         demo = torch.from_numpy(batch.demo).to(dev).to(q_s.dtype) if cfg.margin_loss_weight > 0 else None
         loss, dq = loss_and_output_gradient(q_s, a, y, demo, cfg)
-        self.opt.step(self.net.backward(fc, dq, rows=b), mask)  # rows=b: s' carries no loss
+        grad = self.net.backward(fc, dq, rows=b)  # rows=b: s' carries no loss
+        if cfg.grad_clip_norm is not None:
+            clip_rows_(grad, cfg.grad_clip_norm)
+        self.opt.step(grad, mask, lrs)
         return loss
 
     def keep(self, rows: list[int]) -> None:
@@ -345,6 +353,8 @@ class _Trainer:
         self.defects = SeedReportDefects.of(cfg)
         if cfg.pretrain_steps and cfg.prefill_episodes == 0:
             raise ValueError("pretrain_steps: needs prefill_episodes > 0 (pretraining uses the demos)")
+        if cfg.pretrain_target_interval is not None and cfg.pretrain_steps == 0:
+            raise ValueError("pretrain_target_interval: needs pretrain_steps > 0")
         self.cfg = cfg
         self.decay_at = self.defects.epsilon_decays_on(cfg.epsilon_schedule)  # type: ignore[arg-type]
         self.env_id = env_id
@@ -378,6 +388,7 @@ class _Trainer:
             )
             teacher_i = copy.deepcopy(teachers[i])
             self.seeds.append(_Seed(i, int(seed), rng, env, teacher_i, cfg.epsilon_start, result))
+            self.seeds[-1].guide_horizon = float(cfg.guided_steps)
         self.n_actions = n_actions
         self.stack = _Stack(self.sizes, rows, cfg, self.device)
         self.active: list[_Seed] = list(self.seeds)  # row r of the stack is active[r]
@@ -420,7 +431,10 @@ class _Trainer:
         cfg = self.cfg
         k = len(self.active)
         mask = None if len(rows) == k else np.isin(np.arange(k), rows)
-        losses = self.stack.learn(self._batch(rows, demo_only), cfg, mask).detach().cpu().numpy()
+        lrs = None
+        if cfg.lr_schedule != "constant":
+            lrs = [cfg.lr_at(self._progress(s)) for s in self.active]
+        losses = self.stack.learn(self._batch(rows, demo_only), cfg, mask, lrs).detach().cpu().numpy()
         for row in rows:
             seed = self.active[row]
             seed.loss.total += float(losses[row])
@@ -432,6 +446,13 @@ class _Trainer:
                 self.stack.copy_target(row)
         if cfg.target_update == "soft":
             self.stack.soft_target(cfg.tau, mask)
+
+    def _progress(self, s: _Seed) -> float:
+        """The spent fraction of seed ``s``'s budget (``max_env_steps`` when set, else episodes)."""
+        cfg = self.cfg
+        if cfg.max_env_steps is not None:
+            return s.counts.env_steps / cfg.max_env_steps
+        return s.episodes_done / cfg.episodes
 
     def _decay_epsilon(self, s: _Seed) -> None:
         s.epsilon = max(self.cfg.epsilon_min, s.epsilon * self.cfg.epsilon_decay)
@@ -458,8 +479,12 @@ class _Trainer:
                 )
         if self.defects.prefill_learns and cfg.prefill_episodes:
             prefill_with_learning(self)
-        for _ in range(cfg.pretrain_steps):
+        every = cfg.pretrain_target_interval
+        for n in range(1, cfg.pretrain_steps + 1):
             self.update(list(range(len(self.active))), demo_only=True)
+            if every is not None and n % every == 0:
+                for row in range(len(self.active)):
+                    self.stack.copy_target(row)
         for s in self.seeds:
             s.loss.take_mean(s.seed, "prefill/pretraining")
 
@@ -470,8 +495,11 @@ class _Trainer:
         obs, _ = s.env.reset(seed=int(s.rng.integers(2**31 - 1))) if first else s.env.reset()
         s.episode = _Episode(obs=np.asarray(obs, dtype=np.float32))
         if cfg.guided_steps:
-            frac = max(0.0, 1.0 - s.episodes_done / cfg.guided_episodes)
-            s.episode.horizon = round(cfg.guided_steps * frac)
+            if cfg.guided_schedule == "performance":
+                s.episode.horizon = round(s.guide_horizon)
+            else:
+                frac = max(0.0, 1.0 - s.episodes_done / cfg.guided_episodes)
+                s.episode.horizon = round(cfg.guided_steps * frac)
             if s.episode.horizon and hasattr(s.teacher, "reset"):
                 s.teacher.reset(1)  # type: ignore[union-attr]
 
@@ -526,6 +554,10 @@ class _Trainer:
             wall_seconds=time.perf_counter() - self.start,
         )
         s.result.evaluations.append(record)
+        if cfg.eval_every_steps:
+            s.next_step_eval = (s.counts.env_steps // cfg.eval_every_steps + 1) * cfg.eval_every_steps
+        if cfg.guided_schedule == "performance" and record.mean_return >= cfg.guided_threshold:
+            s.guide_horizon = max(0.0, s.guide_horizon - cfg.guided_steps / cfg.guided_stages)
         if keeps_best(record, s.result.best_evaluation):
             s.result.best_evaluation, s.result.best_policy = record, policy
         if self.callback:
@@ -561,6 +593,7 @@ class _Trainer:
             epsilon=s.epsilon,
             mean_loss=mean_loss,
             wall_seconds=time.perf_counter() - self.start,
+            guided_horizon=s.episode.horizon if cfg.guided_steps else None,
         )
         s.result.episodes.append(record)
         if self.callback:
@@ -577,7 +610,10 @@ class _Trainer:
             or (cfg.max_env_steps is not None and s.counts.env_steps >= cfg.max_env_steps)
             or (solved and cfg.stop_on_solved)
         )
-        if (cfg.eval_every and number % cfg.eval_every == 0) or (done and cfg.final_eval):
+        due = (cfg.eval_every and number % cfg.eval_every == 0) or (
+            cfg.eval_every_steps and s.counts.env_steps >= s.next_step_eval
+        )
+        if due or (done and cfg.final_eval):
             self._evaluate(s, row)
             if cfg.eval_stop_threshold is not None:
                 done = done or s.result.evaluations[-1].mean_return >= cfg.eval_stop_threshold
@@ -590,13 +626,31 @@ class _Trainer:
         s.result.wall_seconds = time.perf_counter() - self.start
         s.env.close()
 
+    def _spent_before_training(self) -> None:
+        """Finish the seeds whose budget the teacher already spent (``max_env_steps``)."""
+        cfg = self.cfg
+        if cfg.max_env_steps is None:
+            return
+        spent = [row for row, s in enumerate(self.active) if s.counts.env_steps >= cfg.max_env_steps]
+        for row in spent:
+            s = self.active[row]
+            if cfg.final_eval and not s.result.evaluations:
+                self._evaluate(s, row)
+            self._finish(s, row)
+        if spent:
+            keep = [row for row in range(len(self.active)) if row not in spent]
+            self.active = [self.active[row] for row in keep]
+            if keep:
+                self.stack.keep(keep)
+
     def run(self) -> list[TrainingResult]:
         cfg = self.cfg
         self.prefill()
-        if cfg.eval_every:  # episode 0: what the prefill/pretraining alone achieved
+        if cfg.eval_every or cfg.eval_every_steps:  # episode 0: what prefill/pretraining achieved
             for row, s in enumerate(self.active):
                 self._evaluate(s, row)
-        for s in self.seeds:
+        self._spent_before_training()
+        for s in self.active:
             self._start_episode(s)
         while self.active:
             active = self.active

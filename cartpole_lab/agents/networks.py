@@ -209,8 +209,16 @@ class StackedAdam:
         new._rows()
         return new
 
-    def step(self, grad: torch.Tensor, mask: np.ndarray | None = None) -> None:
-        """Apply one Adam step with gradient ``grad`` (shape ``(K, P)``) to the rows where ``mask``."""
+    def step(
+        self, grad: torch.Tensor, mask: np.ndarray | None = None, lrs: Sequence[float] | None = None
+    ) -> None:
+        """Apply one Adam step with gradient ``grad`` (shape ``(K, P)``) to the rows where ``mask``.
+
+        ``lrs``: one learning rate per row (a schedule), instead of ``self.lr`` for all.
+        """
+        if lrs is not None:
+            self._step_rows(grad, mask, lrs)
+            return
         kwargs = {
             "lr": self.lr,
             "beta1": self.beta1,
@@ -244,3 +252,29 @@ class StackedAdam:
             steps,
             **kwargs,
         )
+
+    def _step_rows(self, grad: torch.Tensor, mask: np.ndarray | None, lrs: Sequence[float]) -> None:
+        """One fused call per row, each with its own learning rate."""
+        if self._same_steps:
+            self.steps = [self._shared_step.clone() for _ in range(self.flat.shape[0])]
+            self._same_steps = False
+        rows = range(self.flat.shape[0]) if mask is None else np.flatnonzero(mask).tolist()
+        grads = grad.unbind(0)
+        for r in rows:
+            self.steps[r].add_(1.0)
+            torch._fused_adam_(
+                [self._p[r]], [grads[r]], [self._m[r]], [self._v[r]], [], [self.steps[r]],
+                lr=float(lrs[r]), beta1=self.beta1, beta2=self.beta2, weight_decay=0.0,
+                eps=self.eps, amsgrad=False, maximize=False,
+            )  # fmt: skip
+
+
+def clip_rows_(grad: torch.Tensor, max_norm: float) -> torch.Tensor:
+    """Scale each row of ``grad`` (``(K, P)``) in place to L2 norm at most ``max_norm``.
+
+    The coefficient is ``torch.nn.utils.clip_grad_norm_``'s, ``min(1, max_norm / (norm + 1e-6))``,
+    with each row's norm over all of that network's parameters (the zero padding adds nothing).
+    """
+    norms = torch.linalg.vector_norm(grad, dim=1, keepdim=True)
+    grad.mul_(torch.clamp(max_norm / (norms + 1e-6), max=1.0))
+    return grad

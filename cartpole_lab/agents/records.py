@@ -38,6 +38,9 @@ class EpisodeRecord:
         Mean value loss of this episode's gradient steps (``None``: no gradient step).
     wall_seconds : float
         Wall-clock seconds since training began.
+    guided_horizon : int or None
+        DDQN with a guided start (``guided_steps > 0``): the steps the teacher was to act at the
+        start of this episode (the jump-start curriculum's horizon); ``None`` otherwise.
     """
 
     episode: int
@@ -50,12 +53,16 @@ class EpisodeRecord:
     epsilon: float | None
     mean_loss: float | None
     wall_seconds: float
+    guided_horizon: int | None = None
 
     kind = "episode"
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-ready dict (with ``"kind": "episode"``)."""
-        return {"kind": self.kind, **dataclasses.asdict(self)}
+        """JSON-ready dict (with ``"kind": "episode"``; ``guided_horizon`` only when set)."""
+        out = {"kind": self.kind, **dataclasses.asdict(self)}
+        if out["guided_horizon"] is None:
+            del out["guided_horizon"]
+        return out
 
 
 @dataclass(frozen=True)

@@ -48,6 +48,8 @@ CASES = {
     "margin-double": {"margin_loss_weight": 1.0},
     "mse-dqn": {"double": False},
     "huber-margin-dqn": {"loss": "huber", "double": False, "margin_loss_weight": 0.5},
+    "clip-mse-double": {"grad_clip_norm": 0.5},
+    "clip-huber-margin": {"grad_clip_norm": 0.2, "loss": "huber", "margin_loss_weight": 1.0},
 }
 
 
@@ -62,9 +64,12 @@ def test_stacked_updates_match_the_reference_update_after_update(options):
     start = stack.net.flat.cpu().clone()
     for n in range(300):
         batch = trainer.buffers.sample([0, 1], rngs, cfg.batch_size)
-        losses = stack.learn(batch, cfg, None)
+        # a learning rate per row and update (a schedule) in half the cases; else the constant one
+        lrs = [1e-3 * (1 - n / 400) * (k + 1) for k in range(2)] if "clip" in str(options) else None
+        losses = stack.learn(batch, cfg, None, lrs)
         for k, ref in enumerate(refs):
-            assert ref.update(batch.of_seed(k)) == pytest.approx(float(losses[k]), rel=1e-5, abs=1e-6)
+            lr = None if lrs is None else lrs[k]
+            assert ref.update(batch.of_seed(k), lr) == pytest.approx(float(losses[k]), rel=1e-5, abs=1e-6)
         if n % 50 == 49:  # the target network moves too
             for k, ref in enumerate(refs):
                 stack.copy_target(k)
@@ -89,6 +94,31 @@ def test_margin_loss_changes_the_update():
     assert (rows[0] - rows[1]).abs().max() > 1e-5
 
 
+def test_gradient_clipping_changes_the_update_and_bounds_the_step():
+    """The clip cases above test something: clipping binds on this data and shrinks the step."""
+    steps = {}
+    for clip in (None, 0.05):
+        cfg = DDQNConfig(**QUIET, grad_clip_norm=clip, lr=1e-3)
+        trainer = _filled_trainer(cfg, [4])
+        before = trainer.stack.net.flat[0].cpu().clone()
+        batch = trainer.buffers.sample([0], [np.random.default_rng(0)], 64)
+        trainer.stack.learn(batch, cfg, None)
+        steps[clip] = trainer.stack.net.flat[0].cpu() - before
+    assert (steps[None] - steps[0.05]).abs().max() > 1e-7
+    # Adam's first step is lr * sign(g) wherever g != 0: clipping rescales g, not that step,
+    # so the support (which parameters move) is the same.
+    assert torch.equal(steps[None] != 0, steps[0.05] != 0)
+
+
+def test_clip_rows_clips_each_row_to_the_norm():
+    from cartpole_lab.agents.networks import clip_rows_
+
+    grad = torch.tensor([[3.0, 4.0, 0.0], [0.3, 0.4, 0.0]])
+    clip_rows_(grad, 1.0)
+    assert torch.linalg.vector_norm(grad[0]).item() == pytest.approx(1.0, rel=1e-5)
+    assert torch.allclose(grad[1], torch.tensor([0.3, 0.4, 0.0]))  # under the norm: untouched
+
+
 def test_row_layout_round_trip():
     from cartpole_lab.agents.networks import StackedMLP, init_row
 
@@ -107,8 +137,10 @@ def test_row_layout_round_trip():
         {},
         {"loss": "huber", "double": False, "target_update": "periodic", "target_update_interval": 100},
         {"target_update": "soft", "epsilon_schedule": "step", "train_freq": 2},
+        {"grad_clip_norm": 1.0, "lr_schedule": "linear", "lr_final": 1e-4},
+        {"lr_schedule": "linear", "max_env_steps": 3000, "loss": "huber"},
     ],
-    ids=["ddqn-mse", "dqn-huber-periodic", "soft-step-freq2"],
+    ids=["ddqn-mse", "dqn-huber-periodic", "soft-step-freq2", "clip-lr-linear", "lr-linear-steps"],
 )
 def test_reference_training_gives_train_ddqn_returns(options):
     """The whole loop: same seed, same randomness order, the same episode returns as train_ddqn."""

@@ -329,8 +329,10 @@ class DDQNConfig(_Config):
             raise _problem(
                 type(self), "epsilon_start", self.epsilon_start, "0 <= epsilon_min <= epsilon_start <= 1"
             )
-        if self.guided_schedule == "performance" and self.guided_steps and not (
-            self.eval_every or self.eval_every_steps
+        if (
+            self.guided_schedule == "performance"
+            and self.guided_steps
+            and not (self.eval_every or self.eval_every_steps)
         ):
             raise _problem(
                 type(self), "guided_schedule", self.guided_schedule,

@@ -70,7 +70,8 @@ class ReferenceDDQN:
     Parameters
     ----------
     cfg : DDQNConfig
-        ``lr``, ``gamma``, ``double``, ``loss``, ``margin_loss_weight`` and ``margin`` are used.
+        ``lr``, ``gamma``, ``double``, ``loss``, ``margin_loss_weight``, ``margin`` and
+        ``grad_clip_norm`` are used (a scheduled learning rate is passed to :meth:`update`).
     sizes : sequence of int
         Layer widths, input first.
     row : torch.Tensor
@@ -113,11 +114,16 @@ class ReferenceDDQN:
             loss = loss + cfg.margin_loss_weight * margin_loss.mean()
         return loss
 
-    def update(self, batch: Batch) -> float:
-        """One gradient step on one seed's minibatch; returns the loss."""
+    def update(self, batch: Batch, lr: float | None = None) -> float:
+        """One gradient step on one seed's minibatch (at learning rate ``lr`` when given); returns the loss."""
         loss = self.loss(batch)
         self.optimizer.zero_grad()
         loss.backward()
+        if self.cfg.grad_clip_norm is not None:
+            torch.nn.utils.clip_grad_norm_(self.q.parameters(), self.cfg.grad_clip_norm)
+        if lr is not None:
+            for group in self.optimizer.param_groups:
+                group["lr"] = lr
         self.optimizer.step()
         return float(loss.detach())
 
@@ -176,7 +182,9 @@ def train_reference_ddqn(
             # Only true termination is terminal: a time-limit truncation bootstraps.
             memory.add(np.array([0]), obs[None], [action], [reward], next_obs[None], [float(terminated)])
             if memory.sizes()[0] >= cfg.start_learning_at and steps % cfg.train_freq == 0:
-                agent.update(memory.sample([0], [rng], cfg.batch_size).of_seed(0))
+                # the learning-rate schedule's progress: env steps of max_env_steps, else episodes
+                progress = steps / cfg.max_env_steps if cfg.max_env_steps else episode / cfg.episodes
+                agent.update(memory.sample([0], [rng], cfg.batch_size).of_seed(0), cfg.lr_at(progress))
                 updates += 1
                 if cfg.target_update == "periodic" and updates % cfg.target_update_interval == 0:
                     agent.copy_target()

@@ -165,10 +165,23 @@ class TrainingResult:
         """Training-episode returns (original reward)."""
         return [r.episode_return for r in self.episodes]
 
+    def _last(self) -> EpisodeRecord | EvaluationRecord | None:
+        """The latest record (an evaluation only when no episode was trained: a spent budget)."""
+        if self.episodes:
+            return self.episodes[-1]
+        return self.evaluations[-1] if self.evaluations else None
+
     @property
     def env_steps(self) -> int:
         """Environment steps taken, teacher steps included."""
-        return self.episodes[-1].env_steps if self.episodes else 0
+        last = self._last()
+        return last.env_steps if last is not None else 0
+
+    @property
+    def teacher_steps(self) -> int:
+        """Of those, the teacher's."""
+        last = self._last()
+        return last.teacher_steps if last is not None else 0
 
     def steps_to_threshold(self, threshold: float = 475.0) -> int | None:
         """Environment steps at the first greedy evaluation whose mean return reached ``threshold``."""
@@ -186,7 +199,7 @@ class TrainingResult:
         return {
             "episodes": len(self.episodes),
             "env_steps": self.env_steps,
-            "teacher_steps": self.episodes[-1].teacher_steps if self.episodes else 0,
+            "teacher_steps": self.teacher_steps,
             "solved_at_episode": self.solved_at_episode,
             "mean_return_last_100": (sum(tail) / len(tail)) if tail else None,
             "final_eval_mean_return": last.mean_return if last else None,

@@ -1,6 +1,7 @@
 """DDQN's stability options, step-based evaluation, the jsrl curriculum, budgets and presets."""
 
 import dataclasses
+import itertools
 
 import pytest
 import torch
@@ -58,7 +59,7 @@ def test_eval_every_steps_evaluates_after_each_multiple_teacher_steps_included(p
     assert [e.episode for e in evals[1:]] == _expected_step_evaluations(result, 100, 500 * prefill)
     assert len(evals) >= 4
     # Each evaluation is the first episode end past a new multiple of 100 steps.
-    assert all(b.env_steps // 100 > a.env_steps // 100 for a, b in zip(evals, evals[1:], strict=False))
+    assert all(b.env_steps // 100 > a.env_steps // 100 for a, b in itertools.pairwise(evals))
     # With episode-based evaluations as well, an episode due by both is evaluated once.
     both = train_ddqn(cfg.replace(eval_every=5), seed=1, teacher=LQR if prefill else None)
     numbers = [e.episode for e in both.evaluations]
@@ -180,10 +181,10 @@ def test_presets_file_is_checked(tmp_path):
     assert presets_path().is_file()
     bad = tmp_path / "p.toml"
     bad.write_text('[x]\ndescription = "d"\nsource = "s"\nconfig = 3\n')
-    with pytest.raises(ValueError, match="x.config"):
+    with pytest.raises(ValueError, match=r"x\.config"):
         load_presets(bad)
     bad.write_text('[x]\ndescription = "d"\n')
-    with pytest.raises(ValueError, match="x.source"):
+    with pytest.raises(ValueError, match=r"x\.source"):
         load_presets(bad)
     good = tmp_path / "g.toml"
     good.write_text('[x]\ndescription = "d"\nsource = "s"\n[x.config]\nlr = 0.01\n')

@@ -115,7 +115,7 @@ class ReferenceDDQN:
         return loss
 
     def update(self, batch: Batch, lr: float | None = None) -> float:
-        """One gradient step on one seed's minibatch (at learning rate ``lr`` when given); returns the loss."""
+        """One gradient step on one seed's minibatch (at learning rate ``lr`` if given); returns the loss."""
         loss = self.loss(batch)
         self.optimizer.zero_grad()
         loss.backward()

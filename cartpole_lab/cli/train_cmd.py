@@ -6,7 +6,9 @@ episodes of a hill-climbing teacher trained first with the same seed) and ``ddqn
 or ``hill-climbing``; ``--teacher-option KEY=VALUE`` (repeatable) are the teacher's options (its
 ``HillClimbingConfig`` keys, or the policy's keyword arguments), as ``teacher_options`` in a study.
 Every hyper-parameter of :class:`DDQNConfig` / :class:`HillClimbingConfig` is a flag
-(``--lr 5e-4``, ``--hidden 128,128``, ``--truncation-as-terminal``, ...).
+(``--lr 5e-4``, ``--hidden 128,128``, ``--truncation-as-terminal``, ...). ``--preset NAME``
+(``stable``, ``dqfd``, ``jsrl``, ``seed-report``; ``cartpole_lab/agents/presets.toml``) starts DDQN
+from a preset; the flags given explicitly override it.
 ``--shaping NAME`` (``--shaping-option KEY=VALUE``, repeatable) trains DDQN on a shaped reward
 (``docs/shaping.md``; the shaping's discount is the agent's ``--gamma``); every reported return,
 evaluation and "solved" test stays on the environment's original reward.
@@ -95,7 +97,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         "policy's episodes (a name such as lqr or random, a saved model, or hill-climbing "
         "to train one first with the same seed; its training steps are charged)",
     )
-    p.add_argument("--prefill-episodes", type=non_negative_int, help="teacher episodes (50 with a teacher)")
+    p.add_argument(
+        "--prefill-episodes", type=non_negative_int, help="teacher episodes (50 with a teacher, or the preset's)"
+    )
+    p.add_argument(
+        "--preset",
+        metavar="NAME",
+        help="ddqn: start from this preset of DDQNConfig (see docs/agents.md; explicit flags override it)",
+    )
     p.add_argument(
         "--teacher-option",
         metavar="KEY=VALUE",
@@ -150,14 +159,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def _config(cls, args: argparse.Namespace, method: str):
+def _config(cls, args: argparse.Namespace, method: str, preset: dict[str, Any] | None = None):
+    """The config of the flags given, over ``preset``'s values when one is named."""
     names = {f.name for f in dataclasses.fields(cls)}
     given = {k: v for k, v in vars(args).items() if k in _config_fields_all() and k not in _OWN}
     wrong = sorted(k for k in given if k not in names)
     if wrong:
         flags = ", ".join("--" + k.replace("_", "-") for k in wrong)
         raise ValueError(f"{flags}: not an option of {method}")
-    return _validated(cls, given)
+    values = {k: tuple(v) if isinstance(v, list) else v for k, v in (preset or {}).items()}
+    return _validated(cls, {**values, **given})
 
 
 def _validated(cls, values: dict[str, Any], flag_prefix: str = "--"):
@@ -283,7 +294,17 @@ def run(args: argparse.Namespace) -> int:
     if base == "hill-climbing" and (args.prefill or args.prefill_episodes):
         raise ValueError("--prefill: hill-climbing has no replay memory to prefill")
     cls = HillClimbingConfig if base == "hill-climbing" else DDQNConfig
-    cfg = _config(cls, args, method)
+    preset = None
+    if args.preset is not None:
+        if base == "hill-climbing":
+            raise ValueError("--preset: the presets are DDQN's (hill-climbing has none)")
+        from cartpole_lab.agents.presets import preset_config
+
+        try:
+            preset = preset_config(args.preset)
+        except ValueError as exc:
+            raise ValueError(f"--preset: {exc}") from None
+    cfg = _config(cls, args, method, preset)
     if args.episodes:
         cfg = cfg.replace(episodes=args.episodes)
     args.env = resolve_env_id(args.env)  # an unknown id: one line, before anything trains
@@ -309,8 +330,12 @@ def run(args: argparse.Namespace) -> int:
         teacher = None
         charged = 0
         teacher_options = _key_values(args.teacher_option, "--teacher-option")
+        if args.preset is not None:
+            extra["preset"] = args.preset
         if teacher_name:
-            n = args.prefill_episodes if args.prefill_episodes is not None else 50
+            n = args.prefill_episodes
+            if n is None:  # the preset's number (jsrl: 0, the teacher only guides), else 50
+                n = preset["prefill_episodes"] if preset and "prefill_episodes" in preset else 50
             cfg = cfg.replace(prefill_episodes=n)
             budget = teacher_options.get("episodes", HillClimbingConfig().episodes)
             with _Bar(
@@ -336,6 +361,9 @@ def run(args: argparse.Namespace) -> int:
                 extra["teacher_training"] = made.training
         elif args.prefill_episodes:
             raise ValueError("--prefill-episodes: needs a teacher (--prefill TEACHER)")
+        elif cfg.uses_teacher:
+            where = f"--preset {args.preset}" if args.preset else "--guided-steps"
+            raise ValueError(f"{where}: needs a teacher (--prefill TEACHER, e.g. --prefill lqr)")
         elif teacher_options:
             raise ValueError("--teacher-option: given without a teacher (--prefill TEACHER)")
         with _Bar(cfg.episodes, f"{method} seed {args.seed}", show) as bar:

@@ -34,7 +34,7 @@ def test_preset_is_the_base_and_explicit_flags_override_it(tmp_path, capsys):
 
 
 def test_dqfd_preset_with_a_teacher_uses_its_prefill_and_charges_the_teacher(tmp_path, capsys):
-    summary, meta = _train(
+    summary, _ = _train(
         tmp_path, capsys, "--preset", "dqfd", "--prefill", "lqr", "--pretrain-steps", "20", "--episodes", "1"
     )
     n = get_preset("dqfd").config["prefill_episodes"]
@@ -69,7 +69,8 @@ def test_prefill_takes_any_named_teacher(tmp_path, capsys, teacher):
         assert main(["train", "hill-climbing", "--episodes", "5", "--out", str(model), "--no-progress"]) == 0
         capsys.readouterr()
         teacher = str(model)
-    summary, meta = _train(tmp_path, capsys, "--prefill", teacher, "--prefill-episodes", "1", "--episodes", "1")
+    argv = ["--prefill", teacher, "--prefill-episodes", "1", "--episodes", "1"]
+    summary, meta = _train(tmp_path, capsys, *argv)
     assert summary["teacher_steps"] > 0 and meta["teacher"] == teacher
     assert summary["env_steps"] > summary["teacher_steps"]
 

@@ -97,9 +97,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "policy's episodes (a name such as lqr or random, a saved model, or hill-climbing "
         "to train one first with the same seed; its training steps are charged)",
     )
-    p.add_argument(
-        "--prefill-episodes", type=non_negative_int, help="teacher episodes (50 with a teacher, or the preset's)"
-    )
+    p.add_argument("--prefill-episodes", type=non_negative_int, help="teacher episodes (50, or the preset's)")
     p.add_argument(
         "--preset",
         metavar="NAME",

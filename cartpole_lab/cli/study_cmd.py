@@ -311,7 +311,29 @@ def check_cmd(args: argparse.Namespace) -> int:
         f"{path}: ok: {len(spec.methods)} method(s) x {len(spec.variants)} variant(s) x "
         f"{len(spec.seeds)} seed(s) = {len(runs)} runs"
     )
+    for line in _preset_lines(spec, runs):
+        print(line)
     return 0
+
+
+def _preset_lines(spec: Any, runs: list[Any]) -> list[str]:
+    """One line per method with a ``preset``: its name, source and the values that will run."""
+    from cartpole_lab.agents.presets import get_preset
+
+    lines = []
+    for method in spec.methods:
+        name = method.options.get("preset")
+        run = next((r for r in runs if r.method == method.name), None)
+        if not isinstance(name, str) or run is None:
+            continue
+        preset = get_preset(name)
+        own = {k: v for k, v in method.options.items() if k != "preset"}
+        values = ", ".join(f"{k}={v!r}" for k, v in run.config["options"].items() if k != "preset")
+        lines.append(
+            f"  {method.name}: preset {name!r} ({preset.source}); "
+            f"{len(own)} key(s) of the method override it; runs with {values}"
+        )
+    return lines
 
 
 def list_cmd(args: argparse.Namespace) -> int:

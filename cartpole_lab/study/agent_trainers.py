@@ -9,7 +9,9 @@
 - ``final_eval``: the runner evaluates every trained policy itself (``final.csv``);
 - ``on_divergence``: a diverged seed is always a failed run and never stops the others.
 
-``ddqn`` also takes ``teacher`` (for ``prefill_episodes`` and ``guided_steps``): any
+``ddqn`` also takes ``preset`` (a name of :mod:`cartpole_lab.agents.presets`: its values are the
+base, the method's other keys override them, and each run's config records the resolved values)
+and ``teacher`` (for ``prefill_episodes`` and ``guided_steps``): any
 ``load_policy`` name or saved model, designed on the variant's ``design_params``, with
 ``teacher_options`` as its keyword arguments; or ``"hill-climbing"``: a hill-climbing teacher
 trained first in the same run from the run's seed (``teacher_options`` = its ``HillClimbingConfig``
@@ -39,12 +41,16 @@ OWNED = {
     "eval_every": "the study's [evaluation] every",
     "eval_episodes": "the study's [evaluation] episodes",
     "eval_seed": "the study's [evaluation] seed",
+    "eval_every_steps": "the study's [evaluation] every_steps",
     "final_eval": "the runner (it evaluates every trained policy)",
     "on_divergence": "the runner (a diverged seed is a failed run)",
 }
 """Config fields a study sets itself, with where."""
 
 TEACHER_KEYS = ("teacher", "teacher_options")
+PRESET_KEY = "preset"
+NOT_CONFIG = (*TEACHER_KEYS, PRESET_KEY)
+"""A ``ddqn`` method's keys that are not ``DDQNConfig`` fields."""
 
 # --- validation -----------------------------------------------------------------------------------
 
@@ -98,9 +104,29 @@ def _invalid(key: str, message: str, value: Any) -> ValidationError:
     return _errors("ddqn", [error])
 
 
+def resolve_ddqn(options: Mapping[str, Any]) -> dict[str, Any]:
+    """A ``ddqn`` method's options with its ``preset`` filled in: the preset's ``DDQNConfig`` values
+    (but the study's own keys, :data:`OWNED`), then the method's keys over them. Without a preset,
+    the options unchanged; an unknown preset raises ``ValueError`` (located on ``preset``)."""
+    name = options.get(PRESET_KEY)
+    if name is None:
+        return dict(options)
+    if not isinstance(name, str):
+        raise _invalid(PRESET_KEY, f"expected a preset name, got {name!r}", name)
+    from cartpole_lab.agents.presets import preset_config
+
+    try:
+        values = preset_config(name)
+    except ValueError as exc:
+        raise _invalid(PRESET_KEY, str(exc), name) from None
+    own = {k: v for k, v in options.items() if k != PRESET_KEY}
+    return {PRESET_KEY: name, **{k: v for k, v in values.items() if k not in OWNED}, **own}
+
+
 def validate_ddqn(options: Mapping[str, Any]) -> None:
-    """Check a ``ddqn`` method's keys (``DDQNConfig`` fields, ``teacher``, ``teacher_options``)."""
-    config = {k: v for k, v in options.items() if k not in TEACHER_KEYS}
+    """Check a ``ddqn`` method's keys (``preset``, ``DDQNConfig`` fields, ``teacher``, its options)."""
+    options = resolve_ddqn(options)
+    config = {k: v for k, v in options.items() if k not in NOT_CONFIG}
     _validate_config(DDQNConfig, config)
     cfg = DDQNConfig.from_dict(config)
     teacher = options.get("teacher")
@@ -165,10 +191,14 @@ class _Forward:
             )
 
 
-def _protocol(ctx: RunContext) -> dict[str, Any]:
+def _protocol(ctx: RunContext, by_steps: bool = False) -> dict[str, Any]:
+    """The agent's evaluation options from the study's protocol (``by_steps``: it has
+    ``eval_every_steps``, which then replaces the evaluations every ``every`` episodes)."""
     ev = ctx.config["evaluation"]
+    steps = ev.get("every_steps", 0) if by_steps else 0
     return {
-        "eval_every": ev["every"],
+        **({"eval_every_steps": steps} if by_steps else {}),
+        "eval_every": 0 if steps else ev["every"],
         "eval_episodes": ev["episodes"],
         "eval_seed": selection_seed(ev),
         "final_eval": False,
@@ -236,10 +266,11 @@ def train_ddqn_ensemble_runs(ctxs: list[RunContext]) -> list[TrainedAgent | Base
             or ctx.config["training"] != first.config["training"]
         ):
             raise ValueError("an ensemble must share its method, variant and budget")
-    options = {k: v for k, v in first.options.items() if k not in TEACHER_KEYS}
+    resolved = resolve_ddqn(first.options)  # already resolved when expanded; a no-op then
+    options = {k: v for k, v in resolved.items() if k not in NOT_CONFIG}
     cfg = DDQNConfig.from_dict(
         {**options, "episodes": first.episodes, "max_env_steps": first.max_env_steps,
-         "on_divergence": "record", **_protocol(first)}
+         "on_divergence": "record", **_protocol(first, by_steps=True)}
     )  # fmt: skip
     env_id, env_kwargs = _training_env(first, gamma=cfg.gamma)
     plain_kwargs = first.env_kwargs()  # the hill-climbing teacher learns on the original reward
@@ -294,6 +325,11 @@ HILL_CLIMBING = TrainerEntry(
 """The ``hill-climbing`` trainer."""
 
 DDQN = TrainerEntry(
-    "ddqn", train_ddqn_run, validate=validate_ddqn, train_ensemble=train_ddqn_ensemble_runs, shaping=True
+    "ddqn",
+    train_ddqn_run,
+    validate=validate_ddqn,
+    train_ensemble=train_ddqn_ensemble_runs,
+    shaping=True,
+    resolve=resolve_ddqn,
 )
 """The ``ddqn`` trainer (seeds of one method and variant trained together)."""

@@ -101,6 +101,22 @@ def count_runs(spec: StudySpec) -> int:
     return total
 
 
+def resolve_options(method: Any) -> dict[str, Any]:
+    """A method's options as they will run: an agent trainer's ``resolve`` hook applied (the
+    ``ddqn`` trainer fills in a ``preset``'s values), so the run's config records what ran."""
+    options = method.options
+    if method.kind != "agent":
+        return options
+    from cartpole_lab.study.trainers import get_trainer  # lazy: trainers import the agents
+
+    try:
+        entry = get_trainer(method.trainer)
+    except ValueError:  # preflight reports an unknown trainer
+        return options
+    resolve = getattr(entry, "resolve", None)
+    return resolve(options) if resolve is not None else options
+
+
 def expand(spec: StudySpec) -> list[Run]:
     """All runs of ``spec`` (already resolved for quick if wanted), method-major order.
 
@@ -124,7 +140,7 @@ def expand(spec: StudySpec) -> list[Run]:
                     "variant": variant.name,
                     "seed": seed,
                     "env": env,
-                    "options": method.options,
+                    "options": resolve_options(method),
                 }
                 evaluation: dict[str, Any] = {
                     "final_episodes": spec.evaluation.final_episodes,
@@ -142,6 +158,8 @@ def expand(spec: StudySpec) -> list[Run]:
                         episodes=spec.evaluation.episodes,
                         selection_seed=spec.evaluation.selection_seed,
                     )
+                    if spec.evaluation.every_steps:  # only when set: older run ids stay as they were
+                        evaluation["every_steps"] = spec.evaluation.every_steps
                 config["evaluation"] = evaluation
                 config = json.loads(canonical_json(config))  # plain JSON types only
                 runs.append(

@@ -158,6 +158,10 @@ class Evaluation(_Strict):
 
     every: PositiveInt = 10
     """Greedy evaluation after every ``every`` training episodes (agents)."""
+    every_steps: NonNegativeInt = 0
+    """``ddqn``: instead of every ``every`` episodes, a greedy evaluation at the first episode end
+    after each multiple of this many environment steps (teacher steps included), so learners
+    compare with peers evaluated "every N steps"; 0: off (hill climbing keeps ``every``)."""
     episodes: PositiveInt = 10
     """Episodes of each periodic greedy evaluation."""
     final_episodes: PositiveInt = MIN_FINAL_EPISODES
@@ -199,6 +203,7 @@ class EvaluationOverride(_Strict):
     """Part of :class:`Evaluation`: only the keys given replace the study's."""
 
     every: PositiveInt | None = None
+    every_steps: NonNegativeInt | None = None
     episodes: PositiveInt | None = None
     final_episodes: PositiveInt | None = None
     seed: NonNegativeInt | None = None

@@ -50,6 +50,9 @@ class TrainerEntry:
     train_ensemble: Callable[[list[RunContext]], list[TrainedAgent | BaseException]] | None = None
     shaping: bool = True
     """Whether the trainer applies ``ctx.shaping``; if not, a variant with shaping fails preflight."""
+    resolve: Callable[[dict[str, Any]], dict[str, Any]] | None = None
+    """``resolve(options) -> options`` as they will run (e.g. a ``preset`` filled in), applied when
+    the study expands into runs, so each run's config holds the values that ran."""
 
 
 _TRAINERS: dict[str, TrainerEntry] = {}

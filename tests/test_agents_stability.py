@@ -35,6 +35,9 @@ def test_pretrain_target_interval_syncs_the_target_every_n_pretraining_updates()
     ten, _ = _pretrained(base.replace(pretrain_steps=10, pretrain_target_interval=3))
     assert torch.equal(ten.stack.target.flat, nine.stack.net.flat)
     assert not torch.equal(ten.stack.target.flat, ten.stack.net.flat)
+    # target_update="periodic" counts pretraining updates as gradient steps already.
+    periodic, _ = _pretrained(base.replace(target_update="periodic", target_update_interval=3))
+    assert torch.equal(periodic.stack.target.flat, periodic.stack.net.flat)
     with pytest.raises(ValueError, match="pretrain_target_interval"):
         train_ddqn(FAST.replace(pretrain_target_interval=3), seed=0)
 

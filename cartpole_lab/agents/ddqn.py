@@ -300,7 +300,10 @@ class _Stack:
         grad = self.net.backward(fc, dq, rows=b)  # rows=b: s' carries no loss
         if cfg.grad_clip_norm is not None:
             clip_rows_(grad, cfg.grad_clip_norm)
-        self.opt.step(grad, mask, lrs)
+        if lrs is None:
+            self.opt.step(grad, mask)
+        else:
+            self.opt.step(grad, mask, lrs)
         return loss
 
     def keep(self, rows: list[int]) -> None:

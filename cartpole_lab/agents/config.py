@@ -20,6 +20,8 @@ from pydantic import ConfigDict, Field, StrictBool, ValidationError, model_valid
 from pydantic.dataclasses import dataclass
 from pydantic_core import InitErrorDetails, PydanticCustomError
 
+from cartpole_lab.agents.presets import preset_config
+
 PositiveInt = Annotated[int, Field(gt=0)]
 NonNegativeInt = Annotated[int, Field(ge=0)]
 PositiveFloat = Annotated[float, Field(gt=0)]
@@ -350,8 +352,6 @@ class DDQNConfig(_Config):
             Unknown preset (the message names the known ones), or a bad override
             (:class:`pydantic.ValidationError`).
         """
-        from cartpole_lab.agents.presets import preset_config
-
         return cls.from_dict({**preset_config(name), **overrides})
 
     def lr_at(self, progress: float) -> float:

@@ -4,7 +4,8 @@ This is the algorithm of :mod:`cartpole_lab.agents.ddqn` without its batching an
 backward pass, small enough to read top to bottom. Tests check that the two agree: fed the same
 minibatches from the same initial weights, the stacked trainer's parameters stay within 1e-6 of
 :class:`ReferenceDDQN`'s over hundreds of updates (MSE, Huber and the DQfD margin loss; Double DQN
-and DQN; gradient clipping with a learning rate changing every update), and :func:`train_reference_ddqn` gives a seed the same episode returns as
+and DQN; gradient clipping with a learning rate changing every update), and
+:func:`train_reference_ddqn` gives a seed the same episode returns as
 :func:`cartpole_lab.agents.train_ddqn`. It is slower (one seed, autograd) and covers plain DDQN
 only: no teacher options, no evaluations, none of the report's defects.
 

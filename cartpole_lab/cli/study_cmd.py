@@ -9,6 +9,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from cartpole_lab.agents.presets import get_preset
 from cartpole_lab.cli import _Parser, positive_int
 from cartpole_lab.report import build_report
 from cartpole_lab.study import StudySpecError, check_study, expand, load_study, records, run_study
@@ -318,8 +319,6 @@ def check_cmd(args: argparse.Namespace) -> int:
 
 def _preset_lines(spec: Any, runs: list[Any]) -> list[str]:
     """One line per method with a ``preset``: its name, source and the values that will run."""
-    from cartpole_lab.agents.presets import get_preset
-
     lines = []
     for method in spec.methods:
         name = method.options.get("preset")

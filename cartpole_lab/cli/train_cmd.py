@@ -32,6 +32,7 @@ from pydantic import ValidationError
 
 from cartpole_lab.agents import save_model, train_hill_climbing
 from cartpole_lab.agents.config import DDQNConfig, HillClimbingConfig
+from cartpole_lab.agents.presets import preset_config
 from cartpole_lab.agents.teachers import make_teacher
 from cartpole_lab.cli import add_params_arguments, non_negative_int, positive_int
 from cartpole_lab.cli.evaluate_cmd import add_effect_arguments, env_options_from_args
@@ -296,8 +297,6 @@ def run(args: argparse.Namespace) -> int:
     if args.preset is not None:
         if base == "hill-climbing":
             raise ValueError("--preset: the presets are DDQN's (hill-climbing has none)")
-        from cartpole_lab.agents.presets import preset_config
-
         try:
             preset = preset_config(args.preset)
         except ValueError as exc:

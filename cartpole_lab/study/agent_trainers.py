@@ -29,6 +29,7 @@ from typing import Any
 from pydantic import TypeAdapter, ValidationError
 
 from cartpole_lab.agents import DDQNConfig, HillClimbingConfig, save_model, train_hill_climbing
+from cartpole_lab.agents.presets import preset_config
 from cartpole_lab.agents.teachers import HC_TEACHER, make_teacher
 from cartpole_lab.errors import TrainingDiverged
 from cartpole_lab.policies import known_policies
@@ -113,8 +114,6 @@ def resolve_ddqn(options: Mapping[str, Any]) -> dict[str, Any]:
         return dict(options)
     if not isinstance(name, str):
         raise _invalid(PRESET_KEY, f"expected a preset name, got {name!r}", name)
-    from cartpole_lab.agents.presets import preset_config
-
     try:
         values = preset_config(name)
     except ValueError as exc:

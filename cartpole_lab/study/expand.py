@@ -15,6 +15,7 @@ from typing import Any
 
 from cartpole_lab.model.params import CartPoleParams
 from cartpole_lab.study.spec import EnvSpec, StudySpec
+from cartpole_lab.study.trainers import get_trainer
 
 CONFIG_SCHEMA = 1
 """Version of the resolved-config layout (part of the hash: a new layout reruns everything)."""
@@ -107,8 +108,6 @@ def resolve_options(method: Any) -> dict[str, Any]:
     options = method.options
     if method.kind != "agent":
         return options
-    from cartpole_lab.study.trainers import get_trainer  # lazy: trainers import the agents
-
     try:
         entry = get_trainer(method.trainer)
     except ValueError:  # preflight reports an unknown trainer

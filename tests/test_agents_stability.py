@@ -165,7 +165,7 @@ def test_shipped_presets_build_and_seed_report_is_the_defaults():
             got = getattr(cfg, key)
             assert (list(got) if isinstance(got, tuple) else got) == value
     stable = DDQNConfig.preset("stable")
-    assert stable.grad_clip_norm is not None and stable.loss == "huber"
+    assert stable.lr_schedule == "linear" and not stable.stop_on_solved
     dqfd = DDQNConfig.preset("dqfd")
     assert dqfd.demo_buffer and dqfd.pretrain_target_interval and dqfd.epsilon_start < 0.1
     assert DDQNConfig.preset("jsrl").guided_schedule == "performance"
@@ -173,7 +173,7 @@ def test_shipped_presets_build_and_seed_report_is_the_defaults():
 
 def test_preset_overrides_and_unknown_names():
     cfg = DDQNConfig.preset("stable", lr=5e-4, episodes=20)
-    assert cfg.lr == 5e-4 and cfg.episodes == 20 and cfg.loss == "huber"
+    assert cfg.lr == 5e-4 and cfg.episodes == 20 and cfg.lr_schedule == "linear"
     with pytest.raises(ValueError, match=r"unknown preset 'nope' \(known: dqfd, jsrl, seed-report, stable"):
         DDQNConfig.preset("nope")
     with pytest.raises(ValueError, match="grad_clip_norm"):

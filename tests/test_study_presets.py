@@ -39,7 +39,7 @@ def test_a_preset_is_resolved_into_the_run_config_and_its_keys_override(tmp_path
     options = run.config["options"]
     stable = DDQNConfig.preset("stable")
     assert options["preset"] == "stable" and options["lr"] == 0.0005 and options["learning_starts"] == 64
-    assert options["grad_clip_norm"] == stable.grad_clip_norm and options["loss"] == stable.loss
+    assert options["lr_schedule"] == stable.lr_schedule and options["lr_final"] == stable.lr_final
     result = run_study(spec, runs_dir=tmp_path / "runs", jobs=1)
     assert len(result.completed) == 1 and not result.failed
     run_dir = tmp_path / "runs" / "presets" / run.run_id
@@ -47,7 +47,7 @@ def test_a_preset_is_resolved_into_the_run_config_and_its_keys_override(tmp_path
     assert saved == options  # the record holds what ran
     ran = json.loads((run_dir / "model" / "metadata.json").read_text())["config"]
     assert ran["lr"] == 0.0005 and ran["lr_schedule"] == stable.lr_schedule
-    assert ran["target_update_interval"] == stable.target_update_interval
+    assert ran["lr_final"] == stable.lr_final and ran["stop_on_solved"] is False
 
 
 def test_an_unknown_preset_fails_preflight_naming_the_known_ones(tmp_path: Path, capsys) -> None:

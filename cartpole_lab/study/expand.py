@@ -15,6 +15,7 @@ from typing import Any
 
 from cartpole_lab.model.params import CartPoleParams
 from cartpole_lab.study.spec import EnvSpec, StudySpec
+from cartpole_lab.study.trainers import get_trainer
 
 CONFIG_SCHEMA = 1
 """Version of the resolved-config layout (part of the hash: a new layout reruns everything)."""
@@ -101,6 +102,20 @@ def count_runs(spec: StudySpec) -> int:
     return total
 
 
+def resolve_options(method: Any) -> dict[str, Any]:
+    """A method's options as they will run: an agent trainer's ``resolve`` hook applied (the
+    ``ddqn`` trainer fills in a ``preset``'s values), so the run's config records what ran."""
+    options = method.options
+    if method.kind != "agent":
+        return options
+    try:
+        entry = get_trainer(method.trainer)
+    except ValueError:  # preflight reports an unknown trainer
+        return options
+    resolve = getattr(entry, "resolve", None)
+    return resolve(options) if resolve is not None else options
+
+
 def expand(spec: StudySpec) -> list[Run]:
     """All runs of ``spec`` (already resolved for quick if wanted), method-major order.
 
@@ -125,7 +140,7 @@ def expand(spec: StudySpec) -> list[Run]:
                     "variant": variant.name,
                     "seed": seed,
                     "env": env,
-                    "options": method.options,
+                    "options": resolve_options(method),
                 }
                 evaluation: dict[str, Any] = {
                     "final_episodes": spec.evaluation.final_episodes,
@@ -148,6 +163,8 @@ def expand(spec: StudySpec) -> list[Run]:
                         episodes=spec.evaluation.episodes,
                         selection_seed=spec.evaluation.selection_seed,
                     )
+                    if spec.evaluation.every_steps:  # only when set: older run ids stay as they were
+                        evaluation["every_steps"] = spec.evaluation.every_steps
                 config["evaluation"] = evaluation
                 config = json.loads(canonical_json(config))  # plain JSON types only
                 runs.append(

@@ -27,10 +27,14 @@ EVAL_EVERY_STEPS = "eval_every_steps"
 """The method key of the steps between greedy evaluations (not an SB3 hyper-parameter)."""
 
 
-def split_options(options: Mapping[str, Any]) -> tuple[dict[str, Any], int]:
-    """A method's keys as (SB3 hyper-parameters, steps between evaluations)."""
+def split_options(options: Mapping[str, Any], study_every_steps: int | None = None) -> tuple[dict[str, Any], int]:
+    """A method's keys as (SB3 hyper-parameters, steps between evaluations).
+
+    The steps between evaluations are the method's ``eval_every_steps``, else the study's
+    ``[evaluation] every_steps`` (when set, so SB3 and DDQN share one schedule), else 1000.
+    """
     hp = {k: v for k, v in options.items() if k != EVAL_EVERY_STEPS}
-    every = options.get(EVAL_EVERY_STEPS, peers.DEFAULT_EVAL_EVERY_STEPS)
+    every = options.get(EVAL_EVERY_STEPS, study_every_steps or peers.DEFAULT_EVAL_EVERY_STEPS)
     return hp, every
 
 
@@ -79,8 +83,8 @@ def train_sb3_run(ctx: RunContext) -> TrainedAgent:
     algo = ctx.config["algo"]
     if ctx.max_env_steps is None:
         raise ValueError("an sb3 method needs [training] max_env_steps (its budget in environment steps)")
-    hp, every = split_options(ctx.options)
     ev = ctx.config["evaluation"]
+    hp, every = split_options(ctx.options, ev.get("every_steps"))
     gamma = peers.resolve_hyperparams(algo, hp).get("gamma", peers.default_hyperparam(algo, "gamma"))
     ctx.raise_on_nonfinite = False
     result = peers.train_sb3(

@@ -35,6 +35,7 @@ FORCED_FIELDS = (
     "max_env_steps",
     "stop_on_solved",
     "eval_every",
+    "eval_every_steps",
     "eval_episodes",
     "eval_seed",
     "final_eval",
@@ -100,9 +101,12 @@ class Param(_Strict):
 
 
 class Evaluation(_Strict):
-    """Greedy evaluation during training: every ``every`` episodes, ``episodes`` episodes from ``seed``."""
+    """Greedy evaluation during training: every ``every`` episodes (or, when ``every_steps`` is set,
+    at the first episode end after each multiple of ``every_steps`` env steps, as the studies'
+    ``[evaluation] every_steps``), ``episodes`` episodes from ``seed``."""
 
     every: Annotated[int, Field(gt=0)] = 10
+    every_steps: Annotated[int, Field(ge=0)] = 0
     episodes: Annotated[int, Field(gt=0)] = 10
     seed: int = 3_000_000
 
@@ -208,7 +212,8 @@ class TuneSpace(_Strict):
             "episodes": self.budget,  # every episode is at least one step: the budget ends first
             "max_env_steps": self.budget,
             "stop_on_solved": False,
-            "eval_every": ev.every,
+            "eval_every": 0 if ev.every_steps else ev.every,
+            "eval_every_steps": ev.every_steps,
             "eval_episodes": ev.episodes,
             "eval_seed": ev.seed,
             "final_eval": True,

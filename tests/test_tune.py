@@ -338,3 +338,19 @@ def test_save_preset_replaces_a_table_between_others(tmp_path):
     assert presets.read_text().startswith("# header\n")
     with pytest.raises(ValueError, match="preset name"):
         save_preset("a b", {}, description="", source="", path=presets)
+
+
+def test_an_invalid_sampled_combination_fails_its_trial_and_tuning_goes_on(tmp_path):
+    # learning_starts < batch_size 32 is refused by DDQNConfig: that trial fails, the others run
+    data = tiny()
+    data["base"]["batch_size"] = 16
+    data["params"] = {
+        "batch_size": {"type": "categorical", "choices": [16, 32]},
+        "learning_starts": {"type": "int", "low": 16, "high": 24},
+    }
+    study = tune(parse_space(data), 3, _url(tmp_path))
+    states = _states(study)
+    assert TrialState.FAIL in states
+    assert states.count(TrialState.COMPLETE) == 3
+    failed = [t for t in study.trials if t.state == TrialState.FAIL]
+    assert all(t.params["batch_size"] == 32 for t in failed)

@@ -88,6 +88,15 @@ class _Progress:
                 raise optuna.TrialPruned(f"pruned at {step} environment steps")
 
 
+class InvalidTrialParameters(ValueError):
+    """The sampled parameters make no valid ``DDQNConfig`` (the trial fails; the tuning goes on)."""
+
+
+def validation_summary(exc: ValueError) -> str:
+    """One line naming what ``DDQNConfig`` refused."""
+    return " ".join(str(exc).split())
+
+
 def run_trial(trial: Any, space: TuneSpace) -> float:
     """Train the space's seeds with the trial's parameters; returns the objective.
 
@@ -101,13 +110,18 @@ def run_trial(trial: Any, space: TuneSpace) -> float:
         The pruner stopped the trial.
     TrainingDiverged
         A seed's loss became NaN/inf (the trial then fails; the tuning goes on).
+    InvalidTrialParameters
+        The sampled combination is not a valid config (the trial fails; the tuning goes on).
     """
     from cartpole_lab.agents.ddqn import train_ddqn_ensemble  # torch: loaded only to train
 
     register_envs()
     start = time.perf_counter()
     params = suggest(trial, space)
-    config = space.base_config(**params)
+    try:
+        config = space.base_config(**params)
+    except ValueError as exc:  # e.g. learning_starts < batch_size: a combination DDQNConfig refuses
+        raise InvalidTrialParameters(validation_summary(exc)) from None
     task = task_of(space.env)
     if not math.isfinite(task.max_return):
         raise ValueError(f"env {space.env!r}: no maximum return (max_episode_steps) to normalise by")

@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from cartpole_lab.errors import TrainingDiverged
-from cartpole_lab.tune.objective import run_trial
+from cartpole_lab.tune.objective import InvalidTrialParameters, run_trial
 from cartpole_lab.tune.space import TuneSpace
 
 log = logging.getLogger(__name__)
@@ -235,18 +235,28 @@ def tune(
 
 
 def _optimize(study: Any, space: TuneSpace, trials: int, remaining: int, callbacks: list) -> None:
+    """Run trials until the study holds ``trials`` finished ones.
+
+    A failed trial (diverged, or an invalid sampled combination) does not count as finished, so
+    more are started, up to ``3 * trials`` attempts in this process (a space where most
+    combinations fail stops instead of sampling for ever).
+    """
     from optuna.study import MaxTrialsCallback
     from optuna.trial import TrialState
 
     stop = MaxTrialsCallback(trials, states=(TrialState.COMPLETE, TrialState.PRUNED))
+    attempts, left = 0, remaining
     with quiet_optuna():
-        study.optimize(
-            lambda trial: run_trial(trial, space),
-            n_trials=remaining,
-            callbacks=[stop, *callbacks],
-            catch=(TrainingDiverged,),
-            gc_after_trial=False,
-        )
+        while left > 0 and attempts < 3 * trials:
+            study.optimize(
+                lambda trial: run_trial(trial, space),
+                n_trials=left,
+                callbacks=[stop, *callbacks],
+                catch=(TrainingDiverged, InvalidTrialParameters),
+                gc_after_trial=False,
+            )
+            attempts += left
+            left = trials - finished_trials(study)
 
 
 def _worker(

@@ -259,7 +259,12 @@ def test_save_preset_round_trips_and_keeps_other_tables(tmp_path, space):
     study = tune(space, 2, _url(tmp_path))
     best = best_trials(study)[0]
     config = trial_config(space, best)
-    assert config == {"hidden": [16], "lr": best.params["lr"], "batch_size": best.params["batch_size"]}
+    assert config == {
+        "hidden": [16],
+        "lr": best.params["lr"],
+        "batch_size": best.params["batch_size"],
+        "stop_on_solved": False,  # every trial trained its whole budget: so does the preset
+    }
     for _ in range(2):  # saving again replaces the table
         save_preset(
             "tuned", config, description='a "quoted" one', source="tuning study t, trial 1", path=presets

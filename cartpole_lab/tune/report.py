@@ -44,13 +44,17 @@ def trial_config(space: TuneSpace, trial: Any) -> dict[str, Any]:
 
     Every field the base or the trial set, and every field the base's preset changed from the
     defaults; the budget and evaluation fields the tuning forced on each trial
-    (``FORCED_FIELDS``) are left out unless the base's preset set them.
+    (``FORCED_FIELDS``) are left out unless the base's preset set them, except
+    ``stop_on_solved = False``: every trial trained its whole budget, so the preset does too (the
+    seed report's stopping rule would cut short the run the tuning measured).
     """
     params = trial_params(space, trial)
     full = space.config(params, forced=False).to_dict()
     defaults = DDQNConfig().to_dict()
     chosen = (set(space.base) - {"preset"}) | set(params)
-    return {k: v for k, v in full.items() if k in chosen or v != defaults[k]}
+    out = {k: v for k, v in full.items() if k in chosen or v != defaults[k]}
+    out["stop_on_solved"] = False
+    return out
 
 
 def _states(study: Any) -> dict[str, int]:

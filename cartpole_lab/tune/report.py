@@ -184,9 +184,11 @@ def write_report(
     if space.description:
         lines += [space.description, ""]
     teacher = f", teacher `{space.teacher}`" if space.teacher else ", no teacher"
+    ev = space.evaluation
+    every = f"{ev.every_steps:,} environment steps" if ev.every_steps else f"{ev.every} episodes"
     lines += [
         f"DDQN on `{space.env}`{teacher}; seeds {space.seeds}; budget {space.budget:,} environment steps "
-        f"per seed (the teacher's counted); greedy evaluation every {space.evaluation.every} episodes over "
+        f"per seed (the teacher's counted); greedy evaluation every {every} over "
         f"{space.evaluation.episodes} episodes (seeds from {space.evaluation.seed}).",
         "",
         f"Objective: the {space.objective.statistic.upper()} over the seeds of the normalised area under "

@@ -35,9 +35,11 @@ from cartpole_lab.report import stats
 from cartpole_lab.report import tables as tb
 from cartpole_lab.report.animation import animate_study
 from cartpole_lab.report.claims import ClaimResult, evaluate_claims, evaluate_questions
+from cartpole_lab.report.cost import cost_rows
 from cartpole_lab.report.figures import Figure, all_figures
 from cartpole_lab.report.layout import headline_table, report_blocks
 from cartpole_lab.report.records import StudyRecords, load_study_records
+from cartpole_lab.report.targets import evaluate_targets, moonshot_plants
 from cartpole_lab.report.teacher import moonshot, teacher_rows
 
 logger = logging.getLogger(__name__)
@@ -255,6 +257,8 @@ def build_report(
         "headline": tb.headline_rows(analysis, seed),
         "who_wins": teacher_rows(analysis, seed),  # empty unless a hybrid's teacher is a controller method
     }
+    tables["cost"] = cost_rows(analysis, seed)
+    tables["targets"] = [t.row() for t in evaluate_targets(analysis, spec, spec_path or name, quick)]
     claims = evaluate_claims(analysis, seed)
     questions = evaluate_questions(analysis, seed)
     tables["claims"] = _claim_rows(claims)
@@ -314,11 +318,14 @@ def build_report(
         "headline": tables["headline"],
         "claims": tables["claims"],
         "questions": tables["questions"],
+        "targets": tables["targets"],
+        "cost": tables["cost"],
     }
     if tables["who_wins"]:
         answer = moonshot(tables["who_wins"], statistic)
         digest["moonshot"] = {"met": answer.met, "plants": answer.plants, "won": answer.won,
-                              "text": answer.text}  # fmt: skip
+                              "text": answer.text,
+                              "failing_plants": moonshot_plants(tables["who_wins"], statistic)}  # fmt: skip
     (directory / SUMMARY_FILE).write_text(json.dumps(_json_safe(digest), indent=2) + "\n", encoding="utf-8")
     write_index(root)
     return BuiltReport(

@@ -19,8 +19,10 @@ from cartpole_lab.report import analysis as an
 from cartpole_lab.report import document as doc
 from cartpole_lab.report import stats
 from cartpole_lab.report.claims import ClaimResult
+from cartpole_lab.report.cost import cost_blocks
 from cartpole_lab.report.figures import Figure
 from cartpole_lab.report.records import StudyRecords
+from cartpole_lab.report.targets import targets_blocks
 from cartpole_lab.report.teacher import moonshot
 
 
@@ -148,6 +150,7 @@ def report_blocks(
         b.append(doc.Table(("run", "method", "variant", "seed", "status", "error"), tuple(rows)))
         b.append(doc.Paragraph("The statistics below use the complete runs only."))
 
+    b.extend(targets_blocks(tables.get("targets", [])))
     b.append(doc.Heading("Headline"))
     b.append(headline_table(tables["headline"], st))
     thresholds = sorted({f"{g.task.threshold:g}" for g in analysis.groups if g.task and g.trained})
@@ -163,6 +166,7 @@ def report_blocks(
         )
     )
 
+    b.extend(cost_blocks(tables.get("cost", []), st))
     b.extend(who_wins_blocks(tables.get("who_wins", []), st))
 
     b.append(doc.Heading("Claims of the project report"))

@@ -297,6 +297,72 @@ class Quick(_Strict):
     """Per-method keys to replace, by method name (e.g. a smaller prefill)."""
 
 
+TARGET_MEASURES: dict[str, str] = {
+    "greedy_steps": "environment steps (teacher charged) to the first greedy evaluation at the threshold",
+    "greedy_own_steps": "the learner's own environment steps to the first greedy evaluation at the threshold",
+    "greedy_episodes": "training episodes to the first greedy evaluation at the threshold",
+    "wall_seconds_to_threshold": "wall seconds since training began at the first greedy evaluation at the threshold",
+    "stability": "after the first solve, the share of later greedy evaluations still at the threshold",
+    "best_last_gap": "best greedy evaluation's mean return minus the last one's",
+    "first_eval": "the first greedy evaluation's mean return (after any prefill or pretraining)",
+    "auc": "normalised area under the greedy curve over the variant's common step budget",
+    "final_last": "final greedy return of the last checkpoint (mean over the final episodes)",
+    "final_best": "final greedy return of the best checkpoint (mean over the final episodes)",
+    "training_seconds": "wall seconds the run trained",
+}
+"""Per-run measures a ``[[report.targets]]`` entry may name (see ``cartpole_lab.report.targets``)."""
+
+TARGET_STATISTICS = (
+    "median", "iqm", "mean", "min", "max",
+    "solved_count", "count_at_least", "count_at_most", "fraction_at_least", "fraction_at_most",
+)  # fmt: skip
+"""Across-seed statistics of a target: an aggregate of the per-seed values, or a count / fraction of
+seeds whose value is at least / at most ``value`` (``solved_count``: seeds with a finite value, at
+most ``value`` when given)."""
+
+_PER_SEED = ("count_at_least", "count_at_most", "fraction_at_least", "fraction_at_most")
+
+
+class ReportTarget(_Strict):
+    """A declared target of a study, evaluated by its report (``[[report.targets]]``).
+
+    The per-seed ``measure`` of ``method`` on ``variant`` is reduced across the method's seeds by
+    ``statistic`` and compared with ``at_most`` or ``at_least``. Seeds that never solved, failed or
+    have no value count as not reaching (the worst value of the measure), never as dropped.
+    """
+
+    name: Annotated[str, StringConstraints(min_length=1, max_length=200)]
+    """What the target says, in words (the report's and the README's label)."""
+    method: Name
+    """The study method it is about."""
+    variant: Name | None = None
+    """The variant (required when the method runs on more than one)."""
+    measure: Literal[tuple(TARGET_MEASURES)]  # type: ignore[valid-type]
+    statistic: Literal[TARGET_STATISTICS] = "median"  # type: ignore[valid-type]
+    value: float | None = None
+    """Per-seed threshold of the ``count_*`` / ``fraction_*`` statistics (``solved_count``: an
+    optional upper limit on the measure, e.g. solved within 50,000 steps)."""
+    at_most: float | None = None
+    at_least: float | None = None
+
+    @model_validator(mode="after")
+    def _one_bound(self) -> ReportTarget:
+        if (self.at_most is None) == (self.at_least is None):
+            raise ValueError("at_most: give exactly one of at_most and at_least")
+        if self.statistic in _PER_SEED and self.value is None:
+            raise ValueError(f"value: statistic {self.statistic!r} needs the per-seed threshold value")
+        if self.statistic not in _PER_SEED + ("solved_count",) and self.value is not None:
+            raise ValueError(f"value: only the count and fraction statistics take a value, not {self.statistic!r}")
+        return self
+
+
+class ReportSection(_Strict):
+    """``[report]``: what the study's report evaluates besides its tables."""
+
+    targets: list[ReportTarget] = Field(default_factory=list)
+    """Declared targets (``[[report.targets]]``), in the order the report lists them."""
+
+
 class StudySpec(_Strict):
     """A validated study: methods x variants x seeds, budgets and evaluation protocol."""
 
@@ -309,6 +375,8 @@ class StudySpec(_Strict):
     training: Training = Field(default_factory=Training)
     evaluation: Evaluation = Field(default_factory=Evaluation)
     quick: Quick = Field(default_factory=Quick)
+    report: ReportSection = Field(default_factory=ReportSection)
+    """What the report evaluates (declared targets); no run's config or id depends on it."""
     _quick: bool = PrivateAttr(False)
 
     @property
@@ -362,6 +430,21 @@ class StudySpec(_Strict):
             for n in m.variants or ():
                 if n not in variant_names:
                     raise ValueError(f"methods[{i}].variants: unknown variant {n!r} (variants: {known})")
+        by_name = {m.name: m for m in self.methods}
+        for k, t in enumerate(self.report.targets):
+            where = f"report.targets[{k}]"
+            if t.method not in by_name:
+                raise ValueError(f"{where}.method: unknown method {t.method!r} (methods: {', '.join(sorted(names))})")
+            runs_on = by_name[t.method].variants or [v.name for v in self.variants]
+            if t.variant is None and len(runs_on) > 1:
+                raise ValueError(
+                    f"{where}.variant: method {t.method!r} runs on {len(runs_on)} variants; name one "
+                    f"({', '.join(runs_on)})"
+                )
+            if t.variant is not None and t.variant not in runs_on:
+                raise ValueError(
+                    f"{where}.variant: method {t.method!r} does not run on {t.variant!r} ({', '.join(runs_on)})"
+                )
         for n in self.quick.variants or ():
             if n not in variant_names:
                 raise ValueError(
@@ -387,6 +470,11 @@ class StudySpec(_Strict):
             for m in data["methods"]:
                 if "variants" in m:
                     m["variants"] = [v for v in m["variants"] if v in q.variants]
+        kept = {m["name"]: m.get("variants") or [v["name"] for v in data["variants"]] for m in data["methods"]}
+        data["report"]["targets"] = [  # a target about a method or variant quick leaves out goes too
+            t for t in data["report"]["targets"]
+            if t["method"] in kept and (t.get("variant") is None or t["variant"] in kept[t["method"]])
+        ]  # fmt: skip
         data["training"].update(q.training.model_dump(exclude_none=True))
         data["evaluation"].update(q.evaluation.model_dump(exclude_none=True))
         for m in data["methods"]:
@@ -454,6 +542,21 @@ def _validate(data: dict[str, Any], source: str, quick: bool) -> StudySpec:
         return StudySpec.model_validate(data, context={"quick": quick})
     except ValidationError as exc:
         raise StudySpecError(source, validation_messages(exc, model=StudySpec)) from None
+
+
+def parse_targets(data: Mapping[str, Any], source: str = "<study>") -> list[ReportTarget]:
+    """The ``[[report.targets]]`` of a parsed study (the report reads only this section of a spec).
+
+    Raises
+    ------
+    StudySpecError
+        A bad key of ``[report]`` (its path, e.g. ``report.targets[0].measure``).
+    """
+    section = data.get("report", {})
+    try:
+        return list(ReportSection.model_validate(section).targets)
+    except ValidationError as exc:
+        raise StudySpecError(source, validation_messages(exc, prefix="report", model=ReportSection)) from None
 
 
 def study_name_from_path(path: str | Path) -> str:

@@ -58,7 +58,11 @@ def cost_rows(analysis: StudyAnalysis, seed: int = 0) -> list[dict[str, Any]]:
                                "seeds": n, "solved": int(solved.sum())}  # fmt: skip
         for key, x in (("steps", steps), ("wall_to_threshold", wall)):
             est = stats.aggregate(x[solved & np.isfinite(x)], st, seed=seed)
-            row[f"{key}_{st}"], row[f"{key}_{st}_ci_low"], row[f"{key}_{st}_ci_high"] = est.value, est.low, est.high
+            row[f"{key}_{st}"], row[f"{key}_{st}_ci_low"], row[f"{key}_{st}_ci_high"] = (
+                est.value,
+                est.low,
+                est.high,
+            )
             row[f"{key}_max"] = _max(x) if solved.all() and not g.failed else math.inf
         est = stats.aggregate(train, st, seed=seed)
         row[f"training_seconds_{st}"] = est.value
@@ -111,7 +115,9 @@ def what_to_use(rows: Sequence[Mapping[str, Any]], statistic: str = "iqm") -> st
 
 
 def _ci(r: Mapping[str, Any], key: str, digits: int) -> str:
-    est = stats.Estimate(r.get(key, math.nan), r.get(f"{key}_ci_low", math.nan), r.get(f"{key}_ci_high", math.nan), 0)
+    est = stats.Estimate(
+        r.get(key, math.nan), r.get(f"{key}_ci_low", math.nan), r.get(f"{key}_ci_high", math.nan), 0
+    )
     if not math.isfinite(est.value):
         return "n/a"
     if not (math.isfinite(est.low) and math.isfinite(est.high)):

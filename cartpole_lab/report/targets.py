@@ -76,7 +76,11 @@ def measure_value(m: RunMetrics, measure: str) -> float:
         return wall_seconds_to_threshold(m)
     if measure == "training_seconds":
         return training_seconds(m)
-    attr = {"final_last": "final_return", "final_best": "final_best_return", "first_eval": "first_eval_return"}
+    attr = {
+        "final_last": "final_return",
+        "final_best": "final_best_return",
+        "first_eval": "first_eval_return",
+    }
     return float(getattr(m, attr.get(measure, measure)))
 
 
@@ -170,7 +174,9 @@ def _statistic(values: np.ndarray, target: ReportTarget) -> float:
     return float(ok.sum()) if st.startswith("count") else float(ok.mean()) if ok.size else math.nan
 
 
-def evaluate_target(analysis: StudyAnalysis, target: ReportTarget, seeds: Sequence[int] | None = None) -> TargetResult:
+def evaluate_target(
+    analysis: StudyAnalysis, target: ReportTarget, seeds: Sequence[int] | None = None
+) -> TargetResult:
     """Measure one target on the study's records.
 
     ``seeds``: the method's seeds in the spec (default: the seeds of its runs in the records); a
@@ -182,7 +188,9 @@ def evaluate_target(analysis: StudyAnalysis, target: ReportTarget, seeds: Sequen
         variant = on[0] if on else ""
     g = analysis.group(target.method, variant)
     by_seed = {m.run.seed: m for m in (g.metrics if g else [])}
-    wanted = list(seeds) if seeds is not None else sorted({*by_seed, *(r.seed for r in (g.failed if g else []))})
+    wanted = (
+        list(seeds) if seeds is not None else sorted({*by_seed, *(r.seed for r in (g.failed if g else []))})
+    )
     worst = WORST[target.measure]
     values = []
     missing = 0

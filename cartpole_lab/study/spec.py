@@ -301,7 +301,7 @@ TARGET_MEASURES: dict[str, str] = {
     "greedy_steps": "environment steps (teacher charged) to the first greedy evaluation at the threshold",
     "greedy_own_steps": "the learner's own environment steps to the first greedy evaluation at the threshold",
     "greedy_episodes": "training episodes to the first greedy evaluation at the threshold",
-    "wall_seconds_to_threshold": "wall seconds since training began at the first greedy evaluation at the threshold",
+    "wall_seconds_to_threshold": "wall seconds (since training began) of the first greedy evaluation at it",
     "stability": "after the first solve, the share of later greedy evaluations still at the threshold",
     "best_last_gap": "best greedy evaluation's mean return minus the last one's",
     "first_eval": "the first greedy evaluation's mean return (after any prefill or pretraining)",
@@ -351,8 +351,10 @@ class ReportTarget(_Strict):
             raise ValueError("at_most: give exactly one of at_most and at_least")
         if self.statistic in _PER_SEED and self.value is None:
             raise ValueError(f"value: statistic {self.statistic!r} needs the per-seed threshold value")
-        if self.statistic not in _PER_SEED + ("solved_count",) and self.value is not None:
-            raise ValueError(f"value: only the count and fraction statistics take a value, not {self.statistic!r}")
+        if self.statistic not in (*_PER_SEED, "solved_count") and self.value is not None:
+            raise ValueError(
+                f"value: only the count and fraction statistics take a value, not {self.statistic!r}"
+            )
         return self
 
 
@@ -434,7 +436,9 @@ class StudySpec(_Strict):
         for k, t in enumerate(self.report.targets):
             where = f"report.targets[{k}]"
             if t.method not in by_name:
-                raise ValueError(f"{where}.method: unknown method {t.method!r} (methods: {', '.join(sorted(names))})")
+                raise ValueError(
+                    f"{where}.method: unknown method {t.method!r} (methods: {', '.join(sorted(names))})"
+                )
             runs_on = by_name[t.method].variants or [v.name for v in self.variants]
             if t.variant is None and len(runs_on) > 1:
                 raise ValueError(
@@ -443,7 +447,8 @@ class StudySpec(_Strict):
                 )
             if t.variant is not None and t.variant not in runs_on:
                 raise ValueError(
-                    f"{where}.variant: method {t.method!r} does not run on {t.variant!r} ({', '.join(runs_on)})"
+                    f"{where}.variant: method {t.method!r} does not run on {t.variant!r} "
+                    f"({', '.join(runs_on)})"
                 )
         for n in self.quick.variants or ():
             if n not in variant_names:
@@ -470,7 +475,9 @@ class StudySpec(_Strict):
             for m in data["methods"]:
                 if "variants" in m:
                     m["variants"] = [v for v in m["variants"] if v in q.variants]
-        kept = {m["name"]: m.get("variants") or [v["name"] for v in data["variants"]] for m in data["methods"]}
+        kept = {
+            m["name"]: m.get("variants") or [v["name"] for v in data["variants"]] for m in data["methods"]
+        }
         data["report"]["targets"] = [  # a target about a method or variant quick leaves out goes too
             t for t in data["report"]["targets"]
             if t["method"] in kept and (t.get("variant") is None or t["variant"] in kept[t["method"]])

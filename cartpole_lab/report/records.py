@@ -340,7 +340,9 @@ def read_csv(path: Path) -> dict[str, np.ndarray]:
     return out
 
 
-EVALUATION_KEYS = ("train_episode", "env_steps", "teacher_steps", "min_return", "max_return", "std_return")
+EVALUATION_KEYS = (
+    "train_episode", "env_steps", "teacher_steps", "min_return", "max_return", "std_return", "wall_seconds",
+)  # fmt: skip
 """Per-evaluation columns kept from ``evaluations.csv`` besides ``mean_return``."""
 
 

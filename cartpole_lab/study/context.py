@@ -108,6 +108,8 @@ class RunContext:
         self.episode_rows: list[dict[str, Any]] = []
         self.evaluation_rows: list[dict[str, Any]] = []
         self.evaluation_seconds = 0.0
+        self.started = time.perf_counter()
+        """When the context was made (the clock of :meth:`evaluate`'s ``wall_seconds``)."""
         self.raise_on_nonfinite = True
         self.nonfinite: str | None = None
         self._progress = progress
@@ -210,7 +212,7 @@ class RunContext:
             env_steps,
             **{k: summary[k] for k in ("episodes", "seed", "mean_return", "std_return", "min_return",
                                        "max_return", "mean_length")},
-            wall_seconds=result.wall_seconds,
+            wall_seconds=time.perf_counter() - self.started,  # since training began, as the agents'
         )  # fmt: skip
         return result
 

@@ -1,0 +1,230 @@
+"""Declared targets (``[[report.targets]]``), the cost table and the README's target, moonshot and
+"what to use" lines, on the synthetic records of :mod:`tests.report_synthetic` (known values there)."""
+
+from __future__ import annotations
+
+import copy
+import csv
+import json
+import math
+from pathlib import Path
+
+import pytest
+
+from cartpole_lab.cli import main
+from cartpole_lab.report import build_report, load_study_records
+from cartpole_lab.report.analysis import analyse
+from cartpole_lab.report.cost import cost_rows, what_to_use
+from cartpole_lab.report.readme import END, START, headline_markdown, moonshot_sentence
+from cartpole_lab.report.targets import evaluate_targets
+from cartpole_lab.study.expand import expand
+from cartpole_lab.study.spec import StudySpecError, parse_study
+from tests.report_synthetic import STUDY, TEACHER_STEPS, write_synthetic_study
+from tests.test_report_teacher import STUDY as TEACH
+from tests.test_report_teacher import write_teacher_study
+
+BASE = {
+    "name": "x",
+    "seeds": 3,
+    "methods": [
+        {"name": "a", "kind": "agent", "trainer": "ddqn"},
+        {"name": "b", "kind": "agent", "trainer": "ddqn", "variants": ["v"]},
+        {"name": "c", "kind": "controller", "policy": "lqr"},
+    ],
+    "variants": [{"name": "v"}, {"name": "w"}],
+    "quick": {"methods": ["c"]},
+}
+TARGET = {"name": "t", "method": "b", "measure": "greedy_steps", "statistic": "median", "at_most": 15000}
+
+WALL_PER_EVAL = {"ddqn": 4.0, "ddqn-hc": 10.0, "hc": 1.0, "ddqn-report": 1.0}
+"""Synthetic wall clock: evaluation ``k`` of a method is at ``k * WALL_PER_EVAL[method] + 1`` s."""
+
+
+def _with(*targets: dict) -> dict:
+    data = copy.deepcopy(BASE)
+    data["report"] = {"targets": list(targets)}
+    return data
+
+
+def test_targets_validate_and_leave_run_ids_alone():
+    plain = parse_study(copy.deepcopy(BASE))
+    spec = parse_study(_with(TARGET, {**TARGET, "method": "a", "variant": "w", "statistic": "iqm"}))
+    assert [r.run_id for r in expand(spec)] == [r.run_id for r in expand(plain)]
+    assert spec.report.targets[1].variant == "w" and spec.report.targets[0].at_most == 15000
+    assert spec.resolved(quick=True).report.targets == []  # quick keeps only "c"
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        ({"measure": "greedy_stepz"}, "report.targets[0].measure: expected one of 'greedy_steps'"),
+        ({"colour": 1}, "report.targets[0].colour: unknown key"),
+        ({"method": "zz"}, "report.targets[0].method: unknown method 'zz'"),
+        ({"at_least": 3}, "report.targets[0].at_most: give exactly one of at_most and at_least"),
+        ({"statistic": "count_at_least"}, "report.targets[0].value: statistic 'count_at_least' needs"),
+        ({"statistic": "median", "value": 3}, "report.targets[0].value: only the count and fraction"),
+        ({"method": "a"}, "report.targets[0].variant: method 'a' runs on 2 variants"),
+        ({"variant": "w"}, "report.targets[0].variant: method 'b' does not run on 'w'"),
+    ],
+)
+def test_a_bad_target_is_one_line_naming_its_path(change, message):
+    with pytest.raises(StudySpecError) as err:
+        parse_study(_with({**TARGET, **change}))
+    assert str(err.value).startswith(f"<study>: {message}") and "\n" not in str(err.value)
+
+
+def _add_wall_clock(runs: Path) -> None:
+    """Give every agent run's evaluations a ``wall_seconds`` column (see :data:`WALL_PER_EVAL`)."""
+    for path in (runs / STUDY).glob("*/evaluations.csv"):
+        with path.open(newline="") as fh:
+            rows = list(csv.reader(fh))
+        if len(rows) < 2:
+            continue
+        method = json.loads((path.parent / "config.json").read_text())["method"]
+        rows[0].append("wall_seconds")
+        for k, row in enumerate(rows[1:]):
+            row.append(str(k * WALL_PER_EVAL[method] + 1.0))
+        with path.open("w", newline="") as fh:
+            csv.writer(fh, lineterminator="\n").writerows(rows)
+
+
+@pytest.fixture(scope="module")
+def analysis(tmp_path_factory):
+    runs = tmp_path_factory.mktemp("targets") / "runs"
+    write_synthetic_study(runs)
+    _add_wall_clock(runs)
+    return analyse(load_study_records(STUDY, runs))
+
+
+def _measure(analysis, seeds=None, **target) -> dict:
+    spec = {"report": {"targets": [{"name": "t", **target}]}}
+    if seeds is not None:
+        spec["methods"] = [{"name": target["method"], "seeds": seeds}]
+    [result] = evaluate_targets(analysis, spec)
+    return result.row()
+
+
+def test_targets_measure_the_known_values_and_count_the_unsolved(analysis):
+    # ddqn: seeds 0..3 reach 475 at env step 35,000; seed 4 failed (counts as never)
+    r = _measure(analysis, method="ddqn", measure="greedy_steps", statistic="median", at_most=35000)
+    assert r["measured"] == 35000 and r["met"] and r["without_value"] == 1 and r["seeds"] == 5
+    r = _measure(analysis, method="ddqn", measure="greedy_steps", statistic="max", at_most=1e9)
+    assert math.isinf(r["measured"]) and not r["met"]
+    r = _measure(analysis, method="ddqn", measure="greedy_steps", statistic="solved_count", at_least=4)
+    assert r["measured"] == 4 and r["met"] and r["measured_text"] == "4/5 seeds"
+    r = _measure(analysis, method="ddqn", measure="greedy_steps", statistic="solved_count", value=30000,
+                 at_least=1)  # fmt: skip
+    assert r["measured"] == 0 and not r["met"]
+    # a seed the spec names but the records lack counts as never solved, never as dropped
+    r = _measure(analysis, seeds=[0, 1, 2, 3, 4, 5], method="ddqn-hc", measure="greedy_steps",
+                 statistic="count_at_most", value=TEACHER_STEPS, at_least=6)  # fmt: skip
+    assert r["measured"] == 5 and r["seeds"] == 6 and not r["met"]
+    # stability after the first solve: ddqn 2/3 on 4 seeds, the failed seed counts as 0
+    r = _measure(analysis, method="ddqn", measure="stability", statistic="count_at_least", value=0.6,
+                 at_least=4)  # fmt: skip
+    assert r["measured"] == 4 and r["met"]
+    r = _measure(analysis, method="ddqn", measure="stability", statistic="mean", at_least=0.6)
+    assert r["measured"] == pytest.approx(4 * (2 / 3) / 5) and not r["met"]
+    r = _measure(analysis, method="ddqn-hc", measure="stability", statistic="fraction_at_least", value=0.95,
+                 at_least=1.0)  # fmt: skip
+    assert r["measured"] == 1.0 and r["met"]
+    # best checkpoint: final + 20 = 470 + 10 s; IQM over seeds 0..4 is 490
+    r = _measure(analysis, method="ddqn-hc", measure="final_best", statistic="iqm", at_least=490)
+    assert r["measured"] == pytest.approx(490.0) and r["met"]
+    r = _measure(analysis, method="ddqn-hc", measure="final_best", statistic="min", at_least=490)
+    assert r["measured"] == pytest.approx(470.0) and not r["met"]
+    # wall seconds of the first evaluation at 475: ddqn's 4th (k = 3), 3 * 4 + 1
+    r = _measure(analysis, method="ddqn", measure="wall_seconds_to_threshold", statistic="median",
+                 at_most=13)  # fmt: skip
+    assert r["measured"] == 13.0 and r["met"]
+
+
+def test_iqm_with_unsolved_seeds_in_the_middle_half_is_infinite(analysis):
+    r = _measure(analysis, method="hc", measure="greedy_steps", statistic="iqm", at_most=1e12)
+    assert math.isinf(r["measured"]) and not r["met"] and r["without_value"] == 5
+
+
+def test_cost_rows_and_what_to_use(analysis):
+    rows = {r["method"]: r for r in cost_rows(analysis)}
+    assert set(rows) == {"ddqn", "ddqn-hc", "hc", "ddqn-report"}  # the controller is not a learner
+    hc, dq = rows["ddqn-hc"], rows["ddqn"]
+    assert (hc["solved"], hc["seeds"], hc["steps_iqm"], hc["steps_max"]) == (5, 5, TEACHER_STEPS, TEACHER_STEPS)
+    assert hc["wall_to_threshold_iqm"] == 1.0 and hc["training_seconds_iqm"] == 1.5
+    assert (dq["solved"], dq["seeds"], dq["steps_iqm"]) == (4, 5, 35000) and math.isinf(dq["steps_max"])
+    assert dq["wall_to_threshold_iqm"] == 13.0
+    text = what_to_use(list(rows.values()))
+    assert "fewest env steps to solve 5/5 seeds (teacher charged): ddqn-hc (IQM 5,000" in text
+    assert "fewest wall seconds: ddqn-hc (IQM 1.0 s" in text
+    # a second method that solves every seed in more steps but fewer seconds wins on the clock
+    fast = {**dq, "method": "quick-clock", "solved": 5, "steps_max": 40000.0, "wall_to_threshold_iqm": 0.5,
+            "wall_to_threshold_max": 0.7}  # fmt: skip
+    text = what_to_use([hc, fast])
+    assert ": ddqn-hc (IQM 5,000" in text and "fewest wall seconds: quick-clock (IQM 0.5 s" in text
+    assert "no method solved every seed; the most seeds solved: ddqn (4/5)" in what_to_use([dq, rows["hc"]])
+
+
+SPEC = f"""
+name = "{STUDY}"
+seeds = 5
+description = "Synthetic."
+[[methods]]
+name = "ddqn"
+kind = "agent"
+trainer = "ddqn"
+[[methods]]
+name = "ddqn-hc"
+kind = "agent"
+trainer = "ddqn"
+[[variants]]
+name = "nominal"
+[[report.targets]]
+name = "median greedy steps to 475 <= 15,000"
+method = "ddqn"
+measure = "greedy_steps"
+at_most = 15000
+[[report.targets]]
+name = "5/5 seeds within 6,000 steps"
+method = "ddqn-hc"
+measure = "greedy_steps"
+statistic = "solved_count"
+value = 6000
+at_least = 5
+"""
+
+
+def test_report_and_readme_state_targets_and_cost(tmp_path, capsys):
+    write_synthetic_study(tmp_path / "runs")
+    _add_wall_clock(tmp_path / "runs")
+    spec = tmp_path / f"{STUDY}.toml"
+    spec.write_text(SPEC)
+    report = build_report(spec, tmp_path / "runs", tmp_path / "report")
+    text = report.markdown.read_text()
+    assert text.index("## Targets") < text.index("## Headline") < text.index("## Cost")
+    assert "| median greedy steps to 475 <= 15,000 | ddqn [nominal] | greedy_steps, median | <= 15,000 | 35,000 | **missed** | 1/5 |" in text  # fmt: skip
+    assert "Wall seconds depend on the machine" in text
+    digest = json.loads((report.directory / "report.json").read_text())
+    assert [t["met"] for t in digest["targets"]] == [False, True]
+    assert {r["method"] for r in digest["cost"]} >= {"ddqn", "ddqn-hc"}
+    readme = tmp_path / "README.md"
+    readme.write_text(f"# P\n\n{START}\n{END}\n")
+    assert main(["report", "--readme", str(readme), "--out", str(tmp_path / "report")]) == 0
+    block = readme.read_text().split(START)[1].split(END)[0]
+    assert "- Target missed: median greedy steps to 475 <= 15,000 — measured 35,000." in block
+    assert "- Target met: 5/5 seeds within 6,000 steps — measured 5/5 seeds." in block
+    assert "- What to use: fewest env steps to solve 5/5 seeds (teacher charged): ddqn-hc" in block
+    assert "Moonshot" not in block
+    spec.write_text(SPEC.replace('measure = "greedy_steps"\nat_most', 'measure = "steps"\nat_most'))
+    assert main(["report", str(spec), "--runs", str(tmp_path / "runs"), "--out", str(tmp_path / "r2")]) == 2
+    assert "report.targets[0].measure: expected one of" in capsys.readouterr().err
+
+
+def test_readme_moonshot_sentence_has_the_numbers(tmp_path):
+    write_teacher_study(tmp_path / "runs")
+    report = build_report(TEACH, tmp_path / "runs", tmp_path / "report")
+    digest = json.loads((report.directory / "report.json").read_text())
+    sentence = moonshot_sentence(digest)
+    # the teacher fails on "fail" (mean 104.5) and "fail2"; hyb wins on "fail" only
+    assert sentence.startswith("Moonshot (issue 14) not reached: a taught learner beats the teacher on 1 of 2")
+    assert "fail: hyb IQM 404.5 vs lqr 104.5, P(better) 1.00" in sentence
+    assert "fail2: hyb IQM 154.5 vs lqr 204.5, P(better) 0.00" in sentence
+    assert sentence in headline_markdown(tmp_path / "report")

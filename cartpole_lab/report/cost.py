@@ -114,17 +114,6 @@ def what_to_use(rows: Sequence[Mapping[str, Any]], statistic: str = "iqm") -> st
     return text + "."
 
 
-def _ci(r: Mapping[str, Any], key: str, digits: int) -> str:
-    est = stats.Estimate(
-        r.get(key, math.nan), r.get(f"{key}_ci_low", math.nan), r.get(f"{key}_ci_high", math.nan), 0
-    )
-    if not math.isfinite(est.value):
-        return "n/a"
-    if not (math.isfinite(est.low) and math.isfinite(est.high)):
-        return f"{est.value:,.{digits}f}"
-    return f"{est.value:,.{digits}f} [{est.low:,.{digits}f}, {est.high:,.{digits}f}]"
-
-
 def _last(x: float, digits: int) -> str:
     if math.isinf(x):
         return "not every seed"
@@ -134,6 +123,7 @@ def _last(x: float, digits: int) -> str:
 def cost_blocks(rows: Sequence[Mapping[str, Any]], statistic: str = "iqm") -> list[Any]:
     """The report's "Cost" section from :func:`cost_rows`' rows (nothing without learners)."""
     from cartpole_lab.report import document as doc
+    from cartpole_lab.report.layout import format_ci as _ci  # layout imports this module
 
     if not rows:
         return []

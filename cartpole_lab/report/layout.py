@@ -19,10 +19,10 @@ from cartpole_lab.report import analysis as an
 from cartpole_lab.report import document as doc
 from cartpole_lab.report import stats
 from cartpole_lab.report.claims import ClaimResult
-from cartpole_lab.report.cost import cost_blocks
+from cartpole_lab.report.cost import WALL_NOTE, what_to_use
 from cartpole_lab.report.figures import Figure
 from cartpole_lab.report.records import StudyRecords
-from cartpole_lab.report.targets import targets_blocks
+from cartpole_lab.report.targets import format_number
 from cartpole_lab.report.teacher import moonshot
 
 
@@ -383,3 +383,90 @@ def _verdict_counts(claims: Sequence[ClaimResult]) -> str:
     held = sum(c.verdict == "held" for c in claims)
     failed = sum(c.verdict == "did not hold" for c in claims)
     return f"{held} held, {failed} did not hold, {len(claims) - held - failed} inconclusive."
+
+
+# --- declared targets and cost (cartpole_lab/report/targets.py, cost.py) ---------------------------
+
+
+def targets_blocks(rows: Sequence[Mapping[str, Any]]) -> list[doc.Block]:
+    """The report's "Targets" section from :meth:`~cartpole_lab.report.targets.TargetResult.row`
+    rows (nothing without targets)."""
+    if not rows:
+        return []
+    met = sum(bool(r["met"]) for r in rows)
+    table = []
+    for r in rows:
+        bound = (
+            f"<= {format_number(r['at_most'])}"
+            if r.get("at_most") is not None
+            else f">= {format_number(r['at_least'])}"
+        )
+        stat = str(r["statistic"]) + (
+            f" (value {format_number(r['value'])})" if r.get("value") is not None else ""
+        )
+        table.append(
+            (
+                str(r["target"]),
+                str(r["method"]) + (f" [{r['variant']}]" if r.get("variant") else ""),
+                f"{r['measure']}, {stat}",
+                bound,
+                str(r["measured_text"]),
+                "**met**" if r["met"] else "**missed**",
+                f"{r['without_value']}/{r['seeds']}",
+            )
+        )
+    header = ("target", "method", "measure, statistic", "bound", "measured", "verdict",
+              "seeds without a value (counted as not reaching)")  # fmt: skip
+    return [
+        doc.Heading("Targets"),
+        doc.Paragraph(
+            f"{met} of {len(rows)} declared targets met (`[[report.targets]]` of the study spec). Each is "
+            "measured over the method's seeds in the spec: a seed that never reached the threshold, "
+            "failed or has no record counts with the measure's worst value (never solved: infinite "
+            "steps; stability 0), never as dropped."
+        ),
+        doc.Table(header, tuple(table), "tables/targets.csv"),
+    ]
+
+
+def _last(x: float, digits: int) -> str:
+    if math.isinf(x):
+        return "not every seed"
+    return "n/a" if math.isnan(x) else f"{x:,.{digits}f}"
+
+
+def cost_blocks(rows: Sequence[Mapping[str, Any]], statistic: str = "iqm") -> list[doc.Block]:
+    """The report's "Cost" section from :func:`~cartpole_lab.report.cost.cost_rows`' rows (nothing
+    without learners)."""
+    if not rows:
+        return []
+    s = statistic.upper()
+    multi = len({r["variant"] for r in rows}) > 1
+    table = []
+    for r in rows:
+        table.append(
+            (
+                str(r["method"]) + (f" [{r['variant']}]" if multi else ""),
+                f"{r['solved']}/{r['seeds']}",
+                format_ci(r, f"steps_{statistic}", 0),
+                _last(r["steps_max"], 0),
+                format_ci(r, f"wall_to_threshold_{statistic}", 1),
+                _last(r["wall_to_threshold_max"], 1),
+                format_ci(r, f"training_seconds_{statistic}", 1),
+            )
+        )
+    header = ("method", "seeds solved", f"env steps to threshold, teacher charged ({s} of solved [95% CI])",
+              "all seeds solved by (steps)", f"wall seconds to threshold ({s} of solved)",
+              "all seeds solved by (s)", f"training wall seconds ({s}, every run)")  # fmt: skip
+    out: list[doc.Block] = [doc.Heading("Cost"), doc.Table(header, tuple(table), "tables/cost.csv")]
+    sentences = []
+    for variant in dict.fromkeys(r["variant"] for r in rows):
+        text = what_to_use([r for r in rows if r["variant"] == variant], statistic)
+        sentences.append(f"{variant}: {text}" if multi else text)
+    out.append(
+        doc.Paragraph(
+            "Wall seconds to threshold: the `wall_seconds` (since the trainer began) of the first greedy "
+            "evaluation at the threshold. " + WALL_NOTE + " " + " ".join(sentences)
+        )
+    )
+    return out

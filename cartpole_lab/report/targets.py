@@ -18,6 +18,7 @@ import numpy as np
 
 from cartpole_lab.report import measures
 from cartpole_lab.report.analysis import RunMetrics, StudyAnalysis
+from cartpole_lab.report.teacher import FAILING_TEACHER
 from cartpole_lab.study.spec import ReportTarget
 from cartpole_lab.study.spec import parse_targets as _parse
 
@@ -101,7 +102,9 @@ class TargetResult:
     def bound(self) -> str:
         """``<= 15,000`` / ``>= 0.9``."""
         t = self.target
-        return f"<= {_num(t.at_most)}" if t.at_most is not None else f">= {_num(t.at_least)}"
+        return (
+            f"<= {format_number(t.at_most)}" if t.at_most is not None else f">= {format_number(t.at_least)}"
+        )
 
     @property
     def measured_text(self) -> str:
@@ -109,7 +112,7 @@ class TargetResult:
         st = self.target.statistic
         if st.startswith("count") or st == "solved_count":
             return f"{int(self.measured)}/{self.seeds} seeds"
-        return _num(self.measured)
+        return format_number(self.measured)
 
     def row(self) -> dict[str, Any]:
         """A flat row for ``tables/targets.csv`` and ``report.json``."""
@@ -131,7 +134,7 @@ class TargetResult:
         }
 
 
-def _num(x: float | None) -> str:
+def format_number(x: float | None) -> str:
     if x is None or math.isnan(x):
         return "n/a"
     if math.isinf(x):
@@ -240,8 +243,6 @@ def moonshot_plants(rows: Sequence[Mapping[str, Any]], statistic: str = "iqm") -
     """Per plant where the teacher fails (issue 14: mean return below 300), the teacher's and the best
     taught learner's statistic and the learner's probability of improvement with its CI, from the
     "who wins" rows (:func:`cartpole_lab.report.teacher.teacher_rows`)."""
-    from cartpole_lab.report.teacher import FAILING_TEACHER
-
     by_plant: dict[str, list[Mapping[str, Any]]] = {}
     for r in rows:
         by_plant.setdefault(str(r["variant"]), []).append(r)
@@ -266,39 +267,3 @@ def moonshot_plants(rows: Sequence[Mapping[str, Any]], statistic: str = "iqm") -
             }
         )
     return out
-
-
-def targets_blocks(rows: Sequence[Mapping[str, Any]]) -> list[Any]:
-    """The report's "Targets" section from :meth:`TargetResult.row` rows (nothing without targets)."""
-    from cartpole_lab.report import document as doc
-
-    if not rows:
-        return []
-    met = sum(bool(r["met"]) for r in rows)
-    table = []
-    for r in rows:
-        bound = f"<= {_num(r['at_most'])}" if r.get("at_most") is not None else f">= {_num(r['at_least'])}"
-        stat = str(r["statistic"]) + (f" (value {_num(r['value'])})" if r.get("value") is not None else "")
-        table.append(
-            (
-                str(r["target"]),
-                str(r["method"]) + (f" [{r['variant']}]" if r.get("variant") else ""),
-                f"{r['measure']}, {stat}",
-                bound,
-                str(r["measured_text"]),
-                "**met**" if r["met"] else "**missed**",
-                f"{r['without_value']}/{r['seeds']}",
-            )
-        )
-    header = ("target", "method", "measure, statistic", "bound", "measured", "verdict",
-              "seeds without a value (counted as not reaching)")  # fmt: skip
-    return [
-        doc.Heading("Targets"),
-        doc.Paragraph(
-            f"{met} of {len(rows)} declared targets met (`[[report.targets]]` of the study spec). Each is "
-            "measured over the method's seeds in the spec: a seed that never reached the threshold, "
-            "failed or has no record counts with the measure's worst value (never solved: infinite "
-            "steps; stability 0), never as dropped."
-        ),
-        doc.Table(header, tuple(table), "tables/targets.csv"),
-    ]

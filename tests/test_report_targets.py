@@ -148,7 +148,8 @@ def test_cost_rows_and_what_to_use(analysis):
     rows = {r["method"]: r for r in cost_rows(analysis)}
     assert set(rows) == {"ddqn", "ddqn-hc", "hc", "ddqn-report"}  # the controller is not a learner
     hc, dq = rows["ddqn-hc"], rows["ddqn"]
-    assert (hc["solved"], hc["seeds"], hc["steps_iqm"], hc["steps_max"]) == (5, 5, TEACHER_STEPS, TEACHER_STEPS)
+    assert (hc["solved"], hc["seeds"], hc["steps_iqm"]) == (5, 5, TEACHER_STEPS)
+    assert hc["steps_max"] == TEACHER_STEPS
     assert hc["wall_to_threshold_iqm"] == 1.0 and hc["training_seconds_iqm"] == 1.5
     assert (dq["solved"], dq["seeds"], dq["steps_iqm"]) == (4, 5, 35000) and math.isinf(dq["steps_max"])
     assert dq["wall_to_threshold_iqm"] == 13.0
@@ -200,7 +201,8 @@ def test_report_and_readme_state_targets_and_cost(tmp_path, capsys):
     report = build_report(spec, tmp_path / "runs", tmp_path / "report")
     text = report.markdown.read_text()
     assert text.index("## Targets") < text.index("## Headline") < text.index("## Cost")
-    assert "| median greedy steps to 475 <= 15,000 | ddqn [nominal] | greedy_steps, median | <= 15,000 | 35,000 | **missed** | 1/5 |" in text  # fmt: skip
+    row = "| ddqn [nominal] | greedy_steps, median | <= 15,000 | 35,000 | **missed** | 1/5 |"
+    assert f"| median greedy steps to 475 <= 15,000 {row}" in text
     assert "Wall seconds depend on the machine" in text
     digest = json.loads((report.directory / "report.json").read_text())
     assert [t["met"] for t in digest["targets"]] == [False, True]
@@ -224,7 +226,8 @@ def test_readme_moonshot_sentence_has_the_numbers(tmp_path):
     digest = json.loads((report.directory / "report.json").read_text())
     sentence = moonshot_sentence(digest)
     # the teacher fails on "fail" (mean 104.5) and "fail2"; hyb wins on "fail" only
-    assert sentence.startswith("Moonshot (issue 14) not reached: a taught learner beats the teacher on 1 of 2")
+    head = "Moonshot (issue 14) not reached: a taught learner beats the teacher on 1 of 2 plants"
+    assert sentence.startswith(head)
     assert "fail: hyb IQM 404.5 vs lqr 104.5, P(better) 1.00" in sentence
     assert "fail2: hyb IQM 154.5 vs lqr 204.5, P(better) 0.00" in sentence
     assert sentence in headline_markdown(tmp_path / "report")

@@ -68,8 +68,7 @@ BUILTIN_POLICIES: dict[str, PolicyEntry] = {
         ),
         PolicyEntry(
             "lqr-delay",
-            "LQR on the delay-augmented model (state + pending commands), latency=STEPS (eval: the "
-            "env's)",
+            "LQR on the delay-augmented model (state + pending commands), latency=STEPS (eval: the env's)",
             "cartpole_lab.controllers.delay:DelayLQRController",
         ),
         PolicyEntry(

@@ -43,9 +43,32 @@ def test_models_without_history_record_none_and_load_bare(tmp_path):
 
 def test_cli_train_with_effects_then_eval_without_the_history_flag(tmp_path, capsys):
     out = tmp_path / "latency4"
-    code = main(["train", "ddqn", "--episodes", "3", "--eval-episodes", "2", "--env", "balance",
-                 "--actuator-latency", "4", "--sensor-noise", "0.02", "--history-actions", "4",
-                 "--prefill", "lqr", "--prefill-episodes", "2", "--out", str(out), "--json", "--no-progress"])
+    code = main(
+        [
+            "train",
+            "ddqn",
+            "--episodes",
+            "3",
+            "--eval-episodes",
+            "2",
+            "--env",
+            "balance",
+            "--actuator-latency",
+            "4",
+            "--sensor-noise",
+            "0.02",
+            "--history-actions",
+            "4",
+            "--prefill",
+            "lqr",
+            "--prefill-episodes",
+            "2",
+            "--out",
+            str(out),
+            "--json",
+            "--no-progress",
+        ]
+    )
     assert code == 0
     capsys.readouterr()
     meta = read_metadata(out)

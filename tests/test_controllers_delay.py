@@ -83,8 +83,19 @@ def test_keeps_500_where_nominal_lqr_falls(latency):
 
 
 def test_cli_eval_designs_lqr_delay_on_the_envs_latency(capsys):
-    args = ["eval", "lqr-delay", "--env", "balance", "--episodes", "20", "--seed", "7",
-            "--actuator-latency", "5", "--json"]
+    args = [
+        "eval",
+        "lqr-delay",
+        "--env",
+        "balance",
+        "--episodes",
+        "20",
+        "--seed",
+        "7",
+        "--actuator-latency",
+        "5",
+        "--json",
+    ]
     assert main(args) == 0
     import json
 
@@ -97,8 +108,12 @@ def test_cli_eval_designs_lqr_delay_on_the_envs_latency(capsys):
 def test_studies_design_lqr_delay_on_each_variants_delay():
     from cartpole_lab.study.methods import make_controller
 
-    env = {"id": "cartpole_lab/Balance-v0", "params": {}, "design_params": {},
-           "options": {"actuator_latency": 5, "observation_delay": 1}}
+    env = {
+        "id": "cartpole_lab/Balance-v0",
+        "params": {},
+        "design_params": {},
+        "options": {"actuator_latency": 5, "observation_delay": 1},
+    }
     config = {"policy": "lqr-delay", "action": "auto", "options": {}, "env": env}
     assert make_controller(config).controller.latency == 6
     assert make_controller({**config, "options": {"latency": 2}}).controller.latency == 2

@@ -29,8 +29,11 @@ def test_declared_as_data_and_active():
 
 @pytest.mark.parametrize(
     ("env_id", "width", "bound"),
-    [("cartpole_lab/Balance-v0", 4, 1.0), ("cartpole_lab/SwingUp-v0", 4, 1.0),
-     ("cartpole_lab/BalanceContinuous-v0", 4, 1.0)],
+    [
+        ("cartpole_lab/Balance-v0", 4, 1.0),
+        ("cartpole_lab/SwingUp-v0", 4, 1.0),
+        ("cartpole_lab/BalanceContinuous-v0", 4, 1.0),
+    ],
 )
 def test_observation_space_grows(env_id, width, bound):
     env = gym.make(env_id, history_actions=3)
@@ -182,8 +185,9 @@ def test_controllers_read_the_state_columns_of_a_history_observation():
     plain = evaluate(lqr, "balance", episodes=10, seed=0, actuator_latency=3)
     history = evaluate(lqr, "balance", episodes=10, seed=0, actuator_latency=3, history_actions=5)
     np.testing.assert_array_equal(plain.returns, history.returns)
-    pid = evaluate(load_policy("pid", action="continuous"), "balance-continuous", episodes=5, seed=0,
-                   history_actions=2)
+    pid = evaluate(
+        load_policy("pid", action="continuous"), "balance-continuous", episodes=5, seed=0, history_actions=2
+    )
     assert pid.returns.min() == 500
 
 

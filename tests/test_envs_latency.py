@@ -12,8 +12,13 @@ from cartpole_lab.envs import Effects
 
 @pytest.mark.parametrize(
     ("value", "match"),
-    [((3, 1), "low 3 is greater"), ((-1, 2), "randomize_latency.low"), ((0, 1.5), "randomize_latency.high"),
-     (4, "pair"), ((1, 2, 3), "pair")],
+    [
+        ((3, 1), "low 3 is greater"),
+        ((-1, 2), "randomize_latency.low"),
+        ((0, 1.5), "randomize_latency.high"),
+        (4, "pair"),
+        ((1, 2, 3), "pair"),
+    ],
 )
 def test_bad_ranges_raise(value, match):
     with pytest.raises(ValueError, match=match):
@@ -49,8 +54,12 @@ def test_each_reset_draws_a_latency_that_the_actuator_then_has():
 
 
 def test_vector_equals_single_envs_across_autoresets():
-    kwargs = {"randomize_latency": (0, 5), "randomize": {"pole_mass": (0.05, 0.2)}, "history_actions": 5,
-              "sensor_noise": 0.01}
+    kwargs = {
+        "randomize_latency": (0, 5),
+        "randomize": {"pole_mass": (0.05, 0.2)},
+        "history_actions": 5,
+        "sensor_noise": 0.01,
+    }
     n = 4
     env_id = "cartpole_lab/Balance-v0"
     envs = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", **kwargs)

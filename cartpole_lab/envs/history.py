@@ -46,9 +46,7 @@ def history_bound(unit_forces: Sequence[float] | None) -> float:
     return max(1.0, *(abs(float(u)) for u in unit_forces))
 
 
-def extend_space(
-    space: spaces.Box, k: int, unit_forces: Sequence[float] | None, past: int = 0
-) -> spaces.Box:
+def extend_space(space: spaces.Box, k: int, unit_forces: Sequence[float] | None, past: int = 0) -> spaces.Box:
     """``space`` followed by ``k`` history entries in ``[-bound, bound]`` and ``past`` copies of ``space``."""
     if k == 0 and past == 0:
         return space

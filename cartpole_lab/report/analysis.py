@@ -315,7 +315,10 @@ def analyse(
 
 
 def metric_values(g: Group, attr: str, key: str | None = None) -> np.ndarray:
-    """One value per run: ``attr`` of :class:`RunMetrics` (a field of it for ``greedy``, ``[key]`` for dicts)."""
+    """One value per run: ``attr`` of :class:`RunMetrics`.
+
+    A field of it for ``greedy``, ``[key]`` for dicts.
+    """
     if attr == "greedy":
         return np.asarray([getattr(m.greedy, key or "steps") for m in g.metrics], dtype=float)
     if attr == "train_solve":  # the seed report's criterion (195) on the training returns

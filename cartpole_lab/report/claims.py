@@ -196,7 +196,10 @@ def evaluate_claims(analysis: StudyAnalysis, seed: int = 0) -> list[ClaimResult]
                 sec, words = _CONVERGE
                 for key, unit in (("episodes", "training episodes"), ("steps", "env steps, teacher charged"),
                                   ("own_steps", "own env steps")):  # fmt: skip
-                    text = f"{x.method} reaches the report's solved criterion (195) in fewer {unit} than {y.method}"
+                    text = (
+                        f"{x.method} reaches the report's solved criterion (195) in fewer {unit} "
+                        f"than {y.method}"
+                    )
                     out.append(_compare(text, x, y, "train_solve", key, False, seed, sec, words, solve=True))
                 sec, words = _ASCENT
                 text = (
@@ -294,7 +297,10 @@ def evaluate_questions(analysis: StudyAnalysis, seed: int = 0) -> list[ClaimResu
                 )
                 out.append(_compare(text, x, y, "auc", None, True, seed))
                 for attr, which in (("final_return", "last"), ("final_best_return", "best")):
-                    text = f"{x.method} ends with a higher final greedy return than {y.method} ({which} checkpoint)"
+                    text = (
+                        f"{x.method} ends with a higher final greedy return than {y.method} "
+                        f"({which} checkpoint)"
+                    )
                     out.append(_compare(text, x, y, attr, None, True, seed))
         controllers = {
             g.metrics[0].run.trainer: g for g in analysis.by_role("controller", variant) if g.metrics

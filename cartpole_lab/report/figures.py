@@ -214,8 +214,9 @@ def training_curves_figure(analysis: StudyAnalysis, out_dir: Path) -> Figure | N
         ax.grid(alpha=0.3)
     caption = (
         f"Secondary measure: the epsilon-greedy training return on the original reward ({SMOOTH}-episode "
-        f"trailing mean per seed); thick line: {analysis.statistic.upper()} across seeds, band: 95% bootstrap "
-        "CI, thin lines: seeds. It mixes exploration into the score; the greedy evaluations judge the learner."
+        f"trailing mean per seed); thick line: {analysis.statistic.upper()} across seeds, band: 95% "
+        "bootstrap CI, thin lines: seeds. It mixes exploration into the score; the greedy evaluations "
+        "judge the learner."
     )
     return _save(fig, out_dir, "training_curves", "Training returns (epsilon-greedy, secondary)", caption)
 

@@ -203,11 +203,20 @@ def report_blocks(
     if eff:
         b.append(doc.Heading("Greedy sample efficiency", 3))
         rows = [
-            (r["method"], r["variant"], f"{r['threshold']:g}", f"{r['solved']}/{r['seeds']}",
-             format_ci(r, f"steps_{st}", 0), format_ci(r, f"own_steps_{st}", 0), format_ci(r, f"episodes_{st}", 0),
-             format_value(r["median_steps_all_seeds"], 0), format_ci(r, f"auc_{st}", 3), format_ci(r, f"first_eval_{st}"))
+            (
+                r["method"],
+                r["variant"],
+                f"{r['threshold']:g}",
+                f"{r['solved']}/{r['seeds']}",
+                format_ci(r, f"steps_{st}", 0),
+                format_ci(r, f"own_steps_{st}", 0),
+                format_ci(r, f"episodes_{st}", 0),
+                format_value(r["median_steps_all_seeds"], 0),
+                format_ci(r, f"auc_{st}", 3),
+                format_ci(r, f"first_eval_{st}"),
+            )
             for r in eff
-        ]  # fmt: skip
+        ]
         header = ("method", "variant", "threshold", "solved", f"env steps, teacher charged ({s} of solved)",
                   "own env steps", "training episodes", "median env steps, all seeds",
                   "area under greedy curve", "first greedy evaluation")  # fmt: skip
@@ -215,7 +224,8 @@ def report_blocks(
         b.append(
             doc.Paragraph(
                 "Area under the greedy curve: the greedy return as a step function of environment steps "
-                "(teacher charged; 0 before the first evaluation), integrated over the variant's common budget "
+                "(teacher charged; 0 before the first evaluation), integrated over the variant's common "
+                "budget "
                 "(the last evaluation of the shortest run that trained its whole budget; n/a for a run that "
                 "stopped before it) and divided by budget x maximum return. First greedy "
                 "evaluation: before the first own step (after any prefill or pretraining)."
@@ -225,10 +235,16 @@ def report_blocks(
     if stab:
         b.append(doc.Heading("Stability", 3))
         rows = [
-            (r["method"], r["variant"], f"{r['seeds_measured']}/{r['seeds']}", format_ci(r, f"stability_{st}", 2),
-             str(r["seeds_stability_ge_0.9"]), format_ci(r, f"best_last_gap_{st}"))
+            (
+                r["method"],
+                r["variant"],
+                f"{r['seeds_measured']}/{r['seeds']}",
+                format_ci(r, f"stability_{st}", 2),
+                str(r["seeds_stability_ge_0.9"]),
+                format_ci(r, f"best_last_gap_{st}"),
+            )
             for r in stab
-        ]  # fmt: skip
+        ]
         header = ("method", "variant", "seeds measured", f"stability ({s} [95% CI])",
                   "seeds with stability >= 0.9", "best - last greedy evaluation")  # fmt: skip
         b.append(doc.Table(header, tuple(rows), "tables/stability.csv"))
@@ -236,10 +252,17 @@ def report_blocks(
     if final:
         b.append(doc.Heading("Final greedy return", 3))
         rows = [
-            (r["method"], r["variant"], str(r["runs"]), format_ci(r, f"last_{st}"), format_ci(r, f"best_{st}"),
-             f"{r['seeds_at_threshold_last']}/{r['runs']}", format_value(r["median_last"]))
+            (
+                r["method"],
+                r["variant"],
+                str(r["runs"]),
+                format_ci(r, f"last_{st}"),
+                format_ci(r, f"best_{st}"),
+                f"{r['seeds_at_threshold_last']}/{r['runs']}",
+                format_value(r["median_last"]),
+            )
             for r in final
-        ]  # fmt: skip
+        ]
         header = ("method", "variant", "runs", f"last checkpoint ({s} [95% CI])", "best checkpoint",
                   "seeds at threshold (last)", "median (last)")  # fmt: skip
         b.append(doc.Table(header, tuple(rows), "tables/final_performance.csv"))

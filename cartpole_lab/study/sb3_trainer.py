@@ -27,7 +27,9 @@ EVAL_EVERY_STEPS = "eval_every_steps"
 """The method key of the steps between greedy evaluations (not an SB3 hyper-parameter)."""
 
 
-def split_options(options: Mapping[str, Any], study_every_steps: int | None = None) -> tuple[dict[str, Any], int]:
+def split_options(
+    options: Mapping[str, Any], study_every_steps: int | None = None
+) -> tuple[dict[str, Any], int]:
     """A method's keys as (SB3 hyper-parameters, steps between evaluations).
 
     The steps between evaluations are the method's ``eval_every_steps``, else the study's

@@ -165,7 +165,8 @@ def test_shipped_presets_build_and_seed_report_is_the_defaults():
             got = getattr(cfg, key)
             assert (list(got) if isinstance(got, tuple) else got) == value
     stable = DDQNConfig.preset("stable")
-    assert stable.lr_schedule == "linear" and not stable.stop_on_solved
+    # the tuned preset keeps remedies the tuning fixed, and trains its whole budget
+    assert not stable.stop_on_solved and stable.loss == "huber" and stable.target_update == "periodic"
     dqfd = DDQNConfig.preset("dqfd")
     assert dqfd.demo_buffer and dqfd.pretrain_target_interval and dqfd.epsilon_start < 0.1
     assert DDQNConfig.preset("jsrl").guided_schedule == "performance"

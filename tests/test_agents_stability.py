@@ -174,7 +174,9 @@ def test_shipped_presets_build_and_seed_report_is_the_defaults():
 
 def test_preset_overrides_and_unknown_names():
     cfg = DDQNConfig.preset("stable", lr=5e-4, episodes=20)
-    assert cfg.lr == 5e-4 and cfg.episodes == 20 and cfg.lr_schedule == "linear"
+    stable = DDQNConfig.preset("stable")
+    assert cfg.lr == 5e-4 and cfg.episodes == 20 and cfg.loss == "huber"  # the rest is the preset's
+    assert cfg.replace(lr=stable.lr, episodes=stable.episodes) == stable
     with pytest.raises(ValueError, match=r"unknown preset 'nope' \(known: dqfd, jsrl, seed-report, stable"):
         DDQNConfig.preset("nope")
     with pytest.raises(ValueError, match="grad_clip_norm"):

@@ -29,7 +29,7 @@ def test_preset_is_the_base_and_explicit_flags_override_it(tmp_path, capsys):
     for key in get_preset("stable").config:  # every other preset value is what ran
         if key != "lr":
             assert config[key] == stable[key], key
-    assert config["episodes"] == 2 and config["lr_schedule"] == "linear" != DDQNConfig().lr_schedule
+    assert config["episodes"] == 2 and config["loss"] == "huber" != DDQNConfig().loss
     assert meta["preset"] == "stable"
 
 

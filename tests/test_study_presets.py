@@ -27,6 +27,7 @@ trainer = "ddqn"
 preset = "stable"
 lr = 0.0005
 learning_starts = 64
+batch_size = 32
 [[variants]]
 name = "v1"
 """

@@ -67,7 +67,7 @@ assert "torch" not in sys.modules
     assert out.returncode == 0, out.stderr
     first, second = out.stdout.split()
     assert first == "ContinuousForcePolicy"
-    assert second in ("QNetworkPolicy", "LinearPolicy", "HistoryPolicy")  # HistoryPolicy: a history-observation model
+    assert second in ("QNetworkPolicy", "LinearPolicy", "HistoryPolicy")  # the first model may have a history
 
 
 def test_one_divergence_exception():

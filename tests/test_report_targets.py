@@ -231,3 +231,9 @@ def test_readme_moonshot_sentence_has_the_numbers(tmp_path):
     assert "fail: hyb IQM 404.5 vs lqr 104.5, P(better) 1.00" in sentence
     assert "fail2: hyb IQM 154.5 vs lqr 204.5, P(better) 0.00" in sentence
     assert sentence in headline_markdown(tmp_path / "report")
+
+
+def test_readme_has_no_moonshot_line_where_the_teacher_fails_nowhere():
+    digest = {"moonshot": {"met": False, "plants": [], "won": {}, "failing_plants": []}}
+    assert moonshot_sentence(digest) == ""
+    assert moonshot_sentence({}) == ""

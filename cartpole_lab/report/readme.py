@@ -68,7 +68,11 @@ def _p(x: Mapping[str, Any]) -> str:
 
 
 def moonshot_sentence(d: Mapping[str, Any]) -> str:
-    """Issue 14's moonshot in one sentence with its numbers (``""`` for a digest without it)."""
+    """Issue 14's moonshot in one sentence with its numbers.
+
+    ``""`` for a digest without it, and for a study where the teacher fails on no plant (the
+    question does not arise there; the study's own report still says so).
+    """
     m = d.get("moonshot")
     if not isinstance(m, Mapping):
         return ""
@@ -76,7 +80,7 @@ def moonshot_sentence(d: Mapping[str, Any]) -> str:
     plants = list(m.get("failing_plants", []))
     verdict = "reached" if m.get("met") else "not reached"
     if not m.get("plants"):
-        return f"Moonshot (issue 14) {verdict}: on no plant does the teacher's mean return fall below 300."
+        return ""
     parts = []
     for p in plants:
         if p.get("learner"):

@@ -30,7 +30,6 @@ class RandomSearchConfig(BaseModel):
     nan_at: int | None = None
     started_marker: str | None = None
     sleep: float = Field(0.0, ge=0)
-    release_marker: str | None = None  # the sleep ends early once this file exists
     exit_at: int | None = None
     keep_best: bool = False
 
@@ -54,9 +53,7 @@ def train(ctx: RunContext) -> TrainedAgent:
     if cfg.started_marker:
         Path(cfg.started_marker).write_text(ctx.run_id)
     if cfg.sleep:
-        end = time.monotonic() + cfg.sleep
-        while time.monotonic() < end and not (cfg.release_marker and Path(cfg.release_marker).exists()):
-            time.sleep(0.02)
+        time.sleep(cfg.sleep)
     rng = np.random.default_rng(ctx.seed)
     env = ctx.make_env()
     best_w = rng.normal(size=(4, 2))

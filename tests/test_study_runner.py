@@ -128,13 +128,10 @@ def _start_cli(study: Path, runs_dir: Path) -> subprocess.Popen:
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL], ids=["ctrl-c", "sigkill"])
 def test_killing_the_runner_loses_only_the_run_in_flight(tmp_path: Path, sig: signal.Signals) -> None:
-    marker, release = tmp_path / "started", tmp_path / "release"
-    # the run sleeps until released (at most 60 s), so it is still in flight when the signal
-    # lands, however loaded the machine is
+    marker = tmp_path / "started"
     text = MINI.replace("seeds = 2", "seeds = 1").replace(
         'trainer = "tests.study_plugins:RANDOM_SEARCH"',
-        f'trainer = "tests.study_plugins:RANDOM_SEARCH"\nstarted_marker = "{marker}"\nsleep = 60.0'
-        f'\nrelease_marker = "{release}"',
+        f'trainer = "tests.study_plugins:RANDOM_SEARCH"\nstarted_marker = "{marker}"\nsleep = 1.0',
     )
     study = write_study(tmp_path, text)
     runs_dir = tmp_path / "runs"
@@ -159,7 +156,6 @@ def test_killing_the_runner_loses_only_the_run_in_flight(tmp_path: Path, sig: si
         if status[run.run_id] is RunStatus.COMPLETE:
             assert (runs_dir / "mini" / run.run_id / "final.csv").is_file()
     assert sum(s is RunStatus.COMPLETE for s in status.values()) == 1  # the controller run came first
-    release.write_text("")  # the rerun need not wait
     result = run_study(spec, runs_dir=runs_dir, jobs=1)
     assert result.completed == [in_flight] and len(result.skipped) == 1 and not result.failed
 

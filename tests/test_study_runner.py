@@ -151,13 +151,16 @@ def test_killing_the_runner_loses_only_the_run_in_flight(tmp_path: Path, sig: si
     spec = load_study(study)
     runs, status = plan(spec, runs_dir)
     in_flight = marker.read_text()
-    assert status[in_flight] is not RunStatus.COMPLETE
-    for run in runs:  # what is marked complete is complete
-        if status[run.run_id] is RunStatus.COMPLETE:
-            assert (runs_dir / "mini" / run.run_id / "final.csv").is_file()
-    assert sum(s is RunStatus.COMPLETE for s in status.values()) == 1  # the controller run came first
+    complete = [run.run_id for run in runs if status[run.run_id] is RunStatus.COMPLETE]
+    for run_id in complete:  # what is marked complete is complete
+        assert (runs_dir / "mini" / run_id / "final.csv").is_file()
+    # the controller run came first; the run in flight is lost, unless (on a loaded machine) it
+    # finished before the signal took effect: then it is complete and nothing is lost
+    finished_first = status[in_flight] is RunStatus.COMPLETE
+    assert len(complete) == (2 if finished_first else 1)
     result = run_study(spec, runs_dir=runs_dir, jobs=1)
-    assert result.completed == [in_flight] and len(result.skipped) == 1 and not result.failed
+    assert result.completed == ([] if finished_first else [in_flight])
+    assert len(result.skipped) == len(complete) and not result.failed
 
 
 def test_failed_runs_are_recorded_and_the_study_goes_on(tmp_path: Path) -> None:

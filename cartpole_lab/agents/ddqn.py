@@ -544,16 +544,11 @@ class _Trainer:
         cfg = self.cfg
         policy = self.stack.policy(row)  # a copy of the row's weights
         res = evaluate(policy, self.env_id, cfg.eval_episodes, cfg.eval_seed, **self.env_kwargs)
-        record = EvaluationRecord(
+        record = EvaluationRecord.of(
+            res,
             episode=s.episodes_done,
             env_steps=s.counts.env_steps,
             teacher_steps=s.counts.teacher_steps,
-            mean_return=float(res.returns.mean()),
-            std_return=float(res.returns.std()),
-            min_return=float(res.returns.min()),
-            max_return=float(res.returns.max()),
-            episodes=cfg.eval_episodes,
-            seed=cfg.eval_seed,
             wall_seconds=time.perf_counter() - self.start,
         )
         s.result.evaluations.append(record)

@@ -101,17 +101,8 @@ def train_hill_climbing(
     def run_evaluation(weights: np.ndarray, episode: int, steps: int) -> None:
         policy = LinearPolicy(weights.copy())
         res = evaluate(policy, env_id, cfg.eval_episodes, cfg.eval_seed, **env_kwargs)
-        record = EvaluationRecord(
-            episode=episode,
-            env_steps=steps,
-            teacher_steps=0,
-            mean_return=float(res.returns.mean()),
-            std_return=float(res.returns.std()),
-            min_return=float(res.returns.min()),
-            max_return=float(res.returns.max()),
-            episodes=cfg.eval_episodes,
-            seed=cfg.eval_seed,
-            wall_seconds=time.perf_counter() - start,
+        record = EvaluationRecord.of(
+            res, episode=episode, env_steps=steps, teacher_steps=0, wall_seconds=time.perf_counter() - start
         )
         result.evaluations.append(record)
         if keeps_best(record, result.best_evaluation):

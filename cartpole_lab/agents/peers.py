@@ -320,11 +320,9 @@ def train_sb3(
     def greedy_evaluation(model: Any, steps: int) -> None:
         greedy = SB3Policy(model.policy, algo)
         res = evaluate(greedy, env_id, episodes=eval_episodes, seed=eval_seed, **eval_kwargs)
-        r = res.returns
-        record = EvaluationRecord(
-            episode=len(episodes), env_steps=int(steps), teacher_steps=0, mean_return=float(r.mean()),
-            std_return=float(r.std()), min_return=float(r.min()), max_return=float(r.max()),
-            episodes=eval_episodes, seed=eval_seed, wall_seconds=time.monotonic() - started,
+        record = EvaluationRecord.of(
+            res, episode=len(episodes), env_steps=int(steps), teacher_steps=0,
+            wall_seconds=time.monotonic() - started,
         )  # fmt: skip
         evaluations.append(record)
         if keeps_best(record, best["record"]):

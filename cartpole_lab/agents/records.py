@@ -85,6 +85,11 @@ class EvaluationRecord:
         Evaluation episodes; episode ``i`` is reset with seed ``seed + i``.
     wall_seconds : float
         Wall-clock seconds since training began.
+    mean_length : float
+        Mean length of the evaluation episodes (steps).
+    eval_env_steps : int
+        Environment steps the evaluation itself spent, all its episodes together: what a rig
+        pays for selection evaluations (not counted in ``env_steps``, which is training's).
     """
 
     episode: int
@@ -97,8 +102,31 @@ class EvaluationRecord:
     episodes: int
     seed: int
     wall_seconds: float
+    mean_length: float = math.nan
+    eval_env_steps: int = 0
 
     kind = "evaluation"
+
+    @classmethod
+    def of(
+        cls, result: Any, *, episode: int, env_steps: int, teacher_steps: int, wall_seconds: float
+    ) -> EvaluationRecord:
+        """The record of an :class:`~cartpole_lab.evaluation.EvaluationResult` made during training."""
+        r = result.returns
+        return cls(
+            episode=int(episode),
+            env_steps=int(env_steps),
+            teacher_steps=int(teacher_steps),
+            mean_return=float(r.mean()),
+            std_return=float(r.std()),
+            min_return=float(r.min()),
+            max_return=float(r.max()),
+            episodes=int(result.episodes),
+            seed=int(result.seed),
+            wall_seconds=float(wall_seconds),
+            mean_length=float(result.lengths.mean()),
+            eval_env_steps=int(result.steps),
+        )
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dict (with ``"kind": "evaluation"``)."""

@@ -185,8 +185,10 @@ class _Forward:
                 std_return=record.std_return,
                 min_return=record.min_return,
                 max_return=record.max_return,
+                mean_length=record.mean_length,
                 teacher_steps=record.teacher_steps,
                 wall_seconds=record.wall_seconds,
+                eval_env_steps=record.eval_env_steps,
             )
 
 

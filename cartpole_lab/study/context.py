@@ -213,6 +213,7 @@ class RunContext:
             **{k: summary[k] for k in ("episodes", "seed", "mean_return", "std_return", "min_return",
                                        "max_return", "mean_length")},
             wall_seconds=time.perf_counter() - self.started,  # since training began, as the agents'
+            eval_env_steps=result.steps,
         )  # fmt: skip
         return result
 
@@ -220,7 +221,7 @@ class RunContext:
         """Record a greedy evaluation made by the trainer itself (``evaluate`` calls this too).
 
         ``stats``: ``episodes``, ``seed``, ``std_return``, ``min_return``, ``max_return``,
-        ``mean_length``, ``wall_seconds`` where known, and any other keys (extra columns).
+        ``mean_length``, ``wall_seconds``, ``eval_env_steps`` where known, and any other keys (extra columns).
         """
         self.evaluation_rows.append(
             {

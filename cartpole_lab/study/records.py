@@ -77,6 +77,7 @@ EVALUATION_COLUMNS = (
     "mean_length",
     "teacher_steps",
     "wall_seconds",
+    "eval_env_steps",
 )
 """Leading columns of ``evaluations.csv``, one row per periodic greedy evaluation (extra keys follow)."""
 

@@ -55,7 +55,12 @@ CASES = {
 
 @pytest.mark.parametrize("options", CASES.values(), ids=CASES.keys())
 def test_stacked_updates_match_the_reference_update_after_update(options):
-    """Same initial weights, same minibatches: parameters within 1e-6 after each of 300 updates."""
+    """Same initial weights, same minibatches: parameters within 1e-5 after each of 300 updates.
+
+    float32 sums in another order (the stack's batched matmuls against autograd's) differ by ~1e-7
+    per update, and Adam's normalised steps carry that on: on an AMD EPYC the plain-DQN case drifts
+    to 3e-6 over 300 updates (2e-7 in the others); a wiring error moves parameters by ~1e-3.
+    """
     cfg = DDQNConfig(**QUIET, **options)
     trainer = _filled_trainer(cfg, [4, 9])  # two seeds in the stack, each beside its own reference
     stack = trainer.stack
@@ -76,7 +81,7 @@ def test_stacked_updates_match_the_reference_update_after_update(options):
                 ref.copy_target()
         for k, ref in enumerate(refs):
             gap = (row_of(ref.q, stack.net.width) - stack.net.flat[k].cpu()).abs().max().item()
-            assert gap <= 1e-6, f"update {n}, seed row {k}: parameters differ by {gap:.2e}"
+            assert gap <= 1e-5, f"update {n}, seed row {k}: parameters differ by {gap:.2e}"
     # The parameters did move (not two idle copies compared), and the two seeds differently.
     moved = stack.net.flat.cpu() - start
     assert moved.abs().amax(dim=1).min() > 1e-2

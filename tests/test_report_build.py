@@ -129,30 +129,50 @@ def test_tables_show_exactly_the_known_values(built):
 
 def test_claims_are_computed_from_the_records(built):
     _, report = built
-    verdicts = {c.claim: c.verdict for c in report.claims}
+    uncorrected = {c.claim: c.verdict_uncorrected for c in report.claims}
     # The seed report's convergence claim in its own units (training episodes to 195) and in steps.
-    assert verdicts[
-        "ddqn-hc reaches the report's solved criterion (195) in fewer training episodes than ddqn"
-    ] == (
-        "held"  # 100 episodes against 124
-    )
+    convergence = "ddqn-hc reaches the report's solved criterion (195) in fewer training episodes than ddqn"
+    assert uncorrected[convergence] == "held"  # 100 episodes against 124
     steps_claim = "ddqn-hc reaches the report's solved criterion (195) in fewer env steps, teacher charged"
-    assert verdicts[f"{steps_claim} than ddqn"] == "did not hold"  # 55,000 against 22,000
-    assert verdicts["ddqn-hc is more stable than ddqn (greedy evaluations after the first solve)"] == "held"
+    assert uncorrected[f"{steps_claim} than ddqn"] == "did not hold"  # 55,000 against 22,000
+    stable = "ddqn-hc is more stable than ddqn (greedy evaluations after the first solve)"
+    assert uncorrected[stable] == "held"
+    # Issue 21: the Holm correction over the table's 7 tests. 5 seeds against 4, each side constant:
+    # the smallest Mann-Whitney p is 0.0072 and 7 x 0.0072 > 0.05, so no verdict survives it.
+    tested = [c for c in report.claims if c.in_family]
+    assert len(tested) == 7
+    by_claim = {c.claim: c for c in report.claims}
+    for claim in (convergence, f"{steps_claim} than ddqn", stable):
+        c = by_claim[claim]
+        assert (c.n_x, c.n_y) == (5, 4)  # every complete seed of each side, none dropped
+        assert c.p_value == pytest.approx(0.00721, abs=1e-4)
+        assert c.p_holm == pytest.approx(7 * c.p_value)
+        assert c.verdict == "inconclusive" and c.changed
     claim = next(c for c in report.claims if c.claim.startswith("ddqn-hc reaches the report's solved"))
     assert claim.section.startswith("5.3") and "solved" in claim.words
     # The printed accuracies belong to the as-in-the-report methods; the synthetic study has one (DDQN).
+    # A range check, not a test: outside the family, its verdict unchanged.
     [accuracy] = [c for c in report.claims if "overall training accuracy" in c.claim]
     assert accuracy.claim.startswith("ddqn-report") and "80.74%" in accuracy.claim
     assert accuracy.verdict == "did not hold" and "per-seed range 10.0% to 10.0%" in accuracy.evidence
+    assert not accuracy.in_family
+    # Five questions: 5 x 0.0072 < 0.05, so they keep their verdicts.
     questions = {c.claim: c.verdict for c in report.questions}
     assert questions["ddqn-hc reaches greedy 475 in fewer env steps, teacher charged than ddqn"] == "held"
     assert questions["ddqn-hc ends with a higher final greedy return than ddqn (best checkpoint)"] == "held"
     rows = read_csv(report.directory / "tables" / "claims.csv")
     assert [r["verdict"] for r in rows] == [c.verdict for c in report.claims]
+    assert [r["verdict_uncorrected"] for r in rows] == [c.verdict_uncorrected for c in report.claims]
     assert [r["section"] for r in rows] == [c.section for c in report.claims]
+    assert [(r["n_x"], r["n_y"]) for r in rows] == [(str(c.n_x), str(c.n_y)) for c in report.claims]
     markdown = report.markdown.read_text()
     assert "## Claims of the project report" in markdown and "## Our questions" in markdown
+    changed = sum(c.changed for c in report.claims)
+    assert (
+        f"Holm correction over 7 comparisons at family-wise level 0.05: {changed} verdicts changed"
+        in markdown
+    )
+    assert "Holm correction over 5 comparisons at family-wise level 0.05: 0 verdicts changed" in markdown
 
 
 def test_hybrid_against_its_teacher(tmp_path):

@@ -168,20 +168,7 @@ def _from_json(x: Any) -> Any:
 
 
 def _claim_rows(claims: Sequence[ClaimResult]) -> list[dict[str, Any]]:
-    return [
-        {
-            "claim": c.claim,
-            "section": c.section,
-            "words": c.words,
-            "variant": c.variant,
-            "verdict": c.verdict,
-            "estimate": c.estimate.value,
-            "ci_low": c.estimate.low,
-            "ci_high": c.estimate.high,
-            "evidence": c.evidence,
-        }
-        for c in claims
-    ]
+    return [c.row() for c in claims]
 
 
 def build_report(
@@ -259,8 +246,9 @@ def build_report(
     }
     tables["cost"] = cost_rows(analysis, seed)
     tables["targets"] = [t.row() for t in evaluate_targets(analysis, spec, spec_path or name, quick)]
-    claims = evaluate_claims(analysis, seed)
-    questions = evaluate_questions(analysis, seed)
+    primary_shaping = _primary_shaping(spec)
+    claims = evaluate_claims(analysis, seed, primary_shaping)
+    questions = evaluate_questions(analysis, seed, primary_shaping)
     tables["claims"] = _claim_rows(claims)
     tables["questions"] = _claim_rows(questions)
     table_paths = {
@@ -331,6 +319,13 @@ def build_report(
     return BuiltReport(
         name, directory, markdown, page, figures, table_paths, claims, records, anim_files, questions
     )
+
+
+def _primary_shaping(spec: Mapping[str, Any]) -> str | None:
+    """``[report] primary_shaping`` of a parsed spec (``None``: not declared)."""
+    section = spec.get("report")
+    value = section.get("primary_shaping") if isinstance(section, Mapping) else None
+    return str(value) if value else None
 
 
 def _records_version(manifest: Mapping[str, Any]) -> str:

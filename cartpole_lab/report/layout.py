@@ -18,7 +18,7 @@ import numpy as np
 from cartpole_lab.report import analysis as an
 from cartpole_lab.report import document as doc
 from cartpole_lab.report import stats
-from cartpole_lab.report.claims import ClaimResult
+from cartpole_lab.report.claims import ALPHA, CORRECTION, ClaimResult, correction_summary
 from cartpole_lab.report.cost import WALL_NOTE, what_to_use
 from cartpole_lab.report.figures import Figure
 from cartpole_lab.report.records import StudyRecords
@@ -86,23 +86,40 @@ def headline_table(rows: Sequence[Mapping[str, Any]], statistic: str) -> doc.Tab
     return doc.Table(tuple(header), tuple(out))
 
 
+def _p(x: float) -> str:
+    if math.isnan(x):
+        return "—"
+    return "< 0.001" if x < 0.001 else f"{x:.3f}"
+
+
 def claims_table(claims: Sequence[ClaimResult], multi_variant: bool, seed_report: bool) -> doc.Table:
-    if seed_report:
-        header = (
-            "claim, tested as stated",
-            "seed report (section: its words)",
-            "verdict",
-            "evidence (95% CI)",
-        )
-    else:
-        header = ("question", "verdict", "evidence (95% CI)")
+    """The claims (``seed_report``) or questions table: the verdict after the Holm correction, the
+    uncorrected one beside it, the seeds compared on each side and the Holm-adjusted p-value."""
+    first = ("claim, tested as stated", "seed report (section: its words)") if seed_report else ("question",)
+    header = (
+        *first,
+        "seeds (x vs y)",
+        "verdict (Holm)",
+        "uncorrected (95% CI alone)",
+        "p (Holm-adjusted)",
+        "evidence (95% CI)",
+    )
     rows = []
     for c in claims:
         claim = f"{c.claim} [{c.variant}]" if multi_variant else c.claim
+        seeds = f"{c.n_x} vs {c.n_y}" if c.n_y else str(c.n_x)
+        evidence = c.evidence + (f" ({c.note})" if c.note else "")
+        cells = (
+            seeds,
+            f"**{c.verdict}**",
+            c.verdict_uncorrected or c.verdict,
+            _p(c.p_holm),
+            evidence,
+        )
         if seed_report:
-            rows.append((claim, f"§{c.section}: “{c.words}”", f"**{c.verdict}**", c.evidence))
+            rows.append((claim, f"§{c.section}: “{c.words}”", *cells))
         else:
-            rows.append((claim, f"**{c.verdict}**", c.evidence))
+            rows.append((claim, *cells))
     return doc.Table(header, tuple(rows), "tables/claims.csv" if seed_report else "tables/questions.csv")
 
 
@@ -171,14 +188,21 @@ def report_blocks(
 
     b.append(doc.Heading("Claims of the project report"))
     if claims:
-        b.append(doc.Paragraph(_verdict_counts(claims) + " " + _RULE))
+        b.append(doc.Paragraph(_verdict_counts(claims) + " " + _SCOPE + " " + _RULE))
         b.append(claims_table(claims, multi, True))
+        b.append(doc.Paragraph(correction_summary(claims)))
     else:
-        b.append(doc.Paragraph("This study has none of the methods the project report's claims are about."))
+        b.append(
+            doc.Paragraph(
+                "This study runs none of the seed report's own methods on its set-up, so it tests none of "
+                "its claims (" + _SCOPE_RULE + ")."
+            )
+        )
     if questions:
         b.append(doc.Heading("Our questions"))
         b.append(doc.Paragraph(_verdict_counts(questions) + " Not claims of the project report. " + _RULE))
         b.append(claims_table(questions, multi, False))
+        b.append(doc.Paragraph(correction_summary(questions)))
 
     b.append(doc.Heading("Figures"))
     for f in figures:
@@ -396,9 +420,19 @@ def who_wins_blocks(rows: Sequence[Mapping[str, Any]], statistic: str) -> list[d
     return out
 
 
+_SCOPE_RULE = (
+    "a claim is tested only on the seed report's hill climbing, DDQN, plain DQN and DDQN with a "
+    "hill-climbing prefill, with its hyper-parameters, its defects fixed or on, on CartPole-v1; every "
+    "other method is ours"
+)
+_SCOPE = f"Scope: {_SCOPE_RULE} (docs/report.md)."
 _RULE = (
-    "A comparison holds when the 95% CI of the probability of improvement lies above 0.5, does not hold "
-    "when it lies below, and is inconclusive when it contains 0.5."
+    "A comparison compares every seed of each side (a seed that never solved counts as the worst). "
+    "Uncorrected, it holds when the 95% CI of the probability of improvement lies above 0.5, does not "
+    "hold when it lies below, and is inconclusive when it contains 0.5; a level claim likewise with the "
+    f"CI of the statistic against the level. The verdict is kept only where the {CORRECTION}-adjusted "
+    f"p-value over the table (Mann-Whitney U for a comparison, Wilcoxon signed-rank for a level; "
+    f"family-wise level {ALPHA:g}) is below {ALPHA:g}; otherwise it is inconclusive."
 )
 
 

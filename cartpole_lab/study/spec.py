@@ -363,6 +363,9 @@ class ReportSection(_Strict):
 
     targets: list[ReportTarget] = Field(default_factory=list)
     """Declared targets (``[[report.targets]]``), in the order the report lists them."""
+    primary_shaping: Name | None = None
+    """The shaping (a variant's ``shaping.name``) the seed report's shaping claim is tested on,
+    declared before the results; the study's other shapings are exploratory (our questions)."""
 
 
 class StudySpec(_Strict):
@@ -450,6 +453,13 @@ class StudySpec(_Strict):
                     f"{where}.variant: method {t.method!r} does not run on {t.variant!r} "
                     f"({', '.join(runs_on)})"
                 )
+        shapings = {str(v.shaping.get("name", "")) for v in self.variants} - {"", "none"}
+        primary = self.report.primary_shaping
+        if primary is not None and not quick and primary not in shapings:
+            raise ValueError(
+                f"report.primary_shaping: no variant has the shaping {primary!r} "
+                f"(shapings: {', '.join(sorted(shapings)) or 'none'})"
+            )
         for n in self.quick.variants or ():
             if n not in variant_names:
                 raise ValueError(

@@ -399,7 +399,7 @@ def _compare(
 ) -> ClaimResult | None:
     a, b = seed_values(x, attr, key), seed_values(y, y_attr or attr, key)
     if attr == "stability" and not note:
-        note = "stability 0 for a seed without an evaluation after a first solve (never solved)"
+        note = "stability 0 for a seed that never solved or has no evaluation after its first solve"
     return compare_values(claim, x.variant, a, b, higher, seed, _label(x, y), section, words, solve, note)
 
 
@@ -555,7 +555,7 @@ def evaluate_claims(
                     "(share of final greedy episodes at 500, last checkpoint)"
                 )
                 note = (
-                    "about the learned linear policy ('due to its linear nature'): its final greedy episodes"
+                    "about the learned linear policy, 'due to its linear nature': its final greedy episodes"
                 )
                 out.append(_compare(text, y, g, "share_at_max", None, True, seed, sec, words, note=note))
     out.extend(_printed_accuracies(analysis))
@@ -598,7 +598,7 @@ def _hc_training_claim(g: Group, statistic: str, seed: int) -> ClaimResult | Non
         f"seeds that met the report's own stopping test (mean of the last 100 training returns, fewer at "
         f"the start, >= {HC_THRESHOLD:g}): {converged}/{len(trained)}"
     )
-    note = f'"frequently" read as at least {HC_FREQUENTLY:.0%} of the training episodes (our reading)'
+    note = f'our reading of "frequently": at least {HC_FREQUENTLY:.0%} of the training episodes'
     return dataclasses.replace(res, evidence=evidence, note=note)
 
 

@@ -89,7 +89,7 @@ def headline_table(rows: Sequence[Mapping[str, Any]], statistic: str) -> doc.Tab
 def _p(x: float) -> str:
     if math.isnan(x):
         return "—"
-    return "< 0.001" if x < 0.001 else f"{x:.3f}"
+    return "< 0.001" if x < 0.001 else f"{x:.3g}"
 
 
 def claims_table(claims: Sequence[ClaimResult], multi_variant: bool, seed_report: bool) -> doc.Table:
@@ -421,9 +421,9 @@ def who_wins_blocks(rows: Sequence[Mapping[str, Any]], statistic: str) -> list[d
 
 
 _SCOPE_RULE = (
-    "a claim is tested only on the seed report's hill climbing, DDQN, plain DQN and DDQN with a "
-    "hill-climbing prefill, with its hyper-parameters, its defects fixed or on, on CartPole-v1; every "
-    "other method is ours"
+    "a claim is tested only on the seed report's own methods (its hill climbing, its DDQN and the "
+    "traditional DQN it compares DDQN with, its DDQN with a hill-climbing prefill), with its "
+    "hyper-parameters, its defects fixed or on, on CartPole-v1; every other method is ours"
 )
 _SCOPE = f"Scope: {_SCOPE_RULE} (docs/report.md)."
 _RULE = (

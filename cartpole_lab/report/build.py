@@ -37,15 +37,15 @@ from cartpole_lab.report.animation import animate_study
 from cartpole_lab.report.claims import ClaimResult, evaluate_claims, evaluate_questions
 from cartpole_lab.report.cost import cost_rows
 from cartpole_lab.report.figures import Figure, all_figures
-from cartpole_lab.report.layout import headline_table, report_blocks
+from cartpole_lab.report.layout import report_blocks
+from cartpole_lab.report.provenance import SUMMARY_FILE, load_digests, records_staleness
+from cartpole_lab.report.readme import index_markdown
 from cartpole_lab.report.records import StudyRecords, load_study_records
 from cartpole_lab.report.targets import evaluate_targets, moonshot_plants
 from cartpole_lab.report.teacher import moonshot, teacher_rows
 
 logger = logging.getLogger(__name__)
 
-SUMMARY_FILE = "report.json"
-"""Machine-readable digest of a study report (headline rows, claims, provenance): read by the index."""
 
 QUICK_DIR = "_quick"
 
@@ -151,16 +151,6 @@ def _json_safe(x: Any) -> Any:
         return [_json_safe(v) for v in x]
     if isinstance(x, np.generic):
         return _json_safe(x.item())
-    return x
-
-
-def _from_json(x: Any) -> Any:
-    if isinstance(x, str) and x in ("nan", "inf", "-inf"):
-        return float(x)
-    if isinstance(x, Mapping):
-        return {k: _from_json(v) for k, v in x.items()}
-    if isinstance(x, list):
-        return [_from_json(v) for v in x]
     return x
 
 
@@ -277,6 +267,11 @@ def build_report(
         "spec": spec_path or "(from the records' manifest)",
         "code_version": git_commit(),
         "records_code_version": _records_version(records.manifest),
+        **{
+            k: v
+            for k, v in records_staleness(_records_version(records.manifest)).items()
+            if k != "records_commit"
+        },
         "date": dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M UTC"),
         "machine": machine_description(),
         "compute_seconds": records.compute_s(),
@@ -355,55 +350,11 @@ def _animate(records: StudyRecords, directory: Path, video: bool = False) -> tup
 # --- the index ------------------------------------------------------------------------------------------
 
 
-def _load_digests(root: Path) -> list[dict[str, Any]]:
-    out = []
-    for path in sorted(root.glob(f"*/{SUMMARY_FILE}")):
-        try:
-            out.append(_from_json(json.loads(path.read_text(encoding="utf-8"))))
-        except (OSError, json.JSONDecodeError) as exc:
-            logger.warning("skipping %s: %s", path, exc)
-    return out
-
-
 def write_index(root: str | Path) -> Path:
-    """Rewrite ``root/README.md``: every study report under ``root`` and the headline table."""
+    """Rewrite ``root/README.md``: every study report under ``root``, the age of its records and its
+    headline (:func:`cartpole_lab.report.readme.index_markdown`)."""
     root = Path(root)
-    digests = _load_digests(root)
-    blocks: list[doc.Block] = [
-        doc.Heading("Reports", 1),
-        doc.Paragraph(
-            "One folder per study, regenerated from the run records by `cartpole-lab report "
-            "studies/NAME.toml`. Every number carries a 95% bootstrap confidence interval across seeds."
-        ),
-    ]
-    rows = []
-    for d in digests:
-        verdicts = [c.get("verdict") for c in d.get("claims", [])]
-        claims = (
-            f"{verdicts.count('held')} held, {verdicts.count('did not hold')} did not hold, "
-            f"{verdicts.count('inconclusive')} inconclusive"
-            if verdicts
-            else "none tested"
-        )
-        runs = d.get("runs", {})
-        prov = d.get("provenance", {})
-        rows.append(
-            (
-                f"[{d['name']}]({d['name']}/index.md)",
-                " ".join(str(d.get("description", "")).split())[:120],
-                f"{runs.get('complete', 0)} complete, {runs.get('failed', 0)} failed",
-                claims,
-                f"`{str(prov.get('records_code_version', ''))[:12]}`",
-            )
-        )
-    blocks.append(doc.Table(("study", "description", "runs", "claims of the project report", "records code"),
-                            tuple(rows)))  # fmt: skip
-    blocks.append(doc.Heading("Headline"))
-    for d in digests:
-        if d.get("headline"):
-            blocks.append(doc.Heading(d["name"], 3))
-            blocks.append(headline_table(d["headline"], str(d.get("provenance", {}).get("statistic", "iqm"))))
-    path = root / "README.md"
     root.mkdir(parents=True, exist_ok=True)
-    path.write_text(doc.to_markdown(blocks), encoding="utf-8")
+    path = root / "README.md"
+    path.write_text(index_markdown(load_digests(root), root.resolve()), encoding="utf-8")
     return path

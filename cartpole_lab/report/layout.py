@@ -132,8 +132,9 @@ def report_blocks(
         doc.Bullets(
             (
                 f"Study spec: `{prov['spec']}`; records written by code version "
-                f"`{prov['records_code_version']}` (the report's own build, date, machine and timings: "
-                "[report.json](report.json))",
+                f"`{prov['records_code_version']}`"
+                + (f" ({prov['records_stale_text']})" if prov.get("records_stale_text") else "")
+                + " (the report's own build, date, machine and timings: [report.json](report.json))",
                 f"Runs: {len(records.complete)} complete, {len(records.failed)} failed, "
                 f"{len(records.incomplete)} incomplete, over {len(analysis.methods)} methods x "
                 f"{len(analysis.variants)} variants",

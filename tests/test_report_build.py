@@ -302,8 +302,11 @@ def test_readme_headline_block_is_generated_from_the_digests(built, tmp_path, ca
     assert "stale text" not in text and text.startswith("# Project") and text.endswith("after\n")
     block = text.split(START)[1].split(END)[0]
     assert "[synth](report/synth/index.md)" in block
-    assert "| ddqn-hc | 5/5 | 5,000 [5,000, 5,000] | 1.00 [1.00, 1.00] | 470.0 [" in block
-    assert "| lqr | — |" in block
+    # issue 21: the README's block is the findings; the headline tables are in report/README.md
+    assert "| ddqn-hc |" not in block
+    index = (root / "report" / "README.md").read_text()
+    assert "| ddqn-hc | 5 | 5,000 [5,000, 5,000] (5/5 solved) | 0 [0, 0] | 1.00 [1.00, 1.00] | 470.0 [" in index
+    assert "| lqr | 5 | — (not trained) |" in index
     assert main(["report", "--readme", str(readme), "--out", str(root / "report")]) == 0
     assert readme.read_text() == text  # idempotent
     readme.write_text("# no markers\n")

@@ -211,9 +211,14 @@ def test_report_and_readme_state_targets_and_cost(tmp_path, capsys):
     readme.write_text(f"# P\n\n{START}\n{END}\n")
     assert main(["report", "--readme", str(readme), "--out", str(tmp_path / "report")]) == 0
     block = readme.read_text().split(START)[1].split(END)[0]
-    assert "- Target missed: median greedy steps to 475 <= 15,000 — measured 35,000." in block
-    assert "- Target met: 5/5 seeds within 6,000 steps — measured 5/5 seeds." in block
-    assert "- What to use: fewest env steps to solve 5/5 seeds (teacher charged): ddqn-hc" in block
+    # issue 21: the README's block holds one targets finding per study; each target's own line is
+    # in the report index (report/README.md)
+    assert "Targets: 1 of 2 met; missed: median greedy steps to 475 <= 15,000 — measured 35,000." in block
+    assert "**: What to use: fewest env steps to solve 5/5 seeds (teacher charged): ddqn-hc" in block
+    index = (tmp_path / "report" / "README.md").read_text()
+    assert "- Target missed: median greedy steps to 475 <= 15,000 — measured 35,000." in index
+    assert "- Target met: 5/5 seeds within 6,000 steps — measured 5/5 seeds." in index
+    assert "- What to use: fewest env steps to solve 5/5 seeds (teacher charged): ddqn-hc" in index
     assert "Moonshot" not in block
     spec.write_text(SPEC.replace('measure = "greedy_steps"\nat_most', 'measure = "steps"\nat_most'))
     assert main(["report", str(spec), "--runs", str(tmp_path / "runs"), "--out", str(tmp_path / "r2")]) == 2

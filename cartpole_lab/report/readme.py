@@ -238,9 +238,7 @@ def _moonshot_finding(d: Mapping[str, Any]) -> tuple[str, list[str]] | None:
     keys = list(m) if isinstance(m, Mapping) else []
     plants = [p for p in m.get("failing_plants", []) if isinstance(p, Mapping)] if keys else []
     keys += [k for p in plants for k in p]
-    caveats = (
-        [] if any("last" in str(k) for k in keys) else ["best checkpoint only (the last is in the report)"]
-    )
+    caveats = [] if any("last" in str(k) for k in keys) else ["best checkpoint only"]
     return text, caveats
 
 

@@ -155,7 +155,7 @@ def test_each_finding_has_its_number_its_caveat_and_its_link():
         "m: best-checkpoint final IQM 500 is met by the best checkpoint only (last checkpoint 296.2)"
         in target
     )
-    assert "10 seeds per method" in target
+    assert "10 seeds per method and variant" in target
     assert "Claims of the project report: 1 held, 1 did not hold, 0 inconclusive" in claims
     assert "our questions: 0 held, 0 did not hold, 1 inconclusive" in claims
     assert "3 comparisons, no multiple-comparison correction" in claims

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from cartpole_lab.report.build import build_report
+from cartpole_lab.report.build import build_report, write_index
 from cartpole_lab.report.readme import update_readme
 
 
@@ -17,7 +17,7 @@ def register(sub: argparse._SubParsersAction) -> None:
             "Read the run records of a study (runs/NAME/) and write report/NAME/index.md, "
             "report.json, figures (PNG) and tables (CSV) -- with --html also index.html and SVG "
             "figures; then rewrite report/README.md, the index of every study report. --readme "
-            "rewrites the README's headline block from the reports."
+            "rewrites the README's Findings block (and the index) from the reports."
         ),
     )
     p.add_argument(
@@ -47,13 +47,16 @@ def register(sub: argparse._SubParsersAction) -> None:
         nargs="?",
         const="README.md",
         metavar="README",
-        help="rewrite the headline block of README (README.md) from the reports under --out",
+        help=(
+            "rewrite the Findings block of README (README.md) and the index OUT/README.md "
+            "(every study's headline table) from the reports under --out"
+        ),
     )
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    """Build the report and print where it is (and/or rewrite the README's headline block)."""
+    """Build the report and print where it is (and/or rewrite the README's Findings and the index)."""
 
     if args.study is None and args.readme is None:
         raise ValueError("report: give a study (studies/NAME.toml or NAME), --readme, or both")
@@ -92,5 +95,6 @@ def _readme(args: argparse.Namespace) -> int:
     if not readme.is_file():
         raise ValueError(f"--readme: {readme} is not a file")
     update_readme(readme, args.out)
-    print(f"  headline block of {readme} rewritten from {args.out}/*/report.json")
+    index = write_index(args.out)
+    print(f"  Findings block of {readme} and {index} rewritten from {args.out}/*/report.json")
     return 0

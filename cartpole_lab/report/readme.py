@@ -171,12 +171,14 @@ def _study_caveats(d: Mapping[str, Any], path: Path | None = None) -> list[str]:
     if isinstance(n, int) and n > 0:
         commit = str(stale["records_commit"])[:7]
         out.append(f"records {n} training-code commit{'s' if n != 1 else ''} old ({commit})")
-    seeds = sorted(
-        {int(r["seeds"]) for r in d.get("headline", []) if _trained(r) and _num(r.get("seeds")) > 0}
-    )
+    # seeds per method and variant: the cost rows are per variant, the headline rows may pool variants
+    rows = [r for r in d.get("cost", []) if isinstance(r, Mapping)] or [
+        r for r in d.get("headline", []) if isinstance(r, Mapping) and _trained(r)
+    ]
+    seeds = sorted({int(r["seeds"]) for r in rows if _num(r.get("seeds")) > 0})
     if seeds:
         out.append(
-            f"{seeds[0]} seeds per method" if len(seeds) == 1 else f"{seeds[0]}-{seeds[-1]} seeds per method"
+            f"{seeds[0]}" + (f"-{seeds[-1]}" if len(seeds) > 1 else "") + " seeds per method and variant"
         )
     return out
 

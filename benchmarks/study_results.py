@@ -1,25 +1,32 @@
-"""A study report's learners side by side, as Markdown for ``benchmarks/RESULTS.md``.
+"""A study report's learners side by side, as a Markdown section for ``benchmarks/RESULTS.md``.
 
-Reads the committed report's CSV tables (``report/NAME/tables/``), so the numbers are the
-report's own, never typed by hand: per method, seeds solved, env steps to the greedy threshold
-(teacher charged; median over all seeds, unsolved seeds counting as never), own steps, wall
-seconds to the threshold, stability after the first solve, and the final return of the last and
-the best checkpoint. The ratio column compares the median steps with a reference method's.
+Reads the committed report's CSV tables (``report/NAME/tables/``) and its ``report.json``, so the
+numbers are the report's own, never typed by hand: per method (and variant), seeds solved, env
+steps to the greedy threshold (teacher charged; median over all seeds, unsolved seeds counting as
+never), own steps, wall seconds to the threshold, stability after the first solve, and the final
+return of the last and the best checkpoint. The ratio column compares the median steps with a
+reference method's. The section's first line names the command that wrote it and the commits the
+numbers come from: the report's ``code_version`` (the build) and ``records_code_version`` (the
+commit that made the run records), with the runs and the study's wall time from its provenance.
 
-Run: ``python benchmarks/study_results.py peers --reference sb3-dqn``
+Run: ``python benchmarks/study_results.py peers --reference sb3-dqn`` (``--table-only``: the
+table without the heading and the provenance line).
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
+import json
 import math
+import shlex
 from pathlib import Path
+from typing import Any
 
 
-def _rows(path: Path) -> dict[str, dict[str, str]]:
+def _rows(path: Path) -> dict[tuple[str, str], dict[str, str]]:
     with path.open(newline="") as f:
-        return {r["method"]: r for r in csv.DictReader(f)}
+        return {(r["method"], r.get("variant", "")): r for r in csv.DictReader(f)}
 
 
 def _num(text: str, digits: int = 0) -> str:
@@ -31,24 +38,33 @@ def _num(text: str, digits: int = 0) -> str:
     return f"{x:,.{digits}f}"
 
 
+def _threshold(eff: dict[tuple[str, str], dict[str, str]]) -> str:
+    values = {float(r["threshold"]) for r in eff.values() if r.get("threshold")}
+    return f"{values.pop():g}" if len(values) == 1 else "the threshold"
+
+
 def table(report: Path, reference: str | None) -> str:
-    """The Markdown table of a report's learners."""
+    """The Markdown table of a report's learners (one row per method, or per method and variant)."""
     tables = report / "tables"
     eff, cost = _rows(tables / "sample_efficiency.csv"), _rows(tables / "cost.csv")
     stab, final = _rows(tables / "stability.csv"), _rows(tables / "final_performance.csv")
-    ref = float(eff[reference]["median_steps_all_seeds"]) if reference in eff else None
+    multi = len({v for _, v in eff}) > 1
+    refs = {v: float(r["median_steps_all_seeds"]) for (m, v), r in eff.items() if m == reference}
+    at = _threshold(eff)
     lines = [
-        "| method | seeds solved | median env steps to 475, teacher charged (all seeds) | ratio to "
-        f"{reference or '-'} | median own steps | wall s to 475 (IQM of solved) | stability (IQM) | "
+        f"| method | seeds solved | median env steps to {at}, teacher charged (all seeds) | ratio to "
+        f"{reference or '-'} | median own steps | wall s to {at} (IQM of solved) | stability (IQM) | "
         "final, last (IQM) | final, best (IQM) |",
         "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
     ]
-    for method, e in eff.items():
-        med = float(e["median_steps_all_seeds"])
+    for key, e in eff.items():
+        method, variant = key
+        med, ref = float(e["median_steps_all_seeds"]), refs.get(variant)
         ratio = f"{med / ref:.2f}x" if ref and math.isfinite(med) and math.isfinite(ref) else "n/a"
-        c, s, fi = cost.get(method, {}), stab.get(method, {}), final.get(method, {})
+        c, s, fi = cost.get(key, {}), stab.get(key, {}), final.get(key, {})
+        name = f"{method} [{variant}]" if multi else method
         lines.append(
-            f"| {method} | {e['solved']}/{e['seeds']} | {_num(e['median_steps_all_seeds'])} | {ratio} | "
+            f"| {name} | {e['solved']}/{e['seeds']} | {_num(e['median_steps_all_seeds'])} | {ratio} | "
             f"{_num(e['median_own_steps_all_seeds'])} | {_num(c.get('wall_to_threshold_iqm', 'nan'), 1)} | "
             f"{_num(s.get('stability_iqm', 'nan'), 2)} | {_num(fi.get('last_iqm', 'nan'), 1)} | "
             f"{_num(fi.get('best_iqm', 'nan'), 1)} |"
@@ -56,13 +72,57 @@ def table(report: Path, reference: str | None) -> str:
     return "\n".join(lines)
 
 
+def provenance_line(report: Path, command: str) -> str:
+    """``Command: ... — report built at <code_version>, records made by <records_code_version>; ...``."""
+    digest: dict[str, Any] = {}
+    if (report / "report.json").is_file():
+        digest = json.loads((report / "report.json").read_text(encoding="utf-8"))
+    prov, runs = digest.get("provenance", {}), digest.get("runs", {})
+    parts = [
+        f"report built at code_version `{prov.get('code_version', 'unknown')}`",
+        f"run records made by records_code_version `{prov.get('records_code_version', 'unknown')}`",
+    ]
+    if prov.get("records_stale_text"):
+        parts.append(f"at that build: {prov['records_stale_text']}")
+    if runs:
+        parts.append(f"{runs.get('complete', 0)} runs complete, {runs.get('failed', 0)} failed")
+    wall = prov.get("study_wall_seconds")
+    if isinstance(wall, (int, float)) and math.isfinite(wall):
+        machine = prov.get("machine", "an unrecorded machine")
+        parts.append(
+            f"the study's wall time (first run's start to last run's end) {wall:,.0f} s on {machine}"
+        )
+    if prov.get("date"):
+        parts.append(f"built {prov['date']}")
+    return f"Command: `{command}` (from `{report.as_posix()}/tables/*.csv`; " + "; ".join(parts) + ")."
+
+
+def section(report: Path, reference: str | None, command: str, title: str | None = None) -> str:
+    """A ``### `` section: heading, the provenance line (:func:`provenance_line`) and the table."""
+    heading = title or f"The `{report.name}` study's learners side by side"
+    return f"### {heading}\n\n{provenance_line(report, command)}\n\n{table(report, reference)}\n"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("study", help="the study's report folder name under report/")
     parser.add_argument("--reference", help="method the median steps are compared with")
     parser.add_argument("--report-dir", default="report")
+    parser.add_argument("--title", help="the section's heading (default: the study's learners side by side)")
+    parser.add_argument("--table-only", action="store_true", help="the table alone, no heading or provenance")
     args = parser.parse_args()
-    print(table(Path(args.report_dir) / args.study, args.reference))
+    report = Path(args.report_dir) / args.study
+    if args.table_only:
+        print(table(report, args.reference))
+        return
+    command = f"python benchmarks/study_results.py {args.study}" + (
+        f" --reference {args.reference}" if args.reference else ""
+    )
+    if args.report_dir != "report":
+        command += f" --report-dir {shlex.quote(args.report_dir)}"
+    if args.title:
+        command += f" --title {shlex.quote(args.title)}"
+    print(section(report, args.reference, command, args.title), end="")
 
 
 if __name__ == "__main__":

@@ -1,4 +1,4 @@
-"""benchmarks/RESULTS.md: each section names its commit; the study sections are the reports' own (issue 21)."""
+"""benchmarks/RESULTS.md: each section names its commit; study sections are the reports' own (issue 21)."""
 
 import importlib.util
 import re

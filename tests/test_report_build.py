@@ -305,7 +305,8 @@ def test_readme_headline_block_is_generated_from_the_digests(built, tmp_path, ca
     # issue 21: the README's block is the findings; the headline tables are in report/README.md
     assert "| ddqn-hc |" not in block
     index = (root / "report" / "README.md").read_text()
-    assert "| ddqn-hc | 5 | 5,000 [5,000, 5,000] (5/5 solved) | 0 [0, 0] | 1.00 [1.00, 1.00] | 470.0 [" in index
+    row = "| ddqn-hc | 5 | 5,000 [5,000, 5,000] (5/5 solved) | 0 [0, 0] | 1.00 [1.00, 1.00] | 470.0 ["
+    assert row in index
     assert "| lqr | 5 | — (not trained) |" in index
     assert main(["report", "--readme", str(readme), "--out", str(root / "report")]) == 0
     assert readme.read_text() == text  # idempotent

@@ -125,6 +125,7 @@ def test_findings_are_capped_ranked_breadth_first_and_deterministic():
         for i in range(8)
     ]
     got = findings(digests)
+    assert MAX_FINDINGS == 12  # issue 21: at most twelve lines
     assert len(got) == MAX_FINDINGS
     # every study's first finding (its targets) before any study's second
     assert [f.study for f in got[:8]] == [f"s{i:02d}" for i in range(8)]

@@ -58,7 +58,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     ls.add_argument("--runs-dir", default=DEFAULT_RUNS_DIR, help="root of the run records (runs)")
     ls.set_defaults(func=list_cmd)
     e = actions.add_parser(
-        "export-best", help="copy the model of a study's best learner on a variant (e.g. into models/)"
+        "export-best",
+        help="copy the model of a study's best learner on a variant, chosen on its selection evaluations "
+        "(e.g. into models/), and score it on held-out episodes",
     )
     e.add_argument("study", help="a study file or name")
     e.add_argument("--variant", required=True, help="the variant (plant) whose best learner is shipped")
@@ -68,7 +70,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--checkpoint",
         choices=CHECKPOINTS,
         default="best",
-        help="rank and ship this checkpoint (best, default: it becomes the model's default weights)",
+        help="rank by this checkpoint's selection evaluation (best: the best periodic evaluation, last: the "
+        "last one) and ship it (best, default: it becomes the model's default weights)",
     )
     e.add_argument("--force", action="store_true", help="replace an existing model directory")
     _common(e)
@@ -381,12 +384,21 @@ def list_cmd(args: argparse.Namespace) -> int:
 
 
 def export_best_cmd(args: argparse.Namespace) -> int:
-    """Copy the best learner's model on a variant to ``--to``."""
+    """Copy the best learner's model on a variant (chosen on its selection evaluations) to ``--to``
+    and print its held-out evaluation."""
 
     spec = load_study(study_path(args.study, args.studies_dir), quick=args.quick)
     best = export_best(spec, args.variant, args.to, args.runs_dir, args.method, args.checkpoint, args.force)
+    held = best.held_out or {}
     print(
         f"{args.to}: {best.run_id} ({best.method}, seed {best.seed}), {best.checkpoint} checkpoint, "
-        f"mean final return {best.score:.1f}, best of {best.candidates} complete run(s) on {best.variant}"
+        f"chosen from {best.candidates} complete run(s) on {best.variant} by its selection evaluations "
+        f"(selection score {best.score:.1f}; final episodes not used)"
     )
+    if held:
+        print(
+            f"held-out evaluation: mean return {held['mean_return']:.1f} (std {held['std_return']:.1f}, "
+            f"min {held['min_return']:.0f}, max {held['max_return']:.0f}) over {held['episodes']} "
+            f"episodes from seed {held['seed']:,}, disjoint from the study's selection and final episodes"
+        )
     return 0

@@ -1,4 +1,5 @@
-"""Ship a study's best learner: pick the best complete agent run on a variant and copy its model.
+"""Ship a study's best learner: pick a complete agent run on a variant by its selection
+evaluations, copy its model and score the copy on fresh held-out episodes.
 
 ::
 
@@ -6,33 +7,84 @@
     from cartpole_lab.study.best import export_best
     best = export_best(load_study("studies/beat_the_teacher.toml"), "lat4-noise",
                        "models/beat-the-teacher-latency4")
-    best.run_id, best.score
+    best.run_id, best.score, best.held_out["mean_return"]
 
-The run is the complete agent run on the variant (of one method, or of any) with the highest mean
-final return of the chosen checkpoint on its own environment (``summary.json``: ``final_best`` for
-``"best"``, ``final.variant`` for ``"last"``; ties go to the first in expansion order). Its
-``model/`` directory is copied; with ``checkpoint="best"`` the best weights become the model's
-default (last) weights, so ``load_policy(path)`` and ``cartpole-lab eval PATH`` use them without
-``--checkpoint best``. ``metadata.json`` gains ``exported_from`` (study, run, method, variant,
-seed, checkpoint, score); the observation wrapper (history) is restored from the metadata as for
-any saved model.
+**Selection** uses the periodic greedy evaluations only (``evaluations.csv``, on the selection
+episodes), never the final (test) episodes of ``final.csv`` / ``summary.json``. The candidates are
+the complete agent runs on the variant (of one method, or of any) with a model and at least one
+evaluation; they are ranked by (:data:`RULES`):
+
+- ``checkpoint="best"``: the best periodic evaluation's mean return (the one that chose the run's
+  best checkpoint); ties go to the run that reached it at fewer env steps, then to the higher
+  mean of its last :data:`RECENT_EVALUATIONS` evaluations, then to the lower seed;
+- ``checkpoint="last"``: the last periodic evaluation's mean return; ties go to the higher mean
+  of the last :data:`RECENT_EVALUATIONS` evaluations, then to the lower seed.
+
+The chosen run's ``model/`` directory is copied; with ``checkpoint="best"`` the best weights
+become the model's default (last) weights, so ``load_policy(path)`` and ``cartpole-lab eval PATH``
+use them without ``--checkpoint best``. The copy is then evaluated on :data:`HELD_OUT_EPISODES`
+fresh episodes of the variant's environment whose seeds (:func:`held_out_seed`) are disjoint from
+the study's selection and final episodes. ``metadata.json`` gains ``exported_from`` (study, run,
+method, variant, seed, checkpoint, the selection rule, every candidate with its selection score,
+``final_episodes_used: false``) and ``held_out`` (seed, episodes, the seed ranges it avoids, mean,
+std, min, max return).
 """
 
 from __future__ import annotations
 
+import csv
 import json
+import math
 import shutil
 import tempfile
-from collections.abc import Mapping
-from dataclasses import dataclass
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
 from cartpole_lab.study import records
 from cartpole_lab.study.runner import plan
-from cartpole_lab.study.spec import OWN_CONDITION, StudySpec
+from cartpole_lab.study.spec import StudySpec
 
 CHECKPOINTS = ("best", "last")
+
+RECENT_EVALUATIONS = 5
+"""Evaluations whose mean breaks ties between candidates (the last ones of each run)."""
+
+HELD_OUT_EPISODES = 100
+"""Episodes of the held-out evaluation of an exported model."""
+
+HELD_OUT_STRIDE = 1_000_000
+"""The held-out episodes start at the first multiple of this above every episode seed in use."""
+
+RULES = {
+    "best": (
+        "highest best periodic (selection) evaluation mean return; ties: fewer env steps to reach it, "
+        f"then higher mean of the last {RECENT_EVALUATIONS} evaluations, then lower seed"
+    ),
+    "last": (
+        "highest last periodic (selection) evaluation mean return; ties: higher mean of the last "
+        f"{RECENT_EVALUATIONS} evaluations, then lower seed"
+    ),
+}
+"""How :func:`best_run` ranks candidates, per checkpoint (written into the model's metadata)."""
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """One complete agent run considered by :func:`best_run`, scored on its selection evaluations."""
+
+    run_id: str
+    method: str
+    seed: int
+    score: float
+    """Selection score: best (``checkpoint="best"``) or last periodic evaluation's mean return."""
+    at_env_steps: int
+    """Env steps (teacher's included) of the evaluation that gave ``score``."""
+    recent_mean: float
+    """Mean return of the last :data:`RECENT_EVALUATIONS` periodic evaluations."""
+    evaluations: int
+    """Periodic evaluations of the run."""
 
 
 @dataclass(frozen=True)
@@ -45,20 +97,60 @@ class BestRun:
     seed: int
     checkpoint: str
     score: float
-    """Mean final return of ``checkpoint`` on the run's own environment."""
+    """Its selection score (:attr:`Candidate.score`); no final (test) episode enters it."""
     model_dir: Path
     candidates: int
-    """Complete agent runs it was chosen from."""
+    """Complete agent runs with a model and evaluations it was chosen from."""
+    ranking: tuple[Candidate, ...] = ()
+    """Every candidate, best first."""
+    config: Mapping[str, Any] | None = None
+    """The chosen run's resolved config (its environment and evaluation protocol)."""
+    held_out: Mapping[str, Any] | None = None
+    """The exported model's held-out evaluation (:func:`export_best` only)."""
+
+    @property
+    def rule(self) -> str:
+        """How the candidates were ranked (:data:`RULES`)."""
+        return RULES[self.checkpoint]
 
 
-def _score(summary: Mapping[str, Any], checkpoint: str) -> float | None:
-    stats = (
-        summary.get("final_best") if checkpoint == "best" else (summary.get("final") or {}).get(OWN_CONDITION)
-    )
-    if isinstance(stats, Mapping) and OWN_CONDITION in stats and isinstance(stats[OWN_CONDITION], Mapping):
-        stats = stats[OWN_CONDITION]  # final_best may be keyed by condition like final
-    value = stats.get("mean_return") if isinstance(stats, Mapping) else None
-    return float(value) if isinstance(value, (int, float)) else None
+def selection_evaluations(run_dir: Path) -> list[dict[str, float]]:
+    """A run's periodic greedy evaluations (``evaluations.csv``): ``env_steps`` and ``mean_return``
+    per row, in order; rows without a finite mean return are left out."""
+    path = run_dir / records.EVALUATIONS
+    if not path.is_file():
+        return []
+    out = []
+    with path.open(newline="", encoding="utf-8") as fh:
+        for row in csv.DictReader(fh):
+            try:
+                value, steps = float(row["mean_return"]), float(row.get("env_steps") or 0)
+            except (KeyError, TypeError, ValueError):
+                continue
+            if math.isfinite(value):
+                out.append({"env_steps": steps, "mean_return": value})
+    return out
+
+
+def selection_score(
+    evaluations: Sequence[Mapping[str, float]], checkpoint: str
+) -> tuple[float, int, float] | None:
+    """``(score, at_env_steps, recent_mean)`` of a run's evaluations for ``checkpoint`` (see the
+    module docstring); ``None`` without evaluations."""
+    if not evaluations:
+        return None
+    returns = [float(e["mean_return"]) for e in evaluations]
+    recent = sum(returns[-RECENT_EVALUATIONS:]) / len(returns[-RECENT_EVALUATIONS:])
+    if checkpoint == "best":
+        i = max(range(len(returns)), key=lambda k: (returns[k], -k))  # the first evaluation at the max
+    else:
+        i = len(returns) - 1
+    return returns[i], int(evaluations[i]["env_steps"]), recent
+
+
+def _rank_key(c: Candidate, checkpoint: str, order: int) -> tuple[float, ...]:
+    steps = float(c.at_env_steps) if checkpoint == "best" else 0.0
+    return (-c.score, steps, -c.recent_mean, float(c.seed), float(order))
 
 
 def best_run(
@@ -68,12 +160,13 @@ def best_run(
     method: str | None = None,
     checkpoint: str = "best",
 ) -> BestRun:
-    """The complete agent run on ``variant`` (of ``method`` if given) with the best final return.
+    """The complete agent run on ``variant`` (of ``method`` if given) that ranks first on its
+    selection evaluations (see the module docstring).
 
     Raises
     ------
     ValueError
-        Unknown variant, method or checkpoint, or no complete agent run with a model and a score.
+        Unknown variant, method or checkpoint, or no complete agent run with a model and evaluations.
     """
     if checkpoint not in CHECKPOINTS:
         raise ValueError(f"checkpoint: expected one of {', '.join(CHECKPOINTS)}, got {checkpoint!r}")
@@ -85,31 +178,94 @@ def best_run(
         raise ValueError(f"method: no agent method {method!r} (agent methods: {', '.join(agents) or 'none'})")
     directory = records.study_dir(runs_dir, spec.name, spec.is_quick)
     runs, status = plan(spec, runs_dir)
-    best: tuple[float, Any] | None = None
-    count = 0
-    for run in runs:
+    scored: list[tuple[tuple[float, ...], Candidate, Any]] = []
+    for order, run in enumerate(runs):
         if run.kind != "agent" or run.variant != variant or (method is not None and run.method != method):
             continue
         if status[run.run_id] is not records.RunStatus.COMPLETE:
             continue
         run_dir = directory / run.run_id
-        score = _score(records.read_json(run_dir / records.SUMMARY), checkpoint)
-        if score is None or not (run_dir / records.MODEL_DIR / "metadata.json").is_file():
+        if not (run_dir / records.MODEL_DIR / "metadata.json").is_file():
             continue
-        count += 1
-        if best is None or score > best[0]:
-            best = (score, run)
-    if best is None:
+        evaluations = selection_evaluations(run_dir)
+        score = selection_score(evaluations, checkpoint)
+        if score is None:
+            continue
+        c = Candidate(run.run_id, run.method, run.seed, score[0], score[1], score[2], len(evaluations))
+        scored.append((_rank_key(c, checkpoint, order), c, run))
+    if not scored:
         who = f"method {method!r}" if method else "any agent method"
         raise ValueError(
-            f"no complete run of {who} on variant {variant!r} with a model and a {checkpoint} checkpoint "
-            f"score in {directory} (run the study first)"
+            f"no complete run of {who} on variant {variant!r} with a model and periodic evaluations "
+            f"in {directory} (run the study first)"
         )
-    score, run = best
+    scored.sort(key=lambda s: s[0])
+    _, top, run = scored[0]
     return BestRun(
-        run.run_id, run.method, run.variant, run.seed, checkpoint, score,
-        directory / run.run_id / records.MODEL_DIR, count,
+        run.run_id, run.method, run.variant, run.seed, checkpoint, top.score,
+        directory / run.run_id / records.MODEL_DIR, len(scored), tuple(c for _, c, _ in scored), run.config,
     )  # fmt: skip
+
+
+def used_seed_ranges(config: Mapping[str, Any]) -> dict[str, range]:
+    """The episode seeds a run's evaluations use: ``selection`` (periodic) and ``final``."""
+    ev = config.get("evaluation") or {}
+    out: dict[str, range] = {}
+    if "seed" in ev:
+        first = int(ev["seed"])
+        out["final"] = range(first, first + int(ev.get("final_episodes", 0)))
+    if "seed" in ev or "selection_seed" in ev:
+        first = int(ev.get("selection_seed", ev.get("seed", 0)))
+        out["selection"] = range(first, first + int(ev.get("episodes", 0)))
+    return out
+
+
+def held_out_seed(used: Mapping[str, range], episodes: int = HELD_OUT_EPISODES) -> int:
+    """First seed of ``episodes`` held-out episodes: the first multiple of :data:`HELD_OUT_STRIDE`
+    above every seed in ``used`` (and above 0).
+
+    Raises
+    ------
+    ValueError
+        The held-out seeds overlap a range of ``used`` (a check: cannot happen by construction).
+    """
+    top = max((r.stop for r in used.values() if len(r)), default=0)
+    first = (top // HELD_OUT_STRIDE + 1) * HELD_OUT_STRIDE
+    held = range(first, first + episodes)
+    for name, r in used.items():
+        if len(r) and held.start < r.stop and r.start < held.stop:
+            raise ValueError(f"held-out seeds {held.start}..{held.stop - 1} overlap the {name} seeds")
+    return first
+
+
+def held_out_evaluation(
+    model: str | Path,
+    env_id: str,
+    env_kwargs: Mapping[str, Any],
+    used: Mapping[str, range],
+    episodes: int = HELD_OUT_EPISODES,
+) -> dict[str, Any]:
+    """Greedy evaluation of the saved ``model`` (its default weights) on ``episodes`` fresh episodes
+    of ``env_id`` whose seeds avoid every range of ``used`` (:func:`held_out_seed`).
+
+    Returns ``{"env_id", "env_kwargs", "seed", "episodes", "disjoint_from", "mean_return",
+    "std_return", "min_return", "max_return"}``; ``disjoint_from`` maps each avoided range's name to
+    ``[first, last]``.
+    """
+    from cartpole_lab.evaluation import evaluate
+    from cartpole_lab.policies import load_policy
+
+    seed = held_out_seed(used, episodes)
+    result = evaluate(load_policy(model), env_id, episodes=episodes, seed=seed, **dict(env_kwargs))
+    summary = result.summary()
+    return {
+        "env_id": env_id,
+        "env_kwargs": json.loads(json.dumps(dict(env_kwargs))),
+        "seed": seed,
+        "episodes": episodes,
+        "disjoint_from": {k: [r.start, r.stop - 1] for k, r in used.items() if len(r)},
+        **{k: float(summary[k]) for k in ("mean_return", "std_return", "min_return", "max_return")},
+    }
 
 
 def export_best(
@@ -120,8 +276,10 @@ def export_best(
     method: str | None = None,
     checkpoint: str = "best",
     overwrite: bool = False,
+    held_out_episodes: int = HELD_OUT_EPISODES,
 ) -> BestRun:
-    """Copy the model of :func:`best_run` to ``to`` (see the module docstring).
+    """Copy the model of :func:`best_run` to ``to`` and score the copy on held-out episodes (see
+    the module docstring); the returned run carries the held-out evaluation.
 
     Raises
     ------
@@ -129,6 +287,8 @@ def export_best(
         As :func:`best_run`; the chosen model has no best checkpoint; ``to`` exists and is not
         ``overwrite``-able (only a saved model directory is replaced).
     """
+    from cartpole_lab.study.environment import env_kwargs
+
     best = best_run(spec, variant, runs_dir, method, checkpoint)
     dest = Path(to)
     if dest.exists():
@@ -136,6 +296,7 @@ def export_best(
             raise ValueError(f"{dest}: exists (give --force to replace it)")
         if not (dest / "metadata.json").is_file():
             raise ValueError(f"{dest}: exists and is not a saved model directory; not replaced")
+    config = best.config or {}
     meta = json.loads((best.model_dir / "metadata.json").read_text(encoding="utf-8"))
     dest.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=dest.parent, prefix=f".{dest.name}.") as tmp:
@@ -155,11 +316,21 @@ def export_best(
             "variant": best.variant,
             "seed": best.seed,
             "checkpoint": checkpoint,
-            "mean_final_return": best.score,
-            "candidates": best.candidates,
+            "selection": {
+                "rule": best.rule,
+                "episodes": "the periodic greedy evaluations (evaluations.csv, selection episodes)",
+                "final_episodes_used": False,
+                "score": best.score,
+                "candidates": [asdict(c) for c in best.ranking],
+            },
         }
+        (staged / "metadata.json").write_text(json.dumps(meta, indent=2) + "\n", encoding="utf-8")
+        env = config["env"]
+        held = held_out_evaluation(staged, env["id"], env_kwargs(env), used_seed_ranges(config),
+                                   held_out_episodes)  # fmt: skip
+        meta["held_out"] = held
         (staged / "metadata.json").write_text(json.dumps(meta, indent=2) + "\n", encoding="utf-8")
         if dest.exists():
             shutil.rmtree(dest)
         staged.rename(dest)
-    return best
+    return replace(best, held_out=held)

@@ -244,23 +244,28 @@ def held_out_evaluation(
     env_kwargs: Mapping[str, Any],
     used: Mapping[str, range],
     episodes: int = HELD_OUT_EPISODES,
+    checkpoint: str = "last",
 ) -> dict[str, Any]:
-    """Greedy evaluation of the saved ``model`` (its default weights) on ``episodes`` fresh episodes
-    of ``env_id`` whose seeds avoid every range of ``used`` (:func:`held_out_seed`).
+    """Greedy evaluation of the saved ``model`` (its default weights, or ``checkpoint="best"``) on
+    ``episodes`` fresh episodes of ``env_id`` whose seeds avoid every range of ``used``
+    (:func:`held_out_seed`).
 
-    Returns ``{"env_id", "env_kwargs", "seed", "episodes", "disjoint_from", "mean_return",
-    "std_return", "min_return", "max_return"}``; ``disjoint_from`` maps each avoided range's name to
-    ``[first, last]``.
+    Returns ``{"env_id", "env_kwargs", "checkpoint", "seed", "episodes", "disjoint_from",
+    "mean_return", "std_return", "min_return", "max_return"}``; ``disjoint_from`` maps each avoided
+    range's name to ``[first, last]``; ``checkpoint`` is the weights file evaluated (``last``: the
+    model's default weights).
     """
     from cartpole_lab.evaluation import evaluate
     from cartpole_lab.policies import load_policy
 
     seed = held_out_seed(used, episodes)
-    result = evaluate(load_policy(model), env_id, episodes=episodes, seed=seed, **dict(env_kwargs))
+    policy = load_policy(model, checkpoint=checkpoint)
+    result = evaluate(policy, env_id, episodes=episodes, seed=seed, **dict(env_kwargs))
     summary = result.summary()
     return {
         "env_id": env_id,
         "env_kwargs": json.loads(json.dumps(dict(env_kwargs))),
+        "checkpoint": checkpoint,
         "seed": seed,
         "episodes": episodes,
         "disjoint_from": {k: [r.start, r.stop - 1] for k, r in used.items() if len(r)},

@@ -212,7 +212,8 @@ def _how(meta: Mapping[str, Any]) -> str:
 def _commit(meta: Mapping[str, Any]) -> str:
     made = meta.get("made_by")
     if isinstance(made, Mapping):
-        return f"`{str(made['code_commit'])[:12]}`"
+        sha, plus, state = str(made["code_commit"]).partition("+")
+        return f"`{sha[:12]}`" + (f" (+{state}: uncommitted code)" if plus else "")
     return f"not recorded (package {meta.get('package_version', '?')})"
 
 
@@ -241,9 +242,9 @@ def _trained(meta: Mapping[str, Any]) -> str:
     steps = s.get("env_steps")
     teacher = s.get("teacher_steps") or 0
     budget = f"{steps:,} env steps" + (f" ({teacher:,} by the teacher)" if teacher else "") if steps else ""
-    return f"{meta.get('method', '?')} on {env}" + (
-        f", {s.get('episodes')} episodes, {budget}" if budget else ""
-    )
+    spent = f", {s.get('episodes')} episodes, {budget}" if budget else ""
+    taught = f" taught by {meta['teacher']}" if meta.get("teacher") else ""
+    return f"{meta.get('method', '?')}{taught} on {env}{spent}"
 
 
 def table_markdown(names: Sequence[str]) -> str:

@@ -225,15 +225,22 @@ def test_readme_moonshot_sentence_has_the_numbers(tmp_path):
     report = build_report(TEACH, tmp_path / "runs", tmp_path / "report")
     digest = json.loads((report.directory / "report.json").read_text())
     sentence = moonshot_sentence(digest)
-    # the teacher fails on "fail" (mean 104.5) and "fail2"; hyb wins on "fail" only
-    head = "Moonshot (issue 14) not reached: a taught learner beats the teacher on 1 of 2 plants"
+    # the teacher fails on "fail" (mean 104.5) and "fail2"; hyb wins on "fail" only, on both checkpoints
+    head = (
+        "Moonshot (issue 14: a taught learner beats the teacher on 2 plants where it fails) not reached on "
+        "the last checkpoint (1 of 2 plants tried), not reached on the best (1 of 2); 2 of 2 failing "
+        "plants tried."
+    )
     assert sentence.startswith(head)
-    assert "fail: hyb IQM 404.5 vs lqr 104.5, P(better) 1.00" in sentence
-    assert "fail2: hyb IQM 154.5 vs lqr 204.5, P(better) 0.00" in sentence
+    assert "fail (last and best checkpoints): hyb IQM 384.5 vs lqr 104.5" in sentence
+    assert "untaught ddqn 44.5 (P(taught better) 1.00 [1.00, 1.00])" in sentence
+    assert "fail2" not in sentence.removeprefix(head)  # no win there
     assert sentence in headline_markdown(tmp_path / "report")
 
 
 def test_readme_has_no_moonshot_line_where_the_teacher_fails_nowhere():
-    digest = {"moonshot": {"met": False, "plants": [], "won": {}, "failing_plants": []}}
+    digest = {
+        "moonshot": {"met_last": False, "met_best": False, "plants": [], "won_last": {}, "failing_plants": []}
+    }
     assert moonshot_sentence(digest) == ""
     assert moonshot_sentence({}) == ""

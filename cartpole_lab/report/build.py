@@ -39,7 +39,7 @@ from cartpole_lab.report.cost import cost_rows
 from cartpole_lab.report.figures import Figure, all_figures
 from cartpole_lab.report.layout import headline_table, report_blocks
 from cartpole_lab.report.records import StudyRecords, load_study_records
-from cartpole_lab.report.targets import evaluate_targets, moonshot_plants
+from cartpole_lab.report.targets import evaluate_targets
 from cartpole_lab.report.teacher import moonshot, teacher_rows
 
 logger = logging.getLogger(__name__)
@@ -323,9 +323,7 @@ def build_report(
     }
     if tables["who_wins"]:
         answer = moonshot(tables["who_wins"], statistic)
-        digest["moonshot"] = {"met": answer.met, "plants": answer.plants, "won": answer.won,
-                              "text": answer.text,
-                              "failing_plants": moonshot_plants(tables["who_wins"], statistic)}  # fmt: skip
+        digest["moonshot"] = answer.digest()  # per checkpoint (last, best); docs/report.md
     (directory / SUMMARY_FILE).write_text(json.dumps(_json_safe(digest), indent=2) + "\n", encoding="utf-8")
     write_index(root)
     return BuiltReport(

@@ -23,7 +23,7 @@ from cartpole_lab.report.cost import WALL_NOTE, what_to_use
 from cartpole_lab.report.figures import Figure
 from cartpole_lab.report.records import StudyRecords
 from cartpole_lab.report.targets import format_number
-from cartpole_lab.report.teacher import moonshot
+from cartpole_lab.report.teacher import moonshot, win_lines
 
 
 def format_value(x: Any, digits: int = 1) -> str:
@@ -334,7 +334,8 @@ def report_blocks(
 
 def who_wins_blocks(rows: Sequence[Mapping[str, Any]], statistic: str) -> list[doc.Block]:
     """The "who wins on each plant" section (:func:`~cartpole_lab.report.teacher.teacher_rows`)
-    and the answer to issue 14's moonshot; nothing for a study without a teacher."""
+    and the answer to issue 14's moonshot on the last checkpoint and the best, each win beside the
+    untaught learner and the best controller; nothing for a study without a teacher."""
     if not rows:
         return []
     s = statistic.upper()
@@ -343,13 +344,14 @@ def who_wins_blocks(rows: Sequence[Mapping[str, Any]], statistic: str) -> list[d
     out.append(
         doc.Paragraph(
             f"Per plant (variant with the teacher controller `{rows[0]['teacher']}`): every method's {s} "
-            "across seeds with its 95% CI. The score of a learner trained on the plant is its best "
-            "checkpoint (selected on the periodic evaluations, scored on the final episodes), its last "
-            "checkpoint beside it; a learner trained elsewhere (no teacher on its variant, e.g. domain "
-            "randomised) is scored by its last checkpoint under the evaluation condition named like the "
-            "plant; a controller by its final return. Margin: score minus the teacher's. P: probability "
-            "that a run of the method scores above a run of the teacher, with its 95% CI. "
-            "**Bold**: the winner (highest score)."
+            "across seeds with its 95% CI, on the last checkpoint (what training ends with: it leads) "
+            "and on the best (selected on the periodic evaluations, scored on the same final episodes). "
+            "A learner trained elsewhere (no teacher on its variant, e.g. domain randomised) is scored by "
+            "its last checkpoint under the evaluation condition named like the plant, on both columns; a "
+            "controller by its final return. P: probability that a run of the method scores above a run "
+            "of the teacher, with its 95% CI; it beats the teacher when the CI lies above 0.5. "
+            "**Bold**: the winner on the last checkpoint (highest). Margins over the teacher are in "
+            "`tables/who_wins.csv`."
         )
     )
     table = []
@@ -366,34 +368,91 @@ def who_wins_blocks(rows: Sequence[Mapping[str, Any]], statistic: str) -> list[d
                 name,
                 ", ".join(x for x in (role, trained) if x),
                 str(r["runs"]),
-                format_ci(r, f"score_{st}"),
                 format_ci(r, f"last_{st}"),
-                "" if teacher else f"{r['margin']:+.1f}",
+                "" if teacher else format_ci(r, "p_improvement_last", 2),
+                "" if teacher else str(r.get("verdict_last", "")),
+                format_ci(r, f"score_{st}"),
                 "" if teacher else format_ci(r, "p_improvement", 2),
                 "" if teacher else str(r["verdict"]),
             )
         )
-    header = ("plant", "method", "role", "runs", f"score ({s} [95% CI])", "last checkpoint",
-              "margin over teacher", "P(better than teacher)", "beats teacher?")  # fmt: skip
+    header = ("plant", "method", "role", "runs", f"last checkpoint ({s} [95% CI])",
+              "P(better than teacher), last", "beats teacher? last", "best checkpoint",
+              "P(better than teacher), best", "beats teacher? best")  # fmt: skip
     out.append(doc.Table(header, tuple(table), "tables/who_wins.csv"))
     answer = moonshot(rows, statistic)
     out.append(doc.Heading("The moonshot (issue 14)", 3))
     out.append(
         doc.Paragraph(
             "Target: on at least two plants where the nominal teacher's mean return is below 300, a learner "
-            f"taught by it ends (best checkpoint, 100 final episodes, 10 seeds) with an {s} above the "
-            "teacher's, with the 95% CI of the probability of improvement above 0.5. " + answer.text
+            f"taught by it ends (100 final episodes, 10 seeds) with an {s} above the teacher's, with the "
+            "95% CI of the probability of improvement above 0.5; answered on the last checkpoint and on "
+            "the best. " + answer.text
         )
     )
+    wins = win_lines(answer, statistic)
+    if wins:
+        out.append(
+            doc.Paragraph(
+                "Each win beside the plant's untaught learner (did the teaching matter?) and the best "
+                "controller on the plant:"
+            )
+        )
+        out.append(doc.Bullets(tuple(f"{line}." for line in wins)))
     if answer.reasons:
         out.append(
             doc.Bullets(
                 tuple(
-                    f"{v}: no taught learner beats the teacher: {why}." for v, why in answer.reasons.items()
+                    f"{v}: no taught learner beats the teacher on the last checkpoint: {why}."
+                    for v, why in answer.reasons.items()
                 )
             )
         )
+    out.extend(_teaching_table(rows, answer.plants, statistic))
     return out
+
+
+def _teaching_table(
+    rows: Sequence[Mapping[str, Any]], plants: Sequence[str], statistic: str
+) -> list[doc.Block]:
+    """Every taught learner on the plants where the teacher fails, per checkpoint, beside the
+    untaught learner and the best controller of the plant."""
+    s = statistic.upper()
+    st = statistic
+    table = []
+    for r in rows:
+        if not r["taught"] or r["variant"] not in plants:
+            continue
+        for checkpoint, value, untaught, pu, pc in (
+            ("last", f"last_{st}", f"untaught_last_{st}", "p_vs_untaught_last", "p_vs_controller_last"),
+            ("best", f"score_{st}", f"untaught_score_{st}", "p_vs_untaught", "p_vs_controller"),
+        ):
+            u = r.get("untaught") or ""
+            c = r.get("best_controller") or ""
+            table.append(
+                (
+                    str(r["variant"]),
+                    str(r["method"]),
+                    checkpoint,
+                    format_ci(r, value),
+                    f"{u} {format_ci(r, untaught)}" if u else "none",
+                    format_ci(r, pu, 2) if u else "",
+                    f"{c} {format_ci(r, f'best_controller_{st}')}" if c else "none",
+                    format_ci(r, pc, 2) if c else "",
+                )
+            )
+    if not table:
+        return []
+    header = ("plant", "taught learner", "checkpoint", s, f"untaught learner ({s})",
+              "P(taught better than untaught)", f"best controller ({s})",
+              "P(taught better than the best controller)")  # fmt: skip
+    return [
+        doc.Paragraph(
+            "Did the teaching matter? Every taught learner on the plants where the teacher fails, beside "
+            "the plant's untaught learner (plain DDQN) and its best controller (the teacher included)."
+        ),
+        doc.Table(header, tuple(table)),
+    ]
 
 
 _RULE = (

@@ -68,34 +68,61 @@ def _p(x: Mapping[str, Any]) -> str:
 
 
 def moonshot_sentence(d: Mapping[str, Any]) -> str:
-    """Issue 14's moonshot in one sentence with its numbers.
+    """Issue 14's moonshot in at most two sentences with its numbers: the verdict on the last
+    checkpoint and on the best, the failing plants tried and not tried, then each win (``best
+    checkpoint only`` where the last does not win) beside the untaught learner and the best
+    controller of its plant, with P(taught better) and its 95% CI.
 
     ``""`` for a digest without it, and for a study where the teacher fails on no plant (the
     question does not arise there; the study's own report still says so).
     """
     m = d.get("moonshot")
-    if not isinstance(m, Mapping):
+    if not isinstance(m, Mapping) or not m.get("plants"):
         return ""
+
+    def p_of(x: Mapping[str, Any], key: str) -> str:
+        return _p({"p_improvement": x.get(key), "p_improvement_ci_low": x.get(f"{key}_ci_low"),
+                   "p_improvement_ci_high": x.get(f"{key}_ci_high")})  # fmt: skip
+
     stat = str(d.get("provenance", {}).get("statistic", "iqm")).upper()
-    plants = list(m.get("failing_plants", []))
-    verdict = "reached" if m.get("met") else "not reached"
-    if not m.get("plants"):
-        return ""
-    parts = []
-    for p in plants:
-        if p.get("learner"):
-            parts.append(
-                f"{p['plant']}: {p['learner']} {stat} {p['learner_score']:.1f} vs {p['teacher']} "
-                f"{p['teacher_score']:.1f}, P(better) {_p(p)}"
-            )
-        else:
-            parts.append(f"{p['plant']}: no taught learner, {p['teacher']} {p['teacher_score']:.1f}")
-    won = m.get("won") or {}
-    text = (
-        f"Moonshot (issue 14) {verdict}: a taught learner beats the teacher on {len(won)} of "
-        f"{len(m['plants'])} plants where the teacher fails (2 needed)"
+    plants = list(m["plants"])
+    tried = list(m.get("tried", plants))
+    not_tried = [v for v in plants if v not in tried]
+    won = {k: dict(m.get(f"won_{k}") or {}) for k in ("last", "best")}
+    verdict = {k: "reached" if m.get(f"met_{k}") else "not reached" for k in ("last", "best")}
+    first = (
+        f"Moonshot (issue 14: a taught learner beats the teacher on 2 plants where it fails) "
+        f"{verdict['last']} on the last checkpoint ({len(won['last'])} of {len(tried)} plants tried), "
+        f"{verdict['best']} on the best ({len(won['best'])} of {len(tried)}); {len(tried)} of "
+        f"{len(plants)} failing plants tried"
+        + (f" ({', '.join(not_tried)}: no taught learner)" if not_tried else "")
+        + "."
     )
-    return text + (f" ({'; '.join(parts)})." if parts else ".")
+    parts = []
+    for p in m.get("failing_plants", []):
+        last, best = p.get("last") or {}, p.get("best") or {}
+        if last.get("won"):
+            at, tag = last, "last and best checkpoints" if best.get("won") else "last checkpoint"
+        elif best.get("won"):
+            at, tag = best, "best checkpoint only"
+        else:
+            continue
+        part = (
+            f"{p['plant']} ({tag}): {at['learner']} {stat} {at['learner_score']:.1f} vs {p['teacher']} "
+            f"{p['teacher_score']:.1f}"
+        )
+        if at.get("untaught"):
+            part += (
+                f", untaught {at['untaught']} {at['untaught_score']:.1f} "
+                f"(P(taught better) {p_of(at, 'p_vs_untaught')})"
+            )
+        if at.get("best_controller"):
+            part += (
+                f", best controller {at['best_controller']} {at['best_controller_score']:.1f} "
+                f"(P(taught better) {p_of(at, 'p_vs_controller')})"
+            )
+        parts.append(part)
+    return first + (f" Wins: {'; '.join(parts)}." if parts else "")
 
 
 def cost_sentence(d: Mapping[str, Any]) -> str:

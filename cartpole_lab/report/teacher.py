@@ -3,20 +3,26 @@
 A study *has a teacher* when one of its teacher-assisted learners (a hybrid) names as its teacher
 a policy that a controller method of the study also runs (``teacher = "lqr"`` beside a method
 with ``policy = "lqr"``). For every variant (plant) where that controller ran,
-:func:`teacher_rows` ranks every method on the plant:
+:func:`teacher_rows` scores every method on the plant:
 
 - controllers by their final return (one policy: no checkpoints);
-- learners trained on the plant by their best checkpoint (selected on the periodic evaluations,
-  scored on the final episodes), their last checkpoint beside it;
+- learners trained on the plant by their last checkpoint and their best one (selected on the
+  periodic evaluations, scored on the same final episodes);
 - learners trained on a variant without the teacher (e.g. a domain-randomised one) by their last
   checkpoint evaluated under an evaluation condition named like the plant (conditions are
-  evaluated with the last checkpoint only).
+  evaluated with the last checkpoint only; it stands for both checkpoints).
 
-Each row has the statistic across seeds with its 95% CI, the margin over the teacher and the
-probability of improvement over the teacher with its CI. :func:`moonshot` tests issue 14's
-target on these rows: on at least two plants where the teacher's mean return is below 300, a
-learner taught by it ends (best checkpoint) with a statistic above the teacher's and the 95% CI
-of its probability of improvement above 0.5.
+Each row has the statistic across seeds with its 95% CI on the last checkpoint and on the best,
+the margin over the teacher and the probability of improvement over the teacher with its CI, at
+each checkpoint. A taught row is also set beside the plant's untaught learner (plain DDQN trained
+on the plant: did the teaching matter?) and its best controller (the controller method with the
+highest statistic there, the teacher included), with P(taught better) and its CI.
+
+:func:`moonshot` tests issue 14's target on these rows, on the last checkpoint (what training
+ends with: it leads) and on the best: on at least two plants where the teacher's mean return is
+below 300, a learner taught by it ends with a statistic above the teacher's and the 95% CI of its
+probability of improvement above 0.5. It says which failing plants a taught learner was tried on
+and which not; :func:`win_lines` gives each win with the two comparisons.
 """
 
 from __future__ import annotations
@@ -130,16 +136,49 @@ def _demo_length(g: Group | None) -> float:
     return float(np.mean(steps)) if steps else np.nan
 
 
+def _untaught(entries: Sequence[PlantEntry], variant: str) -> PlantEntry | None:
+    """The untaught learner of a plant: the first plain DDQN trained on it, else the first other
+    learner trained on it without a teacher (``None``: none)."""
+    own = [
+        e for e in entries if e.trained_on == variant and e.role not in ("teacher", "controller", "hybrid")
+    ]
+    return next((e for e in own if e.role == "ddqn"), own[0] if own else None)
+
+
+def _best_controller(scored: Sequence[tuple[PlantEntry, Any, Any, Any, Any]]) -> PlantEntry | None:
+    """The controller (the teacher included) with the highest statistic on the plant."""
+    controllers = [s for s in scored if s[0].role in ("teacher", "controller") and np.isfinite(s[1].value)]
+    return max(controllers, key=lambda s: s[1].value)[0] if controllers else None
+
+
+def _ci(prefix: str, est: stats.Estimate) -> dict[str, float]:
+    return {prefix: est.value, f"{prefix}_ci_low": est.low, f"{prefix}_ci_high": est.high}
+
+
+NAN_ESTIMATE = stats.Estimate(np.nan, np.nan, np.nan, 0)
+
+
 def teacher_rows(analysis: StudyAnalysis, seed: int = 0) -> list[dict[str, Any]]:
     """The "who wins" table: one row per method and plant (see the module docstring).
 
     Columns: ``variant``, ``method``, ``role`` (``teacher``, ``controller``, ``ddqn``, ``hybrid``,
-    ...), ``trained_on``, ``taught`` (by this plant's teacher), ``runs``, ``score_<st>`` (+ CI:
-    the ranking value), ``last_<st>`` (+ CI), ``teacher_mean`` (the teacher's mean return over
-    its seeds), ``margin`` (score minus the teacher's statistic), ``p_improvement`` (+ CI, the
-    score against the teacher's final returns), ``verdict``, ``winner`` (highest score on the
-    plant), ``demo_length`` (a prefill's mean demonstration length, teacher-steps per episode),
-    ``env_steps`` (a learner's median training budget spent, teacher steps included).
+    ...), ``trained_on``, ``taught`` (by this plant's teacher), ``runs``, ``final_episodes`` /
+    ``final_episodes_last`` (per run, fewest), ``teacher``, ``teacher_mean`` (the teacher's mean
+    return over its seeds), ``demo_length`` (a prefill's mean demonstration length, teacher steps
+    per episode), ``env_steps`` (a learner's median training budget spent, teacher steps included).
+
+    Per checkpoint, the **last** (``last_<st>`` + CI, ``margin_last``, ``p_improvement_last`` + CI,
+    ``verdict_last``, ``winner``: highest last on the plant) and the **best** (``score_<st>`` + CI:
+    the best checkpoint of a learner trained on the plant, otherwise as the last; ``margin``,
+    ``p_improvement`` + CI, ``verdict``, ``winner_best``). Margins are over the teacher's statistic,
+    P is the probability that a run of the method scores above a run of the teacher.
+
+    Taught rows also have the two comparisons that say whether the teaching is what wins, at each
+    checkpoint (``_last`` suffix: the last; none: the best): ``untaught`` (the plant's untaught
+    learner, :func:`_untaught`), ``untaught_score_<st>`` / ``untaught_last_<st>``,
+    ``p_vs_untaught`` / ``p_vs_untaught_last`` (+ CI: P(taught better than untaught));
+    ``best_controller`` (the controller with the highest statistic on the plant, the teacher
+    included), ``best_controller_<st>``, ``p_vs_controller`` / ``p_vs_controller_last`` (+ CI).
     """
     st = analysis.statistic
     rows: list[dict[str, Any]] = []
@@ -154,40 +193,75 @@ def teacher_rows(analysis: StudyAnalysis, seed: int = 0) -> list[dict[str, Any]]
             score = stats.aggregate(e.score, st, seed=seed)
             last = stats.aggregate(e.last, st, seed=seed)
             if e is teacher:
-                poi = stats.Estimate(np.nan, np.nan, np.nan, 0)
+                poi = poi_last = NAN_ESTIMATE
             else:
                 poi = stats.probability_of_improvement(e.score, teacher.score, seed=seed)
-            scored.append((e, score, last, poi))
-        best = max((s for s in scored if np.isfinite(s[1].value)), key=lambda s: s[1].value, default=None)
-        for e, score, last, poi in scored:
-            rows.append(
-                {
-                    "variant": variant,
-                    "method": e.method,
-                    "role": e.role,
-                    "trained_on": e.trained_on,
-                    "taught": e.taught,
-                    "runs": score.n,
-                    "final_episodes": _final_episodes(e),
-                    f"score_{st}": score.value,
-                    f"score_{st}_ci_low": score.low,
-                    f"score_{st}_ci_high": score.high,
-                    f"last_{st}": last.value,
-                    f"last_{st}_ci_low": last.low,
-                    f"last_{st}_ci_high": last.high,
-                    "teacher": teacher.method,
-                    "teacher_mean": float(np.nanmean(teacher.score)) if teacher.score.size else np.nan,
-                    "margin": score.value - t_est.value,
-                    "p_improvement": poi.value,
-                    "p_improvement_ci_low": poi.low,
-                    "p_improvement_ci_high": poi.high,
-                    "verdict": "" if e is teacher else stats.verdict(poi),
-                    "winner": best is not None and e is best[0],
-                    "demo_length": _demo_length(e.group) if e.taught else np.nan,
-                    "env_steps": _env_steps(e.group) if e.role not in ("teacher", "controller") else np.nan,
-                }
-            )
+                poi_last = stats.probability_of_improvement(e.last, teacher.score, seed=seed)
+            scored.append((e, score, last, poi, poi_last))
+        finite = [s for s in scored if np.isfinite(s[2].value)]
+        best_last = max(finite, key=lambda s: s[2].value, default=None)
+        finite = [s for s in scored if np.isfinite(s[1].value)]
+        best_best = max(finite, key=lambda s: s[1].value, default=None)
+        untaught = _untaught(entries, variant)
+        controller = _best_controller(scored)
+        by_entry = {id(s[0]): s for s in scored}
+        for e, score, last, poi, poi_last in scored:
+            row: dict[str, Any] = {
+                "variant": variant,
+                "method": e.method,
+                "role": e.role,
+                "trained_on": e.trained_on,
+                "taught": e.taught,
+                "runs": score.n,
+                "final_episodes": _final_episodes(e, e.checkpoint),
+                "final_episodes_last": _final_episodes(e, "last"),
+                **_ci(f"score_{st}", score),
+                **_ci(f"last_{st}", last),
+                "teacher": teacher.method,
+                "teacher_mean": float(np.nanmean(teacher.score)) if teacher.score.size else np.nan,
+                "margin": score.value - t_est.value,
+                "margin_last": last.value - t_est.value,
+                **_ci("p_improvement", poi),
+                **_ci("p_improvement_last", poi_last),
+                "verdict": "" if e is teacher else stats.verdict(poi),
+                "verdict_last": "" if e is teacher else stats.verdict(poi_last),
+                "winner": best_last is not None and e is best_last[0],
+                "winner_best": best_best is not None and e is best_best[0],
+                "demo_length": _demo_length(e.group) if e.taught else np.nan,
+                "env_steps": _env_steps(e.group) if e.role not in ("teacher", "controller") else np.nan,
+            }
+            row.update(_comparisons(e, untaught, controller, by_entry, st, seed))
+            rows.append(row)
     return rows
+
+
+def _comparisons(
+    e: PlantEntry,
+    untaught: PlantEntry | None,
+    controller: PlantEntry | None,
+    by_entry: Mapping[int, tuple[PlantEntry, Any, Any, Any, Any]],
+    st: str,
+    seed: int,
+) -> dict[str, Any]:
+    """A taught row's comparisons with the untaught learner and the best controller (NaN / ``""``
+    for the other rows and where the plant has no such method)."""
+    out: dict[str, Any] = {"untaught": "", "best_controller": ""}
+    u = by_entry[id(untaught)] if e.taught and untaught is not None else None
+    c = by_entry[id(controller)] if e.taught and controller is not None else None
+    out["untaught"] = u[0].method if u else ""
+    out[f"untaught_score_{st}"] = u[1].value if u else np.nan
+    out[f"untaught_last_{st}"] = u[2].value if u else np.nan
+    pu = stats.probability_of_improvement(e.score, u[0].score, seed=seed) if u else NAN_ESTIMATE
+    pu_last = stats.probability_of_improvement(e.last, u[0].last, seed=seed) if u else NAN_ESTIMATE
+    out.update(_ci("p_vs_untaught", pu))
+    out.update(_ci("p_vs_untaught_last", pu_last))
+    out["best_controller"] = c[0].method if c else ""
+    out[f"best_controller_{st}"] = c[1].value if c else np.nan
+    pc = stats.probability_of_improvement(e.score, c[0].score, seed=seed) if c else NAN_ESTIMATE
+    pc_last = stats.probability_of_improvement(e.last, c[0].score, seed=seed) if c else NAN_ESTIMATE
+    out.update(_ci("p_vs_controller", pc))
+    out.update(_ci("p_vs_controller_last", pc_last))
+    return out
 
 
 def _env_steps(g: Group | None) -> float:
@@ -196,104 +270,264 @@ def _env_steps(g: Group | None) -> float:
     return float(np.median(steps)) if steps else np.nan
 
 
-def _final_episodes(e: PlantEntry) -> int:
-    """Final episodes per run behind the entry's score (the fewest over its runs; 0 if unknown)."""
+def _final_episodes(e: PlantEntry, checkpoint: str) -> int:
+    """Final episodes per run behind the entry's ``checkpoint`` (the fewest over its runs; 0 if
+    unknown)."""
     if e.group is None:
         return 0
     counts = []
     for m in e.group.metrics:
-        source = m.run.final_best if e.checkpoint == "best" else m.run.final
+        source = m.run.final_best if checkpoint == "best" else m.run.final
         cols = source.get(e.condition) or {}
         if "return" in cols:
             counts.append(int(cols["return"].size))
     return min(counts) if counts else 0
 
 
+CHECKPOINTS = ("last", "best")
+"""The moonshot's checkpoints, the last first: it is what training ends with."""
+
+
+def _columns(checkpoint: str, statistic: str) -> dict[str, str]:
+    """The row columns of one checkpoint (see :func:`teacher_rows`)."""
+    if checkpoint == "last":
+        value, p, untaught, episodes = f"last_{statistic}", "p_improvement_last", "untaught_last", "_last"
+        p_untaught, p_controller = "p_vs_untaught_last", "p_vs_controller_last"
+    else:
+        value, p, untaught, episodes = f"score_{statistic}", "p_improvement", "untaught_score", ""
+        p_untaught, p_controller = "p_vs_untaught", "p_vs_controller"
+    return {
+        "value": value,
+        "p": p,
+        "untaught": f"{untaught}_{statistic}",
+        "p_untaught": p_untaught,
+        "p_controller": p_controller,
+        "episodes": f"final_episodes{episodes}",
+    }
+
+
+def _p(r: Mapping[str, Any], key: str) -> dict[str, float]:
+    return {key: r[key], f"{key}_ci_low": r[f"{key}_ci_low"], f"{key}_ci_high": r[f"{key}_ci_high"]}
+
+
+def _finite(x: Any) -> float:
+    return float(x) if isinstance(x, (int, float)) and np.isfinite(x) else -np.inf
+
+
 @dataclass(frozen=True)
 class Moonshot:
-    """Issue 14's target on a study's records."""
+    """Issue 14's target on a study's records, on the last checkpoint and on the best."""
 
-    met: bool
-    """The target as stated, including its protocol (10 seeds, 100 final episodes)."""
+    met_last: bool
+    """The target as stated (its protocol included: 10 seeds, 100 final episodes), last checkpoint."""
+    met_best: bool
+    """The same on the best checkpoint (selected on the periodic evaluations)."""
     plants: list[str]
     """Plants where the teacher's mean return is below :data:`FAILING_TEACHER`."""
-    won: dict[str, str]
-    """Plant -> taught learner that beats the teacher there (statistic above, P CI above 0.5)."""
-    protocol: bool
+    tried: list[str]
+    """Those of :attr:`plants` where a learner taught by the teacher ran."""
+    not_tried: list[str]
+    """Those where none did."""
+    won_last: dict[str, str]
+    """Plant -> taught learner that beats the teacher there on the last checkpoint (statistic above,
+    P CI above 0.5)."""
+    won_best: dict[str, str]
+    """The same on the best checkpoint."""
+    protocol_last: bool
+    protocol_best: bool
     """Whether the winning rows have the target's seeds and final episodes."""
+    failing_plants: list[dict[str, Any]]
+    """Per plant of :attr:`plants`: the teacher, the best controller and, per checkpoint (``last``,
+    ``best``), the best taught learner with its P over the teacher, whether it won, the untaught
+    learner and P(taught better than untaught), P(taught better than the best controller)."""
     reasons: dict[str, str]
-    """Plant -> why no taught learner beats the teacher there (measured)."""
+    """Plant -> why no taught learner beats the teacher there on the last checkpoint (measured)."""
     text: str
+
+    def digest(self) -> dict[str, Any]:
+        """``report.json``'s ``moonshot``."""
+        keys = ("met_last", "met_best", "plants", "tried", "not_tried", "won_last", "won_best",
+                "protocol_last", "protocol_best", "failing_plants", "text")  # fmt: skip
+        return {k: getattr(self, k) for k in keys}
+
+
+def _plant_checkpoint(rs: Sequence[Mapping[str, Any]], checkpoint: str, statistic: str) -> dict[str, Any]:
+    """One failing plant at one checkpoint: its best taught learner (a winner first), whether it
+    beats the teacher, the protocol and the two comparisons."""
+    c = _columns(checkpoint, statistic)
+    teacher = rs[0]
+    t_value = teacher[f"score_{statistic}"]
+    taught = [r for r in rs if r["taught"]]
+    winners = [
+        r for r in taught
+        if r[c["value"]] > t_value and np.isfinite(r[f"{c['p']}_ci_low"]) and r[f"{c['p']}_ci_low"] > 0.5
+    ]  # fmt: skip
+    pool = winners or taught
+    if not pool:
+        return {"learner": "", "won": False}
+    b = max(pool, key=lambda r: _finite(r[c["value"]]))
+    protocol = (b["runs"] >= MOONSHOT_SEEDS and teacher["runs"] >= MOONSHOT_SEEDS
+                and b[c["episodes"]] >= MOONSHOT_EPISODES)  # fmt: skip
+    return {
+        "learner": str(b["method"]),
+        "learner_score": b[c["value"]],
+        **{k.replace(c["p"], "p_improvement"): v for k, v in _p(b, c["p"]).items()},
+        "won": bool(winners),
+        "protocol": bool(protocol),
+        "env_steps": b.get("env_steps", np.nan),
+        "untaught": str(b.get("untaught", "")),
+        "untaught_score": b.get(c["untaught"], np.nan),
+        **{k.replace(c["p_untaught"], "p_vs_untaught"): v for k, v in _p(b, c["p_untaught"]).items()},
+        "best_controller": str(b.get("best_controller", "")),
+        "best_controller_score": b.get(f"best_controller_{statistic}", np.nan),
+        **{k.replace(c["p_controller"], "p_vs_controller"): v for k, v in _p(b, c["p_controller"]).items()},
+    }
 
 
 def moonshot(rows: Sequence[Mapping[str, Any]], statistic: str = "iqm") -> Moonshot:
-    """Test issue 14's moonshot on :func:`teacher_rows`'s rows."""
+    """Test issue 14's moonshot on :func:`teacher_rows`'s rows, on the last checkpoint and the best."""
     s = statistic.upper()
     by_plant: dict[str, list[Mapping[str, Any]]] = {}
     for r in rows:
         by_plant.setdefault(str(r["variant"]), []).append(r)
     failing = [v for v, rs in by_plant.items() if rs[0]["teacher_mean"] < FAILING_TEACHER]
-    won: dict[str, str] = {}
+    tried = [v for v in failing if any(r["taught"] for r in by_plant[v])]
+    not_tried = [v for v in failing if v not in tried]
+    plants: list[dict[str, Any]] = []
+    won: dict[str, dict[str, str]] = {k: {} for k in CHECKPOINTS}
+    protocol = dict.fromkeys(CHECKPOINTS, True)
     reasons: dict[str, str] = {}
-    protocol = True
     for v in failing:
         rs = by_plant[v]
         teacher = rs[0]
-        t_value = teacher[f"score_{statistic}"]
-        taught = [r for r in rs if r["taught"]]
-        winners = [
-            r for r in taught
-            if r[f"score_{statistic}"] > t_value and np.isfinite(r["p_improvement_ci_low"])
-            and r["p_improvement_ci_low"] > 0.5
-        ]  # fmt: skip
-        if winners:
-            w = max(winners, key=lambda r: r[f"score_{statistic}"])
-            won[v] = str(w["method"])
-            ok = (w["runs"] >= MOONSHOT_SEEDS and teacher["runs"] >= MOONSHOT_SEEDS
-                  and w["final_episodes"] >= MOONSHOT_EPISODES)  # fmt: skip
-            protocol = protocol and ok
-            continue
-        t_text = f"the teacher {teacher['method']} has {s} {t_value:.1f} (mean {teacher['teacher_mean']:.1f})"
-        if not taught:
+        controllers = [r for r in rs if r["role"] in ("teacher", "controller")]
+        ctrl = max(controllers, key=lambda r: _finite(r[f"score_{statistic}"]))
+        entry: dict[str, Any] = {
+            "plant": v,
+            "teacher": str(teacher["method"]),
+            "teacher_score": teacher[f"score_{statistic}"],
+            "teacher_mean": teacher["teacher_mean"],
+            "tried": v in tried,
+            "best_controller": str(ctrl["method"]),
+            "best_controller_score": ctrl[f"score_{statistic}"],
+        }
+        for checkpoint in CHECKPOINTS:
+            at = _plant_checkpoint(rs, checkpoint, statistic)
+            entry[checkpoint] = at
+            if at["won"]:
+                won[checkpoint][v] = at["learner"]
+                protocol[checkpoint] = protocol[checkpoint] and at["protocol"]
+        plants.append(entry)
+        t_text = (
+            f"the teacher {teacher['method']} has {s} {entry['teacher_score']:.1f} "
+            f"(mean {teacher['teacher_mean']:.1f})"
+        )
+        if v not in tried:
             reasons[v] = f"no learner taught by {teacher['method']} ran here; {t_text}"
-            continue
-        b = max(
-            taught, key=lambda r: r[f"score_{statistic}"] if np.isfinite(r[f"score_{statistic}"]) else -np.inf
-        )
-        why = (
-            f"{t_text}; the best taught learner {b['method']} has {s} {b[f'score_{statistic}']:.1f} "
-            f"(best checkpoint), P(better than the teacher) = {_fmt_p(b)}"
-        )
-        if np.isfinite(b.get("env_steps", np.nan)):
-            why += f", after {b['env_steps']:,.0f} env steps (median, teacher's included)"
-        demos = [r["demo_length"] for r in taught if np.isfinite(r["demo_length"])]
-        if demos:
-            why += f"; the teacher's prefill demonstrations lasted {np.mean(demos):.1f} steps on average"
-        reasons[v] = why
-    met = len(won) >= MOONSHOT_PLANTS and protocol
-    if not failing:
-        text = f"Not applicable: on no plant is the teacher's mean return below {FAILING_TEACHER:g}."
-    else:
-        head = (
-            f"The teacher's mean return is below {FAILING_TEACHER:g} on {len(failing)} plant(s) "
-            f"({', '.join(failing)}); a learner taught by it beats it ({s} above, 95% CI of the "
-            f"probability of improvement above 0.5) on {len(won)}"
-            + (f" ({', '.join(f'{v}: {m}' for v, m in won.items())})" if won else "")
-            + f". The target asks for {MOONSHOT_PLANTS} such plants with {MOONSHOT_SEEDS} seeds and "
-            f"{MOONSHOT_EPISODES} final episodes: "
-        )
-        if met:
-            verdict = "**met**."
-        elif len(won) >= MOONSHOT_PLANTS:
-            verdict = (
-                "**not met on the target's protocol** (too few seeds or final episodes in these records)."
+        elif not entry["last"]["won"]:
+            last, best = entry["last"], entry["best"]
+            why = (
+                f"{t_text}; the best taught learner {last['learner']} has {s} {last['learner_score']:.1f} on "
+                f"the last checkpoint, P(better than the teacher) = {_fmt_p(last, 'p_improvement')}"
             )
+            why += (
+                f"; on the best checkpoint {best['learner']} "
+                + ("beats it" if best["won"] else "does not")
+                + f" ({s} {best['learner_score']:.1f}, P = {_fmt_p(best, 'p_improvement')})"
+            )
+            if np.isfinite(last.get("env_steps", np.nan)):
+                why += f", after {last['env_steps']:,.0f} env steps (median, teacher's included)"
+            demos = [r["demo_length"] for r in rs if r["taught"] and np.isfinite(r["demo_length"])]
+            if demos:
+                why += f"; the teacher's prefill demonstrations lasted {np.mean(demos):.1f} steps on average"
+            reasons[v] = why
+    met = {k: len(won[k]) >= MOONSHOT_PLANTS and protocol[k] for k in CHECKPOINTS}
+    text = _moonshot_text(failing, tried, not_tried, won, met, s)
+    return Moonshot(met["last"], met["best"], failing, tried, not_tried, won["last"], won["best"],
+                    protocol["last"], protocol["best"], plants, reasons, text)  # fmt: skip
+
+
+def _moonshot_text(
+    failing: Sequence[str],
+    tried: Sequence[str],
+    not_tried: Sequence[str],
+    won: Mapping[str, Mapping[str, str]],
+    met: Mapping[str, bool],
+    s: str,
+) -> str:
+    if not failing:
+        return f"Not applicable: on no plant is the teacher's mean return below {FAILING_TEACHER:g}."
+    head = (
+        f"The teacher's mean return is below {FAILING_TEACHER:g} on {len(failing)} plant(s) "
+        f"({', '.join(failing)}); a learner taught by it was tried on {len(tried)} of them"
+        + (f" (not tried: {', '.join(not_tried)})" if not_tried else "")
+        + f". A taught learner beats the teacher ({s} above, 95% CI of the probability of improvement "
+        "above 0.5) "
+    )
+    parts = []
+    for k in CHECKPOINTS:
+        names = f" ({', '.join(f'{v}: {m}' for v, m in won[k].items())})" if won[k] else ""
+        parts.append(f"on the {k} checkpoint on {len(won[k])} of {len(tried)} tried{names}")
+    head += ", ".join(parts) + (
+        f". The target asks for {MOONSHOT_PLANTS} such plants with {MOONSHOT_SEEDS} seeds and "
+        f"{MOONSHOT_EPISODES} final episodes: "
+    )
+    verdicts = []
+    for k in CHECKPOINTS:
+        if met[k]:
+            v = "**met**"
+        elif len(won[k]) >= MOONSHOT_PLANTS:
+            v = "**not met on the target's protocol** (too few seeds or final episodes in these records)"
         else:
-            verdict = "**not met**."
-        text = head + verdict
-    return Moonshot(met, failing, won, protocol, reasons, text)
+            v = "**not met**"
+        verdicts.append(f"on the {k} checkpoint {v}")
+    text = head + ", ".join(verdicts) + "."
+    if met["best"] and not met["last"]:
+        text += " The best-checkpoint result does not hold for the policy training ends with."
+    return text
 
 
-def _fmt_p(r: Mapping[str, Any]) -> str:
-    return stats.Estimate(r["p_improvement"], r["p_improvement_ci_low"], r["p_improvement_ci_high"],
-                          int(r["runs"])).format(2)  # fmt: skip
+def win_lines(answer: Moonshot, statistic: str = "iqm") -> list[str]:
+    """One line per plant and checkpoint where a taught learner beats the teacher, with the untaught
+    learner and the best controller beside it (did the teaching matter? is a controller better?)."""
+    s = statistic.upper()
+    out = []
+    for p in answer.failing_plants:
+        for k in CHECKPOINTS:
+            at = p.get(k) or {}
+            if not at.get("won"):
+                continue
+            line = (
+                f"{p['plant']}, {k} checkpoint: {at['learner']} {s} {at['learner_score']:.1f} against the "
+                f"teacher {p['teacher']}'s {p['teacher_score']:.1f}, P(better than the teacher) = "
+                f"{_fmt_p(at, 'p_improvement')}"
+            )
+            if at.get("untaught"):
+                line += (
+                    f"; untaught {at['untaught']} {s} {at['untaught_score']:.1f}, P(taught better than "
+                    f"untaught) = {_fmt_p(at, 'p_vs_untaught')} ({_teaching(at)})"
+                )
+            else:
+                line += "; no untaught learner on this plant"
+            if at.get("best_controller"):
+                line += (
+                    f"; best controller {at['best_controller']} {s} {at['best_controller_score']:.1f}, "
+                    f"P(taught better than {at['best_controller']}) = {_fmt_p(at, 'p_vs_controller')}"
+                )
+            out.append(line)
+    return out
+
+
+def _teaching(at: Mapping[str, Any]) -> str:
+    """What P(taught better than untaught) says about the teaching."""
+    verdict = stats.verdict(stats.Estimate(at["p_vs_untaught"], at["p_vs_untaught_ci_low"],
+                                           at["p_vs_untaught_ci_high"], 0))  # fmt: skip
+    return {
+        "held": "the teaching helped",
+        "did not hold": "the untaught learner is better",
+        "inconclusive": "no clear difference: the teaching may not be what wins",
+    }[verdict]
+
+
+def _fmt_p(r: Mapping[str, Any], key: str = "p_improvement") -> str:
+    return stats.Estimate(r[key], r[f"{key}_ci_low"], r[f"{key}_ci_high"], 0).format(2)

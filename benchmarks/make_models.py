@@ -124,6 +124,8 @@ def score(name: str) -> dict[str, Any]:
     path = MODELS_DIR / name
     meta["held_out"] = held_out_evaluation(path, env_id, kwargs, used, HELD_OUT_EPISODES)
     exported = isinstance(meta.get("exported_from"), Mapping)
+    if exported:  # an export's default weights are the run's chosen checkpoint
+        meta["held_out"]["checkpoint"] = str(meta["exported_from"].get("checkpoint", "last"))
     if isinstance(meta.get("best"), Mapping) and not exported:  # an export's default weights are its pick
         meta["held_out_best"] = held_out_evaluation(path, env_id, kwargs, used, HELD_OUT_EPISODES, "best")
     else:
@@ -277,7 +279,9 @@ these methods), the study's best learner by `cartpole-lab study export-best` fro
 records (chosen on the selection evaluations only). It then scores each on {episodes} fresh
 greedy episodes of its own environment whose seeds are disjoint from every evaluation seed its
 training or its study used (`held_out` in the metadata; `held_out_best` for the best checkpoint),
-and writes the table below from the metadata alone.
+and writes the table below from the metadata alone. A row marked "(before this script)" was not
+remade: the study records it comes from were not on the machine that ran the script
+(`python benchmarks/make_models.py --runs-dir RUNS` re-exports it from them).
 
 """
 

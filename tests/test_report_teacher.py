@@ -273,3 +273,21 @@ def test_report_has_the_section_only_with_a_teacher(tmp_path):
     assert "Who wins" not in other.markdown.read_text() and "moonshot" not in json.loads(
         (other.directory / "report.json").read_text()
     )
+
+
+def test_readme_sentence_of_an_older_digest_says_best_checkpoint_only():
+    digest = {
+        "moonshot": {
+            "met": True,
+            "plants": ["a", "b", "c"],
+            "won": {"a": "dqfd", "b": "jsrl"},
+            "failing_plants": [
+                {"plant": "a", "learner": "dqfd"},
+                {"plant": "b", "learner": "jsrl"},
+                {"plant": "c", "learner": ""},
+            ],
+        }
+    }
+    sentence = moonshot_sentence(digest)
+    assert sentence.startswith("Moonshot (issue 14), best checkpoint only")
+    assert "on 2 of 2 failing plants tried (c: no taught learner)" in sentence and "reached" not in sentence

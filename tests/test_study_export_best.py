@@ -141,7 +141,9 @@ def test_export_best_picks_the_selection_winner_not_the_final_one(study, tmp_pat
     assert "mean_final_return" not in chosen
     # the held-out evaluation: fresh seeds, disjoint from the selection and final ones, reproducible
     held = meta["held_out"]
-    assert held["seed"] == 3_000_000 and held["episodes"] == HELD_OUT_EPISODES
+    assert (
+        held["seed"] == 3_000_000 and held["episodes"] == HELD_OUT_EPISODES and held["checkpoint"] == "best"
+    )
     assert held["disjoint_from"] == {"final": [1_000_000, 1_000_099], "selection": [2_000_000, 2_000_001]}
     assert str(held["mean_return"]) in out or f"{held['mean_return']:.1f}" in out
     register_envs()

@@ -86,6 +86,15 @@ def moonshot_sentence(d: Mapping[str, Any]) -> str:
 
     stat = str(d.get("provenance", {}).get("statistic", "iqm")).upper()
     plants = list(m["plants"])
+    if "won_last" not in m:  # a digest built before the per-checkpoint answer: best checkpoint only
+        entries = list(m.get("failing_plants", []))
+        tried = [p["plant"] for p in entries if p.get("learner")] if entries else plants
+        missing = [v for v in plants if v not in tried]
+        return (
+            f"Moonshot (issue 14), best checkpoint only (the report predates the last-checkpoint answer: "
+            f"rebuild it): a taught learner beats the teacher on {len(m.get('won') or {})} of {len(tried)} "
+            "failing plants tried" + (f" ({', '.join(missing)}: no taught learner)" if missing else "") + "."
+        )
     tried = list(m.get("tried", plants))
     not_tried = [v for v in plants if v not in tried]
     won = {k: dict(m.get(f"won_{k}") or {}) for k in ("last", "best")}

@@ -430,13 +430,13 @@ def moonshot(rows: Sequence[Mapping[str, Any]], statistic: str = "iqm") -> Moons
                 f"{t_text}; the best taught learner {last['learner']} has {s} {last['learner_score']:.1f} on "
                 f"the last checkpoint, P(better than the teacher) = {_fmt_p(last, 'p_improvement')}"
             )
+            if np.isfinite(last.get("env_steps", np.nan)):
+                why += f", after {last['env_steps']:,.0f} env steps (median, teacher's included)"
             why += (
                 f"; on the best checkpoint {best['learner']} "
                 + ("beats it" if best["won"] else "does not")
                 + f" ({s} {best['learner_score']:.1f}, P = {_fmt_p(best, 'p_improvement')})"
             )
-            if np.isfinite(last.get("env_steps", np.nan)):
-                why += f", after {last['env_steps']:,.0f} env steps (median, teacher's included)"
             demos = [r["demo_length"] for r in rs if r["taught"] and np.isfinite(r["demo_length"])]
             if demos:
                 why += f"; the teacher's prefill demonstrations lasted {np.mean(demos):.1f} steps on average"

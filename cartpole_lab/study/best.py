@@ -26,8 +26,8 @@ use them without ``--checkpoint best``. The copy is then evaluated on :data:`HEL
 fresh episodes of the variant's environment whose seeds (:func:`held_out_seed`) are disjoint from
 the study's selection and final episodes. ``metadata.json`` gains ``exported_from`` (study, run,
 method, variant, seed, checkpoint, the selection rule, every candidate with its selection score,
-``final_episodes_used: false``) and ``held_out`` (seed, episodes, the seed ranges it avoids, mean,
-std, min, max return).
+``final_episodes_used: false``) and ``held_out`` (env, checkpoint, seed, episodes, the seed ranges
+it avoids, mean, std, min, max return).
 """
 
 from __future__ import annotations
@@ -333,6 +333,7 @@ def export_best(
         env = config["env"]
         held = held_out_evaluation(staged, env["id"], env_kwargs(env), used_seed_ranges(config),
                                    held_out_episodes)  # fmt: skip
+        held["checkpoint"] = checkpoint  # the copy's default weights are the run's chosen checkpoint
         meta["held_out"] = held
         (staged / "metadata.json").write_text(json.dumps(meta, indent=2) + "\n", encoding="utf-8")
         if dest.exists():

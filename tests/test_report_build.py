@@ -84,19 +84,26 @@ def test_tables_show_exactly_the_known_values(built):
     assert float(eff["ddqn-hc"]["own_steps_iqm"]) == 0.0 and float(eff["ddqn-hc"]["episodes_iqm"]) == 0
     assert eff["ddqn"]["solved"] == "4" and float(eff["ddqn"]["steps_iqm"]) == 35_000
     assert float(eff["ddqn"]["own_steps_iqm"]) == 35_000 and float(eff["ddqn"]["episodes_iqm"]) == 150
-    assert eff["hc"]["solved"] == "0" and eff["hc"]["steps_iqm"] == "nan"
+    # issue 21: a seed that never solved counts as inf steps ("not reached"), never as dropped
+    assert eff["hc"]["solved"] == "0" and float(eff["hc"]["steps_iqm"]) == float("inf")
     assert float(eff["hc"]["median_steps_all_seeds"]) == float("inf")
-    assert float(eff["ddqn"]["auc_budget_steps"]) == 15_000
-    assert float(eff["ddqn"]["auc_iqm"]) == pytest.approx(0.14)
-    assert float(eff["ddqn-hc"]["auc_iqm"]) == pytest.approx(2 / 3)
-    assert float(eff["hc"]["auc_iqm"]) == pytest.approx(0.1)
+    # No declared budget and no step budget: the median of the corrected learners' final env steps
+    # (hc 15,000 x 5, ddqn 110,000 x 4, ddqn-hc 155,000 x 5), the same for every method.
+    assert float(eff["ddqn"]["auc_budget_steps"]) == 110_000
+    assert {r["auc_budget_source"] for r in eff.values()} == {"median final env steps"}
+    assert float(eff["ddqn"]["auc_iqm"]) == pytest.approx(33_050_000 / (110_000 * 500))
+    assert float(eff["ddqn-hc"]["auc_iqm"]) == pytest.approx(105_000 / 110_000)  # 0 while the teacher runs
+    assert float(eff["hc"]["auc_iqm"]) == pytest.approx(0.1)  # ended at 15,000: its last evaluation holds
     assert float(eff["ddqn-hc"]["first_eval_iqm"]) == 500 and float(eff["ddqn"]["first_eval_iqm"]) == 10
     assert "lqr" not in eff  # controllers are not trained
 
     stab = {r["method"]: r for r in read_csv(tables / "stability.csv")}
     assert float(stab["ddqn"]["stability_iqm"]) == pytest.approx(2 / 3)
     assert stab["ddqn"]["seeds_measured"] == "4" and stab["ddqn"]["seeds_stability_ge_0.9"] == "0"
-    assert float(stab["ddqn-hc"]["stability_iqm"]) == 1.0 and stab["hc"]["seeds_measured"] == "0"
+    assert float(stab["ddqn-hc"]["stability_iqm"]) == 1.0 and stab["hc"]["seeds_solved"] == "0"
+    assert (
+        float(stab["hc"]["stability_iqm"]) == 0.0 and stab["hc"]["seeds_measured"] == "5"
+    )  # never solved: 0
     assert float(stab["ddqn"]["best_last_gap_iqm"]) == 0.0
 
     # Secondary: the training-return criteria (full 100-episode windows).
@@ -256,7 +263,7 @@ def test_cli_quick_report_from_spec_file(tmp_path, capsys):
     assert (out_dir / "_quick" / "README.md").is_file() and not (out_dir / "README.md").exists()
     assert "(quick)" in markdown and "Synthetic records." in markdown
     assert 'policy = "lqr"' in markdown  # the spec, verbatim
-    assert "MEDIAN of solved [95% CI]" in markdown
+    assert "MEDIAN over every seed, never solved = not reached [95% CI]" in markdown
     # The spec's method order comes first.
     assert markdown.index("| lqr |") < markdown.index("| hc |") < markdown.index("| ddqn |")
     code = main(["report", "missing-study", "--runs-dir", str(tmp_path / "runs"), "--out", str(out_dir)])
@@ -280,7 +287,8 @@ def test_several_variants_are_strata_and_panels(tmp_path):
     analysis = analyse(load_study_records(STUDY, tmp_path / "runs"))
     assert analysis.variants == ["heavy", "nominal"]
     head = {r["method"]: r for r in headline_rows(analysis)}
-    # Both variants' seeds pooled (stratified bootstrap): 10 runs, the same IQM as one variant.
+    # Every method ran on both variants: pooled (stratified bootstrap), 10 runs, the same IQM as one.
+    assert head["hc"]["variant"] == "pooled" and head["hc"]["variants"] == ["heavy", "nominal"]
     assert head["hc"]["runs"] == 10 and head["hc"]["final_last"] == pytest.approx(170.0)
     assert head["ddqn"]["runs"] == 8 and head["ddqn"]["failed"] == 2
     assert head["ddqn-hc"]["solved"] == 10 and head["ddqn-hc"]["greedy_steps"] == TEACHER_STEPS
@@ -311,7 +319,7 @@ def test_readme_headline_block_is_generated_from_the_digests(built, tmp_path, ca
     assert "expected one line" in capsys.readouterr().err
 
 
-def test_auc_budget_ignores_methods_that_stop_by_the_reports_rule(tmp_path):
+def test_a_run_that_stops_before_the_budget_keeps_its_final_policy(tmp_path):
     from cartpole_lab.report.analysis import analyse
 
     write_synthetic_study(tmp_path / "runs")
@@ -319,9 +327,10 @@ def test_auc_budget_ignores_methods_that_stop_by_the_reports_rule(tmp_path):
     for run in records.select("ddqn-report", "nominal"):  # as if it had stopped at its 195 rule
         run.evaluations = {k: v[:2] for k, v in run.evaluations.items()}
     analysis = analyse(records)
-    assert analysis.auc_budget("nominal") == 15_000  # hc's last evaluation, not ddqn-report's 2,500
-    assert np.isnan(analysis.group("ddqn-report", "nominal").values("auc")).all()
-    assert analysis.group("ddqn", "nominal").values("auc") == pytest.approx([0.14] * 4)
+    assert analysis.auc_budget("nominal") == 110_000  # not ddqn-report's 2,500, not hc's 15,000
+    # its last evaluation (50) holds from step 2,500 to the budget: 50 / 500, not n/a and not 0
+    assert analysis.group("ddqn-report", "nominal").values("auc") == pytest.approx([0.1] * 5)
+    assert analysis.group("ddqn", "nominal").values("auc") == pytest.approx([33_050_000 / 55e6] * 4)
 
 
 def test_code_version_is_dirty_only_for_code_changes(tmp_path):

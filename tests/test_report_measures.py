@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -39,16 +41,56 @@ def test_stability_and_best_last_gap() -> None:
     c = curve([0, 1, 2, 3, 4, 5], [10, 500, 400, 480, 500, 300])
     assert measures.stability(c, 475) == pytest.approx(2 / 4)  # 400, 480, 500, 300 after the solve
     assert measures.best_last_gap(c) == 200
-    assert np.isnan(measures.stability(curve([0, 1], [10, 500]), 475))  # solved at the last evaluation
-    assert np.isnan(measures.stability(curve([0, 1], [10, 20]), 475))  # never solved
+    # issue 21: an unsolved seed counts as the worst, never as dropped
+    assert measures.stability(curve([0, 1], [10, 20]), 475) == 0.0  # never solved
+    # solved at its last evaluation: the final evaluation of the same policy decides; unknown without it
+    assert measures.stability(curve([0, 1], [10, 500]), 475, final_return=490.0) == 1.0
+    assert measures.stability(curve([0, 1], [10, 500]), 475, final_return=300.0) == 0.0
+    assert np.isnan(measures.stability(curve([0, 1], [10, 500]), 475))
+    assert np.isnan(measures.stability(curve([0, 1], [10, 20]), np.nan))  # a task without a threshold
 
 
 def test_normalised_auc_is_a_step_function_with_zero_before_the_first_evaluation() -> None:
     c = curve([1000, 3000, 6000], [100, 500, 0])
     # [0, 1000): 0, [1000, 3000): 100, [3000, 4000]: 500 -> (0 + 200,000 + 500,000) / (4000 * 500)
     assert measures.normalised_auc(c, 4000, 500) == pytest.approx(0.35)
-    assert np.isnan(measures.normalised_auc(c, 7000, 500))  # the run ended before the budget
     assert measures.normalised_auc(curve([0, 10], [500, 500]), 10, 500) == pytest.approx(1.0)
+
+
+def test_a_run_that_ends_before_the_budget_holds_its_last_evaluation() -> None:
+    c = curve([1000, 3000, 6000], [100, 500, 0])
+    # [1000, 3000): 100, [3000, 6000): 500, [6000, 8000]: 0 (the last evaluation, held)
+    assert measures.normalised_auc(c, 8000, 500) == pytest.approx((200_000 + 1_500_000) / (8000 * 500))
+    held = curve([0, 900], [100, 500])  # e.g. hill climbing, done after 900 steps
+    assert measures.normalised_auc(held, 10_000, 500) == pytest.approx((100 * 900 + 500 * 9100) / 5e6)
+    assert measures.auc_status(held, 10_000) == ""
+
+
+def test_a_teacher_that_costs_more_than_the_budget_has_no_area_and_says_why() -> None:
+    taught = curve([2000, 3000], [500, 500], teacher=2000)  # the first own step comes after 2,000
+    assert measures.teacher_cost(taught) == 2000
+    assert np.isnan(measures.normalised_auc(taught, 900, 500))  # not 0
+    assert measures.auc_status(taught, 900) == "teacher cost 2,000 > budget 900"
+    assert measures.normalised_auc(taught, 20_000, 500) == pytest.approx(18_000 / 20_000)
+    late = curve([1200, 3000], [500, 500])
+    assert measures.auc_status(late, 900) == "first greedy evaluation at 1,200 > budget 900"
+
+
+def test_evaluation_env_steps_recorded_estimated_or_not_recorded() -> None:
+    from cartpole_lab.report.records import RunRecord
+
+    def run(**cols) -> RunRecord:
+        ev = {"mean_return": np.array([10.0, 20.0]), **{k: np.asarray(v, float) for k, v in cols.items()}}
+        return RunRecord("r", Path("."), "m", "v", 0, "agent", "complete", evaluations=ev)
+
+    assert measures.evaluation_env_steps(run(eval_env_steps=[100, 250])) == 350
+    # older records: mean length x episodes
+    assert measures.evaluation_env_steps(run(mean_length=[10.0, 25.0], episodes=[10, 10])) == 350
+    # a 0 (the record's default) is not a measurement: the estimate stands in for it
+    both = run(eval_env_steps=[100, 0], mean_length=[10.0, 25.0], episodes=[10, 10])
+    assert measures.evaluation_env_steps(both) == 350
+    assert np.isnan(measures.evaluation_env_steps(run()))  # not recorded
+    assert np.isnan(measures.evaluation_env_steps(run(eval_env_steps=[100, np.nan])))
 
 
 def test_curve_on_grid_holds_the_last_evaluation_and_is_nan_outside() -> None:

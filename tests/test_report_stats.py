@@ -130,3 +130,16 @@ def test_steps_to_solve_claim_verdicts() -> None:
         0,
     )
     assert x_faster.verdict == "held"
+
+
+def test_a_never_solved_seed_counts_as_infinite_in_the_aggregate() -> None:
+    # issue 21: one rule everywhere, inf steps stay in (NaN, "not measured", is left out)
+    inf = np.inf
+    est = stats.aggregate([1000.0, 2000.0, inf, inf], "iqm", n_resamples=200)
+    assert est.value == inf and est.n == 4 and est.high == inf and not np.isnan(est.low)
+    est = stats.aggregate(
+        [1000.0, 2000.0, 3000.0, 4000.0, 5000.0, 6000.0, 7000.0, inf], "iqm", n_resamples=200
+    )
+    assert est.value == pytest.approx(4500.0) and est.high == inf  # outside the middle half: finite
+    assert stats.aggregate([inf] * 3, "iqm", n_resamples=200).low == inf  # never NaN from inf - inf
+    assert stats.aggregate([1.0, np.nan, 3.0], "mean", n_resamples=200).n == 2

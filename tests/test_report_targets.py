@@ -153,14 +153,32 @@ def test_cost_rows_and_what_to_use(analysis):
     assert hc["wall_to_threshold_iqm"] == 1.0 and hc["training_seconds_iqm"] == 1.5
     assert (dq["solved"], dq["seeds"], dq["steps_iqm"]) == (4, 5, 35000) and math.isinf(dq["steps_max"])
     assert dq["wall_to_threshold_iqm"] == 13.0
+    # issue 21: reaching is weighed with keeping. ddqn-hc's last checkpoint (450 + 10 s, IQM 470) is
+    # below 475: it reaches first but does not stay solved, and the same line says so.
+    assert hc["stability_iqm"] == 1.0 and hc["final_last_iqm"] == 470.0 and hc["stays_solved"] is False
+    assert hc["seeds_at_threshold_last"] == 2
     text = what_to_use(list(rows.values()))
-    assert "fewest env steps to solve 5/5 seeds (teacher charged): ddqn-hc (IQM 5,000" in text
-    assert "fewest wall seconds: ddqn-hc (IQM 1.0 s" in text
-    # a second method that solves every seed in more steps but fewer seconds wins on the clock
-    fast = {**dq, "method": "quick-clock", "solved": 5, "steps_max": 40000.0, "wall_to_threshold_iqm": 0.5,
-            "wall_to_threshold_max": 0.7}  # fmt: skip
-    text = what_to_use([hc, fast])
-    assert ": ddqn-hc (IQM 5,000" in text and "fewest wall seconds: quick-clock (IQM 0.5 s" in text
+    assert text.startswith("What to use: fastest to solve 5/5 seeds (teacher charged): ddqn-hc (IQM 5,000")
+    assert (
+        "but it does not stay solved (stability IQM 1.00, last checkpoint IQM 470.0, 2/5 seeds at the "
+        "threshold); no method that solved every seed stays solved" in text
+    )
+    assert "fewest wall seconds (none stays solved): ddqn-hc (IQM 1.0 s" in text
+    # a slower method that stays solved is named in the same line as the fastest that stays
+    keeps = {**dq, "method": "keeper", "solved": 5, "steps_iqm": 40000.0, "steps_max": 40000.0,
+             "stability_iqm": 0.95, "final_last_iqm": 500.0, "wall_to_threshold_iqm": 0.5,
+             "wall_to_threshold_max": 0.7, "seeds_at_threshold_last": 5}  # fmt: skip
+    text = what_to_use([hc, keeps])
+    assert ": ddqn-hc (IQM 5,000 steps" in text and "but it does not stay solved" in text
+    assert (
+        "the fastest that stays: keeper (IQM 40,000 steps, the last seed by 40,000); stability IQM 0.95"
+        in text
+    )
+    assert "fewest wall seconds among those that stay solved: keeper (IQM 0.5 s" in text
+    # the fastest one staying solved is recommended as such
+    text = what_to_use([{**hc, "final_last_iqm": 480.0}, keeps])
+    assert "fewest env steps to solve 5/5 seeds (teacher charged) and stays solved: ddqn-hc" in text
+    assert "does not stay" not in text
     assert "no method solved every seed; the most seeds solved: ddqn (4/5)" in what_to_use([dq, rows["hc"]])
 
 
@@ -213,7 +231,8 @@ def test_report_and_readme_state_targets_and_cost(tmp_path, capsys):
     block = readme.read_text().split(START)[1].split(END)[0]
     assert "- Target missed: median greedy steps to 475 <= 15,000 — measured 35,000." in block
     assert "- Target met: 5/5 seeds within 6,000 steps — measured 5/5 seeds." in block
-    assert "- What to use: fewest env steps to solve 5/5 seeds (teacher charged): ddqn-hc" in block
+    assert "- What to use: fastest to solve 5/5 seeds (teacher charged): ddqn-hc" in block
+    assert "but it does not stay solved" in block
     assert "Moonshot" not in block
     spec.write_text(SPEC.replace('measure = "greedy_steps"\nat_most', 'measure = "steps"\nat_most'))
     assert main(["report", str(spec), "--runs", str(tmp_path / "runs"), "--out", str(tmp_path / "r2")]) == 2

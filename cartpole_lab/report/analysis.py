@@ -69,7 +69,15 @@ class RunMetrics:
     robustness: float
     conditions: dict[str, float]
     auc: float = np.nan
-    """Normalised area under the greedy curve over the variant's common budget (set by :func:`analyse`)."""
+    """Normalised area under the greedy curve over the study's AUC budget (set by :func:`analyse`);
+    NaN with a reason in :attr:`auc_status` where the run has no area (its teacher costs more than
+    the budget): never a zero."""
+    auc_status: str = ""
+    """Why :attr:`auc` is NaN (``"teacher cost 60,000 > budget 50,000"``); ``""`` when measured."""
+    eval_env_steps: float = np.nan
+    """Env steps the periodic (selection) greedy evaluations spent, all together (NaN: not recorded)."""
+    train_env_steps: float = np.nan
+    """Env steps the run trained (teacher steps included): the last training episode's ``env_steps``."""
 
 
 def run_metrics(run: RunRecord, early_episodes: int = EARLY_EPISODES) -> RunMetrics:
@@ -100,7 +108,9 @@ def run_metrics(run: RunRecord, early_episodes: int = EARLY_EPISODES) -> RunMetr
         final_return=np.nan if final is None else final,
         final_best_return=np.nan if best is None else best,
         greedy=measures.sample_efficiency(curve, task.threshold),
-        stability=measures.stability(curve, task.threshold),
+        stability=measures.stability(curve, task.threshold, np.nan if final is None else final)
+        if curve.size
+        else np.nan,
         best_last_gap=measures.best_last_gap(curve),
         first_eval_return=float(curve.mean_return[0]) if curve.size else np.nan,
         share_at_max=measures.share_at_max(run, task.max_return),
@@ -112,6 +122,8 @@ def run_metrics(run: RunRecord, early_episodes: int = EARLY_EPISODES) -> RunMetr
         mean_abs_force=measures.mean_abs_force(run),
         robustness=float(np.mean(list(conditions.values()))) if conditions else np.nan,
         conditions=conditions,
+        eval_env_steps=measures.evaluation_env_steps(run),
+        train_env_steps=float(steps[-1]) if steps.size else np.nan,
     )
 
 
@@ -206,6 +218,20 @@ class Group:
             and not self.metrics[0].run.config.get("shaping")
         )
 
+    @property
+    def auc_status(self) -> str:
+        """Why the group's runs have no area under the greedy curve (``""``: every run has one).
+
+        ``"teacher cost 60,000 > budget 50,000"`` when every run without an area says the same,
+        else ``"3/10 runs: teacher cost ..."`` (the first reason).
+        """
+        reasons = [m.auc_status for m in self.metrics if m.auc_status]
+        if not reasons:
+            return ""
+        if len(reasons) == len(self.metrics) and len(set(reasons)) == 1:
+            return reasons[0]
+        return f"{len(reasons)}/{len(self.metrics)} runs: {reasons[0]}"
+
     def values(self, attr: str, key: str | None = None) -> np.ndarray:
         """One scalar per complete run: ``attr`` of :class:`RunMetrics` (``[key]`` for dicts)."""
         out = []
@@ -215,6 +241,91 @@ class Group:
         return np.asarray(out, dtype=float)
 
 
+AUC_SOURCES = ("declared", "training budget", "median final env steps", "none")
+"""Where an AUC budget comes from (:class:`AucBudget`)."""
+
+
+@dataclass(frozen=True)
+class AucBudget:
+    """The study's AUC budget: the env steps (teacher charged) every area is taken over, and why.
+
+    ``source``: ``declared`` (``[report] auc_budget_steps``), ``training budget`` (the smallest
+    ``training.max_env_steps`` among the corrected learners' runs), ``median final env steps`` (no
+    learner has a step budget: the median over the corrected learners' runs of their final env
+    steps) or ``none`` (no learner).
+    """
+
+    steps: float
+    source: str
+    rule: str
+    """The rule in words, for the report's text."""
+
+    def row(self) -> dict[str, Any]:
+        """``report.json``'s ``auc_budget``: ``{"steps", "source", "rule"}``."""
+        return {"steps": self.steps, "source": self.source, "rule": self.rule}
+
+    @property
+    def text(self) -> str:
+        """``50,000 env steps (declared: [report] auc_budget_steps)``."""
+        if not np.isfinite(self.steps):
+            return "n/a (no learner)"
+        return f"{self.steps:,.0f} env steps ({self.source}: {self.rule})"
+
+
+def declared_auc_budget(spec: Mapping[str, Any], source: str = "<study>", quick: bool = False) -> int | None:
+    """``[report] auc_budget_steps`` of a parsed study spec (``None``: not declared).
+
+    A quick report ignores it (its runs train a fraction of the study's budget): the default rule
+    then applies to the quick records.
+
+    Raises
+    ------
+    cartpole_lab.study.spec.StudySpecError
+        A bad ``[report]`` key (e.g. ``report.auc_budget_steps: expected a positive integer``).
+    """
+    from cartpole_lab.study.spec import parse_report_section
+
+    if not spec or quick:
+        return None
+    return parse_report_section(spec, source).auc_budget_steps
+
+
+def default_auc_budget(groups: Sequence[Group]) -> AucBudget:
+    """The AUC budget of a study that declares none, from its runs (the same for every method).
+
+    The smallest ``training.max_env_steps`` among the corrected (not "as in the report") learners'
+    runs: the step budget every one of them trained for; learners with an episode budget only
+    (hill climbing) keep their final policy beyond their last step. Without any step budget: the
+    median over the corrected learners' runs of their final env steps (teacher included), rounded.
+    """
+    trained = [g for g in groups if g.trained]
+    corrected = [g for g in trained if not g.as_in_report] or trained
+    runs = [m for g in corrected for m in g.metrics]
+    if not runs:
+        return AucBudget(np.nan, "none", "no learner")
+    budgets = []
+    for m in runs:
+        training = m.run.config.get("training")
+        value = training.get("max_env_steps") if isinstance(training, Mapping) else None
+        if isinstance(value, (int, float)) and not isinstance(value, bool) and value > 0:
+            budgets.append(float(value))
+    if budgets:
+        return AucBudget(
+            min(budgets),
+            "training budget",
+            "the smallest training.max_env_steps of the learners' runs",
+        )
+    ends = np.asarray([m.train_env_steps for m in runs], dtype=float)
+    ends = ends[np.isfinite(ends)]
+    if not ends.size:
+        return AucBudget(np.nan, "none", "no learner recorded its env steps")
+    return AucBudget(
+        float(np.round(np.median(ends))),
+        "median final env steps",
+        "no learner has a step budget: the median over the learners' runs of their final env steps",
+    )
+
+
 @dataclass
 class StudyAnalysis:
     """All groups of a study, in method then variant order."""
@@ -222,6 +333,8 @@ class StudyAnalysis:
     records: StudyRecords
     groups: list[Group]
     statistic: str = "iqm"
+    budget: AucBudget = field(default_factory=lambda: AucBudget(np.nan, "none", "not set"))
+    """The AUC budget, the same for every method and variant (:func:`analyse` sets it)."""
 
     def group(self, method: str, variant: str) -> Group | None:
         """The group of ``method`` on ``variant``."""
@@ -245,17 +358,9 @@ class StudyAnalysis:
         """Method names in order."""
         return list(dict.fromkeys(g.method for g in self.groups))
 
-    def auc_budget(self, variant: str) -> float:
-        """The common step budget of a variant's greedy curves: the shortest trained run's last evaluation.
-
-        Every trained run has greedy evaluations over ``[0, budget]`` (teacher steps included).
-        Methods "as in the report" stop early on purpose (its stopping rule): they set the budget
-        only when the variant has no other learner (their area is then NaN where they stopped first).
-        """
-        trained = [g for g in self.groups if g.variant == variant and g.trained]
-        corrected = [g for g in trained if not g.as_in_report] or trained
-        ends = [float(m.curve.steps[-1]) for g in corrected for m in g.metrics if m.curve.size]
-        return min(ends) if ends else np.nan
+    def auc_budget(self, variant: str | None = None) -> float:
+        """The env-step budget of every area under the greedy curve (the same on every variant)."""
+        return self.budget.steps
 
     def reference(self, variant: str) -> Group | None:
         """The method every learner is compared with on a variant: the first plain DDQN, else the
@@ -283,9 +388,16 @@ class StudyAnalysis:
 
 
 def analyse(
-    records: StudyRecords, statistic: str = "iqm", early_episodes: int = EARLY_EPISODES
+    records: StudyRecords,
+    statistic: str = "iqm",
+    early_episodes: int = EARLY_EPISODES,
+    auc_budget_steps: int | None = None,
 ) -> StudyAnalysis:
-    """Measure every complete run and group them by method and variant."""
+    """Measure every complete run and group them by method and variant.
+
+    ``auc_budget_steps``: the study's declared AUC budget (``[report] auc_budget_steps``); without
+    one, :func:`default_auc_budget`. Every trained run's area is taken over it.
+    """
     groups = []
     for method in records.methods:
         for variant in records.variants:
@@ -304,13 +416,16 @@ def analyse(
                     failed=[r for r in runs if r.status == "failed"],
                 )
             )
-    analysis = StudyAnalysis(records=records, groups=groups, statistic=statistic)
-    for variant in analysis.variants:
-        budget = analysis.auc_budget(variant)
-        for g in analysis.groups:
-            if g.variant == variant and g.trained:
-                for m in g.metrics:
-                    m.auc = measures.normalised_auc(m.curve, budget, m.task.max_return)
+    if auc_budget_steps is not None:
+        budget = AucBudget(float(auc_budget_steps), "declared", "[report] auc_budget_steps")
+    else:
+        budget = default_auc_budget(groups)
+    analysis = StudyAnalysis(records=records, groups=groups, statistic=statistic, budget=budget)
+    for g in analysis.groups:
+        if g.trained:
+            for m in g.metrics:
+                m.auc = measures.normalised_auc(m.curve, budget.steps, m.task.max_return)
+                m.auc_status = measures.auc_status(m.curve, budget.steps) if np.isnan(m.auc) else ""
     return analysis
 
 

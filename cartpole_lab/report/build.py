@@ -244,7 +244,8 @@ def build_report(
     if (directory / "index.html").exists():
         (directory / "index.html").unlink()
 
-    analysis = an.analyse(records, statistic)
+    declared = an.declared_auc_budget(spec, spec_path or name, quick)
+    analysis = an.analyse(records, statistic, auc_budget_steps=declared)
     tables = {
         "runs": tb.runs_table(analysis),
         "sample_efficiency": tb.sample_efficiency_table(analysis, seed),
@@ -315,6 +316,7 @@ def build_report(
             "failed": len(records.failed),
             "incomplete": len(records.incomplete),
         },
+        "auc_budget": analysis.budget.row(),
         "headline": tables["headline"],
         "claims": tables["claims"],
         "questions": tables["questions"],

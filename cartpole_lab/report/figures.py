@@ -258,15 +258,16 @@ def _dots(
 ) -> None:
     colors = _colors(analysis.methods)
     for i, g in enumerate(groups):
-        v = value(g)
-        v = v[np.isfinite(v)]
+        every = value(g)  # a never-solved seed (inf steps) is not drawn but counts in the statistic
+        v = every[np.isfinite(every)]
         y = len(groups) - 1 - i
         if v.size:
             jitter = np.linspace(-0.15, 0.15, v.size) if v.size > 1 else np.zeros(1)
             ax.scatter(v, y + jitter, s=10, color=colors[g.method], alpha=0.5)
-        est = stats.aggregate(v, analysis.statistic)
+        est = stats.aggregate(every, analysis.statistic)
         if np.isfinite(est.low):
-            ax.plot([est.low, est.high], [y, y], color=colors[g.method], lw=3, alpha=0.6)
+            high = est.high if np.isfinite(est.high) else float(v.max())  # low finite: a seed solved
+            ax.plot([est.low, high], [y, y], color=colors[g.method], lw=3, alpha=0.6)
         if np.isfinite(est.value):
             ax.plot([est.value], [y], "o", color="black", ms=5)
     names = _labels(analysis, groups)
@@ -299,9 +300,10 @@ def sample_efficiency_figure(analysis: StudyAnalysis, out_dir: Path) -> Figure |
     caption = (
         "Environment steps until the first periodic greedy evaluation whose mean return reaches the task's "
         "threshold (475 on the balance tasks), with the teacher's steps charged (left) and the learner's "
-        f"own steps only (right). Dots: seeds that solved; black: {analysis.statistic.upper()} over them, "
-        "bar: 95% bootstrap CI; in brackets: seeds solved (a seed that never solved is not drawn and ranks "
-        "last in every comparison)."
+        f"own steps only (right). Dots: seeds that solved; black: {analysis.statistic.upper()} over every "
+        "seed, a seed that never solved counting as infinite (not drawn; no black dot when the statistic "
+        "is infinite), bar: 95% bootstrap CI (cut at the largest solved seed when it reaches infinity); "
+        "in brackets: seeds solved (a never-solved seed ranks last in every comparison)."
     )
     return _save(fig, out_dir, "sample_efficiency", "Greedy sample efficiency", caption)
 
@@ -315,8 +317,8 @@ def stability_figure(analysis: StudyAnalysis, out_dir: Path) -> Figure | None:
     fig.subplots_adjust(wspace=0.05)
 
     def measured(g: Group) -> str:
-        v = g.values("stability")
-        return f"{int((~np.isnan(v)).sum())} measured"
+        v = metric_values(g, "greedy", "steps")
+        return f"{int(np.isfinite(v).sum())}/{int((~np.isnan(v)).sum())} solved"
 
     _dots(axes[0], analysis, groups, lambda g: g.values("stability"), suffix=measured)
     axes[0].set_xlim(-0.03, 1.03)
@@ -328,9 +330,10 @@ def stability_figure(analysis: StudyAnalysis, out_dir: Path) -> Figure | None:
     axes[1].set_xlabel("return lost between the best and the last evaluation")
     caption = (
         "Left: after a seed's first greedy evaluation at the threshold, the fraction of its later "
-        "evaluations still there (seeds that never solved, or solved at their last evaluation, are not "
-        "measured). Right: the best periodic evaluation's mean return minus the last one's (0: the seed "
-        f"ended at its best). Black: {analysis.statistic.upper()} across seeds, bar: 95% bootstrap CI."
+        "evaluations still there; 0 for a seed that never solved, and for a seed whose first solve is its "
+        "last evaluation 1 or 0 as its final evaluation is at the threshold or not. Right: the best "
+        "periodic evaluation's mean return minus the last one's (0: the seed ended at its best). "
+        f"Black: {analysis.statistic.upper()} across seeds, bar: 95% bootstrap CI."
     )
     return _save(fig, out_dir, "stability", "Stability", caption)
 
@@ -349,7 +352,11 @@ def improvement_figure(analysis: StudyAnalysis, out_dir: Path) -> Figure | None:
         ax.plot([row["p_improvement"]], [y], "o", color="black")
     ax.axvline(0.5, color="grey", ls="--")
     ax.set_xlim(-0.02, 1.02)
-    labels = [f"{r['x']} vs {r['y']}: {r['measure']}" for r in rows]
+    labels = [
+        f"{r['x']} vs {r['y']}: {r['measure']}"
+        + (f" ({r['verdict']})" if str(r["verdict"]).startswith("not compared") else "")
+        for r in rows
+    ]
     ax.set_yticks(range(len(rows))[::-1], labels, fontsize=8)
     ax.set_xlabel("P(X better than Y)")
     ax.grid(alpha=0.3, axis="x")

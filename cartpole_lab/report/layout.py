@@ -19,7 +19,7 @@ from cartpole_lab.report import analysis as an
 from cartpole_lab.report import document as doc
 from cartpole_lab.report import stats
 from cartpole_lab.report.claims import ClaimResult
-from cartpole_lab.report.cost import WALL_NOTE, what_to_use
+from cartpole_lab.report.cost import STAYS_NOTE, WALL_NOTE, what_to_use
 from cartpole_lab.report.figures import Figure
 from cartpole_lab.report.records import StudyRecords
 from cartpole_lab.report.targets import format_number
@@ -49,25 +49,54 @@ def format_ci(row: Mapping[str, Any], key: str, digits: int = 1, scale: float = 
     return f"{v:,.{digits}f} [{lo:,.{digits}f}, {hi:,.{digits}f}]"
 
 
+def format_steps(row: Mapping[str, Any], key: str) -> str:
+    """A steps statistic with its CI, ``inf`` (a never-solved seed in the middle half) as "not reached"."""
+    nan = float("nan")
+    value, lo, hi = row.get(key, nan), row.get(f"{key}_ci_low", nan), row.get(f"{key}_ci_high", nan)
+
+    def one(x: float) -> str:
+        return "not reached" if x == math.inf else f"{x:,.0f}"
+
+    if not isinstance(value, (int, float)) or math.isnan(value):
+        return "n/a"
+    if (
+        not (isinstance(lo, (int, float)) and isinstance(hi, (int, float)))
+        or math.isnan(lo)
+        or math.isnan(hi)
+    ):
+        return one(value)
+    return f"{one(value)} [{one(lo)}, {one(hi)}]"
+
+
 def _solved(r: Mapping[str, Any], key: str) -> str:
-    return f"{format_ci(r, key, 0)} ({r['solved']}/{r['seeds']} solved)"
+    return f"{format_steps(r, key)} ({r['solved']}/{r['seeds']} solved)"
 
 
 def headline_table(rows: Sequence[Mapping[str, Any]], statistic: str) -> doc.Table:
-    """The per-method headline: greedy sample efficiency with solved counts, stability, last and best
-    final return, control effort (where it discriminates) and robustness, with 95% CIs."""
+    """The headline: greedy sample efficiency with solved counts, stability, last and best final
+    return, control effort (where it discriminates) and robustness, with 95% CIs.
+
+    One row per method when the rows pool each method over the same variants (``variant ==
+    "pooled"``, or one variant); one per method and variant otherwise, with a variant column. Every
+    seed counts: a never-solved seed is "not reached" steps and stability 0.
+    """
     s = statistic.upper()
     effort = any(np.isfinite(r.get("mean_abs_force", np.nan)) for r in rows)
     robust = any(np.isfinite(r.get("robustness", np.nan)) for r in rows)
-    header = [
-        "method",
-        "runs",
-        f"greedy env steps to threshold, teacher charged ({s} of solved [95% CI])",
-        "own env steps",
-        "stability after solve",
-        f"final greedy return, last ({s} [95% CI])",
-        "best checkpoint",
-    ]
+    per_variant = len({r.get("variant", "pooled") for r in rows} - {"pooled"}) > 1
+    header = (
+        ["method"]
+        + ["variant"] * per_variant
+        + [
+            "runs",
+            f"greedy env steps to threshold, teacher charged ({s} over every seed, never solved = "
+            "not reached [95% CI])",
+            "own env steps",
+            "stability after solve (never solved = 0)",
+            f"final greedy return, last ({s} [95% CI])",
+            "best checkpoint",
+        ]
+    )
     header += ["mean abs force (N)"] * effort + ["robustness (mean return over conditions)"] * robust
     out = []
     for r in rows:
@@ -75,15 +104,35 @@ def headline_table(rows: Sequence[Mapping[str, Any]], statistic: str) -> doc.Tab
         if r.get("trained", r.get("role") != "controller"):
             steps, own = (
                 _solved(r, "greedy_steps") if "solved" in r else "n/a",
-                format_ci(r, "greedy_own_steps", 0),
+                format_steps(r, "greedy_own_steps"),
             )
             stab, best = format_ci(r, "stability", 2), format_ci(r, "final_best")
         else:
             steps = own = stab = best = "— (not trained)"
-        row = [r["method"], runs, steps, own, stab, format_ci(r, "final_last"), best]
+        row = [r["method"]] + [str(r.get("variant", ""))] * per_variant
+        row += [runs, steps, own, stab, format_ci(r, "final_last"), best]
         row += [format_ci(r, "mean_abs_force", 2)] * effort + [format_ci(r, "robustness")] * robust
         out.append(tuple(row))
     return doc.Table(tuple(header), tuple(out))
+
+
+def headline_note(rows: Sequence[Mapping[str, Any]]) -> str:
+    """How the headline's rows are formed: pooled over which variants, or per variant."""
+    pooled = [r for r in rows if r.get("variant") == "pooled"]
+    if pooled:
+        variants = list(dict.fromkeys(v for r in pooled for v in r.get("variants", [])))
+        if len(variants) > 1:
+            return (
+                f"Each method is pooled over the same {len(variants)} variants ({', '.join(variants)}; "
+                "stratified bootstrap)."
+            )
+        return ""
+    if len({r.get("variant") for r in rows}) > 1:
+        return (
+            "One row per method and variant: the methods ran on different sets of variants, so none is "
+            "pooled over its own set beside another's."
+        )
+    return ""
 
 
 def claims_table(claims: Sequence[ClaimResult], multi_variant: bool, seed_report: bool) -> doc.Table:
@@ -140,6 +189,8 @@ def report_blocks(
                 f"Statistics: {s} across seeds; 95% percentile-bootstrap confidence intervals over seeds "
                 "(scipy.stats.bootstrap); probability of improvement from the Mann-Whitney U statistic. "
                 "Every measure is defined in docs/report.md.",
+                f"Area under the greedy curve: over {analysis.budget.text}, the same budget for every "
+                "method and variant",
             )
         )
     )
@@ -158,11 +209,13 @@ def report_blocks(
         doc.Paragraph(
             "Greedy env steps: environment steps until the first periodic greedy evaluation whose mean "
             f"return reaches the task's threshold ({', '.join(thresholds) or 'n/a'}), the teacher's steps "
-            f"charged; the {s} is over the seeds that solved, and the solved count is beside it. Own env "
+            f'charged; the {s} is over every seed, a seed that never solved counting as infinite ("not '
+            'reached" when one is in the middle half), and the solved count is beside it. Own env '
             "steps: the same without the teacher's. Stability: after the first solve, the share of later "
-            "greedy evaluations still at the threshold. Final: the last checkpoint and the best one "
-            "(selected on the periodic evaluations, whose episodes are disjoint from the final ones), "
-            "both on the same final episodes."
+            "greedy evaluations still at the threshold; 0 for a seed that never solved (a seed whose first "
+            "solve is its last evaluation is judged by its final evaluation). Final: the last checkpoint "
+            "and the best one (selected on the periodic evaluations, whose episodes are disjoint from the "
+            "final ones), both on the same final episodes. " + headline_note(tables["headline"])
         )
     )
 
@@ -211,23 +264,24 @@ def report_blocks(
                 format_ci(r, f"steps_{st}", 0),
                 format_ci(r, f"own_steps_{st}", 0),
                 format_ci(r, f"episodes_{st}", 0),
-                format_value(r["median_steps_all_seeds"], 0),
-                format_ci(r, f"auc_{st}", 3),
+                format_steps(r, "median_steps_all_seeds"),
+                r.get("auc_status") or format_ci(r, f"auc_{st}", 3),
                 format_ci(r, f"first_eval_{st}"),
             )
             for r in eff
         ]
-        header = ("method", "variant", "threshold", "solved", f"env steps, teacher charged ({s} of solved)",
+        header = ("method", "variant", "threshold", "solved", f"env steps, teacher charged ({s}, every seed)",
                   "own env steps", "training episodes", "median env steps, all seeds",
-                  "area under greedy curve", "first greedy evaluation")  # fmt: skip
+                  f"area under greedy curve ({analysis.budget.text})", "first greedy evaluation")  # fmt: skip
         b.append(doc.Table(header, tuple(rows), "tables/sample_efficiency.csv"))
         b.append(
             doc.Paragraph(
                 "Area under the greedy curve: the greedy return as a step function of environment steps "
-                "(teacher charged; 0 before the first evaluation), integrated over the variant's common "
-                "budget "
-                "(the last evaluation of the shortest run that trained its whole budget; n/a for a run that "
-                "stopped before it) and divided by budget x maximum return. First greedy "
+                "(teacher charged; 0 before the first evaluation), integrated over the study's budget of "
+                f"{analysis.budget.text}, the same for every method and variant, and divided by budget x "
+                "maximum return. A run that stopped training before the budget keeps its final policy: its "
+                "last evaluation holds until the budget. A method whose teacher costs more than the budget "
+                "has no area (its reason stands in the column) and is not compared on it. First greedy "
                 "evaluation: before the first own step (after any prefill or pretraining)."
             )
         )
@@ -238,15 +292,16 @@ def report_blocks(
             (
                 r["method"],
                 r["variant"],
-                f"{r['seeds_measured']}/{r['seeds']}",
+                f"{r['seeds_solved']}/{r['seeds']}"
+                + (f" ({r['seeds_unknown']} unknown)" if r["seeds_unknown"] else ""),
                 format_ci(r, f"stability_{st}", 2),
                 str(r["seeds_stability_ge_0.9"]),
                 format_ci(r, f"best_last_gap_{st}"),
             )
             for r in stab
-        ]
-        header = ("method", "variant", "seeds measured", f"stability ({s} [95% CI])",
-                  "seeds with stability >= 0.9", "best - last greedy evaluation")  # fmt: skip
+        ]  # fmt: skip
+        header = ("method", "variant", "seeds solved", f"stability ({s} over every seed, never solved = 0 "
+                  "[95% CI])", "seeds with stability >= 0.9", "best - last greedy evaluation")  # fmt: skip
         b.append(doc.Table(header, tuple(rows), "tables/stability.csv"))
     final = tables["final_performance"]
     if final:
@@ -460,27 +515,39 @@ def _last(x: float, digits: int) -> str:
 
 def cost_blocks(rows: Sequence[Mapping[str, Any]], statistic: str = "iqm") -> list[doc.Block]:
     """The report's "Cost" section from :func:`~cartpole_lab.report.cost.cost_rows`' rows (nothing
-    without learners)."""
+    without learners): reaching, keeping, wall seconds, and the env steps of training and of the
+    selection evaluations."""
     if not rows:
         return []
     s = statistic.upper()
     multi = len({r["variant"] for r in rows}) > 1
+    nan = float("nan")
     table = []
     for r in rows:
+        stays = r.get("stays_solved")
         table.append(
             (
                 str(r["method"]) + (f" [{r['variant']}]" if multi else ""),
                 f"{r['solved']}/{r['seeds']}",
-                format_ci(r, f"steps_{statistic}", 0),
+                format_steps(r, f"steps_{statistic}"),
                 _last(r["steps_max"], 0),
+                format_ci(r, f"stability_{statistic}", 2),
+                format_ci(r, f"final_last_{statistic}"),
+                "yes" if stays else "no" if stays is False else "n/a",
                 format_ci(r, f"wall_to_threshold_{statistic}", 1),
                 _last(r["wall_to_threshold_max"], 1),
                 format_ci(r, f"training_seconds_{statistic}", 1),
+                format_ci(r, f"train_env_steps_{statistic}", 0),
+                format_ci(r, f"eval_env_steps_{statistic}", 0)
+                if math.isfinite(r.get(f"eval_env_steps_{statistic}", nan))
+                else "not recorded",
             )
         )
-    header = ("method", "seeds solved", f"env steps to threshold, teacher charged ({s} of solved [95% CI])",
-              "all seeds solved by (steps)", f"wall seconds to threshold ({s} of solved)",
-              "all seeds solved by (s)", f"training wall seconds ({s}, every run)")  # fmt: skip
+    header = ("method", "seeds solved", f"env steps to threshold, teacher charged ({s}, every seed [95% CI])",
+              "all seeds solved by (steps)", f"stability ({s})", f"last checkpoint ({s})", "stays solved",
+              f"wall seconds to threshold ({s})", "all seeds solved by (s)",
+              f"training wall seconds ({s}, every run)", f"training env steps per run ({s})",
+              f"selection-evaluation env steps per run ({s})")  # fmt: skip
     out: list[doc.Block] = [doc.Heading("Cost"), doc.Table(header, tuple(table), "tables/cost.csv")]
     sentences = []
     for variant in dict.fromkeys(r["variant"] for r in rows):
@@ -489,7 +556,11 @@ def cost_blocks(rows: Sequence[Mapping[str, Any]], statistic: str = "iqm") -> li
     out.append(
         doc.Paragraph(
             "Wall seconds to threshold: the `wall_seconds` (since the trainer began) of the first greedy "
-            "evaluation at the threshold. " + WALL_NOTE + " " + " ".join(sentences)
+            "evaluation at the threshold. " + WALL_NOTE + " A method " + STAYS_NOTE + ". Selection-"
+            "evaluation env steps: what the periodic greedy evaluations (which pick the best checkpoint) "
+            "spent on the plant, per run, beside the steps it trained (`eval_env_steps` of "
+            "evaluations.csv; older records: mean length x episodes; else not recorded). "
+            + " ".join(sentences)
         )
     )
     return out

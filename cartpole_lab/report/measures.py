@@ -8,10 +8,12 @@ evaluations of one run this module computes:
 - **greedy sample efficiency**: environment steps until the first greedy evaluation whose mean
   return reaches the task's threshold, with the teacher's steps charged (``steps``) and without
   them (``own_steps``), and in training episodes (``episodes``); ``inf`` when never reached;
-- **area under the greedy curve** over a common step budget, normalised by the task's maximum
-  return (1: at the maximum from step 0);
+- **area under the greedy curve** over the study's step budget (one for every method and variant),
+  normalised by the task's maximum return (1: at the maximum from step 0);
 - **stability**: after the first solve, the fraction of later greedy evaluations still at or
-  above the threshold; and the gap between the best evaluation and the last one.
+  above the threshold (0 for a run that never solved); and the gap between the best evaluation
+  and the last one;
+- the **environment steps the selection evaluations spent** (what a rig pays for them).
 
 The task's threshold and maximum return come from the environment's Gymnasium spec
 (``reward_threshold``, ``max_episode_steps``), not from constants.
@@ -165,14 +167,24 @@ def sample_efficiency(curve: GreedyCurve, threshold: float) -> SampleEfficiency:
     return SampleEfficiency(float(curve.steps[i]), float(curve.own_steps[i]), float(curve.episodes[i]))
 
 
-def stability(curve: GreedyCurve, threshold: float) -> float:
+def stability(curve: GreedyCurve, threshold: float, final_return: float = np.nan) -> float:
     """Fraction of the evaluations after the first solve that are still at or above the threshold.
 
-    NaN when the run never solved or its first solve was its last evaluation.
+    An unsolved seed counts as the worst: 0 for a run that never solved (or has no evaluations
+    while the task has a threshold). A run whose first solve is its last periodic evaluation has
+    no later one; the policy it ended with was evaluated once more, on the final episodes:
+    ``final_return`` (the last checkpoint's final mean) decides, 1 at or above the threshold and 0
+    below. NaN only when that is not known either (or the task has no threshold).
     """
-    i = first_solve(curve, threshold)
-    if i is None or i + 1 >= curve.size:
+    if not np.isfinite(threshold):
         return np.nan
+    i = first_solve(curve, threshold)
+    if i is None:
+        return 0.0
+    if i + 1 >= curve.size:
+        if not np.isfinite(final_return):
+            return np.nan
+        return float(final_return >= threshold - SOLVE_TOLERANCE)
     later = curve.mean_return[i + 1 :]
     return float(np.mean(later >= threshold - SOLVE_TOLERANCE))
 
@@ -184,21 +196,72 @@ def best_last_gap(curve: GreedyCurve) -> float:
     return float(curve.mean_return.max() - curve.mean_return[-1])
 
 
+def teacher_cost(curve: GreedyCurve) -> float:
+    """Teacher steps charged before the learner's first own step: those of its first evaluation
+    (episode 0, after any prefill, pretraining or trained teacher; 0 without a teacher)."""
+    if not curve.size:
+        return np.nan
+    return float(np.nan_to_num(curve.steps[0] - curve.own_steps[0], nan=0.0))
+
+
 def normalised_auc(curve: GreedyCurve, budget: float, max_return: float) -> float:
     """Area under the greedy curve over ``[0, budget]`` environment steps, divided by ``budget * max_return``.
 
     The curve is a step function: the return of the latest evaluation holds until the next one
-    (0 before the first, e.g. while a teacher's charged steps are spent). Teacher steps count.
-    NaN when the run's evaluations end before ``budget`` or the task has no maximum return.
+    (0 before the first, e.g. while a teacher's charged steps are spent). Teacher steps count. A
+    run whose evaluations end before ``budget`` (it stopped training: a smaller budget, hill
+    climbing's episodes, a stopping rule) keeps its final policy: its last evaluation holds until
+    ``budget``. NaN when the first evaluation comes after ``budget`` (e.g. a teacher that costs
+    more than the budget: see :func:`auc_status`) or the task has no maximum return.
     """
     if not curve.size or not (np.isfinite(budget) and budget > 0 and np.isfinite(max_return)):
         return np.nan
-    if curve.steps[-1] < budget:
+    if curve.steps[0] > budget:
         return np.nan
-    edges = np.clip(np.r_[curve.steps, budget], 0.0, budget)
+    edges = np.clip(np.r_[curve.steps, max(budget, float(curve.steps[-1]))], 0.0, budget)
     widths = np.diff(edges)
     area = float(np.sum(curve.mean_return * np.maximum(widths, 0.0)))
     return area / (budget * max_return)
+
+
+def auc_status(curve: GreedyCurve, budget: float) -> str:
+    """Why a run has no area over ``budget`` (``""`` when it has one).
+
+    ``teacher cost 2,000 > budget 900`` when the teacher's charged steps alone exceed the budget;
+    ``first greedy evaluation at 1,200 > budget 900`` when the first evaluation comes after it for
+    another reason; ``no greedy evaluations`` / ``no budget``.
+    """
+    if not curve.size:
+        return "no greedy evaluations"
+    if not (np.isfinite(budget) and budget > 0):
+        return "no budget"
+    cost = teacher_cost(curve)
+    if cost > budget:
+        return f"teacher cost {cost:,.0f} > budget {budget:,.0f}"
+    if curve.steps[0] > budget:
+        return f"first greedy evaluation at {curve.steps[0]:,.0f} > budget {budget:,.0f}"
+    return ""
+
+
+def evaluation_env_steps(run: RunRecord) -> float:
+    """Environment steps the run's periodic (selection) greedy evaluations spent, all together.
+
+    Per evaluation: its ``eval_env_steps`` where recorded (positive), else ``mean_length *
+    episodes`` (older records); NaN ("not recorded") when an evaluation has neither, or the run
+    has no evaluations.
+    """
+    ev = run.evaluations
+    n = int(np.asarray(ev.get("mean_return", np.zeros(0))).size)
+    if not n:
+        return np.nan
+    nan = np.full(n, np.nan)
+    spent = np.asarray(ev.get("eval_env_steps", nan), dtype=float)
+    spent = np.where(spent > 0, spent, np.nan)
+    estimate = np.asarray(ev.get("mean_length", nan), dtype=float) * np.asarray(
+        ev.get("episodes", nan), float
+    )
+    spent = np.where(np.isnan(spent), estimate, spent)
+    return float(spent.sum()) if np.isfinite(spent).all() else np.nan
 
 
 def curve_on_grid(curve: GreedyCurve, grid: np.ndarray, own: bool = False) -> np.ndarray:

@@ -14,7 +14,9 @@ The study runner (``cartpole_lab.study``, ``docs/studies.md``) writes one direct
 ``evaluations.csv``
     One row per periodic greedy evaluation: ``eval_index``, ``train_episode`` (0: before the first
     own step, after any prefill or pretraining), ``env_steps`` (teacher steps included),
-    ``teacher_steps``, ``episodes``, ``seed`` (the selection episodes), ``mean_return``, ...
+    ``teacher_steps``, ``episodes``, ``seed`` (the selection episodes), ``mean_return``,
+    ``mean_length`` and ``eval_env_steps`` (the env steps the evaluation itself spent; older
+    records lack them), ...
 ``final.csv``
     One row per episode of the final evaluation, per ``condition`` (``variant`` is the run's own
     environment, the others are the study's evaluation conditions) and ``checkpoint`` (``last``, or
@@ -342,6 +344,7 @@ def read_csv(path: Path) -> dict[str, np.ndarray]:
 
 EVALUATION_KEYS = (
     "train_episode", "env_steps", "teacher_steps", "min_return", "max_return", "std_return", "wall_seconds",
+    "episodes", "mean_length", "eval_env_steps",
 )  # fmt: skip
 """Per-evaluation columns kept from ``evaluations.csv`` besides ``mean_return``."""
 

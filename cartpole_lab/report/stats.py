@@ -95,6 +95,15 @@ def _bootstrap(
     return res.confidence_interval
 
 
+def _infinite_bound(bound: float, x: np.ndarray) -> float:
+    """A percentile between two equal infinite values comes out NaN (``inf - inf``): it is that value."""
+    if np.isnan(bound):
+        pos, neg = bool(np.isposinf(x).any()), bool(np.isneginf(x).any())
+        if pos != neg:
+            return np.inf if pos else -np.inf
+    return float(bound)
+
+
 def aggregate(
     scores: np.ndarray | Sequence[float],
     statistic: str = "iqm",
@@ -103,7 +112,8 @@ def aggregate(
 ) -> Estimate:
     """``statistic`` of per-run scores with its 95% bootstrap interval over runs.
 
-    NaN scores (runs without that measurement) are left out.
+    NaN scores (runs without that measurement) are left out; infinite ones (a seed that never
+    solved: ``inf`` steps) stay, so an IQM with one in its middle half is ``inf``.
     """
     x = np.asarray(scores, dtype=float).ravel()
     x = x[~np.isnan(x)]
@@ -114,7 +124,7 @@ def aggregate(
     if x.size < 2:
         return Estimate(value, np.nan, np.nan, int(x.size))
     ci = _bootstrap((x,), lambda a, axis: fn(a, axis=axis), n_resamples, seed)
-    return Estimate(value, float(ci.low), float(ci.high), int(x.size))
+    return Estimate(value, _infinite_bound(ci.low, x), _infinite_bound(ci.high, x), int(x.size))
 
 
 def stratified_aggregate(
@@ -150,7 +160,9 @@ def stratified_aggregate(
         return fn(np.concatenate([*xs, *extra], axis=-1), axis=-1)
 
     ci = _bootstrap(tuple(usable), pooled_stat, n_resamples, seed)
-    return Estimate(value, float(ci.low), float(ci.high), int(pooled.size))
+    return Estimate(
+        value, _infinite_bound(ci.low, pooled), _infinite_bound(ci.high, pooled), int(pooled.size)
+    )
 
 
 @dataclass(frozen=True)

@@ -2,6 +2,10 @@
 
 Each table is written as ``tables/<name>.csv`` at full precision and shown in ``index.md``; the
 statistic across seeds and its 95% bootstrap interval come from :mod:`.stats`.
+
+One rule for seeds that did not make it: a seed that never reached the threshold counts as the
+worst, never as dropped: ``inf`` steps (an IQM with such a seed in its middle half is ``inf``,
+"not reached") and stability 0; the solved count stands beside.
 """
 
 from __future__ import annotations
@@ -41,6 +45,8 @@ def runs_table(analysis: StudyAnalysis) -> list[dict[str, Any]]:
             "stability": m.stability if m else np.nan,
             "best_last_gap": m.best_last_gap if m else np.nan,
             "auc": m.auc if m else np.nan,
+            "auc_status": m.auc_status if m else "",
+            "eval_env_steps": m.eval_env_steps if m else np.nan,
         }
         for name in stats.SOLVE_THRESHOLDS:
             row[f"train_steps_to_solve_{name}"] = m.steps_to_solve[name] if m else np.nan
@@ -83,8 +89,10 @@ def final_table(analysis: StudyAnalysis, seed: int = 0) -> list[dict[str, Any]]:
 def sample_efficiency_table(analysis: StudyAnalysis, seed: int = 0) -> list[dict[str, Any]]:
     """Greedy sample efficiency per trained group: seeds solved, and steps (teacher charged / own) to solve.
 
-    The statistic is over the seeds that solved; ``median_*_all_seeds`` counts a seed that never
-    solved as infinite (so it is finite only when more than half solved).
+    The statistic is over every seed, a seed that never solved counting as ``inf`` (so the IQM is
+    ``inf``, "not reached", when such a seed is in its middle half); ``median_*_all_seeds`` the same
+    with the median. The area under the greedy curve is over the study's budget
+    (``auc_budget_steps``, ``auc_budget_source``); ``auc_status`` says why a group has none.
     """
     st = analysis.statistic
     rows = []
@@ -102,13 +110,15 @@ def sample_efficiency_table(analysis: StudyAnalysis, seed: int = 0) -> list[dict
                 "threshold": g.task.threshold if g.task else np.nan,
                 "seeds": int((~np.isnan(charged)).sum()),
                 "solved": int(solved.sum()),
-                **_est_cols(f"steps_{st}", stats.aggregate(charged[solved], st, seed=seed)),
-                **_est_cols(f"own_steps_{st}", stats.aggregate(own[solved], st, seed=seed)),
-                **_est_cols(f"episodes_{st}", stats.aggregate(episodes[solved], st, seed=seed)),
+                **_est_cols(f"steps_{st}", stats.aggregate(charged, st, seed=seed)),
+                **_est_cols(f"own_steps_{st}", stats.aggregate(own, st, seed=seed)),
+                **_est_cols(f"episodes_{st}", stats.aggregate(episodes, st, seed=seed)),
                 "median_steps_all_seeds": _median_all(charged),
                 "median_own_steps_all_seeds": _median_all(own),
                 **_est_cols(f"auc_{st}", stats.aggregate(g.values("auc"), st, seed=seed)),
-                "auc_budget_steps": analysis.auc_budget(g.variant),
+                "auc_budget_steps": analysis.budget.steps,
+                "auc_budget_source": analysis.budget.source,
+                "auc_status": g.auc_status,
                 **_est_cols(
                     f"first_eval_{st}", stats.aggregate(g.values("first_eval_return"), st, seed=seed)
                 ),
@@ -123,20 +133,28 @@ def _median_all(x: np.ndarray) -> float:
 
 
 def stability_table(analysis: StudyAnalysis, seed: int = 0) -> list[dict[str, Any]]:
-    """Stability after the first greedy solve and the best-vs-last gap, per trained group."""
+    """Stability after the first greedy solve and the best-vs-last gap, per trained group.
+
+    Every seed counts: one that never solved has stability 0 (``seeds_solved`` says how many did);
+    ``seeds_unknown``: seeds whose first solve was their last evaluation and whose final return is
+    not recorded (left out).
+    """
     st = analysis.statistic
     rows = []
     for g in analysis.groups:
         if not g.trained:
             continue
         stab = g.values("stability")
+        solved = np.isfinite(metric_values(g, "greedy", "steps"))
         measured = stab[~np.isnan(stab)]
         rows.append(
             {
                 "method": g.method,
                 "variant": g.variant,
                 "seeds": len(g.metrics),
+                "seeds_solved": int(solved.sum()),
                 "seeds_measured": int(measured.size),
+                "seeds_unknown": int(np.isnan(stab).sum()),
                 **_est_cols(f"stability_{st}", stats.aggregate(stab, st, seed=seed)),
                 "seeds_stability_ge_0.9": int((measured >= 0.9).sum()),
                 **_est_cols(f"best_last_gap_{st}", stats.aggregate(g.values("best_last_gap"), st, seed=seed)),
@@ -154,15 +172,11 @@ def training_table(analysis: StudyAnalysis, seed: int = 0) -> list[dict[str, Any
         if not g.trained:
             continue
         row: dict[str, Any] = {"method": g.method, "variant": g.variant, "seeds": len(g.metrics)}
-        for name, threshold in stats.SOLVE_THRESHOLDS.items():
+        for name, threshold in stats.SOLVE_THRESHOLDS.items():  # never solved: inf, counted
             x = g.values("steps_to_solve", name)
-            x = x[~np.isnan(x)]
             ep = g.values("episodes_to_solve", name)
-            ep = ep[np.isfinite(ep)]
             row[f"solved_{threshold:g}"] = int(np.isfinite(x).sum())
-            row.update(
-                _est_cols(f"steps_{threshold:g}_{st}", stats.aggregate(x[np.isfinite(x)], st, seed=seed))
-            )
+            row.update(_est_cols(f"steps_{threshold:g}_{st}", stats.aggregate(x, st, seed=seed)))
             row.update(_est_cols(f"episodes_{threshold:g}_{st}", stats.aggregate(ep, st, seed=seed)))
         row.update(_est_cols(f"early_return_{st}", stats.aggregate(g.values("early_return"), st, seed=seed)))
         row.update(_est_cols(f"overall_accuracy_{st}", stats.aggregate(g.values("overall_accuracy"), st,
@@ -232,16 +246,20 @@ POI_MEASURES: tuple[tuple[str, str | None, bool, str], ...] = (
 def _poi_rows(x: Group, y: Group, seed: int) -> list[dict[str, Any]]:
     rows = []
     for attr, key, higher, label in POI_MEASURES:
+        base = {"x": x.method, "y": y.method, "variant": x.variant, "measure": label}
+        skip = _auc_skip(x, y) if attr == "auc" else ""
+        if skip:  # no area is never a zero area: the comparison is not made, and says why
+            nan = stats.Estimate(np.nan, np.nan, np.nan, 0)
+            rows.append({**base, "runs_x": 0, "runs_y": 0, **_est_cols("p_improvement", nan),
+                         "verdict": f"not compared: {skip}"})  # fmt: skip
+            continue
         a, b = metric_values(x, attr, key), metric_values(y, attr, key)
         if np.isnan(a).all() or np.isnan(b).all():
             continue
         est = stats.probability_of_improvement(a, b, seed=seed, higher_is_better=higher)
         rows.append(
             {
-                "x": x.method,
-                "y": y.method,
-                "variant": x.variant,
-                "measure": label,
+                **base,
                 "runs_x": int((~np.isnan(a)).sum()),
                 "runs_y": int((~np.isnan(b)).sum()),
                 **_est_cols("p_improvement", est),
@@ -251,29 +269,60 @@ def _poi_rows(x: Group, y: Group, seed: int) -> list[dict[str, Any]]:
     return rows
 
 
+def _auc_skip(x: Group, y: Group) -> str:
+    """Why an area comparison of ``x`` with ``y`` is not made (``""``: it is)."""
+    return "; ".join(f"{g.method}: {g.auc_status}" for g in (x, y) if g.auc_status)
+
+
+def headline_pooled(analysis: StudyAnalysis) -> bool:
+    """Whether the headline pools each method over its variants: one variant, or every method on the
+    same set of variants. Otherwise (different sets side by side) it has one row per method and variant."""
+    sets = {
+        method: frozenset(g.variant for g in analysis.groups if g.method == method and g.metrics)
+        for method in analysis.methods
+    }
+    sets = {m: v for m, v in sets.items() if v}
+    return len(analysis.variants) <= 1 or len(set(sets.values())) <= 1
+
+
 def headline_rows(analysis: StudyAnalysis, seed: int = 0) -> list[dict[str, Any]]:
-    """Per method (variants as strata): greedy sample efficiency with solved counts, stability,
-    best and last final return, effort (where it discriminates) and robustness."""
+    """Per method, or per method and variant: greedy sample efficiency with solved counts, stability,
+    best and last final return, area under the greedy curve, effort (where it discriminates) and
+    robustness.
+
+    A method is pooled over its variants (strata of a stratified bootstrap) only when every method
+    ran on the same set (:func:`headline_pooled`); otherwise each row is one method on one variant,
+    so no row sets a pool of nine plants beside a pool of two. Every row carries ``variant`` (its
+    variant, or ``"pooled"``) and ``variants`` (the list pooled). Steps count a never-solved seed as
+    ``inf`` and stability counts it as 0 (``solved`` / ``seeds`` beside).
+    """
     st = analysis.statistic
-    rows = []
+    pooled = headline_pooled(analysis)
+    sets: list[tuple[str, list[Group]]] = []
     for method in analysis.methods:
         groups = [g for g in analysis.groups if g.method == method and g.metrics]
         if not groups:
             continue
+        if pooled:
+            sets.append((method, groups))
+        else:
+            sets.extend((method, [g]) for g in groups)
+    rows = []
+    for method, groups in sets:
 
-        def strat(attr: str, key: str | None = None, solved_only: bool = False, gs=groups) -> stats.Estimate:
-            xs = [metric_values(g, attr, key) for g in gs]
-            if solved_only:
-                xs = [x[np.isfinite(x)] for x in xs]
-            return stats.stratified_aggregate(xs, st, seed=seed)
+        def strat(attr: str, key: str | None = None, gs=groups) -> stats.Estimate:
+            return stats.stratified_aggregate([metric_values(g, attr, key) for g in gs], st, seed=seed)
 
         trained = any(g.trained for g in groups)
         charged = np.concatenate([metric_values(g, "greedy", "steps") for g in groups])
         charged = charged[~np.isnan(charged)]
         continuous = [g for g in groups if g.task is not None and not g.task.bang_bang]
+        variants = [g.variant for g in groups]
         rows.append(
             {
                 "method": method,
+                "variant": variants[0] if not pooled else "pooled",
+                "variants": variants,
                 "role": groups[0].role,
                 "trained": trained,
                 "runs": sum(len(g.metrics) for g in groups),
@@ -282,11 +331,12 @@ def headline_rows(analysis: StudyAnalysis, seed: int = 0) -> list[dict[str, Any]
                 **_est_cols("final_best", strat("final_best_return")),
                 "solved": int(np.isfinite(charged).sum()),
                 "seeds": int(charged.size),
-                **_est_cols("greedy_steps", strat("greedy", "steps", True)),
-                **_est_cols("greedy_own_steps", strat("greedy", "own_steps", True)),
+                **_est_cols("greedy_steps", strat("greedy", "steps")),
+                **_est_cols("greedy_own_steps", strat("greedy", "own_steps")),
                 **_est_cols("stability", strat("stability")),
                 **_est_cols("best_last_gap", strat("best_last_gap")),
                 **_est_cols("auc", strat("auc")),
+                "auc_status": "; ".join(g.auc_status for g in groups if g.auc_status),
                 **_est_cols("mean_abs_force", strat("mean_abs_force", gs=continuous)
                             if continuous else stats.Estimate(np.nan, np.nan, np.nan, 0)),
                 **_est_cols("robustness", strat("robustness")),

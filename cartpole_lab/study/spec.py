@@ -363,6 +363,11 @@ class ReportSection(_Strict):
 
     targets: list[ReportTarget] = Field(default_factory=list)
     """Declared targets (``[[report.targets]]``), in the order the report lists them."""
+    auc_budget_steps: PositiveInt | None = None
+    """The environment-step budget (teacher steps included) of the area under the greedy curve, the
+    same for every method and variant; default: the learners' training budget (the smallest
+    ``max_env_steps`` they declare, else the median of their runs' final env steps), see
+    ``docs/report.md``."""
 
 
 class StudySpec(_Strict):
@@ -562,6 +567,21 @@ def parse_targets(data: Mapping[str, Any], source: str = "<study>") -> list[Repo
     section = data.get("report", {})
     try:
         return list(ReportSection.model_validate(section).targets)
+    except ValidationError as exc:
+        raise StudySpecError(source, validation_messages(exc, prefix="report", model=ReportSection)) from None
+
+
+def parse_report_section(data: Mapping[str, Any], source: str = "<study>") -> ReportSection:
+    """The validated ``[report]`` section of a parsed study (targets and ``auc_budget_steps``).
+
+    Raises
+    ------
+    StudySpecError
+        A bad key of ``[report]`` (its path, e.g. ``report.auc_budget_steps``).
+    """
+    section = data.get("report", {})
+    try:
+        return ReportSection.model_validate(section)
     except ValidationError as exc:
         raise StudySpecError(source, validation_messages(exc, prefix="report", model=ReportSection)) from None
 

@@ -69,7 +69,8 @@ def test_a_run_that_ends_before_the_budget_holds_its_last_evaluation() -> None:
 def test_a_teacher_that_costs_more_than_the_budget_has_no_area_and_says_why() -> None:
     taught = curve([2000, 3000], [500, 500], teacher=2000)  # the first own step comes after 2,000
     assert measures.teacher_cost(taught) == 2000
-    assert np.isnan(measures.normalised_auc(taught, 900, 500))  # not 0
+    # the curve is 0 before its first evaluation; the report gives such a run no area (see auc_status)
+    assert measures.normalised_auc(taught, 900, 500) == 0.0
     assert measures.auc_status(taught, 900) == "teacher cost 2,000 > budget 900"
     assert measures.normalised_auc(taught, 20_000, 500) == pytest.approx(18_000 / 20_000)
     late = curve([1200, 3000], [500, 500])

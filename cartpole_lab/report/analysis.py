@@ -266,10 +266,11 @@ class AucBudget:
 
     @property
     def text(self) -> str:
-        """``50,000 env steps (declared: [report] auc_budget_steps)``."""
+        """``50,000 env steps (declared: [report] auc_budget_steps)`` or ``... (default: RULE)``."""
         if not np.isfinite(self.steps):
-            return "n/a (no learner)"
-        return f"{self.steps:,.0f} env steps ({self.source}: {self.rule})"
+            return f"n/a ({self.rule})"
+        where = "declared" if self.source == "declared" else "default"
+        return f"{self.steps:,.0f} env steps ({where}: {self.rule})"
 
 
 def declared_auc_budget(spec: Mapping[str, Any], source: str = "<study>", quick: bool = False) -> int | None:
@@ -322,7 +323,7 @@ def default_auc_budget(groups: Sequence[Group]) -> AucBudget:
     return AucBudget(
         float(np.round(np.median(ends))),
         "median final env steps",
-        "no learner has a step budget: the median over the learners' runs of their final env steps",
+        "the median of the learners' runs' final env steps, as no learner has a step budget",
     )
 
 
@@ -424,8 +425,11 @@ def analyse(
     for g in analysis.groups:
         if g.trained:
             for m in g.metrics:
-                m.auc = measures.normalised_auc(m.curve, budget.steps, m.task.max_return)
-                m.auc_status = measures.auc_status(m.curve, budget.steps) if np.isnan(m.auc) else ""
+                m.auc_status = measures.auc_status(m.curve, budget.steps)
+                if m.auc_status:  # no area of its own within the budget: NaN with the reason, never 0
+                    m.auc = np.nan
+                else:
+                    m.auc = measures.normalised_auc(m.curve, budget.steps, m.task.max_return)
     return analysis
 
 

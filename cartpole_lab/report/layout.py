@@ -59,6 +59,8 @@ def format_steps(row: Mapping[str, Any], key: str) -> str:
 
     if not isinstance(value, (int, float)) or math.isnan(value):
         return "n/a"
+    if value == lo == hi == math.inf:
+        return "not reached"
     if (
         not (isinstance(lo, (int, float)) and isinstance(hi, (int, float)))
         or math.isnan(lo)

@@ -211,12 +211,11 @@ def normalised_auc(curve: GreedyCurve, budget: float, max_return: float) -> floa
     (0 before the first, e.g. while a teacher's charged steps are spent). Teacher steps count. A
     run whose evaluations end before ``budget`` (it stopped training: a smaller budget, hill
     climbing's episodes, a stopping rule) keeps its final policy: its last evaluation holds until
-    ``budget``. NaN when the first evaluation comes after ``budget`` (e.g. a teacher that costs
-    more than the budget: see :func:`auc_status`) or the task has no maximum return.
+    ``budget``. A run whose first evaluation comes after ``budget`` has area 0 here (the curve is 0
+    before it); the report gives such a run no area instead (:func:`auc_status`: e.g. a teacher
+    that costs more than the budget), never a zero. NaN when the task has no maximum return.
     """
     if not curve.size or not (np.isfinite(budget) and budget > 0 and np.isfinite(max_return)):
-        return np.nan
-    if curve.steps[0] > budget:
         return np.nan
     edges = np.clip(np.r_[curve.steps, max(budget, float(curve.steps[-1]))], 0.0, budget)
     widths = np.diff(edges)
@@ -225,7 +224,7 @@ def normalised_auc(curve: GreedyCurve, budget: float, max_return: float) -> floa
 
 
 def auc_status(curve: GreedyCurve, budget: float) -> str:
-    """Why a run has no area over ``budget`` (``""`` when it has one).
+    """Why a run has no area over ``budget`` in the report (``""`` when it has one).
 
     ``teacher cost 2,000 > budget 900`` when the teacher's charged steps alone exceed the budget;
     ``first greedy evaluation at 1,200 > budget 900`` when the first evaluation comes after it for

@@ -305,7 +305,7 @@ TARGET_MEASURES: dict[str, str] = {
     "stability": "after the first solve, the share of later greedy evaluations still at the threshold",
     "best_last_gap": "best greedy evaluation's mean return minus the last one's",
     "first_eval": "the first greedy evaluation's mean return (after any prefill or pretraining)",
-    "auc": "normalised area under the greedy curve over the variant's common step budget",
+    "auc": "normalised area under the greedy curve over the study's AUC budget ([report] auc_budget_steps)",
     "final_last": "final greedy return of the last checkpoint (mean over the final episodes)",
     "final_best": "final greedy return of the best checkpoint (mean over the final episodes)",
     "training_seconds": "wall seconds the run trained",

@@ -18,7 +18,8 @@ from cartpole_lab.report.analysis import analyse, declared_auc_budget
 from cartpole_lab.report.cost import cost_rows
 from cartpole_lab.report.layout import cost_blocks, headline_table
 from cartpole_lab.report.tables import headline_rows, improvement_table, runs_table
-from cartpole_lab.study.spec import StudySpecError
+from cartpole_lab.study.expand import expand
+from cartpole_lab.study.spec import StudySpecError, parse_study
 from tests.report_synthetic import STUDY, write_synthetic_study
 
 TEACHER = 2000
@@ -117,6 +118,10 @@ def test_a_teacher_costlier_than_the_budget_is_reported_as_such(tmp_path):
     assert all(math.isnan(r["auc"]) and r["auc_status"].startswith("teacher cost") for r in runs)
     head = {r["method"]: r for r in headline_rows(analysis)}
     assert math.isnan(head["ddqn-hc"]["auc"]) and head["ddqn-hc"]["auc_status"].startswith("teacher cost")
+    first = records.select("ddqn-hc", "nominal")[0].evaluations  # one seed's teacher costs 500 more
+    first["env_steps"], first["teacher_steps"] = first["env_steps"] + 500, first["teacher_steps"] + 500
+    g = analyse(records, auc_budget_steps=1500).group("ddqn-hc", "nominal")
+    assert g.auc_status == f"teacher cost {TEACHER:,} to {TEACHER + 500:,} > budget 1,500"
 
 
 def test_default_budget_is_the_learners_training_budget(tmp_path):
@@ -133,6 +138,16 @@ def test_default_budget_is_the_learners_training_budget(tmp_path):
     assert "smallest training.max_env_steps" in budget.rule
     # the shortest run (hc, 900 steps) does not set it
     assert analyse(records).group("hc", "nominal").values("auc") == pytest.approx([0.1] * 5)
+
+
+def test_declared_budget_is_part_of_the_spec_and_leaves_run_ids_alone():
+    base = {"name": "x", "seeds": 2, "methods": [{"name": "a", "kind": "agent", "trainer": "ddqn"}],
+            "variants": [{"name": "v"}]}  # fmt: skip
+    with_budget = parse_study({**base, "report": {"auc_budget_steps": 50_000}})
+    assert with_budget.report.auc_budget_steps == 50_000
+    assert [r.run_id for r in expand(with_budget)] == [r.run_id for r in expand(parse_study(base))]
+    with pytest.raises(StudySpecError, match=r"report\.auc_budget_steps: expected a positive integer"):
+        parse_study({**base, "report": {"auc_budget_steps": 1.5}})
 
 
 def test_declared_budget_is_validated_and_quick_reports_use_the_default():

@@ -223,13 +223,19 @@ class Group:
         """Why the group's runs have no area under the greedy curve (``""``: every run has one).
 
         ``"teacher cost 60,000 > budget 50,000"`` when every run without an area says the same,
-        else ``"3/10 runs: teacher cost ..."`` (the first reason).
+        ``"teacher cost 26,958 to 28,100 > budget 442"`` when each run's teacher costs more than the
+        budget by its own amount, else ``"3/10 runs: teacher cost ..."`` (the first reason).
         """
         reasons = [m.auc_status for m in self.metrics if m.auc_status]
         if not reasons:
             return ""
-        if len(reasons) == len(self.metrics) and len(set(reasons)) == 1:
+        every = len(reasons) == len(self.metrics)
+        if every and len(set(reasons)) == 1:
             return reasons[0]
+        if every and all(r.startswith("teacher cost") for r in reasons):
+            costs = [measures.teacher_cost(m.curve) for m in self.metrics]
+            budget = reasons[0].rsplit("budget ", 1)[1]
+            return f"teacher cost {min(costs):,.0f} to {max(costs):,.0f} > budget {budget}"
         return f"{len(reasons)}/{len(self.metrics)} runs: {reasons[0]}"
 
     def values(self, attr: str, key: str | None = None) -> np.ndarray:

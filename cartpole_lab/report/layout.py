@@ -49,13 +49,14 @@ def format_ci(row: Mapping[str, Any], key: str, digits: int = 1, scale: float = 
     return f"{v:,.{digits}f} [{lo:,.{digits}f}, {hi:,.{digits}f}]"
 
 
-def format_steps(row: Mapping[str, Any], key: str) -> str:
-    """A steps statistic with its CI, ``inf`` (a never-solved seed in the middle half) as "not reached"."""
+def format_steps(row: Mapping[str, Any], key: str, digits: int = 0) -> str:
+    """A steps (or seconds) statistic with its CI, ``inf`` (a never-solved seed in the middle half)
+    as "not reached"."""
     nan = float("nan")
     value, lo, hi = row.get(key, nan), row.get(f"{key}_ci_low", nan), row.get(f"{key}_ci_high", nan)
 
     def one(x: float) -> str:
-        return "not reached" if x == math.inf else f"{x:,.0f}"
+        return "not reached" if x == math.inf else f"{x:,.{digits}f}"
 
     if not isinstance(value, (int, float)) or math.isnan(value):
         return "n/a"
@@ -536,7 +537,7 @@ def cost_blocks(rows: Sequence[Mapping[str, Any]], statistic: str = "iqm") -> li
                 format_ci(r, f"stability_{statistic}", 2),
                 format_ci(r, f"final_last_{statistic}"),
                 "yes" if stays else "no" if stays is False else "n/a",
-                format_ci(r, f"wall_to_threshold_{statistic}", 1),
+                format_steps(r, f"wall_to_threshold_{statistic}", 1),
                 _last(r["wall_to_threshold_max"], 1),
                 format_ci(r, f"training_seconds_{statistic}", 1),
                 format_ci(r, f"train_env_steps_{statistic}", 0),
@@ -547,7 +548,7 @@ def cost_blocks(rows: Sequence[Mapping[str, Any]], statistic: str = "iqm") -> li
         )
     header = ("method", "seeds solved", f"env steps to threshold, teacher charged ({s}, every seed [95% CI])",
               "all seeds solved by (steps)", f"stability ({s})", f"last checkpoint ({s})", "stays solved",
-              f"wall seconds to threshold ({s})", "all seeds solved by (s)",
+              f"wall seconds to threshold ({s}, every seed)", "all seeds solved by (s)",
               f"training wall seconds ({s}, every run)", f"training env steps per run ({s})",
               f"selection-evaluation env steps per run ({s})")  # fmt: skip
     out: list[doc.Block] = [doc.Heading("Cost"), doc.Table(header, tuple(table), "tables/cost.csv")]

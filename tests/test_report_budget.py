@@ -206,12 +206,14 @@ def test_headline_is_per_variant_when_the_variant_sets_differ(tmp_path):
 
 
 def test_cost_shows_the_selection_evaluations_env_steps(tmp_path):
-    write_synthetic_study(tmp_path / "runs")
+    root = write_synthetic_study(tmp_path / "runs")
+    for d in root.glob("*/evaluations.csv"):
+        method = json.loads((d.parent / "config.json").read_text())["method"]
+        if method == "ddqn":  # recorded by the trainer (evaluations.csv's eval_env_steps column)
+            _rewrite(d, lambda r: r.update(eval_env_steps="5000", mean_length="300.0"))
+        elif method == "ddqn-hc":  # older records: mean length x episodes
+            _rewrite(d, lambda r: r.update(mean_length="200.0"))
     records = load_study_records(STUDY, tmp_path / "runs")
-    for run in records.select("ddqn", "nominal"):  # recorded by the trainer
-        run.evaluations = {**run.evaluations, "eval_env_steps": np.full(7, 5000.0)}
-    for run in records.select("ddqn-hc", "nominal"):  # older records: mean length x episodes
-        run.evaluations = {**run.evaluations, "mean_length": np.full(7, 200.0)}
     analysis = analyse(records)
     cost = {r["method"]: r for r in cost_rows(analysis)}
     assert cost["ddqn"]["eval_env_steps_iqm"] == 35_000 and cost["ddqn"]["eval_env_steps_total"] == 4 * 35_000

@@ -264,18 +264,20 @@ def report_blocks(
                 r["variant"],
                 f"{r['threshold']:g}",
                 f"{r['solved']}/{r['seeds']}",
-                format_ci(r, f"steps_{st}", 0),
-                format_ci(r, f"own_steps_{st}", 0),
-                format_ci(r, f"episodes_{st}", 0),
+                format_steps(r, f"steps_{st}"),
+                format_steps(r, f"own_steps_{st}"),
+                format_steps(r, f"episodes_{st}"),
                 format_steps(r, "median_steps_all_seeds"),
                 r.get("auc_status") or format_ci(r, f"auc_{st}", 3),
                 format_ci(r, f"first_eval_{st}"),
             )
             for r in eff
         ]
+        budget = format_steps({"b": analysis.budget.steps}, "b")
         header = ("method", "variant", "threshold", "solved", f"env steps, teacher charged ({s}, every seed)",
                   "own env steps", "training episodes", "median env steps, all seeds",
-                  f"area under greedy curve ({analysis.budget.text})", "first greedy evaluation")  # fmt: skip
+                  f"area under greedy curve (budget {budget} env steps)",
+                  "first greedy evaluation")  # fmt: skip
         b.append(doc.Table(header, tuple(rows), "tables/sample_efficiency.csv"))
         b.append(
             doc.Paragraph(
@@ -340,9 +342,9 @@ def report_blocks(
                 r["method"],
                 r["variant"],
                 f"{r['solved_195']}/{r['seeds']}",
-                format_ci(r, f"episodes_195_{st}", 0),
+                format_steps(r, f"episodes_195_{st}"),
                 f"{r['solved_475']}/{r['seeds']}",
-                format_ci(r, f"steps_475_{st}", 0),
+                format_steps(r, f"steps_475_{st}"),
                 format_ci(r, f"early_return_{st}"),
             ]
             if horizon_500:

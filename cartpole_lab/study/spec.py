@@ -305,7 +305,7 @@ TARGET_MEASURES: dict[str, str] = {
     "stability": "after the first solve, the share of later greedy evaluations still at the threshold",
     "best_last_gap": "best greedy evaluation's mean return minus the last one's",
     "first_eval": "the first greedy evaluation's mean return (after any prefill or pretraining)",
-    "auc": "normalised area under the greedy curve over the variant's common step budget",
+    "auc": "normalised area under the greedy curve over the study's AUC budget ([report] auc_budget_steps)",
     "final_last": "final greedy return of the last checkpoint (mean over the final episodes)",
     "final_best": "final greedy return of the best checkpoint (mean over the final episodes)",
     "training_seconds": "wall seconds the run trained",
@@ -366,6 +366,11 @@ class ReportSection(_Strict):
     primary_shaping: Name | None = None
     """The shaping (a variant's ``shaping.name``) the seed report's shaping claim is tested on,
     declared before the results; the study's other shapings are exploratory (our questions)."""
+    auc_budget_steps: PositiveInt | None = None
+    """The environment-step budget (teacher steps included) of the area under the greedy curve, the
+    same for every method and variant; default: the learners' training budget (the smallest
+    ``max_env_steps`` they declare, else the median of their runs' final env steps), see
+    ``docs/report.md``."""
 
 
 class StudySpec(_Strict):
@@ -572,6 +577,21 @@ def parse_targets(data: Mapping[str, Any], source: str = "<study>") -> list[Repo
     section = data.get("report", {})
     try:
         return list(ReportSection.model_validate(section).targets)
+    except ValidationError as exc:
+        raise StudySpecError(source, validation_messages(exc, prefix="report", model=ReportSection)) from None
+
+
+def parse_report_section(data: Mapping[str, Any], source: str = "<study>") -> ReportSection:
+    """The validated ``[report]`` section of a parsed study (targets and ``auc_budget_steps``).
+
+    Raises
+    ------
+    StudySpecError
+        A bad key of ``[report]`` (its path, e.g. ``report.auc_budget_steps``).
+    """
+    section = data.get("report", {})
+    try:
+        return ReportSection.model_validate(section)
     except ValidationError as exc:
         raise StudySpecError(source, validation_messages(exc, prefix="report", model=ReportSection)) from None
 

@@ -15,6 +15,7 @@ import pytest
 
 from cartpole_lab.report import build_report, load_study_records
 from cartpole_lab.report.analysis import analyse, declared_auc_budget
+from cartpole_lab.report.claims import evaluate_questions
 from cartpole_lab.report.cost import cost_rows
 from cartpole_lab.report.layout import cost_blocks, headline_table
 from cartpole_lab.report.tables import headline_rows, improvement_table, runs_table
@@ -114,6 +115,10 @@ def test_a_teacher_costlier_than_the_budget_is_reported_as_such(tmp_path):
              if r["x"] == "ddqn-hc" and r["measure"] == "area under the greedy curve"]  # fmt: skip
     assert row["verdict"] == f"not compared: ddqn-hc: teacher cost {TEACHER:,} > budget 1,500"
     assert math.isnan(row["p_improvement"])
+    # the question on the area says so too (outside the Holm family), never "did not hold" on a zero
+    [question] = [c for c in evaluate_questions(analysis) if "area under the greedy curve" in c.claim]
+    assert question.verdict == "not compared" and not question.in_family
+    assert question.evidence == f"not compared: ddqn-hc: teacher cost {TEACHER:,} > budget 1,500"
     runs = [r for r in runs_table(analysis) if r["method"] == "ddqn-hc" and r["status"] == "complete"]
     assert all(math.isnan(r["auc"]) and r["auc_status"].startswith("teacher cost") for r in runs)
     head = {r["method"]: r for r in headline_rows(analysis)}

@@ -301,7 +301,7 @@ def test_every_seed_is_compared_unsolved_as_the_worst():
     a = study(runs)
     x = a.group("x", "cartpole-v1")
     np.testing.assert_array_equal(seed_values(x, "stability"), [1.0] * 7 + [0.0] * 3)
-    assert np.isnan(x.values("stability")).sum() == 3  # what the measure alone leaves out
+    np.testing.assert_array_equal(x.values("stability"), seed_values(x, "stability"))  # the measure too
     [stable] = [c for c in evaluate_claims(a) if "more stable" in c.claim]
     assert (stable.n_x, stable.n_y) == (10, 9)
     # 7 of x's seeds at 1 beat all 9 of y's at 0; x's 3 unsolved seeds tie them

@@ -397,9 +397,17 @@ def _compare(
     y_attr: str | None = None,
     note: str = "",
 ) -> ClaimResult | None:
+    if attr == "auc" and (x.auc_status or y.auc_status):  # no area within the budget: not a zero
+        why = "; ".join(f"{g.method}: {g.auc_status}" for g in (x, y) if g.auc_status)
+        na = stats.Estimate(math.nan, math.nan, math.nan, 0)
+        return ClaimResult(claim, x.variant, "not compared", f"not compared: {why}", na, section, words,
+                           len(x.metrics), len(y.metrics), note=note)  # fmt: skip
     a, b = seed_values(x, attr, key), seed_values(y, y_attr or attr, key)
     if attr == "stability" and not note:
-        note = "stability 0 for a seed that never solved or has no evaluation after its first solve"
+        note = (
+            "stability 0 for a seed that never solved (a seed first solved at its last evaluation: "
+            "its final evaluation decides)"
+        )
     return compare_values(claim, x.variant, a, b, higher, seed, _label(x, y), section, words, solve, note)
 
 

@@ -561,7 +561,9 @@ _RULE = (
 def _verdict_counts(claims: Sequence[ClaimResult]) -> str:
     held = sum(c.verdict == "held" for c in claims)
     failed = sum(c.verdict == "did not hold" for c in claims)
-    return f"{held} held, {failed} did not hold, {len(claims) - held - failed} inconclusive."
+    skipped = sum(c.verdict.startswith("not compared") for c in claims)
+    text = f"{held} held, {failed} did not hold, {len(claims) - held - failed - skipped} inconclusive"
+    return text + (f", {skipped} not compared (no area within the AUC budget)." if skipped else ".")
 
 
 # --- declared targets and cost (cartpole_lab/report/targets.py, cost.py) ---------------------------

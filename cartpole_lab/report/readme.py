@@ -39,11 +39,13 @@ MAX_FINDINGS = 12
 
 
 def _verdicts(rows: Sequence[Mapping[str, Any]]) -> str:
-    verdicts = [r.get("verdict") for r in rows]
-    return (
+    verdicts = [str(r.get("verdict", "")) for r in rows]
+    text = (
         f"{verdicts.count('held')} held, {verdicts.count('did not hold')} did not hold, "
         f"{verdicts.count('inconclusive')} inconclusive"
     )
+    skipped = sum(v.startswith("not compared") for v in verdicts)
+    return text + (f", {skipped} not compared" if skipped else "")
 
 
 def target_lines(d: Mapping[str, Any]) -> list[str]:

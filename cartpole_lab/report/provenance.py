@@ -33,7 +33,17 @@ TRAINING_CODE_PATHS = (
 environments and the model they step, the controllers (teachers and controller methods), the
 shaping wrappers, the study runner and trainers, and the greedy evaluation and policy loading they
 call. A commit touching one of these after the records were made makes the records stale
-(:func:`records_staleness`); the report code, docs, study specs and benchmarks do not."""
+(:func:`records_staleness`); the report code, docs, study specs and benchmarks do not, nor do
+:data:`NOT_TRAINING_CODE` and merge commits (their changes are counted in the commits merged)."""
+
+NOT_TRAINING_CODE = (
+    "cartpole_lab/study/spec.py",
+    "cartpole_lab/study/preflight.py",
+    "cartpole_lab/study/best.py",
+)
+"""Study modules under :data:`TRAINING_CODE_PATHS` that no run executes: the spec's parser (a
+change to what a run gets changes its config, hence its run id, and the runner redoes it), the
+pre-flight checks and ``study export-best``."""
 
 
 def _git(where: Path, *args: str) -> str:
@@ -73,7 +83,16 @@ def records_staleness(records_version: str, path: Path | None = None) -> dict[st
     try:
         top = Path(_git(where, "rev-parse", "--show-toplevel"))
         count: int | None = int(
-            _git(top, "rev-list", "--count", f"{commit}..HEAD", "--", *TRAINING_CODE_PATHS)
+            _git(
+                top,
+                "rev-list",
+                "--count",
+                "--no-merges",
+                f"{commit}..HEAD",
+                "--",
+                *TRAINING_CODE_PATHS,
+                *(f":(exclude){p}" for p in NOT_TRAINING_CODE),
+            )
         )
     except (OSError, subprocess.SubprocessError, ValueError):
         count = None

@@ -161,9 +161,12 @@ def test_each_finding_has_its_number_its_caveat_and_its_link():
     assert "our questions: 0 held, 0 did not hold, 1 inconclusive" in claims
     assert "3 comparisons, no multiple-comparison correction" in claims
     # a correction the verdict rows carry is named instead
-    d["claims"] = [{"verdict": "held", "correction": "Holm"}]
+    d["claims"] = [{"verdict": "held", "correction": "Holm", "p_value": 0.001},
+                   {"verdict": "did not hold", "correction": "Holm", "p_value": float("nan")}]  # fmt: skip
     [_, claims] = [f.markdown() for f in findings([d])]
-    assert "verdicts after Holm multiple-comparison correction" in claims
+    # the question of this digest has no p-value: 1 test of 3 rows
+    assert "1 test, verdicts after Holm multiple-comparison correction per table" in claims
+    assert "(2 rows without a test: range checks or not compared)" in claims
 
 
 def test_who_wins_on_the_best_checkpoint_only_says_so():
@@ -173,7 +176,7 @@ def test_who_wins_on_the_best_checkpoint_only_says_so():
     moon = {"met": False, "plants": ["p", "q"], "won": {"p": "m"}, "failing_plants": plants}
     [f] = findings([_digest("t", moonshot=moon)])
     assert f.kind == 1 and "Moonshot" in f.text and f.caveat == "best checkpoint only"
-    moon["failing_plants"] = [dict(plants[0], learner_last_score=250.0)]
+    moon["met_last"] = False  # a digest that answers on the last checkpoint too
     [f] = findings([_digest("t", moonshot=moon)])
     assert "best checkpoint only" not in f.caveat
 

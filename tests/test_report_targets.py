@@ -156,30 +156,37 @@ def test_cost_rows_and_what_to_use(analysis):
     # issue 21: reaching is weighed with keeping. ddqn-hc's last checkpoint (450 + 10 s, IQM 470) is
     # below 475: it reaches first but does not stay solved, and the same line says so.
     assert hc["stability_iqm"] == 1.0 and hc["final_last_iqm"] == 470.0 and hc["stays_solved"] is False
-    assert hc["seeds_at_threshold_last"] == 2
+    assert hc["seeds_at_threshold_last"] == 2 and hc["seeds_kept"] == 2  # 2 of 5 keep it: not 90%
     text = what_to_use(list(rows.values()))
-    assert text.startswith("What to use: fastest to solve 5/5 seeds (teacher charged): ddqn-hc (IQM 5,000")
+    assert text.startswith("What to use: no method stays solved (90% of the seeds with stability >= 0.9")
     assert (
-        "but it does not stay solved (stability IQM 1.00, last checkpoint IQM 470.0, 2/5 seeds at the "
-        "threshold); no method that solved every seed stays solved" in text
+        "the fastest to reach: ddqn-hc (IQM 5,000 env steps over every seed, 5/5 solved, the last seed by "
+        "5,000), 2/5 seeds keep it; stability IQM 1.00, last checkpoint IQM 470.0" in text
     )
-    assert "fewest wall seconds (none stays solved): ddqn-hc (IQM 1.0 s" in text
-    # a slower method that stays solved is named in the same line as the fastest that stays
+    assert "wall seconds" not in text  # ranked among the methods that stay solved only
+    # a slower method that stays solved is the one recommended; the faster one is named beside it
     keeps = {**dq, "method": "keeper", "solved": 5, "steps_iqm": 40000.0, "steps_max": 40000.0,
              "stability_iqm": 0.95, "final_last_iqm": 500.0, "wall_to_threshold_iqm": 0.5,
-             "wall_to_threshold_max": 0.7, "seeds_at_threshold_last": 5}  # fmt: skip
+             "wall_to_threshold_max": 0.7, "seeds_at_threshold_last": 5, "seeds_kept": 5}  # fmt: skip
     text = what_to_use([hc, keeps])
-    assert ": ddqn-hc (IQM 5,000 steps" in text and "but it does not stay solved" in text
-    assert (
-        "the fastest that stays: keeper (IQM 40,000 steps, the last seed by 40,000); stability IQM 0.95"
-        in text
+    assert text.startswith(
+        "What to use: keeper, the fewest env steps to the threshold (teacher charged) among the methods "
+        "that stay solved: keeper (IQM 40,000 env steps over every seed, 5/5 solved, the last seed by 40,000)"
     )
+    assert "; ddqn-hc reaches it sooner but does not stay solved: ddqn-hc (IQM 5,000" in text
     assert "fewest wall seconds among those that stay solved: keeper (IQM 0.5 s" in text
     # the fastest one staying solved is recommended as such
-    text = what_to_use([{**hc, "final_last_iqm": 480.0}, keeps])
-    assert "fewest env steps to solve 5/5 seeds (teacher charged) and stays solved: ddqn-hc" in text
-    assert "does not stay" not in text
-    assert "no method solved every seed; the most seeds solved: ddqn (4/5)" in what_to_use([dq, rows["hc"]])
+    text = what_to_use([{**hc, "seeds_kept": 5}, keeps])
+    assert text.startswith("What to use: ddqn-hc, the fewest env steps") and "does not stay" not in text
+    # solving every seed alone is not a reason: 9/10 seeds kept in 20,000 steps beats 10/10 in 60,000
+    ten = {"variant": "v", "threshold": 475.0, "seeds": 10, "stability_iqm": 1.0, "final_last_iqm": 500.0,
+           "wall_to_threshold_iqm": 1.0, "wall_to_threshold_max": 2.0}  # fmt: skip
+    fast = {**ten, "method": "fast", "solved": 9, "steps_iqm": 20000.0, "steps_max": math.inf}
+    slow = {**ten, "method": "slow", "solved": 10, "steps_iqm": 60000.0, "steps_max": 90000.0}
+    fast["seeds_kept"], slow["seeds_kept"] = 9, 10
+    assert what_to_use([slow, fast]).startswith("What to use: fast, the fewest env steps")
+    never = {**dq, "steps_iqm": math.inf}
+    assert "no method reached the threshold on most of its seeds" in what_to_use([never, rows["hc"]])
 
 
 SPEC = f"""
@@ -232,12 +239,12 @@ def test_report_and_readme_state_targets_and_cost(tmp_path, capsys):
     # issue 21: the README's block holds one targets finding per study; each target's own line is
     # in the report index (report/README.md)
     assert "Targets: 1 of 2 met; missed: median greedy steps to 475 <= 15,000 — measured 35,000." in block
-    assert "**: What to use: fastest to solve 5/5 seeds (teacher charged): ddqn-hc" in block
+    assert "**: What to use: no method stays solved" in block
     index = (tmp_path / "report" / "README.md").read_text()
     assert "- Target missed: median greedy steps to 475 <= 15,000 — measured 35,000." in index
     assert "- Target met: 5/5 seeds within 6,000 steps — measured 5/5 seeds." in index
-    assert "- What to use: fastest to solve 5/5 seeds (teacher charged): ddqn-hc" in index
-    assert "but it does not stay solved" in index
+    assert "- What to use: no method stays solved" in index
+    assert "the fastest to reach: ddqn-hc (IQM 5,000 env steps over every seed" in index
     assert "Moonshot" not in block
     spec.write_text(SPEC.replace('measure = "greedy_steps"\nat_most', 'measure = "steps"\nat_most'))
     assert main(["report", str(spec), "--runs", str(tmp_path / "runs"), "--out", str(tmp_path / "r2")]) == 2

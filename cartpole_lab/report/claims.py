@@ -317,7 +317,10 @@ def correction_summary(results: Sequence[ClaimResult], alpha: float = ALPHA) -> 
         f"verdict{'s' if changed != 1 else ''} changed from held/did not hold to inconclusive"
     )
     if outside:
-        text += f" ({outside} without a test, the printed accuracies, kept outside the family)"
+        text += (
+            f" ({outside} without a test kept outside the family: range checks of printed numbers, "
+            "rows not compared)"
+        )
     return text + "."
 
 
@@ -326,8 +329,9 @@ def correction_summary(results: Sequence[ClaimResult], alpha: float = ALPHA) -> 
 
 def seed_values(g: Group, attr: str, key: str | None = None) -> np.ndarray:
     """One value per complete run of ``g`` (:func:`~cartpole_lab.report.analysis.metric_values`), none
-    dropped: a seed without a stability (never solved, or no evaluation after its first solve)
-    counts 0, the worst; steps to a threshold never reached are already ``inf``, the worst."""
+    dropped: the measure itself gives a seed that never solved stability 0 (and one first solved at its
+    last evaluation 1 or 0 by its final evaluation); a seed still without a stability (nothing recorded
+    to judge it) counts 0, the worst; steps to a threshold never reached are already ``inf``."""
     x = metric_values(g, attr, key)
     if attr == "stability":
         has_curve = np.asarray([m.curve.size > 0 for m in g.metrics], dtype=bool)

@@ -37,12 +37,21 @@ WALL_NOTE = (
 )
 
 STAYS_STABILITY = 0.9
-"""A method *stays solved* when its stability statistic is at least this ..."""
+"""A seed *keeps* the threshold when it solved, its stability is at least this and its last
+checkpoint's final return is at the threshold."""
+STAYS_SHARE = 0.9
+"""A method *stays solved* when at least this share of its seeds keep the threshold (9 of 10)."""
 STAYS_NOTE = (
-    f"stays solved: stability at least {STAYS_STABILITY:g} and the last checkpoint's final return at "
-    "the threshold (both the statistic across seeds)"
+    f"stays solved: at least {STAYS_SHARE:.0%} of its seeds keep the threshold (each such seed solved, "
+    f"with stability at least {STAYS_STABILITY:g} and its last checkpoint's final return at the "
+    "threshold; a seed that failed or never solved does not keep it)"
 )
-"""... and its last checkpoint's final-return statistic is at the task's threshold."""
+"""What "stays solved" means in the cost table and the "what to use" sentence."""
+STAYS_SHORT = (
+    f"{STAYS_SHARE:.0%} of the seeds with stability >= {STAYS_STABILITY:g} and the last checkpoint at "
+    "the threshold"
+)
+"""The same, short, for the sentence."""
 
 
 def _max(x: np.ndarray) -> float:
@@ -55,14 +64,14 @@ def _est(row: dict[str, Any], key: str, est: stats.Estimate) -> None:
 
 def stays_solved(row: Mapping[str, Any], statistic: str = "iqm") -> bool | None:
     """Whether a cost row's method stays solved (:data:`STAYS_NOTE`); ``None``: not measured (an
-    older digest without the columns, or a task without a threshold)."""
-    stab = row.get(f"stability_{statistic}", math.nan)
-    last = row.get(f"final_last_{statistic}", math.nan)
+    older digest without ``seeds_kept``, or a task without a threshold)."""
+    kept, seeds = row.get("seeds_kept"), row.get("seeds")
     threshold = row.get("threshold", math.nan)
-    values = (stab, last, threshold)
-    if not all(isinstance(v, (int, float)) and math.isfinite(v) for v in values):
+    if not isinstance(kept, int) or not isinstance(seeds, int) or not seeds:
         return None
-    return bool(stab >= STAYS_STABILITY - SOLVE_TOLERANCE and last >= threshold - SOLVE_TOLERANCE)
+    if not (isinstance(threshold, (int, float)) and math.isfinite(threshold)):
+        return None
+    return kept >= STAYS_SHARE * seeds - SOLVE_TOLERANCE
 
 
 def cost_rows(analysis: StudyAnalysis, seed: int = 0) -> list[dict[str, Any]]:
@@ -72,7 +81,8 @@ def cost_rows(analysis: StudyAnalysis, seed: int = 0) -> list[dict[str, Any]]:
     ``solved``, ``steps_<st>`` (+ CI, every complete run, never solved: ``inf``), ``steps_max`` (the
     last seed to solve; ``inf`` when a seed did not), the same for ``wall_to_threshold``,
     ``training_seconds_<st>`` (+ CI), ``stability_<st>`` and ``final_last_<st>`` (+ CI),
-    ``seeds_at_threshold_last``, ``stays_solved``, ``train_env_steps_<st>`` and
+    ``seeds_at_threshold_last``, ``seeds_kept`` (seeds that keep the threshold: :data:`STAYS_NOTE`),
+    ``stays_solved``, ``train_env_steps_<st>`` and
     ``eval_env_steps_<st>`` (+ CI; per run: its training env steps, teacher included, and the env
     steps its selection evaluations spent), ``eval_env_steps_total`` (all runs together) and
     ``eval_env_steps_recorded`` (runs whose evaluation cost is known).
@@ -97,7 +107,10 @@ def cost_rows(analysis: StudyAnalysis, seed: int = 0) -> list[dict[str, Any]]:
         _est(row, f"stability_{st}", stats.aggregate(g.values("stability"), st, seed=seed))
         last = g.values("final_return")
         _est(row, f"final_last_{st}", stats.aggregate(last, st, seed=seed))
-        row["seeds_at_threshold_last"] = int(np.sum(last >= threshold - SOLVE_TOLERANCE))
+        at_last = last >= threshold - SOLVE_TOLERANCE
+        row["seeds_at_threshold_last"] = int(np.sum(at_last))
+        keeps = solved & (g.values("stability") >= STAYS_STABILITY - SOLVE_TOLERANCE) & at_last
+        row["seeds_kept"] = int(np.sum(keeps))  # failed runs count in ``seeds``, never as kept
         row["stays_solved"] = stays_solved(row, st)
         _est(row, f"train_env_steps_{st}", stats.aggregate(g.values("train_env_steps"), st, seed=seed))
         spent = g.values("eval_env_steps")
@@ -120,76 +133,80 @@ def _fmt(x: float, unit: str = "") -> str:
 def _keeping(r: Mapping[str, Any], statistic: str) -> str:
     s = statistic.upper()
     stab, last = r.get(f"stability_{statistic}", math.nan), r.get(f"final_last_{statistic}", math.nan)
-    at = r.get("seeds_at_threshold_last")
-    seeds = f", {at}/{r['seeds']} seeds at the threshold" if isinstance(at, int) else ""
-    return f"stability {s} {stab:.2f}, last checkpoint {s} {last:.1f}{seeds}"
+    kept = r.get("seeds_kept")
+    seeds = f"{kept}/{r['seeds']} seeds keep it; " if isinstance(kept, int) else ""
+    return f"{seeds}stability {s} {stab:.2f}, last checkpoint {s} {last:.1f}"
 
 
 def _reach(r: Mapping[str, Any], statistic: str) -> str:
     s = statistic.upper()
+    last = "" if not math.isfinite(r["steps_max"]) else f", the last seed by {_fmt(r['steps_max'])}"
     return (
-        f"{r['method']} ({s} {_fmt(r[f'steps_{statistic}'])} steps, the last seed by {_fmt(r['steps_max'])})"
+        f"{r['method']} ({s} {_fmt(r[f'steps_{statistic}'])} env steps over every seed, "
+        f"{r['solved']}/{r['seeds']} solved{last})"
     )
 
 
 def what_to_use(rows: Sequence[Mapping[str, Any]], statistic: str = "iqm") -> str:
     """One sentence from :func:`cost_rows`' rows of one variant, weighing reaching and keeping.
 
-    Among the methods that solved every seed: the fewest env steps to the threshold (teacher
-    charged). When that method does not stay solved (:data:`STAYS_NOTE`) the same line says so, with
-    its stability and last checkpoint, and names the fastest one that stays (or says none does);
-    then the fewest wall seconds among those that stay (among all that solved every seed when none
-    does, with that said). ``""`` without rows.
+    Methods are ranked by the env steps to the threshold (teacher charged), the statistic over every
+    seed (a seed that never solved counts as infinite), so a method is never preferred for solving
+    every seed alone. The one recommended is the fastest that **stays solved**
+    (:data:`STAYS_NOTE`); when a faster one does not stay, the same line names it with its keeping
+    numbers; when none stays, the line says so and names the fastest with how many seeds keep the
+    threshold. Wall seconds are ranked among the methods that stay solved only. ``""`` without rows.
     """
     if not rows:
         return ""
     s = statistic.upper()
-    full = [r for r in rows if r["seeds"] and r["solved"] == r["seeds"]]
-    if not full:
-        best = max(rows, key=lambda r: r["solved"])
-        return (
-            f"What to use: no method solved every seed; the most seeds solved: {best['method']} "
-            f"({best['solved']}/{best['seeds']})."
-        )
 
     def key(name: str):
         def k(r: Mapping[str, Any]) -> float:
             v = r.get(f"{name}_{statistic}", math.nan)
-            return v if math.isfinite(v) else math.inf
+            return v if isinstance(v, (int, float)) and not math.isnan(v) else math.inf
 
         return k
 
-    by_steps = min(full, key=key("steps"))
-    n = f"{by_steps['solved']}/{by_steps['seeds']}"
-    keeps = [r for r in full if stays_solved(r, statistic)]
-    kept = stays_solved(by_steps, statistic)
-    if kept:
-        text = (
-            f"What to use: fewest env steps to solve {n} seeds (teacher charged) and stays solved: "
-            f"{_reach(by_steps, statistic)}; {_keeping(by_steps, statistic)}"
+    ranked = sorted(rows, key=lambda r: (key("steps")(r), -int(r.get("solved", 0)), str(r["method"])))
+    fastest = ranked[0]
+    if not math.isfinite(key("steps")(fastest)):
+        best = max(rows, key=lambda r: r.get("solved", 0))
+        return (
+            f"What to use: no method reached the threshold on most of its seeds ({s} over every seed "
+            f"not reached); the most seeds solved: {best['method']} ({best['solved']}/{best['seeds']})."
         )
-    elif kept is None:
-        text = (
-            f"What to use: fewest env steps to solve {n} seeds (teacher charged): "
-            f"{_reach(by_steps, statistic)}; whether it stays solved is not measured"
+    measured = [stays_solved(r, statistic) for r in ranked]
+    if all(m is None for m in measured):
+        return (
+            "What to use: fewest env steps to the threshold (teacher charged): "
+            f"{_reach(fastest, statistic)}; whether it stays solved is not measured."
         )
-    else:
+    keepers = [r for r, m in zip(ranked, measured, strict=True) if m]
+    if not keepers:
+        most = max(ranked, key=lambda r: (r.get("seeds_kept") or 0, -key("steps")(r)))
         text = (
-            f"What to use: fastest to solve {n} seeds (teacher charged): {_reach(by_steps, statistic)}, "
-            f"but it does not stay solved ({_keeping(by_steps, statistic)}); "
+            f"What to use: no method stays solved ({STAYS_SHORT}); the fastest to reach: "
+            f"{_reach(fastest, statistic)}, {_keeping(fastest, statistic)}"
         )
-        if keeps:
-            stay = min(keeps, key=key("steps"))
-            text += f"the fastest that stays: {_reach(stay, statistic)}; {_keeping(stay, statistic)}"
-        else:
-            text += "no method that solved every seed stays solved"
-    pool = keeps or full
-    by_wall = min(pool, key=key("wall_to_threshold"))
-    wall = by_wall.get(f"wall_to_threshold_{statistic}", math.nan)
-    if math.isfinite(wall):
-        among = " among those that stay solved" if keeps else "" if kept is None else " (none stays solved)"
+        if most is not fastest and (most.get("seeds_kept") or 0) > (fastest.get("seeds_kept") or 0):
+            text += f"; the most seeds keep it with {most['method']} ({_keeping(most, statistic)})"
+        return text + "."
+    choice = keepers[0]
+    text = (
+        f"What to use: {choice['method']}, the fewest env steps to the threshold (teacher charged) among the "
+        f"methods that stay solved: {_reach(choice, statistic)}, {_keeping(choice, statistic)}"
+    )
+    if fastest is not choice:
         text += (
-            f"; fewest wall seconds{among}: {by_wall['method']} ({s} {_fmt(wall, ' s')}, the last seed by "
-            f"{_fmt(by_wall['wall_to_threshold_max'], ' s')}; machine-dependent)"
+            f"; {fastest['method']} reaches it sooner but does not stay solved: "
+            f"{_reach(fastest, statistic)}, {_keeping(fastest, statistic)}"
+        )
+    by_wall = min(keepers, key=key("wall_to_threshold"))
+    wall = key("wall_to_threshold")(by_wall)
+    if math.isfinite(wall):
+        text += (
+            f"; fewest wall seconds among those that stay solved: {by_wall['method']} ({s} {_fmt(wall, ' s')}"
+            f"; machine-dependent)"
         )
     return text + "."

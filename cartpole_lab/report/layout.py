@@ -355,7 +355,8 @@ def report_blocks(
     if poi:
         b.append(doc.Heading("Probability of improvement over the reference learner", 3))
         rows = [(r["x"], r["y"], r["measure"], format_ci(r, "p_improvement", 2), r["verdict"]) for r in poi]
-        header = ("X", "Y (reference)", "measure", "P(X better than Y) [95% CI]", "X better?")
+        header = ("X", "Y (reference)", "measure", "P(X better than Y) [95% CI]",
+                  "X better? (95% CI alone, no correction)")  # fmt: skip
         b.append(doc.Table(header, tuple(rows), "tables/probability_of_improvement.csv"))
     train = tables["training_returns"]
     if train:
@@ -562,8 +563,15 @@ def _verdict_counts(claims: Sequence[ClaimResult]) -> str:
     held = sum(c.verdict == "held" for c in claims)
     failed = sum(c.verdict == "did not hold" for c in claims)
     skipped = sum(c.verdict.startswith("not compared") for c in claims)
+    checks = sum(not c.in_family and not c.verdict.startswith("not compared") for c in claims)
     text = f"{held} held, {failed} did not hold, {len(claims) - held - failed - skipped} inconclusive"
-    return text + (f", {skipped} not compared (no area within the AUC budget)." if skipped else ".")
+    if skipped:
+        text += f", {skipped} not compared (no area within the AUC budget)"
+    if checks:
+        text += (
+            f" ({checks} of these {'are range checks' if checks > 1 else 'is a range check'} without a test)"
+        )
+    return text + "."
 
 
 # --- declared targets and cost (cartpole_lab/report/targets.py, cost.py) ---------------------------
@@ -662,8 +670,8 @@ def cost_blocks(rows: Sequence[Mapping[str, Any]], statistic: str = "iqm") -> li
             "evaluation at the threshold. " + WALL_NOTE + " A method " + STAYS_NOTE + ". Selection-"
             "evaluation env steps: what the periodic greedy evaluations (which pick the best checkpoint) "
             "spent on the plant, per run, beside the steps it trained (`eval_env_steps` of "
-            "evaluations.csv; older records: mean length x episodes; else not recorded). "
-            + " ".join(sentences)
+            "evaluations.csv; older records: mean length x episodes; else not recorded)."
         )
     )
+    out.extend(doc.Paragraph(f"**{text.split(':', 1)[0]}**:{text.split(':', 1)[1]}") for text in sentences)
     return out

@@ -275,10 +275,8 @@ def _moonshot_finding(d: Mapping[str, Any]) -> tuple[str, list[str]] | None:
     if not text:
         return None
     m = d.get("moonshot", {})
-    keys = list(m) if isinstance(m, Mapping) else []
-    plants = [p for p in m.get("failing_plants", []) if isinstance(p, Mapping)] if keys else []
-    keys += [k for p in plants for k in p]
-    caveats = [] if any("last" in str(k) for k in keys) else ["best checkpoint only"]
+    # a digest that answers on the last checkpoint (``met_last``) says so in the sentence itself
+    caveats = [] if isinstance(m, Mapping) and "met_last" in m else ["best checkpoint only"]
     return text, caveats
 
 
@@ -320,13 +318,21 @@ def _verdicts_finding(d: Mapping[str, Any], of_claims: bool) -> tuple[str, list[
         parts.append(f"our questions: {_verdicts(questions)}")
     text = "; ".join(parts)
     text = text[0].upper() + text[1:]
-    correction = _correction([*claims, *questions])
-    n = len(claims) + len(questions)
-    caveat = (
-        f"{n} comparisons, verdicts after {correction} multiple-comparison correction"
-        if correction
-        else f"{n} comparisons, no multiple-comparison correction"
-    )
+    rows = [*claims, *questions]
+    correction = _correction(rows)
+    tested = [r for r in rows if isinstance(r.get("p_value"), float) and r["p_value"] == r["p_value"]]
+    if correction and tested:
+        untested = len(rows) - len(tested)
+        tests_word = "test" if len(tested) == 1 else "tests"
+        caveat = (
+            f"{len(tested)} {tests_word}, verdicts after {correction} multiple-comparison correction "
+            "per table"
+        )
+        if untested:
+            rows_word = "row" if untested == 1 else "rows"
+            caveat += f" ({untested} {rows_word} without a test: range checks or not compared)"
+    else:
+        caveat = f"{len(rows)} comparisons, no multiple-comparison correction"
     return text, [caveat]
 
 

@@ -18,7 +18,6 @@ import numpy as np
 
 from cartpole_lab.report import measures
 from cartpole_lab.report.analysis import RunMetrics, StudyAnalysis
-from cartpole_lab.report.teacher import FAILING_TEACHER
 from cartpole_lab.study.spec import ReportTarget
 from cartpole_lab.study.spec import parse_targets as _parse
 
@@ -236,34 +235,4 @@ def evaluate_targets(
             continue
         seeds = None if quick else method_seeds(spec, t.method)
         out.append(evaluate_target(analysis, t, seeds))
-    return out
-
-
-def moonshot_plants(rows: Sequence[Mapping[str, Any]], statistic: str = "iqm") -> list[dict[str, Any]]:
-    """Per plant where the teacher fails (issue 14: mean return below 300), the teacher's and the best
-    taught learner's statistic and the learner's probability of improvement with its CI, from the
-    "who wins" rows (:func:`cartpole_lab.report.teacher.teacher_rows`)."""
-    by_plant: dict[str, list[Mapping[str, Any]]] = {}
-    for r in rows:
-        by_plant.setdefault(str(r["variant"]), []).append(r)
-    out = []
-    for plant, rs in by_plant.items():
-        teacher = rs[0]
-        if not teacher["teacher_mean"] < FAILING_TEACHER:
-            continue
-        key = f"score_{statistic}"
-        taught = [r for r in rs if r["taught"] and math.isfinite(r[key])]
-        best = max(taught, key=lambda r: r[key], default=None)
-        out.append(
-            {
-                "plant": plant,
-                "teacher": teacher["method"],
-                "teacher_score": teacher[key],
-                "learner": best["method"] if best else "",
-                "learner_score": best[key] if best else math.nan,
-                "p_improvement": best["p_improvement"] if best else math.nan,
-                "p_improvement_ci_low": best["p_improvement_ci_low"] if best else math.nan,
-                "p_improvement_ci_high": best["p_improvement_ci_high"] if best else math.nan,
-            }
-        )
     return out

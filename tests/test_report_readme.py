@@ -39,6 +39,7 @@ def test_staleness_counts_only_training_code_commits_since_the_records(repo):
     assert records_staleness(made, repo) == {
         "records_commit": made,
         "training_code_commits_since": 0,
+        "training_code_changed_files": [],
         "records_stale_text": "records current",
     }
     _commit(repo, "docs/report.md", "words\n")  # not training code
@@ -47,11 +48,12 @@ def test_staleness_counts_only_training_code_commits_since_the_records(repo):
     _commit(repo, "cartpole_lab/envs/single.py", "b = 1\n")
     _commit(repo, "cartpole_lab/evaluation.py", "c = 1\n")
     _commit(repo, "cartpole_lab/agents/ddqn.py", "a = 2\n")
+    _commit(repo, "cartpole_lab/study/best.py", "d = 1\n")  # export-best: no run executes it
     stale = records_staleness(made, repo)
     assert stale["training_code_commits_since"] == 3
-    assert (
-        stale["records_stale_text"]
-        == f"records made by {made[:12]}, training code changed since in 3 commits"
+    assert stale["records_stale_text"] == (
+        f"records made by {made[:12]}, training code changed since in 3 commits "
+        "(agents/ddqn.py, envs/single.py, evaluation.py)"
     )
     assert {"cartpole_lab/agents", "cartpole_lab/envs", "cartpole_lab/study"} <= set(TRAINING_CODE_PATHS)
     # a commit git does not know, no commit at all, no checkout: unknown, never "current"

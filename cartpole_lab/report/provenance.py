@@ -70,7 +70,8 @@ def records_staleness(records_version: str, path: Path | None = None) -> dict[st
         many commits after it, up to ``HEAD``, touch :data:`TRAINING_CODE_PATHS`; ``None`` when git
         cannot say: no checkout, no commit recorded, or a commit it does not know) and
         ``records_stale_text`` (``"records made by <commit>, training code changed since in N
-        commits"``; ``"records current"`` at 0; a sentence saying it is unknown otherwise).
+        commits (FILES)"``, naming up to three of the files that differ; ``"records current"`` at 0;
+        a sentence saying it is unknown otherwise), and ``training_code_changed_files``.
     """
     commit = str(records_version).split("+", 1)[0].strip()
     if not commit or not all(c in "0123456789abcdefABCDEF" for c in commit):
@@ -94,18 +95,31 @@ def records_staleness(records_version: str, path: Path | None = None) -> dict[st
                 *(f":(exclude){p}" for p in NOT_TRAINING_CODE),
             )
         )
+        changed = (
+            _git(top, "diff", "--name-only", commit, "HEAD", "--", *TRAINING_CODE_PATHS,
+                 *(f":(exclude){p}" for p in NOT_TRAINING_CODE)).split()
+            if count
+            else []
+        )  # fmt: skip
     except (OSError, subprocess.SubprocessError, ValueError):
-        count = None
+        count, changed = None, []
     if count is None:
         text = f"records made by {commit[:12]}, a commit this checkout's git does not know: staleness unknown"
     elif count == 0:
         text = "records current"
     else:
+        names = ", ".join(f.removeprefix("cartpole_lab/") for f in changed[:3])
+        more = f" and {len(changed) - 3} more" if len(changed) > 3 else ""
         text = (
             f"records made by {commit[:12]}, training code changed since in {count} "
-            f"commit{'s' if count != 1 else ''}"
+            f"commit{'s' if count != 1 else ''}" + (f" ({names}{more})" if changed else "")
         )
-    return {"records_commit": commit, "training_code_commits_since": count, "records_stale_text": text}
+    return {
+        "records_commit": commit,
+        "training_code_commits_since": count,
+        "training_code_changed_files": changed,
+        "records_stale_text": text,
+    }
 
 
 def digest_staleness(d: Mapping[str, Any], path: Path | None = None) -> dict[str, Any]:

@@ -17,6 +17,7 @@ import numpy as np
 from cartpole_lab.model.params import CartPoleParams
 from cartpole_lab.report import measures, stats
 from cartpole_lab.report.records import RunRecord, StudyRecords
+from cartpole_lab.study.spec import parse_report_section
 
 EARLY_EPISODES = 50
 """Early learning: the mean original return over the first this many training episodes."""
@@ -290,8 +291,6 @@ def declared_auc_budget(spec: Mapping[str, Any], source: str = "<study>", quick:
     cartpole_lab.study.spec.StudySpecError
         A bad ``[report]`` key (e.g. ``report.auc_budget_steps: expected a positive integer``).
     """
-    from cartpole_lab.study.spec import parse_report_section
-
     if not spec or quick:
         return None
     return parse_report_section(spec, source).auc_budget_steps

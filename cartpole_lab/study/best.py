@@ -42,7 +42,10 @@ from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
+from cartpole_lab.evaluation import evaluate
+from cartpole_lab.policies import load_policy
 from cartpole_lab.study import records
+from cartpole_lab.study.environment import env_kwargs as variant_env_kwargs
 from cartpole_lab.study.runner import plan
 from cartpole_lab.study.spec import StudySpec
 
@@ -255,9 +258,6 @@ def held_out_evaluation(
     range's name to ``[first, last]``; ``checkpoint`` is the weights file evaluated (``last``: the
     model's default weights).
     """
-    from cartpole_lab.evaluation import evaluate
-    from cartpole_lab.policies import load_policy
-
     seed = held_out_seed(used, episodes)
     policy = load_policy(model, checkpoint=checkpoint)
     result = evaluate(policy, env_id, episodes=episodes, seed=seed, **dict(env_kwargs))
@@ -292,8 +292,6 @@ def export_best(
         As :func:`best_run`; the chosen model has no best checkpoint; ``to`` exists and is not
         ``overwrite``-able (only a saved model directory is replaced).
     """
-    from cartpole_lab.study.environment import env_kwargs
-
     best = best_run(spec, variant, runs_dir, method, checkpoint)
     dest = Path(to)
     if dest.exists():
@@ -331,7 +329,7 @@ def export_best(
         }
         (staged / "metadata.json").write_text(json.dumps(meta, indent=2) + "\n", encoding="utf-8")
         env = config["env"]
-        held = held_out_evaluation(staged, env["id"], env_kwargs(env), used_seed_ranges(config),
+        held = held_out_evaluation(staged, env["id"], variant_env_kwargs(env), used_seed_ranges(config),
                                    held_out_episodes)  # fmt: skip
         held["checkpoint"] = checkpoint  # the copy's default weights are the run's chosen checkpoint
         meta["held_out"] = held

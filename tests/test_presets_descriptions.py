@@ -26,8 +26,11 @@ def test_the_stable_description_says_it_does_not_stay_solved():
     stable = load_presets()["stable"]
     assert stable.report == "report/stability"
     assert "does not stay solved" in stable.description and "stays solved." not in stable.description
-    for number in ("0.42", "296.2", "10,607"):
-        assert number in description_numbers(stable.description)
+    # its stability and last checkpoint are the ones its report's headline row gives
+    digest = json.loads((CHECKOUT / stable.report / "report.json").read_text())
+    [row] = [r for r in digest["headline"] if r["method"] == "stable"]
+    numbers = description_numbers(stable.description)
+    assert f"{row['stability']:.2f}" in numbers and f"{row['final_last']:.1f}" in numbers
 
 
 def test_numbers_are_parsed_as_written():

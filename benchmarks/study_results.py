@@ -19,6 +19,7 @@ import argparse
 import csv
 import json
 import math
+import re
 import shlex
 from pathlib import Path
 from typing import Any
@@ -53,8 +54,8 @@ def table(report: Path, reference: str | None) -> str:
     at = _threshold(eff)
     lines = [
         f"| method | seeds solved | median env steps to {at}, teacher charged (all seeds) | ratio to "
-        f"{reference or '-'} | median own steps | wall s to {at} (IQM of solved) | stability (IQM) | "
-        "final, last (IQM) | final, best (IQM) |",
+        f"{reference or '-'} | median own steps | wall s to {at} (IQM, every seed) | stability (IQM, "
+        "never solved = 0) | final, last (IQM) | final, best (IQM) |",
         "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
     ]
     for key, e in eff.items():
@@ -103,14 +104,45 @@ def section(report: Path, reference: str | None, command: str, title: str | None
     return f"### {heading}\n\n{provenance_line(report, command)}\n\n{table(report, reference)}\n"
 
 
+def update_results(results: Path) -> list[str]:
+    """Rewrite, in ``results`` (``benchmarks/RESULTS.md``), every study section's provenance line and
+    the table that follows it from the committed report its command names; returns the commands."""
+    lines = results.read_text(encoding="utf-8").splitlines()
+    done = []
+    for i, line in enumerate(lines):
+        m = re.match(r"Command: `(python benchmarks/study_results\.py [^`]*)`", line)
+        if not m:
+            continue
+        args = shlex.split(m.group(1))[2:]
+        study = args[0]
+        reference = args[args.index("--reference") + 1] if "--reference" in args else None
+        report_dir = args[args.index("--report-dir") + 1] if "--report-dir" in args else "report"
+        report = Path(report_dir) / study
+        lines[i] = provenance_line(report, m.group(1))
+        start = next(j for j in range(i + 1, len(lines)) if lines[j].startswith("| method |"))
+        end = next((j for j in range(start, len(lines)) if not lines[j].startswith("|")), len(lines))
+        lines[start:end] = table(report, reference).splitlines()
+        done.append(m.group(1))
+    results.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return done
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("study", help="the study's report folder name under report/")
+    parser.add_argument("study", nargs="?", help="the study's report folder name under report/")
     parser.add_argument("--reference", help="method the median steps are compared with")
     parser.add_argument("--report-dir", default="report")
     parser.add_argument("--title", help="the section's heading (default: the study's learners side by side)")
     parser.add_argument("--table-only", action="store_true", help="the table alone, no heading or provenance")
+    parser.add_argument("--update", metavar="RESULTS", help="rewrite every study section of this file "
+                        "(benchmarks/RESULTS.md) from the committed reports; STUDY is ignored")  # fmt: skip
     args = parser.parse_args()
+    if args.update:
+        for command in update_results(Path(args.update)):
+            print(f"updated: {command}")
+        return
+    if not args.study:
+        parser.error("a study name is needed (or --update RESULTS)")
     report = Path(args.report_dir) / args.study
     if args.table_only:
         print(table(report, args.reference))

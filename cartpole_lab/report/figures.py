@@ -31,6 +31,8 @@ from cartpole_lab.report.tables import improvement_table
 FORMATS = ("png",)
 """Formats written by default; :func:`all_figures` takes ``formats=("png", "svg")`` for the HTML page."""
 DPI = 100
+PNG_COLOURS = 64
+"""Palette size of the committed PNG figures (:func:`_save_png`)."""
 PANEL_METHODS = 4
 """At most this many methods per panel of a small-multiples figure (the reference method repeated in each)."""
 SMOOTH = 10
@@ -73,7 +75,8 @@ def _save(fig: plt.Figure, out_dir: Path, name: str, title: str, caption: str) -
 
 
 def _save_png(fig: plt.Figure, path: Path) -> None:
-    """A palette PNG (256 colours, no dithering; about a third of the RGBA file's size, the same look).
+    """A palette PNG (64 colours, no dithering; about a quarter of the RGBA file's size, the same look
+    for line plots and their bands: 256 colours made files a third larger for no visible gain).
 
     The committed reports hold one PNG per figure, so their size matters; the quantisation is
     deterministic, and no date or software version is written.
@@ -86,7 +89,7 @@ def _save_png(fig: plt.Figure, path: Path) -> None:
     fig.savefig(buffer, dpi=DPI, format="png", metadata={"Software": None}, bbox_inches="tight")
     with Image.open(buffer) as image:
         rgb = image.convert("RGB")
-    palette = rgb.quantize(colors=256, method=Image.Quantize.FASTOCTREE, dither=Image.Dither.NONE)
+    palette = rgb.quantize(colors=PNG_COLOURS, method=Image.Quantize.FASTOCTREE, dither=Image.Dither.NONE)
     palette.save(path, format="PNG", optimize=True)
 
 

@@ -208,7 +208,10 @@ def _study_caveats(d: Mapping[str, Any], path: Path | None = None) -> list[str]:
     n = stale["training_code_commits_since"]
     if isinstance(n, int) and n > 0:
         commit = str(stale["records_commit"])[:7]
-        out.append(f"records {n} training-code commit{'s' if n != 1 else ''} old ({commit})")
+        files = [str(f).removeprefix("cartpole_lab/") for f in stale.get("training_code_changed_files") or []]
+        changed = f": {', '.join(files[:3])}" if files else ""
+        changed += f" and {len(files) - 3} more" if len(files) > 3 else ""
+        out.append(f"records {n} training-code commit{'s' if n != 1 else ''} old ({commit}{changed})")
     # seeds per method and variant: the cost rows are per variant, the headline rows may pool variants
     rows = [r for r in d.get("cost", []) if isinstance(r, Mapping)] or [
         r for r in d.get("headline", []) if isinstance(r, Mapping) and _trained(r)

@@ -7,9 +7,9 @@ seed that never reached it counts as ``inf``), the wall seconds at that evaluati
 hill climbing and the ``sb3`` peers), the total training wall seconds, whether it **stays** solved
 (stability after the first solve and the last checkpoint's final return), and what the runs spent:
 training env steps and the env steps of the selection (periodic greedy) evaluations, which a rig
-pays for as well. :func:`what_to_use` turns the rows into the README's one sentence: the method that
-solves every seed in the fewest steps *and stays solved*, and says so in the same line when the
-fastest one does not stay.
+pays for as well. :func:`what_to_use` turns the rows into the README's one sentence: ranked by the
+steps over every seed, the fastest method that *stays solved* (:data:`STAYS_NOTE`), with a faster
+one that does not stay named in the same line, or "no method stays solved" and the fastest.
 
 Wall seconds depend on the machine and on what else ran beside a run; they are comparable within
 one study run, not across machines.

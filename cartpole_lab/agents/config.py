@@ -331,15 +331,21 @@ class DDQNConfig(_Config):
             raise _problem(
                 type(self), "epsilon_start", self.epsilon_start, "0 <= epsilon_min <= epsilon_start <= 1"
             )
-        if (
-            self.guided_schedule == "performance"
-            and self.guided_steps
-            and not (self.eval_every or self.eval_every_steps)
-        ):
-            raise _problem(
-                type(self), "guided_schedule", self.guided_schedule,
-                "'linear' without greedy evaluations (eval_every or eval_every_steps > 0)",
-            )  # fmt: skip
+        if self.guided_schedule == "performance" and self.guided_steps and not self.evaluates_periodically:
+            expected = "'linear' without greedy evaluations (eval_every or eval_every_steps > 0)"
+            raise _problem(type(self), "guided_schedule", self.guided_schedule, expected)
+        if self.demo_buffer and self.prefill_episodes == 0:
+            expected = "False without prefill_episodes (the demos come from the prefill)"
+            raise _problem(type(self), "demo_buffer", self.demo_buffer, expected)
+        if self.pretrain_steps and self.prefill_episodes == 0:
+            expected = "0 without prefill_episodes (pretraining uses the demos)"
+            raise _problem(type(self), "pretrain_steps", self.pretrain_steps, expected)
+        if self.pretrain_target_interval is not None and self.pretrain_steps == 0:
+            expected = "None without pretrain_steps > 0"
+            raise _problem(type(self), "pretrain_target_interval", self.pretrain_target_interval, expected)
+        if self.epsilon_decay_per_update and self.demo_buffer:
+            expected = "False with demo_buffer (the seed report's prefill has no demo buffer)"
+            raise _problem(type(self), "epsilon_decay_per_update", True, expected)
         return self
 
     @classmethod
@@ -364,6 +370,22 @@ class DDQNConfig(_Config):
     def start_learning_at(self) -> int:
         """Replay size at which gradient steps begin."""
         return self.batch_size if self.learning_starts is None else self.learning_starts
+
+    @property
+    def evaluates_periodically(self) -> bool:
+        """Whether greedy evaluations run during training (``eval_every`` or ``eval_every_steps``)."""
+        return bool(self.eval_every or self.eval_every_steps)
+
+    def progress(self, episodes_done: int, env_steps: int) -> float:
+        """The spent fraction of a seed's budget: of ``max_env_steps`` when set, else of ``episodes``."""
+        if self.max_env_steps is not None:
+            return env_steps / self.max_env_steps
+        return episodes_done / self.episodes
+
+    def budget_spent(self, episodes_done: int, env_steps: int) -> bool:
+        """Whether a seed has spent its budget (``episodes``, or ``max_env_steps`` when set)."""
+        over_steps = self.max_env_steps is not None and env_steps >= self.max_env_steps
+        return episodes_done >= self.episodes or over_steps
 
     @property
     def uses_teacher(self) -> bool:

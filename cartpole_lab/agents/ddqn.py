@@ -11,37 +11,38 @@ evaluate greedily, keeping the network of the best evaluation as the best checkp
 
 :mod:`cartpole_lab.agents.reference` is the same algorithm for one seed written the plain way
 (``torch.nn.Sequential``, autograd, ``torch.optim.Adam``); a test checks that both take the same
-updates. This module is its fast form: ``K`` seeds train in lockstep, each with its own
-environment, replay memory, numpy generator, torch generator, network, target network and Adam
-state, and the networks of all seeds are the rows of one parameter stack
-(:mod:`cartpole_lab.agents.networks`) with a hand-derived backward pass, so a gradient step of ten
-seeds costs little more than one. :func:`train_ddqn` is the K = 1 case. A seed's results do not
-depend on which other seeds train beside it.
+updates. This module is its fast form, shaped like it: :meth:`DDQNTrainer.run` is the loop (act,
+step, store, update, end the episode, evaluate), read top to bottom. ``K`` seeds train in
+lockstep, each with its own environment, replay memory, numpy generator, torch generator,
+network, target network and Adam state; the networks of all seeds are the rows of one
+:class:`~cartpole_lab.agents.networks.QNetworkStack` with a hand-derived backward pass, so a
+gradient step of ten seeds costs little more than one. :func:`train_ddqn` is the K = 1 case. A
+seed's results do not depend on which other seeds train beside it.
 
-The report's defects (epsilon decaying per gradient step with a prefill that learns, truncation
-stored as terminal, "solved" on a short window) are not in this loop: it asks
-:class:`~cartpole_lab.agents.defects.SeedReportDefects` the few questions they change.
-Evaluations use their own seeded episodes and consume none of the training's randomness.
+Two objects answer the questions the plain algorithm does not ask: the teacher's features
+(prefill, pretraining, demo sampling, the guided start) are
+:class:`~cartpole_lab.agents.assist.TeacherAssist`, and the report's defects (epsilon decaying
+per gradient step, truncation stored as terminal, "solved" on a short window) are
+:class:`~cartpole_lab.agents.defects.SeedReportDefects`. Evaluations use their own seeded
+episodes and consume none of the training's randomness.
 """
 
 from __future__ import annotations
 
-import copy
 import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any, NamedTuple
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
 import torch
 
+from cartpole_lab.agents.assist import TeacherAssist
 from cartpole_lab.agents.config import DDQNConfig
-from cartpole_lab.agents.defects import SeedReportDefects, prefill_with_learning
-from cartpole_lab.agents.greedy import QNetworkPolicy
-from cartpole_lab.agents.networks import StackedAdam, StackedMLP, clip_rows_, init_row
-from cartpole_lab.agents.prefill import TeacherEpisodes, collect_teacher_episodes
+from cartpole_lab.agents.defects import SeedReportDefects
+from cartpole_lab.agents.networks import QNetworkStack, ddqn_targets, dqn_targets, init_row, resolve_device
 from cartpole_lab.agents.records import (
     Callback,
     EpisodeRecord,
@@ -54,639 +55,313 @@ from cartpole_lab.agents.replay import Batch, ReplayBuffers
 from cartpole_lab.controllers.base import Policy
 from cartpole_lab.evaluation import evaluate
 
+__all__ = ["DEFAULT_ENV_ID", "DDQNTrainer", "SeedState", "ddqn_targets", "dqn_targets", "train_ddqn",
+           "train_ddqn_ensemble"]  # fmt: skip
+
 DEFAULT_ENV_ID = "cartpole_lab/Balance-v0"
 """The training environment by default: the project's balance task (CartPole-v1's dynamics)."""
 
 
-def ddqn_targets(
-    q_next_online: torch.Tensor,
-    q_next_target: torch.Tensor,
-    rewards: torch.Tensor,
-    terminal: torch.Tensor,
-    gamma: float,
-) -> torch.Tensor:
-    """Double-DQN targets ``r + gamma * (1 - terminal) * Q_target(s', argmax_a Q_online(s', a))``.
-
-    Parameters
-    ----------
-    q_next_online, q_next_target : torch.Tensor
-        Q-values of the next states, ``(..., n_actions)``, from the online and target networks.
-    rewards, terminal : torch.Tensor
-        ``(...)``; ``terminal`` is 1 only where the episode truly terminated (a time-limit
-        truncation is 0 and bootstraps).
-    gamma : float
-        Discount.
-    """
-    next_a = q_next_online.argmax(dim=-1, keepdim=True)
-    next_v = q_next_target.gather(-1, next_a).squeeze(-1)
-    return rewards + gamma * (1.0 - terminal) * next_v
-
-
-def dqn_targets(
-    q_next_target: torch.Tensor, rewards: torch.Tensor, terminal: torch.Tensor, gamma: float
-) -> torch.Tensor:
-    """DQN targets ``r + gamma * (1 - terminal) * max_a Q_target(s', a)`` (``double=False``).
-
-    Arguments as :func:`ddqn_targets`; the target network both selects and evaluates.
-    """
-    return rewards + gamma * (1.0 - terminal) * q_next_target.amax(dim=-1)
-
-
-def loss_and_output_gradient(
-    q_s: torch.Tensor,
-    actions: torch.Tensor,
-    y: torch.Tensor,
-    demo: torch.Tensor | None,
-    cfg: DDQNConfig,
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """The loss of each network and its gradient with respect to the network's outputs.
-
-    Parameters
-    ----------
-    q_s : torch.Tensor
-        ``Q(s_i, .)``, shape ``(K, B, n_actions)``.
-    actions : torch.Tensor
-        ``a_i``, shape ``(K, B, 1)`` int64.
-    y : torch.Tensor
-        The TD targets, ``(K, B)``: constants (no gradient flows through them).
-    demo : torch.Tensor or None
-        ``(K, B)``, 1 where the teacher acted (needed when ``margin_loss_weight > 0``).
-    cfg : DDQNConfig
-        ``loss`` (``"mse"`` or ``"huber"``), ``margin_loss_weight``, ``margin``.
-
-    Returns
-    -------
-    loss : torch.Tensor
-        ``(K,)``, the mean over the batch.
-    dq : torch.Tensor
-        ``dLoss/dQ(s_i, a)``, ``(K, B, n_actions)``, what :meth:`StackedMLP.backward` takes.
-    """
-    b = q_s.shape[1]
-    q_sa = q_s.gather(2, actions).squeeze(2)
-    diff = q_sa - y  # d_i = Q(s_i, a_i) - y_i
-    if cfg.loss == "mse":
-        # L = (1/B) sum_i d_i^2  =>  dL/dQ(s_i, a_i) = 2 d_i / B.
-        loss = (diff * diff).mean(dim=1)
-        g = diff * (2.0 / b)
-    else:
-        # Huber (delta 1): l(d) = d^2/2 for |d| < 1, |d| - 1/2 beyond, so l'(d) = d inside and
-        # sign(d) outside, i.e. clamp(d, -1, 1); L = (1/B) sum_i l(d_i).
-        ad = diff.abs()
-        loss = torch.where(ad < 1.0, 0.5 * diff * diff, ad - 0.5).mean(dim=1)
-        g = diff.clamp(-1.0, 1.0) * (1.0 / b)
-    # Only the taken action's output enters the TD loss: dL/dQ(s_i, a) = 0 for a != a_i.
-    dq = torch.zeros_like(q_s).scatter_(2, actions, g[..., None])
-    if cfg.margin_loss_weight > 0:
-        # DQfD margin on demo transitions: M_i = max_a [Q(s_i, a) + m (a != a_i)] - Q(s_i, a_i),
-        # added as (lambda/B) sum_i demo_i M_i. Its (sub)gradient is +lambda demo_i / B at the
-        # maximising action a*_i and -lambda demo_i / B at a_i (they cancel when a*_i = a_i).
-        assert demo is not None
-        margins = torch.full_like(q_s, cfg.margin).scatter_(2, actions, 0.0)
-        augmented = q_s + margins
-        a_star = augmented.argmax(dim=2, keepdim=True)
-        margin_loss = (augmented.gather(2, a_star).squeeze(2) - q_sa) * demo
-        loss = loss + cfg.margin_loss_weight * margin_loss.mean(dim=1)
-        w = (cfg.margin_loss_weight / b) * demo[..., None]
-        dq.scatter_add_(2, a_star, w)
-        dq.scatter_add_(2, actions, -w)
-    return loss, dq
-
-
-def resolve_device(name: str) -> torch.device:
-    """``"auto"`` → CUDA when available, else CPU."""
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    if name == "cuda" and not torch.cuda.is_available():
-        raise ValueError("device: 'cuda' requested but CUDA is not available")
-    return torch.device(name)
-
-
-class Step(NamedTuple):
-    """What one environment step of one seed produced."""
-
-    action: int
-    reward: float  # the reward the agent learns from (shaped, when a wrapper shapes it)
-    next_obs: np.ndarray
-    terminated: bool
-    truncated: bool
-    by_teacher: bool
-
-    @property
-    def ends_episode(self) -> bool:
-        """Whether the episode is over (terminated or truncated)."""
-        return bool(self.terminated or self.truncated)
-
-
 @dataclass
-class _Episode:
-    """The episode a seed is in."""
-
-    obs: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.float32))
-    ret: float = 0.0  # return on the original reward
-    length: int = 0
-    horizon: int = 0  # guided start: the teacher acts for the first ``horizon`` steps
-
-
-@dataclass
-class _Counts:
-    """A seed's running totals."""
-
-    env_steps: int = 0  # teacher steps included
-    teacher_steps: int = 0
-    own_steps: int = 0  # steps in the training episodes (teacher-guided ones included)
-    updates: int = 0  # gradient steps
-
-
-@dataclass
-class _LossMeter:
-    """Sum of the value losses since the last episode end."""
-
-    total: float = 0.0
-    count: int = 0
-
-    def take_mean(self, seed: int, where: str) -> float | None:
-        """The mean since the last call (``None``: no gradient step); raises when not finite."""
-        if self.count == 0:
-            return None
-        mean = self.total / self.count
-        self.total, self.count = 0.0, 0
-        if not math.isfinite(mean):
-            raise TrainingDiverged(f"DDQN seed {seed}: loss became {mean} ({where})")
-        return mean
-
-
-@dataclass
-class _Seed:
-    """Everything one seed owns (never touched by another seed)."""
+class SeedState:
+    """Everything one seed owns (never touched by another seed): its generator, environment,
+    result, the episode it is in and its running totals."""
 
     index: int  # position in the call's seed list (its replay memory's slot)
     seed: int
     rng: np.random.Generator
-    env: gym.Env
-    teacher: Policy | None
-    epsilon: float
+    env: gym.Env[Any, Any]
     result: TrainingResult
-    episode: _Episode = field(default_factory=_Episode)
-    counts: _Counts = field(default_factory=_Counts)
-    loss: _LossMeter = field(default_factory=_LossMeter)
+    epsilon: float
+    obs: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.float32))
+    episode_return: float = 0.0  # on the original reward
+    episode_length: int = 0
+    horizon: int = 0  # guided start: the teacher acts for the first ``horizon`` steps
+    env_steps: int = 0  # teacher steps included
+    teacher_steps: int = 0
+    own_steps: int = 0  # steps in the training episodes (teacher-guided ones included)
+    updates: int = 0  # gradient steps
+    loss_sum: float = 0.0  # of the value losses since the last episode end
+    loss_count: int = 0
     next_step_eval: int = 0  # eval_every_steps: evaluate at the first episode end at or past this
-    guide_horizon: float = 0.0  # guided_schedule="performance": the curriculum's current horizon
 
     @property
     def episodes_done(self) -> int:
+        """Training episodes finished."""
         return len(self.result.episodes)
 
-
-class _Stack:
-    """The online networks, target networks and Adam states of the seeds still training."""
-
-    def __init__(self, sizes: tuple[int, ...], rows: list[torch.Tensor], cfg: DDQNConfig, device):
-        flat = torch.stack(rows).to(device)
-        self.sizes = sizes
-        self.net = StackedMLP(sizes, flat)
-        self.target = StackedMLP(sizes, flat.clone())
-        self.opt = StackedAdam(flat, cfg.lr)
-        self.device = device
-        self._numpy_views()
-
-    def _numpy_views(self) -> None:
-        flat = self.net.flat
-        self._cpu = flat if flat.device.type == "cpu" else None
-        self.np_weights = self._views(flat.detach().cpu().numpy()) if self._cpu is not None else None
-
-    def _views(self, arr: np.ndarray) -> list[np.ndarray]:
-        k = arr.shape[0]
-        out = []
-        for offset, shape in self.net.entries:
-            view = arr[:, offset : offset + math.prod(shape)]
-            out.append(view.reshape(k, *shape) if len(shape) == 2 else view.reshape(k, 1, shape[0]))
-        return out
-
-    def greedy(self, obs: np.ndarray) -> np.ndarray:
-        """Greedy actions of every row for one observation each, ``obs`` of shape ``(K, obs_dim)``."""
-        ws = self.np_weights if self.np_weights is not None else self._views(self.net.flat.cpu().numpy())
-        h = obs[:, None, :]
-        last = len(ws) // 2 - 1
-        with np.errstate(all="ignore"):  # a diverged network is reported by its loss, not here
-            for i in range(last + 1):
-                h = np.matmul(h, ws[2 * i]) + ws[2 * i + 1]
-                if i < last:
-                    np.maximum(h, 0.0, out=h)
-        return np.argmax(h[:, 0, :], axis=1)
-
-    def learn(
-        self, batch: Batch, cfg: DDQNConfig, mask: np.ndarray | None, lrs: list[float] | None = None
-    ) -> torch.Tensor:
-        """One gradient step of every row on its minibatch (rows where ``mask`` is False keep their
-        weights and Adam state; ``lrs``: each row's learning rate, when scheduled); returns each
-        row's loss, ``(K,)``."""
-        dev = self.device
-        s = torch.from_numpy(batch.obs).to(dev)
-        s2 = torch.from_numpy(batch.next_obs).to(dev)
-        a = torch.from_numpy(batch.actions).to(dev)[..., None]
-        r = torch.from_numpy(batch.rewards).to(dev)
-        term = torch.from_numpy(batch.terminal).to(dev)
-        b = cfg.batch_size
-        q_next_target, _ = self.target.forward(s2)
-        if cfg.double:  # one forward pass of the online net over s and s' together
-            q, fc = self.net.forward(torch.cat([s, s2], dim=1), cache=True)
-            q_s = q[:, :b]
-            y = ddqn_targets(q[:, b:], q_next_target, r, term, cfg.gamma)
-        else:  # the online net's values of s' are not needed
-            q_s, fc = self.net.forward(s, cache=True)
-            y = dqn_targets(q_next_target, r, term, cfg.gamma)
-        demo = torch.from_numpy(batch.demo).to(dev).to(q_s.dtype) if cfg.margin_loss_weight > 0 else None
-        loss, dq = loss_and_output_gradient(q_s, a, y, demo, cfg)
-        grad = self.net.backward(fc, dq, rows=b)  # rows=b: s' carries no loss
-        if cfg.grad_clip_norm is not None:
-            clip_rows_(grad, cfg.grad_clip_norm)
-        if lrs is None:
-            self.opt.step(grad, mask)
-        else:
-            self.opt.step(grad, mask, lrs)
-        return loss
-
-    def keep(self, rows: list[int]) -> None:
-        """Drop every row not in ``rows`` (seeds that finished)."""
-        idx = torch.as_tensor(rows, dtype=torch.long, device=self.device)
-        flat = self.net.flat.index_select(0, idx)
-        self.opt = self.opt.select(rows, flat)
-        self.net = StackedMLP(self.sizes, flat)
-        self.target = StackedMLP(self.sizes, self.target.flat.index_select(0, idx))
-        self._numpy_views()
-
-    def copy_target(self, row: int) -> None:
-        self.target.flat[row].copy_(self.net.flat[row])
-
-    def soft_target(self, tau: float, mask: np.ndarray | None) -> None:
-        mixed = self.target.flat * (1.0 - tau) + self.net.flat * tau
-        if mask is None:
-            self.target.flat.copy_(mixed)
-        else:
-            keep = torch.as_tensor(mask, device=self.device)[:, None]
-            self.target.flat.copy_(torch.where(keep, mixed, self.target.flat))
-
-    def policy(self, row: int) -> QNetworkPolicy:
-        return QNetworkPolicy(self.net.numpy_weights(row))
+    def take_mean_loss(self, where: str) -> float | None:
+        """The mean loss since the last call (``None``: no gradient step); raises when not finite."""
+        if self.loss_count == 0:
+            return None
+        mean = self.loss_sum / self.loss_count
+        self.loss_sum, self.loss_count = 0.0, 0
+        if not math.isfinite(mean):
+            raise TrainingDiverged(f"DDQN seed {self.seed}: loss became {mean} ({where})")
+        return mean
 
 
-class _Trainer:
-    """The lockstep training loop of :func:`train_ddqn_ensemble` (one instance per call)."""
+class DDQNTrainer:
+    """The lockstep training of :func:`train_ddqn_ensemble`: one instance per call, :meth:`run` once.
+
+    Arguments as :func:`train_ddqn_ensemble`. Building it draws each seed's network (and, with a
+    prefill, runs the teacher's episodes); nothing trains before :meth:`run`. Its parts are public
+    for tests and benchmarks: ``seeds`` (:class:`SeedState`), ``stack`` (row ``r`` is
+    ``active[r]``), ``buffers``, ``assist``, :meth:`sample` and :meth:`update`.
+    """
 
     def __init__(
         self,
         cfg: DDQNConfig,
         seeds: Sequence[int],
-        env_id: str,
-        env_kwargs: dict[str, Any],
-        teacher: Policy | Sequence[Policy] | None,
-        teacher_name: str | None,
-        callback: Callback | None,
+        env_id: str = DEFAULT_ENV_ID,
+        env_kwargs: dict[str, Any] | None = None,
+        teacher: Policy | Sequence[Policy] | None = None,
+        teacher_name: str | None = None,
+        callback: Callback | None = None,
+        charge_steps: int | Sequence[int] = 0,
     ) -> None:
-        if teacher is None or not isinstance(teacher, Sequence):
-            teachers = [teacher] * len(seeds)
-        elif len(teacher) != len(seeds):
-            raise ValueError(f"teacher: expected one teacher per seed ({len(seeds)}), got {len(teacher)}")
-        else:
-            teachers = list(teacher)
-        if cfg.uses_teacher and any(t is None for t in teachers):
-            raise ValueError("teacher: prefill_episodes or guided_steps need a teacher policy")
-        if cfg.demo_buffer and cfg.prefill_episodes == 0:
-            raise ValueError("demo_buffer: needs prefill_episodes > 0 (the demos come from the prefill)")
-        self.defects = SeedReportDefects.of(cfg)
-        if cfg.pretrain_steps and cfg.prefill_episodes == 0:
-            raise ValueError("pretrain_steps: needs prefill_episodes > 0 (pretraining uses the demos)")
-        if cfg.pretrain_target_interval is not None and cfg.pretrain_steps == 0:
-            raise ValueError("pretrain_target_interval: needs pretrain_steps > 0")
-        self.cfg = cfg
-        self.decay_at = self.defects.epsilon_decays_on(cfg.epsilon_schedule)  # type: ignore[arg-type]
-        self.env_id = env_id
-        self.env_kwargs = env_kwargs
+        if len(seeds) == 0:
+            raise ValueError("seeds: expected at least one seed")
+        if len(set(seeds)) != len(seeds):
+            raise ValueError(f"seeds: expected distinct seeds, got {list(seeds)}")
+        charges = [charge_steps] * len(seeds) if isinstance(charge_steps, int) else list(charge_steps)
+        if len(charges) != len(seeds):
+            raise ValueError(f"charge_steps: expected one number per seed ({len(seeds)}), got {len(charges)}")
+        self.cfg, self.env_id, self.env_kwargs = cfg, env_id, dict(env_kwargs or {})
         self.callback = callback
-        self.device = resolve_device(cfg.device)
+        self.defects = SeedReportDefects.of(cfg)
+        self.assist = TeacherAssist(cfg, self.defects, teacher, len(seeds))
+        self.decay_at = self.defects.epsilon_decays_on(cfg.epsilon_schedule)
         self.start = time.perf_counter()
-        self.seeds: list[_Seed] = []
+        self.seeds: list[SeedState] = []
         rows: list[torch.Tensor] = []
-        obs_dim = n_actions = 0
-        for i, seed in enumerate(seeds):
+        for index, seed in enumerate(seeds):  # each seed: generator, network, environment
             rng = np.random.default_rng(seed)
-            gen = torch.Generator().manual_seed(int(rng.integers(2**63 - 1)))
-            env = gym.make(env_id, disable_env_checker=True, **env_kwargs)
+            generator = torch.Generator().manual_seed(int(rng.integers(2**63 - 1)))
+            env = gym.make(env_id, disable_env_checker=True, **self.env_kwargs)
             if not isinstance(env.action_space, gym.spaces.Discrete):
                 raise ValueError(
                     f"env_id: DDQN needs a discrete action space, {env_id} has {env.action_space}"
                 )
-            obs_dim = int(np.prod(env.observation_space.shape))
-            n_actions = int(env.action_space.n)
-            self.sizes = (obs_dim, *cfg.hidden, n_actions)
-            rows.append(init_row(self.sizes, gen))
+            obs_dim, self.n_actions = int(np.prod(env.observation_space.shape)), int(env.action_space.n)
+            self.sizes = (obs_dim, *cfg.hidden, self.n_actions)
+            rows.append(init_row(self.sizes, generator))
             result = TrainingResult(
-                method="ddqn",
-                seed=int(seed),
-                config=cfg.to_dict(),
-                env_id=env_id,
-                env_kwargs=dict(env_kwargs),
-                policy=None,  # type: ignore[arg-type]  # set when the seed finishes
-                teacher=teacher_name,
-            )
-            teacher_i = copy.deepcopy(teachers[i])
-            self.seeds.append(_Seed(i, int(seed), rng, env, teacher_i, cfg.epsilon_start, result))
-            self.seeds[-1].guide_horizon = float(cfg.guided_steps)
-        self.n_actions = n_actions
-        self.stack = _Stack(self.sizes, rows, cfg, self.device)
-        self.active: list[_Seed] = list(self.seeds)  # row r of the stack is active[r]
-        self.teacher_data: list[TeacherEpisodes | None] = [None] * len(self.seeds)
-        demo_capacity = 0
-        if cfg.prefill_episodes:
-            for s in self.seeds:
-                data = collect_teacher_episodes(
-                    s.teacher, env_id, cfg.prefill_episodes, int(s.rng.integers(2**31 - 1)), env_kwargs
-                )
-                self.teacher_data[s.index] = data
-                demo_capacity = max(demo_capacity, data.steps)
-        self.buffers = ReplayBuffers(
-            len(self.seeds), cfg.buffer_size, obs_dim, demo_capacity if cfg.demo_buffer else 0
-        )
-        self.demo_count = round(cfg.demo_fraction * cfg.batch_size) if cfg.demo_buffer else 0
+                method="ddqn", seed=int(seed), config=cfg.to_dict(), env_id=env_id,
+                env_kwargs=dict(self.env_kwargs), policy=None, teacher=teacher_name,  # type: ignore[arg-type]
+            )  # fmt: skip
+            state = SeedState(index, int(seed), rng, env, result, cfg.epsilon_start)
+            state.env_steps = state.teacher_steps = int(charges[index])  # spent making the teacher
+            self.seeds.append(state)
+        self.stack = QNetworkStack(self.sizes, rows, cfg, resolve_device(cfg.device))
+        self.active: list[SeedState] = list(self.seeds)  # row r of the stack is active[r]
+        self.assist.collect([s.rng for s in self.seeds], env_id, self.env_kwargs)
+        self.buffers = ReplayBuffers(len(self.seeds), cfg.buffer_size, obs_dim, self.assist.demo_capacity)
 
-    # ----- one gradient step of the seeds at some stack rows -----
-    def _batch(self, rows: list[int], demo_only: bool = False) -> Batch:
+    def run(self) -> list[TrainingResult]:
+        """Train every seed to the end of its budget; one result per seed, in seed order."""
+        cfg, buffers = self.cfg, self.buffers
+        self.before_training()
+        if cfg.evaluates_periodically:  # episode 0: what prefill and pretraining achieved
+            for row, seed in enumerate(self.active):
+                self.evaluate(seed, row)
+        spent = [row for row, s in enumerate(self.active) if cfg.budget_spent(0, s.env_steps)]
+        for row in spent:  # the teacher's steps spent the whole budget (max_env_steps)
+            if cfg.final_eval and not self.active[row].result.evaluations:
+                self.evaluate(self.active[row], row)
+        self._retire(spent)
+        for seed in self.active:
+            self._start_episode(seed)
+        while self.active:
+            active = self.active
+            obs = np.stack([s.obs for s in active])
+            greedy = self.stack.greedy(obs)
+            actions, rewards, next_obs, terminated, truncated, by_teacher = [], [], [], [], [], []
+            for row, seed in enumerate(active):
+                # act: the teacher within the guided horizon, else epsilon-greedy
+                guided = seed.episode_length < seed.horizon
+                if guided:
+                    action = self.assist.act(seed.index, seed.obs)
+                elif seed.rng.random() < seed.epsilon:
+                    action = int(seed.rng.integers(self.n_actions))
+                else:
+                    action = int(greedy[row])
+                # step
+                observation, reward, term, trunc, info = seed.env.step(action)
+                seed.episode_return += float(info.get("original_reward", reward))
+                seed.episode_length += 1
+                seed.env_steps += 1
+                seed.teacher_steps += guided
+                seed.own_steps += 1
+                if self.decay_at == "step":
+                    self._decay_epsilon(seed)
+                actions.append(action)
+                rewards.append(float(reward))
+                next_obs.append(observation)
+                terminated.append(term)
+                truncated.append(trunc)
+                by_teacher.append(guided)
+            # store (the report's defect 2 stores the time limit as terminal)
+            buffers.add(
+                np.array([s.index for s in active]), obs, np.array(actions), np.array(rewards),
+                np.stack(next_obs), self.defects.terminal_flag(np.array(terminated), np.array(truncated)),
+                np.array(by_teacher),
+            )  # fmt: skip
+            # update: every train_freq own steps, once the memory holds learning_starts transitions
+            sizes = buffers.sizes()
+            learning = [
+                row
+                for row, s in enumerate(active)
+                if sizes[s.index] >= cfg.start_learning_at and s.own_steps % cfg.train_freq == 0
+            ]
+            if learning:
+                self.update(learning)
+            # end the episodes that ended (record, target copy, decay, solved, evaluate)
+            finished = []
+            for row, seed in enumerate(active):
+                seed.obs = np.asarray(next_obs[row], dtype=np.float32)
+                if (terminated[row] or truncated[row]) and self._end_episode(
+                    seed, row, bool(terminated[row]), bool(truncated[row])
+                ):
+                    finished.append(row)
+            self._retire(finished)
+        return [s.result for s in self.seeds]
+
+    def before_training(self) -> None:
+        """Charge the teacher's prefill steps, then let the assist fill the memories and pretrain."""
+        for seed in self.seeds:
+            steps = self.assist.demo_steps(seed.index)
+            seed.env_steps += steps
+            seed.teacher_steps += steps
+        self.assist.before_training(self)
+        for seed in self.seeds:
+            seed.take_mean_loss("prefill/pretraining")
+
+    def sample(self, rows: list[int], demo_only: bool = False) -> Batch:
+        """The minibatches of the seeds at stack ``rows``, as a batch for every active row (the
+        others get zeros: their update is masked away)."""
         slots = [self.active[r].index for r in rows]
-        rngs = [self.active[r].rng for r in rows]
-        if demo_only:
-            if self.buffers.demos is not None:
-                batch = _sample_demos(self.buffers, slots, rngs, self.cfg.batch_size)
-            else:
-                batch = self.buffers.sample(slots, rngs, self.cfg.batch_size)
-        else:
-            batch = self.buffers.sample(slots, rngs, self.cfg.batch_size, self.demo_count)
-        if len(rows) == len(self.active):
-            return batch
-        full = []  # rows that sit out get zeros (their update is masked away)
-        for arr in (batch.obs, batch.actions, batch.rewards, batch.next_obs, batch.terminal, batch.demo):
-            out = np.zeros((len(self.active), *arr.shape[1:]), dtype=arr.dtype)
-            out[rows] = arr
-            full.append(out)
-        return Batch(*full)
+        batch = self.assist.sample(self.buffers, slots, [self.active[r].rng for r in rows], demo_only)
+        return batch.placed_at(rows, len(self.active))
 
-    def update(self, rows: list[int], demo_only: bool = False) -> None:
-        """One gradient step of the seeds at stack ``rows`` (``demo_only``: on demos alone)."""
-        cfg = self.cfg
-        k = len(self.active)
-        mask = None if len(rows) == k else np.isin(np.arange(k), rows)
+    def update(self, rows: list[int], demo_only: bool = False, batch: Batch | None = None) -> None:
+        """One gradient step of the seeds at stack ``rows`` on their minibatches (``demo_only``: on
+        demos alone; ``batch``: this one instead of :meth:`sample`'s), with the target updates
+        that count gradient steps."""
+        cfg, count = self.cfg, len(self.active)
+        mask = None if len(rows) == count else np.isin(np.arange(count), rows)
         lrs = None
         if cfg.lr_schedule != "constant":
-            lrs = [cfg.lr_at(self._progress(s)) for s in self.active]
-        losses = self.stack.learn(self._batch(rows, demo_only), cfg, mask, lrs).detach().cpu().numpy()
+            lrs = [cfg.lr_at(cfg.progress(s.episodes_done, s.env_steps)) for s in self.active]
+        batch = batch if batch is not None else self.sample(rows, demo_only)
+        losses = self.stack.learn(batch, mask, lrs).detach().cpu().numpy()
         for row in rows:
             seed = self.active[row]
-            seed.loss.total += float(losses[row])
-            seed.loss.count += 1
-            seed.counts.updates += 1
-            if self.decay_at == "update":
+            seed.loss_sum += float(losses[row])
+            seed.loss_count += 1
+            seed.updates += 1
+            if self.decay_at == "update":  # the report's defect 1
                 self._decay_epsilon(seed)
-            if cfg.target_update == "periodic" and seed.counts.updates % cfg.target_update_interval == 0:
+            if cfg.target_update == "periodic" and seed.updates % cfg.target_update_interval == 0:
                 self.stack.copy_target(row)
         if cfg.target_update == "soft":
             self.stack.soft_target(cfg.tau, mask)
 
-    def _progress(self, s: _Seed) -> float:
-        """The spent fraction of seed ``s``'s budget (``max_env_steps`` when set, else episodes)."""
-        cfg = self.cfg
-        if cfg.max_env_steps is not None:
-            return s.counts.env_steps / cfg.max_env_steps
-        return s.episodes_done / cfg.episodes
-
-    def _decay_epsilon(self, s: _Seed) -> None:
-        s.epsilon = max(self.cfg.epsilon_min, s.epsilon * self.cfg.epsilon_decay)
-
-    # ----- before interaction: teacher prefill and pretraining -----
-    def prefill(self) -> None:
-        cfg = self.cfg
-        for s in self.seeds:
-            data = self.teacher_data[s.index]
-            if data is None:
-                continue
-            s.counts.env_steps += data.steps
-            s.counts.teacher_steps += data.steps
-            if not self.defects.prefill_learns:
-                self.buffers.extend(
-                    s.index,
-                    data.obs,
-                    data.actions,
-                    data.rewards,
-                    data.next_obs,
-                    self.defects.terminal_flag(data.terminated, data.truncated),
-                    demo=True,
-                    to_demo_buffer=cfg.demo_buffer,
-                )
-        if self.defects.prefill_learns and cfg.prefill_episodes:
-            prefill_with_learning(self)
-        every = cfg.pretrain_target_interval
-        for n in range(1, cfg.pretrain_steps + 1):
-            self.update(list(range(len(self.active))), demo_only=True)
-            if every is not None and n % every == 0:
-                for row in range(len(self.active)):
-                    self.stack.copy_target(row)
-        for s in self.seeds:
-            s.loss.take_mean(s.seed, "prefill/pretraining")
-
-    # ----- the interaction loop -----
-    def _start_episode(self, s: _Seed) -> None:
-        cfg = self.cfg
-        first = s.episodes_done == 0
-        obs, _ = s.env.reset(seed=int(s.rng.integers(2**31 - 1))) if first else s.env.reset()
-        s.episode = _Episode(obs=np.asarray(obs, dtype=np.float32))
-        if cfg.guided_steps:
-            if cfg.guided_schedule == "performance":
-                s.episode.horizon = round(s.guide_horizon)
-            else:
-                frac = max(0.0, 1.0 - s.episodes_done / cfg.guided_episodes)
-                s.episode.horizon = round(cfg.guided_steps * frac)
-            if s.episode.horizon and hasattr(s.teacher, "reset"):
-                s.teacher.reset(1)  # type: ignore[union-attr]
-
-    def _act(self, s: _Seed, greedy_action: int) -> tuple[int, bool]:
-        """The action of seed ``s`` and whether the teacher chose it (guided start)."""
-        if s.episode.length < s.episode.horizon:
-            return int(s.teacher.act(s.episode.obs)), True  # type: ignore[union-attr]
-        if s.rng.random() < s.epsilon:
-            return int(s.rng.integers(self.n_actions)), False
-        return int(greedy_action), False
-
-    def _env_step(self, s: _Seed, action: int, by_teacher: bool) -> Step:
-        next_obs, reward, terminated, truncated, info = s.env.step(action)
-        s.episode.ret += float(info.get("original_reward", reward))
-        s.episode.length += 1
-        s.counts.env_steps += 1
-        s.counts.teacher_steps += by_teacher
-        s.counts.own_steps += 1
-        if self.decay_at == "step":
-            self._decay_epsilon(s)
-        return Step(action, float(reward), next_obs, terminated, truncated, by_teacher)
-
-    def _store(self, seeds: list[_Seed], obs: np.ndarray, steps: list[Step]) -> None:
-        """Write each seed's transition ``(obs, step)`` into its replay memory."""
-        self.buffers.add(
-            np.array([s.index for s in seeds]),
-            obs,
-            np.array([st.action for st in steps]),
-            np.array([st.reward for st in steps]),
-            np.stack([st.next_obs for st in steps]),
-            self.defects.terminal_flag(
-                np.array([st.terminated for st in steps]), np.array([st.truncated for st in steps])
-            ),
-            np.array([st.by_teacher for st in steps]),
-        )
-
-    def _evaluate(self, s: _Seed, row: int) -> None:
+    def evaluate(self, seed: SeedState, row: int) -> None:
         """Greedy evaluation of stack row ``row``; keeps its weights when it is the best so far."""
         cfg = self.cfg
         policy = self.stack.policy(row)  # a copy of the row's weights
-        res = evaluate(policy, self.env_id, cfg.eval_episodes, cfg.eval_seed, **self.env_kwargs)
+        returns = evaluate(policy, self.env_id, cfg.eval_episodes, cfg.eval_seed, **self.env_kwargs)
         record = EvaluationRecord.of(
-            res,
-            episode=s.episodes_done,
-            env_steps=s.counts.env_steps,
-            teacher_steps=s.counts.teacher_steps,
+            returns,
+            episode=seed.episodes_done,
+            env_steps=seed.env_steps,
+            teacher_steps=seed.teacher_steps,
             wall_seconds=time.perf_counter() - self.start,
         )
-        s.result.evaluations.append(record)
+        seed.result.evaluations.append(record)
         if cfg.eval_every_steps:
-            s.next_step_eval = (s.counts.env_steps // cfg.eval_every_steps + 1) * cfg.eval_every_steps
-        if cfg.guided_schedule == "performance" and record.mean_return >= cfg.guided_threshold:
-            s.guide_horizon = max(0.0, s.guide_horizon - cfg.guided_steps / cfg.guided_stages)
-        if keeps_best(record, s.result.best_evaluation):
-            s.result.best_evaluation, s.result.best_policy = record, policy
+            seed.next_step_eval = (seed.env_steps // cfg.eval_every_steps + 1) * cfg.eval_every_steps
+        self.assist.after_evaluation(seed.index, record.mean_return)
+        if keeps_best(record, seed.result.best_evaluation):
+            seed.result.best_evaluation, seed.result.best_policy = record, policy
         if self.callback:
-            self.callback(s.seed, record)
+            self.callback(seed.seed, record)
 
-    def _solved(self, s: _Seed) -> bool:
-        """The report's criterion: mean training return of the last ``solved_window`` episodes."""
-        cfg = self.cfg
-        if not self.defects.can_judge_solved(s.episodes_done, cfg.solved_window):
-            return False
-        window = [e.episode_return for e in s.result.episodes[-cfg.solved_window :]]
-        return sum(window) / len(window) >= cfg.solved_threshold
+    def _start_episode(self, seed: SeedState) -> None:
+        """Reset the seed's environment (the first reset seeded from its generator)."""
+        first = seed.episodes_done == 0
+        obs, _ = seed.env.reset(seed=int(seed.rng.integers(2**31 - 1))) if first else seed.env.reset()
+        seed.obs = np.asarray(obs, dtype=np.float32)
+        seed.episode_return, seed.episode_length = 0.0, 0
+        seed.horizon = self.assist.start_episode(seed.index, seed.episodes_done)
 
-    def _end_episode(self, s: _Seed, row: int, step: Step) -> bool:
-        """Record the episode; returns True when this seed is finished."""
+    def _end_episode(self, seed: SeedState, row: int, terminated: bool, truncated: bool) -> bool:
+        """Record the episode and do what follows it; returns True when this seed is finished."""
         cfg = self.cfg
-        number = s.episodes_done + 1
+        number = seed.episodes_done + 1
         try:
-            mean_loss = s.loss.take_mean(s.seed, f"episode {number}")
+            mean_loss = seed.take_mean_loss(f"episode {number}")
         except TrainingDiverged as exc:
             if cfg.on_divergence == "raise":
                 raise
-            s.result.failed = str(exc)
+            seed.result.failed = str(exc)
             return True
         record = EpisodeRecord(
             episode=number,
-            env_steps=s.counts.env_steps,
-            teacher_steps=s.counts.teacher_steps,
-            episode_return=s.episode.ret,
-            length=s.episode.length,
-            terminated=bool(step.terminated),
-            truncated=bool(step.truncated and not step.terminated),
-            epsilon=s.epsilon,
+            env_steps=seed.env_steps,
+            teacher_steps=seed.teacher_steps,
+            episode_return=seed.episode_return,
+            length=seed.episode_length,
+            terminated=terminated,
+            truncated=truncated and not terminated,
+            epsilon=seed.epsilon,
             mean_loss=mean_loss,
             wall_seconds=time.perf_counter() - self.start,
-            guided_horizon=s.episode.horizon if cfg.guided_steps else None,
+            guided_horizon=seed.horizon if self.assist.guides else None,
         )
-        s.result.episodes.append(record)
+        seed.result.episodes.append(record)
         if self.callback:
-            self.callback(s.seed, record)
+            self.callback(seed.seed, record)
         if cfg.target_update == "episode":
             self.stack.copy_target(row)
         if self.decay_at == "episode":
-            self._decay_epsilon(s)
-        solved = self._solved(s)
-        if solved and s.result.solved_at_episode is None:
-            s.result.solved_at_episode = number
-        done = (
-            number >= cfg.episodes
-            or (cfg.max_env_steps is not None and s.counts.env_steps >= cfg.max_env_steps)
-            or (solved and cfg.stop_on_solved)
-        )
+            self._decay_epsilon(seed)
+        # "solved": the mean training return of the last solved_window episodes (defect 3: fewer)
+        window = [e.episode_return for e in seed.result.episodes[-cfg.solved_window :]]
+        judged = self.defects.can_judge_solved(number, cfg.solved_window)
+        solved = judged and sum(window) / len(window) >= cfg.solved_threshold
+        if solved and seed.result.solved_at_episode is None:
+            seed.result.solved_at_episode = number
+        done = cfg.budget_spent(number, seed.env_steps) or (solved and cfg.stop_on_solved)
         due = (cfg.eval_every and number % cfg.eval_every == 0) or (
-            cfg.eval_every_steps and s.counts.env_steps >= s.next_step_eval
+            cfg.eval_every_steps and seed.env_steps >= seed.next_step_eval
         )
         if due or (done and cfg.final_eval):
-            self._evaluate(s, row)
-            if cfg.eval_stop_threshold is not None:
-                done = done or s.result.evaluations[-1].mean_return >= cfg.eval_stop_threshold
+            self.evaluate(seed, row)
+            threshold = cfg.eval_stop_threshold
+            done = done or (threshold is not None and seed.result.evaluations[-1].mean_return >= threshold)
         if not done:
-            self._start_episode(s)
+            self._start_episode(seed)
         return done
 
-    def _finish(self, s: _Seed, row: int) -> None:
-        s.result.policy = self.stack.policy(row)
-        s.result.wall_seconds = time.perf_counter() - self.start
-        s.env.close()
+    def _decay_epsilon(self, seed: SeedState) -> None:
+        seed.epsilon = max(self.cfg.epsilon_min, seed.epsilon * self.cfg.epsilon_decay)
 
-    def _spent_before_training(self) -> None:
-        """Finish the seeds whose budget the teacher already spent (``max_env_steps``)."""
-        cfg = self.cfg
-        if cfg.max_env_steps is None:
+    def _retire(self, rows: list[int]) -> None:
+        """Finish the seeds at stack ``rows`` (their last policy, time, env) and drop their rows."""
+        if not rows:
             return
-        spent = [row for row, s in enumerate(self.active) if s.counts.env_steps >= cfg.max_env_steps]
-        for row in spent:
-            s = self.active[row]
-            if cfg.final_eval and not s.result.evaluations:
-                self._evaluate(s, row)
-            self._finish(s, row)
-        if spent:
-            keep = [row for row in range(len(self.active)) if row not in spent]
-            self.active = [self.active[row] for row in keep]
-            if keep:
-                self.stack.keep(keep)
-
-    def run(self) -> list[TrainingResult]:
-        cfg = self.cfg
-        self.prefill()
-        if cfg.eval_every or cfg.eval_every_steps:  # episode 0: what prefill/pretraining achieved
-            for row, s in enumerate(self.active):
-                self._evaluate(s, row)
-        self._spent_before_training()
-        for s in self.active:
-            self._start_episode(s)
-        while self.active:
-            active = self.active
-            obs = np.stack([s.episode.obs for s in active])
-            greedy = self.stack.greedy(obs)
-            steps = [self._env_step(s, *self._act(s, greedy[row])) for row, s in enumerate(active)]
-            self._store(active, obs, steps)
-            sizes = self.buffers.sizes()
-            learning = [
-                row
-                for row, s in enumerate(active)
-                if sizes[s.index] >= cfg.start_learning_at and s.counts.own_steps % cfg.train_freq == 0
-            ]
-            if learning:
-                self.update(learning)
-            finished = []
-            for row, (s, step) in enumerate(zip(active, steps, strict=True)):
-                s.episode.obs = np.asarray(step.next_obs, dtype=np.float32)
-                if step.ends_episode and self._end_episode(s, row, step):
-                    finished.append(row)
-            if finished:
-                for row in finished:
-                    self._finish(active[row], row)
-                keep = [row for row in range(len(active)) if row not in finished]
-                self.active = [active[row] for row in keep]
-                if keep:
-                    self.stack.keep(keep)
-        return [s.result for s in self.seeds]
-
-
-def _sample_demos(buffers: ReplayBuffers, slots, rngs, batch_size: int) -> Batch:
-    """A minibatch drawn from the demo memories only (pretraining)."""
-    demos = buffers.demos
-    slots_arr = np.asarray(slots, dtype=np.int64)
-    idx = np.stack(
-        [rng.integers(0, demos.size[s], batch_size) for s, rng in zip(slots_arr, rngs, strict=True)]
-    )
-    return Batch(*demos.gather(slots_arr, idx))
+        for row in rows:
+            seed = self.active[row]
+            seed.result.policy = self.stack.policy(row)
+            seed.result.wall_seconds = time.perf_counter() - self.start
+            seed.env.close()
+        keep = [row for row in range(len(self.active)) if row not in rows]
+        self.active = [self.active[row] for row in keep]
+        if keep:
+            self.stack.keep(keep)
 
 
 def train_ddqn_ensemble(
@@ -730,13 +405,9 @@ def train_ddqn_ensemble(
     TrainingDiverged
         A loss became NaN/inf (with ``on_divergence="raise"``).
     ValueError
-        Inconsistent options (e.g. prefill without a teacher).
+        Inconsistent arguments (e.g. prefill without a teacher, repeated seeds).
     """
     cfg = config or DDQNConfig()
-    if len(seeds) == 0:
-        raise ValueError("seeds: expected at least one seed")
-    if len(set(seeds)) != len(seeds):
-        raise ValueError(f"seeds: expected distinct seeds, got {list(seeds)}")
     previous = torch.get_num_threads()
     if cfg.num_threads is not None:
         torch.set_num_threads(cfg.num_threads)
@@ -745,12 +416,7 @@ def train_ddqn_ensemble(
     # faster (measured) and is deterministic. PyTorch's default (off) is restored afterwards.
     flushed = torch.set_flush_denormal(True)
     try:
-        trainer = _Trainer(cfg, seeds, env_id, dict(env_kwargs or {}), teacher, teacher_name, callback)
-        charges = [charge_steps] * len(seeds) if isinstance(charge_steps, int) else list(charge_steps)
-        if len(charges) != len(seeds):
-            raise ValueError(f"charge_steps: expected one number per seed ({len(seeds)}), got {len(charges)}")
-        for s, charge in zip(trainer.seeds, charges, strict=True):
-            s.counts.env_steps = s.counts.teacher_steps = int(charge)
+        trainer = DDQNTrainer(cfg, seeds, env_id, env_kwargs, teacher, teacher_name, callback, charge_steps)
         return trainer.run()
     finally:
         torch.set_num_threads(previous)

@@ -6,7 +6,8 @@ answer says; nothing else about the defects lives in the loop:
 
 - defect 1 (``epsilon_decay_per_update``): epsilon decays on every gradient step
   (:meth:`SeedReportDefects.epsilon_decays_on` answers ``"update"``), and the prefill learns as it
-  fills the memory (:meth:`SeedReportDefects.prefill_learns`, done by :func:`prefill_with_learning`);
+  fills the memory (:meth:`SeedReportDefects.prefill_learns`; the teacher's assist,
+  :class:`~cartpole_lab.agents.assist.TeacherAssist`, does it);
 - defect 2 (``truncation_as_terminal``): the time limit is stored as terminal
   (:meth:`SeedReportDefects.terminal_flag`);
 - defect 3 (``short_window_solved``): "solved" judged on fewer than ``solved_window`` episodes
@@ -18,14 +19,11 @@ answer says; nothing else about the defects lives in the loop:
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Literal
+from typing import Literal
 
 import numpy as np
 
 from cartpole_lab.agents.config import DDQNConfig
-
-if TYPE_CHECKING:  # pragma: no cover
-    from cartpole_lab.agents.ddqn import _Trainer
 
 REPORT_DEFECT_FLAGS = ("epsilon_decay_per_update", "truncation_as_terminal", "short_window_solved")
 """The :class:`DDQNConfig` fields that reproduce the report's DDQN defects (1, 2, 3)."""
@@ -46,12 +44,7 @@ class SeedReportDefects:
 
     @classmethod
     def of(cls, cfg: DDQNConfig) -> SeedReportDefects:
-        """The defects ``cfg`` turns on; raises ``ValueError`` for a combination the report never had."""
-        if cfg.epsilon_decay_per_update and cfg.demo_buffer:
-            raise ValueError(
-                "epsilon_decay_per_update: reproduces the report's prefill, which has no demo buffer "
-                "(use it without demo_buffer)"
-            )
+        """The defects ``cfg`` turns on (the config refuses a combination the report never had)."""
         return cls(cfg.epsilon_decay_per_update, cfg.truncation_as_terminal, cfg.short_window_solved)
 
     def terminal_flag(self, terminated: np.ndarray | bool, truncated: np.ndarray | bool) -> np.ndarray:
@@ -71,31 +64,3 @@ class SeedReportDefects:
     def can_judge_solved(self, episodes: int, window: int) -> bool:
         """Whether "solved" may be judged after ``episodes`` episodes (defect 3: always)."""
         return self.short_window_solved or episodes >= window
-
-
-def prefill_with_learning(trainer: _Trainer) -> None:
-    """Defect 1 as the report has it: the prefill adds one teacher transition at a time to each
-    seed's memory and takes a gradient step after each once the memory holds a batch (epsilon
-    decaying per gradient step, so it reaches its floor before the agent's first own step)."""
-    cfg, defects = trainer.cfg, trainer.defects
-    data = [trainer.teacher_data[s.index] for s in trainer.active]
-    longest = max(d.steps for d in data if d is not None)
-    for t in range(longest):
-        rows = []
-        for row, (s, d) in enumerate(zip(trainer.active, data, strict=True)):
-            if d is None or t >= d.steps:
-                continue
-            step = slice(t, t + 1)
-            trainer.buffers.extend(
-                s.index,
-                d.obs[step],
-                d.actions[step],
-                d.rewards[step],
-                d.next_obs[step],
-                defects.terminal_flag(d.terminated[step], d.truncated[step]),
-                demo=True,
-            )
-            if trainer.buffers.sizes()[s.index] >= cfg.start_learning_at:
-                rows.append(row)
-        if rows:
-            trainer.update(rows)

@@ -14,6 +14,10 @@ Each network's numbers depend only on its own row: every operation is either a p
 of the stack or elementwise, and the flat width ``P`` is padded to a multiple of 64 so vectorised
 loops never straddle two networks differently for different K. (A test checks that a seed trained
 alone and inside a stack gives bit-identical results.)
+
+:class:`QNetworkStack` puts them together for DDQN: the online networks, target networks and Adam
+states of the seeds of an ensemble, with the Double-DQN (or DQN) update of every row at once
+(:func:`ddqn_targets`, :func:`dqn_targets`, :func:`loss_and_output_gradient`).
 """
 
 from __future__ import annotations
@@ -25,6 +29,10 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
+
+from cartpole_lab.agents.config import DDQNConfig
+from cartpole_lab.agents.greedy import QNetworkPolicy
+from cartpole_lab.agents.replay import Batch
 
 _PAD = 64
 
@@ -278,3 +286,233 @@ def clip_rows_(grad: torch.Tensor, max_norm: float) -> torch.Tensor:
     norms = torch.linalg.vector_norm(grad, dim=1, keepdim=True)
     grad.mul_(torch.clamp(max_norm / (norms + 1e-6), max=1.0))
     return grad
+
+
+def ddqn_targets(
+    q_next_online: torch.Tensor,
+    q_next_target: torch.Tensor,
+    rewards: torch.Tensor,
+    terminal: torch.Tensor,
+    gamma: float,
+) -> torch.Tensor:
+    """Double-DQN targets ``r + gamma * (1 - terminal) * Q_target(s', argmax_a Q_online(s', a))``.
+
+    Parameters
+    ----------
+    q_next_online, q_next_target : torch.Tensor
+        Q-values of the next states, ``(..., n_actions)``, from the online and target networks.
+    rewards, terminal : torch.Tensor
+        ``(...)``; ``terminal`` is 1 only where the episode truly terminated (a time-limit
+        truncation is 0 and bootstraps).
+    gamma : float
+        Discount.
+    """
+    next_action = q_next_online.argmax(dim=-1, keepdim=True)
+    next_value = q_next_target.gather(-1, next_action).squeeze(-1)
+    return rewards + gamma * (1.0 - terminal) * next_value
+
+
+def dqn_targets(
+    q_next_target: torch.Tensor, rewards: torch.Tensor, terminal: torch.Tensor, gamma: float
+) -> torch.Tensor:
+    """DQN targets ``r + gamma * (1 - terminal) * max_a Q_target(s', a)`` (``double=False``).
+
+    Arguments as :func:`ddqn_targets`; the target network both selects and evaluates.
+    """
+    return rewards + gamma * (1.0 - terminal) * q_next_target.amax(dim=-1)
+
+
+def loss_and_output_gradient(
+    q_s: torch.Tensor,
+    actions: torch.Tensor,
+    targets: torch.Tensor,
+    demo: torch.Tensor | None,
+    cfg: DDQNConfig,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """The loss of each network and its gradient with respect to the network's outputs.
+
+    Parameters
+    ----------
+    q_s : torch.Tensor
+        ``Q(s_i, .)``, shape ``(K, B, n_actions)``.
+    actions : torch.Tensor
+        ``a_i``, shape ``(K, B, 1)`` int64.
+    targets : torch.Tensor
+        The TD targets ``y_i``, ``(K, B)``: constants (no gradient flows through them).
+    demo : torch.Tensor or None
+        ``(K, B)``, 1 where the teacher acted (needed when ``margin_loss_weight > 0``).
+    cfg : DDQNConfig
+        ``loss`` (``"mse"`` or ``"huber"``), ``margin_loss_weight``, ``margin``.
+
+    Returns
+    -------
+    loss : torch.Tensor
+        ``(K,)``, the mean over the batch.
+    dq : torch.Tensor
+        ``dLoss/dQ(s_i, a)``, ``(K, B, n_actions)``, what :meth:`StackedMLP.backward` takes.
+    """
+    batch_size = q_s.shape[1]
+    q_sa = q_s.gather(2, actions).squeeze(2)
+    diff = q_sa - targets  # d_i = Q(s_i, a_i) - y_i
+    if cfg.loss == "mse":
+        # L = (1/B) sum_i d_i^2  =>  dL/dQ(s_i, a_i) = 2 d_i / B.
+        loss = (diff * diff).mean(dim=1)
+        grad = diff * (2.0 / batch_size)
+    else:
+        # Huber (delta 1): l(d) = d^2/2 for |d| < 1, |d| - 1/2 beyond, so l'(d) = d inside and
+        # sign(d) outside, i.e. clamp(d, -1, 1); L = (1/B) sum_i l(d_i).
+        size = diff.abs()
+        loss = torch.where(size < 1.0, 0.5 * diff * diff, size - 0.5).mean(dim=1)
+        grad = diff.clamp(-1.0, 1.0) * (1.0 / batch_size)
+    # Only the taken action's output enters the TD loss: dL/dQ(s_i, a) = 0 for a != a_i.
+    dq = torch.zeros_like(q_s).scatter_(2, actions, grad[..., None])
+    if cfg.margin_loss_weight > 0:
+        # DQfD margin on demo transitions: M_i = max_a [Q(s_i, a) + m (a != a_i)] - Q(s_i, a_i),
+        # added as (lambda/B) sum_i demo_i M_i. Its (sub)gradient is +lambda demo_i / B at the
+        # maximising action a*_i and -lambda demo_i / B at a_i (they cancel when a*_i = a_i).
+        if demo is None:
+            raise ValueError("demo: the margin loss needs the demo flags of the batch")
+        margins = torch.full_like(q_s, cfg.margin).scatter_(2, actions, 0.0)
+        augmented = q_s + margins
+        best_action = augmented.argmax(dim=2, keepdim=True)
+        margin_loss = (augmented.gather(2, best_action).squeeze(2) - q_sa) * demo
+        loss = loss + cfg.margin_loss_weight * margin_loss.mean(dim=1)
+        weight = (cfg.margin_loss_weight / batch_size) * demo[..., None]
+        dq.scatter_add_(2, best_action, weight)
+        dq.scatter_add_(2, actions, -weight)
+    return loss, dq
+
+
+def resolve_device(name: str) -> torch.device:
+    """``"auto"`` → CUDA when available, else CPU; ``"cuda"`` without CUDA raises ``ValueError``."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name == "cuda" and not torch.cuda.is_available():
+        raise ValueError("device: 'cuda' requested but CUDA is not available")
+    return torch.device(name)
+
+
+class QNetworkStack:
+    """The online networks, target networks and Adam states of an ensemble's seeds, one row each.
+
+    Row ``r`` is one seed's Q-network: :meth:`learn` takes one gradient step of every row on its
+    own minibatch, :meth:`greedy` gives every row's greedy action, :meth:`keep` drops the rows of
+    seeds that finished.
+
+    Parameters
+    ----------
+    sizes : tuple of int
+        Layer widths, input first.
+    rows : list of torch.Tensor
+        Each seed's initial parameters (:func:`init_row`); the target networks start equal.
+    cfg : DDQNConfig
+        ``lr`` (Adam), and what :meth:`learn` uses.
+    device : torch.device
+        Where the parameters live.
+    """
+
+    def __init__(
+        self, sizes: tuple[int, ...], rows: list[torch.Tensor], cfg: DDQNConfig, device: torch.device
+    ) -> None:
+        flat = torch.stack(rows).to(device)
+        self.sizes = sizes
+        self.cfg = cfg
+        self.net = StackedMLP(sizes, flat)
+        self.target = StackedMLP(sizes, flat.clone())
+        self.opt = StackedAdam(flat, cfg.lr)
+        self.device = device
+        self._numpy_views()
+
+    def _numpy_views(self) -> None:
+        """Numpy views of the weights (CPU only: acting then needs no copy per step)."""
+        flat = self.net.flat
+        self.np_weights = self._views(flat.detach().numpy()) if flat.device.type == "cpu" else None
+
+    def _views(self, arr: np.ndarray) -> list[np.ndarray]:
+        count = arr.shape[0]
+        out = []
+        for offset, shape in self.net.entries:
+            view = arr[:, offset : offset + math.prod(shape)]
+            out.append(view.reshape(count, *shape) if len(shape) == 2 else view.reshape(count, 1, shape[0]))
+        return out
+
+    @property
+    def n_rows(self) -> int:
+        """Number of networks (seeds) in the stack."""
+        return self.net.n_networks
+
+    def greedy(self, obs: np.ndarray) -> np.ndarray:
+        """Greedy actions of every row for one observation each, ``obs`` of shape ``(K, obs_dim)``."""
+        weights = self.np_weights if self.np_weights is not None else self._views(self.net.flat.cpu().numpy())
+        hidden = obs[:, None, :]
+        last = len(weights) // 2 - 1
+        with np.errstate(all="ignore"):  # a diverged network is reported by its loss, not here
+            for i in range(last + 1):
+                hidden = np.matmul(hidden, weights[2 * i]) + weights[2 * i + 1]
+                if i < last:
+                    np.maximum(hidden, 0.0, out=hidden)
+        return np.argmax(hidden[:, 0, :], axis=1)
+
+    def learn(
+        self, batch: Batch, mask: np.ndarray | None = None, lrs: list[float] | None = None
+    ) -> torch.Tensor:
+        """One gradient step of every row on its minibatch; returns each row's loss, ``(K,)``.
+
+        Rows where ``mask`` is False keep their weights and Adam state; ``lrs``: each row's
+        learning rate (a schedule), else the config's ``lr``.
+        """
+        cfg, device = self.cfg, self.device
+        obs = torch.from_numpy(batch.obs).to(device)
+        next_obs = torch.from_numpy(batch.next_obs).to(device)
+        actions = torch.from_numpy(batch.actions).to(device)[..., None]
+        rewards = torch.from_numpy(batch.rewards).to(device)
+        terminal = torch.from_numpy(batch.terminal).to(device)
+        size = cfg.batch_size
+        q_next_target, _ = self.target.forward(next_obs)
+        if cfg.double:  # one forward pass of the online net over s and s' together
+            q, cache = self.net.forward(torch.cat([obs, next_obs], dim=1), cache=True)
+            q_s = q[:, :size]
+            targets = ddqn_targets(q[:, size:], q_next_target, rewards, terminal, cfg.gamma)
+        else:  # the online net's values of s' are not needed
+            q_s, cache = self.net.forward(obs, cache=True)
+            targets = dqn_targets(q_next_target, rewards, terminal, cfg.gamma)
+        demo = torch.from_numpy(batch.demo).to(device).to(q_s.dtype) if cfg.margin_loss_weight > 0 else None
+        loss, dq = loss_and_output_gradient(q_s, actions, targets, demo, cfg)
+        assert cache is not None
+        grad = self.net.backward(cache, dq, rows=size)  # rows=size: s' carries no loss
+        if cfg.grad_clip_norm is not None:
+            clip_rows_(grad, cfg.grad_clip_norm)
+        if lrs is None:
+            self.opt.step(grad, mask)
+        else:
+            self.opt.step(grad, mask, lrs)
+        return loss
+
+    def keep(self, rows: list[int]) -> None:
+        """Drop every row not in ``rows`` (seeds that finished)."""
+        index = torch.as_tensor(rows, dtype=torch.long, device=self.device)
+        flat = self.net.flat.index_select(0, index)
+        self.opt = self.opt.select(rows, flat)
+        self.net = StackedMLP(self.sizes, flat)
+        self.target = StackedMLP(self.sizes, self.target.flat.index_select(0, index))
+        self._numpy_views()
+
+    def copy_target(self, row: int | None = None) -> None:
+        """Target network <- online network, of ``row`` (``None``: every row)."""
+        if row is None:
+            self.target.flat.copy_(self.net.flat)
+        else:
+            self.target.flat[row].copy_(self.net.flat[row])
+
+    def soft_target(self, tau: float, mask: np.ndarray | None) -> None:
+        """Polyak averaging ``target <- (1 - tau) target + tau online`` of the rows where ``mask``."""
+        mixed = self.target.flat * (1.0 - tau) + self.net.flat * tau
+        if mask is None:
+            self.target.flat.copy_(mixed)
+        else:
+            keep = torch.as_tensor(mask, device=self.device)[:, None]
+            self.target.flat.copy_(torch.where(keep, mixed, self.target.flat))
+
+    def policy(self, row: int) -> QNetworkPolicy:
+        """A greedy policy holding a copy of row ``row``'s online weights."""
+        return QNetworkPolicy(self.net.numpy_weights(row))

@@ -32,6 +32,19 @@ class Batch:
         """The minibatch of seed ``k`` alone: arrays of shape ``(B, ...)``."""
         return Batch(*(getattr(self, f.name)[k] for f in dataclasses.fields(self)))
 
+    def placed_at(self, rows: Sequence[int], count: int) -> Batch:
+        """This minibatch's seeds at ``rows`` of a minibatch for ``count`` seeds, zeros elsewhere
+        (the rows that sit out an update, whose gradient step is masked away)."""
+        if len(rows) == count:
+            return self
+        full = []
+        for f in dataclasses.fields(self):
+            arr = getattr(self, f.name)
+            out = np.zeros((count, *arr.shape[1:]), dtype=arr.dtype)
+            out[list(rows)] = arr
+            full.append(out)
+        return Batch(*full)
+
 
 class _Ring:
     """``K`` ring buffers of one capacity (the storage of :class:`ReplayBuffers`).
@@ -187,3 +200,19 @@ class ReplayBuffers:
             dparts = self.demos.gather(slots_arr, didx)  # type: ignore[union-attr]
             parts = tuple(np.concatenate([a, b], axis=1) for a, b in zip(parts, dparts, strict=True))
         return Batch(*parts)
+
+    def sample_demos(
+        self, slots: Sequence[int], rngs: Sequence[np.random.Generator], batch_size: int
+    ) -> Batch:
+        """A minibatch for each seed in ``slots`` drawn from its demo memory alone (pretraining);
+        without demo memories, from the ordinary ones (where the prefill put the demos)."""
+        if self.demos is None:
+            return self.sample(slots, rngs, batch_size)
+        slots_arr = np.asarray(slots, dtype=np.int64)
+        idx = np.stack(
+            [
+                rng.integers(0, self.demos.size[slot], batch_size)
+                for slot, rng in zip(slots_arr, rngs, strict=True)
+            ]
+        )
+        return Batch(*self.demos.gather(slots_arr, idx))

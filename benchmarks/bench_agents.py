@@ -153,7 +153,7 @@ class FuncUpdate:
         self.grad = vmap(grad_and_value(loss))
 
     def update(self, rows: list[int]) -> np.ndarray:
-        batch = self.trainer._batch(rows)
+        batch = self.trainer.sample(rows)
         s, s2 = torch.from_numpy(batch.obs), torch.from_numpy(batch.next_obs)
         a = torch.from_numpy(batch.actions)[..., None]
         r, term = torch.from_numpy(batch.rewards), torch.from_numpy(batch.terminal)
@@ -186,9 +186,9 @@ class FuncUpdate:
 
 def _filled_trainer(k: int, seed: int = 0):
     """A trainer of K seeds whose replay memories hold 1,000 random transitions each."""
-    from cartpole_lab.agents.ddqn import _Trainer
+    from cartpole_lab.agents.ddqn import DDQNTrainer
 
-    trainer = _Trainer(DDQNConfig(eval_every=0), list(range(k)), "CartPole-v1", {}, None, None, None)
+    trainer = DDQNTrainer(DDQNConfig(eval_every=0), list(range(k)), "CartPole-v1", {}, None, None, None)
     rng = np.random.default_rng(seed)
     for s in trainer.seeds:
         n = 1000

@@ -12,7 +12,7 @@ from cartpole_lab.agents import (
     train_ddqn,
     train_ddqn_ensemble,
 )
-from cartpole_lab.agents.ddqn import _Trainer
+from cartpole_lab.agents.ddqn import DDQNTrainer
 from cartpole_lab.agents.networks import StackedAdam, StackedMLP, init_row
 
 FAST = DDQNConfig(episodes=8, eval_every=4, eval_episodes=3, stop_on_solved=False)
@@ -113,13 +113,13 @@ def test_ensemble_seed_does_not_depend_on_its_neighbours(cfg):
 def test_prefill_fills_buffer_counts_teacher_steps_and_keeps_epsilon():
     cfg = DDQNConfig(episodes=1, prefill_episodes=3, eval_episodes=2)
     lqr = load_policy("lqr")
-    trainer = _Trainer(cfg, [0], "CartPole-v1", {}, lqr, "lqr", None)
+    trainer = DDQNTrainer(cfg, [0], "CartPole-v1", {}, lqr, "lqr", None)
     assert trainer.buffers.sizes()[0] == 0
-    trainer.prefill()
+    trainer.before_training()
     # LQR balances: 3 episodes of 500 steps, stored as truncated (not terminal): they bootstrap.
     assert trainer.buffers.sizes()[0] == 1500
     assert trainer.buffers.main.terminal[0, :1500].sum() == 0 and trainer.buffers.main.demo[0, :1500].all()
-    assert trainer.seeds[0].epsilon == 1.0 and trainer.seeds[0].counts.teacher_steps == 1500
+    assert trainer.seeds[0].epsilon == 1.0 and trainer.seeds[0].teacher_steps == 1500
 
     result = train_ddqn(cfg, seed=0, teacher=lqr, teacher_name="lqr")
     first = result.episodes[0]
@@ -127,8 +127,8 @@ def test_prefill_fills_buffer_counts_teacher_steps_and_keeps_epsilon():
     assert first.env_steps == 1500 + first.length and result.teacher == "lqr"
 
     # The report's truncation-as-terminal marks each episode's last step terminal.
-    report = _Trainer(cfg.replace(truncation_as_terminal=True), [0], "CartPole-v1", {}, lqr, "lqr", None)
-    report.prefill()
+    report = DDQNTrainer(cfg.replace(truncation_as_terminal=True), [0], "CartPole-v1", {}, lqr, "lqr", None)
+    report.before_training()
     assert report.buffers.main.terminal[0, :1500].sum() == 3
     # The report's epsilon decay per gradient step consumes epsilon during the prefill.
     eaten = train_ddqn(cfg.replace(epsilon_decay_per_update=True), seed=0, teacher=lqr)

@@ -39,6 +39,5 @@ def test_short_window_solved_stops_ddqn_after_one_episode():
 
 
 def test_report_prefill_has_no_demo_buffer():
-    cfg = with_report_defects(DDQNConfig(prefill_episodes=1, demo_buffer=True))
-    with pytest.raises(ValueError, match="epsilon_decay_per_update"):
-        SeedReportDefects.of(cfg)
+    with pytest.raises(ValueError, match="epsilon_decay_per_update"):  # the config refuses it
+        with_report_defects(DDQNConfig(prefill_episodes=1, demo_buffer=True))

@@ -19,7 +19,7 @@ from cartpole_lab.agents import (
     train_ddqn_ensemble,
     train_hill_climbing,
 )
-from cartpole_lab.agents.ddqn import _Trainer
+from cartpole_lab.agents.ddqn import DDQNTrainer
 from cartpole_lab.agents.networks import init_row
 from cartpole_lab.agents.replay import Batch
 from cartpole_lab.cli import main
@@ -41,13 +41,13 @@ def _mlp(params, x):
 
 
 def _update_case(double: bool):
-    """One ``_Trainer.update`` on a fixed batch whose next states the two networks rank differently.
+    """One ``DDQNTrainer.update`` on a fixed batch whose next states the two networks rank differently.
 
     Returns the trainer's loss, gradient and new weights, the online/target weights before it and
     the batch.
     """
     cfg = DDQNConfig(hidden=(8,), batch_size=16, buffer_size=16, lr=1e-2, gamma=0.9, double=double, **QUIET)
-    trainer = _Trainer(cfg, [0], "CartPole-v1", {}, None, None, None)
+    trainer = DDQNTrainer(cfg, [0], "CartPole-v1", {}, None, None, None)
     sizes = trainer.sizes
     trainer.stack.target.flat.copy_(init_row(sizes, torch.Generator().manual_seed(99))[None])
     rng = np.random.default_rng(3)
@@ -60,7 +60,6 @@ def _update_case(double: bool):
         terminal=(rng.random((1, b)) < 0.2).astype(np.float32),
         demo=np.zeros((1, b), dtype=bool),
     )
-    trainer._batch = lambda rows, demo_only=False: batch
     grads = []
     step = trainer.stack.opt.step
 
@@ -71,8 +70,8 @@ def _update_case(double: bool):
     trainer.stack.opt.step = capture
     online = [torch.from_numpy(w) for w in trainer.stack.net.numpy_weights(0)]
     target = [torch.from_numpy(w) for w in trainer.stack.target.numpy_weights(0)]
-    trainer.update([0])
-    return trainer, trainer.seeds[0].loss.total, grads[0][0], online, target, batch
+    trainer.update([0], batch=batch)
+    return trainer, trainer.seeds[0].loss_sum, grads[0][0], online, target, batch
 
 
 def _reference(online, target, batch, gamma, lr, target_of):
@@ -153,7 +152,7 @@ def test_double_flag_is_validated_and_changes_training():
 @pytest.mark.parametrize("as_terminal", [False, True])
 def test_main_loop_stores_time_limit_truncation_as_terminal_only_with_the_flag(as_terminal):
     cfg = DDQNConfig(episodes=8, truncation_as_terminal=as_terminal, **QUIET)
-    trainer = _Trainer(cfg, [0], "CartPole-v1", {"max_episode_steps": 15}, None, None, None)
+    trainer = DDQNTrainer(cfg, [0], "CartPole-v1", {"max_episode_steps": 15}, None, None, None)
     result = trainer.run()[0]
     ends = np.cumsum([e.length for e in result.episodes]) - 1
     stored = trainer.buffers.main.terminal[0, : ends[-1] + 1]
@@ -168,13 +167,13 @@ def test_main_loop_stores_time_limit_truncation_as_terminal_only_with_the_flag(a
 
 def test_main_loop_epsilon_decays_per_gradient_step_with_the_flag():
     cfg = DDQNConfig(episodes=14, epsilon_decay_per_update=True, epsilon_decay=0.97, epsilon_min=0.1, **QUIET)
-    trainer = _Trainer(cfg, [0], "CartPole-v1", {}, None, None, None)
+    trainer = DDQNTrainer(cfg, [0], "CartPole-v1", {}, None, None, None)
     result = trainer.run()[0]
     start = cfg.start_learning_at
     for e in result.episodes:  # one gradient step per environment step once 64 are stored
         n = max(0, e.env_steps - start + 1)
         assert math.isclose(e.epsilon, max(cfg.epsilon_min, cfg.epsilon_start * cfg.epsilon_decay**n))
-    assert trainer.seeds[0].counts.updates == result.env_steps - start + 1
+    assert trainer.seeds[0].updates == result.env_steps - start + 1
     eps = [e.epsilon for e in result.episodes]
     assert eps[0] == 1.0 and any(cfg.epsilon_min < x < 1 for x in eps) and eps[-1] == cfg.epsilon_min
 
@@ -201,7 +200,7 @@ def test_ddqn_evaluates_at_episode_0_with_teacher_steps_charged():
     )
     assert first.min_return <= first.mean_return <= first.max_return
     # Without a teacher, episode 0 scores the initial network.
-    trainer = _Trainer(cfg.replace(prefill_episodes=0), [4], "CartPole-v1", {}, None, None, None)
+    trainer = DDQNTrainer(cfg.replace(prefill_episodes=0), [4], "CartPole-v1", {}, None, None, None)
     initial = trainer.stack.policy(0)
     ev0 = trainer.run()[0].evaluations[0]
     ref = evaluate(initial, "CartPole-v1", cfg.eval_episodes, cfg.eval_seed).returns

@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from cartpole_lab.agents import DDQNConfig, train_ddqn
-from cartpole_lab.agents.ddqn import _Trainer
+from cartpole_lab.agents.ddqn import DDQNTrainer
 from cartpole_lab.agents.reference import ReferenceDDQN, mlp_from_row, row_of, train_reference_ddqn
 
 QUIET = {"eval_every": 0, "final_eval": False, "stop_on_solved": False}
@@ -23,7 +23,7 @@ def _one_thread():
 def _filled_trainer(cfg, seeds):
     """A trainer whose replay memories hold 500 random transitions, half marked demo; rewards
     N(0, 2), so Huber's TD errors fall on both sides of 1."""
-    trainer = _Trainer(cfg, seeds, "CartPole-v1", {}, None, None, None)
+    trainer = DDQNTrainer(cfg, seeds, "CartPole-v1", {}, None, None, None)
     rng = np.random.default_rng(11)
     for s in trainer.seeds:
         n = 500
@@ -71,7 +71,7 @@ def test_stacked_updates_match_the_reference_update_after_update(options):
         batch = trainer.buffers.sample([0, 1], rngs, cfg.batch_size)
         # a learning rate per row and update (a schedule) in half the cases; else the constant one
         lrs = [1e-3 * (1 - n / 400) * (k + 1) for k in range(2)] if "clip" in str(options) else None
-        losses = stack.learn(batch, cfg, None, lrs)
+        losses = stack.learn(batch, None, lrs)
         for k, ref in enumerate(refs):
             lr = None if lrs is None else lrs[k]
             assert ref.update(batch.of_seed(k), lr) == pytest.approx(float(losses[k]), rel=1e-5, abs=1e-6)
@@ -94,7 +94,7 @@ def test_margin_loss_changes_the_update():
     for weight in (0.0, 1.0):
         cfg = DDQNConfig(**QUIET, margin_loss_weight=weight)
         trainer = _filled_trainer(cfg, [4])
-        trainer.stack.learn(trainer.buffers.sample([0], [np.random.default_rng(0)], 64), cfg, None)
+        trainer.stack.learn(trainer.buffers.sample([0], [np.random.default_rng(0)], 64))
         rows.append(trainer.stack.net.flat[0].cpu().clone())
     assert (rows[0] - rows[1]).abs().max() > 1e-5
 
@@ -107,7 +107,7 @@ def test_gradient_clipping_changes_the_update_and_bounds_the_step():
         trainer = _filled_trainer(cfg, [4])
         before = trainer.stack.net.flat[0].cpu().clone()
         batch = trainer.buffers.sample([0], [np.random.default_rng(0)], 64)
-        trainer.stack.learn(batch, cfg, None)
+        trainer.stack.learn(batch)
         steps[clip] = trainer.stack.net.flat[0].cpu() - before
     assert (steps[None] - steps[0.05]).abs().max() > 1e-7
     # Adam's first step is lr * sign(g) wherever g != 0: clipping rescales g, not that step,

@@ -8,7 +8,7 @@ import torch
 
 from cartpole_lab import load_policy
 from cartpole_lab.agents import DDQNConfig, train_ddqn, train_ddqn_ensemble
-from cartpole_lab.agents.ddqn import _Trainer
+from cartpole_lab.agents.ddqn import DDQNTrainer
 from cartpole_lab.agents.presets import get_preset, known_presets, load_presets, presets_path
 
 FAST = DDQNConfig(episodes=8, eval_every=4, eval_episodes=3, stop_on_solved=False)
@@ -16,9 +16,9 @@ LQR = load_policy("lqr")
 
 
 def _pretrained(cfg):
-    trainer = _Trainer(cfg, [0], "CartPole-v1", {}, LQR, "lqr", None)
+    trainer = DDQNTrainer(cfg, [0], "CartPole-v1", {}, LQR, "lqr", None)
     start = trainer.stack.target.flat.clone()
-    trainer.prefill()
+    trainer.before_training()
     return trainer, start
 
 

@@ -202,9 +202,9 @@ class TeacherAssist:
             horizon = round(self.horizons[index])
         else:
             horizon = round(cfg.guided_steps * max(0.0, 1.0 - episodes_done / cfg.guided_episodes))
-        teacher = self.teachers[index]
-        if horizon and hasattr(teacher, "reset"):
-            teacher.reset(1)
+        reset = getattr(self.teachers[index], "reset", None)  # a stateful teacher starts afresh
+        if horizon and reset is not None:
+            reset(1)
         return horizon
 
     def act(self, index: int, obs: np.ndarray) -> int:

@@ -144,7 +144,7 @@ class DDQNTrainer:
                 raise ValueError(
                     f"env_id: DDQN needs a discrete action space, {env_id} has {env.action_space}"
                 )
-            obs_dim, self.n_actions = int(np.prod(env.observation_space.shape)), int(env.action_space.n)
+            obs_dim, self.n_actions = int(np.prod(env.observation_space.shape or ())), int(env.action_space.n)
             self.sizes = (obs_dim, *cfg.hidden, self.n_actions)
             rows.append(init_row(self.sizes, generator))
             result = TrainingResult(
@@ -177,7 +177,7 @@ class DDQNTrainer:
             active = self.active
             obs = np.stack([s.obs for s in active])
             greedy = self.stack.greedy(obs)
-            actions, rewards, next_obs, terminated, truncated, by_teacher = [], [], [], [], [], []
+            steps = []
             for row, seed in enumerate(active):
                 # act: the teacher within the guided horizon, else epsilon-greedy
                 guided = seed.episode_length < seed.horizon
@@ -196,12 +196,8 @@ class DDQNTrainer:
                 seed.own_steps += 1
                 if self.decay_at == "step":
                     self._decay_epsilon(seed)
-                actions.append(action)
-                rewards.append(float(reward))
-                next_obs.append(observation)
-                terminated.append(term)
-                truncated.append(trunc)
-                by_teacher.append(guided)
+                steps.append((action, float(reward), observation, term, trunc, guided))
+            actions, rewards, next_obs, terminated, truncated, by_teacher = zip(*steps, strict=True)
             # store (the report's defect 2 stores the time limit as terminal)
             buffers.add(
                 np.array([s.index for s in active]), obs, np.array(actions), np.array(rewards),

@@ -28,7 +28,7 @@ class LinearPolicy:
 
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
         """Actions ``(N,)`` for observations ``(N, obs_dim)``."""
-        return np.argmax(np.asarray(obs, dtype=np.float64) @ self.weights, axis=1)
+        return np.asarray(np.argmax(np.asarray(obs, dtype=np.float64) @ self.weights, axis=1))
 
     def act(self, obs: np.ndarray) -> int:
         """Action for one observation."""
@@ -79,7 +79,7 @@ class QNetworkPolicy:
 
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
         """Greedy actions ``(N,)``."""
-        return np.argmax(self.q_values(obs), axis=1)
+        return np.asarray(np.argmax(self.q_values(obs), axis=1))
 
     def act(self, obs: np.ndarray) -> int:
         """Greedy action for one observation."""

@@ -26,6 +26,7 @@ import itertools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import torch
@@ -227,7 +228,7 @@ class StackedAdam:
         if lrs is not None:
             self._step_rows(grad, mask, lrs)
             return
-        kwargs = {
+        kwargs: dict[str, Any] = {
             "lr": self.lr,
             "beta1": self.beta1,
             "beta2": self.beta2,
@@ -451,7 +452,7 @@ class QNetworkStack:
                 hidden = np.matmul(hidden, weights[2 * i]) + weights[2 * i + 1]
                 if i < last:
                     np.maximum(hidden, 0.0, out=hidden)
-        return np.argmax(hidden[:, 0, :], axis=1)
+        return np.asarray(np.argmax(hidden[:, 0, :], axis=1))
 
     def learn(
         self, batch: Batch, mask: np.ndarray | None = None, lrs: list[float] | None = None

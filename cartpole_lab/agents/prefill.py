@@ -114,7 +114,8 @@ def collect_teacher_episodes(
 
     def episode_major(name: str, dtype: Any) -> np.ndarray:
         arr = np.stack([np.asarray(getattr(s, name)) for s in steps], axis=1)  # (episodes, T, ...)
-        return arr[alive].astype(dtype)  # boolean mask keeps episode order, then time order
+        kept: np.ndarray = arr[alive].astype(dtype)  # boolean mask keeps episode order, then time order
+        return kept
 
     return TeacherEpisodes(
         obs=episode_major("obs", np.float32),

@@ -81,6 +81,7 @@ class ReferenceDDQN:
 
     def __init__(self, cfg: DDQNConfig, sizes: Sequence[int], row: torch.Tensor) -> None:
         self.cfg = cfg
+        self.n_actions = int(sizes[-1])
         self.q = mlp_from_row(sizes, row)
         self.target = copy.deepcopy(self.q)
         self.optimizer = torch.optim.Adam(self.q.parameters(), lr=cfg.lr)  # betas 0.9/0.999, eps 1e-8
@@ -88,7 +89,7 @@ class ReferenceDDQN:
     def act(self, obs: np.ndarray, epsilon: float, rng: np.random.Generator) -> int:
         """Epsilon-greedy action (one ``rng.random()`` draw, then ``rng.integers`` if exploring)."""
         if rng.random() < epsilon:
-            return int(rng.integers(self.q[-1].out_features))
+            return int(rng.integers(self.n_actions))
         with torch.no_grad():
             return int(self.q(torch.from_numpy(obs)).argmax())
 
@@ -119,7 +120,7 @@ class ReferenceDDQN:
         """One gradient step on one seed's minibatch (at learning rate ``lr`` if given); returns the loss."""
         loss = self.loss(batch)
         self.optimizer.zero_grad()
-        loss.backward()
+        torch.autograd.backward(loss)
         if self.cfg.grad_clip_norm is not None:
             torch.nn.utils.clip_grad_norm_(self.q.parameters(), self.cfg.grad_clip_norm)
         if lr is not None:
@@ -163,7 +164,9 @@ def train_reference_ddqn(
     rng = np.random.default_rng(seed)
     generator = torch.Generator().manual_seed(int(rng.integers(2**63 - 1)))
     env = gym.make(env_id, disable_env_checker=True, **(env_kwargs or {}))
-    obs_dim, n_actions = int(np.prod(env.observation_space.shape)), int(env.action_space.n)
+    if not isinstance(env.action_space, gym.spaces.Discrete):
+        raise ValueError(f"env_id: DDQN needs a discrete action space, {env_id} has {env.action_space}")
+    obs_dim, n_actions = int(np.prod(env.observation_space.shape or ())), int(env.action_space.n)
     sizes = (obs_dim, *cfg.hidden, n_actions)
     agent = ReferenceDDQN(cfg, sizes, init_row(sizes, generator))
     memory = ReplayBuffers(1, cfg.buffer_size, obs_dim)
@@ -181,7 +184,10 @@ def train_reference_ddqn(
             if cfg.epsilon_schedule == "step":
                 epsilon = max(cfg.epsilon_min, epsilon * cfg.epsilon_decay)
             # Only true termination is terminal: a time-limit truncation bootstraps.
-            memory.add(np.array([0]), obs[None], [action], [reward], next_obs[None], [float(terminated)])
+            memory.add(
+                np.array([0]), obs[None], np.array([action]), np.array([reward]), next_obs[None],
+                np.array([float(terminated)]),
+            )  # fmt: skip
             if memory.sizes()[0] >= cfg.start_learning_at and steps % cfg.train_freq == 0:
                 # the learning-rate schedule's progress: env steps of max_env_steps, else episodes
                 progress = steps / cfg.max_env_steps if cfg.max_env_steps else episode / cfg.episodes

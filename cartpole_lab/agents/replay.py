@@ -69,7 +69,16 @@ class _Ring:
         self.pos = np.zeros(n, dtype=np.int64)
         self.size = np.zeros(n, dtype=np.int64)
 
-    def add(self, slots, obs, actions, rewards, next_obs, terminal, demo) -> None:
+    def add(
+        self,
+        slots: np.ndarray,
+        obs: np.ndarray,
+        actions: np.ndarray,
+        rewards: np.ndarray,
+        next_obs: np.ndarray,
+        terminal: np.ndarray,
+        demo: np.ndarray | bool,
+    ) -> None:
         pos = self.pos[slots]
         self.obs[slots, pos] = obs
         self.next_obs[slots, pos] = next_obs
@@ -80,7 +89,16 @@ class _Ring:
         self.pos[slots] = (pos + 1) % self.capacity
         self.size[slots] = np.minimum(self.size[slots] + 1, self.capacity)
 
-    def extend(self, slot: int, obs, actions, rewards, next_obs, terminal, demo) -> None:
+    def extend(
+        self,
+        slot: int,
+        obs: np.ndarray,
+        actions: np.ndarray,
+        rewards: np.ndarray,
+        next_obs: np.ndarray,
+        terminal: np.ndarray,
+        demo: np.ndarray,
+    ) -> None:
         n = len(actions)
         if n == 0:
             return

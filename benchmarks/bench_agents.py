@@ -129,7 +129,7 @@ class FuncUpdate:
     def __init__(self, trainer) -> None:
         from torch.func import functional_call, grad_and_value, stack_module_state, vmap
 
-        from cartpole_lab.agents.ddqn import ddqn_targets
+        from cartpole_lab.agents.networks import ddqn_targets
         from cartpole_lab.agents.reference import mlp_from_row
 
         self.trainer, cfg = trainer, trainer.cfg

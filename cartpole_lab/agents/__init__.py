@@ -10,6 +10,7 @@ Importing this package is cheap (numpy only); the torch-based trainers load on f
 
 from __future__ import annotations
 
+import importlib
 from typing import Any
 
 from cartpole_lab.agents.config import DDQNConfig, HillClimbingConfig
@@ -21,14 +22,17 @@ from cartpole_lab.agents.records import EpisodeRecord, EvaluationRecord, Trainin
 from cartpole_lab.agents.teachers import Teacher, make_teacher
 from cartpole_lab.errors import TrainingDiverged
 
-_LAZY = {"train_ddqn", "train_ddqn_ensemble", "ddqn_targets", "dqn_targets"}
+_LAZY = {
+    "train_ddqn": "ddqn",
+    "train_ddqn_ensemble": "ddqn",
+    "ddqn_targets": "networks",
+    "dqn_targets": "networks",
+}
 
 
 def __getattr__(name: str) -> Any:
-    if name in _LAZY:
-        from cartpole_lab.agents import ddqn  # lazy: keeps torch unloaded until DDQN is used
-
-        return getattr(ddqn, name)
+    if name in _LAZY:  # lazy: keeps torch unloaded until DDQN is used
+        return getattr(importlib.import_module(f"cartpole_lab.agents.{_LAZY[name]}"), name)
     raise AttributeError(f"module 'cartpole_lab.agents' has no attribute {name!r}")
 
 

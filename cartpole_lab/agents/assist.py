@@ -86,7 +86,7 @@ class TeacherAssist:
         self.defects = defects
         self.teachers = [copy.deepcopy(t) for t in teachers]  # a stateful teacher is not shared
         self.demos: list[TeacherEpisodes | None] = [None] * n_seeds
-        self.horizons = [float(cfg.guided_steps)] * n_seeds  # the performance curriculum's horizon
+        self.horizons = [float(cfg.guidance.steps)] * n_seeds  # the performance curriculum's horizon
 
     # ----- before training -----
     def collect(self, rngs: Sequence[np.random.Generator], env_id: str, env_kwargs: dict[str, Any]) -> None:
@@ -187,7 +187,7 @@ class TeacherAssist:
     @property
     def guides(self) -> bool:
         """Whether the teacher guides the start of training episodes (``guided_steps > 0``)."""
-        return self.cfg.guided_steps > 0
+        return self.cfg.guidance.steps > 0
 
     def start_episode(self, index: int, episodes_done: int) -> int:
         """The guided horizon of seed ``index``'s next episode: the teacher acts for its first steps.
@@ -195,13 +195,13 @@ class TeacherAssist:
         ``"linear"``: ``guided_steps`` shrinking to 0 over ``guided_episodes``; ``"performance"``:
         the curriculum's current stage (:meth:`after_evaluation`). Resets a stateful teacher.
         """
-        cfg = self.cfg
+        guidance = self.cfg.guidance
         if not self.guides:
             return 0
-        if cfg.guided_schedule == "performance":
+        if guidance.schedule == "performance":
             horizon = round(self.horizons[index])
         else:
-            horizon = round(cfg.guided_steps * max(0.0, 1.0 - episodes_done / cfg.guided_episodes))
+            horizon = round(guidance.steps * max(0.0, 1.0 - episodes_done / guidance.episodes))
         reset = getattr(self.teachers[index], "reset", None)  # a stateful teacher starts afresh
         if horizon and reset is not None:
             reset(1)
@@ -216,6 +216,6 @@ class TeacherAssist:
     def after_evaluation(self, index: int, mean_return: float) -> None:
         """The ``"performance"`` curriculum: a greedy mean return of ``guided_threshold`` or more
         moves seed ``index`` one stage on (the horizon shrinks by ``guided_steps / guided_stages``)."""
-        cfg = self.cfg
-        if cfg.guided_schedule == "performance" and mean_return >= cfg.guided_threshold:
-            self.horizons[index] = max(0.0, self.horizons[index] - cfg.guided_steps / cfg.guided_stages)
+        guidance = self.cfg.guidance
+        if guidance.schedule == "performance" and mean_return >= guidance.threshold:
+            self.horizons[index] = max(0.0, self.horizons[index] - guidance.steps / guidance.stages)

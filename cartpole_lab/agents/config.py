@@ -14,6 +14,7 @@ location; :func:`cartpole_lab.validation.validation_messages` words them as one 
 from __future__ import annotations
 
 import dataclasses
+import functools
 from typing import Annotated, Any, Literal, Self, get_args
 
 from pydantic import ConfigDict, Field, StrictBool, ValidationError, model_validator
@@ -44,6 +45,77 @@ GUIDED_SCHEDULES = get_args(GuidedSchedule)
 LOSSES = get_args(Loss)
 
 _PYDANTIC = ConfigDict(extra="forbid")
+
+
+@dataclasses.dataclass(frozen=True)
+class EvaluationConfig:
+    """The greedy-evaluation knobs of a :class:`DDQNConfig` (``cfg.evaluation``), read as one family.
+
+    Attributes
+    ----------
+    every, every_steps, episodes, final, seed, stop_threshold
+        ``eval_every``, ``eval_every_steps``, ``eval_episodes``, ``final_eval``, ``eval_seed``,
+        ``eval_stop_threshold`` (see :class:`DDQNConfig`).
+    """
+
+    every: int
+    every_steps: int
+    episodes: int
+    final: bool
+    seed: int
+    stop_threshold: float | None
+
+    @property
+    def periodic(self) -> bool:
+        """Whether evaluations run during training (``every`` or ``every_steps``; then at episode 0 too)."""
+        return bool(self.every or self.every_steps)
+
+    def due(self, episode: int, env_steps: int, next_step_eval: int) -> bool:
+        """Whether the end of training episode ``episode`` is evaluated: a multiple of ``every``, or
+        the first episode end at or past ``next_step_eval`` (:meth:`next_step_eval_after`)."""
+        by_episodes = self.every > 0 and episode % self.every == 0
+        return by_episodes or (self.every_steps > 0 and env_steps >= next_step_eval)
+
+    def next_step_eval_after(self, env_steps: int) -> int:
+        """The next multiple of ``every_steps`` after an evaluation at ``env_steps`` (0: off)."""
+        return (env_steps // self.every_steps + 1) * self.every_steps if self.every_steps else 0
+
+    def stops(self, mean_return: float) -> bool:
+        """Whether an evaluation's mean return stops the seed (``stop_threshold``)."""
+        return self.stop_threshold is not None and mean_return >= self.stop_threshold
+
+
+@dataclasses.dataclass(frozen=True)
+class TargetConfig:
+    """The target-network knobs of a :class:`DDQNConfig` (``cfg.target``).
+
+    Attributes
+    ----------
+    update, interval, tau
+        ``target_update``, ``target_update_interval``, ``tau`` (see :class:`DDQNConfig`).
+    """
+
+    update: TargetUpdate
+    interval: int
+    tau: float
+
+
+@dataclasses.dataclass(frozen=True)
+class GuidanceConfig:
+    """The guided-start (Jump-Start RL) knobs of a :class:`DDQNConfig` (``cfg.guidance``).
+
+    Attributes
+    ----------
+    steps, schedule, episodes, stages, threshold
+        ``guided_steps``, ``guided_schedule``, ``guided_episodes``, ``guided_stages``,
+        ``guided_threshold`` (see :class:`DDQNConfig`).
+    """
+
+    steps: int
+    schedule: GuidedSchedule
+    episodes: int
+    stages: int
+    threshold: float
 
 
 def _problem(cls: type, field: str, value: Any, expected: str) -> ValidationError:
@@ -331,7 +403,7 @@ class DDQNConfig(_Config):
             raise _problem(
                 type(self), "epsilon_start", self.epsilon_start, "0 <= epsilon_min <= epsilon_start <= 1"
             )
-        if self.guided_schedule == "performance" and self.guided_steps and not self.evaluates_periodically:
+        if self.guided_schedule == "performance" and self.guided_steps and not self.evaluation.periodic:
             expected = "'linear' without greedy evaluations (eval_every or eval_every_steps > 0)"
             raise _problem(type(self), "guided_schedule", self.guided_schedule, expected)
         if self.demo_buffer and self.prefill_episodes == 0:
@@ -360,6 +432,27 @@ class DDQNConfig(_Config):
         """
         return cls.from_dict({**preset_config(name), **overrides})
 
+    @functools.cached_property
+    def evaluation(self) -> EvaluationConfig:
+        """The ``eval_*`` family (and ``final_eval``) as one object."""
+        return EvaluationConfig(
+            self.eval_every, self.eval_every_steps, self.eval_episodes, self.final_eval, self.eval_seed,
+            self.eval_stop_threshold,
+        )  # fmt: skip
+
+    @functools.cached_property
+    def target(self) -> TargetConfig:
+        """The ``target_*`` family (and ``tau``) as one object."""
+        return TargetConfig(self.target_update, self.target_update_interval, self.tau)
+
+    @functools.cached_property
+    def guidance(self) -> GuidanceConfig:
+        """The ``guided_*`` family as one object."""
+        return GuidanceConfig(
+            self.guided_steps, self.guided_schedule, self.guided_episodes, self.guided_stages,
+            self.guided_threshold,
+        )  # fmt: skip
+
     def lr_at(self, progress: float) -> float:
         """The learning rate at ``progress`` (the spent fraction of the budget, see ``lr_schedule``)."""
         if self.lr_schedule == "constant":
@@ -371,16 +464,15 @@ class DDQNConfig(_Config):
         """Replay size at which gradient steps begin."""
         return self.batch_size if self.learning_starts is None else self.learning_starts
 
-    @property
-    def evaluates_periodically(self) -> bool:
-        """Whether greedy evaluations run during training (``eval_every`` or ``eval_every_steps``)."""
-        return bool(self.eval_every or self.eval_every_steps)
-
     def progress(self, episodes_done: int, env_steps: int) -> float:
         """The spent fraction of a seed's budget: of ``max_env_steps`` when set, else of ``episodes``."""
         if self.max_env_steps is not None:
             return env_steps / self.max_env_steps
         return episodes_done / self.episodes
+
+    def lr_of(self, episodes_done: int, env_steps: int) -> float:
+        """The learning rate of a seed that has done ``episodes_done`` episodes and ``env_steps`` steps."""
+        return self.lr_at(self.progress(episodes_done, env_steps))
 
     def budget_spent(self, episodes_done: int, env_steps: int) -> bool:
         """Whether a seed has spent its budget (``episodes``, or ``max_env_steps`` when set)."""

@@ -1,30 +1,20 @@
 """Double DQN (or plain DQN), alone or as a batched ensemble of independent seeds, with optional teacher help.
 
-The algorithm, per environment step of a seed: act epsilon-greedily (or let the teacher act
-during a guided start), step the environment, store the transition, and take one gradient step
-on a minibatch of 64 drawn from the replay memory. The Double-DQN target is
-``r + gamma * (1 - terminated) * Q_target(s', argmax_a Q_online(s', a))``: only true termination
-cuts it, time-limit truncation bootstraps. With ``double=False`` it is DQN's
-``r + gamma * (1 - terminated) * max_a Q_target(s', a)``. After each episode: copy the target
-network (the report's schedule), decay epsilon, test "solved", and every ``eval_every`` episodes
-evaluate greedily, keeping the network of the best evaluation as the best checkpoint.
+Per environment step of a seed: act epsilon-greedily (or let the teacher act during a guided
+start), step the environment, store the transition, and take one gradient step on a minibatch
+from the replay memory, towards ``r + gamma * (1 - terminated) * Q_target(s', argmax_a Q_online(s', a))``
+(DQN's ``max_a Q_target(s', a)`` with ``double=False``; time-limit truncation bootstraps). After
+each episode: copy the target network, decay epsilon, test "solved", and evaluate greedily when
+due, keeping the network of the best evaluation as the best checkpoint.
 
 :mod:`cartpole_lab.agents.reference` is the same algorithm for one seed written the plain way
-(``torch.nn.Sequential``, autograd, ``torch.optim.Adam``); a test checks that both take the same
-updates. This module is its fast form, shaped like it: :meth:`DDQNTrainer.run` is the loop (act,
-step, store, update, end the episode, evaluate), read top to bottom. ``K`` seeds train in
-lockstep, each with its own environment, replay memory, numpy generator, torch generator,
-network, target network and Adam state; the networks of all seeds are the rows of one
-:class:`~cartpole_lab.agents.networks.QNetworkStack` with a hand-derived backward pass, so a
-gradient step of ten seeds costs little more than one. :func:`train_ddqn` is the K = 1 case. A
-seed's results do not depend on which other seeds train beside it.
-
-Two objects answer the questions the plain algorithm does not ask: the teacher's features
-(prefill, pretraining, demo sampling, the guided start) are
-:class:`~cartpole_lab.agents.assist.TeacherAssist`, and the report's defects (epsilon decaying
-per gradient step, truncation stored as terminal, "solved" on a short window) are
-:class:`~cartpole_lab.agents.defects.SeedReportDefects`. Evaluations use their own seeded
-episodes and consume none of the training's randomness.
+(autograd, ``torch.optim.Adam``), tested against this one; this is its fast form, shaped like it:
+:meth:`DDQNTrainer.run` is the loop, read top to bottom. ``K`` seeds train in lockstep, each with
+its own environment, replay memory, generators, networks and Adam state, as the rows of one
+:class:`~cartpole_lab.agents.networks.QNetworkStack`; a seed's results do not depend on the seeds
+beside it. The loop asks two objects what plain DDQN does not know: the teacher's features
+(:class:`~cartpole_lab.agents.assist.TeacherAssist`) and the report's defects
+(:class:`~cartpole_lab.agents.defects.SeedReportDefects`). Evaluations use no training randomness.
 """
 
 from __future__ import annotations
@@ -42,7 +32,7 @@ import torch
 from cartpole_lab.agents.assist import TeacherAssist
 from cartpole_lab.agents.config import DDQNConfig
 from cartpole_lab.agents.defects import SeedReportDefects
-from cartpole_lab.agents.networks import QNetworkStack, ddqn_targets, dqn_targets, init_row, resolve_device
+from cartpole_lab.agents.networks import QNetworkStack, init_row, resolve_device, small_network_settings
 from cartpole_lab.agents.records import (
     Callback,
     EpisodeRecord,
@@ -55,17 +45,13 @@ from cartpole_lab.agents.replay import Batch, ReplayBuffers
 from cartpole_lab.controllers.base import Policy
 from cartpole_lab.evaluation import evaluate
 
-__all__ = ["DEFAULT_ENV_ID", "DDQNTrainer", "SeedState", "ddqn_targets", "dqn_targets", "train_ddqn",
-           "train_ddqn_ensemble"]  # fmt: skip
-
 DEFAULT_ENV_ID = "cartpole_lab/Balance-v0"
 """The training environment by default: the project's balance task (CartPole-v1's dynamics)."""
 
 
 @dataclass
 class SeedState:
-    """Everything one seed owns (never touched by another seed): its generator, environment,
-    result, the episode it is in and its running totals."""
+    """What one seed owns (no other seed touches it): generator, env, result, episode, totals."""
 
     index: int  # position in the call's seed list (its replay memory's slot)
     seed: int
@@ -128,8 +114,7 @@ class DDQNTrainer:
         charges = [charge_steps] * len(seeds) if isinstance(charge_steps, int) else list(charge_steps)
         if len(charges) != len(seeds):
             raise ValueError(f"charge_steps: expected one number per seed ({len(seeds)}), got {len(charges)}")
-        self.cfg, self.env_id, self.env_kwargs = cfg, env_id, dict(env_kwargs or {})
-        self.callback = callback
+        self.cfg, self.env_id, self.env_kwargs, self.callback = cfg, env_id, dict(env_kwargs or {}), callback
         self.defects = SeedReportDefects.of(cfg)
         self.assist = TeacherAssist(cfg, self.defects, teacher, len(seeds))
         self.decay_at = self.defects.epsilon_decays_on(cfg.epsilon_schedule)
@@ -140,11 +125,9 @@ class DDQNTrainer:
             rng = np.random.default_rng(seed)
             generator = torch.Generator().manual_seed(int(rng.integers(2**63 - 1)))
             env = gym.make(env_id, disable_env_checker=True, **self.env_kwargs)
-            if not isinstance(env.action_space, gym.spaces.Discrete):
-                raise ValueError(
-                    f"env_id: DDQN needs a discrete action space, {env_id} has {env.action_space}"
-                )
-            obs_dim, self.n_actions = int(np.prod(env.observation_space.shape or ())), int(env.action_space.n)
+            if not isinstance(space := env.action_space, gym.spaces.Discrete):
+                raise ValueError(f"env_id: DDQN needs a discrete action space, {env_id} has {space}")
+            obs_dim, self.n_actions = int(np.prod(env.observation_space.shape or ())), int(space.n)
             self.sizes = (obs_dim, *cfg.hidden, self.n_actions)
             rows.append(init_row(self.sizes, generator))
             result = TrainingResult(
@@ -163,12 +146,12 @@ class DDQNTrainer:
         """Train every seed to the end of its budget; one result per seed, in seed order."""
         cfg, buffers = self.cfg, self.buffers
         self.before_training()
-        if cfg.evaluates_periodically:  # episode 0: what prefill and pretraining achieved
+        if cfg.evaluation.periodic:  # episode 0: what prefill and pretraining achieved
             for row, seed in enumerate(self.active):
                 self.evaluate(seed, row)
         spent = [row for row, s in enumerate(self.active) if cfg.budget_spent(0, s.env_steps)]
         for row in spent:  # the teacher's steps spent the whole budget (max_env_steps)
-            if cfg.final_eval and not self.active[row].result.evaluations:
+            if cfg.evaluation.final and not self.active[row].result.evaluations:
                 self.evaluate(self.active[row], row)
         self._retire(spent)
         for seed in self.active:
@@ -205,11 +188,9 @@ class DDQNTrainer:
                 np.array(by_teacher),
             )  # fmt: skip
             # update: every train_freq own steps, once the memory holds learning_starts transitions
-            sizes = buffers.sizes()
+            sizes, start, every = buffers.sizes(), cfg.start_learning_at, cfg.train_freq
             learning = [
-                row
-                for row, s in enumerate(active)
-                if sizes[s.index] >= cfg.start_learning_at and s.own_steps % cfg.train_freq == 0
+                row for row, s in enumerate(active) if sizes[s.index] >= start and s.own_steps % every == 0
             ]
             if learning:
                 self.update(learning)
@@ -245,11 +226,10 @@ class DDQNTrainer:
         """One gradient step of the seeds at stack ``rows`` on their minibatches (``demo_only``: on
         demos alone; ``batch``: this one instead of :meth:`sample`'s), with the target updates
         that count gradient steps."""
-        cfg, count = self.cfg, len(self.active)
+        cfg, target, count = self.cfg, self.cfg.target, len(self.active)
         mask = None if len(rows) == count else np.isin(np.arange(count), rows)
-        lrs = None
-        if cfg.lr_schedule != "constant":
-            lrs = [cfg.lr_at(cfg.progress(s.episodes_done, s.env_steps)) for s in self.active]
+        scheduled = cfg.lr_schedule != "constant"
+        lrs = [cfg.lr_of(s.episodes_done, s.env_steps) for s in self.active] if scheduled else None
         batch = batch if batch is not None else self.sample(rows, demo_only)
         losses = self.stack.learn(batch, mask, lrs).detach().cpu().numpy()
         for row in rows:
@@ -259,16 +239,16 @@ class DDQNTrainer:
             seed.updates += 1
             if self.decay_at == "update":  # the report's defect 1
                 self._decay_epsilon(seed)
-            if cfg.target_update == "periodic" and seed.updates % cfg.target_update_interval == 0:
+            if target.update == "periodic" and seed.updates % target.interval == 0:
                 self.stack.copy_target(row)
-        if cfg.target_update == "soft":
-            self.stack.soft_target(cfg.tau, mask)
+        if target.update == "soft":
+            self.stack.soft_target(target.tau, mask)
 
     def evaluate(self, seed: SeedState, row: int) -> None:
         """Greedy evaluation of stack row ``row``; keeps its weights when it is the best so far."""
-        cfg = self.cfg
+        settings = self.cfg.evaluation
         policy = self.stack.policy(row)  # a copy of the row's weights
-        returns = evaluate(policy, self.env_id, cfg.eval_episodes, cfg.eval_seed, **self.env_kwargs)
+        returns = evaluate(policy, self.env_id, settings.episodes, settings.seed, **self.env_kwargs)
         record = EvaluationRecord.of(
             returns,
             episode=seed.episodes_done,
@@ -277,8 +257,7 @@ class DDQNTrainer:
             wall_seconds=time.perf_counter() - self.start,
         )
         seed.result.evaluations.append(record)
-        if cfg.eval_every_steps:
-            seed.next_step_eval = (seed.env_steps // cfg.eval_every_steps + 1) * cfg.eval_every_steps
+        seed.next_step_eval = settings.next_step_eval_after(seed.env_steps)
         self.assist.after_evaluation(seed.index, record.mean_return)
         if keeps_best(record, seed.result.best_evaluation):
             seed.result.best_evaluation, seed.result.best_policy = record, policy
@@ -320,7 +299,7 @@ class DDQNTrainer:
         seed.result.episodes.append(record)
         if self.callback:
             self.callback(seed.seed, record)
-        if cfg.target_update == "episode":
+        if cfg.target.update == "episode":
             self.stack.copy_target(row)
         if self.decay_at == "episode":
             self._decay_epsilon(seed)
@@ -331,13 +310,9 @@ class DDQNTrainer:
         if solved and seed.result.solved_at_episode is None:
             seed.result.solved_at_episode = number
         done = cfg.budget_spent(number, seed.env_steps) or (solved and cfg.stop_on_solved)
-        due = (cfg.eval_every and number % cfg.eval_every == 0) or (
-            cfg.eval_every_steps and seed.env_steps >= seed.next_step_eval
-        )
-        if due or (done and cfg.final_eval):
+        if cfg.evaluation.due(number, seed.env_steps, seed.next_step_eval) or (done and cfg.evaluation.final):
             self.evaluate(seed, row)
-            threshold = cfg.eval_stop_threshold
-            done = done or (threshold is not None and seed.result.evaluations[-1].mean_return >= threshold)
+            done = done or cfg.evaluation.stops(seed.result.evaluations[-1].mean_return)
         if not done:
             self._start_episode(seed)
         return done
@@ -384,17 +359,15 @@ def train_ddqn_ensemble(
     env_kwargs : dict, optional
         Keyword arguments of ``gymnasium.make(env_id, ...)``.
     teacher : Policy or sequence of Policy, optional
-        Needed for ``prefill_episodes`` and ``guided_steps``: any policy (e.g.
-        ``load_policy("lqr")``), copied per seed, or one teacher per seed (e.g. each seed's own
-        hill-climbing result).
+        Needed for ``prefill_episodes`` and ``guided_steps``: any policy (e.g. ``load_policy("lqr")``),
+        copied per seed, or one per seed (e.g. each seed's own hill-climbing result).
     teacher_name : str, optional
         Recorded in the results and in saved metadata.
     callback : callable, optional
         ``callback(seed, record)`` for every episode and evaluation record as it is made.
     charge_steps : int or sequence of int
-        Environment steps spent before this call to make the teacher (e.g. training a
-        hill-climbing teacher), added to the seed's ``env_steps`` and ``teacher_steps`` (one
-        number for all seeds, or one per seed).
+        Environment steps spent making the teacher before this call (one number, or one per
+        seed), added to each seed's ``env_steps`` and ``teacher_steps``.
 
     Raises
     ------
@@ -404,20 +377,10 @@ def train_ddqn_ensemble(
         Inconsistent arguments (e.g. prefill without a teacher, repeated seeds).
     """
     cfg = config or DDQNConfig()
-    previous = torch.get_num_threads()
-    if cfg.num_threads is not None:
-        torch.set_num_threads(cfg.num_threads)
-    # Adam moments of parameters with zero gradient (dead ReLUs) decay through the subnormal
-    # range, where CPU arithmetic is very slow; flushing subnormals to zero made training ~20%
-    # faster (measured) and is deterministic. PyTorch's default (off) is restored afterwards.
-    flushed = torch.set_flush_denormal(True)
-    try:
-        trainer = DDQNTrainer(cfg, seeds, env_id, env_kwargs, teacher, teacher_name, callback, charge_steps)
-        return trainer.run()
-    finally:
-        torch.set_num_threads(previous)
-        if flushed:
-            torch.set_flush_denormal(False)
+    with small_network_settings(cfg.num_threads):
+        return DDQNTrainer(
+            cfg, seeds, env_id, env_kwargs, teacher, teacher_name, callback, charge_steps
+        ).run()
 
 
 def train_ddqn(

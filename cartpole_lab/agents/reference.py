@@ -193,13 +193,13 @@ def train_reference_ddqn(
                 progress = steps / cfg.max_env_steps if cfg.max_env_steps else episode / cfg.episodes
                 agent.update(memory.sample([0], [rng], cfg.batch_size).of_seed(0), cfg.lr_at(progress))
                 updates += 1
-                if cfg.target_update == "periodic" and updates % cfg.target_update_interval == 0:
+                if cfg.target.update == "periodic" and updates % cfg.target.interval == 0:
                     agent.copy_target()
-                elif cfg.target_update == "soft":
-                    agent.soft_target(cfg.tau)
+                elif cfg.target.update == "soft":
+                    agent.soft_target(cfg.target.tau)
             obs, done = np.asarray(next_obs, dtype=np.float32), terminated or truncated
         returns.append(episode_return)
-        if cfg.target_update == "episode":
+        if cfg.target.update == "episode":
             agent.copy_target()
         if cfg.epsilon_schedule == "episode":
             epsilon = max(cfg.epsilon_min, epsilon * cfg.epsilon_decay)

@@ -63,8 +63,10 @@ class TeacherAssist:
     Raises
     ------
     ValueError
-        A teacher count that is not one per seed, or ``prefill_episodes`` / ``guided_steps``
-        without a teacher.
+        A teacher count that is not one per seed, ``prefill_episodes`` / ``guided_steps``
+        without a teacher, or a teacher option without the one it needs (``demo_buffer`` and
+        ``pretrain_steps`` need ``prefill_episodes``, ``pretrain_target_interval`` needs
+        ``pretrain_steps``).
     """
 
     def __init__(
@@ -82,6 +84,14 @@ class TeacherAssist:
             teachers = list(teacher)
         if cfg.uses_teacher and any(t is None for t in teachers):
             raise ValueError("teacher: prefill_episodes or guided_steps need a teacher policy")
+        # What the teacher options need of each other: checked here, when training starts, not in
+        # the config, whose partial forms (a tuning space's base and one parameter) may lack them.
+        if cfg.demo_buffer and cfg.prefill_episodes == 0:
+            raise ValueError("demo_buffer: needs prefill_episodes > 0 (the demos come from the prefill)")
+        if cfg.pretrain_steps and cfg.prefill_episodes == 0:
+            raise ValueError("pretrain_steps: needs prefill_episodes > 0 (pretraining uses the demos)")
+        if cfg.pretrain_target_interval is not None and cfg.pretrain_steps == 0:
+            raise ValueError("pretrain_target_interval: needs pretrain_steps > 0")
         self.cfg = cfg
         self.defects = defects
         self.teachers = [copy.deepcopy(t) for t in teachers]  # a stateful teacher is not shared

@@ -406,15 +406,6 @@ class DDQNConfig(_Config):
         if self.guided_schedule == "performance" and self.guided_steps and not self.evaluation.periodic:
             expected = "'linear' without greedy evaluations (eval_every or eval_every_steps > 0)"
             raise _problem(type(self), "guided_schedule", self.guided_schedule, expected)
-        if self.demo_buffer and self.prefill_episodes == 0:
-            expected = "False without prefill_episodes (the demos come from the prefill)"
-            raise _problem(type(self), "demo_buffer", self.demo_buffer, expected)
-        if self.pretrain_steps and self.prefill_episodes == 0:
-            expected = "0 without prefill_episodes (pretraining uses the demos)"
-            raise _problem(type(self), "pretrain_steps", self.pretrain_steps, expected)
-        if self.pretrain_target_interval is not None and self.pretrain_steps == 0:
-            expected = "None without pretrain_steps > 0"
-            raise _problem(type(self), "pretrain_target_interval", self.pretrain_target_interval, expected)
         if self.epsilon_decay_per_update and self.demo_buffer:
             expected = "False with demo_buffer (the seed report's prefill has no demo buffer)"
             raise _problem(type(self), "epsilon_decay_per_update", True, expected)

@@ -52,10 +52,8 @@ from cartpole_lab.agents.records import (
 )
 from cartpole_lab.agents.replay import Batch, ReplayBuffers
 from cartpole_lab.controllers.base import Policy
+from cartpole_lab.envs.registration import DEFAULT_ENV_ID
 from cartpole_lab.evaluation import evaluate
-
-DEFAULT_ENV_ID = "cartpole_lab/Balance-v0"
-"""The training environment by default: the project's balance task (CartPole-v1's dynamics)."""
 
 
 def ddqn_targets(

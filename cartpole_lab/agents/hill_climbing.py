@@ -29,10 +29,8 @@ from cartpole_lab.agents.records import (
     TrainingResult,
     keeps_best,
 )
+from cartpole_lab.envs.registration import DEFAULT_ENV_ID
 from cartpole_lab.evaluation import evaluate
-
-DEFAULT_ENV_ID = "cartpole_lab/Balance-v0"
-"""The training environment by default: the project's balance task (CartPole-v1's dynamics)."""
 
 
 def _episode(env: gym.Env, w: np.ndarray) -> tuple[float, int, bool, bool]:

@@ -33,8 +33,7 @@ from cartpole_lab.agents.config import DDQNConfig
 from cartpole_lab.agents.defects import REPORT_DEFECT_FLAGS
 from cartpole_lab.agents.networks import init_row
 from cartpole_lab.agents.replay import Batch, ReplayBuffers
-
-DEFAULT_ENV_ID = "cartpole_lab/Balance-v0"
+from cartpole_lab.envs.registration import DEFAULT_ENV_ID
 
 
 def mlp_from_row(sizes: Sequence[int], row: torch.Tensor) -> nn.Sequential:

@@ -27,6 +27,9 @@ ENV_IDS: dict[str, str] = {
 }
 """Short names (as the CLI accepts them) and the Gymnasium ids they stand for."""
 
+DEFAULT_ENV_ID = ENV_IDS["balance"]
+"""The environment agents train on by default: the project's balance task (CartPole-v1's dynamics)."""
+
 _SPECS = (
     ("balance", "BalanceEnv", "BalanceVectorEnv", balance.HORIZON, 475.0),
     ("balance-continuous", "BalanceContinuousEnv", "BalanceContinuousVectorEnv", balance.HORIZON, 475.0),

@@ -28,27 +28,31 @@ import typing
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import ValidationError
-
-from cartpole_lab.agents import save_model, train_hill_climbing
-from cartpole_lab.agents.config import DDQNConfig, HillClimbingConfig
-from cartpole_lab.agents.presets import preset_config
-from cartpole_lab.agents.teachers import make_teacher
+from cartpole_lab.agents import save_model
+from cartpole_lab.agents.build import (
+    CLI_FLAGS,
+    DEFAULT_PREFILL_EPISODES,
+    HYBRIDS,
+    TRAINERS,
+    AgentRun,
+    build_run,
+    teacher_metadata,
+)
+from cartpole_lab.agents.config import HillClimbingConfig
+from cartpole_lab.agents.teachers import HC_TEACHER
 from cartpole_lab.cli import add_params_arguments, non_negative_int, positive_int
 from cartpole_lab.cli.evaluate_cmd import add_effect_arguments, env_options_from_args
-from cartpole_lab.envs.registration import resolve_env_id
+from cartpole_lab.envs.registration import DEFAULT_ENV_ID
 from cartpole_lab.errors import TrainingDiverged
-from cartpole_lab.shaping import known_shapings, shaping_env_kwargs
-from cartpole_lab.validation import validation_messages
+from cartpole_lab.shaping import known_shapings
 
-METHODS = ("hill-climbing", "ddqn", "ddqn-hc", "ddqn-lqr")
-_PRESET_TEACHER = {"ddqn-hc": "hill-climbing", "ddqn-lqr": "lqr"}
+METHODS = (*TRAINERS, *HYBRIDS)
 # Options with their own flag (not generated from the config fields).
 _OWN = {"episodes", "prefill_episodes"}
 
 
-def _config_classes():
-    return {"hill-climbing": HillClimbingConfig, "ddqn": DDQNConfig}
+def _config_classes() -> dict[str, type]:
+    return {name: rules.config_class for name, rules in TRAINERS.items()}
 
 
 def _parser_for(default: Any, annotation: Any) -> dict[str, Any]:
@@ -114,8 +118,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--env",
-        default="cartpole_lab/Balance-v0",
-        help="environment: balance, swingup, or a Gymnasium id (cartpole_lab/Balance-v0)",
+        default=DEFAULT_ENV_ID,
+        help=f"environment: balance, swingup, or a Gymnasium id ({DEFAULT_ENV_ID})",
     )
     add_params_arguments(p)
     add_effect_arguments(p)
@@ -156,31 +160,6 @@ def register(sub: argparse._SubParsersAction) -> None:
                 **kwargs,
             )
     p.set_defaults(func=run)
-
-
-def _config(cls, args: argparse.Namespace, method: str, preset: dict[str, Any] | None = None):
-    """The config of the flags given, over ``preset``'s values when one is named."""
-    names = {f.name for f in dataclasses.fields(cls)}
-    given = {k: v for k, v in vars(args).items() if k in _config_fields_all() and k not in _OWN}
-    wrong = sorted(k for k in given if k not in names)
-    if wrong:
-        flags = ", ".join("--" + k.replace("_", "-") for k in wrong)
-        raise ValueError(f"{flags}: not an option of {method}")
-    values = {k: tuple(v) if isinstance(v, list) else v for k, v in (preset or {}).items()}
-    return _validated(cls, {**values, **given})
-
-
-def _validated(cls, values: dict[str, Any], flag_prefix: str = "--"):
-    """``cls(**values)``; a bad value is a one-line ``ValueError`` naming its flag."""
-    try:
-        return cls(**values)
-    except ValidationError as exc:
-        lines = []
-        for line in validation_messages(exc):
-            name, _, message = line.partition(": ")
-            flag = flag_prefix + name.split("[")[0].split(".")[0].replace("_", "-")
-            lines.append(f"{flag}: {message}")
-        raise ValueError("; ".join(lines)) from None
 
 
 def _config_fields_all() -> set[str]:
@@ -249,141 +228,74 @@ def _key_values(pairs: list[str], flag: str = "--shaping-option") -> dict[str, A
     return options
 
 
-def _shaped_env_kwargs(args: argparse.Namespace, base: str, gamma: float | None) -> dict[str, Any]:
-    """The training env's ``shaping=`` / ``shaping_options=`` (``{}`` without ``--shaping``)."""
-    import gymnasium as gym
-
-    options = _key_values(args.shaping_option)
-    if not args.shaping or args.shaping == "none":
-        if options:
-            raise ValueError("--shaping-option: given without --shaping")
-        return {}
-    if base == "hill-climbing":
-        raise ValueError(
-            "--shaping: hill climbing scores its candidates on the original return, a shaping would change "
-            "nothing (use ddqn)"
-        )
-    kwargs = shaping_env_kwargs(args.shaping, options, gamma=gamma)
-    try:
-        gym.make(resolve_env_id(args.env), **kwargs).close()
-    except TypeError:
-        raise ValueError(
-            f"--shaping: env {args.env!r} takes no shaping; use a cartpole_lab environment "
-            "(cartpole_lab/Balance-v0 is CartPole-v1 on the shared model)"
-        ) from None
-    return kwargs
-
-
-def _effect_env_kwargs(args: argparse.Namespace, env_id: str) -> dict[str, Any]:
+def _effects(args: argparse.Namespace) -> dict[str, Any]:
     """The training env's effect and ``params`` keywords from the flags (``params`` as a dict)."""
     options = env_options_from_args(args)
     if "params" in options:
         options["params"] = options["params"].to_dict()  # JSON-able (the model's metadata)
-    if options and not env_id.startswith("cartpole_lab/"):
-        raise ValueError(f"--env {env_id}: effect and --param flags need a cartpole_lab environment")
     return options
 
 
-def run(args: argparse.Namespace) -> int:
-    """Train, save, print the summary."""
-
-    method = args.method
-    base = "hill-climbing" if method == "hill-climbing" else "ddqn"
-    teacher_name = _PRESET_TEACHER.get(method, getattr(args, "prefill", None))
-    if base == "hill-climbing" and (args.prefill or args.prefill_episodes):
-        raise ValueError("--prefill: hill-climbing has no replay memory to prefill")
-    cls = HillClimbingConfig if base == "hill-climbing" else DDQNConfig
-    preset = None
-    if args.preset is not None:
-        if base == "hill-climbing":
-            raise ValueError("--preset: the presets are DDQN's (hill-climbing has none)")
-        try:
-            preset = preset_config(args.preset)
-        except ValueError as exc:
-            raise ValueError(f"--preset: {exc}") from None
-    cfg = _config(cls, args, method, preset)
-    if args.episodes:
-        cfg = cfg.replace(episodes=args.episodes)
-    args.env = resolve_env_id(args.env)  # an unknown id: one line, before anything trains
-    env_kwargs = _shaped_env_kwargs(args, base, getattr(cfg, "gamma", None))
+def _out_dir(args: argparse.Namespace) -> Path:
+    """The model directory (``--out``, else ``models/METHOD-seedS``); refused when it cannot be one."""
     if args.out is not None and not args.out.strip():
         raise ValueError("--out: expected a directory name, got an empty string")
-    out = Path(args.out if args.out is not None else f"models/{method}-seed{args.seed}")
+    out = Path(args.out if args.out is not None else f"models/{args.method}-seed{args.seed}")
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out {out}: exists and is not a directory")
-    env_id = args.env
-    effect_kwargs = _effect_env_kwargs(args, env_id)
-    env_kwargs = {**effect_kwargs, **env_kwargs}
+    return out
+
+
+def build(args: argparse.Namespace) -> AgentRun:
+    """The run the flags describe (:func:`cartpole_lab.agents.build.build_run`, with the CLI's spelling)."""
+    options = {k: v for k, v in vars(args).items() if k in _config_fields_all() and k not in _OWN}
+    if args.episodes:
+        options["episodes"] = args.episodes
+    if args.prefill_episodes is not None:
+        options["prefill_episodes"] = args.prefill_episodes
+    return build_run(
+        "hill-climbing" if args.method == "hill-climbing" else "ddqn",
+        preset=args.preset,
+        options=options,
+        teacher=HYBRIDS.get(args.method, args.prefill),
+        teacher_options=_key_values(args.teacher_option, "--teacher-option") or None,
+        env_id=args.env,
+        effects=_effects(args),
+        shaping=args.shaping,
+        shaping_options=_key_values(args.shaping_option),
+        prefill_default=DEFAULT_PREFILL_EPISODES,
+        spelling=CLI_FLAGS,
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    """Parse, build, train, save; print the summary."""
+    method, seed = args.method, args.seed
+    agent_run = build(args)
+    out = _out_dir(args)
     show = not args.no_progress and sys.stderr.isatty()
     extra: dict[str, Any] = {"command": "cartpole-lab " + " ".join(sys.argv[1:]) if sys.argv else None}
-    if base == "hill-climbing":
-        with _Bar(cfg.episodes, f"hill climbing seed {args.seed}", show) as bar:
-            result = train_hill_climbing(
-                cfg, seed=args.seed, env_id=env_id, env_kwargs=env_kwargs, callback=bar
-            )
-    else:
-        from cartpole_lab.agents import train_ddqn  # lazy: torch loads only when DDQN trains
-
-        teacher = None
-        charged = 0
-        teacher_options = _key_values(args.teacher_option, "--teacher-option")
-        if args.preset is not None:
-            extra["preset"] = args.preset
-        if teacher_name:
-            n = args.prefill_episodes
-            if n is None:  # the preset's number (jsrl: 0, the teacher only guides), else 50
-                n = preset["prefill_episodes"] if preset and "prefill_episodes" in preset else 50
-            cfg = cfg.replace(prefill_episodes=n)
-            budget = teacher_options.get("episodes", HillClimbingConfig().episodes)
-            with _Bar(
-                budget, f"teacher: {teacher_name} seed {args.seed}", show and teacher_name == "hill-climbing"
-            ) as bar:
-                try:
-                    # lqr-delay is designed on the training env's delay; prefill fits the
-                    # adapter to the env's actions (swing-up: -F, 0, +F)
-                    made = make_teacher(
-                        teacher_name,
-                        seed=args.seed,
-                        env_id=env_id,
-                        env_kwargs=effect_kwargs,
-                        options=teacher_options,
-                        callback=bar,
-                    )
-                except ValidationError as exc:
-                    raise ValueError(
-                        "; ".join(f"--teacher-option {line}" for line in validation_messages(exc))
-                    ) from None
-            teacher, charged = made.policy, made.env_steps
-            if made.training is not None:
-                extra["teacher_training"] = made.training
-        elif args.prefill_episodes:
-            raise ValueError("--prefill-episodes: needs a teacher (--prefill TEACHER)")
-        elif cfg.uses_teacher:
-            where = f"--preset {args.preset}" if args.preset else "--guided-steps"
-            raise ValueError(f"{where}: needs a teacher (--prefill TEACHER, e.g. --prefill lqr)")
-        elif teacher_options:
-            raise ValueError("--teacher-option: given without a teacher (--prefill TEACHER)")
-        with _Bar(cfg.episodes, f"{method} seed {args.seed}", show) as bar:
-            result = train_ddqn(
-                cfg,
-                seed=args.seed,
-                env_id=env_id,
-                env_kwargs=env_kwargs,
-                teacher=teacher,
-                teacher_name=teacher_name,
-                callback=bar,
-                charge_steps=charged,
-            )
+    if agent_run.preset is not None:
+        extra["preset"] = agent_run.preset
+    teacher = None
+    if agent_run.teacher is not None:
+        budget = agent_run.teacher_options.get("episodes", HillClimbingConfig().episodes)
+        trained = show and agent_run.teacher == HC_TEACHER
+        with _Bar(budget, f"teacher: {agent_run.teacher} seed {seed}", trained) as bar:
+            teacher = agent_run.make_teacher(seed, callback=bar, spelling=CLI_FLAGS)
+        extra.update(teacher_metadata(teacher))
+    with _Bar(agent_run.config.episodes, f"{method} seed {seed}", show) as bar:
+        (result,) = agent_run.train([seed], teachers=[teacher], callback=bar)
     if result.failed:
-        raise TrainingDiverged(f"{method} seed {args.seed}: {result.failed} (nothing saved)")
+        raise TrainingDiverged(f"{method} seed {seed}: {result.failed} (nothing saved)")
     save_model(result, out, extra=extra)
-    summary = {"method": method, "seed": args.seed, "out": str(out), **result.summary()}
+    summary = {"method": method, "seed": seed, "out": str(out), **result.summary()}
     if args.json:
         print(json.dumps(summary, indent=2))
         return 0
     ev = summary["final_eval_mean_return"]
     print(
-        f"{method} seed {args.seed}: {summary['episodes']} episodes, {summary['env_steps']:,} env steps "
+        f"{method} seed {seed}: {summary['episodes']} episodes, {summary['env_steps']:,} env steps "
         f"({summary['teacher_steps']:,} by the teacher), "
         f"solved at episode {summary['solved_at_episode']}, "
         f"greedy eval mean return {'-' if ev is None else f'{ev:.1f}'}; saved to {out}"

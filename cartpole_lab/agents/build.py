@@ -263,16 +263,20 @@ def _teacher_rules(
 def _teacher_needed(
     values: Mapping[str, Any], given: Mapping[str, Any], preset: str | None, spelling: Spelling
 ) -> RunSpecError:
-    """The problem of a config that uses a teacher without one, on the key that asks for it."""
+    """The problem of a config that uses a teacher without one.
+
+    On the missing ``teacher``, naming the keys that ask for it; the text (the CLI's) is located
+    on the flag that asked: an explicit ``--prefill-episodes`` / ``--guided-steps``, else the preset.
+    """
+    asking = [key for key in ("prefill_episodes", "guided_steps") if values.get(key)] or ["guided_steps"]
     example = f"{spelling.setting('teacher', 'TEACHER')}, e.g. {spelling.setting('teacher', 'lqr')}"
-    message = f"needs a teacher ({example})"
-    for key in ("prefill_episodes", "guided_steps"):
-        if given.get(key):
-            return _refuse(key, message, given[key], spelling)
-    if preset is not None:
-        return _refuse("preset", message, preset, spelling, spelling.setting("preset", preset))
-    key = next((k for k in ("prefill_episodes", "guided_steps") if values.get(k)), "prefill_episodes")
-    return _refuse(key, message, values.get(key), spelling)
+    explicit = [key for key in asking if given.get(key)]
+    if explicit or preset is None:
+        location = spelling.key((explicit or asking)[0])
+    else:
+        location = spelling.setting("preset", preset)
+    message = f"expected a teacher policy for {' / '.join(asking)} ({example})"
+    return RunSpecError("teacher", message, None, f"{location}: needs a teacher ({example})")
 
 
 def _shaping(

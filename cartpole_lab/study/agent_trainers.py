@@ -23,16 +23,21 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Mapping
-from pathlib import Path
 from typing import Any
 
 from pydantic import TypeAdapter, ValidationError
 
-from cartpole_lab.agents import DDQNConfig, HillClimbingConfig, save_model, train_hill_climbing
-from cartpole_lab.agents.presets import preset_config
-from cartpole_lab.agents.teachers import HC_TEACHER, make_teacher
+from cartpole_lab.agents import DDQNConfig, HillClimbingConfig, save_model
+from cartpole_lab.agents.build import (
+    TRAINERS,
+    AgentRun,
+    RunSpecError,
+    build_run,
+    merge_preset,
+    teacher_metadata,
+)
+from cartpole_lab.agents.teachers import HC_TEACHER
 from cartpole_lab.errors import TrainingDiverged
-from cartpole_lab.policies import known_policies
 from cartpole_lab.study.context import RunContext, TrainedAgent, selection_seed
 from cartpole_lab.study.trainers import TrainerEntry
 
@@ -75,9 +80,13 @@ def _validate_config(cls: type, options: Mapping[str, Any], prefix: tuple = ()) 
         if key in owned:
             where = owned[key] if not prefix else "the runner (a teacher is not evaluated)"
             problems.append(
-                {"type": "value_error", "loc": (*prefix, key), "input": value,
-                 "ctx": {"error": ValueError(f"set by {where}, not by the method")}}
-            )  # fmt: skip
+                {
+                    "type": "value_error",
+                    "loc": (*prefix, key),
+                    "input": value,
+                    "ctx": {"error": ValueError(f"set by {where}, not by the method")},
+                }
+            )
         elif key not in names:
             problems.append({"type": "extra_forbidden", "loc": (*prefix, key), "input": value})
     if problems:
@@ -99,12 +108,6 @@ def validate_hill_climbing(options: Mapping[str, Any]) -> None:
     _validate_config(HillClimbingConfig, options)
 
 
-def _invalid(key: str, message: str, value: Any) -> ValidationError:
-    """A problem of the method's key ``key``, located on it (as pydantic locates its own)."""
-    error = {"type": "value_error", "loc": (key,), "input": value, "ctx": {"error": ValueError(message)}}
-    return _errors("ddqn", [error])
-
-
 def resolve_ddqn(options: Mapping[str, Any]) -> dict[str, Any]:
     """A ``ddqn`` method's options with its ``preset`` filled in: the preset's ``DDQNConfig`` values
     (but the study's own keys, :data:`OWNED`), then the method's keys over them. Without a preset,
@@ -112,14 +115,11 @@ def resolve_ddqn(options: Mapping[str, Any]) -> dict[str, Any]:
     name = options.get(PRESET_KEY)
     if name is None:
         return dict(options)
-    if not isinstance(name, str):
-        raise _invalid(PRESET_KEY, f"expected a preset name, got {name!r}", name)
-    try:
-        values = preset_config(name)
-    except ValueError as exc:
-        raise _invalid(PRESET_KEY, str(exc), name) from None
     own = {k: v for k, v in options.items() if k != PRESET_KEY}
-    return {PRESET_KEY: name, **{k: v for k, v in values.items() if k not in OWNED}, **own}
+    try:
+        return {PRESET_KEY: name, **merge_preset(name, own, leave_out=tuple(OWNED))}
+    except RunSpecError as exc:
+        raise exc.validation_error() from None
 
 
 def validate_ddqn(options: Mapping[str, Any]) -> None:
@@ -127,28 +127,13 @@ def validate_ddqn(options: Mapping[str, Any]) -> None:
     options = resolve_ddqn(options)
     config = {k: v for k, v in options.items() if k not in NOT_CONFIG}
     _validate_config(DDQNConfig, config)
-    cfg = DDQNConfig.from_dict(config)
-    teacher = options.get("teacher")
-    teacher_options = options.get("teacher_options", {})
-    needs = cfg.prefill_episodes > 0 or cfg.guided_steps > 0
-    if teacher is None:
-        if needs:
-            raise _invalid("teacher", "expected a teacher policy for prefill_episodes / guided_steps", None)
-        if "teacher_options" in options:
-            raise _invalid("teacher_options", "given without a teacher", teacher_options)
-        return
-    if not isinstance(teacher, str):
-        raise _invalid("teacher", f"expected a policy name, got {teacher!r}", teacher)
-    if not needs:
-        raise _invalid("teacher", f"{teacher!r} is unused: set prefill_episodes or guided_steps", teacher)
-    if not isinstance(teacher_options, dict):
-        raise _invalid("teacher_options", f"expected a table, got {teacher_options!r}", teacher_options)
-    if teacher == HC_TEACHER:
-        _validate_config(HillClimbingConfig, teacher_options, prefix=("teacher_options",))
-    elif teacher not in known_policies():
-        if not Path(teacher).exists():
-            known = f"{HC_TEACHER}, {', '.join(known_policies())}"
-            raise _invalid("teacher", f"unknown policy {teacher!r} (known: {known})", teacher)
+    teacher_options = options.get("teacher_options")
+    try:
+        build_run("ddqn", options=config, teacher=options.get("teacher"), teacher_options=teacher_options)
+    except RunSpecError as exc:
+        raise exc.validation_error() from None
+    if options.get("teacher") == HC_TEACHER:
+        _validate_config(HillClimbingConfig, teacher_options or {}, prefix=("teacher_options",))
 
 
 # --- training ---------------------------------------------------------------------------------------
@@ -206,15 +191,6 @@ def _protocol(ctx: RunContext, by_steps: bool = False) -> dict[str, Any]:
     }
 
 
-def _training_env(ctx: RunContext, gamma: float | None = None) -> tuple[str, dict[str, Any]]:
-    """Env id and ``gymnasium.make`` keyword arguments of the training env, with the variant's shaping.
-
-    The shaping's discount is the learner's ``gamma``; the agents' greedy evaluations on this env
-    still report the original reward (``evaluate`` reads ``info["original_reward"]``).
-    """
-    return ctx.env["id"], ctx.shaped_env_kwargs(gamma)
-
-
 def _finish(ctx: RunContext, result: Any, extra: dict[str, Any] | None = None) -> TrainedAgent:
     if result.failed:
         raise TrainingDiverged(result.failed)
@@ -224,8 +200,11 @@ def _finish(ctx: RunContext, result: Any, extra: dict[str, Any] | None = None) -
     info = {k: v for k, v in result.summary().items() if k not in ("wall_seconds", "failed")}
     best = result.best_evaluation
     if best is not None:
-        info["best_checkpoint"] = {"train_episode": best.episode, "env_steps": best.env_steps,
-                                   "mean_return": best.mean_return}  # fmt: skip
+        info["best_checkpoint"] = {
+            "train_episode": best.episode,
+            "env_steps": best.env_steps,
+            "mean_return": best.mean_return,
+        }
     return TrainedAgent(
         result.policy,
         info={"method": result.method, "teacher": result.teacher, **info, **(extra or {})},
@@ -237,13 +216,42 @@ def train_hill_climbing_run(ctx: RunContext) -> TrainedAgent:
     """One ``hill-climbing`` run."""
     if ctx.max_env_steps is not None:
         raise ValueError("hill-climbing: max_env_steps is not supported (budget in episodes only)")
-    cfg = HillClimbingConfig.from_dict({**ctx.options, "episodes": ctx.episodes, **_protocol(ctx)})
-    env_id, env_kwargs = ctx.env["id"], ctx.env_kwargs()  # registered with shaping=False
+    agent_run = hill_climbing_run(ctx)
     ctx.raise_on_nonfinite = False
-    result = train_hill_climbing(
-        cfg, seed=ctx.seed, env_id=env_id, env_kwargs=env_kwargs, callback=_Forward([ctx])
-    )
+    (result,) = agent_run.train([ctx.seed], callback=_Forward([ctx]))
     return _finish(ctx, result)
+
+
+def ddqn_run(ctx: RunContext) -> AgentRun:
+    """The run of a ``ddqn`` method's context: its keys (preset resolved), the study's budget and
+    protocol over them, the variant's env, effects and shaping (on the learner's ``gamma``)."""
+    options = resolve_ddqn(ctx.options)  # already resolved when expanded; a no-op then
+    return build_run(
+        "ddqn",
+        options={k: v for k, v in options.items() if k not in NOT_CONFIG},
+        overrides={
+            "episodes": ctx.episodes,
+            "max_env_steps": ctx.max_env_steps,
+            "on_divergence": "record",
+            **_protocol(ctx, by_steps=True),
+        },
+        teacher=options.get("teacher"),
+        teacher_options=options.get("teacher_options"),
+        env_id=ctx.env["id"],
+        effects=ctx.env_kwargs(),  # the teacher's env too (hill climbing learns on the original reward)
+        shaping=ctx.shaping,
+    )
+
+
+def hill_climbing_run(ctx: RunContext) -> AgentRun:
+    """The run of a ``hill-climbing`` method's context (the study's budget and protocol over its keys)."""
+    return build_run(
+        "hill-climbing",
+        options=ctx.options,
+        overrides={"episodes": ctx.episodes, **_protocol(ctx)},
+        env_id=ctx.env["id"],
+        effects=ctx.env_kwargs(),  # registered with shaping=False
+    )
 
 
 def train_ddqn_run(ctx: RunContext) -> TrainedAgent:
@@ -256,8 +264,6 @@ def train_ddqn_run(ctx: RunContext) -> TrainedAgent:
 
 def train_ddqn_ensemble_runs(ctxs: list[RunContext]) -> list[TrainedAgent | BaseException]:
     """Several seeds of one ``ddqn`` method and variant, trained together."""
-    from cartpole_lab.agents.ddqn import train_ddqn_ensemble  # lazy: torch loads only when DDQN trains
-
     first = ctxs[0]
     for ctx in ctxs[1:]:
         if (
@@ -267,50 +273,16 @@ def train_ddqn_ensemble_runs(ctxs: list[RunContext]) -> list[TrainedAgent | Base
             or ctx.config["training"] != first.config["training"]
         ):
             raise ValueError("an ensemble must share its method, variant and budget")
-    resolved = resolve_ddqn(first.options)  # already resolved when expanded; a no-op then
-    options = {k: v for k, v in resolved.items() if k not in NOT_CONFIG}
-    cfg = DDQNConfig.from_dict(
-        {**options, "episodes": first.episodes, "max_env_steps": first.max_env_steps,
-         "on_divergence": "record", **_protocol(first, by_steps=True)}
-    )  # fmt: skip
-    env_id, env_kwargs = _training_env(first, gamma=cfg.gamma)
-    plain_kwargs = first.env_kwargs()  # the hill-climbing teacher learns on the original reward
-    teacher_name = first.options.get("teacher")
-    teacher_options = dict(first.options.get("teacher_options", {}))
-    teachers: list[Any] | None = None
-    charges = [0] * len(ctxs)
-    extras: list[dict[str, Any]] = [{} for _ in ctxs]
-    if teacher_name is not None:
-        teachers = []
-        for i, ctx in enumerate(ctxs):  # each seed's own teacher (a trained one from its own seed)
-            teacher = make_teacher(
-                teacher_name,
-                seed=ctx.seed,
-                env_id=env_id,
-                env_kwargs=plain_kwargs,
-                options=teacher_options,
-                params=ctx.design_params(),
-            )
-            teachers.append(teacher.policy)
-            charges[i] = teacher.env_steps
-            if teacher.training is not None:
-                extras[i] = {"teacher_training": teacher.training}
+    agent_run = ddqn_run(first)
+    # each seed's own teacher (a trained one from its own seed), designed on the variant's model
+    teachers = [agent_run.make_teacher(ctx.seed, params=ctx.design_params()) for ctx in ctxs]
     for ctx in ctxs:
         ctx.raise_on_nonfinite = False
-    results = train_ddqn_ensemble(
-        cfg,
-        seeds=[ctx.seed for ctx in ctxs],
-        env_id=env_id,
-        env_kwargs=env_kwargs,
-        teacher=teachers,
-        teacher_name=teacher_name,
-        callback=_Forward(ctxs),
-        charge_steps=charges,
-    )
+    results = agent_run.train([ctx.seed for ctx in ctxs], teachers=teachers, callback=_Forward(ctxs))
     out: list[TrainedAgent | BaseException] = []
-    for ctx, result, extra in zip(ctxs, results, extras, strict=True):
+    for ctx, result, teacher in zip(ctxs, results, teachers, strict=True):
         try:
-            out.append(_finish(ctx, result, extra))
+            out.append(_finish(ctx, result, teacher_metadata(teacher)))
         except Exception as exc:
             out.append(exc)
     return out
@@ -318,10 +290,13 @@ def train_ddqn_ensemble_runs(ctxs: list[RunContext]) -> list[TrainedAgent | Base
 
 # --- the entries -------------------------------------------------------------------------------------
 
-# Hill climbing scores its candidates on the original return, so a shaping would change nothing:
-# shaping=False makes a study asking for it fail preflight. DDQN trains on the shaped reward.
+# Which trainer takes a shaping is the builder's rule (TRAINERS): shaping=False makes a study asking
+# hill climbing for one fail preflight. DDQN trains on the shaped reward.
 HILL_CLIMBING = TrainerEntry(
-    "hill-climbing", train_hill_climbing_run, validate=validate_hill_climbing, shaping=False
+    "hill-climbing",
+    train_hill_climbing_run,
+    validate=validate_hill_climbing,
+    shaping=TRAINERS["hill-climbing"].takes("shaping"),
 )
 """The ``hill-climbing`` trainer."""
 
@@ -330,7 +305,7 @@ DDQN = TrainerEntry(
     train_ddqn_run,
     validate=validate_ddqn,
     train_ensemble=train_ddqn_ensemble_runs,
-    shaping=True,
+    shaping=TRAINERS["ddqn"].takes("shaping"),
     resolve=resolve_ddqn,
 )
 """The ``ddqn`` trainer (seeds of one method and variant trained together)."""

@@ -81,7 +81,7 @@ def train_hill_climbing(
         raise ValueError(
             f"env_id: hill climbing needs a discrete action space, {env_id} has {env.action_space}"
         )
-    shape = (int(np.prod(env.observation_space.shape)), int(env.action_space.n))
+    shape = (int(np.prod(env.observation_space.shape or ())), int(env.action_space.n))
     start = time.perf_counter()
     result = TrainingResult(
         method="hill-climbing",

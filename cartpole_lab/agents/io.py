@@ -163,7 +163,7 @@ def _weights_file(path: Path, meta: dict[str, Any], expected: str, checkpoint: s
         raise PolicyLoadError(
             f"{path}: format_version {meta.get('format_version')!r} (this version reads {FORMAT_VERSION})"
         )
-    entry = meta
+    entry: Any = meta
     if checkpoint == "best":
         entry = meta.get("best")
         if not isinstance(entry, dict):
@@ -252,7 +252,8 @@ def load_ddqn(path: str | Path, checkpoint: str = "last", **kwargs: Any) -> Poli
     sizes = _architecture(path, meta).get("sizes")
     if sizes is not None and list(policy.sizes) != list(sizes):
         raise PolicyLoadError(f"{path}: weights have sizes {list(policy.sizes)}, metadata says {sizes}")
-    return wrap_saved_policy(_declare(policy, path, meta), meta)
+    loaded: Policy = wrap_saved_policy(_declare(policy, path, meta), meta)
+    return loaded
 
 
 def load_linear(path: str | Path, checkpoint: str = "last", **kwargs: Any) -> Policy:
@@ -268,7 +269,8 @@ def load_linear(path: str | Path, checkpoint: str = "last", **kwargs: Any) -> Po
     shape = _architecture(path, meta).get("shape")
     if shape is not None and list(w.shape) != list(shape):
         raise PolicyLoadError(f"{path}: weights have shape {list(w.shape)}, metadata says {shape}")
-    return wrap_saved_policy(_declare(policy, path, meta), meta)
+    loaded: Policy = wrap_saved_policy(_declare(policy, path, meta), meta)
+    return loaded
 
 
 def _architecture(path: Path, meta: dict[str, Any]) -> dict[str, Any]:

@@ -122,19 +122,20 @@ def algorithm_class(algo: str) -> type:
     if missing:
         raise ImportError(f"SB3 {algo} needs {' and '.join(missing)}: {INSTALL}")
     module = importlib.import_module(ALGOS[algo][0])
-    return getattr(module, algo)
+    cls: type = getattr(module, algo)
+    return cls
 
 
 def known_hyperparams(algo: str) -> list[str]:
     """Keys a hyper-parameter table of ``algo`` may hold: the class's constructor arguments
     (less :data:`RESERVED`) and ``n_envs``."""
-    params = inspect.signature(algorithm_class(algo).__init__).parameters
+    params = inspect.signature(algorithm_class(algo)).parameters
     return sorted({*(p for p in params if p != "self" and p not in RESERVED), "n_envs"})
 
 
 def default_hyperparam(algo: str, key: str) -> Any:
     """SB3's own default of a constructor argument of ``algo`` (``None`` when it has none)."""
-    parameter = inspect.signature(algorithm_class(algo).__init__).parameters.get(key)
+    parameter = inspect.signature(algorithm_class(algo)).parameters.get(key)
     if parameter is None or parameter.default is inspect.Parameter.empty:
         return None
     return parameter.default
@@ -215,7 +216,8 @@ class SB3Policy:
 
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
         """Actions for observations ``(N, obs_dim)``."""
-        return self.net.predict(np.asarray(obs, dtype=np.float32), deterministic=True)[0]
+        actions: np.ndarray = self.net.predict(np.asarray(obs, dtype=np.float32), deterministic=True)[0]
+        return actions
 
     def act(self, obs: np.ndarray) -> Any:
         """Action for one observation."""

@@ -26,7 +26,8 @@ import math
 import sys
 import typing
 from pathlib import Path
-from typing import Any, Literal
+from types import TracebackType
+from typing import TYPE_CHECKING, Any, Literal
 
 from cartpole_lab.agents import save_model
 from cartpole_lab.agents.build import (
@@ -45,6 +46,9 @@ from cartpole_lab.cli.evaluate_cmd import add_effect_arguments, env_options_from
 from cartpole_lab.envs.registration import DEFAULT_ENV_ID
 from cartpole_lab.errors import TrainingDiverged
 from cartpole_lab.shaping import known_shapings
+
+if TYPE_CHECKING:
+    from rich.progress import Progress
 
 METHODS = (*TRAINERS, *HYBRIDS)
 # Options with their own flag (not generated from the config fields).
@@ -83,7 +87,7 @@ def _finite_float(text: str) -> float:
     return value
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add the ``train`` sub-command."""
 
     p = sub.add_parser(
@@ -169,7 +173,7 @@ def _config_fields_all() -> set[str]:
     return out
 
 
-def _progress(total: int, description: str):
+def _progress(total: int, description: str) -> Progress:
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
     return Progress(
@@ -198,9 +202,11 @@ class _Bar:
             self.progress.__enter__()
         return self
 
-    def __exit__(self, *exc: object) -> None:
+    def __exit__(
+        self, kind: type[BaseException] | None, error: BaseException | None, trace: TracebackType | None
+    ) -> None:
         if self.enabled:
-            self.progress.__exit__(*exc)
+            self.progress.__exit__(kind, error, trace)
 
     def __call__(self, seed: int, record: Any) -> None:
         if not self.enabled:

@@ -26,6 +26,7 @@ from collections.abc import Mapping
 from typing import Any
 
 from pydantic import TypeAdapter, ValidationError
+from pydantic_core import InitErrorDetails
 
 from cartpole_lab.agents import DDQNConfig, HillClimbingConfig, save_model
 from cartpole_lab.agents.build import (
@@ -61,11 +62,11 @@ NOT_CONFIG = (*TEACHER_KEYS, PRESET_KEY)
 # --- validation -----------------------------------------------------------------------------------
 
 
-def _errors(title: str, errors: list[dict[str, Any]]) -> ValidationError:
+def _errors(title: str, errors: list[InitErrorDetails]) -> ValidationError:
     return ValidationError.from_exception_data(title, errors)
 
 
-def _validate_config(cls: type, options: Mapping[str, Any], prefix: tuple = ()) -> None:
+def _validate_config(cls: type, options: Mapping[str, Any], prefix: tuple[str, ...] = ()) -> None:
     """Validate ``options`` as ``cls`` fields with pydantic (types, then the config's own checks).
 
     At the top level the study's own keys (:data:`OWNED`) are refused; a teacher's options
@@ -75,7 +76,7 @@ def _validate_config(cls: type, options: Mapping[str, Any], prefix: tuple = ()) 
     owned = (
         OWNED if not prefix else {k: v for k, v in OWNED.items() if k not in ("episodes", "max_env_steps")}
     )
-    problems: list[dict[str, Any]] = []
+    problems: list[InitErrorDetails] = []
     for key, value in options.items():
         if key in owned:
             where = owned[key] if not prefix else "the runner (a teacher is not evaluated)"
@@ -96,7 +97,7 @@ def _validate_config(cls: type, options: Mapping[str, Any], prefix: tuple = ()) 
     except ValidationError as exc:
         if not prefix:
             raise
-        moved = [
+        moved: list[InitErrorDetails] = [
             {"type": e["type"], "loc": (*prefix, *e["loc"]), "input": e.get("input"), "ctx": e.get("ctx", {})}
             for e in exc.errors(include_url=False)
         ]

@@ -65,6 +65,10 @@ class EpisodeRecord:
         return out
 
 
+_FLOAT_STATISTICS = ("mean_return", "std_return", "min_return", "max_return", "mean_length")
+"""The statistics of ``EvaluationResult.summary()`` an :class:`EvaluationRecord` keeps as floats."""
+
+
 @dataclass(frozen=True)
 class EvaluationRecord:
     """A greedy evaluation (``cartpole_lab.evaluate``) after ``episode`` training episodes.
@@ -111,22 +115,27 @@ class EvaluationRecord:
     def of(
         cls, result: Any, *, episode: int, env_steps: int, teacher_steps: int, wall_seconds: float
     ) -> EvaluationRecord:
-        """The record of an :class:`~cartpole_lab.evaluation.EvaluationResult` made during training."""
-        r = result.returns
+        """The record of an :class:`~cartpole_lab.evaluation.EvaluationResult` made during training.
+
+        Its statistics are the result's own (``EvaluationResult.summary()``, as a study's
+        ``RunContext.evaluate`` records them): nothing is computed twice.
+        """
+        summary = result.summary()
         return cls(
             episode=int(episode),
             env_steps=int(env_steps),
             teacher_steps=int(teacher_steps),
-            mean_return=float(r.mean()),
-            std_return=float(r.std()),
-            min_return=float(r.min()),
-            max_return=float(r.max()),
-            episodes=int(result.episodes),
-            seed=int(result.seed),
+            **{key: float(summary[key]) for key in _FLOAT_STATISTICS},
+            episodes=int(summary["episodes"]),
+            seed=int(summary["seed"]),
             wall_seconds=float(wall_seconds),
-            mean_length=float(result.lengths.mean()),
-            eval_env_steps=int(result.steps),
+            eval_env_steps=int(summary["steps"]),
         )
+
+    def statistics(self) -> dict[str, Any]:
+        """Every field but where it was made (``episode``, ``env_steps``), by name: a study's
+        ``record_evaluation(episode, env_steps, **record.statistics())``."""
+        return {k: v for k, v in dataclasses.asdict(self).items() if k not in ("episode", "env_steps")}
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dict (with ``"kind": "evaluation"``)."""

@@ -162,20 +162,7 @@ class _Forward:
                 wall_seconds=record.wall_seconds,
             )
         else:
-            ctx.record_evaluation(
-                record.episode,
-                record.env_steps,
-                record.mean_return,
-                episodes=record.episodes,
-                seed=record.seed,
-                std_return=record.std_return,
-                min_return=record.min_return,
-                max_return=record.max_return,
-                mean_length=record.mean_length,
-                teacher_steps=record.teacher_steps,
-                wall_seconds=record.wall_seconds,
-                eval_env_steps=record.eval_env_steps,
-            )
+            ctx.record_evaluation(record.episode, record.env_steps, **record.statistics())
 
 
 def _protocol(ctx: RunContext, by_steps: bool = False) -> dict[str, Any]:

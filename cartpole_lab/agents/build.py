@@ -42,9 +42,9 @@ import gymnasium as gym
 from pydantic import ValidationError
 from pydantic_core import InitErrorDetails
 
+from cartpole_lab.agents import presets
 from cartpole_lab.agents.config import DDQNConfig, HillClimbingConfig
 from cartpole_lab.agents.hill_climbing import train_hill_climbing
-from cartpole_lab.agents.presets import preset_config
 from cartpole_lab.agents.records import Callback, TrainingResult
 from cartpole_lab.agents.teachers import HC_TEACHER, Teacher, make_teacher
 from cartpole_lab.envs.registration import DEFAULT_ENV_ID, resolve_env_id
@@ -188,20 +188,13 @@ def trainer_rules(trainer: str) -> TrainerRules:
 def merge_preset(
     preset: Any, options: Mapping[str, Any], *, leave_out: Sequence[str] = (), spelling: Spelling = STUDY_KEYS
 ) -> dict[str, Any]:
-    """The config keys of a run: the values of ``preset`` (but ``leave_out``), then ``options`` over them.
-
-    Without a preset, ``options`` unchanged. An unknown preset, or one that is not a name, raises
-    :class:`RunSpecError` on ``preset``.
-    """
-    if preset is None:
-        return dict(options)
-    if not isinstance(preset, str):
-        raise _refuse("preset", f"expected a preset name, got {preset!r}", preset, spelling)
+    """The config keys of a run: :func:`cartpole_lab.agents.presets.merge_preset` (the values of
+    ``preset`` but ``leave_out``, then ``options`` over them); a bad preset is a
+    :class:`RunSpecError` on ``preset``."""
     try:
-        values = preset_config(preset)
+        return presets.merge_preset(preset, options, leave_out)
     except ValueError as exc:
         raise _refuse("preset", str(exc), preset, spelling) from None
-    return {**{k: v for k, v in values.items() if k not in leave_out}, **options}
 
 
 def check_teacher(name: Any, spelling: Spelling = STUDY_KEYS) -> str:

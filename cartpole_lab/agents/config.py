@@ -20,7 +20,7 @@ from pydantic import ConfigDict, Field, StrictBool, ValidationError, model_valid
 from pydantic.dataclasses import dataclass
 from pydantic_core import InitErrorDetails, PydanticCustomError
 
-from cartpole_lab.agents.presets import preset_config
+from cartpole_lab.agents.presets import merge_preset
 
 PositiveInt = Annotated[int, Field(gt=0)]
 NonNegativeInt = Annotated[int, Field(ge=0)]
@@ -352,7 +352,7 @@ class DDQNConfig(_Config):
             Unknown preset (the message names the known ones), or a bad override
             (:class:`pydantic.ValidationError`).
         """
-        return cls.from_dict({**preset_config(name), **overrides})
+        return cls.from_dict(merge_preset(name, overrides))
 
     def lr_at(self, progress: float) -> float:
         """The learning rate at ``progress`` (the spent fraction of the budget, see ``lr_schedule``)."""

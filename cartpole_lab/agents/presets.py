@@ -8,7 +8,8 @@ their defaults). A description states what its preset measured in the report it 
 ``report``, says :data:`NOT_MEASURED` and quotes no number: :func:`description_problems` checks it
 (every number of the description must be one of the report's, at the description's precision).
 ``DDQNConfig.preset(name, **overrides)`` builds one; ``cartpole-lab train ddqn --preset NAME`` and a
-study method's ``preset = "NAME"`` use the same file. ``cartpole-lab tune ... --save-preset NAME``
+study method's ``preset = "NAME"`` use the same file, all through :func:`merge_preset` (the preset's
+values, then the given keys over them). ``cartpole-lab tune ... --save-preset NAME``
 writes a table into it.
 
 Example::
@@ -25,7 +26,7 @@ import csv
 import json
 import re
 import tomllib
-from collections.abc import Iterator
+from collections.abc import Collection, Iterator, Mapping
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -127,6 +128,20 @@ def get_preset(name: str) -> Preset:
 def preset_config(name: str) -> dict[str, Any]:
     """The ``DDQNConfig`` fields preset ``name`` sets (a copy); unknown name → ``ValueError``."""
     return dict(get_preset(name).config)
+
+
+def merge_preset(name: Any, options: Mapping[str, Any], leave_out: Collection[str] = ()) -> dict[str, Any]:
+    """The one way a preset is used: its values (but ``leave_out``), then ``options`` over them.
+
+    ``name`` ``None``: ``options`` unchanged. An unknown preset, or one that is not a name, raises
+    ``ValueError``.
+    """
+    if name is None:
+        return dict(options)
+    if not isinstance(name, str):
+        raise ValueError(f"expected a preset name, got {name!r}")
+    values = preset_config(name)
+    return {**{k: v for k, v in values.items() if k not in leave_out}, **options}
 
 
 # --- descriptions quote measured numbers ------------------------------------------------------------

@@ -19,8 +19,8 @@ from typing import Any
 
 import numpy as np
 
+from cartpole_lab.agents.build import AgentRun
 from cartpole_lab.agents.records import EvaluationRecord, TrainingDiverged, TrainingResult
-from cartpole_lab.agents.teachers import make_teacher
 from cartpole_lab.envs.registration import register_envs
 from cartpole_lab.report.measures import GreedyCurve, normalised_auc, sample_efficiency, task_of
 from cartpole_lab.report.stats import STATISTICS
@@ -113,8 +113,6 @@ def run_trial(trial: Any, space: TuneSpace) -> float:
     InvalidTrialParameters
         The sampled combination is not a valid config (the trial fails; the tuning goes on).
     """
-    from cartpole_lab.agents.ddqn import train_ddqn_ensemble  # torch: loaded only to train
-
     register_envs()
     start = time.perf_counter()
     params = suggest(trial, space)
@@ -125,30 +123,18 @@ def run_trial(trial: Any, space: TuneSpace) -> float:
     task = task_of(space.env)
     if not math.isfinite(task.max_return):
         raise ValueError(f"env {space.env!r}: no maximum return (max_episode_steps) to normalise by")
-    teachers, charges = None, [0] * len(space.seeds)
-    if space.teacher is not None:
-        made = [
-            make_teacher(
-                space.teacher,
-                seed=s,
-                env_id=space.env,
-                env_kwargs=space.env_options,
-                options=space.teacher_options,
-            )
-            for s in space.seeds
-        ]
-        teachers, charges = [t.policy for t in made], [t.env_steps for t in made]
-    progress = _Progress(space, trial, task.max_return)
-    results: list[TrainingResult] = train_ddqn_ensemble(
+    agent_run = AgentRun(
+        "ddqn",
         config,
-        space.seeds,
         env_id=space.env,
-        env_kwargs=space.env_options,
-        teacher=teachers,
-        teacher_name=space.teacher,
-        callback=progress,
-        charge_steps=charges,
+        env_kwargs=dict(space.env_options),
+        teacher_env_kwargs=dict(space.env_options),
+        teacher=space.teacher,
+        teacher_options=dict(space.teacher_options),
     )
+    teachers = [agent_run.make_teacher(seed) for seed in space.seeds]  # a trained one's steps are charged
+    progress = _Progress(space, trial, task.max_return)
+    results: list[TrainingResult] = agent_run.train(space.seeds, teachers=teachers, callback=progress)
     failed = [f"seed {r.seed}: {r.failed}" for r in results if r.failed]
     if failed:
         raise TrainingDiverged("; ".join(failed))

@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -85,8 +85,8 @@ class TrainerRules:
         return key not in self.refuses
 
     def config_keys(self) -> set[str]:
-        """The config's field names."""
-        return {f.name for f in fields(self.config_class)}
+        """The keys its config takes (``field_names()``)."""
+        return set(self.config_class.field_names())
 
 
 TRAINERS: dict[str, TrainerRules] = {
@@ -236,9 +236,7 @@ def _teacher_rules(
 ) -> None:
     """Check the teacher against the config keys ``values`` (filling in ``prefill_default``)."""
     if not rules.takes("teacher"):
-        if teacher is not None or "prefill_episodes" in values:
-            raise _refuse("teacher", rules.refuses["teacher"], teacher, spelling)
-        return
+        return  # a teacher given to it is refused first, by build_run
     if teacher is None:
         if teacher_options is not None:
             hint = spelling.setting("teacher", "TEACHER")

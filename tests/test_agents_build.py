@@ -65,8 +65,19 @@ options = { actuator_latency = 2 }
 """
 
 # The study's protocol as flags: its budget and evaluations, a diverged seed recorded.
-PROTOCOL = ["--episodes", "7", "--eval-every", "3", "--eval-episodes", "2", "--eval-seed", "123",
-            "--no-final-eval", "--actuator-latency", "2"]  # fmt: skip
+PROTOCOL = [
+    "--episodes",
+    "7",
+    "--eval-every",
+    "3",
+    "--eval-episodes",
+    "2",
+    "--eval-seed",
+    "123",
+    "--no-final-eval",
+    "--actuator-latency",
+    "2",
+]
 DDQN_PROTOCOL = [*PROTOCOL, "--on-divergence", "record", "--eval-every-steps", "0"]
 
 CLI = {
@@ -134,21 +145,36 @@ def test_the_cli_prefills_its_default_only_where_nothing_else_says() -> None:
         ({"trainer": "hill-climbing", "teacher": "lqr"}, "teacher", "--prefill: hill-climbing has no replay"),
         ({"trainer": "hill-climbing", "preset": "stable"}, "preset", "--preset: the presets are DDQN's"),
         ({"trainer": "ddqn", "preset": "nope"}, "preset", "--preset: unknown preset 'nope'"),
-        ({"trainer": "ddqn", "preset": "jsrl"}, "teacher",
-         "--preset jsrl: needs a teacher (--prefill TEACHER"),
+        (
+            {"trainer": "ddqn", "preset": "jsrl"},
+            "teacher",
+            "--preset jsrl: needs a teacher (--prefill TEACHER",
+        ),
         ({"trainer": "ddqn", "options": {"guided_steps": 5}}, "teacher", "--guided-steps: needs a teacher"),
-        ({"trainer": "ddqn", "teacher_options": {"q": 1}}, "teacher_options",
-         "--teacher-option: given without"),
-        ({"trainer": "ddqn", "teacher": "nosuch", "options": {"prefill_episodes": 1}}, "teacher",
-         "--prefill: unknown policy 'nosuch'"),
+        (
+            {"trainer": "ddqn", "teacher_options": {"q": 1}},
+            "teacher_options",
+            "--teacher-option: given without",
+        ),
+        (
+            {"trainer": "ddqn", "teacher": "nosuch", "options": {"prefill_episodes": 1}},
+            "teacher",
+            "--prefill: unknown policy 'nosuch'",
+        ),
         ({"trainer": "hill-climbing", "options": {"lr": 0.1}}, "lr", "--lr: not an option of hill-climbing"),
         ({"trainer": "hill-climbing", "shaping": "barrier"}, "shaping", "--shaping: hill climbing scores"),
-        ({"trainer": "ddqn", "shaping_options": {"scale": 2}}, "shaping_options",
-         "--shaping-option: given without"),
-        ({"trainer": "ddqn", "env_id": "CartPole-v1", "effects": {"actuator_latency": 2}}, "env",
-         "--env CartPole-v1: effect and --param flags need a cartpole_lab environment"),
+        (
+            {"trainer": "ddqn", "shaping_options": {"scale": 2}},
+            "shaping_options",
+            "--shaping-option: given without",
+        ),
+        (
+            {"trainer": "ddqn", "env_id": "CartPole-v1", "effects": {"actuator_latency": 2}},
+            "env",
+            "--env CartPole-v1: effect and --param flags need a cartpole_lab environment",
+        ),
     ],
-)  # fmt: skip
+)
 def test_each_rule_is_one_error_located_on_its_key(kwargs: dict, key: str, cli_text: str) -> None:
     trainer = kwargs.pop("trainer")
     with pytest.raises(RunSpecError) as in_study:

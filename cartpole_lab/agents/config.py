@@ -21,7 +21,7 @@ from pydantic import ConfigDict, Field, StrictBool, ValidationError, model_valid
 from pydantic.dataclasses import dataclass
 from pydantic_core import InitErrorDetails, PydanticCustomError
 
-from cartpole_lab.agents.presets import preset_config
+from cartpole_lab.agents.presets import merge_preset
 
 PositiveInt = Annotated[int, Field(gt=0)]
 NonNegativeInt = Annotated[int, Field(ge=0)]
@@ -421,7 +421,7 @@ class DDQNConfig(_Config):
             Unknown preset (the message names the known ones), or a bad override
             (:class:`pydantic.ValidationError`).
         """
-        return cls.from_dict({**preset_config(name), **overrides})
+        return cls.from_dict(merge_preset(name, overrides))
 
     @functools.cached_property
     def evaluation(self) -> EvaluationConfig:

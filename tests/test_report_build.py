@@ -351,7 +351,7 @@ def test_a_run_that_stops_before_the_budget_keeps_its_final_policy(tmp_path):
     for run in records.select("ddqn-report", "nominal"):  # as if it had stopped at its 195 rule
         run.evaluations = {k: v[:2] for k, v in run.evaluations.items()}
     analysis = analyse(records)
-    assert analysis.auc_budget("nominal") == 110_000  # not ddqn-report's 2,500, not hc's 15,000
+    assert analysis.budget.steps == 110_000  # not ddqn-report's 2,500, not hc's 15,000
     # its last evaluation (50) holds from step 2,500 to the budget: 50 / 500, not n/a and not 0
     assert analysis.group("ddqn-report", "nominal").values("auc") == pytest.approx([0.1] * 5)
     assert analysis.group("ddqn", "nominal").values("auc") == pytest.approx([33_050_000 / 55e6] * 4)

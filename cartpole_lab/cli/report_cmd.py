@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import argparse
 
-from cartpole_lab.report.build import build_report, write_index
-from cartpole_lab.report.readme import update_readme
+from cartpole_lab.report.build import build_report
+from cartpole_lab.report.readme import update_readme, write_index
 
 
 def register(sub: argparse._SubParsersAction) -> None:

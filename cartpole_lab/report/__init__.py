@@ -14,7 +14,7 @@ from typing import Any
 _EXPORTS = {
     "BuiltReport": "build",
     "build_report": "build",
-    "write_index": "build",
+    "write_index": "readme",
     "RunRecord": "records",
     "StudyRecords": "records",
     "load_run": "records",

@@ -364,10 +364,6 @@ class StudyAnalysis:
         """Method names in order."""
         return list(dict.fromkeys(g.method for g in self.groups))
 
-    def auc_budget(self, variant: str | None = None) -> float:
-        """The env-step budget of every area under the greedy curve (the same on every variant)."""
-        return self.budget.steps
-
     def reference(self, variant: str) -> Group | None:
         """The method every learner is compared with on a variant: the first plain DDQN, else the
         first trained group."""

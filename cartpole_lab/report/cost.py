@@ -25,6 +25,7 @@ import numpy as np
 
 from cartpole_lab.report import stats
 from cartpole_lab.report.analysis import StudyAnalysis
+from cartpole_lab.report.formatting import format_amount
 from cartpole_lab.report.measures import SOLVE_TOLERANCE
 from cartpole_lab.report.targets import training_seconds, wall_seconds_to_threshold
 
@@ -124,12 +125,6 @@ def cost_rows(analysis: StudyAnalysis, seed: int = 0) -> list[dict[str, Any]]:
     return rows
 
 
-def _fmt(x: float, unit: str = "") -> str:
-    if not math.isfinite(x):
-        return "not reached" if x == math.inf else "n/a"
-    return f"{x:,.0f}{unit}" if unit == "" else f"{x:,.1f}{unit}"
-
-
 def _keeping(r: Mapping[str, Any], statistic: str) -> str:
     s = statistic.upper()
     stab, last = r.get(f"stability_{statistic}", math.nan), r.get(f"final_last_{statistic}", math.nan)
@@ -140,9 +135,9 @@ def _keeping(r: Mapping[str, Any], statistic: str) -> str:
 
 def _reach(r: Mapping[str, Any], statistic: str) -> str:
     s = statistic.upper()
-    last = "" if not math.isfinite(r["steps_max"]) else f", the last seed by {_fmt(r['steps_max'])}"
+    last = "" if not math.isfinite(r["steps_max"]) else f", the last seed by {format_amount(r['steps_max'])}"
     return (
-        f"{r['method']} ({s} {_fmt(r[f'steps_{statistic}'])} env steps over every seed, "
+        f"{r['method']} ({s} {format_amount(r[f'steps_{statistic}'])} env steps over every seed, "
         f"{r['solved']}/{r['seeds']} solved{last})"
     )
 
@@ -206,7 +201,8 @@ def what_to_use(rows: Sequence[Mapping[str, Any]], statistic: str = "iqm") -> st
     wall = key("wall_to_threshold")(by_wall)
     if math.isfinite(wall):
         text += (
-            f"; fewest wall seconds among those that stay solved: {by_wall['method']} ({s} {_fmt(wall, ' s')}"
+            "; fewest wall seconds among those that stay solved: "
+            f"{by_wall['method']} ({s} {format_amount(wall, ' s')}"
             f"; machine-dependent)"
         )
     return text + "."

@@ -1,81 +1,479 @@
-"""How a study report reads: the Markdown blocks of ``index.md`` and the headline table.
+"""How a study report reads: the Markdown blocks of ``index.md``, one function per section.
 
-:func:`report_blocks` lays out what :func:`~cartpole_lab.report.build.build_report` computed
-(provenance, headline, the claims and our questions, figures, tables, the spec) as
-:mod:`~cartpole_lab.report.document` blocks; :func:`headline_table` is shared with the index
-(``report/README.md``) and the README's generated headline block.
+:func:`~cartpole_lab.report.build.build_report` computes everything a report shows and hands it over
+as one :class:`ReportContext`; :func:`report_blocks` lays it out as
+:mod:`~cartpole_lab.report.document` blocks by calling each section of :data:`SECTIONS` in order
+(the header, runs that did not complete, targets, headline, cost, who wins on each plant, the claims
+of the seed report, our questions, figures, tables, the spec). :func:`headline_table` is shared with
+the index (``report/README.md``) and the README's generated headline block.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from cartpole_lab.report import analysis as an
-from cartpole_lab.report import document as doc
 from cartpole_lab.report import stats
+from cartpole_lab.report.analysis import EARLY_EPISODES, StudyAnalysis
 from cartpole_lab.report.claims import ALPHA, CORRECTION, ClaimResult, correction_summary
 from cartpole_lab.report.cost import STAYS_NOTE, WALL_NOTE, what_to_use
+from cartpole_lab.report.document import Block, Bullets, Code, Heading, Image, Paragraph, Table
 from cartpole_lab.report.figures import Figure
+from cartpole_lab.report.formatting import (
+    format_ci,
+    format_number,
+    format_p_value,
+    format_steps,
+    format_value,
+    format_worst_seed,
+)
 from cartpole_lab.report.records import StudyRecords
-from cartpole_lab.report.targets import format_number
-from cartpole_lab.report.teacher import moonshot, win_lines
+from cartpole_lab.report.teacher import beat_the_teacher, win_lines
+
+Rows = Mapping[str, list[dict[str, Any]]]
 
 
-def format_value(x: Any, digits: int = 1) -> str:
-    if x is None:
-        return ""
-    if isinstance(x, float):
-        if math.isnan(x):
-            return "n/a"
-        if math.isinf(x):
-            return "never" if x > 0 else "-inf"
-        return f"{x:,.{digits}f}"
-    return str(x)
+@dataclass(frozen=True)
+class ReportContext:
+    """Everything one study report shows, computed by
+    :func:`~cartpole_lab.report.build.build_report`: each section of :data:`SECTIONS` reads it."""
+
+    name: str
+    """The study's name."""
+    spec: Mapping[str, Any]
+    """The parsed study spec (or the records' manifest's copy)."""
+    spec_text: str
+    """The spec's TOML as written (``""`` when the study was given by name)."""
+    records: StudyRecords
+    analysis: StudyAnalysis
+    tables: Rows
+    """The report's tables by name (``headline``, ``sample_efficiency``, ``who_wins``, ...): rows of
+    flat dicts, as written to ``tables/NAME.csv``."""
+    claims: Sequence[ClaimResult]
+    """The seed report's claims, tested."""
+    questions: Sequence[ClaimResult]
+    """Our questions, tested."""
+    figures: Sequence[Figure]
+    animation_files: Sequence[Path]
+    animation_note: str
+    """Why there is no animation (``""``: there is one, or none was asked for)."""
+    provenance: Mapping[str, Any]
+    """``report.json``'s ``provenance``: spec, code versions, records' age, quick, statistic, ..."""
+    directory: Path
+    """The report's folder (``out_dir / NAME``)."""
+
+    @property
+    def statistic(self) -> str:
+        """The aggregate across seeds (``iqm``, ``median`` or ``mean``)."""
+        return self.analysis.statistic
+
+    @property
+    def statistic_label(self) -> str:
+        """The aggregate as the text names it (``IQM``)."""
+        return self.statistic.upper()
+
+    @property
+    def multi_variant(self) -> bool:
+        """Whether the study has more than one variant."""
+        return len(self.analysis.variants) > 1
 
 
-def format_ci(row: Mapping[str, Any], key: str, digits: int = 1, scale: float = 1.0) -> str:
-    nan = float("nan")  # a digest of an older report may lack a column
-    est = stats.Estimate(row.get(key, nan), row.get(f"{key}_ci_low", nan), row.get(f"{key}_ci_high", nan), 0)
-    if not np.isfinite(est.value):
-        return "n/a"
-    v, lo, hi = est.value * scale, est.low * scale, est.high * scale
-    if not (np.isfinite(lo) and np.isfinite(hi)):
-        return f"{v:,.{digits}f}"
-    return f"{v:,.{digits}f} [{lo:,.{digits}f}, {hi:,.{digits}f}]"
+# --- the sections, in the order of the report ----------------------------------------------------
 
 
-def format_steps(row: Mapping[str, Any], key: str, digits: int = 0) -> str:
-    """A steps (or seconds) statistic with its CI, ``inf`` (a never-solved seed in the middle half)
-    as "not reached"."""
-    nan = float("nan")
-    value, lo, hi = row.get(key, nan), row.get(f"{key}_ci_low", nan), row.get(f"{key}_ci_high", nan)
+def header_section(context: ReportContext) -> list[Block]:
+    """The title, the study's description and what the numbers are: spec, records, runs, statistic."""
+    provenance, records, analysis = context.provenance, context.records, context.analysis
+    title = f"Study report: {context.name}" + (" (quick)" if provenance["quick"] else "")
+    blocks: list[Block] = [Heading(title, 1)]
+    if context.spec.get("description"):
+        blocks.append(Paragraph(str(context.spec["description"]).strip()))
+    # Only what changes with the numbers: the build's date, machine and timings are in report.json.
+    stale = provenance.get("records_stale_text")
+    blocks.append(
+        Bullets(
+            (
+                f"Study spec: `{provenance['spec']}`; records written by code version "
+                f"`{provenance['records_code_version']}`"
+                + (f" ({stale})" if stale else "")
+                + " (the report's own build, date, machine and timings: [report.json](report.json))",
+                f"Runs: {len(records.complete)} complete, {len(records.failed)} failed, "
+                f"{len(records.incomplete)} incomplete, over {len(analysis.methods)} methods x "
+                f"{len(analysis.variants)} variants",
+                f"Statistics: {context.statistic_label} across seeds; 95% percentile-bootstrap confidence "
+                "intervals over seeds (scipy.stats.bootstrap); probability of improvement from the "
+                "Mann-Whitney U statistic. Every measure is defined in docs/report.md.",
+                f"Area under the greedy curve: over {analysis.budget.text}, the same budget for every "
+                "method and variant",
+            )
+        )
+    )
+    return blocks
 
-    def one(x: float) -> str:
-        return "not reached" if x == math.inf else f"{x:,.{digits}f}"
 
-    if not isinstance(value, (int, float)) or math.isnan(value):
-        return "n/a"
-    if value == lo == hi == math.inf:
-        return "not reached"
-    if (
-        not (isinstance(lo, (int, float)) and isinstance(hi, (int, float)))
-        or math.isnan(lo)
-        or math.isnan(hi)
-    ):
-        return one(value)
-    return f"{one(value)} [{one(lo)}, {one(hi)}]"
-
-
-def _solved(r: Mapping[str, Any], key: str) -> str:
-    return f"{format_steps(r, key)} ({r['solved']}/{r['seeds']} solved)"
+def failed_runs_section(context: ReportContext) -> list[Block]:
+    """The runs that failed or did not finish (nothing when every run completed)."""
+    records = context.records
+    if not (records.failed or records.incomplete):
+        return []
+    rows = [(r.run_id, r.method, r.variant, str(r.seed), r.status, r.error) for r in records.failed]
+    rows += [(r.run_id, r.method, r.variant, str(r.seed), r.status, "") for r in records.incomplete]
+    return [
+        Heading("Runs that did not complete"),
+        Table(("run", "method", "variant", "seed", "status", "error"), tuple(rows)),
+        Paragraph("The statistics below use the complete runs only."),
+    ]
 
 
-def headline_table(rows: Sequence[Mapping[str, Any]], statistic: str) -> doc.Table:
+def targets_section(context: ReportContext) -> list[Block]:
+    """The declared targets (:func:`targets_blocks`)."""
+    return targets_blocks(context.tables.get("targets", []))
+
+
+def headline_section(context: ReportContext) -> list[Block]:
+    """The headline table (:func:`headline_table`) and what its columns measure."""
+    analysis, label = context.analysis, context.statistic_label
+    thresholds = sorted({f"{g.task.threshold:g}" for g in analysis.groups if g.task and g.trained})
+    return [
+        Heading("Headline"),
+        headline_table(context.tables["headline"], context.statistic),
+        Paragraph(
+            "Greedy env steps: environment steps until the first periodic greedy evaluation whose mean "
+            f"return reaches the task's threshold ({', '.join(thresholds) or 'n/a'}), the teacher's steps "
+            f'charged; the {label} is over every seed, a seed that never solved counting as infinite ("not '
+            'reached" when one is in the middle half), and the solved count is beside it. Own env '
+            "steps: the same without the teacher's. Stability: after the first solve, the share of later "
+            "greedy evaluations still at the threshold; 0 for a seed that never solved (a seed whose first "
+            "solve is its last evaluation is judged by its final evaluation). Final: the last checkpoint "
+            "and the best one (selected on the periodic evaluations, whose episodes are disjoint from the "
+            "final ones), both on the same final episodes. " + headline_note(context.tables["headline"])
+        ),
+    ]
+
+
+def cost_section(context: ReportContext) -> list[Block]:
+    """What reaching and keeping the threshold cost (:func:`cost_blocks`)."""
+    return cost_blocks(context.tables.get("cost", []), context.statistic)
+
+
+def who_wins_section(context: ReportContext) -> list[Block]:
+    """Who wins on each plant and the beat-the-teacher target (:func:`who_wins_blocks`)."""
+    return who_wins_blocks(context.tables.get("who_wins", []), context.statistic)
+
+
+def claims_section(context: ReportContext) -> list[Block]:
+    """The seed report's claims, tested (or why this study tests none)."""
+    claims = context.claims
+    blocks: list[Block] = [Heading("Claims of the project report")]
+    if not claims:
+        blocks.append(
+            Paragraph(
+                "This study runs none of the seed report's own methods on its set-up, so it tests none of "
+                "its claims (" + _SCOPE_RULE + ")."
+            )
+        )
+        return blocks
+    blocks.append(Paragraph(_verdict_counts(claims) + " " + _SCOPE + " " + _RULE))
+    blocks.append(claims_table(claims, context.multi_variant, True))
+    blocks.append(Paragraph(correction_summary(claims)))
+    return blocks
+
+
+def questions_section(context: ReportContext) -> list[Block]:
+    """Our questions, tested (nothing when the study asks none)."""
+    questions = context.questions
+    if not questions:
+        return []
+    return [
+        Heading("Our questions"),
+        Paragraph(_verdict_counts(questions) + " Not claims of the project report. " + _RULE),
+        claims_table(questions, context.multi_variant, False),
+        Paragraph(correction_summary(questions)),
+    ]
+
+
+def figures_section(context: ReportContext) -> list[Block]:
+    """Every figure, then the animation (or why it was not made)."""
+    blocks: list[Block] = [Heading("Figures")]
+    for figure in context.figures:
+        others = tuple(file for file in figure.files if file != figure.png)
+        blocks.append(Image(figure.title, figure.caption, figure.png, others))
+    animation_files = context.animation_files
+    if animation_files:
+        gif = next((path for path in animation_files if path.suffix == ".gif"), None)
+        others = tuple(
+            path.relative_to(context.directory).as_posix() for path in animation_files if path != gif
+        )
+        if gif is not None:
+            blocks.append(
+                Image(
+                    "Policies side by side",
+                    "The study's policies from the same initial state, with the same pushes.",
+                    gif.relative_to(context.directory).as_posix(),
+                    others,
+                )
+            )
+    if context.animation_note:
+        blocks.append(Paragraph(f"Animation: {context.animation_note}."))
+    return blocks
+
+
+def sample_efficiency_section(context: ReportContext) -> list[Block]:
+    """Greedy sample efficiency per method and variant, with the area under the greedy curve."""
+    rows = context.tables["sample_efficiency"]
+    if not rows:
+        return []
+    statistic, label, budget = context.statistic, context.statistic_label, context.analysis.budget
+    table = [
+        (
+            r["method"],
+            r["variant"],
+            f"{r['threshold']:g}",
+            f"{r['solved']}/{r['seeds']}",
+            format_steps(r, f"steps_{statistic}"),
+            format_steps(r, f"own_steps_{statistic}"),
+            format_steps(r, f"episodes_{statistic}"),
+            format_steps(r, "median_steps_all_seeds"),
+            r.get("auc_status") or format_ci(r, f"auc_{statistic}", 3),
+            format_ci(r, f"first_eval_{statistic}"),
+        )
+        for r in rows
+    ]
+    budget_steps = format_steps({"budget": budget.steps}, "budget")
+    header = (
+        "method",
+        "variant",
+        "threshold",
+        "solved",
+        f"env steps, teacher charged ({label}, every seed)",
+        "own env steps",
+        "training episodes",
+        "median env steps, all seeds",
+        f"area under greedy curve (budget {budget_steps} env steps)",
+        "first greedy evaluation",
+    )
+    return [
+        Heading("Greedy sample efficiency", 3),
+        Table(header, tuple(table), "tables/sample_efficiency.csv"),
+        Paragraph(
+            "Area under the greedy curve: the greedy return as a step function of environment steps "
+            "(teacher charged; 0 before the first evaluation), integrated over the study's budget of "
+            f"{budget.text}, the same for every method and variant, and divided by budget x "
+            "maximum return. A run that stopped training before the budget keeps its final policy: its "
+            "last evaluation holds until the budget. A method whose teacher costs more than the budget "
+            "has no area (its reason stands in the column) and is not compared on it. First greedy "
+            "evaluation: before the first own step (after any prefill or pretraining)."
+        ),
+    ]
+
+
+def stability_section(context: ReportContext) -> list[Block]:
+    """Stability after the first solve per method and variant."""
+    rows = context.tables["stability"]
+    if not rows:
+        return []
+    statistic, label = context.statistic, context.statistic_label
+    table = [
+        (
+            r["method"],
+            r["variant"],
+            f"{r['seeds_solved']}/{r['seeds']}"
+            + (f" ({r['seeds_unknown']} unknown)" if r["seeds_unknown"] else ""),
+            format_ci(r, f"stability_{statistic}", 2),
+            str(r["seeds_stability_ge_0.9"]),
+            format_ci(r, f"best_last_gap_{statistic}"),
+        )
+        for r in rows
+    ]
+    header = (
+        "method",
+        "variant",
+        "seeds solved",
+        f"stability ({label} over every seed, never solved = 0 [95% CI])",
+        "seeds with stability >= 0.9",
+        "best - last greedy evaluation",
+    )
+    return [Heading("Stability", 3), Table(header, tuple(table), "tables/stability.csv")]
+
+
+def final_return_section(context: ReportContext) -> list[Block]:
+    """The final greedy return on the last checkpoint and the best."""
+    rows = context.tables["final_performance"]
+    if not rows:
+        return []
+    statistic, label = context.statistic, context.statistic_label
+    table = [
+        (
+            r["method"],
+            r["variant"],
+            str(r["runs"]),
+            format_ci(r, f"last_{statistic}"),
+            format_ci(r, f"best_{statistic}"),
+            f"{r['seeds_at_threshold_last']}/{r['runs']}",
+            format_value(r["median_last"]),
+        )
+        for r in rows
+    ]
+    header = (
+        "method",
+        "variant",
+        "runs",
+        f"last checkpoint ({label} [95% CI])",
+        "best checkpoint",
+        "seeds at threshold (last)",
+        "median (last)",
+    )
+    return [Heading("Final greedy return", 3), Table(header, tuple(table), "tables/final_performance.csv")]
+
+
+def improvement_section(context: ReportContext) -> list[Block]:
+    """The probability of improvement of each learner over the reference learner."""
+    rows = context.tables["probability_of_improvement"]
+    if not rows:
+        return []
+    table = [(r["x"], r["y"], r["measure"], format_ci(r, "p_improvement", 2), r["verdict"]) for r in rows]
+    header = (
+        "X",
+        "Y (reference)",
+        "measure",
+        "P(X better than Y) [95% CI]",
+        "X better? (95% CI alone, no correction)",
+    )
+    return [
+        Heading("Probability of improvement over the reference learner", 3),
+        Table(header, tuple(table), "tables/probability_of_improvement.csv"),
+    ]
+
+
+def training_returns_section(context: ReportContext) -> list[Block]:
+    """The secondary measures on the epsilon-greedy training episodes."""
+    rows = context.tables["training_returns"]
+    if not rows:
+        return []
+    statistic = context.statistic
+    groups = context.analysis.groups
+    horizon_500 = any(g.task and g.task.horizon == int(stats.MAX_RETURN) for g in groups)
+    table = []
+    for r in rows:
+        cells = [
+            r["method"],
+            r["variant"],
+            f"{r['solved_195']}/{r['seeds']}",
+            format_steps(r, f"episodes_195_{statistic}"),
+            f"{r['solved_475']}/{r['seeds']}",
+            format_steps(r, f"steps_475_{statistic}"),
+            format_ci(r, f"early_return_{statistic}"),
+        ]
+        if horizon_500:
+            cells.append(format_ci(r, f"overall_accuracy_{statistic}", 1, 100.0))
+        table.append(tuple(cells))
+    header = [
+        "method",
+        "variant",
+        "solved 195 (100-episode mean)",
+        "training episodes to 195",
+        "solved 475",
+        "env steps to 475",
+        f"mean return, first {EARLY_EPISODES} episodes",
+    ]
+    if horizon_500:
+        header.append("overall accuracy (% of 500)")
+    return [
+        Heading("Secondary: epsilon-greedy training returns", 3),
+        Table(tuple(header), tuple(table), "tables/training_returns.csv"),
+        Paragraph(
+            "Measured on the training episodes, exploration included: full 100-episode windows only "
+            "(the report's code also accepted shorter ones, defect 3), steps counted with the teacher's."
+        ),
+    ]
+
+
+def robustness_section(context: ReportContext) -> list[Block]:
+    """The final return under each evaluation condition."""
+    rows = context.tables["robustness"]
+    if not rows:
+        return []
+    statistic = context.statistic
+    table = [
+        (r["method"], r["variant"], r["condition"], str(r["runs"]), format_ci(r, f"return_{statistic}"))
+        for r in rows
+    ]
+    header = ("method", "variant", "condition", "runs", f"final return, {context.statistic_label} [95% CI]")
+    return [Heading("Robustness", 3), Table(header, tuple(table), "tables/robustness.csv")]
+
+
+def control_effort_section(context: ReportContext) -> list[Block]:
+    """The mean absolute force per step."""
+    rows = context.tables["control_effort"]
+    if not rows:
+        return []
+    table = [(r["method"], r["variant"], str(r["runs"]), format_ci(r, "mean_abs_force", 3)) for r in rows]
+    header = ("method", "variant", "runs", f"mean abs force per step, N ({context.statistic_label} [95% CI])")
+    return [Heading("Control effort", 3), Table(header, tuple(table), "tables/control_effort.csv")]
+
+
+TABLE_SECTIONS: tuple[Callable[[ReportContext], list[Block]], ...] = (
+    sample_efficiency_section,
+    stability_section,
+    final_return_section,
+    improvement_section,
+    training_returns_section,
+    robustness_section,
+    control_effort_section,
+)
+"""The sub-sections of "Tables", in order."""
+
+
+def tables_section(context: ReportContext) -> list[Block]:
+    """ "Tables": each of :data:`TABLE_SECTIONS`, then the link to every run."""
+    blocks: list[Block] = [Heading("Tables")]
+    for section in TABLE_SECTIONS:
+        blocks.extend(section(context))
+    blocks.append(Paragraph("Every run: [tables/runs.csv](tables/runs.csv)."))
+    return blocks
+
+
+def spec_section(context: ReportContext) -> list[Block]:
+    """The study spec as written (nothing when the study was given by name)."""
+    if not context.spec_text:
+        return []
+    return [Heading("Study spec"), Code(context.spec_text, "toml")]
+
+
+SECTIONS: tuple[Callable[[ReportContext], list[Block]], ...] = (
+    header_section,
+    failed_runs_section,
+    targets_section,
+    headline_section,
+    cost_section,
+    who_wins_section,
+    claims_section,
+    questions_section,
+    figures_section,
+    tables_section,
+    spec_section,
+)
+"""The sections of ``index.md``, in order."""
+
+
+def report_blocks(context: ReportContext) -> list[Block]:
+    """The blocks of a study's ``index.md``: every section of :data:`SECTIONS` in order."""
+    return [block for section in SECTIONS for block in section(context)]
+
+
+# --- tables and sections also used on their own (the index, the README) -------------------------
+
+
+def _solved(row: Mapping[str, Any], key: str) -> str:
+    return f"{format_steps(row, key)} ({row['solved']}/{row['seeds']} solved)"
+
+
+def headline_table(rows: Sequence[Mapping[str, Any]], statistic: str) -> Table:
     """The headline: greedy sample efficiency with solved counts, stability, last and best final
     return, control effort (where it discriminates) and robustness, with 95% CIs.
 
@@ -83,7 +481,7 @@ def headline_table(rows: Sequence[Mapping[str, Any]], statistic: str) -> doc.Tab
     "pooled"``, or one variant); one per method and variant otherwise, with a variant column. Every
     seed counts: a never-solved seed is "not reached" steps and stability 0.
     """
-    s = statistic.upper()
+    label = statistic.upper()
     effort = any(np.isfinite(r.get("mean_abs_force", np.nan)) for r in rows)
     robust = any(np.isfinite(r.get("robustness", np.nan)) for r in rows)
     per_variant = len({r.get("variant", "pooled") for r in rows} - {"pooled"}) > 1
@@ -92,11 +490,11 @@ def headline_table(rows: Sequence[Mapping[str, Any]], statistic: str) -> doc.Tab
         + ["variant"] * per_variant
         + [
             "runs",
-            f"greedy env steps to threshold, teacher charged ({s} over every seed, never solved = "
+            f"greedy env steps to threshold, teacher charged ({label} over every seed, never solved = "
             "not reached [95% CI])",
             "own env steps",
             "stability after solve (never solved = 0)",
-            f"final greedy return, last ({s} [95% CI])",
+            f"final greedy return, last ({label} [95% CI])",
             "best checkpoint",
         ]
     )
@@ -109,20 +507,14 @@ def headline_table(rows: Sequence[Mapping[str, Any]], statistic: str) -> doc.Tab
                 _solved(r, "greedy_steps") if "solved" in r else "n/a",
                 format_steps(r, "greedy_own_steps"),
             )
-            stab, best = format_ci(r, "stability", 2), format_ci(r, "final_best")
+            stability, best = format_ci(r, "stability", 2), format_ci(r, "final_best")
         else:
-            steps = own = stab = best = "— (not trained)"
-        row = [r["method"]] + [str(r.get("variant", ""))] * per_variant
-        row += [runs, steps, own, stab, format_ci(r, "final_last"), best]
-        row += [format_ci(r, "mean_abs_force", 2)] * effort + [format_ci(r, "robustness")] * robust
-        out.append(tuple(row))
-    return doc.Table(tuple(header), tuple(out))
-
-
-def _p(x: float) -> str:
-    if math.isnan(x):
-        return "—"
-    return "< 0.001" if x < 0.001 else f"{x:.3g}"
+            steps = own = stability = best = "— (not trained)"
+        cells = [r["method"]] + [str(r.get("variant", ""))] * per_variant
+        cells += [runs, steps, own, stability, format_ci(r, "final_last"), best]
+        cells += [format_ci(r, "mean_abs_force", 2)] * effort + [format_ci(r, "robustness")] * robust
+        out.append(tuple(cells))
+    return Table(tuple(header), tuple(out))
 
 
 def headline_note(rows: Sequence[Mapping[str, Any]]) -> str:
@@ -144,7 +536,7 @@ def headline_note(rows: Sequence[Mapping[str, Any]]) -> str:
     return ""
 
 
-def claims_table(claims: Sequence[ClaimResult], multi_variant: bool, seed_report: bool) -> doc.Table:
+def claims_table(claims: Sequence[ClaimResult], multi_variant: bool, seed_report: bool) -> Table:
     """The claims (``seed_report``) or questions table: the verdict after the Holm correction, the
     uncorrected one beside it, the seeds compared on each side and the Holm-adjusted p-value."""
     first = ("claim, tested as stated", "seed report (section: its words)") if seed_report else ("question",)
@@ -165,271 +557,27 @@ def claims_table(claims: Sequence[ClaimResult], multi_variant: bool, seed_report
             seeds,
             f"**{c.verdict}**",
             c.verdict_uncorrected or c.verdict,
-            _p(c.p_holm),
+            format_p_value(c.p_holm),
             evidence,
         )
         if seed_report:
             rows.append((claim, f"§{c.section}: “{c.words}”", *cells))
         else:
             rows.append((claim, *cells))
-    return doc.Table(header, tuple(rows), "tables/claims.csv" if seed_report else "tables/questions.csv")
+    return Table(header, tuple(rows), "tables/claims.csv" if seed_report else "tables/questions.csv")
 
 
-def report_blocks(
-    name: str,
-    spec: Mapping[str, Any],
-    spec_text: str,
-    records: StudyRecords,
-    analysis: an.StudyAnalysis,
-    tables: Mapping[str, list[dict[str, Any]]],
-    claims: Sequence[ClaimResult],
-    questions: Sequence[ClaimResult],
-    figures: Sequence[Figure],
-    anim_files: Sequence[Path],
-    anim_note: str,
-    prov: Mapping[str, Any],
-    directory: Path,
-) -> list[doc.Block]:
-    st = analysis.statistic
-    s = st.upper()
-    multi = len(analysis.variants) > 1
-    b: list[doc.Block] = [doc.Heading(f"Study report: {name}" + (" (quick)" if prov["quick"] else ""), 1)]
-    if spec.get("description"):
-        b.append(doc.Paragraph(str(spec["description"]).strip()))
-    # Only what changes with the numbers: the build's date, machine and timings are in report.json.
-    b.append(
-        doc.Bullets(
-            (
-                f"Study spec: `{prov['spec']}`; records written by code version "
-                f"`{prov['records_code_version']}`"
-                + (f" ({prov['records_stale_text']})" if prov.get("records_stale_text") else "")
-                + " (the report's own build, date, machine and timings: [report.json](report.json))",
-                f"Runs: {len(records.complete)} complete, {len(records.failed)} failed, "
-                f"{len(records.incomplete)} incomplete, over {len(analysis.methods)} methods x "
-                f"{len(analysis.variants)} variants",
-                f"Statistics: {s} across seeds; 95% percentile-bootstrap confidence intervals over seeds "
-                "(scipy.stats.bootstrap); probability of improvement from the Mann-Whitney U statistic. "
-                "Every measure is defined in docs/report.md.",
-                f"Area under the greedy curve: over {analysis.budget.text}, the same budget for every "
-                "method and variant",
-            )
-        )
-    )
-    if records.failed or records.incomplete:
-        b.append(doc.Heading("Runs that did not complete"))
-        rows = [(r.run_id, r.method, r.variant, str(r.seed), r.status, r.error) for r in records.failed]
-        rows += [(r.run_id, r.method, r.variant, str(r.seed), r.status, "") for r in records.incomplete]
-        b.append(doc.Table(("run", "method", "variant", "seed", "status", "error"), tuple(rows)))
-        b.append(doc.Paragraph("The statistics below use the complete runs only."))
-
-    b.extend(targets_blocks(tables.get("targets", [])))
-    b.append(doc.Heading("Headline"))
-    b.append(headline_table(tables["headline"], st))
-    thresholds = sorted({f"{g.task.threshold:g}" for g in analysis.groups if g.task and g.trained})
-    b.append(
-        doc.Paragraph(
-            "Greedy env steps: environment steps until the first periodic greedy evaluation whose mean "
-            f"return reaches the task's threshold ({', '.join(thresholds) or 'n/a'}), the teacher's steps "
-            f'charged; the {s} is over every seed, a seed that never solved counting as infinite ("not '
-            'reached" when one is in the middle half), and the solved count is beside it. Own env '
-            "steps: the same without the teacher's. Stability: after the first solve, the share of later "
-            "greedy evaluations still at the threshold; 0 for a seed that never solved (a seed whose first "
-            "solve is its last evaluation is judged by its final evaluation). Final: the last checkpoint "
-            "and the best one (selected on the periodic evaluations, whose episodes are disjoint from the "
-            "final ones), both on the same final episodes. " + headline_note(tables["headline"])
-        )
-    )
-
-    b.extend(cost_blocks(tables.get("cost", []), st))
-    b.extend(who_wins_blocks(tables.get("who_wins", []), st))
-
-    b.append(doc.Heading("Claims of the project report"))
-    if claims:
-        b.append(doc.Paragraph(_verdict_counts(claims) + " " + _SCOPE + " " + _RULE))
-        b.append(claims_table(claims, multi, True))
-        b.append(doc.Paragraph(correction_summary(claims)))
-    else:
-        b.append(
-            doc.Paragraph(
-                "This study runs none of the seed report's own methods on its set-up, so it tests none of "
-                "its claims (" + _SCOPE_RULE + ")."
-            )
-        )
-    if questions:
-        b.append(doc.Heading("Our questions"))
-        b.append(doc.Paragraph(_verdict_counts(questions) + " Not claims of the project report. " + _RULE))
-        b.append(claims_table(questions, multi, False))
-        b.append(doc.Paragraph(correction_summary(questions)))
-
-    b.append(doc.Heading("Figures"))
-    for f in figures:
-        b.append(doc.Image(f.title, f.caption, f.png, tuple(x for x in f.files if x != f.png)))
-    if anim_files:
-        gif = next((p for p in anim_files if p.suffix == ".gif"), None)
-        others = tuple(p.relative_to(directory).as_posix() for p in anim_files if p != gif)
-        if gif is not None:
-            b.append(
-                doc.Image(
-                    "Policies side by side",
-                    "The study's policies from the same initial state, with the same pushes.",
-                    gif.relative_to(directory).as_posix(),
-                    others,
-                )
-            )
-    if anim_note:
-        b.append(doc.Paragraph(f"Animation: {anim_note}."))
-
-    b.append(doc.Heading("Tables"))
-    eff = tables["sample_efficiency"]
-    if eff:
-        b.append(doc.Heading("Greedy sample efficiency", 3))
-        rows = [
-            (
-                r["method"],
-                r["variant"],
-                f"{r['threshold']:g}",
-                f"{r['solved']}/{r['seeds']}",
-                format_steps(r, f"steps_{st}"),
-                format_steps(r, f"own_steps_{st}"),
-                format_steps(r, f"episodes_{st}"),
-                format_steps(r, "median_steps_all_seeds"),
-                r.get("auc_status") or format_ci(r, f"auc_{st}", 3),
-                format_ci(r, f"first_eval_{st}"),
-            )
-            for r in eff
-        ]
-        budget = format_steps({"b": analysis.budget.steps}, "b")
-        header = ("method", "variant", "threshold", "solved", f"env steps, teacher charged ({s}, every seed)",
-                  "own env steps", "training episodes", "median env steps, all seeds",
-                  f"area under greedy curve (budget {budget} env steps)",
-                  "first greedy evaluation")  # fmt: skip
-        b.append(doc.Table(header, tuple(rows), "tables/sample_efficiency.csv"))
-        b.append(
-            doc.Paragraph(
-                "Area under the greedy curve: the greedy return as a step function of environment steps "
-                "(teacher charged; 0 before the first evaluation), integrated over the study's budget of "
-                f"{analysis.budget.text}, the same for every method and variant, and divided by budget x "
-                "maximum return. A run that stopped training before the budget keeps its final policy: its "
-                "last evaluation holds until the budget. A method whose teacher costs more than the budget "
-                "has no area (its reason stands in the column) and is not compared on it. First greedy "
-                "evaluation: before the first own step (after any prefill or pretraining)."
-            )
-        )
-    stab = tables["stability"]
-    if stab:
-        b.append(doc.Heading("Stability", 3))
-        rows = [
-            (
-                r["method"],
-                r["variant"],
-                f"{r['seeds_solved']}/{r['seeds']}"
-                + (f" ({r['seeds_unknown']} unknown)" if r["seeds_unknown"] else ""),
-                format_ci(r, f"stability_{st}", 2),
-                str(r["seeds_stability_ge_0.9"]),
-                format_ci(r, f"best_last_gap_{st}"),
-            )
-            for r in stab
-        ]  # fmt: skip
-        header = ("method", "variant", "seeds solved", f"stability ({s} over every seed, never solved = 0 "
-                  "[95% CI])", "seeds with stability >= 0.9", "best - last greedy evaluation")  # fmt: skip
-        b.append(doc.Table(header, tuple(rows), "tables/stability.csv"))
-    final = tables["final_performance"]
-    if final:
-        b.append(doc.Heading("Final greedy return", 3))
-        rows = [
-            (
-                r["method"],
-                r["variant"],
-                str(r["runs"]),
-                format_ci(r, f"last_{st}"),
-                format_ci(r, f"best_{st}"),
-                f"{r['seeds_at_threshold_last']}/{r['runs']}",
-                format_value(r["median_last"]),
-            )
-            for r in final
-        ]
-        header = ("method", "variant", "runs", f"last checkpoint ({s} [95% CI])", "best checkpoint",
-                  "seeds at threshold (last)", "median (last)")  # fmt: skip
-        b.append(doc.Table(header, tuple(rows), "tables/final_performance.csv"))
-    poi = tables["probability_of_improvement"]
-    if poi:
-        b.append(doc.Heading("Probability of improvement over the reference learner", 3))
-        rows = [(r["x"], r["y"], r["measure"], format_ci(r, "p_improvement", 2), r["verdict"]) for r in poi]
-        header = ("X", "Y (reference)", "measure", "P(X better than Y) [95% CI]",
-                  "X better? (95% CI alone, no correction)")  # fmt: skip
-        b.append(doc.Table(header, tuple(rows), "tables/probability_of_improvement.csv"))
-    train = tables["training_returns"]
-    if train:
-        b.append(doc.Heading("Secondary: epsilon-greedy training returns", 3))
-        horizon_500 = any(g.task and g.task.horizon == int(stats.MAX_RETURN) for g in analysis.groups)
-        rows = []
-        for r in train:
-            row = [
-                r["method"],
-                r["variant"],
-                f"{r['solved_195']}/{r['seeds']}",
-                format_steps(r, f"episodes_195_{st}"),
-                f"{r['solved_475']}/{r['seeds']}",
-                format_steps(r, f"steps_475_{st}"),
-                format_ci(r, f"early_return_{st}"),
-            ]
-            if horizon_500:
-                row.append(format_ci(r, f"overall_accuracy_{st}", 1, 100.0))
-            rows.append(tuple(row))  # fmt: skip
-        header = [
-            "method",
-            "variant",
-            "solved 195 (100-episode mean)",
-            "training episodes to 195",
-            "solved 475",
-            "env steps to 475",
-            f"mean return, first {an.EARLY_EPISODES} episodes",
-        ]
-        if horizon_500:
-            header.append("overall accuracy (% of 500)")  # fmt: skip
-        b.append(doc.Table(tuple(header), tuple(rows), "tables/training_returns.csv"))
-        b.append(
-            doc.Paragraph(
-                "Measured on the training episodes, exploration included: full 100-episode windows only "
-                "(the report's code also accepted shorter ones, defect 3), steps counted with the teacher's."
-            )
-        )
-    rob = tables["robustness"]
-    if rob:
-        b.append(doc.Heading("Robustness", 3))
-        rows = [
-            (r["method"], r["variant"], r["condition"], str(r["runs"]), format_ci(r, f"return_{st}"))
-            for r in rob
-        ]  # fmt: skip
-        header = ("method", "variant", "condition", "runs", f"final return, {s} [95% CI]")
-        b.append(doc.Table(header, tuple(rows), "tables/robustness.csv"))
-    effort = tables["control_effort"]
-    if effort:
-        b.append(doc.Heading("Control effort", 3))
-        rows = [
-            (r["method"], r["variant"], str(r["runs"]), format_ci(r, "mean_abs_force", 3)) for r in effort
-        ]
-        header = ("method", "variant", "runs", f"mean abs force per step, N ({s} [95% CI])")
-        b.append(doc.Table(header, tuple(rows), "tables/control_effort.csv"))
-    b.append(doc.Paragraph("Every run: [tables/runs.csv](tables/runs.csv)."))
-    if spec_text:
-        b.append(doc.Heading("Study spec"))
-        b.append(doc.Code(spec_text, "toml"))
-    return b
-
-
-def who_wins_blocks(rows: Sequence[Mapping[str, Any]], statistic: str) -> list[doc.Block]:
+def who_wins_blocks(rows: Sequence[Mapping[str, Any]], statistic: str) -> list[Block]:
     """The "who wins on each plant" section (:func:`~cartpole_lab.report.teacher.teacher_rows`)
-    and the answer to issue 14's moonshot on the last checkpoint and the best, each win beside the
-    untaught learner and the best controller; nothing for a study without a teacher."""
+    and the answer to the beat-the-teacher target on the last checkpoint and the best, each win
+    beside the untaught learner and the best controller; nothing for a study without a teacher."""
     if not rows:
         return []
-    s = statistic.upper()
-    st = statistic
-    out: list[doc.Block] = [doc.Heading("Who wins on each plant")]
+    label = statistic.upper()
+    out: list[Block] = [Heading("Who wins on each plant")]
     out.append(
-        doc.Paragraph(
-            f"Per plant (variant with the teacher controller `{rows[0]['teacher']}`): every method's {s} "
+        Paragraph(
+            f"Per plant (variant with the teacher controller `{rows[0]['teacher']}`): every method's {label} "
             "across seeds with its 95% CI, on the last checkpoint (what training ends with: it leads) "
             "and on the best (selected on the periodic evaluations, scored on the same final episodes). "
             "A learner trained elsewhere (no teacher on its variant, e.g. domain randomised) is scored by "
@@ -452,26 +600,35 @@ def who_wins_blocks(rows: Sequence[Mapping[str, Any]], statistic: str) -> list[d
             (
                 str(r["variant"]),
                 name,
-                ", ".join(x for x in (role, trained) if x),
+                ", ".join(part for part in (role, trained) if part),
                 str(r["runs"]),
-                format_ci(r, f"last_{st}"),
+                format_ci(r, f"last_{statistic}"),
                 "" if teacher else format_ci(r, "p_improvement_last", 2),
                 "" if teacher else str(r.get("verdict_last", "")),
-                format_ci(r, f"score_{st}"),
+                format_ci(r, f"score_{statistic}"),
                 "" if teacher else format_ci(r, "p_improvement", 2),
                 "" if teacher else str(r["verdict"]),
             )
         )
-    header = ("plant", "method", "role", "runs", f"last checkpoint ({s} [95% CI])",
-              "P(better than teacher), last", "beats teacher? last", "best checkpoint",
-              "P(better than teacher), best", "beats teacher? best")  # fmt: skip
-    out.append(doc.Table(header, tuple(table), "tables/who_wins.csv"))
-    answer = moonshot(rows, statistic)
-    out.append(doc.Heading("The moonshot (issue 14)", 3))
+    header = (
+        "plant",
+        "method",
+        "role",
+        "runs",
+        f"last checkpoint ({label} [95% CI])",
+        "P(better than teacher), last",
+        "beats teacher? last",
+        "best checkpoint",
+        "P(better than teacher), best",
+        "beats teacher? best",
+    )
+    out.append(Table(header, tuple(table), "tables/who_wins.csv"))
+    answer = beat_the_teacher(rows, statistic)
+    out.append(Heading("The moonshot (issue 14)", 3))
     out.append(
-        doc.Paragraph(
+        Paragraph(
             "Target: on at least two plants where the nominal teacher's mean return is below 300, a learner "
-            f"taught by it ends (100 final episodes, 10 seeds) with an {s} above the teacher's, with the "
+            f"taught by it ends (100 final episodes, 10 seeds) with an {label} above the teacher's, with the "
             "95% CI of the probability of improvement above 0.5; answered on the last checkpoint and on "
             "the best. " + answer.text
         )
@@ -479,18 +636,18 @@ def who_wins_blocks(rows: Sequence[Mapping[str, Any]], statistic: str) -> list[d
     wins = win_lines(answer, statistic)
     if wins:
         out.append(
-            doc.Paragraph(
+            Paragraph(
                 "Each win beside the plant's untaught learner (did the teaching matter?) and the best "
                 "controller on the plant:"
             )
         )
-        out.append(doc.Bullets(tuple(f"{line}." for line in wins)))
+        out.append(Bullets(tuple(f"{line}." for line in wins)))
     if answer.reasons:
         out.append(
-            doc.Bullets(
+            Bullets(
                 tuple(
-                    f"{v}: no taught learner beats the teacher on the last checkpoint: {why}."
-                    for v, why in answer.reasons.items()
+                    f"{plant}: no taught learner beats the teacher on the last checkpoint: {why}."
+                    for plant, why in answer.reasons.items()
                 )
             )
         )
@@ -506,46 +663,58 @@ _SCOPE_RULE = (
 _SCOPE = f"Scope: {_SCOPE_RULE} (docs/report.md)."
 
 
-def _teaching_table(
-    rows: Sequence[Mapping[str, Any]], plants: Sequence[str], statistic: str
-) -> list[doc.Block]:
+def _teaching_table(rows: Sequence[Mapping[str, Any]], plants: Sequence[str], statistic: str) -> list[Block]:
     """Every taught learner on the plants where the teacher fails, per checkpoint, beside the
     untaught learner and the best controller of the plant."""
-    s = statistic.upper()
-    st = statistic
+    label = statistic.upper()
     table = []
     for r in rows:
         if not r["taught"] or r["variant"] not in plants:
             continue
-        for checkpoint, value, untaught, pu, pc in (
-            ("last", f"last_{st}", f"untaught_last_{st}", "p_vs_untaught_last", "p_vs_controller_last"),
-            ("best", f"score_{st}", f"untaught_score_{st}", "p_vs_untaught", "p_vs_controller"),
+        for checkpoint, value, untaught, p_untaught, p_controller in (
+            (
+                "last",
+                f"last_{statistic}",
+                f"untaught_last_{statistic}",
+                "p_vs_untaught_last",
+                "p_vs_controller_last",
+            ),
+            ("best", f"score_{statistic}", f"untaught_score_{statistic}", "p_vs_untaught", "p_vs_controller"),
         ):
-            u = r.get("untaught") or ""
-            c = r.get("best_controller") or ""
+            untaught_name = r.get("untaught") or ""
+            controller_name = r.get("best_controller") or ""
             table.append(
                 (
                     str(r["variant"]),
                     str(r["method"]),
                     checkpoint,
                     format_ci(r, value),
-                    f"{u} {format_ci(r, untaught)}" if u else "none",
-                    format_ci(r, pu, 2) if u else "",
-                    f"{c} {format_ci(r, f'best_controller_{st}')}" if c else "none",
-                    format_ci(r, pc, 2) if c else "",
+                    f"{untaught_name} {format_ci(r, untaught)}" if untaught_name else "none",
+                    format_ci(r, p_untaught, 2) if untaught_name else "",
+                    f"{controller_name} {format_ci(r, f'best_controller_{statistic}')}"
+                    if controller_name
+                    else "none",
+                    format_ci(r, p_controller, 2) if controller_name else "",
                 )
             )
     if not table:
         return []
-    header = ("plant", "taught learner", "checkpoint", s, f"untaught learner ({s})",
-              "P(taught better than untaught)", f"best controller ({s})",
-              "P(taught better than the best controller)")  # fmt: skip
+    header = (
+        "plant",
+        "taught learner",
+        "checkpoint",
+        label,
+        f"untaught learner ({label})",
+        "P(taught better than untaught)",
+        f"best controller ({label})",
+        "P(taught better than the best controller)",
+    )
     return [
-        doc.Paragraph(
+        Paragraph(
             "Did the teaching matter? Every taught learner on the plants where the teacher fails, beside "
             "the plant's untaught learner (plain DDQN) and its best controller (the teacher included)."
         ),
-        doc.Table(header, tuple(table)),
+        Table(header, tuple(table)),
     ]
 
 
@@ -574,10 +743,7 @@ def _verdict_counts(claims: Sequence[ClaimResult]) -> str:
     return text + "."
 
 
-# --- declared targets and cost (cartpole_lab/report/targets.py, cost.py) ---------------------------
-
-
-def targets_blocks(rows: Sequence[Mapping[str, Any]]) -> list[doc.Block]:
+def targets_blocks(rows: Sequence[Mapping[str, Any]]) -> list[Block]:
     """The report's "Targets" section from :meth:`~cartpole_lab.report.targets.TargetResult.row`
     rows (nothing without targets)."""
     if not rows:
@@ -590,47 +756,48 @@ def targets_blocks(rows: Sequence[Mapping[str, Any]]) -> list[doc.Block]:
             if r.get("at_most") is not None
             else f">= {format_number(r['at_least'])}"
         )
-        stat = str(r["statistic"]) + (
+        statistic = str(r["statistic"]) + (
             f" (value {format_number(r['value'])})" if r.get("value") is not None else ""
         )
         table.append(
             (
                 str(r["target"]),
                 str(r["method"]) + (f" [{r['variant']}]" if r.get("variant") else ""),
-                f"{r['measure']}, {stat}",
+                f"{r['measure']}, {statistic}",
                 bound,
                 str(r["measured_text"]),
                 "**met**" if r["met"] else "**missed**",
                 f"{r['without_value']}/{r['seeds']}",
             )
         )
-    header = ("target", "method", "measure, statistic", "bound", "measured", "verdict",
-              "seeds without a value (counted as not reaching)")  # fmt: skip
+    header = (
+        "target",
+        "method",
+        "measure, statistic",
+        "bound",
+        "measured",
+        "verdict",
+        "seeds without a value (counted as not reaching)",
+    )
     return [
-        doc.Heading("Targets"),
-        doc.Paragraph(
+        Heading("Targets"),
+        Paragraph(
             f"{met} of {len(rows)} declared targets met (`[[report.targets]]` of the study spec). Each is "
             "measured over the method's seeds in the spec: a seed that never reached the threshold, "
             "failed or has no record counts with the measure's worst value (never solved: infinite "
             "steps; stability 0), never as dropped."
         ),
-        doc.Table(header, tuple(table), "tables/targets.csv"),
+        Table(header, tuple(table), "tables/targets.csv"),
     ]
 
 
-def _last(x: float, digits: int) -> str:
-    if math.isinf(x):
-        return "not every seed"
-    return "n/a" if math.isnan(x) else f"{x:,.{digits}f}"
-
-
-def cost_blocks(rows: Sequence[Mapping[str, Any]], statistic: str = "iqm") -> list[doc.Block]:
+def cost_blocks(rows: Sequence[Mapping[str, Any]], statistic: str = "iqm") -> list[Block]:
     """The report's "Cost" section from :func:`~cartpole_lab.report.cost.cost_rows`' rows (nothing
     without learners): reaching, keeping, wall seconds, and the env steps of training and of the
     selection evaluations."""
     if not rows:
         return []
-    s = statistic.upper()
+    label = statistic.upper()
     multi = len({r["variant"] for r in rows}) > 1
     nan = float("nan")
     table = []
@@ -641,12 +808,12 @@ def cost_blocks(rows: Sequence[Mapping[str, Any]], statistic: str = "iqm") -> li
                 str(r["method"]) + (f" [{r['variant']}]" if multi else ""),
                 f"{r['solved']}/{r['seeds']}",
                 format_steps(r, f"steps_{statistic}"),
-                _last(r["steps_max"], 0),
+                format_worst_seed(r["steps_max"], 0),
                 format_ci(r, f"stability_{statistic}", 2),
                 format_ci(r, f"final_last_{statistic}"),
                 "yes" if stays else "no" if stays is False else "n/a",
                 format_steps(r, f"wall_to_threshold_{statistic}", 1),
-                _last(r["wall_to_threshold_max"], 1),
+                format_worst_seed(r["wall_to_threshold_max"], 1),
                 format_ci(r, f"training_seconds_{statistic}", 1),
                 format_ci(r, f"train_env_steps_{statistic}", 0),
                 format_ci(r, f"eval_env_steps_{statistic}", 0)
@@ -654,18 +821,27 @@ def cost_blocks(rows: Sequence[Mapping[str, Any]], statistic: str = "iqm") -> li
                 else "not recorded",
             )
         )
-    header = ("method", "seeds solved", f"env steps to threshold, teacher charged ({s}, every seed [95% CI])",
-              "all seeds solved by (steps)", f"stability ({s})", f"last checkpoint ({s})", "stays solved",
-              f"wall seconds to threshold ({s}, every seed)", "all seeds solved by (s)",
-              f"training wall seconds ({s}, every run)", f"training env steps per run ({s})",
-              f"selection-evaluation env steps per run ({s})")  # fmt: skip
-    out: list[doc.Block] = [doc.Heading("Cost"), doc.Table(header, tuple(table), "tables/cost.csv")]
+    header = (
+        "method",
+        "seeds solved",
+        f"env steps to threshold, teacher charged ({label}, every seed [95% CI])",
+        "all seeds solved by (steps)",
+        f"stability ({label})",
+        f"last checkpoint ({label})",
+        "stays solved",
+        f"wall seconds to threshold ({label}, every seed)",
+        "all seeds solved by (s)",
+        f"training wall seconds ({label}, every run)",
+        f"training env steps per run ({label})",
+        f"selection-evaluation env steps per run ({label})",
+    )
+    out: list[Block] = [Heading("Cost"), Table(header, tuple(table), "tables/cost.csv")]
     sentences = []
     for variant in dict.fromkeys(r["variant"] for r in rows):
         text = what_to_use([r for r in rows if r["variant"] == variant], statistic)
         sentences.append(f"{variant}: {text}" if multi else text)
     out.append(
-        doc.Paragraph(
+        Paragraph(
             "Wall seconds to threshold: the `wall_seconds` (since the trainer began) of the first greedy "
             "evaluation at the threshold. " + WALL_NOTE + " A method " + STAYS_NOTE + ". Selection-"
             "evaluation env steps: what the periodic greedy evaluations (which pick the best checkpoint) "
@@ -673,5 +849,5 @@ def cost_blocks(rows: Sequence[Mapping[str, Any]], statistic: str = "iqm") -> li
             "evaluations.csv; older records: mean length x episodes; else not recorded)."
         )
     )
-    out.extend(doc.Paragraph(f"**{text.split(':', 1)[0]}**:{text.split(':', 1)[1]}") for text in sentences)
+    out.extend(Paragraph(f"**{text.split(':', 1)[0]}**:{text.split(':', 1)[1]}") for text in sentences)
     return out

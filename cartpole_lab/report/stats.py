@@ -19,6 +19,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import stats
 
+from cartpole_lab.report.formatting import format_interval
+
 CONFIDENCE = 0.95
 """Confidence level of every interval in the report."""
 N_RESAMPLES = 5000
@@ -49,12 +51,7 @@ class Estimate:
 
     def format(self, digits: int = 1, scale: float = 1.0) -> str:
         """``value [low, high]`` (``value`` alone when there is no interval)."""
-        if not np.isfinite(self.value):
-            return "n/a"
-        v = f"{self.value * scale:.{digits}f}"
-        if not (np.isfinite(self.low) and np.isfinite(self.high)):
-            return v
-        return f"{v} [{self.low * scale:.{digits}f}, {self.high * scale:.{digits}f}]"
+        return format_interval(self.value, self.low, self.high, digits, scale, thousands=False)
 
 
 def iqm(x: np.ndarray | Sequence[float], axis: int = -1) -> np.ndarray | float:

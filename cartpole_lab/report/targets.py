@@ -18,6 +18,7 @@ import numpy as np
 
 from cartpole_lab.report import measures
 from cartpole_lab.report.analysis import RunMetrics, StudyAnalysis
+from cartpole_lab.report.formatting import format_number
 from cartpole_lab.study.spec import ReportTarget
 from cartpole_lab.study.spec import parse_targets as _parse
 
@@ -131,16 +132,6 @@ class TargetResult:
             "seeds": self.seeds,
             "without_value": self.without_value,
         }
-
-
-def format_number(x: float | None) -> str:
-    if x is None or math.isnan(x):
-        return "n/a"
-    if math.isinf(x):
-        return "never" if x > 0 else "none"
-    if float(x).is_integer() and abs(x) >= 100:
-        return f"{x:,.0f}"
-    return f"{x:,.3g}" if abs(x) < 100 else f"{x:,.1f}"
 
 
 def parse_targets(spec: Mapping[str, Any], source: str = "<study>") -> list[ReportTarget]:

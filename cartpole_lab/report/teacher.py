@@ -18,8 +18,8 @@ each checkpoint. A taught row is also set beside the plant's untaught learner (p
 on the plant: did the teaching matter?) and its best controller (the controller method with the
 highest statistic there, the teacher included), with P(taught better) and its CI.
 
-:func:`moonshot` tests issue 14's target on these rows, on the last checkpoint (what training
-ends with: it leads) and on the best: on at least two plants where the teacher's mean return is
+:func:`beat_the_teacher` tests the beat-the-teacher target on these rows, on the last checkpoint
+(what training ends with: it leads) and on the best: on at least two plants where the teacher's mean return is
 below 300, a learner taught by it ends with a statistic above the teacher's and the 95% CI of its
 probability of improvement above 0.5. It says which failing plants a taught learner was tried on
 and which not; :func:`win_lines` gives each win with the two comparisons.
@@ -35,17 +35,18 @@ import numpy as np
 
 from cartpole_lab.report import stats
 from cartpole_lab.report.analysis import Group, StudyAnalysis
+from cartpole_lab.report.formatting import format_probability
 from cartpole_lab.report.records import OWN_CONDITION
 
 FAILING_TEACHER = 300.0
-"""A plant where the teacher's mean return is below this is one where the teacher fails (issue 14)."""
+"""A plant where the teacher's mean return is below this is one where the teacher fails."""
 
-MOONSHOT_PLANTS = 2
-"""Plants the moonshot asks a taught learner to win on."""
+TARGET_PLANTS = 2
+"""Plants where the teacher fails that the beat-the-teacher target asks a taught learner to win on."""
 
-MOONSHOT_SEEDS = 10
-MOONSHOT_EPISODES = 100
-"""The moonshot's protocol: seeds per method and final episodes per run."""
+TARGET_SEEDS = 10
+TARGET_EPISODES = 100
+"""The beat-the-teacher target's protocol: seeds per method and final episodes per run."""
 
 
 @dataclass
@@ -285,7 +286,8 @@ def _final_episodes(e: PlantEntry, checkpoint: str) -> int:
 
 
 CHECKPOINTS = ("last", "best")
-"""The moonshot's checkpoints, the last first: it is what training ends with."""
+"""The checkpoints the beat-the-teacher target is answered on, the last first (what training ends
+with)."""
 
 
 def _columns(checkpoint: str, statistic: str) -> dict[str, str]:
@@ -315,8 +317,9 @@ def _finite(x: Any) -> float:
 
 
 @dataclass(frozen=True)
-class Moonshot:
-    """Issue 14's target on a study's records, on the last checkpoint and on the best."""
+class BeatTheTeacher:
+    """The beat-the-teacher target on a study's records, on the last checkpoint and on the best: on at
+    least :data:`TARGET_PLANTS` plants where the teacher fails, a learner taught by it ends above it."""
 
     met_last: bool
     """The target as stated (its protocol included: 10 seeds, 100 final episodes), last checkpoint."""
@@ -345,7 +348,7 @@ class Moonshot:
     text: str
 
     def digest(self) -> dict[str, Any]:
-        """``report.json``'s ``moonshot``."""
+        """``report.json``'s ``beat_the_teacher``."""
         keys = ("met_last", "met_best", "plants", "tried", "not_tried", "won_last", "won_best",
                 "protocol_last", "protocol_best", "failing_plants", "text")  # fmt: skip
         return {k: getattr(self, k) for k in keys}
@@ -366,8 +369,8 @@ def _plant_checkpoint(rs: Sequence[Mapping[str, Any]], checkpoint: str, statisti
     if not pool:
         return {"learner": "", "won": False}
     b = max(pool, key=lambda r: _finite(r[c["value"]]))
-    protocol = (b["runs"] >= MOONSHOT_SEEDS and teacher["runs"] >= MOONSHOT_SEEDS
-                and b[c["episodes"]] >= MOONSHOT_EPISODES)  # fmt: skip
+    protocol = (b["runs"] >= TARGET_SEEDS and teacher["runs"] >= TARGET_SEEDS
+                and b[c["episodes"]] >= TARGET_EPISODES)  # fmt: skip
     return {
         "learner": str(b["method"]),
         "learner_score": b[c["value"]],
@@ -384,8 +387,9 @@ def _plant_checkpoint(rs: Sequence[Mapping[str, Any]], checkpoint: str, statisti
     }
 
 
-def moonshot(rows: Sequence[Mapping[str, Any]], statistic: str = "iqm") -> Moonshot:
-    """Test issue 14's moonshot on :func:`teacher_rows`'s rows, on the last checkpoint and the best."""
+def beat_the_teacher(rows: Sequence[Mapping[str, Any]], statistic: str = "iqm") -> BeatTheTeacher:
+    """Test the beat-the-teacher target on :func:`teacher_rows`'s rows, on the last checkpoint and the
+    best."""
     s = statistic.upper()
     by_plant: dict[str, list[Mapping[str, Any]]] = {}
     for r in rows:
@@ -428,26 +432,27 @@ def moonshot(rows: Sequence[Mapping[str, Any]], statistic: str = "iqm") -> Moons
             last, best = entry["last"], entry["best"]
             why = (
                 f"{t_text}; the best taught learner {last['learner']} has {s} {last['learner_score']:.1f} on "
-                f"the last checkpoint, P(better than the teacher) = {_fmt_p(last, 'p_improvement')}"
+                "the last checkpoint, P(better than the teacher) = "
+                f"{format_probability(last, 'p_improvement')}"
             )
             if np.isfinite(last.get("env_steps", np.nan)):
                 why += f", after {last['env_steps']:,.0f} env steps (median, teacher's included)"
             why += (
                 f"; on the best checkpoint {best['learner']} "
                 + ("beats it" if best["won"] else "does not")
-                + f" ({s} {best['learner_score']:.1f}, P = {_fmt_p(best, 'p_improvement')})"
+                + f" ({s} {best['learner_score']:.1f}, P = {format_probability(best, 'p_improvement')})"
             )
             demos = [r["demo_length"] for r in rs if r["taught"] and np.isfinite(r["demo_length"])]
             if demos:
                 why += f"; the teacher's prefill demonstrations lasted {np.mean(demos):.1f} steps on average"
             reasons[v] = why
-    met = {k: len(won[k]) >= MOONSHOT_PLANTS and protocol[k] for k in CHECKPOINTS}
-    text = _moonshot_text(failing, tried, not_tried, won, met, s)
-    return Moonshot(met["last"], met["best"], failing, tried, not_tried, won["last"], won["best"],
+    met = {k: len(won[k]) >= TARGET_PLANTS and protocol[k] for k in CHECKPOINTS}
+    text = _beat_the_teacher_text(failing, tried, not_tried, won, met, s)
+    return BeatTheTeacher(met["last"], met["best"], failing, tried, not_tried, won["last"], won["best"],
                     protocol["last"], protocol["best"], plants, reasons, text)  # fmt: skip
 
 
-def _moonshot_text(
+def _beat_the_teacher_text(
     failing: Sequence[str],
     tried: Sequence[str],
     not_tried: Sequence[str],
@@ -469,14 +474,14 @@ def _moonshot_text(
         names = f" ({', '.join(f'{v}: {m}' for v, m in won[k].items())})" if won[k] else ""
         parts.append(f"on the {k} checkpoint on {len(won[k])} of {len(tried)} tried{names}")
     head += ", ".join(parts) + (
-        f". The target asks for {MOONSHOT_PLANTS} such plants with {MOONSHOT_SEEDS} seeds and "
-        f"{MOONSHOT_EPISODES} final episodes: "
+        f". The target asks for {TARGET_PLANTS} such plants with {TARGET_SEEDS} seeds and "
+        f"{TARGET_EPISODES} final episodes: "
     )
     verdicts = []
     for k in CHECKPOINTS:
         if met[k]:
             v = "**met**"
-        elif len(won[k]) >= MOONSHOT_PLANTS:
+        elif len(won[k]) >= TARGET_PLANTS:
             v = "**not met on the target's protocol** (too few seeds or final episodes in these records)"
         else:
             v = "**not met**"
@@ -487,7 +492,7 @@ def _moonshot_text(
     return text
 
 
-def win_lines(answer: Moonshot, statistic: str = "iqm") -> list[str]:
+def win_lines(answer: BeatTheTeacher, statistic: str = "iqm") -> list[str]:
     """One line per plant and checkpoint where a taught learner beats the teacher, with the untaught
     learner and the best controller beside it (did the teaching matter? is a controller better?)."""
     s = statistic.upper()
@@ -500,19 +505,20 @@ def win_lines(answer: Moonshot, statistic: str = "iqm") -> list[str]:
             line = (
                 f"{p['plant']}, {k} checkpoint: {at['learner']} {s} {at['learner_score']:.1f} against the "
                 f"teacher {p['teacher']}'s {p['teacher_score']:.1f}, P(better than the teacher) = "
-                f"{_fmt_p(at, 'p_improvement')}"
+                f"{format_probability(at, 'p_improvement')}"
             )
             if at.get("untaught"):
                 line += (
                     f"; untaught {at['untaught']} {s} {at['untaught_score']:.1f}, P(taught better than "
-                    f"untaught) = {_fmt_p(at, 'p_vs_untaught')} ({_teaching(at)})"
+                    f"untaught) = {format_probability(at, 'p_vs_untaught')} ({_teaching(at)})"
                 )
             else:
                 line += "; no untaught learner on this plant"
             if at.get("best_controller"):
                 line += (
                     f"; best controller {at['best_controller']} {s} {at['best_controller_score']:.1f}, "
-                    f"P(taught better than {at['best_controller']}) = {_fmt_p(at, 'p_vs_controller')}"
+                    f"P(taught better than {at['best_controller']}) = "
+                    f"{format_probability(at, 'p_vs_controller')}"
                 )
             out.append(line)
     return out
@@ -527,7 +533,3 @@ def _teaching(at: Mapping[str, Any]) -> str:
         "did not hold": "the untaught learner is better",
         "inconclusive": "no clear difference: the teaching may not be what wins",
     }[verdict]
-
-
-def _fmt_p(r: Mapping[str, Any], key: str = "p_improvement") -> str:
-    return stats.Estimate(r[key], r[f"{key}_ci_low"], r[f"{key}_ci_high"], 0).format(2)

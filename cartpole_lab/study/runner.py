@@ -16,7 +16,6 @@ import math
 import multiprocessing
 import os
 import queue as queue_module
-import subprocess
 import time
 from collections import deque
 from collections.abc import Callable, Sequence
@@ -28,6 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from cartpole_lab._version import __version__
+from cartpole_lab.provenance import head_commit
 from cartpole_lab.study import records
 from cartpole_lab.study.expand import Run, expand
 from cartpole_lab.study.preflight import preflight
@@ -337,18 +337,8 @@ def _manifest(spec: StudySpec, runs: list[Run], spec_path: str | Path | None) ->
 
 
 def _git_commit() -> str | None:
-    try:
-        out = subprocess.run(
-            ["git", "rev-parse", "HEAD"],
-            cwd=Path(__file__).resolve().parent,
-            capture_output=True,
-            text=True,
-            timeout=5,
-            check=True,
-        )
-    except (OSError, subprocess.SubprocessError):
-        return None
-    return out.stdout.strip() or None
+    """The checkout's ``HEAD`` commit for the manifest (``None`` outside git)."""
+    return head_commit()
 
 
 # --- backends -------------------------------------------------------------------------------------

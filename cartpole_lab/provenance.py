@@ -1,23 +1,30 @@
-"""Where a report's numbers come from: the digests (``report.json``) and how old their records are.
+"""Where code and numbers come from: the git commit of the checkout, its dirty state, how old records are.
 
-:func:`load_digests` reads every study's ``report.json`` under a report root (the index and the
-README are generated from them); :func:`records_staleness` asks git how many commits changed the
-training code (:data:`TRAINING_CODE_PATHS`) since the commit that made a study's run records.
+One module for every question the study runner and the report ask git and the machine (a leaf: it
+imports nothing of the package, so both may use it):
+
+- :func:`head_commit`: the checkout's ``HEAD`` commit, ``None`` outside git (the study runner
+  writes it into a study's ``manifest.json`` as ``git_commit``);
+- :func:`code_version`: the same with ``+dirty`` when the code or the study specs
+  (:data:`CODE_PATHS`) have uncommitted changes, ``"unknown"`` outside git (a report's
+  ``code_version``);
+- :func:`records_staleness`: how many commits changed the training code
+  (:data:`TRAINING_CODE_PATHS`) since the commit that made a study's run records;
+- :func:`machine_description`: the CPU, cores, OS and Python of this machine.
 """
 
 from __future__ import annotations
 
-import json
-import logging
+import os
+import platform
 import subprocess
-from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-logger = logging.getLogger(__name__)
-
-SUMMARY_FILE = "report.json"
-"""Machine-readable digest of a study report (headline rows, claims, provenance): read by the index."""
+CODE_PATHS = ("cartpole_lab", "studies", "pyproject.toml", "constraints.txt")
+"""What the numbers of a report depend on, relative to the checkout: ``+dirty`` means one of these
+has uncommitted changes (the reports themselves, docs or benchmarks being edited do not count, so
+building several reports in a row from a clean tree does not mark the later ones dirty)."""
 
 TRAINING_CODE_PATHS = (
     "cartpole_lab/agents",
@@ -45,11 +52,46 @@ NOT_TRAINING_CODE = (
 change to what a run gets changes its config, hence its run id, and the runner redoes it), the
 pre-flight checks and ``study export-best``."""
 
+_PACKAGE_DIR = Path(__file__).resolve().parent
 
-def _git(where: Path, *args: str) -> str:
+
+def _git(where: Path, *args: str, timeout: float = 30) -> str:
+    """The stripped standard output of ``git ARGS`` run in ``where`` (raises when git fails)."""
     return subprocess.run(
-        ["git", *args], cwd=where, capture_output=True, text=True, timeout=30, check=True
+        ["git", *args], cwd=where, capture_output=True, text=True, timeout=timeout, check=True
     ).stdout.strip()
+
+
+def head_commit(path: Path | None = None) -> str | None:
+    """The ``HEAD`` commit of the checkout holding ``path`` (default: this package's); ``None``
+    outside a git checkout or when git cannot say."""
+    try:
+        commit = _git(path or _PACKAGE_DIR, "rev-parse", "HEAD", timeout=5)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return commit or None
+
+
+def code_version(path: Path | None = None) -> str:
+    """``<sha>`` of the checkout holding ``path`` (default: this package's), ``<sha>+dirty`` when its
+    code or study specs have uncommitted changes (see :data:`CODE_PATHS`); ``unknown`` outside a
+    git checkout."""
+    where = path or _PACKAGE_DIR
+    try:
+        commit = _git(where, "rev-parse", "HEAD", timeout=10)
+        top = Path(_git(where, "rev-parse", "--show-toplevel", timeout=10))
+        dirty = _git(
+            where,
+            "status",
+            "--porcelain",
+            "--untracked-files=no",
+            "--",
+            *(str(top / code_path) for code_path in CODE_PATHS),
+            timeout=10,
+        )
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    return commit + ("+dirty" if dirty else "")
 
 
 def records_staleness(records_version: str, path: Path | None = None) -> dict[str, Any]:
@@ -80,27 +122,16 @@ def records_staleness(records_version: str, path: Path | None = None) -> dict[st
             "training_code_commits_since": None,
             "records_stale_text": "records' commit not recorded: staleness unknown",
         }
-    where = path or Path(__file__).resolve().parent
+    where = path or _PACKAGE_DIR
+    training_code = (*TRAINING_CODE_PATHS, *(f":(exclude){p}" for p in NOT_TRAINING_CODE))
     try:
         top = Path(_git(where, "rev-parse", "--show-toplevel"))
         count: int | None = int(
-            _git(
-                top,
-                "rev-list",
-                "--count",
-                "--no-merges",
-                f"{commit}..HEAD",
-                "--",
-                *TRAINING_CODE_PATHS,
-                *(f":(exclude){p}" for p in NOT_TRAINING_CODE),
-            )
+            _git(top, "rev-list", "--count", "--no-merges", f"{commit}..HEAD", "--", *training_code)
         )
         changed = (
-            _git(top, "diff", "--name-only", commit, "HEAD", "--", *TRAINING_CODE_PATHS,
-                 *(f":(exclude){p}" for p in NOT_TRAINING_CODE)).split()
-            if count
-            else []
-        )  # fmt: skip
+            _git(top, "diff", "--name-only", commit, "HEAD", "--", *training_code).split() if count else []
+        )
     except (OSError, subprocess.SubprocessError, ValueError):
         count, changed = None, []
     if count is None:
@@ -122,35 +153,15 @@ def records_staleness(records_version: str, path: Path | None = None) -> dict[st
     }
 
 
-def digest_staleness(d: Mapping[str, Any], path: Path | None = None) -> dict[str, Any]:
-    """:func:`records_staleness` of a digest's records, asked now; the digest's stored answer
-    (``provenance`` at build time) where git cannot say."""
-    prov = d.get("provenance", {}) if isinstance(d.get("provenance"), Mapping) else {}
-    now = records_staleness(str(prov.get("records_code_version", "")), path)
-    if now["training_code_commits_since"] is None and isinstance(
-        prov.get("training_code_commits_since"), int
-    ):
-        now["training_code_commits_since"] = prov["training_code_commits_since"]
-        now["records_stale_text"] = str(prov.get("records_stale_text", now["records_stale_text"]))
-    return now
-
-
-def _from_json(x: Any) -> Any:
-    if isinstance(x, str) and x in ("nan", "inf", "-inf"):
-        return float(x)
-    if isinstance(x, Mapping):
-        return {k: _from_json(v) for k, v in x.items()}
-    if isinstance(x, list):
-        return [_from_json(v) for v in x]
-    return x
-
-
-def load_digests(root: str | Path) -> list[dict[str, Any]]:
-    """Every ``*/report.json`` under ``root``, by study folder name (``"nan"``/``"inf"`` as floats)."""
-    out = []
-    for path in sorted(Path(root).glob(f"*/{SUMMARY_FILE}")):
-        try:
-            out.append(_from_json(json.loads(path.read_text(encoding="utf-8"))))
-        except (OSError, json.JSONDecodeError) as exc:
-            logger.warning("skipping %s: %s", path, exc)
-    return out
+def machine_description() -> str:
+    """CPU model, cores, OS and Python of this machine."""
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.lower().startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    system = f"{platform.system()} {platform.release()}"
+    return f"{cpu}, {os.cpu_count()} logical cores, {system}, Python {platform.python_version()}"

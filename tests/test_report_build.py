@@ -360,7 +360,7 @@ def test_a_run_that_stops_before_the_budget_keeps_its_final_policy(tmp_path):
 def test_code_version_is_dirty_only_for_code_changes(tmp_path):
     import subprocess
 
-    from cartpole_lab.report.build import git_commit
+    from cartpole_lab.provenance import code_version
 
     def git(*args):
         subprocess.run(["git", *args], cwd=tmp_path, check=True, capture_output=True)
@@ -372,9 +372,9 @@ def test_code_version_is_dirty_only_for_code_changes(tmp_path):
     (tmp_path / "report" / "report.json").write_text("{}\n")
     git("add", "-A")
     git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "init")
-    clean = git_commit(tmp_path)
+    clean = code_version(tmp_path)
     assert len(clean) == 40 and not clean.endswith("+dirty")
     (tmp_path / "report" / "report.json").write_text('{"built": 1}\n')  # a report being rebuilt
-    assert git_commit(tmp_path) == clean
+    assert code_version(tmp_path) == clean
     (tmp_path / "cartpole_lab" / "code.py").write_text("x = 2\n")
-    assert git_commit(tmp_path) == clean + "+dirty"
+    assert code_version(tmp_path) == clean + "+dirty"

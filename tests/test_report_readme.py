@@ -6,9 +6,8 @@ import subprocess
 
 import pytest
 
-from cartpole_lab.report import build as build_mod
-from cartpole_lab.report import build_report
-from cartpole_lab.report.provenance import TRAINING_CODE_PATHS, records_staleness
+from cartpole_lab.provenance import TRAINING_CODE_PATHS, records_staleness
+from cartpole_lab.report import build_report, digests
 from cartpole_lab.report.readme import END, MAX_FINDINGS, START, findings, headline_markdown, update_readme
 from tests.report_synthetic import STUDY, write_synthetic_study
 
@@ -83,10 +82,10 @@ def test_build_writes_the_staleness_into_provenance_and_the_header(tmp_path, mon
             "records_stale_text": f"records made by {version[:12]}, training code changed since in 7 commits",
         }
 
-    monkeypatch.setattr(build_mod, "records_staleness", fake)
+    monkeypatch.setattr(digests, "records_staleness", fake)
     report = build_report(STUDY, tmp_path / "runs", tmp_path / "report")
     prov = json.loads((report.directory / "report.json").read_text())["provenance"]
-    assert seen == ["abcdef1234567890"]
+    assert set(seen) == {"abcdef1234567890"}  # the build asks, and the index it rewrites asks again
     assert prov["records_code_version"] == "abcdef1234567890"
     assert prov["training_code_commits_since"] == 7
     header = report.markdown.read_text().split("## ")[0]
@@ -171,16 +170,17 @@ def test_each_finding_has_its_number_its_caveat_and_its_link():
     assert "(2 rows without a test: range checks or not compared)" in claims
 
 
-def test_who_wins_on_the_best_checkpoint_only_says_so():
+def test_who_wins_finding_has_no_caveat_of_its_own():
     plants = [
-        {"plant": "p", "learner": "m", "learner_score": 400.0, "teacher": "lqr", "teacher_score": 100.0}
-    ]
-    moon = {"met": False, "plants": ["p", "q"], "won": {"p": "m"}, "failing_plants": plants}
-    [f] = findings([_digest("t", moonshot=moon)])
-    assert f.kind == 1 and "Moonshot" in f.text and f.caveat == "best checkpoint only"
-    moon["met_last"] = False  # a digest that answers on the last checkpoint too
-    [f] = findings([_digest("t", moonshot=moon)])
-    assert "best checkpoint only" not in f.caveat
+        {"plant": "p", "last": {}, "best": {"won": True, "learner": "m", "learner_score": 400.0},
+         "teacher": "lqr", "teacher_score": 100.0}
+    ]  # fmt: skip
+    answer = {"met_last": False, "met_best": False, "plants": ["p", "q"], "tried": ["p"],
+              "won_last": {}, "won_best": {"p": "m"}, "failing_plants": plants}  # fmt: skip
+    [f] = findings([_digest("t", beat_the_teacher=answer)])
+    assert f.kind == 1 and "Moonshot" in f.text and "p (best checkpoint only): m IQM 400.0" in f.text
+    assert f.caveat == ""
+    assert findings([_digest("t", moonshot=answer)]) == []  # the old key is not read
 
 
 def test_what_to_use_carries_the_keeping_of_the_method_it_names():

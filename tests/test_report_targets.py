@@ -15,7 +15,7 @@ from cartpole_lab.cli import main
 from cartpole_lab.report import build_report, load_study_records
 from cartpole_lab.report.analysis import analyse
 from cartpole_lab.report.cost import cost_rows, what_to_use
-from cartpole_lab.report.readme import END, START, headline_markdown, moonshot_sentence
+from cartpole_lab.report.readme import END, START, beat_the_teacher_sentence, headline_markdown
 from cartpole_lab.report.targets import evaluate_targets
 from cartpole_lab.study.expand import expand
 from cartpole_lab.study.spec import StudySpecError, parse_study
@@ -251,11 +251,11 @@ def test_report_and_readme_state_targets_and_cost(tmp_path, capsys):
     assert "report.targets[0].measure: expected one of" in capsys.readouterr().err
 
 
-def test_readme_moonshot_sentence_has_the_numbers(tmp_path):
+def test_readme_beat_the_teacher_sentence_has_the_numbers(tmp_path):
     write_teacher_study(tmp_path / "runs")
     report = build_report(TEACH, tmp_path / "runs", tmp_path / "report")
     digest = json.loads((report.directory / "report.json").read_text())
-    sentence = moonshot_sentence(digest)
+    sentence = beat_the_teacher_sentence(digest)
     # the teacher fails on "fail" (mean 104.5) and "fail2"; hyb wins on "fail" only, on both checkpoints
     head = (
         "Moonshot (issue 14: a taught learner beats the teacher on 2 plants where it fails) not reached on "
@@ -269,9 +269,15 @@ def test_readme_moonshot_sentence_has_the_numbers(tmp_path):
     assert sentence in headline_markdown(tmp_path / "report")
 
 
-def test_readme_has_no_moonshot_line_where_the_teacher_fails_nowhere():
+def test_readme_has_no_beat_the_teacher_line_where_the_teacher_fails_nowhere():
     digest = {
-        "moonshot": {"met_last": False, "met_best": False, "plants": [], "won_last": {}, "failing_plants": []}
+        "beat_the_teacher": {
+            "met_last": False,
+            "met_best": False,
+            "plants": [],
+            "won_last": {},
+            "failing_plants": [],
+        }
     }
-    assert moonshot_sentence(digest) == ""
-    assert moonshot_sentence({}) == ""
+    assert beat_the_teacher_sentence(digest) == ""
+    assert beat_the_teacher_sentence({}) == ""

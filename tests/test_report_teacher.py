@@ -1,4 +1,4 @@
-"""The "who wins on each plant" table and issue 14's moonshot, on synthetic run records.
+"""The "who wins on each plant" table and the beat-the-teacher target, on synthetic run records.
 
 Study ``teach``: plants ``fail`` / ``fail2`` / ``hold`` with the controller ``lqr`` (the teacher),
 plain ``ddqn`` and the LQR-taught ``hyb`` trained on each, and ``dr`` (domain randomised) trained
@@ -19,9 +19,9 @@ import pytest
 
 from cartpole_lab.report import build_report, load_study_records
 from cartpole_lab.report.analysis import analyse
-from cartpole_lab.report.readme import moonshot_sentence
+from cartpole_lab.report.readme import beat_the_teacher_sentence
 from cartpole_lab.report.stats import iqm
-from cartpole_lab.report.teacher import moonshot, teacher_rows, win_lines
+from cartpole_lab.report.teacher import beat_the_teacher, teacher_rows, win_lines
 from cartpole_lab.study.records import EPISODE_COLUMNS, EVALUATION_COLUMNS, FINAL_COLUMNS
 from tests.report_synthetic import write_synthetic_study
 
@@ -156,9 +156,9 @@ def test_who_wins_gives_the_last_checkpoint_and_the_comparisons(tmp_path):
     assert [m for m, r in fail2.items() if r["winner_best"]] == ["ddqn"]
 
 
-def test_moonshot_not_met_says_why(tmp_path):
+def test_beat_the_teacher_not_met_says_why(tmp_path):
     rows = _rows(tmp_path)
-    answer = moonshot(rows)
+    answer = beat_the_teacher(rows)
     assert answer.plants == ["fail", "fail2"]  # hold's teacher mean is 494.5
     assert answer.tried == ["fail", "fail2"] and answer.not_tried == []
     assert answer.won_last == {"fail": "hyb"} and answer.won_best == {"fail": "hyb"}
@@ -178,13 +178,13 @@ def test_moonshot_not_met_says_why(tmp_path):
     assert "best controller lqr IQM 104.5" in line
 
 
-def test_moonshot_met_on_two_plants_and_needs_the_protocol(tmp_path):
+def test_beat_the_teacher_met_on_two_plants_and_needs_the_protocol(tmp_path):
     values = {m: dict(v) for m, v in VALUES.items()}
     values["hyb"]["fail2"] = (260.0, 270.0)
-    answer = moonshot(_rows(tmp_path, values))
+    answer = beat_the_teacher(_rows(tmp_path, values))
     assert answer.won_last == {"fail": "hyb", "fail2": "hyb"} and answer.met_last and answer.met_best
     assert "on the last checkpoint **met**" in answer.text and "on the best checkpoint **met**" in answer.text
-    few = moonshot(_rows(tmp_path / "few", values, seeds=5))
+    few = beat_the_teacher(_rows(tmp_path / "few", values, seeds=5))
     assert few.won_last == {"fail": "hyb", "fail2": "hyb"} and not few.met_last and "protocol" in few.text
 
 
@@ -205,8 +205,8 @@ def _variant_values() -> dict:
     return values
 
 
-def test_moonshot_best_checkpoint_only_win_and_plants_not_tried(tmp_path):
-    answer = moonshot(_rows(tmp_path, _variant_values()))
+def test_beat_the_teacher_best_checkpoint_only_win_and_plants_not_tried(tmp_path):
+    answer = beat_the_teacher(_rows(tmp_path, _variant_values()))
     assert answer.plants == ["fail", "fail2", "fail3"]
     assert answer.tried == ["fail", "fail2"] and answer.not_tried == ["fail3"]
     assert answer.won_best == {"fail": "hyb", "fail2": "hyb"} and answer.won_last == {"fail": "hyb"}
@@ -235,10 +235,10 @@ def test_readme_sentence_gives_both_checkpoints_and_the_comparisons(tmp_path):
     write_teacher_study(tmp_path / "runs", _variant_values())
     report = build_report(STUDY, tmp_path / "runs", tmp_path / "report")
     digest = json.loads((report.directory / "report.json").read_text())
-    m = digest["moonshot"]
+    m = digest["beat_the_teacher"]
     assert m["won_last"] == {"fail": "hyb"} and m["won_best"] == {"fail": "hyb", "fail2": "hyb"}
     assert m["met_last"] is False and m["met_best"] is True and m["not_tried"] == ["fail3"]
-    sentence = moonshot_sentence(digest)
+    sentence = beat_the_teacher_sentence(digest)
     assert sentence.count(". ") <= 1 and sentence.endswith(".")  # at most two sentences
     assert sentence.startswith(
         "Moonshot (issue 14: a taught learner beats the teacher on 2 plants where it fails) not reached on "
@@ -262,32 +262,17 @@ def test_report_has_the_section_only_with_a_teacher(tmp_path):
     assert "fail2: no taught learner beats the teacher" in text
     assert (report.directory / "tables" / "who_wins.csv").exists()
     digest = json.loads((report.directory / "report.json").read_text())
-    assert digest["moonshot"]["won_last"] == {"fail": "hyb"} and digest["moonshot"]["met_last"] is False
     assert (
-        digest["moonshot"]["tried"] == ["fail", "fail2"]
-        and digest["moonshot"]["failing_plants"][0]["last"]["won"]
+        digest["beat_the_teacher"]["won_last"] == {"fail": "hyb"}
+        and digest["beat_the_teacher"]["met_last"] is False
+    )
+    assert (
+        digest["beat_the_teacher"]["tried"] == ["fail", "fail2"]
+        and digest["beat_the_teacher"]["failing_plants"][0]["last"]["won"]
     )
     # the synthetic seed-report study: its hybrid's teacher (hill climbing) is no controller method
     write_synthetic_study(tmp_path / "runs2")
     other = build_report("synth", tmp_path / "runs2", tmp_path / "report2")
-    assert "Who wins" not in other.markdown.read_text() and "moonshot" not in json.loads(
+    assert "Who wins" not in other.markdown.read_text() and "beat_the_teacher" not in json.loads(
         (other.directory / "report.json").read_text()
     )
-
-
-def test_readme_sentence_of_an_older_digest_says_best_checkpoint_only():
-    digest = {
-        "moonshot": {
-            "met": True,
-            "plants": ["a", "b", "c"],
-            "won": {"a": "dqfd", "b": "jsrl"},
-            "failing_plants": [
-                {"plant": "a", "learner": "dqfd"},
-                {"plant": "b", "learner": "jsrl"},
-                {"plant": "c", "learner": ""},
-            ],
-        }
-    }
-    sentence = moonshot_sentence(digest)
-    assert sentence.startswith("Moonshot (issue 14), best checkpoint only")
-    assert "on 2 of 2 failing plants tried (c: no taught learner)" in sentence and "reached" not in sentence

@@ -154,7 +154,10 @@ def _small_multiples(
         return None
     cols = min(3, len(layout))
     rows = -(-len(layout) // cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(width * cols, height * rows), squeeze=False)
+    # Constrained layout keeps a panel's title clear of the x label of the panel above it.
+    fig, axes = plt.subplots(
+        rows, cols, figsize=(width * cols, height * rows), squeeze=False, layout="constrained"
+    )
     flat = list(axes.ravel())
     for ax in flat[len(layout) :]:
         ax.set_visible(False)

@@ -8,7 +8,7 @@ from cartpole_lab.report.build import build_report
 from cartpole_lab.report.readme import update_readme, write_index
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add the ``report`` sub-command."""
     p = sub.add_parser(
         "report",

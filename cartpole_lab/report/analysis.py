@@ -369,11 +369,12 @@ class StudyAnalysis:
         first trained group."""
         trained = [g for g in self.groups if g.variant == variant and g.trained and not g.as_in_report]
         plain = [g for g in trained if g.role == "ddqn"]
-        return (plain or trained or [None])[0]
+        candidates = plain or trained
+        return candidates[0] if candidates else None
 
     def defect_pairs(self) -> list[tuple[Group, Group]]:
         """(corrected, as-in-the-report) groups that differ only in defect flags."""
-        fixed = {}
+        fixed: dict[Any, Group] = {}
         for g in self.groups:
             if g.metrics and not g.as_in_report:
                 fixed.setdefault(_signature(g.metrics[0].run), g)

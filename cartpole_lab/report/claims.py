@@ -101,10 +101,10 @@ def _same(a: Any, b: Any) -> bool:
     if isinstance(a, (list, tuple)) and isinstance(b, (list, tuple)):
         return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b, strict=True))
     if isinstance(a, bool) or isinstance(b, bool) or a is None or b is None:
-        return a is b or a == b
+        return bool(a is b or a == b)
     if isinstance(a, (int, float)) and isinstance(b, (int, float)):
         return math.isclose(float(a), float(b), rel_tol=1e-12, abs_tol=0.0)
-    return a == b
+    return bool(a == b)
 
 
 def _report_values(options: Mapping[str, Any], values: Mapping[str, Any]) -> bool:
@@ -708,15 +708,16 @@ def evaluate_questions(
             g.metrics[0].run.trainer: g for g in analysis.by_role("controller", variant) if g.metrics
         }
         for x in hybrids:
-            y = controllers.get(x.teacher) if x.teacher else None
-            if y is None:
+            teacher = controllers.get(x.teacher) if x.teacher else None
+            if teacher is None:
                 continue
             for attr, which in (("final_best_return", "best"), ("final_return", "last")):
                 text = (
-                    f"{x.method} surpasses its teacher {y.method} (final greedy return, {which} checkpoint)"
+                    f"{x.method} surpasses its teacher {teacher.method} (final greedy return, {which} "
+                    "checkpoint)"
                 )
                 # a controller has one policy: its final return is compared with either checkpoint
-                out.append(_compare(text, x, y, attr, None, True, seed, y_attr="final_return"))
+                out.append(_compare(text, x, teacher, attr, None, True, seed, y_attr="final_return"))
     out.extend(_shaping_questions(analysis, primary_shaping, seed))
     return correct([c for c in out if c is not None])
 

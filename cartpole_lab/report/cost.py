@@ -18,7 +18,7 @@ one study run, not across machines.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -156,7 +156,7 @@ def what_to_use(rows: Sequence[Mapping[str, Any]], statistic: str = "iqm") -> st
         return ""
     s = statistic.upper()
 
-    def key(name: str):
+    def key(name: str) -> Callable[[Mapping[str, Any]], float]:
         def k(r: Mapping[str, Any]) -> float:
             v = r.get(f"{name}_{statistic}", math.nan)
             return v if isinstance(v, (int, float)) and not math.isnan(v) else math.inf

@@ -17,6 +17,8 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure as PlotFigure
 
 from cartpole_lab.report import measures, stats
 from cartpole_lab.report.analysis import (
@@ -57,7 +59,7 @@ class Figure:
 _formats: tuple[str, ...] = FORMATS
 
 
-def _save(fig: plt.Figure, out_dir: Path, name: str, title: str, caption: str) -> Figure:
+def _save(fig: PlotFigure, out_dir: Path, name: str, title: str, caption: str) -> Figure:
     sub = out_dir / "figures"
     sub.mkdir(parents=True, exist_ok=True)
     files = []
@@ -74,7 +76,7 @@ def _save(fig: plt.Figure, out_dir: Path, name: str, title: str, caption: str) -
     return Figure(name, title, caption, tuple(files))
 
 
-def _save_png(fig: plt.Figure, path: Path) -> None:
+def _save_png(fig: PlotFigure, path: Path) -> None:
     """A palette PNG (64 colours, no dithering; about a quarter of the RGBA file's size, the same look
     for line plots and their bands: 256 colours made files a third larger for no visible gain).
 
@@ -106,13 +108,13 @@ def _trained(analysis: StudyAnalysis, variant: str) -> list[Group]:
     ]
 
 
-def _panels(n: int, width: float = 6.4, height: float = 4.0) -> tuple[plt.Figure, list[plt.Axes]]:
+def _panels(n: int, width: float = 6.4, height: float = 4.0) -> tuple[PlotFigure, list[Axes]]:
     fig, axes = plt.subplots(1, n, figsize=(width * n, height), squeeze=False)
     return fig, list(axes[0])
 
 
 def _draw_curves(
-    ax: plt.Axes,
+    ax: Axes,
     xs: np.ndarray,
     groups: Sequence[Group],
     curves: Sequence[np.ndarray],
@@ -147,14 +149,15 @@ def _chunks(analysis: StudyAnalysis, variant: str) -> list[list[Group]]:
 
 
 def _small_multiples(
-    analysis: StudyAnalysis, width: float = 5.2, height: float = 3.4
-) -> tuple[plt.Figure, list[tuple[plt.Axes, str, list[Group]]]] | None:
+    analysis: StudyAnalysis, width: float = 4.3, height: float = 2.9
+) -> tuple[PlotFigure, list[tuple[Axes, str, list[Group]]]] | None:
     layout = [(v, chunk) for v in analysis.variants for chunk in _chunks(analysis, v) if chunk]
     if not layout:
         return None
     cols = min(3, len(layout))
     rows = -(-len(layout) // cols)
-    # Constrained layout keeps a panel's title clear of the x label of the panel above it.
+    # Constrained layout keeps a panel's title clear of the x label of the panel above it; it fills the
+    # figure (no margins to crop), hence a smaller size per panel than before for the same pixels.
     fig, axes = plt.subplots(
         rows, cols, figsize=(width * cols, height * rows), squeeze=False, layout="constrained"
     )
@@ -239,7 +242,7 @@ def final_performance_figure(analysis: StudyAnalysis, out_dir: Path) -> Figure |
     fig, axes = _panels(len(panels), 5.6, 0.42 * len(groups) + 1.5)
     fig.subplots_adjust(wspace=0.05)
     for k, (ax, (attr, title)) in enumerate(zip(axes, panels, strict=True)):
-        _dots(ax, analysis, groups, lambda g, a=attr: g.values(a), labels=k == 0)
+        _dots(ax, analysis, groups, _values_of(attr), labels=k == 0)
         ax.set_title(title, fontsize=9)
         ax.set_xlabel("mean return over the final episodes")
     caption = (
@@ -254,8 +257,18 @@ def _labels(analysis: StudyAnalysis, groups: Sequence[Group]) -> list[str]:
     return [f"{g.method} / {g.variant}" if len(analysis.variants) > 1 else g.method for g in groups]
 
 
+def _values_of(attr: str) -> Callable[[Group], np.ndarray]:
+    """A group's per-seed values of ``attr`` (:meth:`~cartpole_lab.report.analysis.Group.values`)."""
+    return lambda group: group.values(attr)
+
+
+def _greedy_values_of(key: str) -> Callable[[Group], np.ndarray]:
+    """A group's per-seed greedy sample-efficiency values of ``key`` (``steps``, ``own_steps``)."""
+    return lambda group: metric_values(group, "greedy", key)
+
+
 def _dots(
-    ax: plt.Axes,
+    ax: Axes,
     analysis: StudyAnalysis,
     groups: Sequence[Group],
     value: Callable[[Group], np.ndarray],
@@ -298,7 +311,7 @@ def sample_efficiency_figure(analysis: StudyAnalysis, out_dir: Path) -> Figure |
     for k, (ax, key, title) in enumerate(
         zip(axes, ("steps", "own_steps"), ("teacher steps charged", "own steps only"), strict=True)
     ):
-        _dots(ax, analysis, groups, lambda g, kk=key: metric_values(g, "greedy", kk), labels=k == 0,
+        _dots(ax, analysis, groups, _greedy_values_of(key), labels=k == 0,
               suffix=solved if k == 0 else None)  # fmt: skip
         ax.set_xlim(left=0)
         ax.set_title(title, fontsize=9)
@@ -429,8 +442,8 @@ def roa_figure(analysis: StudyAnalysis, out_dir: Path) -> Figure | None:
     """Region-of-attraction maps: success fraction across seeds over (theta, theta_dot)."""
     maps = []
     for g in analysis.groups:
-        grids = [load_roa(m.run) for m in g.metrics]
-        grids = [r for r in grids if r is not None]
+        loaded = [load_roa(m.run) for m in g.metrics]
+        grids = [r for r in loaded if r is not None]
         if grids:
             success = np.mean([np.asarray(r["success"], dtype=float) for r in grids], axis=0)
             maps.append((g, grids[0]["theta"], grids[0]["theta_dot"], success, len(grids)))

@@ -29,6 +29,10 @@ def _is_number(x: Any) -> bool:
     return isinstance(x, numbers.Real) and not isinstance(x, bool)
 
 
+def _number_or_nan(x: Any) -> float:
+    return float(x) if _is_number(x) else _NAN
+
+
 def format_value(x: Any, digits: int = 1) -> str:
     """``x`` with thousands separators and ``digits`` decimals (a float), ``str(x)`` otherwise;
     ``""`` for ``None``, ``n/a`` for NaN, ``never`` for +inf and ``-inf`` for -inf."""
@@ -73,27 +77,19 @@ def format_interval(
 def format_ci(row: Mapping[str, Any], key: str, digits: int = 1, scale: float = 1.0) -> str:
     """:func:`format_interval` of ``row[key]`` and its ``_ci_low`` / ``_ci_high`` columns (a digest
     of an older report may lack one: NaN)."""
-    return format_interval(
-        float(row.get(key, _NAN)),
-        float(row.get(f"{key}_ci_low", _NAN)),
-        float(row.get(f"{key}_ci_high", _NAN)),
-        digits,
-        scale,
-    )
+    value: float = row.get(key, _NAN)
+    low: float = row.get(f"{key}_ci_low", _NAN)
+    high: float = row.get(f"{key}_ci_high", _NAN)
+    return format_interval(float(value), float(low), float(high), digits, scale)
 
 
 def format_probability(row: Mapping[str, Any], key: str = "p_improvement") -> str:
     """A probability of improvement ``row[key]`` with its 95% CI, two decimals: ``0.81 [0.62, 0.95]``;
     ``n/a`` when the row has no number there (a digest's value may be absent)."""
-    value, low, high = row.get(key), row.get(f"{key}_ci_low"), row.get(f"{key}_ci_high")
-    if not _is_number(value):
+    if not _is_number(row.get(key)):
         return "n/a"
-    return format_interval(
-        float(value),
-        float(low) if _is_number(low) else _NAN,
-        float(high) if _is_number(high) else _NAN,
-        2,
-    )
+    value, low, high = (_number_or_nan(row.get(k)) for k in (key, f"{key}_ci_low", f"{key}_ci_high"))
+    return format_interval(value, low, high, 2)
 
 
 def format_steps(row: Mapping[str, Any], key: str, digits: int = 0) -> str:

@@ -548,7 +548,7 @@ def claims_table(claims: Sequence[ClaimResult], multi_variant: bool, seed_report
         "p (Holm-adjusted)",
         "evidence (95% CI)",
     )
-    rows = []
+    rows: list[tuple[str, ...]] = []
     for c in claims:
         claim = f"{c.claim} [{c.variant}]" if multi_variant else c.claim
         seeds = f"{c.n_x} vs {c.n_y}" if c.n_y else str(c.n_x)

@@ -137,7 +137,7 @@ def _teacher_steps_at(run: RunRecord, episodes: np.ndarray) -> np.ndarray:
         return np.zeros(episodes.size)
     col = np.nan_to_num(col, nan=0.0)
     j = np.searchsorted(ep, np.nan_to_num(episodes, nan=0.0), side="right") - 1
-    return col[np.maximum(j, 0)]
+    return np.asarray(col[np.maximum(j, 0)])
 
 
 def first_solve(curve: GreedyCurve, threshold: float) -> int | None:

@@ -15,6 +15,7 @@ from __future__ import annotations
 import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from scipy import stats
@@ -56,25 +57,32 @@ class Estimate:
 
 def iqm(x: np.ndarray | Sequence[float], axis: int = -1) -> np.ndarray | float:
     """Interquartile mean: the mean of the middle 50% (``scipy.stats.trim_mean(x, 0.25)``)."""
-    return stats.trim_mean(np.asarray(x, dtype=float), 0.25, axis=axis)
+    result: np.ndarray | float = stats.trim_mean(np.asarray(x, dtype=float), 0.25, axis=axis)
+    return result
 
 
 def median(x: np.ndarray | Sequence[float], axis: int = -1) -> np.ndarray | float:
     """Median along ``axis``."""
-    return np.median(np.asarray(x, dtype=float), axis=axis)
+    result: np.ndarray | float = np.median(np.asarray(x, dtype=float), axis=axis)
+    return result
 
 
 def mean(x: np.ndarray | Sequence[float], axis: int = -1) -> np.ndarray | float:
     """Arithmetic mean along ``axis``."""
-    return np.mean(np.asarray(x, dtype=float), axis=axis)
+    result: np.ndarray | float = np.mean(np.asarray(x, dtype=float), axis=axis)
+    return result
 
 
 STATISTICS: dict[str, Callable[..., np.ndarray | float]] = {"iqm": iqm, "median": median, "mean": mean}
 
 
 def _bootstrap(
-    samples: tuple[np.ndarray, ...], statistic: Callable, n_resamples: int, seed: int, axis: int = -1
-):
+    samples: tuple[np.ndarray, ...],
+    statistic: Callable[..., Any],
+    n_resamples: int,
+    seed: int,
+    axis: int = -1,
+) -> Any:
     with warnings.catch_warnings():
         # A degenerate bootstrap distribution (all runs equal) is a valid, zero-width interval.
         warnings.simplefilter("ignore", category=RuntimeWarning)
@@ -154,7 +162,7 @@ def stratified_aggregate(
     def pooled_stat(*xs: np.ndarray, axis: int = -1) -> np.ndarray:
         shape = xs[0].shape[:-1]
         extra = [np.broadcast_to(g, (*shape, g.size)) for g in fixed]
-        return fn(np.concatenate([*xs, *extra], axis=-1), axis=-1)
+        return np.asarray(fn(np.concatenate([*xs, *extra], axis=-1), axis=-1))
 
     ci = _bootstrap(tuple(usable), pooled_stat, n_resamples, seed)
     return Estimate(
@@ -238,7 +246,7 @@ def probability_of_improvement(
 
     def poi(p: np.ndarray, q: np.ndarray, axis: int = -1) -> np.ndarray:
         u = stats.mannwhitneyu(p, q, axis=axis, method="asymptotic", use_continuity=False).statistic
-        return u / (p.shape[axis] * q.shape[axis])
+        return np.asarray(u / (p.shape[axis] * q.shape[axis]))
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", category=RuntimeWarning)

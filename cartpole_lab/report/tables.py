@@ -10,6 +10,7 @@ worst, never as dropped: ``inf`` steps (an IQM with such a seed in its middle ha
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -310,7 +311,7 @@ def headline_rows(analysis: StudyAnalysis, seed: int = 0) -> list[dict[str, Any]
     rows = []
     for method, groups in sets:
 
-        def strat(attr: str, key: str | None = None, gs=groups) -> stats.Estimate:
+        def strat(attr: str, key: str | None = None, gs: Sequence[Group] = groups) -> stats.Estimate:
             return stats.stratified_aggregate([metric_values(g, attr, key) for g in gs], st, seed=seed)
 
         trained = any(g.trained for g in groups)

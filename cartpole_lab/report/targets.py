@@ -10,7 +10,7 @@ never reached the threshold counts with the measure's *worst* value (``inf`` ste
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -145,26 +145,35 @@ def parse_targets(spec: Mapping[str, Any], source: str = "<study>") -> list[Repo
     return _parse(spec, source)
 
 
+_AGGREGATES: dict[str, Callable[[np.ndarray], Any]] = {
+    "median": np.median,
+    "mean": np.mean,
+    "min": np.min,
+    "max": np.max,
+}
+
+
 def _statistic(values: np.ndarray, target: ReportTarget) -> float:
-    st = target.statistic
-    if st == "solved_count":
+    statistic = target.statistic
+    if statistic == "solved_count":
         ok = np.isfinite(values)
         if target.value is not None:
             ok &= values <= target.value + TOLERANCE
         return float(ok.sum())
-    if st in ("count_at_least", "fraction_at_least"):
+    if statistic in ("count_at_least", "fraction_at_least"):
         ok = values >= float(target.value) - TOLERANCE  # type: ignore[arg-type]
-    elif st in ("count_at_most", "fraction_at_most"):
+    elif statistic in ("count_at_most", "fraction_at_most"):
         ok = values <= float(target.value) + TOLERANCE  # type: ignore[arg-type]
     else:
         if not values.size:
             return math.nan
-        if st == "iqm":  # scipy's trim_mean(x, 0.25), by hand: an infinite value may sit in the middle half
+        if statistic == "iqm":
+            # scipy's trim_mean(x, 0.25), by hand: an infinite value may sit in the middle half
             q = np.sort(values)
             k = int(0.25 * q.size)
             return float(np.mean(q[k : q.size - k]))
-        return float({"median": np.median, "mean": np.mean, "min": np.min, "max": np.max}[st](values))
-    return float(ok.sum()) if st.startswith("count") else float(ok.mean()) if ok.size else math.nan
+        return float(_AGGREGATES[statistic](values))
+    return float(ok.sum()) if statistic.startswith("count") else float(ok.mean()) if ok.size else math.nan
 
 
 def evaluate_target(

@@ -36,7 +36,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from scipy import stats as sps
+from scipy import stats as scipy_stats
 
 from cartpole_lab.agents.config import DDQNConfig, HillClimbingConfig
 from cartpole_lab.model.params import CartPoleParams
@@ -258,7 +258,7 @@ def mann_whitney_p(x: np.ndarray, y: np.ndarray) -> float:
         return 1.0
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", category=RuntimeWarning)
-        return float(sps.mannwhitneyu(a, b, alternative="two-sided").pvalue)
+        return float(scipy_stats.mannwhitneyu(a, b, alternative="two-sided").pvalue)
 
 
 def signed_rank_p(x: np.ndarray, level: float) -> float:
@@ -274,7 +274,7 @@ def signed_rank_p(x: np.ndarray, level: float) -> float:
         return 1.0
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", category=RuntimeWarning)
-        return float(sps.wilcoxon(d, alternative="two-sided").pvalue)
+        return float(scipy_stats.wilcoxon(d, alternative="two-sided").pvalue)
 
 
 def holm(p_values: Sequence[float]) -> np.ndarray:
@@ -520,7 +520,7 @@ def evaluate_claims(
     tested on; without one the study has no shaping claim (every shaping is then our question).
     """
     out: list[ClaimResult | None] = []
-    st = analysis.statistic
+    statistic = analysis.statistic
     out.extend(_shaping_claims(analysis, primary_shaping, seed))
     for variant in analysis.variants:
         mine = [g for g in analysis.groups if g.variant == variant and _the_reports(g)]
@@ -558,7 +558,7 @@ def evaluate_claims(
         # the study runs it; else its corrected twin
         as_ran = [g for g in hcs if g.as_in_report and g.trained] or [g for g in hcs if g.trained]
         for g in as_ran:
-            out.append(_hc_training_claim(g, st, seed))
+            out.append(_hc_training_claim(g, statistic, seed))
         for g in [g for g in hcs if not g.as_in_report]:
             for y in ddqns:
                 sec, words = _HC_MAX

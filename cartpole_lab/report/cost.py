@@ -88,7 +88,7 @@ def cost_rows(analysis: StudyAnalysis, seed: int = 0) -> list[dict[str, Any]]:
     steps its selection evaluations spent), ``eval_env_steps_total`` (all runs together) and
     ``eval_env_steps_recorded`` (runs whose evaluation cost is known).
     """
-    st = analysis.statistic
+    statistic = analysis.statistic
     rows: list[dict[str, Any]] = []
     for g in analysis.groups:
         if not g.trained:
@@ -99,23 +99,33 @@ def cost_rows(analysis: StudyAnalysis, seed: int = 0) -> list[dict[str, Any]]:
         solved = np.isfinite(steps)
         threshold = g.task.threshold if g.task else math.nan
         n = len(g.metrics) + len(g.failed)
-        row: dict[str, Any] = {"method": g.method, "variant": g.variant, "role": g.role,
-                               "threshold": threshold, "seeds": n, "solved": int(solved.sum())}  # fmt: skip
+        row: dict[str, Any] = {
+            "method": g.method,
+            "variant": g.variant,
+            "role": g.role,
+            "threshold": threshold,
+            "seeds": n,
+            "solved": int(solved.sum()),
+        }
         for key, x in (("steps", steps), ("wall_to_threshold", wall)):
-            _est(row, f"{key}_{st}", stats.aggregate(x, st, seed=seed))
+            _est(row, f"{key}_{statistic}", stats.aggregate(x, statistic, seed=seed))
             row[f"{key}_max"] = _max(x) if solved.all() and not g.failed else math.inf
-        _est(row, f"training_seconds_{st}", stats.aggregate(train, st, seed=seed))
-        _est(row, f"stability_{st}", stats.aggregate(g.values("stability"), st, seed=seed))
+        _est(row, f"training_seconds_{statistic}", stats.aggregate(train, statistic, seed=seed))
+        _est(row, f"stability_{statistic}", stats.aggregate(g.values("stability"), statistic, seed=seed))
         last = g.values("final_return")
-        _est(row, f"final_last_{st}", stats.aggregate(last, st, seed=seed))
+        _est(row, f"final_last_{statistic}", stats.aggregate(last, statistic, seed=seed))
         at_last = last >= threshold - SOLVE_TOLERANCE
         row["seeds_at_threshold_last"] = int(np.sum(at_last))
         keeps = solved & (g.values("stability") >= STAYS_STABILITY - SOLVE_TOLERANCE) & at_last
         row["seeds_kept"] = int(np.sum(keeps))  # failed runs count in ``seeds``, never as kept
-        row["stays_solved"] = stays_solved(row, st)
-        _est(row, f"train_env_steps_{st}", stats.aggregate(g.values("train_env_steps"), st, seed=seed))
+        row["stays_solved"] = stays_solved(row, statistic)
+        _est(
+            row,
+            f"train_env_steps_{statistic}",
+            stats.aggregate(g.values("train_env_steps"), statistic, seed=seed),
+        )
         spent = g.values("eval_env_steps")
-        _est(row, f"eval_env_steps_{st}", stats.aggregate(spent, st, seed=seed))
+        _est(row, f"eval_env_steps_{statistic}", stats.aggregate(spent, statistic, seed=seed))
         known = spent[np.isfinite(spent)]
         row["eval_env_steps_total"] = (
             float(known.sum()) if known.size == spent.size and spent.size else math.nan
@@ -126,18 +136,18 @@ def cost_rows(analysis: StudyAnalysis, seed: int = 0) -> list[dict[str, Any]]:
 
 
 def _keeping(r: Mapping[str, Any], statistic: str) -> str:
-    s = statistic.upper()
+    label = statistic.upper()
     stab, last = r.get(f"stability_{statistic}", math.nan), r.get(f"final_last_{statistic}", math.nan)
     kept = r.get("seeds_kept")
     seeds = f"{kept}/{r['seeds']} seeds keep it; " if isinstance(kept, int) else ""
-    return f"{seeds}stability {s} {stab:.2f}, last checkpoint {s} {last:.1f}"
+    return f"{seeds}stability {label} {stab:.2f}, last checkpoint {label} {last:.1f}"
 
 
 def _reach(r: Mapping[str, Any], statistic: str) -> str:
-    s = statistic.upper()
+    label = statistic.upper()
     last = "" if not math.isfinite(r["steps_max"]) else f", the last seed by {format_amount(r['steps_max'])}"
     return (
-        f"{r['method']} ({s} {format_amount(r[f'steps_{statistic}'])} env steps over every seed, "
+        f"{r['method']} ({label} {format_amount(r[f'steps_{statistic}'])} env steps over every seed, "
         f"{r['solved']}/{r['seeds']} solved{last})"
     )
 
@@ -154,7 +164,7 @@ def what_to_use(rows: Sequence[Mapping[str, Any]], statistic: str = "iqm") -> st
     """
     if not rows:
         return ""
-    s = statistic.upper()
+    label = statistic.upper()
 
     def key(name: str) -> Callable[[Mapping[str, Any]], float]:
         def k(r: Mapping[str, Any]) -> float:
@@ -168,7 +178,7 @@ def what_to_use(rows: Sequence[Mapping[str, Any]], statistic: str = "iqm") -> st
     if not math.isfinite(key("steps")(fastest)):
         best = max(rows, key=lambda r: r.get("solved", 0))
         return (
-            f"What to use: no method reached the threshold on most of its seeds ({s} over every seed "
+            f"What to use: no method reached the threshold on most of its seeds ({label} over every seed "
             f"not reached); the most seeds solved: {best['method']} ({best['solved']}/{best['seeds']})."
         )
     measured = [stays_solved(r, statistic) for r in ranked]
@@ -202,7 +212,7 @@ def what_to_use(rows: Sequence[Mapping[str, Any]], statistic: str = "iqm") -> st
     if math.isfinite(wall):
         text += (
             "; fewest wall seconds among those that stay solved: "
-            f"{by_wall['method']} ({s} {format_amount(wall, ' s')}"
+            f"{by_wall['method']} ({label} {format_amount(wall, ' s')}"
             f"; machine-dependent)"
         )
     return text + "."

@@ -78,25 +78,25 @@ def _md_cell(text: str) -> str:
 def to_markdown(blocks: Sequence[Block]) -> str:
     """The blocks as GitHub-flavoured Markdown."""
     out: list[str] = []
-    for b in blocks:
-        if isinstance(b, Heading):
-            out.append(f"{'#' * b.level} {b.text}")
-        elif isinstance(b, Paragraph):
-            out.append(b.text)
-        elif isinstance(b, Bullets):
-            out.append("\n".join(f"- {item}" for item in b.items))
-        elif isinstance(b, Table):
-            lines = ["| " + " | ".join(_md_cell(h) for h in b.header) + " |"]
-            lines.append("|" + "|".join("---" for _ in b.header) + "|")
-            lines += ["| " + " | ".join(_md_cell(c) for c in row) + " |" for row in b.rows]
-            if b.link:
-                lines.append(f"\n[CSV]({b.link})")
+    for block in blocks:
+        if isinstance(block, Heading):
+            out.append(f"{'#' * block.level} {block.text}")
+        elif isinstance(block, Paragraph):
+            out.append(block.text)
+        elif isinstance(block, Bullets):
+            out.append("\n".join(f"- {item}" for item in block.items))
+        elif isinstance(block, Table):
+            lines = ["| " + " | ".join(_md_cell(h) for h in block.header) + " |"]
+            lines.append("|" + "|".join("---" for _ in block.header) + "|")
+            lines += ["| " + " | ".join(_md_cell(c) for c in row) + " |" for row in block.rows]
+            if block.link:
+                lines.append(f"\n[CSV]({block.link})")
             out.append("\n".join(lines))
-        elif isinstance(b, Image):
-            links = " ".join(f"[{Path(o).suffix[1:].upper()}]({o})" for o in b.others)
-            out.append(f"![{b.title}]({b.png})\n\n*{b.caption}* {links}".rstrip())
-        elif isinstance(b, Code):
-            out.append(f"```{b.language}\n{b.text.rstrip()}\n```")
+        elif isinstance(block, Image):
+            links = " ".join(f"[{Path(o).suffix[1:].upper()}]({o})" for o in block.others)
+            out.append(f"![{block.title}]({block.png})\n\n*{block.caption}* {links}".rstrip())
+        elif isinstance(block, Code):
+            out.append(f"```{block.language}\n{block.text.rstrip()}\n```")
     return "\n\n".join(out) + "\n"
 
 
@@ -136,36 +136,37 @@ pre { background: #f6f6f6; padding: 0.8em; overflow-x: auto; font-size: 0.85em; 
 def to_html(blocks: Sequence[Block], title: str, base: Path) -> str:
     """The blocks as one HTML page; PNGs under ``base`` are embedded, other links stay relative."""
     body: list[str] = []
-    for b in blocks:
-        if isinstance(b, Heading):
-            body.append(f"<h{b.level}>{html.escape(b.text)}</h{b.level}>")
-        elif isinstance(b, Paragraph):
-            body.append(f"<p>{_inline_html(b.text)}</p>")
-        elif isinstance(b, Bullets):
-            body.append("<ul>" + "".join(f"<li>{_inline_html(i)}</li>" for i in b.items) + "</ul>")
-        elif isinstance(b, Table):
-            head = "".join(f"<th>{html.escape(h)}</th>" for h in b.header)
+    for block in blocks:
+        if isinstance(block, Heading):
+            body.append(f"<h{block.level}>{html.escape(block.text)}</h{block.level}>")
+        elif isinstance(block, Paragraph):
+            body.append(f"<p>{_inline_html(block.text)}</p>")
+        elif isinstance(block, Bullets):
+            body.append("<ul>" + "".join(f"<li>{_inline_html(i)}</li>" for i in block.items) + "</ul>")
+        elif isinstance(block, Table):
+            head = "".join(f"<th>{html.escape(h)}</th>" for h in block.header)
             rows = "".join(
-                "<tr>" + "".join(f"<td>{_inline_html(c)}</td>" for c in r) + "</tr>" for r in b.rows
+                "<tr>" + "".join(f"<td>{_inline_html(c)}</td>" for c in r) + "</tr>" for r in block.rows
             )
-            link = f'<p><a href="{html.escape(b.link, quote=True)}">CSV</a></p>' if b.link else ""
+            link = f'<p><a href="{html.escape(block.link, quote=True)}">CSV</a></p>' if block.link else ""
             body.append(f"<table><thead><tr>{head}</tr></thead><tbody>{rows}</tbody></table>{link}")
-        elif isinstance(b, Image):
-            if b.png.endswith(".png"):
-                data = base64.b64encode((base / b.png).read_bytes()).decode("ascii")
+        elif isinstance(block, Image):
+            if block.png.endswith(".png"):
+                data = base64.b64encode((base / block.png).read_bytes()).decode("ascii")
                 src = f"data:image/png;base64,{data}"
             else:  # animations stay files next to the page (too large to embed)
-                src = html.escape(b.png, quote=True)
+                src = html.escape(block.png, quote=True)
             links = " ".join(
-                f'<a href="{html.escape(o, quote=True)}">{Path(o).suffix[1:].upper()}</a>' for o in b.others
+                f'<a href="{html.escape(o, quote=True)}">{Path(o).suffix[1:].upper()}</a>'
+                for o in block.others
             )
             body.append(
-                f'<figure><img alt="{html.escape(b.title, quote=True)}" src="{src}">'
-                f"<figcaption><b>{html.escape(b.title)}.</b> {_inline_html(b.caption)} {links}"
+                f'<figure><img alt="{html.escape(block.title, quote=True)}" src="{src}">'
+                f"<figcaption><b>{html.escape(block.title)}.</b> {_inline_html(block.caption)} {links}"
                 "</figcaption></figure>"
             )
-        elif isinstance(b, Code):
-            body.append(f"<pre><code>{html.escape(b.text)}</code></pre>")
+        elif isinstance(block, Code):
+            body.append(f"<pre><code>{html.escape(block.text)}</code></pre>")
     return (
         '<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
         f"<title>{html.escape(title)}</title><style>{_STYLE}</style></head><body>\n"

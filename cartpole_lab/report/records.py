@@ -38,6 +38,7 @@ file only.
 from __future__ import annotations
 
 import csv
+import datetime
 import json
 import logging
 import math
@@ -274,14 +275,12 @@ class StudyRecords:
 
     def elapsed_s(self) -> float | None:
         """Seconds from the first run's start to the last run's end (``None`` if not recorded)."""
-        import datetime as dt
-
         spans = [r.interval for r in self.runs if r.interval]
         if not spans:
             return None
         try:
-            start = min(dt.datetime.fromisoformat(a) for a, _ in spans)
-            end = max(dt.datetime.fromisoformat(b) for _, b in spans)
+            start = min(datetime.datetime.fromisoformat(began) for began, _ in spans)
+            end = max(datetime.datetime.fromisoformat(ended) for _, ended in spans)
         except ValueError:
             return None
         return (end - start).total_seconds()

@@ -144,7 +144,7 @@ def stratified_aggregate(
     :func:`scipy.stats.bootstrap` does with several independent samples; the statistic is taken
     over the pooled resample.
     """
-    groups = [np.asarray(s, dtype=float).ravel() for s in strata]
+    groups = [np.asarray(stratum, dtype=float).ravel() for stratum in strata]
     groups = [g[~np.isnan(g)] for g in groups]
     groups = [g for g in groups if g.size]
     if not groups:

@@ -62,12 +62,12 @@ def runs_table(analysis: StudyAnalysis) -> list[dict[str, Any]]:
 
 def final_table(analysis: StudyAnalysis, seed: int = 0) -> list[dict[str, Any]]:
     """Final greedy return per group, last and best checkpoint: the statistic across seeds with 95% CIs."""
-    st = analysis.statistic
+    statistic = analysis.statistic
     rows = []
     for g in analysis.groups:
         x = g.values("final_return")
-        last = stats.aggregate(x, st, seed=seed)
-        best = stats.aggregate(g.values("final_best_return"), st, seed=seed)
+        last = stats.aggregate(x, statistic, seed=seed)
+        best = stats.aggregate(g.values("final_best_return"), statistic, seed=seed)
         task = g.task
         rows.append(
             {
@@ -75,8 +75,8 @@ def final_table(analysis: StudyAnalysis, seed: int = 0) -> list[dict[str, Any]]:
                 "variant": g.variant,
                 "runs": last.n,
                 "failed": len(g.failed),
-                **_est_cols(f"last_{st}", last),
-                **_est_cols(f"best_{st}", best),
+                **_est_cols(f"last_{statistic}", last),
+                **_est_cols(f"best_{statistic}", best),
                 "max_return": task.max_return if task else np.nan,
                 "threshold": task.threshold if task else np.nan,
                 "seeds_at_threshold_last": int(np.sum(x >= (task.threshold if task else np.inf))),
@@ -95,7 +95,7 @@ def sample_efficiency_table(analysis: StudyAnalysis, seed: int = 0) -> list[dict
     with the median. The area under the greedy curve is over the study's budget
     (``auc_budget_steps``, ``auc_budget_source``); ``auc_status`` says why a group has none.
     """
-    st = analysis.statistic
+    statistic = analysis.statistic
     rows = []
     for g in analysis.groups:
         if not g.trained:
@@ -111,17 +111,18 @@ def sample_efficiency_table(analysis: StudyAnalysis, seed: int = 0) -> list[dict
                 "threshold": g.task.threshold if g.task else np.nan,
                 "seeds": int((~np.isnan(charged)).sum()),
                 "solved": int(solved.sum()),
-                **_est_cols(f"steps_{st}", stats.aggregate(charged, st, seed=seed)),
-                **_est_cols(f"own_steps_{st}", stats.aggregate(own, st, seed=seed)),
-                **_est_cols(f"episodes_{st}", stats.aggregate(episodes, st, seed=seed)),
+                **_est_cols(f"steps_{statistic}", stats.aggregate(charged, statistic, seed=seed)),
+                **_est_cols(f"own_steps_{statistic}", stats.aggregate(own, statistic, seed=seed)),
+                **_est_cols(f"episodes_{statistic}", stats.aggregate(episodes, statistic, seed=seed)),
                 "median_steps_all_seeds": _median_all(charged),
                 "median_own_steps_all_seeds": _median_all(own),
-                **_est_cols(f"auc_{st}", stats.aggregate(g.values("auc"), st, seed=seed)),
+                **_est_cols(f"auc_{statistic}", stats.aggregate(g.values("auc"), statistic, seed=seed)),
                 "auc_budget_steps": analysis.budget.steps,
                 "auc_budget_source": analysis.budget.source,
                 "auc_status": g.auc_status,
                 **_est_cols(
-                    f"first_eval_{st}", stats.aggregate(g.values("first_eval_return"), st, seed=seed)
+                    f"first_eval_{statistic}",
+                    stats.aggregate(g.values("first_eval_return"), statistic, seed=seed),
                 ),
             }
         )
@@ -140,7 +141,7 @@ def stability_table(analysis: StudyAnalysis, seed: int = 0) -> list[dict[str, An
     ``seeds_unknown``: seeds whose first solve was their last evaluation and whose final return is
     not recorded (left out).
     """
-    st = analysis.statistic
+    statistic = analysis.statistic
     rows = []
     for g in analysis.groups:
         if not g.trained:
@@ -156,9 +157,12 @@ def stability_table(analysis: StudyAnalysis, seed: int = 0) -> list[dict[str, An
                 "seeds_solved": int(solved.sum()),
                 "seeds_measured": int(measured.size),
                 "seeds_unknown": int(np.isnan(stab).sum()),
-                **_est_cols(f"stability_{st}", stats.aggregate(stab, st, seed=seed)),
+                **_est_cols(f"stability_{statistic}", stats.aggregate(stab, statistic, seed=seed)),
                 "seeds_stability_ge_0.9": int((measured >= 0.9).sum()),
-                **_est_cols(f"best_last_gap_{st}", stats.aggregate(g.values("best_last_gap"), st, seed=seed)),
+                **_est_cols(
+                    f"best_last_gap_{statistic}",
+                    stats.aggregate(g.values("best_last_gap"), statistic, seed=seed),
+                ),
             }
         )
     return rows
@@ -167,7 +171,7 @@ def stability_table(analysis: StudyAnalysis, seed: int = 0) -> list[dict[str, An
 def training_table(analysis: StudyAnalysis, seed: int = 0) -> list[dict[str, Any]]:
     """Secondary measures on the epsilon-greedy training returns: the 100-episode-window criteria
     (the report's 195 and CartPole-v1's 475), the early return and the overall accuracy."""
-    st = analysis.statistic
+    statistic = analysis.statistic
     rows = []
     for g in analysis.groups:
         if not g.trained:
@@ -177,11 +181,23 @@ def training_table(analysis: StudyAnalysis, seed: int = 0) -> list[dict[str, Any
             x = g.values("steps_to_solve", name)
             ep = g.values("episodes_to_solve", name)
             row[f"solved_{threshold:g}"] = int(np.isfinite(x).sum())
-            row.update(_est_cols(f"steps_{threshold:g}_{st}", stats.aggregate(x, st, seed=seed)))
-            row.update(_est_cols(f"episodes_{threshold:g}_{st}", stats.aggregate(ep, st, seed=seed)))
-        row.update(_est_cols(f"early_return_{st}", stats.aggregate(g.values("early_return"), st, seed=seed)))
-        row.update(_est_cols(f"overall_accuracy_{st}", stats.aggregate(g.values("overall_accuracy"), st,
-                                                                         seed=seed)))  # fmt: skip
+            row.update(
+                _est_cols(f"steps_{threshold:g}_{statistic}", stats.aggregate(x, statistic, seed=seed))
+            )
+            row.update(
+                _est_cols(f"episodes_{threshold:g}_{statistic}", stats.aggregate(ep, statistic, seed=seed))
+            )
+        row.update(
+            _est_cols(
+                f"early_return_{statistic}", stats.aggregate(g.values("early_return"), statistic, seed=seed)
+            )
+        )
+        row.update(
+            _est_cols(
+                f"overall_accuracy_{statistic}",
+                stats.aggregate(g.values("overall_accuracy"), statistic, seed=seed),
+            )
+        )
         rows.append(row)
     return rows
 
@@ -251,8 +267,15 @@ def _poi_rows(x: Group, y: Group, seed: int) -> list[dict[str, Any]]:
         skip = _auc_skip(x, y) if attr == "auc" else ""
         if skip:  # no area is never a zero area: the comparison is not made, and says why
             nan = stats.Estimate(np.nan, np.nan, np.nan, 0)
-            rows.append({**base, "runs_x": 0, "runs_y": 0, **_est_cols("p_improvement", nan),
-                         "verdict": f"not compared: {skip}"})  # fmt: skip
+            rows.append(
+                {
+                    **base,
+                    "runs_x": 0,
+                    "runs_y": 0,
+                    **_est_cols("p_improvement", nan),
+                    "verdict": f"not compared: {skip}",
+                }
+            )
             continue
         a, b = metric_values(x, attr, key), metric_values(y, attr, key)
         if np.isnan(a).all() or np.isnan(b).all():
@@ -297,7 +320,7 @@ def headline_rows(analysis: StudyAnalysis, seed: int = 0) -> list[dict[str, Any]
     variant, or ``"pooled"``) and ``variants`` (the list pooled). Steps count a never-solved seed as
     ``inf`` and stability counts it as 0 (``solved`` / ``seeds`` beside).
     """
-    st = analysis.statistic
+    statistic = analysis.statistic
     pooled = headline_pooled(analysis)
     sets: list[tuple[str, list[Group]]] = []
     for method in analysis.methods:
@@ -312,7 +335,7 @@ def headline_rows(analysis: StudyAnalysis, seed: int = 0) -> list[dict[str, Any]
     for method, groups in sets:
 
         def strat(attr: str, key: str | None = None, gs: Sequence[Group] = groups) -> stats.Estimate:
-            return stats.stratified_aggregate([metric_values(g, attr, key) for g in gs], st, seed=seed)
+            return stats.stratified_aggregate([metric_values(g, attr, key) for g in gs], statistic, seed=seed)
 
         trained = any(g.trained for g in groups)
         charged = np.concatenate([metric_values(g, "greedy", "steps") for g in groups])
@@ -338,9 +361,13 @@ def headline_rows(analysis: StudyAnalysis, seed: int = 0) -> list[dict[str, Any]
                 **_est_cols("best_last_gap", strat("best_last_gap")),
                 **_est_cols("auc", strat("auc")),
                 "auc_status": "; ".join(g.auc_status for g in groups if g.auc_status),
-                **_est_cols("mean_abs_force", strat("mean_abs_force", gs=continuous)
-                            if continuous else stats.Estimate(np.nan, np.nan, np.nan, 0)),
+                **_est_cols(
+                    "mean_abs_force",
+                    strat("mean_abs_force", gs=continuous)
+                    if continuous
+                    else stats.Estimate(np.nan, np.nan, np.nan, 0),
+                ),
                 **_est_cols("robustness", strat("robustness")),
             }
-        )  # fmt: skip
+        )
     return rows

@@ -109,8 +109,8 @@ class TargetResult:
     @property
     def measured_text(self) -> str:
         """The measured value in words (``9/10 seeds``, ``12,345``, ``0.93``)."""
-        st = self.target.statistic
-        if st.startswith("count") or st == "solved_count":
+        statistic = self.target.statistic
+        if statistic.startswith("count") or statistic == "solved_count":
             return f"{int(self.measured)}/{self.seeds} seeds"
         return format_number(self.measured)
 

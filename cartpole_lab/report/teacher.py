@@ -97,8 +97,16 @@ def plant_entries(analysis: StudyAnalysis, variant: str) -> list[PlantEntry]:
     if teacher is None:
         return []
     policy = teacher.metrics[0].run.trainer
-    out = [PlantEntry(teacher.method, "teacher", "", teacher.values("final_return"),
-                      teacher.values("final_return"), group=teacher)]  # fmt: skip
+    out = [
+        PlantEntry(
+            teacher.method,
+            "teacher",
+            "",
+            teacher.values("final_return"),
+            teacher.values("final_return"),
+            group=teacher,
+        )
+    ]
     for g in analysis.groups:
         if g.variant != variant or g is teacher or not g.metrics:
             continue
@@ -107,8 +115,18 @@ def plant_entries(analysis: StudyAnalysis, variant: str) -> list[PlantEntry]:
             out.append(PlantEntry(g.method, "controller", "", x, x, group=g))
         elif g.trained:
             taught = g.role == "hybrid" and g.teacher == policy
-            out.append(PlantEntry(g.method, g.role, variant, g.values("final_best_return"),
-                                  g.values("final_return"), taught, g, checkpoint="best"))  # fmt: skip
+            out.append(
+                PlantEntry(
+                    g.method,
+                    g.role,
+                    variant,
+                    g.values("final_best_return"),
+                    g.values("final_return"),
+                    taught,
+                    g,
+                    checkpoint="best",
+                )
+            )
     no_teacher = {v for v in analysis.variants if teacher_group(analysis, v) is None}
     for g in analysis.groups:
         if g.variant in no_teacher and g.trained and g.metrics:
@@ -148,8 +166,12 @@ def _untaught(entries: Sequence[PlantEntry], variant: str) -> PlantEntry | None:
 
 def _best_controller(scored: Sequence[tuple[PlantEntry, Any, Any, Any, Any]]) -> PlantEntry | None:
     """The controller (the teacher included) with the highest statistic on the plant."""
-    controllers = [s for s in scored if s[0].role in ("teacher", "controller") and np.isfinite(s[1].value)]
-    return max(controllers, key=lambda s: s[1].value)[0] if controllers else None
+    controllers = [
+        scored_entry
+        for scored_entry in scored
+        if scored_entry[0].role in ("teacher", "controller") and np.isfinite(scored_entry[1].value)
+    ]
+    return max(controllers, key=lambda scored_entry: scored_entry[1].value)[0] if controllers else None
 
 
 def _ci(prefix: str, est: stats.Estimate) -> dict[str, float]:
@@ -181,31 +203,31 @@ def teacher_rows(analysis: StudyAnalysis, seed: int = 0) -> list[dict[str, Any]]
     ``best_controller`` (the controller with the highest statistic on the plant, the teacher
     included), ``best_controller_<st>``, ``p_vs_controller`` / ``p_vs_controller_last`` (+ CI).
     """
-    st = analysis.statistic
+    statistic = analysis.statistic
     rows: list[dict[str, Any]] = []
     for variant in analysis.variants:
         entries = plant_entries(analysis, variant)
         if not entries:
             continue
         teacher = entries[0]
-        t_est = stats.aggregate(teacher.score, st, seed=seed)
+        t_est = stats.aggregate(teacher.score, statistic, seed=seed)
         scored = []
         for e in entries:
-            score = stats.aggregate(e.score, st, seed=seed)
-            last = stats.aggregate(e.last, st, seed=seed)
+            score = stats.aggregate(e.score, statistic, seed=seed)
+            last = stats.aggregate(e.last, statistic, seed=seed)
             if e is teacher:
                 poi = poi_last = NAN_ESTIMATE
             else:
                 poi = stats.probability_of_improvement(e.score, teacher.score, seed=seed)
                 poi_last = stats.probability_of_improvement(e.last, teacher.score, seed=seed)
             scored.append((e, score, last, poi, poi_last))
-        finite = [s for s in scored if np.isfinite(s[2].value)]
-        best_last = max(finite, key=lambda s: s[2].value, default=None)
-        finite = [s for s in scored if np.isfinite(s[1].value)]
-        best_best = max(finite, key=lambda s: s[1].value, default=None)
+        finite = [entry for entry in scored if np.isfinite(entry[2].value)]
+        best_last = max(finite, key=lambda entry: entry[2].value, default=None)
+        finite = [entry for entry in scored if np.isfinite(entry[1].value)]
+        best_best = max(finite, key=lambda entry: entry[1].value, default=None)
         untaught = _untaught(entries, variant)
         controller = _best_controller(scored)
-        by_entry = {id(s[0]): s for s in scored}
+        by_entry = {id(entry[0]): entry for entry in scored}
         for e, score, last, poi, poi_last in scored:
             row: dict[str, Any] = {
                 "variant": variant,
@@ -216,8 +238,8 @@ def teacher_rows(analysis: StudyAnalysis, seed: int = 0) -> list[dict[str, Any]]
                 "runs": score.n,
                 "final_episodes": _final_episodes(e, e.checkpoint),
                 "final_episodes_last": _final_episodes(e, "last"),
-                **_ci(f"score_{st}", score),
-                **_ci(f"last_{st}", last),
+                **_ci(f"score_{statistic}", score),
+                **_ci(f"last_{statistic}", last),
                 "teacher": teacher.method,
                 "teacher_mean": float(np.nanmean(teacher.score)) if teacher.score.size else np.nan,
                 "margin": score.value - t_est.value,
@@ -231,7 +253,7 @@ def teacher_rows(analysis: StudyAnalysis, seed: int = 0) -> list[dict[str, Any]]
                 "demo_length": _demo_length(e.group) if e.taught else np.nan,
                 "env_steps": _env_steps(e.group) if e.role not in ("teacher", "controller") else np.nan,
             }
-            row.update(_comparisons(e, untaught, controller, by_entry, st, seed))
+            row.update(_comparisons(e, untaught, controller, by_entry, statistic, seed))
             rows.append(row)
     return rows
 
@@ -241,7 +263,7 @@ def _comparisons(
     untaught: PlantEntry | None,
     controller: PlantEntry | None,
     by_entry: Mapping[int, tuple[PlantEntry, Any, Any, Any, Any]],
-    st: str,
+    statistic: str,
     seed: int,
 ) -> dict[str, Any]:
     """A taught row's comparisons with the untaught learner and the best controller (NaN / ``""``
@@ -250,14 +272,14 @@ def _comparisons(
     u = by_entry[id(untaught)] if e.taught and untaught is not None else None
     c = by_entry[id(controller)] if e.taught and controller is not None else None
     out["untaught"] = u[0].method if u else ""
-    out[f"untaught_score_{st}"] = u[1].value if u else np.nan
-    out[f"untaught_last_{st}"] = u[2].value if u else np.nan
+    out[f"untaught_score_{statistic}"] = u[1].value if u else np.nan
+    out[f"untaught_last_{statistic}"] = u[2].value if u else np.nan
     pu = stats.probability_of_improvement(e.score, u[0].score, seed=seed) if u else NAN_ESTIMATE
     pu_last = stats.probability_of_improvement(e.last, u[0].last, seed=seed) if u else NAN_ESTIMATE
     out.update(_ci("p_vs_untaught", pu))
     out.update(_ci("p_vs_untaught_last", pu_last))
     out["best_controller"] = c[0].method if c else ""
-    out[f"best_controller_{st}"] = c[1].value if c else np.nan
+    out[f"best_controller_{statistic}"] = c[1].value if c else np.nan
     pc = stats.probability_of_improvement(e.score, c[0].score, seed=seed) if c else NAN_ESTIMATE
     pc_last = stats.probability_of_improvement(e.last, c[0].score, seed=seed) if c else NAN_ESTIMATE
     out.update(_ci("p_vs_controller", pc))
@@ -349,8 +371,19 @@ class BeatTheTeacher:
 
     def digest(self) -> dict[str, Any]:
         """``report.json``'s ``beat_the_teacher``."""
-        keys = ("met_last", "met_best", "plants", "tried", "not_tried", "won_last", "won_best",
-                "protocol_last", "protocol_best", "failing_plants", "text")  # fmt: skip
+        keys = (
+            "met_last",
+            "met_best",
+            "plants",
+            "tried",
+            "not_tried",
+            "won_last",
+            "won_best",
+            "protocol_last",
+            "protocol_best",
+            "failing_plants",
+            "text",
+        )
         return {k: getattr(self, k) for k in keys}
 
 
@@ -362,35 +395,41 @@ def _plant_checkpoint(rs: Sequence[Mapping[str, Any]], checkpoint: str, statisti
     t_value = teacher[f"score_{statistic}"]
     taught = [r for r in rs if r["taught"]]
     winners = [
-        r for r in taught
+        r
+        for r in taught
         if r[c["value"]] > t_value and np.isfinite(r[f"{c['p']}_ci_low"]) and r[f"{c['p']}_ci_low"] > 0.5
-    ]  # fmt: skip
+    ]
     pool = winners or taught
     if not pool:
         return {"learner": "", "won": False}
-    b = max(pool, key=lambda r: _finite(r[c["value"]]))
-    protocol = (b["runs"] >= TARGET_SEEDS and teacher["runs"] >= TARGET_SEEDS
-                and b[c["episodes"]] >= TARGET_EPISODES)  # fmt: skip
+    best = max(pool, key=lambda r: _finite(r[c["value"]]))
+    protocol = (
+        best["runs"] >= TARGET_SEEDS
+        and teacher["runs"] >= TARGET_SEEDS
+        and best[c["episodes"]] >= TARGET_EPISODES
+    )
     return {
-        "learner": str(b["method"]),
-        "learner_score": b[c["value"]],
-        **{k.replace(c["p"], "p_improvement"): v for k, v in _p(b, c["p"]).items()},
+        "learner": str(best["method"]),
+        "learner_score": best[c["value"]],
+        **{k.replace(c["p"], "p_improvement"): v for k, v in _p(best, c["p"]).items()},
         "won": bool(winners),
         "protocol": bool(protocol),
-        "env_steps": b.get("env_steps", np.nan),
-        "untaught": str(b.get("untaught", "")),
-        "untaught_score": b.get(c["untaught"], np.nan),
-        **{k.replace(c["p_untaught"], "p_vs_untaught"): v for k, v in _p(b, c["p_untaught"]).items()},
-        "best_controller": str(b.get("best_controller", "")),
-        "best_controller_score": b.get(f"best_controller_{statistic}", np.nan),
-        **{k.replace(c["p_controller"], "p_vs_controller"): v for k, v in _p(b, c["p_controller"]).items()},
+        "env_steps": best.get("env_steps", np.nan),
+        "untaught": str(best.get("untaught", "")),
+        "untaught_score": best.get(c["untaught"], np.nan),
+        **{k.replace(c["p_untaught"], "p_vs_untaught"): v for k, v in _p(best, c["p_untaught"]).items()},
+        "best_controller": str(best.get("best_controller", "")),
+        "best_controller_score": best.get(f"best_controller_{statistic}", np.nan),
+        **{
+            k.replace(c["p_controller"], "p_vs_controller"): v for k, v in _p(best, c["p_controller"]).items()
+        },
     }
 
 
 def beat_the_teacher(rows: Sequence[Mapping[str, Any]], statistic: str = "iqm") -> BeatTheTeacher:
     """Test the beat-the-teacher target on :func:`teacher_rows`'s rows, on the last checkpoint and the
     best."""
-    s = statistic.upper()
+    label = statistic.upper()
     by_plant: dict[str, list[Mapping[str, Any]]] = {}
     for r in rows:
         by_plant.setdefault(str(r["variant"]), []).append(r)
@@ -423,7 +462,7 @@ def beat_the_teacher(rows: Sequence[Mapping[str, Any]], statistic: str = "iqm") 
                 protocol[checkpoint] = protocol[checkpoint] and at["protocol"]
         plants.append(entry)
         t_text = (
-            f"the teacher {teacher['method']} has {s} {entry['teacher_score']:.1f} "
+            f"the teacher {teacher['method']} has {label} {entry['teacher_score']:.1f} "
             f"(mean {teacher['teacher_mean']:.1f})"
         )
         if v not in tried:
@@ -431,8 +470,8 @@ def beat_the_teacher(rows: Sequence[Mapping[str, Any]], statistic: str = "iqm") 
         elif not entry["last"]["won"]:
             last, best = entry["last"], entry["best"]
             why = (
-                f"{t_text}; the best taught learner {last['learner']} has {s} {last['learner_score']:.1f} on "
-                "the last checkpoint, P(better than the teacher) = "
+                f"{t_text}; the best taught learner {last['learner']} has {label} "
+                f"{last['learner_score']:.1f} on the last checkpoint, P(better than the teacher) = "
                 f"{format_probability(last, 'p_improvement')}"
             )
             if np.isfinite(last.get("env_steps", np.nan)):
@@ -440,16 +479,28 @@ def beat_the_teacher(rows: Sequence[Mapping[str, Any]], statistic: str = "iqm") 
             why += (
                 f"; on the best checkpoint {best['learner']} "
                 + ("beats it" if best["won"] else "does not")
-                + f" ({s} {best['learner_score']:.1f}, P = {format_probability(best, 'p_improvement')})"
+                + f" ({label} {best['learner_score']:.1f}, P = {format_probability(best, 'p_improvement')})"
             )
             demos = [r["demo_length"] for r in rs if r["taught"] and np.isfinite(r["demo_length"])]
             if demos:
                 why += f"; the teacher's prefill demonstrations lasted {np.mean(demos):.1f} steps on average"
             reasons[v] = why
     met = {k: len(won[k]) >= TARGET_PLANTS and protocol[k] for k in CHECKPOINTS}
-    text = _beat_the_teacher_text(failing, tried, not_tried, won, met, s)
-    return BeatTheTeacher(met["last"], met["best"], failing, tried, not_tried, won["last"], won["best"],
-                    protocol["last"], protocol["best"], plants, reasons, text)  # fmt: skip
+    text = _beat_the_teacher_text(failing, tried, not_tried, won, met, label)
+    return BeatTheTeacher(
+        met["last"],
+        met["best"],
+        failing,
+        tried,
+        not_tried,
+        won["last"],
+        won["best"],
+        protocol["last"],
+        protocol["best"],
+        plants,
+        reasons,
+        text,
+    )
 
 
 def _beat_the_teacher_text(
@@ -458,7 +509,7 @@ def _beat_the_teacher_text(
     not_tried: Sequence[str],
     won: Mapping[str, Mapping[str, str]],
     met: Mapping[str, bool],
-    s: str,
+    label: str,
 ) -> str:
     if not failing:
         return f"Not applicable: on no plant is the teacher's mean return below {FAILING_TEACHER:g}."
@@ -466,7 +517,7 @@ def _beat_the_teacher_text(
         f"The teacher's mean return is below {FAILING_TEACHER:g} on {len(failing)} plant(s) "
         f"({', '.join(failing)}); a learner taught by it was tried on {len(tried)} of them"
         + (f" (not tried: {', '.join(not_tried)})" if not_tried else "")
-        + f". A taught learner beats the teacher ({s} above, 95% CI of the probability of improvement "
+        + f". A taught learner beats the teacher ({label} above, 95% CI of the probability of improvement "
         "above 0.5) "
     )
     parts = []
@@ -495,7 +546,7 @@ def _beat_the_teacher_text(
 def win_lines(answer: BeatTheTeacher, statistic: str = "iqm") -> list[str]:
     """One line per plant and checkpoint where a taught learner beats the teacher, with the untaught
     learner and the best controller beside it (did the teaching matter? is a controller better?)."""
-    s = statistic.upper()
+    label = statistic.upper()
     out = []
     for p in answer.failing_plants:
         for k in CHECKPOINTS:
@@ -503,20 +554,20 @@ def win_lines(answer: BeatTheTeacher, statistic: str = "iqm") -> list[str]:
             if not at.get("won"):
                 continue
             line = (
-                f"{p['plant']}, {k} checkpoint: {at['learner']} {s} {at['learner_score']:.1f} against the "
-                f"teacher {p['teacher']}'s {p['teacher_score']:.1f}, P(better than the teacher) = "
-                f"{format_probability(at, 'p_improvement')}"
+                f"{p['plant']}, {k} checkpoint: {at['learner']} {label} {at['learner_score']:.1f} "
+                f"against the teacher {p['teacher']}'s {p['teacher_score']:.1f}, P(better than the "
+                f"teacher) = {format_probability(at, 'p_improvement')}"
             )
             if at.get("untaught"):
                 line += (
-                    f"; untaught {at['untaught']} {s} {at['untaught_score']:.1f}, P(taught better than "
+                    f"; untaught {at['untaught']} {label} {at['untaught_score']:.1f}, P(taught better than "
                     f"untaught) = {format_probability(at, 'p_vs_untaught')} ({_teaching(at)})"
                 )
             else:
                 line += "; no untaught learner on this plant"
             if at.get("best_controller"):
                 line += (
-                    f"; best controller {at['best_controller']} {s} {at['best_controller_score']:.1f}, "
+                    f"; best controller {at['best_controller']} {label} {at['best_controller_score']:.1f}, "
                     f"P(taught better than {at['best_controller']}) = "
                     f"{format_probability(at, 'p_vs_controller')}"
                 )
@@ -526,8 +577,9 @@ def win_lines(answer: BeatTheTeacher, statistic: str = "iqm") -> list[str]:
 
 def _teaching(at: Mapping[str, Any]) -> str:
     """What P(taught better than untaught) says about the teaching."""
-    verdict = stats.verdict(stats.Estimate(at["p_vs_untaught"], at["p_vs_untaught_ci_low"],
-                                           at["p_vs_untaught_ci_high"], 0))  # fmt: skip
+    verdict = stats.verdict(
+        stats.Estimate(at["p_vs_untaught"], at["p_vs_untaught_ci_low"], at["p_vs_untaught_ci_high"], 0)
+    )
     return {
         "held": "the teaching helped",
         "did not hold": "the untaught learner is better",

@@ -24,6 +24,8 @@ import shlex
 from pathlib import Path
 from typing import Any
 
+from cartpole_lab.report.formatting import format_value
+
 
 def _rows(path: Path) -> dict[tuple[str, str], dict[str, str]]:
     with path.open(newline="") as f:
@@ -31,12 +33,8 @@ def _rows(path: Path) -> dict[tuple[str, str], dict[str, str]]:
 
 
 def _num(text: str, digits: int = 0) -> str:
-    x = float(text)
-    if math.isnan(x):
-        return "n/a"
-    if math.isinf(x):
-        return "never"
-    return f"{x:,.{digits}f}"
+    """A CSV cell as the report writes numbers (``n/a``, ``never`` for a never-reached infinity)."""
+    return format_value(float(text), digits)
 
 
 def _threshold(eff: dict[tuple[str, str], dict[str, str]]) -> str:

@@ -41,7 +41,7 @@ from typing import Any
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from cartpole_lab.report.build import git_commit  # noqa: E402
+from cartpole_lab.provenance import code_version  # noqa: E402
 from cartpole_lab.study.best import HELD_OUT_EPISODES, held_out_evaluation, used_seed_ranges  # noqa: E402
 
 MODELS_DIR = ROOT / "models"
@@ -77,7 +77,7 @@ def _cli(args: Sequence[str]) -> None:
 
 
 def _dirty() -> bool:
-    code = git_commit().endswith("+dirty")
+    code = code_version().endswith("+dirty")
     script = subprocess.run(
         ["git", "status", "--porcelain", "--", SCRIPT], cwd=ROOT, capture_output=True, text=True
     ).stdout.strip()
@@ -178,7 +178,7 @@ def _made_by(args: Sequence[str], seconds: float) -> dict[str, Any]:
     return {
         "script": SCRIPT,
         "command": "cartpole-lab " + " ".join(args),
-        "code_commit": git_commit(),
+        "code_commit": code_version(),
         "date": dt.datetime.now(dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
         "seconds": round(seconds, 1),
     }

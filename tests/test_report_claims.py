@@ -12,7 +12,7 @@ import pytest
 
 from cartpole_lab.agents.presets import preset_config
 from cartpole_lab.report.analysis import StudyAnalysis, analyse
-from cartpole_lab.report.build import _primary_shaping
+from cartpole_lab.report.build import primary_shaping
 from cartpole_lab.report.claims import (
     ALPHA,
     HC_THRESHOLD,
@@ -388,7 +388,7 @@ def test_primary_shaping_is_declared_in_the_spec():
         "report": {"primary_shaping": "lyapunov"},
     }
     assert parse_study(spec).report.primary_shaping == "lyapunov"
-    assert _primary_shaping(spec) == "lyapunov" and _primary_shaping({}) is None
+    assert primary_shaping(spec) == "lyapunov" and primary_shaping({}) is None
     with pytest.raises(StudySpecError, match="primary_shaping"):
         parse_study({**spec, "report": {"primary_shaping": "barrier"}})
 

@@ -36,7 +36,7 @@ from cartpole_lab.report.teacher import beat_the_teacher, teacher_rows
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["QUICK_DIR", "BuiltReport", "build_report", "write_index"]
+__all__ = ["QUICK_DIR", "BuiltReport", "build_report", "primary_shaping", "write_index"]
 
 QUICK_DIR = "_quick"
 
@@ -115,9 +115,9 @@ def build_report(
     source = spec_path or name
     analysis = analyse(records, statistic, auc_budget_steps=declared_auc_budget(spec, source, quick))
     report_tables = _tables(analysis, spec, source, quick, seed)
-    primary_shaping = _primary_shaping(spec)
-    claims = evaluate_claims(analysis, seed, primary_shaping)
-    questions = evaluate_questions(analysis, seed, primary_shaping)
+    shaping = primary_shaping(spec)
+    claims = evaluate_claims(analysis, seed, shaping)
+    questions = evaluate_questions(analysis, seed, shaping)
     report_tables["claims"] = [claim.row() for claim in claims]
     report_tables["questions"] = [question.row() for question in questions]
     table_paths = {
@@ -225,7 +225,7 @@ def _digest(
     return digest
 
 
-def _primary_shaping(spec: Mapping[str, Any]) -> str | None:
+def primary_shaping(spec: Mapping[str, Any]) -> str | None:
     """``[report] primary_shaping`` of a parsed spec (``None``: not declared)."""
     section = spec.get("report")
     value = section.get("primary_shaping") if isinstance(section, Mapping) else None

@@ -1,4 +1,4 @@
-"""Measure the CLI's error handling (the table of issue 15).
+"""Measure the CLI's error handling (benchmarks/RESULTS.md, "Reliability: hostile inputs").
 
 - ``--cli`` command lines and ``--studies`` study files drawn from the strategies of
   ``tests/test_cli_fuzz.py`` (fixed seed, derandomized), each run in-process from a scratch

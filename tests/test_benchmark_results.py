@@ -1,4 +1,4 @@
-"""benchmarks/RESULTS.md: each section names its commit; study sections are the reports' own (issue 21)."""
+"""benchmarks/RESULTS.md: each section names its commit; study sections are the reports' own."""
 
 import importlib.util
 import re

@@ -1,4 +1,4 @@
-"""Every shipped preset's description quotes only numbers of the committed report it names (issue 21)."""
+"""Every shipped preset's description quotes only numbers of the committed report it names."""
 
 import json
 from pathlib import Path

@@ -1,4 +1,4 @@
-"""Issue 21's measures on synthetic records: one declared AUC budget, a teacher costlier than the
+"""The budget and cost measures on synthetic records: one declared AUC budget, a teacher costlier than the
 budget never scored as a zero, unsolved seeds counted as the worst, headline rows per variant where
 the methods' variant sets differ, and the env steps the selection evaluations spent."""
 
@@ -80,7 +80,7 @@ def _spec(path: Path, budget: int | None) -> Path:
 
 
 def test_declared_budget_and_no_zero_verdict_for_a_costly_teacher(tmp_path):
-    # issue 21's test: the shortest run ends at step 900, the hybrid's teacher costs 2,000 steps
+    # the shortest run ends at step 900, the hybrid's teacher costs 2,000 steps
     write_budget_study(tmp_path / "runs")
     spec = _spec(tmp_path / "synth.toml", 20_000)
     report = build_report(spec, tmp_path / "runs", tmp_path / "report")

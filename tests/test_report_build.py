@@ -84,7 +84,7 @@ def test_tables_show_exactly_the_known_values(built):
     assert float(eff["ddqn-hc"]["own_steps_iqm"]) == 0.0 and float(eff["ddqn-hc"]["episodes_iqm"]) == 0
     assert eff["ddqn"]["solved"] == "4" and float(eff["ddqn"]["steps_iqm"]) == 35_000
     assert float(eff["ddqn"]["own_steps_iqm"]) == 35_000 and float(eff["ddqn"]["episodes_iqm"]) == 150
-    # issue 21: a seed that never solved counts as inf steps ("not reached"), never as dropped
+    # a seed that never solved counts as inf steps ("not reached"), never as dropped
     assert eff["hc"]["solved"] == "0" and float(eff["hc"]["steps_iqm"]) == float("inf")
     assert float(eff["hc"]["median_steps_all_seeds"]) == float("inf")
     # No declared budget and no step budget: the median of the corrected learners' final env steps
@@ -144,7 +144,7 @@ def test_claims_are_computed_from_the_records(built):
     assert uncorrected[f"{steps_claim} than ddqn"] == "did not hold"  # 55,000 against 22,000
     stable = "ddqn-hc is more stable than ddqn (greedy evaluations after the first solve)"
     assert uncorrected[stable] == "held"
-    # Issue 21: the Holm correction over the table's 7 tests. 5 seeds against 4, each side constant:
+    # The Holm correction over the table's 7 tests. 5 seeds against 4, each side constant:
     # the smallest Mann-Whitney p is 0.0072 and 7 x 0.0072 > 0.05, so no verdict survives it.
     tested = [c for c in report.claims if c.in_family]
     assert len(tested) == 7
@@ -330,7 +330,7 @@ def test_readme_headline_block_is_generated_from_the_digests(built, tmp_path, ca
     assert "stale text" not in text and text.startswith("# Project") and text.endswith("after\n")
     block = text.split(START)[1].split(END)[0]
     assert "[synth](report/synth/index.md)" in block
-    # issue 21: the README's block is the findings; the headline tables are in report/README.md
+    # the README's block is the findings; the headline tables are in report/README.md
     assert "| ddqn-hc |" not in block
     index = (root / "report" / "README.md").read_text()
     row = "| ddqn-hc | 5 | 5,000 [5,000, 5,000] (5/5 solved) | 0 [0, 0] | 1.00 [1.00, 1.00] | 470.0 ["

@@ -1,4 +1,4 @@
-"""Claims of the seed report and our questions (issue 21): whose methods a claim is tested on, the
+"""Claims of the seed report and our questions: whose methods a claim is tested on, the
 Holm correction of each table, every seed compared, hill climbing on its training returns, and one
 shaping claim on the declared primary shaping. Records are built in memory with known values."""
 
@@ -243,7 +243,7 @@ def _chance_table(rng: np.random.Generator, k: int = 30, n: int = 10) -> list[Cl
 
 
 def test_thirty_chance_comparisons_hold_none_after_holm():
-    """Issue 21: a claims table with 30 chance-level comparisons yields no "held" after correction."""
+    """A claims table with 30 chance-level comparisons yields no "held" after correction."""
     held_before = 0
     for table in range(5):
         raw = _chance_table(np.random.default_rng(table))

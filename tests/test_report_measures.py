@@ -41,7 +41,7 @@ def test_stability_and_best_last_gap() -> None:
     c = curve([0, 1, 2, 3, 4, 5], [10, 500, 400, 480, 500, 300])
     assert measures.stability(c, 475) == pytest.approx(2 / 4)  # 400, 480, 500, 300 after the solve
     assert measures.best_last_gap(c) == 200
-    # issue 21: an unsolved seed counts as the worst, never as dropped
+    # an unsolved seed counts as the worst, never as dropped
     assert measures.stability(curve([0, 1], [10, 20]), 475) == 0.0  # never solved
     # solved at its last evaluation: the final evaluation of the same policy decides; unknown without it
     assert measures.stability(curve([0, 1], [10, 500]), 475, final_return=490.0) == 1.0

@@ -1,4 +1,4 @@
-"""The README's Findings, the report index and the records' staleness (issue 21, items 9 and 10)."""
+"""The README's Findings, the report index and the records' staleness."""
 
 import json
 import random
@@ -126,7 +126,7 @@ def test_findings_are_capped_ranked_breadth_first_and_deterministic():
         for i in range(8)
     ]
     got = findings(digests)
-    assert MAX_FINDINGS == 12  # issue 21: at most twelve lines
+    assert MAX_FINDINGS == 12  # at most twelve lines
     assert len(got) == MAX_FINDINGS
     # every study's first finding (its targets) before any study's second
     assert [f.study for f in got[:8]] == [f"s{i:02d}" for i in range(8)]
@@ -178,7 +178,8 @@ def test_who_wins_finding_has_no_caveat_of_its_own():
     answer = {"met_last": False, "met_best": False, "plants": ["p", "q"], "tried": ["p"],
               "won_last": {}, "won_best": {"p": "m"}, "failing_plants": plants}  # fmt: skip
     [f] = findings([_digest("t", beat_the_teacher=answer)])
-    assert f.kind == 1 and "Moonshot" in f.text and "p (best checkpoint only): m IQM 400.0" in f.text
+    assert f.kind == 1 and f.text.startswith("Beat the teacher (a taught learner")
+    assert "p (best checkpoint only): m IQM 400.0" in f.text
     assert f.caveat == ""
     assert findings([_digest("t", moonshot=answer)]) == []  # the old key is not read
 

@@ -133,7 +133,7 @@ def test_steps_to_solve_claim_verdicts() -> None:
 
 
 def test_a_never_solved_seed_counts_as_infinite_in_the_aggregate() -> None:
-    # issue 21: one rule everywhere, inf steps stay in (NaN, "not measured", is left out)
+    # one rule everywhere, inf steps stay in (NaN, "not measured", is left out)
     inf = np.inf
     est = stats.aggregate([1000.0, 2000.0, inf, inf], "iqm", n_resamples=200)
     assert est.value == inf and est.n == 4 and est.high == inf and not np.isnan(est.low)

@@ -1,4 +1,4 @@
-"""Declared targets (``[[report.targets]]``), the cost table and the README's target, moonshot and
+"""Declared targets (``[[report.targets]]``), the cost table and the README's target, beat-the-teacher and
 "what to use" lines, on the synthetic records of :mod:`tests.report_synthetic` (known values there)."""
 
 from __future__ import annotations
@@ -153,7 +153,7 @@ def test_cost_rows_and_what_to_use(analysis):
     assert hc["wall_to_threshold_iqm"] == 1.0 and hc["training_seconds_iqm"] == 1.5
     assert (dq["solved"], dq["seeds"], dq["steps_iqm"]) == (4, 5, 35000) and math.isinf(dq["steps_max"])
     assert dq["wall_to_threshold_iqm"] == 13.0
-    # issue 21: reaching is weighed with keeping. ddqn-hc's last checkpoint (450 + 10 s, IQM 470) is
+    # reaching is weighed with keeping. ddqn-hc's last checkpoint (450 + 10 s, IQM 470) is
     # below 475: it reaches first but does not stay solved, and the same line says so.
     assert hc["stability_iqm"] == 1.0 and hc["final_last_iqm"] == 470.0 and hc["stays_solved"] is False
     assert hc["seeds_at_threshold_last"] == 2 and hc["seeds_kept"] == 2  # 2 of 5 keep it: not 90%
@@ -236,7 +236,7 @@ def test_report_and_readme_state_targets_and_cost(tmp_path, capsys):
     readme.write_text(f"# P\n\n{START}\n{END}\n")
     assert main(["report", "--readme", str(readme), "--out", str(tmp_path / "report")]) == 0
     block = readme.read_text().split(START)[1].split(END)[0]
-    # issue 21: the README's block holds one targets finding per study; each target's own line is
+    # the README's block holds one targets finding per study; each target's own line is
     # in the report index (report/README.md)
     assert "Targets: 1 of 2 met; missed: median greedy steps to 475 <= 15,000 — measured 35,000." in block
     assert "**: What to use: no method stays solved" in block
@@ -245,7 +245,7 @@ def test_report_and_readme_state_targets_and_cost(tmp_path, capsys):
     assert "- Target met: 5/5 seeds within 6,000 steps — measured 5/5 seeds." in index
     assert "- What to use: no method stays solved" in index
     assert "the fastest to reach: ddqn-hc (IQM 5,000 env steps over every seed" in index
-    assert "Moonshot" not in block
+    assert "Beat the teacher" not in block
     spec.write_text(SPEC.replace('measure = "greedy_steps"\nat_most', 'measure = "steps"\nat_most'))
     assert main(["report", str(spec), "--runs", str(tmp_path / "runs"), "--out", str(tmp_path / "r2")]) == 2
     assert "report.targets[0].measure: expected one of" in capsys.readouterr().err
@@ -258,9 +258,9 @@ def test_readme_beat_the_teacher_sentence_has_the_numbers(tmp_path):
     sentence = beat_the_teacher_sentence(digest)
     # the teacher fails on "fail" (mean 104.5) and "fail2"; hyb wins on "fail" only, on both checkpoints
     head = (
-        "Moonshot (issue 14: a taught learner beats the teacher on 2 plants where it fails) not reached on "
-        "the last checkpoint (1 of 2 plants tried), not reached on the best (1 of 2); 2 of 2 failing "
-        "plants tried."
+        "Beat the teacher (a taught learner beats the teacher on 2 plants where the teacher fails) not "
+        "reached on the last checkpoint (1 of 2 plants tried), not reached on the best (1 of 2); 2 of 2 "
+        "failing plants tried."
     )
     assert sentence.startswith(head)
     assert "fail (last and best checkpoints): hyb IQM 384.5 vs lqr 104.5" in sentence

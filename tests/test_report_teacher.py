@@ -241,9 +241,9 @@ def test_readme_sentence_gives_both_checkpoints_and_the_comparisons(tmp_path):
     sentence = beat_the_teacher_sentence(digest)
     assert sentence.count(". ") <= 1 and sentence.endswith(".")  # at most two sentences
     assert sentence.startswith(
-        "Moonshot (issue 14: a taught learner beats the teacher on 2 plants where it fails) not reached on "
-        "the last checkpoint (1 of 2 plants tried), reached on the best (2 of 2); 2 of 3 failing plants "
-        "tried (fail3: no taught learner)."
+        "Beat the teacher (a taught learner beats the teacher on 2 plants where the teacher fails) not "
+        "reached on the last checkpoint (1 of 2 plants tried), reached on the best (2 of 2); 2 of 3 "
+        "failing plants tried (fail3: no taught learner)."
     )
     assert "fail (last and best checkpoints): hyb IQM 384.5 vs lqr 104.5" in sentence
     assert "untaught ddqn 424.5 (P(taught better) 0.00 [0.00, 0.00])" in sentence
@@ -258,7 +258,7 @@ def test_report_has_the_section_only_with_a_teacher(tmp_path):
     write_teacher_study(tmp_path / "runs")
     report = build_report(STUDY, tmp_path / "runs", tmp_path / "report")
     text = report.markdown.read_text()
-    assert "## Who wins on each plant" in text and "The moonshot (issue 14)" in text
+    assert "## Who wins on each plant" in text and "### Beat the teacher where it fails" in text
     assert "fail2: no taught learner beats the teacher" in text
     assert (report.directory / "tables" / "who_wins.csv").exists()
     digest = json.loads((report.directory / "report.json").read_text())

@@ -59,7 +59,7 @@ def test_one_log_schema_written_by_the_loop_read_by_sysid(tmp_path):
     ids=["frictionless", "cart-friction"],
 )
 def test_loop_logs_identify_the_plant_within_3_percent(tmp_path, capsys, extra, rig_extra):
-    """The issue's test: ``loop ... --excite prbs`` on a noisy, quantised plant, then ``sysid``.
+    """End to end: ``loop ... --excite prbs`` on a noisy, quantised plant, then ``sysid``.
 
     The PRBS holds each level 3 steps (``prbs:6:3``): with friction, a level per step makes the
     cart's velocity change sign about twice as often, and the pole mass came out 5-7 % off on

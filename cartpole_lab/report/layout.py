@@ -624,7 +624,7 @@ def who_wins_blocks(rows: Sequence[Mapping[str, Any]], statistic: str) -> list[B
     )
     out.append(Table(header, tuple(table), "tables/who_wins.csv"))
     answer = beat_the_teacher(rows, statistic)
-    out.append(Heading("The moonshot (issue 14)", 3))
+    out.append(Heading("Beat the teacher where it fails", 3))
     out.append(
         Paragraph(
             "Target: on at least two plants where the nominal teacher's mean return is below 300, a learner "

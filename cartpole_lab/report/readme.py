@@ -84,7 +84,7 @@ def beat_the_teacher_sentence(digest: Mapping[str, Any]) -> str:
     won = {k: dict(answer.get(f"won_{k}") or {}) for k in ("last", "best")}
     verdict = {k: "reached" if answer.get(f"met_{k}") else "not reached" for k in ("last", "best")}
     first = (
-        f"Moonshot (issue 14: a taught learner beats the teacher on 2 plants where it fails) "
+        f"Beat the teacher (a taught learner beats the teacher on 2 plants where the teacher fails) "
         f"{verdict['last']} on the last checkpoint ({len(won['last'])} of {len(tried)} plants tried), "
         f"{verdict['best']} on the best ({len(won['best'])} of {len(tried)}); {len(tried)} of "
         f"{len(plants)} failing plants tried"

@@ -84,7 +84,7 @@ def test_tables_show_exactly_the_known_values(built):
     assert float(eff["ddqn-hc"]["own_steps_iqm"]) == 0.0 and float(eff["ddqn-hc"]["episodes_iqm"]) == 0
     assert eff["ddqn"]["solved"] == "4" and float(eff["ddqn"]["steps_iqm"]) == 35_000
     assert float(eff["ddqn"]["own_steps_iqm"]) == 35_000 and float(eff["ddqn"]["episodes_iqm"]) == 150
-    # issue 21: a seed that never solved counts as inf steps ("not reached"), never as dropped
+    # a seed that never solved counts as inf steps ("not reached"), never as dropped
     assert eff["hc"]["solved"] == "0" and float(eff["hc"]["steps_iqm"]) == float("inf")
     assert float(eff["hc"]["median_steps_all_seeds"]) == float("inf")
     # No declared budget and no step budget: the median of the corrected learners' final env steps
@@ -144,7 +144,7 @@ def test_claims_are_computed_from_the_records(built):
     assert uncorrected[f"{steps_claim} than ddqn"] == "did not hold"  # 55,000 against 22,000
     stable = "ddqn-hc is more stable than ddqn (greedy evaluations after the first solve)"
     assert uncorrected[stable] == "held"
-    # Issue 21: the Holm correction over the table's 7 tests. 5 seeds against 4, each side constant:
+    # The Holm correction over the table's 7 tests. 5 seeds against 4, each side constant:
     # the smallest Mann-Whitney p is 0.0072 and 7 x 0.0072 > 0.05, so no verdict survives it.
     tested = [c for c in report.claims if c.in_family]
     assert len(tested) == 7
@@ -330,7 +330,7 @@ def test_readme_headline_block_is_generated_from_the_digests(built, tmp_path, ca
     assert "stale text" not in text and text.startswith("# Project") and text.endswith("after\n")
     block = text.split(START)[1].split(END)[0]
     assert "[synth](report/synth/index.md)" in block
-    # issue 21: the README's block is the findings; the headline tables are in report/README.md
+    # the README's block is the findings; the headline tables are in report/README.md
     assert "| ddqn-hc |" not in block
     index = (root / "report" / "README.md").read_text()
     row = "| ddqn-hc | 5 | 5,000 [5,000, 5,000] (5/5 solved) | 0 [0, 0] | 1.00 [1.00, 1.00] | 470.0 ["
@@ -351,7 +351,7 @@ def test_a_run_that_stops_before_the_budget_keeps_its_final_policy(tmp_path):
     for run in records.select("ddqn-report", "nominal"):  # as if it had stopped at its 195 rule
         run.evaluations = {k: v[:2] for k, v in run.evaluations.items()}
     analysis = analyse(records)
-    assert analysis.auc_budget("nominal") == 110_000  # not ddqn-report's 2,500, not hc's 15,000
+    assert analysis.budget.steps == 110_000  # not ddqn-report's 2,500, not hc's 15,000
     # its last evaluation (50) holds from step 2,500 to the budget: 50 / 500, not n/a and not 0
     assert analysis.group("ddqn-report", "nominal").values("auc") == pytest.approx([0.1] * 5)
     assert analysis.group("ddqn", "nominal").values("auc") == pytest.approx([33_050_000 / 55e6] * 4)
@@ -360,7 +360,7 @@ def test_a_run_that_stops_before_the_budget_keeps_its_final_policy(tmp_path):
 def test_code_version_is_dirty_only_for_code_changes(tmp_path):
     import subprocess
 
-    from cartpole_lab.report.build import git_commit
+    from cartpole_lab.provenance import code_version
 
     def git(*args):
         subprocess.run(["git", *args], cwd=tmp_path, check=True, capture_output=True)
@@ -372,9 +372,9 @@ def test_code_version_is_dirty_only_for_code_changes(tmp_path):
     (tmp_path / "report" / "report.json").write_text("{}\n")
     git("add", "-A")
     git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "init")
-    clean = git_commit(tmp_path)
+    clean = code_version(tmp_path)
     assert len(clean) == 40 and not clean.endswith("+dirty")
     (tmp_path / "report" / "report.json").write_text('{"built": 1}\n')  # a report being rebuilt
-    assert git_commit(tmp_path) == clean
+    assert code_version(tmp_path) == clean
     (tmp_path / "cartpole_lab" / "code.py").write_text("x = 2\n")
-    assert git_commit(tmp_path) == clean + "+dirty"
+    assert code_version(tmp_path) == clean + "+dirty"

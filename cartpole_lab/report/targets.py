@@ -10,7 +10,7 @@ never reached the threshold counts with the measure's *worst* value (``inf`` ste
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -18,6 +18,7 @@ import numpy as np
 
 from cartpole_lab.report import measures
 from cartpole_lab.report.analysis import RunMetrics, StudyAnalysis
+from cartpole_lab.report.formatting import format_number
 from cartpole_lab.study.spec import ReportTarget
 from cartpole_lab.study.spec import parse_targets as _parse
 
@@ -108,8 +109,8 @@ class TargetResult:
     @property
     def measured_text(self) -> str:
         """The measured value in words (``9/10 seeds``, ``12,345``, ``0.93``)."""
-        st = self.target.statistic
-        if st.startswith("count") or st == "solved_count":
+        statistic = self.target.statistic
+        if statistic.startswith("count") or statistic == "solved_count":
             return f"{int(self.measured)}/{self.seeds} seeds"
         return format_number(self.measured)
 
@@ -133,16 +134,6 @@ class TargetResult:
         }
 
 
-def format_number(x: float | None) -> str:
-    if x is None or math.isnan(x):
-        return "n/a"
-    if math.isinf(x):
-        return "never" if x > 0 else "none"
-    if float(x).is_integer() and abs(x) >= 100:
-        return f"{x:,.0f}"
-    return f"{x:,.3g}" if abs(x) < 100 else f"{x:,.1f}"
-
-
 def parse_targets(spec: Mapping[str, Any], source: str = "<study>") -> list[ReportTarget]:
     """The validated ``[[report.targets]]`` of a parsed study spec.
 
@@ -154,26 +145,35 @@ def parse_targets(spec: Mapping[str, Any], source: str = "<study>") -> list[Repo
     return _parse(spec, source)
 
 
+_AGGREGATES: dict[str, Callable[[np.ndarray], Any]] = {
+    "median": np.median,
+    "mean": np.mean,
+    "min": np.min,
+    "max": np.max,
+}
+
+
 def _statistic(values: np.ndarray, target: ReportTarget) -> float:
-    st = target.statistic
-    if st == "solved_count":
+    statistic = target.statistic
+    if statistic == "solved_count":
         ok = np.isfinite(values)
         if target.value is not None:
             ok &= values <= target.value + TOLERANCE
         return float(ok.sum())
-    if st in ("count_at_least", "fraction_at_least"):
+    if statistic in ("count_at_least", "fraction_at_least"):
         ok = values >= float(target.value) - TOLERANCE  # type: ignore[arg-type]
-    elif st in ("count_at_most", "fraction_at_most"):
+    elif statistic in ("count_at_most", "fraction_at_most"):
         ok = values <= float(target.value) + TOLERANCE  # type: ignore[arg-type]
     else:
         if not values.size:
             return math.nan
-        if st == "iqm":  # scipy's trim_mean(x, 0.25), by hand: an infinite value may sit in the middle half
+        if statistic == "iqm":
+            # scipy's trim_mean(x, 0.25), by hand: an infinite value may sit in the middle half
             q = np.sort(values)
             k = int(0.25 * q.size)
             return float(np.mean(q[k : q.size - k]))
-        return float({"median": np.median, "mean": np.mean, "min": np.min, "max": np.max}[st](values))
-    return float(ok.sum()) if st.startswith("count") else float(ok.mean()) if ok.size else math.nan
+        return float(_AGGREGATES[statistic](values))
+    return float(ok.sum()) if statistic.startswith("count") else float(ok.mean()) if ok.size else math.nan
 
 
 def evaluate_target(

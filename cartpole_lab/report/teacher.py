@@ -18,8 +18,8 @@ each checkpoint. A taught row is also set beside the plant's untaught learner (p
 on the plant: did the teaching matter?) and its best controller (the controller method with the
 highest statistic there, the teacher included), with P(taught better) and its CI.
 
-:func:`moonshot` tests issue 14's target on these rows, on the last checkpoint (what training
-ends with: it leads) and on the best: on at least two plants where the teacher's mean return is
+:func:`beat_the_teacher` tests the beat-the-teacher target on these rows, on the last checkpoint
+(what training ends with: it leads) and on the best: on at least two plants where the teacher's mean return is
 below 300, a learner taught by it ends with a statistic above the teacher's and the 95% CI of its
 probability of improvement above 0.5. It says which failing plants a taught learner was tried on
 and which not; :func:`win_lines` gives each win with the two comparisons.
@@ -35,17 +35,18 @@ import numpy as np
 
 from cartpole_lab.report import stats
 from cartpole_lab.report.analysis import Group, StudyAnalysis
+from cartpole_lab.report.formatting import format_probability
 from cartpole_lab.report.records import OWN_CONDITION
 
 FAILING_TEACHER = 300.0
-"""A plant where the teacher's mean return is below this is one where the teacher fails (issue 14)."""
+"""A plant where the teacher's mean return is below this is one where the teacher fails."""
 
-MOONSHOT_PLANTS = 2
-"""Plants the moonshot asks a taught learner to win on."""
+TARGET_PLANTS = 2
+"""Plants where the teacher fails that the beat-the-teacher target asks a taught learner to win on."""
 
-MOONSHOT_SEEDS = 10
-MOONSHOT_EPISODES = 100
-"""The moonshot's protocol: seeds per method and final episodes per run."""
+TARGET_SEEDS = 10
+TARGET_EPISODES = 100
+"""The beat-the-teacher target's protocol: seeds per method and final episodes per run."""
 
 
 @dataclass
@@ -96,8 +97,16 @@ def plant_entries(analysis: StudyAnalysis, variant: str) -> list[PlantEntry]:
     if teacher is None:
         return []
     policy = teacher.metrics[0].run.trainer
-    out = [PlantEntry(teacher.method, "teacher", "", teacher.values("final_return"),
-                      teacher.values("final_return"), group=teacher)]  # fmt: skip
+    out = [
+        PlantEntry(
+            teacher.method,
+            "teacher",
+            "",
+            teacher.values("final_return"),
+            teacher.values("final_return"),
+            group=teacher,
+        )
+    ]
     for g in analysis.groups:
         if g.variant != variant or g is teacher or not g.metrics:
             continue
@@ -106,8 +115,18 @@ def plant_entries(analysis: StudyAnalysis, variant: str) -> list[PlantEntry]:
             out.append(PlantEntry(g.method, "controller", "", x, x, group=g))
         elif g.trained:
             taught = g.role == "hybrid" and g.teacher == policy
-            out.append(PlantEntry(g.method, g.role, variant, g.values("final_best_return"),
-                                  g.values("final_return"), taught, g, checkpoint="best"))  # fmt: skip
+            out.append(
+                PlantEntry(
+                    g.method,
+                    g.role,
+                    variant,
+                    g.values("final_best_return"),
+                    g.values("final_return"),
+                    taught,
+                    g,
+                    checkpoint="best",
+                )
+            )
     no_teacher = {v for v in analysis.variants if teacher_group(analysis, v) is None}
     for g in analysis.groups:
         if g.variant in no_teacher and g.trained and g.metrics:
@@ -147,8 +166,12 @@ def _untaught(entries: Sequence[PlantEntry], variant: str) -> PlantEntry | None:
 
 def _best_controller(scored: Sequence[tuple[PlantEntry, Any, Any, Any, Any]]) -> PlantEntry | None:
     """The controller (the teacher included) with the highest statistic on the plant."""
-    controllers = [s for s in scored if s[0].role in ("teacher", "controller") and np.isfinite(s[1].value)]
-    return max(controllers, key=lambda s: s[1].value)[0] if controllers else None
+    controllers = [
+        scored_entry
+        for scored_entry in scored
+        if scored_entry[0].role in ("teacher", "controller") and np.isfinite(scored_entry[1].value)
+    ]
+    return max(controllers, key=lambda scored_entry: scored_entry[1].value)[0] if controllers else None
 
 
 def _ci(prefix: str, est: stats.Estimate) -> dict[str, float]:
@@ -180,31 +203,31 @@ def teacher_rows(analysis: StudyAnalysis, seed: int = 0) -> list[dict[str, Any]]
     ``best_controller`` (the controller with the highest statistic on the plant, the teacher
     included), ``best_controller_<st>``, ``p_vs_controller`` / ``p_vs_controller_last`` (+ CI).
     """
-    st = analysis.statistic
+    statistic = analysis.statistic
     rows: list[dict[str, Any]] = []
     for variant in analysis.variants:
         entries = plant_entries(analysis, variant)
         if not entries:
             continue
         teacher = entries[0]
-        t_est = stats.aggregate(teacher.score, st, seed=seed)
+        t_est = stats.aggregate(teacher.score, statistic, seed=seed)
         scored = []
         for e in entries:
-            score = stats.aggregate(e.score, st, seed=seed)
-            last = stats.aggregate(e.last, st, seed=seed)
+            score = stats.aggregate(e.score, statistic, seed=seed)
+            last = stats.aggregate(e.last, statistic, seed=seed)
             if e is teacher:
                 poi = poi_last = NAN_ESTIMATE
             else:
                 poi = stats.probability_of_improvement(e.score, teacher.score, seed=seed)
                 poi_last = stats.probability_of_improvement(e.last, teacher.score, seed=seed)
             scored.append((e, score, last, poi, poi_last))
-        finite = [s for s in scored if np.isfinite(s[2].value)]
-        best_last = max(finite, key=lambda s: s[2].value, default=None)
-        finite = [s for s in scored if np.isfinite(s[1].value)]
-        best_best = max(finite, key=lambda s: s[1].value, default=None)
+        finite = [entry for entry in scored if np.isfinite(entry[2].value)]
+        best_last = max(finite, key=lambda entry: entry[2].value, default=None)
+        finite = [entry for entry in scored if np.isfinite(entry[1].value)]
+        best_best = max(finite, key=lambda entry: entry[1].value, default=None)
         untaught = _untaught(entries, variant)
         controller = _best_controller(scored)
-        by_entry = {id(s[0]): s for s in scored}
+        by_entry = {id(entry[0]): entry for entry in scored}
         for e, score, last, poi, poi_last in scored:
             row: dict[str, Any] = {
                 "variant": variant,
@@ -215,8 +238,8 @@ def teacher_rows(analysis: StudyAnalysis, seed: int = 0) -> list[dict[str, Any]]
                 "runs": score.n,
                 "final_episodes": _final_episodes(e, e.checkpoint),
                 "final_episodes_last": _final_episodes(e, "last"),
-                **_ci(f"score_{st}", score),
-                **_ci(f"last_{st}", last),
+                **_ci(f"score_{statistic}", score),
+                **_ci(f"last_{statistic}", last),
                 "teacher": teacher.method,
                 "teacher_mean": float(np.nanmean(teacher.score)) if teacher.score.size else np.nan,
                 "margin": score.value - t_est.value,
@@ -230,7 +253,7 @@ def teacher_rows(analysis: StudyAnalysis, seed: int = 0) -> list[dict[str, Any]]
                 "demo_length": _demo_length(e.group) if e.taught else np.nan,
                 "env_steps": _env_steps(e.group) if e.role not in ("teacher", "controller") else np.nan,
             }
-            row.update(_comparisons(e, untaught, controller, by_entry, st, seed))
+            row.update(_comparisons(e, untaught, controller, by_entry, statistic, seed))
             rows.append(row)
     return rows
 
@@ -240,7 +263,7 @@ def _comparisons(
     untaught: PlantEntry | None,
     controller: PlantEntry | None,
     by_entry: Mapping[int, tuple[PlantEntry, Any, Any, Any, Any]],
-    st: str,
+    statistic: str,
     seed: int,
 ) -> dict[str, Any]:
     """A taught row's comparisons with the untaught learner and the best controller (NaN / ``""``
@@ -249,14 +272,14 @@ def _comparisons(
     u = by_entry[id(untaught)] if e.taught and untaught is not None else None
     c = by_entry[id(controller)] if e.taught and controller is not None else None
     out["untaught"] = u[0].method if u else ""
-    out[f"untaught_score_{st}"] = u[1].value if u else np.nan
-    out[f"untaught_last_{st}"] = u[2].value if u else np.nan
+    out[f"untaught_score_{statistic}"] = u[1].value if u else np.nan
+    out[f"untaught_last_{statistic}"] = u[2].value if u else np.nan
     pu = stats.probability_of_improvement(e.score, u[0].score, seed=seed) if u else NAN_ESTIMATE
     pu_last = stats.probability_of_improvement(e.last, u[0].last, seed=seed) if u else NAN_ESTIMATE
     out.update(_ci("p_vs_untaught", pu))
     out.update(_ci("p_vs_untaught_last", pu_last))
     out["best_controller"] = c[0].method if c else ""
-    out[f"best_controller_{st}"] = c[1].value if c else np.nan
+    out[f"best_controller_{statistic}"] = c[1].value if c else np.nan
     pc = stats.probability_of_improvement(e.score, c[0].score, seed=seed) if c else NAN_ESTIMATE
     pc_last = stats.probability_of_improvement(e.last, c[0].score, seed=seed) if c else NAN_ESTIMATE
     out.update(_ci("p_vs_controller", pc))
@@ -285,7 +308,8 @@ def _final_episodes(e: PlantEntry, checkpoint: str) -> int:
 
 
 CHECKPOINTS = ("last", "best")
-"""The moonshot's checkpoints, the last first: it is what training ends with."""
+"""The checkpoints the beat-the-teacher target is answered on, the last first (what training ends
+with)."""
 
 
 def _columns(checkpoint: str, statistic: str) -> dict[str, str]:
@@ -315,8 +339,9 @@ def _finite(x: Any) -> float:
 
 
 @dataclass(frozen=True)
-class Moonshot:
-    """Issue 14's target on a study's records, on the last checkpoint and on the best."""
+class BeatTheTeacher:
+    """The beat-the-teacher target on a study's records, on the last checkpoint and on the best: on at
+    least :data:`TARGET_PLANTS` plants where the teacher fails, a learner taught by it ends above it."""
 
     met_last: bool
     """The target as stated (its protocol included: 10 seeds, 100 final episodes), last checkpoint."""
@@ -345,9 +370,20 @@ class Moonshot:
     text: str
 
     def digest(self) -> dict[str, Any]:
-        """``report.json``'s ``moonshot``."""
-        keys = ("met_last", "met_best", "plants", "tried", "not_tried", "won_last", "won_best",
-                "protocol_last", "protocol_best", "failing_plants", "text")  # fmt: skip
+        """``report.json``'s ``beat_the_teacher``."""
+        keys = (
+            "met_last",
+            "met_best",
+            "plants",
+            "tried",
+            "not_tried",
+            "won_last",
+            "won_best",
+            "protocol_last",
+            "protocol_best",
+            "failing_plants",
+            "text",
+        )
         return {k: getattr(self, k) for k in keys}
 
 
@@ -359,34 +395,41 @@ def _plant_checkpoint(rs: Sequence[Mapping[str, Any]], checkpoint: str, statisti
     t_value = teacher[f"score_{statistic}"]
     taught = [r for r in rs if r["taught"]]
     winners = [
-        r for r in taught
+        r
+        for r in taught
         if r[c["value"]] > t_value and np.isfinite(r[f"{c['p']}_ci_low"]) and r[f"{c['p']}_ci_low"] > 0.5
-    ]  # fmt: skip
+    ]
     pool = winners or taught
     if not pool:
         return {"learner": "", "won": False}
-    b = max(pool, key=lambda r: _finite(r[c["value"]]))
-    protocol = (b["runs"] >= MOONSHOT_SEEDS and teacher["runs"] >= MOONSHOT_SEEDS
-                and b[c["episodes"]] >= MOONSHOT_EPISODES)  # fmt: skip
+    best = max(pool, key=lambda r: _finite(r[c["value"]]))
+    protocol = (
+        best["runs"] >= TARGET_SEEDS
+        and teacher["runs"] >= TARGET_SEEDS
+        and best[c["episodes"]] >= TARGET_EPISODES
+    )
     return {
-        "learner": str(b["method"]),
-        "learner_score": b[c["value"]],
-        **{k.replace(c["p"], "p_improvement"): v for k, v in _p(b, c["p"]).items()},
+        "learner": str(best["method"]),
+        "learner_score": best[c["value"]],
+        **{k.replace(c["p"], "p_improvement"): v for k, v in _p(best, c["p"]).items()},
         "won": bool(winners),
         "protocol": bool(protocol),
-        "env_steps": b.get("env_steps", np.nan),
-        "untaught": str(b.get("untaught", "")),
-        "untaught_score": b.get(c["untaught"], np.nan),
-        **{k.replace(c["p_untaught"], "p_vs_untaught"): v for k, v in _p(b, c["p_untaught"]).items()},
-        "best_controller": str(b.get("best_controller", "")),
-        "best_controller_score": b.get(f"best_controller_{statistic}", np.nan),
-        **{k.replace(c["p_controller"], "p_vs_controller"): v for k, v in _p(b, c["p_controller"]).items()},
+        "env_steps": best.get("env_steps", np.nan),
+        "untaught": str(best.get("untaught", "")),
+        "untaught_score": best.get(c["untaught"], np.nan),
+        **{k.replace(c["p_untaught"], "p_vs_untaught"): v for k, v in _p(best, c["p_untaught"]).items()},
+        "best_controller": str(best.get("best_controller", "")),
+        "best_controller_score": best.get(f"best_controller_{statistic}", np.nan),
+        **{
+            k.replace(c["p_controller"], "p_vs_controller"): v for k, v in _p(best, c["p_controller"]).items()
+        },
     }
 
 
-def moonshot(rows: Sequence[Mapping[str, Any]], statistic: str = "iqm") -> Moonshot:
-    """Test issue 14's moonshot on :func:`teacher_rows`'s rows, on the last checkpoint and the best."""
-    s = statistic.upper()
+def beat_the_teacher(rows: Sequence[Mapping[str, Any]], statistic: str = "iqm") -> BeatTheTeacher:
+    """Test the beat-the-teacher target on :func:`teacher_rows`'s rows, on the last checkpoint and the
+    best."""
+    label = statistic.upper()
     by_plant: dict[str, list[Mapping[str, Any]]] = {}
     for r in rows:
         by_plant.setdefault(str(r["variant"]), []).append(r)
@@ -419,7 +462,7 @@ def moonshot(rows: Sequence[Mapping[str, Any]], statistic: str = "iqm") -> Moons
                 protocol[checkpoint] = protocol[checkpoint] and at["protocol"]
         plants.append(entry)
         t_text = (
-            f"the teacher {teacher['method']} has {s} {entry['teacher_score']:.1f} "
+            f"the teacher {teacher['method']} has {label} {entry['teacher_score']:.1f} "
             f"(mean {teacher['teacher_mean']:.1f})"
         )
         if v not in tried:
@@ -427,33 +470,46 @@ def moonshot(rows: Sequence[Mapping[str, Any]], statistic: str = "iqm") -> Moons
         elif not entry["last"]["won"]:
             last, best = entry["last"], entry["best"]
             why = (
-                f"{t_text}; the best taught learner {last['learner']} has {s} {last['learner_score']:.1f} on "
-                f"the last checkpoint, P(better than the teacher) = {_fmt_p(last, 'p_improvement')}"
+                f"{t_text}; the best taught learner {last['learner']} has {label} "
+                f"{last['learner_score']:.1f} on the last checkpoint, P(better than the teacher) = "
+                f"{format_probability(last, 'p_improvement')}"
             )
             if np.isfinite(last.get("env_steps", np.nan)):
                 why += f", after {last['env_steps']:,.0f} env steps (median, teacher's included)"
             why += (
                 f"; on the best checkpoint {best['learner']} "
                 + ("beats it" if best["won"] else "does not")
-                + f" ({s} {best['learner_score']:.1f}, P = {_fmt_p(best, 'p_improvement')})"
+                + f" ({label} {best['learner_score']:.1f}, P = {format_probability(best, 'p_improvement')})"
             )
             demos = [r["demo_length"] for r in rs if r["taught"] and np.isfinite(r["demo_length"])]
             if demos:
                 why += f"; the teacher's prefill demonstrations lasted {np.mean(demos):.1f} steps on average"
             reasons[v] = why
-    met = {k: len(won[k]) >= MOONSHOT_PLANTS and protocol[k] for k in CHECKPOINTS}
-    text = _moonshot_text(failing, tried, not_tried, won, met, s)
-    return Moonshot(met["last"], met["best"], failing, tried, not_tried, won["last"], won["best"],
-                    protocol["last"], protocol["best"], plants, reasons, text)  # fmt: skip
+    met = {k: len(won[k]) >= TARGET_PLANTS and protocol[k] for k in CHECKPOINTS}
+    text = _beat_the_teacher_text(failing, tried, not_tried, won, met, label)
+    return BeatTheTeacher(
+        met["last"],
+        met["best"],
+        failing,
+        tried,
+        not_tried,
+        won["last"],
+        won["best"],
+        protocol["last"],
+        protocol["best"],
+        plants,
+        reasons,
+        text,
+    )
 
 
-def _moonshot_text(
+def _beat_the_teacher_text(
     failing: Sequence[str],
     tried: Sequence[str],
     not_tried: Sequence[str],
     won: Mapping[str, Mapping[str, str]],
     met: Mapping[str, bool],
-    s: str,
+    label: str,
 ) -> str:
     if not failing:
         return f"Not applicable: on no plant is the teacher's mean return below {FAILING_TEACHER:g}."
@@ -461,7 +517,7 @@ def _moonshot_text(
         f"The teacher's mean return is below {FAILING_TEACHER:g} on {len(failing)} plant(s) "
         f"({', '.join(failing)}); a learner taught by it was tried on {len(tried)} of them"
         + (f" (not tried: {', '.join(not_tried)})" if not_tried else "")
-        + f". A taught learner beats the teacher ({s} above, 95% CI of the probability of improvement "
+        + f". A taught learner beats the teacher ({label} above, 95% CI of the probability of improvement "
         "above 0.5) "
     )
     parts = []
@@ -469,14 +525,14 @@ def _moonshot_text(
         names = f" ({', '.join(f'{v}: {m}' for v, m in won[k].items())})" if won[k] else ""
         parts.append(f"on the {k} checkpoint on {len(won[k])} of {len(tried)} tried{names}")
     head += ", ".join(parts) + (
-        f". The target asks for {MOONSHOT_PLANTS} such plants with {MOONSHOT_SEEDS} seeds and "
-        f"{MOONSHOT_EPISODES} final episodes: "
+        f". The target asks for {TARGET_PLANTS} such plants with {TARGET_SEEDS} seeds and "
+        f"{TARGET_EPISODES} final episodes: "
     )
     verdicts = []
     for k in CHECKPOINTS:
         if met[k]:
             v = "**met**"
-        elif len(won[k]) >= MOONSHOT_PLANTS:
+        elif len(won[k]) >= TARGET_PLANTS:
             v = "**not met on the target's protocol** (too few seeds or final episodes in these records)"
         else:
             v = "**not met**"
@@ -487,10 +543,10 @@ def _moonshot_text(
     return text
 
 
-def win_lines(answer: Moonshot, statistic: str = "iqm") -> list[str]:
+def win_lines(answer: BeatTheTeacher, statistic: str = "iqm") -> list[str]:
     """One line per plant and checkpoint where a taught learner beats the teacher, with the untaught
     learner and the best controller beside it (did the teaching matter? is a controller better?)."""
-    s = statistic.upper()
+    label = statistic.upper()
     out = []
     for p in answer.failing_plants:
         for k in CHECKPOINTS:
@@ -498,21 +554,22 @@ def win_lines(answer: Moonshot, statistic: str = "iqm") -> list[str]:
             if not at.get("won"):
                 continue
             line = (
-                f"{p['plant']}, {k} checkpoint: {at['learner']} {s} {at['learner_score']:.1f} against the "
-                f"teacher {p['teacher']}'s {p['teacher_score']:.1f}, P(better than the teacher) = "
-                f"{_fmt_p(at, 'p_improvement')}"
+                f"{p['plant']}, {k} checkpoint: {at['learner']} {label} {at['learner_score']:.1f} "
+                f"against the teacher {p['teacher']}'s {p['teacher_score']:.1f}, P(better than the "
+                f"teacher) = {format_probability(at, 'p_improvement')}"
             )
             if at.get("untaught"):
                 line += (
-                    f"; untaught {at['untaught']} {s} {at['untaught_score']:.1f}, P(taught better than "
-                    f"untaught) = {_fmt_p(at, 'p_vs_untaught')} ({_teaching(at)})"
+                    f"; untaught {at['untaught']} {label} {at['untaught_score']:.1f}, P(taught better than "
+                    f"untaught) = {format_probability(at, 'p_vs_untaught')} ({_teaching(at)})"
                 )
             else:
                 line += "; no untaught learner on this plant"
             if at.get("best_controller"):
                 line += (
-                    f"; best controller {at['best_controller']} {s} {at['best_controller_score']:.1f}, "
-                    f"P(taught better than {at['best_controller']}) = {_fmt_p(at, 'p_vs_controller')}"
+                    f"; best controller {at['best_controller']} {label} {at['best_controller_score']:.1f}, "
+                    f"P(taught better than {at['best_controller']}) = "
+                    f"{format_probability(at, 'p_vs_controller')}"
                 )
             out.append(line)
     return out
@@ -520,14 +577,11 @@ def win_lines(answer: Moonshot, statistic: str = "iqm") -> list[str]:
 
 def _teaching(at: Mapping[str, Any]) -> str:
     """What P(taught better than untaught) says about the teaching."""
-    verdict = stats.verdict(stats.Estimate(at["p_vs_untaught"], at["p_vs_untaught_ci_low"],
-                                           at["p_vs_untaught_ci_high"], 0))  # fmt: skip
+    verdict = stats.verdict(
+        stats.Estimate(at["p_vs_untaught"], at["p_vs_untaught_ci_low"], at["p_vs_untaught_ci_high"], 0)
+    )
     return {
         "held": "the teaching helped",
         "did not hold": "the untaught learner is better",
         "inconclusive": "no clear difference: the teaching may not be what wins",
     }[verdict]
-
-
-def _fmt_p(r: Mapping[str, Any], key: str = "p_improvement") -> str:
-    return stats.Estimate(r[key], r[f"{key}_ci_low"], r[f"{key}_ci_high"], 0).format(2)

@@ -1,27 +1,110 @@
 """Pydantic's validation errors worded for people: one ``path: expected ..., got ...`` line each.
 
 The study specs (:mod:`cartpole_lab.study.spec`), the agents' configs
-(:mod:`cartpole_lab.agents.config`), a study's preflight and the CLI all report a bad value
-through :func:`validation_messages`, so a field is named the same way everywhere
-(``methods[1].lr: expected a positive number, got -1.0``, ``--lr: expected a positive number,
-got -1.0``).
+(:mod:`cartpole_lab.agents.config`), the physical parameters and effect options
+(:class:`~cartpole_lab.model.CartPoleParams`, :class:`~cartpole_lab.envs.Effects`), a study's
+preflight and the CLI all report a bad value through :func:`validation_messages`, so a field is
+named the same way everywhere (``methods[1].lr: expected a positive number, got -1.0``,
+``--lr: expected a positive number, got -1.0``, ``CartPoleParams.dt: expected a positive
+number, got 0``, ``variants[0].params.dt: expected a positive number, got 0``).
+
+- :func:`worded_errors` makes a pydantic dataclass's constructor raise
+  :class:`InvalidValueError` worded so (instead of pydantic's multi-line text);
+- :func:`build` validates a mapping into such a type with the same wording (the path prefixed);
+- :func:`finite_number` is the one finite-number check (the CLI's number flags use it).
 """
 
 from __future__ import annotations
 
+import functools
 import json
+import math
 import re
 import types
 import typing
-from collections.abc import Mapping, Sequence
-from typing import Annotated, Any
+from collections.abc import Callable, Mapping, Sequence
+from typing import Annotated, Any, TypeVar
 
-from pydantic import BaseModel, ValidationError
+from pydantic import BaseModel, Field, TypeAdapter, ValidationError
+
+T = TypeVar("T")
+
+FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
+"""A finite number (``nan``, ``inf`` refused); text such as ``"1e-3"`` is read as a number."""
 
 
-def validation_messages(
-    exc: ValidationError, prefix: str = "", model: type[BaseModel] | None = None
-) -> list[str]:
+class InvalidValueError(ValueError):
+    """A value its type refuses; ``problems`` holds one ``path: expected ..., got ...`` line each.
+
+    The message is those lines joined by ``"; "`` (one line, as the CLI prints it).
+    """
+
+    def __init__(self, problems: Sequence[str]) -> None:
+        self.problems = list(problems)
+        super().__init__("; ".join(self.problems))
+
+
+def worded_errors(where: str = "") -> Callable[[type[T]], type[T]]:
+    """Class decorator of a pydantic dataclass: its constructor raises :class:`InvalidValueError`.
+
+    Its lines are those of :func:`validation_messages`, prefixed by ``where`` (for example
+    ``"CartPoleParams"``: ``CartPoleParams.dt: expected a positive number, got 0``). Apply it
+    above ``@pydantic.dataclasses.dataclass``. ``dataclasses.replace`` goes through the
+    constructor, so it is worded alike; a value validated as part of a larger one (a study file,
+    :func:`build`) keeps pydantic's errors, located in that value.
+    """
+
+    def decorate(cls: type[T]) -> type[T]:
+        init = cls.__init__
+
+        @functools.wraps(init)
+        def __init__(self: Any, *args: Any, **kwargs: Any) -> None:
+            try:
+                init(self, *args, **kwargs)
+            except ValidationError as exc:
+                raise InvalidValueError(validation_messages(exc, prefix=where, model=cls)) from None
+
+        setattr(cls, "__init__", __init__)  # noqa: B010 - replaces pydantic's generated __init__
+        return cls
+
+    return decorate
+
+
+@functools.cache
+def _adapter(kind: Any) -> TypeAdapter[Any]:
+    return TypeAdapter(kind)
+
+
+def build(kind: type[T], data: Any, where: str = "") -> T:
+    """``data`` (a mapping of fields, or already a ``kind``) validated into ``kind`` by pydantic.
+
+    Raises
+    ------
+    InvalidValueError
+        One line per problem, its path prefixed by ``where`` (``"effects"``:
+        ``effects.sensor_noise.x: expected a non-negative number, got -1``).
+    """
+    try:
+        return typing.cast(T, _adapter(kind).validate_python(data))
+    except ValidationError as exc:
+        raise InvalidValueError(validation_messages(exc, prefix=where, model=kind)) from None
+
+
+def finite_number(value: Any, where: str = "") -> float:
+    """``value`` (a number, or its text as on a command line) as a finite ``float``.
+
+    The one finite-number check of the project: the CLI's number flags and types use it, the
+    pydantic types use :data:`FiniteFloat` (or ``allow_inf_nan=False``), worded alike.
+
+    Raises
+    ------
+    InvalidValueError
+        ``"where: expected a finite number, got inf"`` (or ``expected a number``).
+    """
+    return build(FiniteFloat, value, where)  # type: ignore[arg-type]
+
+
+def validation_messages(exc: ValidationError, prefix: str = "", model: type | None = None) -> list[str]:
     """One ``path: expected ..., got ...`` line per error of a pydantic ``ValidationError``.
 
     Parameters
@@ -30,7 +113,7 @@ def validation_messages(
         The error (of a study spec or of any method's configuration model).
     prefix : str
         Path of the validated object inside the study, e.g. ``"methods[2]"``.
-    model : pydantic model class, optional
+    model : pydantic model class or pydantic dataclass, optional
         The model that was validated: a type error on a constrained field then says so
         (``expected a positive number, got "fast"`` rather than ``expected a number``).
     """
@@ -66,7 +149,7 @@ def _location(loc: Sequence[Any], prefix: str = "") -> str:
             text += f"[{part}]"
         elif part in _TAGS and i > 0 and isinstance(parts[i - 1], int):
             continue  # the discriminated union's tag is not a key of the file
-        elif part.startswith("function-") or part in ("list[...]",):
+        elif part.startswith("function-") or part in ("list[...]", "[key]"):
             continue
         else:
             text += f".{part}" if text else str(part)
@@ -89,9 +172,10 @@ def _sign_constraint(model: Any, loc: Sequence[Any]) -> str | None:
             if members:  # the discriminated union's tag
                 current = members[0]
                 continue
-        if not _is_model(current) or part not in current.model_fields:
+        fields = _fields(current)
+        if part not in fields:
             return None
-        info = current.model_fields[part]
+        info = fields[part]
         current = info.annotation
     if info is None:
         return None
@@ -129,6 +213,13 @@ def _is_model(tp: Any) -> bool:
     return isinstance(tp, type) and issubclass(tp, BaseModel)
 
 
+def _fields(tp: Any) -> dict[str, Any]:
+    """The pydantic fields of a model or a pydantic dataclass (else none)."""
+    if _is_model(tp):
+        return dict(tp.model_fields)
+    return dict(getattr(tp, "__pydantic_fields__", None) or {}) if isinstance(tp, type) else {}
+
+
 def _tag(model: type[BaseModel]) -> Any:
     field = model.model_fields.get("kind")
     args = typing.get_args(field.annotation) if field is not None else ()
@@ -152,7 +243,12 @@ _EXPECTED = {
     "string_type": "expected a string",
     "bool_type": "expected true or false",
     "list_type": "expected a list",
+    "tuple_type": "expected a list",
     "dict_type": "expected a table",
+    "mapping_type": "expected a table",
+    "dataclass_type": "expected a table",
+    "dataclass_exact_type": "expected a table",
+    "unexpected_positional_argument": "unexpected positional argument",
     "model_type": "expected a table",
     "model_attributes_type": "expected a table",
     "finite_number": "expected a finite number",
@@ -167,7 +263,7 @@ def _explain(err: Mapping[str, Any], sign: str | None = None) -> str:
         return f"expected a {sign} {_TYPE_ERRORS[kind]}{got}"
     if kind == "missing":
         return "missing required key"
-    if kind == "extra_forbidden":
+    if kind in ("extra_forbidden", "unexpected_keyword_argument"):
         return "unknown key"
     if kind == "union_tag_not_found":
         return "missing required key (expected one of 'controller', 'agent', 'sb3')"
@@ -183,6 +279,8 @@ def _explain(err: Mapping[str, Any], sign: str | None = None) -> str:
         return f"expected a name of letters, digits and _ . + - (starting with a letter or digit){got}"
     if kind == "too_short":
         return f"expected at least {ctx.get('min_length')} item(s){got}"
+    if kind == "too_long":
+        return f"expected at most {ctx.get('max_length')} item(s){got}"
     if kind == "value_error":
         return str(ctx.get("error", err.get("msg", "")))
     if kind in _EXPECTED:
@@ -206,6 +304,8 @@ def _bound(kind: str, ctx: Mapping[str, Any]) -> str:
 
 
 def _show(value: Any) -> str:
+    if isinstance(value, float) and not math.isfinite(value):
+        return repr(value)  # nan, inf: as Python and TOML spell them (JSON's NaN is neither)
     try:
         text = json.dumps(value)
     except (TypeError, ValueError):

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import math
 import os
 import signal
 import sys
@@ -22,6 +21,7 @@ import gymnasium as gym
 from cartpole_lab._version import __version__
 from cartpole_lab.errors import TrainingDiverged
 from cartpole_lab.model.params import CartPoleParams
+from cartpole_lab.validation import InvalidValueError, finite_number
 
 SUBCOMMANDS = (
     "linearize_cmd",
@@ -136,14 +136,15 @@ def _os_message(exc: OSError) -> str:
 
 
 def _check_finite(args: argparse.Namespace) -> None:
-    """Every number of the command line must be finite (``--lr inf``, ``--fps nan`` are refused)."""
+    """Every number of the command line must be finite (``--lr inf``, ``--fps nan`` are refused),
+    as :func:`cartpole_lab.validation.finite_number` says."""
     for name, value in vars(args).items():
-        values = value if isinstance(value, list | tuple) else [value]
-        for v in values:
-            if isinstance(v, float) and not math.isfinite(v):
-                raise UsageError(
-                    f"cartpole-lab: --{name.replace('_', '-')}: expected a finite number, got {v}"
-                )
+        for number in value if isinstance(value, list | tuple) else [value]:
+            if isinstance(number, float):
+                try:
+                    finite_number(number, f"--{name.replace('_', '-')}")
+                except InvalidValueError as exc:
+                    raise UsageError(f"cartpole-lab: {exc}") from None
 
 
 def positive_int(text: str) -> int:

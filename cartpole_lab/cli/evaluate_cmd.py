@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 from typing import Any
 
 import gymnasium as gym
@@ -19,6 +18,7 @@ from cartpole_lab.cli import (
 from cartpole_lab.controllers.delay import env_designed_options
 from cartpole_lab.envs.registration import resolve_env_id
 from cartpole_lab.evaluation import evaluate
+from cartpole_lab.validation import finite_number
 
 ENV_HELP = (
     "environment: balance, balance-continuous, swingup, swingup-continuous, or a Gymnasium id "
@@ -116,13 +116,7 @@ def _split(option: str, text: str, parts: int, optional: int = 0) -> list[str]:
 
 
 def _float(option: str, text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise ValueError(f"{option}: expected a number, got {text!r}") from None
-    if not math.isfinite(value):
-        raise ValueError(f"{option}: expected a finite number, got {text!r}")
-    return value
+    return finite_number(text, option)
 
 
 MAX_PUSH = 1e6

@@ -22,7 +22,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import math
 import sys
 import typing
 from pathlib import Path
@@ -39,7 +38,7 @@ from cartpole_lab.cli.evaluate_cmd import add_effect_arguments, env_options_from
 from cartpole_lab.envs.registration import resolve_env_id
 from cartpole_lab.errors import TrainingDiverged
 from cartpole_lab.shaping import known_shapings, shaping_env_kwargs
-from cartpole_lab.validation import validation_messages
+from cartpole_lab.validation import InvalidValueError, finite_number, validation_messages
 
 METHODS = ("hill-climbing", "ddqn", "ddqn-hc", "ddqn-lqr")
 _PRESET_TEACHER = {"ddqn-hc": "hill-climbing", "ddqn-lqr": "lqr"}
@@ -69,14 +68,12 @@ def _parser_for(default: Any, annotation: Any) -> dict[str, Any]:
 
 
 def _finite_float(text: str) -> float:
-    """argparse type: a finite number (``nan`` and ``inf`` are refused)."""
+    """argparse type: a finite number (``nan`` and ``inf`` are refused), checked by
+    :func:`cartpole_lab.validation.finite_number`."""
     try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
-    return value
+        return finite_number(text)
+    except InvalidValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -3,9 +3,11 @@
 An :class:`Effects` value says which effects act on an environment: domain randomization of the
 physical parameters, sensor noise, observation delay, actuator latency, force noise and
 saturation, pushes, and the history of commanded actions appended to the observation. It is plain
-data (build it from a ``dict`` with :meth:`Effects.from_dict`),
-validated on construction: a bad option raises ``ValueError`` naming it. All effects are off by
-default, and an environment with every effect off runs its plain fast path.
+data (build it from a ``dict`` with :meth:`Effects.from_dict`): a pydantic dataclass, whose field
+types are the validation in Python, in a study's ``options`` and on the command line alike. A bad
+option raises :class:`~cartpole_lab.validation.InvalidValueError` (a ``ValueError``) naming it,
+``sensor_noise.theta: expected a non-negative number, got -1``. All effects are off by default,
+and an environment with every effect off runs its plain fast path.
 
 The order in which the effects act on one step is documented in ``docs/environments.md``:
 the action becomes a commanded force, which waits ``actuator_latency`` steps, gets Gaussian
@@ -20,10 +22,21 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
-from typing import Any, Literal, get_args
+from typing import Annotated, Any, Literal, NamedTuple, get_args
 
-from cartpole_lab.model.params import CartPoleParams
+from pydantic import (
+    AfterValidator,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    Strict,
+    field_validator,
+    model_validator,
+)
+from pydantic.dataclasses import dataclass
+
+from cartpole_lab.model.params import CartPoleParams, NonNegativeNumber, PositiveNumber
+from cartpole_lab.validation import InvalidValueError, attach_field, build, worded_errors
 
 PushTarget = Literal["cart", "pole"]
 PUSH_TARGETS: tuple[str, ...] = get_args(PushTarget)
@@ -36,53 +49,74 @@ RANDOMIZABLE: tuple[str, ...] = tuple(
 
 STATE_COMPONENTS: tuple[str, ...] = ("x", "x_dot", "theta", "theta_dot")
 
+FiniteNumber = Annotated[float, Strict(), Field(allow_inf_nan=False)]
+"""A finite number (an ``int`` is taken as a ``float``; ``bool`` and text are refused)."""
+Steps = Annotated[int, Strict(), Field(ge=0)]
+"""A non-negative integer number of steps (``bool`` and ``1.5`` are refused)."""
 
-def _number(option: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ValueError(f"{option}: expected a number, got {value!r}")
-    if not math.isfinite(value):
-        raise ValueError(f"{option}: expected a finite number, got {value!r}")
-    return float(value)
-
-
-def _non_negative(option: str, value: Any) -> float:
-    number = _number(option, value)
-    if number < 0:
-        raise ValueError(f"{option}: expected a non-negative number, got {value!r}")
-    return number
+_CONFIG = ConfigDict(extra="forbid")
 
 
-def _steps(option: str, value: Any) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-        raise ValueError(f"{option}: expected a non-negative integer number of steps, got {value!r}")
-    return int(value)
+def _fields_of(names: Sequence[str], what: str, broadcast: bool = False) -> BeforeValidator:
+    """Read a sequence (or, with ``broadcast``, one number) as the mapping ``{name: value}``, so
+    that an error names the component (``sensor_noise.theta``) rather than its index."""
+
+    def named(value: Any) -> Any:
+        if broadcast and isinstance(value, (int, float)) and not isinstance(value, bool):
+            return dict.fromkeys(names, value)
+        if isinstance(value, Mapping):
+            return value
+        if isinstance(value, (str, bytes)) or not isinstance(value, Sequence) or len(value) != len(names):
+            raise ValueError(f"expected {what}, got {value!r}")
+        return dict(zip(names, value, strict=True))
+
+    return BeforeValidator(named)
 
 
-def _target(option: str, value: Any) -> PushTarget:
-    if value not in PUSH_TARGETS:
-        raise ValueError(f"{option}: expected one of {', '.join(PUSH_TARGETS)}, got {value!r}")
+class SensorNoise(NamedTuple):
+    """Standard deviations of the noise on each observed state component (a tuple of 4)."""
+
+    x: NonNegativeNumber = 0.0
+    x_dot: NonNegativeNumber = 0.0
+    theta: NonNegativeNumber = 0.0
+    theta_dot: NonNegativeNumber = 0.0
+
+
+class ParameterRange(NamedTuple):
+    """The ``(low, high)`` range a randomized physical parameter is drawn from."""
+
+    low: FiniteNumber
+    high: FiniteNumber
+
+
+class LatencyRange(NamedTuple):
+    """The ``(low, high)`` range (steps, both included) a randomized actuator latency is drawn from."""
+
+    low: Steps
+    high: Steps
+
+
+def _ordered_latency(value: LatencyRange) -> LatencyRange:
+    if value.low > value.high:
+        raise ValueError(f"low {value.low} is greater than high {value.high}")
     return value
 
 
-def _from_mapping(cls: type, option: str, data: Any) -> Any:
-    if isinstance(data, cls):
-        return data
-    if not isinstance(data, Mapping):
-        raise ValueError(f"{option}: expected a mapping of {cls.__name__} fields, got {data!r}")
-    known = {f.name for f in dataclasses.fields(cls)}
-    unknown = sorted(set(data) - known)
-    if unknown:
-        raise ValueError(
-            f"{option}: unknown key(s) {', '.join(map(str, unknown))}; "
-            f"known keys are {', '.join(sorted(known))}"
-        )
-    try:
-        return cls(**data)
-    except TypeError as exc:
-        raise ValueError(f"{option}: {exc}") from None
+def _by_step(pushes: tuple[ScheduledPush, ...]) -> tuple[ScheduledPush, ...]:
+    return tuple(sorted(pushes, key=lambda push: push.step))
 
 
-@dataclass(frozen=True)
+SensorNoiseOption = Annotated[
+    SensorNoise, _fields_of(STATE_COMPONENTS, "one number or 4 (x, x_dot, theta, theta_dot)", broadcast=True)
+]
+RandomizeOption = dict[str, Annotated[ParameterRange, _fields_of(("low", "high"), "a (low, high) pair")]]
+LatencyRangeOption = Annotated[
+    LatencyRange, _fields_of(("low", "high"), "a (low, high) pair of steps"), AfterValidator(_ordered_latency)
+]
+
+
+@worded_errors("pushes")
+@dataclass(frozen=True, config=_CONFIG)
 class ScheduledPush:
     """A push at a given step of every episode.
 
@@ -98,17 +132,13 @@ class ScheduledPush:
         What is pushed.
     """
 
-    step: int
-    magnitude: float
+    step: Steps
+    magnitude: FiniteNumber
     target: PushTarget = "cart"
 
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "step", _steps("pushes.step", self.step))
-        object.__setattr__(self, "magnitude", _number("pushes.magnitude", self.magnitude))
-        object.__setattr__(self, "target", _target("pushes.target", self.target))
 
-
-@dataclass(frozen=True)
+@worded_errors("random_pushes")
+@dataclass(frozen=True, config=_CONFIG)
 class RandomPushes:
     """Pushes at random times: a Poisson process of ``rate`` pushes per second.
 
@@ -116,21 +146,17 @@ class RandomPushes:
     likely), its size ``magnitude`` (same units as :class:`ScheduledPush`).
     """
 
-    rate: float
-    magnitude: float
+    rate: NonNegativeNumber
+    magnitude: NonNegativeNumber
     target: PushTarget = "cart"
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "rate", _non_negative("random_pushes.rate", self.rate))
-        object.__setattr__(self, "magnitude", _non_negative("random_pushes.magnitude", self.magnitude))
-        object.__setattr__(self, "target", _target("random_pushes.target", self.target))
 
     def probability(self, dt: float) -> float:
         """Probability that one step of length ``dt`` carries a push."""
         return -math.expm1(-self.rate * dt)
 
 
-@dataclass(frozen=True)
+@worded_errors()
+@dataclass(frozen=True, config=_CONFIG)
 class Effects:
     """Every real-world effect of an environment (all off by default).
 
@@ -173,56 +199,58 @@ class Effects:
         observation.
     """
 
-    randomize: Mapping[str, tuple[float, float]] = field(default_factory=dict)
-    sensor_noise: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
-    observation_delay: int = 0
-    actuator_latency: int = 0
-    randomize_latency: tuple[int, int] | None = None
-    force_noise: float = 0.0
-    force_limit: float | None = None
-    pushes: tuple[ScheduledPush, ...] = ()
+    randomize: RandomizeOption = Field(default_factory=dict)
+    sensor_noise: SensorNoiseOption = SensorNoise()
+    observation_delay: Steps = 0
+    actuator_latency: Steps = 0
+    randomize_latency: LatencyRangeOption | None = None
+    force_noise: NonNegativeNumber = 0.0
+    force_limit: PositiveNumber | None = None
+    pushes: Annotated[tuple[ScheduledPush, ...], AfterValidator(_by_step)] = ()
     random_pushes: RandomPushes | None = None
-    history_actions: int = 0
-    history_observations: int = 0
+    history_actions: Steps = 0
+    history_observations: Steps = 0
 
-    def __post_init__(self) -> None:
-        set_ = object.__setattr__
-        set_(self, "randomize", _validate_randomize(self.randomize))
-        set_(self, "sensor_noise", _validate_sensor_noise(self.sensor_noise))
-        set_(self, "observation_delay", _steps("observation_delay", self.observation_delay))
-        set_(self, "actuator_latency", _steps("actuator_latency", self.actuator_latency))
-        set_(self, "history_actions", _steps("history_actions", self.history_actions))
-        set_(self, "history_observations", _steps("history_observations", self.history_observations))
-        if self.randomize_latency is not None:
-            bounds = _validate_latency_range(self.randomize_latency, self.actuator_latency)
-            set_(self, "randomize_latency", bounds)
-        set_(self, "force_noise", _non_negative("force_noise", self.force_noise))
-        if self.force_limit is not None:
-            limit = _number("force_limit", self.force_limit)
-            if limit <= 0:
+    @field_validator("randomize")
+    @classmethod
+    def _valid_ranges(cls, value: dict[str, ParameterRange]) -> dict[str, ParameterRange]:
+        """Known parameters, ``low <= high``, both valid values of the parameter; sorted by name
+        (the order of the draws)."""
+        for name, (low, high) in value.items():
+            if name not in RANDOMIZABLE:
                 raise ValueError(
-                    f"force_limit: expected a positive number of newtons, got {self.force_limit!r}"
+                    f"{name}: unknown parameter; randomizable ones are {', '.join(RANDOMIZABLE)}"
                 )
-            set_(self, "force_limit", limit)
-        if isinstance(self.pushes, (str, bytes)) or not isinstance(self.pushes, Sequence):
-            raise ValueError(f"pushes: expected a list of scheduled pushes, got {self.pushes!r}")
-        pushes = tuple(_from_mapping(ScheduledPush, "pushes", p) for p in self.pushes)
-        set_(self, "pushes", tuple(sorted(pushes, key=lambda p: p.step)))
-        if self.random_pushes is not None:
-            set_(self, "random_pushes", _from_mapping(RandomPushes, "random_pushes", self.random_pushes))
+            if low > high:
+                raise ValueError(f"{name}: low {low!r} is greater than high {high!r}")
+            for bound in (low, high):
+                try:
+                    CartPoleParams(**{name: bound})
+                except InvalidValueError as exc:
+                    problem = attach_field("", exc.problems[0])[1]
+                    raise ValueError(f"{name}: bound {bound!r} is not a valid value ({problem})") from None
+        return {name: value[name] for name in sorted(value)}
+
+    @model_validator(mode="after")
+    def _one_latency(self) -> Effects:
+        if self.randomize_latency is not None and self.actuator_latency:
+            raise ValueError(
+                f"randomize_latency: given with actuator_latency={self.actuator_latency}; give one of them"
+            )
+        return self
 
     # --- construction -------------------------------------------------------------------
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> Effects:
-        """Build from a mapping; unknown keys raise ``ValueError`` naming them."""
-        return _from_mapping(cls, "effects", data)
+        """Build from a mapping; an unknown key raises ``ValueError`` naming it."""
+        return build(cls, data)
 
     @classmethod
     def coerce(cls, value: Effects | Mapping[str, Any] | None) -> Effects:
         """An :class:`Effects` from an instance, a mapping or ``None`` (no effect)."""
         if value is None:
             return cls()
-        return cls.from_dict(value)
+        return build(cls, value)
 
     def to_dict(self) -> dict[str, Any]:
         """Plain ``dict`` (JSON-friendly) of the options."""
@@ -270,60 +298,6 @@ class Effects:
         )
 
 
-def _validate_randomize(value: Any) -> dict[str, tuple[float, float]]:
-    if not isinstance(value, Mapping):
-        raise ValueError(f"randomize: expected a mapping of parameter name to (low, high), got {value!r}")
-    out: dict[str, tuple[float, float]] = {}
-    for name in sorted(value):
-        option = f"randomize.{name}"
-        if name not in RANDOMIZABLE:
-            raise ValueError(f"{option}: unknown parameter; randomizable ones are {', '.join(RANDOMIZABLE)}")
-        bounds = value[name]
-        if isinstance(bounds, (str, bytes)) or not isinstance(bounds, Sequence) or len(bounds) != 2:
-            raise ValueError(f"{option}: expected a (low, high) pair, got {bounds!r}")
-        low, high = _number(option, bounds[0]), _number(option, bounds[1])
-        if low > high:
-            raise ValueError(f"{option}: low {low!r} is greater than high {high!r}")
-        for bound in (low, high):
-            try:
-                CartPoleParams(**{name: bound})
-            except ValueError as exc:
-                raise ValueError(f"{option}: bound {bound!r} is not a valid value ({exc})") from None
-        out[name] = (low, high)
-    return out
-
-
-def _validate_latency_range(value: Any, fixed: int) -> tuple[int, int]:
-    option = "randomize_latency"
-    if isinstance(value, (str, bytes)) or not isinstance(value, Sequence) or len(value) != 2:
-        raise ValueError(f"{option}: expected a (low, high) pair of steps, got {value!r}")
-    low, high = _steps(f"{option}.low", value[0]), _steps(f"{option}.high", value[1])
-    if low > high:
-        raise ValueError(f"{option}: low {low} is greater than high {high}")
-    if fixed:
-        raise ValueError(f"{option}: given with actuator_latency={fixed}; give one of them")
-    return low, high
-
-
-def _validate_sensor_noise(value: Any) -> tuple[float, float, float, float]:
-    if isinstance(value, Mapping):
-        unknown = sorted(set(value) - set(STATE_COMPONENTS))
-        if unknown:
-            raise ValueError(
-                f"sensor_noise: unknown component(s) {', '.join(map(str, unknown))}; "
-                f"known are {', '.join(STATE_COMPONENTS)}"
-            )
-        value = [value.get(c, 0.0) for c in STATE_COMPONENTS]
-    if isinstance(value, (int, float)) and not isinstance(value, bool):
-        value = [value] * 4
-    if isinstance(value, (str, bytes)) or not isinstance(value, Sequence) or len(value) != 4:
-        raise ValueError(
-            f"sensor_noise: expected one number or 4 (x, x_dot, theta, theta_dot), got {value!r}"
-        )
-    comps = tuple(_non_negative(f"sensor_noise.{c}", v) for c, v in zip(STATE_COMPONENTS, value, strict=True))
-    return comps  # type: ignore[return-value]
-
-
 EFFECT_FIELDS: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(Effects))
 PARAM_FIELDS: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(CartPoleParams))
 
@@ -336,29 +310,25 @@ def split_options(
     """Resolve an environment's ``params=``, ``effects=`` and per-field keyword arguments.
 
     Per-field keywords (``pole_mass=0.2``, ``sensor_noise=0.01``, …) override the fields of
-    ``params`` / ``effects``; any other keyword raises ``ValueError`` naming it.
+    ``params`` / ``effects``; any other keyword, or a bad value, raises
+    :class:`~cartpole_lab.validation.InvalidValueError` naming it.
     """
     unknown = sorted(set(overrides) - set(EFFECT_FIELDS) - set(PARAM_FIELDS))
     if unknown:
-        raise ValueError(
-            f"unknown option(s) {', '.join(unknown)}; physical parameters are {', '.join(PARAM_FIELDS)}, "
-            f"effects are {', '.join(EFFECT_FIELDS)}"
+        raise InvalidValueError(
+            [
+                f"unknown option(s) {', '.join(unknown)}; physical parameters are {', '.join(PARAM_FIELDS)}, "
+                f"effects are {', '.join(EFFECT_FIELDS)}"
+            ]
         )
-    if params is None:
-        base = CartPoleParams()
-    elif isinstance(params, CartPoleParams):
-        base = params
-    elif isinstance(params, Mapping):
-        base = CartPoleParams.from_dict(dict(params))
-    else:
-        raise ValueError(f"params: expected CartPoleParams or a mapping, got {params!r}")
+    base = CartPoleParams() if params is None else build(CartPoleParams, params, "params")
     param_changes = {k: v for k, v in overrides.items() if k in PARAM_FIELDS}
     if param_changes:
         base = base.replace(**param_changes)
-    eff = Effects.coerce(effects)
+    eff = Effects() if effects is None else build(Effects, effects, "effects")
     effect_changes = {k: v for k, v in overrides.items() if k in EFFECT_FIELDS}
     if effect_changes:
-        eff = Effects.from_dict({**_fields(eff), **effect_changes})
+        eff = build(Effects, {**_fields(eff), **effect_changes})
     return base, eff
 
 

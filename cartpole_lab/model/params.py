@@ -3,20 +3,36 @@
 from __future__ import annotations
 
 import dataclasses
-import math
-from dataclasses import dataclass
-from typing import Any
+from collections.abc import Mapping
+from typing import Annotated, Any, Literal, get_args
 
-INTEGRATORS: tuple[str, ...] = ("euler", "semi-implicit", "rk4")
+from pydantic import ConfigDict, Field, Strict
+from pydantic.dataclasses import dataclass
+
+from cartpole_lab.validation import build, worded_errors
+
+Integrator = Literal["euler", "semi-implicit", "rk4"]
+INTEGRATORS: tuple[str, ...] = get_args(Integrator)
 """Integrators understood by :func:`cartpole_lab.model.step`."""
 
+PositiveNumber = Annotated[float, Strict(), Field(gt=0, allow_inf_nan=False)]
+"""A finite number > 0 (an ``int`` is taken as a ``float``; ``bool`` and text are refused)."""
+NonNegativeNumber = Annotated[float, Strict(), Field(ge=0, allow_inf_nan=False)]
+"""A finite number >= 0 (an ``int`` is taken as a ``float``; ``bool`` and text are refused)."""
 
-@dataclass(frozen=True)
+
+@worded_errors("CartPoleParams")
+@dataclass(frozen=True, config=ConfigDict(extra="forbid"))
 class CartPoleParams:
     """Physical constants of the cart-pole (SI units).
 
     The defaults are exactly those of Gymnasium's ``CartPole-v1``, so a model built with
     ``CartPoleParams()`` reproduces that environment.
+
+    A pydantic dataclass: the field types are the validation, here, in a study file
+    (``[[variants]] params``) and on the command line (``--param``) alike. A bad value raises
+    :class:`~cartpole_lab.validation.InvalidValueError` (a ``ValueError``) naming the field:
+    ``CartPoleParams.pole_half_length: expected a positive number, got -1``.
 
     Parameters
     ----------
@@ -45,36 +61,15 @@ class CartPoleParams:
         Viscous friction coefficient at the pivot, N m s / rad (>= 0).
     """
 
-    gravity: float = 9.8
-    cart_mass: float = 1.0
-    pole_mass: float = 0.1
-    pole_half_length: float = 0.5
-    force_mag: float = 10.0
-    dt: float = 0.02
-    integrator: str = "euler"
-    cart_friction: float = 0.0
-    pole_friction: float = 0.0
-
-    def __post_init__(self) -> None:
-        positive = ("gravity", "cart_mass", "pole_mass", "pole_half_length", "force_mag", "dt")
-        non_negative = ("cart_friction", "pole_friction")
-        for name in positive + non_negative:
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ValueError(f"CartPoleParams.{name}: expected a number, got {value!r}")
-            if not math.isfinite(value):
-                raise ValueError(f"CartPoleParams.{name}: expected a finite number, got {value!r}")
-            if name in positive and value <= 0:
-                raise ValueError(f"CartPoleParams.{name}: expected a positive number, got {value!r}")
-            if name in non_negative and value < 0:
-                raise ValueError(f"CartPoleParams.{name}: expected a non-negative number, got {value!r}")
-            # store plain floats so that hashing / serialization is stable
-            object.__setattr__(self, name, float(value))
-        if self.integrator not in INTEGRATORS:
-            raise ValueError(
-                f"CartPoleParams.integrator: expected one of {', '.join(INTEGRATORS)}, "
-                f"got {self.integrator!r}"
-            )
+    gravity: PositiveNumber = 9.8
+    cart_mass: PositiveNumber = 1.0
+    pole_mass: PositiveNumber = 0.1
+    pole_half_length: PositiveNumber = 0.5
+    force_mag: PositiveNumber = 10.0
+    dt: PositiveNumber = 0.02
+    integrator: Integrator = "euler"
+    cart_friction: NonNegativeNumber = 0.0
+    pole_friction: NonNegativeNumber = 0.0
 
     # Derived quantities (computed, never stored).
     @property
@@ -96,13 +91,7 @@ class CartPoleParams:
         return dataclasses.asdict(self)
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> CartPoleParams:
-        """Build from a mapping; unknown keys raise ``ValueError`` naming them."""
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise ValueError(
-                f"CartPoleParams: unknown field(s) {', '.join(unknown)}; "
-                f"known fields are {', '.join(sorted(known))}"
-            )
-        return cls(**data)
+    def from_dict(cls, data: Mapping[str, Any]) -> CartPoleParams:
+        """Build from a mapping; an unknown key raises ``ValueError`` naming it
+        (``CartPoleParams.pole_lenght: unknown key``)."""
+        return build(cls, data, "CartPoleParams")

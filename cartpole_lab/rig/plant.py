@@ -17,12 +17,14 @@ from dataclasses import dataclass
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
+import pydantic
 
 from cartpole_lab.envs.draws import RESET_HIGH, RESET_LOW, SINGLE_NOISE_BLOCK, reset_draws
 from cartpole_lab.envs.effects import ALL, EffectsPipeline, apply_pushes
-from cartpole_lab.envs.options import Effects, _from_mapping
+from cartpole_lab.envs.options import Effects
 from cartpole_lab.model.dynamics import SCALAR_OPS, step_components
-from cartpole_lab.model.params import CartPoleParams
+from cartpole_lab.model.params import CartPoleParams, NonNegativeNumber
+from cartpole_lab.validation import build, worded_errors
 
 
 class PlantError(RuntimeError):
@@ -70,18 +72,8 @@ class Plant(Protocol):
         ...
 
 
-def _non_negative(name: str, value: Any) -> float:
-    if (
-        isinstance(value, bool)
-        or not isinstance(value, (int, float))
-        or not math.isfinite(value)
-        or value < 0
-    ):
-        raise ValueError(f"{name}: expected a non-negative number, got {value!r}")
-    return float(value)
-
-
-@dataclass(frozen=True)
+@worded_errors("rig")
+@pydantic.dataclasses.dataclass(frozen=True, config=pydantic.ConfigDict(extra="forbid"))
 class RigEffects:
     """What a physical rig adds to the model (all off by default).
 
@@ -100,20 +92,16 @@ class RigEffects:
         The drive's saturation, N (0: none; :class:`Effects`' ``force_limit`` applies as well).
     """
 
-    x_resolution: float = 0.0
-    theta_resolution: float = 0.0
-    motor_time_constant: float = 0.0
-    dead_band: float = 0.0
-    force_limit: float = 0.0
-
-    def __post_init__(self) -> None:
-        for f in dataclasses.fields(self):
-            object.__setattr__(self, f.name, _non_negative(f.name, getattr(self, f.name)))
+    x_resolution: NonNegativeNumber = 0.0
+    theta_resolution: NonNegativeNumber = 0.0
+    motor_time_constant: NonNegativeNumber = 0.0
+    dead_band: NonNegativeNumber = 0.0
+    force_limit: NonNegativeNumber = 0.0
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> RigEffects:
         """Build from a mapping; unknown keys raise ``ValueError`` naming them."""
-        return _from_mapping(cls, "rig", data)
+        return build(cls, data, "rig")
 
 
 RIG_FIELDS: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(RigEffects))

@@ -59,12 +59,8 @@ def run_id_for(config: dict[str, Any]) -> str:
 
 def resolve_env(env: EnvSpec) -> dict[str, Any]:
     """The environment of a variant or condition with full physical parameters."""
-    plant = env.params.model_dump(exclude_none=True) if env.params is not None else {}
-    params = CartPoleParams(**plant)
-    if env.design_params is not None:
-        design = CartPoleParams(**env.design_params.model_dump(exclude_none=True))
-    else:
-        design = params
+    params = env.params if env.params is not None else CartPoleParams()
+    design = env.design_params if env.design_params is not None else params
     return {
         "id": env.env,
         "params": params.to_dict(),

@@ -11,7 +11,6 @@ bad key and what was expected, e.g. ``methods[2].lr: expected a positive number,
 from __future__ import annotations
 
 import copy
-import dataclasses
 import re
 import tomllib
 from collections.abc import Iterable, Mapping, Sequence
@@ -27,7 +26,6 @@ from pydantic import (
     StringConstraints,
     ValidationError,
     ValidationInfo,
-    create_model,
     field_validator,
     model_validator,
 )
@@ -81,27 +79,6 @@ class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
 
 
-# --- physical parameters: one optional field per CartPoleParams field --------------------------
-
-
-def _params_model() -> type[BaseModel]:
-    fields: dict[str, Any] = {}
-    for f in dataclasses.fields(CartPoleParams):
-        annotation = str if f.name == "integrator" else float
-        fields[f.name] = (annotation | None, None)
-    return create_model("PhysicalParams", __base__=_Strict, **fields)
-
-
-PhysicalParams = _params_model()
-"""Validated subset of :class:`CartPoleParams` fields (unset fields keep CartPole-v1's values)."""
-
-
-def _check_params(value: BaseModel | None) -> BaseModel | None:
-    if value is not None:
-        CartPoleParams(**value.model_dump(exclude_none=True))  # ValueError names the bad field
-    return value
-
-
 # --- sections ------------------------------------------------------------------------------------
 
 
@@ -110,17 +87,13 @@ class EnvSpec(_Strict):
 
     env: str = "CartPole-v1"
     """Gymnasium id: ``CartPole-v1`` or one of ``cartpole_lab/...``."""
-    params: PhysicalParams | None = None  # type: ignore[valid-type]
-    """The true plant's physical parameters (unset ones: CartPole-v1's)."""
-    design_params: PhysicalParams | None = None  # type: ignore[valid-type]
+    params: CartPoleParams | None = None
+    """The true plant's physical parameters (unset ones: CartPole-v1's), validated as
+    :class:`~cartpole_lab.model.CartPoleParams` itself (its field types are the rules)."""
+    design_params: CartPoleParams | None = None
     """The model that model-based designs (controllers, teachers) believe; default: the plant's."""
     options: dict[str, Any] = Field(default_factory=dict)
     """Keyword arguments of the environment (noise, pushes, latency, randomization, ...)."""
-
-    @field_validator("params", "design_params")
-    @classmethod
-    def _valid_plant(cls, value: BaseModel | None) -> BaseModel | None:
-        return _check_params(value)
 
 
 class EvalCondition(EnvSpec):

@@ -70,9 +70,15 @@ def worded_errors(where: str = "") -> Callable[[type[T]], type[T]]:
     return decorate
 
 
-@functools.cache
+_ADAPTERS: dict[Any, TypeAdapter[Any]] = {}
+
+
 def _adapter(kind: Any) -> TypeAdapter[Any]:
-    return TypeAdapter(kind)
+    """The (cached) pydantic validator of ``kind``."""
+    adapter = _ADAPTERS.get(kind)
+    if adapter is None:
+        adapter = _ADAPTERS[kind] = TypeAdapter(kind)
+    return adapter
 
 
 def build(kind: type[T], data: Any, where: str = "") -> T:
@@ -101,7 +107,7 @@ def finite_number(value: Any, where: str = "") -> float:
     InvalidValueError
         ``"where: expected a finite number, got inf"`` (or ``expected a number``).
     """
-    return build(FiniteFloat, value, where)  # type: ignore[arg-type]
+    return build(FiniteFloat, value, where)
 
 
 def validation_messages(exc: ValidationError, prefix: str = "", model: type | None = None) -> list[str]:

@@ -44,18 +44,19 @@ _TWO_POW_MINUS_53 = 1.0 / 9007199254740992.0
 
 def unit_doubles(raw: np.ndarray) -> np.ndarray:
     """Doubles in ``[0, 1)`` from raw 64-bit outputs, as ``Generator.random`` makes them."""
-    return (raw >> np.uint64(11)) * _TWO_POW_MINUS_53
+    doubles: np.ndarray = (raw >> np.uint64(11)) * _TWO_POW_MINUS_53
+    return doubles
 
 
 def reset_draws(
     rng: np.random.Generator, effects: Effects, low: float, high: float
-) -> tuple[np.ndarray, dict, int | None]:
+) -> tuple[np.ndarray, dict[str, float], int | None]:
     """Start-state perturbation ``(4,)``, randomized parameters and latency of one reset (single env).
 
     The latency is ``None`` unless ``effects.randomize_latency`` is set.
     """
     state = rng.uniform(low=low, high=high, size=(4,))
-    drawn: dict = {}
+    drawn: dict[str, float] = {}
     if effects.randomize:
         bounds = np.array(list(effects.randomize.values()))
         values = rng.uniform(bounds[:, 0], bounds[:, 1])  # one draw per parameter, in order
@@ -69,7 +70,8 @@ def reset_draws(
 def latency_from_unit(u: np.ndarray, bounds: tuple[int, int]) -> np.ndarray:
     """Latencies uniform on the integers ``low..high`` from doubles ``u`` in ``[0, 1)``."""
     low, high = bounds
-    return np.minimum(low + np.floor(u * (high - low + 1)).astype(np.int64), high)
+    latencies: np.ndarray = np.minimum(low + np.floor(u * (high - low + 1)).astype(np.int64), high)
+    return latencies
 
 
 NOISE_BLOCK = 64
@@ -89,13 +91,15 @@ _NORMAL_TABLE = ndtri((np.arange(65536) + 0.5) / 65536.0)
 def noise_key(seed: int | None) -> np.uint64:
     """The noise key of a (sub-)environment reset with ``seed`` (fresh entropy for ``None``)."""
     seq = np.random.SeedSequence(None if seed is None else [int(seed), NOISE_STREAM])
-    return seq.generate_state(1, dtype=np.uint64)[0]
+    key: np.uint64 = seq.generate_state(1, dtype=np.uint64)[0]
+    return key
 
 
 def _splitmix(z: np.ndarray) -> np.ndarray:
     z = (z ^ (z >> np.uint64(30))) * _MIX1
     z = (z ^ (z >> np.uint64(27))) * _MIX2
-    return z ^ (z >> np.uint64(31))
+    mixed: np.ndarray = z ^ (z >> np.uint64(31))
+    return mixed
 
 
 class NoiseRows(NamedTuple):

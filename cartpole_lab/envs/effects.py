@@ -96,9 +96,10 @@ class EffectsPipeline:
         self._force_noise: np.ndarray | None = None  # block of force noise (B, N)
         # actuator: ring of the last commanded forces, slot-major; with randomize_latency the
         # ring holds the largest latency and each sub-env reads its own slot
-        self._per_env = eff.randomize_latency is not None
-        self.latency = eff.randomize_latency[1] if self._per_env else eff.actuator_latency
-        self.latencies = np.full(n, eff.randomize_latency[0] if self._per_env else self.latency)
+        latency_range = eff.randomize_latency
+        self._per_env = latency_range is not None
+        self.latency = latency_range.high if latency_range is not None else eff.actuator_latency
+        self.latencies = np.full(n, latency_range.low if latency_range is not None else self.latency)
         self._columns = np.arange(n)
         self._forces = np.zeros((self.latency + 1, n))
         self._force_clock = 0
@@ -116,6 +117,7 @@ class EffectsPipeline:
         self._random_cart = rp is not None and rp.target == "cart"
         self._probability = np.array(push_probability(eff, np.broadcast_to(np.asarray(dt, float), (n,))))
         self._kick: np.ndarray | None = None  # block of random pushes (B, N), 0 where none
+        self._push_u = self._signed = np.zeros((0, n))  # the block's push uniforms and signed sizes
         self.pushing = bool(eff.pushes) or self._random
         # observation: ring of the last states, slot-major
         self.delay = eff.observation_delay
@@ -160,6 +162,7 @@ class EffectsPipeline:
         if rows.force is not None:
             self._force_noise = eff.force_noise * rows.force
         if self._random:
+            assert rows.push_u is not None and rows.push_sign is not None and eff.random_pushes is not None
             self._push_u = rows.push_u
             self._signed = rows.push_sign * eff.random_pushes.magnitude
             self._kick = np.where(self._push_u < self._probability, self._signed, 0.0)
@@ -255,7 +258,7 @@ class EffectsPipeline:
             cart, pole = np.zeros(self.num_envs), np.zeros(self.num_envs)
         if external is not None:
             cart, pole = cart + external[0], pole + external[1]
-        if self._random:
+        if self._kick is not None:  # random pushes (the block is computed before the first step)
             kick = self._kick[self._t]
             if self._random_cart:
                 cart = cart + kick
@@ -281,7 +284,8 @@ class EffectsPipeline:
             return states
         noise = self._sensor[self._t]
         info["sensor_noise"] = noise
-        return states + noise
+        observed: np.ndarray = states + noise
+        return observed
 
     def augment(self, obs: np.ndarray) -> np.ndarray:
         """The task's observations ``(N, d)`` followed by the action history and the previous observations.

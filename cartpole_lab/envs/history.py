@@ -153,7 +153,7 @@ class HistoryPolicy:
         o = np.asarray(obs)
         width = o.shape[1] if o.ndim == 2 else -1
         if width == self.width:
-            return self.policy.act_batch(o)
+            return np.asarray(self.policy.act_batch(o))
         if width != self.base_dim:
             raise ValueError(
                 f"obs: expected {self.base_dim} entries (the plain observation) or {self.width} (with "
@@ -164,17 +164,18 @@ class HistoryPolicy:
             self.reset(n)
         o32 = o.astype(np.float32)
         parts = [o32, self._history.astype(np.float32)]
+        past = self._past
         if self.past:
-            if self._past is None:  # the episode's first observation stands for the ones before it
-                self._past = np.repeat(o32[None], self.past, axis=0)
-            parts.append(self._past.transpose(1, 0, 2).reshape(n, self.past * d))
+            if past is None:  # the episode's first observation stands for the ones before it
+                past = self._past = np.repeat(o32[None], self.past, axis=0)
+            parts.append(past.transpose(1, 0, 2).reshape(n, self.past * d))
         actions = np.asarray(self.policy.act_batch(np.concatenate(parts, axis=1)))
         if self.k:
             self._history[:, 1:] = self._history[:, :-1]
             self._history[:, 0] = self.values[actions]
-        if self.past:
-            self._past[1:] = self._past[:-1]
-            self._past[0] = o32
+        if past is not None:
+            past[1:] = past[:-1]
+            past[0] = o32
         return actions
 
     def act(self, obs: np.ndarray) -> int:

@@ -225,7 +225,7 @@ class Effects:
                 raise ValueError(f"{name}: low {low!r} is greater than high {high!r}")
             for bound in (low, high):
                 try:
-                    CartPoleParams(**{name: bound})
+                    build(CartPoleParams, {name: bound}, "CartPoleParams")
                 except InvalidValueError as exc:
                     problem = attach_field("", exc.problems[0])[1]
                     raise ValueError(f"{name}: bound {bound!r} is not a valid value ({problem})") from None

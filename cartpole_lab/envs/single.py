@@ -13,7 +13,7 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Mapping
-from typing import Any, ClassVar
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -22,7 +22,7 @@ from gymnasium.envs.classic_control import utils as gym_utils
 from cartpole_lab.envs.draws import RESET_HIGH, RESET_LOW, SINGLE_NOISE_BLOCK, reset_draws
 from cartpole_lab.envs.effects import ALL, EffectsPipeline, apply_pushes
 from cartpole_lab.envs.history import extend_space
-from cartpole_lab.envs.options import Effects, ScheduledPush, split_options
+from cartpole_lab.envs.options import Effects, PushTarget, ScheduledPush, split_options
 from cartpole_lab.envs.rendering import CartPoleRenderer, SceneState
 from cartpole_lab.envs.task import Task
 from cartpole_lab.model.dynamics import SCALAR_OPS, step_components
@@ -64,7 +64,8 @@ class CartPoleLabEnv(gym.Env):
         ``sensor_noise=0.01``), overriding ``params`` / ``effects``.
     """
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["human", "rgb_array"], "render_fps": 50}
+    # an instance attribute of gymnasium.Env (each env sets its own render_fps), hence no ClassVar
+    metadata: dict[str, Any] = {"render_modes": ["human", "rgb_array"], "render_fps": 50}  # noqa: RUF012
 
     def __init__(
         self,
@@ -122,7 +123,8 @@ class CartPoleLabEnv(gym.Env):
     def _set_forces(self) -> None:
         f = self.params.force_mag
         self._force_mag = f
-        self._forces = None if self._continuous else tuple(u * f for u in self.task.unit_forces)
+        units = self.task.unit_forces
+        self._forces: tuple[float, ...] = () if units is None else tuple(u * f for u in units)
 
     # --- reset -------------------------------------------------------------------------------
     def reset(
@@ -185,7 +187,8 @@ class CartPoleLabEnv(gym.Env):
         try:
             if action < 0:
                 raise IndexError
-            return self._forces[action]
+            force: float = self._forces[action]
+            return force
         except (IndexError, TypeError):
             raise ValueError(
                 f"action: expected an integer in [0, {len(self._forces) - 1}], got {action!r}"
@@ -197,7 +200,7 @@ class CartPoleLabEnv(gym.Env):
             raise RuntimeError("call reset() before step()")
         force = self._command(action)
         if self._effects_active or self._pending_push is not None:
-            return self._step_effects(action, force)
+            return self._step_effects(action, force, self._state)
         x, _, theta, _ = self._state = step_components(self._state, force, self.params, SCALAR_OPS)
         task = self.task
         terminated = task.terminated(x, theta)
@@ -220,7 +223,7 @@ class CartPoleLabEnv(gym.Env):
         return 0.0
 
     def _step_effects(
-        self, action: Any, commanded: float
+        self, action: Any, commanded: float, state: tuple[float, float, float, float]
     ) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """:meth:`step` through the effects pipeline with N = 1 (as the vector env's sub-envs)."""
         pipeline = self._pipeline
@@ -233,7 +236,7 @@ class CartPoleLabEnv(gym.Env):
         self._step_index[0] = self._elapsed
         pushes = pipeline.pushes(self._step_index, raw, self._pending_push)
         self._pending_push = None
-        x, x_dot, theta, theta_dot = self._state
+        x, x_dot, theta, theta_dot = state
         total = force
         push = None
         if pushes is not None:
@@ -269,7 +272,7 @@ class CartPoleLabEnv(gym.Env):
         return obs, reward, terminated, truncated, info
 
     # --- external pushes ---------------------------------------------------------------------
-    def push(self, magnitude: float, target: str = "cart") -> None:
+    def push(self, magnitude: float, target: PushTarget = "cart") -> None:
         """Push during the next :meth:`step`, exactly as a :class:`ScheduledPush` at that step would.
 
         ``magnitude`` is a cart impulse in N s (``target="cart"``, applied as the force
@@ -320,7 +323,8 @@ class CartPoleLabEnv(gym.Env):
             status=self._last.get("status", "running"),
             title=self.spec.id if self.spec is not None else self.task.name,
         )
-        return self._renderer.render(scene)
+        frame: np.ndarray | None = self._renderer.render(scene)
+        return frame
 
     def close(self) -> None:
         """Close the window, if any."""

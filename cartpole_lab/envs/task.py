@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Literal, get_args
+from typing import Any, Literal, get_args
 
 import numpy as np
 from gymnasium import spaces
@@ -87,7 +87,7 @@ class Task:
             raise ValueError(f"force_penalty: expected a non-negative number, got {self.force_penalty!r}")
 
     # --- spaces ----------------------------------------------------------------------------
-    def action_space(self, force_mag: float) -> spaces.Space:
+    def action_space(self, force_mag: float) -> spaces.Space[Any]:
         """The action space for actuator strength ``force_mag``."""
         if self.unit_forces is None:
             return spaces.Box(-force_mag, force_mag, shape=(1,), dtype=np.float32)
@@ -116,6 +116,7 @@ class Task:
         self, x: np.ndarray, x_dot: np.ndarray, theta: np.ndarray, theta_dot: np.ndarray
     ) -> np.ndarray:
         """Observations of a batch of states, shape ``(N, 4)`` or ``(N, 5)`` (float32)."""
+        comps: tuple[np.ndarray, ...]
         if self.observation == "state":
             comps = (x, x_dot, theta, theta_dot)
         elif self.observation == "angle":
@@ -148,7 +149,7 @@ class Task:
     def terminated_batch(self, x: np.ndarray, theta: np.ndarray) -> np.ndarray:
         """Batched :meth:`terminated`."""
         # |v| > limit is exactly (v < -limit) | (v > limit), in fewer array operations
-        out = np.abs(x) > self.x_limit
+        out: np.ndarray = np.abs(x) > self.x_limit
         if self.theta_limit is not None:
             out |= np.abs(theta) > self.theta_limit
         return out
@@ -178,4 +179,5 @@ class Task:
         r = x / self.x_limit
         centred = np.maximum(0.0, 1.0 - r * r)
         u = force / force_mag
-        return upright * centred - self.force_penalty * (u * u)
+        reward: np.ndarray = upright * centred - self.force_penalty * (u * u)
+        return reward

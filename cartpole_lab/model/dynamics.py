@@ -118,11 +118,11 @@ def step_components(state: State, force: Any, params: CartPoleParams, ops: Any) 
     sixth = tau / 6.0
     return tuple(
         s + sixth * (a + 2.0 * b + 2.0 * c + d) for s, a, b, c, d in zip(state, k1, k2, k3, k4, strict=True)
-    )  # type: ignore[return-value]
+    )
 
 
 def _axpy(state: State, h: float, slope: State) -> State:
-    return tuple(s + h * k for s, k in zip(state, slope, strict=True))  # type: ignore[return-value]
+    return tuple(s + h * k for s, k in zip(state, slope, strict=True))
 
 
 def _is_casadi(value: Any) -> bool:

@@ -56,4 +56,5 @@ def force_for_cart_acceleration(
         ``cart_acceleration`` as the cart's acceleration (to rounding).
     """
     a, b = cart_acceleration_affine(state, params)
-    return (np.asarray(cart_acceleration, dtype=np.float64) - a) / b
+    force: np.ndarray = (np.asarray(cart_acceleration, dtype=np.float64) - a) / b
+    return force

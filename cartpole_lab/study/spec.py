@@ -24,12 +24,14 @@ from pydantic import (
     Field,
     PrivateAttr,
     StringConstraints,
+    TypeAdapter,
     ValidationError,
     ValidationInfo,
     field_validator,
     model_validator,
 )
 
+from cartpole_lab.envs.options import EFFECT_FIELDS, PARAM_FIELDS, Effects
 from cartpole_lab.model.params import CartPoleParams
 from cartpole_lab.validation import validation_messages
 
@@ -60,6 +62,10 @@ def _seeds(value: Any) -> Any:
 
 Seeds = Annotated[list[NonNegativeInt], BeforeValidator(_seeds), Field(min_length=1, max_length=MAX_SEEDS)]
 """``seeds = [0, 1, 2]`` or ``seeds = 10`` (meaning 0..9)."""
+
+
+_EFFECTS = TypeAdapter(Effects)
+_PARAMS = TypeAdapter(CartPoleParams)
 
 
 class StudySpecError(ValueError):
@@ -93,7 +99,20 @@ class EnvSpec(_Strict):
     design_params: CartPoleParams | None = None
     """The model that model-based designs (controllers, teachers) believe; default: the plant's."""
     options: dict[str, Any] = Field(default_factory=dict)
-    """Keyword arguments of the environment (noise, pushes, latency, randomization, ...)."""
+    """Keyword arguments of the environment (noise, pushes, latency, randomization, ...). For a
+    ``cartpole_lab/...`` environment, those that are :class:`~cartpole_lab.envs.Effects` or
+    :class:`~cartpole_lab.model.CartPoleParams` fields are validated by those types here (kept as
+    given); the environment checks the others at preflight."""
+
+    @field_validator("options")
+    @classmethod
+    def _valid_effects(cls, value: dict[str, Any], info: ValidationInfo) -> dict[str, Any]:
+        if str(info.data.get("env", "")).startswith("cartpole_lab/"):
+            for adapter, names in ((_EFFECTS, EFFECT_FIELDS), (_PARAMS, PARAM_FIELDS)):
+                given = {key: item for key, item in value.items() if key in names}
+                if given:  # a ValidationError located in the options, e.g. options.sensor_noise.theta
+                    adapter.validate_python(given)
+        return value
 
 
 class EvalCondition(EnvSpec):

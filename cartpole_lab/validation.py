@@ -25,12 +25,23 @@ import typing
 from collections.abc import Callable, Mapping, Sequence
 from typing import Annotated, Any, TypeVar
 
-from pydantic import BaseModel, Field, TypeAdapter, ValidationError
+from pydantic import BaseModel, Field, Strict, TypeAdapter, ValidationError
 
 T = TypeVar("T")
 
+# --- the number types of the project's data (an ``int`` is taken as a ``float``; ``bool`` and
+# text are refused, as a TOML or JSON value must already be a number) -----------------------------
+FiniteNumber = Annotated[float, Strict(), Field(allow_inf_nan=False)]
+"""A finite number."""
+PositiveNumber = Annotated[float, Strict(), Field(gt=0, allow_inf_nan=False)]
+"""A finite number > 0."""
+NonNegativeNumber = Annotated[float, Strict(), Field(ge=0, allow_inf_nan=False)]
+"""A finite number >= 0."""
+Steps = Annotated[int, Strict(), Field(ge=0)]
+"""A non-negative integer number of steps (``True`` and ``1.5`` are refused)."""
+
 FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
-"""A finite number (``nan``, ``inf`` refused); text such as ``"1e-3"`` is read as a number."""
+"""A finite number given as a number or as text (``"1e-3"``), as on a command line."""
 
 
 class InvalidValueError(ValueError):

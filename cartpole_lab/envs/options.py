@@ -24,19 +24,20 @@ import math
 from collections.abc import Mapping, Sequence
 from typing import Annotated, Any, Literal, NamedTuple, get_args
 
-from pydantic import (
-    AfterValidator,
-    BeforeValidator,
-    ConfigDict,
-    Field,
-    Strict,
-    field_validator,
-    model_validator,
-)
+from pydantic import AfterValidator, BeforeValidator, ConfigDict, Field, field_validator, model_validator
 from pydantic.dataclasses import dataclass
 
-from cartpole_lab.model.params import CartPoleParams, NonNegativeNumber, PositiveNumber
-from cartpole_lab.validation import InvalidValueError, attach_field, build, worded_errors
+from cartpole_lab.model.params import CartPoleParams
+from cartpole_lab.validation import (
+    FiniteNumber,
+    InvalidValueError,
+    NonNegativeNumber,
+    PositiveNumber,
+    Steps,
+    attach_field,
+    build,
+    worded_errors,
+)
 
 PushTarget = Literal["cart", "pole"]
 PUSH_TARGETS: tuple[str, ...] = get_args(PushTarget)
@@ -48,11 +49,6 @@ RANDOMIZABLE: tuple[str, ...] = tuple(
 """Physical parameters that domain randomization may draw (every numeric field of CartPoleParams)."""
 
 STATE_COMPONENTS: tuple[str, ...] = ("x", "x_dot", "theta", "theta_dot")
-
-FiniteNumber = Annotated[float, Strict(), Field(allow_inf_nan=False)]
-"""A finite number (an ``int`` is taken as a ``float``; ``bool`` and text are refused)."""
-Steps = Annotated[int, Strict(), Field(ge=0)]
-"""A non-negative integer number of steps (``bool`` and ``1.5`` are refused)."""
 
 _CONFIG = ConfigDict(extra="forbid")
 

@@ -4,21 +4,16 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Mapping
-from typing import Annotated, Any, Literal, get_args
+from typing import Any, Literal, get_args
 
-from pydantic import ConfigDict, Field, Strict
+from pydantic import ConfigDict
 from pydantic.dataclasses import dataclass
 
-from cartpole_lab.validation import build, worded_errors
+from cartpole_lab.validation import NonNegativeNumber, PositiveNumber, build, worded_errors
 
 Integrator = Literal["euler", "semi-implicit", "rk4"]
 INTEGRATORS: tuple[str, ...] = get_args(Integrator)
 """Integrators understood by :func:`cartpole_lab.model.step`."""
-
-PositiveNumber = Annotated[float, Strict(), Field(gt=0, allow_inf_nan=False)]
-"""A finite number > 0 (an ``int`` is taken as a ``float``; ``bool`` and text are refused)."""
-NonNegativeNumber = Annotated[float, Strict(), Field(ge=0, allow_inf_nan=False)]
-"""A finite number >= 0 (an ``int`` is taken as a ``float``; ``bool`` and text are refused)."""
 
 
 @worded_errors("CartPoleParams")

@@ -23,8 +23,8 @@ from cartpole_lab.envs.draws import RESET_HIGH, RESET_LOW, SINGLE_NOISE_BLOCK, r
 from cartpole_lab.envs.effects import ALL, EffectsPipeline, apply_pushes
 from cartpole_lab.envs.options import Effects
 from cartpole_lab.model.dynamics import SCALAR_OPS, step_components
-from cartpole_lab.model.params import CartPoleParams, NonNegativeNumber
-from cartpole_lab.validation import build, worded_errors
+from cartpole_lab.model.params import CartPoleParams
+from cartpole_lab.validation import NonNegativeNumber, build, worded_errors
 
 
 class PlantError(RuntimeError):

@@ -110,8 +110,9 @@ def build(kind: type[T], data: Any, where: str = "") -> T:
 def finite_number(value: Any, where: str = "") -> float:
     """``value`` (a number, or its text as on a command line) as a finite ``float``.
 
-    The one finite-number check of the project: the CLI's number flags and types use it, the
-    pydantic types use :data:`FiniteFloat` (or ``allow_inf_nan=False``), worded alike.
+    The one finite-number check of the project's text: the CLI's number flags and types use it;
+    the data's number types (:data:`FiniteNumber`, :data:`PositiveNumber`, ...) refuse ``nan``
+    and ``inf`` by the same pydantic rule, worded alike (``expected a finite number, got nan``).
 
     Raises
     ------

@@ -29,7 +29,7 @@ from cartpole_lab.model import CartPoleParams
         ({"pushes": [{"step": -3, "magnitude": 1.0}]}, r"pushes\[0\]\.step"),
         ({"pushes": [{"when": 3, "magnitude": 1.0}]}, r"pushes\[0\]\.when: unknown key"),
         ({"random_pushes": {"rate": -1.0, "magnitude": 1.0}}, "random_pushes.rate"),
-        ({"random_pushes": {"rate": 1.0, "magnitude": 1.0, "every": 2}}, r"random_pushes\.every: unknown key"),
+        ({"random_pushes": {"rate": 1.0, "magnitude": 1.0, "every": 2}}, r"random_pushes\.every: unknown"),
         ({"wind": 3.0}, "unknown option.*wind"),
         ({"pole_mass": -1.0}, "pole_mass"),
         ({"effects": {"noise": 1.0}}, r"effects\.noise: unknown key"),

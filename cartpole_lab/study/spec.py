@@ -11,7 +11,6 @@ bad key and what was expected, e.g. ``methods[2].lr: expected a positive number,
 from __future__ import annotations
 
 import copy
-import dataclasses
 import re
 import tomllib
 from collections.abc import Iterable, Mapping, Sequence
@@ -25,13 +24,14 @@ from pydantic import (
     Field,
     PrivateAttr,
     StringConstraints,
+    TypeAdapter,
     ValidationError,
     ValidationInfo,
-    create_model,
     field_validator,
     model_validator,
 )
 
+from cartpole_lab.envs.options import EFFECT_FIELDS, PARAM_FIELDS, Effects
 from cartpole_lab.model.params import CartPoleParams
 from cartpole_lab.validation import validation_messages
 
@@ -64,6 +64,10 @@ Seeds = Annotated[list[NonNegativeInt], BeforeValidator(_seeds), Field(min_lengt
 """``seeds = [0, 1, 2]`` or ``seeds = 10`` (meaning 0..9)."""
 
 
+_EFFECTS = TypeAdapter(Effects)
+_PARAMS = TypeAdapter(CartPoleParams)
+
+
 class StudySpecError(ValueError):
     """A study file that cannot be used; ``problems`` lists one ``path: what is wrong`` per line."""
 
@@ -81,27 +85,6 @@ class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
 
 
-# --- physical parameters: one optional field per CartPoleParams field --------------------------
-
-
-def _params_model() -> type[BaseModel]:
-    fields: dict[str, Any] = {}
-    for f in dataclasses.fields(CartPoleParams):
-        annotation = str if f.name == "integrator" else float
-        fields[f.name] = (annotation | None, None)
-    return create_model("PhysicalParams", __base__=_Strict, **fields)
-
-
-PhysicalParams = _params_model()
-"""Validated subset of :class:`CartPoleParams` fields (unset fields keep CartPole-v1's values)."""
-
-
-def _check_params(value: BaseModel | None) -> BaseModel | None:
-    if value is not None:
-        CartPoleParams(**value.model_dump(exclude_none=True))  # ValueError names the bad field
-    return value
-
-
 # --- sections ------------------------------------------------------------------------------------
 
 
@@ -110,17 +93,26 @@ class EnvSpec(_Strict):
 
     env: str = "CartPole-v1"
     """Gymnasium id: ``CartPole-v1`` or one of ``cartpole_lab/...``."""
-    params: PhysicalParams | None = None  # type: ignore[valid-type]
-    """The true plant's physical parameters (unset ones: CartPole-v1's)."""
-    design_params: PhysicalParams | None = None  # type: ignore[valid-type]
+    params: CartPoleParams | None = None
+    """The true plant's physical parameters (unset ones: CartPole-v1's), validated as
+    :class:`~cartpole_lab.model.CartPoleParams` itself (its field types are the rules)."""
+    design_params: CartPoleParams | None = None
     """The model that model-based designs (controllers, teachers) believe; default: the plant's."""
     options: dict[str, Any] = Field(default_factory=dict)
-    """Keyword arguments of the environment (noise, pushes, latency, randomization, ...)."""
+    """Keyword arguments of the environment (noise, pushes, latency, randomization, ...). For a
+    ``cartpole_lab/...`` environment, those that are :class:`~cartpole_lab.envs.Effects` or
+    :class:`~cartpole_lab.model.CartPoleParams` fields are validated by those types here (kept as
+    given); the environment checks the others at preflight."""
 
-    @field_validator("params", "design_params")
+    @field_validator("options")
     @classmethod
-    def _valid_plant(cls, value: BaseModel | None) -> BaseModel | None:
-        return _check_params(value)
+    def _valid_effects(cls, value: dict[str, Any], info: ValidationInfo) -> dict[str, Any]:
+        if str(info.data.get("env", "")).startswith("cartpole_lab/"):
+            for adapter, names in ((_EFFECTS, EFFECT_FIELDS), (_PARAMS, PARAM_FIELDS)):
+                given = {key: item for key, item in value.items() if key in names}
+                if given:  # a ValidationError located in the options, e.g. options.sensor_noise.theta
+                    adapter.validate_python(given)
+        return value
 
 
 class EvalCondition(EnvSpec):

@@ -11,6 +11,8 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
+from cartpole_lab.errors import ConfigError
+
 
 def is_entry_point(text: str) -> bool:
     """Whether ``text`` has the ``module:attribute`` form."""
@@ -29,7 +31,7 @@ def resolve(entry_point: str) -> Any:
         The module does not import, or has no such attribute.
     """
     if not is_entry_point(entry_point):
-        raise ValueError(f"expected 'package.module:attribute', got {entry_point!r}")
+        raise ConfigError(f"expected 'package.module:attribute', got {entry_point!r}")
     module_name, _, attr = entry_point.partition(":")
     obj: Any = importlib.import_module(module_name)
     for part in attr.split("."):

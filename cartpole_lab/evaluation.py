@@ -10,6 +10,7 @@ import numpy as np
 
 from cartpole_lab.controllers.base import Policy
 from cartpole_lab.envs.registration import resolve_env_id
+from cartpole_lab.errors import ConfigError
 from cartpole_lab.policies import fit_policy
 
 UPRIGHT_ANGLE = 0.2
@@ -179,7 +180,7 @@ def evaluate(
     import time
 
     if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes <= 0:
-        raise ValueError(f"episodes: expected a positive integer, got {episodes!r}")
+        raise ConfigError(f"episodes: expected a positive integer, got {episodes!r}")
     env_id = resolve_env_id(env_id)
     try:
         envs = gym.make_vec(env_id, num_envs=episodes, vectorization_mode="vector_entry_point", **env_options)

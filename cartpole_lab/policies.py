@@ -30,7 +30,7 @@ from cartpole_lab.controllers.base import (
 )
 from cartpole_lab.entry_points import resolve
 from cartpole_lab.envs.history import history_layout
-from cartpole_lab.errors import PolicyLoadError, PolicyMismatchError, UnknownPolicyError
+from cartpole_lab.errors import ConfigError, PolicyLoadError, PolicyMismatchError, UnknownPolicyError
 from cartpole_lab.model.params import CartPoleParams
 
 ACTION_KINDS = ("discrete", "continuous")
@@ -187,7 +187,7 @@ def load_policy(
         A saved model exists but cannot be loaded.
     """
     if action not in ACTION_KINDS:
-        raise ValueError(f"action: expected one of {', '.join(ACTION_KINDS)}, got {action!r}")
+        raise ConfigError(f"action: expected one of {', '.join(ACTION_KINDS)}, got {action!r}")
     key = str(name_or_path)
     entries = _entries()
     if key in entries:
@@ -231,7 +231,7 @@ def action_kwargs_for(env: Any) -> dict[str, Any]:
     task = getattr(inner, "task", None)
     if not isinstance(space, gym.spaces.Discrete) or task is None or task.unit_forces is None:
         name = getattr(getattr(env, "spec", None), "id", type(inner).__name__)
-        raise ValueError(f"{name}: no force adapter for the action space {space}")
+        raise PolicyMismatchError(f"{name}: no force adapter for the action space {space}")
     force_mag = inner.base_params.force_mag
     return {"action": "discrete", "forces": tuple(float(u * force_mag) for u in task.unit_forces)}
 

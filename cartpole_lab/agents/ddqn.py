@@ -52,6 +52,7 @@ from cartpole_lab.agents.records import (
 )
 from cartpole_lab.agents.replay import Batch, ReplayBuffers
 from cartpole_lab.controllers.base import Policy
+from cartpole_lab.errors import ConfigError
 from cartpole_lab.evaluation import evaluate
 
 DEFAULT_ENV_ID = "cartpole_lab/Balance-v0"
@@ -157,7 +158,7 @@ def resolve_device(name: str) -> torch.device:
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     if name == "cuda" and not torch.cuda.is_available():
-        raise ValueError("device: 'cuda' requested but CUDA is not available")
+        raise ConfigError("device: 'cuda' requested but CUDA is not available")
     return torch.device(name)
 
 
@@ -346,18 +347,18 @@ class _Trainer:
         if teacher is None or not isinstance(teacher, Sequence):
             teachers = [teacher] * len(seeds)
         elif len(teacher) != len(seeds):
-            raise ValueError(f"teacher: expected one teacher per seed ({len(seeds)}), got {len(teacher)}")
+            raise ConfigError(f"teacher: expected one teacher per seed ({len(seeds)}), got {len(teacher)}")
         else:
             teachers = list(teacher)
         if cfg.uses_teacher and any(t is None for t in teachers):
-            raise ValueError("teacher: prefill_episodes or guided_steps need a teacher policy")
+            raise ConfigError("teacher: prefill_episodes or guided_steps need a teacher policy")
         if cfg.demo_buffer and cfg.prefill_episodes == 0:
-            raise ValueError("demo_buffer: needs prefill_episodes > 0 (the demos come from the prefill)")
+            raise ConfigError("demo_buffer: needs prefill_episodes > 0 (the demos come from the prefill)")
         self.defects = SeedReportDefects.of(cfg)
         if cfg.pretrain_steps and cfg.prefill_episodes == 0:
-            raise ValueError("pretrain_steps: needs prefill_episodes > 0 (pretraining uses the demos)")
+            raise ConfigError("pretrain_steps: needs prefill_episodes > 0 (pretraining uses the demos)")
         if cfg.pretrain_target_interval is not None and cfg.pretrain_steps == 0:
-            raise ValueError("pretrain_target_interval: needs pretrain_steps > 0")
+            raise ConfigError("pretrain_target_interval: needs pretrain_steps > 0")
         self.cfg = cfg
         self.decay_at = self.defects.epsilon_decays_on(cfg.epsilon_schedule)  # type: ignore[arg-type]
         self.env_id = env_id
@@ -373,7 +374,7 @@ class _Trainer:
             gen = torch.Generator().manual_seed(int(rng.integers(2**63 - 1)))
             env = gym.make(env_id, disable_env_checker=True, **env_kwargs)
             if not isinstance(env.action_space, gym.spaces.Discrete):
-                raise ValueError(
+                raise ConfigError(
                     f"env_id: DDQN needs a discrete action space, {env_id} has {env.action_space}"
                 )
             obs_dim = int(np.prod(env.observation_space.shape))
@@ -734,9 +735,9 @@ def train_ddqn_ensemble(
     """
     cfg = config or DDQNConfig()
     if len(seeds) == 0:
-        raise ValueError("seeds: expected at least one seed")
+        raise ConfigError("seeds: expected at least one seed")
     if len(set(seeds)) != len(seeds):
-        raise ValueError(f"seeds: expected distinct seeds, got {list(seeds)}")
+        raise ConfigError(f"seeds: expected distinct seeds, got {list(seeds)}")
     previous = torch.get_num_threads()
     if cfg.num_threads is not None:
         torch.set_num_threads(cfg.num_threads)

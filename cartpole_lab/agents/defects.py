@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING, Literal
 import numpy as np
 
 from cartpole_lab.agents.config import DDQNConfig
+from cartpole_lab.errors import ConfigError
 
 if TYPE_CHECKING:  # pragma: no cover
     from cartpole_lab.agents.ddqn import _Trainer
@@ -48,7 +49,7 @@ class SeedReportDefects:
     def of(cls, cfg: DDQNConfig) -> SeedReportDefects:
         """The defects ``cfg`` turns on; raises ``ValueError`` for a combination the report never had."""
         if cfg.epsilon_decay_per_update and cfg.demo_buffer:
-            raise ValueError(
+            raise ConfigError(
                 "epsilon_decay_per_update: reproduces the report's prefill, which has no demo buffer "
                 "(use it without demo_buffer)"
             )

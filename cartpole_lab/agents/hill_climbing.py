@@ -29,6 +29,7 @@ from cartpole_lab.agents.records import (
     TrainingResult,
     keeps_best,
 )
+from cartpole_lab.errors import ConfigError
 from cartpole_lab.evaluation import evaluate
 
 DEFAULT_ENV_ID = "cartpole_lab/Balance-v0"
@@ -80,7 +81,7 @@ def train_hill_climbing(
     rng = np.random.default_rng(seed)
     env = gym.make(env_id, disable_env_checker=True, **env_kwargs)
     if not isinstance(env.action_space, gym.spaces.Discrete):
-        raise ValueError(
+        raise ConfigError(
             f"env_id: hill climbing needs a discrete action space, {env_id} has {env.action_space}"
         )
     shape = (int(np.prod(env.observation_space.shape)), int(env.action_space.n))

@@ -39,7 +39,7 @@ from cartpole_lab.agents.records import TrainingResult
 from cartpole_lab.controllers.base import Policy
 from cartpole_lab.envs.history import METADATA_KEY, observation_metadata, wrap_saved_policy
 from cartpole_lab.envs.registration import register_envs
-from cartpole_lab.errors import PolicyLoadError, TrainingDiverged
+from cartpole_lab.errors import ConfigError, PolicyLoadError, TrainingDiverged
 from cartpole_lab.policies import env_interface, policy_interface
 
 FORMAT_VERSION = 1
@@ -158,7 +158,7 @@ def read_metadata(path: str | Path) -> dict[str, Any]:
 
 def _weights_file(path: Path, meta: dict[str, Any], expected: str, checkpoint: str = "last") -> Path:
     if checkpoint not in CHECKPOINTS:
-        raise ValueError(f"checkpoint: expected one of {', '.join(CHECKPOINTS)}, got {checkpoint!r}")
+        raise ConfigError(f"checkpoint: expected one of {', '.join(CHECKPOINTS)}, got {checkpoint!r}")
     if meta.get("format_version") != FORMAT_VERSION:
         raise PolicyLoadError(
             f"{path}: format_version {meta.get('format_version')!r} (this version reads {FORMAT_VERSION})"

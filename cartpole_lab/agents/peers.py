@@ -42,7 +42,7 @@ from cartpole_lab.agents.records import (
 )
 from cartpole_lab.controllers.base import Policy
 from cartpole_lab.envs.registration import register_envs
-from cartpole_lab.errors import PolicyLoadError
+from cartpole_lab.errors import ConfigError, PolicyLoadError
 from cartpole_lab.evaluation import evaluate
 
 ALGOS: dict[str, tuple[str, str]] = {
@@ -107,7 +107,7 @@ SCHEDULES = ("learning_rate", "clip_range", "clip_range_vf")
 def missing_packages(algo: str) -> list[str]:
     """PyPI packages needed for ``algo`` that are not installed (empty when it can run)."""
     if algo not in ALGOS:
-        raise ValueError(f"unknown SB3 algorithm {algo!r} (known: {', '.join(ALGOS)})")
+        raise ConfigError(f"unknown SB3 algorithm {algo!r} (known: {', '.join(ALGOS)})")
     needed = {"stable_baselines3": "stable-baselines3", ALGOS[algo][0]: ALGOS[algo][1]}
     return [package for module, package in needed.items() if not _installed(module)]
 
@@ -155,13 +155,13 @@ def resolve_hyperparams(algo: str, overrides: Mapping[str, Any] | None = None) -
     if unknown:
         reserved = [k for k in unknown if k in RESERVED]
         why = f" ({', '.join(reserved)}: set by the trainer)" if reserved else ""
-        raise ValueError(
+        raise ConfigError(
             f"{unknown[0]}: unknown hyper-parameter of SB3 {algo}{why} (known: {', '.join(known)})"
         )
     hp = {**copy.deepcopy(ZOO_HYPERPARAMS[algo]), **overrides}
     n_envs = hp.get("n_envs", 1)
     if not isinstance(n_envs, int) or isinstance(n_envs, bool) or n_envs < 1:
-        raise ValueError(f"n_envs: expected a positive integer, got {n_envs!r}")
+        raise ConfigError(f"n_envs: expected a positive integer, got {n_envs!r}")
     for key, value in hp.items():
         if isinstance(value, str) and key in SCHEDULES:
             _schedule(key, value)
@@ -184,7 +184,7 @@ def _schedule(key: str, value: str) -> LinearSchedule:
             raise ValueError
         return LinearSchedule(float(value[4:]))
     except ValueError:
-        raise ValueError(f'{key}: expected a number or a schedule "lin_X", got {value!r}') from None
+        raise ConfigError(f'{key}: expected a number or a schedule "lin_X", got {value!r}') from None
 
 
 def _constructor_kwargs(hp: Mapping[str, Any]) -> dict[str, Any]:
@@ -304,9 +304,9 @@ def train_sb3(
     from stable_baselines3.common.callbacks import BaseCallback
 
     if budget_steps <= 0:
-        raise ValueError(f"budget_steps: expected a positive number, got {budget_steps}")
+        raise ConfigError(f"budget_steps: expected a positive number, got {budget_steps}")
     if eval_every_steps < 0:
-        raise ValueError(f"eval_every_steps: expected 0 or more, got {eval_every_steps}")
+        raise ConfigError(f"eval_every_steps: expected 0 or more, got {eval_every_steps}")
     cls = algorithm_class(algo)
     hp = resolve_hyperparams(algo, hyperparams)
     env_kwargs = dict(env_kwargs or {})

@@ -16,6 +16,7 @@ import gymnasium as gym
 import numpy as np
 
 from cartpole_lab.controllers.base import Policy
+from cartpole_lab.errors import ConfigError
 from cartpole_lab.policies import fit_policy
 
 
@@ -87,7 +88,7 @@ def collect_teacher_episodes(
     raises :class:`~cartpole_lab.policies.PolicyMismatchError`.
     """
     if episodes <= 0:
-        raise ValueError(f"episodes: expected a positive integer, got {episodes!r}")
+        raise ConfigError(f"episodes: expected a positive integer, got {episodes!r}")
     envs = _make_vec(env_id, episodes, dict(env_kwargs or {}))
     steps: list[_VecStep] = []
     try:

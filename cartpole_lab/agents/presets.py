@@ -31,6 +31,8 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from cartpole_lab.errors import ConfigError
+
 PRESETS_FILE = "presets.toml"
 """The presets' file name inside the :mod:`cartpole_lab.agents` package."""
 
@@ -87,18 +89,18 @@ def load_presets(path: str | Path | None = None) -> dict[str, Preset]:
     out: dict[str, Preset] = {}
     for name, table in data.items():
         if not isinstance(table, dict):
-            raise ValueError(f"{source}: {name}: expected a table, got {table!r}")
+            raise ConfigError(f"{source}: {name}: expected a table, got {table!r}")
         config = table.get("config", {})
         if not isinstance(config, dict):
-            raise ValueError(f"{source}: {name}.config: expected a table")
+            raise ConfigError(f"{source}: {name}.config: expected a table")
         for key in ("description", "source"):
             if not isinstance(table.get(key), str):
-                raise ValueError(f"{source}: {name}.{key}: expected a string")
+                raise ConfigError(f"{source}: {name}.{key}: expected a string")
         if not isinstance(table.get("report", ""), str):
-            raise ValueError(f"{source}: {name}.report: expected a string")
+            raise ConfigError(f"{source}: {name}.report: expected a string")
         extra = sorted(set(table) - {"description", "source", "config", "report"})
         if extra:
-            raise ValueError(f"{source}: {name}: unknown key(s) {', '.join(extra)}")
+            raise ConfigError(f"{source}: {name}: unknown key(s) {', '.join(extra)}")
         out[name] = Preset(
             name, table["description"], table["source"], dict(config), str(table.get("report", ""))
         )
@@ -120,7 +122,7 @@ def get_preset(name: str) -> Preset:
     """
     presets = load_presets()
     if name not in presets:
-        raise ValueError(f"unknown preset {name!r} (known: {', '.join(sorted(presets))})")
+        raise ConfigError(f"unknown preset {name!r} (known: {', '.join(sorted(presets))})")
     return presets[name]
 
 

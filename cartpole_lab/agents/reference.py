@@ -33,6 +33,7 @@ from cartpole_lab.agents.config import DDQNConfig
 from cartpole_lab.agents.defects import REPORT_DEFECT_FLAGS
 from cartpole_lab.agents.networks import init_row
 from cartpole_lab.agents.replay import Batch, ReplayBuffers
+from cartpole_lab.errors import ConfigError
 
 DEFAULT_ENV_ID = "cartpole_lab/Balance-v0"
 
@@ -159,7 +160,7 @@ def train_reference_ddqn(
     cfg = cfg or DDQNConfig()
     extras = cfg.uses_teacher or cfg.demo_buffer or cfg.pretrain_steps > 0
     if extras or any(getattr(cfg, flag) for flag in REPORT_DEFECT_FLAGS):
-        raise ValueError("cfg: the reference DDQN has no teacher options and none of the report's defects")
+        raise ConfigError("cfg: the reference DDQN has no teacher options and none of the report's defects")
     rng = np.random.default_rng(seed)
     generator = torch.Generator().manual_seed(int(rng.integers(2**63 - 1)))
     env = gym.make(env_id, disable_env_checker=True, **(env_kwargs or {}))

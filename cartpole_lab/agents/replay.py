@@ -16,6 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from cartpole_lab.errors import ConfigError
+
 
 @dataclass
 class Batch:
@@ -119,7 +121,7 @@ class ReplayBuffers:
 
     def __init__(self, n: int, capacity: int, obs_dim: int, demo_capacity: int = 0) -> None:
         if capacity <= 0:
-            raise ValueError(f"capacity: expected a positive integer, got {capacity!r}")
+            raise ConfigError(f"capacity: expected a positive integer, got {capacity!r}")
         self.n = int(n)
         self.main = _Ring(n, capacity, obs_dim)
         self.demos = _Ring(n, demo_capacity, obs_dim) if demo_capacity > 0 else None

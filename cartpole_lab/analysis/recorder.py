@@ -7,6 +7,8 @@ from typing import Any
 
 import numpy as np
 
+from cartpole_lab.errors import ConfigError
+
 
 class ObservationRecorder:
     """Pass-through policy keeping the observation batches of the last ``keep`` steps.
@@ -27,7 +29,7 @@ class ObservationRecorder:
 
     def __init__(self, policy: Any, keep: int = 100) -> None:
         if isinstance(keep, bool) or not isinstance(keep, int) or keep < 1:
-            raise ValueError(f"keep: expected a positive integer, got {keep!r}")
+            raise ConfigError(f"keep: expected a positive integer, got {keep!r}")
         self.policy = policy
         self.keep = keep
         self.name = getattr(policy, "name", "policy")

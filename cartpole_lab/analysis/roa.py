@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from cartpole_lab.analysis.rollout import simulate
+from cartpole_lab.errors import ConfigError
 from cartpole_lab.model.params import CartPoleParams
 
 CARTPOLE_FALL_ANGLE = 12 * 2 * math.pi / 360
@@ -37,11 +38,11 @@ class SuccessCriteria:
 
     def __post_init__(self) -> None:
         if isinstance(self.steps, bool) or not isinstance(self.steps, int) or self.steps < 1:
-            raise ValueError(f"steps: expected a positive integer, got {self.steps!r}")
+            raise ConfigError(f"steps: expected a positive integer, got {self.steps!r}")
         for name in ("track_limit", "fall_angle", "settle_angle"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
-                raise ValueError(f"{name}: expected a positive number, got {value!r}")
+                raise ConfigError(f"{name}: expected a positive number, got {value!r}")
 
     def judge(self, summary: Any) -> np.ndarray:
         """Boolean success per episode of a :class:`~cartpole_lab.analysis.rollout.RolloutSummary`."""
@@ -203,7 +204,7 @@ def region_of_attraction(
     th = np.linspace(-1.0, 1.0, 81) if thetas is None else np.asarray(thetas, dtype=np.float64)
     rd = np.linspace(-3.0, 3.0, 61) if theta_dots is None else np.asarray(theta_dots, dtype=np.float64)
     if th.ndim != 1 or len(th) < 1 or rd.ndim != 1 or len(rd) < 1:
-        raise ValueError("thetas, theta_dots: expected non-empty 1-D arrays")
+        raise ConfigError("thetas, theta_dots: expected non-empty 1-D arrays")
     crit = criteria or SuccessCriteria()
     p = plant or CartPoleParams()
     grid_rate, grid_theta = np.meshgrid(rd, th, indexing="ij")

@@ -17,6 +17,7 @@ import numpy as np
 
 from cartpole_lab.analysis.roa import CARTPOLE_FALL_ANGLE, SuccessCriteria
 from cartpole_lab.analysis.rollout import RolloutSummary, simulate
+from cartpole_lab.errors import ConfigError
 from cartpole_lab.model.params import CartPoleParams
 
 MISMATCH_FIELDS: tuple[str, ...] = ("pole_half_length", "pole_mass", "cart_mass")
@@ -60,13 +61,13 @@ class SwingUpCriteria:
         for name in ("steps", "hold_steps"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"{name}: expected a positive integer, got {value!r}")
+                raise ConfigError(f"{name}: expected a positive integer, got {value!r}")
         if self.hold_steps > self.steps:
-            raise ValueError(f"hold_steps: expected at most steps ({self.steps}), got {self.hold_steps}")
+            raise ConfigError(f"hold_steps: expected at most steps ({self.steps}), got {self.hold_steps}")
         for name in ("track_limit", "upright_angle"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
-                raise ValueError(f"{name}: expected a positive number, got {value!r}")
+                raise ConfigError(f"{name}: expected a positive number, got {value!r}")
 
     def judge(self, summary: RolloutSummary) -> np.ndarray:
         """Boolean success per episode (the rollout must use ``upright_angle=self.upright_angle``)."""
@@ -108,7 +109,7 @@ def mismatch_sweep(
     rates: dict[str, np.ndarray] = {}
     for name in fields:
         if name not in MISMATCH_FIELDS:
-            raise ValueError(f"fields: expected names among {', '.join(MISMATCH_FIELDS)}, got {name!r}")
+            raise ConfigError(f"fields: expected names among {', '.join(MISMATCH_FIELDS)}, got {name!r}")
         row = np.empty(len(factors))
         for i, factor in enumerate(factors):
             plant = p.replace(**{name: getattr(p, name) * float(factor)})
@@ -133,7 +134,7 @@ def random_mismatch(
     One plant is drawn per start (episode ``i`` runs ``starts[i]`` on plant ``i``).
     """
     if not (0 <= spread < 1):
-        raise ValueError(f"spread: expected a number in [0, 1), got {spread!r}")
+        raise ConfigError(f"spread: expected a number in [0, 1), got {spread!r}")
     p = nominal or CartPoleParams()
     ok = np.empty(len(starts), dtype=bool)
     for i in range(len(starts)):
@@ -181,7 +182,7 @@ def push_sweep(
     """
     p = plant or CartPoleParams()
     if not (0 <= at_step and at_step + duration_steps <= criteria.steps and duration_steps >= 1):
-        raise ValueError(f"at_step, duration_steps: the push must fit inside the {criteria.steps} steps")
+        raise ConfigError(f"at_step, duration_steps: the push must fit inside the {criteria.steps} steps")
     sign = np.where(np.arange(len(starts)) % 2 == 0, 1.0, -1.0)
     rates = np.empty(len(impulses))
     for i, impulse in enumerate(impulses):

@@ -19,6 +19,7 @@ from cartpole_lab.controllers.base import (
     ForceController,
     wrap_angle,
 )
+from cartpole_lab.errors import ConfigError
 from cartpole_lab.model.dynamics import step
 from cartpole_lab.model.params import CartPoleParams
 
@@ -78,9 +79,9 @@ def policy_forces(
         return np.asarray(policy.act_batch(obs), dtype=np.float64).reshape(len(obs))
     if action == "discrete":
         if forces is None:
-            raise ValueError("forces: required to decode the actions of a discrete policy")
+            raise ConfigError("forces: required to decode the actions of a discrete policy")
         return np.asarray(forces, dtype=np.float64)[np.asarray(policy.act_batch(obs), dtype=np.int64)]
-    raise ValueError(f"action: expected 'discrete' or 'continuous' for a generic policy, got {action!r}")
+    raise ConfigError(f"action: expected 'discrete' or 'continuous' for a generic policy, got {action!r}")
 
 
 def simulate(
@@ -128,9 +129,9 @@ def simulate(
     if state.ndim != 2 or state.shape[1] != 4:
         raise ValueError(f"initial_states: expected shape (N, 4), got {state.shape}")
     if steps < 0:
-        raise ValueError(f"steps: expected a non-negative integer, got {steps!r}")
+        raise ConfigError(f"steps: expected a non-negative integer, got {steps!r}")
     if action not in (None, "discrete", "continuous"):
-        raise ValueError(f"action: expected 'discrete', 'continuous' or None, got {action!r}")
+        raise ConfigError(f"action: expected 'discrete', 'continuous' or None, got {action!r}")
     n = len(state)
     noise = np.broadcast_to(np.asarray(obs_noise_std, dtype=np.float64), (4,))
     noisy = bool(np.any(noise > 0))

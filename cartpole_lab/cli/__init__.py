@@ -1,8 +1,10 @@
 """The ``cartpole-lab`` command line: the only part of the package that prints.
 
 Each sub-command lives in its own module with ``register(subparsers)`` that adds its parser and
-sets ``func(args) -> int``. Errors the user can fix (unknown policy, bad number, bad file) exit
-with code 2 and a one-line message.
+sets ``func(args) -> int``. :func:`main` is the one place that turns exceptions into exit codes
+(see its docstring and docs/cli.md): the project's user errors
+(:class:`cartpole_lab.errors.UserError`) exit 2 with a one-line message, anything unexpected exits
+1 as an internal error, and ``--debug`` (before or after the sub-command) shows the traceback.
 """
 
 from __future__ import annotations
@@ -10,18 +12,20 @@ from __future__ import annotations
 import argparse
 import importlib
 import math
-import os
 import signal
 import sys
 import threading
 import traceback
 from collections.abc import Sequence
+from typing import Any
 
 import gymnasium as gym
+from pydantic import ValidationError
 
 from cartpole_lab._version import __version__
-from cartpole_lab.errors import TrainingDiverged
+from cartpole_lab.errors import ConfigError, TrainingDiverged, UserError
 from cartpole_lab.model.params import CartPoleParams
+from cartpole_lab.validation import validation_messages
 
 SUBCOMMANDS = (
     "linearize_cmd",
@@ -42,12 +46,26 @@ SUBCOMMANDS = (
 """Modules of this package that contribute a sub-command, in the order of ``--help`` (imported by
 :func:`build_parser`; each imports the helpers below from this package)."""
 
+DEBUG_HINT = "(rerun with --debug for the traceback)"
+"""The end of an internal error's one-line message."""
 
-class UsageError(Exception):
+
+class UsageError(UserError):
     """A mistake in the command line or its inputs: reported in one line, exit code 2."""
 
 
 class _Parser(argparse.ArgumentParser):
+    """The parser of the command and of each sub-command: every one of them accepts ``--debug``."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.add_argument(
+            "--debug",
+            action="store_true",
+            default=argparse.SUPPRESS,
+            help="on an error, show the full traceback (before or after the command)",
+        )
+
     def error(self, message: str) -> None:  # type: ignore[override]
         raise UsageError(f"{self.prog}: {message}")
 
@@ -76,10 +94,18 @@ def _on_sigterm(signum: int, frame: object) -> None:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit code.
 
-    The one place that turns errors into exit codes, each reported in one line: 2 for what the
-    user can fix (a bad flag, file, model or environment), 1 for a failed computation (a
-    diverged training, a full disk) or an internal error, 130 after Ctrl-C and 143 after SIGTERM.
-    ``CARTPOLE_LAB_TRACEBACK=1`` prints the traceback of an internal error too.
+    The one place that turns errors into exit codes, each reported in one line:
+
+    - 2: a mistake the user can fix: the project's :class:`~cartpole_lab.errors.UserError`
+      classes (a bad flag, value, name, study file or model file), a pydantic validation error
+      (a bad value of a configuration), an environment id Gymnasium refuses, and a file-system
+      error about a path the user named (missing, existing, not a directory, no permission);
+    - 1: a failed computation (a diverged training, a full disk, out of memory) or an internal
+      error (any other exception: ``internal error: TYPE: message``, with a hint to rerun with
+      ``--debug``);
+    - 130 after Ctrl-C and 143 after SIGTERM.
+
+    ``--debug`` (anywhere on the command line) prints the traceback of any error before its line.
     """
     previous = None
     if threading.current_thread() is threading.main_thread():
@@ -92,9 +118,12 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _run(argv: Sequence[str] | None) -> int:
+    words = list(sys.argv[1:] if argv is None else argv)
+    debug = "--debug" in words  # until the command line is parsed (an error while building the parser)
     try:
         parser = build_parser()
-        args = parser.parse_args(argv)
+        args = parser.parse_args(words)
+        debug = bool(getattr(args, "debug", False))
         _check_finite(args)
         if not getattr(args, "func", None):
             parser.print_help()
@@ -106,22 +135,34 @@ def _run(argv: Sequence[str] | None) -> int:
         return _fail("cartpole-lab: terminated", 143)
     except KeyboardInterrupt:
         return _fail("cartpole-lab: interrupted", 130)
-    except TrainingDiverged as exc:
+    except Exception as exc:  # reported by _report: one line, the traceback with --debug
+        if debug:
+            traceback.print_exc()
+        return _report(exc)
+
+
+def _report(exc: Exception) -> int:
+    """The one-line message and the exit code of an error (see :func:`main`)."""
+    if isinstance(exc, TrainingDiverged):
         return _fail(f"cartpole-lab: training failed: {exc}", 1)
-    except (ValueError, gym.error.Error, OverflowError) as exc:
+    if isinstance(exc, ValidationError):
+        return _fail(f"cartpole-lab: error: {_validation_message(exc)}", 2)
+    if isinstance(exc, UserError | gym.error.Error):
         return _fail(f"cartpole-lab: error: {exc}", 2)
-    except MemoryError:
-        return _fail("cartpole-lab: error: out of memory (ask for a smaller grid, panel or recording)", 2)
-    except OSError as exc:
+    if isinstance(exc, MemoryError):
+        return _fail("cartpole-lab: error: out of memory (ask for a smaller grid, panel or recording)", 1)
+    if isinstance(exc, OSError):
         user = isinstance(exc, PermissionError | FileExistsError | FileNotFoundError | NotADirectoryError
                           | IsADirectoryError)  # fmt: skip
         return _fail(f"cartpole-lab: error: {_os_message(exc)}", 2 if user else 1)
-    except Exception as exc:  # a bug: still one line, the traceback on request
-        if os.environ.get("CARTPOLE_LAB_TRACEBACK"):
-            traceback.print_exc()
-        text = " ".join(str(exc).split())
-        hint = "(CARTPOLE_LAB_TRACEBACK=1 shows where)"
-        return _fail(f"cartpole-lab: internal error: {type(exc).__name__}: {text} {hint}", 1)
+    text = " ".join(str(exc).split())
+    return _fail(f"cartpole-lab: internal error: {type(exc).__name__}: {text} {DEBUG_HINT}", 1)
+
+
+def _validation_message(exc: ValidationError) -> str:
+    """``TITLE: path: expected ..., got ...; ...`` for a pydantic error (one line)."""
+    problems = "; ".join(validation_messages(exc))
+    return f"{exc.title}: {problems}" if exc.title else problems
 
 
 def _fail(message: str, code: int) -> int:
@@ -191,19 +232,19 @@ def add_params_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def params_from_args(args: argparse.Namespace):
-    """Build :class:`CartPoleParams` from ``--param`` flags (``ValueError`` names a bad one)."""
+def params_from_args(args: argparse.Namespace) -> CartPoleParams:
+    """Build :class:`CartPoleParams` from ``--param`` flags (a ``ConfigError`` names a bad one)."""
 
     values: dict[str, object] = {}
     for item in args.param:
         name, sep, raw = item.partition("=")
         if not sep:
-            raise ValueError(f"--param {item!r}: expected NAME=VALUE")
+            raise ConfigError(f"--param {item!r}: expected NAME=VALUE")
         if name == "integrator":
             values[name] = raw
             continue
         try:
             values[name] = float(raw)
         except ValueError:
-            raise ValueError(f"--param {name}: expected a number, got {raw!r}") from None
+            raise ConfigError(f"--param {name}: expected a number, got {raw!r}") from None
     return CartPoleParams.from_dict(values)

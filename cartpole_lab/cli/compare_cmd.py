@@ -7,6 +7,7 @@ import math
 import sys
 
 from cartpole_lab.cli import add_params_arguments, non_negative_int, params_from_args
+from cartpole_lab.errors import ConfigError
 from cartpole_lab.interactive import CompareSession, record, save_frames
 from cartpole_lab.interactive.panels import check_panel_size
 from cartpole_lab.interactive.pushes import coerce_pushes
@@ -80,12 +81,12 @@ def _noise(text: str | None) -> float | list[float] | None:
         try:
             value = float(item)
         except ValueError:
-            raise ValueError(f"--noise: expected a number, got {item!r}") from None
+            raise ConfigError(f"--noise: expected a number, got {item!r}") from None
         if not math.isfinite(value) or value < 0:
-            raise ValueError(f"--noise: expected a non-negative number, got {item!r}")
+            raise ConfigError(f"--noise: expected a non-negative number, got {item!r}")
         values.append(value)
     if len(values) not in (1, 4):
-        raise ValueError(f"--noise {text!r}: expected one value or four (x, x_dot, theta, theta_dot)")
+        raise ConfigError(f"--noise {text!r}: expected one value or four (x, x_dot, theta, theta_dot)")
     return values[0] if len(values) == 1 else values
 
 
@@ -96,27 +97,27 @@ def _panel_size(text: str) -> tuple[int, int]:
             raise ValueError
         return int(width), int(height)
     except ValueError:
-        raise ValueError(f"--panel-size {text!r}: expected WIDTHxHEIGHT in pixels, e.g. 480x320") from None
+        raise ConfigError(f"--panel-size {text!r}: expected WIDTHxHEIGHT in pixels, e.g. 480x320") from None
 
 
 def run(args: argparse.Namespace) -> int:
     """Open the window, or record to ``--save``; print each panel's outcome."""
 
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
-        raise ValueError(f"--duration: expected a positive number of seconds, got {args.duration!r}")
+        raise ConfigError(f"--duration: expected a positive number of seconds, got {args.duration!r}")
     if len(args.policies) > MAX_PANELS:
-        raise ValueError(f"at most {MAX_PANELS} policies side by side, got {len(args.policies)}")
+        raise ConfigError(f"at most {MAX_PANELS} policies side by side, got {len(args.policies)}")
     panel_size = check_panel_size(_panel_size(args.panel_size))
     options = {"params": params_from_args(args)} if args.param else {}
     if args.save:
         from pathlib import Path
 
         if Path(args.save).suffix.lower() not in (".gif", ".mp4"):
-            raise ValueError(f"--save {args.save!r}: expected a .gif or .mp4 file name")
+            raise ConfigError(f"--save {args.save!r}: expected a .gif or .mp4 file name")
     end = DEFAULT_DURATION if args.save and args.duration is None else args.duration
     late = [p for p in coerce_pushes(args.push) if end is not None and p.time >= end]
     if late:
-        raise ValueError(
+        raise ConfigError(
             f"--push at {late[0].time:g} s: after the end of the {end:g} s simulation (set --duration)"
         )
     session = CompareSession(

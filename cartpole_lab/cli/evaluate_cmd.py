@@ -18,6 +18,7 @@ from cartpole_lab.cli import (
 )
 from cartpole_lab.controllers.delay import env_designed_options
 from cartpole_lab.envs.registration import resolve_env_id
+from cartpole_lab.errors import ConfigError
 from cartpole_lab.evaluation import evaluate
 
 ENV_HELP = (
@@ -111,7 +112,9 @@ def add_effect_arguments(p: argparse.ArgumentParser) -> None:
 def _split(option: str, text: str, parts: int, optional: int = 0) -> list[str]:
     items = text.split(":")
     if not (parts - optional <= len(items) <= parts):
-        raise ValueError(f"{option} {text!r}: expected {parts - optional} to {parts} fields separated by ':'")
+        raise ConfigError(
+            f"{option} {text!r}: expected {parts - optional} to {parts} fields separated by ':'"
+        )
     return items
 
 
@@ -119,9 +122,9 @@ def _float(option: str, text: str) -> float:
     try:
         value = float(text)
     except ValueError:
-        raise ValueError(f"{option}: expected a number, got {text!r}") from None
+        raise ConfigError(f"{option}: expected a number, got {text!r}") from None
     if not math.isfinite(value):
-        raise ValueError(f"{option}: expected a finite number, got {text!r}")
+        raise ConfigError(f"{option}: expected a finite number, got {text!r}")
     return value
 
 
@@ -135,7 +138,7 @@ MAX_PUSH_RATE = 1e3
 def _bounded(option: str, text: str, limit: float) -> float:
     value = _float(option, text)
     if abs(value) > limit:
-        raise ValueError(f"{option}: expected at most {limit:g} in size, got {text!r}")
+        raise ConfigError(f"{option}: expected at most {limit:g} in size, got {text!r}")
     return value
 
 
@@ -144,7 +147,7 @@ def check_pushes_in_episode(env_id: str, options: dict[str, Any]) -> None:
     limit = gym.spec(env_id).max_episode_steps
     late = [p for p in options.get("pushes", []) if limit is not None and not 0 <= p["step"] < limit]
     if late:
-        raise ValueError(
+        raise ConfigError(
             f"--push at step {late[0]['step']}: outside the episodes of {env_id} (steps 0 to {limit - 1})"
         )
 
@@ -160,7 +163,7 @@ def env_options_from_args(args: argparse.Namespace) -> dict[str, Any]:
         for item in args.randomize:
             name, sep, bounds = item.partition("=")
             if not sep:
-                raise ValueError(f"--randomize {item!r}: expected NAME=LOW:HIGH")
+                raise ConfigError(f"--randomize {item!r}: expected NAME=LOW:HIGH")
             low, high = _split("--randomize", bounds, 2)
             ranges[name] = (_float(f"--randomize {name}", low), _float(f"--randomize {name}", high))
         options["randomize"] = ranges
@@ -177,7 +180,7 @@ def env_options_from_args(args: argparse.Namespace) -> dict[str, Any]:
         try:
             options["randomize_latency"] = (int(low), int(high))
         except ValueError:
-            raise ValueError(f"--randomize-latency {args.randomize_latency!r}: expected LOW:HIGH") from None
+            raise ConfigError(f"--randomize-latency {args.randomize_latency!r}: expected LOW:HIGH") from None
     if args.push:
         pushes = []
         for item in args.push:
@@ -185,7 +188,7 @@ def env_options_from_args(args: argparse.Namespace) -> dict[str, Any]:
             try:
                 step = int(fields[0])
             except ValueError:
-                raise ValueError(f"--push {item!r}: STEP must be an integer") from None
+                raise ConfigError(f"--push {item!r}: STEP must be an integer") from None
             push = {"step": step, "magnitude": _bounded("--push", fields[1], MAX_PUSH)}
             if len(fields) == 3:
                 push["target"] = fields[2]
@@ -203,7 +206,7 @@ def env_options_from_args(args: argparse.Namespace) -> dict[str, Any]:
     for item in args.env_arg:
         name, sep, raw = item.partition("=")
         if not sep or not name:
-            raise ValueError(f"--env-arg {item!r}: expected NAME=VALUE")
+            raise ConfigError(f"--env-arg {item!r}: expected NAME=VALUE")
         try:
             options[name] = json.loads(raw)
         except json.JSONDecodeError:
@@ -219,13 +222,13 @@ def policy_for_env(name: str, env_id: str, env_options: dict[str, Any], checkpoi
     extra: dict[str, Any] = {}
     if checkpoint is not None:
         if name in policies.known_policies():
-            raise ValueError(f"--checkpoint: only for a saved agent, {name!r} is a controller")
+            raise ConfigError(f"--checkpoint: only for a saved agent, {name!r} is a controller")
         extra["checkpoint"] = checkpoint
 
     try:
         env = gym.make(env_id, **env_options)
     except TypeError as exc:
-        raise ValueError(f"--env {env_id}: unsupported option(s) for this environment ({exc})") from None
+        raise ConfigError(f"--env {env_id}: unsupported option(s) for this environment ({exc})") from None
     try:
         extra = env_designed_options(name, getattr(env.unwrapped, "effects", None), extra)  # lqr-delay
         return policies.policy_for_env(name, env, params=env_options.get("params"), **extra)
@@ -243,7 +246,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         result = evaluate(policy, env_id, episodes=args.episodes, seed=args.seed, **options)
     except TypeError as exc:
-        raise ValueError(f"--env {env_id}: unsupported option(s) for this environment ({exc})") from None
+        raise ConfigError(f"--env {env_id}: unsupported option(s) for this environment ({exc})") from None
     summary = {"policy": args.policy, **result.summary()}
     if args.json:
         print(json.dumps(summary, indent=2))

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from cartpole_lab.cli import add_params_arguments, params_from_args
+from cartpole_lab.errors import ConfigError
 from cartpole_lab.export import export_policy
 from cartpole_lab.policies import known_policies
 
@@ -49,9 +50,9 @@ def run(args: argparse.Namespace) -> int:
             try:
                 kwargs["forces"] = tuple(float(f) for f in args.forces.split(","))
             except ValueError:
-                raise ValueError(f"--forces {args.forces!r}: expected numbers separated by commas") from None
+                raise ConfigError(f"--forces {args.forces!r}: expected numbers separated by commas") from None
     elif args.action == "continuous" or args.forces or args.param:
-        raise ValueError(
+        raise ConfigError(
             f"{args.policy}: a saved model acts on the discrete task; --action, --forces and "
             "--param apply to named controllers only"
         )

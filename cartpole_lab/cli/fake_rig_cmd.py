@@ -9,6 +9,7 @@ import threading
 
 from cartpole_lab.cli import non_negative_int
 from cartpole_lab.cli.loop_cmd import sim_plant_options
+from cartpole_lab.errors import ConfigError
 from cartpole_lab.model.params import CartPoleParams
 from cartpole_lab.rig import FakeRig, LinkFaults, SimulatedPlant, open_pty
 
@@ -64,7 +65,7 @@ def run(args: argparse.Namespace) -> int:
     import os
 
     if not (math.isfinite(args.rate) and args.rate > 0):
-        raise ValueError(f"--rate: expected a positive number, got {args.rate!r}")
+        raise ConfigError(f"--rate: expected a positive number, got {args.rate!r}")
     params, effects, rig = sim_plant_options(args.param, CartPoleParams(dt=1.0 / args.rate))
     plant = SimulatedPlant(params, effects, rig, seed=args.seed)
     faults = LinkFaults(args.drop_bytes, args.corrupt, args.garbage, args.silent_after)

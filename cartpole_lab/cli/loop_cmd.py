@@ -8,6 +8,7 @@ import sys
 
 from cartpole_lab.cli import non_negative_int, positive_int
 from cartpole_lab.envs.options import EFFECT_FIELDS, PARAM_FIELDS
+from cartpole_lab.errors import ConfigError
 from cartpole_lab.model.params import CartPoleParams
 from cartpole_lab.policies import known_policies, load_policy
 from cartpole_lab.rig import SerialPlant, SimulatedPlant, parse_excitation, run_loop
@@ -77,9 +78,9 @@ def _floats(option: str, text: str, n: int) -> list[float]:
     try:
         values = [float(v) for v in text.split(",")]
     except ValueError:
-        raise ValueError(f"{option} {text!r}: expected {n} numbers separated by commas") from None
+        raise ConfigError(f"{option} {text!r}: expected {n} numbers separated by commas") from None
     if len(values) != n:
-        raise ValueError(f"{option} {text!r}: expected {n} numbers separated by commas")
+        raise ConfigError(f"{option} {text!r}: expected {n} numbers separated by commas")
     return values
 
 
@@ -90,19 +91,19 @@ def sim_plant_options(items: list[str], nominal):
     for item in items:
         name, sep, raw = item.partition("=")
         if not sep:
-            raise ValueError(f"--param {item!r}: expected NAME=VALUE")
+            raise ConfigError(f"--param {item!r}: expected NAME=VALUE")
         if name == "dt":
-            raise ValueError("--param dt: the plant's dt is 1 / --rate; set --rate instead")
+            raise ConfigError("--param dt: the plant's dt is 1 / --rate; set --rate instead")
         if name == "integrator":
             params[name] = raw
             continue
         try:
             value: object = float(raw)
         except ValueError:
-            raise ValueError(f"--param {name}: expected a number, got {raw!r}") from None
+            raise ConfigError(f"--param {name}: expected a number, got {raw!r}") from None
         if name in ("observation_delay", "actuator_latency"):
             if float(value) != int(value):  # type: ignore[arg-type]
-                raise ValueError(f"--param {name}: expected a whole number of steps, got {raw!r}")
+                raise ConfigError(f"--param {name}: expected a whole number of steps, got {raw!r}")
             value = int(value)  # type: ignore[arg-type]
         if name in RIG_FIELDS and name != "force_limit":
             rig[name] = value
@@ -118,7 +119,7 @@ def sim_plant_options(items: list[str], nominal):
                 | set(RIG_FIELDS)
                 | {"sensor_noise", "force_noise", "actuator_latency", "observation_delay"}
             )
-            raise ValueError(f"--param {name}: unknown; known names are {', '.join(known)}")
+            raise ConfigError(f"--param {name}: unknown; known names are {', '.join(known)}")
     return nominal.replace(**params), effects, rig
 
 
@@ -130,13 +131,13 @@ def run(args: argparse.Namespace) -> int:
 
     for option, value in (("--rate", args.rate), ("--seconds", args.seconds), ("--timeout", args.timeout)):
         if not (math.isfinite(value) and value > 0):
-            raise ValueError(f"{option}: expected a positive number, got {value!r}")
+            raise ConfigError(f"{option}: expected a positive number, got {value!r}")
     nominal = CartPoleParams(dt=1.0 / args.rate)
     if args.policy in known_policies():
         policy = load_policy(args.policy, params=nominal, action=args.action or "continuous")
     else:
         if args.action == "continuous":
-            raise ValueError(
+            raise ConfigError(
                 f"{args.policy}: a saved model acts on the discrete task (drop --action continuous)"
             )
         policy = load_policy(args.policy, params=nominal)
@@ -147,13 +148,13 @@ def run(args: argparse.Namespace) -> int:
         plant = SimulatedPlant(params, effects, rig, seed=args.seed)
     elif args.plant.startswith("serial:") and len(args.plant) > len("serial:"):
         if args.param:
-            raise ValueError("--param sets the simulated plant; a serial rig has its own parameters")
+            raise ConfigError("--param sets the simulated plant; a serial rig has its own parameters")
         try:
             plant = SerialPlant(args.plant[len("serial:") :], timeout=args.timeout, retries=args.retries)
         except PlantError as exc:
-            raise ValueError(str(exc)) from None
+            raise ConfigError(str(exc)) from None
     else:
-        raise ValueError(f"--plant {args.plant!r}: expected sim or serial:PORT")
+        raise ConfigError(f"--plant {args.plant!r}: expected sim or serial:PORT")
     try:
         result = run_loop(
             policy,

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 
+from cartpole_lab.errors import ConfigError
 from cartpole_lab.report.build import build_report, write_index
 from cartpole_lab.report.readme import update_readme
 
@@ -59,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
     """Build the report and print where it is (and/or rewrite the README's Findings and the index)."""
 
     if args.study is None and args.readme is None:
-        raise ValueError("report: give a study (studies/NAME.toml or NAME), --readme, or both")
+        raise ConfigError("report: give a study (studies/NAME.toml or NAME), --readme, or both")
     if args.study is None:
         return _readme(args)
     built = build_report(
@@ -93,7 +94,7 @@ def _readme(args: argparse.Namespace) -> int:
 
     readme = Path(args.readme)
     if not readme.is_file():
-        raise ValueError(f"--readme: {readme} is not a file")
+        raise ConfigError(f"--readme: {readme} is not a file")
     update_readme(readme, args.out)
     index = write_index(args.out)
     print(f"  Findings block of {readme} and {index} rewritten from {args.out}/*/report.json")

@@ -8,6 +8,7 @@ from pathlib import Path
 
 from cartpole_lab.analysis.roa import SuccessCriteria, region_of_attraction
 from cartpole_lab.cli import add_params_arguments, params_from_args, positive_int
+from cartpole_lab.errors import ConfigError
 from cartpole_lab.policies import load_policy
 
 MAX_GRID = 1_000_000
@@ -57,16 +58,16 @@ def run(args: argparse.Namespace) -> int:
 
     points = args.n_theta * args.n_theta_dot
     if points > MAX_GRID:
-        raise ValueError(f"--n-theta x --n-theta-dot: at most {MAX_GRID:,} grid points, got {points:,}")
+        raise ConfigError(f"--n-theta x --n-theta-dot: at most {MAX_GRID:,} grid points, got {points:,}")
     if args.steps > MAX_STEPS:
-        raise ValueError(f"--steps: at most {MAX_STEPS:,}, got {args.steps:,}")
+        raise ConfigError(f"--steps: at most {MAX_STEPS:,}, got {args.steps:,}")
     params = params_from_args(args)
     forces = None
     if args.forces is not None:
         try:
             forces = tuple(float(v) for v in args.forces.split(","))
         except ValueError:
-            raise ValueError(f"--forces: expected comma-separated numbers, got {args.forces!r}") from None
+            raise ConfigError(f"--forces: expected comma-separated numbers, got {args.forces!r}") from None
     policy = load_policy(args.policy, params=params, action=args.action, forces=forces)
     criteria = SuccessCriteria(
         steps=args.steps,

@@ -7,6 +7,7 @@ import json
 
 from cartpole_lab.analysis import robustness as rb
 from cartpole_lab.cli import episode_count, non_negative_int
+from cartpole_lab.errors import ConfigError
 from cartpole_lab.policies import load_policy
 
 NOISE_LEVELS = (0.0, 5.0, 10.0, 20.0, 30.0, 50.0)
@@ -45,7 +46,7 @@ def run(args: argparse.Namespace) -> int:
         try:
             forces = tuple(float(v) for v in args.forces.split(","))
         except ValueError:
-            raise ValueError(f"--forces: expected comma-separated numbers, got {args.forces!r}") from None
+            raise ConfigError(f"--forces: expected comma-separated numbers, got {args.forces!r}") from None
     policy = load_policy(args.policy, action=args.action, forces=forces)
     rng = np.random.default_rng(args.seed)
     if args.task == "balance":

@@ -8,6 +8,7 @@ from pathlib import Path
 
 from cartpole_lab.cli import add_params_arguments, params_from_args, positive_int
 from cartpole_lab.controllers.lqr import LQRController
+from cartpole_lab.errors import ConfigError
 from cartpole_lab.sysid import DEFAULT_FIT, FITTABLE, identify, read_log
 
 
@@ -56,7 +57,7 @@ def run(args: argparse.Namespace) -> int:
         try:
             noise = [float(v) for v in args.noise.split(",")]
         except ValueError:
-            raise ValueError(f"--noise: expected 4 comma-separated numbers, got {args.noise!r}") from None
+            raise ConfigError(f"--noise: expected 4 comma-separated numbers, got {args.noise!r}") from None
     log = read_log(args.log)
     result = identify(
         log,

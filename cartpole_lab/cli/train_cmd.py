@@ -37,7 +37,7 @@ from cartpole_lab.agents.teachers import make_teacher
 from cartpole_lab.cli import add_params_arguments, non_negative_int, positive_int
 from cartpole_lab.cli.evaluate_cmd import add_effect_arguments, env_options_from_args
 from cartpole_lab.envs.registration import resolve_env_id
-from cartpole_lab.errors import TrainingDiverged
+from cartpole_lab.errors import ConfigError, TrainingDiverged
 from cartpole_lab.shaping import known_shapings, shaping_env_kwargs
 from cartpole_lab.validation import validation_messages
 
@@ -165,7 +165,7 @@ def _config(cls, args: argparse.Namespace, method: str, preset: dict[str, Any] |
     wrong = sorted(k for k in given if k not in names)
     if wrong:
         flags = ", ".join("--" + k.replace("_", "-") for k in wrong)
-        raise ValueError(f"{flags}: not an option of {method}")
+        raise ConfigError(f"{flags}: not an option of {method}")
     values = {k: tuple(v) if isinstance(v, list) else v for k, v in (preset or {}).items()}
     return _validated(cls, {**values, **given})
 
@@ -180,7 +180,7 @@ def _validated(cls, values: dict[str, Any], flag_prefix: str = "--"):
             name, _, message = line.partition(": ")
             flag = flag_prefix + name.split("[")[0].split(".")[0].replace("_", "-")
             lines.append(f"{flag}: {message}")
-        raise ValueError("; ".join(lines)) from None
+        raise ConfigError("; ".join(lines)) from None
 
 
 def _config_fields_all() -> set[str]:
@@ -241,7 +241,7 @@ def _key_values(pairs: list[str], flag: str = "--shaping-option") -> dict[str, A
     for pair in pairs:
         key, sep, text = pair.partition("=")
         if not sep or not key:
-            raise ValueError(f"{flag}: expected KEY=VALUE, got {pair!r}")
+            raise ConfigError(f"{flag}: expected KEY=VALUE, got {pair!r}")
         try:
             options[key] = json.loads(text)
         except json.JSONDecodeError:
@@ -256,10 +256,10 @@ def _shaped_env_kwargs(args: argparse.Namespace, base: str, gamma: float | None)
     options = _key_values(args.shaping_option)
     if not args.shaping or args.shaping == "none":
         if options:
-            raise ValueError("--shaping-option: given without --shaping")
+            raise ConfigError("--shaping-option: given without --shaping")
         return {}
     if base == "hill-climbing":
-        raise ValueError(
+        raise ConfigError(
             "--shaping: hill climbing scores its candidates on the original return, a shaping would change "
             "nothing (use ddqn)"
         )
@@ -267,7 +267,7 @@ def _shaped_env_kwargs(args: argparse.Namespace, base: str, gamma: float | None)
     try:
         gym.make(resolve_env_id(args.env), **kwargs).close()
     except TypeError:
-        raise ValueError(
+        raise ConfigError(
             f"--shaping: env {args.env!r} takes no shaping; use a cartpole_lab environment "
             "(cartpole_lab/Balance-v0 is CartPole-v1 on the shared model)"
         ) from None
@@ -280,7 +280,7 @@ def _effect_env_kwargs(args: argparse.Namespace, env_id: str) -> dict[str, Any]:
     if "params" in options:
         options["params"] = options["params"].to_dict()  # JSON-able (the model's metadata)
     if options and not env_id.startswith("cartpole_lab/"):
-        raise ValueError(f"--env {env_id}: effect and --param flags need a cartpole_lab environment")
+        raise ConfigError(f"--env {env_id}: effect and --param flags need a cartpole_lab environment")
     return options
 
 
@@ -291,26 +291,26 @@ def run(args: argparse.Namespace) -> int:
     base = "hill-climbing" if method == "hill-climbing" else "ddqn"
     teacher_name = _PRESET_TEACHER.get(method, getattr(args, "prefill", None))
     if base == "hill-climbing" and (args.prefill or args.prefill_episodes):
-        raise ValueError("--prefill: hill-climbing has no replay memory to prefill")
+        raise ConfigError("--prefill: hill-climbing has no replay memory to prefill")
     cls = HillClimbingConfig if base == "hill-climbing" else DDQNConfig
     preset = None
     if args.preset is not None:
         if base == "hill-climbing":
-            raise ValueError("--preset: the presets are DDQN's (hill-climbing has none)")
+            raise ConfigError("--preset: the presets are DDQN's (hill-climbing has none)")
         try:
             preset = preset_config(args.preset)
         except ValueError as exc:
-            raise ValueError(f"--preset: {exc}") from None
+            raise ConfigError(f"--preset: {exc}") from None
     cfg = _config(cls, args, method, preset)
     if args.episodes:
         cfg = cfg.replace(episodes=args.episodes)
     args.env = resolve_env_id(args.env)  # an unknown id: one line, before anything trains
     env_kwargs = _shaped_env_kwargs(args, base, getattr(cfg, "gamma", None))
     if args.out is not None and not args.out.strip():
-        raise ValueError("--out: expected a directory name, got an empty string")
+        raise ConfigError("--out: expected a directory name, got an empty string")
     out = Path(args.out if args.out is not None else f"models/{method}-seed{args.seed}")
     if out.exists() and not out.is_dir():
-        raise ValueError(f"--out {out}: exists and is not a directory")
+        raise ConfigError(f"--out {out}: exists and is not a directory")
     env_id = args.env
     effect_kwargs = _effect_env_kwargs(args, env_id)
     env_kwargs = {**effect_kwargs, **env_kwargs}
@@ -350,19 +350,19 @@ def run(args: argparse.Namespace) -> int:
                         callback=bar,
                     )
                 except ValidationError as exc:
-                    raise ValueError(
+                    raise ConfigError(
                         "; ".join(f"--teacher-option {line}" for line in validation_messages(exc))
                     ) from None
             teacher, charged = made.policy, made.env_steps
             if made.training is not None:
                 extra["teacher_training"] = made.training
         elif args.prefill_episodes:
-            raise ValueError("--prefill-episodes: needs a teacher (--prefill TEACHER)")
+            raise ConfigError("--prefill-episodes: needs a teacher (--prefill TEACHER)")
         elif cfg.uses_teacher:
             where = f"--preset {args.preset}" if args.preset else "--guided-steps"
-            raise ValueError(f"{where}: needs a teacher (--prefill TEACHER, e.g. --prefill lqr)")
+            raise ConfigError(f"{where}: needs a teacher (--prefill TEACHER, e.g. --prefill lqr)")
         elif teacher_options:
-            raise ValueError("--teacher-option: given without a teacher (--prefill TEACHER)")
+            raise ConfigError("--teacher-option: given without a teacher (--prefill TEACHER)")
         with _Bar(cfg.episodes, f"{method} seed {args.seed}", show) as bar:
             result = train_ddqn(
                 cfg,

@@ -6,6 +6,7 @@ import argparse
 import shlex
 
 from cartpole_lab.cli import non_negative_int, positive_int
+from cartpole_lab.errors import ConfigError
 from cartpole_lab.tune import presets as presets_mod
 from cartpole_lab.tune.report import REPORT_DIR, best_trials, trial_config, write_report
 from cartpole_lab.tune.runner import default_storage, open_study, tune
@@ -73,7 +74,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         import optuna  # optuna: only tuning needs it
     except ImportError:
-        raise ValueError("tune: needs Optuna: pip install -e '.[tune]'") from None
+        raise ConfigError("tune: needs Optuna: pip install -e '.[tune]'") from None
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     space = load_space(args.space)
     name = args.study_name or space.name
@@ -97,7 +98,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"report: {out / 'index.md'}")
     if args.save_preset:
         if not best:
-            raise ValueError(f"--save-preset: study {name!r} has no complete trial yet")
+            raise ConfigError(f"--save-preset: study {name!r} has no complete trial yet")
         b = best[0]
         space_path = resolve_space_path(args.space).as_posix()
         path = presets_mod.save_preset(

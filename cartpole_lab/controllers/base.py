@@ -17,6 +17,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from cartpole_lab.errors import ConfigError
 from cartpole_lab.model.params import CartPoleParams
 
 STATE_OBSERVATION = ("x", "x_dot", "theta", "theta_dot")
@@ -188,7 +189,7 @@ class DiscreteForcePolicy:
         f = controller.params.force_mag
         self.forces = np.asarray(forces if forces is not None else (-f, f), dtype=np.float64)
         if self.forces.ndim != 1 or len(self.forces) < 2:
-            raise ValueError(f"forces: expected at least two allowed forces, got {forces!r}")
+            raise ConfigError(f"forces: expected at least two allowed forces, got {forces!r}")
         self.name = controller.name
         self.interface = PolicyInterface(
             STATE_OBSERVATION, "discrete", tuple(float(f) for f in self.forces), len(self.forces)

@@ -32,6 +32,7 @@ import scipy.linalg
 
 from cartpole_lab.controllers.base import ForceController, wrap_angle
 from cartpole_lab.controllers.lqr import DEFAULT_Q, DEFAULT_R, lqr_weights
+from cartpole_lab.errors import ConfigError
 from cartpole_lab.model.linearize import linearize_discrete
 from cartpole_lab.model.params import CartPoleParams
 
@@ -104,12 +105,12 @@ class DelayLQRController(ForceController):
     ) -> None:
         super().__init__(params)
         if isinstance(latency, bool) or not isinstance(latency, (int, np.integer)) or latency < 0:
-            raise ValueError(f"latency: expected a non-negative integer number of steps, got {latency!r}")
+            raise ConfigError(f"latency: expected a non-negative integer number of steps, got {latency!r}")
         q_mat, self.R = lqr_weights(q, r)
         if not (np.isfinite(pending_weight) and pending_weight >= 0):
-            raise ValueError(f"pending_weight: expected a non-negative number, got {pending_weight!r}")
+            raise ConfigError(f"pending_weight: expected a non-negative number, got {pending_weight!r}")
         if force_limit is not None and not (np.isfinite(force_limit) and force_limit > 0):
-            raise ValueError(f"force_limit: expected a positive number of newtons, got {force_limit!r}")
+            raise ConfigError(f"force_limit: expected a positive number of newtons, got {force_limit!r}")
         self.latency = d = int(latency)
         self.force_limit = None if force_limit is None else float(force_limit)
         self.plant = linearize_discrete(self.params)
@@ -167,7 +168,7 @@ def delay_design_options(effects: Any) -> dict[str, Any]:
     values = _design_fields(effects)
     randomized = values.get("randomize_latency")
     if randomized is not None:
-        raise ValueError(
+        raise ConfigError(
             f"lqr-delay: designed on one latency, the env draws it from {list(randomized)}; "
             "give latency=STEPS"
         )

@@ -28,6 +28,7 @@ import numpy as np
 from cartpole_lab.controllers.base import DiscreteForcePolicy, ForceController
 from cartpole_lab.controllers.lqr import DEFAULT_Q, DEFAULT_R, LQRController
 from cartpole_lab.controllers.modulation import SigmaDeltaDiscretePolicy
+from cartpole_lab.errors import ConfigError
 from cartpole_lab.model.dynamics import pole_energy
 from cartpole_lab.model.inverse import force_for_cart_acceleration
 from cartpole_lab.model.params import CartPoleParams
@@ -39,14 +40,14 @@ MODULATIONS = ("sigma-delta", "nearest")
 def _positive(name: str, value: float) -> float:
     value = float(value)
     if not (np.isfinite(value) and value > 0):
-        raise ValueError(f"{name}: expected a positive number, got {value!r}")
+        raise ConfigError(f"{name}: expected a positive number, got {value!r}")
     return value
 
 
 def _non_negative(name: str, value: float) -> float:
     value = float(value)
     if not (np.isfinite(value) and value >= 0):
-        raise ValueError(f"{name}: expected a non-negative number, got {value!r}")
+        raise ConfigError(f"{name}: expected a non-negative number, got {value!r}")
     return value
 
 
@@ -120,12 +121,12 @@ class EnergySwingUpController(ForceController):
         self.release_level = _positive("release_level", release_level)
         self.energy_margin = _non_negative("energy_margin", energy_margin)
         if self.release_level <= self.catch_level:
-            raise ValueError(
+            raise ConfigError(
                 f"release_level: expected a value above catch_level ({self.catch_level:g}), "
                 f"got {self.release_level:g}"
             )
         if modulation not in MODULATIONS:
-            raise ValueError(f"modulation: expected one of {', '.join(MODULATIONS)}, got {modulation!r}")
+            raise ConfigError(f"modulation: expected one of {', '.join(MODULATIONS)}, got {modulation!r}")
         self.modulation = modulation
         self.lqr = lqr if lqr is not None else LQRController(self.params, q=q, r=r)
         p = self.params

@@ -8,6 +8,7 @@ import control
 import numpy as np
 
 from cartpole_lab.controllers.base import ForceController, wrap_angle
+from cartpole_lab.errors import ConfigError
 from cartpole_lab.model.linearize import linearize, linearize_discrete
 from cartpole_lab.model.params import CartPoleParams
 
@@ -23,9 +24,9 @@ def lqr_weights(q: Any, r: float) -> tuple[np.ndarray, np.ndarray]:
     q_arr = np.asarray(q, dtype=float)
     q_mat = np.diag(q_arr) if q_arr.ndim == 1 else q_arr
     if q_mat.shape != (4, 4):
-        raise ValueError(f"q: expected 4 weights or a 4x4 matrix, got shape {q_arr.shape}")
+        raise ConfigError(f"q: expected 4 weights or a 4x4 matrix, got shape {q_arr.shape}")
     if not (np.isfinite(r) and r > 0):
-        raise ValueError(f"r: expected a positive number, got {r!r}")
+        raise ConfigError(f"r: expected a positive number, got {r!r}")
     return q_mat, np.array([[float(r)]])
 
 

@@ -36,6 +36,7 @@ import numpy as np
 
 from cartpole_lab.controllers.base import ForceController, wrap_angle
 from cartpole_lab.controllers.lqr import DEFAULT_Q, DEFAULT_R, LQRController
+from cartpole_lab.errors import ConfigError
 from cartpole_lab.model.params import CartPoleParams
 from cartpole_lab.model.symbolic import step_function
 
@@ -116,32 +117,32 @@ class MPCController(ForceController):
     ) -> None:
         super().__init__(params)
         if isinstance(horizon, bool) or not isinstance(horizon, int) or horizon < 1:
-            raise ValueError(f"horizon: expected a positive integer, got {horizon!r}")
+            raise ConfigError(f"horizon: expected a positive integer, got {horizon!r}")
         if angle_cost not in ANGLE_COSTS:
-            raise ValueError(f"angle_cost: expected one of {', '.join(ANGLE_COSTS)}, got {angle_cost!r}")
+            raise ConfigError(f"angle_cost: expected one of {', '.join(ANGLE_COSTS)}, got {angle_cost!r}")
         q_arr = np.asarray(q, dtype=float)
         if q_arr.shape != (4,) or np.any(q_arr < 0):
-            raise ValueError(f"q: expected 4 non-negative weights, got {q!r}")
+            raise ConfigError(f"q: expected 4 non-negative weights, got {q!r}")
         if not (np.isfinite(r) and r > 0):
-            raise ValueError(f"r: expected a positive number, got {r!r}")
+            raise ConfigError(f"r: expected a positive number, got {r!r}")
         if not (np.isfinite(terminal_weight) and terminal_weight >= 0):
-            raise ValueError(f"terminal_weight: expected a non-negative number, got {terminal_weight!r}")
+            raise ConfigError(f"terminal_weight: expected a non-negative number, got {terminal_weight!r}")
         limit = self.params.force_mag if force_limit is None else float(force_limit)
         if not (np.isfinite(limit) and 0 < limit <= self.params.force_mag):
-            raise ValueError(
+            raise ConfigError(
                 f"force_limit: expected a number in (0, force_mag={self.params.force_mag:g}], "
                 f"got {force_limit!r}"
             )
         if not (np.isfinite(track_limit) and track_limit > 0):
-            raise ValueError(f"track_limit: expected a positive number, got {track_limit!r}")
+            raise ConfigError(f"track_limit: expected a positive number, got {track_limit!r}")
         if isinstance(max_iter, bool) or not isinstance(max_iter, int) or max_iter < 1:
-            raise ValueError(f"max_iter: expected a positive integer, got {max_iter!r}")
+            raise ConfigError(f"max_iter: expected a positive integer, got {max_iter!r}")
         if solver not in SOLVERS:
-            raise ValueError(f"solver: expected one of {', '.join(SOLVERS)}, got {solver!r}")
+            raise ConfigError(f"solver: expected one of {', '.join(SOLVERS)}, got {solver!r}")
         if qp_solver not in QP_SOLVERS:
-            raise ValueError(f"qp_solver: expected one of {', '.join(QP_SOLVERS)}, got {qp_solver!r}")
+            raise ConfigError(f"qp_solver: expected one of {', '.join(QP_SOLVERS)}, got {qp_solver!r}")
         if isinstance(cold_iterations, bool) or not isinstance(cold_iterations, int) or cold_iterations < 1:
-            raise ValueError(f"cold_iterations: expected a positive integer, got {cold_iterations!r}")
+            raise ConfigError(f"cold_iterations: expected a positive integer, got {cold_iterations!r}")
         self.horizon = horizon
         self.q = q_arr
         self.r = float(r)

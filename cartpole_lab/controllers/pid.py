@@ -23,6 +23,7 @@ from __future__ import annotations
 import numpy as np
 
 from cartpole_lab.controllers.base import ForceController, wrap_angle
+from cartpole_lab.errors import ConfigError
 from cartpole_lab.model.params import CartPoleParams
 
 DEFAULT_GAINS = {
@@ -77,12 +78,12 @@ class CascadedPIDController(ForceController):
         gains = {"kp": kp, "ki": ki, "kd": kd, "kp_x": kp_x, "ki_x": ki_x, "kd_x": kd_x}
         for name, value in gains.items():
             if not (np.isfinite(value) and value >= 0):
-                raise ValueError(f"{name}: expected a non-negative gain, got {value!r}")
+                raise ConfigError(f"{name}: expected a non-negative gain, got {value!r}")
         for name, value in (("max_lean", max_lean), ("integral_limit", integral_limit)):
             if not (np.isfinite(value) and value > 0):
-                raise ValueError(f"{name}: expected a positive number, got {value!r}")
+                raise ConfigError(f"{name}: expected a positive number, got {value!r}")
         if not np.isfinite(x_ref):
-            raise ValueError(f"x_ref: expected a finite number, got {x_ref!r}")
+            raise ConfigError(f"x_ref: expected a finite number, got {x_ref!r}")
         self.gains = {k: float(v) for k, v in gains.items()}
         self.x_ref = float(x_ref)
         self.max_lean = float(max_lean)

@@ -35,6 +35,8 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from cartpole_lab.errors import ConfigError
+
 METADATA_KEY = "observation"
 """The key of a saved model's metadata that records its observation (``{"history_actions": k, ...}``)."""
 
@@ -128,9 +130,9 @@ class HistoryPolicy:
     ) -> None:
         for option, value in (("history_actions", k), ("history_observations", past)):
             if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-                raise ValueError(f"{option}: expected a non-negative integer, got {value!r}")
+                raise ConfigError(f"{option}: expected a non-negative integer, got {value!r}")
         if k == 0 and past == 0:
-            raise ValueError("history_actions, history_observations: expected at least one history")
+            raise ConfigError("history_actions, history_observations: expected at least one history")
         self.policy = policy
         self.k = k
         self.past = past
@@ -155,7 +157,7 @@ class HistoryPolicy:
         if width == self.width:
             return self.policy.act_batch(o)
         if width != self.base_dim:
-            raise ValueError(
+            raise ConfigError(
                 f"obs: expected {self.base_dim} entries (the plain observation) or {self.width} (with "
                 f"history_actions={self.k}, history_observations={self.past}), got shape {o.shape}"
             )

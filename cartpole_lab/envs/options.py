@@ -23,6 +23,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal, get_args
 
+from cartpole_lab.errors import ConfigError
 from cartpole_lab.model.params import CartPoleParams
 
 PushTarget = Literal["cart", "pole"]
@@ -39,28 +40,28 @@ STATE_COMPONENTS: tuple[str, ...] = ("x", "x_dot", "theta", "theta_dot")
 
 def _number(option: str, value: Any) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ValueError(f"{option}: expected a number, got {value!r}")
+        raise ConfigError(f"{option}: expected a number, got {value!r}")
     if not math.isfinite(value):
-        raise ValueError(f"{option}: expected a finite number, got {value!r}")
+        raise ConfigError(f"{option}: expected a finite number, got {value!r}")
     return float(value)
 
 
 def _non_negative(option: str, value: Any) -> float:
     number = _number(option, value)
     if number < 0:
-        raise ValueError(f"{option}: expected a non-negative number, got {value!r}")
+        raise ConfigError(f"{option}: expected a non-negative number, got {value!r}")
     return number
 
 
 def _steps(option: str, value: Any) -> int:
     if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-        raise ValueError(f"{option}: expected a non-negative integer number of steps, got {value!r}")
+        raise ConfigError(f"{option}: expected a non-negative integer number of steps, got {value!r}")
     return int(value)
 
 
 def _target(option: str, value: Any) -> PushTarget:
     if value not in PUSH_TARGETS:
-        raise ValueError(f"{option}: expected one of {', '.join(PUSH_TARGETS)}, got {value!r}")
+        raise ConfigError(f"{option}: expected one of {', '.join(PUSH_TARGETS)}, got {value!r}")
     return value
 
 
@@ -68,18 +69,18 @@ def _from_mapping(cls: type, option: str, data: Any) -> Any:
     if isinstance(data, cls):
         return data
     if not isinstance(data, Mapping):
-        raise ValueError(f"{option}: expected a mapping of {cls.__name__} fields, got {data!r}")
+        raise ConfigError(f"{option}: expected a mapping of {cls.__name__} fields, got {data!r}")
     known = {f.name for f in dataclasses.fields(cls)}
     unknown = sorted(set(data) - known)
     if unknown:
-        raise ValueError(
+        raise ConfigError(
             f"{option}: unknown key(s) {', '.join(map(str, unknown))}; "
             f"known keys are {', '.join(sorted(known))}"
         )
     try:
         return cls(**data)
     except TypeError as exc:
-        raise ValueError(f"{option}: {exc}") from None
+        raise ConfigError(f"{option}: {exc}") from None
 
 
 @dataclass(frozen=True)
@@ -200,12 +201,12 @@ class Effects:
         if self.force_limit is not None:
             limit = _number("force_limit", self.force_limit)
             if limit <= 0:
-                raise ValueError(
+                raise ConfigError(
                     f"force_limit: expected a positive number of newtons, got {self.force_limit!r}"
                 )
             set_(self, "force_limit", limit)
         if isinstance(self.pushes, (str, bytes)) or not isinstance(self.pushes, Sequence):
-            raise ValueError(f"pushes: expected a list of scheduled pushes, got {self.pushes!r}")
+            raise ConfigError(f"pushes: expected a list of scheduled pushes, got {self.pushes!r}")
         pushes = tuple(_from_mapping(ScheduledPush, "pushes", p) for p in self.pushes)
         set_(self, "pushes", tuple(sorted(pushes, key=lambda p: p.step)))
         if self.random_pushes is not None:
@@ -272,23 +273,23 @@ class Effects:
 
 def _validate_randomize(value: Any) -> dict[str, tuple[float, float]]:
     if not isinstance(value, Mapping):
-        raise ValueError(f"randomize: expected a mapping of parameter name to (low, high), got {value!r}")
+        raise ConfigError(f"randomize: expected a mapping of parameter name to (low, high), got {value!r}")
     out: dict[str, tuple[float, float]] = {}
     for name in sorted(value):
         option = f"randomize.{name}"
         if name not in RANDOMIZABLE:
-            raise ValueError(f"{option}: unknown parameter; randomizable ones are {', '.join(RANDOMIZABLE)}")
+            raise ConfigError(f"{option}: unknown parameter; randomizable ones are {', '.join(RANDOMIZABLE)}")
         bounds = value[name]
         if isinstance(bounds, (str, bytes)) or not isinstance(bounds, Sequence) or len(bounds) != 2:
-            raise ValueError(f"{option}: expected a (low, high) pair, got {bounds!r}")
+            raise ConfigError(f"{option}: expected a (low, high) pair, got {bounds!r}")
         low, high = _number(option, bounds[0]), _number(option, bounds[1])
         if low > high:
-            raise ValueError(f"{option}: low {low!r} is greater than high {high!r}")
+            raise ConfigError(f"{option}: low {low!r} is greater than high {high!r}")
         for bound in (low, high):
             try:
                 CartPoleParams(**{name: bound})
             except ValueError as exc:
-                raise ValueError(f"{option}: bound {bound!r} is not a valid value ({exc})") from None
+                raise ConfigError(f"{option}: bound {bound!r} is not a valid value ({exc})") from None
         out[name] = (low, high)
     return out
 
@@ -296,12 +297,12 @@ def _validate_randomize(value: Any) -> dict[str, tuple[float, float]]:
 def _validate_latency_range(value: Any, fixed: int) -> tuple[int, int]:
     option = "randomize_latency"
     if isinstance(value, (str, bytes)) or not isinstance(value, Sequence) or len(value) != 2:
-        raise ValueError(f"{option}: expected a (low, high) pair of steps, got {value!r}")
+        raise ConfigError(f"{option}: expected a (low, high) pair of steps, got {value!r}")
     low, high = _steps(f"{option}.low", value[0]), _steps(f"{option}.high", value[1])
     if low > high:
-        raise ValueError(f"{option}: low {low} is greater than high {high}")
+        raise ConfigError(f"{option}: low {low} is greater than high {high}")
     if fixed:
-        raise ValueError(f"{option}: given with actuator_latency={fixed}; give one of them")
+        raise ConfigError(f"{option}: given with actuator_latency={fixed}; give one of them")
     return low, high
 
 
@@ -309,7 +310,7 @@ def _validate_sensor_noise(value: Any) -> tuple[float, float, float, float]:
     if isinstance(value, Mapping):
         unknown = sorted(set(value) - set(STATE_COMPONENTS))
         if unknown:
-            raise ValueError(
+            raise ConfigError(
                 f"sensor_noise: unknown component(s) {', '.join(map(str, unknown))}; "
                 f"known are {', '.join(STATE_COMPONENTS)}"
             )
@@ -317,7 +318,7 @@ def _validate_sensor_noise(value: Any) -> tuple[float, float, float, float]:
     if isinstance(value, (int, float)) and not isinstance(value, bool):
         value = [value] * 4
     if isinstance(value, (str, bytes)) or not isinstance(value, Sequence) or len(value) != 4:
-        raise ValueError(
+        raise ConfigError(
             f"sensor_noise: expected one number or 4 (x, x_dot, theta, theta_dot), got {value!r}"
         )
     comps = tuple(_non_negative(f"sensor_noise.{c}", v) for c, v in zip(STATE_COMPONENTS, value, strict=True))
@@ -340,7 +341,7 @@ def split_options(
     """
     unknown = sorted(set(overrides) - set(EFFECT_FIELDS) - set(PARAM_FIELDS))
     if unknown:
-        raise ValueError(
+        raise ConfigError(
             f"unknown option(s) {', '.join(unknown)}; physical parameters are {', '.join(PARAM_FIELDS)}, "
             f"effects are {', '.join(EFFECT_FIELDS)}"
         )
@@ -351,7 +352,7 @@ def split_options(
     elif isinstance(params, Mapping):
         base = CartPoleParams.from_dict(dict(params))
     else:
-        raise ValueError(f"params: expected CartPoleParams or a mapping, got {params!r}")
+        raise ConfigError(f"params: expected CartPoleParams or a mapping, got {params!r}")
     param_changes = {k: v for k, v in overrides.items() if k in PARAM_FIELDS}
     if param_changes:
         base = base.replace(**param_changes)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import gymnasium as gym
 
 from cartpole_lab.envs import balance, swingup
+from cartpole_lab.errors import ConfigError
 from cartpole_lab.shaping import with_shaping
 
 # The registered entry points: the env classes, also taking ``shaping=`` and ``shaping_options=``
@@ -65,4 +66,4 @@ def resolve_env_id(name: str) -> str:
     if key in gym.registry:
         return key
     known = ", ".join(list(ENV_IDS) + list(ENV_IDS.values()))
-    raise ValueError(f"unknown environment {name!r}; known are {known} (or any Gymnasium id)")
+    raise ConfigError(f"unknown environment {name!r}; known are {known} (or any Gymnasium id)")

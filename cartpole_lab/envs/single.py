@@ -25,6 +25,7 @@ from cartpole_lab.envs.history import extend_space
 from cartpole_lab.envs.options import Effects, ScheduledPush, split_options
 from cartpole_lab.envs.rendering import CartPoleRenderer, SceneState
 from cartpole_lab.envs.task import Task
+from cartpole_lab.errors import ConfigError
 from cartpole_lab.model.dynamics import SCALAR_OPS, step_components
 from cartpole_lab.model.params import CartPoleParams
 
@@ -36,9 +37,9 @@ def check_horizon(task: Task, max_episode_steps: Any) -> int:
     if max_episode_steps is None:
         return task.horizon
     if isinstance(max_episode_steps, bool) or not isinstance(max_episode_steps, (int, np.integer)):
-        raise ValueError(f"max_episode_steps: expected a positive integer, got {max_episode_steps!r}")
+        raise ConfigError(f"max_episode_steps: expected a positive integer, got {max_episode_steps!r}")
     if max_episode_steps <= 0:
-        raise ValueError(f"max_episode_steps: expected a positive integer, got {max_episode_steps!r}")
+        raise ConfigError(f"max_episode_steps: expected a positive integer, got {max_episode_steps!r}")
     return int(max_episode_steps)
 
 
@@ -80,7 +81,7 @@ class CartPoleLabEnv(gym.Env):
         self.params = self.base_params
         self.max_episode_steps = check_horizon(task, max_episode_steps)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode: expected one of human, rgb_array or None, got {render_mode!r}")
+            raise ConfigError(f"render_mode: expected one of human, rgb_array or None, got {render_mode!r}")
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "render_fps": round(1.0 / self.base_params.dt)}
 
@@ -187,7 +188,7 @@ class CartPoleLabEnv(gym.Env):
                 raise IndexError
             return self._forces[action]
         except (IndexError, TypeError):
-            raise ValueError(
+            raise ConfigError(
                 f"action: expected an integer in [0, {len(self._forces) - 1}], got {action!r}"
             ) from None
 

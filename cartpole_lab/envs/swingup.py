@@ -22,6 +22,7 @@ from typing import Any, ClassVar, Literal
 from cartpole_lab.envs.single import CartPoleLabEnv
 from cartpole_lab.envs.task import Task
 from cartpole_lab.envs.vector import CartPoleLabVectorEnv
+from cartpole_lab.errors import ConfigError
 
 X_LIMIT = 5.0
 """Default half-length of the swing-up track, m."""
@@ -46,7 +47,7 @@ def swingup_task(
 ) -> Task:
     """The swing-up task (see the module docstring)."""
     if observation not in ("angle", "trig"):
-        raise ValueError(f"observation: expected 'angle' or 'trig', got {observation!r}")
+        raise ConfigError(f"observation: expected 'angle' or 'trig', got {observation!r}")
     return Task(
         name="swingup-continuous" if continuous else "swingup",
         x_limit=float(x_limit),

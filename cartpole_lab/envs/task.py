@@ -16,6 +16,8 @@ from typing import Literal, get_args
 import numpy as np
 from gymnasium import spaces
 
+from cartpole_lab.errors import ConfigError
+
 TWO_PI = 2.0 * math.pi
 
 Observation = Literal["state", "angle", "trig"]
@@ -76,15 +78,15 @@ class Task:
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.x_limit) and self.x_limit > 0):
-            raise ValueError(f"x_limit: expected a positive number of metres, got {self.x_limit!r}")
+            raise ConfigError(f"x_limit: expected a positive number of metres, got {self.x_limit!r}")
         if self.observation not in get_args(Observation):
-            raise ValueError(
+            raise ConfigError(
                 f"observation: expected one of {', '.join(get_args(Observation))}, got {self.observation!r}"
             )
         if self.reward not in get_args(Reward):
-            raise ValueError(f"reward: expected one of {', '.join(get_args(Reward))}, got {self.reward!r}")
+            raise ConfigError(f"reward: expected one of {', '.join(get_args(Reward))}, got {self.reward!r}")
         if not (math.isfinite(self.force_penalty) and self.force_penalty >= 0):
-            raise ValueError(f"force_penalty: expected a non-negative number, got {self.force_penalty!r}")
+            raise ConfigError(f"force_penalty: expected a non-negative number, got {self.force_penalty!r}")
 
     # --- spaces ----------------------------------------------------------------------------
     def action_space(self, force_mag: float) -> spaces.Space:

@@ -29,6 +29,7 @@ from cartpole_lab.controllers.lqr import LQRController
 from cartpole_lab.controllers.modulation import SigmaDeltaDiscretePolicy
 from cartpole_lab.controllers.mpc import MPCController
 from cartpole_lab.controllers.pid import CascadedPIDController
+from cartpole_lab.errors import ConfigError
 
 FORMAT = "cartpole-lab-policy"
 FORMAT_VERSION = 1
@@ -42,7 +43,7 @@ UNITS = {
 }
 
 
-class ExportError(ValueError):
+class ExportError(ConfigError):
     """The policy has no explicit law that this exporter can write (the message says why)."""
 
 

@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from cartpole_lab.envs.rendering import BACKGROUND, TEXT, SceneState, draw_scene
+from cartpole_lab.errors import ConfigError
 
 PANEL_SIZE = (480, 320)
 """Default width and height of one panel, pixels (multiples of 16, as video encoders like)."""
@@ -36,11 +37,11 @@ def check_panel_size(size: Any) -> tuple[int, int]:
     try:
         width, height = (int(v) for v in size)
     except (TypeError, ValueError):
-        raise ValueError(f"panel_size: expected (width, height) in pixels, got {size!r}") from None
+        raise ConfigError(f"panel_size: expected (width, height) in pixels, got {size!r}") from None
     if width < 160 or height < 120:
-        raise ValueError(f"panel_size: expected at least 160 x 120 pixels, got {size!r}")
+        raise ConfigError(f"panel_size: expected at least 160 x 120 pixels, got {size!r}")
     if width > MAX_PANEL_SIDE or height > MAX_PANEL_SIDE:
-        raise ValueError(f"panel_size: expected at most {MAX_PANEL_SIDE} pixels a side, got {size!r}")
+        raise ConfigError(f"panel_size: expected at most {MAX_PANEL_SIDE} pixels a side, got {size!r}")
     return width, height
 
 

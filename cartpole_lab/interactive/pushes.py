@@ -12,6 +12,8 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Any
 
+from cartpole_lab.errors import ConfigError
+
 MAX_PUSH_TIME = 1e6
 """Latest push time, s (a push at 1e308 s would overflow the step index)."""
 
@@ -33,12 +35,14 @@ class Push:
         for name in ("time", "force"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-                raise ValueError(f"push {name}: expected a finite number, got {value!r}")
+                raise ConfigError(f"push {name}: expected a finite number, got {value!r}")
             object.__setattr__(self, name, float(value))
         if not 0 <= self.time <= MAX_PUSH_TIME:
-            raise ValueError(f"push time: expected 0 to {MAX_PUSH_TIME:g} seconds, got {self.time!r}")
+            raise ConfigError(f"push time: expected 0 to {MAX_PUSH_TIME:g} seconds, got {self.time!r}")
         if abs(self.force) > MAX_PUSH_FORCE:
-            raise ValueError(f"push force: expected at most {MAX_PUSH_FORCE:g} N in size, got {self.force!r}")
+            raise ConfigError(
+                f"push force: expected at most {MAX_PUSH_FORCE:g} N in size, got {self.force!r}"
+            )
 
     def step(self, dt: float) -> int:
         """Index of the shared step during which the push acts (the step that starts at ``time``)."""
@@ -57,15 +61,15 @@ def parse_pushes(text: str) -> tuple[Push, ...]:
             continue
         time_text, sep, force_text = item.partition(":")
         if not sep or ":" in force_text:
-            raise ValueError(f"--push item {item!r}: expected TIME:FORCE (seconds:newtons), e.g. 2.0:+20")
+            raise ConfigError(f"--push item {item!r}: expected TIME:FORCE (seconds:newtons), e.g. 2.0:+20")
         try:
             time, force = float(time_text), float(force_text)
         except ValueError:
-            raise ValueError(f"--push item {item!r}: TIME and FORCE must be numbers") from None
+            raise ConfigError(f"--push item {item!r}: TIME and FORCE must be numbers") from None
         try:
             pushes.append(Push(time, force))
         except ValueError as exc:
-            raise ValueError(f"--push item {item!r}: {exc}") from None
+            raise ConfigError(f"--push item {item!r}: {exc}") from None
     return tuple(sorted(pushes, key=lambda p: p.time))
 
 
@@ -83,6 +87,6 @@ def coerce_pushes(value: str | Iterable[Any] | None) -> tuple[Push, ...]:
         try:
             time, force = item
         except (TypeError, ValueError):
-            raise ValueError(f"pushes: expected (time, force) pairs or Push, got {item!r}") from None
+            raise ConfigError(f"pushes: expected (time, force) pairs or Push, got {item!r}") from None
         pushes.append(Push(time, force))
     return tuple(sorted(pushes, key=lambda p: p.time))

@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 
+from cartpole_lab.errors import ConfigError
 from cartpole_lab.interactive.panels import PANEL_SIZE, PanelLayout, status_line, surface_pixels
 from cartpole_lab.interactive.session import CompareSession
 
@@ -31,7 +32,7 @@ MAX_RECORDING_STEPS = 1_000_000
 def frame_stride(rate: int, fps: float) -> int:
     """Steps between two frames for a recording at ``fps`` of an environment stepping at ``rate`` Hz."""
     if isinstance(fps, bool) or not isinstance(fps, (int, float)) or not (math.isfinite(fps) and fps > 0):
-        raise ValueError(f"fps: expected a positive number, got {fps!r}")
+        raise ConfigError(f"fps: expected a positive number, got {fps!r}")
     return max(1, round(rate / fps))
 
 
@@ -50,12 +51,12 @@ def record(
     import pygame
 
     if isinstance(duration, bool) or not isinstance(duration, (int, float)) or not math.isfinite(duration):
-        raise ValueError(f"duration: expected a positive number of seconds, got {duration!r}")
+        raise ConfigError(f"duration: expected a positive number of seconds, got {duration!r}")
     if duration <= 0:
-        raise ValueError(f"duration: expected a positive number of seconds, got {duration!r}")
+        raise ConfigError(f"duration: expected a positive number of seconds, got {duration!r}")
     stride = frame_stride(session.rate, fps)
     if duration * session.rate > MAX_RECORDING_STEPS:
-        raise ValueError(
+        raise ConfigError(
             f"duration: at most {MAX_RECORDING_STEPS / session.rate:g} s of recording, got {duration!r}"
         )
     count = max(1, round(duration * session.rate) // stride)
@@ -63,7 +64,7 @@ def record(
     width, height = layout.new_surface().get_size()
     size = count * width * height * 3
     if size > MAX_RECORDING_BYTES:
-        raise ValueError(
+        raise ConfigError(
             f"recording: {count} frames of {width}x{height} would take {size / 2**30:.1f} GiB (at most "
             f"{MAX_RECORDING_BYTES / 2**30:g}); ask for a shorter --duration, lower --fps or smaller panels"
         )
@@ -88,14 +89,14 @@ def save_frames(path: str | Path, frames: Sequence[np.ndarray], fps: float) -> P
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix not in VIDEO_SUFFIXES:
-        raise ValueError(f"--save {str(path)!r}: expected a .gif or .mp4 file name")
+        raise ConfigError(f"--save {str(path)!r}: expected a .gif or .mp4 file name")
     if not frames:
-        raise ValueError("frames: nothing to save")
+        raise ConfigError("frames: nothing to save")
     if suffix == ".mp4":
         try:
             import imageio_ffmpeg  # noqa: F401
         except ModuleNotFoundError:
-            raise ValueError(
+            raise ConfigError(
                 f"--save {str(path)!r}: MP4 needs the imageio-ffmpeg package "
                 "(pip install imageio-ffmpeg), or save a .gif"
             ) from None

@@ -27,6 +27,7 @@ from cartpole_lab.controllers.base import Policy
 from cartpole_lab.envs.registration import resolve_env_id
 from cartpole_lab.envs.rendering import SceneState
 from cartpole_lab.envs.single import CartPoleLabEnv
+from cartpole_lab.errors import ConfigError
 from cartpole_lab.interactive.pushes import Push, coerce_pushes
 from cartpole_lab.policies import policy_for_env
 
@@ -108,16 +109,16 @@ class CompareSession:
         **env_options: Any,
     ) -> None:
         if isinstance(policies, (str, Path)) or not isinstance(policies, Sequence) or not policies:
-            raise ValueError(f"policies: expected a non-empty list of policies, got {policies!r}")
+            raise ConfigError(f"policies: expected a non-empty list of policies, got {policies!r}")
         if names is not None and len(names) != len(policies):
-            raise ValueError(f"names: expected {len(policies)} names, got {len(names)}")
+            raise ConfigError(f"names: expected {len(policies)} names, got {len(names)}")
         if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-            raise ValueError(f"seed: expected a non-negative integer, got {seed!r}")
+            raise ConfigError(f"seed: expected a non-negative integer, got {seed!r}")
         if "sensor_noise" in env_options:
-            raise ValueError("sensor_noise: give the level as noise= (it can be toggled while running)")
+            raise ConfigError("sensor_noise: give the level as noise= (it can be toggled while running)")
         self.env_id = resolve_env_id(env)
         if not self.env_id.startswith("cartpole_lab/"):
-            raise ValueError(
+            raise ConfigError(
                 f"env {env!r}: not a cartpole_lab environment (it cannot be pushed); "
                 "use balance, swingup, balance-continuous or swingup-continuous"
             )
@@ -151,11 +152,11 @@ class CompareSession:
         try:
             made = gym.make(self.env_id, disable_env_checker=True, **self.env_options)
         except TypeError as exc:
-            raise ValueError(f"env {self.env_id}: unsupported option(s) ({exc})") from None
+            raise ConfigError(f"env {self.env_id}: unsupported option(s) ({exc})") from None
         inner = made.unwrapped
         if not isinstance(inner, CartPoleLabEnv):
             made.close()
-            raise ValueError(f"env {self.env_id}: not a cartpole_lab environment (it cannot be pushed)")
+            raise ConfigError(f"env {self.env_id}: not a cartpole_lab environment (it cannot be pushed)")
         return inner
 
     def _load(self, policy: str | Path, environment: CartPoleLabEnv) -> Policy:
@@ -211,14 +212,14 @@ class CompareSession:
     def reset_panel(self, index: int) -> None:
         """Panel ``index`` alone back to this episode's initial state (the others go on)."""
         if not 0 <= index < len(self.panels):
-            raise ValueError(f"panel: expected an index in [0, {len(self.panels) - 1}], got {index!r}")
+            raise ConfigError(f"panel: expected an index in [0, {len(self.panels) - 1}], got {index!r}")
         self._reset_panel(self.panels[index])
 
     # --- disturbances -------------------------------------------------------------------
     def push(self, force: float) -> None:
         """Push every cart with ``force`` newtons during the next step (the same impulse for all)."""
         if isinstance(force, bool) or not isinstance(force, (int, float)) or not math.isfinite(force):
-            raise ValueError(f"push force: expected a finite number of newtons, got {force!r}")
+            raise ConfigError(f"push force: expected a finite number of newtons, got {force!r}")
         self._pending += float(force)
 
     def toggle_noise(self) -> bool:

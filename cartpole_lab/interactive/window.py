@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from cartpole_lab.errors import ConfigError
 from cartpole_lab.interactive.panels import PANEL_SIZE, PanelLayout, status_line
 from cartpole_lab.interactive.session import DEFAULT_PUSH_FORCE, CompareSession
 
@@ -50,9 +51,9 @@ class CompareWindow:
         import pygame
 
         if speed not in SPEEDS:
-            raise ValueError(f"speed: expected one of {', '.join(f'{s:g}' for s in SPEEDS)}, got {speed!r}")
+            raise ConfigError(f"speed: expected one of {', '.join(f'{s:g}' for s in SPEEDS)}, got {speed!r}")
         if not (math.isfinite(push_force) and push_force > 0):
-            raise ValueError(f"push_force: expected a positive number of newtons, got {push_force!r}")
+            raise ConfigError(f"push_force: expected a positive number of newtons, got {push_force!r}")
         self.session = session
         self.push_force = float(push_force)
         self.speed = float(speed)

@@ -8,6 +8,7 @@ import casadi
 import control
 import numpy as np
 
+from cartpole_lab.errors import ConfigError
 from cartpole_lab.model.params import CartPoleParams
 from cartpole_lab.model.symbolic import dynamics_function, step_function
 
@@ -94,7 +95,7 @@ def linearize_discrete(
         return linearize(p, state, force, dt=p.dt)
     if method == "zoh":
         return control.c2d(linearize(p, state, force), p.dt, method="zoh")
-    raise ValueError(f"method: expected 'integrator' or 'zoh', got {method!r}")
+    raise ConfigError(f"method: expected 'integrator' or 'zoh', got {method!r}")
 
 
 def upright_closed_form(params: CartPoleParams | None = None) -> tuple[np.ndarray, np.ndarray]:

@@ -7,6 +7,8 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+from cartpole_lab.errors import ConfigError
+
 INTEGRATORS: tuple[str, ...] = ("euler", "semi-implicit", "rk4")
 """Integrators understood by :func:`cartpole_lab.model.step`."""
 
@@ -61,17 +63,17 @@ class CartPoleParams:
         for name in positive + non_negative:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ValueError(f"CartPoleParams.{name}: expected a number, got {value!r}")
+                raise ConfigError(f"CartPoleParams.{name}: expected a number, got {value!r}")
             if not math.isfinite(value):
-                raise ValueError(f"CartPoleParams.{name}: expected a finite number, got {value!r}")
+                raise ConfigError(f"CartPoleParams.{name}: expected a finite number, got {value!r}")
             if name in positive and value <= 0:
-                raise ValueError(f"CartPoleParams.{name}: expected a positive number, got {value!r}")
+                raise ConfigError(f"CartPoleParams.{name}: expected a positive number, got {value!r}")
             if name in non_negative and value < 0:
-                raise ValueError(f"CartPoleParams.{name}: expected a non-negative number, got {value!r}")
+                raise ConfigError(f"CartPoleParams.{name}: expected a non-negative number, got {value!r}")
             # store plain floats so that hashing / serialization is stable
             object.__setattr__(self, name, float(value))
         if self.integrator not in INTEGRATORS:
-            raise ValueError(
+            raise ConfigError(
                 f"CartPoleParams.integrator: expected one of {', '.join(INTEGRATORS)}, "
                 f"got {self.integrator!r}"
             )
@@ -101,7 +103,7 @@ class CartPoleParams:
         known = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(data) - known)
         if unknown:
-            raise ValueError(
+            raise ConfigError(
                 f"CartPoleParams: unknown field(s) {', '.join(unknown)}; "
                 f"known fields are {', '.join(sorted(known))}"
             )

@@ -8,6 +8,7 @@ from typing import Any
 
 import casadi
 
+from cartpole_lab.errors import ConfigError
 from cartpole_lab.model.dynamics import derivatives, step
 from cartpole_lab.model.params import CartPoleParams
 
@@ -41,7 +42,7 @@ class SymbolicParams:
     def __init__(self, base: CartPoleParams, symbols: Mapping[str, Any]) -> None:
         unknown = sorted(set(symbols) - set(SYMBOLIC_FIELDS))
         if unknown:
-            raise ValueError(
+            raise ConfigError(
                 f"SymbolicParams: cannot make {', '.join(unknown)} symbolic; "
                 f"possible fields are {', '.join(SYMBOLIC_FIELDS)}"
             )

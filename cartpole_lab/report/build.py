@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from cartpole_lab.errors import ConfigError, StudyFileError
 from cartpole_lab.report import analysis as an
 from cartpole_lab.report import document as doc
 from cartpole_lab.report import stats
@@ -121,7 +122,7 @@ def _read_spec(study: str | Path) -> tuple[str, str, dict[str, Any], str]:
         try:
             data = tomllib.loads(text)
         except tomllib.TOMLDecodeError as exc:
-            raise ValueError(f"{path}: invalid TOML: {exc}") from None
+            raise StudyFileError(f"{path}: invalid TOML: {exc}") from None
         name = str(data.get("name") or path.stem)
         return name, str(path), data, text
     return str(study), "", {}, ""
@@ -201,7 +202,7 @@ def build_report(
         Unknown statistic or unreadable spec.
     """
     if statistic not in stats.STATISTICS:
-        raise ValueError(f"statistic: expected one of {', '.join(stats.STATISTICS)}, got {statistic!r}")
+        raise ConfigError(f"statistic: expected one of {', '.join(stats.STATISTICS)}, got {statistic!r}")
     started = time.perf_counter()
     name, spec_path, spec, spec_text = _read_spec(study)
     records = load_study_records(name, runs_dir, quick=quick)

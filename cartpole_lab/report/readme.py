@@ -26,6 +26,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from cartpole_lab.errors import ConfigError
 from cartpole_lab.report import document as doc
 from cartpole_lab.report.cost import what_to_use
 from cartpole_lab.report.layout import headline_table
@@ -420,7 +421,7 @@ def update_readme(readme: str | Path = "README.md", report_root: str | Path = "r
     path = Path(readme)
     text = path.read_text(encoding="utf-8")
     if text.count(START) != 1 or text.count(END) != 1 or text.index(START) > text.index(END):
-        raise ValueError(f"{path}: expected one line {START!r} followed by one line {END!r}")
+        raise ConfigError(f"{path}: expected one line {START!r} followed by one line {END!r}")
     before, rest = text.split(START, 1)
     _, after = rest.split(END, 1)
     prefix = Path(report_root).resolve().relative_to(path.resolve().parent).as_posix()

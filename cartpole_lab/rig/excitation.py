@@ -14,6 +14,8 @@ from typing import Protocol
 
 import numpy as np
 
+from cartpole_lab.errors import ConfigError
+
 
 class Excitation(Protocol):
     """A force, N, for loop step ``step`` at scheduled time ``t`` (s); called once per step, in order."""
@@ -28,9 +30,9 @@ class PRBS:
 
     def __init__(self, amplitude: float, seed: int = 0, hold: int = 1) -> None:
         if not (math.isfinite(amplitude) and amplitude >= 0):
-            raise ValueError(f"prbs amplitude: expected a non-negative number of newtons, got {amplitude!r}")
+            raise ConfigError(f"prbs amplitude: expected a non-negative number of newtons, got {amplitude!r}")
         if hold < 1:
-            raise ValueError(f"prbs hold: expected a positive number of steps, got {hold!r}")
+            raise ConfigError(f"prbs hold: expected a positive number of steps, got {hold!r}")
         self.amplitude = float(amplitude)
         self.hold = int(hold)
         self.rng = np.random.default_rng(seed)
@@ -48,9 +50,11 @@ class Chirp:
 
     def __init__(self, amplitude: float, f0: float, f1: float, duration: float) -> None:
         if not (math.isfinite(amplitude) and amplitude >= 0):
-            raise ValueError(f"chirp amplitude: expected a non-negative number of newtons, got {amplitude!r}")
+            raise ConfigError(
+                f"chirp amplitude: expected a non-negative number of newtons, got {amplitude!r}"
+            )
         if not (0 < f0 and 0 < f1 and duration > 0):
-            raise ValueError(
+            raise ConfigError(
                 f"chirp: expected positive frequencies and duration, got {f0!r}, {f1!r}, {duration!r}"
             )
         self.amplitude, self.f0, self.f1, self.duration = (
@@ -73,13 +77,13 @@ def parse_excitation(text: str, rate_hz: float, seconds: float, seed: int = 0) -
     try:
         values = [float(f) for f in fields]
     except ValueError:
-        raise ValueError(f"--excite {text!r}: expected numbers after the kind") from None
+        raise ConfigError(f"--excite {text!r}: expected numbers after the kind") from None
     if kind == "prbs" and len(values) in (1, 2):
         hold = values[1] if len(values) == 2 else 1
         if hold != int(hold):
-            raise ValueError(f"--excite {text!r}: HOLD must be a whole number of steps")
+            raise ConfigError(f"--excite {text!r}: HOLD must be a whole number of steps")
         return PRBS(values[0], seed=seed, hold=int(hold))
     if kind == "chirp" and len(values) in (1, 3):
         f0, f1 = (values[1], values[2]) if len(values) == 3 else (0.1, min(10.0, rate_hz / 4.0))
         return Chirp(values[0], f0, f1, seconds)
-    raise ValueError(f"--excite {text!r}: expected prbs:AMPLITUDE[:HOLD] or chirp:AMPLITUDE[:F0:F1]")
+    raise ConfigError(f"--excite {text!r}: expected prbs:AMPLITUDE[:HOLD] or chirp:AMPLITUDE[:F0:F1]")

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from cartpole_lab.errors import ConfigError
 from cartpole_lab.rig.frame import COMMAND, RESET, STATE, STOP, FrameDecoder, encode
 from cartpole_lab.rig.plant import Reading, SimulatedPlant
 
@@ -49,9 +50,9 @@ class LinkFaults:
         for name in ("drop_bytes", "corrupt_frames", "garbage"):
             value = getattr(self, name)
             if not 0.0 <= value <= 1.0:
-                raise ValueError(f"{name}: expected a probability in [0, 1], got {value!r}")
+                raise ConfigError(f"{name}: expected a probability in [0, 1], got {value!r}")
         if self.silent_after is not None and self.silent_after < 0:
-            raise ValueError(
+            raise ConfigError(
                 f"silent_after: expected a non-negative number of commands, got {self.silent_after!r}"
             )
 

@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from cartpole_lab.controllers.base import wrap_angle
+from cartpole_lab.errors import ConfigError
 from cartpole_lab.rig.excitation import Excitation
 from cartpole_lab.rig.plant import Plant, PlantError
 
@@ -148,13 +149,13 @@ def run_loop(
         This many deadline misses in a row is a fault.
     """
     if not (math.isfinite(rate_hz) and rate_hz > 0):
-        raise ValueError(f"rate_hz: expected a positive rate, got {rate_hz!r}")
+        raise ConfigError(f"rate_hz: expected a positive rate, got {rate_hz!r}")
     if not (math.isfinite(seconds) and seconds > 0):
-        raise ValueError(f"seconds: expected a positive duration, got {seconds!r}")
+        raise ConfigError(f"seconds: expected a positive duration, got {seconds!r}")
     period = 1.0 / rate_hz
     dt = getattr(plant, "dt", None)
     if dt is not None and abs(dt - period) > 1e-9 * period:
-        raise ValueError(
+        raise ConfigError(
             f"the simulated plant steps dt = {dt:g} s but the loop's period is {period:g} s "
             f"(rate {rate_hz:g} Hz): make params.dt = 1 / rate"
         )

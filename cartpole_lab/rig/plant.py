@@ -21,6 +21,7 @@ import numpy as np
 from cartpole_lab.envs.draws import RESET_HIGH, RESET_LOW, SINGLE_NOISE_BLOCK, reset_draws
 from cartpole_lab.envs.effects import ALL, EffectsPipeline, apply_pushes
 from cartpole_lab.envs.options import Effects, _from_mapping
+from cartpole_lab.errors import ConfigError
 from cartpole_lab.model.dynamics import SCALAR_OPS, step_components
 from cartpole_lab.model.params import CartPoleParams
 
@@ -77,7 +78,7 @@ def _non_negative(name: str, value: Any) -> float:
         or not math.isfinite(value)
         or value < 0
     ):
-        raise ValueError(f"{name}: expected a non-negative number, got {value!r}")
+        raise ConfigError(f"{name}: expected a non-negative number, got {value!r}")
     return float(value)
 
 
@@ -159,7 +160,7 @@ class SimulatedPlant:
         self.params = self.base_params
         self.effects = Effects.coerce(effects)
         if self.effects.randomize_latency is not None:
-            raise ValueError("randomize_latency: the simulated plant has a fixed actuator_latency")
+            raise ConfigError("randomize_latency: the simulated plant has a fixed actuator_latency")
         self.rig = rig if isinstance(rig, RigEffects) else RigEffects.from_dict(rig or {})
         self.rng = np.random.default_rng(seed)
         self._pipeline = EffectsPipeline(self.effects, 1, self.base_params.dt, block=SINGLE_NOISE_BLOCK)

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 from gymnasium.vector import AsyncVectorEnv
 
+from cartpole_lab.errors import ConfigError
 from cartpole_lab.model.params import CartPoleParams
 
 CARTPOLE_X_LIMIT = 2.4
@@ -45,7 +46,7 @@ class ShapingContext:
 
     def __post_init__(self) -> None:
         if not isinstance(self.params, CartPoleParams):
-            raise ValueError(f"params: expected CartPoleParams, got {self.params!r}")
+            raise ConfigError(f"params: expected CartPoleParams, got {self.params!r}")
         for option in ("x_limit", "theta_limit"):
             value = getattr(self, option)
             if value is not None:
@@ -64,7 +65,7 @@ class ShapingContext:
         """
         limits_given = {"x_limit", "theta_limit"} <= set(overrides)
         if isinstance(getattr(env, "unwrapped", env), AsyncVectorEnv) and not limits_given:
-            raise ValueError(
+            raise ConfigError(
                 "env: an AsyncVectorEnv does not tell its sub-envs' limits; pass x_limit= and theta_limit= "
                 "(and params=), or shape the sub-environments (gymnasium.make_vec(..., shaping=...))"
             )
@@ -83,7 +84,9 @@ class ShapingContext:
         values = {"params": params, "x_limit": x_limit, "theta_limit": theta_limit}
         unknown = sorted(set(overrides) - set(values))
         if unknown:
-            raise ValueError(f"unknown context option(s) {', '.join(unknown)}; known are {', '.join(values)}")
+            raise ConfigError(
+                f"unknown context option(s) {', '.join(unknown)}; known are {', '.join(values)}"
+            )
         values.update(overrides)
         return cls(**values)
 
@@ -106,16 +109,16 @@ def positive_number(option: str, value: Any) -> float:
         or not isinstance(value, (int, float))
         or not (math.isfinite(value) and value > 0)
     ):
-        raise ValueError(f"{option}: expected a positive number, got {value!r}")
+        raise ConfigError(f"{option}: expected a positive number, got {value!r}")
     return float(value)
 
 
 def non_negative_number(option: str, value: Any) -> float:
     """``value`` as a float if it is a finite number >= 0, else ``ValueError`` naming ``option``."""
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ValueError(f"{option}: expected a non-negative number, got {value!r}")
+        raise ConfigError(f"{option}: expected a non-negative number, got {value!r}")
     if value < 0:
-        raise ValueError(f"{option}: expected a non-negative number, got {value!r}")
+        raise ConfigError(f"{option}: expected a non-negative number, got {value!r}")
     return float(value)
 
 
@@ -208,7 +211,7 @@ class PotentialShaping(Shaping):
 
     def __init__(self, potential: Potential, gamma: float = 0.99) -> None:
         if isinstance(gamma, bool) or not isinstance(gamma, (int, float)) or not (0.0 < gamma <= 1.0):
-            raise ValueError(f"gamma: expected a number in (0, 1], got {gamma!r}")
+            raise ConfigError(f"gamma: expected a number in (0, 1], got {gamma!r}")
         self.potential = potential
         self.gamma = float(gamma)
         self.name = potential.name

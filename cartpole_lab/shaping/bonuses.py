@@ -12,6 +12,7 @@ import math
 import numpy as np
 
 from cartpole_lab.controllers.base import wrap_angle
+from cartpole_lab.errors import ConfigError
 from cartpole_lab.shaping.base import (
     CARTPOLE_X_LIMIT,
     Bonus,
@@ -99,7 +100,7 @@ class HuberBonus(Bonus):
         self.weight = non_negative_number("weight", weight)
         self.delta = non_negative_number("delta", delta)
         if self.delta == 0:
-            raise ValueError(f"delta: expected a positive number, got {delta!r}")
+            raise ConfigError(f"delta: expected a positive number, got {delta!r}")
         x_ref = ctx.x_limit if ctx.x_limit is not None else CARTPOLE_X_LIMIT
         theta_ref = ctx.theta_limit if ctx.theta_limit is not None else math.pi
         self.scales = np.array([x_ref, 1.0, theta_ref, 1.0])

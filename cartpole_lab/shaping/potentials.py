@@ -16,6 +16,7 @@ import numpy as np
 
 from cartpole_lab.controllers.base import wrap_angle
 from cartpole_lab.controllers.lqr import DEFAULT_Q, DEFAULT_R, LQRController
+from cartpole_lab.errors import ConfigError
 from cartpole_lab.model.dynamics import pole_energy
 from cartpole_lab.shaping.base import (
     CARTPOLE_X_LIMIT,
@@ -187,12 +188,12 @@ class BarrierPotential(Potential):
         ctx = context or ShapingContext()
         self.scale = positive_number("scale", scale)
         if form not in BARRIER_FORMS:
-            raise ValueError(f"form: expected one of {', '.join(BARRIER_FORMS)}, got {form!r}")
+            raise ConfigError(f"form: expected one of {', '.join(BARRIER_FORMS)}, got {form!r}")
         self.form = form
         self.sharpness = positive_number("sharpness", sharpness)
         self.eps = positive_number("eps", eps)
         if self.eps >= 1:
-            raise ValueError(f"eps: expected a number in (0, 1), got {eps!r}")
+            raise ConfigError(f"eps: expected a number in (0, 1), got {eps!r}")
         limits: list[tuple[int, float, float]] = []
         if ctx.x_limit is not None:
             limits.append((0, ctx.x_limit, non_negative_number("track_weight", track_weight)))
@@ -200,7 +201,7 @@ class BarrierPotential(Potential):
             limits.append((2, ctx.theta_limit, non_negative_number("angle_weight", angle_weight)))
         total = sum(w for _, _, w in limits)
         if not limits or total <= 0:
-            raise ValueError("barrier: the task has no limit with a positive weight to put a barrier on")
+            raise ConfigError("barrier: the task has no limit with a positive weight to put a barrier on")
         self.columns = np.array([c for c, _, _ in limits])
         self.limits = np.array([z for _, z, _ in limits])
         self.weights = np.array([w for _, _, w in limits]) / total

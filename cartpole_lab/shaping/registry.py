@@ -10,6 +10,7 @@ from typing import Any
 import gymnasium as gym
 from gymnasium.vector import VectorEnv
 
+from cartpole_lab.errors import ConfigError
 from cartpole_lab.shaping.base import BonusShaping, PotentialShaping, Shaping, ShapingContext
 from cartpole_lab.shaping.bonuses import HuberBonus, UprightCentredBonus
 from cartpole_lab.shaping.potentials import BarrierPotential, EnergyPotential, LyapunovPotential
@@ -89,7 +90,7 @@ def known_shapings() -> dict[str, str]:
 
 def _spec(name: Any) -> ShapingSpec:
     if not isinstance(name, str) or name not in _SHAPINGS:
-        raise ValueError(f"shaping: unknown name {name!r}; known are {', '.join(known_shapings())}")
+        raise ConfigError(f"shaping: unknown name {name!r}; known are {', '.join(known_shapings())}")
     return _SHAPINGS[name]
 
 
@@ -106,7 +107,7 @@ def make_shaping(
     allowed = spec.options()
     unknown = sorted(set(options) - set(allowed))
     if unknown:
-        raise ValueError(
+        raise ConfigError(
             f"shaping {name!r}: unknown option(s) {', '.join(unknown)}; "
             f"known are gamma, {', '.join((*allowed, *CONTEXT_OPTIONS))}"
         )
@@ -147,7 +148,7 @@ def shaping_wrapper(name: str, gamma: float = DEFAULT_GAMMA, **options: Any) -> 
         spec = _spec(name)
         unknown = sorted(set(options) - set(spec.options()) - set(CONTEXT_OPTIONS))
         if unknown:
-            raise ValueError(f"shaping {name!r}: unknown option(s) {', '.join(unknown)}")
+            raise ConfigError(f"shaping {name!r}: unknown option(s) {', '.join(unknown)}")
 
     def wrap(env: Any) -> Any:
         return make_shaped(env, name, gamma=gamma, **dict(options))
@@ -195,18 +196,18 @@ def parse_shaping(
     if isinstance(shaping, Mapping):
         inline = dict(shaping)
         if options:
-            raise ValueError("shaping_options: give options in the shaping mapping or here, not both")
+            raise ConfigError("shaping_options: give options in the shaping mapping or here, not both")
         name = inline.pop("name", None)
         options = inline
         if name is None:
             if options:
-                raise ValueError(f"shaping: options ({', '.join(options)}) without a shaping name")
+                raise ConfigError(f"shaping: options ({', '.join(options)}) without a shaping name")
             return NO_SHAPING, {}
     else:
         name = NO_SHAPING if shaping is None else shaping
     if name == NO_SHAPING:
         if options:
-            raise ValueError(f"shaping_options: given ({', '.join(options)}) but no shaping is selected")
+            raise ConfigError(f"shaping_options: given ({', '.join(options)}) but no shaping is selected")
         return NO_SHAPING, {}
     _spec(name)
     return name, options

@@ -31,7 +31,7 @@ from pydantic import TypeAdapter, ValidationError
 from cartpole_lab.agents import DDQNConfig, HillClimbingConfig, save_model, train_hill_climbing
 from cartpole_lab.agents.presets import preset_config
 from cartpole_lab.agents.teachers import HC_TEACHER, make_teacher
-from cartpole_lab.errors import TrainingDiverged
+from cartpole_lab.errors import ConfigError, TrainingDiverged
 from cartpole_lab.policies import known_policies
 from cartpole_lab.study.context import RunContext, TrainedAgent, selection_seed
 from cartpole_lab.study.trainers import TrainerEntry
@@ -236,7 +236,7 @@ def _finish(ctx: RunContext, result: Any, extra: dict[str, Any] | None = None) -
 def train_hill_climbing_run(ctx: RunContext) -> TrainedAgent:
     """One ``hill-climbing`` run."""
     if ctx.max_env_steps is not None:
-        raise ValueError("hill-climbing: max_env_steps is not supported (budget in episodes only)")
+        raise ConfigError("hill-climbing: max_env_steps is not supported (budget in episodes only)")
     cfg = HillClimbingConfig.from_dict({**ctx.options, "episodes": ctx.episodes, **_protocol(ctx)})
     env_id, env_kwargs = ctx.env["id"], ctx.env_kwargs()  # registered with shaping=False
     ctx.raise_on_nonfinite = False

@@ -42,6 +42,7 @@ from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
+from cartpole_lab.errors import ConfigError, RecordsError
 from cartpole_lab.evaluation import evaluate
 from cartpole_lab.policies import load_policy
 from cartpole_lab.study import records
@@ -172,13 +173,15 @@ def best_run(
         Unknown variant, method or checkpoint, or no complete agent run with a model and evaluations.
     """
     if checkpoint not in CHECKPOINTS:
-        raise ValueError(f"checkpoint: expected one of {', '.join(CHECKPOINTS)}, got {checkpoint!r}")
+        raise ConfigError(f"checkpoint: expected one of {', '.join(CHECKPOINTS)}, got {checkpoint!r}")
     variants = [v.name for v in spec.variants]
     if variant not in variants:
-        raise ValueError(f"variant: unknown variant {variant!r} (variants: {', '.join(variants)})")
+        raise ConfigError(f"variant: unknown variant {variant!r} (variants: {', '.join(variants)})")
     agents = [m.name for m in spec.methods if m.kind == "agent"]
     if method is not None and method not in agents:
-        raise ValueError(f"method: no agent method {method!r} (agent methods: {', '.join(agents) or 'none'})")
+        raise ConfigError(
+            f"method: no agent method {method!r} (agent methods: {', '.join(agents) or 'none'})"
+        )
     directory = records.study_dir(runs_dir, spec.name, spec.is_quick)
     runs, status = plan(spec, runs_dir)
     scored: list[tuple[tuple[float, ...], Candidate, Any]] = []
@@ -198,7 +201,7 @@ def best_run(
         scored.append((_rank_key(c, checkpoint, order), c, run))
     if not scored:
         who = f"method {method!r}" if method else "any agent method"
-        raise ValueError(
+        raise ConfigError(
             f"no complete run of {who} on variant {variant!r} with a model and periodic evaluations "
             f"in {directory} (run the study first)"
         )
@@ -237,7 +240,7 @@ def held_out_seed(used: Mapping[str, range], episodes: int = HELD_OUT_EPISODES) 
     held = range(first, first + episodes)
     for name, r in used.items():
         if len(r) and held.start < r.stop and r.start < held.stop:
-            raise ValueError(f"held-out seeds {held.start}..{held.stop - 1} overlap the {name} seeds")
+            raise ConfigError(f"held-out seeds {held.start}..{held.stop - 1} overlap the {name} seeds")
     return first
 
 
@@ -296,9 +299,9 @@ def export_best(
     dest = Path(to)
     if dest.exists():
         if not overwrite:
-            raise ValueError(f"{dest}: exists (give --force to replace it)")
+            raise ConfigError(f"{dest}: exists (give --force to replace it)")
         if not (dest / "metadata.json").is_file():
-            raise ValueError(f"{dest}: exists and is not a saved model directory; not replaced")
+            raise ConfigError(f"{dest}: exists and is not a saved model directory; not replaced")
     config = best.config or {}
     meta = json.loads((best.model_dir / "metadata.json").read_text(encoding="utf-8"))
     dest.parent.mkdir(parents=True, exist_ok=True)
@@ -308,7 +311,7 @@ def export_best(
         if checkpoint == "best":
             entry = meta.get("best")
             if not isinstance(entry, Mapping) or not entry.get("file") or "file" not in meta:
-                raise ValueError(f"{best.model_dir}: saved without a best checkpoint")
+                raise RecordsError(f"{best.model_dir}: saved without a best checkpoint")
             shutil.copyfile(staged / str(entry["file"]), staged / str(meta["file"]))
             meta["sha256"] = entry["sha256"]
         meta["exported_from"] = {

@@ -14,6 +14,7 @@ import gymnasium as gym
 
 from cartpole_lab.controllers.delay import env_designed_options
 from cartpole_lab.envs import register_envs
+from cartpole_lab.errors import ConfigError
 from cartpole_lab.model.params import CartPoleParams
 from cartpole_lab.policies import action_kwargs_for, load_policy
 from cartpole_lab.shaping import shaping_env_kwargs
@@ -30,7 +31,7 @@ def env_kwargs(env: Mapping[str, Any]) -> dict[str, Any]:
     params = CartPoleParams.from_dict(env["params"])
     if params != CartPoleParams():
         if env["id"] == "CartPole-v1":
-            raise ValueError(
+            raise ConfigError(
                 "env CartPole-v1 has Gymnasium's fixed constants: use cartpole_lab/Balance-v0 "
                 "for other physical parameters"
             )
@@ -64,7 +65,7 @@ def _action_kind(env: Mapping[str, Any]) -> tuple[str, tuple[float, ...] | None]
     try:
         kwargs = action_kwargs_for(e)
     except ValueError:
-        raise ValueError(f"{env['id']} has {e.action_space} actions: give the method's 'forces'") from None
+        raise ConfigError(f"{env['id']} has {e.action_space} actions: give the method's 'forces'") from None
     finally:
         e.close()
     return kwargs["action"], kwargs.get("forces")

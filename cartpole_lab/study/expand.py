@@ -13,6 +13,7 @@ import json
 from dataclasses import dataclass
 from typing import Any
 
+from cartpole_lab.errors import StudyFileError
 from cartpole_lab.model.params import CartPoleParams
 from cartpole_lab.study.spec import EnvSpec, StudySpec
 from cartpole_lab.study.trainers import get_trainer
@@ -123,7 +124,7 @@ def expand(spec: StudySpec) -> list[Run]:
     """
     n = count_runs(spec)
     if n > MAX_RUNS:
-        raise ValueError(f"study {spec.name}: {n} runs, more than the {MAX_RUNS} a study may have")
+        raise StudyFileError(f"study {spec.name}: {n} runs, more than the {MAX_RUNS} a study may have")
     runs = []
     resolved = [(c.methods, {"name": c.name, **resolve_env(c)}) for c in spec.evaluation.conditions]
     for method in spec.methods:

@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from cartpole_lab._version import __version__
+from cartpole_lab.errors import ConfigError, RecordsError
 from cartpole_lab.study import records
 from cartpole_lab.study.expand import Run, expand
 from cartpole_lab.study.preflight import preflight
@@ -45,7 +46,7 @@ EventFn = Callable[[dict[str, Any]], None]
 BACKENDS = ("local", "ray")
 
 
-class BrokenRecordsError(ValueError):
+class BrokenRecordsError(RecordsError):
     """Runs whose ``summary.json`` does not verify, with ``redo_broken=False`` (``--no-redo``)."""
 
 
@@ -154,10 +155,10 @@ def run_study(
         ``redo_broken=False`` and some records do not verify.
     """
     if backend not in BACKENDS:
-        raise ValueError(f"backend: expected one of {', '.join(BACKENDS)}, got {backend!r}")
+        raise ConfigError(f"backend: expected one of {', '.join(BACKENDS)}, got {backend!r}")
     jobs = jobs or default_jobs()
     if jobs <= 0:
-        raise ValueError(f"jobs: expected a positive integer, got {jobs!r}")
+        raise ConfigError(f"jobs: expected a positive integer, got {jobs!r}")
     emit = on_event or (lambda event: None)
     start = time.perf_counter()
     preflight(spec, str(spec_path) if spec_path else None)
@@ -464,7 +465,7 @@ class _RayBackend(_Backend):
             import ray
             from ray.util.queue import Queue
         except ImportError as exc:  # pragma: no cover - ray is in the dev extra
-            raise ValueError("backend ray: the 'ray' package is not installed (pip install ray)") from exc
+            raise ConfigError("backend ray: the 'ray' package is not installed (pip install ray)") from exc
         self._ray = ray
         self._started = False
         if not ray.is_initialized():

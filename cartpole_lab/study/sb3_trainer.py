@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from cartpole_lab.agents import peers
-from cartpole_lab.errors import TrainingDiverged
+from cartpole_lab.errors import ConfigError, TrainingDiverged
 from cartpole_lab.study.agent_trainers import _Forward
 from cartpole_lab.study.context import ProgressFn, RunContext, TrainedAgent, selection_seed
 from cartpole_lab.study.methods import finish_agent
@@ -84,7 +84,7 @@ def train_sb3_run(ctx: RunContext) -> TrainedAgent:
     """Train the run's SB3 algorithm, records forwarded into ``ctx``; saves the model."""
     algo = ctx.config["algo"]
     if ctx.max_env_steps is None:
-        raise ValueError("an sb3 method needs [training] max_env_steps (its budget in environment steps)")
+        raise ConfigError("an sb3 method needs [training] max_env_steps (its budget in environment steps)")
     ev = ctx.config["evaluation"]
     hp, every = split_options(ctx.options, ev.get("every_steps"))
     gamma = peers.resolve_hyperparams(algo, hp).get("gamma", peers.default_hyperparam(algo, "gamma"))

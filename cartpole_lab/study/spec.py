@@ -32,6 +32,7 @@ from pydantic import (
     model_validator,
 )
 
+from cartpole_lab.errors import StudyFileError
 from cartpole_lab.model.params import CartPoleParams
 from cartpole_lab.validation import validation_messages
 
@@ -64,7 +65,7 @@ Seeds = Annotated[list[NonNegativeInt], BeforeValidator(_seeds), Field(min_lengt
 """``seeds = [0, 1, 2]`` or ``seeds = 10`` (meaning 0..9)."""
 
 
-class StudySpecError(ValueError):
+class StudySpecError(StudyFileError):
     """A study file that cannot be used; ``problems`` lists one ``path: what is wrong`` per line."""
 
     def __init__(self, source: str, problems: Sequence[str]) -> None:

@@ -14,6 +14,7 @@ from typing import Any
 from pydantic import BaseModel
 
 from cartpole_lab.entry_points import resolve
+from cartpole_lab.errors import ConfigError
 from cartpole_lab.study.context import RunContext, TrainedAgent
 
 BUILTIN_TRAINERS: dict[str, str] = {
@@ -95,10 +96,10 @@ def get_trainer(name: str) -> TrainerEntry:
         try:
             obj = resolve(name)
         except (ImportError, AttributeError, ValueError) as exc:
-            raise ValueError(f"trainer {name!r} cannot be imported ({exc})") from None
+            raise ConfigError(f"trainer {name!r} cannot be imported ({exc})") from None
         return obj if isinstance(obj, TrainerEntry) else TrainerEntry(name, obj)
     known = ", ".join(known_trainers())
-    raise ValueError(f"unknown trainer {name!r} (known: {known})")
+    raise ConfigError(f"unknown trainer {name!r} (known: {known})")
 
 
 def supports_ensemble(trainer: str) -> bool:

@@ -38,6 +38,7 @@ from typing import Any
 import casadi
 import numpy as np
 
+from cartpole_lab.errors import ConfigError
 from cartpole_lab.model.params import CartPoleParams
 from cartpole_lab.model.symbolic import SYMBOLIC_FIELDS, parametric_step_function
 from cartpole_lab.sysid.log import TrajectoryLog
@@ -279,20 +280,20 @@ def identify(
     names = list(fit)
     unknown = [n for n in names if n not in FITTABLE]
     if unknown:
-        raise ValueError(f"fit: unknown parameter(s) {', '.join(unknown)}; fittable: {', '.join(FITTABLE)}")
+        raise ConfigError(f"fit: unknown parameter(s) {', '.join(unknown)}; fittable: {', '.join(FITTABLE)}")
     if not names or len(set(names)) != len(names):
-        raise ValueError(f"fit: expected distinct parameter names, got {names!r}")
+        raise ConfigError(f"fit: expected distinct parameter names, got {names!r}")
     if isinstance(segment, bool) or not isinstance(segment, int) or segment < 2:
-        raise ValueError(f"segment: expected an integer >= 2, got {segment!r}")
+        raise ConfigError(f"segment: expected an integer >= 2, got {segment!r}")
     if len(log) < 2 * segment:
-        raise ValueError(f"log: {len(log)} rows, fewer than two segments of {segment} steps")
+        raise ConfigError(f"log: {len(log)} rows, fewer than two segments of {segment} steps")
     if not (actuator_gain > 0 and actuator_lag >= 0):
-        raise ValueError("actuator_gain must be positive and actuator_lag non-negative")
+        raise ConfigError("actuator_gain must be positive and actuator_lag non-negative")
     step_dt = log.dt if dt is None else float(dt)
     base = (initial or CartPoleParams()).replace(dt=step_dt)
     given_noise = None if noise_std is None else np.asarray(noise_std, dtype=np.float64)
     if given_noise is not None and (given_noise.shape != (4,) or np.any(given_noise <= 0)):
-        raise ValueError(f"noise_std: expected 4 positive numbers, got {noise_std!r}")
+        raise ConfigError(f"noise_std: expected 4 positive numbers, got {noise_std!r}")
 
     start = {**base.to_dict(), "actuator_gain": float(actuator_gain), "actuator_lag": float(actuator_lag)}
     if "actuator_lag" in names:  # at lag 0 the step's response is flat in the lag: start at dt

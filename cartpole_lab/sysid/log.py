@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from cartpole_lab.errors import ConfigError, InputFileError
 from cartpole_lab.rig.loop import LOG_COLUMNS  # the loop owns the log it writes
 
 STATE_COLUMNS: tuple[str, ...] = ("x_m", "x_dot_m_s", "theta_rad", "theta_dot_rad_s")
@@ -42,14 +43,14 @@ class TrajectoryLog:
     def __post_init__(self) -> None:
         n = len(self.t)
         if n < 3:
-            raise ValueError(f"log: expected at least 3 rows, got {n}")
+            raise ConfigError(f"log: expected at least 3 rows, got {n}")
         if self.obs.shape != (n, 4) or self.force_cmd.shape != (n,) or self.force_applied.shape != (n,):
-            raise ValueError("log: columns of different lengths")
+            raise ConfigError("log: columns of different lengths")
         for name in ("t", "obs", "force_cmd", "force_applied"):
             if not np.all(np.isfinite(getattr(self, name))):
-                raise ValueError(f"log: non-finite values in {name}")
+                raise ConfigError(f"log: non-finite values in {name}")
         if np.any(np.diff(self.t) <= 0):
-            raise ValueError("log: t_s must increase from row to row")
+            raise ConfigError("log: t_s must increase from row to row")
 
     @property
     def dt(self) -> float:
@@ -80,12 +81,12 @@ def read_log(path: str | Path) -> TrajectoryLog:
         reader = csv.reader(fh)
         header = next(reader, None)
         if header is None:
-            raise ValueError(f"{path}: empty log")
+            raise InputFileError(f"{path}: empty log")
         header = [h.strip() for h in header]
         needed = ("t_s", *STATE_COLUMNS, "force_cmd_N", "force_applied_N")
         missing = [c for c in needed if c not in header]
         if missing:
-            raise ValueError(f"{path}: missing column(s) {', '.join(missing)}")
+            raise InputFileError(f"{path}: missing column(s) {', '.join(missing)}")
         index = [header.index(c) for c in needed]
         rows = []
         for line_no, row in enumerate(reader, start=2):
@@ -94,7 +95,9 @@ def read_log(path: str | Path) -> TrajectoryLog:
             try:
                 rows.append([float(row[i]) for i in index])
             except (ValueError, IndexError):
-                raise ValueError(f"{path}: line {line_no}: expected numbers in {', '.join(needed)}") from None
+                raise InputFileError(
+                    f"{path}: line {line_no}: expected numbers in {', '.join(needed)}"
+                ) from None
     data = np.asarray(rows, dtype=np.float64).reshape(-1, len(needed))
     return TrajectoryLog(t=data[:, 0], obs=data[:, 1:5], force_cmd=data[:, 5], force_applied=data[:, 6])
 

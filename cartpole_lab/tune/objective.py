@@ -22,6 +22,7 @@ import numpy as np
 from cartpole_lab.agents.records import EvaluationRecord, TrainingDiverged, TrainingResult
 from cartpole_lab.agents.teachers import make_teacher
 from cartpole_lab.envs.registration import register_envs
+from cartpole_lab.errors import ConfigError
 from cartpole_lab.report.measures import GreedyCurve, normalised_auc, sample_efficiency, task_of
 from cartpole_lab.report.stats import STATISTICS
 from cartpole_lab.tune.space import TuneSpace, choice_label, choice_value
@@ -124,7 +125,7 @@ def run_trial(trial: Any, space: TuneSpace) -> float:
         raise InvalidTrialParameters(validation_summary(exc)) from None
     task = task_of(space.env)
     if not math.isfinite(task.max_return):
-        raise ValueError(f"env {space.env!r}: no maximum return (max_episode_steps) to normalise by")
+        raise ConfigError(f"env {space.env!r}: no maximum return (max_episode_steps) to normalise by")
     teachers, charges = None, [0] * len(space.seeds)
     if space.teacher is not None:
         made = [

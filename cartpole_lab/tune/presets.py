@@ -17,6 +17,8 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from cartpole_lab.errors import ConfigError, InputFileError
+
 PRESETS_PATH = Path(__file__).resolve().parents[1] / "agents" / "presets.toml"
 """The package's presets file."""
 
@@ -86,18 +88,18 @@ def save_preset(
         A name that is not a bare TOML key, or an existing file that is not valid TOML.
     """
     if not re.fullmatch(r"[A-Za-z0-9_-]+", name):
-        raise ValueError(f"preset name: expected letters, digits, '_' or '-', got {name!r}")
+        raise ConfigError(f"preset name: expected letters, digits, '_' or '-', got {name!r}")
     path = Path(path)
     old = path.read_text(encoding="utf-8") if path.exists() else _HEADER
     try:
         before = tomllib.loads(old)
     except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"{path}: invalid TOML: {exc}") from None
+        raise InputFileError(f"{path}: invalid TOML: {exc}") from None
     kept = _without_table(old, name) if name in before else old.rstrip("\n") + "\n"
     text = kept + "\n" + preset_table(name, description, source, config)
     after = tomllib.loads(text)  # the writer's own check: the file still parses
     if {k: v for k, v in after.items() if k != name} != {k: v for k, v in before.items() if k != name}:
-        raise ValueError(f"{path}: rewriting table {name!r} would change other tables; edit it by hand")
+        raise InputFileError(f"{path}: rewriting table {name!r} would change other tables; edit it by hand")
     path.write_text(text, encoding="utf-8")
     return path
 
@@ -106,5 +108,5 @@ def read_preset_table(name: str, path: str | Path = PRESETS_PATH) -> dict[str, A
     """Table ``name`` of the presets file as written (``description``, ``source``, ``config``)."""
     data = tomllib.loads(Path(path).read_text(encoding="utf-8"))
     if name not in data:
-        raise ValueError(f"{path}: no preset {name!r}")
+        raise ConfigError(f"{path}: no preset {name!r}")
     return data[name]

@@ -19,7 +19,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
-from cartpole_lab.errors import TrainingDiverged
+from cartpole_lab.errors import ConfigError, TrainingDiverged
 from cartpole_lab.tune.objective import InvalidTrialParameters, run_trial
 from cartpole_lab.tune.space import TuneSpace
 
@@ -140,7 +140,7 @@ def open_study(
     if stored is None:
         study.set_user_attr("space", record)
     elif stored != record:
-        raise ValueError(
+        raise ConfigError(
             f"study {name!r} in {url} was made with a different search space; give another --study-name"
         )
     return study
@@ -187,9 +187,9 @@ def tune(
         ``callback(study, frozen_trial)`` after each trial (of this process; ``jobs = 1`` only).
     """
     if trials < 0:
-        raise ValueError(f"trials: expected a non-negative integer, got {trials}")
+        raise ConfigError(f"trials: expected a non-negative integer, got {trials}")
     if jobs < 1:
-        raise ValueError(f"jobs: expected a positive integer, got {jobs}")
+        raise ConfigError(f"jobs: expected a positive integer, got {jobs}")
     name = study_name or space.name
     url = storage or default_storage(name)
     study = open_study(

@@ -202,7 +202,8 @@ def _declare(policy: Any, path: Path, meta: dict[str, Any]) -> Any:
         register_envs()  # the cartpole_lab/ ids it may name
         try:
             env = gym.make(env_id, **kwargs)
-        except Exception as exc:  # what it was trained on cannot be told: refuse rather than guess
+        except (gym.error.Error, ValueError, TypeError) as exc:  # an unknown id, options it refuses:
+            # what it was trained on cannot be told, so refuse rather than guess
             text = " ".join(str(exc).split())
             raise PolicyLoadError(
                 f"{path}: cannot make the env it was trained on ({env_id!r} with {kwargs}): {text}"

@@ -75,12 +75,13 @@ class LQRController(ForceController):
         super().__init__(params)
         self.Q, self.R = lqr_weights(q, r)
         self.discrete_design = discrete
-        if discrete:
-            self.plant = linearize_discrete(self.params)
-            k, p, e = control.dlqr(self.plant.A, self.plant.B, self.Q, self.R)
-        else:
-            self.plant = linearize(self.params)
-            k, p, e = control.lqr(self.plant.A, self.plant.B, self.Q, self.R)
+        self.plant = linearize_discrete(self.params) if discrete else linearize(self.params)
+        design = control.dlqr if discrete else control.lqr
+        try:
+            k, p, e = design(self.plant.A, self.plant.B, self.Q, self.R)
+        except (ValueError, np.linalg.LinAlgError) as exc:  # the solver fails on these numbers
+            text = " ".join(str(exc).split())
+            raise ConfigError(f"lqr: no gain for these physical parameters ({text})") from exc
         self.K = np.asarray(k, dtype=float).reshape(1, 4)
         self.P = np.asarray(p, dtype=float)
         self.poles = np.asarray(e)

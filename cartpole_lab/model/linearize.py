@@ -66,6 +66,8 @@ def linearize(
         p = p.replace(dt=dt)
         a, b = jacobians(step_function(p), state, force)
         sys_dt = p.dt
+    if not (np.isfinite(a).all() and np.isfinite(b).all()):
+        raise ConfigError(f"linearize: the model overflows at these physical parameters ({p.to_dict()})")
     return control.ss(
         a,
         b,

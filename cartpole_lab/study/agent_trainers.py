@@ -311,7 +311,7 @@ def train_ddqn_ensemble_runs(ctxs: list[RunContext]) -> list[TrainedAgent | Base
     for ctx, result, extra in zip(ctxs, results, extras, strict=True):
         try:
             out.append(_finish(ctx, result, extra))
-        except Exception as exc:
+        except Exception as exc:  # recorded as this seed's error (its error.json, with the traceback)
             out.append(exc)
     return out
 

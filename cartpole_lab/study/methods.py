@@ -105,7 +105,7 @@ def execute_agent(config: Mapping[str, Any], run_dir: Path, progress: ProgressFn
     ctx = RunContext(config, run_dir, progress)
     try:
         trained = entry.train(ctx)
-    except Exception:
+    except Exception:  # keep what was recorded so far, then fail the run
         ctx.write_partial()
         raise
     return finish_agent(ctx, trained, progress)
@@ -159,7 +159,7 @@ def execute_agent_ensemble(
         for ctx in ctxs:
             try:
                 results.append(entry.train(ctx))
-            except Exception as exc:  # one run's failure is recorded; the others go on
+            except Exception as exc:  # recorded in the run's error.json (traceback too); the others go on
                 results.append(exc)
     else:
         results = list(entry.train_ensemble(ctxs))
@@ -171,7 +171,7 @@ def execute_agent_ensemble(
             continue
         try:
             out.append(finish_agent(ctx, res, progress))
-        except Exception as exc:
+        except Exception as exc:  # recorded in the run's error.json (traceback too); the others go on
             out.append(exc)
     return out
 

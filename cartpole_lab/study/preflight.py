@@ -8,6 +8,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 from pydantic import ValidationError
 
 from cartpole_lab.controllers.base import STATE_OBSERVATION, PolicyInterface
@@ -42,7 +43,7 @@ def check_study(spec: StudySpec) -> list[str]:
             finally:
                 made.close()
             env_ok[path] = True
-        except Exception as exc:  # any failure to build is a problem of the spec
+        except (gym.error.Error, ValueError, TypeError) as exc:  # an unknown id, a refused option
             env_ok[path] = False
             if type(exc).__name__ in ("NamespaceNotFound", "NameNotFound", "VersionNotFound"):
                 problems.append(
@@ -95,7 +96,7 @@ def check_study(spec: StudySpec) -> list[str]:
             }
             try:
                 policy = make_controller(config)
-            except Exception as exc:
+            except (ValueError, TypeError) as exc:  # a refused or unknown option
                 problems.append(_controller_problem(path, method.policy, method.options, exc))
                 continue
             problems.extend(_fit_problems(path, method, policy, spec, interfaces))

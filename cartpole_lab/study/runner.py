@@ -495,11 +495,13 @@ class _RayBackend(_Backend):
         return out
 
     def events(self) -> list[dict[str, Any]]:
+        from ray.util.queue import Empty
+
         out = []
         while not self._queue.empty():
             try:
                 out.extend(self._queue.get_nowait_batch(self._queue.qsize()))
-            except Exception:
+            except (Empty, self._ray.exceptions.RayError):  # emptied meanwhile, or the queue is gone
                 break
         return out
 
@@ -509,7 +511,7 @@ class _RayBackend(_Backend):
                 for ref in self._submitted:
                     try:
                         self._ray.cancel(ref, force=True)
-                    except Exception:  # already finished or gone
+                    except self._ray.exceptions.RayError:  # already finished or gone
                         pass
             self._queue.shutdown()
         finally:

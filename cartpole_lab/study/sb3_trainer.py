@@ -74,7 +74,7 @@ def execute_sb3(config: Mapping[str, Any], run_dir: Path, progress: ProgressFn |
     ctx = RunContext(config, run_dir, progress)
     try:
         trained = train_sb3_run(ctx)
-    except Exception:
+    except Exception:  # keep what was recorded so far, then fail the run
         ctx.write_partial()
         raise
     return finish_agent(ctx, trained, progress)

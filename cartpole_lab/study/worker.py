@@ -19,6 +19,7 @@ import traceback
 from collections.abc import Sequence
 from datetime import UTC, datetime
 from pathlib import Path
+from queue import Full
 from typing import Any
 
 from cartpole_lab._version import __version__
@@ -90,7 +91,7 @@ def _emit(event: dict[str, Any]) -> None:
         return
     try:
         queue.put_nowait(event)
-    except Exception:  # a full or closed queue must never fail a run
+    except (Full, ValueError, OSError):  # a full, closed or broken queue must never fail a run
         pass
 
 
@@ -118,7 +119,7 @@ def execute_task(runs: Sequence[Run], study: str, progress_queue: Any = None) ->
                 results = methods.execute_agent_ensemble(configs, dirs, _emit)
             else:
                 results = [methods.METHOD_KINDS[runs[0].kind](configs[0], dirs[0], _emit)]
-        except Exception as exc:
+        except Exception as exc:  # recorded: each run's error.json has its type, message, traceback
             results = [exc] * len(runs)
         finished = time.time()
         return [

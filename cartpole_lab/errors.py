@@ -21,7 +21,7 @@ code 2, and any other exception as an internal error with exit code 1:
 
 :class:`TrainingDiverged` is not a user error but a failed computation (exit code 1): a NaN or
 infinite loss (or return) in an agent's training, raised by the agents and by a study's run
-context alike (``cartpole_lab.study.NonFiniteLossError`` is the same class).
+context alike.
 """
 
 from __future__ import annotations

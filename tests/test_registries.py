@@ -9,12 +9,12 @@ from pathlib import Path
 import pytest
 from pydantic import ValidationError
 
-from cartpole_lab import errors
+from cartpole_lab import errors, study
 from cartpole_lab.agents import DDQNConfig, HillClimbingConfig, TrainingDiverged, make_teacher
 from cartpole_lab.cli import main
 from cartpole_lab.entry_points import is_entry_point, resolve
 from cartpole_lab.policies import BUILTIN_MODEL_LOADERS, BUILTIN_POLICIES, known_policies
-from cartpole_lab.study import NonFiniteLossError, known_trainers
+from cartpole_lab.study import known_trainers
 from cartpole_lab.study.agent_trainers import OWNED, validate_ddqn
 from cartpole_lab.study.trainers import BUILTIN_TRAINERS, TrainerEntry, get_trainer
 from cartpole_lab.validation import validation_messages
@@ -71,7 +71,8 @@ assert "torch" not in sys.modules
 
 
 def test_one_divergence_exception():
-    assert TrainingDiverged is errors.TrainingDiverged is NonFiniteLossError
+    assert TrainingDiverged is errors.TrainingDiverged
+    assert not hasattr(study, "NonFiniteLossError")  # the 0.1.0 alias is gone: one name, one class
     assert issubclass(TrainingDiverged, ArithmeticError)
 
 

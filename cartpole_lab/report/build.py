@@ -325,13 +325,9 @@ def _primary_shaping(spec: Mapping[str, Any]) -> str | None:
 
 
 def _records_version(manifest: Mapping[str, Any]) -> str:
-    for key in ("code_version", "git_commit", "commit", "version"):
-        value = manifest.get(key)
-        if isinstance(value, str) and value:
-            return value
-        if isinstance(value, Mapping):
-            return ", ".join(f"{k} {v}" for k, v in value.items())
-    return "not recorded"
+    """The commit the records were written at (``git_commit`` of the runner's ``study.json``)."""
+    value = manifest.get("git_commit")
+    return value if isinstance(value, str) and value else "not recorded"
 
 
 def _animate(records: StudyRecords, directory: Path, video: bool = False) -> tuple[list[Path], str]:

@@ -389,12 +389,13 @@ def _final(cols: dict[str, np.ndarray], checkpoint: str = "last") -> dict[str, d
     return out
 
 
-def _error_text(err: Mapping[str, Any]) -> str:
-    inner = err.get("error")
-    if isinstance(inner, Mapping):  # the runner's {"error": {"type", "message", "traceback"}}
-        err = inner
-    message = next((err[k] for k in ("message", "error", "value") if err.get(k)), None)
-    kind = err.get("type") or err.get("exception")
+def _error_text(record: Mapping[str, Any]) -> str:
+    """``TYPE: message`` of the runner's ``error.json`` (``{"error": {"type", "message", "traceback"}}``)."""
+    err = record.get("error")
+    if not isinstance(err, Mapping):
+        return "unknown error"
+    message = err.get("message") or None
+    kind = err.get("type")
     if message is None:
         return str(kind or "unknown error")
     message = " ".join(str(message).split())
@@ -470,7 +471,7 @@ def load_study_records(name: str, runs_dir: str | Path = "runs", quick: bool = F
 def _manifest_run_ids(manifest: Mapping[str, Any]) -> set[str] | None:
     runs = manifest.get("runs")
     if isinstance(runs, list) and runs:
-        ids = {r if isinstance(r, str) else r.get("run_id", "") for r in runs if isinstance(r, (str, dict))}
+        ids = {r["run_id"] for r in runs if isinstance(r, dict) and isinstance(r.get("run_id"), str)}
         return ids or None
     return None
 

@@ -8,7 +8,6 @@
 See ``docs/studies.md`` for the spec format, the runner's semantics and the records layout.
 """
 
-from cartpole_lab.errors import TrainingDiverged as NonFiniteLossError
 from cartpole_lab.study.context import RunContext, TrainedAgent, Trainer
 from cartpole_lab.study.expand import Run, config_hash, expand
 from cartpole_lab.study.preflight import check_study
@@ -19,7 +18,6 @@ from cartpole_lab.study.trainers import TrainerEntry, known_trainers, register_t
 from cartpole_lab.validation import validation_messages
 
 __all__ = [
-    "NonFiniteLossError",
     "Run",
     "RunContext",
     "RunStatus",

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+from typing import Any
 
 from cartpole_lab.cli import add_params_arguments, non_negative_int, params_from_args
 from cartpole_lab.errors import ConfigError
@@ -17,7 +18,7 @@ from cartpole_lab.interactive.window import HINT, CompareWindow
 ENV_HELP = "environment: balance (default), swingup, balance-continuous, swingup-continuous"
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add the ``compare`` sub-command."""
 
     p = sub.add_parser(
@@ -108,7 +109,7 @@ def run(args: argparse.Namespace) -> int:
     if len(args.policies) > MAX_PANELS:
         raise ConfigError(f"at most {MAX_PANELS} policies side by side, got {len(args.policies)}")
     panel_size = check_panel_size(_panel_size(args.panel_size))
-    options = {"params": params_from_args(args)} if args.param else {}
+    options: dict[str, Any] = {"params": params_from_args(args)} if args.param else {}
     if args.save:
         from pathlib import Path
 

@@ -27,7 +27,7 @@ ENV_HELP = (
 )
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add the ``eval`` sub-command."""
 
     p = sub.add_parser(
@@ -145,7 +145,9 @@ def _bounded(option: str, text: str, limit: float) -> float:
 def check_pushes_in_episode(env_id: str, options: dict[str, Any]) -> None:
     """``ValueError`` for a ``--push`` at a step the episodes never reach (their time limit)."""
     limit = gym.spec(env_id).max_episode_steps
-    late = [p for p in options.get("pushes", []) if limit is not None and not 0 <= p["step"] < limit]
+    if limit is None:
+        return
+    late = [p for p in options.get("pushes", []) if not 0 <= p["step"] < limit]
     if late:
         raise ConfigError(
             f"--push at step {late[0]['step']}: outside the episodes of {env_id} (steps 0 to {limit - 1})"
@@ -170,8 +172,8 @@ def env_options_from_args(args: argparse.Namespace) -> dict[str, Any]:
     if args.sensor_noise is not None:
         values = [_float("--sensor-noise", v) for v in args.sensor_noise.split(",")]
         options["sensor_noise"] = values[0] if len(values) == 1 else values
-    fields = ("observation_delay", "actuator_latency", "force_noise", "force_limit")
-    for name in (*fields, "history_actions", "history_observations"):
+    effect_names = ("observation_delay", "actuator_latency", "force_noise", "force_limit")
+    for name in (*effect_names, "history_actions", "history_observations"):
         value = getattr(args, name)
         if value is not None:
             options[name] = value
@@ -189,7 +191,7 @@ def env_options_from_args(args: argparse.Namespace) -> dict[str, Any]:
                 step = int(fields[0])
             except ValueError:
                 raise ConfigError(f"--push {item!r}: STEP must be an integer") from None
-            push = {"step": step, "magnitude": _bounded("--push", fields[1], MAX_PUSH)}
+            push: dict[str, Any] = {"step": step, "magnitude": _bounded("--push", fields[1], MAX_PUSH)}
             if len(fields) == 3:
                 push["target"] = fields[2]
             pushes.append(push)

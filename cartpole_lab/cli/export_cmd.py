@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from typing import Any
 
 from cartpole_lab.cli import add_params_arguments, params_from_args
 from cartpole_lab.errors import ConfigError
@@ -10,7 +11,7 @@ from cartpole_lab.export import export_policy
 from cartpole_lab.policies import known_policies
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add the ``export`` sub-command."""
 
     p = sub.add_parser(
@@ -42,7 +43,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     """Export and print the files written."""
 
-    kwargs: dict = {}
+    kwargs: dict[str, Any] = {}
     if args.policy in known_policies():
         kwargs["action"] = args.action
         kwargs["params"] = params_from_args(args)

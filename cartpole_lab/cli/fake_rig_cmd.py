@@ -24,7 +24,7 @@ def _probability(text: str) -> float:
     return value
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add the ``fake-rig`` sub-command."""
 
     p = sub.add_parser(
@@ -66,8 +66,8 @@ def run(args: argparse.Namespace) -> int:
 
     if not (math.isfinite(args.rate) and args.rate > 0):
         raise ConfigError(f"--rate: expected a positive number, got {args.rate!r}")
-    params, effects, rig = sim_plant_options(args.param, CartPoleParams(dt=1.0 / args.rate))
-    plant = SimulatedPlant(params, effects, rig, seed=args.seed)
+    params, effects, rig_options = sim_plant_options(args.param, CartPoleParams(dt=1.0 / args.rate))
+    plant = SimulatedPlant(params, effects, rig_options, seed=args.seed)
     faults = LinkFaults(args.drop_bytes, args.corrupt, args.garbage, args.silent_after)
     master, slave, path = open_pty()
     stop = threading.Event()

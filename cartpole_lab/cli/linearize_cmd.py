@@ -12,7 +12,7 @@ from cartpole_lab.controllers.lqr import LQRController
 from cartpole_lab.model.linearize import HANGING, UPRIGHT, linearize
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add the ``linearize`` sub-command."""
 
     p = sub.add_parser("linearize", help="print A, B, the LQR gain K and the closed-loop poles")

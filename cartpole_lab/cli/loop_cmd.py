@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from typing import Any
 
 from cartpole_lab.cli import non_negative_int, positive_int
 from cartpole_lab.envs.options import EFFECT_FIELDS, PARAM_FIELDS
@@ -12,10 +13,10 @@ from cartpole_lab.errors import ConfigError
 from cartpole_lab.model.params import CartPoleParams
 from cartpole_lab.policies import known_policies, load_policy
 from cartpole_lab.rig import SerialPlant, SimulatedPlant, parse_excitation, run_loop
-from cartpole_lab.rig.plant import RIG_FIELDS, PlantError
+from cartpole_lab.rig.plant import RIG_FIELDS, Plant, PlantError
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add the ``loop`` sub-command."""
 
     p = sub.add_parser(
@@ -84,10 +85,14 @@ def _floats(option: str, text: str, n: int) -> list[float]:
     return values
 
 
-def sim_plant_options(items: list[str], nominal):
+def sim_plant_options(
+    items: list[str], nominal: CartPoleParams
+) -> tuple[CartPoleParams, dict[str, Any], dict[str, Any]]:
     """``(params, effects, rig)`` of a simulated plant from ``--param NAME=VALUE`` items."""
 
-    params, effects, rig = {}, {}, {}
+    params: dict[str, Any] = {}
+    effects: dict[str, Any] = {}
+    rig: dict[str, Any] = {}
     for item in items:
         name, sep, raw = item.partition("=")
         if not sep:
@@ -98,13 +103,14 @@ def sim_plant_options(items: list[str], nominal):
             params[name] = raw
             continue
         try:
-            value: object = float(raw)
+            number = float(raw)
         except ValueError:
             raise ConfigError(f"--param {name}: expected a number, got {raw!r}") from None
+        value: float | int = number
         if name in ("observation_delay", "actuator_latency"):
-            if float(value) != int(value):  # type: ignore[arg-type]
+            if not number.is_integer():  # inf and nan are not either
                 raise ConfigError(f"--param {name}: expected a whole number of steps, got {raw!r}")
-            value = int(value)  # type: ignore[arg-type]
+            value = int(number)
         if name in RIG_FIELDS and name != "force_limit":
             rig[name] = value
         elif name == "force_limit":
@@ -143,6 +149,7 @@ def run(args: argparse.Namespace) -> int:
         policy = load_policy(args.policy, params=nominal)
     initial = np.array(_floats("--initial-state", args.initial_state, 4)) if args.initial_state else None
     excitation = parse_excitation(args.excite, args.rate, args.seconds, args.seed) if args.excite else None
+    plant: Plant
     if args.plant == "sim":
         params, effects, rig = sim_plant_options(args.param, nominal)
         plant = SimulatedPlant(params, effects, rig, seed=args.seed)

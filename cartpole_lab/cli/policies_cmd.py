@@ -8,7 +8,7 @@ import json
 from cartpole_lab.policies import known_policies
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add the ``policies`` sub-command."""
     p = sub.add_parser("policies", help="list the named policies (controllers) load_policy knows")
     p.add_argument("--json", action="store_true", help="machine-readable output")

@@ -28,7 +28,7 @@ def _positive_float(text: str) -> float:
     return value
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add the ``roa`` sub-command."""
 
     p = sub.add_parser("roa", help="map the initial angles and rates from which a policy balances")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from cartpole_lab.analysis import robustness as rb
+from cartpole_lab.analysis import robustness
 from cartpole_lab.cli import episode_count, non_negative_int
 from cartpole_lab.errors import ConfigError
 from cartpole_lab.policies import load_policy
@@ -14,7 +14,7 @@ NOISE_LEVELS = (0.0, 5.0, 10.0, 20.0, 30.0, 50.0)
 PUSHES = (0.0, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0)
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add the ``robustness`` sub-command."""
 
     p = sub.add_parser(
@@ -50,18 +50,18 @@ def run(args: argparse.Namespace) -> int:
     policy = load_policy(args.policy, action=args.action, forces=forces)
     rng = np.random.default_rng(args.seed)
     if args.task == "balance":
-        criteria: rb.Criteria = rb.BALANCE_CRITERIA
-        starts = rb.balance_starts(args.episodes, rng)
+        criteria: robustness.Criteria = robustness.BALANCE_CRITERIA
+        starts = robustness.balance_starts(args.episodes, rng)
         push_step = 100
     else:
-        criteria = rb.SwingUpCriteria()
-        starts = rb.hanging_starts(args.episodes, rng)
+        criteria = robustness.SwingUpCriteria()
+        starts = robustness.hanging_starts(args.episodes, rng)
         push_step = 600
     decode = {"action": args.action, "forces": forces}
-    mismatch = rb.mismatch_sweep(policy, starts, criteria, **decode)
-    joint = rb.random_mismatch(policy, starts, criteria, rng, **decode)
-    noise = rb.noise_sweep(policy, starts, criteria, NOISE_LEVELS, rng, **decode)
-    pushes = rb.push_sweep(policy, starts, criteria, PUSHES, at_step=push_step, **decode)
+    mismatch = robustness.mismatch_sweep(policy, starts, criteria, **decode)
+    joint = robustness.random_mismatch(policy, starts, criteria, rng, **decode)
+    noise = robustness.noise_sweep(policy, starts, criteria, NOISE_LEVELS, rng, **decode)
+    pushes = robustness.push_sweep(policy, starts, criteria, PUSHES, at_step=push_step, **decode)
     out = {
         "policy": args.policy,
         "action": args.action,
@@ -69,10 +69,10 @@ def run(args: argparse.Namespace) -> int:
         "episodes": args.episodes,
         "seed": args.seed,
         "criteria": criteria.__dict__,
-        "mismatch_factors": list(rb.DEFAULT_FACTORS),
+        "mismatch_factors": list(robustness.DEFAULT_FACTORS),
         "mismatch": {k: v.tolist() for k, v in mismatch.items()},
         "random_mismatch_50pct": joint,
-        "noise_unit_std": list(rb.NOISE_UNIT),
+        "noise_unit_std": list(robustness.NOISE_UNIT),
         "noise_levels": list(NOISE_LEVELS),
         "noise": noise.tolist(),
         "push_impulses_Ns": list(PUSHES),
@@ -82,18 +82,23 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(out, indent=2))
         return 0
-    pct = lambda v: f"{100 * v:.0f}%"  # noqa: E731
     print(f"{args.policy} ({args.action}), {args.task}, {args.episodes} starts, seed {args.seed}")
-    print("model mismatch, one parameter scaled by: " + "  ".join(f"{f:g}" for f in rb.DEFAULT_FACTORS))
+    factors = "  ".join(f"{factor:g}" for factor in robustness.DEFAULT_FACTORS)
+    print(f"model mismatch, one parameter scaled by: {factors}")
     for name, rates in mismatch.items():
-        print(f"  {name:<17} " + "  ".join(pct(r) for r in rates))
-    print(f"  all three at random in [0.5, 1.5]: {pct(joint)}")
+        print(f"  {name:<17} " + "  ".join(_percent(r) for r in rates))
+    print(f"  all three at random in [0.5, 1.5]: {_percent(joint)}")
     print(
         "sensor noise (x unit std 0.01 per component): "
-        + "  ".join(f"{lv:g}: {pct(r)}" for lv, r in zip(NOISE_LEVELS, noise, strict=True))
+        + "  ".join(f"{lv:g}: {_percent(r)}" for lv, r in zip(NOISE_LEVELS, noise, strict=True))
     )
     print(
         f"push on the cart at step {push_step} (N s): "
-        + "  ".join(f"{i:g}: {pct(r)}" for i, r in zip(PUSHES, pushes, strict=True))
+        + "  ".join(f"{i:g}: {_percent(r)}" for i, r in zip(PUSHES, pushes, strict=True))
     )
     return 0
+
+
+def _percent(rate: float) -> str:
+    """``0.93`` -> ``"93%"``."""
+    return f"{100 * rate:.0f}%"

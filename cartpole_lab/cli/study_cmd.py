@@ -21,7 +21,7 @@ DEFAULT_STUDIES_DIR = "studies"
 DEFAULT_RUNS_DIR = "runs"
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add the ``study`` sub-command and its own sub-commands."""
 
     p = sub.add_parser("study", help="run a study (methods x variants x seeds) and see its state")

@@ -5,14 +5,17 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
+from typing import Any
 
 from cartpole_lab.cli import add_params_arguments, params_from_args, positive_int
 from cartpole_lab.controllers.lqr import LQRController
 from cartpole_lab.errors import ConfigError
+from cartpole_lab.model.params import CartPoleParams
 from cartpole_lab.sysid import DEFAULT_FIT, FITTABLE, identify, read_log
+from cartpole_lab.sysid.identify import IdentificationResult
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add the ``sysid`` sub-command."""
     p = sub.add_parser(
         "sysid",
@@ -82,13 +85,13 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _lqr_gains(nominal, identified) -> dict:
+def _lqr_gains(nominal: CartPoleParams, identified: CartPoleParams) -> dict[str, list[float]]:
     k_nom = LQRController(nominal).K[0]
     k_fit = LQRController(identified).K[0]
     return {"K_nominal": k_nom.tolist(), "K_identified": k_fit.tolist()}
 
 
-def _print(result, out: dict, args: argparse.Namespace) -> None:
+def _print(result: IdentificationResult, out: dict[str, Any], args: argparse.Namespace) -> None:
     from rich.console import Console
     from rich.table import Table
 
@@ -120,6 +123,12 @@ def _print(result, out: dict, args: argparse.Namespace) -> None:
     if args.out is not None:
         console.print(f"identified parameters written to {args.out}")
     if "lqr" in out:
-        fmt = lambda k: "[" + ", ".join(f"{v:.4f}" for v in k) + "]"  # noqa: E731
-        console.print(f"LQR K on the nominal model:    {fmt(out['lqr']['K_nominal'])}")
-        console.print(f"LQR K on the identified model: {fmt(out['lqr']['K_identified'])}   (force = -K s)")
+        console.print(f"LQR K on the nominal model:    {_gain_text(out['lqr']['K_nominal'])}")
+        console.print(
+            f"LQR K on the identified model: {_gain_text(out['lqr']['K_identified'])}   (force = -K s)"
+        )
+
+
+def _gain_text(gain: list[float]) -> str:
+    """``[k1, k2, k3, k4]`` with four decimals."""
+    return "[" + ", ".join(f"{k:.4f}" for k in gain) + "]"

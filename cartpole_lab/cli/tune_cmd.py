@@ -4,16 +4,20 @@ from __future__ import annotations
 
 import argparse
 import shlex
+from typing import TYPE_CHECKING
 
 from cartpole_lab.cli import non_negative_int, positive_int
 from cartpole_lab.errors import ConfigError
-from cartpole_lab.tune import presets as presets_mod
+from cartpole_lab.tune import presets
 from cartpole_lab.tune.report import REPORT_DIR, best_trials, trial_config, write_report
 from cartpole_lab.tune.runner import default_storage, open_study, tune
 from cartpole_lab.tune.space import load_space, resolve_space_path
 
+if TYPE_CHECKING:
+    import optuna
 
-def register(sub: argparse._SubParsersAction) -> None:
+
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add the ``tune`` sub-command."""
     p = sub.add_parser(
         "tune",
@@ -46,11 +50,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--save-preset", metavar="NAME", help="write the best trial into the presets file as preset NAME"
     )
-    p.add_argument("--presets-file", default=str(presets_mod.PRESETS_PATH), help=argparse.SUPPRESS)
+    p.add_argument("--presets-file", default=str(presets.PRESETS_PATH), help=argparse.SUPPRESS)
     p.set_defaults(func=run)
 
 
-def _print_trial(study, trial) -> None:
+def _print_trial(study: optuna.Study, trial: optuna.trial.FrozenTrial) -> None:
     value = "" if trial.value is None else f" objective {trial.value:.4f}"
     step = f" at {trial.last_step:,} steps" if trial.state.name == "PRUNED" and trial.last_step else ""
     print(f"trial {trial.number}: {trial.state.name.lower()}{step}{value}", flush=True)
@@ -101,7 +105,7 @@ def run(args: argparse.Namespace) -> int:
             raise ConfigError(f"--save-preset: study {name!r} has no complete trial yet")
         b = best[0]
         space_path = resolve_space_path(args.space).as_posix()
-        path = presets_mod.save_preset(
+        path = presets.save_preset(
             args.save_preset,
             trial_config(space, b),
             description=space.description or f"tuned on {space.name}",

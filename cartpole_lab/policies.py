@@ -345,7 +345,7 @@ def fit_policy(policy: Policy, env: Any, name: str | None = None) -> Policy:
             return policy
         try:
             kwargs = action_kwargs_for(_single_env(env))
-        except ValueError as exc:
+        except PolicyMismatchError as exc:
             raise PolicyMismatchError(f"{label}: {exc}") from None
         controller = policy.controller
         return (
@@ -375,7 +375,7 @@ def policy_for_env(name_or_policy: str | Path | Policy, env: Any, **kwargs: Any)
         )
         try:
             adapter = action_kwargs_for(single)
-        except ValueError:
+        except PolicyMismatchError:
             adapter = {}
         key = str(name_or_policy)
         if key in _entries():

@@ -99,7 +99,9 @@ def write_synthetic_study(runs_dir: Path, with_failure: bool = True, teacher: st
             (d / "config.json").write_text(json.dumps(config))
             if with_failure and (method, seed) == FAILED:
                 (d / "error.json").write_text(
-                    json.dumps({"type": "TrainingDiverged", "message": ERROR_MESSAGE})
+                    json.dumps(
+                        {"status": "failed", "error": {"type": "TrainingDiverged", "message": ERROR_MESSAGE}}
+                    )
                 )
                 continue
             ep_rows, ev_rows = [], []
@@ -171,7 +173,12 @@ def write_synthetic_study(runs_dir: Path, with_failure: bool = True, teacher: st
             (d / "summary.json").write_text(json.dumps(summary))
     (root / "study.json").write_text(
         json.dumps(
-            {"schema": 1, "study": STUDY, "runs": run_ids, "spec": {"name": STUDY, "seeds": list(SEEDS)}}
+            {
+                "schema": 1,
+                "study": STUDY,
+                "runs": [{"run_id": run_id} for run_id in run_ids],  # the runner's manifest layout
+                "spec": {"name": STUDY, "seeds": list(SEEDS)},
+            }
         )
     )
     return root

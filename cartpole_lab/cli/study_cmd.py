@@ -11,6 +11,7 @@ from typing import Any
 
 from cartpole_lab.agents.presets import get_preset
 from cartpole_lab.cli import _Parser, positive_int
+from cartpole_lab.errors import UserError
 from cartpole_lab.report import build_report
 from cartpole_lab.study import StudySpecError, check_study, expand, load_study, records, run_study
 from cartpole_lab.study.best import CHECKPOINTS, export_best
@@ -370,7 +371,7 @@ def list_cmd(args: argparse.Namespace) -> int:
         except StudySpecError as exc:
             print(f"{path.stem:<20} INVALID: {exc.problems[0]}")
             continue
-        except ValueError as exc:  # e.g. more runs than a study may have
+        except UserError as exc:  # e.g. more runs than a study may have
             print(f"{path.stem:<20} INVALID: {exc}")
             continue
         done = sum(s is records.RunStatus.COMPLETE for s in status.values())

@@ -50,6 +50,10 @@ DEBUG_HINT = "(rerun with --debug for the traceback)"
 """The end of an internal error's one-line message."""
 
 
+USER_OS_ERRORS = (PermissionError, FileExistsError, FileNotFoundError, NotADirectoryError, IsADirectoryError)
+"""File-system errors about a path the user named (exit code 2; any other ``OSError`` exits 1)."""
+
+
 class UsageError(UserError):
     """A mistake in the command line or its inputs: reported in one line, exit code 2."""
 
@@ -152,9 +156,7 @@ def _report(exc: Exception) -> int:
     if isinstance(exc, MemoryError):
         return _fail("cartpole-lab: error: out of memory (ask for a smaller grid, panel or recording)", 1)
     if isinstance(exc, OSError):
-        user = isinstance(exc, PermissionError | FileExistsError | FileNotFoundError | NotADirectoryError
-                          | IsADirectoryError)  # fmt: skip
-        return _fail(f"cartpole-lab: error: {_os_message(exc)}", 2 if user else 1)
+        return _fail(f"cartpole-lab: error: {_os_message(exc)}", 2 if isinstance(exc, USER_OS_ERRORS) else 1)
     text = " ".join(str(exc).split())
     return _fail(f"cartpole-lab: internal error: {type(exc).__name__}: {text} {DEBUG_HINT}", 1)
 

@@ -27,6 +27,8 @@ from typing import Annotated, Any, TypeVar
 
 from pydantic import BaseModel, Field, Strict, TypeAdapter, ValidationError
 
+from cartpole_lab.errors import ConfigError
+
 T = TypeVar("T")
 
 # --- the number types of the project's data (an ``int`` is taken as a ``float``; ``bool`` and
@@ -44,7 +46,7 @@ FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
 """A finite number given as a number or as text (``"1e-3"``), as on a command line."""
 
 
-class InvalidValueError(ValueError):
+class InvalidValueError(ConfigError):
     """A value its type refuses; ``problems`` holds one ``path: expected ..., got ...`` line each.
 
     The message is those lines joined by ``"; "`` (one line, as the CLI prints it).

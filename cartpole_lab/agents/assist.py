@@ -31,6 +31,7 @@ from cartpole_lab.agents.networks import QNetworkStack
 from cartpole_lab.agents.prefill import TeacherEpisodes, collect_teacher_episodes
 from cartpole_lab.agents.replay import Batch, ReplayBuffers
 from cartpole_lab.controllers.base import Policy
+from cartpole_lab.errors import ConfigError
 
 
 class Learner(Protocol):
@@ -79,19 +80,19 @@ class TeacherAssist:
         if teacher is None or not isinstance(teacher, Sequence):
             teachers: list[Policy | None] = [teacher] * n_seeds
         elif len(teacher) != n_seeds:
-            raise ValueError(f"teacher: expected one teacher per seed ({n_seeds}), got {len(teacher)}")
+            raise ConfigError(f"teacher: expected one teacher per seed ({n_seeds}), got {len(teacher)}")
         else:
             teachers = list(teacher)
         if cfg.uses_teacher and any(t is None for t in teachers):
-            raise ValueError("teacher: prefill_episodes or guided_steps need a teacher policy")
+            raise ConfigError("teacher: prefill_episodes or guided_steps need a teacher policy")
         # What the teacher options need of each other: checked here, when training starts, not in
         # the config, whose partial forms (a tuning space's base and one parameter) may lack them.
         if cfg.demo_buffer and cfg.prefill_episodes == 0:
-            raise ValueError("demo_buffer: needs prefill_episodes > 0 (the demos come from the prefill)")
+            raise ConfigError("demo_buffer: needs prefill_episodes > 0 (the demos come from the prefill)")
         if cfg.pretrain_steps and cfg.prefill_episodes == 0:
-            raise ValueError("pretrain_steps: needs prefill_episodes > 0 (pretraining uses the demos)")
+            raise ConfigError("pretrain_steps: needs prefill_episodes > 0 (pretraining uses the demos)")
         if cfg.pretrain_target_interval is not None and cfg.pretrain_steps == 0:
-            raise ValueError("pretrain_target_interval: needs pretrain_steps > 0")
+            raise ConfigError("pretrain_target_interval: needs pretrain_steps > 0")
         self.cfg = cfg
         self.defects = defects
         self.teachers = [copy.deepcopy(t) for t in teachers]  # a stateful teacher is not shared

@@ -48,6 +48,7 @@ from cartpole_lab.agents.hill_climbing import train_hill_climbing
 from cartpole_lab.agents.records import Callback, TrainingResult
 from cartpole_lab.agents.teachers import HC_TEACHER, Teacher, make_teacher
 from cartpole_lab.envs.registration import DEFAULT_ENV_ID, resolve_env_id
+from cartpole_lab.errors import ConfigError
 from cartpole_lab.model.params import CartPoleParams
 from cartpole_lab.policies import known_policies
 from cartpole_lab.shaping.registry import NO_SHAPING, parse_shaping, shaping_env_kwargs
@@ -141,7 +142,7 @@ CLI_FLAGS = Spelling(
 """The flags of ``cartpole-lab train``."""
 
 
-class RunSpecError(ValueError):
+class RunSpecError(ConfigError):
     """A run that cannot be built, located on the key at fault.
 
     ``str()`` is ``"location: message"`` (the location as the surface's :class:`Spelling` writes it).
@@ -181,7 +182,7 @@ def _refuse(
 def trainer_rules(trainer: str) -> TrainerRules:
     """The rules of ``trainer``; an unknown name raises ``ValueError`` listing the known ones."""
     if trainer not in TRAINERS:
-        raise ValueError(f"unknown trainer {trainer!r} (known: {', '.join(TRAINERS)})")
+        raise ConfigError(f"unknown trainer {trainer!r} (known: {', '.join(TRAINERS)})")
     return TRAINERS[trainer]
 
 

@@ -44,6 +44,7 @@ from cartpole_lab.agents.records import (
 from cartpole_lab.agents.replay import Batch, ReplayBuffers
 from cartpole_lab.controllers.base import Policy
 from cartpole_lab.envs.registration import DEFAULT_ENV_ID
+from cartpole_lab.errors import ConfigError
 from cartpole_lab.evaluation import evaluate
 
 
@@ -106,12 +107,14 @@ class DDQNTrainer:
         charge_steps: int | Sequence[int] = 0,
     ) -> None:
         if len(seeds) == 0:
-            raise ValueError("seeds: expected at least one seed")
+            raise ConfigError("seeds: expected at least one seed")
         if len(set(seeds)) != len(seeds):
-            raise ValueError(f"seeds: expected distinct seeds, got {list(seeds)}")
+            raise ConfigError(f"seeds: expected distinct seeds, got {list(seeds)}")
         charges = [charge_steps] * len(seeds) if isinstance(charge_steps, int) else list(charge_steps)
         if len(charges) != len(seeds):
-            raise ValueError(f"charge_steps: expected one number per seed ({len(seeds)}), got {len(charges)}")
+            raise ConfigError(
+                f"charge_steps: expected one number per seed ({len(seeds)}), got {len(charges)}"
+            )
         self.cfg, self.env_id, self.env_kwargs, self.callback = cfg, env_id, dict(env_kwargs or {}), callback
         self.defects = SeedReportDefects.of(cfg)
         self.assist = TeacherAssist(cfg, self.defects, teacher, len(seeds))
@@ -124,7 +127,7 @@ class DDQNTrainer:
             generator = torch.Generator().manual_seed(int(rng.integers(2**63 - 1)))
             env = gym.make(env_id, disable_env_checker=True, **self.env_kwargs)
             if not isinstance(space := env.action_space, gym.spaces.Discrete):
-                raise ValueError(f"env_id: DDQN needs a discrete action space, {env_id} has {space}")
+                raise ConfigError(f"env_id: DDQN needs a discrete action space, {env_id} has {space}")
             obs_dim, self.n_actions = int(np.prod(env.observation_space.shape or ())), int(space.n)
             self.sizes = (obs_dim, *cfg.hidden, self.n_actions)
             rows.append(init_row(self.sizes, generator))

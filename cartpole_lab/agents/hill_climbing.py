@@ -30,6 +30,7 @@ from cartpole_lab.agents.records import (
     keeps_best,
 )
 from cartpole_lab.envs.registration import DEFAULT_ENV_ID
+from cartpole_lab.errors import ConfigError
 from cartpole_lab.evaluation import evaluate
 
 
@@ -78,7 +79,7 @@ def train_hill_climbing(
     rng = np.random.default_rng(seed)
     env = gym.make(env_id, disable_env_checker=True, **env_kwargs)
     if not isinstance(env.action_space, gym.spaces.Discrete):
-        raise ValueError(
+        raise ConfigError(
             f"env_id: hill climbing needs a discrete action space, {env_id} has {env.action_space}"
         )
     shape = (int(np.prod(env.observation_space.shape or ())), int(env.action_space.n))

@@ -35,6 +35,7 @@ import torch
 from cartpole_lab.agents.config import DDQNConfig
 from cartpole_lab.agents.greedy import QNetworkPolicy
 from cartpole_lab.agents.replay import Batch
+from cartpole_lab.errors import ConfigError
 
 _PAD = 64
 
@@ -411,7 +412,7 @@ def resolve_device(name: str) -> torch.device:
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     if name == "cuda" and not torch.cuda.is_available():
-        raise ValueError("device: 'cuda' requested but CUDA is not available")
+        raise ConfigError("device: 'cuda' requested but CUDA is not available")
     return torch.device(name)
 
 

@@ -34,6 +34,7 @@ from cartpole_lab.agents.defects import REPORT_DEFECT_FLAGS
 from cartpole_lab.agents.networks import init_row
 from cartpole_lab.agents.replay import Batch, ReplayBuffers
 from cartpole_lab.envs.registration import DEFAULT_ENV_ID
+from cartpole_lab.errors import ConfigError
 
 
 def mlp_from_row(sizes: Sequence[int], row: torch.Tensor) -> nn.Sequential:
@@ -159,12 +160,12 @@ def train_reference_ddqn(
     cfg = cfg or DDQNConfig()
     extras = cfg.uses_teacher or cfg.demo_buffer or cfg.pretrain_steps > 0
     if extras or any(getattr(cfg, flag) for flag in REPORT_DEFECT_FLAGS):
-        raise ValueError("cfg: the reference DDQN has no teacher options and none of the report's defects")
+        raise ConfigError("cfg: the reference DDQN has no teacher options and none of the report's defects")
     rng = np.random.default_rng(seed)
     generator = torch.Generator().manual_seed(int(rng.integers(2**63 - 1)))
     env = gym.make(env_id, disable_env_checker=True, **(env_kwargs or {}))
     if not isinstance(env.action_space, gym.spaces.Discrete):
-        raise ValueError(f"env_id: DDQN needs a discrete action space, {env_id} has {env.action_space}")
+        raise ConfigError(f"env_id: DDQN needs a discrete action space, {env_id} has {env.action_space}")
     obs_dim, n_actions = int(np.prod(env.observation_space.shape or ())), int(env.action_space.n)
     sizes = (obs_dim, *cfg.hidden, n_actions)
     agent = ReferenceDDQN(cfg, sizes, init_row(sizes, generator))

@@ -17,6 +17,7 @@ from cartpole_lab.cli import (
 )
 from cartpole_lab.controllers.delay import env_designed_options
 from cartpole_lab.envs.registration import resolve_env_id
+from cartpole_lab.errors import ConfigError
 from cartpole_lab.evaluation import evaluate
 from cartpole_lab.validation import finite_number
 
@@ -26,7 +27,7 @@ ENV_HELP = (
 )
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add the ``eval`` sub-command."""
 
     p = sub.add_parser(
@@ -111,7 +112,9 @@ def add_effect_arguments(p: argparse.ArgumentParser) -> None:
 def _split(option: str, text: str, parts: int, optional: int = 0) -> list[str]:
     items = text.split(":")
     if not (parts - optional <= len(items) <= parts):
-        raise ValueError(f"{option} {text!r}: expected {parts - optional} to {parts} fields separated by ':'")
+        raise ConfigError(
+            f"{option} {text!r}: expected {parts - optional} to {parts} fields separated by ':'"
+        )
     return items
 
 
@@ -129,16 +132,18 @@ MAX_PUSH_RATE = 1e3
 def _bounded(option: str, text: str, limit: float) -> float:
     value = _float(option, text)
     if abs(value) > limit:
-        raise ValueError(f"{option}: expected at most {limit:g} in size, got {text!r}")
+        raise ConfigError(f"{option}: expected at most {limit:g} in size, got {text!r}")
     return value
 
 
 def check_pushes_in_episode(env_id: str, options: dict[str, Any]) -> None:
     """``ValueError`` for a ``--push`` at a step the episodes never reach (their time limit)."""
     limit = gym.spec(env_id).max_episode_steps
-    late = [p for p in options.get("pushes", []) if limit is not None and not 0 <= p["step"] < limit]
+    if limit is None:
+        return
+    late = [p for p in options.get("pushes", []) if not 0 <= p["step"] < limit]
     if late:
-        raise ValueError(
+        raise ConfigError(
             f"--push at step {late[0]['step']}: outside the episodes of {env_id} (steps 0 to {limit - 1})"
         )
 
@@ -154,15 +159,15 @@ def env_options_from_args(args: argparse.Namespace) -> dict[str, Any]:
         for item in args.randomize:
             name, sep, bounds = item.partition("=")
             if not sep:
-                raise ValueError(f"--randomize {item!r}: expected NAME=LOW:HIGH")
+                raise ConfigError(f"--randomize {item!r}: expected NAME=LOW:HIGH")
             low, high = _split("--randomize", bounds, 2)
             ranges[name] = (_float(f"--randomize {name}", low), _float(f"--randomize {name}", high))
         options["randomize"] = ranges
     if args.sensor_noise is not None:
         values = [_float("--sensor-noise", v) for v in args.sensor_noise.split(",")]
         options["sensor_noise"] = values[0] if len(values) == 1 else values
-    fields = ("observation_delay", "actuator_latency", "force_noise", "force_limit")
-    for name in (*fields, "history_actions", "history_observations"):
+    effect_names = ("observation_delay", "actuator_latency", "force_noise", "force_limit")
+    for name in (*effect_names, "history_actions", "history_observations"):
         value = getattr(args, name)
         if value is not None:
             options[name] = value
@@ -171,7 +176,7 @@ def env_options_from_args(args: argparse.Namespace) -> dict[str, Any]:
         try:
             options["randomize_latency"] = (int(low), int(high))
         except ValueError:
-            raise ValueError(f"--randomize-latency {args.randomize_latency!r}: expected LOW:HIGH") from None
+            raise ConfigError(f"--randomize-latency {args.randomize_latency!r}: expected LOW:HIGH") from None
     if args.push:
         pushes = []
         for item in args.push:
@@ -179,8 +184,8 @@ def env_options_from_args(args: argparse.Namespace) -> dict[str, Any]:
             try:
                 step = int(fields[0])
             except ValueError:
-                raise ValueError(f"--push {item!r}: STEP must be an integer") from None
-            push = {"step": step, "magnitude": _bounded("--push", fields[1], MAX_PUSH)}
+                raise ConfigError(f"--push {item!r}: STEP must be an integer") from None
+            push: dict[str, Any] = {"step": step, "magnitude": _bounded("--push", fields[1], MAX_PUSH)}
             if len(fields) == 3:
                 push["target"] = fields[2]
             pushes.append(push)
@@ -197,7 +202,7 @@ def env_options_from_args(args: argparse.Namespace) -> dict[str, Any]:
     for item in args.env_arg:
         name, sep, raw = item.partition("=")
         if not sep or not name:
-            raise ValueError(f"--env-arg {item!r}: expected NAME=VALUE")
+            raise ConfigError(f"--env-arg {item!r}: expected NAME=VALUE")
         try:
             options[name] = json.loads(raw)
         except json.JSONDecodeError:
@@ -213,13 +218,13 @@ def policy_for_env(name: str, env_id: str, env_options: dict[str, Any], checkpoi
     extra: dict[str, Any] = {}
     if checkpoint is not None:
         if name in policies.known_policies():
-            raise ValueError(f"--checkpoint: only for a saved agent, {name!r} is a controller")
+            raise ConfigError(f"--checkpoint: only for a saved agent, {name!r} is a controller")
         extra["checkpoint"] = checkpoint
 
     try:
         env = gym.make(env_id, **env_options)
     except TypeError as exc:
-        raise ValueError(f"--env {env_id}: unsupported option(s) for this environment ({exc})") from None
+        raise ConfigError(f"--env {env_id}: unsupported option(s) for this environment ({exc})") from None
     try:
         extra = env_designed_options(name, getattr(env.unwrapped, "effects", None), extra)  # lqr-delay
         return policies.policy_for_env(name, env, params=env_options.get("params"), **extra)
@@ -237,7 +242,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         result = evaluate(policy, env_id, episodes=args.episodes, seed=args.seed, **options)
     except TypeError as exc:
-        raise ValueError(f"--env {env_id}: unsupported option(s) for this environment ({exc})") from None
+        raise ConfigError(f"--env {env_id}: unsupported option(s) for this environment ({exc})") from None
     summary = {"policy": args.policy, **result.summary()}
     if args.json:
         print(json.dumps(summary, indent=2))

@@ -5,16 +5,18 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from typing import Any
 
 from cartpole_lab.cli import non_negative_int, positive_int
 from cartpole_lab.envs.options import EFFECT_FIELDS, PARAM_FIELDS
+from cartpole_lab.errors import ConfigError
 from cartpole_lab.model.params import CartPoleParams
 from cartpole_lab.policies import known_policies, load_policy
 from cartpole_lab.rig import SerialPlant, SimulatedPlant, parse_excitation, run_loop
-from cartpole_lab.rig.plant import RIG_FIELDS, PlantError
+from cartpole_lab.rig.plant import RIG_FIELDS, Plant, PlantError
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add the ``loop`` sub-command."""
 
     p = sub.add_parser(
@@ -77,33 +79,38 @@ def _floats(option: str, text: str, n: int) -> list[float]:
     try:
         values = [float(v) for v in text.split(",")]
     except ValueError:
-        raise ValueError(f"{option} {text!r}: expected {n} numbers separated by commas") from None
+        raise ConfigError(f"{option} {text!r}: expected {n} numbers separated by commas") from None
     if len(values) != n:
-        raise ValueError(f"{option} {text!r}: expected {n} numbers separated by commas")
+        raise ConfigError(f"{option} {text!r}: expected {n} numbers separated by commas")
     return values
 
 
-def sim_plant_options(items: list[str], nominal):
+def sim_plant_options(
+    items: list[str], nominal: CartPoleParams
+) -> tuple[CartPoleParams, dict[str, Any], dict[str, Any]]:
     """``(params, effects, rig)`` of a simulated plant from ``--param NAME=VALUE`` items."""
 
-    params, effects, rig = {}, {}, {}
+    params: dict[str, Any] = {}
+    effects: dict[str, Any] = {}
+    rig: dict[str, Any] = {}
     for item in items:
         name, sep, raw = item.partition("=")
         if not sep:
-            raise ValueError(f"--param {item!r}: expected NAME=VALUE")
+            raise ConfigError(f"--param {item!r}: expected NAME=VALUE")
         if name == "dt":
-            raise ValueError("--param dt: the plant's dt is 1 / --rate; set --rate instead")
+            raise ConfigError("--param dt: the plant's dt is 1 / --rate; set --rate instead")
         if name == "integrator":
             params[name] = raw
             continue
         try:
-            value: object = float(raw)
+            number = float(raw)
         except ValueError:
-            raise ValueError(f"--param {name}: expected a number, got {raw!r}") from None
+            raise ConfigError(f"--param {name}: expected a number, got {raw!r}") from None
+        value: float | int = number
         if name in ("observation_delay", "actuator_latency"):
-            if float(value) != int(value):  # type: ignore[arg-type]
-                raise ValueError(f"--param {name}: expected a whole number of steps, got {raw!r}")
-            value = int(value)  # type: ignore[arg-type]
+            if not number.is_integer():  # inf and nan are not either
+                raise ConfigError(f"--param {name}: expected a whole number of steps, got {raw!r}")
+            value = int(number)
         if name in RIG_FIELDS and name != "force_limit":
             rig[name] = value
         elif name == "force_limit":
@@ -118,7 +125,7 @@ def sim_plant_options(items: list[str], nominal):
                 | set(RIG_FIELDS)
                 | {"sensor_noise", "force_noise", "actuator_latency", "observation_delay"}
             )
-            raise ValueError(f"--param {name}: unknown; known names are {', '.join(known)}")
+            raise ConfigError(f"--param {name}: unknown; known names are {', '.join(known)}")
     return nominal.replace(**params), effects, rig
 
 
@@ -130,30 +137,31 @@ def run(args: argparse.Namespace) -> int:
 
     for option, value in (("--rate", args.rate), ("--seconds", args.seconds), ("--timeout", args.timeout)):
         if not (math.isfinite(value) and value > 0):
-            raise ValueError(f"{option}: expected a positive number, got {value!r}")
+            raise ConfigError(f"{option}: expected a positive number, got {value!r}")
     nominal = CartPoleParams(dt=1.0 / args.rate)
     if args.policy in known_policies():
         policy = load_policy(args.policy, params=nominal, action=args.action or "continuous")
     else:
         if args.action == "continuous":
-            raise ValueError(
+            raise ConfigError(
                 f"{args.policy}: a saved model acts on the discrete task (drop --action continuous)"
             )
         policy = load_policy(args.policy, params=nominal)
     initial = np.array(_floats("--initial-state", args.initial_state, 4)) if args.initial_state else None
     excitation = parse_excitation(args.excite, args.rate, args.seconds, args.seed) if args.excite else None
+    plant: Plant
     if args.plant == "sim":
         params, effects, rig = sim_plant_options(args.param, nominal)
         plant = SimulatedPlant(params, effects, rig, seed=args.seed)
     elif args.plant.startswith("serial:") and len(args.plant) > len("serial:"):
         if args.param:
-            raise ValueError("--param sets the simulated plant; a serial rig has its own parameters")
+            raise ConfigError("--param sets the simulated plant; a serial rig has its own parameters")
         try:
             plant = SerialPlant(args.plant[len("serial:") :], timeout=args.timeout, retries=args.retries)
         except PlantError as exc:
-            raise ValueError(str(exc)) from None
+            raise ConfigError(str(exc)) from None
     else:
-        raise ValueError(f"--plant {args.plant!r}: expected sim or serial:PORT")
+        raise ConfigError(f"--plant {args.plant!r}: expected sim or serial:PORT")
     try:
         result = run_loop(
             policy,

@@ -43,7 +43,7 @@ from cartpole_lab.agents.teachers import HC_TEACHER
 from cartpole_lab.cli import add_params_arguments, non_negative_int, positive_int
 from cartpole_lab.cli.evaluate_cmd import add_effect_arguments, env_options_from_args
 from cartpole_lab.envs.registration import DEFAULT_ENV_ID
-from cartpole_lab.errors import TrainingDiverged
+from cartpole_lab.errors import ConfigError, TrainingDiverged
 from cartpole_lab.shaping import known_shapings
 from cartpole_lab.validation import InvalidValueError, finite_number
 
@@ -224,7 +224,7 @@ def _key_values(pairs: list[str], flag: str = "--shaping-option") -> dict[str, A
     for pair in pairs:
         key, sep, text = pair.partition("=")
         if not sep or not key:
-            raise ValueError(f"{flag}: expected KEY=VALUE, got {pair!r}")
+            raise ConfigError(f"{flag}: expected KEY=VALUE, got {pair!r}")
         try:
             options[key] = json.loads(text)
         except json.JSONDecodeError:
@@ -243,10 +243,10 @@ def _effects(args: argparse.Namespace) -> dict[str, Any]:
 def _out_dir(args: argparse.Namespace) -> Path:
     """The model directory (``--out``, else ``models/METHOD-seedS``); refused when it cannot be one."""
     if args.out is not None and not args.out.strip():
-        raise ValueError("--out: expected a directory name, got an empty string")
+        raise ConfigError("--out: expected a directory name, got an empty string")
     out = Path(args.out if args.out is not None else f"models/{args.method}-seed{args.seed}")
     if out.exists() and not out.is_dir():
-        raise ValueError(f"--out {out}: exists and is not a directory")
+        raise ConfigError(f"--out {out}: exists and is not a directory")
     return out
 
 

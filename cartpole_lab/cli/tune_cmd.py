@@ -4,15 +4,20 @@ from __future__ import annotations
 
 import argparse
 import shlex
+from typing import TYPE_CHECKING
 
 from cartpole_lab.cli import non_negative_int, positive_int
-from cartpole_lab.tune import presets as presets_mod
+from cartpole_lab.errors import ConfigError
+from cartpole_lab.tune import presets
 from cartpole_lab.tune.report import REPORT_DIR, best_trials, trial_config, write_report
 from cartpole_lab.tune.runner import default_storage, open_study, tune
 from cartpole_lab.tune.space import load_space, resolve_space_path
 
+if TYPE_CHECKING:
+    import optuna
 
-def register(sub: argparse._SubParsersAction) -> None:
+
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add the ``tune`` sub-command."""
     p = sub.add_parser(
         "tune",
@@ -45,11 +50,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--save-preset", metavar="NAME", help="write the best trial into the presets file as preset NAME"
     )
-    p.add_argument("--presets-file", default=str(presets_mod.PRESETS_PATH), help=argparse.SUPPRESS)
+    p.add_argument("--presets-file", default=str(presets.PRESETS_PATH), help=argparse.SUPPRESS)
     p.set_defaults(func=run)
 
 
-def _print_trial(study, trial) -> None:
+def _print_trial(study: optuna.Study, trial: optuna.trial.FrozenTrial) -> None:
     value = "" if trial.value is None else f" objective {trial.value:.4f}"
     step = f" at {trial.last_step:,} steps" if trial.state.name == "PRUNED" and trial.last_step else ""
     print(f"trial {trial.number}: {trial.state.name.lower()}{step}{value}", flush=True)
@@ -73,7 +78,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         import optuna  # optuna: only tuning needs it
     except ImportError:
-        raise ValueError("tune: needs Optuna: pip install -e '.[tune]'") from None
+        raise ConfigError("tune: needs Optuna: pip install -e '.[tune]'") from None
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     space = load_space(args.space)
     name = args.study_name or space.name
@@ -97,10 +102,10 @@ def run(args: argparse.Namespace) -> int:
         print(f"report: {out / 'index.md'}")
     if args.save_preset:
         if not best:
-            raise ValueError(f"--save-preset: study {name!r} has no complete trial yet")
+            raise ConfigError(f"--save-preset: study {name!r} has no complete trial yet")
         b = best[0]
         space_path = resolve_space_path(args.space).as_posix()
-        path = presets_mod.save_preset(
+        path = presets.save_preset(
             args.save_preset,
             trial_config(space, b),
             description=space.description or f"tuned on {space.name}",

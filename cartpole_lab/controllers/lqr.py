@@ -8,6 +8,7 @@ import control
 import numpy as np
 
 from cartpole_lab.controllers.base import ForceController, wrap_angle
+from cartpole_lab.errors import ConfigError
 from cartpole_lab.model.linearize import linearize, linearize_discrete
 from cartpole_lab.model.params import CartPoleParams
 
@@ -23,9 +24,9 @@ def lqr_weights(q: Any, r: float) -> tuple[np.ndarray, np.ndarray]:
     q_arr = np.asarray(q, dtype=float)
     q_mat = np.diag(q_arr) if q_arr.ndim == 1 else q_arr
     if q_mat.shape != (4, 4):
-        raise ValueError(f"q: expected 4 weights or a 4x4 matrix, got shape {q_arr.shape}")
+        raise ConfigError(f"q: expected 4 weights or a 4x4 matrix, got shape {q_arr.shape}")
     if not (np.isfinite(r) and r > 0):
-        raise ValueError(f"r: expected a positive number, got {r!r}")
+        raise ConfigError(f"r: expected a positive number, got {r!r}")
     return q_mat, np.array([[float(r)]])
 
 
@@ -74,12 +75,13 @@ class LQRController(ForceController):
         super().__init__(params)
         self.Q, self.R = lqr_weights(q, r)
         self.discrete_design = discrete
-        if discrete:
-            self.plant = linearize_discrete(self.params)
-            k, p, e = control.dlqr(self.plant.A, self.plant.B, self.Q, self.R)
-        else:
-            self.plant = linearize(self.params)
-            k, p, e = control.lqr(self.plant.A, self.plant.B, self.Q, self.R)
+        self.plant = linearize_discrete(self.params) if discrete else linearize(self.params)
+        design = control.dlqr if discrete else control.lqr
+        try:
+            k, p, e = design(self.plant.A, self.plant.B, self.Q, self.R)
+        except (ValueError, np.linalg.LinAlgError) as exc:  # the solver fails on these numbers
+            text = " ".join(str(exc).split())
+            raise ConfigError(f"lqr: no gain for these physical parameters ({text})") from exc
         self.K = np.asarray(k, dtype=float).reshape(1, 4)
         self.P = np.asarray(p, dtype=float)
         self.poles = np.asarray(e)

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from cartpole_lab.errors import ConfigError
 from cartpole_lab.report import document, stats, tables
 from cartpole_lab.report.analysis import StudyAnalysis, analyse, declared_auc_budget
 from cartpole_lab.report.animation import animate_study
@@ -100,7 +101,7 @@ def build_report(
         Unknown statistic or unreadable spec.
     """
     if statistic not in stats.STATISTICS:
-        raise ValueError(f"statistic: expected one of {', '.join(stats.STATISTICS)}, got {statistic!r}")
+        raise ConfigError(f"statistic: expected one of {', '.join(stats.STATISTICS)}, got {statistic!r}")
     started = time.perf_counter()
     name, spec_path, spec, spec_text = read_spec(study)
     records = load_study_records(name, runs_dir, quick=quick)

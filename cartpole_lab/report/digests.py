@@ -30,15 +30,10 @@ SUMMARY_FILE = "report.json"
 
 
 def records_version(manifest: Mapping[str, Any]) -> str:
-    """The code version that wrote a study's records, from its manifest (``git_commit`` as the study
-    runner writes it); ``"not recorded"`` when it has none."""
-    for key in ("code_version", "git_commit", "commit", "version"):
-        value = manifest.get(key)
-        if isinstance(value, str) and value:
-            return value
-        if isinstance(value, Mapping):
-            return ", ".join(f"{k} {v}" for k, v in value.items())
-    return "not recorded"
+    """The code version that wrote a study's records: ``git_commit`` of the runner's ``study.json``;
+    ``"not recorded"`` when it has none."""
+    value = manifest.get("git_commit")
+    return value if isinstance(value, str) and value else "not recorded"
 
 
 def report_provenance(

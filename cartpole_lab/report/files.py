@@ -8,6 +8,8 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from cartpole_lab.errors import StudyFileError
+
 
 def read_spec(study: str | Path) -> tuple[str, str, dict[str, Any], str]:
     """(name, spec path, parsed spec, spec text) of a study given by TOML path, or by name (then
@@ -15,7 +17,7 @@ def read_spec(study: str | Path) -> tuple[str, str, dict[str, Any], str]:
 
     Raises
     ------
-    ValueError
+    StudyFileError
         The TOML does not parse.
     """
     path = Path(study)
@@ -24,7 +26,7 @@ def read_spec(study: str | Path) -> tuple[str, str, dict[str, Any], str]:
         try:
             data = tomllib.loads(text)
         except tomllib.TOMLDecodeError as exc:
-            raise ValueError(f"{path}: invalid TOML: {exc}") from None
+            raise StudyFileError(f"{path}: invalid TOML: {exc}") from None
         name = str(data.get("name") or path.stem)
         return name, str(path), data, text
     return str(study), "", {}, ""

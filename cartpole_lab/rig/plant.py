@@ -22,6 +22,7 @@ import pydantic
 from cartpole_lab.envs.draws import RESET_HIGH, RESET_LOW, SINGLE_NOISE_BLOCK, reset_draws
 from cartpole_lab.envs.effects import ALL, EffectsPipeline, apply_pushes
 from cartpole_lab.envs.options import Effects
+from cartpole_lab.errors import ConfigError
 from cartpole_lab.model.dynamics import SCALAR_OPS, step_components
 from cartpole_lab.model.params import CartPoleParams
 from cartpole_lab.validation import NonNegativeNumber, build, worded_errors
@@ -147,7 +148,7 @@ class SimulatedPlant:
         self.params = self.base_params
         self.effects = Effects.coerce(effects)
         if self.effects.randomize_latency is not None:
-            raise ValueError("randomize_latency: the simulated plant has a fixed actuator_latency")
+            raise ConfigError("randomize_latency: the simulated plant has a fixed actuator_latency")
         self.rig = rig if isinstance(rig, RigEffects) else RigEffects.from_dict(rig or {})
         self.rng = np.random.default_rng(seed)
         self._pipeline = EffectsPipeline(self.effects, 1, self.base_params.dt, block=SINGLE_NOISE_BLOCK)

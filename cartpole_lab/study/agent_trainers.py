@@ -38,7 +38,7 @@ from cartpole_lab.agents.build import (
     teacher_metadata,
 )
 from cartpole_lab.agents.teachers import HC_TEACHER
-from cartpole_lab.errors import TrainingDiverged
+from cartpole_lab.errors import ConfigError, TrainingDiverged
 from cartpole_lab.study.context import RunContext, TrainedAgent, selection_seed
 from cartpole_lab.study.trainers import TrainerEntry
 
@@ -203,7 +203,7 @@ def _finish(ctx: RunContext, result: Any, extra: dict[str, Any] | None = None) -
 def train_hill_climbing_run(ctx: RunContext) -> TrainedAgent:
     """One ``hill-climbing`` run."""
     if ctx.max_env_steps is not None:
-        raise ValueError("hill-climbing: max_env_steps is not supported (budget in episodes only)")
+        raise ConfigError("hill-climbing: max_env_steps is not supported (budget in episodes only)")
     agent_run = hill_climbing_run(ctx)
     ctx.raise_on_nonfinite = False
     (result,) = agent_run.train([ctx.seed], callback=_Forward([ctx]))
@@ -271,7 +271,7 @@ def train_ddqn_ensemble_runs(ctxs: list[RunContext]) -> list[TrainedAgent | Base
     for ctx, result, teacher in zip(ctxs, results, teachers, strict=True):
         try:
             out.append(_finish(ctx, result, teacher_metadata(teacher)))
-        except Exception as exc:
+        except Exception as exc:  # recorded as this seed's error (its error.json, with the traceback)
             out.append(exc)
     return out
 

@@ -32,6 +32,7 @@ from pydantic import (
 )
 
 from cartpole_lab.envs.options import EFFECT_FIELDS, PARAM_FIELDS, Effects
+from cartpole_lab.errors import StudyFileError
 from cartpole_lab.model.params import CartPoleParams
 from cartpole_lab.validation import validation_messages
 
@@ -68,7 +69,7 @@ _EFFECTS = TypeAdapter(Effects)
 _PARAMS = TypeAdapter(CartPoleParams)
 
 
-class StudySpecError(ValueError):
+class StudySpecError(StudyFileError):
     """A study file that cannot be used; ``problems`` lists one ``path: what is wrong`` per line."""
 
     def __init__(self, source: str, problems: Sequence[str]) -> None:

@@ -136,7 +136,7 @@ def test_a_pydantic_validation_error_is_a_user_error(monkeypatch, capsys) -> Non
     ("argv", "words"),
     [
         (["linearize", "--param", "pole_mass=-1"], "CartPoleParams.pole_mass: expected a positive number"),
-        (["linearize", "--param", "nope=1"], "unknown field(s) nope"),
+        (["linearize", "--param", "nope=1"], "CartPoleParams.nope: unknown key"),
         (["linearize", "--param", "gravity=1e308"], "no gain for these physical parameters"),
         (["eval", "nope", "--episodes", "2"], "unknown policy 'nope'"),
         (["eval", "lqr", "--env", "NoSuch-v0", "--episodes", "2"], "unknown environment"),

@@ -18,7 +18,7 @@ import time
 from _timing import machine
 
 from cartpole_lab.study import expand, load_study, run_study
-from cartpole_lab.study.records import comparable_records
+from cartpole_lab.study.store import comparable_records
 
 
 def main() -> None:

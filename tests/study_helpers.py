@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from cartpole_lab.study.records import comparable_records
+from cartpole_lab.study.store import comparable_records
 
 __all__ = ["MINI", "comparable_records", "write_study"]
 

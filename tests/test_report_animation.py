@@ -5,7 +5,7 @@ import pytest
 from cartpole_lab.model.params import CartPoleParams
 from cartpole_lab.policies import load_policy
 from cartpole_lab.report.animation import animate_policies, animate_study
-from cartpole_lab.report.records import load_study_records
+from cartpole_lab.report.loader import load_study_records
 from tests.report_synthetic import STUDY, write_synthetic_study
 
 

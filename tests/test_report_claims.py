@@ -31,7 +31,7 @@ from cartpole_lab.report.claims import (
     seed_values,
     signed_rank_p,
 )
-from cartpole_lab.report.records import RunRecord, StudyRecords
+from cartpole_lab.report.loader import RunRecord, StudyRecords
 from cartpole_lab.study.spec import StudySpecError, parse_study
 
 EVALS = 11

@@ -78,7 +78,7 @@ def test_a_teacher_that_costs_more_than_the_budget_has_no_area_and_says_why() ->
 
 
 def test_evaluation_env_steps_recorded_estimated_or_not_recorded() -> None:
-    from cartpole_lab.report.records import RunRecord
+    from cartpole_lab.report.loader import RunRecord
 
     def run(**cols) -> RunRecord:
         ev = {"mean_return": np.array([10.0, 20.0]), **{k: np.asarray(v, float) for k, v in cols.items()}}

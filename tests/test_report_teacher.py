@@ -22,7 +22,7 @@ from cartpole_lab.report.analysis import analyse
 from cartpole_lab.report.readme import beat_the_teacher_sentence
 from cartpole_lab.report.stats import iqm
 from cartpole_lab.report.teacher import beat_the_teacher, teacher_rows, win_lines
-from cartpole_lab.study.records import EPISODE_COLUMNS, EVALUATION_COLUMNS, FINAL_COLUMNS
+from cartpole_lab.study.store import EPISODE_COLUMNS, EVALUATION_COLUMNS, FINAL_COLUMNS
 from tests.report_synthetic import write_synthetic_study
 
 STUDY = "teach"

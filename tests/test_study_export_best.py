@@ -15,7 +15,7 @@ from cartpole_lab import load_policy
 from cartpole_lab.cli import main
 from cartpole_lab.envs import register_envs
 from cartpole_lab.evaluation import evaluate
-from cartpole_lab.study import load_study, records, run_study
+from cartpole_lab.study import load_study, run_study, store
 from cartpole_lab.study.best import (
     HELD_OUT_EPISODES,
     best_run,
@@ -91,18 +91,18 @@ def test_best_run_is_the_highest_selection_evaluation_on_the_variant(study):
 def _rewrite(run_dir: Path, evaluation_returns: list[float], final: float, final_best: float) -> None:
     """Give a complete run other periodic-evaluation returns and other final means, and recommit it
     (so its checksums verify): its selection and final scores become what the test needs."""
-    config = records.read_json(run_dir / records.CONFIG)
-    summary = records.read_json(run_dir / records.SUMMARY)
-    files = records.collect_files(run_dir)
-    rows = list(csv.DictReader(io.StringIO(files[records.EVALUATIONS].decode())))
+    config = store.read_json(run_dir / store.CONFIG)
+    summary = store.read_json(run_dir / store.SUMMARY)
+    files = store.collect_files(run_dir)
+    rows = list(csv.DictReader(io.StringIO(files[store.EVALUATIONS].decode())))
     rows = [dict(rows[i % len(rows)], eval_index=i, env_steps=1000 * (i + 1), mean_return=v)
             for i, v in enumerate(evaluation_returns)]  # fmt: skip
-    files[records.EVALUATIONS] = records.csv_bytes(rows, records.EVALUATION_COLUMNS)
+    files[store.EVALUATIONS] = store.csv_bytes(rows, store.EVALUATION_COLUMNS)
     summary["final"]["variant"]["mean_return"] = final
     summary["final_best"]["variant"]["mean_return"] = final_best
     for key in ("checksums", "config_sha256"):
         summary.pop(key, None)
-    records.commit_run(run_dir, records.RunOutcome(run_dir.name, config, files, summary))
+    store.commit_run(run_dir, store.RunOutcome(run_dir.name, config, files, summary))
 
 
 def test_export_best_picks_the_selection_winner_not_the_final_one(study, tmp_path, capsys):

@@ -13,8 +13,7 @@ from pathlib import Path
 import pytest
 
 from cartpole_lab.cli import main
-from cartpole_lab.study import RunStatus, load_study, plan, run_study
-from cartpole_lab.study import records as rec
+from cartpole_lab.study import RunStatus, load_study, plan, run_study, store
 from cartpole_lab.study.runner import BrokenRecordsError
 from tests.study_helpers import MINI, write_study
 
@@ -51,11 +50,11 @@ def _first_run(study: Path, runs_dir: Path) -> Path:
 def test_the_completion_marker_checksums_what_it_vouches_for(done_study: tuple[Path, Path]) -> None:
     study, runs_dir = done_study
     run_dir = _first_run(study, runs_dir)
-    summary = json.loads((run_dir / rec.SUMMARY).read_text())
+    summary = json.loads((run_dir / store.SUMMARY).read_text())
     assert set(summary["checksums"]) == {"config.json", "episodes.csv", "final.csv"} | (
         {"evaluations.csv"} if (run_dir / "evaluations.csv").exists() else set()
     )
-    assert rec.verify_run(run_dir) == []
+    assert store.verify_run(run_dir) == []
     assert summary["final"]  # the report's keys are still there
 
 
@@ -67,21 +66,21 @@ def test_damaged_records_are_reported_and_redone(done_study: tuple[Path, Path], 
     study, runs_dir = done_study
     run_dir = _first_run(study, runs_dir)
     if damage == "garbage":
-        (run_dir / rec.SUMMARY).write_text("garbage{{{")
+        (run_dir / store.SUMMARY).write_text("garbage{{{")
     elif damage == "empty-object":
-        (run_dir / rec.SUMMARY).write_text("{}")
+        (run_dir / store.SUMMARY).write_text("{}")
     elif damage == "deleted-final":
-        (run_dir / rec.FINAL).unlink()
+        (run_dir / store.FINAL).unlink()
     elif damage == "changed-config":
-        config = json.loads((run_dir / rec.CONFIG).read_text())
+        config = json.loads((run_dir / store.CONFIG).read_text())
         config["seed"] = 99
-        (run_dir / rec.CONFIG).write_text(json.dumps(config))
+        (run_dir / store.CONFIG).write_text(json.dumps(config))
     else:
-        (run_dir / rec.FINAL).write_text((run_dir / rec.FINAL).read_text().replace("500.0", "499.0", 1))
+        (run_dir / store.FINAL).write_text((run_dir / store.FINAL).read_text().replace("500.0", "499.0", 1))
     spec = load_study(study)
     _, status = plan(spec, runs_dir)
     assert status[run_dir.name] is RunStatus.BROKEN
-    problems = rec.verify_run(run_dir)
+    problems = store.verify_run(run_dir)
     assert problems and str(run_dir) in problems[0]
     with pytest.raises(BrokenRecordsError, match=run_dir.name):
         run_study(spec, runs_dir=runs_dir, jobs=1, redo_broken=False)
@@ -94,20 +93,20 @@ def test_damaged_records_are_reported_and_redone(done_study: tuple[Path, Path], 
 def test_study_status_names_the_broken_file(done_study: tuple[Path, Path], capsys) -> None:
     study, runs_dir = done_study
     run_dir = _first_run(study, runs_dir)
-    (run_dir / rec.SUMMARY).write_text("garbage{{{")
+    (run_dir / store.SUMMARY).write_text("garbage{{{")
     assert main(["study", "status", str(study), "--runs-dir", str(runs_dir)]) == 0
     out = capsys.readouterr().out
-    assert "1 broken" in out and f"{run_dir / rec.SUMMARY}: unreadable" in out
+    assert "1 broken" in out and f"{run_dir / store.SUMMARY}: unreadable" in out
     code = main(["study", "run", str(study), "--runs-dir", str(runs_dir), "--no-redo", "--no-report"])
     err = capsys.readouterr().err
     assert code == 2 and "do not verify" in err and len(err.strip().splitlines()) == 1
 
 
 def test_a_claimed_run_is_not_claimed_twice(tmp_path: Path) -> None:
-    first = rec.RunClaim.try_take(tmp_path, "run-a")
+    first = store.RunClaim.try_take(tmp_path, "run-a")
     assert first is not None
     code = (
-        "import sys; from pathlib import Path; from cartpole_lab.study.records import RunClaim; "
+        "import sys; from pathlib import Path; from cartpole_lab.study.store import RunClaim; "
         "c = RunClaim.try_take(Path(sys.argv[1]), 'run-a'); c and c.release(); "
         "sys.exit(0 if c is None else 1)"
     )
@@ -116,7 +115,7 @@ def test_a_claimed_run_is_not_claimed_twice(tmp_path: Path) -> None:
     first.release()
     free = subprocess.run([sys.executable, "-c", code, str(tmp_path)], cwd=ROOT, timeout=120)
     assert free.returncode == 1
-    assert not (tmp_path / rec.CLAIMS_DIR).exists()  # the last release leaves nothing behind
+    assert not (tmp_path / store.CLAIMS_DIR).exists()  # the last release leaves nothing behind
 
 
 def _cli(study: Path, runs_dir: Path, *extra: str) -> subprocess.Popen:
@@ -215,9 +214,9 @@ def test_a_runner_waits_for_a_held_run_and_takes_it_over_when_its_holder_dies(
 ) -> None:
     study, runs_dir = done_study
     run_dir = _first_run(study, runs_dir)
-    (run_dir / rec.SUMMARY).unlink()  # to be redone, but another process holds it for a while
+    (run_dir / store.SUMMARY).unlink()  # to be redone, but another process holds it for a while
     code = (
-        "import sys, time; from pathlib import Path; from cartpole_lab.study.records import RunClaim; "
+        "import sys, time; from pathlib import Path; from cartpole_lab.study.store import RunClaim; "
         "c = RunClaim.try_take(Path(sys.argv[1]), sys.argv[2]); print('held', flush=True); time.sleep(2)"
     )
     holder = subprocess.Popen(

@@ -13,8 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from cartpole_lab.study import RunStatus, expand, load_study, plan, run_study
-from cartpole_lab.study import records as rec
+from cartpole_lab.study import RunStatus, expand, load_study, plan, run_study, store
 from cartpole_lab.study.runner import make_tasks
 from tests.study_helpers import MINI, comparable_records, write_study
 
@@ -86,7 +85,7 @@ def test_records_layout_and_resume(tmp_path: Path) -> None:
     changed = run_study(load_study(write_study(tmp_path, text)), runs_dir=runs_dir, jobs=1)
     assert len(changed.completed) == 2 and all(r.startswith("search-") for r in changed.completed)
     assert len(changed.skipped) == 2 and all(r.startswith("lqr-") for r in changed.skipped)
-    assert rec.stale_run_dirs(directory, [r.run_id for r in changed.runs]) == sorted(
+    assert store.stale_run_dirs(directory, [r.run_id for r in changed.runs]) == sorted(
         r.run_id for r in result.runs if r.method == "search"
     )
 
@@ -96,10 +95,10 @@ def test_a_kill_between_two_files_never_looks_complete(
 ) -> None:
     spec = load_study(write_study(tmp_path))
     run = expand(spec)[0]
-    outcome = rec.RunOutcome(
+    outcome = store.RunOutcome(
         run.run_id, run.config, files={"final.csv": b"x\n"}, summary={"status": "complete"}
     )
-    real = rec.atomic_write_bytes
+    real = store.atomic_write_bytes
     written: list[str] = []
 
     def dies_after_config(path: Path, data: bytes) -> None:
@@ -108,12 +107,12 @@ def test_a_kill_between_two_files_never_looks_complete(
         written.append(path.name)
         real(path, data)
 
-    monkeypatch.setattr(rec, "atomic_write_bytes", dies_after_config)
+    monkeypatch.setattr(store, "atomic_write_bytes", dies_after_config)
     run_dir = tmp_path / "runs" / "mini" / run.run_id
     with pytest.raises(KeyboardInterrupt):
-        rec.commit_run(run_dir, outcome)
+        store.commit_run(run_dir, outcome)
     assert written == ["config.json"]
-    assert rec.run_status(run_dir) is RunStatus.INCOMPLETE
+    assert store.run_status(run_dir) is RunStatus.INCOMPLETE
     assert [p.name for p in run_dir.iterdir()] == ["config.json"]  # no temporary file left either
 
 

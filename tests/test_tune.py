@@ -27,7 +27,7 @@ from cartpole_lab.tune import (  # noqa: E402
     write_report,
 )
 from cartpole_lab.tune.presets import read_preset_table, toml_value  # noqa: E402
-from cartpole_lab.tune.runner import make_pruner  # noqa: E402
+from cartpole_lab.tune.search import make_pruner  # noqa: E402
 
 TINY = """
 seeds = [100, 101, 102]

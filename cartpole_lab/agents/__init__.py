@@ -18,7 +18,7 @@ from cartpole_lab.agents.greedy import LinearPolicy, QNetworkPolicy
 from cartpole_lab.agents.hill_climbing import train_hill_climbing
 from cartpole_lab.agents.io import load_ddqn, load_linear, read_metadata, save_model
 from cartpole_lab.agents.prefill import TeacherEpisodes, collect_teacher_episodes
-from cartpole_lab.agents.records import EpisodeRecord, EvaluationRecord, TrainingResult
+from cartpole_lab.agents.results import EpisodeRecord, EvaluationRecord, TrainingResult
 from cartpole_lab.agents.teachers import Teacher, make_teacher
 from cartpole_lab.errors import TrainingDiverged
 

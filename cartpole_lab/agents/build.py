@@ -45,7 +45,7 @@ from pydantic_core import InitErrorDetails
 from cartpole_lab.agents import presets
 from cartpole_lab.agents.config import DDQNConfig, HillClimbingConfig
 from cartpole_lab.agents.hill_climbing import train_hill_climbing
-from cartpole_lab.agents.records import Callback, TrainingResult
+from cartpole_lab.agents.results import Callback, TrainingResult
 from cartpole_lab.agents.teachers import HC_TEACHER, Teacher, make_teacher
 from cartpole_lab.envs.registration import DEFAULT_ENV_ID, resolve_env_id
 from cartpole_lab.errors import ConfigError

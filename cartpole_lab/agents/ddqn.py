@@ -33,7 +33,8 @@ from cartpole_lab.agents.assist import TeacherAssist
 from cartpole_lab.agents.config import DDQNConfig
 from cartpole_lab.agents.defects import SeedReportDefects
 from cartpole_lab.agents.networks import QNetworkStack, init_row, resolve_device, small_network_settings
-from cartpole_lab.agents.records import (
+from cartpole_lab.agents.replay import Batch, ReplayBuffers
+from cartpole_lab.agents.results import (
     Callback,
     EpisodeRecord,
     EvaluationRecord,
@@ -41,7 +42,6 @@ from cartpole_lab.agents.records import (
     TrainingResult,
     keeps_best,
 )
-from cartpole_lab.agents.replay import Batch, ReplayBuffers
 from cartpole_lab.controllers.base import Policy
 from cartpole_lab.envs.registration import DEFAULT_ENV_ID
 from cartpole_lab.errors import ConfigError

@@ -22,7 +22,7 @@ import numpy as np
 
 from cartpole_lab.agents.config import HillClimbingConfig
 from cartpole_lab.agents.greedy import LinearPolicy
-from cartpole_lab.agents.records import (
+from cartpole_lab.agents.results import (
     Callback,
     EpisodeRecord,
     EvaluationRecord,

@@ -35,7 +35,7 @@ import numpy as np
 
 from cartpole_lab._version import __version__
 from cartpole_lab.agents.greedy import LinearPolicy, QNetworkPolicy
-from cartpole_lab.agents.records import TrainingResult
+from cartpole_lab.agents.results import TrainingResult
 from cartpole_lab.controllers.base import Policy
 from cartpole_lab.envs.history import METADATA_KEY, observation_metadata, wrap_saved_policy
 from cartpole_lab.envs.registration import register_envs

@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from cartpole_lab._version import __version__
-from cartpole_lab.agents.records import (
+from cartpole_lab.agents.results import (
     Callback,
     EpisodeRecord,
     EvaluationRecord,

@@ -14,7 +14,7 @@ from typing import Any
 
 from cartpole_lab.agents.config import HillClimbingConfig
 from cartpole_lab.agents.hill_climbing import train_hill_climbing
-from cartpole_lab.agents.records import Callback
+from cartpole_lab.agents.results import Callback
 from cartpole_lab.controllers.base import Policy
 from cartpole_lab.controllers.delay import env_designed_options
 from cartpole_lab.model.params import CartPoleParams

@@ -13,7 +13,7 @@ from cartpole_lab.agents.presets import get_preset
 from cartpole_lab.cli import _Parser, positive_int
 from cartpole_lab.errors import UserError
 from cartpole_lab.report import build_report
-from cartpole_lab.study import StudySpecError, check_study, expand, load_study, records, run_study
+from cartpole_lab.study import StudySpecError, check_study, expand, load_study, run_study, store
 from cartpole_lab.study.best import CHECKPOINTS, export_best
 from cartpole_lab.study.preflight import preflight
 from cartpole_lab.study.runner import plan
@@ -255,7 +255,7 @@ class _RichRenderer:
 def status_rows(spec: Any, runs_dir: str | Path) -> list[dict[str, Any]]:
     """One dict per run of ``spec``: id, method, variant, seed, status, and result or error."""
 
-    directory = records.study_dir(runs_dir, spec.name, spec.is_quick)
+    directory = store.study_dir(runs_dir, spec.name, spec.is_quick)
     runs, status = plan(spec, runs_dir)
     rows = []
     for run in runs:
@@ -267,21 +267,21 @@ def status_rows(spec: Any, runs_dir: str | Path) -> list[dict[str, Any]]:
             "status": str(status[run.run_id]),
         }
         run_dir = directory / run.run_id
-        if status[run.run_id] is records.RunStatus.COMPLETE:
-            final = records.read_json(run_dir / records.SUMMARY).get("final", {})
+        if status[run.run_id] is store.RunStatus.COMPLETE:
+            final = store.read_json(run_dir / store.SUMMARY).get("final", {})
             row["detail"] = _final_text(final) if isinstance(final, dict) else ""
-        elif status[run.run_id] is records.RunStatus.BROKEN:
-            problems = records.verify_run(run_dir, run.config)
+        elif status[run.run_id] is store.RunStatus.BROKEN:
+            problems = store.verify_run(run_dir, run.config)
             row["problems"] = problems
             more = f" (+{len(problems) - 1} more)" if len(problems) > 1 else ""
             row["detail"] = f"{problems[0]}{more} (will be redone)"
-        elif status[run.run_id] is records.RunStatus.FAILED:
+        elif status[run.run_id] is store.RunStatus.FAILED:
             try:
-                err = records.read_json(run_dir / records.ERROR).get("error", {})
+                err = store.read_json(run_dir / store.ERROR).get("error", {})
                 row["detail"] = f"{err.get('type')}: {err.get('message')}"
             except (OSError, ValueError, AttributeError):
-                row["detail"] = f"{run_dir / records.ERROR}: unreadable (will be rerun)"
-        elif status[run.run_id] is records.RunStatus.INCOMPLETE:
+                row["detail"] = f"{run_dir / store.ERROR}: unreadable (will be rerun)"
+        elif status[run.run_id] is store.RunStatus.INCOMPLETE:
             row["detail"] = "started but not finished (will be rerun)"
         else:
             row["detail"] = ""
@@ -294,8 +294,8 @@ def status_cmd(args: argparse.Namespace) -> int:
 
     spec = load_study(study_path(args.study, args.studies_dir), quick=args.quick)
     rows = status_rows(spec, args.runs_dir)
-    directory = records.study_dir(args.runs_dir, spec.name, spec.is_quick)
-    stale = records.stale_run_dirs(directory, [r["run_id"] for r in rows])
+    directory = store.study_dir(args.runs_dir, spec.name, spec.is_quick)
+    stale = store.stale_run_dirs(directory, [r["run_id"] for r in rows])
     states = ("complete", "broken", "failed", "incomplete", "missing")
     counts = {s: sum(r["status"] == s for r in rows) for s in states}
     if args.json:
@@ -374,7 +374,7 @@ def list_cmd(args: argparse.Namespace) -> int:
         except UserError as exc:  # e.g. more runs than a study may have
             print(f"{path.stem:<20} INVALID: {exc}")
             continue
-        done = sum(s is records.RunStatus.COMPLETE for s in status.values())
+        done = sum(s is store.RunStatus.COMPLETE for s in status.values())
         problems = check_study(spec)
         more = f" (+{len(problems) - 1} more)" if len(problems) > 1 else ""
         state = "runnable" if not problems else f"not runnable yet: {problems[0]}{more}"

@@ -1,7 +1,7 @@
 """The report: figures, tables and claims regenerated from a study's run records.
 
 Build one with :func:`build_report` (or ``cartpole-lab report studies/NAME.toml``). The layout of
-the records is known to :mod:`cartpole_lab.report.records` only; the statistics are in
+the records is known to :mod:`cartpole_lab.report.loader` only; the statistics are in
 :mod:`cartpole_lab.report.stats`. Names are imported lazily, so ``cartpole_lab.report.stats``
 does not pull in matplotlib.
 """
@@ -15,10 +15,10 @@ _EXPORTS = {
     "BuiltReport": "build",
     "build_report": "build",
     "write_index": "readme",
-    "RunRecord": "records",
-    "StudyRecords": "records",
-    "load_run": "records",
-    "load_study_records": "records",
+    "RunRecord": "loader",
+    "StudyRecords": "loader",
+    "load_run": "loader",
+    "load_study_records": "loader",
 }
 
 __all__ = sorted(_EXPORTS)

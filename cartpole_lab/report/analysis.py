@@ -1,6 +1,6 @@
 """From run records to the report's numbers: per-run metrics, method roles and groups of runs.
 
-Every number here is computed from :class:`~cartpole_lab.report.records.StudyRecords`; the
+Every number here is computed from :class:`~cartpole_lab.report.loader.StudyRecords`; the
 statistics come from :mod:`cartpole_lab.report.stats`. A *group* is one method on one variant:
 its seeds are the runs that the statistics resample. The tables built from them are in
 :mod:`.tables`.
@@ -16,7 +16,7 @@ import numpy as np
 
 from cartpole_lab.model.params import CartPoleParams
 from cartpole_lab.report import measures, stats
-from cartpole_lab.report.records import RunRecord, StudyRecords
+from cartpole_lab.report.loader import RunRecord, StudyRecords
 from cartpole_lab.study.spec import parse_report_section
 
 EARLY_EPISODES = 50

@@ -21,7 +21,7 @@ import numpy as np
 from cartpole_lab.envs.registration import register_envs
 from cartpole_lab.model.params import CartPoleParams
 from cartpole_lab.policies import load_policy
-from cartpole_lab.report.records import RunRecord, StudyRecords
+from cartpole_lab.report.loader import RunRecord, StudyRecords
 from cartpole_lab.study.environment import make_controller
 
 logger = logging.getLogger(__name__)

@@ -30,8 +30,8 @@ from cartpole_lab.report.digests import report_provenance, write_digest
 from cartpole_lab.report.figures import Figure, all_figures
 from cartpole_lab.report.files import read_spec, write_csv
 from cartpole_lab.report.layout import ReportContext, report_blocks
+from cartpole_lab.report.loader import StudyRecords, load_study_records
 from cartpole_lab.report.readme import write_index
-from cartpole_lab.report.records import StudyRecords, load_study_records
 from cartpole_lab.report.targets import evaluate_targets
 from cartpole_lab.report.teacher import beat_the_teacher, teacher_rows
 

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from cartpole_lab.provenance import code_version, machine_description, records_staleness
-from cartpole_lab.report.records import StudyRecords
+from cartpole_lab.report.loader import StudyRecords
 
 logger = logging.getLogger(__name__)
 

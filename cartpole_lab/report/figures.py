@@ -27,7 +27,7 @@ from cartpole_lab.report.analysis import (
     learning_curves,
     metric_values,
 )
-from cartpole_lab.report.records import load_roa
+from cartpole_lab.report.loader import load_roa
 from cartpole_lab.report.tables import improvement_table
 
 FORMATS = ("png",)

@@ -32,7 +32,7 @@ from cartpole_lab.report.formatting import (
     format_value,
     format_worst_seed,
 )
-from cartpole_lab.report.records import StudyRecords
+from cartpole_lab.report.loader import StudyRecords
 from cartpole_lab.report.teacher import beat_the_teacher, win_lines
 
 Rows = Mapping[str, list[dict[str, Any]]]

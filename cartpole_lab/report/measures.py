@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from cartpole_lab.envs.registration import register_envs
-from cartpole_lab.report.records import RunRecord
+from cartpole_lab.report.loader import RunRecord
 
 SOLVE_TOLERANCE = 1e-9
 """A mean return counts as reaching the threshold within this (means of integers divided by n)."""

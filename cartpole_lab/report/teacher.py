@@ -36,7 +36,7 @@ import numpy as np
 from cartpole_lab.report import stats
 from cartpole_lab.report.analysis import Group, StudyAnalysis
 from cartpole_lab.report.formatting import format_probability
-from cartpole_lab.report.records import OWN_CONDITION
+from cartpole_lab.report.loader import OWN_CONDITION
 
 FAILING_TEACHER = 300.0
 """A plant where the teacher's mean return is below this is one where the teacher fails."""

@@ -45,7 +45,7 @@ from typing import Any
 from cartpole_lab.errors import ConfigError, RecordsError
 from cartpole_lab.evaluation import evaluate
 from cartpole_lab.policies import load_policy
-from cartpole_lab.study import records
+from cartpole_lab.study import store
 from cartpole_lab.study.environment import env_kwargs as variant_env_kwargs
 from cartpole_lab.study.runner import plan
 from cartpole_lab.study.spec import StudySpec
@@ -121,7 +121,7 @@ class BestRun:
 def selection_evaluations(run_dir: Path) -> list[dict[str, float]]:
     """A run's periodic greedy evaluations (``evaluations.csv``): ``env_steps`` and ``mean_return``
     per row, in order; rows without a finite mean return are left out."""
-    path = run_dir / records.EVALUATIONS
+    path = run_dir / store.EVALUATIONS
     if not path.is_file():
         return []
     out = []
@@ -182,16 +182,16 @@ def best_run(
         raise ConfigError(
             f"method: no agent method {method!r} (agent methods: {', '.join(agents) or 'none'})"
         )
-    directory = records.study_dir(runs_dir, spec.name, spec.is_quick)
+    directory = store.study_dir(runs_dir, spec.name, spec.is_quick)
     runs, status = plan(spec, runs_dir)
     scored: list[tuple[tuple[float, ...], Candidate, Any]] = []
     for order, run in enumerate(runs):
         if run.kind != "agent" or run.variant != variant or (method is not None and run.method != method):
             continue
-        if status[run.run_id] is not records.RunStatus.COMPLETE:
+        if status[run.run_id] is not store.RunStatus.COMPLETE:
             continue
         run_dir = directory / run.run_id
-        if not (run_dir / records.MODEL_DIR / "metadata.json").is_file():
+        if not (run_dir / store.MODEL_DIR / "metadata.json").is_file():
             continue
         evaluations = selection_evaluations(run_dir)
         score = selection_score(evaluations, checkpoint)
@@ -209,7 +209,7 @@ def best_run(
     _, top, run = scored[0]
     return BestRun(
         run.run_id, run.method, run.variant, run.seed, checkpoint, top.score,
-        directory / run.run_id / records.MODEL_DIR, len(scored), tuple(c for _, c, _ in scored), run.config,
+        directory / run.run_id / store.MODEL_DIR, len(scored), tuple(c for _, c, _ in scored), run.config,
     )  # fmt: skip
 
 

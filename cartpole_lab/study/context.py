@@ -19,7 +19,7 @@ from cartpole_lab.controllers.delay import env_designed_options
 from cartpole_lab.errors import TrainingDiverged
 from cartpole_lab.evaluation import evaluate
 from cartpole_lab.policies import load_policy
-from cartpole_lab.study import records
+from cartpole_lab.study import store
 from cartpole_lab.study.environment import design_params, env_kwargs, make_env, shaping_kwargs
 
 ProgressFn = Callable[[dict[str, Any]], None]
@@ -103,7 +103,7 @@ class RunContext:
         self.env: dict[str, Any] = config["env"]
         self.shaping: dict[str, Any] = dict(config.get("shaping", {}))
         self.run_dir = run_dir
-        self.model_dir = run_dir / records.MODEL_DIR
+        self.model_dir = run_dir / store.MODEL_DIR
         self.model_dir.mkdir(parents=True, exist_ok=True)
         self.episode_rows: list[dict[str, Any]] = []
         self.evaluation_rows: list[dict[str, Any]] = []
@@ -247,10 +247,8 @@ class RunContext:
 def write_run_files(run_dir: Path, episodes: list, evaluations: list, final: list) -> None:
     """Write a run's ``episodes.csv``, ``evaluations.csv`` and ``final.csv`` (atomically, each)."""
     run_dir.mkdir(parents=True, exist_ok=True)
-    records.atomic_write_bytes(
-        run_dir / records.EPISODES, records.csv_bytes(episodes, records.EPISODE_COLUMNS)
+    store.atomic_write_bytes(run_dir / store.EPISODES, store.csv_bytes(episodes, store.EPISODE_COLUMNS))
+    store.atomic_write_bytes(
+        run_dir / store.EVALUATIONS, store.csv_bytes(evaluations, store.EVALUATION_COLUMNS)
     )
-    records.atomic_write_bytes(
-        run_dir / records.EVALUATIONS, records.csv_bytes(evaluations, records.EVALUATION_COLUMNS)
-    )
-    records.atomic_write_bytes(run_dir / records.FINAL, records.csv_bytes(final, records.FINAL_COLUMNS))
+    store.atomic_write_bytes(run_dir / store.FINAL, store.csv_bytes(final, store.FINAL_COLUMNS))

@@ -29,7 +29,7 @@ import numpy as np
 
 from cartpole_lab.entry_points import resolve
 from cartpole_lab.evaluation import evaluate
-from cartpole_lab.study import records
+from cartpole_lab.study import store
 from cartpole_lab.study.context import ProgressFn, RunContext, TrainedAgent, write_run_files
 from cartpole_lab.study.environment import env_kwargs, make_controller
 from cartpole_lab.study.spec import OWN_CONDITION
@@ -57,7 +57,7 @@ def _per_episode_rows(result: Any) -> list[dict[str, Any]]:
 
 def _stats(result: Any) -> dict[str, Any]:
     """Deterministic summary statistics of an evaluation (wall-clock keys removed)."""
-    return {k: v for k, v in result.summary().items() if k not in records.WALL_CLOCK_COLUMNS}
+    return {k: v for k, v in result.summary().items() if k not in store.WALL_CLOCK_COLUMNS}
 
 
 def final_evaluation(

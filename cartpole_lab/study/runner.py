@@ -4,7 +4,7 @@ Backends: ``local`` (a ``ProcessPoolExecutor`` of ``jobs`` spawned processes) an
 on an existing cluster at ``address`` or on a local Ray instance). Both execute the same worker
 function (:func:`cartpole_lab.study.worker.execute_task`) with one math thread per run, so a study
 gives the same records under either backend and any ``jobs``; only wall-clock columns differ
-(:data:`cartpole_lab.study.records.WALL_CLOCK_COLUMNS`, the ``timing`` key of the summaries).
+(:data:`cartpole_lab.study.store.WALL_CLOCK_COLUMNS`, the ``timing`` key of the summaries).
 
 The library is silent: progress goes to the ``on_event`` callback as plain dicts (the CLI renders
 them with rich).
@@ -29,7 +29,7 @@ from typing import Any
 from cartpole_lab._version import __version__
 from cartpole_lab.errors import ConfigError, RecordsError
 from cartpole_lab.provenance import head_commit
-from cartpole_lab.study import records
+from cartpole_lab.study import store
 from cartpole_lab.study.expand import Run, expand
 from cartpole_lab.study.preflight import preflight
 from cartpole_lab.study.spec import StudySpec
@@ -77,11 +77,11 @@ def default_jobs() -> int:
         return os.cpu_count() or 1
 
 
-def plan(spec: StudySpec, runs_dir: str | Path = "runs") -> tuple[list[Run], dict[str, records.RunStatus]]:
+def plan(spec: StudySpec, runs_dir: str | Path = "runs") -> tuple[list[Run], dict[str, store.RunStatus]]:
     """The study's runs and the status of each on disk."""
-    directory = records.study_dir(runs_dir, spec.name, spec.is_quick)
+    directory = store.study_dir(runs_dir, spec.name, spec.is_quick)
     runs = expand(spec)
-    return runs, {r.run_id: records.run_status(directory / r.run_id, r.config) for r in runs}
+    return runs, {r.run_id: store.run_status(directory / r.run_id, r.config) for r in runs}
 
 
 def make_tasks(runs: Sequence[Run], jobs: int) -> list[list[Run]]:
@@ -118,9 +118,9 @@ def run_study(
     """Run every run of ``spec`` that is not complete yet; return what happened.
 
     Complete runs (a ``summary.json`` whose checksums and config verify, see
-    :func:`~cartpole_lab.study.records.verify_run`) are skipped; broken, failed and incomplete
+    :func:`~cartpole_lab.study.store.verify_run`) are skipped; broken, failed and incomplete
     ones are run again from scratch. Each run is claimed with a file lock before it is executed
-    (:class:`~cartpole_lab.study.records.RunClaim`): several runners on one runs directory share
+    (:class:`~cartpole_lab.study.store.RunClaim`): several runners on one runs directory share
     the work, none executes a run that another holds or has completed, and one whose runs are all
     held by others waits for them (taking over any whose runner died). A run that raises or
     reports a non-finite loss is recorded as failed (``error.json``) and the study goes on.
@@ -162,14 +162,14 @@ def run_study(
     emit = on_event or (lambda event: None)
     start = time.perf_counter()
     preflight(spec, str(spec_path) if spec_path else None)
-    directory = records.study_dir(runs_dir, spec.name, spec.is_quick)
+    directory = store.study_dir(runs_dir, spec.name, spec.is_quick)
     runs, status = plan(spec, runs_dir)
     directory.mkdir(parents=True, exist_ok=True)
-    records.write_manifest(directory, _manifest(spec, runs, spec_path))
+    store.write_manifest(directory, _manifest(spec, runs, spec_path))
     result = StudyResult(spec.name, directory, runs)
     for r in runs:
-        if status[r.run_id] is records.RunStatus.BROKEN:
-            result.broken[r.run_id] = records.verify_run(directory / r.run_id, r.config)
+        if status[r.run_id] is store.RunStatus.BROKEN:
+            result.broken[r.run_id] = store.verify_run(directory / r.run_id, r.config)
     if result.broken and not redo_broken:
         first, problems = next(iter(result.broken.items()))
         raise BrokenRecordsError(
@@ -178,8 +178,8 @@ def run_study(
         )
     for run_id, problems in result.broken.items():
         emit({"type": "run_broken", "run_id": run_id, "problems": problems})
-    result.skipped = [r.run_id for r in runs if status[r.run_id] is records.RunStatus.COMPLETE]
-    todo = [r for r in runs if status[r.run_id] is not records.RunStatus.COMPLETE]
+    result.skipped = [r.run_id for r in runs if status[r.run_id] is store.RunStatus.COMPLETE]
+    todo = [r for r in runs if status[r.run_id] is not store.RunStatus.COMPLETE]
     tasks = make_tasks(todo, jobs)
     emit(
         {
@@ -224,12 +224,12 @@ def _drive(
     jobs: int,
     emit: EventFn,
     result: StudyResult,
-    planned: dict[str, records.RunStatus],
+    planned: dict[str, store.RunStatus],
 ) -> None:
     pending = deque(tasks)
     inflight: dict[Any, list[Run]] = {}
     finished: set[str] = set()
-    claims: dict[str, records.RunClaim] = {}
+    claims: dict[str, store.RunClaim] = {}
     waiting: list[Run] = []  # held by another runner: retried until done there or free
     last_retry = time.monotonic()
 
@@ -240,18 +240,18 @@ def _drive(
             if event.get("run_id") not in finished:
                 emit(event)
 
-    def done_elsewhere(run_id: str) -> tuple[records.RunStatus, ...]:
-        if planned.get(run_id) is records.RunStatus.FAILED:
-            return (records.RunStatus.COMPLETE,)
-        return (records.RunStatus.COMPLETE, records.RunStatus.FAILED)
+    def done_elsewhere(run_id: str) -> tuple[store.RunStatus, ...]:
+        if planned.get(run_id) is store.RunStatus.FAILED:
+            return (store.RunStatus.COMPLETE,)
+        return (store.RunStatus.COMPLETE, store.RunStatus.FAILED)
 
     def claimed(task: list[Run]) -> list[Run]:
         mine = []
         for run in task:
-            claim = records.RunClaim.try_take(directory, run.run_id)
+            claim = store.RunClaim.try_take(directory, run.run_id)
             if claim is None:
                 waiting.append(run)
-            elif records.run_status(directory / run.run_id, run.config) in done_elsewhere(run.run_id):
+            elif store.run_status(directory / run.run_id, run.config) in done_elsewhere(run.run_id):
                 claim.release()  # another runner finished it (or saw it fail) since we planned
                 result.elsewhere.append(run.run_id)
                 emit({"type": "run_elsewhere", "run_id": run.run_id})
@@ -282,7 +282,7 @@ def _drive(
                 if isinstance(outcomes, BaseException):
                     outcomes = [_crashed(run, outcomes) for run in task]
                 for outcome in outcomes:
-                    records.commit_run(directory / outcome.run_id, outcome)
+                    store.commit_run(directory / outcome.run_id, outcome)
                     finished.add(outcome.run_id)
                     claims.pop(outcome.run_id).release()
                     if outcome.error is not None:
@@ -305,9 +305,9 @@ def _drive(
             claim.release()
 
 
-def _crashed(run: Run, exc: BaseException) -> records.RunOutcome:
+def _crashed(run: Run, exc: BaseException) -> store.RunOutcome:
     error = {
-        "schema": records.RECORDS_SCHEMA,
+        "schema": store.RECORDS_SCHEMA,
         "run_id": run.run_id,
         "method": run.method,
         "kind": run.kind,
@@ -316,7 +316,7 @@ def _crashed(run: Run, exc: BaseException) -> records.RunOutcome:
         "status": "failed",
         "error": {"type": type(exc).__name__, "message": f"the worker died: {exc}", "traceback": ""},
     }
-    return records.RunOutcome(run.run_id, run.config, error=error)
+    return store.RunOutcome(run.run_id, run.config, error=error)
 
 
 def _manifest(spec: StudySpec, runs: list[Run], spec_path: str | Path | None) -> dict[str, Any]:
@@ -441,7 +441,7 @@ class _LocalBackend(_Backend):
         self._queue.close()
 
 
-def _ray_task(task: list[Run], study: str, progress_queue: Any) -> list[records.RunOutcome]:
+def _ray_task(task: list[Run], study: str, progress_queue: Any) -> list[store.RunOutcome]:
 
     limit_threads()
     return execute_task(task, study, progress_queue)

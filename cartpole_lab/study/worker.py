@@ -1,7 +1,7 @@
 """The worker side of the runner: execute one task (a run, or several seeds trained together).
 
 A worker never writes into the study's records: it executes in a scratch directory and returns
-:class:`~cartpole_lab.study.records.RunOutcome` objects (files as bytes, summary or error), which
+:class:`~cartpole_lab.study.store.RunOutcome` objects (files as bytes, summary or error), which
 the driver commits. So a killed worker or driver can never leave a run that looks complete, and a
 Ray worker on another machine needs no shared filesystem.
 """
@@ -23,7 +23,7 @@ from queue import Full
 from typing import Any
 
 from cartpole_lab._version import __version__
-from cartpole_lab.study import methods, records
+from cartpole_lab.study import methods, store
 from cartpole_lab.study.expand import Run
 
 THREADS_PER_RUN = 1
@@ -95,7 +95,7 @@ def _emit(event: dict[str, Any]) -> None:
         pass
 
 
-def execute_task(runs: Sequence[Run], study: str, progress_queue: Any = None) -> list[records.RunOutcome]:
+def execute_task(runs: Sequence[Run], study: str, progress_queue: Any = None) -> list[store.RunOutcome]:
     """Execute ``runs`` (one run, or seeds of one agent method trained together) and return outcomes.
 
     Exceptions of a run (``Exception``, not ``KeyboardInterrupt``) become its ``error``; the
@@ -135,7 +135,7 @@ def _budget(run: Run) -> int | None:
 
 def _outcome(
     run: Run, run_dir: Path, result: dict | BaseException, study: str, started: float, finished: float
-) -> records.RunOutcome:
+) -> store.RunOutcome:
 
     timing = {
         "started_at": datetime.fromtimestamp(started, UTC).isoformat(timespec="seconds"),
@@ -145,7 +145,7 @@ def _outcome(
         "pid": os.getpid(),
     }
     head = {
-        "schema": records.RECORDS_SCHEMA,
+        "schema": store.RECORDS_SCHEMA,
         "run_id": run.run_id,
         "study": study,
         "method": run.method,
@@ -154,7 +154,7 @@ def _outcome(
         "seed": run.seed,
         "package_version": __version__,
     }
-    files = records.collect_files(run_dir)
+    files = store.collect_files(run_dir)
     if isinstance(result, BaseException):
         error = {
             **head,
@@ -166,8 +166,8 @@ def _outcome(
             },
             "timing": timing,
         }
-        return records.RunOutcome(run.run_id, run.config, files=files, error=error)
+        return store.RunOutcome(run.run_id, run.config, files=files, error=error)
     summary = {**head, "status": "complete", **result}
     summary["timing"] = {**timing, **result.get("timing", {})}
-    summary["files"] = sorted([*files, records.CONFIG, records.SUMMARY])
-    return records.RunOutcome(run.run_id, run.config, files=files, summary=summary)
+    summary["files"] = sorted([*files, store.CONFIG, store.SUMMARY])
+    return store.RunOutcome(run.run_id, run.config, files=files, summary=summary)

@@ -3,7 +3,7 @@
 - :mod:`~cartpole_lab.tune.space`: the search-space TOML (``studies/tune/NAME.toml``);
 - :mod:`~cartpole_lab.tune.objective`: one trial, its seeds trained together, judged by the
   aggregate normalised area under the greedy curve, pruned on intermediate values;
-- :mod:`~cartpole_lab.tune.runner`: the Optuna study (RDB storage, resume, parallel workers);
+- :mod:`~cartpole_lab.tune.search`: the Optuna study (RDB storage, resume, parallel workers);
 - :mod:`~cartpole_lab.tune.report`: ``report/tune/<study-name>/``;
 - :mod:`~cartpole_lab.tune.presets`: ``--save-preset NAME`` into the presets file.
 
@@ -12,7 +12,7 @@ Optuna is imported only inside the functions that need it.
 
 from cartpole_lab.tune.presets import PRESETS_PATH, save_preset
 from cartpole_lab.tune.report import best_trials, trial_config, write_report
-from cartpole_lab.tune.runner import default_storage, open_study, tune
+from cartpole_lab.tune.search import default_storage, open_study, tune
 from cartpole_lab.tune.space import SpaceError, TuneSpace, load_space, parse_space
 
 __all__ = [

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from cartpole_lab.agents.build import AgentRun
-from cartpole_lab.agents.records import EvaluationRecord, TrainingDiverged, TrainingResult
+from cartpole_lab.agents.results import EvaluationRecord, TrainingDiverged, TrainingResult
 from cartpole_lab.envs.registration import register_envs
 from cartpole_lab.errors import ConfigError
 from cartpole_lab.report.measures import GreedyCurve, normalised_auc, sample_efficiency, task_of

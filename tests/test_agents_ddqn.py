@@ -29,6 +29,7 @@ def test_double_dqn_target_bootstraps_truncation_and_cuts_termination():
     assert torch.allclose(y, torch.tensor([1.0, 1 + 0.9 * 30]))
 
 
+@pytest.mark.slow
 def test_manual_backward_and_adam_match_autograd():
     sizes = (4, 16, 16, 2)
     flat = init_row(sizes, torch.Generator().manual_seed(0))[None].clone()
@@ -53,6 +54,7 @@ def test_manual_backward_and_adam_match_autograd():
         assert np.allclose(mine, ref.detach().numpy(), atol=1e-6)
 
 
+@pytest.mark.slow
 def test_learns_far_above_random():
     cfg = DDQNConfig(episodes=60, epsilon_decay=0.95, eval_every=0, eval_episodes=20, stop_on_solved=False)
     result = train_ddqn(cfg, seed=0)
@@ -61,6 +63,7 @@ def test_learns_far_above_random():
     assert result.evaluations[-1].mean_return > 100 > 4 * random_mean
 
 
+@pytest.mark.slow
 def test_same_seed_same_returns_and_records():
     a, b = train_ddqn(FAST, seed=5), train_ddqn(FAST, seed=5)
     assert a.returns == b.returns
@@ -81,6 +84,7 @@ def _same(x, y):
     assert np.array_equal(x.policy.q_values(obs), y.policy.q_values(obs))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "cfg",
     [
@@ -110,6 +114,7 @@ def test_ensemble_seed_does_not_depend_on_its_neighbours(cfg):
     assert together[0].returns != together[1].returns
 
 
+@pytest.mark.slow
 def test_prefill_fills_buffer_counts_teacher_steps_and_keeps_epsilon():
     cfg = DDQNConfig(episodes=1, prefill_episodes=3, eval_episodes=2)
     lqr = load_policy("lqr")

@@ -5,6 +5,7 @@ from cartpole_lab import evaluate, load_policy
 from cartpole_lab.agents import HillClimbingConfig, LinearPolicy, train_hill_climbing
 
 
+@pytest.mark.slow
 def test_finds_a_balancing_w_on_some_seed():
     balanced = []
     for seed in range(4):

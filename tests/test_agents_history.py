@@ -3,6 +3,7 @@
 import json
 
 import numpy as np
+import pytest
 
 from cartpole_lab import evaluate, load_policy
 from cartpole_lab.agents import DDQNConfig, read_metadata, save_model, train_ddqn, train_hill_climbing
@@ -41,6 +42,7 @@ def test_models_without_history_record_none_and_load_bare(tmp_path):
     assert isinstance(loaded, HistoryPolicy) and loaded.base_dim == 4
 
 
+@pytest.mark.slow
 def test_cli_train_with_effects_then_eval_without_the_history_flag(tmp_path, capsys):
     out = tmp_path / "latency4"
     code = main(

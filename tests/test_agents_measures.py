@@ -150,6 +150,7 @@ def test_double_flag_is_validated_and_changes_training():
 # ----- the main interaction loop -----
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("as_terminal", [False, True])
 def test_main_loop_stores_time_limit_truncation_as_terminal_only_with_the_flag(as_terminal):
     cfg = DDQNConfig(episodes=8, truncation_as_terminal=as_terminal, **QUIET)
@@ -166,6 +167,7 @@ def test_main_loop_stores_time_limit_truncation_as_terminal_only_with_the_flag(a
     assert not stored[inner].any()
 
 
+@pytest.mark.slow
 def test_main_loop_epsilon_decays_per_gradient_step_with_the_flag():
     cfg = DDQNConfig(episodes=14, epsilon_decay_per_update=True, epsilon_decay=0.97, epsilon_min=0.1, **QUIET)
     trainer = _Trainer(cfg, [0], "CartPole-v1", {}, None, None, None)
@@ -221,6 +223,7 @@ def test_hill_climbing_evaluates_its_initial_w_at_episode_0():
     assert ev0.mean_return == ref.mean()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "cfg",
     [
@@ -294,6 +297,7 @@ def test_no_evaluation_no_best_checkpoint(tmp_path, capsys):
     assert "--checkpoint" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_hill_climbing_best_checkpoint_round_trip(tmp_path):
     cfg = HillClimbingConfig(episodes=60, eval_every=5, eval_episodes=3, episodes_per_candidate=1)
     result = train_hill_climbing(cfg, seed=4)

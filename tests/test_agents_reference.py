@@ -53,6 +53,7 @@ CASES = {
 }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("options", CASES.values(), ids=CASES.keys())
 def test_stacked_updates_match_the_reference_update_after_update(options):
     """Same initial weights, same minibatches: parameters within 1e-5 after each of 300 updates.
@@ -136,6 +137,7 @@ def test_row_layout_round_trip():
     assert torch.equal(row_of(net, row.numel()), row)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "options",
     [

@@ -22,6 +22,7 @@ def _pretrained(cfg):
     return trainer, start
 
 
+@pytest.mark.slow
 def test_pretrain_target_interval_syncs_the_target_every_n_pretraining_updates():
     base = FAST.replace(prefill_episodes=1, demo_buffer=True, pretrain_steps=9, margin_loss_weight=1.0)
     # Without it the per-episode target never moves during pretraining.
@@ -52,6 +53,7 @@ def _expected_step_evaluations(result, every, start):
     return due
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("prefill", [0, 2])
 def test_eval_every_steps_evaluates_after_each_multiple_teacher_steps_included(prefill):
     cfg = FAST.replace(episodes=25, eval_every=0, eval_every_steps=100, final_eval=False,
@@ -69,6 +71,7 @@ def test_eval_every_steps_evaluates_after_each_multiple_teacher_steps_included(p
     assert len(numbers) == len(set(numbers)) and {5, 10, 15, 20, 25} <= set(numbers)
 
 
+@pytest.mark.slow
 def test_linear_lr_schedule_changes_training_and_reaches_lr_final():
     cfg = DDQNConfig(lr=1e-3, lr_schedule="linear", lr_final=1e-4)
     assert cfg.lr_at(0.0) == 1e-3 and cfg.lr_at(2.0) == pytest.approx(1e-4)
@@ -81,11 +84,13 @@ def test_linear_lr_schedule_changes_training_and_reaches_lr_final():
     assert constant.returns != linear.returns
 
 
+@pytest.mark.slow
 def test_grad_clip_changes_training():
     run = FAST.replace(episodes=15, epsilon_decay=0.9, eval_every=0)
     assert train_ddqn(run, seed=0).returns != train_ddqn(run.replace(grad_clip_norm=0.1), seed=0).returns
 
 
+@pytest.mark.slow
 def test_new_options_keep_a_seed_independent_of_its_neighbours():
     cfg = FAST.replace(
         episodes=6, grad_clip_norm=1.0, lr_schedule="linear", eval_every_steps=200,
@@ -101,6 +106,7 @@ def test_new_options_keep_a_seed_independent_of_its_neighbours():
     assert all((x == y).all() for x, y in zip(a, b, strict=True))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("threshold", [30.0, 1e9])
 def test_performance_curriculum_shrinks_the_horizon_only_when_an_evaluation_reaches_the_threshold(threshold):
     cfg = FAST.replace(episodes=14, eval_every=2, guided_steps=120, guided_stages=3,
@@ -132,6 +138,7 @@ def test_performance_curriculum_needs_evaluations():
     DDQNConfig(guided_steps=50, guided_schedule="performance", eval_every=0, eval_every_steps=1000)
 
 
+@pytest.mark.slow
 def test_teacher_steps_spend_the_budget():
     # Prefill: 2 LQR episodes (1000 steps) of a 1,300-step budget leave one or so own episodes.
     cfg = FAST.replace(episodes=50, prefill_episodes=2, max_env_steps=1300)

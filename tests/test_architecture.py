@@ -167,6 +167,7 @@ def test_the_cycle_finder_finds_a_circle() -> None:
     assert _cycles({"a": {"b"}, "b": set()}) == []
 
 
+@pytest.mark.slow
 def test_no_import_circle_among_module_level_imports(structure) -> None:
     modules, imports = structure
     assert len(modules) > 50  # the walk found the package

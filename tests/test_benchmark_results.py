@@ -53,6 +53,7 @@ def test_study_sections_are_what_the_script_writes_from_the_committed_report(com
     assert sr.table(Path("report") / study, reference) in RESULTS.read_text(encoding="utf-8")
 
 
+@pytest.mark.slow
 def test_a_study_section_names_the_report_and_records_commits(tmp_path):
     sr = _study_results()
     write_synthetic_study(tmp_path / "runs")

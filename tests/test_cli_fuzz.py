@@ -246,6 +246,7 @@ def _run(argv: list[str], scratch: Path) -> tuple[int, str]:
     return code, text
 
 
+@pytest.mark.slow
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(argv=cli_args)
 def test_the_cli_never_tracebacks_or_hangs(argv: list[str], tmp_path: Path, monkeypatch) -> None:
@@ -324,6 +325,7 @@ study_doc = st.fixed_dictionaries(
 study_text = st.one_of(study_doc.map(_toml), st.sampled_from(["garbage{{{", "", "name = 1\n[[", "\x00\xff"]))
 
 
+@pytest.mark.slow
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(text=study_text, action=st.sampled_from(["check", "status", "list"]))
 def test_study_files_never_traceback_or_hang(text: str, action: str, tmp_path: Path, monkeypatch) -> None:

@@ -42,6 +42,7 @@ def test_export_c_and_json(tmp_path, capsys):
         assert load_compiled(tmp_path / "c").act([0.0, 0.0, 0.1, 0.0]) > 0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("argv", "message"),
     [

@@ -31,6 +31,7 @@ def key(k):
     pygame.event.post(pygame.event.Event(pygame.KEYDOWN, key=k, mod=0, unicode="", scancode=0))
 
 
+@pytest.mark.slow
 def test_window_opens_and_runs_a_few_hundred_frames(window):
     assert pygame.display.get_surface().get_size() == window.layout.size == (3 * 320, 240 + 32)
     assert window.run(max_frames=300) == 300
@@ -80,6 +81,7 @@ def test_speed_keys(window):
     assert window.speed == 0.25 and window.session.step_count == 2 + 1
 
 
+@pytest.mark.slow
 def test_reset_keys_noise_key_click_and_quit(window):
     s = window.session
     window.run(max_frames=50)

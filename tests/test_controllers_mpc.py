@@ -6,6 +6,7 @@ from cartpole_lab.analysis import simulate
 from cartpole_lab.controllers import MPCController
 
 
+@pytest.mark.slow
 def test_respects_force_and_track_bounds_on_every_step():
     track = 0.3
     c = MPCController(horizon=25, track_limit=track)
@@ -21,6 +22,7 @@ def test_respects_force_and_track_bounds_on_every_step():
     assert np.all(np.abs(us) <= c.force_limit + 1e-7) and np.all(np.abs(xs[:, 0, 1:]) <= track + 1e-6)
 
 
+@pytest.mark.slow
 def test_lower_force_limit():
     c = MPCController(horizon=20, force_limit=4.0)
     r = simulate(c, np.array([[0.0, 0.0, 0.15, 0.0]]), 100)
@@ -38,11 +40,13 @@ def test_warm_start_is_per_episode_and_reset():
     assert not c._warm.any()
 
 
+@pytest.mark.slow
 def test_balances_cartpole_v1_discrete():
     result = evaluate(load_policy("mpc", horizon=15), "CartPole-v1", episodes=2, seed=0)
     assert np.all(result.lengths == 500)
 
 
+@pytest.mark.slow
 def test_swing_up_mpc():
     c = load_policy("mpc-swingup", action="continuous").controller
     r = simulate(c, np.array([[0.0, 0.0, np.pi - 0.01, 0.0]]), 130, upright_angle=0.1)
@@ -62,6 +66,7 @@ def test_validation():
 # --- the real-time iteration (solver="sqp-rti") ---
 
 
+@pytest.mark.slow
 def test_rti_follows_ipopt_in_closed_loop():
     starts = np.array([[0.0, 0.0, 0.2, 0.0], [0.1, 0.3, -0.15, 0.2]])
     ref = simulate(MPCController(horizon=30), starts, 150, record=True)

@@ -12,6 +12,7 @@ from cartpole_lab.controllers import (
 NAMES = ["lqr-continuous", "energy-lqr", "mpc", "mpc-swingup", "pid"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", NAMES)
 def test_registered_and_adapted(name):
     assert name in known_policies()

@@ -10,6 +10,7 @@ from cartpole_lab.cli import main
 BALANCE = rb.BALANCE_CRITERIA
 
 
+@pytest.mark.slow
 def test_mismatch_sweep_lqr_and_mismatch_matters():
     starts = rb.balance_starts(10, np.random.default_rng(0))
     rates = rb.mismatch_sweep(load_policy("lqr"), starts, BALANCE, factors=(0.5, 1.0, 1.5))
@@ -50,6 +51,7 @@ def test_random_mismatch_and_criteria_validation():
         rb.SwingUpCriteria(steps=10, hold_steps=20)
 
 
+@pytest.mark.slow
 def test_cli_json(capsys):
     assert main(["robustness", "lqr", "--episodes", "3", "--json"]) == 0
     data = json.loads(capsys.readouterr().out)

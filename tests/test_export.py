@@ -64,6 +64,7 @@ def python_sequence(policy, states: np.ndarray) -> np.ndarray:
     return np.asarray(out)
 
 
+@pytest.mark.slow
 @needs_cc
 @pytest.mark.parametrize(("name", "kwargs"), CASES, ids=[f"{n}-{k}" for n, k in CASES])
 def test_c_export_agrees_with_python(tmp_path, name, kwargs):
@@ -140,6 +141,7 @@ def test_onnx_is_for_networks_only(tmp_path):
         export_policy("lqr", "onnx", tmp_path)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["models/ddqn-seed0", "models/hc-seed0"])
 def test_onnx_export_agrees_with_python(tmp_path, name):
     pytest.importorskip("onnx", reason="onnx is not installed (the 'export' extra)")

@@ -66,6 +66,7 @@ def test_load_policy_unknown_lists_known():
         load_policy("lqr", action="sideways")
 
 
+@pytest.mark.slow
 def test_lqr_keeps_gymnasium_cartpole_alive_100_of_100():
     """Acceptance, on Gymnasium's own environment (one env per episode, no vectorization)."""
     policy = load_policy("lqr")

@@ -80,6 +80,7 @@ def test_rk4_conserves_energy_without_force():
     np.testing.assert_allclose(total_energy(s, params), e0, rtol=0, atol=1e-8)
 
 
+@pytest.mark.slow
 def test_rk4_converges_to_fourth_order():
     params = CartPoleParams(integrator="rk4")
     s0 = np.array([0.0, 0.5, 2.0, 1.0])

@@ -31,6 +31,7 @@ DDQN = ROOT / "models" / "ddqn-seed0"
 HC = ROOT / "models" / "hc-seed0"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("name", "env_id"),
     [

@@ -45,6 +45,7 @@ def test_entry_points_refuse_what_is_not_one():
         get_trainer("cartpole_lab.nowhere:train")
 
 
+@pytest.mark.slow
 def test_names_and_saved_models_load_without_importing_anything_first(tmp_path: Path):
     # A fresh interpreter: no module is imported for its registering side effects beforehand.
     code = """

@@ -79,6 +79,7 @@ def _spec(path: Path, budget: int | None) -> Path:
     return path
 
 
+@pytest.mark.slow
 def test_declared_budget_and_no_zero_verdict_for_a_costly_teacher(tmp_path):
     # issue 21's test: the shortest run ends at step 900, the hybrid's teacher costs 2,000 steps
     write_budget_study(tmp_path / "runs")

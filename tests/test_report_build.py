@@ -63,6 +63,7 @@ def test_records_loader_reads_the_runner_layout(tmp_path):
         load_study_records("nope", tmp_path / "runs")
 
 
+@pytest.mark.slow
 def test_tables_show_exactly_the_known_values(built):
     _, report = built
     tables = report.directory / "tables"
@@ -223,6 +224,7 @@ def test_every_figure_is_a_valid_image(built):
     assert report.html is None and not (report.directory / "index.html").exists()
 
 
+@pytest.mark.slow
 def test_rebuild_of_the_same_records_gives_the_same_files(built, tmp_path):
     root, report = built
     again = build_report(STUDY, root / "runs", tmp_path / "again", animation=False)
@@ -232,6 +234,7 @@ def test_rebuild_of_the_same_records_gives_the_same_files(built, tmp_path):
             assert twin.read_bytes() == path.read_bytes(), path.name
 
 
+@pytest.mark.slow
 def test_html_is_built_on_demand_and_references_only_existing_files(built, tmp_path):
     root, _ = built
     report = build_report(STUDY, root / "runs", tmp_path / "html", animation=False, html=True)
@@ -263,6 +266,7 @@ def test_report_states_provenance_and_index(built):
     assert "## Headline" in index and "470.0 [" in index and "ddqn-report" in index
 
 
+@pytest.mark.slow
 def test_cli_quick_report_from_spec_file(tmp_path, capsys):
     write_synthetic_study(tmp_path / "runs" / "_quick", with_failure=False)
     spec = tmp_path / "synth.toml"
@@ -290,6 +294,7 @@ def test_cli_quick_report_from_spec_file(tmp_path, capsys):
     assert code == 2 and "no run records" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_several_variants_are_strata_and_panels(tmp_path):
     import shutil
 

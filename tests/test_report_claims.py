@@ -242,6 +242,7 @@ def _chance_table(rng: np.random.Generator, k: int = 30, n: int = 10) -> list[Cl
     return out
 
 
+@pytest.mark.slow
 def test_thirty_chance_comparisons_hold_none_after_holm():
     """Issue 21: a claims table with 30 chance-level comparisons yields no "held" after correction."""
     held_before = 0
@@ -262,6 +263,7 @@ def test_thirty_chance_comparisons_hold_none_after_holm():
     assert held_before >= 3
 
 
+@pytest.mark.slow
 def test_real_effects_survive_the_correction():
     rng = np.random.default_rng(7)
     raw = _chance_table(rng, k=25)

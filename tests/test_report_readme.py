@@ -67,6 +67,7 @@ def test_staleness_counts_only_training_code_commits_since_the_records(repo):
     assert "unknown" in records_staleness(made, outside)["records_stale_text"]
 
 
+@pytest.mark.slow
 def test_build_writes_the_staleness_into_provenance_and_the_header(tmp_path, monkeypatch):
     write_synthetic_study(tmp_path / "runs")
     manifest = tmp_path / "runs" / STUDY / "study.json"
@@ -193,6 +194,7 @@ def test_what_to_use_carries_the_keeping_of_the_method_it_names():
     assert "m: stability 0.42, last checkpoint 296.2 against best 500.0" in f.caveat
 
 
+@pytest.mark.slow
 def test_readme_block_is_the_findings_and_the_index_has_the_tables(tmp_path, capsys):
     from cartpole_lab.cli import main
 

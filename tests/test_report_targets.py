@@ -218,6 +218,7 @@ at_least = 5
 """
 
 
+@pytest.mark.slow
 def test_report_and_readme_state_targets_and_cost(tmp_path, capsys):
     write_synthetic_study(tmp_path / "runs")
     _add_wall_clock(tmp_path / "runs")
@@ -251,6 +252,7 @@ def test_report_and_readme_state_targets_and_cost(tmp_path, capsys):
     assert "report.targets[0].measure: expected one of" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_readme_moonshot_sentence_has_the_numbers(tmp_path):
     write_teacher_study(tmp_path / "runs")
     report = build_report(TEACH, tmp_path / "runs", tmp_path / "report")

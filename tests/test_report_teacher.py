@@ -110,6 +110,7 @@ def _row(rows: list[dict], variant: str, method: str) -> dict:
     return r
 
 
+@pytest.mark.slow
 def test_who_wins_table_scores_each_method_on_each_plant(tmp_path):
     rows = _rows(tmp_path)
     # only the plants with the teacher; the randomised learner appears on each, trained on "rand"
@@ -134,6 +135,7 @@ def test_who_wins_table_scores_each_method_on_each_plant(tmp_path):
     assert hold["hyb"]["margin"] == pytest.approx(-10.0)
 
 
+@pytest.mark.slow
 def test_who_wins_gives_the_last_checkpoint_and_the_comparisons(tmp_path):
     rows = _rows(tmp_path)
     expect = iqm(np.arange(10.0))
@@ -156,6 +158,7 @@ def test_who_wins_gives_the_last_checkpoint_and_the_comparisons(tmp_path):
     assert [m for m, r in fail2.items() if r["winner_best"]] == ["ddqn"]
 
 
+@pytest.mark.slow
 def test_moonshot_not_met_says_why(tmp_path):
     rows = _rows(tmp_path)
     answer = moonshot(rows)
@@ -178,6 +181,7 @@ def test_moonshot_not_met_says_why(tmp_path):
     assert "best controller lqr IQM 104.5" in line
 
 
+@pytest.mark.slow
 def test_moonshot_met_on_two_plants_and_needs_the_protocol(tmp_path):
     values = {m: dict(v) for m, v in VALUES.items()}
     values["hyb"]["fail2"] = (260.0, 270.0)
@@ -205,6 +209,7 @@ def _variant_values() -> dict:
     return values
 
 
+@pytest.mark.slow
 def test_moonshot_best_checkpoint_only_win_and_plants_not_tried(tmp_path):
     answer = moonshot(_rows(tmp_path, _variant_values()))
     assert answer.plants == ["fail", "fail2", "fail3"]
@@ -231,6 +236,7 @@ def test_moonshot_best_checkpoint_only_win_and_plants_not_tried(tmp_path):
     assert not entry["tried"] and entry["last"] == {"learner": "", "won": False}
 
 
+@pytest.mark.slow
 def test_readme_sentence_gives_both_checkpoints_and_the_comparisons(tmp_path):
     write_teacher_study(tmp_path / "runs", _variant_values())
     report = build_report(STUDY, tmp_path / "runs", tmp_path / "report")
@@ -254,6 +260,7 @@ def test_readme_sentence_gives_both_checkpoints_and_the_comparisons(tmp_path):
     assert "Did the teaching matter?" in text and "fail2, best checkpoint: hyb" in text
 
 
+@pytest.mark.slow
 def test_report_has_the_section_only_with_a_teacher(tmp_path):
     write_teacher_study(tmp_path / "runs")
     report = build_report(STUDY, tmp_path / "runs", tmp_path / "report")

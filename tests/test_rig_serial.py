@@ -82,6 +82,7 @@ def loop_against_rig(rig_flags, loop_flags, log, capsys):
     return rc, captured.out, captured.err, rig_err
 
 
+@pytest.mark.slow
 def test_loop_over_a_lossy_link_recovers(tmp_path, capsys):
     log = tmp_path / "run.csv"
     faults = ("--drop-bytes", "0.003", "--corrupt", "0.05", "--garbage", "0.05", "--seed", "2")
@@ -100,6 +101,7 @@ def test_loop_over_a_lossy_link_recovers(tmp_path, capsys):
     assert "250 steps" in rig_err and stop_frames(rig_err) >= 1  # resent until acknowledged
 
 
+@pytest.mark.slow
 def test_a_rig_that_goes_silent_fails_safe(tmp_path, capsys):
     log = tmp_path / "run.csv"
     rc, _, err, rig_err = loop_against_rig(("--silent-after", "40"), ("--timeout", "0.25"), log, capsys)

@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import pytest
+
 from cartpole_lab import evaluate, load_policy
 from cartpole_lab.study import check_study, load_study, run_study
 from tests.study_helpers import write_study
@@ -34,6 +36,7 @@ name = "v1"
 """
 
 
+@pytest.mark.slow
 def test_hill_climbing_and_prefilled_ddqn_run_as_study_methods(tmp_path: Path) -> None:
     spec = load_study(write_study(tmp_path, STUDY, "learners"))
     assert check_study(spec) == []

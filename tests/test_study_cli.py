@@ -31,6 +31,7 @@ evaluation = { final_episodes = 5 }
 """
 
 
+@pytest.mark.slow
 def test_run_status_list_check(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     studies = tmp_path / "studies"
     studies.mkdir()

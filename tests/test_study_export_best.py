@@ -74,6 +74,7 @@ def _run_dir(root: Path, method: str, variant: str, seed: int) -> Path:
     return d
 
 
+@pytest.mark.slow
 def test_best_run_is_the_highest_selection_evaluation_on_the_variant(study):
     root, _, spec = study
     best = best_run(spec, "lat2", root / "runs")
@@ -248,6 +249,7 @@ def test_export_best_errors_are_one_line(study, tmp_path, capsys):
     assert "run the study first" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_the_beat_the_teacher_quick_run_ships_its_best_learner(tmp_path, capsys):
     spec_path = Path(__file__).resolve().parents[1] / "studies" / "beat_the_teacher.toml"
     runs, dest = tmp_path / "runs", tmp_path / "models" / "beat-the-teacher-latency4"

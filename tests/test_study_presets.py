@@ -6,6 +6,8 @@ import itertools
 import json
 from pathlib import Path
 
+import pytest
+
 from cartpole_lab.agents import DDQNConfig
 from cartpole_lab.cli import main
 from cartpole_lab.study import check_study, expand, load_study, run_study
@@ -33,6 +35,7 @@ name = "v1"
 """
 
 
+@pytest.mark.slow
 def test_a_preset_is_resolved_into_the_run_config_and_its_keys_override(tmp_path: Path) -> None:
     spec = load_study(write_study(tmp_path, STUDY, "presets"))
     assert check_study(spec) == []
@@ -70,6 +73,7 @@ def test_a_preset_that_needs_a_teacher_says_so(tmp_path: Path) -> None:
     assert problem.startswith("methods[0].teacher") and "prefill_episodes" in problem
 
 
+@pytest.mark.slow
 def test_every_steps_evaluates_by_steps_and_only_then_enters_the_run_config(tmp_path: Path) -> None:
     assert (
         "every_steps"
@@ -89,6 +93,7 @@ def test_every_steps_evaluates_by_steps_and_only_then_enters_the_run_config(tmp_
     assert all(b // 100 > a // 100 for a, b in itertools.pairwise(steps))  # by steps, not every 3
 
 
+@pytest.mark.slow
 def test_a_trained_teacher_spends_the_study_budget(tmp_path: Path) -> None:
     text = STUDY.replace('preset = "stable"\nlr = 0.0005\nlearning_starts = 64\n', (
         'teacher = "hill-climbing"\nprefill_episodes = 1\nteacher_options = { episodes = 10 }\n'

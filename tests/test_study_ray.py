@@ -17,6 +17,7 @@ from tests.study_helpers import comparable_records, write_study
 pytestmark = pytest.mark.ray
 
 
+@pytest.mark.slow
 def test_ray_backend_gives_the_same_records_as_the_local_pool(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

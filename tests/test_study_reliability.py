@@ -59,6 +59,7 @@ def test_the_completion_marker_checksums_what_it_vouches_for(done_study: tuple[P
     assert summary["final"]  # the report's keys are still there
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "damage",
     ["garbage", "empty-object", "deleted-final", "changed-config", "changed-final"],
@@ -103,6 +104,7 @@ def test_study_status_names_the_broken_file(done_study: tuple[Path, Path], capsy
     assert code == 2 and "do not verify" in err and len(err.strip().splitlines()) == 1
 
 
+@pytest.mark.slow
 def test_a_claimed_run_is_not_claimed_twice(tmp_path: Path) -> None:
     first = rec.RunClaim.try_take(tmp_path, "run-a")
     assert first is not None
@@ -137,6 +139,7 @@ def _slow(seeds: int, marker: Path | None = None, sleep: float = 1.0) -> str:
     )
 
 
+@pytest.mark.slow
 def test_two_runners_on_one_study_share_the_runs(tmp_path: Path) -> None:
     study = write_study(tmp_path, _slow(3, sleep=1.5))
     runs_dir = tmp_path / "runs"
@@ -166,6 +169,7 @@ def _session_pids(sid: int) -> set[int]:
     return pids
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM], ids=["sigkill", "sigterm"])
 def test_workers_die_with_their_driver(tmp_path: Path, sig: signal.Signals) -> None:
@@ -210,6 +214,7 @@ def test_an_unusable_runs_dir_is_one_line(tmp_path: Path, capsys) -> None:
     assert code == 2 and len(err.strip().splitlines()) == 1 and "not a directory" in err
 
 
+@pytest.mark.slow
 def test_a_runner_waits_for_a_held_run_and_takes_it_over_when_its_holder_dies(
     done_study: tuple[Path, Path],
 ) -> None:

@@ -25,6 +25,7 @@ def rows(path: Path) -> list[dict[str, str]]:
     return list(csv.DictReader(path.open()))
 
 
+@pytest.mark.slow
 def test_records_layout_and_resume(tmp_path: Path) -> None:
     spec = load_study(write_study(tmp_path))
     runs_dir = tmp_path / "runs"
@@ -126,6 +127,7 @@ def _start_cli(study: Path, runs_dir: Path) -> subprocess.Popen:
     )
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL], ids=["ctrl-c", "sigkill"])
 def test_killing_the_runner_loses_only_the_run_in_flight(tmp_path: Path, sig: signal.Signals) -> None:
     marker = tmp_path / "started"
@@ -163,6 +165,7 @@ def test_killing_the_runner_loses_only_the_run_in_flight(tmp_path: Path, sig: si
     assert len(result.skipped) == len(complete) and not result.failed
 
 
+@pytest.mark.slow
 def test_failed_runs_are_recorded_and_the_study_goes_on(tmp_path: Path) -> None:
     text = (
         MINI.replace("seeds = 2", "seeds = 1")
@@ -199,6 +202,7 @@ nan_at = 3
     assert set(again.failed) == set(result.failed) and len(again.skipped) == 2
 
 
+@pytest.mark.slow
 def test_a_dead_worker_fails_its_runs_and_the_study_goes_on(tmp_path: Path) -> None:
     text = (
         MINI.replace("seeds = 2", "seeds = 1")
@@ -222,6 +226,7 @@ policy = "lqr"
     assert sorted(result.completed) == sorted([by_method["lqr"], by_method["search"], by_method["after"]])
 
 
+@pytest.mark.slow
 def test_same_records_with_jobs_1_and_2(tmp_path: Path) -> None:
     text = (
         MINI
@@ -243,6 +248,7 @@ noise = 0.2
     assert a == b
 
 
+@pytest.mark.slow
 def test_best_checkpoint_scored_on_the_final_episodes(tmp_path: Path) -> None:
     text = MINI.replace('trainer = "tests.study_plugins:RANDOM_SEARCH"',
                         'trainer = "tests.study_plugins:RANDOM_SEARCH"\nkeep_best = true')  # fmt: skip

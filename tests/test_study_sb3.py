@@ -132,6 +132,7 @@ def test_hyper_parameters_are_checked_against_the_algorithm() -> None:
     assert problems[0].startswith("methods[0].nsteps: unknown hyper-parameter of SB3 A2C")
 
 
+@pytest.mark.slow
 def test_train_sb3_counts_the_steps_of_every_env_copy_and_is_deterministic(tmp_path: Path) -> None:
     pytest.importorskip("stable_baselines3")
     kwargs = {"budget_steps": 400, "eval_every_steps": 200, "eval_episodes": 3, "hyperparams": {"n_envs": 4}}
@@ -158,6 +159,7 @@ def test_train_sb3_counts_the_steps_of_every_env_copy_and_is_deterministic(tmp_p
         assert np.array_equal(loaded.act_batch(obs), policy.act_batch(obs))
 
 
+@pytest.mark.slow
 def test_an_sb3_study_writes_the_agents_records(tmp_path: Path) -> None:
     pytest.importorskip("stable_baselines3")
     # quick: 1 seed, 20 final episodes (the 400-step budget kept)

@@ -47,6 +47,7 @@ def test_fixture_log_has_the_loop_schema(tmp_path):
     assert np.ptp(log.force_cmd) > 4.0  # the PRBS is in the command
 
 
+@pytest.mark.slow
 def test_recovers_masses_and_length_within_3_percent(plain_log):
     result = identify(plain_log)  # starts from CartPole-v1's constants
     assert result.converged and result.identifiable
@@ -61,6 +62,7 @@ def test_recovers_masses_and_length_within_3_percent(plain_log):
     assert result.to_params() == TRUE.replace(**{n: e.value for n, e in result.estimates.items()})
 
 
+@pytest.mark.slow
 def test_recovers_friction_within_3_percent():
     true = TRUE.replace(cart_friction=0.01)
     log, _ = make_log(true, seconds=20.0, amplitude=4.0, seed=0)
@@ -69,6 +71,7 @@ def test_recovers_friction_within_3_percent():
         assert est.value == pytest.approx(getattr(true, name), rel=0.03), name
 
 
+@pytest.mark.slow
 def test_a_missing_friction_shows_in_the_residuals(plain_log):
     true = TRUE.replace(cart_friction=0.02)
     log, _ = make_log(true, seconds=20.0, amplitude=4.0, seed=0)
@@ -77,6 +80,7 @@ def test_a_missing_friction_shows_in_the_residuals(plain_log):
     assert wrong.chi2_dof > 1.2 or np.any(wrong.residual_rms > 1.5 * good.residual_rms)
 
 
+@pytest.mark.slow
 def test_actuator_gain_and_masses_are_reported_as_not_identifiable(lagged_log):
     result = identify(lagged_log, ["cart_mass", "pole_mass", "actuator_gain", "actuator_lag"])
     assert result.force_source == "command"
@@ -92,6 +96,7 @@ def test_actuator_gain_and_masses_are_reported_as_not_identifiable(lagged_log):
     assert result.to_dict()["estimates"]["cart_mass"]["std"] is None
 
 
+@pytest.mark.slow
 def test_actuator_gain_and_lag_through_the_dynamics(lagged_log):
     result = identify(
         lagged_log,
@@ -104,6 +109,7 @@ def test_actuator_gain_and_lag_through_the_dynamics(lagged_log):
     assert result.estimates["pole_half_length"].value == pytest.approx(0.4, rel=0.03)
 
 
+@pytest.mark.slow
 def test_actuator_fitted_to_a_logged_applied_force():
     log, _ = make_log(TRUE, seconds=4.0, seed=2, gain=0.9, lag=0.05, log_applied=True)
     result = identify(log, ["pole_half_length", "actuator_gain", "actuator_lag"], initial=TRUE)
@@ -128,6 +134,7 @@ def test_validation(plain_log):
         identify(plain_log, noise_std=[1.0, 2.0])
 
 
+@pytest.mark.slow
 def test_cli_json_out_and_redesign(tmp_path, capsys):
     path = write_fixture(tmp_path / "run.csv", TRUE, seconds=10.0, amplitude=4.0, seed=3)
     out = tmp_path / "params.json"

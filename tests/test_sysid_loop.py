@@ -49,6 +49,7 @@ def test_one_log_schema_written_by_the_loop_read_by_sysid(tmp_path):
     np.testing.assert_array_equal(read_log(again).obs, log.obs)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("extra", "rig_extra"),
     [

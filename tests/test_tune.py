@@ -143,6 +143,7 @@ def test_cli_bad_space_is_one_line_exit_2(tmp_path, capsys):
 # --- the study -------------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_two_trials_write_the_sqlite_and_resume_adds_trials(tmp_path, space):
     study = tune(space, 2, _url(tmp_path))
     assert (tmp_path / "t.db").is_file()
@@ -154,6 +155,7 @@ def test_two_trials_write_the_sqlite_and_resume_adds_trials(tmp_path, space):
     assert len(tune(space, 3, _url(tmp_path)).trials) == 3  # already holds 3: runs none
 
 
+@pytest.mark.slow
 def test_objective_is_the_aggregate_auc_and_the_last_intermediate_value(tmp_path, space):
     (trial,) = tune(space, 1, _url(tmp_path)).trials
     auc = trial.user_attrs["auc"]
@@ -168,6 +170,7 @@ class _AlwaysPrune(optuna.pruners.BasePruner):
         return True
 
 
+@pytest.mark.slow
 def test_a_pruner_that_always_prunes_prunes_every_trial_at_the_first_checkpoint(tmp_path, space):
     study = tune(space, 2, _url(tmp_path), pruner=_AlwaysPrune())
     assert _states(study) == [TrialState.PRUNED] * 2
@@ -182,6 +185,7 @@ def test_median_pruner_is_the_default(space):
     assert pruner._n_startup_trials == 4 and pruner._n_warmup_steps == 100
 
 
+@pytest.mark.slow
 @pytest.mark.filterwarnings("ignore:Heartbeat of storage:UserWarning")
 def test_a_killed_trial_is_failed_and_its_parameters_retried(tmp_path, space):
     study = open_study(space, _url(tmp_path), heartbeat_interval=1, grace_period=1)
@@ -197,6 +201,7 @@ def test_a_killed_trial_is_failed_and_its_parameters_retried(tmp_path, space):
     assert done.params["lr"] == pytest.approx(lr)  # the retry of the killed trial
 
 
+@pytest.mark.slow
 def test_a_study_refuses_another_space(tmp_path, space):
     tune(space, 0, _url(tmp_path))
     other = parse_space(tiny(budget=800))
@@ -204,6 +209,7 @@ def test_a_study_refuses_another_space(tmp_path, space):
         tune(other, 1, _url(tmp_path))
 
 
+@pytest.mark.slow
 def test_teacher_steps_are_charged(tmp_path):
     data = tiny(teacher="lqr")
     data["base"] = {"hidden": [16], "demo_buffer": True}
@@ -219,6 +225,7 @@ def test_teacher_steps_are_charged(tmp_path):
 # --- report and presets ------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_report_files_name_the_best_trial(tmp_path, space, capsys):
     url = _url(tmp_path)
     args = ["tune", "unused", "--storage", url, "--study-name", "tiny", "--report-dir", str(tmp_path / "rep")]
@@ -245,6 +252,7 @@ def test_report_files_name_the_best_trial(tmp_path, space, capsys):
         assert f"figures/{png}.png" in index
 
 
+@pytest.mark.slow
 def test_report_of_an_empty_study(tmp_path, space):
     study = open_study(space, _url(tmp_path))
     folder = write_report(space, study, tmp_path / "rep")
@@ -252,6 +260,7 @@ def test_report_of_an_empty_study(tmp_path, space):
     assert json.loads((folder / "best.json").read_text())["best"] is None
 
 
+@pytest.mark.slow
 def test_save_preset_round_trips_and_keeps_other_tables(tmp_path, space):
     presets = tmp_path / "presets.toml"
     other = '# kept\n[other]\ndescription = "x"\nsource = "hand-set"\n\n[other.config]\nlr = 0.5\n'
@@ -278,6 +287,7 @@ def test_save_preset_round_trips_and_keeps_other_tables(tmp_path, space):
     assert tomllib.loads(text)["other"] == {"description": "x", "source": "hand-set", "config": {"lr": 0.5}}
 
 
+@pytest.mark.slow
 def test_cli_save_preset_creates_the_file(tmp_path, capsys):
     path = tmp_path / "tiny.toml"
     path.write_text(TINY)
@@ -297,6 +307,7 @@ def test_toml_value_round_trips(value):
     assert tomllib.loads(f"v = {toml_value(value)}")["v"] == value
 
 
+@pytest.mark.slow
 def test_parallel_jobs_share_the_storage(tmp_path, space):
     study = tune(space, 2, _url(tmp_path), jobs=2)
     trials = study.get_trials(deepcopy=False)
@@ -304,6 +315,7 @@ def test_parallel_jobs_share_the_storage(tmp_path, space):
     assert len({t.params["lr"] for t in trials}) == len(trials)  # workers seeded apart
 
 
+@pytest.mark.slow
 def test_base_preset_is_used_when_the_config_has_presets(monkeypatch, tmp_path):
     data = tiny()
     data["base"] = {"preset": "p", "hidden": [16]}
@@ -345,6 +357,7 @@ def test_save_preset_replaces_a_table_between_others(tmp_path):
         save_preset("a b", {}, description="", source="", path=presets)
 
 
+@pytest.mark.slow
 def test_an_invalid_sampled_combination_fails_its_trial_and_tuning_goes_on(tmp_path):
     # learning_starts < batch_size 32 is refused by DDQNConfig: that trial fails, the others run
     data = tiny()

@@ -131,10 +131,13 @@ class _ForceOf:
     def __call__(self, actions: np.ndarray, info: dict[str, Any]) -> np.ndarray | None:
         if "force" in info:
             return np.asarray(info["force"], dtype=np.float64)
+        forces: np.ndarray
         if self.discrete:
-            return np.where(actions == 1, self.force_mag, -self.force_mag)
+            forces = np.where(actions == 1, self.force_mag, -self.force_mag)
+            return forces
         if self.box:
-            return np.clip(actions.reshape(len(actions)), self.low, self.high)
+            forces = np.clip(actions.reshape(len(actions)), self.low, self.high)
+            return forces
         return None
 
 

@@ -266,6 +266,7 @@ def env_interface(env: Any) -> PolicyInterface:
     act_space = getattr(env, "single_action_space", None) or env.action_space
     task = getattr(inner, "task", None)
     shape = tuple(getattr(obs_space, "shape", None) or ())
+    observation: tuple[str, ...]
     if task is not None:
         observation = TRIG_OBSERVATION if task.observation == "trig" else STATE_OBSERVATION
         effects = getattr(inner, "effects", None)

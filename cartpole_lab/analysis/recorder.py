@@ -47,7 +47,8 @@ class ObservationRecorder:
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
         """Remember ``obs`` and return the wrapped policy's actions."""
         self._last.append(np.array(obs, dtype=np.float64))
-        return self.policy.act_batch(obs)
+        actions: np.ndarray = self.policy.act_batch(obs)
+        return actions
 
     def act(self, obs: np.ndarray) -> Any:
         """Action for one observation (not recorded)."""

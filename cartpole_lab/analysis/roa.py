@@ -46,12 +46,13 @@ class SuccessCriteria:
     def judge(self, summary: Any) -> np.ndarray:
         """Boolean success per episode of a :class:`~cartpole_lab.analysis.rollout.RolloutSummary`."""
         final = summary.final_state
-        return (
+        success: np.ndarray = (
             (summary.max_abs_x <= self.track_limit)
             & (summary.max_abs_theta < self.fall_angle)
             & (np.abs(final[:, 2]) <= self.settle_angle)
             & np.all(np.isfinite(final), axis=1)
         )
+        return success
 
 
 @dataclass

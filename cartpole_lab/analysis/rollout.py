@@ -161,7 +161,7 @@ def simulate(
     obs = np.empty_like(state)
     for t in range(steps):
         obs[:] = state
-        if noisy:
+        if noisy and rng is not None:  # checked above: noise needs a generator
             obs += rng.normal(size=state.shape) * noise
         u = policy_forces(policy, obs, action, table)
         effort += u * u * p.dt

@@ -157,7 +157,8 @@ class ForceController(abc.ABC):
     def saturate(self, force: np.ndarray) -> np.ndarray:
         """Clip forces to ``[-force_mag, +force_mag]``."""
         limit = self.params.force_mag
-        return np.clip(force, -limit, limit)
+        clipped: np.ndarray = np.clip(force, -limit, limit)
+        return clipped
 
     def discrete(self, forces: tuple[float, ...] | None = None) -> DiscreteForcePolicy:
         """This controller as a policy of a discrete task (default ``{0: -F, 1: +F}``)."""
@@ -201,7 +202,7 @@ class DiscreteForcePolicy:
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
         """Action indices of shape ``(N,)`` for observations of shape ``(N, 4)``."""
         u = self.controller.force_batch(state_columns(obs))
-        index = np.argmin(np.abs(u[:, None] - self.forces[None, :]), axis=1)
+        index: np.ndarray = np.argmin(np.abs(u[:, None] - self.forces[None, :]), axis=1)
         self.controller.commanded(self.forces[index])
         return index
 
@@ -231,7 +232,8 @@ class ContinuousForcePolicy:
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         """Force of shape ``(1,)``."""
-        return self.act_batch(np.asarray(obs, dtype=np.float64)[None, :])[0]
+        force: np.ndarray = self.act_batch(np.asarray(obs, dtype=np.float64)[None, :])[0]
+        return force
 
 
 def wrap_angle(theta: np.ndarray) -> np.ndarray:

@@ -139,7 +139,8 @@ class EnergySwingUpController(ForceController):
 
     def energy_error(self, obs: np.ndarray) -> np.ndarray:
         """Normalized energy error ``(E - E_up) / (m g l)`` of shape ``(N,)``: -2 hanging at rest."""
-        return (pole_energy(obs, self.params) - self._upright_energy) / self._energy_scale
+        error: np.ndarray = (pole_energy(obs, self.params) - self._upright_energy) / self._energy_scale
+        return error
 
     def swing_acceleration_command(self, obs: np.ndarray) -> np.ndarray:
         """The swing-up law's commanded cart acceleration, m/s^2, shape ``(N,)``."""

@@ -89,7 +89,8 @@ class LQRController(ForceController):
         """``V(s) = s'Ps`` for observations of shape ``(4,)`` or ``(N, 4)`` (angle wrapped)."""
         s = np.array(obs, dtype=np.float64)
         s[..., 2] = wrap_angle(s[..., 2])
-        return np.einsum("...i,ij,...j->...", s, self.P, s)
+        value: np.ndarray = np.einsum("...i,ij,...j->...", s, self.P, s)
+        return value
 
     def force_batch(self, obs: np.ndarray) -> np.ndarray:
         """Forces ``clip(-K s)`` of shape ``(N,)``."""

@@ -45,7 +45,7 @@ class SigmaDeltaDiscretePolicy(DiscreteForcePolicy):
         if self.error.shape != u.shape:
             self.error = np.zeros(u.shape)
         target = u + self.error
-        index = np.argmin(np.abs(target[:, None] - self.forces[None, :]), axis=1)
+        index: np.ndarray = np.argmin(np.abs(target[:, None] - self.forces[None, :]), axis=1)
         self.error = target - self.forces[index]
         self.controller.commanded(self.forces[index])
         return index

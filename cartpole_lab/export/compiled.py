@@ -88,7 +88,8 @@ class CompiledPolicy:
         """The action index (discrete) or the force, N (continuous) for one observation."""
         o = self._obs
         o[0], o[1], o[2], o[3] = (float(v) for v in obs)
-        return self._fn(o)
+        action: int | float = self._fn(o)
+        return action
 
     def act_sequence(self, states: np.ndarray) -> np.ndarray:
         """Outputs for ``states`` (N, 4) fed one after another (the policy's state carries over)."""

@@ -47,7 +47,8 @@ class ExportError(ValueError):
 
 
 def _floats(a: Any) -> list[Any]:
-    return np.asarray(a, dtype=np.float64).tolist()
+    values: list[Any] = np.asarray(a, dtype=np.float64).tolist()
+    return values
 
 
 def _controller_law(controller: Any) -> dict[str, Any]:

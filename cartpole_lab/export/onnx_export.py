@@ -134,7 +134,10 @@ class OnnxPolicy:
 
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
         """Greedy actions ``(N,)``."""
-        return self.session.run(["action"], {"obs": np.asarray(obs, dtype=np.float32).reshape(-1, 4)})[0]
+        actions: np.ndarray = self.session.run(
+            ["action"], {"obs": np.asarray(obs, dtype=np.float32).reshape(-1, 4)}
+        )[0]
+        return actions
 
     def act(self, obs: np.ndarray) -> int:
         """Greedy action for one observation."""

@@ -76,7 +76,8 @@ def coerce_pushes(value: str | Iterable[Any] | None) -> tuple[Push, ...]:
     if isinstance(value, str):
         return parse_pushes(value)
     pushes = []
-    for item in value:
+    items: Iterable[Any] = value  # not a string: that was parsed above
+    for item in items:
         if isinstance(item, Push):
             pushes.append(item)
             continue

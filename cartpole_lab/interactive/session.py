@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -47,9 +47,9 @@ class Panel:
     name: str
     policy: Policy
     env: CartPoleLabEnv
-    obs: np.ndarray | None = None
-    state: np.ndarray | None = None
-    noisy_obs: np.ndarray | None = None
+    obs: np.ndarray = field(default_factory=lambda: np.full(4, np.nan))  # set by every reset
+    state: np.ndarray = field(default_factory=lambda: np.full(4, np.nan))
+    noisy_obs: np.ndarray = field(default_factory=lambda: np.full(4, np.nan))
     step: int = 0
     action: Any = None
     force: float = 0.0
@@ -62,6 +62,14 @@ class Panel:
     def running(self) -> bool:
         """True until the episode terminates (the pole fell or the cart left the track)."""
         return self.status == "running"
+
+
+def _true_state(env: CartPoleLabEnv) -> np.ndarray:
+    """The env's true state (every panel's env is reset before it is stepped or shown)."""
+    state = env.state
+    if state is None:
+        raise RuntimeError("the panel's environment was stepped before its first reset")
+    return state
 
 
 def _policy_name(policy: Any) -> str:
@@ -187,7 +195,7 @@ class CompareSession:
         if callable(reset):
             reset(1)
         panel.noisy_obs = obs
-        panel.state = panel.env.state
+        panel.state = _true_state(panel.env)
         panel.obs = obs if self.noise_on else panel.env.task.observe(*panel.state)
         panel.step = 0
         panel.action = None
@@ -242,7 +250,7 @@ class CompareSession:
                 panel.env.push(impulse)
             action = panel.policy.act(panel.obs)
             obs, reward, terminated, _truncated, info = panel.env.step(action)
-            state = panel.env.state
+            state = _true_state(panel.env)
             panel.noisy_obs = obs
             panel.state = state
             panel.obs = obs if self.noise_on else panel.env.task.observe(*state)
@@ -275,7 +283,7 @@ class CompareSession:
             env = p.env
             out.append(
                 SceneState(
-                    state=tuple(float(v) for v in p.state),
+                    state=(float(p.state[0]), float(p.state[1]), float(p.state[2]), float(p.state[3])),
                     x_limit=env.task.x_limit,
                     pole_half_length=env.params.pole_half_length,
                     force=p.force,

@@ -196,6 +196,7 @@ def run_loop(
             try:
                 if k > 0:
                     reading = plant.read()
+                assert reading is not None  # the loop runs only after a successful reset
                 obs = np.asarray(reading.obs, dtype=np.float64)
                 if not np.all(np.isfinite(obs)):
                     fault = f"step {k}: the plant reported a non-finite state {obs.tolist()}"
@@ -243,8 +244,8 @@ def run_loop(
                         f"{step_ms[-1]:.4f}",
                     )
                 )
-                if k % 50 == 49:
-                    handle.flush()  # type: ignore[union-attr]  (a crash keeps all but the last rows)
+                if k % 50 == 49 and handle is not None:
+                    handle.flush()  # a crash keeps all but the last rows
             if consecutive >= max_overruns:
                 fault = f"step {k}: {consecutive} deadline misses in a row (period {period * 1e3:g} ms)"
                 break

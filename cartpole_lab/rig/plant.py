@@ -113,7 +113,8 @@ class RigEffects:
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> RigEffects:
         """Build from a mapping; unknown keys raise ``ValueError`` naming them."""
-        return _from_mapping(cls, "rig", data)
+        effects: RigEffects = _from_mapping(cls, "rig", data)
+        return effects
 
 
 RIG_FIELDS: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(RigEffects))

@@ -80,7 +80,7 @@ class ShapingContext:
         else:
             x_limit = _limit(_attribute(env, "x_threshold", CARTPOLE_X_LIMIT))
             theta_limit = _limit(_attribute(env, "theta_threshold_radians"))
-        values = {"params": params, "x_limit": x_limit, "theta_limit": theta_limit}
+        values: dict[str, Any] = {"params": params, "x_limit": x_limit, "theta_limit": theta_limit}
         unknown = sorted(set(overrides) - set(values))
         if unknown:
             raise ValueError(f"unknown context option(s) {', '.join(unknown)}; known are {', '.join(values)}")

@@ -58,7 +58,8 @@ class UprightCentredBonus(Bonus):
         else:
             upright = np.maximum(0.0, 1.0 - np.abs(s[:, 2]) / self.theta_limit)
         centred = np.maximum(0.0, 1.0 - np.abs(s[:, 0]) / self.x_limit)
-        return self.upright_weight * upright + self.centre_weight * centred
+        bonus: np.ndarray = self.upright_weight * upright + self.centre_weight * centred
+        return bonus
 
     def one(self, obs: np.ndarray) -> float:
         """The bonus of one observation, in float arithmetic."""
@@ -113,4 +114,5 @@ class HuberBonus(Bonus):
         a = np.abs(s / self.scales)
         d = self.delta
         huber = np.where(a <= d, 0.5 * a * a, d * (a - 0.5 * d))
-        return -self.weight * huber.mean(axis=1)
+        penalty: np.ndarray = -self.weight * huber.mean(axis=1)
+        return penalty

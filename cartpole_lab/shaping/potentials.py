@@ -76,7 +76,8 @@ class LyapunovPotential(Potential):
         """The Lyapunov function ``V(s) = s'Ps`` (angle wrapped), shape ``(N,)``."""
         s = np.array(as_batch(obs), dtype=np.float64, copy=True)  # as_batch may return obs itself
         s[:, 2] = wrap_angle(s[:, 2])
-        return np.einsum("ni,ni->n", s @ self.P, s)
+        value: np.ndarray = np.einsum("ni,ni->n", s @ self.P, s)
+        return value
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         """``-c V(s)``."""
@@ -129,7 +130,8 @@ class EnergyPotential(Potential):
         phi = -self.scale * np.abs(pole_energy(s, self.params) - self.e_up) / self.e_up
         if self.cart_weight:
             phi = phi - self.cart_weight * (s[:, 0] / self.x_ref) ** 2
-        return phi
+        potential: np.ndarray = phi
+        return potential
 
     def one(self, obs: np.ndarray) -> float:
         """``Phi`` of one observation."""
@@ -212,10 +214,13 @@ class BarrierPotential(Potential):
         """``B(h_i(s))`` of each limit, shape ``(N, number of limits)``."""
         z = as_batch(obs)[:, self.columns] / self.limits
         h = np.maximum(1.0 - z * z, 0.0)  # capped on the limit: beyond it only terminal states
+        barrier: np.ndarray
         if self.form == "exp":
             k = self.sharpness
-            return np.expm1(k * (1.0 - h)) / math.expm1(k)
-        return np.log(np.maximum(h, self.eps)) / math.log(self.eps)
+            barrier = np.expm1(k * (1.0 - h)) / math.expm1(k)
+        else:
+            barrier = np.log(np.maximum(h, self.eps)) / math.log(self.eps)
+        return barrier
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         """``-scale * sum_i w_i B(h_i(s))``."""

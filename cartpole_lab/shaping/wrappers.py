@@ -36,13 +36,15 @@ class ShapedReward(gym.Wrapper):
         self.shaping = shaping
         self._carried = 0.0
 
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict]:
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[Any, dict[str, Any]]:
         """Reset the environment and the carried potential."""
         obs, info = self.env.reset(seed=seed, options=options)
         self._carried = self.shaping.start_one(obs)
         return obs, info
 
-    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict]:
+    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         """Step; the reward is ``original + shaping``."""
         obs, reward, terminated, truncated, info = self.env.step(action)
         shaping, self._carried = self.shaping.term_one(self._carried, obs, bool(terminated))
@@ -86,9 +88,10 @@ class ShapedRewardVector(VectorWrapper):
 
     def reset(
         self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None
-    ) -> tuple[Any, dict]:
+    ) -> tuple[Any, dict[str, Any]]:
         """Reset (all, or the environments of ``options["reset_mask"]``) and their potentials."""
-        obs, info = self.env.reset(seed=seed, options=options)
+        # a list of seeds is what gymnasium's vector envs take, though VectorEnv.reset is annotated int
+        obs, info = self.env.reset(seed=seed, options=options)  # type: ignore[arg-type]
         start = self.shaping.start(np.asarray(obs))
         mask = None if options is None else options.get("reset_mask")
         if mask is None:
@@ -100,7 +103,7 @@ class ShapedRewardVector(VectorWrapper):
             self._autoreset[mask] = False
         return obs, info
 
-    def step(self, actions: Any) -> tuple[Any, np.ndarray, np.ndarray, np.ndarray, dict]:
+    def step(self, actions: Any) -> tuple[Any, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """Step all environments; the rewards are ``original + shaping``."""
         obs, reward, terminated, truncated, info = self.env.step(actions)
         obs_arr = np.asarray(obs)

@@ -244,7 +244,7 @@ class RunContext:
         write_run_files(self.run_dir, self.episode_rows, self.evaluation_rows, [])
 
 
-def write_run_files(run_dir: Path, episodes: list, evaluations: list, final: list) -> None:
+def write_run_files(run_dir: Path, episodes: list[Any], evaluations: list[Any], final: list[Any]) -> None:
     """Write a run's ``episodes.csv``, ``evaluations.csv`` and ``final.csv`` (atomically, each)."""
     run_dir.mkdir(parents=True, exist_ok=True)
     records.atomic_write_bytes(

@@ -59,7 +59,7 @@ def run_id_for(config: dict[str, Any]) -> str:
 
 def resolve_env(env: EnvSpec) -> dict[str, Any]:
     """The environment of a variant or condition with full physical parameters."""
-    plant = env.params.model_dump(exclude_none=True) if env.params is not None else {}
+    plant: dict[str, Any] = env.params.model_dump(exclude_none=True) if env.params is not None else {}
     params = CartPoleParams(**plant)
     if env.design_params is not None:
         design = CartPoleParams(**env.design_params.model_dump(exclude_none=True))
@@ -105,7 +105,7 @@ def count_runs(spec: StudySpec) -> int:
 def resolve_options(method: Any) -> dict[str, Any]:
     """A method's options as they will run: an agent trainer's ``resolve`` hook applied (the
     ``ddqn`` trainer fills in a ``preset``'s values), so the run's config records what ran."""
-    options = method.options
+    options: dict[str, Any] = method.options
     if method.kind != "agent":
         return options
     try:
@@ -113,7 +113,10 @@ def resolve_options(method: Any) -> dict[str, Any]:
     except ValueError:  # preflight reports an unknown trainer
         return options
     resolve = getattr(entry, "resolve", None)
-    return resolve(options) if resolve is not None else options
+    if resolve is None:
+        return options
+    resolved: dict[str, Any] = resolve(options)
+    return resolved
 
 
 def expand(spec: StudySpec) -> list[Run]:

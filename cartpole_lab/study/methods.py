@@ -91,7 +91,9 @@ def final_evaluation(
     return rows, stats, seconds
 
 
-def execute_controller(config: Mapping[str, Any], run_dir: Path, progress: ProgressFn | None = None) -> dict:
+def execute_controller(
+    config: Mapping[str, Any], run_dir: Path, progress: ProgressFn | None = None
+) -> dict[str, Any]:
     """Evaluate a controller: ``final.csv`` (and header-only training files); returns the summary."""
     policy = make_controller(config)
     rows, stats, seconds = final_evaluation(policy, config, progress)
@@ -99,7 +101,9 @@ def execute_controller(config: Mapping[str, Any], run_dir: Path, progress: Progr
     return {"final": stats, "timing": {"evaluation_seconds": seconds}}
 
 
-def execute_agent(config: Mapping[str, Any], run_dir: Path, progress: ProgressFn | None = None) -> dict:
+def execute_agent(
+    config: Mapping[str, Any], run_dir: Path, progress: ProgressFn | None = None
+) -> dict[str, Any]:
     """Train with the run's trainer, then evaluate the greedy policy; returns the summary."""
     entry = get_trainer(config["trainer"])
     ctx = RunContext(config, run_dir, progress)
@@ -111,7 +115,9 @@ def execute_agent(config: Mapping[str, Any], run_dir: Path, progress: ProgressFn
     return finish_agent(ctx, trained, progress)
 
 
-def finish_agent(ctx: RunContext, trained: TrainedAgent, progress: ProgressFn | None = None) -> dict:
+def finish_agent(
+    ctx: RunContext, trained: TrainedAgent, progress: ProgressFn | None = None
+) -> dict[str, Any]:
     """Final evaluation and records of a trained run; returns the summary."""
     rows, stats, seconds = final_evaluation(trained.policy, ctx.config, progress)
     best_stats = None
@@ -142,15 +148,18 @@ SB3_EXECUTOR = "cartpole_lab.study.sb3_trainer:execute_sb3"
 study package does not import the agents to list or check anything else)."""
 
 
-def execute_sb3(config: Mapping[str, Any], run_dir: Path, progress: ProgressFn | None = None) -> dict:
+def execute_sb3(
+    config: Mapping[str, Any], run_dir: Path, progress: ProgressFn | None = None
+) -> dict[str, Any]:
     """Train a Stable-Baselines3 algorithm, then evaluate its greedy policy like an agent's
     (:func:`cartpole_lab.study.sb3_trainer.execute_sb3`); returns the summary."""
-    return resolve(SB3_EXECUTOR)(config, run_dir, progress)
+    summary: dict[str, Any] = resolve(SB3_EXECUTOR)(config, run_dir, progress)
+    return summary
 
 
 def execute_agent_ensemble(
     configs: Sequence[Mapping[str, Any]], run_dirs: Sequence[Path], progress: ProgressFn | None = None
-) -> list[dict | BaseException]:
+) -> list[dict[str, Any] | BaseException]:
     """Train several seeds of one agent method together (the trainer's ``train_ensemble``)."""
     entry = get_trainer(configs[0]["trainer"])
     ctxs = [RunContext(c, d, progress) for c, d in zip(configs, run_dirs, strict=True)]
@@ -163,7 +172,7 @@ def execute_agent_ensemble(
                 results.append(exc)
     else:
         results = list(entry.train_ensemble(ctxs))
-    out: list[dict | BaseException] = []
+    out: list[dict[str, Any] | BaseException] = []
     for ctx, res in zip(ctxs, results, strict=True):
         if isinstance(res, BaseException):
             ctx.write_partial()
@@ -176,7 +185,7 @@ def execute_agent_ensemble(
     return out
 
 
-MethodKind = Callable[[Mapping[str, Any], Path, ProgressFn | None], dict]
+MethodKind = Callable[[Mapping[str, Any], Path, ProgressFn | None], dict[str, Any]]
 
 
 METHOD_KINDS: dict[str, MethodKind] = {

@@ -8,7 +8,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from pydantic import ValidationError
+from pydantic import BaseModel, ValidationError
 
 from cartpole_lab.controllers.base import STATE_OBSERVATION, PolicyInterface
 from cartpole_lab.entry_points import resolve
@@ -121,12 +121,13 @@ def check_study(spec: StudySpec) -> list[str]:
             problems.extend(_fit_problems(path, method, None, spec, interfaces))
             if entry.validate is None:
                 continue
-            model = entry.validate if isinstance(entry.validate, type) else None
+            validate = entry.validate
+            model = validate if isinstance(validate, type) and issubclass(validate, BaseModel) else None
             try:
                 if model is not None:
                     model.model_validate(method.options)
-                else:
-                    entry.validate(method.options)
+                elif not isinstance(validate, type):
+                    validate(method.options)
             except ValidationError as exc:
                 problems.extend(validation_messages(exc, prefix=path, model=model))
             except (ValueError, TypeError) as exc:

@@ -69,7 +69,9 @@ def method_problems(algo: str, options: Mapping[str, Any], max_env_steps: int | 
     return problems
 
 
-def execute_sb3(config: Mapping[str, Any], run_dir: Path, progress: ProgressFn | None = None) -> dict:
+def execute_sb3(
+    config: Mapping[str, Any], run_dir: Path, progress: ProgressFn | None = None
+) -> dict[str, Any]:
     """Train and evaluate one ``sb3`` run (the kind's executor); returns the summary."""
     ctx = RunContext(config, run_dir, progress)
     try:

@@ -90,7 +90,8 @@ def get_trainer(name: str) -> TrainerEntry:
     if name in _TRAINERS:
         return _TRAINERS[name]
     if name in BUILTIN_TRAINERS:
-        return resolve(BUILTIN_TRAINERS[name])
+        builtin: TrainerEntry = resolve(BUILTIN_TRAINERS[name])
+        return builtin
     if ":" in name:
         try:
             obj = resolve(name)

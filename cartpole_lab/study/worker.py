@@ -57,7 +57,7 @@ def die_with_parent() -> None:
     """
     from multiprocessing import forkserver
 
-    server = getattr(forkserver, "_forkserver", None)
+    server: Any = getattr(forkserver, "_forkserver", None)
     alive = getattr(server, "_forkserver_alive_fd", None)
     if alive is not None:
         with contextlib.suppress(OSError):
@@ -112,7 +112,7 @@ def execute_task(runs: Sequence[Run], study: str, progress_queue: Any = None) ->
             d.mkdir()
         for run in runs:
             _emit({"type": "run_started", "run_id": run.run_id, "episodes": _budget(run)})
-        results: list[dict | BaseException]
+        results: list[dict[str, Any] | BaseException]
         try:
             if len(runs) > 1:
                 results = methods.execute_agent_ensemble(configs, dirs, _emit)
@@ -133,7 +133,12 @@ def _budget(run: Run) -> int | None:
 
 
 def _outcome(
-    run: Run, run_dir: Path, result: dict | BaseException, study: str, started: float, finished: float
+    run: Run,
+    run_dir: Path,
+    result: dict[str, Any] | BaseException,
+    study: str,
+    started: float,
+    finished: float,
 ) -> records.RunOutcome:
 
     timing = {

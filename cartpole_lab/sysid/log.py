@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cartpole_lab.rig.loop import LOG_COLUMNS  # the loop owns the log it writes
+from cartpole_lab.rig.loop import LOG_COLUMNS as LOG_COLUMNS  # re-exported: the loop owns the log it writes
 
 STATE_COLUMNS: tuple[str, ...] = ("x_m", "x_dot_m_s", "theta_rad", "theta_dot_rad_s")
 """The four state columns: the observation the plant reported at each step."""

@@ -107,4 +107,5 @@ def read_preset_table(name: str, path: str | Path = PRESETS_PATH) -> dict[str, A
     data = tomllib.loads(Path(path).read_text(encoding="utf-8"))
     if name not in data:
         raise ValueError(f"{path}: no preset {name!r}")
-    return data[name]
+    table: dict[str, Any] = data[name]
+    return table

@@ -160,7 +160,7 @@ def write_report(
     space: TuneSpace, study: Any, out_dir: str | Path = REPORT_DIR, command: str | None = None
 ) -> Path:
     """Write ``out_dir/<study-name>/`` (index.md, trials.csv, best.json, figures); returns the folder."""
-    out = Path(out_dir) / study.study_name
+    out: Path = Path(out_dir) / study.study_name
     out.mkdir(parents=True, exist_ok=True)
     counts = _states(study)
     best = best_trials(study)

@@ -66,7 +66,9 @@ def make_storage(
     with warnings.catch_warnings():  # heartbeats are "experimental" in Optuna's wording
         warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
         if hasattr(storages, "RetryHeartbeatStaleTrialCallback"):  # Optuna >= 4.9
-            retry = {"heartbeat_stale_trial_callback": storages.RetryHeartbeatStaleTrialCallback(max_retry=1)}
+            retry: dict[str, Any] = {
+                "heartbeat_stale_trial_callback": storages.RetryHeartbeatStaleTrialCallback(max_retry=1)
+            }
         else:
             retry = {"failed_trial_callback": storages.RetryFailedTrialCallback(max_retry=1)}
         return storages.RDBStorage(
@@ -234,7 +236,7 @@ def tune(
     return study
 
 
-def _optimize(study: Any, space: TuneSpace, trials: int, remaining: int, callbacks: list) -> None:
+def _optimize(study: Any, space: TuneSpace, trials: int, remaining: int, callbacks: list[Any]) -> None:
     """Run trials until the study holds ``trials`` finished ones.
 
     A failed trial (diverged, or an invalid sampled combination) does not count as finished, so
@@ -260,7 +262,14 @@ def _optimize(study: Any, space: TuneSpace, trials: int, remaining: int, callbac
 
 
 def _worker(
-    space_data: dict, url: str, name: str, trials: int, remaining: int, index: int, heartbeat: int, grace: int
+    space_data: dict[str, Any],
+    url: str,
+    name: str,
+    trials: int,
+    remaining: int,
+    index: int,
+    heartbeat: int,
+    grace: int,
 ) -> None:
     """One process of a parallel run (its own sampler seed ``seed + index``)."""
     space = TuneSpace.model_validate(space_data)

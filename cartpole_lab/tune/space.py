@@ -202,7 +202,8 @@ class TuneSpace(_Strict):
             make = getattr(DDQNConfig, "preset", None)
             if make is None:
                 raise ValueError(f"base.preset = {preset!r}: this version has no DDQNConfig presets")
-            return make(preset, **values)
+            config: DDQNConfig = make(preset, **values)
+            return config
         return DDQNConfig(**values)
 
     def forced(self) -> dict[str, Any]:

@@ -16,6 +16,7 @@ def test_finds_a_balancing_w_on_some_seed():
     assert any(balanced), "no seed's best W balanced 500 steps on all 20 evaluation episodes"
 
 
+@pytest.mark.slow
 def test_records_and_determinism():
     cfg = HillClimbingConfig(episodes=40, episodes_per_candidate=2, eval_every=20, eval_episodes=3)
     seen = []
@@ -30,6 +31,7 @@ def test_records_and_determinism():
     assert [e.episode for e in a.evaluations][:3] == [0, 20, 40] or a.solved_at_episode is not None
 
 
+@pytest.mark.slow
 def test_report_judging_on_one_episode_is_available():
     # episodes_per_candidate=1 is the report's behaviour (defect 5): one episode per candidate.
     result = train_hill_climbing(HillClimbingConfig(episodes=30, episodes_per_candidate=1), seed=0)

@@ -76,6 +76,7 @@ def test_corrupted_and_mismatched_files_raise_policy_load_error(tmp_path, ddqn_r
         load_policy(path)
 
 
+@pytest.mark.slow
 def test_cli_train_then_eval(tmp_path, capsys):
     out = tmp_path / "hc"
     code = main(["train", "hill-climbing", "--episodes", "20", "--seed", "1", "--out", str(out), "--json"])

@@ -108,6 +108,7 @@ def _flat_order(trainer):
     return lambda g: torch.cat([g[o : o + math.prod(s)] for o, s in trainer.stack.net.entries])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("double", "right", "wrong"),
     [(True, _double, (_swapped, _dqn)), (False, _dqn, (_double, _swapped))],
@@ -192,6 +193,7 @@ def test_main_loop_epsilon_decays_per_episode_by_default():
 # ----- evaluation at episode 0, the best checkpoint, and evaluations without side effects -----
 
 
+@pytest.mark.slow
 def test_ddqn_evaluates_at_episode_0_with_teacher_steps_charged():
     cfg = DDQNConfig(episodes=2, prefill_episodes=2, eval_every=2, eval_episodes=2, stop_on_solved=False)
     result = train_ddqn(cfg, seed=0, teacher=load_policy("lqr"), charge_steps=7)
@@ -254,6 +256,7 @@ def _first_best(result):
     return result.evaluations[means.index(max(means))]
 
 
+@pytest.mark.slow
 def test_ddqn_best_checkpoint_is_kept_saved_and_loaded(tmp_path):
     cfg = DDQNConfig(episodes=16, eval_every=2, eval_episodes=3, epsilon_decay=0.8, stop_on_solved=False)
     result = train_ddqn(cfg, seed=1)

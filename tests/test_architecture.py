@@ -175,6 +175,7 @@ def test_no_import_circle_among_module_level_imports(structure) -> None:
     assert cycles == [], "import circles: " + "; ".join(" -> ".join(c) for c in cycles)
 
 
+@pytest.mark.slow
 def test_function_level_imports_of_the_project_say_why_they_are_lazy(structure) -> None:
     modules, imports = structure
     unexplained = []

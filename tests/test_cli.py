@@ -36,6 +36,7 @@ def test_linearize_params_and_discrete(capsys):
     assert all(abs(complex(*z)) < 1 for z in data["lqr"]["closed_loop_poles"])
 
 
+@pytest.mark.slow
 def test_eval_json(capsys):
     code, out, _ = run(capsys, "eval", "lqr", "--episodes", "5", "--seed", "3", "--json")
     assert code == 0

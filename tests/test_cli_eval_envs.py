@@ -17,6 +17,7 @@ def test_eval_each_env_picks_the_adapter(env, capsys):
     assert {"mean_control_effort", "max_abs_x", "max_abs_theta", "held_upright"} <= set(summary)
 
 
+@pytest.mark.slow
 def test_eval_with_effect_flags(capsys):
     argv = [
         "eval", "lqr", "--env", "balance", "--episodes", "5", "--json",

@@ -62,6 +62,7 @@ def test_hill_climbing_has_no_preset(tmp_path, capsys):
     assert "--preset" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("teacher", ["pid", "energy-lqr", "saved-model"])
 def test_prefill_takes_any_named_teacher(tmp_path, capsys, teacher):
     if teacher == "saved-model":
@@ -75,6 +76,7 @@ def test_prefill_takes_any_named_teacher(tmp_path, capsys, teacher):
     assert summary["env_steps"] > summary["teacher_steps"]
 
 
+@pytest.mark.slow
 def test_a_trained_teacher_is_charged_to_the_budget(tmp_path, capsys):
     """hill-climbing trained in the run: its steps count in env_steps, teacher_steps and the budget."""
     summary, meta = _train(

@@ -55,6 +55,7 @@ def run_cli(capsys, *argv):
     return code, out.out, out.err
 
 
+@pytest.mark.slow
 def test_cli_saves_a_gif_with_the_expected_frames_and_panels(tmp_path, capsys):
     path = tmp_path / "out.gif"
     code, out, err = run_cli(

@@ -59,6 +59,7 @@ def test_arrow_key_pushes_every_cart_the_same_way_at_that_step(window):
     assert all(p.last_push["cart"] == pytest.approx(-0.4) for p in window.session.panels if p.running)
 
 
+@pytest.mark.slow
 def test_pause_stops_the_clock_and_space_resumes(window):
     window.run(max_frames=10)
     states = window.session.states().copy()

@@ -90,6 +90,7 @@ def _switches(controller, noise, seed=1):
     return np.abs(np.diff(np.array(rec.modes, dtype=int), axis=0)).sum(axis=0)
 
 
+@pytest.mark.slow
 def test_hysteresis_prevents_chattering():
     c = EnergySwingUpController()
     # synthetic: V(s) oscillates around catch_level; with hysteresis the mode flips only once

@@ -7,6 +7,7 @@ from cartpole_lab import evaluate, load_policy
 from cartpole_lab.analysis import ObservationRecorder
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("env_id", "action", "forces"),
     [

@@ -75,6 +75,7 @@ def test_rti_follows_ipopt_in_closed_loop():
     np.testing.assert_allclose(rti.states, ref.states, atol=1e-4)
 
 
+@pytest.mark.slow
 def test_rti_respects_force_and_track_bounds():
     track = 0.3
     c = MPCController(horizon=25, track_limit=track, solver="sqp-rti")
@@ -96,6 +97,7 @@ def test_rti_qp_solvers_agree(qp_solver):
     )
 
 
+@pytest.mark.slow
 def test_rti_swings_up():
     c = load_policy("mpc-swingup-rti", action="continuous").controller
     assert c.solver == "sqp-rti" and c.horizon == 60

@@ -52,6 +52,7 @@ def test_map_shape_and_criteria():
         region_of_attraction(object(), action="bogus", thetas=np.zeros(1), theta_dots=np.zeros(1))
 
 
+@pytest.mark.slow
 def test_cli_writes_png_and_data(tmp_path, capsys):
     out = tmp_path / "roa"
     code = main(["roa", "lqr", "--out", str(out), "--n-theta", "7", "--n-theta-dot", "5", "--steps", "100"])

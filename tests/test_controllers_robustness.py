@@ -34,6 +34,7 @@ def test_noise_and_push_sweeps_degrade():
     assert pushes[0] == 1.0 and pushes[1] == 0.0
 
 
+@pytest.mark.slow
 def test_swingup_recovers_from_a_push():
     starts = rb.hanging_starts(6, np.random.default_rng(3))
     crit = rb.SwingUpCriteria()
@@ -42,6 +43,7 @@ def test_swingup_recovers_from_a_push():
     assert np.all(rates == 1.0)  # knocked over, it swings up again
 
 
+@pytest.mark.slow
 def test_random_mismatch_and_criteria_validation():
     starts = rb.balance_starts(8, np.random.default_rng(4))
     assert rb.random_mismatch(load_policy("lqr"), starts, BALANCE, np.random.default_rng(5)) == 1.0

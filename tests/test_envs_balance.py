@@ -37,6 +37,7 @@ def _policies():
     }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("policy_name", ["random", "lqr", "lqr-with-mistakes"])
 @pytest.mark.parametrize("unwrapped", [False, True])
 def test_whole_episodes_equal_cartpole_v1(policy_name, unwrapped):

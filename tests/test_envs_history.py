@@ -180,6 +180,7 @@ def test_wrap_saved_policy_from_metadata():
     assert isinstance(wrapped, HistoryPolicy) and wrapped.base_dim == 4 and wrapped.k == 3
 
 
+@pytest.mark.slow
 def test_controllers_read_the_state_columns_of_a_history_observation():
     lqr = load_policy("lqr")
     plain = evaluate(lqr, "balance", episodes=10, seed=0, actuator_latency=3)

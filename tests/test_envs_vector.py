@@ -25,6 +25,7 @@ def test_make_vec_uses_the_batched_env_with_the_registered_horizon():
         assert envs.single_observation_space == gym.make(env_id).observation_space
 
 
+@pytest.mark.slow
 def test_balance_vector_equals_gymnasium_sync_cartpole_v1_with_autoresets():
     n = 6
     ours = _make_vec("cartpole_lab/Balance-v0", n)
@@ -51,6 +52,7 @@ def _policy(space, n):
     return lambda obs, t: (10.0 * np.sin(np.arange(n) + 0.1 * t + obs[:, 0]))[:, None].astype(np.float32)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("env_id", list(ENV_IDS.values()))
 @pytest.mark.parametrize("effects", [False, True])
 def test_vector_env_equals_single_envs_bit_for_bit(env_id, effects):

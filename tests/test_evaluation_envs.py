@@ -2,6 +2,7 @@
 
 import gymnasium as gym
 import numpy as np
+import pytest
 
 import cartpole_lab  # noqa: F401
 from cartpole_lab import evaluate, load_policy
@@ -47,6 +48,7 @@ def test_episode_i_is_the_single_env_seeded_seed_plus_i():
         assert result.max_abs_x[i] == np.abs(states[:, 0]).max()
 
 
+@pytest.mark.slow
 def test_time_to_upright_on_swingup():
     forces = (-10.0, 0.0, 10.0)
     policy = load_policy("lqr", forces=forces)

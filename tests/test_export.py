@@ -136,6 +136,7 @@ def test_policies_without_an_explicit_law_are_refused(tmp_path, name):
         export_policy(name, "c", tmp_path)
 
 
+@pytest.mark.slow
 def test_onnx_is_for_networks_only(tmp_path):
     with pytest.raises(ExportError, match="networks"):
         export_policy("lqr", "onnx", tmp_path)

@@ -69,6 +69,7 @@ def test_batched_shapes_and_broadcasting():
         step(np.zeros(3), 1.0)
 
 
+@pytest.mark.slow
 def test_rk4_conserves_energy_without_force():
     """First principles: with no force and no friction the mechanical energy is constant."""
     params = CartPoleParams(integrator="rk4", dt=0.001)

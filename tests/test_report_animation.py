@@ -29,6 +29,7 @@ def test_policies_side_by_side_from_the_same_state(tmp_path):
     assert not np.array_equal(frames[-1, 30:, :width], frames[-1, 30:, width:])  # different policies
 
 
+@pytest.mark.slow
 def test_study_animation_names_policies_it_cannot_load(tmp_path):
     write_synthetic_study(tmp_path / "runs")
     records = load_study_records(STUDY, tmp_path / "runs")

@@ -105,6 +105,7 @@ def test_declared_budget_and_no_zero_verdict_for_a_costly_teacher(tmp_path):
     assert question.verdict == "held" and question.estimate.value == 1.0  # not a zero that loses
 
 
+@pytest.mark.slow
 def test_a_teacher_costlier_than_the_budget_is_reported_as_such(tmp_path):
     write_budget_study(tmp_path / "runs")
     records = load_study_records(STUDY, tmp_path / "runs")
@@ -130,6 +131,7 @@ def test_a_teacher_costlier_than_the_budget_is_reported_as_such(tmp_path):
     assert g.auc_status == f"teacher cost {TEACHER:,} to {TEACHER + 500:,} > budget 1,500"
 
 
+@pytest.mark.slow
 def test_default_budget_is_the_learners_training_budget(tmp_path):
     write_budget_study(tmp_path / "runs")
     records = load_study_records(STUDY, tmp_path / "runs")
@@ -166,6 +168,7 @@ def test_declared_budget_is_validated_and_quick_reports_use_the_default():
             declared_auc_budget({"report": {"auc_budget_steps": bad}})
 
 
+@pytest.mark.slow
 def test_unsolved_seeds_count_as_the_worst(tmp_path):
     write_synthetic_study(tmp_path / "runs")
     records = load_study_records(STUDY, tmp_path / "runs")
@@ -196,6 +199,7 @@ def _copy_variant(root: Path, variant: str, skip: tuple[str, ...] = ()) -> None:
         (twin / "config.json").write_text(json.dumps({**config, "variant": variant}))
 
 
+@pytest.mark.slow
 def test_headline_is_per_variant_when_the_variant_sets_differ(tmp_path):
     root = write_synthetic_study(tmp_path / "runs")
     _copy_variant(root, "heavy", skip=("ddqn-hc",))  # ddqn-hc ran on nominal only
@@ -211,6 +215,7 @@ def test_headline_is_per_variant_when_the_variant_sets_differ(tmp_path):
     assert table.header[:2] == ("method", "variant")
 
 
+@pytest.mark.slow
 def test_cost_shows_the_selection_evaluations_env_steps(tmp_path):
     root = write_synthetic_study(tmp_path / "runs")
     for d in root.glob("*/evaluations.csv"):

@@ -37,6 +37,7 @@ def read_csv(path: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(fh))
 
 
+@pytest.mark.slow
 def test_records_loader_reads_the_runner_layout(tmp_path):
     write_synthetic_study(tmp_path / "runs")
     (tmp_path / "runs" / STUDY / "hc-nominal-s9-deadbeef").mkdir()
@@ -135,6 +136,7 @@ def test_tables_show_exactly_the_known_values(built):
     assert "accuracy (/500)" not in markdown and "mean abs force" not in markdown
 
 
+@pytest.mark.slow
 def test_claims_are_computed_from_the_records(built):
     _, report = built
     uncorrected = {c.claim: c.verdict_uncorrected for c in report.claims}
@@ -183,6 +185,7 @@ def test_claims_are_computed_from_the_records(built):
     assert "Holm correction over 5 comparisons at family-wise level 0.05: 0 verdicts changed" in markdown
 
 
+@pytest.mark.slow
 def test_hybrid_against_its_teacher(tmp_path):
     from cartpole_lab.report.analysis import analyse
     from cartpole_lab.report.claims import evaluate_questions
@@ -198,6 +201,7 @@ def test_hybrid_against_its_teacher(tmp_path):
     assert best.estimate.value == pytest.approx(17 / 25)
 
 
+@pytest.mark.slow
 def test_every_figure_is_a_valid_image(built):
     _, report = built
     names = {f.name for f in report.figures}
@@ -251,6 +255,7 @@ def test_html_is_built_on_demand_and_references_only_existing_files(built, tmp_p
         assert (report.directory / link).is_file(), link
 
 
+@pytest.mark.slow
 def test_report_states_provenance_and_index(built):
     root, report = built
     markdown = report.markdown.read_text()
@@ -323,6 +328,7 @@ def test_several_variants_are_strata_and_panels(tmp_path):
     assert wide.shape[1] > 2.5 * wide.shape[0]  # the variants' panels side by side
 
 
+@pytest.mark.slow
 def test_readme_headline_block_is_generated_from_the_digests(built, tmp_path, capsys):
     from cartpole_lab.report.readme import END, START
 

@@ -181,6 +181,7 @@ def _pair(x_opts: dict[str, Any], y_opts: dict[str, Any], n: int = 10) -> list[R
     return runs
 
 
+@pytest.mark.slow
 def test_hybrid_claims_only_on_the_reports_own_methods():
     # The report's hybrid against the report's DDQN: claims (and not among our stability questions).
     a = study(_pair({"teacher": "hill-climbing", "prefill_episodes": 50}, {}))
@@ -328,6 +329,7 @@ def _hc_study(share: float, n: int = 10) -> StudyAnalysis:
     return study(runs)
 
 
+@pytest.mark.slow
 def test_hc_180_is_tested_on_the_training_returns_of_the_report_hill_climbing():
     claims = evaluate_claims(_hc_study(0.8))
     [c] = [c for c in claims if c.section == "5.1 Hill Climbing Only"]
@@ -365,6 +367,7 @@ def _shaping_study() -> StudyAnalysis:
     return study(runs)
 
 
+@pytest.mark.slow
 def test_shaping_is_one_claim_per_measure_on_the_primary_shaping():
     a = _shaping_study()
     claims = [c for c in evaluate_claims(a, primary_shaping="lyapunov") if c.section.startswith("1 ")]

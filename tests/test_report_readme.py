@@ -34,6 +34,7 @@ def repo(tmp_path):
     return r
 
 
+@pytest.mark.slow
 def test_staleness_counts_only_training_code_commits_since_the_records(repo):
     made = _commit(repo, "cartpole_lab/agents/ddqn.py", "a = 1\n")
     assert records_staleness(made, repo) == {

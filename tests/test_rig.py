@@ -281,6 +281,7 @@ def test_swing_up_on_the_loop_counts_upright_steps_after_a_turn():
     assert abs(np.cos(result.final_obs[2]) - 1.0) < 1e-3
 
 
+@pytest.mark.slow
 def test_realtime_loop_sleeps_to_the_wall_clock_schedule():
     import time
 

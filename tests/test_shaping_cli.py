@@ -23,6 +23,7 @@ def test_train_ddqn_with_a_shaping_records_it_and_reports_the_original_return(tm
     assert all(float(r).is_integer() for r in [summary["mean_return_last_100"] * 3])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("argv", "message"),
     [

@@ -106,6 +106,7 @@ def _rewrite(run_dir: Path, evaluation_returns: list[float], final: float, final
     records.commit_run(run_dir, records.RunOutcome(run_dir.name, config, files, summary))
 
 
+@pytest.mark.slow
 def test_export_best_picks_the_selection_winner_not_the_final_one(study, tmp_path, capsys):
     """Synthetic records whose final (test) and selection rankings differ: the selection winner is
     shipped, the final episodes are not used, the tie on the best evaluation goes to the earlier."""
@@ -166,6 +167,7 @@ def test_held_out_seeds_avoid_every_used_range():
     assert held_out_seed({}) == 1_000_000
 
 
+@pytest.mark.slow
 def test_exported_model_uses_the_best_weights_and_restores_the_history(study, tmp_path, capsys):
     root, path, spec = study
     dest = tmp_path / "models" / "ship-lat2"
@@ -225,6 +227,7 @@ def test_exported_model_uses_the_best_weights_and_restores_the_history(study, tm
     assert out["mean_return"] == pytest.approx(final_best)
 
 
+@pytest.mark.slow
 def test_export_best_errors_are_one_line(study, tmp_path, capsys):
     root, path, _ = study
 

@@ -48,6 +48,7 @@ def _first_run(study: Path, runs_dir: Path) -> Path:
     return runs_dir / "ctl" / runs[0].run_id
 
 
+@pytest.mark.slow
 def test_the_completion_marker_checksums_what_it_vouches_for(done_study: tuple[Path, Path]) -> None:
     study, runs_dir = done_study
     run_dir = _first_run(study, runs_dir)
@@ -92,6 +93,7 @@ def test_damaged_records_are_reported_and_redone(done_study: tuple[Path, Path], 
     assert plan(spec, runs_dir)[1][run_dir.name] is RunStatus.COMPLETE
 
 
+@pytest.mark.slow
 def test_study_status_names_the_broken_file(done_study: tuple[Path, Path], capsys) -> None:
     study, runs_dir = done_study
     run_dir = _first_run(study, runs_dir)

@@ -116,6 +116,7 @@ def test_the_zoos_linear_schedule_goes_from_its_value_to_zero() -> None:
 # --- with SB3 -------------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_hyper_parameters_are_checked_against_the_algorithm() -> None:
     pytest.importorskip("stable_baselines3")
     assert peers.resolve_hyperparams("PPO", {"n_epochs": 3})["n_epochs"] == 3
@@ -186,6 +187,7 @@ def test_an_sb3_study_writes_the_agents_records(tmp_path: Path) -> None:
     assert again.summary()["mean_return"] == summary["final_best"]["variant"]["mean_return"]
 
 
+@pytest.mark.slow
 def test_training_on_a_shaped_reward_records_the_original_return() -> None:
     pytest.importorskip("stable_baselines3")
     from cartpole_lab.study.environment import shaping_kwargs

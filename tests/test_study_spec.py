@@ -170,6 +170,7 @@ def test_shipped_studies_validate(path: Path) -> None:
     assert load_study(path, quick=True).is_quick
 
 
+@pytest.mark.slow
 def test_baselines_runs_today() -> None:
     assert check_study(load_study(STUDIES / "baselines.toml")) == []
 

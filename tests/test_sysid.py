@@ -125,6 +125,7 @@ def test_actuator_response():
     assert actuator_response([3.0, -1.0], 1.0, 0.0, 0.02) == [3.0, -1.0]
 
 
+@pytest.mark.slow
 def test_validation(plain_log):
     with pytest.raises(ValueError, match="unknown parameter"):
         identify(plain_log, ["pole_colour"])

@@ -12,8 +12,11 @@ ROOT = Path(__file__).resolve().parent.parent
 
 CASES = [
     (["train", "hill-climbing", "--episodes", "2", "--out", ""], 2, "--out: expected a directory name"),
-    (["train", "hill-climbing", "--episodes", "2", "--env", "NoSuch-v0", "--out", "{tmp}/m"], 2,
-     "unknown environment 'NoSuch-v0'"),
+    (
+        ["train", "hill-climbing", "--episodes", "2", "--env", "NoSuch-v0", "--out", "{tmp}/m"],
+        2,
+        "unknown environment 'NoSuch-v0'",
+    ),
     (["train", "hill-climbing", "--episodes", "2", "--out", "{tmp}/file"], 2, "is not a directory"),
     (["train", "hill-climbing", "--episodes", "2", "--out", "{tmp}/file/x"], 2, "not a directory"),
     (["train", "ddqn", "--episodes", "2", "--lr", "inf"], 2, "expected a finite number"),
@@ -21,17 +24,22 @@ CASES = [
     (["eval", "lqr", "--env", "balance", "--push", "100000:5", "--episodes", "2"], 2, "outside the episodes"),
     (["eval", "lqr", "--env", "balance", "--push", "10:1e308", "--episodes", "2"], 2, "at most"),
     (["eval", "lqr", "--episodes", "100000000"], 2, "at most 1,000,000 episodes"),
-    (["eval", "lqr", "--env", "swingup", "--env-arg", "observation=trig", "--episodes", "2"], 2,
-     "cos theta"),
+    (["eval", "lqr", "--env", "swingup", "--env-arg", "observation=trig", "--episodes", "2"], 2, "cos theta"),
     (["compare", "lqr", "--save", "{tmp}/a.gif", "--push", "1e308:5"], 2, "push time"),
-    (["compare", "lqr", "--save", "{tmp}/a.gif", "--push", "5:5", "--duration", "1"], 2,
-     "after the end of the 1 s simulation"),
+    (
+        ["compare", "lqr", "--save", "{tmp}/a.gif", "--push", "5:5", "--duration", "1"],
+        2,
+        "after the end of the 1 s simulation",
+    ),
     (["compare", "lqr", "--save", "{tmp}/a.gif", "--panel-size", "100000x100000"], 2, "at most 4096"),
     (["compare", "lqr", "--save", "{tmp}/a.gif", "--duration", "1e9"], 2, "duration: at most"),
     (["roa", "lqr", "--n-theta", "100000", "--n-theta-dot", "100000"], 2, "grid points"),
-    (["roa", "lqr", "--n-theta", "3", "--n-theta-dot", "3", "--steps", "10", "--out", "{tmp}/file"], 2,
-     "file exists"),
-]  # fmt: skip
+    (
+        ["roa", "lqr", "--n-theta", "3", "--n-theta-dot", "3", "--steps", "10", "--out", "{tmp}/file"],
+        2,
+        "file exists",
+    ),
+]
 
 
 @pytest.mark.parametrize(("argv", "code", "words"), CASES, ids=[" ".join(c[0][:3]) for c in CASES])

@@ -19,13 +19,12 @@ def test_eval_each_env_picks_the_adapter(env, capsys):
 
 @pytest.mark.slow
 def test_eval_with_effect_flags(capsys):
-    argv = [
-        "eval", "lqr", "--env", "balance", "--episodes", "5", "--json",
-        "--param", "pole_mass=0.12", "--randomize", "pole_half_length=0.4:0.6",
-        "--sensor-noise", "0.01,0.01,0.002,0.01", "--observation-delay", "1", "--actuator-latency", "1",
-        "--force-noise", "0.5", "--force-limit", "9", "--push", "100:0.5", "--push", "200:-0.5:pole",
-        "--random-pushes", "0.2:0.3:cart",
-    ]  # fmt: skip
+    argv = (
+        "eval lqr --env balance --episodes 5 --json --param pole_mass=0.12 "
+        "--randomize pole_half_length=0.4:0.6 --sensor-noise 0.01,0.01,0.002,0.01 "
+        "--observation-delay 1 --actuator-latency 1 --force-noise 0.5 --force-limit 9 "
+        "--push 100:0.5 --push 200:-0.5:pole --random-pushes 0.2:0.3:cart"
+    ).split()
     assert main(argv) == 0
     summary = json.loads(capsys.readouterr().out)
     assert summary["env_id"] == "cartpole_lab/Balance-v0"

@@ -79,10 +79,8 @@ def test_prefill_takes_any_named_teacher(tmp_path, capsys, teacher):
 @pytest.mark.slow
 def test_a_trained_teacher_is_charged_to_the_budget(tmp_path, capsys):
     """hill-climbing trained in the run: its steps count in env_steps, teacher_steps and the budget."""
-    summary, meta = _train(
-        tmp_path, capsys, "--prefill", "hill-climbing", "--teacher-option", "episodes=10",
-        "--prefill-episodes", "1", "--episodes", "100", "--max-env-steps", "300",
-    )  # fmt: skip
+    options = "--prefill hill-climbing --teacher-option episodes=10 --prefill-episodes 1"
+    summary, meta = _train(tmp_path, capsys, *options.split(), *"--episodes 100 --max-env-steps 300".split())
     trained = meta["teacher_training"]["env_steps"]
     assert trained > 0 and summary["teacher_steps"] >= trained
     assert summary["env_steps"] >= 300  # the budget stopped it...

@@ -58,10 +58,8 @@ def run_cli(capsys, *argv):
 @pytest.mark.slow
 def test_cli_saves_a_gif_with_the_expected_frames_and_panels(tmp_path, capsys):
     path = tmp_path / "out.gif"
-    code, out, err = run_cli(
-        capsys, "compare", "lqr", "lqr", "lqr", "--push", "0.2:+30", "--duration", "0.8",
-        "--panel-size", "240x180", "--save", str(path),
-    )  # fmt: skip
+    argv = "compare lqr lqr lqr --push 0.2:+30 --duration 0.8 --panel-size 240x180 --save".split()
+    code, out, err = run_cli(capsys, *argv, str(path))
     assert code == 0, err
     assert "saved 20 frames (720x212, 25 fps)" in out and out.count("lqr: running") == 3
     frames = iio.imread(path, index=None)

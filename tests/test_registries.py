@@ -62,9 +62,13 @@ assert "torch" not in sys.modules
     model = ROOT / "models"
     saved = next(p for p in sorted(model.iterdir()) if (p / "metadata.json").is_file())
     out = subprocess.run(
-        [sys.executable, "-c", code, str(saved)], capture_output=True, text=True, cwd=tmp_path,
-        env={"PYTHONPATH": str(ROOT), "PATH": ""}, check=False,
-    )  # fmt: skip
+        [sys.executable, "-c", code, str(saved)],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        env={"PYTHONPATH": str(ROOT), "PATH": ""},
+        check=False,
+    )
     assert out.returncode == 0, out.stderr
     first, second = out.stdout.split()
     assert first == "ContinuousForcePolicy"
@@ -133,9 +137,11 @@ def test_make_teacher_trains_hill_climbing_with_its_options_and_charges_its_step
 
 def test_the_cli_passes_teacher_options_to_its_teacher(tmp_path: Path, capsys):
     out = tmp_path / "m"
-    argv = ["train", "ddqn-hc", "--episodes", "2", "--prefill-episodes", "1", "--eval-every", "0",
-            "--no-final-eval", "--teacher-option", "episodes=3", "--no-progress",
-            "--out", str(out)]  # fmt: skip
+    argv = [
+        *"train ddqn-hc --episodes 2 --prefill-episodes 1 --eval-every 0 --no-final-eval".split(),
+        *"--teacher-option episodes=3 --no-progress --out".split(),
+        str(out),
+    ]
     assert main(argv) == 0
     capsys.readouterr()
     meta = json.loads((out / "metadata.json").read_text())

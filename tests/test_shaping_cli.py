@@ -11,10 +11,8 @@ from cartpole_lab.cli import main
 
 def test_train_ddqn_with_a_shaping_records_it_and_reports_the_original_return(tmp_path, capsys) -> None:
     out = tmp_path / "m"
-    code = main(
-        ["train", "ddqn", "--episodes", "3", "--gamma", "0.95", "--shaping", "lyapunov",
-         "--shaping-option", "scale=0.5", "--out", str(out), "--json", "--no-progress"]
-    )  # fmt: skip
+    argv = "train ddqn --episodes 3 --gamma 0.95 --shaping lyapunov --shaping-option scale=0.5".split()
+    code = main([*argv, "--out", str(out), "--json", "--no-progress"])
     assert code == 0
     summary = json.loads(capsys.readouterr().out)
     metadata = json.loads((out / "metadata.json").read_text())

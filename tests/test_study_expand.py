@@ -30,8 +30,11 @@ def test_expansion_is_the_full_product_in_method_major_order() -> None:
     runs = expand(parse_study(STUDY))
     assert len(runs) == 2 * 2 * 3
     assert [(r.method, r.variant, r.seed) for r in runs[:4]] == [
-        ("lqr", "nominal", 0), ("lqr", "nominal", 1), ("lqr", "nominal", 2), ("lqr", "heavy", 0)
-    ]  # fmt: skip
+        ("lqr", "nominal", 0),
+        ("lqr", "nominal", 1),
+        ("lqr", "nominal", 2),
+        ("lqr", "heavy", 0),
+    ]
     assert len({r.run_id for r in runs}) == len(runs)
     run = runs[-1]
     assert run.run_id.startswith("search-heavy-s2-") and run.run_id.endswith(config_hash(run.config))

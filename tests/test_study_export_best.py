@@ -96,8 +96,10 @@ def _rewrite(run_dir: Path, evaluation_returns: list[float], final: float, final
     summary = records.read_json(run_dir / records.SUMMARY)
     files = records.collect_files(run_dir)
     rows = list(csv.DictReader(io.StringIO(files[records.EVALUATIONS].decode())))
-    rows = [dict(rows[i % len(rows)], eval_index=i, env_steps=1000 * (i + 1), mean_return=v)
-            for i, v in enumerate(evaluation_returns)]  # fmt: skip
+    rows = [
+        dict(rows[i % len(rows)], eval_index=i, env_steps=1000 * (i + 1), mean_return=v)
+        for i, v in enumerate(evaluation_returns)
+    ]
     files[records.EVALUATIONS] = records.csv_bytes(rows, records.EVALUATION_COLUMNS)
     summary["final"]["variant"]["mean_return"] = final
     summary["final_best"]["variant"]["mean_return"] = final_best
@@ -149,8 +151,9 @@ def test_export_best_picks_the_selection_winner_not_the_final_one(study, tmp_pat
     assert held["disjoint_from"] == {"final": [1_000_000, 1_000_099], "selection": [2_000_000, 2_000_001]}
     assert str(held["mean_return"]) in out or f"{held['mean_return']:.1f}" in out
     register_envs()
-    again = evaluate(load_policy(dest), "cartpole_lab/Balance-v0", 100, 3_000_000, actuator_latency=2,
-                     history_actions=2)  # fmt: skip
+    again = evaluate(
+        load_policy(dest), "cartpole_lab/Balance-v0", 100, 3_000_000, actuator_latency=2, history_actions=2
+    )
     assert again.summary()["mean_return"] == pytest.approx(held["mean_return"])
 
 

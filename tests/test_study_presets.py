@@ -95,9 +95,10 @@ def test_every_steps_evaluates_by_steps_and_only_then_enters_the_run_config(tmp_
 
 @pytest.mark.slow
 def test_a_trained_teacher_spends_the_study_budget(tmp_path: Path) -> None:
-    text = STUDY.replace('preset = "stable"\nlr = 0.0005\nlearning_starts = 64\n', (
-        'teacher = "hill-climbing"\nprefill_episodes = 1\nteacher_options = { episodes = 10 }\n'
-    )).replace("episodes = 6", "episodes = 200\nmax_env_steps = 400")  # fmt: skip
+    text = STUDY.replace(
+        'preset = "stable"\nlr = 0.0005\nlearning_starts = 64\n',
+        ('teacher = "hill-climbing"\nprefill_episodes = 1\nteacher_options = { episodes = 10 }\n'),
+    ).replace("episodes = 6", "episodes = 200\nmax_env_steps = 400")
     spec = load_study(write_study(tmp_path, text, "presets"))
     assert check_study(spec) == []
     run_study(spec, runs_dir=tmp_path / "runs", jobs=1)

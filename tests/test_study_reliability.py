@@ -128,9 +128,14 @@ def _cli(study: Path, runs_dir: Path, *extra: str) -> subprocess.Popen:
     cmd = [sys.executable, "-m", "cartpole_lab.cli", "study", "run", str(study), "--jobs", "1"]
     cmd += ["--runs-dir", str(runs_dir), "--no-progress", "--no-report", *extra]
     return subprocess.Popen(
-        cmd, cwd=ROOT, env=env, start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+        cmd,
+        cwd=ROOT,
+        env=env,
+        start_new_session=True,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
         text=True,
-    )  # fmt: skip
+    )
 
 
 def _slow(seeds: int, marker: Path | None = None, sleep: float = 1.0) -> str:
@@ -148,8 +153,10 @@ def test_two_runners_on_one_study_share_the_runs(tmp_path: Path) -> None:
     procs = [_cli(study, runs_dir), _cli(study, runs_dir)]
     outputs = [p.communicate(timeout=300) for p in procs]
     assert [p.returncode for p in procs] == [0, 0], outputs
-    done = [{line.split()[1].rstrip(":") for line in out.splitlines() if line.startswith("done ")}
-            for out, _ in outputs]  # fmt: skip
+    done = [
+        {line.split()[1].rstrip(":") for line in out.splitlines() if line.startswith("done ")}
+        for out, _ in outputs
+    ]
     runs, status = plan(load_study(study), runs_dir)
     assert not done[0] & done[1]  # no run was executed twice
     assert done[0] | done[1] == {r.run_id for r in runs}

@@ -250,8 +250,10 @@ noise = 0.2
 
 @pytest.mark.slow
 def test_best_checkpoint_scored_on_the_final_episodes(tmp_path: Path) -> None:
-    text = MINI.replace('trainer = "tests.study_plugins:RANDOM_SEARCH"',
-                        'trainer = "tests.study_plugins:RANDOM_SEARCH"\nkeep_best = true')  # fmt: skip
+    text = MINI.replace(
+        'trainer = "tests.study_plugins:RANDOM_SEARCH"',
+        'trainer = "tests.study_plugins:RANDOM_SEARCH"\nkeep_best = true',
+    )
     spec = load_study(write_study(tmp_path, text))
     result = run_study(spec, runs_dir=tmp_path / "runs", jobs=1)
     assert not result.failed

@@ -194,8 +194,14 @@ def test_training_on_a_shaped_reward_records_the_original_return() -> None:
 
     shaped = shaping_kwargs({"name": "lyapunov"}, gamma=0.99)
     result = peers.train_sb3(
-        "A2C", seed=0, env_id="cartpole_lab/Balance-v0", env_kwargs=shaped, eval_env_kwargs={},
-        budget_steps=160, eval_every_steps=0, hyperparams={"n_envs": 2},
-    )  # fmt: skip
+        "A2C",
+        seed=0,
+        env_id="cartpole_lab/Balance-v0",
+        env_kwargs=shaped,
+        eval_env_kwargs={},
+        budget_steps=160,
+        eval_every_steps=0,
+        hyperparams={"n_envs": 2},
+    )
     assert result.episodes and not result.evaluations
     assert all(e.episode_return == e.length for e in result.episodes)  # +1 a step, not the shaped reward

@@ -205,9 +205,17 @@ def best_run(
     scored.sort(key=lambda s: s[0])
     _, top, run = scored[0]
     return BestRun(
-        run.run_id, run.method, run.variant, run.seed, checkpoint, top.score,
-        directory / run.run_id / records.MODEL_DIR, len(scored), tuple(c for _, c, _ in scored), run.config,
-    )  # fmt: skip
+        run.run_id,
+        run.method,
+        run.variant,
+        run.seed,
+        checkpoint,
+        top.score,
+        directory / run.run_id / records.MODEL_DIR,
+        len(scored),
+        tuple(c for _, c, _ in scored),
+        run.config,
+    )
 
 
 def used_seed_ranges(config: Mapping[str, Any]) -> dict[str, range]:
@@ -329,8 +337,9 @@ def export_best(
         }
         (staged / "metadata.json").write_text(json.dumps(meta, indent=2) + "\n", encoding="utf-8")
         env = config["env"]
-        held = held_out_evaluation(staged, env["id"], variant_env_kwargs(env), used_seed_ranges(config),
-                                   held_out_episodes)  # fmt: skip
+        held = held_out_evaluation(
+            staged, env["id"], variant_env_kwargs(env), used_seed_ranges(config), held_out_episodes
+        )
         held["checkpoint"] = checkpoint  # the copy's default weights are the run's chosen checkpoint
         meta["held_out"] = held
         (staged / "metadata.json").write_text(json.dumps(meta, indent=2) + "\n", encoding="utf-8")

@@ -210,11 +210,21 @@ class RunContext:
         self.record_evaluation(
             episode,
             env_steps,
-            **{k: summary[k] for k in ("episodes", "seed", "mean_return", "std_return", "min_return",
-                                       "max_return", "mean_length")},
+            **{
+                k: summary[k]
+                for k in (
+                    "episodes",
+                    "seed",
+                    "mean_return",
+                    "std_return",
+                    "min_return",
+                    "max_return",
+                    "mean_length",
+                )
+            },
             wall_seconds=time.perf_counter() - self.started,  # since training began, as the agents'
             eval_env_steps=result.steps,
-        )  # fmt: skip
+        )
         return result
 
     def record_evaluation(self, episode: int, env_steps: int, mean_return: float, **stats: Any) -> None:
@@ -235,9 +245,13 @@ class RunContext:
         self._eval_index += 1
         if self._progress:
             self._progress(
-                {"type": "evaluation", "run_id": self.run_id, "episode": int(episode),
-                 "mean_return": float(mean_return)}
-            )  # fmt: skip
+                {
+                    "type": "evaluation",
+                    "run_id": self.run_id,
+                    "episode": int(episode),
+                    "mean_return": float(mean_return),
+                }
+            )
 
     def write_partial(self) -> None:
         """Write the episodes and evaluations recorded so far (a failed run keeps them for diagnosis)."""

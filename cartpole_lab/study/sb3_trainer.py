@@ -112,8 +112,11 @@ def train_sb3_run(ctx: RunContext) -> TrainedAgent:
     info.update(method=result.method, teacher=None, algo=algo, env_steps_total=_total_steps(result))
     best = result.best_evaluation
     if best is not None:
-        info["best_checkpoint"] = {"train_episode": best.episode, "env_steps": best.env_steps,
-                                   "mean_return": best.mean_return}  # fmt: skip
+        info["best_checkpoint"] = {
+            "train_episode": best.episode,
+            "env_steps": best.env_steps,
+            "mean_return": best.mean_return,
+        }
     return TrainedAgent(result.policy, info=info, best_policy=result.best_policy)
 
 

@@ -142,8 +142,9 @@ def test_onnx_is_for_networks_only(tmp_path):
         export_policy("lqr", "onnx", tmp_path)
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("name", ["models/ddqn-seed0", "models/hc-seed0"])
+@pytest.mark.parametrize(
+    "name", [pytest.param("models/ddqn-seed0", marks=pytest.mark.slow), "models/hc-seed0"]
+)
 def test_onnx_export_agrees_with_python(tmp_path, name):
     pytest.importorskip("onnx", reason="onnx is not installed (the 'export' extra)")
     pytest.importorskip("onnxruntime", reason="onnxruntime is not installed (the 'export' extra)")

@@ -14,7 +14,6 @@ def _headless(monkeypatch):
     monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
 
 
-@pytest.mark.slow
 def test_policies_side_by_side_from_the_same_state(tmp_path):
     policies = {
         "lqr": load_policy("lqr"),

@@ -110,7 +110,6 @@ def _row(rows: list[dict], variant: str, method: str) -> dict:
     return r
 
 
-@pytest.mark.slow
 def test_who_wins_table_scores_each_method_on_each_plant(tmp_path):
     rows = _rows(tmp_path)
     # only the plants with the teacher; the randomised learner appears on each, trained on "rand"

@@ -112,7 +112,6 @@ def test_a_rig_that_goes_silent_fails_safe(tmp_path, capsys):
     assert stop_frames(rig_err) == 4  # a silent rig never acknowledges: sent 1 + 3 retries
 
 
-@pytest.mark.slow
 def test_serial_plant_in_process_matches_the_simulation():
     master, slave, path = open_pty()
     rig = FakeRig(SimulatedPlant(), master, LinkFaults())

@@ -155,7 +155,6 @@ def test_two_trials_write_the_sqlite_and_resume_adds_trials(tmp_path, space):
     assert len(tune(space, 3, _url(tmp_path)).trials) == 3  # already holds 3: runs none
 
 
-@pytest.mark.slow
 def test_objective_is_the_aggregate_auc_and_the_last_intermediate_value(tmp_path, space):
     (trial,) = tune(space, 1, _url(tmp_path)).trials
     auc = trial.user_attrs["auc"]
@@ -252,7 +251,6 @@ def test_report_files_name_the_best_trial(tmp_path, space, capsys):
         assert f"figures/{png}.png" in index
 
 
-@pytest.mark.slow
 def test_report_of_an_empty_study(tmp_path, space):
     study = open_study(space, _url(tmp_path))
     folder = write_report(space, study, tmp_path / "rep")

@@ -21,6 +21,12 @@ def plain_log():
 
 
 @pytest.fixture(scope="module")
+def plain_fit(plain_log):
+    """The default fit of ``plain_log`` (read by two tests; a fit takes seconds)."""
+    return identify(plain_log)  # starts from CartPole-v1's constants
+
+
+@pytest.fixture(scope="module")
 def lagged_log():
     """A rig-like log: the actuator has gain 0.8 and a 30 ms lag, and only the command is logged."""
     return make_log(TRUE, seconds=12.0, amplitude=4.0, seed=1, gain=0.8, lag=0.03, log_applied=False)[0]
@@ -48,8 +54,8 @@ def test_fixture_log_has_the_loop_schema(tmp_path):
 
 
 @pytest.mark.slow
-def test_recovers_masses_and_length_within_3_percent(plain_log):
-    result = identify(plain_log)  # starts from CartPole-v1's constants
+def test_recovers_masses_and_length_within_3_percent(plain_fit):
+    result = plain_fit
     assert result.converged and result.identifiable
     for name, est in result.estimates.items():
         true = getattr(TRUE, name)
@@ -72,10 +78,10 @@ def test_recovers_friction_within_3_percent():
 
 
 @pytest.mark.slow
-def test_a_missing_friction_shows_in_the_residuals(plain_log):
+def test_a_missing_friction_shows_in_the_residuals(plain_fit):
     true = TRUE.replace(cart_friction=0.02)
     log, _ = make_log(true, seconds=20.0, amplitude=4.0, seed=0)
-    good = identify(plain_log)
+    good = plain_fit
     wrong = identify(log)  # friction not in the model
     assert wrong.chi2_dof > 1.2 or np.any(wrong.residual_rms > 1.5 * good.residual_rms)
 

@@ -107,6 +107,7 @@ def _flat_order(trainer):
     return lambda g: torch.cat([g[o : o + math.prod(s)] for o, s in trainer.stack.net.entries])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("double", "right", "wrong"),
     [(True, _double, (_swapped, _dqn)), (False, _dqn, (_double, _swapped))],
@@ -149,6 +150,7 @@ def test_double_flag_is_validated_and_changes_training():
 # ----- the main interaction loop -----
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("as_terminal", [False, True])
 def test_main_loop_stores_time_limit_truncation_as_terminal_only_with_the_flag(as_terminal):
     cfg = DDQNConfig(episodes=8, truncation_as_terminal=as_terminal, **QUIET)
@@ -165,6 +167,7 @@ def test_main_loop_stores_time_limit_truncation_as_terminal_only_with_the_flag(a
     assert not stored[inner].any()
 
 
+@pytest.mark.slow
 def test_main_loop_epsilon_decays_per_gradient_step_with_the_flag():
     cfg = DDQNConfig(episodes=14, epsilon_decay_per_update=True, epsilon_decay=0.97, epsilon_min=0.1, **QUIET)
     trainer = DDQNTrainer(cfg, [0], "CartPole-v1", {}, None, None, None)
@@ -189,6 +192,7 @@ def test_main_loop_epsilon_decays_per_episode_by_default():
 # ----- evaluation at episode 0, the best checkpoint, and evaluations without side effects -----
 
 
+@pytest.mark.slow
 def test_ddqn_evaluates_at_episode_0_with_teacher_steps_charged():
     cfg = DDQNConfig(episodes=2, prefill_episodes=2, eval_every=2, eval_episodes=2, stop_on_solved=False)
     result = train_ddqn(cfg, seed=0, teacher=load_policy("lqr"), charge_steps=7)
@@ -220,6 +224,7 @@ def test_hill_climbing_evaluates_its_initial_w_at_episode_0():
     assert ev0.mean_return == ref.mean()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "cfg",
     [
@@ -250,6 +255,7 @@ def _first_best(result):
     return result.evaluations[means.index(max(means))]
 
 
+@pytest.mark.slow
 def test_ddqn_best_checkpoint_is_kept_saved_and_loaded(tmp_path):
     cfg = DDQNConfig(episodes=16, eval_every=2, eval_episodes=3, epsilon_decay=0.8, stop_on_solved=False)
     result = train_ddqn(cfg, seed=1)
@@ -293,6 +299,7 @@ def test_no_evaluation_no_best_checkpoint(tmp_path, capsys):
     assert "--checkpoint" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_hill_climbing_best_checkpoint_round_trip(tmp_path):
     cfg = HillClimbingConfig(episodes=60, eval_every=5, eval_episodes=3, episodes_per_candidate=1)
     result = train_hill_climbing(cfg, seed=4)

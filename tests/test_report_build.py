@@ -37,6 +37,7 @@ def read_csv(path: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(fh))
 
 
+@pytest.mark.slow
 def test_records_loader_reads_the_runner_layout(tmp_path):
     write_synthetic_study(tmp_path / "runs")
     (tmp_path / "runs" / STUDY / "hc-nominal-s9-deadbeef").mkdir()
@@ -63,6 +64,7 @@ def test_records_loader_reads_the_runner_layout(tmp_path):
         load_study_records("nope", tmp_path / "runs")
 
 
+@pytest.mark.slow
 def test_tables_show_exactly_the_known_values(built):
     _, report = built
     tables = report.directory / "tables"
@@ -134,6 +136,7 @@ def test_tables_show_exactly_the_known_values(built):
     assert "accuracy (/500)" not in markdown and "mean abs force" not in markdown
 
 
+@pytest.mark.slow
 def test_claims_are_computed_from_the_records(built):
     _, report = built
     uncorrected = {c.claim: c.verdict_uncorrected for c in report.claims}
@@ -182,6 +185,7 @@ def test_claims_are_computed_from_the_records(built):
     assert "Holm correction over 5 comparisons at family-wise level 0.05: 0 verdicts changed" in markdown
 
 
+@pytest.mark.slow
 def test_hybrid_against_its_teacher(tmp_path):
     from cartpole_lab.report.analysis import analyse
     from cartpole_lab.report.claims import evaluate_questions
@@ -197,6 +201,7 @@ def test_hybrid_against_its_teacher(tmp_path):
     assert best.estimate.value == pytest.approx(17 / 25)
 
 
+@pytest.mark.slow
 def test_every_figure_is_a_valid_image(built):
     _, report = built
     names = {f.name for f in report.figures}
@@ -223,6 +228,7 @@ def test_every_figure_is_a_valid_image(built):
     assert report.html is None and not (report.directory / "index.html").exists()
 
 
+@pytest.mark.slow
 def test_rebuild_of_the_same_records_gives_the_same_files(built, tmp_path):
     root, report = built
     again = build_report(STUDY, root / "runs", tmp_path / "again", animation=False)
@@ -232,6 +238,7 @@ def test_rebuild_of_the_same_records_gives_the_same_files(built, tmp_path):
             assert twin.read_bytes() == path.read_bytes(), path.name
 
 
+@pytest.mark.slow
 def test_html_is_built_on_demand_and_references_only_existing_files(built, tmp_path):
     root, _ = built
     report = build_report(STUDY, root / "runs", tmp_path / "html", animation=False, html=True)
@@ -248,6 +255,7 @@ def test_html_is_built_on_demand_and_references_only_existing_files(built, tmp_p
         assert (report.directory / link).is_file(), link
 
 
+@pytest.mark.slow
 def test_report_states_provenance_and_index(built):
     root, report = built
     markdown = report.markdown.read_text()
@@ -263,6 +271,7 @@ def test_report_states_provenance_and_index(built):
     assert "## Headline" in index and "470.0 [" in index and "ddqn-report" in index
 
 
+@pytest.mark.slow
 def test_cli_quick_report_from_spec_file(tmp_path, capsys):
     write_synthetic_study(tmp_path / "runs" / "_quick", with_failure=False)
     spec = tmp_path / "synth.toml"
@@ -318,6 +327,7 @@ def test_several_variants_are_strata_and_panels(tmp_path):
     assert wide.shape[1] > 2.5 * wide.shape[0]  # the variants' panels side by side
 
 
+@pytest.mark.slow
 def test_readme_headline_block_is_generated_from_the_digests(built, tmp_path, capsys):
     from cartpole_lab.report.readme import END, START
 

@@ -74,6 +74,7 @@ def _run_dir(root: Path, method: str, variant: str, seed: int) -> Path:
     return d
 
 
+@pytest.mark.slow
 def test_best_run_is_the_highest_selection_evaluation_on_the_variant(study):
     root, _, spec = study
     best = best_run(spec, "lat2", root / "runs")
@@ -95,8 +96,10 @@ def _rewrite(run_dir: Path, evaluation_returns: list[float], final: float, final
     summary = store.read_json(run_dir / store.SUMMARY)
     files = store.collect_files(run_dir)
     rows = list(csv.DictReader(io.StringIO(files[store.EVALUATIONS].decode())))
-    rows = [dict(rows[i % len(rows)], eval_index=i, env_steps=1000 * (i + 1), mean_return=v)
-            for i, v in enumerate(evaluation_returns)]  # fmt: skip
+    rows = [
+        dict(rows[i % len(rows)], eval_index=i, env_steps=1000 * (i + 1), mean_return=v)
+        for i, v in enumerate(evaluation_returns)
+    ]
     files[store.EVALUATIONS] = store.csv_bytes(rows, store.EVALUATION_COLUMNS)
     summary["final"]["variant"]["mean_return"] = final
     summary["final_best"]["variant"]["mean_return"] = final_best
@@ -105,6 +108,7 @@ def _rewrite(run_dir: Path, evaluation_returns: list[float], final: float, final
     store.commit_run(run_dir, store.RunOutcome(run_dir.name, config, files, summary))
 
 
+@pytest.mark.slow
 def test_export_best_picks_the_selection_winner_not_the_final_one(study, tmp_path, capsys):
     """Synthetic records whose final (test) and selection rankings differ: the selection winner is
     shipped, the final episodes are not used, the tie on the best evaluation goes to the earlier."""
@@ -147,8 +151,9 @@ def test_export_best_picks_the_selection_winner_not_the_final_one(study, tmp_pat
     assert held["disjoint_from"] == {"final": [1_000_000, 1_000_099], "selection": [2_000_000, 2_000_001]}
     assert str(held["mean_return"]) in out or f"{held['mean_return']:.1f}" in out
     register_envs()
-    again = evaluate(load_policy(dest), "cartpole_lab/Balance-v0", 100, 3_000_000, actuator_latency=2,
-                     history_actions=2)  # fmt: skip
+    again = evaluate(
+        load_policy(dest), "cartpole_lab/Balance-v0", 100, 3_000_000, actuator_latency=2, history_actions=2
+    )
     assert again.summary()["mean_return"] == pytest.approx(held["mean_return"])
 
 
@@ -165,6 +170,7 @@ def test_held_out_seeds_avoid_every_used_range():
     assert held_out_seed({}) == 1_000_000
 
 
+@pytest.mark.slow
 def test_exported_model_uses_the_best_weights_and_restores_the_history(study, tmp_path, capsys):
     root, path, spec = study
     dest = tmp_path / "models" / "ship-lat2"
@@ -224,6 +230,7 @@ def test_exported_model_uses_the_best_weights_and_restores_the_history(study, tm
     assert out["mean_return"] == pytest.approx(final_best)
 
 
+@pytest.mark.slow
 def test_export_best_errors_are_one_line(study, tmp_path, capsys):
     root, path, _ = study
 
@@ -248,6 +255,7 @@ def test_export_best_errors_are_one_line(study, tmp_path, capsys):
     assert "run the study first" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_the_beat_the_teacher_quick_run_ships_its_best_learner(tmp_path, capsys):
     spec_path = Path(__file__).resolve().parents[1] / "studies" / "beat_the_teacher.toml"
     runs, dest = tmp_path / "runs", tmp_path / "models" / "beat-the-teacher-latency4"

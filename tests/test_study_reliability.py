@@ -47,6 +47,7 @@ def _first_run(study: Path, runs_dir: Path) -> Path:
     return runs_dir / "ctl" / runs[0].run_id
 
 
+@pytest.mark.slow
 def test_the_completion_marker_checksums_what_it_vouches_for(done_study: tuple[Path, Path]) -> None:
     study, runs_dir = done_study
     run_dir = _first_run(study, runs_dir)
@@ -58,6 +59,7 @@ def test_the_completion_marker_checksums_what_it_vouches_for(done_study: tuple[P
     assert summary["final"]  # the report's keys are still there
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "damage",
     ["garbage", "empty-object", "deleted-final", "changed-config", "changed-final"],
@@ -90,6 +92,7 @@ def test_damaged_records_are_reported_and_redone(done_study: tuple[Path, Path], 
     assert plan(spec, runs_dir)[1][run_dir.name] is RunStatus.COMPLETE
 
 
+@pytest.mark.slow
 def test_study_status_names_the_broken_file(done_study: tuple[Path, Path], capsys) -> None:
     study, runs_dir = done_study
     run_dir = _first_run(study, runs_dir)
@@ -102,6 +105,7 @@ def test_study_status_names_the_broken_file(done_study: tuple[Path, Path], capsy
     assert code == 2 and "do not verify" in err and len(err.strip().splitlines()) == 1
 
 
+@pytest.mark.slow
 def test_a_claimed_run_is_not_claimed_twice(tmp_path: Path) -> None:
     first = store.RunClaim.try_take(tmp_path, "run-a")
     assert first is not None
@@ -123,9 +127,14 @@ def _cli(study: Path, runs_dir: Path, *extra: str) -> subprocess.Popen:
     cmd = [sys.executable, "-m", "cartpole_lab.cli", "study", "run", str(study), "--jobs", "1"]
     cmd += ["--runs-dir", str(runs_dir), "--no-progress", "--no-report", *extra]
     return subprocess.Popen(
-        cmd, cwd=ROOT, env=env, start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+        cmd,
+        cwd=ROOT,
+        env=env,
+        start_new_session=True,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
         text=True,
-    )  # fmt: skip
+    )
 
 
 def _slow(seeds: int, marker: Path | None = None, sleep: float = 1.0) -> str:
@@ -136,14 +145,17 @@ def _slow(seeds: int, marker: Path | None = None, sleep: float = 1.0) -> str:
     )
 
 
+@pytest.mark.slow
 def test_two_runners_on_one_study_share_the_runs(tmp_path: Path) -> None:
     study = write_study(tmp_path, _slow(3, sleep=1.5))
     runs_dir = tmp_path / "runs"
     procs = [_cli(study, runs_dir), _cli(study, runs_dir)]
     outputs = [p.communicate(timeout=300) for p in procs]
     assert [p.returncode for p in procs] == [0, 0], outputs
-    done = [{line.split()[1].rstrip(":") for line in out.splitlines() if line.startswith("done ")}
-            for out, _ in outputs]  # fmt: skip
+    done = [
+        {line.split()[1].rstrip(":") for line in out.splitlines() if line.startswith("done ")}
+        for out, _ in outputs
+    ]
     runs, status = plan(load_study(study), runs_dir)
     assert not done[0] & done[1]  # no run was executed twice
     assert done[0] | done[1] == {r.run_id for r in runs}
@@ -165,6 +177,7 @@ def _session_pids(sid: int) -> set[int]:
     return pids
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM], ids=["sigkill", "sigterm"])
 def test_workers_die_with_their_driver(tmp_path: Path, sig: signal.Signals) -> None:
@@ -209,6 +222,7 @@ def test_an_unusable_runs_dir_is_one_line(tmp_path: Path, capsys) -> None:
     assert code == 2 and len(err.strip().splitlines()) == 1 and "not a directory" in err
 
 
+@pytest.mark.slow
 def test_a_runner_waits_for_a_held_run_and_takes_it_over_when_its_holder_dies(
     done_study: tuple[Path, Path],
 ) -> None:

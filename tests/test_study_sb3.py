@@ -116,6 +116,7 @@ def test_the_zoos_linear_schedule_goes_from_its_value_to_zero() -> None:
 # --- with SB3 -------------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_hyper_parameters_are_checked_against_the_algorithm() -> None:
     pytest.importorskip("stable_baselines3")
     assert peers.resolve_hyperparams("PPO", {"n_epochs": 3})["n_epochs"] == 3
@@ -132,6 +133,7 @@ def test_hyper_parameters_are_checked_against_the_algorithm() -> None:
     assert problems[0].startswith("methods[0].nsteps: unknown hyper-parameter of SB3 A2C")
 
 
+@pytest.mark.slow
 def test_train_sb3_counts_the_steps_of_every_env_copy_and_is_deterministic(tmp_path: Path) -> None:
     pytest.importorskip("stable_baselines3")
     kwargs = {"budget_steps": 400, "eval_every_steps": 200, "eval_episodes": 3, "hyperparams": {"n_envs": 4}}
@@ -158,6 +160,7 @@ def test_train_sb3_counts_the_steps_of_every_env_copy_and_is_deterministic(tmp_p
         assert np.array_equal(loaded.act_batch(obs), policy.act_batch(obs))
 
 
+@pytest.mark.slow
 def test_an_sb3_study_writes_the_agents_records(tmp_path: Path) -> None:
     pytest.importorskip("stable_baselines3")
     # quick: 1 seed, 20 final episodes (the 400-step budget kept)
@@ -184,14 +187,21 @@ def test_an_sb3_study_writes_the_agents_records(tmp_path: Path) -> None:
     assert again.summary()["mean_return"] == summary["final_best"]["variant"]["mean_return"]
 
 
+@pytest.mark.slow
 def test_training_on_a_shaped_reward_records_the_original_return() -> None:
     pytest.importorskip("stable_baselines3")
     from cartpole_lab.study.environment import shaping_kwargs
 
     shaped = shaping_kwargs({"name": "lyapunov"}, gamma=0.99)
     result = peers.train_sb3(
-        "A2C", seed=0, env_id="cartpole_lab/Balance-v0", env_kwargs=shaped, eval_env_kwargs={},
-        budget_steps=160, eval_every_steps=0, hyperparams={"n_envs": 2},
-    )  # fmt: skip
+        "A2C",
+        seed=0,
+        env_id="cartpole_lab/Balance-v0",
+        env_kwargs=shaped,
+        eval_env_kwargs={},
+        budget_steps=160,
+        eval_every_steps=0,
+        hyperparams={"n_envs": 2},
+    )
     assert result.episodes and not result.evaluations
     assert all(e.episode_return == e.length for e in result.episodes)  # +1 a step, not the shaped reward

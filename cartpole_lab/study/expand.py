@@ -102,7 +102,7 @@ def count_runs(spec: StudySpec) -> int:
 def resolve_options(method: Any) -> dict[str, Any]:
     """A method's options as they will run: an agent trainer's ``resolve`` hook applied (the
     ``ddqn`` trainer fills in a ``preset``'s values), so the run's config records what ran."""
-    options = method.options
+    options: dict[str, Any] = method.options
     if method.kind != "agent":
         return options
     try:
@@ -110,7 +110,10 @@ def resolve_options(method: Any) -> dict[str, Any]:
     except ValueError:  # preflight reports an unknown trainer
         return options
     resolve = getattr(entry, "resolve", None)
-    return resolve(options) if resolve is not None else options
+    if resolve is None:
+        return options
+    resolved: dict[str, Any] = resolve(options)
+    return resolved
 
 
 def expand(spec: StudySpec) -> list[Run]:

@@ -73,8 +73,13 @@ def measure(strategy: st.SearchStrategy, n: int, make_argv) -> collections.Count
     root = Path(tempfile.mkdtemp(prefix="cartpole-lab-fuzz-"))
     index = iter(range(10**9))
 
-    @settings(max_examples=n, deadline=None, derandomize=True, database=None,
-              suppress_health_check=list(HealthCheck))  # fmt: skip
+    @settings(
+        max_examples=n,
+        deadline=None,
+        derandomize=True,
+        database=None,
+        suppress_health_check=list(HealthCheck),
+    )
     @given(strategy)
     def run(example: object) -> None:
         work = root / str(next(index))
@@ -215,10 +220,15 @@ def mismatched_envs() -> collections.Counter:
 
     policies = ["lqr", "lqr-continuous", "energy-lqr", "pid", "random"]
     policies += [str(ROOT / "models" / m) for m in ("ddqn-seed0", "hc-seed0", "ddqn-hc-seed0")]
-    envs = [("cartpole_lab/Balance-v0", {}), ("cartpole_lab/BalanceContinuous-v0", {}),
-            ("cartpole_lab/SwingUp-v0", {}), ("cartpole_lab/SwingUpContinuous-v0", {}),
-            ("cartpole_lab/SwingUp-v0", {"observation": "trig"}),
-            ("cartpole_lab/SwingUpContinuous-v0", {"observation": "trig"}), ("CartPole-v1", {})]  # fmt: skip
+    envs = [
+        ("cartpole_lab/Balance-v0", {}),
+        ("cartpole_lab/BalanceContinuous-v0", {}),
+        ("cartpole_lab/SwingUp-v0", {}),
+        ("cartpole_lab/SwingUpContinuous-v0", {}),
+        ("cartpole_lab/SwingUp-v0", {"observation": "trig"}),
+        ("cartpole_lab/SwingUpContinuous-v0", {"observation": "trig"}),
+        ("CartPole-v1", {}),
+    ]
     counts: collections.Counter = collections.Counter()
     for name in policies:
         for env_id, options in envs:

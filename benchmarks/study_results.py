@@ -132,8 +132,14 @@ def main() -> None:
     parser.add_argument("--report-dir", default="report")
     parser.add_argument("--title", help="the section's heading (default: the study's learners side by side)")
     parser.add_argument("--table-only", action="store_true", help="the table alone, no heading or provenance")
-    parser.add_argument("--update", metavar="RESULTS", help="rewrite every study section of this file "
-                        "(benchmarks/RESULTS.md) from the committed reports; STUDY is ignored")  # fmt: skip
+    parser.add_argument(
+        "--update",
+        metavar="RESULTS",
+        help=(
+            "rewrite every study section of this file (benchmarks/RESULTS.md) from the committed reports; "
+            "STUDY is ignored"
+        ),
+    )
     args = parser.parse_args()
     if args.update:
         for command in update_results(Path(args.update)):

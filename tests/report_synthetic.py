@@ -75,6 +75,19 @@ def train_returns(method: str) -> np.ndarray:
     return np.full(EPISODES, 50.0)
 
 
+# the headers of the run files the synthetic study writes
+EPISODES_CSV_COLUMNS = (
+    "episode env_steps return length terminated truncated epsilon loss wall_seconds teacher_steps"
+).split()
+EVALUATIONS_CSV_COLUMNS = (
+    "eval_index train_episode env_steps episodes seed mean_return std_return min_return max_return "
+    "teacher_steps"
+).split()
+FINAL_CSV_COLUMNS = (
+    "condition checkpoint episode seed return length terminated truncated control_effort"
+).split()
+
+
 def _write_csv(path: Path, header: list[str], rows: list[list[object]]) -> None:
     with path.open("w", newline="", encoding="utf-8") as fh:
         w = csv.writer(fh, lineterminator="\n")
@@ -117,18 +130,8 @@ def write_synthetic_study(runs_dir: Path, with_failure: bool = True, teacher: st
                     episode = k * EVAL_EVERY
                     at = charged if episode == 0 else int(steps[episode - 1])
                     ev_rows.append([k, episode, at, 10, 2_000_000, value, 0.0, value, value, charged])
-            _write_csv(
-                d / "episodes.csv",
-                ["episode", "env_steps", "return", "length", "terminated", "truncated", "epsilon", "loss",
-                 "wall_seconds", "teacher_steps"],
-                ep_rows,
-            )  # fmt: skip
-            _write_csv(
-                d / "evaluations.csv",
-                ["eval_index", "train_episode", "env_steps", "episodes", "seed", "mean_return", "std_return",
-                 "min_return", "max_return", "teacher_steps"],
-                ev_rows,
-            )  # fmt: skip
+            _write_csv(d / "episodes.csv", EPISODES_CSV_COLUMNS, ep_rows)
+            _write_csv(d / "evaluations.csv", EVALUATIONS_CSV_COLUMNS, ev_rows)
             final = FINAL[method] + 10 * seed
             rows = []
             targets = [("variant", "last", final), ("heavy", "last", final - 100)]
@@ -139,21 +142,7 @@ def write_synthetic_study(runs_dir: Path, with_failure: bool = True, teacher: st
                     rows.append(
                         [cond, checkpoint, k, 2000 + k, value, int(value), False, value == 500, 2.0 + mi]
                     )
-            _write_csv(
-                d / "final.csv",
-                [
-                    "condition",
-                    "checkpoint",
-                    "episode",
-                    "seed",
-                    "return",
-                    "length",
-                    "terminated",
-                    "truncated",
-                    "control_effort",
-                ],
-                rows,
-            )
+            _write_csv(d / "final.csv", FINAL_CSV_COLUMNS, rows)
             summary = {
                 "final": {
                     "variant": {"mean_return": final, "episodes": FINAL_EPISODES},

@@ -69,8 +69,11 @@ def write_budget_study(runs: Path) -> Path:
 
 def _spec(path: Path, budget: int | None) -> Path:
     text = f'name = "{STUDY}"\nseeds = 5\n'
-    for name, kind in (("hc", 'trainer = "hill-climbing"'), ("ddqn", 'trainer = "ddqn"'),
-                       ("ddqn-hc", 'trainer = "ddqn"')):  # fmt: skip
+    for name, kind in (
+        ("hc", 'trainer = "hill-climbing"'),
+        ("ddqn", 'trainer = "ddqn"'),
+        ("ddqn-hc", 'trainer = "ddqn"'),
+    ):
         text += f'[[methods]]\nname = "{name}"\nkind = "agent"\n{kind}\n'
     text += '[[variants]]\nname = "nominal"\n'
     if budget is not None:
@@ -96,9 +99,8 @@ def test_declared_budget_and_no_zero_verdict_for_a_costly_teacher(tmp_path):
     assert float(eff["ddqn-hc"]["auc_iqm"]) == pytest.approx(18_000 / 20_000)
     # hc ended at 900: its last evaluation (50) holds to the budget
     assert float(eff["hc"]["auc_iqm"]) == pytest.approx(0.1)
-    poi = [r for r in improvement_table(analyse(load_study_records(STUDY, tmp_path / "runs"),
-                                                auc_budget_steps=20_000))
-           if r["measure"] == "area under the greedy curve"]  # fmt: skip
+    analysis = analyse(load_study_records(STUDY, tmp_path / "runs"), auc_budget_steps=20_000)
+    poi = [r for r in improvement_table(analysis) if r["measure"] == "area under the greedy curve"]
     [hybrid] = [r for r in poi if r["x"] == "ddqn-hc"]
     assert hybrid["verdict"] == "held" and hybrid["p_improvement"] == 1.0
     [question] = [c for c in report.questions if "area under the greedy curve" in c.claim]
@@ -113,8 +115,8 @@ def test_a_teacher_costlier_than_the_budget_is_reported_as_such(tmp_path):
     g = analysis.group("ddqn-hc", "nominal")
     assert np.isnan(g.values("auc")).all()  # NaN, never 0
     assert g.auc_status == f"teacher cost {TEACHER:,} > budget 1,500"
-    [row] = [r for r in improvement_table(analysis)
-             if r["x"] == "ddqn-hc" and r["measure"] == "area under the greedy curve"]  # fmt: skip
+    area = "area under the greedy curve"
+    [row] = [r for r in improvement_table(analysis) if r["x"] == "ddqn-hc" and r["measure"] == area]
     assert row["verdict"] == f"not compared: ddqn-hc: teacher cost {TEACHER:,} > budget 1,500"
     assert math.isnan(row["p_improvement"])
     # the question on the area says so too (outside the Holm family), never "did not hold" on a zero
@@ -149,8 +151,12 @@ def test_default_budget_is_the_learners_training_budget(tmp_path):
 
 
 def test_declared_budget_is_part_of_the_spec_and_leaves_run_ids_alone():
-    base = {"name": "x", "seeds": 2, "methods": [{"name": "a", "kind": "agent", "trainer": "ddqn"}],
-            "variants": [{"name": "v"}]}  # fmt: skip
+    base = {
+        "name": "x",
+        "seeds": 2,
+        "methods": [{"name": "a", "kind": "agent", "trainer": "ddqn"}],
+        "variants": [{"name": "v"}],
+    }
     with_budget = parse_study({**base, "report": {"auc_budget_steps": 50_000}})
     assert with_budget.report.auc_budget_steps == 50_000
     assert [r.run_id for r in expand(with_budget)] == [r.run_id for r in expand(parse_study(base))]
@@ -162,8 +168,13 @@ def test_declared_budget_is_validated_and_quick_reports_use_the_default():
     assert declared_auc_budget({"report": {"auc_budget_steps": 50_000}}) == 50_000
     assert declared_auc_budget({"report": {"auc_budget_steps": 50_000}}, quick=True) is None
     assert declared_auc_budget({}) is None
-    for bad, why in ((0, "number"), (-5, "number"), (2.5, "integer"), (float("inf"), "integer"),
-                     ("50000", "integer")):  # fmt: skip
+    for bad, why in (
+        (0, "number"),
+        (-5, "number"),
+        (2.5, "integer"),
+        (float("inf"), "integer"),
+        ("50000", "integer"),
+    ):
         with pytest.raises(StudySpecError, match=f"report.auc_budget_steps: expected a positive {why}"):
             declared_auc_budget({"report": {"auc_budget_steps": bad}})
 

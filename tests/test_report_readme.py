@@ -164,8 +164,10 @@ def test_each_finding_has_its_number_its_caveat_and_its_link():
     assert "our questions: 0 held, 0 did not hold, 1 inconclusive" in claims
     assert "3 comparisons, no multiple-comparison correction" in claims
     # a correction the verdict rows carry is named instead
-    d["claims"] = [{"verdict": "held", "correction": "Holm", "p_value": 0.001},
-                   {"verdict": "did not hold", "correction": "Holm", "p_value": float("nan")}]  # fmt: skip
+    d["claims"] = [
+        {"verdict": "held", "correction": "Holm", "p_value": 0.001},
+        {"verdict": "did not hold", "correction": "Holm", "p_value": float("nan")},
+    ]
     [_, claims] = [f.markdown() for f in findings([d])]
     # the question of this digest has no p-value: 1 test of 3 rows
     assert "1 test, verdicts after Holm multiple-comparison correction per table" in claims
@@ -174,11 +176,23 @@ def test_each_finding_has_its_number_its_caveat_and_its_link():
 
 def test_who_wins_finding_has_no_caveat_of_its_own():
     plants = [
-        {"plant": "p", "last": {}, "best": {"won": True, "learner": "m", "learner_score": 400.0},
-         "teacher": "lqr", "teacher_score": 100.0}
-    ]  # fmt: skip
-    answer = {"met_last": False, "met_best": False, "plants": ["p", "q"], "tried": ["p"],
-              "won_last": {}, "won_best": {"p": "m"}, "failing_plants": plants}  # fmt: skip
+        {
+            "plant": "p",
+            "last": {},
+            "best": {"won": True, "learner": "m", "learner_score": 400.0},
+            "teacher": "lqr",
+            "teacher_score": 100.0,
+        }
+    ]
+    answer = {
+        "met_last": False,
+        "met_best": False,
+        "plants": ["p", "q"],
+        "tried": ["p"],
+        "won_last": {},
+        "won_best": {"p": "m"},
+        "failing_plants": plants,
+    }
     [f] = findings([_digest("t", beat_the_teacher=answer)])
     assert f.kind == 1 and f.text.startswith("Beat the teacher (a taught learner")
     assert "p (best checkpoint only): m IQM 400.0" in f.text

@@ -112,21 +112,36 @@ def test_targets_measure_the_known_values_and_count_the_unsolved(analysis):
     assert math.isinf(r["measured"]) and not r["met"]
     r = _measure(analysis, method="ddqn", measure="greedy_steps", statistic="solved_count", at_least=4)
     assert r["measured"] == 4 and r["met"] and r["measured_text"] == "4/5 seeds"
-    r = _measure(analysis, method="ddqn", measure="greedy_steps", statistic="solved_count", value=30000,
-                 at_least=1)  # fmt: skip
+    r = _measure(
+        analysis, method="ddqn", measure="greedy_steps", statistic="solved_count", value=30000, at_least=1
+    )
     assert r["measured"] == 0 and not r["met"]
     # a seed the spec names but the records lack counts as never solved, never as dropped
-    r = _measure(analysis, seeds=[0, 1, 2, 3, 4, 5], method="ddqn-hc", measure="greedy_steps",
-                 statistic="count_at_most", value=TEACHER_STEPS, at_least=6)  # fmt: skip
+    r = _measure(
+        analysis,
+        seeds=[0, 1, 2, 3, 4, 5],
+        method="ddqn-hc",
+        measure="greedy_steps",
+        statistic="count_at_most",
+        value=TEACHER_STEPS,
+        at_least=6,
+    )
     assert r["measured"] == 5 and r["seeds"] == 6 and not r["met"]
     # stability after the first solve: ddqn 2/3 on 4 seeds, the failed seed counts as 0
-    r = _measure(analysis, method="ddqn", measure="stability", statistic="count_at_least", value=0.6,
-                 at_least=4)  # fmt: skip
+    r = _measure(
+        analysis, method="ddqn", measure="stability", statistic="count_at_least", value=0.6, at_least=4
+    )
     assert r["measured"] == 4 and r["met"]
     r = _measure(analysis, method="ddqn", measure="stability", statistic="mean", at_least=0.6)
     assert r["measured"] == pytest.approx(4 * (2 / 3) / 5) and not r["met"]
-    r = _measure(analysis, method="ddqn-hc", measure="stability", statistic="fraction_at_least", value=0.95,
-                 at_least=1.0)  # fmt: skip
+    r = _measure(
+        analysis,
+        method="ddqn-hc",
+        measure="stability",
+        statistic="fraction_at_least",
+        value=0.95,
+        at_least=1.0,
+    )
     assert r["measured"] == 1.0 and r["met"]
     # best checkpoint: final + 20 = 470 + 10 s; IQM over seeds 0..4 is 490
     r = _measure(analysis, method="ddqn-hc", measure="final_best", statistic="iqm", at_least=490)
@@ -134,8 +149,7 @@ def test_targets_measure_the_known_values_and_count_the_unsolved(analysis):
     r = _measure(analysis, method="ddqn-hc", measure="final_best", statistic="min", at_least=490)
     assert r["measured"] == pytest.approx(470.0) and not r["met"]
     # wall seconds of the first evaluation at 475: ddqn's 4th (k = 3), 3 * 4 + 1
-    r = _measure(analysis, method="ddqn", measure="wall_seconds_to_threshold", statistic="median",
-                 at_most=13)  # fmt: skip
+    r = _measure(analysis, method="ddqn", measure="wall_seconds_to_threshold", statistic="median", at_most=13)
     assert r["measured"] == 13.0 and r["met"]
 
 
@@ -165,9 +179,19 @@ def test_cost_rows_and_what_to_use(analysis):
     )
     assert "wall seconds" not in text  # ranked among the methods that stay solved only
     # a slower method that stays solved is the one recommended; the faster one is named beside it
-    keeps = {**dq, "method": "keeper", "solved": 5, "steps_iqm": 40000.0, "steps_max": 40000.0,
-             "stability_iqm": 0.95, "final_last_iqm": 500.0, "wall_to_threshold_iqm": 0.5,
-             "wall_to_threshold_max": 0.7, "seeds_at_threshold_last": 5, "seeds_kept": 5}  # fmt: skip
+    keeps = {
+        **dq,
+        "method": "keeper",
+        "solved": 5,
+        "steps_iqm": 40000.0,
+        "steps_max": 40000.0,
+        "stability_iqm": 0.95,
+        "final_last_iqm": 500.0,
+        "wall_to_threshold_iqm": 0.5,
+        "wall_to_threshold_max": 0.7,
+        "seeds_at_threshold_last": 5,
+        "seeds_kept": 5,
+    }
     text = what_to_use([hc, keeps])
     assert text.startswith(
         "What to use: keeper, the fewest env steps to the threshold (teacher charged) among the methods "
@@ -179,8 +203,15 @@ def test_cost_rows_and_what_to_use(analysis):
     text = what_to_use([{**hc, "seeds_kept": 5}, keeps])
     assert text.startswith("What to use: ddqn-hc, the fewest env steps") and "does not stay" not in text
     # solving every seed alone is not a reason: 9/10 seeds kept in 20,000 steps beats 10/10 in 60,000
-    ten = {"variant": "v", "threshold": 475.0, "seeds": 10, "stability_iqm": 1.0, "final_last_iqm": 500.0,
-           "wall_to_threshold_iqm": 1.0, "wall_to_threshold_max": 2.0}  # fmt: skip
+    ten = {
+        "variant": "v",
+        "threshold": 475.0,
+        "seeds": 10,
+        "stability_iqm": 1.0,
+        "final_last_iqm": 500.0,
+        "wall_to_threshold_iqm": 1.0,
+        "wall_to_threshold_max": 2.0,
+    }
     fast = {**ten, "method": "fast", "solved": 9, "steps_iqm": 20000.0, "steps_max": math.inf}
     slow = {**ten, "method": "slow", "solved": 10, "steps_iqm": 60000.0, "steps_max": 90000.0}
     fast["seeds_kept"], slow["seeds_kept"] = 9, 10

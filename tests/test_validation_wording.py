@@ -37,9 +37,14 @@ BAD_PARAMS = [
     ("dt", 0.0, "0.0", "0.0", "expected a positive number, got 0.0"),
     ("cart_friction", -0.5, "-0.5", "-0.5", "expected a non-negative number, got -0.5"),
     ("gravity", math.inf, "inf", "inf", "expected a finite number, got inf"),
-    ("integrator", "leapfrog", "leapfrog", '"leapfrog"',
-     "expected one of 'euler', 'semi-implicit' or 'rk4', got \"leapfrog\""),
-]  # fmt: skip
+    (
+        "integrator",
+        "leapfrog",
+        "leapfrog",
+        '"leapfrog"',
+        "expected one of 'euler', 'semi-implicit' or 'rk4', got \"leapfrog\"",
+    ),
+]
 
 
 def _study_problems(tmp_path: Path, text: str) -> list[str]:
@@ -93,15 +98,23 @@ def test_replace_from_dict_and_the_env_keywords_word_alike() -> None:
     ("option", "value", "path", "expected"),
     [
         ("sensor_noise", [0, 0, -1, 0], "sensor_noise.theta", "expected a non-negative number, got -1"),
-        ("pushes", [{"step": 2, "magnitude": 1.0, "target": "wheel"}], "pushes[0].target",
-         "expected one of 'cart' or 'pole', got \"wheel\""),
-        ("random_pushes", {"rate": 1.0, "magnitude": -1.0}, "random_pushes.magnitude",
-         "expected a non-negative number, got -1.0"),
+        (
+            "pushes",
+            [{"step": 2, "magnitude": 1.0, "target": "wheel"}],
+            "pushes[0].target",
+            "expected one of 'cart' or 'pole', got \"wheel\"",
+        ),
+        (
+            "random_pushes",
+            {"rate": 1.0, "magnitude": -1.0},
+            "random_pushes.magnitude",
+            "expected a non-negative number, got -1.0",
+        ),
         ("randomize", {"pole_mass": [0.3, 0.1]}, "randomize.pole_mass", "low 0.3 is greater than high 0.1"),
         ("randomize_latency", [3, 1], "randomize_latency", "low 3 is greater than high 1"),
         ("force_limit", 0, "force_limit", "expected a positive number, got 0"),
     ],
-)  # fmt: skip
+)
 def test_a_bad_effect_option_reads_the_same_from_python_env_and_study(option, value, path, expected) -> None:
     line = f"{path}: {expected}"
     with pytest.raises(InvalidValueError) as python:
@@ -218,17 +231,17 @@ def test_the_one_finite_number_check(text, message) -> None:
 
 
 @pytest.mark.parametrize(
-    ("argv", "message"),
+    ("command", "message"),
     [
-        (["train", "ddqn", "--episodes", "2", "--lr", "inf"],
-         'argument --lr: expected a finite number, got "inf"'),
-        (["eval", "lqr", "--env", "balance", "--force-limit", "nan", "--episodes", "2"],
-         "--force-limit: expected a finite number, got nan"),
-        (["eval", "lqr", "--env", "balance", "--push", "3:x", "--episodes", "2"],
-         '--push: expected a number, got "x"'),
+        ("train ddqn --episodes 2 --lr inf", 'argument --lr: expected a finite number, got "inf"'),
+        (
+            "eval lqr --env balance --force-limit nan --episodes 2",
+            "--force-limit: expected a finite number, got nan",
+        ),
+        ("eval lqr --env balance --push 3:x --episodes 2", '--push: expected a number, got "x"'),
     ],
-)  # fmt: skip
-def test_the_command_line_numbers_share_the_check(capsys, argv, message) -> None:
-    assert main(argv) == 2
+)
+def test_the_command_line_numbers_share_the_check(capsys, command, message) -> None:
+    assert main(command.split()) == 2
     err = capsys.readouterr().err.strip()
     assert message in err and len(err.splitlines()) == 1

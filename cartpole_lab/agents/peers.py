@@ -323,9 +323,12 @@ def train_sb3(
         greedy = SB3Policy(model.policy, algo)
         res = evaluate(greedy, env_id, episodes=eval_episodes, seed=eval_seed, **eval_kwargs)
         record = EvaluationRecord.of(
-            res, episode=len(episodes), env_steps=int(steps), teacher_steps=0,
+            res,
+            episode=len(episodes),
+            env_steps=int(steps),
+            teacher_steps=0,
             wall_seconds=time.monotonic() - started,
-        )  # fmt: skip
+        )
         evaluations.append(record)
         if keeps_best(record, best["record"]):
             best["record"] = record
@@ -354,12 +357,17 @@ def train_sb3(
                 if dones[i]:
                     truncated = bool(infos[i].get("TimeLimit.truncated", False))
                     record = EpisodeRecord(
-                        episode=len(episodes) + 1, env_steps=steps, teacher_steps=0,
-                        episode_return=float(self.returns[i]), length=int(self.lengths[i]),
-                        terminated=not truncated, truncated=truncated,
-                        epsilon=getattr(self.model, "exploration_rate", None), mean_loss=None,
+                        episode=len(episodes) + 1,
+                        env_steps=steps,
+                        teacher_steps=0,
+                        episode_return=float(self.returns[i]),
+                        length=int(self.lengths[i]),
+                        terminated=not truncated,
+                        truncated=truncated,
+                        epsilon=getattr(self.model, "exploration_rate", None),
+                        mean_loss=None,
                         wall_seconds=time.monotonic() - started,
-                    )  # fmt: skip
+                    )
                     episodes.append(record)
                     if callback is not None:
                         callback(seed, record)

@@ -299,8 +299,8 @@ def status_cmd(args: argparse.Namespace) -> int:
     states = ("complete", "broken", "failed", "incomplete", "missing")
     counts = {s: sum(r["status"] == s for r in rows) for s in states}
     if args.json:
-        print(json.dumps({"study": spec.name, "quick": spec.is_quick, "counts": counts, "runs": rows,
-                          "stale": stale}, indent=2))  # fmt: skip
+        summary = {"study": spec.name, "quick": spec.is_quick, "counts": counts, "runs": rows, "stale": stale}
+        print(json.dumps(summary, indent=2))
         return 0
     print(
         f"study {spec.name}{' (quick)' if spec.is_quick else ''} in {directory}: {len(rows)} runs: "
@@ -317,8 +317,10 @@ def status_cmd(args: argparse.Namespace) -> int:
     for r in rows:
         print(f"  {label[r['status']]:<10} {r['run_id']}  {r['detail']}".rstrip())
     if stale:
-        print(f"  ({len(stale)} directories of runs whose config has changed since: {', '.join(stale[:5])}"
-              f"{', ...' if len(stale) > 5 else ''})")  # fmt: skip
+        print(
+            f"  ({len(stale)} directories of runs whose config has changed since: {', '.join(stale[:5])}"
+            f"{', ...' if len(stale) > 5 else ''})"
+        )
     return 0
 
 

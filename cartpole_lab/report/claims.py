@@ -404,8 +404,18 @@ def _compare(
     if attr == "auc" and (x.auc_status or y.auc_status):  # no area within the budget: not a zero
         why = "; ".join(f"{g.method}: {g.auc_status}" for g in (x, y) if g.auc_status)
         na = stats.Estimate(math.nan, math.nan, math.nan, 0)
-        return ClaimResult(claim, x.variant, "not compared", f"not compared: {why}", na, section, words,
-                           len(x.metrics), len(y.metrics), note=note)  # fmt: skip
+        return ClaimResult(
+            claim,
+            x.variant,
+            "not compared",
+            f"not compared: {why}",
+            na,
+            section=section,
+            words=words,
+            n_x=len(x.metrics),
+            n_y=len(y.metrics),
+            note=note,
+        )
     a, b = seed_values(x, attr, key), seed_values(y, y_attr or attr, key)
     if attr == "stability" and not note:
         note = (
@@ -440,8 +450,19 @@ def level_values(
         verdict = "inconclusive"
     evidence = f"{statistic.upper()} {what}over {est.n} seeds: {est.format(2)} (claimed at least {level:g})"
     p = signed_rank_p(values, level)
-    return ClaimResult(claim, variant, verdict, evidence, est, section, words, est.n, 0, SIGNED_RANK, p,
-                       note=note)  # fmt: skip
+    return ClaimResult(
+        claim,
+        variant,
+        verdict,
+        evidence,
+        est,
+        section=section,
+        words=words,
+        n_x=est.n,
+        test=SIGNED_RANK,
+        p_value=p,
+        note=note,
+    )
 
 
 def _printed(claim: str, g: Group, printed: float, beside: Sequence[Group], words: str) -> ClaimResult | None:
@@ -464,8 +485,8 @@ def _printed(claim: str, g: Group, printed: float, beside: Sequence[Group], word
         if y.size:
             evidence += f"; corrected {other.method}: {y.min() * 100:.1f}% to {y.max() * 100:.1f}%"
     note = "a range check, not a test: outside the correction's family"
-    return ClaimResult(claim, g.variant, verdict, evidence, est, "Appendix 2 (console output)", words,
-                       int(x.size), 0, note=note)  # fmt: skip
+    section = "Appendix 2 (console output)"
+    return ClaimResult(claim, g.variant, verdict, evidence, est, section, words, n_x=int(x.size), note=note)
 
 
 # --- claims of the seed report ------------------------------------------------------------------
@@ -531,8 +552,11 @@ def evaluate_claims(
         for x in hybrids:
             for y in ddqns:
                 sec, words = _CONVERGE
-                for key, unit in (("episodes", "training episodes"), ("steps", "env steps, teacher charged"),
-                                  ("own_steps", "own env steps")):  # fmt: skip
+                for key, unit in (
+                    ("episodes", "training episodes"),
+                    ("steps", "env steps, teacher charged"),
+                    ("own_steps", "own env steps"),
+                ):
                     text = (
                         f"{x.method} reaches the report's solved criterion (195) in fewer {unit} "
                         f"than {y.method}"
@@ -600,8 +624,8 @@ def _hc_training_claim(g: Group, statistic: str, seed: int) -> ClaimResult | Non
         f"reach {HC_THRESHOLD:g} in at least {HC_FREQUENTLY:.0%} of its training episodes (share of "
         f"training episodes with return >= {HC_THRESHOLD:g})"
     )
-    res = level_values(text, g.variant, shares, HC_FREQUENTLY, statistic, seed, sec, words,
-                       what=f"share of training episodes >= {HC_THRESHOLD:g} ")  # fmt: skip
+    what = f"share of training episodes >= {HC_THRESHOLD:g} "
+    res = level_values(text, g.variant, shares, HC_FREQUENTLY, statistic, seed, sec, words, what=what)
     if res is None:
         return None
     evidence = (
@@ -663,8 +687,11 @@ def _printed_accuracies(analysis: StudyAnalysis) -> list[ClaimResult | None]:
             mine = [g for g in analysis.by_role(role, variant, as_in_report=True) if _the_reports(g)]
             beside = [c for c in analysis.by_role(role, variant) if _the_reports(c)]
             for g in mine:
-                label = {"hill-climbing": "Hill Climbing Only", "ddqn": "DDQN Only (no HC)",
-                         "hybrid": "DDQN + HC Prefill"}[role]  # fmt: skip
+                label = {
+                    "hill-climbing": "Hill Climbing Only",
+                    "ddqn": "DDQN Only (no HC)",
+                    "hybrid": "DDQN + HC Prefill",
+                }[role]
                 text = f"{g.method}'s overall training accuracy is {printed * 100:.2f}%"
                 out.append(_printed(text, g, printed, beside, f"{label} Accuracy : {printed * 100:.2f}%"))
     return out

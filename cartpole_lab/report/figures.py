@@ -311,8 +311,7 @@ def sample_efficiency_figure(analysis: StudyAnalysis, out_dir: Path) -> Figure |
     for k, (ax, key, title) in enumerate(
         zip(axes, ("steps", "own_steps"), ("teacher steps charged", "own steps only"), strict=True)
     ):
-        _dots(ax, analysis, groups, _greedy_values_of(key), labels=k == 0,
-              suffix=solved if k == 0 else None)  # fmt: skip
+        _dots(ax, analysis, groups, _greedy_values_of(key), labels=k == 0, suffix=solved if k == 0 else None)
         ax.set_xlim(left=0)
         ax.set_title(title, fontsize=9)
         ax.set_xlabel("environment steps to the first greedy evaluation >= threshold")
@@ -425,8 +424,8 @@ def robustness_figure(analysis: StudyAnalysis, out_dir: Path) -> Figure | None:
     for i in range(table.shape[0]):
         for j in range(table.shape[1]):
             if np.isfinite(table[i, j]):
-                ax.text(j, i, f"{table[i, j]:.0f}", ha="center", va="center", fontsize=8,
-                        color="white" if table[i, j] < 250 else "black")  # fmt: skip
+                color = "white" if table[i, j] < 250 else "black"
+                ax.text(j, i, f"{table[i, j]:.0f}", ha="center", va="center", fontsize=8, color=color)
     ax.set_xticks(range(len(conditions)), conditions, rotation=45, ha="right")
     labels = [f"{g.method} / {g.variant}" if len(analysis.variants) > 1 else g.method for g in groups]
     ax.set_yticks(range(len(groups)), labels)

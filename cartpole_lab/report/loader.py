@@ -342,9 +342,17 @@ def read_csv(path: Path) -> dict[str, np.ndarray]:
 
 
 EVALUATION_KEYS = (
-    "train_episode", "env_steps", "teacher_steps", "min_return", "max_return", "std_return", "wall_seconds",
-    "episodes", "mean_length", "eval_env_steps",
-)  # fmt: skip
+    "train_episode",
+    "env_steps",
+    "teacher_steps",
+    "min_return",
+    "max_return",
+    "std_return",
+    "wall_seconds",
+    "episodes",
+    "mean_length",
+    "eval_env_steps",
+)
 """Per-evaluation columns kept from ``evaluations.csv`` besides ``mean_return``."""
 
 

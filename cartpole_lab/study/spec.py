@@ -306,9 +306,19 @@ TARGET_MEASURES: dict[str, str] = {
 """Per-run measures a ``[[report.targets]]`` entry may name (see ``cartpole_lab.report.targets``)."""
 
 TARGET_STATISTICS = (
-    "median", "iqm", "mean", "min", "max",
-    "solved_count", "count_at_least", "count_at_most", "fraction_at_least", "fraction_at_most",
-)  # fmt: skip
+    # aggregates of the per-seed values
+    "median",
+    "iqm",
+    "mean",
+    "min",
+    "max",
+    # counts and fractions of seeds
+    "solved_count",
+    "count_at_least",
+    "count_at_most",
+    "fraction_at_least",
+    "fraction_at_most",
+)
 """Across-seed statistics of a target: an aggregate of the per-seed values, or a count / fraction of
 seeds whose value is at least / at most ``value`` (``solved_count``: seeds with a finite value, at
 most ``value`` when given)."""
@@ -487,9 +497,10 @@ class StudySpec(_Strict):
             m["name"]: m.get("variants") or [v["name"] for v in data["variants"]] for m in data["methods"]
         }
         data["report"]["targets"] = [  # a target about a method or variant quick leaves out goes too
-            t for t in data["report"]["targets"]
+            t
+            for t in data["report"]["targets"]
             if t["method"] in kept and (t.get("variant") is None or t["variant"] in kept[t["method"]])
-        ]  # fmt: skip
+        ]
         data["training"].update(q.training.model_dump(exclude_none=True))
         data["evaluation"].update(q.evaluation.model_dump(exclude_none=True))
         for m in data["methods"]:

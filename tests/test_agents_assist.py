@@ -102,20 +102,24 @@ def test_teacher_options_that_need_another_are_refused_when_training_starts(opti
             {"prefill_episodes": 1, "demo_buffer": True, "epsilon_decay_per_update": True},
             "epsilon_decay_per_update",
         ),
-        ({"guided_steps": 10, "guided_schedule": "performance", "eval_every": 0}, "guided_schedule"),
+        (  # a family's check is located on its nested key
+            {"guidance": {"steps": 10, "schedule": "performance"}, "evaluation": {"every": 0}},
+            "guidance.schedule",
+        ),
     ],
 )
 def test_teacher_option_dependencies_are_checked_by_the_config_on_their_field(options, field):
     with pytest.raises(ValidationError) as caught:
         DDQNConfig(**options)
-    assert [e["loc"] for e in caught.value.errors()] == [(field,)]
+    assert [e["loc"] for e in caught.value.errors()] == [tuple(field.split("."))]
 
 
 def test_grouped_views_of_the_knob_families():
     cfg = DDQNConfig(
-        eval_every=0, eval_every_steps=100, eval_stop_threshold=475.0, target_update="soft", tau=0.01,
-        guided_steps=7, guided_episodes=9,
-    )  # fmt: skip
+        evaluation={"every": 0, "every_steps": 100, "stop_threshold": 475.0},
+        target={"update": "soft", "tau": 0.01},
+        guidance={"steps": 7, "episodes": 9},
+    )
     assert cfg.evaluation == EvaluationConfig(0, 100, 20, True, 1_000_000, 475.0)
     assert cfg.target == TargetConfig("soft", 500, 0.01)
     assert cfg.guidance == GuidanceConfig(7, "linear", 9, 4, 475.0)
@@ -123,11 +127,11 @@ def test_grouped_views_of_the_knob_families():
     assert ev.periodic and ev.next_step_eval_after(250) == 300
     assert ev.due(3, 300, 300) and not ev.due(3, 299, 300)
     assert ev.stops(475.0) and not ev.stops(474.9)
-    by_episodes = DDQNConfig(eval_every=5).evaluation
+    by_episodes = DDQNConfig(evaluation={"every": 5}).evaluation
     assert by_episodes.due(10, 0, 0) and not by_episodes.due(11, 10**6, 0)
     assert by_episodes.next_step_eval_after(123) == 0
-    assert not DDQNConfig(eval_every=0).evaluation.periodic
-    assert cfg.replace(tau=0.5).target.tau == 0.5  # a replaced config has its own views
+    assert not DDQNConfig(evaluation={"every": 0}).evaluation.periodic
+    assert cfg.replace(target={"tau": 0.5}).target.tau == 0.5  # a replaced config has its own families
 
 
 def test_eval_stop_threshold_stops_a_seed_at_its_first_good_evaluation():

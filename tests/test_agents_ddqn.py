@@ -54,9 +54,9 @@ def test_manual_backward_and_adam_match_autograd():
 
 
 def test_learns_far_above_random():
-    cfg = DDQNConfig(episodes=60, epsilon_decay=0.95, eval_every=0, eval_episodes=20, stop_on_solved=False)
+    cfg = DDQNConfig(episodes=60, epsilon_decay=0.95, evaluation={"every": 0}, stop_on_solved=False)
     result = train_ddqn(cfg, seed=0)
-    random_mean = evaluate(load_policy("random"), "CartPole-v1", 20, seed=cfg.eval_seed).returns.mean()
+    random_mean = evaluate(load_policy("random"), "CartPole-v1", 20, seed=cfg.evaluation.seed).returns.mean()
     assert random_mean < 30
     assert result.evaluations[-1].mean_return > 100 > 4 * random_mean
 

@@ -203,7 +203,7 @@ def test_ddqn_evaluates_at_episode_0_with_teacher_steps_charged():
     trainer = DDQNTrainer(cfg.replace(prefill_episodes=0), [4], "CartPole-v1", {}, None, None, None)
     initial = trainer.stack.policy(0)
     ev0 = trainer.run()[0].evaluations[0]
-    ref = evaluate(initial, "CartPole-v1", cfg.eval_episodes, cfg.eval_seed).returns
+    ref = evaluate(initial, "CartPole-v1", cfg.evaluation.episodes, cfg.evaluation.seed).returns
     assert (ev0.episode, ev0.env_steps, ev0.teacher_steps) == (0, 0, 0)
     assert ev0.mean_return == ref.mean() and ev0.max_return == ref.max()
 

@@ -1,6 +1,5 @@
 """DDQN's stability options, step-based evaluation, the jsrl curriculum, budgets and presets."""
 
-import dataclasses
 import itertools
 
 import pytest
@@ -127,9 +126,11 @@ def test_performance_curriculum_shrinks_the_horizon_only_when_an_evaluation_reac
 
 
 def test_performance_curriculum_needs_evaluations():
-    with pytest.raises(ValueError, match="guided_schedule"):
-        DDQNConfig(guided_steps=50, guided_schedule="performance", eval_every=0)
-    DDQNConfig(guided_steps=50, guided_schedule="performance", eval_every=0, eval_every_steps=1000)
+    with pytest.raises(ValueError, match=r"guidance\.schedule"):
+        DDQNConfig(guidance={"steps": 50, "schedule": "performance"}, evaluation={"every": 0})
+    DDQNConfig(
+        guidance={"steps": 50, "schedule": "performance"}, evaluation={"every": 0, "every_steps": 1000}
+    )
 
 
 def test_teacher_steps_spend_the_budget():
@@ -161,15 +162,15 @@ def test_shipped_presets_build_and_seed_report_is_the_defaults():
         preset = get_preset(name)
         cfg = DDQNConfig.preset(name)
         assert preset.description and preset.source
+        saved = cfg.to_dict()  # the preset's keys are in the flat saved form
         for key, value in preset.config.items():
-            got = getattr(cfg, key)
-            assert (list(got) if isinstance(got, tuple) else got) == value
+            assert saved[key] == value
     stable = DDQNConfig.preset("stable")
     # the tuned preset keeps remedies the tuning fixed, and trains its whole budget
-    assert not stable.stop_on_solved and stable.loss == "huber" and stable.target_update == "periodic"
+    assert not stable.stop_on_solved and stable.loss == "huber" and stable.target.update == "periodic"
     dqfd = DDQNConfig.preset("dqfd")
     assert dqfd.demo_buffer and dqfd.pretrain_target_interval and dqfd.epsilon_start < 0.1
-    assert DDQNConfig.preset("jsrl").guided_schedule == "performance"
+    assert DDQNConfig.preset("jsrl").guidance.schedule == "performance"
 
 
 def test_preset_overrides_and_unknown_names():
@@ -198,7 +199,7 @@ def test_presets_file_is_checked(tmp_path):
 
 
 def test_every_new_option_defaults_off():
-    defaults = {f.name: f.default for f in dataclasses.fields(DDQNConfig)}
+    defaults = DDQNConfig().to_dict()
     assert defaults["grad_clip_norm"] is None and defaults["lr_schedule"] == "constant"
     assert defaults["pretrain_target_interval"] is None and defaults["eval_every_steps"] == 0
     assert defaults["guided_schedule"] == "linear"

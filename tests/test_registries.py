@@ -80,7 +80,7 @@ def test_one_divergence_exception():
     ("options", "field"),
     [
         ({"loss": "l1"}, "loss"),
-        ({"target_update": "sometimes"}, "target_update"),
+        ({"target": {"update": "sometimes"}}, "target.update"),  # a family's key, on its nested path
         ({"epsilon_schedule": "minute"}, "epsilon_schedule"),
         ({"device": "tpu"}, "device"),
         ({"on_divergence": "ignore"}, "on_divergence"),
@@ -92,7 +92,7 @@ def test_one_divergence_exception():
 def test_a_bad_config_value_is_named_the_same_way_in_python_the_cli_and_a_study(options, field, capsys):
     with pytest.raises(ValidationError) as caught:
         DDQNConfig(**options)
-    assert [e["loc"] for e in caught.value.errors()] == [(field,)]
+    assert [e["loc"] for e in caught.value.errors()] == [tuple(field.split("."))]
     (line,) = validation_messages(caught.value, prefix="methods[1]")
     assert line.startswith(f"methods[1].{field}: expected")
     with pytest.raises(ValidationError) as in_study:

@@ -44,6 +44,7 @@ from pydantic_core import InitErrorDetails
 
 from cartpole_lab.agents import presets
 from cartpole_lab.agents.config import DDQNConfig, HillClimbingConfig
+from cartpole_lab.agents.flat_names import FAMILIES, flat_name
 from cartpole_lab.agents.hill_climbing import train_hill_climbing
 from cartpole_lab.agents.records import Callback, TrainingResult
 from cartpole_lab.agents.teachers import HC_TEACHER, Teacher, make_teacher
@@ -86,8 +87,8 @@ class TrainerRules:
         return key not in self.refuses
 
     def config_keys(self) -> set[str]:
-        """The keys its config takes (``field_names()``)."""
-        return set(self.config_class.field_names())
+        """The keys its config takes (``accepted_names()``: its fields, and DDQN's flat names)."""
+        return self.config_class.accepted_names()
 
 
 TRAINERS: dict[str, TrainerRules] = {
@@ -216,12 +217,17 @@ def _config(rules: TrainerRules, values: Mapping[str, Any], spelling: Spelling) 
         raise _refuse(wrong[0], f"not an option of {rules.name}", values[wrong[0]], spelling, location)
     try:
         converted: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v for k, v in values.items()}
-        return rules.config_class(**converted)
+        return rules.config_class.from_dict(converted)  # the flat saved form, without a warning
     except ValidationError as exc:
         problems = []
         for line in validation_messages(exc):
             name, _, message = line.partition(": ")
-            problems.append((name.split("[")[0].split(".")[0], message))
+            parts = name.split("[")[0].split(".")
+            flat = flat_name(*parts[:2]) if len(parts) > 1 else None
+            if flat is not None and flat in values:  # a family's key given by its flat name
+                problems.append((flat, message))
+            else:
+                problems.append((".".join(parts[:2]) if parts[0] in FAMILIES else parts[0], message))
         key, first = problems[0]
         text = "; ".join(f"{spelling.key(name)}: {message}" for name, message in problems)
         raise RunSpecError(key, first, values.get(key), text) from None

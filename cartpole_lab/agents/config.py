@@ -14,13 +14,22 @@ location; :func:`cartpole_lab.validation.validation_messages` words them as one 
 from __future__ import annotations
 
 import dataclasses
-import functools
+import typing
+from collections.abc import Iterator, Mapping
 from typing import Annotated, Any, Literal, Self, get_args
 
 from pydantic import ConfigDict, Field, StrictBool, ValidationError, model_validator
 from pydantic.dataclasses import dataclass
-from pydantic_core import InitErrorDetails, PydanticCustomError
+from pydantic_core import ArgsKwargs, InitErrorDetails, PydanticCustomError
 
+from cartpole_lab.agents.flat_names import (
+    FAMILIES,
+    FLAT_NAMES,
+    flat_name,
+    flatten_names,
+    nest_names,
+    warn_flat_names,
+)
 from cartpole_lab.agents.presets import merge_preset
 from cartpole_lab.errors import ConfigError
 
@@ -48,23 +57,42 @@ LOSSES = get_args(Loss)
 _PYDANTIC = ConfigDict(extra="forbid")
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclass(frozen=True, config=_PYDANTIC)
 class EvaluationConfig:
-    """The greedy-evaluation knobs of a :class:`DDQNConfig` (``cfg.evaluation``), read as one family.
+    """The greedy-evaluation family of a :class:`DDQNConfig` (``cfg.evaluation``).
 
     Attributes
     ----------
-    every, every_steps, episodes, final, seed, stop_threshold
-        ``eval_every``, ``eval_every_steps``, ``eval_episodes``, ``final_eval``, ``eval_seed``,
-        ``eval_stop_threshold`` (see :class:`DDQNConfig`).
+    every : int
+        Greedy evaluation every this many training episodes, and once at episode 0 (after any
+        prefill and pretraining, before the first own step); 0: none of these (``final`` still
+        applies). The evaluation with the highest mean return is kept as the best checkpoint
+        (``TrainingResult.best_policy``). The episode-0 evaluation never stops a seed
+        (``stop_threshold`` is tested from the first training episode on). Flat name: ``eval_every``.
+    every_steps : int
+        Also a greedy evaluation at the first episode end after each multiple of this many
+        environment steps (teacher steps included, so prefill, guided starts and a charged
+        teacher's training count), and once at episode 0 as with ``every``; 0 (report): off.
+        With both set, an episode end that is due by either is evaluated once (``eval_every_steps``).
+    episodes : int
+        Episodes per greedy evaluation (``eval_episodes``).
+    final : bool
+        Evaluate once more when a seed finishes, unless its last episode was just evaluated
+        (``final_eval``).
+    seed : int
+        Greedy evaluation episode ``i`` uses seed ``seed + i`` (the same episodes for every run,
+        so methods are compared on the same starts; ``eval_seed``).
+    stop_threshold : float or None
+        Stop a seed as soon as a greedy evaluation's mean return reaches this (e.g. 475 for a
+        steps-to-threshold study); ``None``: never (``eval_stop_threshold``).
     """
 
-    every: int
-    every_steps: int
-    episodes: int
-    final: bool
-    seed: int
-    stop_threshold: float | None
+    every: NonNegativeInt = 10
+    every_steps: NonNegativeInt = 0
+    episodes: PositiveInt = 20
+    final: StrictBool = True
+    seed: int = 1_000_000
+    stop_threshold: float | None = None
 
     @property
     def periodic(self) -> bool:
@@ -86,46 +114,65 @@ class EvaluationConfig:
         return self.stop_threshold is not None and mean_return >= self.stop_threshold
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclass(frozen=True, config=_PYDANTIC)
 class TargetConfig:
-    """The target-network knobs of a :class:`DDQNConfig` (``cfg.target``).
+    """The target-network family of a :class:`DDQNConfig` (``cfg.target``).
 
     Attributes
     ----------
-    update, interval, tau
-        ``target_update``, ``target_update_interval``, ``tau`` (see :class:`DDQNConfig`).
+    update : {"episode", "periodic", "soft"}
+        Copy the online net into the target after each episode (report), every ``interval``
+        gradient steps, or Polyak-average with ``tau`` every step (flat name: ``target_update``).
+    interval : int
+        Gradient steps between copies for ``"periodic"``; pretraining updates count too
+        (``target_update_interval``).
+    tau : float
+        Polyak rate for ``"soft"`` (``tau``).
     """
 
-    update: TargetUpdate
-    interval: int
-    tau: float
+    update: TargetUpdate = "episode"
+    interval: PositiveInt = 500
+    tau: Fraction = 0.005
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclass(frozen=True, config=_PYDANTIC)
 class GuidanceConfig:
-    """The guided-start (Jump-Start RL) knobs of a :class:`DDQNConfig` (``cfg.guidance``).
+    """The guided-start (Jump-Start RL) family of a :class:`DDQNConfig` (``cfg.guidance``).
 
     Attributes
     ----------
-    steps, schedule, episodes, stages, threshold
-        ``guided_steps``, ``guided_schedule``, ``guided_episodes``, ``guided_stages``,
-        ``guided_threshold`` (see :class:`DDQNConfig`).
+    steps : int
+        The teacher acts for the first ``h`` steps of each training episode, ``h`` starting at
+        ``steps`` (0: off) and shrinking as ``schedule`` says (flat name: ``guided_steps``).
+    schedule : {"linear", "performance"}
+        ``"linear"``: ``h`` shrinks linearly to 0 over ``episodes`` episodes. ``"performance"``
+        (Jump-Start RL, Uchendu et al. 2023): ``h`` drops by ``steps / stages`` each time a greedy
+        evaluation of the learner reaches ``threshold``, a curriculum on performance (needs
+        ``evaluation.every`` or ``evaluation.every_steps``; ``guided_schedule``).
+    episodes : int
+        Episodes over which the guided horizon shrinks to 0, ``"linear"`` (``guided_episodes``).
+    stages : int
+        Steps of the ``"performance"`` curriculum from ``steps`` to 0, default 4 (``guided_stages``).
+    threshold : float
+        Greedy mean return that moves the ``"performance"`` curriculum one stage on (default 475,
+        Gymnasium CartPole-v1's ``reward_threshold``; ``guided_threshold``).
     """
 
-    steps: int
-    schedule: GuidedSchedule
-    episodes: int
-    stages: int
-    threshold: float
+    steps: NonNegativeInt = 0
+    schedule: GuidedSchedule = "linear"
+    episodes: PositiveInt = 100
+    stages: PositiveInt = 4
+    threshold: float = 475.0
 
 
-def _problem(cls: type, field: str, value: Any, expected: str) -> ValidationError:
+def _problem(cls: type, field: str | tuple[str, ...], value: Any, expected: str) -> ValidationError:
     """A check across fields, reported on ``field`` (as pydantic reports its own checks)."""
     error = PydanticCustomError(
         "value_error", "expected {expected}, got {value}", {"expected": expected, "value": repr(value)}
     )
     return ValidationError.from_exception_data(
-        cls.__name__, [InitErrorDetails(type=error, loc=(field,), input=value)]
+        cls.__name__,
+        [InitErrorDetails(type=error, loc=(field,) if isinstance(field, str) else field, input=value)],
     )
 
 
@@ -136,6 +183,11 @@ class _Config:
     def field_names(cls) -> list[str]:
         """The config's fields, in order."""
         return [f.name for f in dataclasses.fields(cls)]  # type: ignore[arg-type]
+
+    @classmethod
+    def accepted_names(cls) -> set[str]:
+        """The keys :meth:`from_dict` takes: the fields (and, for DDQN, the families' flat names)."""
+        return set(cls.field_names())
 
     def to_dict(self) -> dict[str, Any]:
         """Plain JSON-ready dict of the fields."""
@@ -155,6 +207,20 @@ class _Config:
     def replace(self, **changes: Any) -> Self:
         """A copy with some fields changed (validated again)."""
         return dataclasses.replace(self, **changes)  # type: ignore[type-var]
+
+
+def flat_fields(cls: type) -> Iterator[tuple[str, Any, Any]]:
+    """Each key of the saved (flat) form of the config class ``cls``, with its default and type
+    (``typing.get_type_hints``): a family's keys by their flat names, in field order (the CLI's flags)."""
+    hints = typing.get_type_hints(cls)
+    for field in dataclasses.fields(cls):
+        family = hints[field.name]
+        if field.name in FAMILIES and isinstance(family, type) and dataclasses.is_dataclass(family):
+            family_hints = typing.get_type_hints(family)
+            for key in dataclasses.fields(family):
+                yield flat_name(field.name, key.name) or key.name, key.default, family_hints[key.name]
+        else:
+            yield field.name, field.default, family
 
 
 @dataclass(frozen=True, config=_PYDANTIC)
@@ -267,17 +333,14 @@ class DDQNConfig(_Config):
     truncation_as_terminal : bool
         Reproduce defect 2: store time-limit truncation as terminal, so the target does not
         bootstrap at the time limit.
-    target_update : {"episode", "periodic", "soft"}
-        Copy the online net into the target after each episode (report), every
-        ``target_update_interval`` gradient steps, or Polyak-average with ``tau`` every step.
-    target_update_interval : int
-        Gradient steps between copies for ``"periodic"`` (pretraining updates count too).
+    target : TargetConfig
+        The target network: ``update`` (``"episode"``, ``"periodic"``, ``"soft"``), ``interval``,
+        ``tau`` (:class:`TargetConfig`; flat names ``target_update``, ``target_update_interval``,
+        ``tau``, deprecated).
     pretrain_target_interval : int or None
         Also copy the online net into the target every this many pretraining updates (DQfD's
         setting; with ``target_update="episode"`` the target never moves during pretraining
         otherwise); ``None`` (report): no extra copies.
-    tau : float
-        Polyak rate for ``"soft"``.
     solved_threshold, solved_window : float, int
         "Solved" when the mean training return over the last ``solved_window`` episodes reaches
         ``solved_threshold`` (report: 195 over 100).
@@ -285,27 +348,11 @@ class DDQNConfig(_Config):
         Reproduce defect 3: judge solved on fewer than ``solved_window`` episodes.
     stop_on_solved : bool
         Stop a seed once solved (report: yes).
-    eval_every : int
-        Greedy evaluation every this many training episodes, and once at episode 0 (after any
-        prefill and pretraining, before the first own step); 0: none of these (``final_eval``
-        still applies). The evaluation with the highest mean return is kept as the best
-        checkpoint (``TrainingResult.best_policy``). The episode-0 evaluation never stops a seed
-        (``eval_stop_threshold`` is tested from the first training episode on).
-    eval_every_steps : int
-        Also a greedy evaluation at the first episode end after each multiple of this many
-        environment steps (teacher steps included, so prefill, guided starts and a charged
-        teacher's training count), and once at episode 0 as with ``eval_every``; 0 (report): off.
-        With both set, an episode end that is due by either is evaluated once.
-    eval_episodes : int
-        Episodes per greedy evaluation.
-    final_eval : bool
-        Evaluate once more when a seed finishes (unless its last episode was just evaluated).
-    eval_stop_threshold : float or None
-        Stop a seed as soon as a greedy evaluation's mean return reaches this (e.g. 475 for a
-        steps-to-threshold study); ``None``: never.
-    eval_seed : int
-        Greedy evaluation episode ``i`` uses seed ``eval_seed + i`` (the same episodes for every
-        run, so methods are compared on the same starts).
+    evaluation : EvaluationConfig
+        Greedy evaluation: ``every``, ``every_steps``, ``episodes``, ``final``, ``seed``,
+        ``stop_threshold`` (:class:`EvaluationConfig`; flat names ``eval_every``,
+        ``eval_every_steps``, ``eval_episodes``, ``final_eval``, ``eval_seed``,
+        ``eval_stop_threshold``, deprecated).
     prefill_episodes : int
         Teacher episodes put into the replay memory before training (report: 50 with a teacher).
     demo_buffer : bool
@@ -320,21 +367,10 @@ class DDQNConfig(_Config):
         ``max_a [Q(s,a) + margin * (a != a_E)] - Q(s, a_E)`` (0: off).
     margin : float
         The margin of that loss (DQfD: 0.8).
-    guided_steps : int
-        Jump-start: the teacher acts for the first ``h`` steps of each training episode, ``h``
-        starting at ``guided_steps`` (0: off) and shrinking as ``guided_schedule`` says.
-    guided_schedule : {"linear", "performance"}
-        ``"linear"``: ``h`` shrinks linearly to 0 over ``guided_episodes`` episodes. ``"performance"``
-        (Jump-Start RL, Uchendu et al. 2023): ``h`` drops by ``guided_steps / guided_stages``
-        each time a greedy evaluation of the learner reaches ``guided_threshold``, a curriculum
-        on performance (needs ``eval_every`` or ``eval_every_steps``).
-    guided_episodes : int
-        Episodes over which the guided horizon shrinks to 0 (``"linear"``).
-    guided_stages : int
-        Steps of the ``"performance"`` curriculum from ``guided_steps`` to 0 (default 4).
-    guided_threshold : float
-        Greedy mean return that moves the ``"performance"`` curriculum one stage on (default
-        475, Gymnasium CartPole-v1's ``reward_threshold``).
+    guidance : GuidanceConfig
+        Guided starts (Jump-Start RL): ``steps``, ``schedule``, ``episodes``, ``stages``,
+        ``threshold`` (:class:`GuidanceConfig`; flat names ``guided_steps``, ...,
+        ``guided_threshold``, deprecated).
     device : str
         ``"auto"`` (CUDA when available), ``"cpu"`` or ``"cuda"``.
     num_threads : int or None
@@ -343,6 +379,11 @@ class DDQNConfig(_Config):
     on_divergence : {"raise", "record"}
         A NaN/inf loss raises :class:`TrainingDiverged` (default) or, in an ensemble, marks
         that seed failed and lets the others go on.
+
+    The flat names of the families (``eval_every``, ``target_update``, ``guided_steps``, ...) are
+    still accepted by the constructor, :meth:`replace` and :meth:`preset`, with a
+    :class:`~cartpole_lab.agents.flat_names.DeprecatedNameWarning` naming the new key;
+    :meth:`to_dict` writes them (the saved form of this release) and :meth:`from_dict` reads both.
     """
 
     episodes: PositiveInt = 300
@@ -365,34 +406,35 @@ class DDQNConfig(_Config):
     epsilon_schedule: EpsilonSchedule = "episode"
     epsilon_decay_per_update: StrictBool = False
     truncation_as_terminal: StrictBool = False
-    target_update: TargetUpdate = "episode"
-    target_update_interval: PositiveInt = 500
-    tau: Fraction = 0.005
+    target: TargetConfig = Field(default_factory=TargetConfig)
     pretrain_target_interval: PositiveInt | None = None
     solved_threshold: float = 195.0
     solved_window: PositiveInt = 100
     short_window_solved: StrictBool = False
     stop_on_solved: StrictBool = True
-    eval_every: NonNegativeInt = 10
-    eval_every_steps: NonNegativeInt = 0
-    eval_episodes: PositiveInt = 20
-    final_eval: StrictBool = True
-    eval_seed: int = 1_000_000
-    eval_stop_threshold: float | None = None
+    evaluation: EvaluationConfig = Field(default_factory=EvaluationConfig)
     prefill_episodes: NonNegativeInt = 0
     demo_buffer: StrictBool = False
     demo_fraction: Annotated[float, Field(gt=0, lt=1)] = 0.25
     pretrain_steps: NonNegativeInt = 0
     margin_loss_weight: NonNegativeFloat = 0.0
     margin: float = 0.8
-    guided_steps: NonNegativeInt = 0
-    guided_schedule: GuidedSchedule = "linear"
-    guided_episodes: PositiveInt = 100
-    guided_stages: PositiveInt = 4
-    guided_threshold: float = 475.0
+    guidance: GuidanceConfig = Field(default_factory=GuidanceConfig)
     device: Device = "auto"
     num_threads: PositiveInt | None = 1
     on_divergence: OnDivergence = "raise"
+
+    @model_validator(mode="before")
+    @classmethod
+    def _flat_names(cls, values: Any) -> Any:
+        """The flat names of the families (deprecated) moved into them, with a warning naming each."""
+        if isinstance(values, ArgsKwargs) and values.kwargs:
+            warn_flat_names(values.kwargs, stacklevel=5)
+            return ArgsKwargs(values.args, nest_names(values.kwargs))
+        if isinstance(values, Mapping):
+            warn_flat_names(values, stacklevel=5)
+            return nest_names(values)
+        return values
 
     @model_validator(mode="after")
     def _across_fields(self) -> DDQNConfig:
@@ -404,9 +446,10 @@ class DDQNConfig(_Config):
             raise _problem(
                 type(self), "epsilon_start", self.epsilon_start, "0 <= epsilon_min <= epsilon_start <= 1"
             )
-        if self.guided_schedule == "performance" and self.guided_steps and not self.evaluation.periodic:
-            expected = "'linear' without greedy evaluations (eval_every or eval_every_steps > 0)"
-            raise _problem(type(self), "guided_schedule", self.guided_schedule, expected)
+        guidance = self.guidance
+        if guidance.schedule == "performance" and guidance.steps and not self.evaluation.periodic:
+            expected = "'linear' without greedy evaluations (evaluation.every or every_steps > 0)"
+            raise _problem(type(self), ("guidance", "schedule"), guidance.schedule, expected)
         if self.epsilon_decay_per_update and self.demo_buffer:
             expected = "False with demo_buffer (the seed report's prefill has no demo buffer)"
             raise _problem(type(self), "epsilon_decay_per_update", True, expected)
@@ -422,28 +465,42 @@ class DDQNConfig(_Config):
             Unknown preset (the message names the known ones), or a bad override
             (:class:`pydantic.ValidationError`).
         """
+        warn_flat_names(overrides)
         return cls.from_dict(merge_preset(name, overrides))
 
-    @functools.cached_property
-    def evaluation(self) -> EvaluationConfig:
-        """The ``eval_*`` family (and ``final_eval``) as one object."""
-        return EvaluationConfig(
-            self.eval_every, self.eval_every_steps, self.eval_episodes, self.final_eval, self.eval_seed,
-            self.eval_stop_threshold,
-        )  # fmt: skip
+    @classmethod
+    def accepted_names(cls) -> set[str]:
+        """The fields and the families' flat names (deprecated in files, the CLI's flags)."""
+        return set(cls.field_names()) | set(FLAT_NAMES)
 
-    @functools.cached_property
-    def target(self) -> TargetConfig:
-        """The ``target_*`` family (and ``tau``) as one object."""
-        return TargetConfig(self.target_update, self.target_update_interval, self.tau)
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> Self:
+        """Build from a dict of either spelling (the flat saved form of :meth:`to_dict`, or nested
+        families), without a warning; a key that is neither raises ``ValueError`` naming it."""
+        names = cls.accepted_names()
+        unknown = sorted(set(data) - names)
+        if unknown:
+            raise ConfigError(f"{cls.__name__}: unknown field(s) {', '.join(unknown)}")
+        values: dict[str, Any] = {
+            k: tuple(v) if isinstance(v, list) else v for k, v in nest_names(data).items()
+        }
+        return cls(**values)
 
-    @functools.cached_property
-    def guidance(self) -> GuidanceConfig:
-        """The ``guided_*`` family as one object."""
-        return GuidanceConfig(
-            self.guided_steps, self.guided_schedule, self.guided_episodes, self.guided_stages,
-            self.guided_threshold,
-        )  # fmt: skip
+    def to_dict(self) -> dict[str, Any]:
+        """Plain JSON-ready dict of the fields, the families in their flat names: the saved form of
+        this release (a model's ``metadata.json``, a study run's options), read by :meth:`from_dict`."""
+        return flatten_names(super().to_dict())
+
+    def replace(self, **changes: Any) -> Self:
+        """A copy with some fields changed (validated again); a family given as a dict changes only
+        the keys it names (``replace(target={"tau": 0.5})``); flat names warn as in the constructor."""
+        warn_flat_names(changes)
+        merged: dict[str, Any] = {}
+        for name, value in nest_names(changes).items():
+            if name in FAMILIES and isinstance(value, Mapping):
+                value = dataclasses.replace(getattr(self, name), **value)
+            merged[name] = value
+        return dataclasses.replace(self, **merged)
 
     def lr_at(self, progress: float) -> float:
         """The learning rate at ``progress`` (the spent fraction of the budget, see ``lr_schedule``)."""
@@ -474,4 +531,4 @@ class DDQNConfig(_Config):
     @property
     def uses_teacher(self) -> bool:
         """Whether any option needs a teacher policy."""
-        return self.prefill_episodes > 0 or self.guided_steps > 0
+        return self.prefill_episodes > 0 or self.guidance.steps > 0

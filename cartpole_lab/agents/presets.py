@@ -3,10 +3,12 @@
 Each table of ``cartpole_lab/agents/presets.toml`` is one preset: ``description`` (one line),
 ``source`` (where its values come from: a tuning run, or "provisional, hand-set"), ``report``
 (optional: the committed study report, e.g. ``"report/stability"``, whose numbers the description
-quotes) and ``config`` (:class:`~cartpole_lab.agents.config.DDQNConfig` field names; the others keep
-their defaults). A description states what its preset measured in the report it names, or, with no
-``report``, says :data:`NOT_MEASURED` and quotes no number: :func:`description_problems` checks it
-(every number of the description must be one of the report's, at the description's precision).
+quotes) and ``config`` (:class:`~cartpole_lab.agents.config.DDQNConfig` field names, the families
+as tables, ``target = { update = "periodic", interval = 85 }``; the others keep their defaults; a
+flat name such as ``target_update`` still works, with a deprecation warning). A description
+states what its preset measured in the report it names, or, with no ``report``, says
+:data:`NOT_MEASURED` and quotes no number: :func:`description_problems` checks it (every number
+of the description must be one of the report's, at the description's precision).
 ``DDQNConfig.preset(name, **overrides)`` builds one; ``cartpole-lab train ddqn --preset NAME`` and a
 study method's ``preset = "NAME"`` use the same file, all through :func:`merge_preset` (the preset's
 values, then the given keys over them). ``cartpole-lab tune ... --save-preset NAME``
@@ -32,6 +34,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from cartpole_lab.agents.flat_names import flatten_names, warn_flat_names
 from cartpole_lab.errors import ConfigError
 
 PRESETS_FILE = "presets.toml"
@@ -58,7 +61,7 @@ class Preset:
     source : str
         Where its values come from.
     config : dict
-        ``DDQNConfig`` fields it sets (the rest keep their defaults).
+        ``DDQNConfig`` fields it sets (the rest keep their defaults), in the flat saved form.
     report : str
         The committed report (a folder relative to the checkout, e.g. ``report/stability``) whose
         numbers the description quotes; ``""`` where no committed report measures the preset.
@@ -99,11 +102,12 @@ def load_presets(path: str | Path | None = None) -> dict[str, Preset]:
                 raise ConfigError(f"{source}: {name}.{key}: expected a string")
         if not isinstance(table.get("report", ""), str):
             raise ConfigError(f"{source}: {name}.report: expected a string")
+        warn_flat_names(config)
         extra = sorted(set(table) - {"description", "source", "config", "report"})
         if extra:
             raise ConfigError(f"{source}: {name}: unknown key(s) {', '.join(extra)}")
         out[name] = Preset(
-            name, table["description"], table["source"], dict(config), str(table.get("report", ""))
+            name, table["description"], table["source"], flatten_names(config), str(table.get("report", ""))
         )
     return out
 
@@ -135,15 +139,16 @@ def preset_config(name: str) -> dict[str, Any]:
 def merge_preset(name: Any, options: Mapping[str, Any], leave_out: Collection[str] = ()) -> dict[str, Any]:
     """The one way a preset is used: its values (but ``leave_out``), then ``options`` over them.
 
-    ``name`` ``None``: ``options`` unchanged. An unknown preset, or one that is not a name, raises
+    Both are in the flat saved form (:func:`~cartpole_lab.agents.flat_names.flatten_names`), as
+    is the result. ``name`` ``None``: ``options`` only. An unknown preset, or one that is not a name, raises
     ``ValueError``.
     """
     if name is None:
-        return dict(options)
+        return flatten_names(options)
     if not isinstance(name, str):
         raise ConfigError(f"expected a preset name, got {name!r}")
     values = preset_config(name)
-    return {**{k: v for k, v in values.items() if k not in leave_out}, **options}
+    return {**{k: v for k, v in values.items() if k not in leave_out}, **flatten_names(options)}
 
 
 # --- descriptions quote measured numbers ------------------------------------------------------------

@@ -15,6 +15,7 @@ import signal
 import sys
 import threading
 import traceback
+import warnings
 from collections.abc import Sequence
 from typing import Any
 
@@ -94,6 +95,10 @@ def _on_sigterm(signum: int, frame: object) -> None:
     raise Terminated()
 
 
+DEPRECATED_NAME = r".* is deprecated: use "
+"""The message of :class:`cartpole_lab.agents.flat_names.DeprecatedNameWarning`, shown by the CLI."""
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit code.
 
@@ -114,7 +119,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     if threading.current_thread() is threading.main_thread():
         previous = signal.signal(signal.SIGTERM, _on_sigterm)
     try:
-        return _run(argv)
+        with warnings.catch_warnings():
+            if not sys.warnoptions:  # a flat config name's deprecation is for the user to see
+                warnings.filterwarnings("default", message=DEPRECATED_NAME, category=DeprecationWarning)
+            return _run(argv)
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)

@@ -20,7 +20,6 @@ saved in the model's metadata.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import sys
 import typing
@@ -38,7 +37,7 @@ from cartpole_lab.agents.build import (
     build_run,
     teacher_metadata,
 )
-from cartpole_lab.agents.config import HillClimbingConfig
+from cartpole_lab.agents.config import HillClimbingConfig, flat_fields
 from cartpole_lab.agents.teachers import HC_TEACHER
 from cartpole_lab.cli import add_params_arguments, non_negative_int, positive_int
 from cartpole_lab.cli.evaluate_cmd import add_effect_arguments, env_options_from_args
@@ -146,17 +145,15 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     groups = {m: p.add_argument_group(f"{m} hyper-parameters") for m in ("ddqn", "hill-climbing")}
     seen: set[str] = set(_OWN)
     for method, cls in _config_classes().items():
-        hints = typing.get_type_hints(cls)
-        for f in dataclasses.fields(cls):
-            if f.name in seen:
+        for name, default, hint in flat_fields(cls):  # a family's keys by their flat names: --eval-every
+            if name in seen:
                 continue
-            seen.add(f.name)
-            default = f.default
-            kwargs = _parser_for(default, hints[f.name])
+            seen.add(name)
+            kwargs = _parser_for(default, hint)
             shown = ",".join(map(str, default)) if isinstance(default, tuple) else default
             groups[method].add_argument(
-                "--" + f.name.replace("_", "-"),
-                dest=f.name,
+                "--" + name.replace("_", "-"),
+                dest=name,
                 default=argparse.SUPPRESS,
                 help=f"default {shown}",
                 **kwargs,
@@ -167,7 +164,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
 def _config_fields_all() -> set[str]:
     out: set[str] = set()
     for cls in _config_classes().values():
-        out |= {f.name for f in dataclasses.fields(cls)}
+        out |= {name for name, _, _ in flat_fields(cls)}
     return out
 
 

@@ -5,8 +5,10 @@
 ``HillClimbingConfig`` / ``DDQNConfig`` except those the study owns:
 
 - ``episodes``, ``max_env_steps``: the study's ``[training]`` (or the method's ``training``);
-- ``eval_every``, ``eval_episodes``, ``eval_seed``: the study's ``[evaluation]``;
-- ``final_eval``: the runner evaluates every trained policy itself (``final.csv``);
+- ``evaluation`` ``every``, ``every_steps``, ``episodes``, ``seed`` (flat: ``eval_every``, ...): the
+  study's ``[evaluation]``; a ``ddqn`` method's own ``evaluation = { stop_threshold = ... }`` is its
+  ``DDQNConfig.evaluation.stop_threshold``;
+- ``evaluation.final`` (``final_eval``): the runner evaluates every trained policy itself (``final.csv``);
 - ``on_divergence``: a diverged seed is always a failed run and never stops the others.
 
 ``ddqn`` also takes ``preset`` (a name of :mod:`cartpole_lab.agents.presets`: its values are the
@@ -21,12 +23,11 @@ are trained together by ``train_ddqn_ensemble`` (a seed's results do not depend 
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Mapping
 from typing import Any
 
 from pydantic import TypeAdapter, ValidationError
-from pydantic_core import InitErrorDetails
+from pydantic_core import ErrorDetails, InitErrorDetails, PydanticCustomError
 
 from cartpole_lab.agents import DDQNConfig, HillClimbingConfig, save_model
 from cartpole_lab.agents.build import (
@@ -37,12 +38,13 @@ from cartpole_lab.agents.build import (
     merge_preset,
     teacher_metadata,
 )
+from cartpole_lab.agents.flat_names import FAMILIES, flat_name, flatten_names, nest_names, warn_flat_names
 from cartpole_lab.agents.teachers import HC_TEACHER
 from cartpole_lab.errors import ConfigError, TrainingDiverged
 from cartpole_lab.study.context import RunContext, TrainedAgent, selection_seed
 from cartpole_lab.study.trainers import TrainerEntry
 
-OWNED = {
+OWNED = {  # by flat name: a family's key (evaluation = { every = ... }) is checked by its flat name
     "episodes": "the study's [training] episodes",
     "max_env_steps": "the study's [training] max_env_steps",
     "eval_every": "the study's [evaluation] every",
@@ -66,42 +68,83 @@ def _errors(title: str, errors: list[InitErrorDetails]) -> ValidationError:
     return ValidationError.from_exception_data(title, errors)
 
 
-def _validate_config(cls: type, options: Mapping[str, Any], prefix: tuple[str, ...] = ()) -> None:
+def _validate_config(
+    cls: type[HillClimbingConfig] | type[DDQNConfig],
+    options: Mapping[str, Any],
+    prefix: tuple[str, ...] = (),
+    spelled: Mapping[str, Any] | None = None,
+) -> None:
     """Validate ``options`` as ``cls`` fields with pydantic (types, then the config's own checks).
 
     At the top level the study's own keys (:data:`OWNED`) are refused; a teacher's options
-    (``prefix``) may set its own budget (``episodes``) but not its evaluation.
+    (``prefix``) may set its own budget (``episodes``) but not its evaluation. ``spelled``: the
+    keys as the study wrote them (default ``options``; a preset resolved into ``options`` is
+    not), which the problems are located on.
     """
-    names = {f.name for f in dataclasses.fields(cls)}
+    spelled = options if spelled is None else spelled
+    names = cls.accepted_names()
     owned = (
         OWNED if not prefix else {k: v for k, v in OWNED.items() if k not in ("episodes", "max_env_steps")}
     )
     problems: list[InitErrorDetails] = []
-    for key, value in options.items():
+    for loc, value in _keys(spelled):
+        key = flat_name(*loc) if len(loc) == 2 else loc[0]
         if key in owned:
             where = owned[key] if not prefix else "the runner (a teacher is not evaluated)"
             problems.append(
                 {
                     "type": "value_error",
-                    "loc": (*prefix, key),
+                    "loc": (*prefix, *loc),
                     "input": value,
                     "ctx": {"error": ValueError(f"set by {where}, not by the method")},
                 }
             )
-        elif key not in names:
-            problems.append({"type": "extra_forbidden", "loc": (*prefix, key), "input": value})
+        elif len(loc) == 1 and key not in names:
+            problems.append({"type": "extra_forbidden", "loc": (*prefix, *loc), "input": value})
     if problems:
         raise _errors(cls.__name__, problems)
     try:
-        TypeAdapter(cls).validate_python(dict(options))
+        TypeAdapter(cls).validate_python(nest_names(options))  # flat names: warned of by the caller
     except ValidationError as exc:
-        if not prefix:
+        located = [(*prefix, *_as_given(e["loc"], spelled)) for e in exc.errors(include_url=False)]
+        if located == [e["loc"] for e in exc.errors(include_url=False)]:
             raise
         moved: list[InitErrorDetails] = [
-            {"type": e["type"], "loc": (*prefix, *e["loc"]), "input": e.get("input"), "ctx": e.get("ctx", {})}
-            for e in exc.errors(include_url=False)
+            {"type": _error_type(e), "loc": loc, "input": e.get("input"), "ctx": e.get("ctx", {})}
+            for e, loc in zip(exc.errors(include_url=False), located, strict=True)
         ]
         raise _errors(cls.__name__, moved) from None
+
+
+def _error_type(error: ErrorDetails) -> str | PydanticCustomError:
+    """An error's type to raise it again: a config's own check (a ``value_error`` without an
+    exception) as the custom error it is, with its message."""
+    ctx = error.get("ctx", {})
+    if error["type"] == "value_error" and "error" not in ctx:
+        return PydanticCustomError("value_error", error["msg"].replace("{", "{{").replace("}", "}}"), ctx)
+    return error["type"]
+
+
+def _keys(options: Mapping[str, Any]) -> list[tuple[tuple[str, ...], Any]]:
+    """Each key of ``options`` as a location: a family's table (``target = { update = ... }``)
+    by its keys (``("target", "update")``), any other key by itself."""
+    out: list[tuple[tuple[str, ...], Any]] = []
+    for key, value in options.items():
+        if key in FAMILIES and isinstance(value, Mapping):
+            out.extend(((key, str(sub)), item) for sub, item in value.items())
+        else:
+            out.append(((key,), value))
+    return out
+
+
+def _as_given(loc: tuple[int | str, ...], options: Mapping[str, Any]) -> tuple[int | str, ...]:
+    """A pydantic error's location as the study wrote it: a family's key by its flat name where
+    the flat name was given (``eval_episodes``), else its nested path (``evaluation.episodes``)."""
+    if len(loc) >= 2 and isinstance(loc[0], str) and isinstance(loc[1], str):
+        flat = flat_name(loc[0], loc[1])
+        if flat is not None and flat in options:
+            return (flat, *loc[2:])
+    return loc
 
 
 def validate_hill_climbing(options: Mapping[str, Any]) -> None:
@@ -112,10 +155,13 @@ def validate_hill_climbing(options: Mapping[str, Any]) -> None:
 def resolve_ddqn(options: Mapping[str, Any]) -> dict[str, Any]:
     """A ``ddqn`` method's options with its ``preset`` filled in: the preset's ``DDQNConfig`` values
     (but the study's own keys, :data:`OWNED`), then the method's keys over them. Without a preset,
-    the options unchanged; an unknown preset raises ``ValueError`` (located on ``preset``)."""
+    the options unchanged. The result is in the flat saved form (a family's table, ``target = {
+    update = ... }``, as its flat names, ``target_update``), the form a run's id is hashed on, so a
+    study written either way has the same run ids. An unknown preset raises ``ValueError`` (located
+    on ``preset``)."""
     name = options.get(PRESET_KEY)
     if name is None:
-        return dict(options)
+        return flatten_names(options)
     own = {k: v for k, v in options.items() if k != PRESET_KEY}
     try:
         return {PRESET_KEY: name, **merge_preset(name, own, leave_out=tuple(OWNED))}
@@ -124,10 +170,14 @@ def resolve_ddqn(options: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def validate_ddqn(options: Mapping[str, Any]) -> None:
-    """Check a ``ddqn`` method's keys (``preset``, ``DDQNConfig`` fields, ``teacher``, its options)."""
+    """Check a ``ddqn`` method's keys (``preset``, ``DDQNConfig`` fields, ``teacher``, its options);
+    a flat name of a family (``target_update``) gives a deprecation warning naming its new key."""
+    given = {k: v for k, v in options.items() if k not in NOT_CONFIG}
+    warn_flat_names(given)
+    nest_names(given)  # a key given both ways (eval_every and evaluation.every) is refused
     options = resolve_ddqn(options)
     config = {k: v for k, v in options.items() if k not in NOT_CONFIG}
-    _validate_config(DDQNConfig, config)
+    _validate_config(DDQNConfig, config, spelled=given)
     teacher_options = options.get("teacher_options")
     try:
         build_run("ddqn", options=config, teacher=options.get("teacher"), teacher_options=teacher_options)
@@ -221,7 +271,7 @@ def ddqn_run(ctx: RunContext) -> AgentRun:
             "episodes": ctx.episodes,
             "max_env_steps": ctx.max_env_steps,
             "on_divergence": "record",
-            **_protocol(ctx, by_steps=True),
+            **nest_names(_protocol(ctx, by_steps=True)),  # DDQN's evaluation = {...}
         },
         teacher=options.get("teacher"),
         teacher_options=options.get("teacher_options"),

@@ -101,10 +101,14 @@ def count_runs(spec: StudySpec) -> int:
 
 def resolve_options(method: Any) -> dict[str, Any]:
     """A method's options as they will run: an agent trainer's ``resolve`` hook applied (the
-    ``ddqn`` trainer fills in a ``preset``'s values), so the run's config records what ran."""
+    ``ddqn`` trainer fills in a ``preset``'s values), so the run's config records what ran. The
+    method's ``evaluation = { stop_threshold = ... }`` joins the options as ``eval_stop_threshold``
+    (the flat saved form, so a study written either way has the same run ids)."""
     options = method.options
     if method.kind != "agent":
         return options
+    if method.evaluation.stop_threshold is not None:
+        options = {**options, "eval_stop_threshold": method.evaluation.stop_threshold}
     try:
         entry = get_trainer(method.trainer)
     except ValueError:  # preflight reports an unknown trainer

@@ -120,6 +120,8 @@ def check_study(spec: StudySpec) -> list[str]:
                             "reward shaping"
                         )
             problems.extend(_fit_problems(path, method, None, spec, interfaces))
+            if method.evaluation.stop_threshold is not None and method.trainer != "ddqn":
+                problems.append(f"{path}.evaluation.stop_threshold: only a ddqn method stops on evaluations")
             if entry.validate is None:
                 continue
             model = entry.validate if isinstance(entry.validate, type) else None

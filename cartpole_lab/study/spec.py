@@ -206,11 +206,15 @@ class EvaluationOverride(_Strict):
 
 
 class MethodEvaluation(_Strict):
-    """A method's own periodic-evaluation interval (the study's ``[evaluation]`` keeps the rest)."""
+    """A method's own periodic-evaluation interval (the study's ``[evaluation]`` keeps the rest),
+    and a ``ddqn`` method's ``stop_threshold`` (its ``DDQNConfig.evaluation.stop_threshold``)."""
 
     every: PositiveInt | None = None
     """Greedy evaluation after every ``every`` training episodes, instead of the study's ``every``
     (e.g. hill climbing beside learners evaluated every N steps, whose study ``every`` is off)."""
+    stop_threshold: float | None = None
+    """A ``ddqn`` method: stop a seed once a greedy evaluation's mean return reaches this (the
+    flat ``eval_stop_threshold`` of 0.1, deprecated; the run's options record it by that name)."""
 
 
 class _Method(BaseModel):

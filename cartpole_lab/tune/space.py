@@ -21,6 +21,7 @@ from typing import Annotated, Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from cartpole_lab.agents.config import DDQNConfig
+from cartpole_lab.agents.flat_names import flat_name, flatten_names, nest_names, warn_flat_names
 from cartpole_lab.study.spec import StudySpecError
 from cartpole_lab.validation import validation_messages
 
@@ -30,7 +31,7 @@ SPACES_DIR = Path("studies") / "tune"
 MIN_SEEDS = 3
 """Fewest tuning seeds: the objective is an aggregate over seeds, never one seed's luck."""
 
-FORCED_FIELDS = (
+FORCED_FIELDS = (  # in the flat saved form (a family's keys by their flat names)
     "episodes",
     "max_env_steps",
     "stop_on_solved",
@@ -139,6 +140,12 @@ class Pruner(_Strict):
     n_warmup_steps: Annotated[int, Field(ge=0)] = 0
 
 
+def _flat_param(name: str) -> str:
+    """A parameter's name in the flat saved form (``"target.interval"``: ``target_update_interval``)."""
+    family, _, key = name.partition(".")
+    return (flat_name(family, key) or name) if key else name
+
+
 class TuneSpace(_Strict):
     """A validated search space (see the module docstring and ``docs/tuning.md``)."""
 
@@ -157,6 +164,25 @@ class TuneSpace(_Strict):
     base: dict[str, Any] = Field(default_factory=dict)
     params: dict[str, Param]
 
+    @model_validator(mode="before")
+    @classmethod
+    def _flat_names(cls, data: Any) -> Any:
+        """``base`` and ``params`` in the flat saved form: a family's table (``target = { update =
+        ... }``) or dotted parameter name (``[params."target.interval"]``) as its flat name
+        (``target_update_interval``, the trial's parameter name); a flat name given warns."""
+        if not isinstance(data, Mapping):
+            return data
+        data = dict(data)
+        base = data.get("base")
+        if isinstance(base, Mapping):
+            warn_flat_names(base, stacklevel=4)
+            data["base"] = flatten_names(nest_names(base))
+        params = data.get("params")
+        if isinstance(params, Mapping):
+            warn_flat_names(params, stacklevel=4)
+            data["params"] = {_flat_param(name): value for name, value in params.items()}
+        return data
+
     @model_validator(mode="after")
     def _consistent(self) -> TuneSpace:
         if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.-]*", self.name):
@@ -167,7 +193,7 @@ class TuneSpace(_Strict):
             raise ValueError(f"seeds: expected distinct seeds, got {self.seeds}")
         if not self.params:
             raise ValueError("params: expected at least one parameter")
-        fields = set(DDQNConfig.field_names())
+        fields = DDQNConfig.accepted_names()
         for name in self.params:
             if name not in fields:
                 raise ValueError(f"params.{name}: not a DDQNConfig field")
@@ -197,13 +223,9 @@ class TuneSpace(_Strict):
         base = dict(self.base)
         preset = base.pop("preset", None)
         values = {**base, **params, **(self.forced() if forced else {})}
-        values = {k: tuple(v) if isinstance(v, list) else v for k, v in values.items()}
         if preset is not None:
-            make = getattr(DDQNConfig, "preset", None)
-            if make is None:
-                raise ValueError(f"base.preset = {preset!r}: this version has no DDQNConfig presets")
-            return make(preset, **values)
-        return DDQNConfig(**values)
+            return DDQNConfig.preset(preset, **nest_names(values))  # nested: no deprecation warning
+        return DDQNConfig.from_dict(values)
 
     def forced(self) -> dict[str, Any]:
         """The fields every trial gets from the budget and the evaluation settings."""
@@ -212,12 +234,14 @@ class TuneSpace(_Strict):
             "episodes": self.budget,  # every episode is at least one step: the budget ends first
             "max_env_steps": self.budget,
             "stop_on_solved": False,
-            "eval_every": 0 if ev.every_steps else ev.every,
-            "eval_every_steps": ev.every_steps,
-            "eval_episodes": ev.episodes,
-            "eval_seed": ev.seed,
-            "final_eval": True,
-            "eval_stop_threshold": None,
+            "evaluation": {
+                "every": 0 if ev.every_steps else ev.every,
+                "every_steps": ev.every_steps,
+                "episodes": ev.episodes,
+                "seed": ev.seed,
+                "final": True,
+                "stop_threshold": None,
+            },
         }
 
     def check(self) -> None:

@@ -15,7 +15,7 @@ import pytest
 
 from cartpole_lab.study import RunStatus, expand, load_study, plan, run_study
 from cartpole_lab.study import records as rec
-from cartpole_lab.study.runner import make_tasks
+from cartpole_lab.study.runner import estimated_cost, make_tasks
 from tests.study_helpers import MINI, comparable_records, write_study
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -133,6 +133,9 @@ def test_killing_the_runner_loses_only_the_run_in_flight(tmp_path: Path, sig: si
         'trainer = "tests.study_plugins:RANDOM_SEARCH"',
         f'trainer = "tests.study_plugins:RANDOM_SEARCH"\nstarted_marker = "{marker}"\nsleep = 1.0',
     )
+    # a quick run with the larger budget, so that it goes first (longest first) and completes
+    text += '[[methods]]\nname = "first"\nkind = "agent"\ntrainer = "tests.study_plugins:RANDOM_SEARCH"\n'
+    text += "training = { episodes = 12 }\n"
     study = write_study(tmp_path, text)
     runs_dir = tmp_path / "runs"
     proc = _start_cli(study, runs_dir)
@@ -154,12 +157,13 @@ def test_killing_the_runner_loses_only_the_run_in_flight(tmp_path: Path, sig: si
     complete = [run.run_id for run in runs if status[run.run_id] is RunStatus.COMPLETE]
     for run_id in complete:  # what is marked complete is complete
         assert (runs_dir / "mini" / run_id / "final.csv").is_file()
-    # the controller run came first; the run in flight is lost, unless (on a loaded machine) it
+    # the quick run came first; the run in flight is lost, unless (on a loaded machine) it
     # finished before the signal took effect: then it is complete and nothing is lost
+    first = next(run.run_id for run in runs if run.method == "first")
     finished_first = status[in_flight] is RunStatus.COMPLETE
-    assert len(complete) == (2 if finished_first else 1)
+    assert sorted(complete) == sorted([first, in_flight] if finished_first else [first])
     result = run_study(spec, runs_dir=runs_dir, jobs=1)
-    assert result.completed == ([] if finished_first else [in_flight])
+    assert sorted(result.completed) == sorted(run.run_id for run in runs if run.run_id not in complete)
     assert len(result.skipped) == len(complete) and not result.failed
 
 
@@ -222,6 +226,32 @@ policy = "lqr"
     assert sorted(result.completed) == sorted([by_method["lqr"], by_method["search"], by_method["after"]])
 
 
+def test_tasks_longest_first_and_split_to_finish_together(tmp_path: Path) -> None:
+    ensembles = "".join(
+        f"""
+[[methods]]
+name = "{name}"
+kind = "agent"
+trainer = "tests.study_plugins:ENSEMBLE"
+training = {{ episodes = {episodes} }}
+"""
+        for name, episodes in (("short", 10), ("long", 30), ("middle", 20))
+    )
+    spec = load_study(write_study(tmp_path, MINI + ensembles))
+    one = make_tasks(expand(spec), jobs=1)
+    assert [(t[0].method, len(t)) for t in one] == [
+        ("long", 2), ("middle", 2), ("short", 2), ("search", 1), ("search", 1), ("lqr", 1), ("lqr", 1)
+    ]  # fmt: skip
+    # Three ensembles on two workers: the cheapest in halves, so that the tasks pair up.
+    two = make_tasks(expand(spec), jobs=2)
+    assert [(t[0].method, len(t)) for t in two] == [
+        ("long", 2), ("middle", 2), ("short", 1), ("short", 1), ("search", 1), ("search", 1), ("lqr", 1),
+        ("lqr", 1),
+    ]  # fmt: skip
+    assert sorted(r.run_id for t in two for r in t) == sorted(r.run_id for r in expand(spec))
+    assert [estimated_cost(t) for t in two] == sorted((estimated_cost(t) for t in two), reverse=True)
+
+
 def test_same_records_with_jobs_1_and_2(tmp_path: Path) -> None:
     text = (
         MINI
@@ -234,7 +264,7 @@ noise = 0.2
 """
     )
     spec = load_study(write_study(tmp_path, text))
-    assert [len(t) for t in make_tasks(expand(spec), jobs=1)] == [1, 1, 1, 1, 2]
+    assert [len(t) for t in make_tasks(expand(spec), jobs=1)] == [2, 1, 1, 1, 1]  # the ensemble first
     assert [len(t) for t in make_tasks(expand(spec), jobs=2)] == [1, 1, 1, 1, 1, 1]
     one = run_study(spec, runs_dir=tmp_path / "one", jobs=1)
     two = run_study(spec, runs_dir=tmp_path / "two", jobs=2)

@@ -83,24 +83,74 @@ def plan(spec: StudySpec, runs_dir: str | Path = "runs") -> tuple[list[Run], dic
     return runs, {r.run_id: records.run_status(directory / r.run_id, r.config) for r in runs}
 
 
+ENSEMBLE_OVERHEAD = 4.0
+"""Cost of one step of a batched ensemble's shared work (the batched update, the loop), in units of
+one seed's own work: about 3.7 for DDQN (one seed 0.47 ms per step, ten seeds 1.38 ms, see
+``benchmarks/RESULTS.md``, Agents). Used by :func:`estimated_cost` only."""
+
+TEACHER_FACTOR = 2.0
+"""Cost factor of a method with a ``teacher``: training the teacher in the run (hill climbing),
+its prefill and the longer episodes of a helped learner about double the run (``seed_report``:
+121 s for ``ddqn-hc`` against 76 s for ``ddqn``)."""
+
+EARLY_STOP_FACTOR = 0.75
+"""Cost factor of a method that may stop once solved (``stop_on_solved`` not set to false):
+``seed_report``'s ``ddqn-report`` took 0.64 of ``ddqn``, ``ddqn-hc-report`` 0.92 of ``ddqn-hc``."""
+
+
+def estimated_cost(task: Sequence[Run]) -> float:
+    """A rough relative cost of a task, used only to start the longest tasks first.
+
+    The training budget (episodes; ``max_env_steps / 100`` without episodes; 1 for a run without
+    training, such as a controller's evaluation) times ``ENSEMBLE_OVERHEAD + seeds`` for the
+    seeds trained together in the task, times :data:`TEACHER_FACTOR` with a teacher and
+    :data:`EARLY_STOP_FACTOR` when the method may stop once solved. Only the order of the tasks
+    depends on it, never a record.
+    """
+    config = task[0].config
+    training = config.get("training") or {}
+    budget = training.get("episodes") or (training.get("max_env_steps") or 0) / 100 or 1
+    options = config.get("options") or {}
+    cost = float(budget) * (ENSEMBLE_OVERHEAD + len(task))
+    if options.get("teacher") is not None:
+        cost *= TEACHER_FACTOR
+    if training and options.get("stop_on_solved", True) is not False:
+        cost *= EARLY_STOP_FACTOR
+    return cost
+
+
 def make_tasks(runs: Sequence[Run], jobs: int) -> list[list[Run]]:
-    """Group runs into tasks: seeds of one agent method and variant together when its trainer
-    trains ensembles, split into enough chunks to keep ``jobs`` workers busy; others alone."""
+    """Group runs into tasks and order them longest first (:func:`estimated_cost`).
+
+    Seeds of one agent method and variant go together when its trainer trains ensembles (one
+    batched ensemble is much cheaper than its seeds apart); other runs go alone. The groups are
+    split so that ``jobs`` workers finish together: into enough chunks to keep them all busy
+    when there are fewer groups than workers; otherwise the cheapest groups in two halves until
+    the number of ensemble tasks is a multiple of ``jobs`` (with 5 groups on 2 workers, the last
+    group would otherwise run alone on one worker while the other idles). Then longest first, so
+    that the short tasks fill the gaps at the end (longest-processing-time-first list scheduling).
+    """
     groups: dict[tuple[str, str], list[Run]] = {}
-    tasks: list[list[Run]] = []
+    singles: list[list[Run]] = []
     for run in runs:
         key = run.group_key
         if key is not None and supports_ensemble(run.config["trainer"]):
             groups.setdefault(key, []).append(run)
         else:
-            tasks.append([run])
-    if groups:
-        chunks = max(1, math.ceil(jobs / len(groups)))
-        for members in groups.values():
-            n = min(chunks, len(members))
-            size = math.ceil(len(members) / n)
-            tasks.extend(members[i : i + size] for i in range(0, len(members), size))
-    return tasks
+            singles.append([run])
+    chunks = dict.fromkeys(groups, max(1, math.ceil(jobs / len(groups))) if groups else 1)
+    if jobs > 1 and len(groups) > jobs:
+        splittable = [
+            key for key in sorted(groups, key=lambda k: estimated_cost(groups[k])) if len(groups[key]) > 1
+        ]
+        for key in splittable[: -len(groups) % jobs]:
+            chunks[key] = 2
+    tasks: list[list[Run]] = []
+    for key, members in groups.items():
+        n = min(chunks[key], len(members))
+        size = math.ceil(len(members) / n)
+        tasks.extend(members[i : i + size] for i in range(0, len(members), size))
+    return sorted(tasks + singles, key=estimated_cost, reverse=True)  # stable: ties keep their order
 
 
 def run_study(

@@ -2,14 +2,20 @@
 
 from __future__ import annotations
 
+import copy
+import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from gymnasium.envs.classic_control.cartpole import CartPoleVectorEnv
+from gymnasium.vector import SyncVectorEnv
 
 from cartpole_lab.controllers.base import Policy
 from cartpole_lab.envs.registration import resolve_env_id
+from cartpole_lab.envs.vector import CartPoleLabVectorEnv
 from cartpole_lab.policies import fit_policy
 
 UPRIGHT_ANGLE = 0.2
@@ -176,40 +182,74 @@ def evaluate(
         Returns are always on the environment's original reward (``info["original_reward"]`` of a
         shaped env).
     """
-    import time
+    return evaluate_policies([policy], env_id, episodes, seed, **env_options)[0]
 
+
+def evaluate_policies(
+    policies: Sequence[Policy],
+    env_id: str = "CartPole-v1",
+    episodes: int = 100,
+    seed: int = 0,
+    **env_options: Any,
+) -> list[EvaluationResult]:
+    """:func:`evaluate` of each of ``policies`` on the same episodes, stepped together.
+
+    The results are those of ``[evaluate(p, env_id, episodes, seed, **env_options) for p in
+    policies]``, bit for bit, for a fraction of the cost: one vector environment of
+    ``len(policies) * episodes`` sub-environments, block ``j`` for policy ``j``, each block
+    starting the episodes that ``reset(seed=seed)`` of ``episodes`` sub-environments starts (the
+    environment's step is elementwise over sub-environments, and each policy acts on its own
+    block). That needs an env whose reset can be given per sub-environment: the cartpole_lab envs
+    (one seed per sub-environment), Gymnasium's ``CartPole-v1`` (its batched start state) and
+    synchronous vector envs; any other env evaluates the policies one after the other.
+    ``wall_seconds`` is the time of the whole call.
+    """
     if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes <= 0:
         raise ValueError(f"episodes: expected a positive integer, got {episodes!r}")
     env_id = resolve_env_id(env_id)
-    try:
-        envs = gym.make_vec(env_id, num_envs=episodes, vectorization_mode="vector_entry_point", **env_options)
-    except gym.error.Error:
-        envs = gym.make_vec(env_id, num_envs=episodes, vectorization_mode="sync", **env_options)
+    count = len(policies)
+    if count == 0:
+        return []
+    envs = _make_vec(env_id, episodes * count, env_options)
+    if count > 1 and not _resets_per_block(envs):
+        envs.close()
+        return [
+            result
+            for p in policies
+            for result in evaluate_policies([p], env_id, episodes, seed, **env_options)
+        ]
     start = time.perf_counter()
     try:
-        policy = fit_policy(policy, envs)
-        obs, info = envs.reset(seed=seed)
-        if hasattr(policy, "reset"):
-            policy.reset(episodes)
+        fitted = [fit_policy(p, envs) for p in _own_objects(policies)]
+        obs, info = _reset_blocks(envs, env_id, episodes, count, seed, env_options)
+        for p in fitted:
+            if hasattr(p, "reset"):
+                p.reset(episodes)
+        n = episodes * count
+        blocks = [slice(j * episodes, (j + 1) * episodes) for j in range(count)]
         force_of = _ForceOf(envs)
         dt = info["params"]["dt"] if "dt" in info.get("params", {}) else _env_attr(envs, ("dt", "tau"))
-        dt = np.broadcast_to(np.asarray(0.02 if dt is None else dt, dtype=np.float64), (episodes,))
+        dt = np.broadcast_to(np.asarray(0.02 if dt is None else dt, dtype=np.float64), (n,))
         hold_steps = np.ceil(UPRIGHT_HOLD / dt - 1e-9).astype(np.int64)
 
-        returns = np.zeros(episodes)
-        lengths = np.zeros(episodes, dtype=np.int64)
-        terminated = np.zeros(episodes, dtype=bool)
-        truncated = np.zeros(episodes, dtype=bool)
-        effort = np.zeros(episodes)
+        returns = np.zeros(n)
+        lengths = np.zeros(n, dtype=np.int64)
+        terminated = np.zeros(n, dtype=bool)
+        truncated = np.zeros(n, dtype=bool)
+        effort = np.zeros(n)
         state = np.asarray(info.get("state", obs), dtype=np.float64)
         max_x = np.abs(state[:, 0])
         theta = np.abs(_wrap(state[:, 2]))
         max_theta = theta.copy()
         run = (theta < UPRIGHT_ANGLE).astype(np.int64)  # consecutive upright states, reset included
-        upright_at = np.full(episodes, np.nan)
-        running = np.ones(episodes, dtype=bool)
+        upright_at = np.full(n, np.nan)
+        running = np.ones(n, dtype=bool)
         while running.any():
-            actions = np.asarray(policy.act_batch(obs))
+            if count == 1:
+                actions = np.asarray(fitted[0].act_batch(obs))
+            else:
+                per_block = [np.asarray(p.act_batch(obs[b])) for p, b in zip(fitted, blocks, strict=True)]
+                actions = np.concatenate(per_block)
             obs, reward, term, trunc, info = envs.step(actions)
             reward = info.get("original_reward", reward)  # metrics on the original reward (shaping)
             returns += np.where(running, reward, 0.0)
@@ -228,16 +268,71 @@ def evaluate(
             running &= ~(term | trunc)
     finally:
         envs.close()
-    return EvaluationResult(
-        env_id=env_id,
-        seed=seed,
-        returns=returns,
-        lengths=lengths,
-        terminated=terminated,
-        truncated=truncated,
-        wall_seconds=time.perf_counter() - start,
-        control_effort=effort,
-        max_abs_x=max_x,
-        max_abs_theta=max_theta,
-        time_to_upright=upright_at,
-    )
+    wall = time.perf_counter() - start
+    return [
+        EvaluationResult(
+            env_id=env_id,
+            seed=seed,
+            returns=returns[b].copy(),
+            lengths=lengths[b].copy(),
+            terminated=terminated[b].copy(),
+            truncated=truncated[b].copy(),
+            wall_seconds=wall,
+            control_effort=effort[b].copy(),
+            max_abs_x=max_x[b].copy(),
+            max_abs_theta=max_theta[b].copy(),
+            time_to_upright=upright_at[b].copy(),
+        )
+        for b in blocks
+    ]
+
+
+def _own_objects(policies: Sequence[Policy]) -> list[Policy]:
+    """``policies`` with a copy of a stateful one (``reset``) that appears more than once, so that
+    each block's policy keeps its own state."""
+    seen: set[int] = set()
+    out = []
+    for policy in policies:
+        if id(policy) in seen and hasattr(policy, "reset"):
+            policy = copy.deepcopy(policy)
+        seen.add(id(policy))
+        out.append(policy)
+    return out
+
+
+def _make_vec(env_id: str, num_envs: int, env_options: dict[str, Any]) -> Any:
+    """The batched vector env of ``env_id`` where it has one, else a synchronous one."""
+    try:
+        return gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point", **env_options)
+    except gym.error.Error:
+        return gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="sync", **env_options)
+
+
+def _resets_per_block(envs: Any) -> bool:
+    """Whether :func:`_reset_blocks` can start the same episodes in every block of ``envs``."""
+    return isinstance(envs, SyncVectorEnv | CartPoleLabVectorEnv | CartPoleVectorEnv)
+
+
+def _reset_blocks(
+    envs: Any, env_id: str, episodes: int, count: int, seed: int, env_options: dict[str, Any]
+) -> tuple[np.ndarray, dict[str, Any]]:
+    """Reset ``envs`` so that each of its ``count`` blocks starts the episodes of ``reset(seed=seed)``
+    on ``episodes`` sub-environments."""
+    if count == 1:
+        obs, info = envs.reset(seed=seed)
+        return obs, info
+    if isinstance(envs, CartPoleVectorEnv):  # one generator for the batch: copy an N-env start state
+        single = _make_vec(env_id, episodes, env_options)
+        try:
+            single.reset(seed=seed)
+            first = np.asarray(single.unwrapped.state)
+        finally:
+            single.close()
+        _, info = envs.reset(seed=seed)
+        state = np.tile(first, (1, count))
+        batched: Any = envs  # Gymnasium types the attribute as None before the first reset
+        batched.state = state
+        return state.T.astype(np.float32), info
+    # a generator per sub-env (seed + i), as reset(seed=seed) seeds them
+    obs, info = envs.reset(seed=[seed + i for i in range(episodes)] * count)
+    return obs, info

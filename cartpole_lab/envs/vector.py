@@ -19,7 +19,7 @@ effects that are on, ``"commanded_force"``, ``"force_noise"``, ``"saturated"``, 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from typing import Any, ClassVar
+from typing import Any
 
 import numpy as np
 from gymnasium.envs.classic_control import utils as gym_utils
@@ -37,13 +37,27 @@ from cartpole_lab.envs.task import Task
 from cartpole_lab.model.dynamics import step_components
 from cartpole_lab.model.params import CartPoleParams
 
+Columns = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+"""The state of every sub-environment as four ``(N,)`` columns: x, x_dot, theta, theta_dot."""
+
 
 class BatchParams:
     """Physical parameters with per-environment arrays for the randomized fields.
 
     Duck-types :class:`CartPoleParams` for :func:`cartpole_lab.model.step_components` (same field
-    names and derived quantities, computed with the same operations).
+    names and derived quantities, computed with the same operations). Each field is a float, or
+    an array of one value per sub-environment when it is randomized.
     """
+
+    cart_mass: Any
+    pole_mass: Any
+    pole_half_length: Any
+    gravity: Any
+    force_mag: Any
+    dt: Any
+    cart_friction: Any
+    pole_friction: Any
+    integrator: str
 
     def __init__(self, base: CartPoleParams, n: int, randomized: Sequence[str]) -> None:
         for name, value in base.to_dict().items():
@@ -64,7 +78,7 @@ class CartPoleLabVectorEnv(VectorEnv):
     ``num_envs``. ``render_mode="rgb_array"`` renders every sub-environment (a list of frames).
     """
 
-    metadata: ClassVar[dict[str, Any]] = {
+    metadata: dict[str, Any] = {  # noqa: RUF012  (VectorEnv's instance attribute; replaced per instance)
         "render_modes": ["rgb_array"],
         "render_fps": 50,
         "autoreset_mode": AutoresetMode.NEXT_STEP,
@@ -104,14 +118,14 @@ class CartPoleLabVectorEnv(VectorEnv):
         eff = self.effects
         self._continuous = task.unit_forces is None
         self._effects_active = eff.active
-        self.params: CartPoleParams | BatchParams = (
+        self.params: Any = (  # CartPoleParams, or BatchParams (the same fields) when some are randomized
             BatchParams(self.base_params, n, list(eff.randomize)) if eff.randomize else self.base_params
         )
         self._unit_forces = None if self._continuous else np.asarray(task.unit_forces, dtype=np.float64)
         self._refresh_forces()
 
         self._rngs: list[np.random.Generator] = []
-        self._state: tuple[np.ndarray, ...] | None = None
+        self._state: Columns | None = None
         self.steps = np.zeros(n, dtype=np.int64)
         self.prev_done = np.zeros(n, dtype=bool)
         self._low, self._high = RESET_LOW, RESET_HIGH
@@ -128,6 +142,7 @@ class CartPoleLabVectorEnv(VectorEnv):
         self._dt_randomized = "dt" in eff.randomize
         self._arange = np.arange(n)
         self._last_force = np.zeros(n)
+        self._renderer: CartPoleRenderer | None = None
 
     # --- helpers -----------------------------------------------------------------------------
     def _refresh_forces(self) -> None:
@@ -145,7 +160,8 @@ class CartPoleLabVectorEnv(VectorEnv):
     @property
     def dt(self) -> float | np.ndarray:
         """Time step of each sub-environment, s (an array when ``dt`` is randomized)."""
-        return self.params.dt
+        dt: float | np.ndarray = self.params.dt
+        return dt
 
     def _draw_resets(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Start states ``(k, 4)`` and randomized parameters ``(k, r)`` of sub-envs ``idx``.
@@ -176,7 +192,7 @@ class CartPoleLabVectorEnv(VectorEnv):
             u[:, 4 : 4 + r] = self._rand_low + self._rand_range * u[:, 4 : 4 + r]
         return states, u[:, 4:]
 
-    def _reset_envs(self, idx: np.ndarray, cols: tuple[np.ndarray, ...]) -> None:
+    def _reset_envs(self, idx: np.ndarray, cols: Columns) -> None:
         """Reset sub-envs ``idx`` in place: state columns, parameters, effects."""
         eff = self.effects
         states, drawn = self._draw_resets(idx)
@@ -215,7 +231,7 @@ class CartPoleLabVectorEnv(VectorEnv):
             self._raw_ptr[:] = self._raw_size  # fetch afresh
             self._effects.seed(seeds)
         self._low, self._high = gym_utils.maybe_parse_reset_bounds(options, RESET_LOW, RESET_HIGH)
-        cols = tuple(np.empty(n) for _ in range(4))
+        cols: Columns = (np.empty(n), np.empty(n), np.empty(n), np.empty(n))
         self._reset_envs(self._arange, cols)
         self._state = cols
         self.steps[:] = 0
@@ -246,12 +262,15 @@ class CartPoleLabVectorEnv(VectorEnv):
             return np.clip(u, -f, f)
         if a.shape != (n,) or a.dtype.kind not in "iub":
             raise ValueError(f"actions: expected {n} integer actions, got {a.dtype} of shape {a.shape}")
-        k = len(self._unit_forces)
+        unit_forces = self._unit_forces
+        assert unit_forces is not None  # a discrete task has its unit forces
+        k = len(unit_forces)
         if n and (a.min() < 0 or a.max() >= k):
             raise ValueError(f"actions: expected integers in [0, {k - 1}]")
-        if self._force_table is not None:
-            return self._force_table[a]
-        return self._unit_forces[a] * self.params.force_mag
+        forces: np.ndarray = (
+            self._force_table[a] if self._force_table is not None else unit_forces[a] * self.params.force_mag
+        )
+        return forces
 
     def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """Step every sub-environment (NEXT_STEP autoreset)."""
@@ -265,7 +284,7 @@ class CartPoleLabVectorEnv(VectorEnv):
         obs = self.task.observe_states(states)
         return obs, reward, terminated, truncated, {"force": force, "state": states}
 
-    def _advance(self, new: tuple[np.ndarray, ...], force: np.ndarray) -> tuple[np.ndarray, ...]:
+    def _advance(self, new: Columns, force: np.ndarray) -> tuple[np.ndarray, ...]:
         """Termination, reward and truncation of the stepped states ``new``, then NEXT_STEP autoresets.
 
         Returns ``(states (N, 4), reward, terminated, truncated, force)``.
@@ -286,7 +305,7 @@ class CartPoleLabVectorEnv(VectorEnv):
 
     def _autoreset(
         self,
-        new: tuple[np.ndarray, ...],
+        new: Columns,
         reward: np.ndarray,
         terminated: np.ndarray,
         truncated: np.ndarray,
@@ -303,13 +322,16 @@ class CartPoleLabVectorEnv(VectorEnv):
         force[idx] = 0.0
         return force
 
-    def _step_effects(self, commanded: np.ndarray) -> tuple[np.ndarray, ...]:
+    def _step_effects(
+        self, commanded: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """:meth:`step` with effects: the stages of :class:`EffectsPipeline` around the model step."""
         effects = self._effects
         info: dict[str, Any] = {}
         effects.next_row()
         force = effects.actuate(commanded, info)
         effects.remember(commanded / self.params.force_mag)
+        assert self._state is not None  # step() checked
         x, x_dot, theta, theta_dot = self._state
         total = force
         pushes = effects.pushes(self.steps, info)
@@ -325,14 +347,15 @@ class CartPoleLabVectorEnv(VectorEnv):
         return effects.augment(self.task.observe_states(seen)), reward, terminated, truncated, info
 
     # --- rendering ---------------------------------------------------------------------------
-    def render(self) -> list[np.ndarray] | None:
+    def render(self) -> list[np.ndarray] | None:  # type: ignore[override]  # a list, as Gymnasium's own
         """One RGB frame per sub-environment (``render_mode="rgb_array"``)."""
         if self.render_mode is None or self._state is None:
             return None
 
-        if getattr(self, "_renderer", None) is None:
-            self._renderer = CartPoleRenderer("rgb_array", fps=self.metadata["render_fps"])
-        frames = []
+        renderer = getattr(self, "_renderer", None)
+        if renderer is None:
+            renderer = self._renderer = CartPoleRenderer("rgb_array", fps=self.metadata["render_fps"])
+        frames: list[np.ndarray] = []
         half = self.params.pole_half_length
         for i, s in enumerate(np.stack(self._state, axis=1)):
             scene = SceneState(
@@ -344,11 +367,14 @@ class CartPoleLabVectorEnv(VectorEnv):
                 step=int(self.steps[i]),
                 title=f"{self.task.name} [{i}]",
             )
-            frames.append(self._renderer.render(scene))
+            frame = renderer.render(scene)
+            assert frame is not None  # an rgb_array renderer always draws
+            frames.append(frame)
         return frames
 
     def close_extras(self, **kwargs: Any) -> None:
         """Release the renderer."""
-        if getattr(self, "_renderer", None) is not None:
-            self._renderer.close()
+        renderer = getattr(self, "_renderer", None)
+        if renderer is not None:
+            renderer.close()
             self._renderer = None

@@ -12,6 +12,7 @@ them with rich).
 
 from __future__ import annotations
 
+import logging
 import math
 import multiprocessing
 import os
@@ -415,7 +416,8 @@ class _Backend:
     def events(self) -> list[dict[str, Any]]:
         raise NotImplementedError
 
-    def close(self) -> None:
+    def close(self, stop_workers: bool) -> None:
+        """Release the workers; ``stop_workers``: stop the tasks in flight too (interrupted)."""
         raise NotImplementedError
 
 
@@ -456,16 +458,18 @@ class _LocalBackend(_Backend):
             max_workers=self._jobs, mp_context=self._context, initializer=init_worker, initargs=(self._queue,)
         )
 
-    def submit(self, task: list[Run], study: str) -> Future:
+    def submit(self, task: list[Run], study: str) -> Future[list[records.RunOutcome]]:
         try:
             return self._pool.submit(execute_task, task, study)
         except BrokenProcessPool:
             self._pool = self._new_pool()
             return self._pool.submit(execute_task, task, study)
 
-    def wait(self, handles: list[Future], timeout: float) -> list[tuple[Future, Any]]:
+    def wait(
+        self, handles: list[Future[list[records.RunOutcome]]], timeout: float
+    ) -> list[tuple[Future[list[records.RunOutcome]], Any]]:
         done, _ = wait(handles, timeout=timeout, return_when=FIRST_COMPLETED)
-        out = []
+        out: list[tuple[Future[list[records.RunOutcome]], list[records.RunOutcome] | BaseException]] = []
         for f in done:
             try:
                 out.append((f, f.result()))
@@ -519,9 +523,11 @@ class _RayBackend(_Backend):
         self._started = False
         if not ray.is_initialized():
             if address:
-                ray.init(address=address, logging_level="ERROR", log_to_driver=False)
+                ray.init(address=address, logging_level=logging.ERROR, log_to_driver=False)
             else:
-                ray.init(num_cpus=jobs, include_dashboard=False, logging_level="ERROR", log_to_driver=False)
+                ray.init(
+                    num_cpus=jobs, include_dashboard=False, logging_level=logging.ERROR, log_to_driver=False
+                )
             self._started = True
         self._queue = Queue(actor_options={"num_cpus": 0})
         self._remote = ray.remote(num_cpus=1, max_retries=0)(_ray_task)

@@ -200,6 +200,11 @@ class TeacherAssist:
         """Whether the teacher guides the start of training episodes (``guided_steps > 0``)."""
         return self.cfg.guidance.steps > 0
 
+    @property
+    def reads_evaluations(self) -> bool:
+        """Whether training reads the greedy evaluations (the ``"performance"`` curriculum)."""
+        return self.guides and self.cfg.guidance.schedule == "performance"
+
     def start_episode(self, index: int, episodes_done: int) -> int:
         """The guided horizon of seed ``index``'s next episode: the teacher acts for its first steps.
 

@@ -19,10 +19,8 @@ beside it. The loop asks two objects what plain DDQN does not know: the teacher'
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
 from typing import Any
 
 import gymnasium as gym
@@ -42,48 +40,11 @@ from cartpole_lab.agents.records import (
     keeps_best,
 )
 from cartpole_lab.agents.replay import Batch, ReplayBuffers
+from cartpole_lab.agents.seeds import SeedState
 from cartpole_lab.controllers.base import Policy
 from cartpole_lab.envs.registration import DEFAULT_ENV_ID
 from cartpole_lab.errors import ConfigError
-from cartpole_lab.evaluation import evaluate
-
-
-@dataclass
-class SeedState:
-    """What one seed owns (no other seed touches it): generator, env, result, episode, totals."""
-
-    index: int  # position in the call's seed list (its replay memory's slot)
-    seed: int
-    rng: np.random.Generator
-    env: gym.Env[Any, Any]
-    result: TrainingResult
-    epsilon: float
-    obs: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.float32))
-    episode_return: float = 0.0  # on the original reward
-    episode_length: int = 0
-    horizon: int = 0  # guided start: the teacher acts for the first ``horizon`` steps
-    env_steps: int = 0  # teacher steps included
-    teacher_steps: int = 0
-    own_steps: int = 0  # steps in the training episodes (teacher-guided ones included)
-    updates: int = 0  # gradient steps
-    loss_sum: float = 0.0  # of the value losses since the last episode end
-    loss_count: int = 0
-    next_step_eval: int = 0  # eval_every_steps: evaluate at the first episode end at or past this
-
-    @property
-    def episodes_done(self) -> int:
-        """Training episodes finished."""
-        return len(self.result.episodes)
-
-    def take_mean_loss(self, where: str) -> float | None:
-        """The mean loss since the last call (``None``: no gradient step); raises when not finite."""
-        if self.loss_count == 0:
-            return None
-        mean = self.loss_sum / self.loss_count
-        self.loss_sum, self.loss_count = 0.0, 0
-        if not math.isfinite(mean):
-            raise TrainingDiverged(f"DDQN seed {self.seed}: loss became {mean} ({where})")
-        return mean
+from cartpole_lab.evaluation import evaluate_policies
 
 
 class DDQNTrainer:
@@ -119,6 +80,7 @@ class DDQNTrainer:
         self.defects = SeedReportDefects.of(cfg)
         self.assist = TeacherAssist(cfg, self.defects, teacher, len(seeds))
         self.decay_at = self.defects.epsilon_decays_on(cfg.epsilon_schedule)
+        self.evaluate_now = self.assist.reads_evaluations or cfg.evaluation.stop_threshold is not None
         self.start = time.perf_counter()
         self.seeds: list[SeedState] = []
         rows: list[torch.Tensor] = []
@@ -152,7 +114,7 @@ class DDQNTrainer:
                 self.evaluate(seed, row)
         spent = [row for row, s in enumerate(self.active) if cfg.budget_spent(0, s.env_steps)]
         for row in spent:  # the teacher's steps spent the whole budget (max_env_steps)
-            if cfg.evaluation.final and not self.active[row].result.evaluations:
+            if cfg.evaluation.final and not (self.active[row].result.evaluations or self.active[row].pending):
                 self.evaluate(self.active[row], row)
         self._retire(spent)
         for seed in self.active:
@@ -246,24 +208,34 @@ class DDQNTrainer:
             self.stack.soft_target(target.tau, mask)
 
     def evaluate(self, seed: SeedState, row: int) -> None:
-        """Greedy evaluation of stack row ``row``; keeps its weights when it is the best so far."""
-        settings = self.cfg.evaluation
-        policy = self.stack.policy(row)  # a copy of the row's weights
-        returns = evaluate(policy, self.env_id, settings.episodes, settings.seed, **self.env_kwargs)
-        record = EvaluationRecord.of(
-            returns,
-            episode=seed.episodes_done,
-            env_steps=seed.env_steps,
-            teacher_steps=seed.teacher_steps,
-            wall_seconds=time.perf_counter() - self.start,
+        """Greedy evaluation of stack row ``row`` (a copy of its weights now), recorded at once when
+        training reads it (``evaluate_now``), else when the seed finishes (see :meth:`record_evaluations`)."""
+        when = dict(episode=seed.episodes_done, env_steps=seed.env_steps, teacher_steps=seed.teacher_steps)
+        seed.pending.append(
+            (self.stack.policy(row), {**when, "wall_seconds": time.perf_counter() - self.start})
         )
-        seed.result.evaluations.append(record)
-        seed.next_step_eval = settings.next_step_eval_after(seed.env_steps)
-        self.assist.after_evaluation(seed.index, record.mean_return)
-        if keeps_best(record, seed.result.best_evaluation):
-            seed.result.best_evaluation, seed.result.best_policy = record, policy
-        if self.callback:
-            self.callback(seed.seed, record)
+        seed.next_step_eval = self.cfg.evaluation.next_step_eval_after(seed.env_steps)
+        if self.evaluate_now:
+            self.record_evaluations(seed)
+
+    def record_evaluations(self, seed: SeedState) -> None:
+        """Run the seed's pending evaluations in one batch (:func:`evaluate_policies`: each one's numbers
+        as alone) and record them in order; the best so far keeps its weights."""
+        policies, settings, options = (
+            [policy for policy, _ in seed.pending],
+            self.cfg.evaluation,
+            self.env_kwargs,
+        )
+        results = evaluate_policies(policies, self.env_id, settings.episodes, settings.seed, **options)
+        for (policy, when), returns in zip(seed.pending, results, strict=True):
+            record = EvaluationRecord.of(returns, **when)
+            seed.result.evaluations.append(record)
+            self.assist.after_evaluation(seed.index, record.mean_return)
+            if keeps_best(record, seed.result.best_evaluation):
+                seed.result.best_evaluation, seed.result.best_policy = record, policy
+            if self.callback:
+                self.callback(seed.seed, record)
+        seed.pending.clear()
 
     def _start_episode(self, seed: SeedState) -> None:
         """Reset the seed's environment (the first reset seeded from its generator)."""
@@ -313,7 +285,9 @@ class DDQNTrainer:
         done = cfg.budget_spent(number, seed.env_steps) or (solved and cfg.stop_on_solved)
         if cfg.evaluation.due(number, seed.env_steps, seed.next_step_eval) or (done and cfg.evaluation.final):
             self.evaluate(seed, row)
-            done = done or cfg.evaluation.stops(seed.result.evaluations[-1].mean_return)
+            done = done or (
+                self.evaluate_now and cfg.evaluation.stops(seed.result.evaluations[-1].mean_return)
+            )
         if not done:
             self._start_episode(seed)
         return done
@@ -327,6 +301,7 @@ class DDQNTrainer:
             return
         for row in rows:
             seed = self.active[row]
+            self.record_evaluations(seed)
             seed.result.policy = self.stack.policy(row)
             seed.result.wall_seconds = time.perf_counter() - self.start
             seed.env.close()
@@ -379,9 +354,8 @@ def train_ddqn_ensemble(
     """
     cfg = config or DDQNConfig()
     with small_network_settings(cfg.num_threads):
-        return DDQNTrainer(
-            cfg, seeds, env_id, env_kwargs, teacher, teacher_name, callback, charge_steps
-        ).run()
+        trainer = DDQNTrainer(cfg, seeds, env_id, env_kwargs, teacher, teacher_name, callback, charge_steps)
+        return trainer.run()
 
 
 def train_ddqn(

@@ -53,7 +53,7 @@ class _Ring:
 
     Every field of a transition lives in one float32 array ``data`` of shape ``(K, capacity, W)``
     (``obs``, ``next_obs``, then action, reward, terminal flag and demo flag, each exact in
-    float32), so a minibatch is one fancy-indexing gather instead of one per field; ``obs``,
+    float32), so a minibatch is one gather (``np.take`` of rows) instead of one per field; ``obs``,
     ``actions``, ... are views of its columns.
     """
 
@@ -123,7 +123,8 @@ class _Ring:
     def gather(self, slots: np.ndarray, idx: np.ndarray) -> tuple[np.ndarray, ...]:
         """The transitions ``idx[k]`` of slot ``slots[k]``: (obs, actions, rewards, next_obs,
         terminal, demo), arrays of shape ``(K, B, ...)`` (actions int64, demo bool)."""
-        block = self.data[slots[:, None], idx]  # one gather for every field
+        rows = slots[:, None] * self.capacity + idx  # rows of data seen as (K * capacity, W)
+        block = np.take(self.data.reshape(-1, self.data.shape[-1]), rows, axis=0)  # one gather, every field
         d = self.obs_dim
         return (
             block[..., :d],

@@ -276,8 +276,24 @@ def test_ddqn_best_checkpoint_is_kept_saved_and_loaded(tmp_path):
     assert np.array_equal(last.q_values(OBS), result.policy.q_values(OBS))
     assert np.array_equal(load_policy(str(path), checkpoint="last").q_values(OBS), last.q_values(OBS))
     # The CLI evaluates either checkpoint.
-    assert main(["eval", str(path), "--checkpoint", "best", "--episodes", "3", "--seed", str(best.seed),
-                 "--env", result.env_id, "--json"]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "eval",
+                str(path),
+                "--checkpoint",
+                "best",
+                "--episodes",
+                "3",
+                "--seed",
+                str(best.seed),
+                "--env",
+                result.env_id,
+                "--json",
+            ]
+        )
+        == 0
+    )
     with pytest.raises(ValueError, match="checkpoint"):
         load_policy(str(path), checkpoint="middle")
     # The best file is checked like the last one.

@@ -55,8 +55,9 @@ def _expected_step_evaluations(result, every, start):
 @pytest.mark.slow
 @pytest.mark.parametrize("prefill", [0, 2])
 def test_eval_every_steps_evaluates_after_each_multiple_teacher_steps_included(prefill):
-    cfg = FAST.replace(episodes=25, eval_every=0, eval_every_steps=100, final_eval=False,
-                       prefill_episodes=prefill)  # fmt: skip
+    cfg = FAST.replace(
+        episodes=25, eval_every=0, eval_every_steps=100, final_eval=False, prefill_episodes=prefill
+    )
     result = train_ddqn(cfg, seed=1, teacher=LQR if prefill else None)
     evals = result.evaluations
     assert evals[0].episode == 0 and evals[0].env_steps == 500 * prefill  # LQR: 500-step episodes
@@ -92,9 +93,14 @@ def test_grad_clip_changes_training():
 @pytest.mark.slow
 def test_new_options_keep_a_seed_independent_of_its_neighbours():
     cfg = FAST.replace(
-        episodes=6, grad_clip_norm=1.0, lr_schedule="linear", eval_every_steps=200,
-        guided_steps=60, guided_schedule="performance", guided_threshold=20.0,
-    )  # fmt: skip
+        episodes=6,
+        grad_clip_norm=1.0,
+        lr_schedule="linear",
+        eval_every_steps=200,
+        guided_steps=60,
+        guided_schedule="performance",
+        guided_threshold=20.0,
+    )
     alone = train_ddqn(cfg, seed=3, teacher=LQR)
     together = train_ddqn_ensemble(cfg, seeds=[1, 3, 4], teacher=LQR)
     assert together[1].returns == alone.returns
@@ -108,8 +114,14 @@ def test_new_options_keep_a_seed_independent_of_its_neighbours():
 @pytest.mark.slow
 @pytest.mark.parametrize("threshold", [30.0, 1e9])
 def test_performance_curriculum_shrinks_the_horizon_only_when_an_evaluation_reaches_the_threshold(threshold):
-    cfg = FAST.replace(episodes=14, eval_every=2, guided_steps=120, guided_stages=3,
-                       guided_schedule="performance", guided_threshold=threshold)  # fmt: skip
+    cfg = FAST.replace(
+        episodes=14,
+        eval_every=2,
+        guided_steps=120,
+        guided_stages=3,
+        guided_schedule="performance",
+        guided_threshold=threshold,
+    )
     result = train_ddqn(cfg, seed=0, teacher=LQR)
     horizons = [e.guided_horizon for e in result.episodes]
     # Derive the horizon from the evaluations: it drops by 40 after each that reaches the threshold.
@@ -154,8 +166,9 @@ def test_teacher_steps_spend_the_budget():
     assert len(spent[0].evaluations) == 1 and spent[0].policy is not None
     assert spent[1].episodes and spent[1].env_steps >= 800 > spent[1].episodes[-2].env_steps
     # Guided steps count too.
-    guided = train_ddqn(FAST.replace(guided_steps=100, guided_episodes=50, max_env_steps=400), seed=0,
-                        teacher=LQR)  # fmt: skip
+    guided = train_ddqn(
+        FAST.replace(guided_steps=100, guided_episodes=50, max_env_steps=400), seed=0, teacher=LQR
+    )
     assert guided.teacher_steps >= 100 and guided.episodes[-1].env_steps >= 400
 
 

@@ -274,10 +274,20 @@ class StackedAdam:
         for r in rows:
             self.steps[r].add_(1.0)
             torch._fused_adam_(
-                [self._p[r]], [grads[r]], [self._m[r]], [self._v[r]], [], [self.steps[r]],
-                lr=float(lrs[r]), beta1=self.beta1, beta2=self.beta2, weight_decay=0.0,
-                eps=self.eps, amsgrad=False, maximize=False,
-            )  # fmt: skip
+                [self._p[r]],
+                [grads[r]],
+                [self._m[r]],
+                [self._v[r]],
+                [],
+                [self.steps[r]],
+                lr=float(lrs[r]),
+                beta1=self.beta1,
+                beta2=self.beta2,
+                weight_decay=0.0,
+                eps=self.eps,
+                amsgrad=False,
+                maximize=False,
+            )
 
 
 def clip_rows_(grad: torch.Tensor, max_norm: float) -> torch.Tensor:

@@ -185,9 +185,13 @@ def train_reference_ddqn(
                 epsilon = max(cfg.epsilon_min, epsilon * cfg.epsilon_decay)
             # Only true termination is terminal: a time-limit truncation bootstraps.
             memory.add(
-                np.array([0]), obs[None], np.array([action]), np.array([reward]), next_obs[None],
+                np.array([0]),
+                obs[None],
+                np.array([action]),
+                np.array([reward]),
+                next_obs[None],
                 np.array([float(terminated)]),
-            )  # fmt: skip
+            )
             if memory.sizes()[0] >= cfg.start_learning_at and steps % cfg.train_freq == 0:
                 # the learning-rate schedule's progress: env steps of max_env_steps, else episodes
                 progress = steps / cfg.max_env_steps if cfg.max_env_steps else episode / cfg.episodes

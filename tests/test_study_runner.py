@@ -159,10 +159,12 @@ def test_killing_the_runner_loses_only_the_run_in_flight(tmp_path: Path, sig: si
     for run_id in complete:  # what is marked complete is complete
         assert (runs_dir / "mini" / run_id / "final.csv").is_file()
     # the quick run came first; the run in flight is lost, unless (on a loaded machine) it
-    # finished before the signal took effect: then it is complete and nothing is lost
+    # finished before the signal took effect: then it is complete, nothing is lost, and the run
+    # after it (one job: runs go one at a time) may have finished too
     first = next(run.run_id for run in runs if run.method == "first")
-    finished_first = status[in_flight] is RunStatus.COMPLETE
-    assert sorted(complete) == sorted([first, in_flight] if finished_first else [first])
+    assert first in complete
+    if status[in_flight] is not RunStatus.COMPLETE:
+        assert complete == [first]
     result = run_study(spec, runs_dir=runs_dir, jobs=1)
     assert sorted(result.completed) == sorted(run.run_id for run in runs if run.run_id not in complete)
     assert len(result.skipped) == len(complete) and not result.failed

@@ -62,7 +62,7 @@ def sb3_rate(steps: int) -> float:
 def ours_config(steps: int) -> DDQNConfig:
     """Budget in environment steps, no evaluations: only training is timed."""
     return DDQNConfig(
-        episodes=10**9, max_env_steps=steps, stop_on_solved=False, eval_every=0, final_eval=False
+        episodes=10**9, max_env_steps=steps, stop_on_solved=False, evaluation={"every": 0, "final": False}
     )
 
 
@@ -188,7 +188,9 @@ def _filled_trainer(k: int, seed: int = 0):
     """A trainer of K seeds whose replay memories hold 1,000 random transitions each."""
     from cartpole_lab.agents.ddqn import DDQNTrainer
 
-    trainer = DDQNTrainer(DDQNConfig(eval_every=0), list(range(k)), "CartPole-v1", {}, None, None, None)
+    trainer = DDQNTrainer(
+        DDQNConfig(evaluation={"every": 0}), list(range(k)), "CartPole-v1", {}, None, None, None
+    )
     rng = np.random.default_rng(seed)
     for s in trainer.seeds:
         n = 1000

@@ -29,7 +29,7 @@ FIELDS = ("returns", "lengths", "control_effort", "max_abs_x", "max_abs_theta", 
 
 def policies(count: int) -> list[QNetworkPolicy]:
     """``count`` Q-networks that balance for a while: one trained briefly, then perturbed."""
-    cfg = DDQNConfig(episodes=60, eval_every=0, stop_on_solved=False, final_eval=False)
+    cfg = DDQNConfig(episodes=60, evaluation={"every": 0, "final": False}, stop_on_solved=False)
     trained = train_ddqn(cfg, seed=0, env_id="CartPole-v1").policy
     rng = np.random.default_rng(0)
     return [

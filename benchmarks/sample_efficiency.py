@@ -53,10 +53,12 @@ def ddqn_runs(
         episodes=10**9,
         max_env_steps=budget,
         stop_on_solved=False,
-        eval_every=eval_every,
-        eval_episodes=EVAL_EPISODES,
-        eval_seed=EVAL_SEED,
-        eval_stop_threshold=THRESHOLD,
+        evaluation={
+            "every": eval_every,
+            "episodes": EVAL_EPISODES,
+            "seed": EVAL_SEED,
+            "stop_threshold": THRESHOLD,
+        },
     )
     teacher, charge = None, 0
     if method == "ddqn-lqr":

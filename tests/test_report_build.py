@@ -299,6 +299,7 @@ def test_cli_quick_report_from_spec_file(tmp_path, capsys):
     assert code == 2 and "no run records" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_several_variants_are_strata_and_panels(tmp_path):
     import shutil
 

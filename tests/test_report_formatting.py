@@ -4,6 +4,8 @@ and the report laid out one section at a time (report/layout.py)."""
 import math
 import subprocess
 
+import pytest
+
 from cartpole_lab.provenance import code_version, head_commit
 from cartpole_lab.report import build_report
 from cartpole_lab.report.formatting import (
@@ -60,6 +62,7 @@ def test_the_runner_and_the_report_ask_git_through_one_module(tmp_path):
     assert code_version(tmp_path) == commit + "+dirty"  # the report's code_version says so
 
 
+@pytest.mark.slow
 def test_the_report_is_its_sections_in_order(tmp_path):
     write_synthetic_study(tmp_path / "runs")
     built = build_report(STUDY, tmp_path / "runs", tmp_path / "report")

@@ -95,10 +95,10 @@ class _FakeGroup:
 
 
 def test_steps_to_solve_claim_verdicts() -> None:
-    from cartpole_lab.report.claims import _compare
+    from cartpole_lab.report.claims import compare_groups
 
     inf = np.inf
-    both_never = _compare(
+    both_never = compare_groups(
         "c",
         _FakeGroup("a", [inf] * 5),
         _FakeGroup("b", [inf] * 5),
@@ -109,7 +109,7 @@ def test_steps_to_solve_claim_verdicts() -> None:
         solve=True,
     )
     assert both_never.verdict == "inconclusive" and "neither solved" in both_never.evidence
-    x_never = _compare(
+    x_never = compare_groups(
         "c",
         _FakeGroup("a", [inf] * 5),
         _FakeGroup("b", [1e4] * 5),
@@ -120,7 +120,7 @@ def test_steps_to_solve_claim_verdicts() -> None:
         solve=True,
     )
     assert x_never.verdict == "did not hold" and "a never solved" in x_never.evidence
-    x_faster = _compare(
+    x_faster = compare_groups(
         "c",
         _FakeGroup("a", [1e3, 2e3, 3e3, 4e3, 5e3]),
         _FakeGroup("b", [1e4] * 5),

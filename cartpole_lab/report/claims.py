@@ -387,7 +387,7 @@ def compare_values(
     )
 
 
-def _compare(
+def compare_groups(
     claim: str,
     x: Group,
     y: Group,
@@ -401,6 +401,10 @@ def _compare(
     y_attr: str | None = None,
     note: str = "",
 ) -> ClaimResult | None:
+    """One claim's comparison of two groups of runs on one measure (``attr``, ``key``): the
+    effect, its bootstrap interval and the test over the seeds, as a :class:`ClaimResult`
+    (``"not compared"`` when a group has no area within the budget; ``None`` when a group has
+    no values). ``higher``: whether a larger value is better."""
     if attr == "auc" and (x.auc_status or y.auc_status):  # no area within the budget: not a zero
         why = "; ".join(f"{g.method}: {g.auc_status}" for g in (x, y) if g.auc_status)
         na = stats.Estimate(math.nan, math.nan, math.nan, 0)
@@ -561,23 +565,25 @@ def evaluate_claims(
                         f"{x.method} reaches the report's solved criterion (195) in fewer {unit} "
                         f"than {y.method}"
                     )
-                    out.append(_compare(text, x, y, "train_solve", key, False, seed, sec, words, solve=True))
+                    out.append(
+                        compare_groups(text, x, y, "train_solve", key, False, seed, sec, words, solve=True)
+                    )
                 sec, words = _ASCENT
                 text = (
                     f"{x.method} has a higher mean training return over the first {EARLY_EPISODES} "
                     f"episodes than {y.method}"
                 )
-                out.append(_compare(text, x, y, "early_return", None, True, seed, sec, words))
+                out.append(compare_groups(text, x, y, "early_return", None, True, seed, sec, words))
                 sec, words = _STABLE
                 text = f"{x.method} is more stable than {y.method} (greedy evaluations after the first solve)"
-                out.append(_compare(text, x, y, "stability", None, True, seed, sec, words))
+                out.append(compare_groups(text, x, y, "stability", None, True, seed, sec, words))
         for x in ddqns:
             for y in dqns:
                 sec, words = _DOUBLE
                 text = f"{x.method} (Double DQN) is more stable than {y.method} (DQN) after the first solve"
-                out.append(_compare(text, x, y, "stability", None, True, seed, sec, words))
+                out.append(compare_groups(text, x, y, "stability", None, True, seed, sec, words))
                 text = f"{x.method} (Double DQN) ends closer to its best than {y.method} (best - last gap)"
-                out.append(_compare(text, x, y, "best_last_gap", None, False, seed, sec, words))
+                out.append(compare_groups(text, x, y, "best_last_gap", None, False, seed, sec, words))
         # "the training logs": the report's hill climbing as it ran (one episode per candidate), where
         # the study runs it; else its corrected twin
         as_ran = [g for g in hcs if g.as_in_report and g.trained] or [g for g in hcs if g.trained]
@@ -593,7 +599,9 @@ def evaluate_claims(
                 note = (
                     "about the learned linear policy, 'due to its linear nature': its final greedy episodes"
                 )
-                out.append(_compare(text, y, g, "share_at_max", None, True, seed, sec, words, note=note))
+                out.append(
+                    compare_groups(text, y, g, "share_at_max", None, True, seed, sec, words, note=note)
+                )
     out.extend(_printed_accuracies(analysis))
     return correct([c for c in out if c is not None])
 
@@ -662,10 +670,12 @@ def _shaping_claims(analysis: StudyAnalysis, primary: str | None, seed: int) -> 
             f"shaping ({y.variant})"
         )
         out.append(
-            _compare(text, x, y, "train_solve", "episodes", False, seed, sec, words, solve=True, note=note)
+            compare_groups(
+                text, x, y, "train_solve", "episodes", False, seed, sec, words, solve=True, note=note
+            )
         )
         text = f"{name} is more stable after the first solve than without shaping ({y.variant})"
-        out.append(_compare(text, x, y, "stability", None, True, seed, sec, words, note=note))
+        out.append(compare_groups(text, x, y, "stability", None, True, seed, sec, words, note=note))
     return out
 
 
@@ -715,22 +725,22 @@ def evaluate_questions(
                 thr = x.task.threshold if x.task else float("nan")
                 for key, unit in (("steps", "env steps, teacher charged"), ("own_steps", "own env steps")):
                     text = f"{x.method} reaches greedy {thr:g} in fewer {unit} than {y.method}"
-                    out.append(_compare(text, x, y, "greedy", key, False, seed, solve=True))
+                    out.append(compare_groups(text, x, y, "greedy", key, False, seed, solve=True))
                 text = (
                     f"{x.method} has a larger area under the greedy curve than {y.method} (teacher charged)"
                 )
-                out.append(_compare(text, x, y, "auc", None, True, seed))
+                out.append(compare_groups(text, x, y, "auc", None, True, seed))
                 if not (_the_reports(x) and _the_reports(y)):  # the report's pair has it among its claims
                     text = (
                         f"{x.method} is more stable than {y.method} (greedy evaluations after a first solve)"
                     )
-                    out.append(_compare(text, x, y, "stability", None, True, seed))
+                    out.append(compare_groups(text, x, y, "stability", None, True, seed))
                 for attr, which in (("final_return", "last"), ("final_best_return", "best")):
                     text = (
                         f"{x.method} ends with a higher final greedy return than {y.method} "
                         f"({which} checkpoint)"
                     )
-                    out.append(_compare(text, x, y, attr, None, True, seed))
+                    out.append(compare_groups(text, x, y, attr, None, True, seed))
         controllers = {
             g.metrics[0].run.trainer: g for g in analysis.by_role("controller", variant) if g.metrics
         }
@@ -744,7 +754,7 @@ def evaluate_questions(
                     "checkpoint)"
                 )
                 # a controller has one policy: its final return is compared with either checkpoint
-                out.append(_compare(text, x, teacher, attr, None, True, seed, y_attr="final_return"))
+                out.append(compare_groups(text, x, teacher, attr, None, True, seed, y_attr="final_return"))
     out.extend(_shaping_questions(analysis, primary_shaping, seed))
     return correct([c for c in out if c is not None])
 
@@ -764,5 +774,5 @@ def _shaping_questions(analysis: StudyAnalysis, primary: str | None, seed: int) 
             ("stability", None, True, "is more stable after the first solve"),
         ):
             text = f"{name} {what} than without shaping ({y.variant})"
-            out.append(_compare(text, x, y, attr, key, higher, seed, solve=attr == "greedy"))
+            out.append(compare_groups(text, x, y, attr, key, higher, seed, solve=attr == "greedy"))
     return out

@@ -57,7 +57,7 @@ def test_study_sections_are_what_the_script_writes_from_the_committed_report(com
 def test_a_study_section_names_the_report_and_records_commits(tmp_path):
     sr = _study_results()
     write_synthetic_study(tmp_path / "runs")
-    built = build_report(STUDY, tmp_path / "runs", tmp_path / "report")
+    built = build_report(STUDY, tmp_path / "runs", tmp_path / "report", figures=False)
     text = sr.section(built.directory, "ddqn", "python benchmarks/study_results.py synth --reference ddqn")
     first = text.splitlines()[2]
     assert first.startswith("Command: `python benchmarks/study_results.py synth --reference ddqn`")

@@ -87,7 +87,7 @@ def test_declared_budget_and_no_zero_verdict_for_a_costly_teacher(tmp_path):
     # the shortest run ends at step 900, the hybrid's teacher costs 2,000 steps
     write_budget_study(tmp_path / "runs")
     spec = _spec(tmp_path / "synth.toml", 20_000)
-    report = build_report(spec, tmp_path / "runs", tmp_path / "report")
+    report = build_report(spec, tmp_path / "runs", tmp_path / "report", figures=False)
     digest = json.loads((report.directory / "report.json").read_text())
     assert digest["auc_budget"]["steps"] == 20_000 and digest["auc_budget"]["source"] == "declared"
     text = report.markdown.read_text()

@@ -238,6 +238,20 @@ def test_rebuild_of_the_same_records_gives_the_same_files(built, tmp_path):
             assert twin.read_bytes() == path.read_bytes(), path.name
 
 
+def test_without_figures_the_text_and_tables_are_the_same_and_say_so(built, tmp_path):
+    root, report = built
+    text_only = build_report(STUDY, root / "runs", tmp_path / "text", figures=False)
+    assert text_only.figures == [] and not (text_only.directory / "figures").exists()
+    markdown = text_only.markdown.read_text()
+    assert "Not drawn: this report was built with `--no-figures`" in markdown
+    assert ".png" not in markdown
+    for path in sorted((report.directory / "tables").rglob("*.csv")):  # the numbers do not depend on drawing
+        twin = text_only.directory / path.relative_to(report.directory)
+        assert twin.read_bytes() == path.read_bytes(), path.name
+    drawn = report.markdown.read_text()
+    assert "Not drawn" not in drawn and drawn.count(".png") >= len(report.figures) > 0
+
+
 @pytest.mark.slow
 def test_html_is_built_on_demand_and_references_only_existing_files(built, tmp_path):
     root, _ = built

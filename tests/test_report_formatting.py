@@ -65,7 +65,7 @@ def test_the_runner_and_the_report_ask_git_through_one_module(tmp_path):
 @pytest.mark.slow
 def test_the_report_is_its_sections_in_order(tmp_path):
     write_synthetic_study(tmp_path / "runs")
-    built = build_report(STUDY, tmp_path / "runs", tmp_path / "report")
+    built = build_report(STUDY, tmp_path / "runs", tmp_path / "report", figures=False)
     text = built.markdown.read_text()
     headings = [line for line in text.splitlines() if line.startswith("## ")]
     order = [

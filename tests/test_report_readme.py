@@ -85,7 +85,7 @@ def test_build_writes_the_staleness_into_provenance_and_the_header(tmp_path, mon
         }
 
     monkeypatch.setattr(digests, "records_staleness", fake)
-    report = build_report(STUDY, tmp_path / "runs", tmp_path / "report")
+    report = build_report(STUDY, tmp_path / "runs", tmp_path / "report", figures=False)
     prov = json.loads((report.directory / "report.json").read_text())["provenance"]
     assert set(seen) == {"abcdef1234567890"}  # the build asks, and the index it rewrites asks again
     assert prov["records_code_version"] == "abcdef1234567890"
@@ -215,7 +215,7 @@ def test_readme_block_is_the_findings_and_the_index_has_the_tables(tmp_path, cap
     from cartpole_lab.cli import main
 
     write_synthetic_study(tmp_path / "runs")
-    build_report(STUDY, tmp_path / "runs", tmp_path / "report")
+    build_report(STUDY, tmp_path / "runs", tmp_path / "report", figures=False)
     readme = tmp_path / "README.md"
     readme.write_text(f"# P\n\n{START}\nSTALE-TEXT\n{END}\n")
     assert main(["report", "--readme", str(readme), "--out", str(tmp_path / "report")]) == 0

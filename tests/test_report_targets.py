@@ -255,7 +255,7 @@ def test_report_and_readme_state_targets_and_cost(tmp_path, capsys):
     _add_wall_clock(tmp_path / "runs")
     spec = tmp_path / f"{STUDY}.toml"
     spec.write_text(SPEC)
-    report = build_report(spec, tmp_path / "runs", tmp_path / "report")
+    report = build_report(spec, tmp_path / "runs", tmp_path / "report", figures=False)
     text = report.markdown.read_text()
     assert text.index("## Targets") < text.index("## Headline") < text.index("## Cost")
     row = "| ddqn [nominal] | greedy_steps, median | <= 15,000 | 35,000 | **missed** | 1/5 |"
@@ -286,7 +286,7 @@ def test_report_and_readme_state_targets_and_cost(tmp_path, capsys):
 @pytest.mark.slow
 def test_readme_beat_the_teacher_sentence_has_the_numbers(tmp_path):
     write_teacher_study(tmp_path / "runs")
-    report = build_report(TEACH, tmp_path / "runs", tmp_path / "report")
+    report = build_report(TEACH, tmp_path / "runs", tmp_path / "report", figures=False)
     digest = json.loads((report.directory / "report.json").read_text())
     sentence = beat_the_teacher_sentence(digest)
     # the teacher fails on "fail" (mean 104.5) and "fail2"; hyb wins on "fail" only, on both checkpoints

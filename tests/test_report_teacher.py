@@ -238,7 +238,7 @@ def test_beat_the_teacher_best_checkpoint_only_win_and_plants_not_tried(tmp_path
 @pytest.mark.slow
 def test_readme_sentence_gives_both_checkpoints_and_the_comparisons(tmp_path):
     write_teacher_study(tmp_path / "runs", _variant_values())
-    report = build_report(STUDY, tmp_path / "runs", tmp_path / "report")
+    report = build_report(STUDY, tmp_path / "runs", tmp_path / "report", figures=False)
     digest = json.loads((report.directory / "report.json").read_text())
     m = digest["beat_the_teacher"]
     assert m["won_last"] == {"fail": "hyb"} and m["won_best"] == {"fail": "hyb", "fail2": "hyb"}
@@ -262,7 +262,7 @@ def test_readme_sentence_gives_both_checkpoints_and_the_comparisons(tmp_path):
 @pytest.mark.slow
 def test_report_has_the_section_only_with_a_teacher(tmp_path):
     write_teacher_study(tmp_path / "runs")
-    report = build_report(STUDY, tmp_path / "runs", tmp_path / "report")
+    report = build_report(STUDY, tmp_path / "runs", tmp_path / "report", figures=False)
     text = report.markdown.read_text()
     assert "## Who wins on each plant" in text and "### Beat the teacher where it fails" in text
     assert "fail2: no taught learner beats the teacher" in text
@@ -278,7 +278,7 @@ def test_report_has_the_section_only_with_a_teacher(tmp_path):
     )
     # the synthetic seed-report study: its hybrid's teacher (hill climbing) is no controller method
     write_synthetic_study(tmp_path / "runs2")
-    other = build_report("synth", tmp_path / "runs2", tmp_path / "report2")
+    other = build_report("synth", tmp_path / "runs2", tmp_path / "report2", figures=False)
     assert "Who wins" not in other.markdown.read_text() and "beat_the_teacher" not in json.loads(
         (other.directory / "report.json").read_text()
     )

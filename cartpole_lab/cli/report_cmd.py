@@ -44,6 +44,11 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         help="also write index.html, SVG figures (and the animation's MP4); built on demand, git-ignored",
     )
     p.add_argument(
+        "--no-figures",
+        action="store_true",
+        help="write the text, tables and report.json without drawing the figures (several times faster)",
+    )
+    p.add_argument(
         "--readme",
         nargs="?",
         const="README.md",
@@ -71,6 +76,7 @@ def run(args: argparse.Namespace) -> int:
         statistic=args.statistic,
         animation=args.animation and not args.no_animation,
         html=args.html,
+        figures=not args.no_figures,
     )
     records = built.records
     verdicts = [c.verdict for c in built.claims]

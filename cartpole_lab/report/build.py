@@ -70,6 +70,7 @@ def build_report(
     animation: bool = False,
     seed: int = 0,
     html: bool = False,
+    figures: bool = True,
 ) -> BuiltReport:
     """Build the report of one study from its run records.
 
@@ -92,6 +93,10 @@ def build_report(
     html : bool
         Also write ``index.html`` (figures embedded) and SVG figures (and an MP4 of the animation):
         built on demand, git-ignored; the committed report is Markdown, CSV, JSON and PNG.
+    figures : bool
+        Draw the figures (the default). ``False`` writes the text, tables and ``report.json``
+        only, several times faster (drawing is most of a report's time), and says in the
+        figures section that they were not drawn; with ``html`` it has no effect.
 
     Raises
     ------
@@ -126,7 +131,8 @@ def build_report(
         for key, rows in report_tables.items()
         if rows
     }
-    figures = all_figures(analysis, directory, ("png", "svg") if html else ("png",))
+    draw = figures or html
+    drawn = all_figures(analysis, directory, ("png", "svg") if html else ("png",)) if draw else []
     animation_files: list[Path] = []
     animation_note = ""
     if animation:
@@ -142,7 +148,8 @@ def build_report(
         tables=report_tables,
         claims=claims,
         questions=questions,
-        figures=figures,
+        figures=drawn,
+        figures_drawn=draw,
         animation_files=animation_files,
         animation_note=animation_note,
         provenance=provenance,
@@ -159,7 +166,7 @@ def build_report(
     write_digest(directory, _digest(name, spec, provenance, records, analysis, report_tables))
     write_index(root)
     return BuiltReport(
-        name, directory, markdown, page, figures, table_paths, claims, records, animation_files, questions
+        name, directory, markdown, page, drawn, table_paths, claims, records, animation_files, questions
     )
 
 

@@ -59,6 +59,8 @@ class ReportContext:
     questions: Sequence[ClaimResult]
     """Our questions, tested."""
     figures: Sequence[Figure]
+    figures_drawn: bool
+    """False when the report was built without figures (``report --no-figures``)."""
     animation_files: Sequence[Path]
     animation_note: str
     """Why there is no animation (``""``: there is one, or none was asked for)."""
@@ -200,6 +202,10 @@ def questions_section(context: ReportContext) -> list[Block]:
 def figures_section(context: ReportContext) -> list[Block]:
     """Every figure, then the animation (or why it was not made)."""
     blocks: list[Block] = [Heading("Figures")]
+    if not context.figures_drawn:
+        blocks.append(
+            Paragraph("Not drawn: this report was built with `--no-figures` (text and tables only).")
+        )
     for figure in context.figures:
         others = tuple(file for file in figure.files if file != figure.png)
         blocks.append(Image(figure.title, figure.caption, figure.png, others))

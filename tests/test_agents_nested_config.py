@@ -11,7 +11,13 @@ from pydantic import ValidationError
 
 from cartpole_lab.agents import DDQNConfig
 from cartpole_lab.agents.build import build_run
-from cartpole_lab.agents.config import EvaluationConfig, GuidanceConfig, TargetConfig, flat_fields
+from cartpole_lab.agents.config import (
+    REMEDY_DEFAULTS,
+    EvaluationConfig,
+    GuidanceConfig,
+    TargetConfig,
+    flat_fields,
+)
 from cartpole_lab.agents.flat_names import FLAT_NAMES, DeprecatedNameWarning, flatten_names, nest_names
 from cartpole_lab.cli import main
 from cartpole_lab.study import check_study, expand, load_study, parse_study
@@ -97,7 +103,11 @@ def test_the_saved_form_stays_flat_and_loads_silently():
     cfg = DDQNConfig(**NESTED)
     saved = cfg.to_dict()
     assert {k: saved[k] for k in FLAT} == FLAT and not set(saved) & {"evaluation", "target", "guidance"}
-    assert list(saved) == [name for name, _, _ in flat_fields(DDQNConfig)]  # the 0.1 field order
+    # the 0.1 field order; the stability remedies (off) are not written, so saved forms stay as they were
+    assert list(saved) == [name for name, _, _ in flat_fields(DDQNConfig) if name not in REMEDY_DEFAULTS]
+    with_remedies = cfg.replace(n_step=3, acting_weights="ema").to_dict()
+    assert with_remedies["n_step"] == 3 and with_remedies["acting_weights"] == "ema"
+    assert "dueling" not in with_remedies and DDQNConfig.from_dict(with_remedies).n_step == 3
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         assert DDQNConfig.from_dict(saved) == cfg

@@ -28,6 +28,7 @@ import numpy as np
 from cartpole_lab.agents.config import DDQNConfig
 from cartpole_lab.agents.defects import SeedReportDefects
 from cartpole_lab.agents.networks import QNetworkStack
+from cartpole_lab.agents.nstep import n_step_transitions
 from cartpole_lab.agents.prefill import TeacherEpisodes, collect_teacher_episodes
 from cartpole_lab.agents.replay import Batch, ReplayBuffers
 from cartpole_lab.controllers.base import Policy
@@ -129,24 +130,44 @@ class TeacherAssist:
         """Put the teacher's episodes into the memories, then pretrain ``pretrain_steps`` updates.
 
         With defect 1 the prefill learns as it fills (:meth:`_prefill_with_learning`); with
-        ``demo_buffer`` the episodes go to the demo memories, else to the ordinary ones.
+        ``demo_buffer`` the episodes go to the demo memories, else to the ordinary ones; with
+        ``n_step > 1`` as n-step transitions (:func:`~cartpole_lab.agents.nstep.n_step_transitions`).
         """
         cfg = self.cfg
         if self.defects.prefill_learns and cfg.prefill_episodes:
             self._prefill_with_learning(learner)
         else:
             for index, data in enumerate(self.demos):
-                if data is not None:
+                if data is None:
+                    continue
+                terminal = self.defects.terminal_flag(data.terminated, data.truncated)
+                if cfg.n_step == 1:
                     learner.buffers.extend(
                         index,
                         data.obs,
                         data.actions,
                         data.rewards,
                         data.next_obs,
-                        self.defects.terminal_flag(data.terminated, data.truncated),
+                        terminal,
                         demo=True,
                         to_demo_buffer=cfg.demo_buffer,
                     )
+                    continue
+                # n-step returns: the teacher's episodes through the same window as the learner's steps
+                ended = np.logical_or(data.terminated, data.truncated)
+                o, a, r, o2, term, _, counts = n_step_transitions(
+                    data.obs,
+                    data.actions,
+                    data.rewards,
+                    data.next_obs,
+                    terminal,
+                    ended,
+                    cfg.n_step,
+                    cfg.gamma,
+                )
+                learner.buffers.extend(
+                    index, o, a, r, o2, term, demo=True, to_demo_buffer=cfg.demo_buffer, steps=counts
+                )
         every = cfg.pretrain_target_interval
         rows = list(range(learner.stack.n_rows))
         for number in range(1, cfg.pretrain_steps + 1):

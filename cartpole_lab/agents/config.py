@@ -47,12 +47,29 @@ Device = Literal["auto", "cpu", "cuda"]
 OnDivergence = Literal["raise", "record"]
 LrSchedule = Literal["constant", "linear"]
 GuidedSchedule = Literal["linear", "performance"]
+ActingWeights = Literal["online", "target", "ema"]
 
 EPSILON_SCHEDULES = get_args(EpsilonSchedule)
 TARGET_UPDATES = get_args(TargetUpdate)
 LR_SCHEDULES = get_args(LrSchedule)
 GUIDED_SCHEDULES = get_args(GuidedSchedule)
 LOSSES = get_args(Loss)
+ACTING_WEIGHTS = get_args(ActingWeights)
+
+REMEDY_DEFAULTS: dict[str, Any] = {
+    "n_step": 1,
+    "dueling": False,
+    "terminal_reserve": 0.0,
+    "terminal_fraction": 0.1,
+    "acting_weights": "online",
+    "acting_ema_decay": 0.995,
+    "acting_behaviour": False,
+    "freeze_after": 0,
+    "freeze_threshold": 475.0,
+}
+"""The stability remedies of :class:`DDQNConfig` (issue 22) and their defaults (all off).
+:meth:`DDQNConfig.to_dict` writes one only when it differs from its default, so the saved form
+(a model's ``metadata.json``) of a run without them is the one of earlier releases."""
 
 _PYDANTIC = ConfigDict(extra="forbid")
 
@@ -371,6 +388,46 @@ class DDQNConfig(_Config):
         Guided starts (Jump-Start RL): ``steps``, ``schedule``, ``episodes``, ``stages``,
         ``threshold`` (:class:`GuidanceConfig`; flat names ``guided_steps``, ...,
         ``guided_threshold``, deprecated).
+    n_step : int
+        Multi-step returns (Sutton 1988; Rainbow's n-step): each stored transition carries the
+        discounted sum of the next ``n_step`` rewards ``R = sum_i gamma^i r_{t+i}`` and the state
+        ``n_step`` steps ahead, and its target bootstraps with ``gamma^k`` (``k`` the rewards
+        summed: ``n_step``, fewer at an episode's end). A termination inside the window ends the
+        sum and does not bootstrap; a time-limit truncation ends it and bootstraps from the last
+        state. Each seed keeps a ring of its last ``n_step - 1`` pending steps; the teacher's
+        prefill episodes are stored the same way. 1 (default): one-step DDQN.
+    dueling : bool
+        Dueling heads (Wang et al. 2016): the last layer gives a value ``V(s)`` and advantages
+        ``A(s, a)``, and ``Q(s, a) = V(s) + A(s, a) - mean_a A(s, a)``. The saved greedy policy
+        folds the heads into one plain last layer (the same Q-values), so it loads and exports as
+        any DDQN policy. Default off.
+    terminal_reserve : float
+        Share of ``buffer_size`` reserved for terminal transitions (failures): they are stored
+        there and not in the ordinary memory, so they are not overwritten by the many
+        non-terminal steps of a good policy; 0 (default): one memory for all.
+    terminal_fraction : float
+        With ``terminal_reserve``: the share of each minibatch drawn from the reserved memory
+        (whenever it holds a transition; default 0.1).
+    acting_weights : {"online", "target", "ema"}
+        The weights that act greedily: the online network (default), the target network, or an
+        exponential moving average of the online weights (``ema <- d ema + (1 - d) online``
+        after every gradient step, ``d = acting_ema_decay``). They are the weights of every
+        greedy evaluation and of the saved checkpoints (last and best); with
+        ``acting_behaviour`` also of the epsilon-greedy actions of training.
+    acting_ema_decay : float
+        ``d`` of the moving average (default 0.995: about the last 200 updates).
+    acting_behaviour : bool
+        Whether training's epsilon-greedy actions use ``acting_weights`` too (default: the
+        online network explores, the acting weights are evaluated and saved).
+    freeze_after, freeze_threshold : int, float
+        The baseline "stop updates once a sustained greedy criterion holds": after
+        ``freeze_after`` consecutive greedy evaluations with a mean return of at least
+        ``freeze_threshold`` (default 475), a seed takes no more gradient steps (nor target or
+        average updates) but goes on stepping and being evaluated to the end of its budget; the
+        result records when (``TrainingResult.frozen_at_env_steps``). 0 (default): never. Unlike
+        ``evaluation.stop_threshold``, which ends the seed's training at the first evaluation at
+        the threshold, a frozen seed spends its whole budget, so its curve and its last
+        checkpoint are judged like every other method's. Needs greedy evaluations.
     device : str
         ``"auto"`` (CUDA when available), ``"cpu"`` or ``"cuda"``.
     num_threads : int or None
@@ -420,6 +477,15 @@ class DDQNConfig(_Config):
     margin_loss_weight: NonNegativeFloat = 0.0
     margin: float = 0.8
     guidance: GuidanceConfig = Field(default_factory=GuidanceConfig)
+    n_step: PositiveInt = 1
+    dueling: StrictBool = False
+    terminal_reserve: Annotated[float, Field(ge=0, lt=1)] = 0.0
+    terminal_fraction: Annotated[float, Field(gt=0, lt=1)] = 0.1
+    acting_weights: ActingWeights = "online"
+    acting_ema_decay: Annotated[float, Field(ge=0, lt=1)] = 0.995
+    acting_behaviour: StrictBool = False
+    freeze_after: NonNegativeInt = 0
+    freeze_threshold: float = 475.0
     device: Device = "auto"
     num_threads: PositiveInt | None = 1
     on_divergence: OnDivergence = "raise"
@@ -453,7 +519,32 @@ class DDQNConfig(_Config):
         if self.epsilon_decay_per_update and self.demo_buffer:
             expected = "False with demo_buffer (the seed report's prefill has no demo buffer)"
             raise _problem(type(self), "epsilon_decay_per_update", True, expected)
+        if self.epsilon_decay_per_update and self.n_step > 1:
+            expected = "1 with epsilon_decay_per_update (the seed report's prefill stores one step at a time)"
+            raise _problem(type(self), "n_step", self.n_step, expected)
+        if self.terminal_reserve > 0:
+            reserved = self.terminal_capacity
+            if self.buffer_size - reserved < self.batch_size:
+                expected = "a reserve that leaves at least batch_size of buffer_size to the ordinary memory"
+                raise _problem(type(self), "terminal_reserve", self.terminal_reserve, expected)
+            shares = self.terminal_fraction + (self.demo_fraction if self.demo_buffer else 0.0)
+            if round(self.terminal_fraction * self.batch_size) < 1 or shares >= 1:
+                expected = "at least one transition of each batch, and with demo_fraction below 1"
+                raise _problem(type(self), "terminal_fraction", self.terminal_fraction, expected)
+        if self.freeze_after and not self.evaluation.periodic:
+            expected = "0 without greedy evaluations (evaluation.every or every_steps > 0)"
+            raise _problem(type(self), "freeze_after", self.freeze_after, expected)
         return self
+
+    @property
+    def terminal_capacity(self) -> int:
+        """Transitions of the memory reserved for terminal ones (``terminal_reserve``; 0: none)."""
+        return max(1, round(self.terminal_reserve * self.buffer_size)) if self.terminal_reserve > 0 else 0
+
+    @property
+    def terminal_count(self) -> int:
+        """Transitions of each minibatch drawn from the reserved memory (when it holds any)."""
+        return round(self.terminal_fraction * self.batch_size) if self.terminal_reserve > 0 else 0
 
     @classmethod
     def preset(cls, name: str, **overrides: Any) -> DDQNConfig:
@@ -488,8 +579,10 @@ class DDQNConfig(_Config):
 
     def to_dict(self) -> dict[str, Any]:
         """Plain JSON-ready dict of the fields, the families in their flat names: the saved form of
-        this release (a model's ``metadata.json``, a study run's options), read by :meth:`from_dict`."""
-        return flatten_names(super().to_dict())
+        this release (a model's ``metadata.json``, a study run's options), read by :meth:`from_dict`.
+        The remedies' keys (:data:`REMEDY_DEFAULTS`) are written only when they are not at their default."""
+        saved = flatten_names(super().to_dict())
+        return {k: v for k, v in saved.items() if k not in REMEDY_DEFAULTS or v != REMEDY_DEFAULTS[k]}
 
     def replace(self, **changes: Any) -> Self:
         """A copy with some fields changed (validated again); a family given as a dict changes only

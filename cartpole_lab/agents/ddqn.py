@@ -15,6 +15,12 @@ its own environment, replay memory, generators, networks and Adam state, as the 
 beside it. The loop asks two objects what plain DDQN does not know: the teacher's features
 (:class:`~cartpole_lab.agents.assist.TeacherAssist`) and the report's defects
 (:class:`~cartpole_lab.agents.defects.SeedReportDefects`). Evaluations use no training randomness.
+
+The stability remedies (all off by default, see :class:`~cartpole_lab.agents.config.DDQNConfig`):
+n-step returns (each seed's :class:`~cartpole_lab.agents.nstep.NStepWindow` between the step and
+the store), dueling heads and acting weights (in the stack), a terminal reserve (in the replay
+memories), and the freeze: after ``freeze_after`` consecutive greedy evaluations at
+``freeze_threshold`` a seed takes no more gradient steps but goes on to the end of its budget.
 """
 
 from __future__ import annotations
@@ -30,7 +36,14 @@ import torch
 from cartpole_lab.agents.assist import TeacherAssist
 from cartpole_lab.agents.config import DDQNConfig
 from cartpole_lab.agents.defects import SeedReportDefects
-from cartpole_lab.agents.networks import QNetworkStack, init_row, resolve_device, small_network_settings
+from cartpole_lab.agents.networks import (
+    QNetworkStack,
+    init_row,
+    network_sizes,
+    resolve_device,
+    small_network_settings,
+)
+from cartpole_lab.agents.nstep import NStepWindow, stack_transitions
 from cartpole_lab.agents.replay import Batch, ReplayBuffers
 from cartpole_lab.agents.results import (
     Callback,
@@ -80,7 +93,9 @@ class DDQNTrainer:
         self.defects = SeedReportDefects.of(cfg)
         self.assist = TeacherAssist(cfg, self.defects, teacher, len(seeds))
         self.decay_at = self.defects.epsilon_decays_on(cfg.epsilon_schedule)
-        self.evaluate_now = self.assist.reads_evaluations or cfg.evaluation.stop_threshold is not None
+        self.evaluate_now = (
+            self.assist.reads_evaluations or cfg.evaluation.stop_threshold is not None or cfg.freeze_after > 0
+        )
         self.start = time.perf_counter()
         self.seeds: list[SeedState] = []
         rows: list[torch.Tensor] = []
@@ -92,7 +107,7 @@ class DDQNTrainer:
                 raise ConfigError(f"env_id: DDQN needs a discrete action space, {env_id} has {space}")
             obs_dim, self.n_actions = int(np.prod(env.observation_space.shape or ())), int(space.n)
             self.sizes = (obs_dim, *cfg.hidden, self.n_actions)
-            rows.append(init_row(self.sizes, generator))
+            rows.append(init_row(network_sizes(self.sizes, cfg.dueling), generator))
             result = TrainingResult(
                 method="ddqn",
                 seed=int(seed),
@@ -103,12 +118,21 @@ class DDQNTrainer:
                 teacher=teacher_name,
             )
             state = SeedState(index, int(seed), rng, env, result, cfg.epsilon_start)
+            if cfg.n_step > 1:
+                state.window = NStepWindow(cfg.n_step, cfg.gamma)
             state.env_steps = state.teacher_steps = int(charges[index])  # spent making the teacher
             self.seeds.append(state)
         self.stack = QNetworkStack(self.sizes, rows, cfg, resolve_device(cfg.device))
         self.active: list[SeedState] = list(self.seeds)  # row r of the stack is active[r]
         self.assist.collect([s.rng for s in self.seeds], env_id, self.env_kwargs)
-        self.buffers = ReplayBuffers(len(self.seeds), cfg.buffer_size, obs_dim, self.assist.demo_capacity)
+        self.buffers = ReplayBuffers(
+            len(self.seeds),
+            cfg.buffer_size,
+            obs_dim,
+            self.assist.demo_capacity,
+            cfg.terminal_capacity,
+            cfg.terminal_count,
+        )
 
     def run(self) -> list[TrainingResult]:
         """Train every seed to the end of its budget; one result per seed, in seed order."""
@@ -150,19 +174,25 @@ class DDQNTrainer:
                 steps.append((action, float(reward), observation, term, trunc, guided))
             actions, rewards, next_obs, terminated, truncated, by_teacher = zip(*steps, strict=True)
             # store (the report's defect 2 stores the time limit as terminal)
-            buffers.add(
-                np.array([s.index for s in active]),
-                obs,
-                np.array(actions),
-                np.array(rewards),
-                np.stack(next_obs),
-                self.defects.terminal_flag(np.array(terminated), np.array(truncated)),
-                np.array(by_teacher),
-            )
+            flags = self.defects.terminal_flag(np.array(terminated), np.array(truncated))
+            if cfg.n_step == 1:
+                buffers.add(
+                    np.array([s.index for s in active]),
+                    obs,
+                    np.array(actions),
+                    np.array(rewards),
+                    np.stack(next_obs),
+                    flags,
+                    np.array(by_teacher),
+                )
+            else:
+                self._store_n_steps(obs, steps, flags)
             # update: every train_freq own steps, once the memory holds learning_starts transitions
             sizes, start, every = buffers.sizes(), cfg.start_learning_at, cfg.train_freq
             learning = [
-                row for row, s in enumerate(active) if sizes[s.index] >= start and s.own_steps % every == 0
+                row
+                for row, s in enumerate(active)
+                if sizes[s.index] >= start and s.own_steps % every == 0 and not s.frozen
             ]
             if learning:
                 self.update(learning)
@@ -176,6 +206,24 @@ class DDQNTrainer:
                     finished.append(row)
             self._retire(finished)
         return [s.result for s in self.seeds]
+
+    def _store_n_steps(self, obs: np.ndarray, steps: list[tuple[Any, ...]], flags: np.ndarray) -> None:
+        """Each active seed's step into its n-step window; the transitions it completes into its memory."""
+        for row, seed in enumerate(self.active):
+            action, reward, observation, term, trunc, guided = steps[row]
+            assert seed.window is not None
+            done = seed.window.push(
+                obs[row],
+                action,
+                reward,
+                np.asarray(observation, dtype=np.float32),
+                bool(flags[row]),
+                bool(term or trunc),
+                bool(guided),
+            )
+            if done:
+                o, a, r, o2, terminal, demo, counts = stack_transitions(done)
+                self.buffers.extend(seed.index, o, a, r, o2, terminal, demo=demo, steps=counts)
 
     def before_training(self) -> None:
         """Charge the teacher's prefill steps, then let the assist fill the memories and pretrain."""
@@ -240,11 +288,22 @@ class DDQNTrainer:
             record = EvaluationRecord.of(returns, **when)
             seed.result.evaluations.append(record)
             self.assist.after_evaluation(seed.index, record.mean_return)
+            self._judge_freeze(seed, record)
             if keeps_best(record, seed.result.best_evaluation):
                 seed.result.best_evaluation, seed.result.best_policy = record, policy
             if self.callback:
                 self.callback(seed.seed, record)
         seed.pending.clear()
+
+    def _judge_freeze(self, seed: SeedState, record: EvaluationRecord) -> None:
+        """``freeze_after`` consecutive evaluations at ``freeze_threshold``: the seed stops learning."""
+        cfg = self.cfg
+        if not cfg.freeze_after or seed.frozen:
+            return
+        seed.good_evaluations = seed.good_evaluations + 1 if record.mean_return >= cfg.freeze_threshold else 0
+        if seed.good_evaluations >= cfg.freeze_after:
+            seed.frozen = True
+            seed.result.frozen_at_episode, seed.result.frozen_at_env_steps = record.episode, record.env_steps
 
     def _start_episode(self, seed: SeedState) -> None:
         """Reset the seed's environment (the first reset seeded from its generator)."""

@@ -17,7 +17,9 @@ alone and inside a stack gives bit-identical results.)
 
 :class:`QNetworkStack` puts them together for DDQN: the online networks, target networks and Adam
 states of the seeds of an ensemble, with the Double-DQN (or DQN) update of every row at once
-(:func:`ddqn_targets`, :func:`dqn_targets`, :func:`loss_and_output_gradient`).
+(:func:`ddqn_targets`, :func:`dqn_targets`, :func:`loss_and_output_gradient`), optional dueling
+heads (:func:`dueling_q` and its backward :func:`dueling_backward`), n-step bootstrap discounts,
+and optional acting weights (the target network or a moving average of the online weights).
 """
 
 from __future__ import annotations
@@ -290,6 +292,39 @@ class StackedAdam:
             )
 
 
+def network_sizes(sizes: Sequence[int], dueling: bool) -> tuple[int, ...]:
+    """The stacked MLP's layer widths for Q-values of ``sizes`` (input first, actions last): with
+    dueling heads the last layer has one more output, the value ``V(s)`` after the advantages."""
+    widths = tuple(int(s) for s in sizes)
+    return (*widths[:-1], widths[-1] + 1) if dueling else widths
+
+
+def dueling_q(raw: torch.Tensor) -> torch.Tensor:
+    """Q-values of dueling heads: ``raw[..., :n]`` the advantages ``A``, ``raw[..., n]`` the value
+    ``V``; ``Q(s, a) = V(s) + A(s, a) - mean_b A(s, b)`` (Wang et al. 2016), shape ``(..., n)``."""
+    advantages = raw[..., :-1]
+    return raw[..., -1:] + advantages - advantages.mean(dim=-1, keepdim=True)
+
+
+def dueling_backward(dq: torch.Tensor) -> torch.Tensor:
+    """``dL/draw`` from ``dL/dQ`` (``(..., n)`` to ``(..., n + 1)``) through :func:`dueling_q`.
+
+    With ``Q_a = V + A_a - (1/n) sum_b A_b``: ``dL/dA_b = sum_a g_a (delta_ab - 1/n) = g_b - mean(g)``
+    and ``dL/dV = sum_a g_a``.
+    """
+    return torch.cat([dq - dq.mean(dim=-1, keepdim=True), dq.sum(dim=-1, keepdim=True)], dim=-1)
+
+
+def fold_dueling(weights: Sequence[np.ndarray]) -> list[np.ndarray]:
+    """Plain MLP weights with the same Q-values as dueling ones: the heads are linear in the last
+    hidden layer, so ``W_q = W_A - mean_cols(W_A) + W_V`` and ``b_q = b_A - mean(b_A) + b_V``."""
+    *body, w, b = (np.asarray(x, dtype=np.float32) for x in weights)
+    w_a, w_v, b_a, b_v = w[:, :-1], w[:, -1:], b[:-1], b[-1]
+    folded_w = w_v + w_a - w_a.mean(axis=1, keepdims=True)
+    folded_b = b_v + b_a - b_a.mean()
+    return [*body, folded_w.astype(np.float32), folded_b.astype(np.float32)]
+
+
 def clip_rows_(grad: torch.Tensor, max_norm: float) -> torch.Tensor:
     """Scale each row of ``grad`` (``(K, P)``) in place to L2 norm at most ``max_norm``.
 
@@ -306,7 +341,7 @@ def ddqn_targets(
     q_next_target: torch.Tensor,
     rewards: torch.Tensor,
     terminal: torch.Tensor,
-    gamma: float,
+    gamma: float | torch.Tensor,
 ) -> torch.Tensor:
     """Double-DQN targets ``r + gamma * (1 - terminal) * Q_target(s', argmax_a Q_online(s', a))``.
 
@@ -317,8 +352,8 @@ def ddqn_targets(
     rewards, terminal : torch.Tensor
         ``(...)``; ``terminal`` is 1 only where the episode truly terminated (a time-limit
         truncation is 0 and bootstraps).
-    gamma : float
-        Discount.
+    gamma : float or torch.Tensor
+        Discount; for n-step transitions ``gamma**k`` of each (``(...)``).
     """
     next_action = q_next_online.argmax(dim=-1, keepdim=True)
     next_value = q_next_target.gather(-1, next_action).squeeze(-1)
@@ -326,7 +361,7 @@ def ddqn_targets(
 
 
 def dqn_targets(
-    q_next_target: torch.Tensor, rewards: torch.Tensor, terminal: torch.Tensor, gamma: float
+    q_next_target: torch.Tensor, rewards: torch.Tensor, terminal: torch.Tensor, gamma: float | torch.Tensor
 ) -> torch.Tensor:
     """DQN targets ``r + gamma * (1 - terminal) * max_a Q_target(s', a)`` (``double=False``).
 
@@ -431,14 +466,18 @@ class QNetworkStack:
 
     Row ``r`` is one seed's Q-network: :meth:`learn` takes one gradient step of every row on its
     own minibatch, :meth:`greedy` gives every row's greedy action, :meth:`keep` drops the rows of
-    seeds that finished.
+    seeds that finished. With ``cfg.dueling`` the networks end in dueling heads; with
+    ``cfg.acting_weights`` ``"target"`` or ``"ema"`` the greedy policies (:meth:`policy`) and,
+    with ``cfg.acting_behaviour``, :meth:`greedy` use the target network or ``average``, the
+    moving average of the online weights updated after every gradient step.
 
     Parameters
     ----------
     sizes : tuple of int
-        Layer widths, input first.
+        Layer widths, input first, the number of actions last.
     rows : list of torch.Tensor
-        Each seed's initial parameters (:func:`init_row`); the target networks start equal.
+        Each seed's initial parameters (:func:`init_row` of :func:`network_sizes`); the target
+        networks (and the averages) start equal.
     cfg : DDQNConfig
         ``lr`` (Adam), and what :meth:`learn` uses.
     device : torch.device
@@ -449,17 +488,27 @@ class QNetworkStack:
         self, sizes: tuple[int, ...], rows: list[torch.Tensor], cfg: DDQNConfig, device: torch.device
     ) -> None:
         flat = torch.stack(rows).to(device)
-        self.sizes = sizes
+        self.n_actions = int(sizes[-1])
+        self.dueling = cfg.dueling
+        self.sizes = network_sizes(sizes, cfg.dueling)
         self.cfg = cfg
-        self.net = StackedMLP(sizes, flat)
-        self.target = StackedMLP(sizes, flat.clone())
+        self.net = StackedMLP(self.sizes, flat)
+        self.target = StackedMLP(self.sizes, flat.clone())
+        self.average = StackedMLP(self.sizes, flat.clone()) if cfg.acting_weights == "ema" else None
         self.opt = StackedAdam(flat, cfg.lr)
         self.device = device
         self._numpy_views()
 
+    @property
+    def acting(self) -> StackedMLP:
+        """The networks that act greedily (``cfg.acting_weights``): online, target or the average."""
+        if self.average is not None:
+            return self.average
+        return self.target if self.cfg.acting_weights == "target" else self.net
+
     def _numpy_views(self) -> None:
-        """Numpy views of the weights (CPU only: acting then needs no copy per step)."""
-        flat = self.net.flat
+        """Numpy views of the behaviour weights (CPU only: acting then needs no copy per step)."""
+        flat = (self.acting if self.cfg.acting_behaviour else self.net).flat
         self.np_weights = self._views(flat.detach().numpy()) if flat.device.type == "cpu" else None
 
     def _views(self, arr: np.ndarray) -> list[np.ndarray]:
@@ -476,8 +525,14 @@ class QNetworkStack:
         return self.net.n_networks
 
     def greedy(self, obs: np.ndarray) -> np.ndarray:
-        """Greedy actions of every row for one observation each, ``obs`` of shape ``(K, obs_dim)``."""
-        weights = self.np_weights if self.np_weights is not None else self._views(self.net.flat.cpu().numpy())
+        """Greedy actions of every row for one observation each, ``obs`` of shape ``(K, obs_dim)``,
+        by the behaviour weights (the online ones, or the acting ones with ``acting_behaviour``;
+        with dueling heads the advantages decide: ``V`` and ``mean A`` are the same for every action)."""
+        if self.np_weights is not None:
+            weights = self.np_weights
+        else:
+            behaviour = self.acting if self.cfg.acting_behaviour else self.net
+            weights = self._views(behaviour.flat.cpu().numpy())
         hidden = obs[:, None, :]
         last = len(weights) // 2 - 1
         with np.errstate(all="ignore"):  # a diverged network is reported by its loss, not here
@@ -485,7 +540,7 @@ class QNetworkStack:
                 hidden = np.matmul(hidden, weights[2 * i]) + weights[2 * i + 1]
                 if i < last:
                     np.maximum(hidden, 0.0, out=hidden)
-        return np.asarray(np.argmax(hidden[:, 0, :], axis=1))
+        return np.asarray(np.argmax(hidden[:, 0, : self.n_actions], axis=1))
 
     def learn(
         self, batch: Batch, mask: np.ndarray | None = None, lrs: list[float] | None = None
@@ -502,17 +557,29 @@ class QNetworkStack:
         rewards = torch.from_numpy(batch.rewards).to(device)
         terminal = torch.from_numpy(batch.terminal).to(device)
         size = cfg.batch_size
+        # n-step transitions bootstrap with gamma**k, k the rewards each sums
+        gamma = (
+            cfg.gamma if cfg.n_step == 1 else torch.pow(cfg.gamma, torch.from_numpy(batch.steps).to(device))
+        )
         q_next_target, _ = self.target.forward(next_obs)
+        if self.dueling:
+            q_next_target = dueling_q(q_next_target)
         if cfg.double:  # one forward pass of the online net over s and s' together
             q, cache = self.net.forward(torch.cat([obs, next_obs], dim=1), cache=True)
+            if self.dueling:
+                q = dueling_q(q)
             q_s = q[:, :size]
-            targets = ddqn_targets(q[:, size:], q_next_target, rewards, terminal, cfg.gamma)
+            targets = ddqn_targets(q[:, size:], q_next_target, rewards, terminal, gamma)
         else:  # the online net's values of s' are not needed
             q_s, cache = self.net.forward(obs, cache=True)
-            targets = dqn_targets(q_next_target, rewards, terminal, cfg.gamma)
+            if self.dueling:
+                q_s = dueling_q(q_s)
+            targets = dqn_targets(q_next_target, rewards, terminal, gamma)
         demo = torch.from_numpy(batch.demo).to(device).to(q_s.dtype) if cfg.margin_loss_weight > 0 else None
         loss, dq = loss_and_output_gradient(q_s, actions, targets, demo, cfg)
         assert cache is not None
+        if self.dueling:
+            dq = dueling_backward(dq)
         grad = self.net.backward(cache, dq, rows=size)  # rows=size: s' carries no loss
         if cfg.grad_clip_norm is not None:
             clip_rows_(grad, cfg.grad_clip_norm)
@@ -520,7 +587,20 @@ class QNetworkStack:
             self.opt.step(grad, mask)
         else:
             self.opt.step(grad, mask, lrs)
+        if self.average is not None:
+            self.update_average(mask)
         return loss
+
+    def update_average(self, mask: np.ndarray | None = None) -> None:
+        """``average <- d average + (1 - d) online`` (``d = acting_ema_decay``) of the rows where ``mask``."""
+        assert self.average is not None
+        decay = self.cfg.acting_ema_decay
+        mixed = self.average.flat * decay + self.net.flat * (1.0 - decay)
+        if mask is None:
+            self.average.flat.copy_(mixed)
+        else:
+            keep = torch.as_tensor(mask, device=self.device)[:, None]
+            self.average.flat.copy_(torch.where(keep, mixed, self.average.flat))
 
     def keep(self, rows: list[int]) -> None:
         """Drop every row not in ``rows`` (seeds that finished)."""
@@ -529,6 +609,8 @@ class QNetworkStack:
         self.opt = self.opt.select(rows, flat)
         self.net = StackedMLP(self.sizes, flat)
         self.target = StackedMLP(self.sizes, self.target.flat.index_select(0, index))
+        if self.average is not None:
+            self.average = StackedMLP(self.sizes, self.average.flat.index_select(0, index))
         self._numpy_views()
 
     def copy_target(self, row: int | None = None) -> None:
@@ -548,5 +630,7 @@ class QNetworkStack:
             self.target.flat.copy_(torch.where(keep, mixed, self.target.flat))
 
     def policy(self, row: int) -> QNetworkPolicy:
-        """A greedy policy holding a copy of row ``row``'s online weights."""
-        return QNetworkPolicy(self.net.numpy_weights(row))
+        """A greedy policy holding a copy of row ``row``'s acting weights (the online ones by
+        default; dueling heads folded into a plain last layer, :func:`fold_dueling`)."""
+        weights = self.acting.numpy_weights(row)
+        return QNetworkPolicy(fold_dueling(weights) if self.dueling else weights)

@@ -7,7 +7,9 @@ minibatches from the same initial weights, the stacked trainer's parameters stay
 and DQN; gradient clipping with a learning rate changing every update), and
 :func:`train_reference_ddqn` gives a seed the same episode returns as
 :func:`cartpole_lab.agents.train_ddqn`. It is slower (one seed, autograd) and covers plain DDQN
-only: no teacher options, no evaluations, none of the report's defects.
+and the stability remedies that act during training (n-step returns, dueling heads, the terminal
+reserve of the replay memory, acting with the target network or a moving average of the
+weights): no teacher options, no evaluations (so no freeze), none of the report's defects.
 
 Example::
 
@@ -20,6 +22,7 @@ from __future__ import annotations
 
 import copy
 import itertools
+from collections import deque
 from collections.abc import Sequence
 from typing import Any
 
@@ -31,7 +34,8 @@ from torch import nn
 
 from cartpole_lab.agents.config import DDQNConfig
 from cartpole_lab.agents.defects import REPORT_DEFECT_FLAGS
-from cartpole_lab.agents.networks import init_row
+from cartpole_lab.agents.networks import init_row, network_sizes
+from cartpole_lab.agents.nstep import discounted_sum
 from cartpole_lab.agents.replay import Batch, ReplayBuffers
 from cartpole_lab.envs.registration import DEFAULT_ENV_ID
 from cartpole_lab.errors import ConfigError
@@ -55,6 +59,22 @@ def mlp_from_row(sizes: Sequence[int], row: torch.Tensor) -> nn.Sequential:
     return nn.Sequential(*layers[:-1])
 
 
+class DuelingHead(nn.Module):
+    """``Q(s, a) = V(s) + A(s, a) - mean_b A(s, b)`` of a last layer giving ``A`` then ``V``."""
+
+    def forward(self, raw: torch.Tensor) -> torch.Tensor:
+        """Q-values ``(..., n)`` of the raw outputs ``(..., n + 1)``."""
+        advantages = raw[..., :-1]
+        return raw[..., -1:] + advantages - advantages.mean(dim=-1, keepdim=True)
+
+
+def q_network_from_row(sizes: Sequence[int], row: torch.Tensor, dueling: bool) -> nn.Sequential:
+    """The Q-network of a stack row: :func:`mlp_from_row`, with dueling heads after it when asked
+    (``sizes`` ends in the number of actions; the row's last layer has one output more)."""
+    net = mlp_from_row(network_sizes(sizes, dueling), row)
+    return nn.Sequential(*net, DuelingHead()) if dueling else net
+
+
 def row_of(net: nn.Sequential, width: int | None = None) -> torch.Tensor:
     """The parameters of ``net`` as one flat row in the stack's layout (zero-padded to ``width``)."""
     parts = []
@@ -71,27 +91,39 @@ class ReferenceDDQN:
     Parameters
     ----------
     cfg : DDQNConfig
-        ``lr``, ``gamma``, ``double``, ``loss``, ``margin_loss_weight``, ``margin`` and
-        ``grad_clip_norm`` are used (a scheduled learning rate is passed to :meth:`update`).
+        ``lr``, ``gamma``, ``double``, ``loss``, ``margin_loss_weight``, ``margin``,
+        ``grad_clip_norm``, ``n_step`` (the batch's ``steps``), ``dueling`` and ``acting_*`` are
+        used (a scheduled learning rate is passed to :meth:`update`).
     sizes : sequence of int
-        Layer widths, input first.
+        Layer widths, input first, the number of actions last.
     row : torch.Tensor
-        Initial parameters, one row of the stack (e.g. ``init_row(sizes, generator)``).
+        Initial parameters, one row of the stack (``init_row(network_sizes(sizes, dueling), generator)``).
     """
 
     def __init__(self, cfg: DDQNConfig, sizes: Sequence[int], row: torch.Tensor) -> None:
         self.cfg = cfg
         self.n_actions = int(sizes[-1])
-        self.q = mlp_from_row(sizes, row)
+        self.q = q_network_from_row(sizes, row, cfg.dueling)
         self.target = copy.deepcopy(self.q)
+        # acting_weights="ema": a moving average of the online weights, updated after each step
+        self.average = copy.deepcopy(self.q) if cfg.acting_weights == "ema" else None
         self.optimizer = torch.optim.Adam(self.q.parameters(), lr=cfg.lr)  # betas 0.9/0.999, eps 1e-8
 
+    @property
+    def acting(self) -> nn.Sequential:
+        """The network that acts greedily (``acting_weights``): online, target or the average."""
+        if self.average is not None:
+            return self.average
+        return self.target if self.cfg.acting_weights == "target" else self.q
+
     def act(self, obs: np.ndarray, epsilon: float, rng: np.random.Generator) -> int:
-        """Epsilon-greedy action (one ``rng.random()`` draw, then ``rng.integers`` if exploring)."""
+        """Epsilon-greedy action (one ``rng.random()`` draw, then ``rng.integers`` if exploring), by
+        the online network or, with ``acting_behaviour``, by the acting one."""
         if rng.random() < epsilon:
             return int(rng.integers(self.n_actions))
+        net = self.acting if self.cfg.acting_behaviour else self.q
         with torch.no_grad():
-            return int(self.q(torch.from_numpy(obs)).argmax())
+            return int(net(torch.from_numpy(obs)).argmax())
 
     def loss(self, batch: Batch) -> torch.Tensor:
         """The loss of one seed's minibatch (arrays ``(B, ...)``), differentiable in ``self.q``."""
@@ -105,7 +137,9 @@ class ReferenceDDQN:
                 next_v = q_next.gather(1, self.q(s2).argmax(1, keepdim=True)).squeeze(1)
             else:  # DQN: the target network does both
                 next_v = q_next.max(1).values
-            y = r + cfg.gamma * (1.0 - terminal) * next_v
+            # an n-step transition summed k = steps rewards: it bootstraps with gamma**k
+            gamma = cfg.gamma if cfg.n_step == 1 else torch.pow(cfg.gamma, torch.from_numpy(batch.steps))
+            y = r + gamma * (1.0 - terminal) * next_v
         q_s = self.q(s)
         q_sa = q_s.gather(1, a).squeeze(1)
         loss = F.mse_loss(q_sa, y) if cfg.loss == "mse" else F.huber_loss(q_sa, y, delta=1.0)
@@ -127,6 +161,11 @@ class ReferenceDDQN:
             for group in self.optimizer.param_groups:
                 group["lr"] = lr
         self.optimizer.step()
+        if self.average is not None:  # average <- d average + (1 - d) online
+            decay = self.cfg.acting_ema_decay
+            with torch.no_grad():
+                for a, p in zip(self.average.parameters(), self.q.parameters(), strict=True):
+                    a.copy_(a * decay + p * (1.0 - decay))
         return float(loss.detach())
 
     def copy_target(self) -> None:
@@ -155,12 +194,15 @@ def train_reference_ddqn(
     Raises
     ------
     ValueError
-        ``cfg`` uses a teacher option or one of the report's defects (the reference has neither).
+        ``cfg`` uses a teacher option, one of the report's defects or the freeze (which needs
+        evaluations); the reference has none of them.
     """
     cfg = cfg or DDQNConfig()
-    extras = cfg.uses_teacher or cfg.demo_buffer or cfg.pretrain_steps > 0
+    extras = cfg.uses_teacher or cfg.demo_buffer or cfg.pretrain_steps > 0 or cfg.freeze_after > 0
     if extras or any(getattr(cfg, flag) for flag in REPORT_DEFECT_FLAGS):
-        raise ConfigError("cfg: the reference DDQN has no teacher options and none of the report's defects")
+        raise ConfigError(
+            "cfg: the reference DDQN has no teacher options, no freeze and none of the report's defects"
+        )
     rng = np.random.default_rng(seed)
     generator = torch.Generator().manual_seed(int(rng.integers(2**63 - 1)))
     env = gym.make(env_id, disable_env_checker=True, **(env_kwargs or {}))
@@ -168,8 +210,9 @@ def train_reference_ddqn(
         raise ConfigError(f"env_id: DDQN needs a discrete action space, {env_id} has {env.action_space}")
     obs_dim, n_actions = int(np.prod(env.observation_space.shape or ())), int(env.action_space.n)
     sizes = (obs_dim, *cfg.hidden, n_actions)
-    agent = ReferenceDDQN(cfg, sizes, init_row(sizes, generator))
-    memory = ReplayBuffers(1, cfg.buffer_size, obs_dim)
+    agent = ReferenceDDQN(cfg, sizes, init_row(network_sizes(sizes, cfg.dueling), generator))
+    memory = ReplayBuffers(1, cfg.buffer_size, obs_dim, 0, cfg.terminal_capacity, cfg.terminal_count)
+    pending: deque[tuple[np.ndarray, int, float]] = deque()  # n-step: the steps not yet stored
     epsilon, steps, updates, returns = cfg.epsilon_start, 0, 0, []
     obs, _ = env.reset(seed=int(rng.integers(2**31 - 1)))
     for episode in range(cfg.episodes):
@@ -183,15 +226,24 @@ def train_reference_ddqn(
             steps += 1
             if cfg.epsilon_schedule == "step":
                 epsilon = max(cfg.epsilon_min, epsilon * cfg.epsilon_decay)
-            # Only true termination is terminal: a time-limit truncation bootstraps.
-            memory.add(
-                np.array([0]),
-                obs[None],
-                np.array([action]),
-                np.array([reward]),
-                next_obs[None],
-                np.array([float(terminated)]),
-            )
+            # Only true termination is terminal: a time-limit truncation bootstraps. With n steps,
+            # the oldest pending step is stored once n rewards follow it, and every pending one at
+            # an episode's end: (s_t, a_t, sum_i gamma^i r_{t+i}, the last state, terminated, k).
+            pending.append((obs, action, float(reward)))
+            while pending and (terminated or truncated or len(pending) == cfg.n_step):
+                first_obs, first_action, _ = pending[0]
+                rewards = [r for _, _, r in pending]
+                memory.extend(
+                    0,
+                    first_obs[None],
+                    np.array([first_action]),
+                    np.array([discounted_sum(rewards, cfg.gamma)]),
+                    np.asarray(next_obs, dtype=np.float32)[None],
+                    np.array([float(terminated)]),
+                    demo=False,
+                    steps=np.array([len(rewards)], dtype=np.float32),
+                )
+                pending.popleft()
             if memory.sizes()[0] >= cfg.start_learning_at and steps % cfg.train_freq == 0:
                 # the learning-rate schedule's progress: env steps of max_env_steps, else episodes
                 progress = steps / cfg.max_env_steps if cfg.max_env_steps else episode / cfg.episodes

@@ -5,7 +5,11 @@
 ``numpy.random.Generator``; the transitions of all seeds are then gathered with one
 fancy-indexing operation (all fields of a transition sit side by side in one float32 array). An
 optional *demo* buffer (same layout) keeps a teacher's transitions permanently, and a fixed part
-of each minibatch can be drawn from it.
+of each minibatch can be drawn from it. An optional *terminal reserve* (``terminal_capacity``) is a
+second region of each seed's memory that holds its terminal transitions (failures) alone, so the
+non-terminal steps of a good policy never overwrite them, and a fixed part of each minibatch is
+drawn from it (DDQN's ``terminal_reserve``, ``terminal_fraction``). Each transition also records
+the rewards it sums (``steps``: 1, or up to ``n_step`` for n-step returns).
 """
 
 from __future__ import annotations
@@ -29,47 +33,65 @@ class Batch:
     next_obs: np.ndarray
     terminal: np.ndarray
     demo: np.ndarray
+    steps: np.ndarray | None = None
+    """The rewards each transition sums (n-step returns: its target bootstraps with ``gamma**steps``);
+    ``None``: one-step transitions (the memories always fill it)."""
 
     def of_seed(self, k: int) -> Batch:
         """The minibatch of seed ``k`` alone: arrays of shape ``(B, ...)``."""
-        return Batch(*(getattr(self, f.name)[k] for f in dataclasses.fields(self)))
+        return Batch(*(_row(getattr(self, f.name), k) for f in dataclasses.fields(self)))
 
     def placed_at(self, rows: Sequence[int], count: int) -> Batch:
         """This minibatch's seeds at ``rows`` of a minibatch for ``count`` seeds, zeros elsewhere
         (the rows that sit out an update, whose gradient step is masked away)."""
         if len(rows) == count:
             return self
-        full = []
+        full: list[np.ndarray | None] = []
         for f in dataclasses.fields(self):
             arr = getattr(self, f.name)
+            if arr is None:
+                full.append(None)
+                continue
             out = np.zeros((count, *arr.shape[1:]), dtype=arr.dtype)
             out[list(rows)] = arr
             full.append(out)
         return Batch(*full)
 
 
+def _row(arr: np.ndarray | None, k: int) -> np.ndarray | None:
+    return None if arr is None else arr[k]
+
+
 class _Ring:
     """``K`` ring buffers of one capacity (the storage of :class:`ReplayBuffers`).
 
-    Every field of a transition lives in one float32 array ``data`` of shape ``(K, capacity, W)``
-    (``obs``, ``next_obs``, then action, reward, terminal flag and demo flag, each exact in
+    Every field of a transition lives in one float32 array ``data`` of shape ``(K, rows, W)``
+    (``obs``, ``next_obs``, then action, reward, terminal flag, demo flag and steps, each exact in
     float32), so a minibatch is one gather (``np.take`` of rows) instead of one per field; ``obs``,
-    ``actions``, ... are views of its columns.
+    ``actions``, ... are views of its columns. The first ``capacity`` rows of a slot are its
+    ring; with ``reserve`` rows more, those are a second ring (``rpos``, ``rsize``) that a caller
+    fills with the transitions it routes there (the terminal reserve).
     """
 
-    def __init__(self, n: int, capacity: int, obs_dim: int) -> None:
+    def __init__(self, n: int, capacity: int, obs_dim: int, reserve: int = 0) -> None:
         self.capacity = int(capacity)
+        self.reserve = int(reserve)
+        self.rows = self.capacity + self.reserve
         d = int(obs_dim)
         self.obs_dim = d
-        self.data = np.zeros((n, self.capacity, 2 * d + 4), dtype=np.float32)
+        self.data = np.zeros((n, self.rows, 2 * d + 5), dtype=np.float32)
         self.obs = self.data[..., :d]
         self.next_obs = self.data[..., d : 2 * d]
         self.actions = self.data[..., 2 * d]
         self.rewards = self.data[..., 2 * d + 1]
         self.terminal = self.data[..., 2 * d + 2]
         self.demo = self.data[..., 2 * d + 3]
+        self.steps = self.data[..., 2 * d + 4]
+        self.steps[:] = 1.0
         self.pos = np.zeros(n, dtype=np.int64)
         self.size = np.zeros(n, dtype=np.int64)
+        self.rpos = np.zeros(n, dtype=np.int64)
+        self.rsize = np.zeros(n, dtype=np.int64)
 
     def add(
         self,
@@ -100,30 +122,39 @@ class _Ring:
         next_obs: np.ndarray,
         terminal: np.ndarray,
         demo: np.ndarray,
+        steps: np.ndarray | None = None,
+        reserved: bool = False,
     ) -> None:
+        """Append transitions of ``slot`` in order (``reserved``: to its reserve ring)."""
         n = len(actions)
         if n == 0:
             return
-        if n > self.capacity:  # only the newest ``capacity`` survive, as with one-by-one adds
-            skip = n - self.capacity
-            self.pos[slot] = (self.pos[slot] + skip) % self.capacity
+        pos, size = (self.rpos, self.rsize) if reserved else (self.pos, self.size)
+        capacity, offset = (self.reserve, self.capacity) if reserved else (self.capacity, 0)
+        counts = np.ones(n, dtype=np.float32) if steps is None else steps
+        demo = np.broadcast_to(np.asarray(demo, dtype=bool), (n,))
+        if n > capacity:  # only the newest ``capacity`` survive, as with one-by-one adds
+            skip = n - capacity
+            pos[slot] = (pos[slot] + skip) % capacity
             obs, actions, rewards = obs[skip:], actions[skip:], rewards[skip:]
-            next_obs, terminal, demo = next_obs[skip:], terminal[skip:], demo[skip:]
-            n = self.capacity
-        idx = (self.pos[slot] + np.arange(n)) % self.capacity
+            next_obs, terminal, demo, counts = next_obs[skip:], terminal[skip:], demo[skip:], counts[skip:]
+            n = capacity
+        idx = offset + (pos[slot] + np.arange(n)) % capacity
         self.obs[slot, idx] = obs
         self.next_obs[slot, idx] = next_obs
         self.actions[slot, idx] = actions
         self.rewards[slot, idx] = rewards
         self.terminal[slot, idx] = terminal
         self.demo[slot, idx] = demo
-        self.pos[slot] = (self.pos[slot] + n) % self.capacity
-        self.size[slot] = min(self.size[slot] + n, self.capacity)
+        self.steps[slot, idx] = counts
+        pos[slot] = (pos[slot] + n) % capacity
+        size[slot] = min(size[slot] + n, capacity)
 
     def gather(self, slots: np.ndarray, idx: np.ndarray) -> tuple[np.ndarray, ...]:
-        """The transitions ``idx[k]`` of slot ``slots[k]``: (obs, actions, rewards, next_obs,
-        terminal, demo), arrays of shape ``(K, B, ...)`` (actions int64, demo bool)."""
-        rows = slots[:, None] * self.capacity + idx  # rows of data seen as (K * capacity, W)
+        """The transitions ``idx[k]`` (rows of the slot, reserve rows after its ring) of slot
+        ``slots[k]``: (obs, actions, rewards, next_obs, terminal, demo, steps), arrays of shape
+        ``(K, B, ...)`` (actions int64, demo bool)."""
+        rows = slots[:, None] * self.rows + idx  # rows of data seen as (K * rows, W)
         block = np.take(self.data.reshape(-1, self.data.shape[-1]), rows, axis=0)  # one gather, every field
         d = self.obs_dim
         return (
@@ -133,6 +164,7 @@ class _Ring:
             block[..., d : 2 * d],
             block[..., 2 * d + 2],
             block[..., 2 * d + 3] > 0.5,
+            block[..., 2 * d + 4],
         )
 
 
@@ -144,23 +176,46 @@ class ReplayBuffers:
     n : int
         Number of seeds.
     capacity : int
-        Capacity of each seed's ordinary replay memory (oldest transitions are overwritten).
+        Capacity of each seed's memory (oldest transitions are overwritten), the terminal
+        reserve included.
     obs_dim : int
         Observation size.
     demo_capacity : int
         Capacity of each seed's demo memory (0: none).
+    terminal_capacity : int
+        Of ``capacity``, the transitions reserved for terminal ones (0: none). With a reserve,
+        a transition whose terminal flag is set is stored there, every other one in the rest of
+        the memory, and :meth:`sample` draws ``terminal_count`` of each minibatch from it.
+    terminal_count : int
+        Transitions of each minibatch drawn from the terminal reserve (when it holds any).
     """
 
-    def __init__(self, n: int, capacity: int, obs_dim: int, demo_capacity: int = 0) -> None:
+    def __init__(
+        self,
+        n: int,
+        capacity: int,
+        obs_dim: int,
+        demo_capacity: int = 0,
+        terminal_capacity: int = 0,
+        terminal_count: int = 0,
+    ) -> None:
         if capacity <= 0:
             raise ConfigError(f"capacity: expected a positive integer, got {capacity!r}")
+        if not 0 <= terminal_capacity < capacity:
+            raise ConfigError(f"terminal_capacity: expected 0 <= it < capacity, got {terminal_capacity!r}")
         self.n = int(n)
-        self.main = _Ring(n, capacity, obs_dim)
+        self.main = _Ring(n, capacity - terminal_capacity, obs_dim, reserve=terminal_capacity)
         self.demos = _Ring(n, demo_capacity, obs_dim) if demo_capacity > 0 else None
+        self.reserves = terminal_capacity > 0
+        self.terminal_count = int(terminal_count) if self.reserves else 0
 
     def sizes(self) -> np.ndarray:
-        """Transitions held in each seed's ordinary memory."""
-        return self.main.size.copy()
+        """Transitions held in each seed's ordinary memory (its terminal reserve included)."""
+        return self.main.size + self.main.rsize if self.reserves else self.main.size.copy()
+
+    def terminal_sizes(self) -> np.ndarray:
+        """Transitions held in each seed's terminal reserve."""
+        return self.main.rsize.copy()
 
     def demo_sizes(self) -> np.ndarray:
         """Transitions held in each seed's demo memory."""
@@ -177,7 +232,22 @@ class ReplayBuffers:
         demo: np.ndarray | bool = False,
     ) -> None:
         """Append one transition to each memory in ``slots`` (arrays with one row per slot)."""
-        self.main.add(slots, obs, actions, rewards, next_obs, terminal, demo)
+        if not self.reserves:
+            self.main.add(slots, obs, actions, rewards, next_obs, terminal, demo)
+            return
+        flags = np.broadcast_to(np.asarray(demo, dtype=bool), (len(slots),))
+        for row, slot in enumerate(np.asarray(slots).tolist()):
+            one = slice(row, row + 1)
+            self.main.extend(
+                slot,
+                obs[one],
+                actions[one],
+                rewards[one],
+                next_obs[one],
+                terminal[one],
+                flags[one],
+                reserved=bool(terminal[row] > 0.5),
+            )
 
     def extend(
         self,
@@ -188,15 +258,46 @@ class ReplayBuffers:
         next_obs: np.ndarray,
         terminal: np.ndarray,
         *,
-        demo: bool,
+        demo: bool | np.ndarray,
         to_demo_buffer: bool = False,
+        steps: np.ndarray | None = None,
     ) -> None:
-        """Append a sequence of transitions of seed ``slot`` in order (e.g. a teacher's episodes)."""
+        """Append a sequence of transitions of seed ``slot`` in order (e.g. a teacher's episodes);
+        ``demo``: one flag for all or one per transition; ``steps``: the rewards each sums (1)."""
         ring = self.demos if to_demo_buffer else self.main
         if ring is None:
             raise ValueError("to_demo_buffer: this ReplayBuffers has no demo memory (demo_capacity=0)")
-        flags = np.full(len(actions), demo, dtype=bool)
-        ring.extend(slot, obs, actions, rewards, next_obs, terminal, flags)
+        flags = np.broadcast_to(np.asarray(demo, dtype=bool), (len(actions),))
+        if not self.reserves or to_demo_buffer:
+            ring.extend(slot, obs, actions, rewards, next_obs, terminal, flags, steps)
+            return
+        failed = np.asarray(terminal) > 0.5
+        for part, reserved in ((~failed, False), (failed, True)):  # each keeps its transitions' order
+            if part.any():
+                ring.extend(
+                    slot,
+                    obs[part],
+                    np.asarray(actions)[part],
+                    np.asarray(rewards)[part],
+                    next_obs[part],
+                    np.asarray(terminal)[part],
+                    flags[part],
+                    None if steps is None else steps[part],
+                    reserved=reserved,
+                )
+
+    def _draw(self, slot: int, rng: np.random.Generator, count: int) -> np.ndarray:
+        """``count`` rows of ``slot``'s memory: ``terminal_count`` from its reserve when it holds
+        any (from the ordinary memory when that is empty), the rest uniformly from the ordinary one."""
+        ring = self.main
+        if not self.reserves:
+            return rng.integers(0, ring.size[slot], count)
+        size, rsize = int(ring.size[slot]), int(ring.rsize[slot])
+        k = self.terminal_count if rsize else 0
+        if size == 0:
+            k = count
+        ordinary = rng.integers(0, size, count - k)
+        return np.concatenate([ordinary, ring.capacity + rng.integers(0, rsize, k)])
 
     def sample(
         self,
@@ -206,14 +307,15 @@ class ReplayBuffers:
         demo_count: int = 0,
     ) -> Batch:
         """A minibatch for each seed in ``slots``: ``batch_size - demo_count`` transitions drawn
-        uniformly with replacement from its memory and ``demo_count`` from its demo memory, using
-        that seed's generator (so a seed's draws never depend on the other seeds)."""
+        with replacement from its memory (uniformly, or with ``terminal_count`` of them from its
+        terminal reserve) and ``demo_count`` from its demo memory, using that seed's generator
+        (so a seed's draws never depend on the other seeds)."""
         slots_arr = np.asarray(slots, dtype=np.int64)
         n_main = batch_size - demo_count
         idx = np.empty((len(slots_arr), n_main), dtype=np.int64)
         didx = np.empty((len(slots_arr), demo_count), dtype=np.int64) if demo_count else None
         for row, (slot, rng) in enumerate(zip(slots_arr, rngs, strict=True)):
-            idx[row] = rng.integers(0, self.main.size[slot], n_main)
+            idx[row] = self._draw(int(slot), rng, n_main)
             if didx is not None:
                 didx[row] = rng.integers(0, self.demos.size[slot], demo_count)  # type: ignore[union-attr]
         parts = self.main.gather(slots_arr, idx)

@@ -180,6 +180,9 @@ class TrainingResult:
         Why training stopped early with an error (``on_divergence="record"``), else ``None``.
     wall_seconds : float
         Wall-clock seconds of training.
+    frozen_at_episode, frozen_at_env_steps : int or None
+        DDQN's ``freeze_after``: the episode and environment steps of the greedy evaluation after
+        which the seed took no more gradient steps; ``None``: it never froze.
     """
 
     method: str
@@ -196,6 +199,8 @@ class TrainingResult:
     solved_at_episode: int | None = None
     failed: str | None = None
     wall_seconds: float = 0.0
+    frozen_at_episode: int | None = None
+    frozen_at_env_steps: int | None = None
 
     @property
     def returns(self) -> list[float]:
@@ -233,6 +238,13 @@ class TrainingResult:
         best = self.best_evaluation
         returns = self.returns
         tail = returns[-100:]
+        frozen = (
+            {"frozen_at_episode": self.frozen_at_episode, "frozen_at_env_steps": self.frozen_at_env_steps}
+            if self.config.get(
+                "freeze_after"
+            )  # only for runs that can freeze: others' summaries stay as they were
+            else {}
+        )
         return {
             "episodes": len(self.episodes),
             "env_steps": self.env_steps,
@@ -247,6 +259,7 @@ class TrainingResult:
             "steps_to_475": self.steps_to_threshold(475.0),
             "failed": self.failed,
             "wall_seconds": self.wall_seconds,
+            **frozen,
         }
 
     def records(self) -> list[dict[str, Any]]:

@@ -10,6 +10,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from cartpole_lab.agents.nstep import NStepWindow
 from cartpole_lab.agents.results import TrainingDiverged, TrainingResult
 from cartpole_lab.controllers.base import Policy
 
@@ -36,6 +37,9 @@ class SeedState:
     loss_count: int = 0
     next_step_eval: int = 0  # eval_every_steps: evaluate at the first episode end at or past this
     pending: list[tuple[Policy, dict[str, Any]]] = field(default_factory=list)  # evaluations to run
+    window: NStepWindow | None = None  # n_step > 1: the steps not yet stored
+    frozen: bool = False  # freeze_after: no more gradient steps
+    good_evaluations: int = 0  # consecutive greedy evaluations at freeze_threshold
 
     @property
     def episodes_done(self) -> int:

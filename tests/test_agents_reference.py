@@ -39,6 +39,7 @@ def _filled_trainer(cfg, seeds):
             demo=False,
         )
         trainer.buffers.main.demo[s.index, :n] = rng.random(n) < 0.5
+        trainer.buffers.main.steps[s.index, :n] = rng.integers(1, 4, n)  # n-step: 1 to 3 rewards summed
     return trainer
 
 
@@ -50,6 +51,15 @@ CASES = {
     "huber-margin-dqn": {"loss": "huber", "double": False, "margin_loss_weight": 0.5},
     "clip-mse-double": {"grad_clip_norm": 0.5},
     "clip-huber-margin": {"grad_clip_norm": 0.2, "loss": "huber", "margin_loss_weight": 1.0},
+    "nstep-double": {"n_step": 3},
+    "dueling-double": {"dueling": True},
+    "dueling-nstep-margin-dqn": {"dueling": True, "n_step": 3, "margin_loss_weight": 1.0, "double": False},
+    "ema-clip-dueling": {
+        "acting_weights": "ema",
+        "acting_ema_decay": 0.9,
+        "grad_clip_norm": 0.5,
+        "dueling": True,
+    },
 }
 
 
@@ -83,10 +93,26 @@ def test_stacked_updates_match_the_reference_update_after_update(options):
         for k, ref in enumerate(refs):
             gap = (row_of(ref.q, stack.net.width) - stack.net.flat[k].cpu()).abs().max().item()
             assert gap <= 1e-5, f"update {n}, seed row {k}: parameters differ by {gap:.2e}"
+            if ref.average is not None:  # the moving average of the weights, too
+                assert stack.average is not None
+                gap = (row_of(ref.average, stack.net.width) - stack.average.flat[k].cpu()).abs().max().item()
+                assert gap <= 1e-5, f"update {n}, seed row {k}: averages differ by {gap:.2e}"
     # The parameters did move (not two idle copies compared), and the two seeds differently.
     moved = stack.net.flat.cpu() - start
     assert moved.abs().amax(dim=1).min() > 1e-2
     assert not torch.allclose(moved[0], moved[1])
+
+
+def test_n_step_discounts_change_the_update():
+    """The n-step cases above test something: gamma**steps moves the parameters differently."""
+    losses = []  # (Adam's first step is lr * sign(g): the loss shows the targets' change better)
+    for n_step in (1, 3):
+        cfg = DDQNConfig(**QUIET, n_step=n_step)
+        trainer = _filled_trainer(cfg, [4])
+        losses.append(
+            float(trainer.stack.learn(trainer.buffers.sample([0], [np.random.default_rng(0)], 64))[0])
+        )
+    assert losses[0] != pytest.approx(losses[1], rel=1e-3)
 
 
 def test_margin_loss_changes_the_update():
@@ -146,8 +172,22 @@ def test_row_layout_round_trip():
         {"target_update": "soft", "epsilon_schedule": "step", "train_freq": 2},
         {"grad_clip_norm": 1.0, "lr_schedule": "linear", "lr_final": 1e-4},
         {"lr_schedule": "linear", "max_env_steps": 3000, "loss": "huber"},
+        {"n_step": 3, "dueling": True},
+        {"n_step": 5, "terminal_reserve": 0.05, "terminal_fraction": 0.2, "buffer_size": 2000},
+        {"acting_weights": "ema", "acting_ema_decay": 0.9, "acting_behaviour": True, "dueling": True},
+        {"acting_weights": "target", "acting_behaviour": True, "target_update": "soft", "tau": 0.05},
     ],
-    ids=["ddqn-mse", "dqn-huber-periodic", "soft-step-freq2", "clip-lr-linear", "lr-linear-steps"],
+    ids=[
+        "ddqn-mse",
+        "dqn-huber-periodic",
+        "soft-step-freq2",
+        "clip-lr-linear",
+        "lr-linear-steps",
+        "nstep-dueling",
+        "nstep-terminal-reserve",
+        "ema-behaviour-dueling",
+        "target-behaviour-soft",
+    ],
 )
 def test_reference_training_gives_train_ddqn_returns(options):
     """The whole loop: same seed, same randomness order, the same episode returns as train_ddqn."""
@@ -163,3 +203,5 @@ def test_reference_refuses_what_it_does_not_implement():
         train_reference_ddqn(DDQNConfig(truncation_as_terminal=True))
     with pytest.raises(ValueError, match="reference"):
         train_reference_ddqn(DDQNConfig(prefill_episodes=2))
+    with pytest.raises(ValueError, match="freeze"):
+        train_reference_ddqn(DDQNConfig(freeze_after=2))

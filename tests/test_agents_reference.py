@@ -51,9 +51,15 @@ CASES = {
     "huber-margin-dqn": {"loss": "huber", "double": False, "margin_loss_weight": 0.5},
     "clip-mse-double": {"grad_clip_norm": 0.5},
     "clip-huber-margin": {"grad_clip_norm": 0.2, "loss": "huber", "margin_loss_weight": 1.0},
-    "nstep-double": {"n_step": 3},
+    "nstep-double": {"n_step": 3, "gamma": 0.5},
     "dueling-double": {"dueling": True},
-    "dueling-nstep-margin-dqn": {"dueling": True, "n_step": 3, "margin_loss_weight": 1.0, "double": False},
+    "dueling-nstep-margin-dqn": {
+        "dueling": True,
+        "n_step": 3,
+        "gamma": 0.5,
+        "margin_loss_weight": 1.0,
+        "double": False,
+    },
     "ema-clip-dueling": {
         "acting_weights": "ema",
         "acting_ema_decay": 0.9,
@@ -107,7 +113,7 @@ def test_n_step_discounts_change_the_update():
     """The n-step cases above test something: gamma**steps moves the parameters differently."""
     losses = []  # (Adam's first step is lr * sign(g): the loss shows the targets' change better)
     for n_step in (1, 3):
-        cfg = DDQNConfig(**QUIET, n_step=n_step)
+        cfg = DDQNConfig(**QUIET, n_step=n_step, gamma=0.5)
         trainer = _filled_trainer(cfg, [4])
         losses.append(
             float(trainer.stack.learn(trainer.buffers.sample([0], [np.random.default_rng(0)], 64))[0])

@@ -17,6 +17,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -39,23 +40,22 @@ class Batch:
 
     def of_seed(self, k: int) -> Batch:
         """The minibatch of seed ``k`` alone: arrays of shape ``(B, ...)``."""
-        return Batch(*(_row(getattr(self, f.name), k) for f in dataclasses.fields(self)))
+        return Batch(**{f.name: _row(getattr(self, f.name), k) for f in dataclasses.fields(self)})
 
     def placed_at(self, rows: Sequence[int], count: int) -> Batch:
         """This minibatch's seeds at ``rows`` of a minibatch for ``count`` seeds, zeros elsewhere
         (the rows that sit out an update, whose gradient step is masked away)."""
         if len(rows) == count:
             return self
-        full: list[np.ndarray | None] = []
+        full: dict[str, Any] = {}
         for f in dataclasses.fields(self):
             arr = getattr(self, f.name)
-            if arr is None:
-                full.append(None)
-                continue
-            out = np.zeros((count, *arr.shape[1:]), dtype=arr.dtype)
-            out[list(rows)] = arr
-            full.append(out)
-        return Batch(*full)
+            if arr is not None:
+                out = np.zeros((count, *arr.shape[1:]), dtype=arr.dtype)
+                out[list(rows)] = arr
+                arr = out
+            full[f.name] = arr
+        return Batch(**full)
 
 
 def _row(arr: np.ndarray | None, k: int) -> np.ndarray | None:

@@ -40,7 +40,8 @@ class Batch:
 
     def of_seed(self, k: int) -> Batch:
         """The minibatch of seed ``k`` alone: arrays of shape ``(B, ...)``."""
-        return Batch(**{f.name: _row(getattr(self, f.name), k) for f in dataclasses.fields(self)})
+        rows: dict[str, Any] = {f.name: _row(getattr(self, f.name), k) for f in dataclasses.fields(self)}
+        return Batch(**rows)
 
     def placed_at(self, rows: Sequence[int], count: int) -> Batch:
         """This minibatch's seeds at ``rows`` of a minibatch for ``count`` seeds, zeros elsewhere

@@ -145,8 +145,22 @@ def register_model_loader(method: str, loader: Callable[..., Policy] | str) -> N
     _MODEL_LOADERS[method] = loader
 
 
+POLICY_GROUP = "cartpole_lab.policies"
+"""The ``importlib.metadata`` entry-point group where installed packages declare named policies
+(``name = "package.module:factory"``; the factory is called as a registered one)."""
+
+
+def _installed_policies() -> dict[str, PolicyEntry]:
+    import importlib.metadata
+
+    return {
+        ep.name: PolicyEntry(ep.name, f"from an installed package ({ep.value})", ep.value)
+        for ep in importlib.metadata.entry_points(group=POLICY_GROUP)
+    }
+
+
 def _entries() -> dict[str, PolicyEntry]:
-    return {**BUILTIN_POLICIES, **_REGISTRY}
+    return {**_installed_policies(), **BUILTIN_POLICIES, **_REGISTRY}
 
 
 def known_policies() -> dict[str, str]:

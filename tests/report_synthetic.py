@@ -30,6 +30,8 @@ from pathlib import Path
 
 import numpy as np
 
+from cartpole_lab.study import store
+
 STUDY = "synth"
 SEEDS = (0, 1, 2, 3, 4)
 EPISODES = 300
@@ -93,6 +95,13 @@ def _write_csv(path: Path, header: list[str], rows: list[list[object]]) -> None:
         w = csv.writer(fh, lineterminator="\n")
         w.writerow(header)
         w.writerows(rows)
+
+
+def reseal(runs_dir: Path) -> None:
+    """Re-seal every complete run under ``runs_dir`` after a test edited its files (the report
+    loader trusts only records whose checksums verify, as the runner writes them)."""
+    for summary in sorted(Path(runs_dir).rglob("summary.json")):
+        store.seal_run(summary.parent)
 
 
 def write_synthetic_study(runs_dir: Path, with_failure: bool = True, teacher: str = "hill-climbing") -> Path:
@@ -159,7 +168,7 @@ def write_synthetic_study(runs_dir: Path, with_failure: bool = True, teacher: st
             }
             if method == "ddqn-hc":
                 summary["training"] = {"teacher_steps": TEACHER_STEPS}
-            (d / "summary.json").write_text(json.dumps(summary))
+            store.seal_run(d, summary)  # checksums, as the runner writes them: the loader verifies
     (root / "study.json").write_text(
         json.dumps(
             {

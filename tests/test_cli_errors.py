@@ -16,13 +16,17 @@ from cartpole_lab.study import StudySpecError
 ROOT = Path(__file__).resolve().parent.parent
 
 CASES = [
-    (["train", "hill-climbing", "--episodes", "2", "--out", ""], 2, "--out: expected a directory name"),
+    (["train", "hill-climbing", "--episodes", "2", "--out", ""], 2, "--out: expected a path"),
     (
         ["train", "hill-climbing", "--episodes", "2", "--env", "NoSuch-v0", "--out", "{tmp}/m"],
         2,
         "unknown environment 'NoSuch-v0'",
     ),
-    (["train", "hill-climbing", "--episodes", "2", "--out", "{tmp}/file"], 2, "is not a directory"),
+    (
+        ["train", "hill-climbing", "--episodes", "2", "--out", "{tmp}/file"],
+        2,
+        "exists and is not a directory",
+    ),
     (["train", "hill-climbing", "--episodes", "2", "--out", "{tmp}/file/x"], 2, "not a directory"),
     (["train", "ddqn", "--episodes", "2", "--lr", "inf"], 2, "expected a finite number"),
     (["eval", "lqr", "--env", "balance", "--force-limit", "nan", "--episodes", "2"], 2, "finite number"),
@@ -42,7 +46,7 @@ CASES = [
     (
         ["roa", "lqr", "--n-theta", "3", "--n-theta-dot", "3", "--steps", "10", "--out", "{tmp}/file"],
         2,
-        "file exists",
+        "exists and is not a directory",
     ),
 ]
 

@@ -170,10 +170,10 @@ env = "{env}"
 def test_the_preflight_refuses_a_declared_action_that_does_not_fit(tmp_path: Path) -> None:
     study = write_study(tmp_path, STUDY.format(action="discrete", env="cartpole_lab/BalanceContinuous-v0"))
     with pytest.raises(StudySpecError) as info:
-        preflight(load_study(study))
+        preflight(load_study(study, allow_import=True))
     assert "methods[0]" in str(info.value) and "continuous force" in str(info.value)
     ok = write_study(tmp_path, STUDY.format(action="auto", env="cartpole_lab/BalanceContinuous-v0"), "ok")
-    preflight(load_study(ok))
+    preflight(load_study(ok, allow_import=True))
 
 
 def test_the_preflight_refuses_a_condition_an_agent_cannot_act_on(tmp_path: Path) -> None:
@@ -196,5 +196,5 @@ name = "v"
 env = "cartpole_lab/Balance-v0"
 """
     with pytest.raises(StudySpecError) as info:
-        preflight(load_study(write_study(tmp_path, text)))
+        preflight(load_study(write_study(tmp_path, text), allow_import=True))
     assert "evaluation.conditions[0]" in str(info.value) and "3 actions" in str(info.value)

@@ -42,6 +42,8 @@ def test_entry_points_refuse_what_is_not_one():
     with pytest.raises(AttributeError):
         resolve("cartpole_lab.policies:no_such_name")
     with pytest.raises(ValueError, match="cannot be imported"):
+        get_trainer("cartpole_lab.nowhere:train", allow_import=True)
+    with pytest.raises(ValueError, match="--allow-import"):  # a module path is refused unless allowed
         get_trainer("cartpole_lab.nowhere:train")
 
 
@@ -148,5 +150,5 @@ def test_the_cli_passes_teacher_options_to_its_teacher(tmp_path: Path, capsys):
     meta = json.loads((out / "metadata.json").read_text())
     assert meta["teacher_training"]["episodes"] == 3
     assert meta["teacher_training"]["config"]["episodes"] == 3
-    code = main([*argv[:-2], "--teacher-option", "episodez=1", "--out", str(out)])
+    code = main([*argv[:-2], "--teacher-option", "episodez=1", "--out", str(tmp_path / "m2")])
     assert code == 2 and "episodez" in capsys.readouterr().err

@@ -21,7 +21,7 @@ from cartpole_lab.report.layout import cost_blocks, headline_table
 from cartpole_lab.report.tables import headline_rows, improvement_table, runs_table
 from cartpole_lab.study.expand import expand
 from cartpole_lab.study.spec import StudySpecError, parse_study
-from tests.report_synthetic import STUDY, write_synthetic_study
+from tests.report_synthetic import STUDY, reseal, write_synthetic_study
 
 TEACHER = 2000
 """The hybrid's teacher cost in the study below (the synthetic study's 5,000 moved down)."""
@@ -64,6 +64,7 @@ def write_budget_study(runs: Path) -> Path:
 
             _rewrite(d / "evaluations.csv", cheaper)
             _rewrite(d / "episodes.csv", cheaper)
+    reseal(root)
     return root
 
 
@@ -208,6 +209,7 @@ def _copy_variant(root: Path, variant: str, skip: tuple[str, ...] = ()) -> None:
         twin = root / run.name.replace("-nominal-", f"-{variant}-")
         shutil.copytree(run, twin)
         (twin / "config.json").write_text(json.dumps({**config, "variant": variant}))
+    reseal(root)
 
 
 @pytest.mark.slow
@@ -235,6 +237,7 @@ def test_cost_shows_the_selection_evaluations_env_steps(tmp_path):
             _rewrite(d, lambda r: r.update(eval_env_steps="5000", mean_length="300.0"))
         elif method == "ddqn-hc":  # older records: mean length x episodes
             _rewrite(d, lambda r: r.update(mean_length="200.0"))
+    reseal(root)
     records = load_study_records(STUDY, tmp_path / "runs")
     analysis = analyse(records)
     cost = {r["method"]: r for r in cost_rows(analysis)}

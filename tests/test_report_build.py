@@ -18,6 +18,7 @@ from tests.report_synthetic import (
     SEEDS,
     STUDY,
     TEACHER_STEPS,
+    reseal,
     write_synthetic_study,
 )
 
@@ -314,6 +315,7 @@ def test_several_variants_are_strata_and_panels(tmp_path):
         shutil.copytree(run, twin)
         config = json.loads((twin / "config.json").read_text())
         (twin / "config.json").write_text(json.dumps({**config, "variant": "heavy"}))
+    reseal(root)
     analysis = analyse(load_study_records(STUDY, tmp_path / "runs"))
     assert analysis.variants == ["heavy", "nominal"]
     head = {r["method"]: r for r in headline_rows(analysis)}

@@ -19,7 +19,7 @@ from cartpole_lab.report.readme import END, START, beat_the_teacher_sentence, he
 from cartpole_lab.report.targets import evaluate_targets
 from cartpole_lab.study.expand import expand
 from cartpole_lab.study.spec import StudySpecError, parse_study
-from tests.report_synthetic import STUDY, TEACHER_STEPS, write_synthetic_study
+from tests.report_synthetic import STUDY, TEACHER_STEPS, reseal, write_synthetic_study
 from tests.test_report_teacher import STUDY as TEACH
 from tests.test_report_teacher import write_teacher_study
 
@@ -86,6 +86,7 @@ def _add_wall_clock(runs: Path) -> None:
             row.append(str(k * WALL_PER_EVAL[method] + 1.0))
         with path.open("w", newline="") as fh:
             csv.writer(fh, lineterminator="\n").writerows(rows)
+    reseal(runs)
 
 
 @pytest.fixture(scope="module")

@@ -22,6 +22,7 @@ from cartpole_lab.report.analysis import analyse
 from cartpole_lab.report.readme import beat_the_teacher_sentence
 from cartpole_lab.report.stats import iqm
 from cartpole_lab.report.teacher import beat_the_teacher, teacher_rows, win_lines
+from cartpole_lab.study import store
 from cartpole_lab.study.store import EPISODE_COLUMNS, EVALUATION_COLUMNS, FINAL_COLUMNS
 from tests.report_synthetic import write_synthetic_study
 
@@ -67,7 +68,7 @@ def _run(root: Path, method: str, variant: str, seed: int, config: dict, finals:
     for (cond, checkpoint), value in finals.items():
         rows += [[cond, checkpoint, k, 1000 + k, value + seed, int(value), True, False] for k in range(100)]
     _csv(d / "final.csv", list(FINAL_COLUMNS), rows)
-    (d / "summary.json").write_text(json.dumps({"status": "complete"}))
+    store.seal_run(d, {"status": "complete"})
     return run_id
 
 

@@ -28,7 +28,7 @@ shaping = {shaping}
 def _problems(tmp_path: Path, env: str, shaping: str) -> list[str]:
     path = tmp_path / "s.toml"
     path.write_text(SPEC.format(env=env, shaping=shaping))
-    return check_study(load_study(path))
+    return check_study(load_study(path, allow_import=True))
 
 
 def test_preflight_accepts_a_known_shaping(tmp_path: Path) -> None:
@@ -69,5 +69,5 @@ def test_shaping_kwargs_take_the_learners_discount_unless_the_table_sets_one() -
 
 
 def test_the_shaping_study_has_no_shaping_problem() -> None:
-    problems = check_study(load_study(STUDIES / "shaping.toml"))
+    problems = check_study(load_study(STUDIES / "shaping.toml", allow_import=True))
     assert not [p for p in problems if ".shaping" in p], problems

@@ -44,16 +44,21 @@ def test_run_status_list_check(tmp_path: Path, capsys: pytest.CaptureFixture[str
     (studies / "broken.toml").write_text('name = "broken"\nseeds = "x"\n')
     common = ["--studies-dir", str(studies), "--runs-dir", str(tmp_path / "runs")]
 
-    assert main(["study", "status", "clistudy", *common]) == 0
+    assert main(["study", "status", "--allow-import", "clistudy", *common]) == 0
     out = capsys.readouterr().out
     assert "2 runs: 0 done, 0 failed, 0 incomplete, 2 missing" in out
 
-    assert main(["study", "run", "clistudy", "--quick", "--jobs", "1", "--no-progress", *common]) == 1
+    assert (
+        main(
+            ["study", "run", "--allow-import", "clistudy", "--quick", "--jobs", "1", "--no-progress", *common]
+        )
+        == 1
+    )
     out = capsys.readouterr().out
     assert "1 run(s) done, 0 already complete, 1 failed" in out
     assert "RuntimeError: planned failure at episode 1" in out
 
-    assert main(["study", "status", "clistudy", "--quick", *common]) == 0
+    assert main(["study", "status", "--allow-import", "clistudy", "--quick", *common]) == 0
     lines = capsys.readouterr().out.splitlines()
     assert "2 runs: 1 done, 1 failed, 0 incomplete, 0 missing" in lines[0]
     assert any(
@@ -68,8 +73,8 @@ def test_run_status_list_check(tmp_path: Path, capsys: pytest.CaptureFixture[str
     assert "clistudy" in out and "runnable" in out
     assert "later" in out and "not runnable yet: methods[0].policy: unknown controller 'mpc-not-yet'" in out
 
-    assert main(["study", "check", "clistudy", *common]) == 0
+    assert main(["study", "check", "--allow-import", "clistudy", *common]) == 0
     assert "= 2 runs" in capsys.readouterr().out
-    assert main(["study", "run", "later", *common]) == 2
+    assert main(["study", "run", "--allow-import", "later", *common]) == 2
     assert "methods[0].policy: unknown controller 'mpc-not-yet'" in capsys.readouterr().err
     assert not (tmp_path / "runs" / "later").exists()  # nothing ran

@@ -103,7 +103,12 @@ def _rewrite(run_dir: Path, evaluation_returns: list[float], final: float, final
     files[store.EVALUATIONS] = store.csv_bytes(rows, store.EVALUATION_COLUMNS)
     summary["final"]["variant"]["mean_return"] = final
     summary["final_best"]["variant"]["mean_return"] = final_best
-    for key in ("checksums", "config_sha256"):
+    finals = list(csv.DictReader(io.StringIO(files[store.FINAL].decode())))  # final.csv agrees
+    for row in finals:
+        if row["condition"] == "variant":
+            row["return"] = final if row["checkpoint"] == "last" else final_best
+    files[store.FINAL] = store.csv_bytes(finals, store.FINAL_COLUMNS)
+    for key in ("checksums", "config_sha256", store.RECORD_CHECKSUM):
         summary.pop(key, None)
     store.commit_run(run_dir, store.RunOutcome(run_dir.name, config, files, summary))
 

@@ -27,7 +27,7 @@ def test_ray_backend_gives_the_same_records_as_the_local_pool(
     monkeypatch.setenv(
         "PYTHONPATH", os.pathsep.join([*os.environ.get("PYTHONPATH", "").split(os.pathsep), root])
     )
-    spec = load_study(write_study(tmp_path))
+    spec = load_study(write_study(tmp_path), allow_import=True)
     local = run_study(spec, runs_dir=tmp_path / "local", jobs=1)
     ray_result = run_study(spec, runs_dir=tmp_path / "ray", jobs=2, backend="ray")
     assert not ray_result.failed and sorted(ray_result.completed) == sorted(local.completed)

@@ -37,13 +37,13 @@ name = "nominal"
 def done_study(tmp_path: Path) -> tuple[Path, Path]:
     study = write_study(tmp_path, CONTROLLERS, name="ctl")
     runs_dir = tmp_path / "runs"
-    result = run_study(load_study(study), runs_dir=runs_dir, jobs=1)
+    result = run_study(load_study(study, allow_import=True), runs_dir=runs_dir, jobs=1)
     assert len(result.completed) == 2
     return study, runs_dir
 
 
 def _first_run(study: Path, runs_dir: Path) -> Path:
-    runs, _ = plan(load_study(study), runs_dir)
+    runs, _ = plan(load_study(study, allow_import=True), runs_dir)
     return runs_dir / "ctl" / runs[0].run_id
 
 
@@ -79,7 +79,7 @@ def test_damaged_records_are_reported_and_redone(done_study: tuple[Path, Path], 
         (run_dir / store.CONFIG).write_text(json.dumps(config))
     else:
         (run_dir / store.FINAL).write_text((run_dir / store.FINAL).read_text().replace("500.0", "499.0", 1))
-    spec = load_study(study)
+    spec = load_study(study, allow_import=True)
     _, status = plan(spec, runs_dir)
     assert status[run_dir.name] is RunStatus.BROKEN
     problems = store.verify_run(run_dir)
@@ -97,10 +97,21 @@ def test_study_status_names_the_broken_file(done_study: tuple[Path, Path], capsy
     study, runs_dir = done_study
     run_dir = _first_run(study, runs_dir)
     (run_dir / store.SUMMARY).write_text("garbage{{{")
-    assert main(["study", "status", str(study), "--runs-dir", str(runs_dir)]) == 0
+    assert main(["study", "status", "--allow-import", str(study), "--runs-dir", str(runs_dir)]) == 0
     out = capsys.readouterr().out
     assert "1 broken" in out and f"{run_dir / store.SUMMARY}: unreadable" in out
-    code = main(["study", "run", str(study), "--runs-dir", str(runs_dir), "--no-redo", "--no-report"])
+    code = main(
+        [
+            "study",
+            "run",
+            "--allow-import",
+            str(study),
+            "--runs-dir",
+            str(runs_dir),
+            "--no-redo",
+            "--no-report",
+        ]
+    )
     err = capsys.readouterr().err
     assert code == 2 and "do not verify" in err and len(err.strip().splitlines()) == 1
 
@@ -124,7 +135,17 @@ def test_a_claimed_run_is_not_claimed_twice(tmp_path: Path) -> None:
 
 def _cli(study: Path, runs_dir: Path, *extra: str) -> subprocess.Popen:
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    cmd = [sys.executable, "-m", "cartpole_lab.cli", "study", "run", str(study), "--jobs", "1"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "cartpole_lab.cli",
+        "study",
+        "run",
+        str(study),
+        "--allow-import",
+        "--jobs",
+        "1",
+    ]
     cmd += ["--runs-dir", str(runs_dir), "--no-progress", "--no-report", *extra]
     return subprocess.Popen(
         cmd,
@@ -156,7 +177,7 @@ def test_two_runners_on_one_study_share_the_runs(tmp_path: Path) -> None:
         {line.split()[1].rstrip(":") for line in out.splitlines() if line.startswith("done ")}
         for out, _ in outputs
     ]
-    runs, status = plan(load_study(study), runs_dir)
+    runs, status = plan(load_study(study, allow_import=True), runs_dir)
     assert not done[0] & done[1]  # no run was executed twice
     assert done[0] | done[1] == {r.run_id for r in runs}
     assert all(s is RunStatus.COMPLETE for s in status.values())
@@ -207,7 +228,7 @@ def test_workers_die_with_their_driver(tmp_path: Path, sig: signal.Signals) -> N
 def test_a_huge_study_is_refused_not_expanded(tmp_path: Path, capsys) -> None:
     study = write_study(tmp_path, CONTROLLERS.replace("seeds = 2", "seeds = 100000000"), name="ctl")
     start = time.monotonic()
-    assert main(["study", "check", str(study)]) == 2
+    assert main(["study", "check", "--allow-import", str(study)]) == 2
     assert main(["study", "list", "--studies-dir", str(tmp_path), "--runs-dir", str(tmp_path)]) == 0
     assert time.monotonic() - start < 30
     captured = capsys.readouterr()
@@ -217,7 +238,9 @@ def test_a_huge_study_is_refused_not_expanded(tmp_path: Path, capsys) -> None:
 def test_an_unusable_runs_dir_is_one_line(tmp_path: Path, capsys) -> None:
     study = write_study(tmp_path, CONTROLLERS, name="ctl")
     (tmp_path / "file").write_text("")
-    code = main(["study", "run", str(study), "--runs-dir", str(tmp_path / "file"), "--no-report"])
+    code = main(
+        ["study", "run", "--allow-import", str(study), "--runs-dir", str(tmp_path / "file"), "--no-report"]
+    )
     err = capsys.readouterr().err
     assert code == 2 and len(err.strip().splitlines()) == 1 and "not a directory" in err
 
@@ -242,7 +265,7 @@ def test_a_runner_waits_for_a_held_run_and_takes_it_over_when_its_holder_dies(
     try:
         assert holder.stdout.readline().strip() == "held"
         start = time.monotonic()
-        result = run_study(load_study(study), runs_dir=runs_dir, jobs=1)
+        result = run_study(load_study(study, allow_import=True), runs_dir=runs_dir, jobs=1)
         assert time.monotonic() - start > 1.0  # it waited for the holder
         assert result.completed == [run_dir.name]  # and then ran it, the holder having died
     finally:

@@ -26,7 +26,7 @@ def rows(path: Path) -> list[dict[str, str]]:
 
 @pytest.mark.slow
 def test_records_layout_and_resume(tmp_path: Path) -> None:
-    spec = load_study(write_study(tmp_path))
+    spec = load_study(write_study(tmp_path), allow_import=True)
     runs_dir = tmp_path / "runs"
     events: list[dict] = []
     result = run_study(spec, runs_dir=runs_dir, jobs=1, on_event=events.append)
@@ -83,7 +83,7 @@ def test_records_layout_and_resume(tmp_path: Path) -> None:
         'trainer = "tests.study_plugins:RANDOM_SEARCH"',
         'trainer = "tests.study_plugins:RANDOM_SEARCH"\nnoise = 0.25',
     )
-    changed = run_study(load_study(write_study(tmp_path, text)), runs_dir=runs_dir, jobs=1)
+    changed = run_study(load_study(write_study(tmp_path, text), allow_import=True), runs_dir=runs_dir, jobs=1)
     assert len(changed.completed) == 2 and all(r.startswith("search-") for r in changed.completed)
     assert len(changed.skipped) == 2 and all(r.startswith("lqr-") for r in changed.skipped)
     assert store.stale_run_dirs(directory, [r.run_id for r in changed.runs]) == sorted(
@@ -94,7 +94,7 @@ def test_records_layout_and_resume(tmp_path: Path) -> None:
 def test_a_kill_between_two_files_never_looks_complete(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    spec = load_study(write_study(tmp_path))
+    spec = load_study(write_study(tmp_path), allow_import=True)
     run = expand(spec)[0]
     outcome = store.RunOutcome(
         run.run_id, run.config, files={"final.csv": b"x\n"}, summary={"status": "complete"}
@@ -119,7 +119,17 @@ def test_a_kill_between_two_files_never_looks_complete(
 
 def _start_cli(study: Path, runs_dir: Path) -> subprocess.Popen:
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    cmd = [sys.executable, "-m", "cartpole_lab.cli", "study", "run", str(study), "--jobs", "1"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "cartpole_lab.cli",
+        "study",
+        "run",
+        str(study),
+        "--allow-import",
+        "--jobs",
+        "1",
+    ]
     cmd += ["--runs-dir", str(runs_dir), "--no-progress", "--no-report"]
     return subprocess.Popen(
         cmd, env=env, start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE
@@ -152,7 +162,7 @@ def test_killing_the_runner_loses_only_the_run_in_flight(tmp_path: Path, sig: si
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
-    spec = load_study(study)
+    spec = load_study(study, allow_import=True)
     runs, status = plan(spec, runs_dir)
     in_flight = marker.read_text()
     complete = [run.run_id for run in runs if status[run.run_id] is RunStatus.COMPLETE]
@@ -187,7 +197,7 @@ trainer = "tests.study_plugins:ENSEMBLE"
 nan_at = 3
 """
     )
-    spec = load_study(write_study(tmp_path, text))
+    spec = load_study(write_study(tmp_path, text), allow_import=True)
     runs_dir = tmp_path / "runs"
     result = run_study(spec, runs_dir=runs_dir, jobs=2)
     by_method = {r.method: r.run_id for r in result.runs}
@@ -223,7 +233,7 @@ kind = "controller"
 policy = "lqr"
 """
     )
-    spec = load_study(write_study(tmp_path, text))
+    spec = load_study(write_study(tmp_path, text), allow_import=True)
     result = run_study(spec, runs_dir=tmp_path / "runs", jobs=1)
     by_method = {r.method: r.run_id for r in result.runs}
     assert list(result.failed) == [by_method["dies"]]
@@ -242,7 +252,7 @@ training = {{ episodes = {episodes} }}
 """
         for name, episodes in (("short", 10), ("long", 30), ("middle", 20))
     )
-    spec = load_study(write_study(tmp_path, MINI + ensembles))
+    spec = load_study(write_study(tmp_path, MINI + ensembles), allow_import=True)
     one = make_tasks(expand(spec), jobs=1)
     assert [(t[0].method, len(t)) for t in one] == [
         ("long", 2),
@@ -281,7 +291,7 @@ trainer = "tests.study_plugins:ENSEMBLE"
 noise = 0.2
 """
     )
-    spec = load_study(write_study(tmp_path, text))
+    spec = load_study(write_study(tmp_path, text), allow_import=True)
     assert [len(t) for t in make_tasks(expand(spec), jobs=1)] == [2, 1, 1, 1, 1]  # the ensemble first
     assert [len(t) for t in make_tasks(expand(spec), jobs=2)] == [1, 1, 1, 1, 1, 1]
     one = run_study(spec, runs_dir=tmp_path / "one", jobs=1)
@@ -297,7 +307,7 @@ def test_best_checkpoint_scored_on_the_final_episodes(tmp_path: Path) -> None:
         'trainer = "tests.study_plugins:RANDOM_SEARCH"',
         'trainer = "tests.study_plugins:RANDOM_SEARCH"\nkeep_best = true',
     )
-    spec = load_study(write_study(tmp_path, text))
+    spec = load_study(write_study(tmp_path, text), allow_import=True)
     result = run_study(spec, runs_dir=tmp_path / "runs", jobs=1)
     assert not result.failed
     agent = next(r for r in result.runs if r.method == "search")

@@ -32,7 +32,7 @@ def problems(text: str, tmp_path: Path, quick: bool = False) -> list[str]:
     path = tmp_path / "s.toml"
     path.write_text(text)
     with pytest.raises(StudySpecError) as info:
-        load_study(path, quick=quick)
+        load_study(path, quick=quick, allow_import=True)
     assert str(path) in str(info.value)
     return info.value.problems
 
@@ -40,7 +40,7 @@ def problems(text: str, tmp_path: Path, quick: bool = False) -> list[str]:
 def test_valid_spec_and_defaults(tmp_path: Path) -> None:
     path = tmp_path / "s.toml"
     path.write_text(BASE)
-    spec = load_study(path)
+    spec = load_study(path, allow_import=True)
     assert spec.seeds == [0, 1]
     assert spec.methods[1].options == {"noise": 0.3}
     assert spec.evaluation.final_episodes == 100
@@ -60,20 +60,24 @@ def test_bad_type_names_path_and_expectation(tmp_path: Path) -> None:
 def test_hyper_parameter_error_comes_from_the_agents_config(tmp_path: Path) -> None:
     path = tmp_path / "s.toml"
     path.write_text(BASE.replace("noise = 0.3", 'noise = "fast"'))
-    spec = load_study(path)  # the runner's keys are fine: the trainer's config decides
+    spec = load_study(path, allow_import=True)  # the runner's keys are fine: the trainer's config decides
     with pytest.raises(StudySpecError) as info:
         preflight(spec, str(path))
     assert info.value.problems == ['methods[1].noise: expected a positive number, got "fast"']
     path.write_text(BASE.replace("noise = 0.3", "nosie = 0.3"))
-    assert check_study(load_study(path)) == ["methods[1].nosie: unknown key"]
+    assert check_study(load_study(path, allow_import=True)) == ["methods[1].nosie: unknown key"]
 
 
 def test_controller_options_are_checked_by_the_controller(tmp_path: Path) -> None:
     path = tmp_path / "s.toml"
     path.write_text(BASE.replace('policy = "lqr"', 'policy = "lqr"\nr = -1.0\nqq = 3'))
-    assert check_study(load_study(path)) == ["methods[0].qq: unknown option of controller 'lqr'"]
+    assert check_study(load_study(path, allow_import=True)) == [
+        "methods[0].qq: unknown option of controller 'lqr'"
+    ]
     path.write_text(BASE.replace('policy = "lqr"', 'policy = "lqr"\nr = -1.0'))
-    assert check_study(load_study(path)) == ["methods[0].r: expected a positive number, got -1.0"]
+    assert check_study(load_study(path, allow_import=True)) == [
+        "methods[0].r: expected a positive number, got -1.0"
+    ]
 
 
 def test_unknown_key(tmp_path: Path) -> None:
@@ -101,7 +105,7 @@ def test_toml_syntax_error_gives_file_and_line(tmp_path: Path) -> None:
     for text, line in (('name = "x"\nseeds = [1,\nfoo = 3\n', 3), ('name = "x"\n\n[evaluation\n', 3)):
         path.write_text(text)
         with pytest.raises(StudySpecError) as info:
-            load_study(path)
+            load_study(path, allow_import=True)
         assert str(info.value).startswith(f"{path}:{line}: invalid TOML: ")
         assert "\n" not in str(info.value)
 
@@ -115,11 +119,11 @@ def test_full_study_needs_100_final_episodes_quick_does_not(tmp_path: Path) -> N
     quick += "training = { episodes = 4 }\noverrides = { search = { noise = 0.1 } }\n"
     path = tmp_path / "q.toml"
     path.write_text(quick)
-    spec = load_study(path, quick=True)
+    spec = load_study(path, quick=True, allow_import=True)
     assert spec.is_quick and spec.seeds == [5] and [m.name for m in spec.methods] == ["search"]
     assert spec.evaluation.final_episodes == 7 and spec.training.episodes == 4
     assert spec.methods[0].options == {"noise": 0.1}
-    assert load_study(path).seeds == [0, 1]
+    assert load_study(path, allow_import=True).seeds == [0, 1]
 
 
 def test_is_quick_cannot_be_set_in_the_file(tmp_path: Path) -> None:
@@ -141,7 +145,8 @@ def test_unknown_controller_and_trainer_fail_before_running() -> None:
                 {"name": "b", "kind": "agent", "trainer": "no-such-trainer"},
             ],
             "variants": [{"name": "v"}],
-        }
+        },
+        allow_import=True,
     )
     found = check_study(spec)
     assert found[0].startswith("methods[0].policy: unknown controller 'no-such-controller' (known: ")
@@ -156,7 +161,8 @@ def test_bad_environment_fails_before_running() -> None:
             "name": "x",
             "methods": [{"name": "a", "kind": "controller", "policy": "lqr"}],
             "variants": [{"name": "v", "env": "NoSuchEnv-v9"}, {"name": "w", "params": {"pole_mass": 0.2}}],
-        }
+        },
+        allow_import=True,
     )
     found = check_study(spec)
     assert found[0] == "variants[0].env: unknown environment 'NoSuchEnv-v9' (not registered with Gymnasium)"
@@ -165,14 +171,14 @@ def test_bad_environment_fails_before_running() -> None:
 
 @pytest.mark.parametrize("path", sorted(STUDIES.glob("*.toml")), ids=lambda p: p.stem)
 def test_shipped_studies_validate(path: Path) -> None:
-    spec = load_study(path)
+    spec = load_study(path, allow_import=True)
     assert spec.name == path.stem
-    assert load_study(path, quick=True).is_quick
+    assert load_study(path, quick=True, allow_import=True).is_quick
 
 
 @pytest.mark.slow
 def test_baselines_runs_today() -> None:
-    assert check_study(load_study(STUDIES / "baselines.toml")) == []
+    assert check_study(load_study(STUDIES / "baselines.toml", allow_import=True)) == []
 
 
 def test_selection_episodes_must_not_overlap_the_final_ones(tmp_path: Path) -> None:
@@ -181,4 +187,4 @@ def test_selection_episodes_must_not_overlap_the_final_ones(tmp_path: Path) -> N
     assert any("selection_seed" in p and "overlap" in p for p in found)
     ok = BASE + "[evaluation]\nseed = 100\nselection_seed = 200\nfinal_episodes = 100\nepisodes = 10\n"
     (tmp_path / "ok.toml").write_text(ok)
-    assert load_study(tmp_path / "ok.toml").evaluation.selection_seed == 200
+    assert load_study(tmp_path / "ok.toml", allow_import=True).evaluation.selection_seed == 200

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+from pathlib import Path
 from typing import Any
 
 from cartpole_lab.cli import add_params_arguments, non_negative_int, params_from_args
@@ -14,6 +15,7 @@ from cartpole_lab.interactive.panels import check_panel_size
 from cartpole_lab.interactive.pushes import coerce_pushes
 from cartpole_lab.interactive.recording import DEFAULT_DURATION, frame_stride
 from cartpole_lab.interactive.window import HINT, CompareWindow
+from cartpole_lab.outputs import check_target, path_argument, staged_file
 
 ENV_HELP = "environment: balance (default), swingup, balance-continuous, swingup-continuous"
 
@@ -54,8 +56,12 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         help="seconds of simulation (recording: 10; live: until q)",
     )
     p.add_argument(
-        "--save", metavar="FILE", help="record headless to FILE (.gif, or .mp4 with imageio-ffmpeg)"
+        "--save",
+        metavar="FILE",
+        type=path_argument,
+        help="record headless to FILE (.gif, or .mp4 with imageio-ffmpeg); an existing file needs --force",
     )
+    p.add_argument("--force", action="store_true", help="overwrite an existing --save file")
     p.add_argument("--fps", type=float, default=25.0, help="frames per second of a recording (25)")
     p.add_argument(
         "--push-force", type=float, default=20.0, metavar="N", help="force of an arrow-key push, N (20)"
@@ -111,10 +117,9 @@ def run(args: argparse.Namespace) -> int:
     panel_size = check_panel_size(_panel_size(args.panel_size))
     options: dict[str, Any] = {"params": params_from_args(args)} if args.param else {}
     if args.save:
-        from pathlib import Path
-
         if Path(args.save).suffix.lower() not in (".gif", ".mp4"):
             raise ConfigError(f"--save {args.save!r}: expected a .gif or .mp4 file name")
+        check_target(args.save, force=args.force, flag="--save")
     end = DEFAULT_DURATION if args.save and args.duration is None else args.duration
     late = [p for p in coerce_pushes(args.push) if end is not None and p.time >= end]
     if late:
@@ -129,7 +134,12 @@ def run(args: argparse.Namespace) -> int:
             duration = DEFAULT_DURATION if args.duration is None else args.duration
             frames = record(session, duration=duration, fps=args.fps, panel_size=panel_size)
             fps = session.rate / frame_stride(session.rate, args.fps)
-            path = save_frames(args.save, frames, fps)
+            with staged_file(args.save) as staged:  # no 0-byte or partial file on a failure
+                try:
+                    save_frames(staged, frames, fps)
+                except ConfigError as exc:
+                    raise ConfigError(str(exc).replace(str(staged), args.save)) from None
+            path = Path(args.save)
             height, width = frames[0].shape[:2]
             print(f"saved {len(frames)} frames ({width}x{height}, {fps:g} fps) of {duration:g} s to {path}")
         else:

@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 from typing import Any
 
 from cartpole_lab.cli import add_params_arguments, params_from_args
 from cartpole_lab.errors import ConfigError
 from cartpole_lab.export import export_policy
+from cartpole_lab.outputs import check_target, path_argument, relocate, staged_dir
 from cartpole_lab.policies import known_policies
 
 
@@ -24,7 +26,14 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     )
     p.add_argument("policy", help="a policy name (see 'cartpole-lab policies') or a saved model path")
     p.add_argument("--format", required=True, choices=("c", "onnx", "json"), help="output format")
-    p.add_argument("--out", required=True, metavar="DIR", help="output directory (created)")
+    p.add_argument(
+        "--out",
+        required=True,
+        metavar="DIR",
+        type=path_argument,
+        help="output directory (created; a non-empty one or a saved model's needs --force)",
+    )
+    p.add_argument("--force", action="store_true", help="write into a non-empty --out (its files replaced)")
     p.add_argument(
         "--action",
         choices=("discrete", "continuous"),
@@ -43,6 +52,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
 def run(args: argparse.Namespace) -> int:
     """Export and print the files written."""
 
+    out = check_target(args.out, force=args.force, flag="--out", kind="dir")
     kwargs: dict[str, Any] = {}
     if args.policy in known_policies():
         kwargs["action"] = args.action
@@ -57,6 +67,8 @@ def run(args: argparse.Namespace) -> int:
             f"{args.policy}: a saved model acts on the discrete task; --action, --forces and "
             "--param apply to named controllers only"
         )
-    for path in export_policy(args.policy, args.format, args.out, **kwargs):
-        print(path)
+    with staged_dir(out) as staged:  # a failure leaves no partial export
+        written = export_policy(args.policy, args.format, staged, **kwargs)
+    for path in written:
+        print(relocate(Path(path), staged, out))
     return 0

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 from typing import Any
@@ -11,6 +12,7 @@ from cartpole_lab.cli import non_negative_int, positive_int
 from cartpole_lab.envs.options import EFFECT_FIELDS, PARAM_FIELDS
 from cartpole_lab.errors import ConfigError
 from cartpole_lab.model.params import CartPoleParams
+from cartpole_lab.outputs import check_target, path_argument, staged_file
 from cartpole_lab.policies import known_policies, load_policy
 from cartpole_lab.rig import SerialPlant, SimulatedPlant, parse_excitation, run_loop
 from cartpole_lab.rig.plant import RIG_FIELDS, Plant, PlantError
@@ -31,7 +33,13 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--plant", default="sim", metavar="sim|serial:PORT", help="the plant (sim)")
     p.add_argument("--rate", type=float, default=50.0, metavar="HZ", help="loop rate, Hz (50)")
     p.add_argument("--seconds", type=float, default=30.0, help="duration, s (30)")
-    p.add_argument("--log", metavar="CSV", help="per-step log (CSV with a header naming units)")
+    p.add_argument(
+        "--log",
+        metavar="CSV",
+        type=path_argument,
+        help="per-step log (CSV with a header naming units); an existing file needs --force",
+    )
+    p.add_argument("--force", action="store_true", help="overwrite an existing --log file")
     p.add_argument(
         "--param",
         action="append",
@@ -138,6 +146,8 @@ def run(args: argparse.Namespace) -> int:
     for option, value in (("--rate", args.rate), ("--seconds", args.seconds), ("--timeout", args.timeout)):
         if not (math.isfinite(value) and value > 0):
             raise ConfigError(f"{option}: expected a positive number, got {value!r}")
+    if args.log is not None:
+        check_target(args.log, force=args.force, flag="--log")
     nominal = CartPoleParams(dt=1.0 / args.rate)
     if args.policy in known_policies():
         policy = load_policy(args.policy, params=nominal, action=args.action or "continuous")
@@ -162,13 +172,17 @@ def run(args: argparse.Namespace) -> int:
             raise ConfigError(str(exc)) from None
     else:
         raise ConfigError(f"--plant {args.plant!r}: expected sim or serial:PORT")
+    # the log is written under a temporary name, moved into place when the loop ends (a fault or
+    # Ctrl-C keeps it; an error removes it)
+    logs = contextlib.ExitStack()
+    log_tmp = logs.enter_context(staged_file(args.log, keep_on=(KeyboardInterrupt,))) if args.log else None
     try:
         result = run_loop(
             policy,
             plant,
             args.rate,
             args.seconds,
-            log=args.log,
+            log=log_tmp,
             realtime=not args.no_realtime,
             excitation=excitation,
             forces=(-nominal.force_mag, nominal.force_mag),
@@ -176,8 +190,14 @@ def run(args: argparse.Namespace) -> int:
             track_limit=args.track_limit,
             max_overruns=args.max_overruns,
         )
+    except BaseException:
+        logs.__exit__(*sys.exc_info())
+        raise
+    else:
+        logs.close()
     finally:
         plant.close()
+    result.log = args.log  # the log's name, not its temporary one
     summary = {"policy": args.policy, "plant": args.plant, **result.summary()}
     if hasattr(plant, "stats"):
         summary["link"] = plant.stats()

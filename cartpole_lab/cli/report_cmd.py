@@ -3,9 +3,13 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
-from cartpole_lab.errors import ConfigError
+from cartpole_lab.errors import ConfigError, RecordsError
+from cartpole_lab.outputs import check_target, child_path, path_argument
 from cartpole_lab.report.build import build_report
+from cartpole_lab.report.files import read_spec
+from cartpole_lab.report.loader import QUICK_DIR, load_study_records
 from cartpole_lab.report.readme import update_readme, write_index
 
 
@@ -26,8 +30,22 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         nargs="?",
         help="the study spec (studies/NAME.toml) or the study's name (optional with --readme)",
     )
-    p.add_argument("--runs-dir", default="runs", help="root of the run records (runs)")
-    p.add_argument("--out", default="report", help="root of the reports (report)")
+    p.add_argument("--runs-dir", default="runs", type=path_argument, help="root of the run records (runs)")
+    p.add_argument(
+        "--out",
+        default="report",
+        type=path_argument,
+        help="root of the reports (report); OUT/NAME is rebuilt in place when it is a report "
+        "(holds report.json), any other non-empty OUT/NAME needs --force",
+    )
+    p.add_argument(
+        "--force", action="store_true", help="write into an OUT/NAME that is not empty and not a report"
+    )
+    p.add_argument(
+        "--allow-broken",
+        action="store_true",
+        help="report even when some runs' records do not verify (they are left out and marked BROKEN)",
+    )
     p.add_argument(
         "--quick",
         action="store_true",
@@ -63,6 +81,7 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("report: give a study (studies/NAME.toml or NAME), --readme, or both")
     if args.study is None:
         return _readme(args)
+    _check_inputs(args)
     built = build_report(
         args.study,
         runs_dir=args.runs_dir,
@@ -80,6 +99,8 @@ def run(args: argparse.Namespace) -> int:
     )
     for r in records.failed:
         print(f"  failed: {r.run_id}: {r.error}")
+    for r in records.broken:
+        print(f"  BROKEN (left out, marked in the report): {r.run_id}: {r.error}")
     if verdicts:
         print(
             f"  claims of the project report: {verdicts.count('held')} held, "
@@ -89,9 +110,31 @@ def run(args: argparse.Namespace) -> int:
     return _readme(args) if args.readme is not None else 0
 
 
-def _readme(args: argparse.Namespace) -> int:
-    from pathlib import Path
+def _check_inputs(args: argparse.Namespace) -> None:
+    """Refuse broken records (unless --allow-broken) and a foreign output folder (unless --force)."""
+    name = read_spec(args.study)[0]
+    root = Path(args.out) / QUICK_DIR if args.quick else Path(args.out)
+    check_target(
+        child_path(root, name, what="study name"),
+        force=args.force,
+        flag="--out",
+        kind="dir",
+        owned_by="report.json",
+    )
+    try:
+        records = load_study_records(name, args.runs_dir, quick=args.quick)
+    except FileNotFoundError:
+        return  # build_report says so
+    if records.broken and not args.allow_broken:
+        first = records.broken[0]
+        raise RecordsError(
+            f"report {name}: {len(records.broken)} run(s) have records that do not verify, e.g. "
+            f"{first.run_id}: {first.error.split('; ')[0]} (study run redoes them; --allow-broken "
+            "reports without them, marked)"
+        )
 
+
+def _readme(args: argparse.Namespace) -> int:
     readme = Path(args.readme)
     if not readme.is_file():
         raise ConfigError(f"--readme: {readme} is not a file")

@@ -9,6 +9,7 @@ from pathlib import Path
 from cartpole_lab.analysis.roa import SuccessCriteria, region_of_attraction
 from cartpole_lab.cli import add_params_arguments, params_from_args, positive_int
 from cartpole_lab.errors import ConfigError
+from cartpole_lab.outputs import check_target, path_argument_path, relocate, staged_dir
 from cartpole_lab.policies import load_policy
 
 MAX_GRID = 1_000_000
@@ -35,7 +36,13 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("policy", help="a policy name (lqr, pid, mpc, ...) or a saved model path")
     p.add_argument("--action", choices=("discrete", "continuous"), default="discrete", help="action kind")
     p.add_argument("--forces", default=None, help="discrete task's forces, comma-separated (default -F,+F)")
-    p.add_argument("--out", type=Path, default=None, help="output directory (runs/roa/POLICY-ACTION)")
+    p.add_argument(
+        "--out",
+        type=path_argument_path,
+        default=None,
+        help="output directory (runs/roa/POLICY-ACTION); a non-empty one needs --force",
+    )
+    p.add_argument("--force", action="store_true", help="overwrite the files of a non-empty --out")
     p.add_argument("--theta-max", type=_positive_float, default=1.0, help="grid angles in [-T, T] rad (1.0)")
     p.add_argument("--theta-dot-max", type=_positive_float, default=3.0, help="rates in [-W, W] rad/s (3.0)")
     p.add_argument("--n-theta", type=positive_int, default=81, help="grid angles (81)")
@@ -61,6 +68,8 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--n-theta x --n-theta-dot: at most {MAX_GRID:,} grid points, got {points:,}")
     if args.steps > MAX_STEPS:
         raise ConfigError(f"--steps: at most {MAX_STEPS:,}, got {args.steps:,}")
+    out = args.out or Path("runs") / "roa" / f"{Path(str(args.policy)).name}-{args.action}"
+    check_target(out, force=args.force, flag="--out", kind="dir")
     params = params_from_args(args)
     forces = None
     if args.forces is not None:
@@ -85,8 +94,8 @@ def run(args: argparse.Namespace) -> int:
         forces=forces,
         label=f"{args.policy} ({args.action})",
     )
-    out = args.out or Path("runs") / "roa" / f"{Path(str(args.policy)).name}-{args.action}"
-    paths = roa.save(out)
+    with staged_dir(out) as staged:  # a failure leaves no partial map
+        paths = {k: relocate(p, staged, out) for k, p in roa.save(staged).items()}
     a = roa.max_angle_at_rest()
     print(
         f"{args.policy} ({args.action}): {100 * roa.fraction:.1f}% of the grid recovered; "

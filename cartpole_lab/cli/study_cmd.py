@@ -12,6 +12,7 @@ from typing import Any
 from cartpole_lab.agents.presets import get_preset
 from cartpole_lab.cli import _Parser, positive_int
 from cartpole_lab.errors import UserError
+from cartpole_lab.outputs import path_argument
 from cartpole_lab.report import build_report
 from cartpole_lab.study import StudySpecError, check_study, expand, load_study, run_study, store
 from cartpole_lab.study.best import CHECKPOINTS, export_best
@@ -56,7 +57,9 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
 
     ls = actions.add_parser("list", help="the studies in studies/ with their size and state")
     ls.add_argument("--studies-dir", default=DEFAULT_STUDIES_DIR, help="where study files are (studies)")
-    ls.add_argument("--runs-dir", default=DEFAULT_RUNS_DIR, help="root of the run records (runs)")
+    ls.add_argument(
+        "--runs-dir", default=DEFAULT_RUNS_DIR, type=path_argument, help="root of the run records (runs)"
+    )
     ls.set_defaults(func=list_cmd)
     e = actions.add_parser(
         "export-best",
@@ -65,7 +68,12 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     )
     e.add_argument("study", help="a study file or name")
     e.add_argument("--variant", required=True, help="the variant (plant) whose best learner is shipped")
-    e.add_argument("--to", required=True, help="destination directory of the model (e.g. models/NAME)")
+    e.add_argument(
+        "--to",
+        required=True,
+        type=path_argument,
+        help="destination directory of the model (e.g. models/NAME)",
+    )
     e.add_argument("--method", default=None, help="only this agent method's runs (default: every agent)")
     e.add_argument(
         "--checkpoint",
@@ -87,8 +95,15 @@ def _help(parser: argparse.ArgumentParser) -> int:
 
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quick", action="store_true", help="apply the study's [quick] section (smoke test, CI)")
-    p.add_argument("--runs-dir", default=DEFAULT_RUNS_DIR, help="root of the run records (runs)")
+    p.add_argument(
+        "--runs-dir", default=DEFAULT_RUNS_DIR, type=path_argument, help="root of the run records (runs)"
+    )
     p.add_argument("--studies-dir", default=DEFAULT_STUDIES_DIR, help="where study names are looked up")
+    p.add_argument(
+        "--allow-import",
+        action="store_true",
+        help="let the study's trainers be package.module:callable paths (imports and runs that code)",
+    )
 
 
 def study_path(name_or_path: str, studies_dir: str | Path = DEFAULT_STUDIES_DIR) -> Path:
@@ -109,7 +124,7 @@ def run_cmd(args: argparse.Namespace) -> int:
     """Run the study, render progress, build the report if the report module exists."""
 
     path = study_path(args.study, args.studies_dir)
-    spec = load_study(path, quick=args.quick)
+    spec = load_study(path, quick=args.quick, allow_import=args.allow_import)
     renderer = _LineRenderer() if args.no_progress or not sys.stdout.isatty() else _RichRenderer()
     with renderer:
         result = run_study(
@@ -270,6 +285,7 @@ def status_rows(spec: Any, runs_dir: str | Path) -> list[dict[str, Any]]:
         if status[run.run_id] is store.RunStatus.COMPLETE:
             final = store.read_json(run_dir / store.SUMMARY).get("final", {})
             row["detail"] = _final_text(final) if isinstance(final, dict) else ""
+            row["legacy"] = store.is_legacy_record(run_dir)
         elif status[run.run_id] is store.RunStatus.BROKEN:
             problems = store.verify_run(run_dir, run.config)
             row["problems"] = problems
@@ -292,7 +308,9 @@ def status_rows(spec: Any, runs_dir: str | Path) -> list[dict[str, Any]]:
 def status_cmd(args: argparse.Namespace) -> int:
     """Print the state of every run of a study."""
 
-    spec = load_study(study_path(args.study, args.studies_dir), quick=args.quick)
+    spec = load_study(
+        study_path(args.study, args.studies_dir), quick=args.quick, allow_import=args.allow_import
+    )
     rows = status_rows(spec, args.runs_dir)
     directory = store.study_dir(args.runs_dir, spec.name, spec.is_quick)
     stale = store.stale_run_dirs(directory, [r["run_id"] for r in rows])
@@ -300,6 +318,7 @@ def status_cmd(args: argparse.Namespace) -> int:
     counts = {s: sum(r["status"] == s for r in rows) for s in states}
     if args.json:
         summary = {"study": spec.name, "quick": spec.is_quick, "counts": counts, "runs": rows, "stale": stale}
+        summary["legacy"] = [r["run_id"] for r in rows if r.get("legacy")]
         print(json.dumps(summary, indent=2))
         return 0
     print(
@@ -307,6 +326,12 @@ def status_cmd(args: argparse.Namespace) -> int:
         f"{counts['complete']} done, {counts['failed']} failed, {counts['incomplete']} incomplete, "
         f"{counts['missing']} missing" + (f", {counts['broken']} broken" if counts["broken"] else "")
     )
+    legacy = sum(bool(r.get("legacy")) for r in rows)
+    if legacy:
+        print(
+            f"  note: {legacy} done run(s) have legacy records (summary.json without record_checksum): "
+            "verified by their file checksums and final.csv only; rerun them to checksum the summary too"
+        )
     label = {
         "complete": "done",
         "broken": "BROKEN",
@@ -328,13 +353,15 @@ def check_cmd(args: argparse.Namespace) -> int:
     """Validate a study and run the preflight checks; print what would run."""
 
     path = study_path(args.study, args.studies_dir)
-    spec = load_study(path, quick=args.quick)
+    spec = load_study(path, quick=args.quick, allow_import=args.allow_import)
     preflight(spec, str(path))
     runs = expand(spec)
     print(
         f"{path}: ok: {len(spec.methods)} method(s) x {len(spec.variants)} variant(s) x "
         f"{len(spec.seeds)} seed(s) = {len(runs)} runs"
     )
+    for key, value in spec.import_paths():
+        print(f"  {key} = {value!r}: imports and runs that module's code (allowed by --allow-import)")
     for line in _preset_lines(spec, runs):
         print(line)
     return 0
@@ -390,7 +417,9 @@ def export_best_cmd(args: argparse.Namespace) -> int:
     """Copy the best learner's model on a variant (chosen on its selection evaluations) to ``--to``
     and print its held-out evaluation."""
 
-    spec = load_study(study_path(args.study, args.studies_dir), quick=args.quick)
+    spec = load_study(
+        study_path(args.study, args.studies_dir), quick=args.quick, allow_import=args.allow_import
+    )
     best = export_best(spec, args.variant, args.to, args.runs_dir, args.method, args.checkpoint, args.force)
     held = best.held_out or {}
     print(

@@ -11,6 +11,7 @@ from cartpole_lab.cli import add_params_arguments, params_from_args, positive_in
 from cartpole_lab.controllers.lqr import LQRController
 from cartpole_lab.errors import ConfigError
 from cartpole_lab.model.params import CartPoleParams
+from cartpole_lab.outputs import atomic_write_text, check_target, path_argument_path
 from cartpole_lab.sysid import DEFAULT_FIT, FITTABLE, identify, read_log
 from cartpole_lab.sysid.identify import IdentificationResult
 
@@ -44,7 +45,13 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument(
         "--actuator-lag", type=float, default=0.0, help="actuator time constant, s: start or fixed (0)"
     )
-    p.add_argument("--out", type=Path, default=None, help="write the identified CartPoleParams as JSON here")
+    p.add_argument(
+        "--out",
+        type=path_argument_path,
+        default=None,
+        help="write the identified CartPoleParams as JSON here (an existing file needs --force)",
+    )
+    p.add_argument("--force", action="store_true", help="overwrite an existing --out file")
     p.add_argument("--redesign", choices=("lqr",), default=None, help="print the gains designed on the fit")
     p.add_argument("--json", action="store_true", help="machine-readable output")
     add_params_arguments(p)
@@ -53,6 +60,8 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Read the log, fit, print the report."""
+    if args.out is not None:
+        check_target(args.out, force=args.force, flag="--out")
     initial = params_from_args(args)
     fit = [name.strip() for name in args.fit.split(",") if name.strip()]
     noise = None
@@ -76,8 +85,7 @@ def run(args: argparse.Namespace) -> int:
     if args.redesign == "lqr":
         out["lqr"] = _lqr_gains(initial.replace(dt=result.base.dt), result.to_params())
     if args.out is not None:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(json.dumps(result.to_params().to_dict(), indent=2) + "\n")
+        atomic_write_text(args.out, json.dumps(result.to_params().to_dict(), indent=2) + "\n")
     if args.json:
         print(json.dumps(out, indent=2))
         return 0

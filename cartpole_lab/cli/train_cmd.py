@@ -43,6 +43,7 @@ from cartpole_lab.cli import add_params_arguments, non_negative_int, positive_in
 from cartpole_lab.cli.evaluate_cmd import add_effect_arguments, env_options_from_args
 from cartpole_lab.envs.registration import DEFAULT_ENV_ID
 from cartpole_lab.errors import ConfigError, TrainingDiverged
+from cartpole_lab.outputs import check_target, staged_dir
 from cartpole_lab.shaping import known_shapings
 from cartpole_lab.validation import InvalidValueError, finite_number
 
@@ -139,7 +140,8 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         default=[],
         help="an option of the shaping, e.g. scale=0.5 or form=log (repeatable; gamma defaults to --gamma)",
     )
-    p.add_argument("--out", help="model directory (models/METHOD-seedS)")
+    p.add_argument("--out", help="model directory (models/METHOD-seedS); an existing one needs --force")
+    p.add_argument("--force", action="store_true", help="replace an existing model directory (--out)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print the training summary as JSON")
     groups = {m: p.add_argument_group(f"{m} hyper-parameters") for m in ("ddqn", "hill-climbing")}
@@ -239,12 +241,8 @@ def _effects(args: argparse.Namespace) -> dict[str, Any]:
 
 def _out_dir(args: argparse.Namespace) -> Path:
     """The model directory (``--out``, else ``models/METHOD-seedS``); refused when it cannot be one."""
-    if args.out is not None and not args.out.strip():
-        raise ConfigError("--out: expected a directory name, got an empty string")
-    out = Path(args.out if args.out is not None else f"models/{args.method}-seed{args.seed}")
-    if out.exists() and not out.is_dir():
-        raise ConfigError(f"--out {out}: exists and is not a directory")
-    return out
+    out = args.out if args.out is not None else f"models/{args.method}-seed{args.seed}"
+    return check_target(out, force=args.force, flag="--out", kind="dir")
 
 
 def build(args: argparse.Namespace) -> AgentRun:
@@ -289,7 +287,8 @@ def run(args: argparse.Namespace) -> int:
         (result,) = agent_run.train([seed], teachers=[teacher], callback=bar)
     if result.failed:
         raise TrainingDiverged(f"{method} seed {seed}: {result.failed} (nothing saved)")
-    save_model(result, out, extra=extra)
+    with staged_dir(out, replace=True) as staged:  # a failure leaves no partial model, the old one intact
+        save_model(result, staged, extra=extra)
     summary = {"method": method, "seed": seed, "out": str(out), **result.summary()}
     if args.json:
         print(json.dumps(summary, indent=2))

@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING
 
 from cartpole_lab.cli import non_negative_int, positive_int
 from cartpole_lab.errors import ConfigError
+from cartpole_lab.outputs import check_target, child_path, safe_name
 from cartpole_lab.tune import presets
 from cartpole_lab.tune.report import REPORT_DIR, best_trials, trial_config, write_report
 from cartpole_lab.tune.search import default_storage, open_study, tune
@@ -39,13 +40,18 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         help="finished (complete or pruned) trials the study should hold; 0: run none (e.g. with --report)",
     )
     p.add_argument("--storage", help="Optuna RDB storage URL (default sqlite:///runs/tune/STUDY.db)")
-    p.add_argument("--study-name", help="the study's name (default: the space's name)")
+    p.add_argument(
+        "--study-name",
+        help="the study's name (default: the space's name); letters, digits and _ . + - only",
+    )
     p.add_argument("--jobs", type=positive_int, default=1, help="trials in parallel, one process each (1)")
     p.add_argument(
         "--report",
         action="store_true",
-        help="write report/tune/STUDY/ (index.md, trials.csv, best.json, PNGs)",
+        help="write report/tune/STUDY/ (index.md, trials.csv, best.json, PNGs); "
+        "a non-empty folder that is not such a report needs --force",
     )
+    p.add_argument("--force", action="store_true", help="let --report write into a foreign non-empty folder")
     p.add_argument("--report-dir", default=str(REPORT_DIR), help=argparse.SUPPRESS)
     p.add_argument(
         "--save-preset", metavar="NAME", help="write the best trial into the presets file as preset NAME"
@@ -81,7 +87,15 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("tune: needs Optuna: pip install -e '.[tune]'") from None
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     space = load_space(args.space)
-    name = args.study_name or space.name
+    name = safe_name(args.study_name or space.name, "--study-name")
+    if args.report:  # a tuning report may rewrite its own folder (best.json); nothing else unasked
+        check_target(
+            child_path(args.report_dir, name, what="--study-name"),
+            force=args.force,
+            flag="--report",
+            kind="dir",
+            owned_by="best.json",
+        )
     storage = args.storage or default_storage(name)
     if args.trials:
         study = tune(space, args.trials, storage, name, jobs=args.jobs, callback=_print_trial)

@@ -212,6 +212,7 @@ def _digest(
             "complete": len(records.complete),
             "failed": len(records.failed),
             "incomplete": len(records.incomplete),
+            **({"broken": len(records.broken)} if records.broken else {}),  # report --allow-broken
         },
         "auc_budget": analysis.budget.row(),
         "headline": report_tables["headline"],

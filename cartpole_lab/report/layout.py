@@ -103,7 +103,9 @@ def header_section(context: ReportContext) -> list[Block]:
                 + (f" ({stale})" if stale else "")
                 + " (the report's own build, date, machine and timings: [report.json](report.json))",
                 f"Runs: {len(records.complete)} complete, {len(records.failed)} failed, "
-                f"{len(records.incomplete)} incomplete, over {len(analysis.methods)} methods x "
+                f"{len(records.incomplete)} incomplete"
+                + (f", {len(records.broken)} BROKEN (records do not verify)" if records.broken else "")
+                + f", over {len(analysis.methods)} methods x "
                 f"{len(analysis.variants)} variants",
                 f"Statistics: {context.statistic_label} across seeds; 95% percentile-bootstrap confidence "
                 "intervals over seeds (scipy.stats.bootstrap); probability of improvement from the "
@@ -119,10 +121,14 @@ def header_section(context: ReportContext) -> list[Block]:
 def failed_runs_section(context: ReportContext) -> list[Block]:
     """The runs that failed or did not finish (nothing when every run completed)."""
     records = context.records
-    if not (records.failed or records.incomplete):
+    if not (records.failed or records.incomplete or records.broken):
         return []
-    rows = [(r.run_id, r.method, r.variant, str(r.seed), r.status, r.error) for r in records.failed]
+    rows: list[tuple[str, ...]] = [
+        (r.run_id, r.method, r.variant, str(r.seed), r.status, r.error) for r in records.failed
+    ]
     rows += [(r.run_id, r.method, r.variant, str(r.seed), r.status, "") for r in records.incomplete]
+    # broken: records that do not verify (report --allow-broken); left out of every statistic
+    rows += [(r.run_id, r.method, r.variant, str(r.seed), "BROKEN", r.error) for r in records.broken]
     return [
         Heading("Runs that did not complete"),
         Table(("run", "method", "variant", "seed", "status", "error"), tuple(rows)),

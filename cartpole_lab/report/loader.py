@@ -23,8 +23,10 @@ The study runner (``cartpole_lab.study``, ``docs/studies.md``) writes one direct
     ``best`` on the own environment): ``return``, ``length``, ... and any further per-episode arrays
     of the evaluation harness (control effort).
 ``summary.json``
-    Written last, so its presence marks a complete run: ``final`` (statistics per condition),
-    ``training``, ``timing``.
+    Written last, so its presence marks a finished run: ``final`` (statistics per condition),
+    ``training``, ``timing``, and the checksums of every file and of itself. A run is
+    ``complete`` only when :func:`cartpole_lab.study.store.verify_run` (the one function that
+    decides, for ``study status`` and resume alike) trusts it, else ``broken``.
 ``error.json``
     Instead of ``summary.json`` when the run failed: ``error`` (``type``, ``message``, ``traceback``).
 ``study.json``
@@ -49,9 +51,11 @@ from typing import Any, Literal
 
 import numpy as np
 
+from cartpole_lab.study import store
+
 logger = logging.getLogger(__name__)
 
-RunStatus = Literal["complete", "failed", "incomplete"]
+RunStatus = Literal["complete", "broken", "failed", "incomplete"]
 
 CONFIG = "config.json"
 EPISODES = "episodes.csv"
@@ -82,9 +86,11 @@ class RunRecord:
         The run's directory name and path.
     method, variant, seed, kind : str, str, int, str
         Where the run sits in the study (``kind``: ``"agent"`` or ``"controller"``).
-    status : {"complete", "failed", "incomplete"}
-        ``complete`` when ``summary.json`` exists, ``failed`` when ``error.json`` does,
-        ``incomplete`` otherwise (in flight or killed).
+    status : {"complete", "broken", "failed", "incomplete"}
+        ``complete`` when ``summary.json`` exists and its records verify
+        (:func:`cartpole_lab.study.store.verify_run`), ``broken`` when they do not (``error``
+        says why), ``failed`` when ``error.json`` exists, ``incomplete`` otherwise (in flight or
+        killed).
     config : dict
         The parsed ``config.json``.
     episodes : dict of str to ndarray
@@ -99,7 +105,7 @@ class RunRecord:
     summary : dict
         The parsed ``summary.json``.
     error : str
-        The error of a failed run (``""`` otherwise).
+        The error of a failed run, or why a broken run's records do not verify (``""`` otherwise).
     """
 
     run_id: str
@@ -245,6 +251,11 @@ class StudyRecords:
     def complete(self) -> list[RunRecord]:
         """Runs whose summary was written."""
         return [r for r in self.runs if r.status == "complete"]
+
+    @property
+    def broken(self) -> list[RunRecord]:
+        """Runs whose records do not verify (never in the statistics; see :func:`load_run`)."""
+        return [r for r in self.runs if r.status == "broken"]
 
     @property
     def failed(self) -> list[RunRecord]:
@@ -425,7 +436,9 @@ def load_run(path: str | Path) -> RunRecord:
         config=config,
     )
     if (path / SUMMARY).exists():
-        record.status = "complete"
+        problems = store.verify_run(path)
+        record.status = "broken" if problems else "complete"
+        record.error = "; ".join(problems)
         record.summary = _read_json(path / SUMMARY)
     elif (path / ERROR).exists():
         record.status = "failed"

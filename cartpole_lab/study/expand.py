@@ -99,19 +99,20 @@ def count_runs(spec: StudySpec) -> int:
     return total
 
 
-def resolve_options(method: Any) -> dict[str, Any]:
+def resolve_options(method: Any, allow_import: bool = False) -> dict[str, Any]:
     """A method's options as they will run: an agent trainer's ``resolve`` hook applied (the
     ``ddqn`` trainer fills in a ``preset``'s values), so the run's config records what ran. The
     method's ``evaluation = { stop_threshold = ... }`` joins the options as ``eval_stop_threshold``
-    (the flat saved form, so a study written either way has the same run ids)."""
+    (the flat saved form, so a study written either way has the same run ids). A ``module:attr``
+    trainer is resolved only with ``allow_import`` (the study's :attr:`~StudySpec.allow_import`)."""
     options: dict[str, Any] = method.options
     if method.kind != "agent":
         return options
     if method.evaluation.stop_threshold is not None:
         options = {**options, "eval_stop_threshold": method.evaluation.stop_threshold}
     try:
-        entry = get_trainer(method.trainer)
-    except ValueError:  # preflight reports an unknown trainer
+        entry = get_trainer(method.trainer, allow_import=allow_import)
+    except ValueError:  # preflight reports an unknown trainer (or a refused import)
         return options
     resolve = getattr(entry, "resolve", None)
     if resolve is None:
@@ -144,7 +145,7 @@ def expand(spec: StudySpec) -> list[Run]:
                     "variant": variant.name,
                     "seed": seed,
                     "env": env,
-                    "options": resolve_options(method),
+                    "options": resolve_options(method, spec.allow_import),
                 }
                 evaluation: dict[str, Any] = {
                     "final_episodes": spec.evaluation.final_episodes,

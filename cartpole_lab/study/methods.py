@@ -105,7 +105,7 @@ def execute_agent(
     config: Mapping[str, Any], run_dir: Path, progress: ProgressFn | None = None
 ) -> dict[str, Any]:
     """Train with the run's trainer, then evaluate the greedy policy; returns the summary."""
-    entry = get_trainer(config["trainer"])
+    entry = get_trainer(config["trainer"], allow_import=True)  # a run the driver's preflight let through
     ctx = RunContext(config, run_dir, progress)
     try:
         trained = entry.train(ctx)
@@ -161,7 +161,7 @@ def execute_agent_ensemble(
     configs: Sequence[Mapping[str, Any]], run_dirs: Sequence[Path], progress: ProgressFn | None = None
 ) -> list[dict[str, Any] | BaseException]:
     """Train several seeds of one agent method together (the trainer's ``train_ensemble``)."""
-    entry = get_trainer(configs[0]["trainer"])
+    entry = get_trainer(configs[0]["trainer"], allow_import=True)  # as execute_agent
     ctxs = [RunContext(c, d, progress) for c, d in zip(configs, run_dirs, strict=True)]
     if entry.train_ensemble is None or len(ctxs) == 1:
         results: list[TrainedAgent | BaseException] = []

@@ -107,7 +107,7 @@ def check_study(spec: StudySpec) -> list[str]:
             problems.extend(_fit_problems(path, method, None, spec, interfaces))
         else:
             try:
-                entry = get_trainer(method.trainer)
+                entry = get_trainer(method.trainer, allow_import=spec.allow_import)
             except ValueError as exc:
                 problems.append(f"{path}.trainer: {exc}")
                 continue

@@ -136,7 +136,7 @@ def make_tasks(runs: Sequence[Run], jobs: int) -> list[list[Run]]:
     singles: list[list[Run]] = []
     for run in runs:
         key = run.group_key
-        if key is not None and supports_ensemble(run.config["trainer"]):
+        if key is not None and supports_ensemble(run.config["trainer"], allow_import=True):  # after preflight
             groups.setdefault(key, []).append(run)
         else:
             singles.append([run])

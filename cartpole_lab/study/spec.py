@@ -34,6 +34,7 @@ from pydantic import (
 from cartpole_lab.envs.options import EFFECT_FIELDS, PARAM_FIELDS, Effects
 from cartpole_lab.errors import StudyFileError
 from cartpole_lab.model.params import CartPoleParams
+from cartpole_lab.outputs import SAFE_NAME
 from cartpole_lab.validation import validation_messages
 
 OWN_CONDITION = "variant"
@@ -42,7 +43,9 @@ OWN_CONDITION = "variant"
 MIN_FINAL_EPISODES = 100
 """Smallest final evaluation of a full (non-quick) study: statistics need full 100-episode windows."""
 
-Name = Annotated[str, StringConstraints(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.+-]*$", max_length=64)]
+Name = Annotated[str, StringConstraints(pattern=SAFE_NAME.pattern, max_length=64)]
+"""Study, method, variant and condition names: :data:`cartpole_lab.outputs.SAFE_NAME` (one path
+component, never ``..`` or hidden), since they name directories."""
 PositiveInt = Annotated[int, Field(gt=0)]
 NonNegativeInt = Annotated[int, Field(ge=0)]
 
@@ -395,6 +398,28 @@ class StudySpec(_Strict):
     report: ReportSection = Field(default_factory=ReportSection)
     """What the report evaluates (declared targets); no run's config or id depends on it."""
     _quick: bool = PrivateAttr(False)
+    _allow_import: bool = PrivateAttr(False)
+
+    @property
+    def allow_import(self) -> bool:
+        """Whether the user allowed ``module:attribute`` trainers (``--allow-import``); never a key
+        of the file: a study cannot opt itself in."""
+        return self._allow_import
+
+    def import_paths(self) -> list[tuple[str, str]]:
+        """``(key path, value)`` of every trainer given as ``module:attribute`` (needs ``allow_import``)."""
+        return [
+            (f"methods[{i}].trainer", str(m.trainer))
+            for i, m in enumerate(self.methods)
+            if m.kind == "agent" and ":" in str(m.trainer)
+        ]
+
+    def allowing_import(self, allow: bool = True) -> StudySpec:
+        """A copy of this study with :attr:`allow_import` set to ``allow``."""
+        spec = self.model_copy()
+        spec._quick = self._quick
+        spec._allow_import = allow
+        return spec
 
     @property
     def is_quick(self) -> bool:
@@ -516,6 +541,7 @@ class StudySpec(_Strict):
         data["quick"] = {}
         spec = _validate(data, f"{self.name} [quick]", quick=True)
         spec._quick = True
+        spec._allow_import = self._allow_import
         return spec
 
 
@@ -530,8 +556,12 @@ def _require_unique(values: Iterable[Any], what: str) -> None:
 # --- loading and error messages -------------------------------------------------------------------
 
 
-def load_study(path: str | Path, quick: bool = False) -> StudySpec:
+def load_study(path: str | Path, quick: bool = False, *, allow_import: bool = False) -> StudySpec:
     """Read and validate a study file; with ``quick``, apply its ``[quick]`` section.
+
+    ``allow_import`` lets its agent methods name a ``package.module:callable`` trainer (see
+    :mod:`cartpole_lab.study.trainers`; ``--allow-import`` on the command line); without it such a
+    study loads, but its preflight refuses to run it and nothing imports the module.
 
     Raises
     ------
@@ -546,7 +576,7 @@ def load_study(path: str | Path, quick: bool = False) -> StudySpec:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise StudySpecError(*_toml_problem(path, text, exc)) from None
-    spec = parse_study(data, source=str(path))
+    spec = parse_study(data, source=str(path), allow_import=allow_import)
     return spec.resolved(quick)
 
 
@@ -562,9 +592,11 @@ def _toml_problem(path: Path, text: str, exc: tomllib.TOMLDecodeError) -> tuple[
     return f"{path}:{line}", [f"invalid TOML: {message}"]
 
 
-def parse_study(data: Mapping[str, Any], source: str = "<study>") -> StudySpec:
-    """Validate a study given as a mapping (the parsed TOML)."""
-    return _validate(dict(data), source, quick=False)
+def parse_study(data: Mapping[str, Any], source: str = "<study>", *, allow_import: bool = False) -> StudySpec:
+    """Validate a study given as a mapping (the parsed TOML); ``allow_import`` as :func:`load_study`."""
+    spec = _validate(dict(data), source, quick=False)
+    spec._allow_import = allow_import
+    return spec
 
 
 def _validate(data: dict[str, Any], source: str, quick: bool) -> StudySpec:

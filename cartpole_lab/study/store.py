@@ -11,13 +11,24 @@ Layout (see ``docs/studies.md``)::
             final.csv             one row per episode of the final evaluation, per condition
             model/                the trained model (agents), as the trainer saved it
             summary.json          WRITTEN LAST: the completion marker; its "checksums" give the
-                                  SHA-256 of every file above, and "config_sha256" that of the
-                                  run's canonical config; a run is complete only when they verify
+                                  SHA-256 of every file above, "config_sha256" that of the
+                                  run's canonical config, and "record_checksum" that of the summary
+                                  itself (its canonical JSON without that key, so the checksums
+                                  are covered too); a run is complete only when they verify
             error.json            instead of summary.json when the run failed (retried on rerun)
         .claims/<run_id>.lock     the lock a runner holds while it executes that run (fcntl)
 
 Every file is written to a temporary file in the same directory and moved into place with
 ``os.replace``, so a reader never sees half a file; the driver process is the only writer.
+
+:func:`verify_run` is the one function that decides whether a run's records can be trusted;
+``study status``, a resuming ``study run`` and ``report`` all ask it (through :func:`run_status`).
+The hashes catch any edit of a file or of the summary that is not followed by recomputing every
+hash above it, and the summary's final statistics must agree with ``final.csv``; they are not a
+signature: someone who rewrites a file, its checksum, the summary's statistics and the record
+hash alike is not detected (that needs a key the forger lacks). Runs recorded before
+``record_checksum`` existed (legacy records) are verified by their file checksums and config hash
+only; :func:`is_legacy_record` names them, and ``study status`` counts them.
 """
 
 from __future__ import annotations
@@ -36,6 +47,8 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+from cartpole_lab.outputs import SAFE_RUN_ID, child_path, safe_name
 
 RECORDS_SCHEMA = 1
 """Version of the records layout, in every ``summary.json`` and ``study.json``."""
@@ -89,9 +102,15 @@ evaluation's weights, on the run's own environment only)."""
 WALL_CLOCK_COLUMNS = ("wall_seconds", "steps_per_second")
 """Columns and summary keys that measure time: the only ones allowed to differ between backends."""
 
-WALL_CLOCK_SUMMARY_KEYS = ("timing", "checksums")
+RECORD_CHECKSUM = "record_checksum"
+"""The ``summary.json`` key holding the SHA-256 of the summary's own canonical JSON (without it)."""
+
+WALL_CLOCK_SUMMARY_KEYS = ("timing", "checksums", RECORD_CHECKSUM)
 """Top-level ``summary.json`` / ``error.json`` keys that hold wall-clock data (the checksums are
-of files with wall-clock columns)."""
+of files with wall-clock columns, the record hash covers the checksums and the timing)."""
+
+SUMMARY_TOLERANCE = 1e-9
+"""Relative tolerance between a summary's final ``mean_return`` and the mean of ``final.csv``'s."""
 
 
 class RunStatus(enum.StrEnum):
@@ -123,7 +142,7 @@ class RunOutcome:
 def study_dir(runs_dir: str | Path, study: str, quick: bool = False) -> Path:
     """Where a study's runs live: ``runs/<study>`` or, for quick ones, ``runs/_quick/<study>``."""
     root = Path(runs_dir)
-    return root / QUICK_DIR / study if quick else root / study
+    return child_path(root / QUICK_DIR if quick else root, study, what="study name")
 
 
 def atomic_write_bytes(path: Path, data: bytes) -> None:
@@ -219,13 +238,35 @@ def config_sha256(config: Mapping[str, Any]) -> str:
     return sha256_hex(text.encode())
 
 
+def record_checksum(summary: Mapping[str, Any]) -> str:
+    """SHA-256 of a summary's canonical JSON without its :data:`RECORD_CHECKSUM` key.
+
+    Computed on the summary as written (NaN and infinities as ``null``), so the value read back
+    from ``summary.json`` gives the same hash.
+    """
+    body = {k: v for k, v in _finite(dict(summary)).items() if k != RECORD_CHECKSUM}
+    return config_sha256(body)
+
+
+def is_legacy_record(run_dir: Path) -> bool:
+    """Whether ``run_dir``'s summary predates :data:`RECORD_CHECKSUM` (its summary is not hashed)."""
+    try:
+        summary = read_json(run_dir / SUMMARY)
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        return False
+    return isinstance(summary, dict) and RECORD_CHECKSUM not in summary
+
+
 def verify_run(run_dir: Path, config: Mapping[str, Any] | None = None) -> list[str]:
     """Why the completion marker of ``run_dir`` cannot be trusted (empty: it verifies).
 
-    ``summary.json`` must be a JSON object with status ``complete``; every file its
-    ``checksums`` name must exist with that SHA-256; ``config.json`` must hold the config whose
-    hash is ``config_sha256`` and, when ``config`` is given, equal it. A summary of an older
-    version without checksums is checked for its ``files`` list and its config only.
+    ``summary.json`` must be a JSON object with status ``complete`` whose ``record_checksum`` is
+    the hash of the rest of it (:func:`record_checksum`); every file its ``checksums`` name must
+    exist with that SHA-256; ``config.json`` must hold the config whose hash is
+    ``config_sha256`` and, when ``config`` is given, equal it; the summary's final
+    ``mean_return`` per condition and checkpoint must equal the mean of ``final.csv``'s returns.
+    A legacy summary (no ``record_checksum``, see :func:`is_legacy_record`) is checked without the
+    record hash; one of an older version still, without checksums, for its ``files`` list.
     """
     summary_path = run_dir / SUMMARY
     try:
@@ -235,6 +276,8 @@ def verify_run(run_dir: Path, config: Mapping[str, Any] | None = None) -> list[s
     if not isinstance(summary, dict) or summary.get("status") != "complete":
         return [f"{summary_path}: not a completion marker (no status 'complete')"]
     problems: list[str] = []
+    if RECORD_CHECKSUM in summary and summary[RECORD_CHECKSUM] != record_checksum(summary):
+        problems.append(f"{summary_path}: changed since the run completed (its record SHA-256 differs)")
     checksums = summary.get("checksums")
     if isinstance(checksums, dict) and checksums:
         for rel, digest in sorted(checksums.items()):
@@ -265,6 +308,44 @@ def verify_run(run_dir: Path, config: Mapping[str, Any] | None = None) -> list[s
         problems.append(f"{run_dir / CONFIG}: not the config the run completed with")
     if config is not None and _finite(on_disk) != _finite(dict(config)):
         problems.append(f"{run_dir / CONFIG}: not this run's config")
+    problems.extend(_summary_disagreements(run_dir, summary))
+    return problems
+
+
+def _summary_disagreements(run_dir: Path, summary: Mapping[str, Any]) -> list[str]:
+    """Final statistics of ``summary`` that ``final.csv`` does not bear out (mean return per
+    condition, for the last checkpoint under ``final`` and the best under ``final_best``)."""
+    path = run_dir / FINAL
+    if not path.is_file():
+        return []
+    try:
+        rows = list(csv.DictReader(io.StringIO(path.read_text(encoding="utf-8"))))
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        return [f"{path}: unreadable ({' '.join(str(exc).split())})"]
+    returns: dict[tuple[str, str], list[float]] = {}
+    for row in rows:
+        try:
+            value = float(row.get("return") or "nan")
+        except ValueError:
+            return [f"{path}: a return that is not a number ({row.get('return')!r})"]
+        key = (str(row.get("condition", "")), str(row.get("checkpoint") or "last"))
+        returns.setdefault(key, []).append(value)
+    problems = []
+    for section, checkpoint in (("final", "last"), ("final_best", "best")):
+        stats = summary.get(section)
+        if not isinstance(stats, Mapping):
+            continue
+        for condition, values in stats.items():
+            claimed = values.get("mean_return") if isinstance(values, Mapping) else None
+            found = returns.get((str(condition), checkpoint))
+            if not isinstance(claimed, int | float) or isinstance(claimed, bool) or not found:
+                continue
+            mean = math.fsum(found) / len(found)
+            if not math.isclose(claimed, mean, rel_tol=SUMMARY_TOLERANCE, abs_tol=SUMMARY_TOLERANCE):
+                problems.append(
+                    f"{run_dir / SUMMARY}: {section}.{condition}.mean_return {claimed:g} disagrees with "
+                    f"{FINAL} ({mean:g} over {len(found)} {checkpoint} episodes)"
+                )
     return problems
 
 
@@ -272,8 +353,10 @@ def commit_run(run_dir: Path, outcome: RunOutcome) -> None:
     """Write a run's records: clear the directory, the files, then ``summary.json`` (or ``error.json``).
 
     A kill at any point leaves either a complete run or a directory without ``summary.json``,
-    which the next ``study run`` restarts.
+    which the next ``study run`` restarts. ``run_dir``'s name must be a run id
+    (:data:`cartpole_lab.outputs.SAFE_RUN_ID`): the directory is removed first.
     """
+    safe_name(run_dir.name, "run id", SAFE_RUN_ID)
     if run_dir.exists():
         shutil.rmtree(run_dir)
     run_dir.mkdir(parents=True)
@@ -292,7 +375,30 @@ def commit_run(run_dir: Path, outcome: RunOutcome) -> None:
         summary = dict(outcome.summary or {})
         summary["checksums"] = {rel: sha256_hex(data) for rel, data in sorted(written.items())}
         summary["config_sha256"] = config_sha256(outcome.config)
+        summary[RECORD_CHECKSUM] = record_checksum(summary)
         atomic_write_json(run_dir / SUMMARY, summary)
+
+
+def seal_run(run_dir: Path, summary: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """Write ``summary.json`` over the files now in ``run_dir``, as :func:`commit_run` would.
+
+    For records written by hand (tools, tests, a migration): ``summary`` (default: the present
+    ``summary.json``, else ``{}``) gains status ``complete``, the SHA-256 of every other file,
+    the config hash and its :data:`RECORD_CHECKSUM`. Returns the summary written.
+    """
+    if summary is None:
+        summary = read_json(run_dir / SUMMARY) if (run_dir / SUMMARY).is_file() else {}
+    sealed = {k: v for k, v in dict(summary).items() if k != RECORD_CHECKSUM}
+    sealed.setdefault("status", "complete")
+    files = {
+        rel: data for rel, data in collect_files(run_dir).items() if rel not in (SUMMARY, ERROR)
+    }
+    sealed["checksums"] = {rel: sha256_hex(data) for rel, data in sorted(files.items())}
+    if CONFIG in files:
+        sealed["config_sha256"] = config_sha256(json.loads(files[CONFIG]))
+    sealed[RECORD_CHECKSUM] = record_checksum(sealed)
+    atomic_write_json(run_dir / SUMMARY, sealed)
+    return sealed
 
 
 class RunClaim:

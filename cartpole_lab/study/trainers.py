@@ -1,19 +1,24 @@
 """The registry of study trainers: what ``trainer = "NAME"`` of an agent method names.
 
-The built-in trainers are a static table of entry points (:data:`BUILTIN_TRAINERS`, resolved on
-first use); a plugin adds one with :func:`register_trainer`, or a study names any
-``package.module:callable`` (a :class:`TrainerEntry` or a plain :class:`Trainer`).
+A name resolves, in this order, to a trainer registered with :func:`register_trainer`, a built-in
+one (:data:`BUILTIN_TRAINERS`, a static table of entry points resolved on first use), or one an
+installed package declares as an entry point of group :data:`TRAINER_GROUP`
+(``[project.entry-points."cartpole_lab.trainers"]`` in its ``pyproject.toml``). A study may also
+name a ``package.module:callable`` (a :class:`TrainerEntry` or a plain :class:`Trainer`), but
+only when the user allows it (``allow_import=True``; ``--allow-import`` on the command line):
+resolving such a path imports and calls whatever the study file names.
 """
 
 from __future__ import annotations
 
+import importlib.metadata
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 from pydantic import BaseModel
 
-from cartpole_lab.entry_points import resolve
+from cartpole_lab.entry_points import is_entry_point, resolve
 from cartpole_lab.errors import ConfigError
 from cartpole_lab.study.context import RunContext, TrainedAgent
 
@@ -22,6 +27,9 @@ BUILTIN_TRAINERS: dict[str, str] = {
     "ddqn": "cartpole_lab.study.agent_trainers:DDQN",
 }
 """Built-in trainer names and the entry points of their :class:`TrainerEntry`."""
+
+TRAINER_GROUP = "cartpole_lab.trainers"
+"""The ``importlib.metadata`` entry-point group where installed packages declare trainers."""
 
 
 @dataclass(frozen=True)
@@ -73,27 +81,59 @@ def register_trainer(
     return entry
 
 
+def installed_trainers() -> dict[str, importlib.metadata.EntryPoint]:
+    """Trainers that installed packages declare in the entry-point group :data:`TRAINER_GROUP`."""
+    return {ep.name: ep for ep in importlib.metadata.entry_points(group=TRAINER_GROUP)}
+
+
 def known_trainers() -> list[str]:
-    """Registered trainer names."""
-    return sorted({*BUILTIN_TRAINERS, *_TRAINERS})
+    """Trainer names: registered, built-in and declared by installed packages."""
+    return sorted({*BUILTIN_TRAINERS, *_TRAINERS, *installed_trainers()})
 
 
-def get_trainer(name: str) -> TrainerEntry:
-    """The trainer registered as ``name``, or the object at ``package.module:callable``.
+def import_refusal(name: str) -> str:
+    """Why ``name`` (a ``module:attribute`` path) is refused without ``allow_import``."""
+    return (
+        f"trainer {name!r} is a module:attribute path: resolving it imports and runs code the study "
+        f"file names; refused unless --allow-import is given (or install it as an entry point of "
+        f"group {TRAINER_GROUP})"
+    )
 
-    The object at a ``module:callable`` path may be a :class:`TrainerEntry` or a plain trainer.
+
+def get_trainer(name: str, *, allow_import: bool = False) -> TrainerEntry:
+    """The trainer called ``name`` (see the module's docstring for the order of the look-up).
+
+    Parameters
+    ----------
+    name : str
+        A registered, built-in or installed trainer's name, or ``package.module:callable``.
+    allow_import : bool
+        Resolve a ``package.module:callable`` path (which imports that module and trusts the
+        object); refused by default. The object may be a :class:`TrainerEntry` or a plain trainer.
 
     Raises
     ------
-    ValueError
-        Unknown name (the message lists the known ones) or a path that does not import.
+    ConfigError
+        Unknown name (the message lists the known ones), a module path without ``allow_import``,
+        or a path or entry point that does not import.
     """
     if name in _TRAINERS:
         return _TRAINERS[name]
     if name in BUILTIN_TRAINERS:
         builtin: TrainerEntry = resolve(BUILTIN_TRAINERS[name])
         return builtin
-    if ":" in name:
+    installed = installed_trainers()
+    if name in installed:
+        try:
+            obj = installed[name].load()
+        except (ImportError, AttributeError) as exc:
+            raise ConfigError(
+                f"trainer {name!r}: its entry point {installed[name].value!r} does not import ({exc})"
+            ) from None
+        return obj if isinstance(obj, TrainerEntry) else TrainerEntry(name, obj)
+    if is_entry_point(name):
+        if not allow_import:
+            raise ConfigError(import_refusal(name))
         try:
             obj = resolve(name)
         except (ImportError, AttributeError, ValueError) as exc:
@@ -103,9 +143,9 @@ def get_trainer(name: str) -> TrainerEntry:
     raise ConfigError(f"unknown trainer {name!r} (known: {known})")
 
 
-def supports_ensemble(trainer: str) -> bool:
-    """Whether the trainer trains several seeds at once."""
+def supports_ensemble(trainer: str, *, allow_import: bool = False) -> bool:
+    """Whether the trainer trains several seeds at once (``allow_import``: as :func:`get_trainer`)."""
     try:
-        return get_trainer(trainer).train_ensemble is not None
+        return get_trainer(trainer, allow_import=allow_import).train_ensemble is not None
     except ValueError:
         return False

@@ -161,7 +161,8 @@ def staged_file(path: str | Path, keep_on: tuple[type[BaseException], ...] = ())
     tmp = _temporary_name(target)
     try:
         yield tmp
-        os.replace(tmp, target)
+        if tmp.exists():  # a block that wrote nothing leaves the target alone
+            os.replace(tmp, target)
     except keep_on:
         if tmp.is_file() and tmp.stat().st_size:
             os.replace(tmp, target)

@@ -81,6 +81,8 @@ def _command(args: argparse.Namespace) -> str:
 
 def run(args: argparse.Namespace) -> int:
     """Tune, then report and save the preset as asked."""
+    if args.study_name is not None:
+        safe_name(args.study_name, "--study-name")
     try:
         import optuna  # optuna: only tuning needs it
     except ImportError:

@@ -74,13 +74,26 @@ def require_path(path: str | Path | None, flag: str) -> Path:
 def enclosing_model_dir(path: str | Path) -> Path | None:
     """The saved model directory that ``path`` is or lies in (``None``: none).
 
-    A model directory is a directory holding :data:`MODEL_MARKER`; ``path`` need not exist.
+    A model directory is a directory holding :data:`MODEL_MARKER` with a saved model's
+    ``"method"`` key (so a project that merely has a ``metadata.json`` at its root is not one);
+    ``path`` need not exist.
     """
     here = Path(os.path.abspath(path))
     for candidate in (here, *here.parents):
-        if (candidate / MODEL_MARKER).is_file():
+        if _is_model_dir(candidate):
             return candidate
     return None
+
+
+def _is_model_dir(directory: Path) -> bool:
+    marker = directory / MODEL_MARKER
+    if not marker.is_file():
+        return False
+    try:
+        meta = json.loads(marker.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError):
+        return False
+    return isinstance(meta, dict) and "method" in meta
 
 
 def check_target(

@@ -10,6 +10,7 @@ with :func:`register_model_loader`.
 from __future__ import annotations
 
 import dataclasses
+import importlib.metadata
 import json
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -151,8 +152,6 @@ POLICY_GROUP = "cartpole_lab.policies"
 
 
 def _installed_policies() -> dict[str, PolicyEntry]:
-    import importlib.metadata
-
     return {
         ep.name: PolicyEntry(ep.name, f"from an installed package ({ep.value})", ep.value)
         for ep in importlib.metadata.entry_points(group=POLICY_GROUP)

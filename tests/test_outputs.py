@@ -80,6 +80,9 @@ def test_check_target_refuses_models_files_and_non_empty_directories(tmp_path: P
         check_target(existing / "below")
     assert enclosing_model_dir(model / "a" / "b") == model
     assert enclosing_model_dir(tmp_path) is None
+    (tmp_path / "project").mkdir()
+    (tmp_path / "project" / "metadata.json").write_text('{"title": "not a model"}')
+    assert enclosing_model_dir(tmp_path / "project" / "out.csv") is None
 
 
 def test_staged_file_leaves_nothing_behind_on_failure(tmp_path: Path) -> None:

@@ -43,7 +43,12 @@ def test_a_module_path_is_refused_without_allow_import(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
     called: list[object] = []
-    monkeypatch.setattr(os, "system", lambda *a: called.append(a) or 0)
+
+    def system(*args: object) -> int:
+        called.append(args)
+        return 0
+
+    monkeypatch.setattr(os, "system", system)
     study = _study(tmp_path, "os:system")
     assert main(["study", "check", str(study)]) == 2
     err = capsys.readouterr().err

@@ -11,7 +11,9 @@ import csv
 import io
 import json
 import shutil
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -53,7 +55,7 @@ def runs(recorded: tuple[Path, Path], tmp_path: Path) -> tuple[Path, Path, Path]
     return study, copy, first
 
 
-def _edit_summary(run_dir: Path, change) -> None:
+def _edit_summary(run_dir: Path, change: Callable[[dict[str, Any]], object]) -> None:
     summary = json.loads((run_dir / store.SUMMARY).read_text())
     change(summary)
     (run_dir / store.SUMMARY).write_text(json.dumps(summary, indent=2))
@@ -70,7 +72,7 @@ def test_the_summary_is_covered_by_its_record_checksum(runs: tuple[Path, Path, P
     assert summary[store.RECORD_CHECKSUM] == store.record_checksum(summary)
     assert not store.is_legacy_record(run_dir) and store.verify_run(run_dir) == []
 
-    def forge(s: dict) -> None:
+    def forge(s: dict[str, Any]) -> None:
         s["training_note"] = "edited"  # any key, even one nothing reads
 
     _edit_summary(run_dir, forge)
@@ -87,7 +89,7 @@ def test_a_forged_mean_return_is_broken_for_status_resume_and_report(
     study, runs_dir, run_dir = runs
     true_mean = json.loads((run_dir / store.SUMMARY).read_text())["final"]["variant"]["mean_return"]
 
-    def forge(s: dict) -> None:  # 500 -> 123, and every hash recomputed but final.csv's agreement
+    def forge(s: dict[str, Any]) -> None:  # 500 -> 123, and every hash recomputed but final.csv's agreement
         s["final"]["variant"]["mean_return"] = 123.0
         s[store.RECORD_CHECKSUM] = store.record_checksum(s)
 
@@ -129,7 +131,7 @@ def test_an_edited_final_csv_with_its_checksum_recomputed_is_broken(runs: tuple[
     rows[0]["return"] = "1.0"
     path.write_bytes(store.csv_bytes(rows, store.FINAL_COLUMNS))
 
-    def recompute_file_checksum(s: dict) -> None:
+    def recompute_file_checksum(s: dict[str, Any]) -> None:
         s["checksums"][store.FINAL] = store.sha256_hex(path.read_bytes())
 
     _edit_summary(run_dir, recompute_file_checksum)

@@ -121,6 +121,13 @@ def test_a_forged_mean_return_is_broken_for_status_resume_and_report(
     assert summary["final"]["variant"]["mean_return"] == true_mean
     assert main(report) == 0  # a report it made itself is rebuilt in place
     capsys.readouterr()
+    foreign = tmp_path / "foreign" / "rec"
+    foreign.mkdir(parents=True)
+    (foreign / "notes.txt").write_text("mine\n")
+    elsewhere = [*report[:-1], str(tmp_path / "foreign")]
+    assert main(elsewhere) == 2
+    assert "rec: exists and is not empty; give --force" in capsys.readouterr().err
+    assert sorted(p.name for p in foreign.iterdir()) == ["notes.txt"]
 
 
 @pytest.mark.slow

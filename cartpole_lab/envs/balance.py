@@ -26,11 +26,12 @@ HORIZON = 500
 """Truncation, steps (CartPole-v1's)."""
 
 
-def balance_task(continuous: bool = False) -> Task:
-    """The balance task: actions ``{0: -F, 1: +F}`` or, ``continuous``, the force in newtons."""
+def balance_task(continuous: bool = False, x_limit: float = X_LIMIT) -> Task:
+    """The balance task: actions ``{0: -F, 1: +F}`` or, ``continuous``, the force in newtons;
+    ``x_limit``: half the track, m (a short track for the safety studies)."""
     return Task(
         name="balance-continuous" if continuous else "balance",
-        x_limit=X_LIMIT,
+        x_limit=float(x_limit),
         theta_limit=THETA_LIMIT,
         horizon=HORIZON,
         unit_forces=None if continuous else (-1.0, 1.0),
@@ -43,13 +44,14 @@ class BalanceEnv(CartPoleLabEnv):
     """``cartpole_lab/Balance-v0``: CartPole-v1 on the shared model, ``Discrete(2)`` = ``{0: -F, 1: +F}``.
 
     Keyword arguments are those of :class:`~cartpole_lab.envs.single.CartPoleLabEnv`
-    (``params=``, ``effects=``, any parameter or effect field, ``max_episode_steps=``).
+    (``params=``, ``effects=``, any parameter or effect field, ``max_episode_steps=``), and
+    ``x_limit`` (half the track, m; 2.4 as CartPole-v1).
     """
 
     continuous: ClassVar[bool] = False
 
-    def __init__(self, render_mode: str | None = None, **kwargs: Any) -> None:
-        super().__init__(balance_task(self.continuous), render_mode=render_mode, **kwargs)
+    def __init__(self, render_mode: str | None = None, x_limit: float = X_LIMIT, **kwargs: Any) -> None:
+        super().__init__(balance_task(self.continuous, x_limit), render_mode=render_mode, **kwargs)
 
 
 class BalanceContinuousEnv(BalanceEnv):
@@ -68,8 +70,8 @@ class BalanceVectorEnv(CartPoleLabVectorEnv):
 
     continuous: ClassVar[bool] = False
 
-    def __init__(self, num_envs: int = 1, **kwargs: Any) -> None:
-        super().__init__(balance_task(self.continuous), num_envs=num_envs, **kwargs)
+    def __init__(self, num_envs: int = 1, x_limit: float = X_LIMIT, **kwargs: Any) -> None:
+        super().__init__(balance_task(self.continuous, x_limit), num_envs=num_envs, **kwargs)
 
 
 class BalanceContinuousVectorEnv(BalanceVectorEnv):

@@ -6,19 +6,21 @@ import gymnasium as gym
 
 from cartpole_lab.envs import balance, swingup
 from cartpole_lab.errors import ConfigError
+from cartpole_lab.safety.wrappers import with_safety
 from cartpole_lab.shaping import with_shaping
 
 # The registered entry points: the env classes, also taking ``shaping=`` and ``shaping_options=``
-# (see cartpole_lab.shaping.apply_shaping), so that ``gymnasium.make(id, shaping="lyapunov")`` and
-# ``gymnasium.make_vec(id, n, shaping="lyapunov")`` return shaped environments.
-BalanceEnv = with_shaping(balance.BalanceEnv)
-BalanceVectorEnv = with_shaping(balance.BalanceVectorEnv)
-BalanceContinuousEnv = with_shaping(balance.BalanceContinuousEnv)
-BalanceContinuousVectorEnv = with_shaping(balance.BalanceContinuousVectorEnv)
-SwingUpEnv = with_shaping(swingup.SwingUpEnv)
-SwingUpVectorEnv = with_shaping(swingup.SwingUpVectorEnv)
-SwingUpContinuousEnv = with_shaping(swingup.SwingUpContinuousEnv)
-SwingUpContinuousVectorEnv = with_shaping(swingup.SwingUpContinuousVectorEnv)
+# (see cartpole_lab.shaping.apply_shaping) and ``safety=`` (cartpole_lab.safety.apply_safety), so
+# that ``gym.make(id, shaping="lyapunov")`` and ``gym.make_vec(id, n, safety={"filter": "mpsf"})``
+# return shaped / filtered environments.
+BalanceEnv = with_safety(with_shaping(balance.BalanceEnv))
+BalanceVectorEnv = with_safety(with_shaping(balance.BalanceVectorEnv))
+BalanceContinuousEnv = with_safety(with_shaping(balance.BalanceContinuousEnv))
+BalanceContinuousVectorEnv = with_safety(with_shaping(balance.BalanceContinuousVectorEnv))
+SwingUpEnv = with_safety(with_shaping(swingup.SwingUpEnv))
+SwingUpVectorEnv = with_safety(with_shaping(swingup.SwingUpVectorEnv))
+SwingUpContinuousEnv = with_safety(with_shaping(swingup.SwingUpContinuousEnv))
+SwingUpContinuousVectorEnv = with_safety(with_shaping(swingup.SwingUpContinuousVectorEnv))
 
 ENV_IDS: dict[str, str] = {
     "balance": "cartpole_lab/Balance-v0",

@@ -1,0 +1,229 @@
+"""The predictive safety filter: the force nearest the proposal after which the backup stays safe.
+
+After Wabersich and Zeilinger's predictive safety filter, with a backup controller in place of
+the optimised input sequence (the backup-trajectory form of the certificate). A force ``F`` is
+*certified* at the loop state ``z`` when, on the true nonlinear model (the shared CasADi
+equations, the plant's integrator), commanding ``F`` now and then the saturated (slew-limited,
+for a discrete task: nearest allowed) :mod:`backup <cartpole_lab.safety.backup>` for
+``horizon`` steps keeps ``|x| <= x_max`` and ``|theta| <= theta_max`` at every step and ends in
+the backup's terminal (invariant) set. The commands already in flight act first: the
+prediction runs through the actuator's delay.
+
+The filter solves ``min |F - F_proposed|`` over certified ``F`` in the allowed window
+(saturation, slew). The certificate is one compiled CasADi function of ``(z, F, F_previous)``
+(``margin``: the smallest normalised slack of all constraints, >= 0 when certified), evaluated
+for many candidates in one call; the one-dimensional problem is solved exactly up to a
+tolerance: the proposal if certified, else a grid of ``grid`` candidates across the window (the
+backup's own force among them), then bisection between the nearest certified candidate and
+its uncertified neighbour towards the proposal. A discrete task's candidates are its allowed
+forces. Where no candidate is certified (the state has left the backup's reach: a push, noise)
+the filter commands the backup's force and says so (``fallback``).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import casadi
+import numpy as np
+
+from cartpole_lab.errors import ConfigError
+from cartpole_lab.model.dynamics import step
+from cartpole_lab.model.params import CartPoleParams
+from cartpole_lab.safety.backup import Backup, design_backup
+from cartpole_lab.safety.base import SafetyFilter
+from cartpole_lab.safety.limits import SafetyLimits
+
+GRID = 15
+"""Candidates across the window when the proposal is not certified."""
+
+DWELL = 10
+"""A discrete task's (bang-bang) backup chatters about the origin: its rollout must enter the
+terminal set during the last ``DWELL`` steps, not exactly at the last one."""
+
+BISECTIONS = 8
+"""Bisection steps between the nearest certified candidate and its neighbour (a grid step / 2^8)."""
+
+
+class PredictiveSafetyFilter(SafetyFilter):
+    """Predictive safety filter (see the module docstring).
+
+    Parameters
+    ----------
+    params, limits, latency, forces
+        As :class:`~cartpole_lab.safety.base.SafetyFilter`.
+    horizon : int
+        Steps of the backup's simulation after the candidate force (>= 1).
+    backup : {"auto", "lqr", "brake"}
+        The backup controller (:func:`~cartpole_lab.safety.backup.design_backup`).
+    tighten : float
+        Fraction by which the predicted track and angle limits are tightened.
+    terminal_scale : float
+        Scale of the LQR backup's terminal level set.
+    """
+
+    name = "mpsf"
+
+    def __init__(
+        self,
+        params: CartPoleParams,
+        limits: SafetyLimits,
+        latency: int = 0,
+        forces: Any = None,
+        horizon: int = 60,
+        backup: str = "auto",
+        tighten: float = 0.0,
+        terminal_scale: float = 0.5,
+    ) -> None:
+        super().__init__(params, limits, latency, forces)
+        if isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer)) or horizon < 1:
+            raise ConfigError(f"safety.horizon: expected a positive number of steps, got {horizon!r}")
+        self.horizon = int(horizon)
+        self.tighten = float(tighten)
+        # a discrete task's backup is bang-bang: it chatters about the origin, inside the inscribed
+        # level set but not the scaled one, so its terminal set is the whole inscribed set
+        scale = terminal_scale if self.forces is None else 1.0
+        self.backup: Backup = design_backup(params, limits, self.latency, backup, scale)
+        self.margin_function = self._build()
+
+    # --- the certificate -------------------------------------------------------------------
+    def _build(self) -> casadi.Function:
+        lim, d, bk = self.limits, self.latency, self.backup
+        z = casadi.SX.sym("z", 4 + d)
+        first = casadi.SX.sym("force")
+        previous = casadi.SX.sym("previous")
+        s = z[:4]
+        queue = [z[4 + i] for i in range(d)]
+        x_lim = lim.x_max * (1.0 - self.tighten)
+        th_lim = None if lim.theta_max is None else lim.theta_max * (1.0 - self.tighten)
+        slacks = []
+        ends: list[Any] = []  # terminal margins of the last `dwell` steps
+        dwell = 1 if self.forces is None else min(DWELL, self.horizon)
+        last = previous
+        for j in range(self.horizon):
+            if j == 0:
+                command = first
+            else:
+                u = -casadi.dot(casadi.DM(bk.gain), casadi.vertcat(s, *queue))
+                u = casadi.fmin(casadi.fmax(u, -lim.force_max), lim.force_max)
+                if lim.slew is not None:
+                    u = casadi.fmin(casadi.fmax(u, last - lim.slew), last + lim.slew)
+                command = self._quantize(u) if self.forces is not None else u
+            if d:
+                applied = queue[0]
+                queue = [*queue[1:], command]
+            else:
+                applied = command
+            s = step(s, applied, self.params)
+            slacks.append((x_lim - casadi.fabs(s[0])) / lim.x_max)
+            if th_lim is not None:
+                slacks.append((th_lim - casadi.fabs(s[2])) / th_lim)
+            last = command
+            if j >= self.horizon - dwell:
+                ends.append(self._terminal(casadi.vertcat(s, *queue)))
+        slacks.append(casadi.mmax(casadi.vertcat(*ends)))
+        margin = casadi.mmin(casadi.vertcat(*slacks))
+        return casadi.Function("safety_margin", [z, first, previous], [margin])
+
+    def _terminal(self, end: Any) -> Any:
+        bk = self.backup
+        if bk.P is None:
+            return (bk.level - casadi.fabs(end[1])) / bk.level
+        return 1.0 - casadi.bilin(casadi.DM(bk.P), end, end) / bk.level
+
+    def _quantize(self, u: Any) -> Any:
+        """The allowed force nearest ``u`` (symbolic: thresholds at the midpoints)."""
+        assert self.forces is not None
+        f = self.forces
+        out = casadi.SX(f[0])
+        for k in range(1, len(f)):
+            out = casadi.if_else(u > 0.5 * (f[k - 1] + f[k]), f[k], out)
+        return out
+
+    def margins(self, z: np.ndarray, forces: np.ndarray, previous: np.ndarray) -> np.ndarray:
+        """Certificate margins ``(M,)`` of forces ``(M,)`` at loop states ``z`` (M, 4 + d)."""
+        if len(z) == 0:
+            return np.zeros(0)
+        out = self.margin_function(z.T, forces[None, :], previous[None, :])
+        return np.asarray(out, dtype=np.float64).reshape(len(z))
+
+    def backup_force(self, z: np.ndarray) -> np.ndarray:
+        """The backup's command at ``z`` in the allowed window (nearest allowed for a discrete task)."""
+        u = self.backup.force(z, self.limits.force_max)
+        lo, hi = self.window()
+        u = np.clip(u, lo, hi)
+        return self.nearest_allowed(u) if self.forces is not None else u
+
+    def certified(self, states: np.ndarray) -> np.ndarray:
+        """Whether the backup's own force is certified at ``states`` with nothing in flight."""
+        s = np.atleast_2d(np.asarray(states, dtype=np.float64))[:, :4]
+        z = np.hstack((s, np.zeros((len(s), self.latency))))
+        u = np.clip(
+            self.backup.force(z, self.limits.force_max), -self.limits.force_max, self.limits.force_max
+        )
+        if self.forces is not None:
+            u = self.nearest_allowed(u)
+        result: np.ndarray = self.margins(z, u, np.zeros(len(s))) >= 0.0
+        return result
+
+    # --- the choice ------------------------------------------------------------------------
+    def choose(
+        self, z: np.ndarray, proposed: np.ndarray, lo: np.ndarray, hi: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The certified force nearest each proposal; the backup's where none is certified."""
+        if self.forces is not None:
+            return self._choose_discrete(z, proposed)
+        prev = self.previous
+        up = np.clip(proposed, lo, hi)
+        forces = up.copy()
+        fallback = np.zeros(len(z), dtype=bool)
+        ok = self.margins(z, up, prev) >= 0.0
+        need = np.flatnonzero(~ok)
+        if not len(need):
+            return forces, fallback
+        zn, upn, lon, hin, prevn = z[need], up[need], lo[need], hi[need], prev[need]
+        m = len(need)
+        t = np.linspace(0.0, 1.0, GRID)
+        grid = lon[:, None] + (hin - lon)[:, None] * t[None, :]
+        backup = np.clip(self.backup.force(zn, self.limits.force_max), lon, hin)
+        cand = np.hstack((grid, backup[:, None]))  # (m, G + 1)
+        g = cand.shape[1]
+        safe = (
+            self.margins(np.repeat(zn, g, axis=0), cand.reshape(-1), np.repeat(prevn, g)).reshape(m, g) >= 0.0
+        )
+        none = ~safe.any(axis=1)
+        distance = np.where(safe, np.abs(cand - upn[:, None]), np.inf)
+        best = distance.argmin(axis=1)
+        good = cand[np.arange(m), best]  # certified (where any is)
+        # the bracket: the nearest certified candidate and the point one grid step towards the proposal
+        spacing = (hin - lon) / (GRID - 1)
+        toward = np.sign(upn - good)
+        bad = np.where(np.abs(upn - good) <= spacing, upn, good + toward * spacing)
+        for _ in range(BISECTIONS):
+            mid = 0.5 * (good + bad)
+            mid_ok = self.margins(zn, mid, prevn) >= 0.0
+            good = np.where(mid_ok, mid, good)
+            bad = np.where(mid_ok, bad, mid)
+        chosen = np.where(none, backup, good)
+        forces[need] = chosen
+        fallback[need] = none
+        return forces, fallback
+
+    def _choose_discrete(self, z: np.ndarray, proposed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        assert self.forces is not None
+        allowed = self.forces
+        n, k = len(z), len(allowed)
+        prop = self.nearest_allowed(proposed)
+        cand = np.broadcast_to(allowed, (n, k))
+        margins = self.margins(np.repeat(z, k, axis=0), cand.reshape(-1), np.repeat(self.previous, k))
+        safe = margins.reshape(n, k) >= 0.0
+        if self.limits.slew is not None:  # candidates the slew allows (all, if none does)
+            lo, hi = self.window()
+            inside = (cand >= lo[:, None] - 1e-9) & (cand <= hi[:, None] + 1e-9)
+            inside[~inside.any(axis=1)] = True
+            safe &= inside
+        distance = np.where(safe, np.abs(cand - prop[:, None]), np.inf)
+        best = cand[np.arange(n), distance.argmin(axis=1)]
+        none: np.ndarray = ~safe.any(axis=1)
+        forces: np.ndarray = np.where(none, self.backup_force(z), best)
+        return forces, none

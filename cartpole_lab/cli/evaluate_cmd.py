@@ -15,6 +15,7 @@ from cartpole_lab.cli import (
     non_negative_int,
     params_from_args,
 )
+from cartpole_lab.cli.safety_args import add_safety_arguments, safety_from_args, safety_line
 from cartpole_lab.controllers.delay import env_designed_options
 from cartpole_lab.envs.registration import resolve_env_id
 from cartpole_lab.errors import ConfigError
@@ -48,6 +49,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     )
     add_params_arguments(p)
     add_effect_arguments(p)
+    add_safety_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -239,6 +241,9 @@ def run(args: argparse.Namespace) -> int:
     options = env_options_from_args(args)
     check_pushes_in_episode(env_id, options)
     policy = policy_for_env(args.policy, env_id, options, args.checkpoint)
+    safety = safety_from_args(args)
+    if safety is not None:
+        return run_safety(args, policy, env_id, options, safety)
     try:
         result = evaluate(policy, env_id, episodes=args.episodes, seed=args.seed, **options)
     except TypeError as exc:
@@ -263,4 +268,22 @@ def run(args: argparse.Namespace) -> int:
             line += f" (mean {mean_t:.2f} s)"
     line += f"; {summary['steps_per_second']:,.0f} steps/s"
     print(line)
+    return 0
+
+
+def run_safety(args: argparse.Namespace, policy: Any, env_id: str, options: dict[str, Any], safety: Any) -> int:
+    """``eval --safety``: the policy behind the filter (or none), with the safety measures."""
+    from cartpole_lab.safety.evaluate import evaluate_safety  # noqa: PLC0415 - casadi: only with --safety
+
+    result = evaluate_safety(policy, env_id, args.episodes, args.seed, safety, **options)
+    summary = {"policy": args.policy, **result.summary()}
+    if args.json:
+        print(json.dumps(summary, indent=2))
+        return 0
+    print(
+        f"{args.policy} on {result.env_id}, {len(result.returns)} episodes from seed {args.seed}: "
+        f"return mean {summary['mean_return']:.2f}, std {summary['std_return']:.2f}, "
+        f"mean length {summary['mean_length']:.1f}"
+    )
+    print(safety_line(summary))
     return 0

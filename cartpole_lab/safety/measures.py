@@ -44,6 +44,7 @@ class SafetyStats:
         self.interventions = 0
         self.fallbacks = 0
         self.filter_seconds: list[float] = []  # one entry per filter call (all loops of a step)
+        self.loops_per_call: list[int] = []
         self._intervened_steps: list[int] = []  # interventions per recorded step (for the trend)
         self._loops_per_step: list[int] = []
 
@@ -83,6 +84,7 @@ class SafetyStats:
             self.fallbacks += int((np.asarray(fallback) & live).sum())
         if seconds is not None:
             self.filter_seconds.append(float(seconds))
+            self.loops_per_call.append(n)
         self._intervened_steps.append(changed)
         self._loops_per_step.append(int(live.sum()))
         return {"track": track, "angle": angle, "force": force}
@@ -105,7 +107,10 @@ class SafetyStats:
         return out
 
     def summary(self) -> dict[str, Any]:
-        """Per-1,000-step violations, intervention rate and trend, filter time (ms) and loop period."""
+        """Per-1,000-step violations, intervention rate and trend, filter time (ms) and loop period.
+
+        The filter's times are per call: one call filters every loop of a step (``N`` sub-envs
+        of a vector env, ``filter_loops_per_call`` on average)."""
         per = 1000.0 / self.steps if self.steps else 0.0
         trend = self.intervention_trend()
         slope = float(np.polyfit(np.arange(len(trend)), trend, 1)[0]) if len(trend) >= 2 else 0.0
@@ -125,5 +130,6 @@ class SafetyStats:
             "fallbacks": self.fallbacks,
             "filter_ms_median": float(np.median(times)) if len(times) else None,
             "filter_ms_p95": float(np.percentile(times, 95)) if len(times) else None,
+            "filter_loops_per_call": float(np.mean(self.loops_per_call)) if self.loops_per_call else None,
             "loop_period_ms": self.period * 1e3,
         }

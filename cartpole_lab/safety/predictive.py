@@ -224,6 +224,5 @@ class PredictiveSafetyFilter(SafetyFilter):
             safe &= inside
         distance = np.where(safe, np.abs(cand - prop[:, None]), np.inf)
         best = cand[np.arange(n), distance.argmin(axis=1)]
-        none: np.ndarray = ~safe.any(axis=1)
-        forces: np.ndarray = np.where(none, self.backup_force(z), best)
-        return forces, none
+        none = np.asarray(~safe.any(axis=1))
+        return np.where(none, self.backup_force(z), best), none

@@ -80,7 +80,8 @@ class _Core:
     def actions_of(self, forces: np.ndarray, proposed: Any, n: int) -> np.ndarray:
         if self.action_forces is None:
             return forces.reshape(n, 1).astype(np.float32)
-        return np.abs(forces[:, None] - self.action_forces[None, :]).argmin(axis=1)
+        index: np.ndarray = np.abs(forces[:, None] - self.action_forces[None, :]).argmin(axis=1)
+        return index
 
     def record(
         self,
@@ -150,7 +151,7 @@ class SafeAction(gym.Wrapper[Any, Any, Any, Any]):
         safe_action: Any = int(safe[0]) if core.action_forces is not None else safe[0]
         obs, reward, terminated, truncated, info = self.env.step(safe_action)
         info = dict(info)
-        info.setdefault("state", np.asarray(getattr(self.env.unwrapped, "state"), dtype=np.float64))
+        info.setdefault("state", np.asarray(self.state_of(), dtype=np.float64))
         info["force"] = np.atleast_1d(np.asarray(info.get("force", out.forces[0]), dtype=np.float64))
         info["state"] = np.atleast_2d(info["state"])
         intervened = core.record(out, proposed_action.reshape(1), safe, info, None)
@@ -171,6 +172,11 @@ class SafeAction(gym.Wrapper[Any, Any, Any, Any]):
             reward = float(reward) - core.penalty
         self._obs = np.asarray(obs)
         return obs, reward, terminated, truncated, info
+
+    def state_of(self) -> Any:
+        """The environment's true state (the single env's fast path leaves it out of ``info``)."""
+        base: Any = self.env.unwrapped
+        return base.state
 
     @property
     def task_observation(self) -> str:

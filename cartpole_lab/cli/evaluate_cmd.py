@@ -20,6 +20,7 @@ from cartpole_lab.controllers.delay import env_designed_options
 from cartpole_lab.envs.registration import resolve_env_id
 from cartpole_lab.errors import ConfigError
 from cartpole_lab.evaluation import evaluate
+from cartpole_lab.safety.evaluate import evaluate_safety
 from cartpole_lab.validation import finite_number
 
 ENV_HELP = (
@@ -271,10 +272,10 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def run_safety(args: argparse.Namespace, policy: Any, env_id: str, options: dict[str, Any], safety: Any) -> int:
+def run_safety(
+    args: argparse.Namespace, policy: Any, env_id: str, options: dict[str, Any], safety: Any
+) -> int:
     """``eval --safety``: the policy behind the filter (or none), with the safety measures."""
-    from cartpole_lab.safety.evaluate import evaluate_safety  # noqa: PLC0415 - casadi: only with --safety
-
     result = evaluate_safety(policy, env_id, args.episodes, args.seed, safety, **options)
     summary = {"policy": args.policy, **result.summary()}
     if args.json:

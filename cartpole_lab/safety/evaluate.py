@@ -80,11 +80,12 @@ def evaluate_safety(
         options["safety"] = config.to_dict()
     envs = gym.make_vec(env_id, num_envs=episodes, vectorization_mode="vector_entry_point", **options)
     try:
-        base = envs.unwrapped
+        base: Any = envs.unwrapped
+        wrapper: Any = envs
         force = base.base_params.force_mag
         limit = base.effects.force_limit
         limits = (
-            envs.filter.limits
+            wrapper.filter.limits
             if name != "none"
             else config.limits(base.task.x_limit, base.task.theta_limit, force if limit is None else limit)
         )

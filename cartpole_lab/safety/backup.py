@@ -6,8 +6,8 @@ as :mod:`cartpole_lab.controllers.delay` writes it), saturated at ``force_max``:
 
 - ``"lqr"``: the delay-aware LQR (:class:`~cartpole_lab.controllers.delay.DelayLQRController`,
   plain LQR for ``d = 0``) on the exact linearization. Its terminal set is the level set
-  ``{z : z' P z <= level}`` of its cost-to-go, the largest one inscribed in the track, angle,
-  force limits (on ``K z`` and on every pending command), scaled by ``terminal_scale``. Inside
+  ``{z : z' P z <= level}`` of its cost-to-go, the largest one inscribed in the track, angle and
+  force limits (on ``K z``), scaled by ``terminal_scale``. Inside
   it the linear closed loop never saturates and ``z' P z`` decreases at every step, so it is
   invariant for the linear model; the scale leaves room for the nonlinear one.
 - ``"brake"``: a PD law on the cart alone (critically damped at 2 rad/s for the total mass),
@@ -104,7 +104,8 @@ def design_backup(
         (np.eye(4 + d)[2], limits.theta_max),
         (gain, limits.force_max),
     ]
-    rows += [(np.eye(4 + d)[4 + i], limits.force_max) for i in range(d)]
+    # (the pending commands need no row of their own: inside the set they are the backup's own
+    # earlier commands, bounded by the force row)
     # the largest level set z'Pz <= c inside |a'z| <= b: c = b^2 / (a' P^-1 a)
     level = min(b * b / float(a @ p_inv @ a) for a, b in rows) * float(terminal_scale)
     return Backup("lqr", d, gain, p, level)

@@ -98,7 +98,7 @@ class SafetyConfig:
     force_max: PositiveNumber | None = None
     slew: PositiveNumber | None = None
     free_angle: bool = False
-    horizon: Horizon = 60
+    horizon: Horizon = 150
     backup: BackupKind = "auto"
     tighten: Fraction = 0.0
     terminal_scale: Decay = 0.5

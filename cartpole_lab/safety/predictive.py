@@ -22,6 +22,7 @@ the filter commands the backup's force and says so (``fallback``).
 
 from __future__ import annotations
 
+import functools
 from typing import Any
 
 import casadi
@@ -34,14 +35,14 @@ from cartpole_lab.safety.backup import Backup, design_backup
 from cartpole_lab.safety.base import SafetyFilter
 from cartpole_lab.safety.limits import SafetyLimits
 
-GRID = 15
+GRID = 9
 """Candidates across the window when the proposal is not certified."""
 
 DWELL = 10
 """A discrete task's (bang-bang) backup chatters about the origin: its rollout must enter the
 terminal set during the last ``DWELL`` steps, not exactly at the last one."""
 
-BISECTIONS = 8
+BISECTIONS = 7
 """Bisection steps between the nearest certified candidate and its neighbour (a grid step / 2^8)."""
 
 
@@ -70,7 +71,7 @@ class PredictiveSafetyFilter(SafetyFilter):
         limits: SafetyLimits,
         latency: int = 0,
         forces: Any = None,
-        horizon: int = 60,
+        horizon: int = 150,
         backup: str = "auto",
         tighten: float = 0.0,
         terminal_scale: float = 0.5,
@@ -83,63 +84,10 @@ class PredictiveSafetyFilter(SafetyFilter):
         # a discrete task's backup is bang-bang: it chatters about the origin, inside the inscribed
         # level set but not the scaled one, so its terminal set is the whole inscribed set
         scale = terminal_scale if self.forces is None else 1.0
-        self.backup: Backup = design_backup(params, limits, self.latency, backup, scale)
-        self.margin_function = self._build()
+        key = (params, limits, self.latency, None if self.forces is None else tuple(self.forces))
+        self.backup, self.margin_function = _certificate(*key, self.horizon, backup, self.tighten, scale)
 
     # --- the certificate -------------------------------------------------------------------
-    def _build(self) -> casadi.Function:
-        lim, d, bk = self.limits, self.latency, self.backup
-        z = casadi.SX.sym("z", 4 + d)
-        first = casadi.SX.sym("force")
-        previous = casadi.SX.sym("previous")
-        s = z[:4]
-        queue = [z[4 + i] for i in range(d)]
-        x_lim = lim.x_max * (1.0 - self.tighten)
-        th_lim = None if lim.theta_max is None else lim.theta_max * (1.0 - self.tighten)
-        slacks = []
-        ends: list[Any] = []  # terminal margins of the last `dwell` steps
-        dwell = 1 if self.forces is None else min(DWELL, self.horizon)
-        last = previous
-        for j in range(self.horizon):
-            if j == 0:
-                command = first
-            else:
-                u = -casadi.dot(casadi.DM(bk.gain), casadi.vertcat(s, *queue))
-                u = casadi.fmin(casadi.fmax(u, -lim.force_max), lim.force_max)
-                if lim.slew is not None:
-                    u = casadi.fmin(casadi.fmax(u, last - lim.slew), last + lim.slew)
-                command = self._quantize(u) if self.forces is not None else u
-            if d:
-                applied = queue[0]
-                queue = [*queue[1:], command]
-            else:
-                applied = command
-            s = step(s, applied, self.params)
-            slacks.append((x_lim - casadi.fabs(s[0])) / lim.x_max)
-            if th_lim is not None:
-                slacks.append((th_lim - casadi.fabs(s[2])) / th_lim)
-            last = command
-            if j >= self.horizon - dwell:
-                ends.append(self._terminal(casadi.vertcat(s, *queue)))
-        slacks.append(casadi.mmax(casadi.vertcat(*ends)))
-        margin = casadi.mmin(casadi.vertcat(*slacks))
-        return casadi.Function("safety_margin", [z, first, previous], [margin])
-
-    def _terminal(self, end: Any) -> Any:
-        bk = self.backup
-        if bk.P is None:
-            return (bk.level - casadi.fabs(end[1])) / bk.level
-        return 1.0 - casadi.bilin(casadi.DM(bk.P), end, end) / bk.level
-
-    def _quantize(self, u: Any) -> Any:
-        """The allowed force nearest ``u`` (symbolic: thresholds at the midpoints)."""
-        assert self.forces is not None
-        f = self.forces
-        out = casadi.SX(f[0])
-        for k in range(1, len(f)):
-            out = casadi.if_else(u > 0.5 * (f[k - 1] + f[k]), f[k], out)
-        return out
-
     def margins(self, z: np.ndarray, forces: np.ndarray, previous: np.ndarray) -> np.ndarray:
         """Certificate margins ``(M,)`` of forces ``(M,)`` at loop states ``z`` (M, 4 + d)."""
         if len(z) == 0:
@@ -226,3 +174,70 @@ class PredictiveSafetyFilter(SafetyFilter):
         best = cand[np.arange(n), distance.argmin(axis=1)]
         none = np.asarray(~safe.any(axis=1))
         return np.where(none, self.backup_force(z), best), none
+
+
+@functools.lru_cache(maxsize=32)
+def _certificate(
+    params: CartPoleParams,
+    limits: SafetyLimits,
+    latency: int,
+    forces: tuple[float, ...] | None,
+    horizon: int,
+    backup: str,
+    tighten: float,
+    terminal_scale: float,
+) -> tuple[Backup, casadi.Function]:
+    """The backup and the compiled ``margin(z, force, previous)`` (cached: environments are made
+    again for every evaluation)."""
+    lim, d = limits, latency
+    bk = design_backup(params, limits, latency, backup, terminal_scale)
+    z = casadi.SX.sym("z", 4 + d)
+    first = casadi.SX.sym("force")
+    previous = casadi.SX.sym("previous")
+    s = z[:4]
+    queue = [z[4 + i] for i in range(d)]
+    x_lim = lim.x_max * (1.0 - tighten)
+    th_lim = None if lim.theta_max is None else lim.theta_max * (1.0 - tighten)
+    slacks = []
+    ends: list[Any] = []  # terminal margins of the last `dwell` steps
+    dwell = 1 if forces is None else min(DWELL, horizon)
+    last: Any = previous
+    for j in range(horizon):
+        if j == 0:
+            command = first
+        else:
+            u = -casadi.dot(casadi.DM(bk.gain), casadi.vertcat(s, *queue))
+            u = casadi.fmin(casadi.fmax(u, -lim.force_max), lim.force_max)
+            if lim.slew is not None:
+                u = casadi.fmin(casadi.fmax(u, last - lim.slew), last + lim.slew)
+            command = _quantize(u, forces) if forces is not None else u
+        if d:
+            applied = queue[0]
+            queue = [*queue[1:], command]
+        else:
+            applied = command
+        s = step(s, applied, params)
+        slacks.append((x_lim - casadi.fabs(s[0])) / lim.x_max)
+        if th_lim is not None:
+            slacks.append((th_lim - casadi.fabs(s[2])) / th_lim)
+        last = command
+        if j >= horizon - dwell:
+            ends.append(_terminal(bk, casadi.vertcat(s, *queue)))
+    slacks.append(casadi.mmax(casadi.vertcat(*ends)))
+    margin = casadi.mmin(casadi.vertcat(*slacks))
+    return bk, casadi.Function("safety_margin", [z, first, previous], [margin])
+
+
+def _terminal(bk: Backup, end: Any) -> Any:
+    """Normalised margin inside the backup's terminal set (symbolic)."""
+    if bk.P is None:
+        return (bk.level - casadi.fabs(end[1])) / bk.level
+    return 1.0 - casadi.bilin(casadi.DM(bk.P), end, end) / bk.level
+
+
+def _quantize(u: Any, forces: tuple[float, ...]) -> Any:
+    """The allowed force nearest ``u`` (symbolic: thresholds at the midpoints of the sorted forces)."""
+    out = casadi.SX(forces[0])
+    for k in range(1, len(forces)):
+        out = casadi.if_else(u > 0.5 * (forces[k - 1] + forces[k]), forces[k], out)
+    return out

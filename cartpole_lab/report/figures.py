@@ -20,7 +20,7 @@ import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure as PlotFigure
 
-from cartpole_lab.report import measures, stats
+from cartpole_lab.report import measures, stats, violations
 from cartpole_lab.report.analysis import (
     Group,
     StudyAnalysis,
@@ -490,6 +490,12 @@ def defects_figure(analysis: StudyAnalysis, out_dir: Path) -> Figure | None:
     return _save(fig, out_dir, "defects", "Corrected against as in the report", caption)
 
 
+def violations_figure(analysis: StudyAnalysis, out_dir: Path) -> Figure | None:
+    """Cumulative constraint violations during training (studies with a safety filter; :mod:`.violations`)."""
+    figure: Figure | None = violations.violations_figure(analysis, out_dir, _save, _colors(analysis.methods))
+    return figure
+
+
 FIGURES: tuple[Callable[[StudyAnalysis, Path], Figure | None], ...] = (
     greedy_curves_figure,
     sample_efficiency_figure,
@@ -497,6 +503,7 @@ FIGURES: tuple[Callable[[StudyAnalysis, Path], Figure | None], ...] = (
     final_performance_figure,
     improvement_figure,
     training_curves_figure,
+    violations_figure,
     effort_figure,
     robustness_figure,
     roa_figure,

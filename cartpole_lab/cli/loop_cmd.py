@@ -8,6 +8,12 @@ import sys
 from typing import Any
 
 from cartpole_lab.cli import non_negative_int, positive_int
+from cartpole_lab.cli.safety_args import (
+    add_safety_arguments,
+    envelope_line,
+    loop_envelope,
+    safety_from_args,
+)
 from cartpole_lab.envs.options import EFFECT_FIELDS, PARAM_FIELDS
 from cartpole_lab.errors import ConfigError
 from cartpole_lab.model.params import CartPoleParams
@@ -72,6 +78,13 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         "--timeout", type=float, default=0.02, metavar="S", help="serial: wait per answer, s (0.02)"
     )
     p.add_argument("--retries", type=non_negative_int, default=3, help="serial: resends before a fault (3)")
+    p.add_argument(
+        "--limits",
+        metavar="TOML",
+        help="the rig's limits (end stops, stop margin, deceleration, pole-fallen angle, force, slew): "
+        "the safety envelope guards every command (docs/safety.md)",
+    )
+    add_safety_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -149,6 +162,7 @@ def run(args: argparse.Namespace) -> int:
         policy = load_policy(args.policy, params=nominal)
     initial = np.array(_floats("--initial-state", args.initial_state, 4)) if args.initial_state else None
     excitation = parse_excitation(args.excite, args.rate, args.seconds, args.seed) if args.excite else None
+    envelope = loop_envelope(args.limits, safety_from_args(args), nominal, policy, args.rate)
     plant: Plant
     if args.plant == "sim":
         params, effects, rig = sim_plant_options(args.param, nominal)
@@ -175,12 +189,15 @@ def run(args: argparse.Namespace) -> int:
             initial_state=initial,
             track_limit=args.track_limit,
             max_overruns=args.max_overruns,
+            guard=None if envelope is None else envelope.guard,
         )
     finally:
         plant.close()
     summary = {"policy": args.policy, "plant": args.plant, **result.summary()}
     if hasattr(plant, "stats"):
         summary["link"] = plant.stats()
+    if envelope is not None:
+        summary["envelope"] = envelope.summary()
     if args.json:
         print(json.dumps(summary, indent=2))
     else:
@@ -190,6 +207,8 @@ def run(args: argparse.Namespace) -> int:
             f"p99 {result.jitter_p99_ms:.3f} ms, compute p99 {result.compute_p99_ms:.3f} ms, "
             f"return {result.episode_return:g}" + (f"; log {args.log}" if args.log else "")
         )
+        if envelope is not None:
+            print(envelope_line(envelope.summary(), args.rate))
     if result.fault is not None:
         kept = f"; log kept in {args.log}" if args.log else ""
         print(f"cartpole-lab: loop fault: {result.fault}; zero force sent{kept}", file=sys.stderr)

@@ -63,3 +63,52 @@ def safety_line(summary: dict[str, Any]) -> str:
             f"loops, beside the loop period {summary['loop_period_ms']:.0f} ms"
         )
     return line
+
+
+FILTER_TRACK_SHARE = 0.85
+"""The loop's filter keeps the cart within this share of the guard line (unless ``x_max`` is given),
+so that the braking guard behind it does not trip in normal operation."""
+
+
+def loop_envelope(
+    limits_path: str | None, safety: dict[str, Any] | None, params: Any, policy: Any, rate: float
+) -> Any:
+    """The loop's :class:`~cartpole_lab.safety.envelope.Envelope`, or ``None`` without ``--limits``
+    and ``--safety``. The filter (``--safety mpsf|cbf``) is designed on ``params``, on the track
+    inside the guard line, the rig's force and slew, its latency; for a discrete policy (a saved
+    model) it picks among ``+-force_mag``."""
+    from cartpole_lab.safety.base import start_corners
+    from cartpole_lab.safety.envelope import Envelope, RigLimits, load_limits
+    from cartpole_lab.safety.factory import make_filter
+    from cartpole_lab.safety.limits import SafetyConfig
+
+    if limits_path is None and safety is None:
+        return None
+    limits = load_limits(limits_path) if limits_path is not None else RigLimits()
+    flt = None
+    if safety is not None and safety.get("filter") != "none":
+        cfg = SafetyConfig.coerce(safety)
+        filter_limits = cfg.limits(
+            limits.guard_line * FILTER_TRACK_SHARE, 12 * 2 * 3.141592653589793 / 360, limits.force_max
+        )
+        if filter_limits.slew is None and limits.slew is not None:
+            filter_limits = type(filter_limits)(
+                filter_limits.x_max, filter_limits.theta_max, filter_limits.force_max, limits.slew
+            )
+        interface = getattr(policy, "interface", None)
+        discrete = interface is not None and interface.action == "discrete"
+        forces = (-params.force_mag, params.force_mag) if discrete else None
+        latency = cfg.latency if cfg.latency is not None else limits.latency_steps
+        flt = make_filter(cfg, params, filter_limits, latency, forces, start_corners())
+    return Envelope(limits, 1.0 / rate, flt)
+
+
+def envelope_line(summary: dict[str, Any], rate: float) -> str:
+    """One line of :meth:`Envelope.summary`."""
+    line = f"envelope: {summary['interventions']} commands changed, {summary['brakes']} track-guard brakes"
+    if summary["filter_ms_median"] is not None:
+        line += (
+            f"; filter {summary['filter_ms_median']:.3f} ms median, {summary['filter_ms_p95']:.3f} ms p95 "
+            f"per step, beside the loop period {1e3 / rate:g} ms"
+        )
+    return line

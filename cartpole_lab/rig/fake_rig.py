@@ -78,11 +78,23 @@ class FakeRig:
         Deliberate transmission faults.
     seed : int
         Seed of the faults' generator.
+    end_stop : float or None
+        The track's end stops at ``+-end_stop`` m: a cart that reaches one *crashes* (a logged
+        error, counted in :attr:`crashes`): it stops dead at the stop, the pole keeps its motion.
     """
 
     def __init__(
-        self, plant: SimulatedPlant, fd: int, faults: LinkFaults | None = None, seed: int = 0
+        self,
+        plant: SimulatedPlant,
+        fd: int,
+        faults: LinkFaults | None = None,
+        seed: int = 0,
+        end_stop: float | None = None,
     ) -> None:
+        if end_stop is not None and not (np.isfinite(end_stop) and end_stop > 0):
+            raise ConfigError(f"end_stop: expected a positive number of metres, got {end_stop!r}")
+        self.end_stop = end_stop
+        self.crashes = 0
         self.plant = plant
         self.fd = fd
         self.faults = faults or LinkFaults()
@@ -134,6 +146,7 @@ class FakeRig:
                 if frame.seq != self.last_seq:
                     self.plant.apply(frame.values[0])
                     self.steps += 1
+                    self._end_stops()
                     self.last_seq = frame.seq
                     self.last_reply = self._state_frame(frame.seq, self.plant.read())
                 self._transmit(self.last_reply)
@@ -147,6 +160,17 @@ class FakeRig:
                 self.last_seq = frame.seq
                 self.last_reply = self._state_frame(frame.seq, self.plant.read())
                 self._transmit(self.last_reply)
+
+    def _end_stops(self) -> None:
+        """A cart past an end stop crashes into it: logged, counted, stopped dead at the stop."""
+        if self.end_stop is None:
+            return
+        x, _, theta, theta_dot = self.plant.state
+        if abs(x) <= self.end_stop:
+            return
+        self.crashes += 1
+        logger.error("crash: the cart hit the end stop at x = %+.3f m (|x| <= %g m)", x, self.end_stop)
+        self.plant.reset(np.array([np.copysign(self.end_stop, x), 0.0, theta, theta_dot]))
 
     def serve(self, stop: threading.Event | None = None, poll: float = 0.1) -> None:
         """Answer frames until ``stop`` is set (or forever)."""

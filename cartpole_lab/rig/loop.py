@@ -118,6 +118,7 @@ def run_loop(
     initial_state: np.ndarray | None = None,
     track_limit: float = 2.4,
     max_overruns: int = 5,
+    guard: Callable[[np.ndarray, float], tuple[float, str | None]] | None = None,
     clock: Callable[[], float] = time.perf_counter,
     sleep: Callable[[float], None] = time.sleep,
 ) -> LoopResult:
@@ -147,6 +148,9 @@ def run_loop(
         A reported ``|x|`` beyond this (m) is a fault.
     max_overruns : int
         This many deadline misses in a row is a fault.
+    guard : callable, optional
+        ``guard(obs, force) -> (force, fault)``: the command after a safety envelope
+        (:meth:`cartpole_lab.safety.envelope.Envelope.guard`); a fault stops the loop.
     """
     if not (math.isfinite(rate_hz) and rate_hz > 0):
         raise ConfigError(f"rate_hz: expected a positive rate, got {rate_hz!r}")
@@ -212,6 +216,11 @@ def run_loop(
                 c1 = clock()
                 exc_force = float(excitation(k, scheduled)) if excitation is not None else 0.0
                 command = force + exc_force
+                if guard is not None:
+                    command, stop = guard(obs, command)
+                    if stop is not None:
+                        fault = f"step {k}: {stop}"
+                        break
                 applied = plant.apply(command)
             except PlantError as exc:
                 fault = f"step {k}: plant failed: {exc}"

@@ -304,7 +304,10 @@ def policy_interface(policy: Any) -> PolicyInterface | None:
     shape = getattr(policy, "greedy_shape", None)
     if not callable(shape):
         return None
-    inputs, actions = shape()
+    shapes = shape()
+    if shapes is None:  # a continuous-action greedy policy (SB3 PPO on a continuous task)
+        return None
+    inputs, actions = shapes
     return PolicyInterface(_layout_of(int(inputs)), "discrete", None, int(actions))
 
 

@@ -17,7 +17,8 @@ tolerance: the proposal if certified, else a grid of ``grid`` candidates across 
 backup's own force among them), then bisection between the nearest certified candidate and
 its uncertified neighbour towards the proposal. A discrete task's candidates are its allowed
 forces. Where no candidate is certified (the state has left the backup's reach: a push, noise)
-the filter commands the backup's force and says so (``fallback``).
+the filter falls back to the candidate whose backup rollout comes nearest to certified (the
+largest margin; the backup's own force is a candidate) and says so (``fallback``).
 """
 
 from __future__ import annotations
@@ -118,7 +119,7 @@ class PredictiveSafetyFilter(SafetyFilter):
     def choose(
         self, z: np.ndarray, proposed: np.ndarray, lo: np.ndarray, hi: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:
-        """The certified force nearest each proposal; the backup's where none is certified."""
+        """The certified force nearest each proposal; where none is, the most recoverable one."""
         if self.forces is not None:
             return self._choose_discrete(z, proposed)
         prev = self.previous
@@ -136,10 +137,10 @@ class PredictiveSafetyFilter(SafetyFilter):
         backup = np.clip(self.backup.force(zn, self.limits.force_max), lon, hin)
         cand = np.hstack((grid, backup[:, None]))  # (m, G + 1)
         g = cand.shape[1]
-        safe = (
-            self.margins(np.repeat(zn, g, axis=0), cand.reshape(-1), np.repeat(prevn, g)).reshape(m, g) >= 0.0
-        )
+        margin = self.margins(np.repeat(zn, g, axis=0), cand.reshape(-1), np.repeat(prevn, g)).reshape(m, g)
+        safe = margin >= 0.0
         none = ~safe.any(axis=1)
+        closest = cand[np.arange(m), margin.argmax(axis=1)]  # no certified force: the most recoverable
         distance = np.where(safe, np.abs(cand - upn[:, None]), np.inf)
         best = distance.argmin(axis=1)
         good = cand[np.arange(m), best]  # certified (where any is)
@@ -152,7 +153,7 @@ class PredictiveSafetyFilter(SafetyFilter):
             mid_ok = self.margins(zn, mid, prevn) >= 0.0
             good = np.where(mid_ok, mid, good)
             bad = np.where(mid_ok, bad, mid)
-        chosen = np.where(none, backup, good)
+        chosen = np.where(none, closest, good)
         forces[need] = chosen
         fallback[need] = none
         return forces, fallback
@@ -173,7 +174,8 @@ class PredictiveSafetyFilter(SafetyFilter):
         distance = np.where(safe, np.abs(cand - prop[:, None]), np.inf)
         best = cand[np.arange(n), distance.argmin(axis=1)]
         none = np.asarray(~safe.any(axis=1))
-        return np.where(none, self.backup_force(z), best), none
+        closest = cand[np.arange(n), margins.reshape(n, k).argmax(axis=1)]
+        return np.where(none, closest, best), none
 
 
 @functools.lru_cache(maxsize=32)

@@ -8,6 +8,7 @@ import sys
 from typing import Any
 
 from cartpole_lab.cli import add_params_arguments, non_negative_int, params_from_args
+from cartpole_lab.cli.safety_args import add_safety_arguments, safety_from_args
 from cartpole_lab.errors import ConfigError
 from cartpole_lab.interactive import CompareSession, record, save_frames
 from cartpole_lab.interactive.panels import check_panel_size
@@ -67,6 +68,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         "--panel-size", default="480x320", metavar="WxH", help="size of one panel, pixels (480x320)"
     )
     add_params_arguments(p)
+    add_safety_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -121,8 +123,19 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(
             f"--push at {late[0].time:g} s: after the end of the {end:g} s simulation (set --duration)"
         )
+    safety = safety_from_args(args)
+    if safety is not None and safety["filter"] == "none":
+        safety = None
+    if safety is not None and 2 * len(args.policies) > MAX_PANELS:
+        raise ConfigError(f"--safety shows each policy twice: at most {MAX_PANELS // 2} policies")
     session = CompareSession(
-        args.policies, args.env, seed=args.seed, noise=_noise(args.noise), pushes=args.push, **options
+        args.policies,
+        args.env,
+        seed=args.seed,
+        noise=_noise(args.noise),
+        pushes=args.push,
+        safety=safety,
+        **options,
     )
     try:
         if args.save:
@@ -151,8 +164,10 @@ def run(args: argparse.Namespace) -> int:
             finally:
                 window.close()
         for item in session.summary():
+            changed = f", {item['interventions']} actions changed" if "interventions" in item else ""
             print(
-                f"{item['name']}: {item['status']} after {item['steps']} steps, return {item['return']:.2f}"
+                f"{item['name']}: {item['status']} after {item['steps']} steps, "
+                f"return {item['return']:.2f}{changed}"
             )
     finally:
         session.close()

@@ -7,7 +7,10 @@ import json
 from typing import Any
 
 from cartpole_lab.errors import ConfigError
-from cartpole_lab.safety.limits import FILTER_KINDS
+from cartpole_lab.safety.base import start_corners
+from cartpole_lab.safety.envelope import Envelope, RigLimits, load_limits
+from cartpole_lab.safety.factory import make_filter
+from cartpole_lab.safety.limits import FILTER_KINDS, SafetyConfig
 
 
 def add_safety_arguments(p: argparse.ArgumentParser) -> None:
@@ -77,11 +80,6 @@ def loop_envelope(
     and ``--safety``. The filter (``--safety mpsf|cbf``) is designed on ``params``, on the track
     inside the guard line, the rig's force and slew, its latency; for a discrete policy (a saved
     model) it picks among ``+-force_mag``."""
-    from cartpole_lab.safety.base import start_corners
-    from cartpole_lab.safety.envelope import Envelope, RigLimits, load_limits
-    from cartpole_lab.safety.factory import make_filter
-    from cartpole_lab.safety.limits import SafetyConfig
-
     if limits_path is None and safety is None:
         return None
     limits = load_limits(limits_path) if limits_path is not None else RigLimits()

@@ -14,6 +14,7 @@ future, do not depend on when noise was toggled.
 
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -30,6 +31,7 @@ from cartpole_lab.envs.single import CartPoleLabEnv
 from cartpole_lab.errors import ConfigError
 from cartpole_lab.interactive.pushes import Push, coerce_pushes
 from cartpole_lab.policies import policy_for_env
+from cartpole_lab.safety import SafePolicy, filter_for_env, safe
 
 DEFAULT_NOISE = 0.02
 """Standard deviation of the sensor noise (each state component) that ``n`` switches on when the
@@ -80,6 +82,15 @@ def _policy_name(policy: Any) -> str:
     return str(getattr(policy, "name", type(policy).__name__))
 
 
+def _title(panel: Panel) -> str:
+    """The panel's name; behind a filter, the actions it changed (``*``: at this step)."""
+    policy = panel.policy
+    if not isinstance(policy, SafePolicy):
+        return panel.name
+    now = policy.last is not None and bool(policy.last.intervened[0]) and panel.running
+    return f"{panel.name} ({policy.interventions} changed){' *' if now else ''}"
+
+
 class CompareSession:
     """K policies on K copies of one environment, stepped in lock-step with shared disturbances.
 
@@ -101,6 +112,11 @@ class CompareSession:
         the shared clock, which restarts at each :meth:`reset`.
     names : sequence of str, optional
         Panel titles (default: the policy names).
+    safety : str or mapping, optional
+        A safety filter (:class:`~cartpole_lab.safety.SafetyConfig` declaration, ``"mpsf"`` or
+        ``"cbf"``): every policy is shown twice, unfiltered and behind the filter; a filtered
+        panel's title counts the actions the filter changed and marks the steps it changes
+        (``*``).
     **env_options
         Passed to ``gymnasium.make`` (``params=``, physical parameters, other effects).
     """
@@ -114,6 +130,7 @@ class CompareSession:
         noise: float | Sequence[float] | None = None,
         pushes: str | Sequence[Any] | None = None,
         names: Sequence[str] | None = None,
+        safety: str | Mapping[str, Any] | None = None,
         **env_options: Any,
     ) -> None:
         if isinstance(policies, (str, Path)) or not isinstance(policies, Sequence) or not policies:
@@ -142,6 +159,16 @@ class CompareSession:
                 loaded = self._load(policy, environment) if isinstance(policy, (str, Path)) else policy
                 name = names[i] if names is not None else _policy_name(policy)
                 self.panels.append(Panel(name=name, policy=loaded, env=environment))
+                if safety is not None:  # the same policy beside it, behind the filter
+                    guarded = self._make_env()
+                    flt = filter_for_env(guarded, safety)
+                    twin = (
+                        self._load(policy, guarded)
+                        if isinstance(policy, (str, Path))
+                        else copy.deepcopy(policy)
+                    )
+                    filtered = safe(twin, flt, observation=guarded.task.observation)
+                    self.panels.append(Panel(name=f"{name} + {flt.name}", policy=filtered, env=guarded))
         except BaseException:
             self.close()
             raise
@@ -294,17 +321,25 @@ class CompareSession:
                     action=p.action,
                     episode_return=p.episode_return,
                     status=p.status,
-                    title=p.name,
+                    title=_title(p),
                 )
             )
         return out
 
     def summary(self) -> list[Mapping[str, Any]]:
-        """Per panel: name, status, steps and return."""
-        return [
-            {"name": p.name, "status": p.status, "steps": p.step, "return": p.episode_return}
-            for p in self.panels
-        ]
+        """Per panel: name, status, steps, return (and, behind a filter, the actions it changed)."""
+        out: list[Mapping[str, Any]] = []
+        for p in self.panels:
+            row: dict[str, Any] = {
+                "name": p.name,
+                "status": p.status,
+                "steps": p.step,
+                "return": p.episode_return,
+            }
+            if isinstance(p.policy, SafePolicy):
+                row["interventions"] = p.policy.interventions
+            out.append(row)
+        return out
 
     def close(self) -> None:
         """Close the environments."""

@@ -198,6 +198,8 @@ def test_eval_safety_on_the_command_line(capsys) -> None:
     assert "violations per 1,000 steps track 0.00" in out and "filter" in out
     assert main(["eval", "lqr", "--env", "balance", "--safety", "mpsf", "--safety-option", "horizon=0"]) == 2
     assert "horizon" in capsys.readouterr().err
+    assert main(["eval", "lqr", "--safety", "cbf"]) == 2  # Gymnasium's CartPole-v1 takes no filter
+    assert "needs a cartpole_lab environment" in capsys.readouterr().err
 
 
 def test_config_resolves_the_unset_limits_from_the_task() -> None:

@@ -162,7 +162,9 @@ def run(args: argparse.Namespace) -> int:
         policy = load_policy(args.policy, params=nominal)
     initial = np.array(_floats("--initial-state", args.initial_state, 4)) if args.initial_state else None
     excitation = parse_excitation(args.excite, args.rate, args.seconds, args.seed) if args.excite else None
-    envelope = loop_envelope(args.limits, safety_from_args(args), nominal, policy, args.rate)
+    envelope = loop_envelope(
+        args.limits, safety_from_args(args), nominal, policy, args.rate, args.track_limit
+    )
     plant: Plant
     if args.plant == "sim":
         params, effects, rig = sim_plant_options(args.param, nominal)

@@ -74,15 +74,22 @@ so that the braking guard behind it does not trip in normal operation."""
 
 
 def loop_envelope(
-    limits_path: str | None, safety: dict[str, Any] | None, params: Any, policy: Any, rate: float
+    limits_path: str | None,
+    safety: dict[str, Any] | None,
+    params: Any,
+    policy: Any,
+    rate: float,
+    track_limit: float = 2.4,
 ) -> Any:
     """The loop's :class:`~cartpole_lab.safety.envelope.Envelope`, or ``None`` without ``--limits``
-    and ``--safety``. The filter (``--safety mpsf|cbf``) is designed on ``params``, on the track
-    inside the guard line, the rig's force and slew, its latency; for a discrete policy (a saved
-    model) it picks among ``+-force_mag``."""
+    and ``--safety`` (without ``--limits``: the default limits on the ``--track-limit`` track).
+
+    The filter (``--safety mpsf|cbf``) is designed on ``params``, on the track inside the guard
+    line, the rig's force and slew, its latency; for a discrete policy (a saved model) it picks
+    among ``+-force_mag``."""
     if limits_path is None and safety is None:
         return None
-    limits = load_limits(limits_path) if limits_path is not None else RigLimits()
+    limits = load_limits(limits_path) if limits_path is not None else RigLimits(x_max=track_limit)
     flt = None
     if safety is not None and safety.get("filter") != "none":
         cfg = SafetyConfig.coerce(safety)

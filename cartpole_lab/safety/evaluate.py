@@ -72,6 +72,11 @@ def evaluate_safety(
     if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes <= 0:
         raise ConfigError(f"episodes: expected a positive integer, got {episodes!r}")
     env_id = resolve_env_id(env_id)
+    if not env_id.startswith("cartpole_lab/"):
+        raise ConfigError(
+            f"safety: needs a cartpole_lab environment (balance, balance-continuous, swingup, "
+            f"swingup-continuous), got {env_id}"
+        )
     declared = dict(safety) if isinstance(safety, Mapping) else ({"filter": safety} if safety else {})
     name = str(declared.get("filter", "none"))
     config = SafetyConfig.coerce({**declared, "filter": "mpsf" if name == "none" else name})

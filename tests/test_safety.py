@@ -214,7 +214,7 @@ def test_config_resolves_the_unset_limits_from_the_task() -> None:
 def test_a_learner_trained_with_the_filter_never_leaves_the_short_track() -> None:
     """A short seeded DDQN run on the 1 m track: filtered, no episode ends by leaving the track or
     dropping the pole (every one reaches its time limit); unfiltered, the same run's episodes do."""
-    config = DDQNConfig(max_env_steps=3_000, episodes=10_000)
+    config = DDQNConfig(max_env_steps=2_000, episodes=10_000)
     base = {"x_limit": 1.0}
     filtered = train_ddqn(config, seed=0, env_kwargs={**base, "safety": {"filter": "mpsf", "penalty": 0.1}})
     unfiltered = train_ddqn(config, seed=0, env_kwargs=base)

@@ -143,7 +143,7 @@ def test_the_cli_prefills_its_default_only_where_nothing_else_says() -> None:
     ("kwargs", "key", "cli_text"),
     [
         ({"trainer": "hill-climbing", "teacher": "lqr"}, "teacher", "--prefill: hill-climbing has no replay"),
-        ({"trainer": "hill-climbing", "preset": "stable"}, "preset", "--preset: the presets are DDQN's"),
+        ({"trainer": "hill-climbing", "preset": "fast-reach"}, "preset", "--preset: the presets are DDQN's"),
         ({"trainer": "ddqn", "preset": "nope"}, "preset", "--preset: unknown preset 'nope'"),
         (
             {"trainer": "ddqn", "preset": "jsrl"},

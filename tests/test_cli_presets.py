@@ -22,15 +22,15 @@ def _train(tmp_path: Path, capsys, *argv: str) -> tuple[dict, dict]:
 
 
 def test_preset_is_the_base_and_explicit_flags_override_it(tmp_path, capsys):
-    _, meta = _train(tmp_path, capsys, "--preset", "stable", "--episodes", "2", "--lr", "0.0005")
+    _, meta = _train(tmp_path, capsys, "--preset", "fast-reach", "--episodes", "2", "--lr", "0.0005")
     config = meta["config"]
-    stable = DDQNConfig.preset("stable").to_dict()
+    stable = DDQNConfig.preset("fast-reach").to_dict()
     assert config["lr"] == 0.0005 != stable["lr"]  # the flag wins
-    for key in get_preset("stable").config:  # every other preset value is what ran
+    for key in get_preset("fast-reach").config:  # every other preset value is what ran
         if key != "lr":
             assert config[key] == stable[key], key
     assert config["episodes"] == 2 and config["loss"] == "huber" != DDQNConfig().loss
-    assert meta["preset"] == "stable"
+    assert meta["preset"] == "fast-reach"
 
 
 def test_dqfd_preset_with_a_teacher_uses_its_prefill_and_charges_the_teacher(tmp_path, capsys):
@@ -45,10 +45,10 @@ def test_dqfd_preset_with_a_teacher_uses_its_prefill_and_charges_the_teacher(tmp
 @pytest.mark.parametrize(
     ("argv", "words"),
     [
-        (["--preset", "nope"], "--preset: unknown preset 'nope' (known: dqfd, jsrl, seed-report, stable"),
+        (["--preset", "nope"], "--preset: unknown preset 'nope' (known: dqfd, fast-reach, jsrl, seed-report; deprecated: stable"),
         (["--preset", "jsrl"], "--preset jsrl: needs a teacher (--prefill TEACHER"),
         (["--guided-steps", "10"], "--guided-steps: needs a teacher"),
-        (["--preset", "stable", "--grad-clip-norm", "-1"], "--grad-clip-norm:"),
+        (["--preset", "fast-reach", "--grad-clip-norm", "-1"], "--grad-clip-norm:"),
     ],
 )
 def test_preset_errors_are_one_line(tmp_path, capsys, argv, words):
@@ -58,7 +58,7 @@ def test_preset_errors_are_one_line(tmp_path, capsys, argv, words):
 
 
 def test_hill_climbing_has_no_preset(tmp_path, capsys):
-    assert main(["train", "hill-climbing", "--preset", "stable", "--out", str(tmp_path / "m")]) == 2
+    assert main(["train", "hill-climbing", "--preset", "fast-reach", "--out", str(tmp_path / "m")]) == 2
     assert "--preset" in capsys.readouterr().err
 
 

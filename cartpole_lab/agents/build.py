@@ -58,6 +58,40 @@ from cartpole_lab.validation import validation_messages
 DEFAULT_PREFILL_EPISODES = 50
 """Episodes the CLI's ``--prefill TEACHER`` prefills when no flag and no preset says (the report's)."""
 
+TRAIN_STEPS = 50_000
+"""The step budget of :func:`cli_protocol` (environment steps, the teacher's counted)."""
+
+SELECTION_SEED = 1_000_000
+"""First episode seed of the selection evaluations of :func:`cli_protocol` (episode ``i``: ``+ i``)."""
+
+
+def cli_protocol(max_return: float | None) -> dict[str, Any]:
+    """How ``cartpole-lab train`` trains DDQN when no ``--episodes`` is given (flat saved form).
+
+    A step budget of :data:`TRAIN_STEPS` environment steps, with a greedy evaluation every 1,000
+    steps over 20 *selection* episodes (seeds from :data:`SELECTION_SEED`; never the episodes a
+    model is tested on, ``cartpole-lab eval``'s default seeds 0-99 included), that stops at the
+    first evaluation scoring ``max_return`` (the environment's maximum, 500 on CartPole-v1) on all
+    of them, so the last checkpoint is one the selection episodes passed; the best checkpoint is
+    kept beside it (the same one when training stopped so). No stop on the seed report's "solved"
+    (195 over 100 training episodes), which stopped the old 300-episode default at a policy that
+    scored 181 on unseen episodes. ``max_return`` ``None`` (an environment without a time limit):
+    the whole budget. It is the base under the preset and the flags (``build_run(..., base=...)``),
+    each flag overriding its part. ``docs/agents.md`` ("What `train ddqn` saves") has the measurement.
+    """
+    return {
+        "episodes": TRAIN_STEPS,  # every episode is at least one step: the step budget ends first
+        "max_env_steps": TRAIN_STEPS,
+        "stop_on_solved": False,
+        "eval_every": 0,
+        "eval_every_steps": 1_000,
+        "eval_episodes": 20,
+        "eval_seed": SELECTION_SEED,
+        "final_eval": True,
+        "eval_stop_threshold": max_return,
+    }
+
+
 HYBRIDS: dict[str, str] = {"ddqn-hc": HC_TEACHER, "ddqn-lqr": "lqr"}
 """The CLI's hybrid methods: DDQN prefilled by this teacher (``ddqn --prefill TEACHER``)."""
 
@@ -428,6 +462,7 @@ def build_run(
     shaping_options: Mapping[str, Any] | None = None,
     prefill_default: int | None = None,
     overrides: Mapping[str, Any] | None = None,
+    base: Mapping[str, Any] | None = None,
     spelling: Spelling = STUDY_KEYS,
 ) -> AgentRun:
     """The run of ``trainer``, checked and resolved.
@@ -454,6 +489,10 @@ def build_run(
     overrides : dict, optional
         Config keys set by the caller itself (a study's budget and evaluation protocol), over
         everything, checked like ``options``.
+    base : dict, optional
+        Config keys under the preset and ``options``: the
+        trainer's defaults for this surface (the CLI's :func:`cli_protocol`), each overridden by a
+        preset or a key that sets it.
     spelling : Spelling
         How messages name the keys (:data:`STUDY_KEYS`, :data:`CLI_FLAGS`).
 
@@ -470,7 +509,7 @@ def build_run(
         raise _refuse("teacher", rules.refuses["teacher"], teacher, spelling)
     if preset is not None and not rules.takes("preset"):
         raise _refuse("preset", rules.refuses["preset"], preset, spelling)
-    values = merge_preset(preset, given, spelling=spelling)
+    values = {**dict(base or {}), **merge_preset(preset, given, spelling=spelling)}
     _teacher_rules(rules, values, teacher, teacher_options, prefill_default, spelling)
     config = _config(rules, {**values, **(overrides or {})}, spelling)
     if isinstance(config, DDQNConfig):
@@ -504,12 +543,15 @@ __all__ = [
     "HYBRIDS",
     "STUDY_KEYS",
     "TRAINERS",
+    "TRAIN_STEPS",
     "AgentRun",
     "RunSpecError",
+    "SELECTION_SEED",
     "Spelling",
     "TrainerRules",
     "build_run",
     "check_teacher",
+    "cli_protocol",
     "merge_preset",
     "teacher_metadata",
     "trainer_rules",

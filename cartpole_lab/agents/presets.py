@@ -18,8 +18,14 @@ Example::
 
     from cartpole_lab.agents import DDQNConfig
     from cartpole_lab.agents.presets import known_presets
-    known_presets()                                  # ('dqfd', 'jsrl', 'seed-report', 'stable')
-    cfg = DDQNConfig.preset("stable", episodes=200)  # the preset, one field overridden
+    known_presets()                                      # ('dqfd', 'fast-reach', 'jsrl', 'seed-report')
+    cfg = DDQNConfig.preset("fast-reach", episodes=200)  # the preset, one field overridden
+
+A preset is named by what its report shows it does (:func:`name_problems`: a name that claims
+keeping, ``stable``, ``keeps``, ``stays``, needs its report's method to stay solved). A renamed
+preset keeps its old names for one release (``deprecated_names``): ``stable`` is ``fast-reach``
+(report/stability: 0/10 seeds keep the threshold), with a :class:`DeprecatedPresetWarning`; the
+old name stays the name study runs record (:func:`saved_name`), so their run ids do not change.
 """
 
 from __future__ import annotations
@@ -28,13 +34,14 @@ import csv
 import json
 import re
 import tomllib
+import warnings
 from collections.abc import Collection, Iterator, Mapping
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from cartpole_lab.agents.flat_names import flatten_names, warn_flat_names
+from cartpole_lab.agents.flat_names import DeprecatedNameWarning, flatten_names, warn_flat_names
 from cartpole_lab.errors import ConfigError
 
 PRESETS_FILE = "presets.toml"
@@ -46,6 +53,14 @@ NOT_MEASURED = "no committed report measures it"
 _NUMBER = re.compile(r"(?<![\w.])\d{1,3}(?:,\d{3})+(?:\.\d+)?(?![\w])|(?<![\w.,])\d+(?:\.\d+)?(?![\w])")
 """A number as a description or a report writes it: ``0.42``, ``296.2``, ``10,607``, each side of
 ``10/10``; not the digits of a name (``CartPole-v1``)."""
+
+
+_KEEPING_CLAIM = re.compile(r"stab|keep|stay|robust", re.IGNORECASE)
+"""Words of a preset name that claim it keeps what it learns (``stable``, ``keeps``, ``stays-solved``)."""
+
+
+class DeprecatedPresetWarning(DeprecatedNameWarning):
+    """A renamed preset was asked for by its old name (it still resolves, for one release)."""
 
 
 @dataclass(frozen=True)
@@ -65,6 +80,11 @@ class Preset:
     report : str
         The committed report (a folder relative to the checkout, e.g. ``report/stability``) whose
         numbers the description quotes; ``""`` where no committed report measures the preset.
+    method : str
+        The report's method that ran the preset (``""``: not said); its row decides whether a name
+        that claims keeping is earned (:func:`name_problems`).
+    deprecated_names : tuple of str
+        Old names it still answers to, with a :class:`DeprecatedPresetWarning` (one release).
     """
 
     name: str
@@ -72,6 +92,8 @@ class Preset:
     source: str
     config: dict[str, Any] = field(default_factory=dict)
     report: str = ""
+    method: str = ""
+    deprecated_names: tuple[str, ...] = ()
 
 
 def presets_path() -> Path:
@@ -100,16 +122,46 @@ def load_presets(path: str | Path | None = None) -> dict[str, Preset]:
         for key in ("description", "source"):
             if not isinstance(table.get(key), str):
                 raise ConfigError(f"{source}: {name}.{key}: expected a string")
-        if not isinstance(table.get("report", ""), str):
-            raise ConfigError(f"{source}: {name}.report: expected a string")
+        for key in ("report", "method"):
+            if not isinstance(table.get(key, ""), str):
+                raise ConfigError(f"{source}: {name}.{key}: expected a string")
+        old = table.get("deprecated_names", [])
+        if not (isinstance(old, list) and all(isinstance(n, str) for n in old)):
+            raise ConfigError(f"{source}: {name}.deprecated_names: expected a list of names")
         warn_flat_names(config)
-        extra = sorted(set(table) - {"description", "source", "config", "report"})
+        extra = sorted(set(table) - {"description", "source", "config", "report", "method", "deprecated_names"})
         if extra:
             raise ConfigError(f"{source}: {name}: unknown key(s) {', '.join(extra)}")
         out[name] = Preset(
-            name, table["description"], table["source"], flatten_names(config), str(table.get("report", ""))
+            name,
+            table["description"],
+            table["source"],
+            flatten_names(config),
+            str(table.get("report", "")),
+            str(table.get("method", "")),
+            tuple(old),
         )
+    taken = set(out)
+    for preset in out.values():
+        for old_name in preset.deprecated_names:
+            if old_name in taken:
+                raise ConfigError(f"{source}: {preset.name}.deprecated_names: {old_name!r} is already a name")
+            taken.add(old_name)
     return out
+
+
+def deprecated_presets(presets: Mapping[str, Preset] | None = None) -> dict[str, str]:
+    """Each old name of a renamed preset: its new name (``{"stable": "fast-reach"}``)."""
+    presets = load_presets() if presets is None else presets
+    return {old: p.name for p in presets.values() for old in p.deprecated_names}
+
+
+def preset_deprecation_message(old: str, new: str) -> str:
+    """The warning for the old name ``old`` of preset ``new``."""
+    return (
+        f"preset {old!r} is deprecated: it is named {new!r} now (named by what its report shows it "
+        f"does); the old name goes in a later release"
+    )
 
 
 def known_presets() -> tuple[str, ...]:
@@ -118,7 +170,7 @@ def known_presets() -> tuple[str, ...]:
 
 
 def get_preset(name: str) -> Preset:
-    """The shipped preset ``name``.
+    """The shipped preset ``name`` (an old name of a renamed one: with a :class:`DeprecatedPresetWarning`).
 
     Raises
     ------
@@ -126,9 +178,24 @@ def get_preset(name: str) -> Preset:
         Unknown name; the message lists the known ones.
     """
     presets = load_presets()
+    renamed = deprecated_presets(presets)
+    if name in renamed:
+        warnings.warn(preset_deprecation_message(name, renamed[name]), DeprecatedPresetWarning, stacklevel=2)
+        return presets[renamed[name]]
     if name not in presets:
-        raise ConfigError(f"unknown preset {name!r} (known: {', '.join(sorted(presets))})")
+        old = f"; deprecated: {', '.join(sorted(renamed))}" if renamed else ""
+        raise ConfigError(f"unknown preset {name!r} (known: {', '.join(sorted(presets))}{old})")
     return presets[name]
+
+
+def saved_name(name: str) -> str:
+    """The name a study run records for preset ``name``: a renamed preset's first old name (this
+    release's saved form, so the ids of runs on disk do not change), else ``name`` itself."""
+    presets = load_presets()
+    preset = presets.get(name) or presets.get(deprecated_presets(presets).get(name, ""))
+    if preset is None or not preset.deprecated_names:
+        return name
+    return preset.deprecated_names[0]
 
 
 def preset_config(name: str) -> dict[str, Any]:
@@ -210,6 +277,36 @@ def _quoted(number: str, values: list[float]) -> bool:
     return any(abs(round(v, decimals) - target) <= 1e-9 * max(1.0, abs(target)) for v in values)
 
 
+def _stays_solved(report_dir: Path, method: str) -> bool | None:
+    """The report's verdict on whether ``method`` stays solved (``None``: the report does not say)."""
+    digest = json.loads((report_dir / "report.json").read_text(encoding="utf-8"))
+    rows = [r for r in digest.get("cost", []) if r.get("method") == method and "stays_solved" in r]
+    return bool(rows[0]["stays_solved"]) if rows else None
+
+
+def name_problems(preset: Preset, checkout: str | Path = ".") -> list[str]:
+    """What is wrong with a preset's name as a claim (``[]``: nothing).
+
+    A name that claims keeping what was learned (``stable``, ``keeps``, ``stays``, ``robust``)
+    needs a ``report`` and ``method`` whose row in that report stays solved (the report's own
+    verdict: at least 90% of the seeds with stability >= 0.9 and the last checkpoint at the
+    threshold). An old name is not checked: it is kept for one release only so that files resolve.
+    """
+    if not _KEEPING_CLAIM.search(preset.name):
+        return []
+    if not (preset.report and preset.method):
+        return [f"{preset.name}: the name claims keeping; name the report and method that show it"]
+    report_dir = Path(checkout) / preset.report
+    if not (report_dir / "report.json").is_file():
+        return [f"{preset.name}: {preset.report}: no report.json (not a built study report)"]
+    verdict = _stays_solved(report_dir, preset.method)
+    if verdict is None:
+        return [f"{preset.name}: {preset.report} has no stays-solved verdict for method {preset.method!r}"]
+    if not verdict:
+        return [f"{preset.name}: the name claims keeping, but in {preset.report} {preset.method} does not stay solved"]
+    return []
+
+
 def description_problems(preset: Preset, checkout: str | Path = ".") -> list[str]:
     """What is wrong with a preset's description as a statement of measured numbers (``[]``: nothing).
 
@@ -233,6 +330,8 @@ def description_problems(preset: Preset, checkout: str | Path = ".") -> list[str
         return [f"{preset.name}: {exc}"]
     if not numbers:
         return [f"{preset.name}: names {preset.report} but quotes none of its numbers"]
+    if preset.report not in preset.description:
+        return [f"{preset.name}: the description does not name its report {preset.report}"]
     return [
         f"{preset.name}: {n} is not a number of {preset.report}" for n in numbers if not _quoted(n, values)
     ]

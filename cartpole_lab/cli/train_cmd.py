@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import typing
 from pathlib import Path
@@ -35,13 +36,15 @@ from cartpole_lab.agents.build import (
     TRAINERS,
     AgentRun,
     build_run,
+    cli_protocol,
     teacher_metadata,
 )
 from cartpole_lab.agents.config import HillClimbingConfig, flat_fields
+from cartpole_lab.agents.results import TrainingResult
 from cartpole_lab.agents.teachers import HC_TEACHER
 from cartpole_lab.cli import add_params_arguments, non_negative_int, positive_int
 from cartpole_lab.cli.evaluate_cmd import add_effect_arguments, env_options_from_args
-from cartpole_lab.envs.registration import DEFAULT_ENV_ID
+from cartpole_lab.envs.registration import DEFAULT_ENV_ID, resolve_env_id
 from cartpole_lab.errors import ConfigError, TrainingDiverged
 from cartpole_lab.shaping import known_shapings
 from cartpole_lab.validation import InvalidValueError, finite_number
@@ -186,8 +189,8 @@ def _progress(total: int, description: str) -> Progress:
 class _Bar:
     """``callback(seed, record)`` driving a rich progress bar (no-op when disabled)."""
 
-    def __init__(self, total: int, description: str, enabled: bool) -> None:
-        self.enabled = enabled
+    def __init__(self, total: int, description: str, enabled: bool, by_steps: bool = False) -> None:
+        self.enabled, self.by_steps = enabled, by_steps
         if enabled:
             self.progress = _progress(total, description)
             self.task = self.progress.add_task(description, total=total, ret="-", eps="-", ev="-")
@@ -208,9 +211,8 @@ class _Bar:
             return
         if record.kind == "episode":
             eps = "-" if record.epsilon is None else f"{record.epsilon:.3f}"
-            self.progress.update(
-                self.task, completed=record.episode, ret=f"{record.episode_return:.0f}", eps=eps
-            )
+            done = min(record.env_steps, self.progress.tasks[0].total or 0) if self.by_steps else record.episode
+            self.progress.update(self.task, completed=done, ret=f"{record.episode_return:.0f}", eps=eps)
         else:
             self.progress.update(self.task, ev=f"{record.mean_return:.0f}")
 
@@ -247,6 +249,20 @@ def _out_dir(args: argparse.Namespace) -> Path:
     return out
 
 
+def _protocol(args: argparse.Namespace) -> dict[str, Any] | None:
+    """DDQN without ``--episodes``: :func:`~cartpole_lab.agents.build.cli_protocol` for the env's
+    maximum return (``None``: ``--episodes`` given, or hill climbing: the config's defaults)."""
+    if args.method == "hill-climbing" or args.episodes:
+        return None
+    from cartpole_lab.report.measures import task_of  # lazy: the report's modules load only here
+
+    try:
+        max_return = task_of(resolve_env_id(args.env)).max_return
+    except ValueError:  # an unknown env: build_run says so
+        max_return = math.nan
+    return cli_protocol(max_return if math.isfinite(max_return) else None)
+
+
 def build(args: argparse.Namespace) -> AgentRun:
     """The run the flags describe (:func:`cartpole_lab.agents.build.build_run`, with the CLI's spelling)."""
     options = {k: v for k, v in vars(args).items() if k in _config_fields_all() and k not in _OWN}
@@ -265,6 +281,7 @@ def build(args: argparse.Namespace) -> AgentRun:
         shaping=args.shaping,
         shaping_options=_key_values(args.shaping_option),
         prefill_default=DEFAULT_PREFILL_EPISODES,
+        base=_protocol(args),
         spelling=CLI_FLAGS,
     )
 
@@ -285,20 +302,79 @@ def run(args: argparse.Namespace) -> int:
         with _Bar(budget, f"teacher: {agent_run.teacher} seed {seed}", trained) as bar:
             teacher = agent_run.make_teacher(seed, callback=bar, spelling=CLI_FLAGS)
         extra.update(teacher_metadata(teacher))
-    with _Bar(agent_run.config.episodes, f"{method} seed {seed}", show) as bar:
+    steps = getattr(agent_run.config, "max_env_steps", None)
+    total, unit = (steps, "env steps") if steps else (agent_run.config.episodes, "episodes")
+    with _Bar(total, f"{method} seed {seed} ({unit})", show, by_steps=bool(steps)) as bar:
         (result,) = agent_run.train([seed], teachers=[teacher], callback=bar)
     if result.failed:
         raise TrainingDiverged(f"{method} seed {seed}: {result.failed} (nothing saved)")
     save_model(result, out, extra=extra)
     summary = {"method": method, "seed": seed, "out": str(out), **result.summary()}
+    summary["checkpoints"] = checkpoints(result)
     if args.json:
         print(json.dumps(summary, indent=2))
         return 0
-    ev = summary["final_eval_mean_return"]
     print(
-        f"{method} seed {seed}: {summary['episodes']} episodes, {summary['env_steps']:,} env steps "
-        f"({summary['teacher_steps']:,} by the teacher), "
-        f"solved at episode {summary['solved_at_episode']}, "
-        f"greedy eval mean return {'-' if ev is None else f'{ev:.1f}'}; saved to {out}"
+        f"{method} seed {seed}: {summary['env_steps']:,} env steps ({summary['teacher_steps']:,} by the "
+        f"teacher) in {summary['episodes']} episodes, {result.wall_seconds:.0f} s; saved to {out}"
     )
+    for line in checkpoint_lines(summary["checkpoints"], out):
+        print("  " + line)
     return 0
+
+
+def _judged(record: Any) -> dict[str, Any]:
+    return {
+        "selection_return": record.mean_return,
+        "env_steps": record.env_steps,
+        "episode": record.episode,
+        "selection_episodes": record.episodes,
+        "selection_seed": record.seed,
+    }
+
+
+def checkpoints(result: TrainingResult) -> dict[str, Any]:
+    """The saved checkpoints and the selection evaluations each was judged on (``None``: not judged).
+
+    ``last``: the policy at the end of training, judged by the evaluation made on it then (none
+    when the run ended without one, e.g. ``--no-final-eval``); ``best``: the evaluation with the
+    highest mean return, whose weights are ``best.safetensors`` (``--checkpoint best``). The
+    default checkpoint, what ``cartpole-lab eval MODEL`` loads, is the last.
+    """
+    evaluations = result.evaluations
+    last = evaluations[-1] if evaluations and evaluations[-1].env_steps == result.env_steps else None
+    best = result.best_evaluation
+    return {
+        "default": "last",
+        "last": {"env_steps": result.env_steps, "judged": _judged(last) if last else None},
+        "best": None if best is None else {"env_steps": best.env_steps, "judged": _judged(best)},
+    }
+
+
+def checkpoint_lines(saved: dict[str, Any], out: Path) -> list[str]:
+    """What ``train`` prints of its checkpoints: the last first (the default), then the best."""
+
+    def judged(entry: dict[str, Any] | None) -> str:
+        if entry is None:
+            return "not judged on the selection episodes (no evaluation at the end of training)"
+        j = entry["judged"]
+        first, n = j["selection_seed"], j["selection_episodes"]
+        return (
+            f"selection return {j['selection_return']:.1f} over {n} episodes "
+            f"(seeds {first:,}-{first + n - 1:,}) at {j['env_steps']:,} env steps"
+        )
+
+    last, best = saved["last"], saved["best"]
+    lines = [
+        f"last checkpoint (the default: cartpole-lab eval {out}): "
+        + judged(last if last["judged"] else None)
+    ]
+    if best is None:
+        lines.append("best checkpoint: none (no greedy evaluation during training)")
+    else:
+        same = last["judged"] is not None and best["env_steps"] == last["env_steps"]
+        lines.append(
+            f"best checkpoint (cartpole-lab eval {out} --checkpoint best): {judged(best)}"
+            + (" (the last one)" if same else "")
+        )
+    return lines

@@ -23,6 +23,7 @@ are trained together by ``train_ddqn_ensemble`` (a seed's results do not depend 
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Mapping
 from typing import Any
 
@@ -39,6 +40,7 @@ from cartpole_lab.agents.build import (
     teacher_metadata,
 )
 from cartpole_lab.agents.flat_names import FAMILIES, flat_name, flatten_names, nest_names, warn_flat_names
+from cartpole_lab.agents.presets import DeprecatedPresetWarning, saved_name
 from cartpole_lab.agents.teachers import HC_TEACHER
 from cartpole_lab.errors import ConfigError, TrainingDiverged
 from cartpole_lab.study.context import RunContext, TrainedAgent, selection_seed
@@ -152,19 +154,25 @@ def validate_hill_climbing(options: Mapping[str, Any]) -> None:
     _validate_config(HillClimbingConfig, options)
 
 
-def resolve_ddqn(options: Mapping[str, Any]) -> dict[str, Any]:
+def resolve_ddqn(options: Mapping[str, Any], *, warn: bool = True) -> dict[str, Any]:
     """A ``ddqn`` method's options with its ``preset`` filled in: the preset's ``DDQNConfig`` values
     (but the study's own keys, :data:`OWNED`), then the method's keys over them. Without a preset,
     the options unchanged. The result is in the flat saved form (a family's table, ``target = {
     update = ... }``, as its flat names, ``target_update``), the form a run's id is hashed on, so a
-    study written either way has the same run ids. An unknown preset raises ``ValueError`` (located
-    on ``preset``)."""
+    study written either way has the same run ids; a renamed preset is recorded by its old name
+    (:func:`cartpole_lab.agents.presets.saved_name`), so its runs keep their ids. An unknown preset
+    raises ``ValueError`` (located on ``preset``). ``warn=False``: no deprecation warning for an old
+    preset name (options already resolved, which record it)."""
     name = options.get(PRESET_KEY)
     if name is None:
         return flatten_names(options)
     own = {k: v for k, v in options.items() if k != PRESET_KEY}
     try:
-        return {PRESET_KEY: name, **merge_preset(name, own, leave_out=tuple(OWNED))}
+        with warnings.catch_warnings():
+            if not warn:
+                warnings.simplefilter("ignore", DeprecatedPresetWarning)
+            values = merge_preset(name, own, leave_out=tuple(OWNED))
+        return {PRESET_KEY: saved_name(name) if isinstance(name, str) else name, **values}
     except RunSpecError as exc:
         raise exc.validation_error() from None
 
@@ -263,7 +271,7 @@ def train_hill_climbing_run(ctx: RunContext) -> TrainedAgent:
 def ddqn_run(ctx: RunContext) -> AgentRun:
     """The run of a ``ddqn`` method's context: its keys (preset resolved), the study's budget and
     protocol over them, the variant's env, effects and shaping (on the learner's ``gamma``)."""
-    options = resolve_ddqn(ctx.options)  # already resolved when expanded; a no-op then
+    options = resolve_ddqn(ctx.options, warn=False)  # already resolved when expanded; a no-op then
     return build_run(
         "ddqn",
         options={k: v for k, v in options.items() if k not in NOT_CONFIG},

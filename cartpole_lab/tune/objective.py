@@ -1,12 +1,14 @@
-"""One tuning trial: the seeds of a space trained together, judged by the area under their greedy curves.
+"""One tuning trial: the seeds of a space trained together, judged by the space's objective.
 
 The objective of a trial is an aggregate (IQM, median or mean; ``[objective] statistic``) over
-the space's seeds of :func:`cartpole_lab.report.measures.normalised_auc`, the area under the
-greedy-evaluation curve over the budget in environment steps, the teacher's charged, divided by
-``budget * max_return`` (1: the maximum return from step 0). It is the report's own measure, so
-tuning and report measure the same thing. Every ``report_every`` environment steps (once every
-seed has an evaluation at or past that point) the aggregate of the area so far (normalised by
-the steps so far) goes to Optuna as an intermediate value, and a trial the pruner stops raises
+the space's seeds of the per-seed score named by ``[objective] name``
+(:mod:`cartpole_lab.tune.objectives`): by default ``auc``,
+:func:`cartpole_lab.report.measures.normalised_auc`, the area under the greedy-evaluation curve
+over the budget in environment steps, the teacher's charged, divided by ``budget * max_return``
+(1: the maximum return from step 0), the report's own measure; or a keeping objective
+(``last-half``, ``last``, ``reach-keep``). Every ``report_every`` environment steps (once every
+seed has an evaluation at or past that point) the aggregate of the score as if the budget ended
+there goes to Optuna as an intermediate value, and a trial the pruner stops raises
 ``optuna.TrialPruned`` from inside the training.
 """
 
@@ -25,6 +27,7 @@ from cartpole_lab.envs.registration import register_envs
 from cartpole_lab.errors import ConfigError
 from cartpole_lab.report.measures import GreedyCurve, normalised_auc, sample_efficiency, task_of
 from cartpole_lab.report.stats import STATISTICS
+from cartpole_lab.tune.objectives import intermediate_scores, seed_scores
 from cartpole_lab.tune.space import TuneSpace, choice_label, choice_value
 
 
@@ -67,9 +70,10 @@ class _Progress:
         self.next_checkpoint = min(self.space.report_every, self.space.budget)
 
     def aggregate(self, upto: float) -> float:
-        """The statistic over seeds of the normalised area over ``[0, upto]`` steps."""
-        aucs = [normalised_auc(curve_of(ev), upto, self.max_return) for ev in self.evaluations.values()]
-        return float(STATISTICS[self.space.objective.statistic](np.asarray(aucs)))
+        """The statistic over seeds of the objective's score as if the budget ended at ``upto`` steps."""
+        curves = [curve_of(ev) for ev in self.evaluations.values()]
+        scores = intermediate_scores(self.space.objective.name, curves, upto, self.max_return)
+        return aggregate(self.space, scores)
 
     def __call__(self, seed: int, record: object) -> None:
         if not isinstance(record, EvaluationRecord):
@@ -89,6 +93,17 @@ class _Progress:
                 raise optuna.TrialPruned(f"pruned at {step} environment steps")
 
 
+def aggregate(space: TuneSpace, scores: list[float]) -> float:
+    """The space's ``statistic`` over the seeds' scores (a trial's value)."""
+    return float(STATISTICS[space.objective.statistic](np.asarray(scores, dtype=float)))
+
+
+def trial_value(space: TuneSpace, records: list[list[EvaluationRecord]], max_return: float) -> float:
+    """A trial's value from each seed's evaluation records: the statistic of the objective's scores."""
+    curves = [curve_of(r) for r in records]
+    return aggregate(space, seed_scores(space.objective.name, curves, space.budget, max_return))
+
+
 class InvalidTrialParameters(ValueError):
     """The sampled parameters make no valid ``DDQNConfig`` (the trial fails; the tuning goes on)."""
 
@@ -101,9 +116,10 @@ def validation_summary(exc: ValueError) -> str:
 def run_trial(trial: Any, space: TuneSpace) -> float:
     """Train the space's seeds with the trial's parameters; returns the objective.
 
-    Records on the trial (user attributes): each seed's normalised area (``auc``), greedy
-    environment steps to the task's threshold (``steps_to_threshold``, ``None``: never) and the
-    wall seconds.
+    Records on the trial (user attributes): the objective's name (``objective``) and each seed's
+    score (``scores``), each seed's normalised area (``auc``), last-evaluation return
+    (``last_return``), greedy environment steps to the task's threshold (``steps_to_threshold``,
+    ``None``: never) and the wall seconds.
 
     Raises
     ------
@@ -141,11 +157,15 @@ def run_trial(trial: Any, space: TuneSpace) -> float:
         raise TrainingDiverged("; ".join(failed))
     curves = [curve_of(r.evaluations) for r in results]
     aucs = [normalised_auc(c, space.budget, task.max_return) for c in curves]
+    scores = seed_scores(space.objective.name, curves, space.budget, task.max_return)
     solves = [sample_efficiency(c, task.threshold).steps for c in curves]
+    trial.set_user_attr("objective", space.objective.name)
+    trial.set_user_attr("scores", [round(x, 6) for x in scores])
     trial.set_user_attr("auc", [round(a, 6) for a in aucs])
+    trial.set_user_attr("last_return", [float(c.mean_return[-1]) if c.size else None for c in curves])
     trial.set_user_attr("steps_to_threshold", [int(s) if math.isfinite(s) else None for s in solves])
     trial.set_user_attr("wall_seconds", round(time.perf_counter() - start, 3))
-    value = float(STATISTICS[space.objective.statistic](np.asarray(aucs)))
+    value = aggregate(space, scores)
     if not math.isfinite(value):
         raise TrainingDiverged(f"objective is {value} (an evaluation curve ended before the budget)")
     return value

@@ -21,6 +21,7 @@ from typing import Any
 
 from cartpole_lab.errors import ConfigError, TrainingDiverged
 from cartpole_lab.tune.objective import InvalidTrialParameters, run_trial
+from cartpole_lab.tune.objectives import DEFAULT_OBJECTIVE, get_objective
 from cartpole_lab.tune.space import TuneSpace
 
 log = logging.getLogger(__name__)
@@ -103,8 +104,27 @@ def make_pruner(space: TuneSpace) -> Any:
 
 
 def space_record(space: TuneSpace) -> str:
-    """The space as canonical JSON (stored in the study, compared on resume)."""
-    return json.dumps(space.model_dump(mode="json"), sort_keys=True)
+    """The space as canonical JSON (stored in the study, compared on resume).
+
+    The objective's ``name`` is left out when it is the default (``auc``): the record of a space
+    that names no objective is the one stored before objectives had names, so those studies resume.
+    """
+    data = space.model_dump(mode="json")
+    if data["objective"]["name"] == DEFAULT_OBJECTIVE:
+        del data["objective"]["name"]
+    return json.dumps(data, sort_keys=True)
+
+
+def objective_record(space: TuneSpace) -> dict[str, Any]:
+    """What the study records of its objective: name, statistic, definition and seeds."""
+    kind = get_objective(space.objective.name)
+    return {
+        "name": kind.name,
+        "statistic": space.objective.statistic,
+        "definition": kind.summary,
+        "seeds": list(space.seeds),
+        "budget": space.budget,
+    }
 
 
 def open_study(
@@ -141,6 +161,7 @@ def open_study(
     stored = study.user_attrs.get("space")
     if stored is None:
         study.set_user_attr("space", record)
+        study.set_user_attr("objective", objective_record(space))
     elif stored != record:
         raise ConfigError(
             f"study {name!r} in {url} was made with a different search space; give another --study-name"

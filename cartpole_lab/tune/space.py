@@ -22,7 +22,9 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from cartpole_lab.agents.config import DDQNConfig
 from cartpole_lab.agents.flat_names import flat_name, flatten_names, nest_names, warn_flat_names
+from cartpole_lab.errors import ConfigError
 from cartpole_lab.study.spec import StudySpecError
+from cartpole_lab.tune.objectives import DEFAULT_OBJECTIVE, get_objective
 from cartpole_lab.validation import validation_messages
 
 SPACES_DIR = Path("studies") / "tune"
@@ -113,15 +115,23 @@ class Evaluation(_Strict):
 
 
 class Objective(_Strict):
-    """Aggregate over the seeds of the normalised area under the greedy curve.
+    """Aggregate over the seeds of one per-seed score of the greedy curve.
 
-    ``statistic``: ``"iqm"`` (with 3 seeds the interquartile mean trims nothing: it is the mean),
-    ``"median"`` or ``"mean"``. ``report_every``: environment steps between the intermediate
-    values given to the pruner (default: a tenth of the budget).
+    ``name``: the score, one of :data:`cartpole_lab.tune.objectives.OBJECTIVES` (``"auc"``, the
+    default; ``"last-half"``, ``"last"``, ``"reach-keep"``: the keeping objectives, over at least
+    5 seeds). ``statistic``: ``"iqm"`` (with 3 seeds the interquartile mean trims nothing: it is
+    the mean), ``"median"`` or ``"mean"``. ``report_every``: environment steps between the
+    intermediate values given to the pruner (default: a tenth of the budget).
     """
 
+    name: str = DEFAULT_OBJECTIVE
     statistic: Literal["iqm", "median", "mean"] = "iqm"
     report_every: Annotated[int, Field(gt=0)] | None = None
+
+    @model_validator(mode="after")
+    def _known(self) -> Objective:
+        get_objective(self.name)  # an unknown name: the known ones listed
+        return self
 
 
 class Sampler(_Strict):
@@ -138,6 +148,16 @@ class Pruner(_Strict):
     kind: Literal["median", "none"] = "median"
     n_startup_trials: Annotated[int, Field(ge=0)] = 5
     n_warmup_steps: Annotated[int, Field(ge=0)] = 0
+
+
+def _check_objective_seeds(name: str, seeds: list[int]) -> None:
+    """A keeping objective is judged over at least ``KEEPING_MIN_SEEDS`` seeds (``ValueError``)."""
+    kind = get_objective(name)
+    if kind.min_seeds is not None and len(seeds) < kind.min_seeds:
+        raise ValueError(
+            f"seeds: the keeping objective {kind.name!r} needs at least {kind.min_seeds} seeds, "
+            f"got {len(seeds)}"
+        )
 
 
 def _flat_param(name: str) -> str:
@@ -189,6 +209,7 @@ class TuneSpace(_Strict):
             raise ValueError(f"name: expected letters, digits, '_', '.' or '-', got {self.name!r}")
         if len(self.seeds) < MIN_SEEDS:
             raise ValueError(f"seeds: expected at least {MIN_SEEDS} seeds, got {self.seeds}")
+        _check_objective_seeds(self.objective.name, self.seeds)
         if len(set(self.seeds)) != len(self.seeds):
             raise ValueError(f"seeds: expected distinct seeds, got {self.seeds}")
         if not self.params:
@@ -207,6 +228,20 @@ class TuneSpace(_Strict):
             if name in FORCED_FIELDS:
                 raise ValueError(f"base.{name}: set by the space (budget, [evaluation]); remove it")
         return self
+
+    def with_objective(self, name: str) -> TuneSpace:
+        """The same space judged by objective ``name``.
+
+        Raises
+        ------
+        ConfigError
+            An unknown name (the known ones listed), or a keeping objective on fewer than 5 seeds.
+        """
+        try:
+            _check_objective_seeds(name, self.seeds)
+        except ValueError as exc:
+            raise ConfigError(str(exc)) from None
+        return self.model_copy(update={"objective": self.objective.model_copy(update={"name": name})})
 
     @property
     def report_every(self) -> int:

@@ -1,5 +1,19 @@
 """``cartpole-lab train METHOD``: train an agent with a progress bar and save it under ``models/``.
 
+DDQN without ``--episodes`` (``train ddqn --seed N``): a budget of 50,000 environment steps (the
+teacher's counted; ``--max-env-steps`` changes it), a greedy evaluation every 1,000 steps on 20
+*selection* episodes (episode seeds 1,000,000-1,000,019; never the episodes a model is tested on:
+``cartpole-lab eval``'s default seeds are 0-99), and training stops at the first evaluation that
+scores the maximum (500 on CartPole-v1) on all 20 of them. It saves the last checkpoint as the
+default (``cartpole-lab eval MODEL``) and the best one beside it (``--checkpoint best``), and
+prints both with the selection returns each was judged on, the last first. Why the last, stopped
+so, is the default: trained to the end of the 50,000 steps without stopping, the seed report's
+DDQN kept 500 on its last checkpoint on 7 of 10 seeds (0-9); the checkpoint that first scored 500
+on all 20 selection episodes scored at least 499.2 on 100 unseen episodes on 10 of 10 seeds, and
+stopping there it is the last checkpoint (docs/agents.md, "What `train ddqn` saves"). With
+``--episodes N`` the budget is N episodes and the config's defaults apply (evaluation every 10
+episodes, stop once "solved": 195 over 100 training episodes), as before.
+
 Methods: ``hill-climbing``, ``ddqn``, and the report's hybrids as presets ``ddqn-hc`` (prefill 50
 episodes of a hill-climbing teacher trained first with the same seed) and ``ddqn-lqr`` (prefill
 50 LQR episodes). ``ddqn --prefill TEACHER`` takes any policy name or saved model as teacher,
@@ -98,7 +112,12 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     )
     p.add_argument("method", choices=METHODS, help="what to train")
     p.add_argument("--seed", type=non_negative_int, default=0, help="the run's seed (0)")
-    p.add_argument("--episodes", type=positive_int, help="training-episode budget (300)")
+    p.add_argument(
+        "--episodes",
+        type=positive_int,
+        help="an episode budget instead of ddqn's 50,000-step protocol (the config's defaults apply: 300 "
+        "episodes, stop on solved); hill-climbing: its episodes (300)",
+    )
     p.add_argument(
         "--prefill",
         metavar="TEACHER",

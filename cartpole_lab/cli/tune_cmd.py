@@ -11,7 +11,8 @@ from cartpole_lab.errors import ConfigError
 from cartpole_lab.tune import presets
 from cartpole_lab.tune.report import REPORT_DIR, best_trials, trial_config, write_report
 from cartpole_lab.tune.search import default_storage, open_study, tune
-from cartpole_lab.tune.space import load_space, resolve_space_path
+from cartpole_lab.tune.objectives import KEEPING_MIN_SEEDS, OBJECTIVES
+from cartpole_lab.tune.space import TuneSpace, load_space, resolve_space_path
 
 if TYPE_CHECKING:
     import optuna
@@ -25,10 +26,14 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         description=(
             "Run an Optuna study of a search space (studies/tune/NAME.toml or a path) until it holds "
             "--trials finished trials: each trial trains the space's seeds together and is judged by "
-            "the IQM of their normalised area under the greedy curve; trials are pruned on "
-            "intermediate values. The study is stored (SQLite at runs/tune/STUDY.db by default), so "
-            "the same command resumes a killed run. --report writes report/tune/STUDY/; "
-            "--save-preset writes the best trial into the presets file."
+            "the space's statistic (IQM by default) over the seeds of its objective, each seed's score "
+            "in [0, 1] from its greedy curve (B: the budget in env steps): "
+            + "; ".join(f"{o.name}: {o.summary}" for o in OBJECTIVES.values())
+            + f". The keeping objectives (last-half, last, reach-keep) need at least {KEEPING_MIN_SEEDS} "
+            "seeds. Trials are pruned on intermediate values (the objective as if the budget ended "
+            "there). The study is stored (SQLite at runs/tune/STUDY.db by default), so the same "
+            "command resumes a killed run. --report writes report/tune/STUDY/; --save-preset writes "
+            "the best trial into the presets file."
         ),
     )
     p.add_argument("space", help="search space: studies/tune/NAME.toml, a path, or NAME")
@@ -38,8 +43,17 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         required=True,
         help="finished (complete or pruned) trials the study should hold; 0: run none (e.g. with --report)",
     )
+    p.add_argument(
+        "--objective",
+        metavar="NAME",
+        type=objective_name,
+        help=f"judge the trials by this objective instead of the space's ({', '.join(OBJECTIVES)}); "
+        "the default study name is then SPACE-NAME",
+    )
     p.add_argument("--storage", help="Optuna RDB storage URL (default sqlite:///runs/tune/STUDY.db)")
-    p.add_argument("--study-name", help="the study's name (default: the space's name)")
+    p.add_argument(
+        "--study-name", help="the study's name (default: the space's name, SPACE-OBJECTIVE with --objective)"
+    )
     p.add_argument("--jobs", type=positive_int, default=1, help="trials in parallel, one process each (1)")
     p.add_argument(
         "--report",
@@ -54,6 +68,21 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.set_defaults(func=run)
 
 
+def objective_name(text: str) -> str:
+    """argparse type: a known objective's name (else the known ones are listed)."""
+    if text not in OBJECTIVES:
+        raise argparse.ArgumentTypeError(f"unknown objective {text!r} (known: {', '.join(OBJECTIVES)})")
+    return text
+
+
+def _space(args: argparse.Namespace) -> tuple[TuneSpace, str]:
+    """The space (its objective replaced by ``--objective``) and the study's name."""
+    space = load_space(args.space)
+    if args.objective is None or args.objective == space.objective.name:
+        return space, args.study_name or space.name
+    return space.with_objective(args.objective), args.study_name or f"{space.name}-{args.objective}"
+
+
 def _print_trial(study: optuna.Study, trial: optuna.trial.FrozenTrial) -> None:
     value = "" if trial.value is None else f" objective {trial.value:.4f}"
     step = f" at {trial.last_step:,} steps" if trial.state.name == "PRUNED" and trial.last_step else ""
@@ -65,6 +94,8 @@ def _command(args: argparse.Namespace) -> str:
     words = ["cartpole-lab", "tune", args.space, "--trials", str(args.trials)]
     if args.storage:
         words += ["--storage", args.storage]
+    if args.objective:
+        words += ["--objective", args.objective]
     if args.study_name:
         words += ["--study-name", args.study_name]
     if args.jobs != 1:
@@ -80,8 +111,7 @@ def run(args: argparse.Namespace) -> int:
     except ImportError:
         raise ConfigError("tune: needs Optuna: pip install -e '.[tune]'") from None
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    space = load_space(args.space)
-    name = args.study_name or space.name
+    space, name = _space(args)
     storage = args.storage or default_storage(name)
     if args.trials:
         study = tune(space, args.trials, storage, name, jobs=args.jobs, callback=_print_trial)
@@ -93,7 +123,8 @@ def run(args: argparse.Namespace) -> int:
         if t.state.name in counts:
             counts[t.state.name] += 1
     print(
-        f"study {name} ({storage}): {counts['COMPLETE']} complete, {counts['PRUNED']} pruned, "
+        f"study {name} ({storage}), objective {space.objective.name} ({space.objective.statistic} over "
+        f"{len(space.seeds)} seeds): {counts['COMPLETE']} complete, {counts['PRUNED']} pruned, "
         f"{counts['FAIL']} failed"
         + (f"; best trial {best[0].number}, objective {best[0].value:.4f}" if best else "")
     )
@@ -111,7 +142,7 @@ def run(args: argparse.Namespace) -> int:
             description=space.description or f"tuned on {space.name}",
             source=(
                 f"tuning study {name} (space {space_path}), "
-                f"trial {b.number} of {len(study.trials)}, objective {b.value:.4f}"
+                f"trial {b.number} of {len(study.trials)}, objective {space.objective.name} {b.value:.4f}"
             ),
             path=args.presets_file,
         )

@@ -19,6 +19,7 @@ from typing import Any
 
 from cartpole_lab.agents.config import DDQNConfig
 from cartpole_lab.report.figures import _save_png
+from cartpole_lab.tune.objectives import get_objective
 from cartpole_lab.tune.space import TuneSpace, choice_value
 
 log = logging.getLogger(__name__)
@@ -28,6 +29,18 @@ REPORT_DIR = Path("report") / "tune"
 
 BEST_ROWS = 10
 """Rows of the best-trials table."""
+
+
+def objective_record(space: TuneSpace) -> dict[str, Any]:
+    """What a study records of its objective: name, statistic, definition, seeds and budget."""
+    kind = get_objective(space.objective.name)
+    return {
+        "name": kind.name,
+        "statistic": space.objective.statistic,
+        "definition": kind.summary,
+        "seeds": list(space.seeds),
+        "budget": space.budget,
+    }
 
 
 def trial_params(space: TuneSpace, trial: Any) -> dict[str, Any]:
@@ -96,7 +109,21 @@ def _write_trials_csv(path: Path, space: TuneSpace, study: Any) -> None:
     names = list(space.params)
     with path.open("w", newline="", encoding="utf-8") as f:
         w = csv.writer(f)
-        w.writerow(["number", "state", "value", *names, "last_step", "auc", "steps_to_threshold", "seconds"])
+        w.writerow(
+            [
+                "number",
+                "state",
+                "value",
+                *names,
+                "last_step",
+                "objective",
+                "scores",
+                "auc",
+                "last_return",
+                "steps_to_threshold",
+                "seconds",
+            ]
+        )
         for t in study.get_trials(deepcopy=False):
             params = trial_params(space, t)
             seconds = t.duration.total_seconds() if t.duration is not None else ""
@@ -110,7 +137,10 @@ def _write_trials_csv(path: Path, space: TuneSpace, study: Any) -> None:
                         for n in names
                     ],
                     t.last_step if t.last_step is not None else "",
+                    t.user_attrs.get("objective", ""),
+                    json.dumps(t.user_attrs.get("scores", "")),
                     json.dumps(t.user_attrs.get("auc", "")),
+                    json.dumps(t.user_attrs.get("last_return", "")),
                     json.dumps(t.user_attrs.get("steps_to_threshold", "")),
                     f"{seconds:.1f}" if seconds != "" else "",
                 ]
@@ -165,7 +195,13 @@ def write_report(
     counts = _states(study)
     best = best_trials(study)
     _write_trials_csv(out / "trials.csv", space, study)
-    best_data: dict[str, Any] = {"study": study.study_name, "space": space.name, "best": None}
+    objective = study.user_attrs.get("objective") or objective_record(space)
+    best_data: dict[str, Any] = {
+        "study": study.study_name,
+        "space": space.name,
+        "objective": objective,
+        "best": None,
+    }
     if best:
         b = best[0]
         best_data["best"] = {
@@ -173,7 +209,9 @@ def write_report(
             "value": b.value,
             "params": trial_params(space, b),
             "config": trial_config(space, b),
+            "scores": b.user_attrs.get("scores"),
             "auc": b.user_attrs.get("auc"),
+            "last_return": b.user_attrs.get("last_return"),
             "steps_to_threshold": b.user_attrs.get("steps_to_threshold"),
             "seconds": b.duration.total_seconds() if b.duration is not None else None,
         }
@@ -191,8 +229,9 @@ def write_report(
         f"per seed (the teacher's counted); greedy evaluation every {every} over "
         f"{space.evaluation.episodes} episodes (seeds from {space.evaluation.seed}).",
         "",
-        f"Objective: the {space.objective.statistic.upper()} over the seeds of the normalised area under "
-        "the greedy curve over the budget (1: the maximum return from step 0); higher is better.",
+        f"Objective `{objective['name']}`: the {objective['statistic'].upper()} over the "
+        f"{len(objective['seeds'])} seeds of each seed's {objective['definition']} (B: the budget; 1: "
+        "the maximum return); higher is better.",
         "",
         f"Trials: {counts.get('complete', 0)} complete, {counts.get('pruned', 0)} pruned, "
         f"{counts.get('fail', 0)} failed, {counts.get('running', 0)} running, "
@@ -209,17 +248,21 @@ def write_report(
     if best:
         names = list(space.params)
         lines += [
-            "| trial | objective | " + " | ".join(f"`{n}`" for n in names) + " | steps to threshold |",
-            "|---|---|" + "---|" * len(names) + "---|",
+            "| trial | objective | "
+            + " | ".join(f"`{n}`" for n in names)
+            + " | steps to threshold | last evaluation's return |",
+            "|---|---|" + "---|" * len(names) + "---|---|",
         ]
         for t in best:
             params = trial_params(space, t)
             solves = t.user_attrs.get("steps_to_threshold")
             solve_text = ", ".join("never" if s is None else f"{s:,}" for s in solves) if solves else ""
+            lasts = t.user_attrs.get("last_return")
+            last_text = ", ".join("-" if x is None else f"{x:.1f}" for x in lasts) if lasts else ""
             lines.append(
                 f"| {t.number} | {t.value:.4f} | "
                 + " | ".join(_fmt(params.get(n, "")) for n in names)
-                + f" | {solve_text} |"
+                + f" | {solve_text} | {last_text} |"
             )
         lines += [
             "",

@@ -21,7 +21,8 @@ from typing import Any
 
 from cartpole_lab.errors import ConfigError, TrainingDiverged
 from cartpole_lab.tune.objective import InvalidTrialParameters, run_trial
-from cartpole_lab.tune.objectives import DEFAULT_OBJECTIVE, get_objective
+from cartpole_lab.tune.objectives import DEFAULT_OBJECTIVE
+from cartpole_lab.tune.report import objective_record
 from cartpole_lab.tune.space import TuneSpace
 
 log = logging.getLogger(__name__)
@@ -113,18 +114,6 @@ def space_record(space: TuneSpace) -> str:
     if data["objective"]["name"] == DEFAULT_OBJECTIVE:
         del data["objective"]["name"]
     return json.dumps(data, sort_keys=True)
-
-
-def objective_record(space: TuneSpace) -> dict[str, Any]:
-    """What the study records of its objective: name, statistic, definition and seeds."""
-    kind = get_objective(space.objective.name)
-    return {
-        "name": kind.name,
-        "statistic": space.objective.statistic,
-        "definition": kind.summary,
-        "seeds": list(space.seeds),
-        "budget": space.budget,
-    }
 
 
 def open_study(

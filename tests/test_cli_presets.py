@@ -45,7 +45,10 @@ def test_dqfd_preset_with_a_teacher_uses_its_prefill_and_charges_the_teacher(tmp
 @pytest.mark.parametrize(
     ("argv", "words"),
     [
-        (["--preset", "nope"], "--preset: unknown preset 'nope' (known: dqfd, fast-reach, jsrl, seed-report; deprecated: stable"),
+        (
+            ["--preset", "nope"],
+            "--preset: unknown preset 'nope' (known: dqfd, fast-reach, jsrl, seed-report; deprecated: stable",
+        ),
         (["--preset", "jsrl"], "--preset jsrl: needs a teacher (--prefill TEACHER"),
         (["--guided-steps", "10"], "--guided-steps: needs a teacher"),
         (["--preset", "fast-reach", "--grad-clip-norm", "-1"], "--grad-clip-norm:"),

@@ -95,9 +95,17 @@ name = "nominal"
 """
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # the new name: no warning
-        new = [r.run_id for r in expand(load_study(write_study(_dir(tmp_path, "a"), text.format("fast-reach"), "renamed")))]
+        new = [
+            r.run_id
+            for r in expand(
+                load_study(write_study(_dir(tmp_path, "a"), text.format("fast-reach"), "renamed"))
+            )
+        ]
     with pytest.warns(DeprecatedPresetWarning):
-        old = [r.run_id for r in expand(load_study(write_study(_dir(tmp_path, "b"), text.format("stable"), "renamed")))]
+        old = [
+            r.run_id
+            for r in expand(load_study(write_study(_dir(tmp_path, "b"), text.format("stable"), "renamed")))
+        ]
     assert new == old
 
 
@@ -113,9 +121,10 @@ def test_a_name_that_claims_keeping_needs_a_report_that_shows_it(tmp_path):
         "keeps-it: the name claims keeping, but in report/k drops does not stay solved"
     ]
     assert "name the report and method" in name_problems(Preset("stays", "d", "s"), tmp_path)[0]
-    assert "no stays-solved verdict" in name_problems(
-        Preset("stable", "d", "s", report="report/k", method="other"), tmp_path
-    )[0]
+    assert (
+        "no stays-solved verdict"
+        in name_problems(Preset("stable", "d", "s", report="report/k", method="other"), tmp_path)[0]
+    )
 
 
 def test_a_description_names_its_report(tmp_path):
@@ -140,7 +149,9 @@ def _report(tmp_path):
 
 def test_a_number_not_in_the_report_is_a_problem(tmp_path):
     _report(tmp_path)
-    ok = Preset("p", "in report/s: 475 in 10,607 steps (10/10), stability 0.42, last 296.2", "s", report="report/s")
+    ok = Preset(
+        "p", "in report/s: 475 in 10,607 steps (10/10), stability 0.42, last 296.2", "s", report="report/s"
+    )
     assert description_problems(ok, tmp_path) == []
     wrong = Preset("p", "in report/s stability 0.78, last 296.2, 10,607 steps", "s", report="report/s")
     assert description_problems(wrong, tmp_path) == ["p: 0.78 is not a number of report/s"]
@@ -171,7 +182,8 @@ def test_the_report_key_is_read_and_checked(tmp_path):
     with pytest.raises(ValueError, match=r"x\.deprecated_names: expected a list"):
         load_presets(path)
     path.write_text(
-        '[x]\ndescription = "d"\nsource = "s"\n[y]\ndescription = "d"\nsource = "s"\ndeprecated_names = ["x"]\n'
+        '[x]\ndescription = "d"\nsource = "s"\n'
+        '[y]\ndescription = "d"\nsource = "s"\ndeprecated_names = ["x"]\n'
     )
     with pytest.raises(ValueError, match=r"y\.deprecated_names: 'x' is already a name"):
         load_presets(path)

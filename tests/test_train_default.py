@@ -55,8 +55,15 @@ def _result(evaluations, best, env_steps) -> TrainingResult:
 
     episode = EpisodeRecord(1, env_steps, 0, 10.0, 10, True, False, 0.1, 0.5, 1.0)
     return TrainingResult(
-        "ddqn", 0, {}, "CartPole-v1", {}, policy=None, episodes=[episode],  # type: ignore[arg-type]
-        evaluations=evaluations, best_evaluation=best,
+        "ddqn",
+        0,
+        {},
+        "CartPole-v1",
+        {},
+        policy=None,
+        episodes=[episode],  # type: ignore[arg-type]
+        evaluations=evaluations,
+        best_evaluation=best,
     )
 
 
@@ -68,9 +75,13 @@ def test_checkpoints_name_what_each_was_judged_on():
     assert saved["last"]["judged"]["selection_return"] == 180.5 and saved["last"]["env_steps"] == 5_012
     assert saved["best"]["judged"]["selection_return"] == 500.0 and saved["best"]["env_steps"] == 3_000
     last_line, best_line = checkpoint_lines(saved, Path("models/m"))
-    assert last_line.startswith("last checkpoint (the default: cartpole-lab eval models/m): selection return 180.5")
+    assert last_line.startswith(
+        "last checkpoint (the default: cartpole-lab eval models/m): selection return 180.5"
+    )
     assert "over 20 episodes (seeds 1,000,000-1,000,019) at 5,012 env steps" in last_line
-    assert best_line.startswith("best checkpoint (cartpole-lab eval models/m --checkpoint best): selection return 500.0")
+    assert best_line.startswith(
+        "best checkpoint (cartpole-lab eval models/m --checkpoint best): selection return 500.0"
+    )
     assert "(the last one)" not in best_line
     # stopped at the evaluation that was the best: the same checkpoint, said so
     same = checkpoints(_result([_ev(0, 9.0), best], best, 3_000))

@@ -132,7 +132,9 @@ def test_a_keeping_objective_needs_five_seeds_and_an_unknown_one_is_named():
     data = tomllib.loads(SPACE)
     with pytest.raises(SpaceError, match=f"needs at least {KEEPING_MIN_SEEDS} seeds, got 3"):
         parse_space({**data, "seeds": [100, 101, 102]})
-    with pytest.raises(SpaceError, match=r"unknown objective 'keep' \(known: auc, last-half, last, reach-keep\)"):
+    with pytest.raises(
+        SpaceError, match=r"unknown objective 'keep' \(known: auc, last-half, last, reach-keep\)"
+    ):
         parse_space({**data, "objective": {"name": "keep"}})
     auc = parse_space({**data, "seeds": [100, 101, 102], "objective": {}})
     assert auc.objective.name == "auc"  # the default, on 3 seeds as before

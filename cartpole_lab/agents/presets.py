@@ -129,7 +129,9 @@ def load_presets(path: str | Path | None = None) -> dict[str, Preset]:
         if not (isinstance(old, list) and all(isinstance(n, str) for n in old)):
             raise ConfigError(f"{source}: {name}.deprecated_names: expected a list of names")
         warn_flat_names(config)
-        extra = sorted(set(table) - {"description", "source", "config", "report", "method", "deprecated_names"})
+        extra = sorted(
+            set(table) - {"description", "source", "config", "report", "method", "deprecated_names"}
+        )
         if extra:
             raise ConfigError(f"{source}: {name}: unknown key(s) {', '.join(extra)}")
         out[name] = Preset(
@@ -303,7 +305,8 @@ def name_problems(preset: Preset, checkout: str | Path = ".") -> list[str]:
     if verdict is None:
         return [f"{preset.name}: {preset.report} has no stays-solved verdict for method {preset.method!r}"]
     if not verdict:
-        return [f"{preset.name}: the name claims keeping, but in {preset.report} {preset.method} does not stay solved"]
+        where = f"in {preset.report} {preset.method}"
+        return [f"{preset.name}: the name claims keeping, but {where} does not stay solved"]
     return []
 
 

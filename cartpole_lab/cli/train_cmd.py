@@ -230,7 +230,9 @@ class _Bar:
             return
         if record.kind == "episode":
             eps = "-" if record.epsilon is None else f"{record.epsilon:.3f}"
-            done = min(record.env_steps, self.progress.tasks[0].total or 0) if self.by_steps else record.episode
+            done = (
+                min(record.env_steps, self.progress.tasks[0].total or 0) if self.by_steps else record.episode
+            )
             self.progress.update(self.task, completed=done, ret=f"{record.episode_return:.0f}", eps=eps)
         else:
             self.progress.update(self.task, ev=f"{record.mean_return:.0f}")
@@ -385,8 +387,7 @@ def checkpoint_lines(saved: dict[str, Any], out: Path) -> list[str]:
 
     last, best = saved["last"], saved["best"]
     lines = [
-        f"last checkpoint (the default: cartpole-lab eval {out}): "
-        + judged(last if last["judged"] else None)
+        f"last checkpoint (the default: cartpole-lab eval {out}): " + judged(last if last["judged"] else None)
     ]
     if best is None:
         lines.append("best checkpoint: none (no greedy evaluation during training)")

@@ -9,9 +9,9 @@ from typing import TYPE_CHECKING
 from cartpole_lab.cli import non_negative_int, positive_int
 from cartpole_lab.errors import ConfigError
 from cartpole_lab.tune import presets
+from cartpole_lab.tune.objectives import KEEPING_MIN_SEEDS, OBJECTIVES
 from cartpole_lab.tune.report import REPORT_DIR, best_trials, trial_config, write_report
 from cartpole_lab.tune.search import default_storage, open_study, tune
-from cartpole_lab.tune.objectives import KEEPING_MIN_SEEDS, OBJECTIVES
 from cartpole_lab.tune.space import TuneSpace, load_space, resolve_space_path
 
 if TYPE_CHECKING:

@@ -149,7 +149,7 @@ def known_objectives() -> tuple[str, ...]:
 
 
 def get_objective(name: str) -> ObjectiveKind:
-    """The objective ``name``; an unknown one is a :class:`~cartpole_lab.errors.ConfigError` naming the known."""
+    """The objective ``name``; an unknown one is a ``ConfigError`` naming the known ones."""
     if name not in OBJECTIVES:
         raise ConfigError(f"unknown objective {name!r} (known: {', '.join(OBJECTIVES)})")
     return OBJECTIVES[name]
@@ -158,7 +158,9 @@ def get_objective(name: str) -> ObjectiveKind:
 def cut(curve: GreedyCurve, upto: float) -> GreedyCurve:
     """The evaluations of ``curve`` made at or before ``upto`` environment steps."""
     keep = curve.steps <= upto
-    return GreedyCurve(curve.steps[keep], curve.own_steps[keep], curve.episodes[keep], curve.mean_return[keep])
+    return GreedyCurve(
+        curve.steps[keep], curve.own_steps[keep], curve.episodes[keep], curve.mean_return[keep]
+    )
 
 
 def seed_scores(name: str, curves: list[GreedyCurve], budget: float, max_return: float) -> list[float]:
@@ -167,9 +169,7 @@ def seed_scores(name: str, curves: list[GreedyCurve], budget: float, max_return:
     return [score(c, budget, max_return) for c in curves]
 
 
-def intermediate_scores(
-    name: str, curves: list[GreedyCurve], upto: float, max_return: float
-) -> list[float]:
+def intermediate_scores(name: str, curves: list[GreedyCurve], upto: float, max_return: float) -> list[float]:
     """Each seed's score as if the budget ended at ``upto``, over its evaluations made by then (0
     for a seed with none yet: its curve is 0 before its first evaluation)."""
     score = get_objective(name).score

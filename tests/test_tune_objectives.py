@@ -215,3 +215,15 @@ def test_the_cli_records_the_objective_in_the_study_and_its_report(tmp_path, cap
     # the space's own objective under its own study name: another study, not a clash
     assert main(["tune", str(space), "--trials", "0", "--storage", url]) == 0
     assert "study tiny5 " in capsys.readouterr().out
+
+
+def test_the_shipped_keeping_space_uses_a_keeping_objective_on_fresh_seeds():
+    from cartpole_lab.tune import load_space
+
+    space = load_space("keeping")
+    assert space.objective.name == "reach-keep" and len(space.seeds) >= KEEPING_MIN_SEEDS
+    others = {s for name in ("stable", "stable-wide", "dqfd") for s in load_space(name).seeds}
+    assert not set(space.seeds) & (set(range(10)) | others)  # neither the studies' nor earlier tuning's
+    cfg = space.base_config()
+    assert cfg.max_env_steps == space.budget == 50_000 and not cfg.stop_on_solved
+    assert space.pruner.n_warmup_steps >= space.budget // 2  # keeping is decided in the second half

@@ -157,6 +157,10 @@ def test_a_space_without_an_objective_name_keeps_its_stored_record():
     [
         (["--objective", "nope"], "unknown objective 'nope' (known: auc, last-half, last, reach-keep)"),
         (["--objective", "last"], "the keeping objective 'last' needs at least 5 seeds, got 3"),
+        (
+            ["--save-preset", "stays-solved"],
+            "--save-preset stays-solved: a name that claims keeping needs a keeping objective",
+        ),
     ],
 )
 def test_cli_objective_errors_are_one_line_exit_2(tmp_path, capsys, argv, words):

@@ -286,6 +286,11 @@ def _stays_solved(report_dir: Path, method: str) -> bool | None:
     return bool(rows[0]["stays_solved"]) if rows else None
 
 
+def claims_keeping(name: str) -> bool:
+    """Whether a preset name claims it keeps what it learns (``stable``, ``keeps``, ``stays``, ``robust``)."""
+    return bool(_KEEPING_CLAIM.search(name))
+
+
 def name_problems(preset: Preset, checkout: str | Path = ".") -> list[str]:
     """What is wrong with a preset's name as a claim (``[]``: nothing).
 
@@ -294,7 +299,7 @@ def name_problems(preset: Preset, checkout: str | Path = ".") -> list[str]:
     verdict: at least 90% of the seeds with stability >= 0.9 and the last checkpoint at the
     threshold). An old name is not checked: it is kept for one release only so that files resolve.
     """
-    if not _KEEPING_CLAIM.search(preset.name):
+    if not claims_keeping(preset.name):
         return []
     if not (preset.report and preset.method):
         return [f"{preset.name}: the name claims keeping; name the report and method that show it"]

@@ -6,10 +6,11 @@ import argparse
 import shlex
 from typing import TYPE_CHECKING
 
+from cartpole_lab.agents.presets import claims_keeping
 from cartpole_lab.cli import non_negative_int, positive_int
 from cartpole_lab.errors import ConfigError
 from cartpole_lab.tune import presets
-from cartpole_lab.tune.objectives import KEEPING_MIN_SEEDS, OBJECTIVES
+from cartpole_lab.tune.objectives import KEEPING_MIN_SEEDS, OBJECTIVES, get_objective
 from cartpole_lab.tune.report import REPORT_DIR, best_trials, trial_config, write_report
 from cartpole_lab.tune.search import default_storage, open_study, tune
 from cartpole_lab.tune.space import TuneSpace, load_space, resolve_space_path
@@ -62,7 +63,10 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     )
     p.add_argument("--report-dir", default=str(REPORT_DIR), help=argparse.SUPPRESS)
     p.add_argument(
-        "--save-preset", metavar="NAME", help="write the best trial into the presets file as preset NAME"
+        "--save-preset",
+        metavar="NAME",
+        help="write the best trial into the presets file as preset NAME (a name that claims keeping, "
+        "e.g. stable or keeps, needs a keeping objective)",
     )
     p.add_argument("--presets-file", default=str(presets.PRESETS_PATH), help=argparse.SUPPRESS)
     p.set_defaults(func=run)
@@ -112,6 +116,15 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("tune: needs Optuna: pip install -e '.[tune]'") from None
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     space, name = _space(args)
+    if (
+        args.save_preset
+        and claims_keeping(args.save_preset)
+        and not get_objective(space.objective.name).keeping
+    ):
+        raise ConfigError(  # before any trial runs
+            f"--save-preset {args.save_preset}: a name that claims keeping needs a keeping objective "
+            f"(last-half, last, reach-keep; --objective NAME), this study's is {space.objective.name}"
+        )
     storage = args.storage or default_storage(name)
     if args.trials:
         study = tune(space, args.trials, storage, name, jobs=args.jobs, callback=_print_trial)

@@ -102,7 +102,7 @@ def test_the_saved_form_stays_flat_and_loads_silently():
         warnings.simplefilter("error")
         assert DDQNConfig.from_dict(saved) == cfg
         assert DDQNConfig.from_dict({"target": {"tau": 0.01}}).target.tau == 0.01
-        assert DDQNConfig.preset("stable").target.interval == 85  # the shipped presets are nested
+        assert DDQNConfig.preset("fast-reach").target.interval == 85  # the shipped presets are nested
         build_run("ddqn", options={"eval_every": 2, "guided_steps": 0})  # the CLI's flags: no warning
 
 

@@ -176,7 +176,7 @@ def test_teacher_steps_spend_the_budget():
 
 
 def test_shipped_presets_build_and_seed_report_is_the_defaults():
-    assert {"seed-report", "stable", "dqfd", "jsrl"} <= set(known_presets())
+    assert {"seed-report", "fast-reach", "dqfd", "jsrl"} <= set(known_presets())
     assert DDQNConfig.preset("seed-report") == DDQNConfig()
     for name in known_presets():
         preset = get_preset(name)
@@ -185,7 +185,7 @@ def test_shipped_presets_build_and_seed_report_is_the_defaults():
         saved = cfg.to_dict()  # the preset's keys are in the flat saved form
         for key, value in preset.config.items():
             assert saved[key] == value
-    stable = DDQNConfig.preset("stable")
+    stable = DDQNConfig.preset("fast-reach")
     # the tuned preset keeps remedies the tuning fixed, and trains its whole budget
     assert not stable.stop_on_solved and stable.loss == "huber" and stable.target.update == "periodic"
     dqfd = DDQNConfig.preset("dqfd")
@@ -194,14 +194,17 @@ def test_shipped_presets_build_and_seed_report_is_the_defaults():
 
 
 def test_preset_overrides_and_unknown_names():
-    cfg = DDQNConfig.preset("stable", lr=5e-4, episodes=20)
-    stable = DDQNConfig.preset("stable")
+    cfg = DDQNConfig.preset("fast-reach", lr=5e-4, episodes=20)
+    stable = DDQNConfig.preset("fast-reach")
     assert cfg.lr == 5e-4 and cfg.episodes == 20 and cfg.loss == "huber"  # the rest is the preset's
     assert cfg.replace(lr=stable.lr, episodes=stable.episodes) == stable
-    with pytest.raises(ValueError, match=r"unknown preset 'nope' \(known: dqfd, jsrl, seed-report, stable"):
+    with pytest.raises(
+        ValueError,
+        match=r"unknown preset 'nope' \(known: dqfd, fast-reach, jsrl, seed-report; deprecated: stable",
+    ):
         DDQNConfig.preset("nope")
     with pytest.raises(ValueError, match="grad_clip_norm"):
-        DDQNConfig.preset("stable", grad_clip_norm=-1.0)
+        DDQNConfig.preset("fast-reach", grad_clip_norm=-1.0)
 
 
 def test_presets_file_is_checked(tmp_path):

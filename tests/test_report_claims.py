@@ -192,7 +192,7 @@ def test_hybrid_claims_only_on_the_reports_own_methods():
     # peers: dqfd-hc (the dqfd preset, epsilon from 0.023, pretraining) against ddqn-stable: none of
     # the report's claims; the comparisons are our questions.
     dqfd_hc = {"preset": "dqfd", **preset_config("dqfd"), "teacher": "hill-climbing"}
-    stable = {"preset": "stable", **preset_config("stable")}
+    stable = {"preset": "stable", **preset_config("fast-reach")}  # as runs record it
     a = study(_pair(dqfd_hc, stable))
     assert evaluate_claims(a) == []
     questions = {c.claim for c in evaluate_questions(a)}

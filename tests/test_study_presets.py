@@ -26,7 +26,7 @@ final_episodes = 100
 name = "stable"
 kind = "agent"
 trainer = "ddqn"
-preset = "stable"
+preset = "fast-reach"
 lr = 0.0005
 learning_starts = 64
 batch_size = 32
@@ -41,7 +41,8 @@ def test_a_preset_is_resolved_into_the_run_config_and_its_keys_override(tmp_path
     assert check_study(spec) == []
     (run,) = expand(spec)
     options = run.config["options"]
-    stable = DDQNConfig.preset("stable")
+    stable = DDQNConfig.preset("fast-reach")
+    # the renamed preset's runs record its old name (this release's saved form: run ids unchanged)
     assert options["preset"] == "stable" and options["lr"] == 0.0005 and options["learning_starts"] == 64
     assert options["lr_schedule"] == stable.lr_schedule and options["lr_final"] == stable.lr_final
     result = run_study(spec, runs_dir=tmp_path / "runs", jobs=1)
@@ -55,7 +56,7 @@ def test_a_preset_is_resolved_into_the_run_config_and_its_keys_override(tmp_path
 
 
 def test_an_unknown_preset_fails_preflight_naming_the_known_ones(tmp_path: Path, capsys) -> None:
-    path = write_study(tmp_path, STUDY.replace('preset = "stable"', 'preset = "stabel"'), "presets")
+    path = write_study(tmp_path, STUDY.replace('preset = "fast-reach"', 'preset = "stabel"'), "presets")
     problems = check_study(load_study(path))
     assert len(problems) == 1 and problems[0].startswith("methods[0].preset: ")
     assert "unknown preset 'stabel'" in problems[0] and "stable" in problems[0]
@@ -64,11 +65,11 @@ def test_an_unknown_preset_fails_preflight_naming_the_known_ones(tmp_path: Path,
     capsys.readouterr()
     assert main(["study", "check", str(good)]) == 0
     out = capsys.readouterr().out
-    assert "stable: preset 'stable'" in out and "lr=0.0005" in out
+    assert "stable: preset 'fast-reach'" in out and "lr=0.0005" in out
 
 
 def test_a_preset_that_needs_a_teacher_says_so(tmp_path: Path) -> None:
-    path = write_study(tmp_path, STUDY.replace('preset = "stable"', 'preset = "dqfd"'), "presets")
+    path = write_study(tmp_path, STUDY.replace('preset = "fast-reach"', 'preset = "dqfd"'), "presets")
     (problem,) = check_study(load_study(path))
     assert problem.startswith("methods[0].teacher") and "prefill_episodes" in problem
 
@@ -96,7 +97,7 @@ def test_every_steps_evaluates_by_steps_and_only_then_enters_the_run_config(tmp_
 @pytest.mark.slow
 def test_a_trained_teacher_spends_the_study_budget(tmp_path: Path) -> None:
     text = STUDY.replace(
-        'preset = "stable"\nlr = 0.0005\nlearning_starts = 64\n',
+        'preset = "fast-reach"\nlr = 0.0005\nlearning_starts = 64\n',
         ('teacher = "hill-climbing"\nprefill_episodes = 1\nteacher_options = { episodes = 10 }\n'),
     ).replace("episodes = 6", "episodes = 200\nmax_env_steps = 400")
     spec = load_study(write_study(tmp_path, text, "presets"))

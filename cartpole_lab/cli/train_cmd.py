@@ -21,7 +21,7 @@ or ``hill-climbing``; ``--teacher-option KEY=VALUE`` (repeatable) are the teache
 ``HillClimbingConfig`` keys, or the policy's keyword arguments), as ``teacher_options`` in a study.
 Every hyper-parameter of :class:`DDQNConfig` / :class:`HillClimbingConfig` is a flag
 (``--lr 5e-4``, ``--hidden 128,128``, ``--truncation-as-terminal``, ...). ``--preset NAME``
-(``stable``, ``dqfd``, ``jsrl``, ``seed-report``; ``cartpole_lab/agents/presets.toml``) starts DDQN
+(``fast-reach``, ``dqfd``, ``jsrl``, ``seed-report``; ``cartpole_lab/agents/presets.toml``) starts DDQN
 from a preset; the flags given explicitly override it.
 ``--shaping NAME`` (``--shaping-option KEY=VALUE``, repeatable) trains DDQN on a shaped reward
 (``docs/shaping.md``; the shaping's discount is the agent's ``--gamma``); every reported return,

@@ -8,9 +8,9 @@ scores the maximum (500 on CartPole-v1) on all 20 of them. It saves the last che
 default (``cartpole-lab eval MODEL``) and the best one beside it (``--checkpoint best``), and
 prints both with the selection returns each was judged on, the last first. Why the last, stopped
 so, is the default: trained to the end of the 50,000 steps without stopping, the seed report's
-DDQN kept 500 on its last checkpoint on 7 of 10 seeds (0-9); the checkpoint that first scored 500
-on all 20 selection episodes scored at least 499.2 on 100 unseen episodes on 10 of 10 seeds, and
-stopping there it is the last checkpoint (docs/agents.md, "What `train ddqn` saves"). With
+DDQN's last checkpoint scored >= 475 on unseen episodes on 7 of 10 seeds (0-9); the checkpoint
+that first scored 500 on all 20 selection episodes scored at least 499.2 on 100 unseen episodes
+on 10 of 10 seeds, and stopping there it is the last checkpoint (docs/agents.md, "What `train ddqn` saves"). With
 ``--episodes N`` the budget is N episodes and the config's defaults apply (evaluation every 10
 episodes, stop once "solved": 195 over 100 training episodes), as before.
 

@@ -10,9 +10,9 @@ prints both with the selection returns each was judged on, the last first. Why t
 so, is the default: trained to the end of the 50,000 steps without stopping, the seed report's
 DDQN's last checkpoint scored >= 475 on unseen episodes on 7 of 10 seeds (0-9); the checkpoint
 that first scored 500 on all 20 selection episodes scored at least 499.2 on 100 unseen episodes
-on 10 of 10 seeds, and stopping there it is the last checkpoint (docs/agents.md, "What `train ddqn` saves"). With
-``--episodes N`` the budget is N episodes and the config's defaults apply (evaluation every 10
-episodes, stop once "solved": 195 over 100 training episodes), as before.
+on 10 of 10 seeds, and stopping there it is the last checkpoint (docs/agents.md, "What `train
+ddqn` saves"). With ``--episodes N`` the budget is N episodes and the config's defaults apply
+(evaluation every 10 episodes, stop once "solved": 195 over 100 training episodes), as before.
 
 Methods: ``hill-climbing``, ``ddqn``, and the report's hybrids as presets ``ddqn-hc`` (prefill 50
 episodes of a hill-climbing teacher trained first with the same seed) and ``ddqn-lqr`` (prefill

@@ -1,5 +1,19 @@
 """``cartpole-lab train METHOD``: train an agent with a progress bar and save it under ``models/``.
 
+DDQN without ``--episodes`` (``train ddqn --seed N``): a budget of 50,000 environment steps (the
+teacher's counted; ``--max-env-steps`` changes it), a greedy evaluation every 1,000 steps on 20
+*selection* episodes (episode seeds 1,000,000-1,000,019; never the episodes a model is tested on:
+``cartpole-lab eval``'s default seeds are 0-99), and training stops at the first evaluation that
+scores the maximum (500 on CartPole-v1) on all 20 of them. It saves the last checkpoint as the
+default (``cartpole-lab eval MODEL``) and the best one beside it (``--checkpoint best``), and
+prints both with the selection returns each was judged on, the last first. Why the last, stopped
+so, is the default: trained to the end of the 50,000 steps without stopping, the seed report's
+DDQN's last checkpoint scored >= 475 on unseen episodes on 7 of 10 seeds (0-9); the checkpoint
+that first scored 500 on all 20 selection episodes scored at least 499.2 on 100 unseen episodes
+on 10 of 10 seeds, and stopping there it is the last checkpoint (docs/agents.md, "What `train
+ddqn` saves"). With ``--episodes N`` the budget is N episodes and the config's defaults apply
+(evaluation every 10 episodes, stop once "solved": 195 over 100 training episodes), as before.
+
 Methods: ``hill-climbing``, ``ddqn``, and the report's hybrids as presets ``ddqn-hc`` (prefill 50
 episodes of a hill-climbing teacher trained first with the same seed) and ``ddqn-lqr`` (prefill
 50 LQR episodes). ``ddqn --prefill TEACHER`` takes any policy name or saved model as teacher,
@@ -7,7 +21,7 @@ or ``hill-climbing``; ``--teacher-option KEY=VALUE`` (repeatable) are the teache
 ``HillClimbingConfig`` keys, or the policy's keyword arguments), as ``teacher_options`` in a study.
 Every hyper-parameter of :class:`DDQNConfig` / :class:`HillClimbingConfig` is a flag
 (``--lr 5e-4``, ``--hidden 128,128``, ``--truncation-as-terminal``, ...). ``--preset NAME``
-(``stable``, ``dqfd``, ``jsrl``, ``seed-report``; ``cartpole_lab/agents/presets.toml``) starts DDQN
+(``fast-reach``, ``dqfd``, ``jsrl``, ``seed-report``; ``cartpole_lab/agents/presets.toml``) starts DDQN
 from a preset; the flags given explicitly override it.
 ``--shaping NAME`` (``--shaping-option KEY=VALUE``, repeatable) trains DDQN on a shaped reward
 (``docs/shaping.md``; the shaping's discount is the agent's ``--gamma``); every reported return,
@@ -21,6 +35,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import typing
 from pathlib import Path
@@ -35,13 +50,15 @@ from cartpole_lab.agents.build import (
     TRAINERS,
     AgentRun,
     build_run,
+    cli_protocol,
     teacher_metadata,
 )
 from cartpole_lab.agents.config import HillClimbingConfig, flat_fields
+from cartpole_lab.agents.results import TrainingResult
 from cartpole_lab.agents.teachers import HC_TEACHER
 from cartpole_lab.cli import add_params_arguments, non_negative_int, positive_int
 from cartpole_lab.cli.evaluate_cmd import add_effect_arguments, env_options_from_args
-from cartpole_lab.envs.registration import DEFAULT_ENV_ID
+from cartpole_lab.envs.registration import DEFAULT_ENV_ID, resolve_env_id
 from cartpole_lab.errors import ConfigError, TrainingDiverged
 from cartpole_lab.outputs import check_target, staged_dir
 from cartpole_lab.shaping import known_shapings
@@ -96,7 +113,12 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     )
     p.add_argument("method", choices=METHODS, help="what to train")
     p.add_argument("--seed", type=non_negative_int, default=0, help="the run's seed (0)")
-    p.add_argument("--episodes", type=positive_int, help="training-episode budget (300)")
+    p.add_argument(
+        "--episodes",
+        type=positive_int,
+        help="an episode budget instead of ddqn's 50,000-step protocol (the config's defaults apply: 300 "
+        "episodes, stop on solved); hill-climbing: its episodes (300)",
+    )
     p.add_argument(
         "--prefill",
         metavar="TEACHER",
@@ -188,8 +210,8 @@ def _progress(total: int, description: str) -> Progress:
 class _Bar:
     """``callback(seed, record)`` driving a rich progress bar (no-op when disabled)."""
 
-    def __init__(self, total: int, description: str, enabled: bool) -> None:
-        self.enabled = enabled
+    def __init__(self, total: int, description: str, enabled: bool, by_steps: bool = False) -> None:
+        self.enabled, self.by_steps = enabled, by_steps
         if enabled:
             self.progress = _progress(total, description)
             self.task = self.progress.add_task(description, total=total, ret="-", eps="-", ev="-")
@@ -210,9 +232,10 @@ class _Bar:
             return
         if record.kind == "episode":
             eps = "-" if record.epsilon is None else f"{record.epsilon:.3f}"
-            self.progress.update(
-                self.task, completed=record.episode, ret=f"{record.episode_return:.0f}", eps=eps
+            done = (
+                min(record.env_steps, self.progress.tasks[0].total or 0) if self.by_steps else record.episode
             )
+            self.progress.update(self.task, completed=done, ret=f"{record.episode_return:.0f}", eps=eps)
         else:
             self.progress.update(self.task, ev=f"{record.mean_return:.0f}")
 
@@ -245,6 +268,20 @@ def _out_dir(args: argparse.Namespace) -> Path:
     return check_target(out, force=args.force, flag="--out", kind="dir")
 
 
+def _protocol(args: argparse.Namespace) -> dict[str, Any] | None:
+    """DDQN without ``--episodes``: :func:`~cartpole_lab.agents.build.cli_protocol` for the env's
+    maximum return (``None``: ``--episodes`` given, or hill climbing: the config's defaults)."""
+    if args.method == "hill-climbing" or args.episodes:
+        return None
+    from cartpole_lab.report.measures import task_of  # lazy: the report's modules load only here
+
+    try:
+        max_return = task_of(resolve_env_id(args.env)).max_return
+    except ValueError:  # an unknown env: build_run says so
+        max_return = math.nan
+    return cli_protocol(max_return if math.isfinite(max_return) else None)
+
+
 def build(args: argparse.Namespace) -> AgentRun:
     """The run the flags describe (:func:`cartpole_lab.agents.build.build_run`, with the CLI's spelling)."""
     options = {k: v for k, v in vars(args).items() if k in _config_fields_all() and k not in _OWN}
@@ -263,6 +300,7 @@ def build(args: argparse.Namespace) -> AgentRun:
         shaping=args.shaping,
         shaping_options=_key_values(args.shaping_option),
         prefill_default=DEFAULT_PREFILL_EPISODES,
+        base=_protocol(args),
         spelling=CLI_FLAGS,
     )
 
@@ -283,21 +321,79 @@ def run(args: argparse.Namespace) -> int:
         with _Bar(budget, f"teacher: {agent_run.teacher} seed {seed}", trained) as bar:
             teacher = agent_run.make_teacher(seed, callback=bar, spelling=CLI_FLAGS)
         extra.update(teacher_metadata(teacher))
-    with _Bar(agent_run.config.episodes, f"{method} seed {seed}", show) as bar:
+    steps = getattr(agent_run.config, "max_env_steps", None)
+    total, unit = (steps, "env steps") if steps else (agent_run.config.episodes, "episodes")
+    with _Bar(total, f"{method} seed {seed} ({unit})", show, by_steps=bool(steps)) as bar:
         (result,) = agent_run.train([seed], teachers=[teacher], callback=bar)
     if result.failed:
         raise TrainingDiverged(f"{method} seed {seed}: {result.failed} (nothing saved)")
     with staged_dir(out, replace=True) as staged:  # a failure leaves no partial model, the old one intact
         save_model(result, staged, extra=extra)
     summary = {"method": method, "seed": seed, "out": str(out), **result.summary()}
+    summary["checkpoints"] = checkpoints(result)
     if args.json:
         print(json.dumps(summary, indent=2))
         return 0
-    ev = summary["final_eval_mean_return"]
     print(
-        f"{method} seed {seed}: {summary['episodes']} episodes, {summary['env_steps']:,} env steps "
-        f"({summary['teacher_steps']:,} by the teacher), "
-        f"solved at episode {summary['solved_at_episode']}, "
-        f"greedy eval mean return {'-' if ev is None else f'{ev:.1f}'}; saved to {out}"
+        f"{method} seed {seed}: {summary['env_steps']:,} env steps ({summary['teacher_steps']:,} by the "
+        f"teacher) in {summary['episodes']} episodes, {result.wall_seconds:.0f} s; saved to {out}"
     )
+    for line in checkpoint_lines(summary["checkpoints"], out):
+        print("  " + line)
     return 0
+
+
+def _judged(record: Any) -> dict[str, Any]:
+    return {
+        "selection_return": record.mean_return,
+        "env_steps": record.env_steps,
+        "episode": record.episode,
+        "selection_episodes": record.episodes,
+        "selection_seed": record.seed,
+    }
+
+
+def checkpoints(result: TrainingResult) -> dict[str, Any]:
+    """The saved checkpoints and the selection evaluations each was judged on (``None``: not judged).
+
+    ``last``: the policy at the end of training, judged by the evaluation made on it then (none
+    when the run ended without one, e.g. ``--no-final-eval``); ``best``: the evaluation with the
+    highest mean return, whose weights are ``best.safetensors`` (``--checkpoint best``). The
+    default checkpoint, what ``cartpole-lab eval MODEL`` loads, is the last.
+    """
+    evaluations = result.evaluations
+    last = evaluations[-1] if evaluations and evaluations[-1].env_steps == result.env_steps else None
+    best = result.best_evaluation
+    return {
+        "default": "last",
+        "last": {"env_steps": result.env_steps, "judged": _judged(last) if last else None},
+        "best": None if best is None else {"env_steps": best.env_steps, "judged": _judged(best)},
+    }
+
+
+def checkpoint_lines(saved: dict[str, Any], out: Path) -> list[str]:
+    """What ``train`` prints of its checkpoints: the last first (the default), then the best."""
+
+    def judged(entry: dict[str, Any] | None) -> str:
+        if entry is None:
+            return "not judged on the selection episodes (no evaluation at the end of training)"
+        j = entry["judged"]
+        first, n = j["selection_seed"], j["selection_episodes"]
+        return (
+            f"selection return {j['selection_return']:.1f} over {n} episodes "
+            f"(seeds {first:,}-{first + n - 1:,}) at {j['env_steps']:,} env steps"
+        )
+
+    last, best = saved["last"], saved["best"]
+    lines = [
+        f"last checkpoint (the default: cartpole-lab eval {out}): " + judged(last if last["judged"] else None)
+    ]
+    if best is None:
+        lines.append("best checkpoint: none (no greedy evaluation during training)")
+    else:
+        same = last["judged"] is not None and best["env_steps"] == last["env_steps"]
+        lines.append(
+            f"best checkpoint (cartpole-lab eval {out} --checkpoint best): {judged(best)}"
+            + (" (the last one)" if same else "")
+        )
+    return lines

@@ -56,6 +56,26 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument(
         "--silent-after", type=non_negative_int, metavar="N", help="stop answering after N commands"
     )
+    p.add_argument(
+        "--no-realtime",
+        action="store_true",
+        help="lock-step: one period of simulated time per command (default: the rig's physics runs on "
+        "the wall clock, the last force acting between commands)",
+    )
+    p.add_argument(
+        "--watchdog",
+        type=float,
+        metavar="S",
+        help="zero force and fault after S s without a command (default: 5 periods, at least 50 ms; "
+        "0: none; lock-step: none)",
+    )
+    p.add_argument(
+        "--firmware",
+        action="store_true",
+        help="run the reference firmware's host build (firmware/, compiled with the system C compiler) "
+        "instead of the Python rig: the same protocol, limit switches at +-2.4 m, SIGUSR1/SIGUSR2 press and "
+        "release the e-stop; takes --rate, --watchdog and the physical --param names only",
+    )
     p.set_defaults(func=run)
 
 
@@ -66,15 +86,19 @@ def run(args: argparse.Namespace) -> int:
 
     if not (math.isfinite(args.rate) and args.rate > 0):
         raise ConfigError(f"--rate: expected a positive number, got {args.rate!r}")
+    if args.watchdog is not None and not (math.isfinite(args.watchdog) and args.watchdog >= 0):
+        raise ConfigError(f"--watchdog: expected a non-negative number of seconds, got {args.watchdog!r}")
+    if args.firmware:
+        return _run_firmware(args)
     params, effects, rig_options = sim_plant_options(args.param, CartPoleParams(dt=1.0 / args.rate))
-    plant = SimulatedPlant(params, effects, rig_options, seed=args.seed)
+    plant = SimulatedPlant(params, effects, rig_options, seed=args.seed, realtime=not args.no_realtime)
     faults = LinkFaults(args.drop_bytes, args.corrupt, args.garbage, args.silent_after)
     master, slave, path = open_pty()
     stop = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: stop.set())
     print(path, flush=True)
-    rig = FakeRig(plant, master, faults, seed=args.seed)
+    rig = FakeRig(plant, master, faults, seed=args.seed, watchdog=args.watchdog)
     try:
         rig.serve(stop)
     finally:
@@ -85,3 +109,33 @@ def run(args: argparse.Namespace) -> int:
         file=sys.stderr,
     )
     return 0
+
+
+def _run_firmware(args: argparse.Namespace) -> int:
+    """Build the reference firmware's host build into a temporary directory and run it in place."""
+    import os
+    import tempfile
+
+    from cartpole_lab.rig.firmware import HOST_PARAMS, build_host_rig
+
+    if args.drop_bytes or args.corrupt or args.garbage or args.silent_after is not None or args.no_realtime:
+        raise ConfigError(
+            "--firmware: the reference firmware has no fault injection and runs in real time "
+            "(drop --drop-bytes, --corrupt, --garbage, --silent-after, --no-realtime)"
+        )
+    argv = ["rig_host", "--rate", repr(args.rate)]
+    if args.watchdog is not None:
+        argv += ["--watchdog", repr(args.watchdog)]
+    for item in args.param:
+        name, sep, raw = item.partition("=")
+        if not sep or name not in HOST_PARAMS:
+            raise ConfigError(f"--param {item!r}: the firmware's plant takes {', '.join(HOST_PARAMS)}")
+        try:
+            float(raw)
+        except ValueError:
+            raise ConfigError(f"--param {name}: expected a number, got {raw!r}") from None
+        argv += ["--param", f"{name}={raw}"]
+    binary = build_host_rig(tempfile.mkdtemp(prefix="cartpole-rig-"))
+    sys.stdout.flush()
+    os.execv(binary, argv)
+    return 0  # pragma: no cover - execv does not return

@@ -12,7 +12,7 @@ from cartpole_lab.envs.options import EFFECT_FIELDS, PARAM_FIELDS
 from cartpole_lab.errors import ConfigError
 from cartpole_lab.model.params import CartPoleParams
 from cartpole_lab.policies import known_policies, load_policy
-from cartpole_lab.rig import SerialPlant, SimulatedPlant, parse_excitation, run_loop
+from cartpole_lab.rig import SerialPlant, SimulatedPlant, check_training_rate, parse_excitation, run_loop
 from cartpole_lab.rig.plant import RIG_FIELDS, Plant, PlantError
 
 
@@ -69,9 +69,21 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         "--max-overruns", type=positive_int, default=5, help="deadline misses in a row that fault (5)"
     )
     p.add_argument(
-        "--timeout", type=float, default=0.02, metavar="S", help="serial: wait per answer, s (0.02)"
+        "--timeout",
+        type=float,
+        metavar="S",
+        help="serial: wait per answer, s (default: a tenth of the period, 1 to 20 ms)",
     )
-    p.add_argument("--retries", type=non_negative_int, default=3, help="serial: resends before a fault (3)")
+    p.add_argument(
+        "--retries",
+        type=non_negative_int,
+        help="serial: resends before a fault (default: as many as fit in the period; 9 at 50 Hz)",
+    )
+    p.add_argument(
+        "--allow-rate-mismatch",
+        action="store_true",
+        help="run a saved model at a rate other than the one it was trained at (1 / its dt)",
+    )
     p.set_defaults(func=run)
 
 
@@ -136,7 +148,7 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
 
     for option, value in (("--rate", args.rate), ("--seconds", args.seconds), ("--timeout", args.timeout)):
-        if not (math.isfinite(value) and value > 0):
+        if value is not None and not (math.isfinite(value) and value > 0):
             raise ConfigError(f"{option}: expected a positive number, got {value!r}")
     nominal = CartPoleParams(dt=1.0 / args.rate)
     if args.policy in known_policies():
@@ -147,17 +159,20 @@ def run(args: argparse.Namespace) -> int:
                 f"{args.policy}: a saved model acts on the discrete task (drop --action continuous)"
             )
         policy = load_policy(args.policy, params=nominal)
+        check_training_rate(args.policy, args.rate, args.allow_rate_mismatch)
     initial = np.array(_floats("--initial-state", args.initial_state, 4)) if args.initial_state else None
     excitation = parse_excitation(args.excite, args.rate, args.seconds, args.seed) if args.excite else None
     plant: Plant
     if args.plant == "sim":
         params, effects, rig = sim_plant_options(args.param, nominal)
-        plant = SimulatedPlant(params, effects, rig, seed=args.seed)
+        plant = SimulatedPlant(params, effects, rig, seed=args.seed, realtime=not args.no_realtime)
     elif args.plant.startswith("serial:") and len(args.plant) > len("serial:"):
         if args.param:
             raise ConfigError("--param sets the simulated plant; a serial rig has its own parameters")
         try:
-            plant = SerialPlant(args.plant[len("serial:") :], timeout=args.timeout, retries=args.retries)
+            plant = SerialPlant(
+                args.plant[len("serial:") :], timeout=args.timeout, retries=args.retries, rate_hz=args.rate
+            )
         except PlantError as exc:
             raise ConfigError(str(exc)) from None
     else:

@@ -12,7 +12,8 @@ See ``docs/hardware.md``.
 
 from cartpole_lab.rig.excitation import PRBS, Chirp, Excitation, parse_excitation
 from cartpole_lab.rig.fake_rig import FakeRig, LinkFaults, open_pty
-from cartpole_lab.rig.frame import FrameDecoder, crc16_ccitt, encode
+from cartpole_lab.rig.firmware import FirmwareError, build_host_rig, firmware_dir
+from cartpole_lab.rig.frame import FrameDecoder, crc16_ccitt, decode_info, decode_status, encode
 from cartpole_lab.rig.loop import LOG_COLUMNS, LoopResult, action_to_force, run_loop
 from cartpole_lab.rig.plant import (
     RIG_FIELDS,
@@ -23,7 +24,8 @@ from cartpole_lab.rig.plant import (
     RigEffects,
     SimulatedPlant,
 )
-from cartpole_lab.rig.serial_plant import SerialPlant
+from cartpole_lab.rig.rate_check import RateMismatchError, check_training_rate, training_dt
+from cartpole_lab.rig.serial_plant import SerialPlant, link_defaults
 
 __all__ = [
     "LOG_COLUMNS",
@@ -32,20 +34,29 @@ __all__ = [
     "Chirp",
     "Excitation",
     "FakeRig",
+    "FirmwareError",
     "FrameDecoder",
     "LinkFaults",
     "LoopResult",
     "Plant",
     "PlantError",
     "PlantTimeout",
+    "RateMismatchError",
     "Reading",
     "RigEffects",
     "SerialPlant",
     "SimulatedPlant",
     "action_to_force",
+    "build_host_rig",
+    "check_training_rate",
     "crc16_ccitt",
+    "decode_info",
+    "decode_status",
     "encode",
+    "firmware_dir",
+    "link_defaults",
     "open_pty",
     "parse_excitation",
     "run_loop",
+    "training_dt",
 ]

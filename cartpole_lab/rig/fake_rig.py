@@ -4,6 +4,12 @@
 :class:`~cartpole_lab.rig.plant.SimulatedPlant`, and can misbehave on purpose
 (:class:`LinkFaults`): drop bytes, corrupt frames, insert garbage between frames, or go silent
 after a number of commands. :func:`open_pty` gives the device path a host opens.
+
+It speaks protocol version 2 as the reference firmware (``firmware/core/cp_rig.c``) does: HELLO
+and INFO, QUERY and STATUS, STOP latched until RESET, and, with a real-time plant, the watchdog
+(no COMMAND for ``watchdog`` s: zero force, fault until RESET). Its plant decides its time: a
+real-time :class:`SimulatedPlant` moves on between commands (a command applies when it arrives
+and is answered with the state then); a simulated-time one steps one period per command.
 """
 
 from __future__ import annotations
@@ -19,8 +25,24 @@ from dataclasses import dataclass
 import numpy as np
 
 from cartpole_lab.errors import ConfigError
-from cartpole_lab.rig.frame import COMMAND, RESET, STATE, STOP, FrameDecoder, encode
-from cartpole_lab.rig.plant import Reading, SimulatedPlant
+from cartpole_lab.rig.frame import (
+    COMMAND,
+    HELLO,
+    INFO,
+    PROTOCOL_VERSION,
+    QUERY,
+    RESET,
+    STATE,
+    STATUS,
+    STOP,
+    Frame,
+    FrameDecoder,
+    encode,
+)
+from cartpole_lab.rig.plant import PlantError, Reading, SimulatedPlant
+
+MODE_IDLE, MODE_RUN, MODE_STOPPED, MODE_FAULT = 0, 1, 2, 3
+FAULT_WATCHDOG = 0x08
 
 logger = logging.getLogger(__name__)
 
@@ -81,7 +103,14 @@ class FakeRig:
     """
 
     def __init__(
-        self, plant: SimulatedPlant, fd: int, faults: LinkFaults | None = None, seed: int = 0
+        self,
+        plant: SimulatedPlant,
+        fd: int,
+        faults: LinkFaults | None = None,
+        seed: int = 0,
+        watchdog: float | None = None,
+        force_limit: float = 10.0,
+        track_limit: float = 2.4,
     ) -> None:
         self.plant = plant
         self.fd = fd
@@ -94,6 +123,20 @@ class FakeRig:
         self.stopped = False
         self.stops = 0
         self.steps = 0
+        self.rate_hz = 1.0 / plant.dt
+        realtime = bool(getattr(plant, "realtime", False))
+        if watchdog is None:
+            watchdog = max(5.0 / self.rate_hz, 0.05) if realtime else 0.0
+        self.watchdog = float(watchdog)
+        """Seconds without a COMMAND that fault a running rig (0: no watchdog)."""
+        self.force_limit = float(force_limit)
+        self.track_limit = float(track_limit)
+        self.mode = MODE_IDLE
+        self.fault_bits = 0
+        self.bad_frames = 0
+        self.watchdog_trips = 0
+        self.force = 0.0
+        self._t_reset = self._t_command = time.monotonic()
 
     def _transmit(self, frame: bytes) -> None:
         f = self.faults
@@ -115,49 +158,137 @@ class FakeRig:
     def _state_frame(self, seq: int, reading: Reading) -> bytes:
         return encode(STATE, seq, (reading.timestamp, *(float(v) for v in reading.obs)))
 
+    def status_values(self) -> tuple[float, ...]:
+        """The payload of a STATUS frame now (:data:`~cartpole_lab.rig.frame.STATUS_FIELDS`)."""
+        reading = self._reading_now()
+        return (
+            reading.timestamp,
+            *(float(v) for v in reading.obs),
+            self.force,
+            float(self.mode),
+            float(self.fault_bits),
+            0.0,
+            float(self.decoder.crc_errors),
+            float(self.bad_frames),
+            float(self.commands),
+            float(self.watchdog_trips),
+            self._t_command - self._t_reset,
+        )
+
+    def _reading_now(self) -> Reading:
+        try:
+            return self.plant.read()
+        except PlantError:  # never reset: a rig at rest
+            return Reading(0.0, np.zeros(4))
+
+    def _silent(self) -> bool:
+        silent = self.faults.silent_after
+        return silent is not None and self.commands > silent
+
+    def poll(self) -> None:
+        """The watchdog: a running rig that has had no COMMAND for :attr:`watchdog` s faults."""
+        if self.mode == MODE_RUN and self.watchdog and time.monotonic() - self._t_command > self.watchdog:
+            self.plant.stop()
+            self.force = 0.0
+            self.mode = MODE_FAULT
+            self.fault_bits |= FAULT_WATCHDOG
+            self.watchdog_trips += 1
+            logger.info("fake rig: watchdog, no command for %g s: zero force", self.watchdog)
+            self._transmit(encode(STATUS, self.last_seq or 0, self.status_values()))
+
+    def _on_reset(self, frame: Frame) -> None:
+        if len(frame.values) not in (0, 4):
+            self.bad_frames += 1
+            return
+        state = np.array(frame.values) if len(frame.values) == 4 else None
+        reading = self.plant.reset(state)
+        self.commands = 0
+        self.stopped = False
+        self.mode = MODE_RUN
+        self.fault_bits = 0
+        self.force = 0.0
+        self._t_reset = self._t_command = time.monotonic()
+        self.last_seq = frame.seq
+        self.last_reply = self._state_frame(frame.seq, reading)
+        self._transmit(self.last_reply)
+
+    def _on_command(self, frame: Frame) -> None:
+        if len(frame.values) != 1 or not np.isfinite(frame.values[0]):
+            self.bad_frames += 1
+            self._transmit(encode(STATUS, frame.seq, self.status_values()))
+            return
+        self.commands += 1
+        if self._silent():
+            return
+        if self.mode != MODE_RUN:  # idle, stopped (latched) or in fault: never acted on
+            self._transmit(encode(STATUS, frame.seq, self.status_values()))
+            return
+        self._t_command = time.monotonic()
+        if frame.seq != self.last_seq:
+            self.force = min(max(frame.values[0], -self.force_limit), self.force_limit)
+            self.plant.apply(self.force)
+            self.steps += 1
+            self.last_seq = frame.seq
+            self.last_reply = self._state_frame(frame.seq, self.plant.read())
+        self._transmit(self.last_reply)
+
+    def _on_stop(self, frame: Frame) -> None:
+        self.plant.stop()  # zero force first, whatever happens to the answer
+        self.force = 0.0
+        self.stopped = True
+        self.stops += 1
+        if self.mode in (MODE_RUN, MODE_IDLE):
+            self.mode = MODE_STOPPED
+        if self._silent():
+            return
+        self.last_seq = frame.seq
+        reading = self._reading_now()
+        self.last_reply = self._state_frame(frame.seq, reading)
+        self._transmit(self.last_reply)
+
+    def _on_hello(self, frame: Frame) -> None:
+        if len(frame.values) > 2:
+            self.bad_frames += 1
+            return
+        info = (
+            float(PROTOCOL_VERSION),
+            self.rate_hz,
+            self.watchdog,
+            self.force_limit,
+            self.track_limit,
+            self.rate_hz,
+        )
+        self._transmit(encode(INFO, frame.seq, info))
+
     def handle(self, data: bytes) -> None:
         """Process received bytes: answer every complete frame."""
         for frame in self.decoder.feed(data):
+            self.poll()
             if frame.type == RESET:
-                state = np.array(frame.values) if len(frame.values) == 4 else None
-                reading = self.plant.reset(state)
-                self.commands = 0
-                self.stopped = False
-                self.last_seq = frame.seq
-                self.last_reply = self._state_frame(frame.seq, reading)
-                self._transmit(self.last_reply)
-            elif frame.type == COMMAND and len(frame.values) == 1:
-                self.commands += 1
-                silent = self.faults.silent_after
-                if silent is not None and self.commands > silent:
-                    continue
-                if frame.seq != self.last_seq:
-                    self.plant.apply(frame.values[0])
-                    self.steps += 1
-                    self.last_seq = frame.seq
-                    self.last_reply = self._state_frame(frame.seq, self.plant.read())
-                self._transmit(self.last_reply)
+                self._on_reset(frame)
+            elif frame.type == COMMAND:
+                self._on_command(frame)
             elif frame.type == STOP:
-                self.plant.stop()  # zero force first, whatever happens to the answer
-                self.stopped = True
-                self.stops += 1
-                silent = self.faults.silent_after
-                if silent is not None and self.commands > silent:
-                    continue
-                self.last_seq = frame.seq
-                self.last_reply = self._state_frame(frame.seq, self.plant.read())
-                self._transmit(self.last_reply)
+                self._on_stop(frame)
+            elif frame.type == HELLO:
+                self._on_hello(frame)
+            elif frame.type == QUERY:
+                self._transmit(encode(STATUS, frame.seq, self.status_values()))
+            else:  # STATE, INFO, STATUS travel the other way
+                self.bad_frames += 1
 
     def serve(self, stop: threading.Event | None = None, poll: float = 0.1) -> None:
-        """Answer frames until ``stop`` is set (or forever)."""
+        """Answer frames until ``stop`` is set (or forever); the watchdog is checked every 5 ms."""
+        wait = min(poll, 0.005) if self.watchdog else poll
         while stop is None or not stop.is_set():
-            ready, _, _ = select.select([self.fd], [], [], poll)
+            ready, _, _ = select.select([self.fd], [], [], wait)
+            self.poll()
             if not ready:
                 continue
             try:
                 data = os.read(self.fd, 4096)
             except OSError:  # the other side went away; a pty master reports EIO
-                time.sleep(poll)
+                time.sleep(wait)
                 continue
             if data:
                 self.handle(data)

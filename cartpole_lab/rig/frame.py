@@ -4,7 +4,8 @@ Byte by byte (all multi-byte fields little-endian; see ``docs/hardware.md``)::
 
     0      0xAA        sync 1
     1      0x55        sync 2
-    2      type        0x01 COMMAND, 0x02 STATE, 0x03 RESET, 0x04 STOP
+    2      type        0x01 COMMAND, 0x02 STATE, 0x03 RESET, 0x04 STOP (protocol version 1);
+                       0x05 HELLO, 0x06 INFO, 0x07 QUERY, 0x08 STATUS (version 2)
     3..4   seq         uint16, the host's sequence number (a STATE echoes the command's)
     5      length      payload bytes n, a multiple of 4, at most 64
     6..    payload     n / 4 IEEE-754 float32 values
@@ -12,6 +13,8 @@ Byte by byte (all multi-byte fields little-endian; see ``docs/hardware.md``)::
                        XOR) of bytes 2 .. 5+n (type, seq, length, payload)
 
 The CRC is :func:`binascii.crc_hqx` with initial value 0xFFFF (the standard library's CRC-CCITT).
+The reference firmware's C implementation is ``firmware/core/cp_frame.c``; the payload layouts of
+INFO and STATUS are :data:`INFO_FIELDS` and :data:`STATUS_FIELDS`.
 """
 
 from __future__ import annotations
@@ -25,7 +28,56 @@ COMMAND = 0x01
 STATE = 0x02
 RESET = 0x03
 STOP = 0x04
-TYPES = {COMMAND: "COMMAND", STATE: "STATE", RESET: "RESET", STOP: "STOP"}
+HELLO = 0x05
+INFO = 0x06
+QUERY = 0x07
+STATUS = 0x08
+TYPES = {
+    COMMAND: "COMMAND",
+    STATE: "STATE",
+    RESET: "RESET",
+    STOP: "STOP",
+    HELLO: "HELLO",
+    INFO: "INFO",
+    QUERY: "QUERY",
+    STATUS: "STATUS",
+}
+PROTOCOL_VERSION = 2
+"""The protocol this host speaks: 1 (COMMAND, STATE, RESET, STOP) plus the handshake and status frames."""
+
+INFO_FIELDS: tuple[str, ...] = (
+    "version",
+    "rate_hz",
+    "watchdog_s",
+    "force_limit_N",
+    "track_limit_m",
+    "max_rate_hz",
+)
+"""The payload of INFO, the rig's answer to HELLO."""
+
+STATUS_FIELDS: tuple[str, ...] = (
+    "t",
+    "x",
+    "x_dot",
+    "theta",
+    "theta_dot",
+    "force_N",
+    "mode",
+    "faults",
+    "inputs",
+    "crc_errors",
+    "bad_frames",
+    "commands",
+    "watchdog_trips",
+    "t_last_command",
+)
+"""The payload of STATUS, the rig's answer to QUERY, to a refused request, and its fault report."""
+
+MODES = {0: "idle", 1: "run", 2: "stopped", 3: "fault"}
+"""STATUS ``mode`` values."""
+
+FAULTS = {0x01: "e-stop", 0x02: "limit switch -x", 0x04: "limit switch +x", 0x08: "watchdog"}
+"""STATUS ``faults`` and ``inputs`` bits."""
 MAX_PAYLOAD = 64
 HEADER_SIZE = 6
 CRC_SIZE = 2
@@ -55,6 +107,31 @@ def encode(frame_type: int, seq: int, values: tuple[float, ...] | list[float] = 
     body = struct.pack("<BHB", frame_type, seq & 0xFFFF, 4 * len(values))
     body += struct.pack(f"<{len(values)}f", *values)
     return SYNC + body + struct.pack("<H", crc16_ccitt(body))
+
+
+def decode_status(values: tuple[float, ...]) -> dict[str, object]:
+    """A STATUS payload as a ``dict`` of :data:`STATUS_FIELDS`, with ``mode`` and ``faults`` named.
+
+    ``mode`` becomes its name (:data:`MODES`), ``faults`` and ``inputs`` the list of their bits'
+    names (:data:`FAULTS`), the counters ``int``; a payload of another length raises ``ValueError``.
+    """
+    if len(values) != len(STATUS_FIELDS):
+        raise ValueError(f"STATUS: expected {len(STATUS_FIELDS)} values, got {len(values)}")
+    out: dict[str, object] = dict(zip(STATUS_FIELDS, values, strict=True))
+    out["mode"] = MODES.get(int(values[6]), f"unknown {values[6]:g}")
+    for name in ("faults", "inputs"):
+        bits = int(out[name])  # type: ignore[call-overload]
+        out[name] = [label for bit, label in FAULTS.items() if bits & bit]
+    for name in ("crc_errors", "bad_frames", "commands", "watchdog_trips"):
+        out[name] = int(out[name])  # type: ignore[call-overload]
+    return out
+
+
+def decode_info(values: tuple[float, ...]) -> dict[str, float]:
+    """An INFO payload as a ``dict`` of :data:`INFO_FIELDS` (a longer payload's extra values ignored)."""
+    if len(values) < len(INFO_FIELDS):
+        raise ValueError(f"INFO: expected {len(INFO_FIELDS)} values, got {len(values)}")
+    return dict(zip(INFO_FIELDS, values[: len(INFO_FIELDS)], strict=True))
 
 
 class FrameDecoder:

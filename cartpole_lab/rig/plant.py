@@ -6,13 +6,18 @@ takes a force for the next period (:meth:`Plant.apply`) and can be told to stop 
 declared effects of the environments (:class:`~cartpole_lab.envs.options.Effects`) plus what a
 real rig adds (:class:`RigEffects`: encoder quantisation, a first-order motor lag, a dead band,
 a force limit). The serial rig is :class:`cartpole_lab.rig.serial_plant.SerialPlant`.
+
+A :class:`SimulatedPlant` runs on simulated time (one ``dt`` per :meth:`~SimulatedPlant.apply`,
+deterministic) or, with ``realtime=True``, on the wall clock: its physics advances in ticks of
+about 1 ms as time passes, the last force acting until the next arrives, as a rig's does.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Mapping
+import time
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any, Protocol, runtime_checkable
 
@@ -135,6 +140,19 @@ class SimulatedPlant:
     seed : int
         Seed of the plant: its generator (start states, randomization: as ``env.reset(seed=seed)``)
         and its noise stream (sensor and force noise, random pushes).
+    realtime : bool
+        ``False`` (default): each :meth:`apply` holds its force for exactly one ``dt`` and the
+        plant waits between calls (deterministic simulated time). ``True``: the plant lives on
+        ``clock``: from :meth:`reset` on, its state advances with the wall clock in ticks of
+        ``dt / ceil(dt / tick)`` (the model's integrator with that step), whatever the caller
+        does; :meth:`read` reports the state now, :meth:`apply` first lets the previous force act
+        until now and then applies the new one, so a slow controller or a stalled link costs what
+        it costs a rig. In real time the effects act per call: latency counts commands, the
+        observation delay counts reads, the motor lag runs per tick, a cart push acts over one tick.
+    clock : callable
+        Seconds (``time.perf_counter``), for ``realtime=True``.
+    tick : float
+        The longest physics step in real time, s (1 ms).
     """
 
     def __init__(
@@ -143,6 +161,10 @@ class SimulatedPlant:
         effects: Effects | Mapping[str, Any] | None = None,
         rig: RigEffects | Mapping[str, Any] | None = None,
         seed: int = 0,
+        *,
+        realtime: bool = False,
+        clock: Callable[[], float] = time.perf_counter,
+        tick: float = 0.001,
     ) -> None:
         self.base_params = params or CartPoleParams()
         self.params = self.base_params
@@ -161,6 +183,16 @@ class SimulatedPlant:
         self._steps = 0
         self._applied = 0.0
         self._reading: Reading | None = None
+        if not (math.isfinite(tick) and tick > 0):
+            raise ConfigError(f"tick: expected a positive time, s, got {tick!r}")
+        self.realtime = bool(realtime)
+        self.clock = clock
+        self.tick = float(tick)
+        self._tick_params = self.params
+        self._t0 = 0.0
+        self._ticks = 0
+        self._target = 0.0  # real time: the force the motor is driven towards
+        self._impulse = 0.0  # real time: a cart push's impulse, N s, for the next tick
 
     @property
     def dt(self) -> float:
@@ -187,20 +219,49 @@ class SimulatedPlant:
         pipeline = self._pipeline
         pipeline.reset(ALL, self._states, self.params.dt if self._dt_randomized else None)
         pipeline.next_row()
+        if self.realtime:
+            n_ticks = max(1, math.ceil(self.params.dt / self.tick - 1e-9))
+            self._tick_params = self.params.replace(dt=self.params.dt / n_ticks)
+            self._ticks = 0
+            self._target = self._impulse = 0.0
+            self._t0 = self.clock()
         self._reading = self._quantised(pipeline.sense(self._states, {})[0])
         return self._reading
 
+    def _advance(self) -> None:
+        """Real time: integrate, tick by tick, from the last event until now (the held force acting)."""
+        assert self._state is not None
+        h = self._tick_params.dt
+        due = int((self.clock() - self._t0) / h)
+        if due <= self._ticks:
+            return
+        rig = self.rig
+        alpha = -math.expm1(-h / rig.motor_time_constant) if rig.motor_time_constant else 1.0
+        state = self._state
+        for _ in range(due - self._ticks):
+            self._applied += alpha * (self._target - self._applied)
+            total = self._applied + self._impulse / h
+            self._impulse = 0.0
+            state = step_components(state, total, self._tick_params, SCALAR_OPS)
+        self._state = state
+        self._ticks = due
+
     def read(self) -> Reading:
-        """The observation of the current state (the same until the next :meth:`apply`)."""
+        """The observation of the current state (simulated time: the same until the next :meth:`apply`;
+        real time: of the state now)."""
         if self._reading is None:
             raise PlantError("the plant has not been reset")
+        if self.realtime:
+            self._advance()
+            self._states[0] = self._state
+            self._reading = self._quantised(self._pipeline.observe(self._states, {})[0])
         return self._reading
 
     def _rig_force(self, force: float) -> float:
         rig = self.rig
         if rig.dead_band and abs(force) <= rig.dead_band:
             force = 0.0
-        if rig.motor_time_constant:
+        if rig.motor_time_constant and not self.realtime:  # real time: per tick, in _advance
             alpha = -math.expm1(-self.params.dt / rig.motor_time_constant)
             force = self._applied + alpha * (force - self._applied)
         if rig.force_limit:
@@ -213,6 +274,8 @@ class SimulatedPlant:
             raise PlantError("the plant has not been reset")
         if not math.isfinite(force):
             raise PlantError(f"force: expected a finite number, got {force!r}")
+        if self.realtime:
+            return self._apply_now(force)
         pipeline = self._pipeline
         info: dict[str, Any] = {}
         pipeline.next_row()
@@ -233,9 +296,32 @@ class SimulatedPlant:
         self._reading = self._quantised(pipeline.observe(self._states, info)[0])
         return applied
 
+    def _apply_now(self, force: float) -> float:
+        """Real time: the previous force acts until now, then ``force`` (through the effects) from now."""
+        self._advance()
+        pipeline = self._pipeline
+        info: dict[str, Any] = {}
+        pipeline.next_row()
+        self._commanded[0] = force
+        self._target = self._rig_force(pipeline.actuate(self._commanded, info).item())
+        if not self.rig.motor_time_constant:
+            self._applied = self._target
+        self._step_index[0] = self._steps
+        pushes = pipeline.pushes(self._step_index, info)
+        if pushes is not None:
+            assert self._state is not None
+            x, x_dot, theta, theta_dot = self._state
+            self._state = (x, x_dot, theta, theta_dot + pushes[1].item())
+            self._impulse += pushes[0].item()
+        self._steps += 1
+        return self._target
+
     def stop(self) -> None:
         """Zero force: the motor is switched off (no lag, nothing queued)."""
+        if self.realtime and self._state is not None:
+            self._advance()
         self._applied = 0.0
+        self._target = 0.0
         self._pipeline.clear_actuator()
 
     def close(self) -> None:
@@ -248,4 +334,6 @@ class SimulatedPlant:
             obs[0] = round(obs[0] / rig.x_resolution) * rig.x_resolution
         if rig.theta_resolution:
             obs[2] = round(obs[2] / rig.theta_resolution) * rig.theta_resolution
+        if self.realtime:
+            return Reading(self._ticks * self._tick_params.dt, obs)
         return Reading(self._steps * self.params.dt, obs)

@@ -85,7 +85,17 @@ def loop_against_rig(rig_flags, loop_flags, log, capsys):
 @pytest.mark.slow
 def test_loop_over_a_lossy_link_recovers(tmp_path, capsys):
     log = tmp_path / "run.csv"
-    faults = ("--drop-bytes", "0.003", "--corrupt", "0.05", "--garbage", "0.05", "--seed", "2")
+    faults = (
+        "--drop-bytes",
+        "0.003",
+        "--corrupt",
+        "0.05",
+        "--garbage",
+        "0.05",
+        "--seed",
+        "2",
+        "--no-realtime",
+    )
     rc, out, _, rig_err = loop_against_rig(
         faults, ("--json", "--timeout", "0.1", "--retries", "10"), log, capsys
     )
@@ -104,7 +114,9 @@ def test_loop_over_a_lossy_link_recovers(tmp_path, capsys):
 @pytest.mark.slow
 def test_a_rig_that_goes_silent_fails_safe(tmp_path, capsys):
     log = tmp_path / "run.csv"
-    rc, _, err, rig_err = loop_against_rig(("--silent-after", "40"), ("--timeout", "0.25"), log, capsys)
+    rc, _, err, rig_err = loop_against_rig(
+        ("--silent-after", "40", "--no-realtime"), ("--timeout", "0.25", "--retries", "3"), log, capsys
+    )
     assert rc == 1
     assert "did not answer COMMAND seq 41" in err and "zero force sent" in err
     assert "log kept" in err

@@ -8,7 +8,7 @@ starts at its scheduled time or when the previous one ended, whichever is later,
 long as its work really took, so deadline misses and jitter are measured without sleeping.
 
 A step *misses its deadline* when its work ends after the next step's scheduled start; its
-*jitter* is how late it started. The loop fails safe on a fault (the plant stops answering, the
+*jitter* is how late its command went out (after the read and the policy). The loop fails safe on a fault (the plant stops answering, the
 policy overruns ``max_overruns`` steps in a row, the cart beyond ``track_limit``): it calls the
 plant's :meth:`~cartpole_lab.rig.plant.Plant.stop` (zero force), keeps the log, and returns a
 result whose ``fault`` says what happened. A simulated plant must step exactly one period:
@@ -212,6 +212,7 @@ def run_loop(
                 c1 = clock()
                 exc_force = float(excitation(k, scheduled)) if excitation is not None else 0.0
                 command = force + exc_force
+                sent = clock()  # jitter: when the command goes out, not when the step began
                 applied = plant.apply(command)
             except PlantError as exc:
                 fault = f"step {k}: plant failed: {exc}"
@@ -223,7 +224,7 @@ def run_loop(
             miss = end > scheduled + period
             misses += miss
             consecutive = consecutive + 1 if miss else 0
-            lateness.append((start - scheduled) * 1e3)
+            lateness.append(((sent - start_wall if realtime else start + sent - began) - scheduled) * 1e3)
             compute.append((c1 - c0) * 1e3)
             step_ms.append(work * 1e3)
             if abs(obs[0]) <= 2.4 and abs(wrap_angle(obs[2])) <= BALANCE_THETA:

@@ -232,7 +232,7 @@ class SimulatedPlant:
         """Real time: integrate, tick by tick, from the last event until now (the held force acting)."""
         assert self._state is not None
         h = self._tick_params.dt
-        due = int((self.clock() - self._t0) / h)
+        due = int((self.clock() - self._t0) / h + 1e-6)  # a tick due now, not lost to rounding
         if due <= self._ticks:
             return
         rig = self.rig

@@ -200,7 +200,7 @@ class SerialPlant:
     def hello(self) -> dict[str, float] | None:
         """Send ``HELLO`` ``[version, rate]``; the rig's INFO, or ``None`` when it does not answer
         (protocol version 1). Refuses (:class:`PlantError`) a rig that did not adopt the rate or
-        whose watchdog is shorter than two periods."""
+        whose watchdog is shorter than two periods (0: it has none)."""
         self.seq = (self.seq + 1) & 0xFFFF
         request = encode(HELLO, self.seq, (float(PROTOCOL_VERSION), self.rate_hz))
         self._greeted = True
@@ -219,7 +219,7 @@ class SerialPlant:
                 f"rig at {self.port} runs at {info['rate_hz']:g} Hz, not the loop's {self.rate_hz:g} Hz "
                 f"(its maximum: {info['max_rate_hz']:g} Hz)"
             )
-        if info["watchdog_s"] < 2.0 / self.rate_hz:
+        if 0 < info["watchdog_s"] < 2.0 / self.rate_hz:  # 0: the rig has no watchdog
             raise PlantError(
                 f"rig at {self.port}: its watchdog ({info['watchdog_s'] * 1e3:g} ms) is shorter than two "
                 f"periods of {1e3 / self.rate_hz:g} ms"

@@ -106,14 +106,15 @@ def test_header_documents_identity_and_units(tmp_path):
     meta = json.loads(Path("models/ddqn-seed0/metadata.json").read_text())
     desc = describe_policy(load_policy("models/ddqn-seed0"), {"name": "x"})
     assert meta["sha256"] in header
-    assert "int cartpole_policy_action(const float obs[4]);" in header
-    assert "cartpole_policy_reset" not in header
+    assert "int cartpole_policy_action(cartpole_policy_state *st, const float obs[4]);" in header
+    assert "#define CARTPOLE_POLICY_STATEFUL 0" in header and "#define CARTPOLE_POLICY_DT 0.02f" in header
     assert "[x, x_dot, theta, theta_dot]" in header and "rad/s" in header
     assert "4-64-64-2" in header
     assert len(desc["hash"]) == 64
     lqr_dir = tmp_path / "lqr"
     export_policy("lqr", "c", lqr_dir, action="continuous")
-    assert "float cartpole_policy_force(const float obs[4]);" in (lqr_dir / "cartpole_policy.h").read_text()
+    lqr_header = (lqr_dir / "cartpole_policy.h").read_text()
+    assert "float cartpole_policy_force(cartpole_policy_state *st, const float obs[4]);" in lqr_header
     assert "static const float law_K[4]" in (lqr_dir / "cartpole_policy.c").read_text()
 
 
@@ -160,3 +161,74 @@ def test_onnx_export_agrees_with_python(tmp_path, name):
 
     props = {p.key: p.value for p in onnx.load(str(path)).metadata_props}
     assert props["cartpole_policy_hash"] == describe_policy(load_policy(name), policy_source(name))["hash"]
+
+
+@pytest.mark.slow
+@needs_cc
+@pytest.mark.parametrize(
+    ("name", "kwargs"), CASES[:1] + CASES[4:], ids=[f"{n}-{k}" for n, k in CASES[:1] + CASES[4:]]
+)
+def test_c_export_gives_zero_force_and_a_flag_on_non_finite_input(tmp_path, name, kwargs):
+    export_policy(name, "c", tmp_path, **kwargs)
+    compiled = load_compiled(tmp_path)
+    finite = np.array([0.1, -0.2, 0.05, 0.3])
+    compiled.reset()
+    before = [compiled.act(finite) for _ in range(3)]
+    assert compiled.flags == 0
+    compiled.reset()
+    outputs = [compiled.act(finite)]
+    for bad in (np.nan, np.inf, -np.inf):
+        for i in range(4):
+            obs = finite.copy()
+            obs[i] = bad
+            outputs.append(compiled.act(obs))
+            expected = -1 if compiled.discrete else 0.0  # CARTPOLE_POLICY_NO_ACTION: drive zero force
+            assert outputs[-1] == expected, (bad, i, outputs[-1])
+    assert compiled.flags == 1  # CARTPOLE_POLICY_INVALID_INPUT, sticky
+    outputs += [compiled.act(finite), compiled.act(finite)]
+    # the bad observations left the state alone: the finite calls go on as if they had not come
+    assert [outputs[0], *outputs[-2:]] == before
+    compiled.reset()
+    assert compiled.flags == 0
+
+
+@pytest.mark.slow
+@needs_cc
+def test_c_state_is_the_callers_two_controllers_interleave(tmp_path):
+    export_policy("pid", "c", tmp_path, action="continuous")
+    a, b = load_compiled(tmp_path), load_compiled(tmp_path)  # one library, two states
+    assert a.lib._handle == b.lib._handle
+    sa, sb = np.array([0.5, 0.0, 0.05, 0.0]), np.array([-0.3, 0.1, -0.02, 0.2])
+    interleaved = [(a.act(sa), b.act(sb)) for _ in range(20)]
+    a.reset()
+    b.reset()
+    alone_a = [a.act(sa) for _ in range(20)]
+    alone_b = [b.act(sb) for _ in range(20)]
+    assert [x for x, _ in interleaved] == alone_a and [y for _, y in interleaved] == alone_b
+    source = (tmp_path / "cartpole_policy.c").read_text()
+    assert "static float pid_" not in source and "static int energy_" not in source  # no file-level state
+
+
+def test_header_names_the_period(tmp_path):
+    export_policy("lqr", "c", tmp_path, action="continuous", params=CartPoleParams(dt=0.01))
+    header = (tmp_path / "cartpole_policy.h").read_text()
+    assert "#define CARTPOLE_POLICY_DT 0.01f" in header and "#define CARTPOLE_POLICY_RATE_HZ 100.0f" in header
+    assert "#define CARTPOLE_POLICY_PERIOD_US 10000UL" in header
+    source = (tmp_path / "cartpole_policy.c").read_text()
+    assert "static const float law_K[4]" in source and "static float law_K" not in source
+    desc = json.loads(export_policy("models/ddqn-seed0", "json", tmp_path / "j")[0].read_text())
+    assert desc["dt"] == 0.02 and desc["source"]["dt"] == 0.02
+
+
+@pytest.mark.slow
+def test_loop_refuses_a_model_at_another_rate(capsys):
+    from cartpole_lab.cli import main
+
+    argv = ["loop", "models/ddqn-seed0", "--rate", "100", "--seconds", "0.2", "--no-realtime"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "trained at dt = 0.02 s (50 Hz)" in err and "--allow-rate-mismatch" in err
+    assert len(err.strip().splitlines()) == 1
+    assert main([*argv, "--allow-rate-mismatch"]) in (0, 1)  # runs (whether it balances is its own matter)
+    assert "trained at" not in capsys.readouterr().err
+    assert main(["loop", "models/ddqn-seed0", "--rate", "50", "--seconds", "0.2", "--no-realtime"]) == 0

@@ -260,7 +260,7 @@ def test_watchdog_zeroes_the_force_when_commands_stop(rig):
     host.request(RESET, seq=0)
     host.request(COMMAND, (2.0,))
     time.sleep(0.6)  # twice the watchdog
-    report = [f for f in host.unasked + [host.answer(host.seq, timeout=1.0)] if f.type == STATUS]
+    report = [f for f in [*host.unasked, host.answer(host.seq, timeout=1.0)] if f.type == STATUS]
     assert report, "entering the fault sends one STATUS unasked"
     status = host.status()
     assert status["mode"] == "fault" and status["faults"] == ["watchdog"] and status["force_N"] == 0

@@ -18,7 +18,7 @@ from typing import Any
 from cartpole_lab._version import __version__
 from cartpole_lab.export.c_code import HEADER_NAME, SOURCE_NAME, c_sources
 from cartpole_lab.export.compiled import CompiledPolicy, compile_c, find_compiler, load_compiled
-from cartpole_lab.export.describe import ExportError, describe_policy, description_hash
+from cartpole_lab.export.describe import ExportError, describe_policy, description_hash, training_dt
 from cartpole_lab.export.onnx_export import ONNX_NAME, OnnxPolicy, export_onnx
 from cartpole_lab.policies import load_policy
 
@@ -43,11 +43,13 @@ __all__ = [
     "find_compiler",
     "load_compiled",
     "policy_source",
+    "training_dt",
 ]
 
 
 def policy_source(name_or_path: str | Path) -> dict[str, Any]:
-    """Identity of a named controller or a saved model (its metadata's method and weights hash)."""
+    """Identity of a named controller or a saved model (its metadata's method, weights hash and
+    training ``dt``)."""
 
     source: dict[str, Any] = {"name": str(name_or_path), "package_version": __version__}
     path = Path(name_or_path)
@@ -61,6 +63,7 @@ def policy_source(name_or_path: str | Path) -> dict[str, Any]:
                 source[key] = meta[key]
         if "sha256" in meta:
             source["weights_sha256"] = meta["sha256"]
+        source["dt"] = training_dt(meta)
     return source
 
 

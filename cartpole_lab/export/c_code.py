@@ -3,11 +3,19 @@
 The source keeps every weight in ``static const float`` arrays and computes in ``float``
 (IEEE single precision); it needs only ``<math.h>`` (link with ``-lm``). The interface::
 
-    int   cartpole_policy_action(const float obs[4]);  /* discrete policies: the action index */
-    float cartpole_policy_force(const float obs[4]);   /* continuous policies: the force, N */
-    void  cartpole_policy_reset(void);                 /* stateful policies: start an episode */
+    typedef struct { ...; unsigned int flags; } cartpole_policy_state;   /* the caller's */
+    void  cartpole_policy_reset(cartpole_policy_state *st);              /* before each episode */
+    int   cartpole_policy_action(cartpole_policy_state *st, const float obs[4]);  /* discrete */
+    float cartpole_policy_force(cartpole_policy_state *st, const float obs[4]);   /* continuous */
 
-``obs`` is ``[x, x_dot, theta, theta_dot]`` in SI units (see the header).
+The controller's state (PID integrators, the swing-up's mode, the modulator's carried error)
+lives in the caller's struct, so one program can run several controllers (reentrant). ``obs``
+is ``[x, x_dot, theta, theta_dot]`` in SI units (see the header). An observation with a NaN or
+an infinity gives zero force (``cartpole_policy_force`` returns 0; ``cartpole_policy_action``
+returns ``CARTPOLE_POLICY_NO_ACTION``, -1: drive no force), sets
+``CARTPOLE_POLICY_INVALID_INPUT`` in ``st->flags`` (sticky until the reset) and leaves the state
+alone. The header defines the period the policy was designed or trained for
+(``CARTPOLE_POLICY_DT``, ``CARTPOLE_POLICY_RATE_HZ``, ``CARTPOLE_POLICY_PERIOD_US``).
 """
 
 from __future__ import annotations
@@ -57,9 +65,10 @@ def _lqr_source(law: dict[str, Any], prefix: str) -> str:
     return (
         _array(f"{prefix}K", law["K"])
         + f"""
-static float {prefix}force(const float s[4]) {{
+static float {prefix}force(cartpole_policy_state *st, const float s[4]) {{
     float u = -({prefix}K[0] * s[0] + {prefix}K[1] * s[1] + {prefix}K[2] * cp_wrap(s[2])
                 + {prefix}K[3] * s[3]);
+    (void)st;
     return cp_clip(u, {c_float(law["force_mag"])});
 }}
 """
@@ -69,23 +78,15 @@ static float {prefix}force(const float s[4]) {{
 def _pid_source(law: dict[str, Any]) -> str:
     f = {k: c_float(law[k]) for k in law if isinstance(law[k], float)}
     return f"""
-static float pid_angle_integral = 0.0f;    /* rad s */
-static float pid_position_integral = 0.0f; /* m s */
-
-static float law_force(const float s[4]) {{
+static float law_force(cartpole_policy_state *st, const float s[4]) {{
     float x_err = s[0] - {f["x_ref"]};
     float lean, theta_ref, err;
-    pid_position_integral = cp_clip(pid_position_integral + x_err * {f["dt"]}, {f["integral_limit"]});
-    lean = {f["kp_x"]} * x_err + {f["kd_x"]} * s[1] + {f["ki_x"]} * pid_position_integral;
+    st->pid_position_integral = cp_clip(st->pid_position_integral + x_err * {f["dt"]}, {f["integral_limit"]});
+    lean = {f["kp_x"]} * x_err + {f["kd_x"]} * s[1] + {f["ki_x"]} * st->pid_position_integral;
     theta_ref = -cp_clip(lean, {f["max_lean"]});
     err = cp_wrap(s[2]) - theta_ref;
-    pid_angle_integral = cp_clip(pid_angle_integral + err * {f["dt"]}, {f["integral_limit"]});
-    return cp_clip({f["kp"]} * err + {f["ki"]} * pid_angle_integral + {f["kd"]} * s[3], {f["force_mag"]});
-}}
-
-static void law_reset(void) {{
-    pid_angle_integral = 0.0f;
-    pid_position_integral = 0.0f;
+    st->pid_angle_integral = cp_clip(st->pid_angle_integral + err * {f["dt"]}, {f["integral_limit"]});
+    return cp_clip({f["kp"]} * err + {f["ki"]} * st->pid_angle_integral + {f["kd"]} * s[3], {f["force_mag"]});
 }}
 """
 
@@ -94,7 +95,7 @@ def _energy_source(law: dict[str, Any]) -> str:
     params = CartPoleParams.from_dict(law["model"])
     m, l, g = params.pole_mass, params.pole_half_length, params.gravity  # noqa: E741
     ops = SimpleNamespace(
-        sin=lambda e: CExpr("st"), cos=lambda e: CExpr("ct"), sign=lambda e: CExpr(f"cp_sign({e.text})")
+        sin=lambda e: CExpr("sn"), cos=lambda e: CExpr("ct"), sign=lambda e: CExpr(f"cp_sign({e.text})")
     )
 
     def acc(force: float) -> str:
@@ -107,18 +108,16 @@ def _energy_source(law: dict[str, Any]) -> str:
         _lqr_source(lqr, "lqr_")
         + _array("lqr_P", lqr["P"])
         + f"""
-static int energy_catching = 0; /* 1 while the LQR is in charge */
-
-static float law_force(const float s[4]) {{
-    const float st = sinf(s[2]), ct = cosf(s[2]);
+static float law_force(cartpole_policy_state *st, const float s[4]) {{
+    const float sn = sinf(s[2]), ct = cosf(s[2]);
     float w[4], v = 0.0f, direction, energy, error, pump, acc, a0, b, swing, lqr;
     int i, j;
     /* mode: hysteresis on V(s) = s'Ps (angle wrapped) */
     w[0] = s[0]; w[1] = s[1]; w[2] = cp_wrap(s[2]); w[3] = s[3];
     for (i = 0; i < 4; ++i)
         for (j = 0; j < 4; ++j) v += w[i] * lqr_P[4 * i + j] * w[j];
-    energy_catching = energy_catching ? (v <= {f["release_level"]}) : (v < {f["catch_level"]});
-    lqr = lqr_force(s);
+    st->energy_catching = st->energy_catching ? (v <= {f["release_level"]}) : (v < {f["catch_level"]});
+    lqr = lqr_force(st, s);
     /* swing-up: commanded cart acceleration from the normalised energy error */
     direction = cp_sign(s[3] * ct);
     if (direction == 0.0f) direction = 1.0f;
@@ -130,10 +129,8 @@ static float law_force(const float s[4]) {{
     a0 = {acc(0.0)};
     b = {acc(1.0)} - a0;
     swing = (acc - a0) / b;
-    return cp_clip(energy_catching ? lqr : swing, {f["force_mag"]});
+    return cp_clip(st->energy_catching ? lqr : swing, {f["force_mag"]});
 }}
-
-static void law_reset(void) {{ energy_catching = 0; }}
 """
     )
 
@@ -143,9 +140,10 @@ def _linear_source(law: dict[str, Any]) -> str:
     return (
         _array("lin_W", law["W"])
         + f"""
-static int law_action(const float obs[4]) {{
+static int law_action(cartpole_policy_state *st, const float obs[4]) {{
     int i, j, best = 0;
     float best_value = 0.0f;
+    (void)st;
     for (j = 0; j < {n_out}; ++j) {{
         float v = 0.0f;
         for (i = 0; i < {n_in}; ++i) v += obs[i] * lin_W[{n_out} * i + j];
@@ -179,19 +177,23 @@ def _mlp_source(law: dict[str, Any]) -> str:
         body.append(f"    for (j = 0; j < {n_out}; ++j) a[j] = h[j];")
     body.append(f"    for (j = 1; j < {sizes[-1]}; ++j) if (a[j] > a[best]) best = j;")
     body.append("    return best;")
-    return "".join(parts) + "\nstatic int law_action(const float obs[4]) {\n" + "\n".join(body) + "\n}\n"
+    body.insert(2, "    (void)st;")
+    return (
+        "".join(parts)
+        + "\nstatic int law_action(cartpole_policy_state *st, const float obs[4]) {\n"
+        + "\n".join(body)
+        + "\n}\n"
+    )
 
 
 def _adapter_source(adapter: dict[str, Any]) -> str:
     forces = adapter["forces"]
     lines = [_array("adapter_forces", forces)]
     sigma = adapter["kind"] == "sigma-delta"
-    if sigma:
-        lines.append("static float adapter_error = 0.0f; /* carried rounding error, N */\n")
-    target = "u + adapter_error" if sigma else "u"
-    carry = "    adapter_error = target - adapter_forces[best];\n" if sigma else ""
+    target = "u + st->adapter_error" if sigma else "u"
+    carry = "    st->adapter_error = target - adapter_forces[best];\n" if sigma else "    (void)st;\n"
     lines.append(f"""
-static int adapter_action(float u) {{
+static int adapter_action(cartpole_policy_state *st, float u) {{
     /* index of the allowed force nearest to the target; a tie goes to the lower index */
     float target = {target}, best_gap = fabsf(target - adapter_forces[0]);
     int i, best = 0;
@@ -213,12 +215,28 @@ def _comment_lines(lines: list[str]) -> str:
     return "\n".join(out)
 
 
+def _state_fields(kind: str, adapter: dict[str, Any] | None) -> list[str]:
+    fields = []
+    if kind == "pid":
+        fields += [
+            "float pid_angle_integral;    /* rad s */",
+            "float pid_position_integral; /* m s */",
+        ]
+    if kind == "energy-lqr":
+        fields.append("int energy_catching;         /* 1 while the LQR is in charge */")
+    if adapter is not None and adapter["kind"] == "sigma-delta":
+        fields.append("float adapter_error;         /* the modulator's carried rounding error, N */")
+    fields.append("unsigned int flags;          /* CARTPOLE_POLICY_INVALID_INPUT: a non-finite obs seen */")
+    return fields
+
+
 def c_sources(desc: dict[str, Any]) -> dict[str, str]:
     """``{file name: text}`` of the header and the source for description ``desc``."""
     law, adapter = desc["law"], desc["adapter"]
     kind = law["type"]
     discrete = desc["output"] == "action"
     stateful = bool(desc["stateful"])
+    dt = float(desc["dt"])
     source = desc.get("source") or {}
     ident = [
         f"Policy: {desc['name']} ({kind}), exported by cartpole-lab",
@@ -229,6 +247,7 @@ def c_sources(desc: dict[str, Any]) -> dict[str, str]:
             ident.append(f"Source {key}: {source[key]}")
     ident += parameter_summary(desc)
     ident += [
+        f"Period: designed or trained for dt = {dt:g} s ({1.0 / dt:g} Hz); call it once per period.",
         "",
         "State order: obs[4] = [x, x_dot, theta, theta_dot]: cart position m, cart velocity m/s,",
         "pole angle rad (0 upright, positive leans towards +x; any angle, wrapped where the law needs it),",
@@ -240,32 +259,51 @@ def c_sources(desc: dict[str, Any]) -> dict[str, str]:
             ident.append(f"Action i applies the force adapter forces[i] = {adapter['forces']} N.")
         else:
             ident.append("For the balance task action 0 pushes left (-F), action 1 right (+F).")
+        ident.append(
+            "A NaN or infinite obs: CARTPOLE_POLICY_NO_ACTION (-1): drive zero force; flag set, state kept."
+        )
     else:
         ident.append("Continuous: cartpole_policy_force returns the force on the cart, N (saturated).")
-    if stateful:
-        ident.append("Stateful: call cartpole_policy_reset() at the start of every episode.")
-    ident.append("Computes in IEEE single precision (float); link with -lm.")
+        ident.append(
+            "A NaN or infinite obs: 0 N, CARTPOLE_POLICY_INVALID_INPUT set in st->flags, state kept."
+        )
+    ident.append(
+        "The controller's state is the caller's cartpole_policy_state (reentrant: one per controller); "
+        "call cartpole_policy_reset(&st) before the first call and at the start of every episode."
+    )
+    ident.append("Computes in IEEE single precision (float); link with -lm. Weights are const.")
     guard = "CARTPOLE_POLICY_H"
-    protos = []
+    fields = "\n".join(f"    {f}" for f in _state_fields(kind, adapter))
+    protos = [
+        "/* The controller's state, owned by the caller. */\n"
+        f"typedef struct cartpole_policy_state {{\n{fields}\n}} cartpole_policy_state;",
+        "/* Start an episode: zero the state and the flags. */\n"
+        "void cartpole_policy_reset(cartpole_policy_state *st);",
+        "/* sizeof(cartpole_policy_state), for callers through a foreign-function interface. */\n"
+        "unsigned int cartpole_policy_state_size(void);",
+    ]
     if discrete:
         protos.append(
-            "/* Action index for one observation. */\nint cartpole_policy_action(const float obs[4]);"
+            "/* Action index for one observation (CARTPOLE_POLICY_NO_ACTION on a non-finite obs). */\n"
+            "int cartpole_policy_action(cartpole_policy_state *st, const float obs[4]);"
         )
     else:
         protos.append(
-            "/* Force, N, for one observation. */\nfloat cartpole_policy_force(const float obs[4]);"
+            "/* Force, N, for one observation (0 on a non-finite obs). */\n"
+            "float cartpole_policy_force(cartpole_policy_state *st, const float obs[4]);"
         )
-    if stateful:
-        protos.append(
-            "/* Forget the policy's state (integrators, mode, carried error): a new episode. */\n"
-            "void cartpole_policy_reset(void);"
-        )
+    period_us = round(dt * 1e6)
     header = (
         f"/*\n{_comment_lines(ident)}\n */\n#ifndef {guard}\n#define {guard}\n\n"
         f'#define CARTPOLE_POLICY_HASH "{desc["hash"]}"\n'
         f"#define CARTPOLE_POLICY_DISCRETE {int(discrete)}\n"
         f"#define CARTPOLE_POLICY_STATEFUL {int(stateful)}\n"
         + (f"#define CARTPOLE_POLICY_N_ACTIONS {desc['n_actions']}\n" if discrete else "")
+        + f"#define CARTPOLE_POLICY_DT {c_float(dt)}          /* s: the period it was designed for */\n"
+        + f"#define CARTPOLE_POLICY_RATE_HZ {c_float(1.0 / dt)}\n"
+        + f"#define CARTPOLE_POLICY_PERIOD_US {period_us}UL\n"
+        + "#define CARTPOLE_POLICY_INVALID_INPUT 1u /* st->flags: a NaN or infinite obs was given */\n"
+        + "#define CARTPOLE_POLICY_NO_ACTION (-1)   /* action on a non-finite obs: drive zero force */\n"
         + '\n#ifdef __cplusplus\nextern "C" {\n#endif\n\n'
         + "\n\n".join(protos)
         + "\n\n#ifdef __cplusplus\n}\n#endif\n\n#endif /* "
@@ -274,8 +312,11 @@ def c_sources(desc: dict[str, Any]) -> dict[str, str]:
     )
     body = [
         f"/* {desc['name']}: generated by cartpole-lab from the policy's parameters; see {HEADER_NAME}. */\n",
-        f'#include "{HEADER_NAME}"\n#include <math.h>\n\n#define CP_PI 3.14159265358979323846f\n\n',
+        f'#include "{HEADER_NAME}"\n#include <math.h>\n#include <string.h>\n\n'
+        "#define CP_PI 3.14159265358979323846f\n\n",
         _HELPERS,
+        "static int cp_finite_obs(const float obs[4]) {\n"
+        "    return isfinite(obs[0]) && isfinite(obs[1]) && isfinite(obs[2]) && isfinite(obs[3]);\n}\n",
     ]
     if kind == "lqr":
         body.append(_lqr_source(law, "law_"))
@@ -291,16 +332,28 @@ def c_sources(desc: dict[str, Any]) -> dict[str, str]:
         raise ValueError(f"no C writer for law {kind!r}")
     if adapter is not None:
         body.append(_adapter_source(adapter))
+    guard_input = (
+        "    if (!cp_finite_obs(obs)) {\n"
+        "        st->flags |= CARTPOLE_POLICY_INVALID_INPUT;\n"
+        "        return {invalid};\n"
+        "    }\n"
+    )
     if discrete:
-        call = "adapter_action(law_force(obs))" if adapter is not None else "law_action(obs)"
-        body.append(f"\nint cartpole_policy_action(const float obs[4]) {{ return {call}; }}\n")
+        call = "adapter_action(st, law_force(st, obs))" if adapter is not None else "law_action(st, obs)"
+        body.append(
+            "\nint cartpole_policy_action(cartpole_policy_state *st, const float obs[4]) {\n"
+            + guard_input.replace("{invalid}", "CARTPOLE_POLICY_NO_ACTION")
+            + f"    return {call};\n}}\n"
+        )
     else:
-        body.append("\nfloat cartpole_policy_force(const float obs[4]) { return law_force(obs); }\n")
-    if stateful:
-        resets = []
-        if kind in ("pid", "energy-lqr"):
-            resets.append("law_reset();")
-        if adapter is not None and adapter["kind"] == "sigma-delta":
-            resets.append("adapter_error = 0.0f;")
-        body.append(f"\nvoid cartpole_policy_reset(void) {{ {' '.join(resets)} }}\n")
+        body.append(
+            "\nfloat cartpole_policy_force(cartpole_policy_state *st, const float obs[4]) {\n"
+            + guard_input.replace("{invalid}", "0.0f")
+            + "    return law_force(st, obs);\n}\n"
+        )
+    body.append(
+        "\nvoid cartpole_policy_reset(cartpole_policy_state *st) { memset(st, 0, sizeof *st); }\n"
+        "\nunsigned int cartpole_policy_state_size(void) {\n"
+        "    return (unsigned int)sizeof(cartpole_policy_state);\n}\n"
+    )
     return {HEADER_NAME: header, SOURCE_NAME: "".join(body)}

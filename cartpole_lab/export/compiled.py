@@ -50,45 +50,63 @@ def compile_c(directory: str | Path, output: str | Path | None = None, compiler:
 class CompiledPolicy:
     """An exported policy compiled into a shared library, acting through ``ctypes``.
 
+    It owns one ``cartpole_policy_state`` (allocated here, of the size the library reports) and
+    passes it to every call.
+
     Parameters
     ----------
     library : str or Path
         The shared library built by :func:`compile_c`.
     discrete : bool
         Whether it exports ``cartpole_policy_action`` (else ``cartpole_policy_force``).
+    stateful : bool
+        Whether the policy carries state between calls (the header's ``CARTPOLE_POLICY_STATEFUL``).
     """
 
-    def __init__(self, library: str | Path, discrete: bool) -> None:
+    def __init__(self, library: str | Path, discrete: bool, stateful: bool = False) -> None:
         self.lib = ctypes.CDLL(str(library))
         self.discrete = bool(discrete)
+        self._stateful = bool(stateful)
         self._obs = (ctypes.c_float * 4)()
+        size_fn = self.lib.cartpole_policy_state_size
+        size_fn.restype = ctypes.c_uint
+        size_fn.argtypes = []
+        self._state = ctypes.create_string_buffer(int(size_fn()))
         if self.discrete:
             self._fn = self.lib.cartpole_policy_action
             self._fn.restype = ctypes.c_int
         else:
             self._fn = self.lib.cartpole_policy_force
             self._fn.restype = ctypes.c_float
-        self._fn.argtypes = [ctypes.c_float * 4]
-        self._reset = getattr(self.lib, "cartpole_policy_reset", None)
-        if self._reset is not None:
-            self._reset.restype = None
-            self._reset.argtypes = []
+        self._fn.argtypes = [ctypes.c_void_p, ctypes.c_float * 4]
+        self._reset = self.lib.cartpole_policy_reset
+        self._reset.restype = None
+        self._reset.argtypes = [ctypes.c_void_p]
+        self._reset(self._state)
 
     @property
     def stateful(self) -> bool:
-        """Whether the library exports ``cartpole_policy_reset``."""
-        return self._reset is not None
+        """Whether the policy carries state between calls."""
+        return self._stateful
+
+    @property
+    def flags(self) -> int:
+        """``st->flags`` (bit 1: a non-finite observation was given since the reset)."""
+        # flags is the struct's last member, an unsigned int: read it from the end, less padding
+        raw = bytes(self._state)
+        width = ctypes.sizeof(ctypes.c_uint)
+        end = len(raw) - (len(raw) % ctypes.alignment(ctypes.c_uint))
+        return int.from_bytes(raw[end - width : end], "little")
 
     def reset(self) -> None:
-        """Call ``cartpole_policy_reset`` (stateless policies: nothing)."""
-        if self._reset is not None:
-            self._reset()
+        """Call ``cartpole_policy_reset`` on the owned state (zeroes it and the flags)."""
+        self._reset(self._state)
 
     def act(self, obs: np.ndarray) -> int | float:
         """The action index (discrete) or the force, N (continuous) for one observation."""
         o = self._obs
         o[0], o[1], o[2], o[3] = (float(v) for v in obs)
-        action: int | float = self._fn(o)
+        action: int | float = self._fn(self._state, o)
         return action
 
     def act_sequence(self, states: np.ndarray) -> np.ndarray:
@@ -100,8 +118,10 @@ class CompiledPolicy:
 
 
 def load_compiled(directory: str | Path) -> CompiledPolicy:
-    """Compile the export in ``directory`` and load it (discrete or continuous from its header)."""
+    """Compile the export in ``directory`` and load it (discrete or continuous, stateful or not,
+    from its header)."""
     directory = Path(directory)
     header = (directory / HEADER_NAME).read_text()
     discrete = "#define CARTPOLE_POLICY_DISCRETE 1" in header
-    return CompiledPolicy(compile_c(directory), discrete)
+    stateful = "#define CARTPOLE_POLICY_STATEFUL 1" in header
+    return CompiledPolicy(compile_c(directory), discrete, stateful)

@@ -43,6 +43,22 @@ UNITS = {
 }
 
 
+DEFAULT_DT = 0.02
+"""The environments' time step (CartPole-v1's), s: a network's ``dt`` when its source does not say."""
+
+
+def training_dt(metadata: dict[str, Any]) -> float:
+    """The time step a saved model was trained with, s: its ``env_kwargs`` ``params.dt`` or ``dt``,
+    else the environments' default :data:`DEFAULT_DT`."""
+    kwargs = metadata.get("env_kwargs") or {}
+    params = kwargs.get("params")
+    if isinstance(params, dict) and "dt" in params:
+        return float(params["dt"])
+    if "dt" in kwargs:
+        return float(kwargs["dt"])
+    return DEFAULT_DT
+
+
 class ExportError(ConfigError):
     """The policy has no explicit law that this exporter can write (the message says why)."""
 
@@ -114,7 +130,8 @@ def describe_policy(policy: Any, source: dict[str, Any] | None = None) -> dict[s
     -------
     dict
         ``output`` (``"force"`` or ``"action"``), ``law`` (the parameters), ``adapter`` (how a
-        force becomes an action, or ``None``), ``stateful``, ``n_actions``, units, state order and
+        force becomes an action, or ``None``), ``stateful``, ``n_actions``, ``dt`` (the period,
+        s, the law was designed for or the network trained at), units, state order and
         ``hash`` (SHA-256 of the canonical JSON of everything else).
 
     Raises
@@ -146,6 +163,12 @@ def describe_policy(policy: Any, source: dict[str, Any] | None = None) -> dict[s
             f"{name}: not exportable (explicit laws only: lqr, lqr-continuous, pid, energy-lqr and their "
             "discrete adapters, hill-climbing and DDQN models)"
         )
+    if "model" in law:
+        dt = float(law["model"]["dt"])
+    elif "dt" in law:
+        dt = float(law["dt"])
+    else:  # a network: the rate it was trained at (its source's metadata), else the envs' default
+        dt = float((source or {}).get("dt", DEFAULT_DT))
     stateful = law["type"] in ("pid", "energy-lqr") or (
         adapter is not None and adapter["kind"] == "sigma-delta"
     )
@@ -157,6 +180,7 @@ def describe_policy(policy: Any, source: dict[str, Any] | None = None) -> dict[s
         "output": "force" if n_actions is None else "action",
         "n_actions": n_actions,
         "stateful": stateful,
+        "dt": dt,
         "state_order": list(STATE_ORDER),
         "units": dict(UNITS),
         "adapter": adapter,

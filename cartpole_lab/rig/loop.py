@@ -8,9 +8,10 @@ starts at its scheduled time or when the previous one ended, whichever is later,
 long as its work really took, so deadline misses and jitter are measured without sleeping.
 
 A step *misses its deadline* when its work ends after the next step's scheduled start; its
-*jitter* is how late its command went out (after the read and the policy). The loop fails safe on a fault (the plant stops answering, the
-policy overruns ``max_overruns`` steps in a row, the cart beyond ``track_limit``): it calls the
-plant's :meth:`~cartpole_lab.rig.plant.Plant.stop` (zero force), keeps the log, and returns a
+*jitter* is how late its command went out (after the read and the policy). The loop fails
+safe on a fault (the plant stops answering, the policy overruns ``max_overruns`` steps in a
+row, the cart beyond ``track_limit``): it calls the plant's
+:meth:`~cartpole_lab.rig.plant.Plant.stop` (zero force), keeps the log, and returns a
 result whose ``fault`` says what happened. A simulated plant must step exactly one period:
 its ``dt`` must equal ``1 / rate_hz`` (else ``ValueError``).
 """

@@ -5,26 +5,13 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
-from typing import Any
 
 from cartpole_lab.errors import ConfigError
-from cartpole_lab.model.params import CartPoleParams
+from cartpole_lab.export.describe import training_dt
 
 
 class RateMismatchError(ConfigError):
     """A saved model would run at a rate other than its training rate."""
-
-
-def training_dt(metadata: dict[str, Any]) -> float:
-    """The time step a saved model was trained with, s: its ``env_kwargs`` ``params.dt`` or ``dt``,
-    else the environments' default (CartPole-v1's 0.02 s)."""
-    kwargs = metadata.get("env_kwargs") or {}
-    params = kwargs.get("params")
-    if isinstance(params, dict) and "dt" in params:
-        return float(params["dt"])
-    if "dt" in kwargs:
-        return float(kwargs["dt"])
-    return float(CartPoleParams().dt)
 
 
 def check_training_rate(policy: str | Path, rate_hz: float, allow: bool = False) -> float | None:

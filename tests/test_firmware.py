@@ -374,3 +374,56 @@ def test_a_host_that_dies_leaves_no_force(rig_binary, tmp_path, sig):
         assert status["mode"] == "fault" and status["faults"] == ["watchdog"]
     else:
         assert status["mode"] == "stopped" and status["faults"] == [], status
+
+
+ARDUINO_STUB = """\
+/* the parts of the Arduino core the sketch uses, declared only: a compile check on the host */
+#include <stddef.h>
+#include <stdint.h>
+#define HIGH 1
+#define LOW 0
+#define OUTPUT 1
+#define INPUT_PULLUP 2
+#define RISING 3
+#define A0 14
+void pinMode(uint8_t pin, uint8_t mode);
+int digitalRead(uint8_t pin);
+void digitalWrite(uint8_t pin, uint8_t value);
+void analogWrite(uint8_t pin, int value);
+unsigned long micros(void);
+void noInterrupts(void);
+void interrupts(void);
+int digitalPinToInterrupt(uint8_t pin);
+void attachInterrupt(int interrupt, void (*handler)(void), int mode);
+struct HardwareSerialStub {
+    void begin(unsigned long baud);
+    int available();
+    int read();
+    size_t write(const uint8_t *data, size_t n);
+};
+extern HardwareSerialStub Serial;
+"""
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(
+    find_compiler() is None
+    or not any(
+        os.access(os.path.join(d, "g++"), os.X_OK) for d in os.environ.get("PATH", "").split(os.pathsep)
+    ),
+    reason="no C and C++ compiler (cc, g++) on PATH",
+)
+def test_arduino_sketch_compiles_against_the_core(tmp_path):
+    """The sketch as the Arduino build sees it (the core in its src/), against declared Arduino calls."""
+    import shutil
+
+    sketch = tmp_path / "cartpole_rig"
+    shutil.copytree(firmware_dir() / "arduino" / "cartpole_rig", sketch)
+    shutil.copytree(firmware_dir() / "core", sketch / "src")
+    (tmp_path / "stub").mkdir()
+    (tmp_path / "stub" / "Arduino.h").write_text(ARDUINO_STUB)
+    cmd = ["g++", "-std=c++11", "-Wall", "-Wextra", "-Werror", "-fsyntax-only", "-I", str(tmp_path / "stub")]
+    proc = subprocess.run(
+        [*cmd, "-x", "c++", str(sketch / "cartpole_rig.ino")], capture_output=True, text=True
+    )
+    assert proc.returncode == 0, proc.stderr

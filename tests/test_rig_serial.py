@@ -118,9 +118,10 @@ def test_a_rig_that_goes_silent_fails_safe(tmp_path, capsys):
         ("--silent-after", "40", "--no-realtime"), ("--timeout", "0.25", "--retries", "3"), log, capsys
     )
     assert rc == 1
-    assert "did not answer COMMAND seq 41" in err and "zero force sent" in err
+    # two lost steps are tolerated (the rig's watchdog bounds them), the third faults
+    assert "did not answer COMMAND seq 43" in err and "3 steps in a row" in err and "zero force sent" in err
     assert "log kept" in err
-    assert len(log_rows(log)) == 1 + 40  # the header and the 40 answered steps
+    assert len(log_rows(log)) == 1 + 42  # the header, the 40 answered steps and the 2 lost ones
     assert stop_frames(rig_err) == 4  # a silent rig never acknowledges: sent 1 + 3 retries
 
 

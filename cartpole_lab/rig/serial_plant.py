@@ -107,6 +107,12 @@ class SerialPlant:
     handshake : bool
         Send ``HELLO`` before the first ``RESET`` (a rig that does not answer is taken as protocol
         version 1); ``False`` never sends it.
+    max_lost_steps : int
+        A ``COMMAND`` unanswered after all its tries is a *lost step*: the loop goes on with the
+        last state (the rig holds the last force; its watchdog bounds how long) and the loss is
+        counted; this many lost steps in a row are tolerated, one more is :class:`PlantTimeout`.
+        (2: with the defaults at 50 Hz the host gives up after 60 ms, within the rig's 100 ms
+        watchdog.)
     """
 
     def __init__(
@@ -118,6 +124,7 @@ class SerialPlant:
         link: Any = None,
         rate_hz: float = 50.0,
         handshake: bool = True,
+        max_lost_steps: int = 2,
     ) -> None:
         default_timeout, default_retries = link_defaults(rate_hz)
         timeout = default_timeout if timeout is None else timeout
@@ -140,6 +147,9 @@ class SerialPlant:
         self.resends = 0
         self.rate_hz = float(rate_hz)
         self.handshake = bool(handshake)
+        self.max_lost_steps = int(max_lost_steps)
+        self.lost_steps = 0
+        self._lost_in_a_row = 0
         self.info: dict[str, float] | None = None
         """The rig's INFO (its answer to HELLO), ``None`` before it or for a version-1 rig."""
         self._greeted = False
@@ -274,7 +284,8 @@ class SerialPlant:
     def apply(self, force: float) -> float:
         """Send ``COMMAND``, wait for the rig's state; returns ``force`` (the host cannot know more).
 
-        A rig that refuses it (stopped, in fault) raises :class:`PlantError` naming why."""
+        A rig that refuses it (stopped, in fault) raises :class:`PlantError` naming why; an
+        unanswered one is a lost step (see ``max_lost_steps``)."""
         self.seq = (self.seq + 1) & 0xFFFF
         self._state(
             self._exchange(encode(COMMAND, self.seq, (float(force),)), self.seq, "COMMAND"), "COMMAND"
@@ -290,9 +301,11 @@ class SerialPlant:
         self._exchange(encode(STOP, self.seq), self.seq, "STOP")
 
     def stats(self) -> dict[str, int]:
-        """Link statistics: requests resent, frames with a bad CRC, bytes discarded while resynchronising."""
+        """Link statistics: requests resent, steps lost (no answer after every try), frames with a
+        bad CRC, bytes discarded while resynchronising."""
         return {
             "resends": self.resends,
+            "lost_steps": self.lost_steps,
             "crc_errors": self.decoder.crc_errors,
             "discarded_bytes": self.decoder.discarded,
         }

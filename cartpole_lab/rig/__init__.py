@@ -10,6 +10,7 @@
 See ``docs/hardware.md``.
 """
 
+from cartpole_lab.export.describe import training_dt
 from cartpole_lab.rig.excitation import PRBS, Chirp, Excitation, parse_excitation
 from cartpole_lab.rig.fake_rig import FakeRig, LinkFaults, open_pty
 from cartpole_lab.rig.firmware import FirmwareError, build_host_rig, firmware_dir
@@ -24,7 +25,7 @@ from cartpole_lab.rig.plant import (
     RigEffects,
     SimulatedPlant,
 )
-from cartpole_lab.rig.rate_check import RateMismatchError, check_training_rate, training_dt
+from cartpole_lab.rig.rate_check import RateMismatchError, check_training_rate
 from cartpole_lab.rig.serial_plant import SerialPlant, link_defaults
 
 __all__ = [

@@ -15,7 +15,8 @@ that refuses a request (stopped, in fault: e-stop, limit switch, watchdog) answe
 the host reports it as a :class:`~cartpole_lab.rig.plant.PlantError` naming the faults.
 
 The waits are sized from the loop's rate (:func:`link_defaults`): each answer is waited for a
-tenth of the period, and the resends of one request fit within the period.
+tenth of the period, and the resends of one request fit within the period; a frame that fails its
+CRC during the wait is taken for the damaged answer and the request is resent at once.
 """
 
 from __future__ import annotations
@@ -183,7 +184,9 @@ class SerialPlant:
                 logger.debug("%s: resending %s seq %d (try %d)", self.port, what, seq, attempt + 1)
             self._send(request)
             deadline = time.monotonic() + wait
-            while time.monotonic() < deadline:
+            damaged = self.decoder.crc_errors
+            while time.monotonic() < deadline and self.decoder.crc_errors == damaged:
+                # a frame that failed its CRC was (most likely) this answer: resend at once
                 try:
                     data = self.link.read(max(1, getattr(self.link, "in_waiting", 0) or 0))
                 except OSError as exc:
@@ -287,9 +290,17 @@ class SerialPlant:
         A rig that refuses it (stopped, in fault) raises :class:`PlantError` naming why; an
         unanswered one is a lost step (see ``max_lost_steps``)."""
         self.seq = (self.seq + 1) & 0xFFFF
-        self._state(
-            self._exchange(encode(COMMAND, self.seq, (float(force),)), self.seq, "COMMAND"), "COMMAND"
-        )
+        try:
+            frame = self._exchange(encode(COMMAND, self.seq, (float(force),)), self.seq, "COMMAND")
+        except PlantTimeout as exc:
+            self.lost_steps += 1
+            self._lost_in_a_row += 1
+            if self._lost_in_a_row > self.max_lost_steps:
+                raise PlantTimeout(f"{exc}, {self._lost_in_a_row} steps in a row") from None
+            logger.debug("%s: step lost (%s)", self.port, exc)
+            return float(force)
+        self._lost_in_a_row = 0
+        self._state(frame, "COMMAND")
         return float(force)
 
     def stop(self) -> None:

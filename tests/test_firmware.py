@@ -106,14 +106,16 @@ def test_c_model_step_matches_the_python_model(core_library):
 # --- the host build on a pty ---------------------------------------------------------------------
 
 
-def start_rig(binary, *args):
+def start_rig(binary, *args, env=None, wait: float = 30):
     """``rig_host ARGS``: (process, device path)."""
-    proc = subprocess.Popen([str(binary), *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [str(binary), *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env
+    )
     sel = selectors.DefaultSelector()
     sel.register(proc.stdout, selectors.EVENT_READ)
-    if not sel.select(timeout=30):
+    if not sel.select(timeout=wait):
         proc.kill()
-        pytest.fail("rig_host did not print its device path within 30 s")
+        pytest.fail(f"rig_host did not print its device path within {wait:g} s")
     path = proc.stdout.readline().strip()
     assert path.startswith("/dev/"), path
     return proc, path
@@ -322,8 +324,22 @@ def wait_for_rows(log: Path, rows: int, proc, timeout: float = 120) -> None:
 
 @pytest.mark.slow
 @needs_pty
-def test_loop_balances_the_firmware_plant(rig_binary, tmp_path, capsys):
-    proc, path = start_rig(rig_binary, "--watchdog", "0.5")
+def test_loop_balances_the_firmware_plant(tmp_path, capsys):
+    """``fake-rig --pty --firmware`` (built by the CLI) under ``loop lqr --plant serial:PTY``."""
+    if CC is None:
+        pytest.skip("no system C compiler (cc/gcc/clang) on PATH")
+    env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    rig_cmd = [
+        sys.executable,
+        "-m",
+        "cartpole_lab.cli",
+        "fake-rig",
+        "--pty",
+        "--firmware",
+        "--watchdog",
+        "0.5",
+    ]
+    proc, path = start_rig(*rig_cmd, env=env, wait=120)
     try:
         rc = main(
             [

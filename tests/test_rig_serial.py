@@ -10,6 +10,7 @@ import selectors
 import subprocess
 import sys
 import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -17,7 +18,7 @@ import pytest
 
 from cartpole_lab import load_policy
 from cartpole_lab.cli import main
-from cartpole_lab.rig import FakeRig, LinkFaults, SerialPlant, SimulatedPlant, open_pty, run_loop
+from cartpole_lab.rig import FakeRig, LinkFaults, PlantError, SerialPlant, SimulatedPlant, open_pty, run_loop
 
 pytestmark = pytest.mark.skipif(not hasattr(os, "openpty"), reason="pseudo-terminals need a POSIX system")
 ROOT = Path(__file__).resolve().parents[1]
@@ -165,3 +166,52 @@ def test_serial_plant_in_process_matches_the_simulation():
 def test_unopenable_port_is_a_usage_error(capsys):
     assert main(["loop", "lqr", "--plant", "serial:/dev/does-not-exist", "--seconds", "1"]) == 2
     assert "cannot open serial port" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_lossy_link_with_the_default_link_flags(tmp_path, capsys):
+    """The issue's target, shortened: drop 1 % of bytes, corrupt 5 % of frames, 50 Hz in real time,
+    no --timeout or --retries. Overruns are not under test (a loaded machine): only the link."""
+    proc, path = start_rig("--drop-bytes", "0.01", "--corrupt", "0.05", "--seed", "3")
+    try:
+        argv = ["loop", "lqr", "--plant", f"serial:{path}", "--seconds", "5", "--json"]
+        rc = main([*argv, "--max-overruns", "100000"])
+        summary = json.loads(capsys.readouterr().out)
+    finally:
+        stop_rig(proc)
+    assert rc == 0 and summary["fault"] is None, summary
+    assert summary["steps"] == 250 and summary["return"] == 250
+    link = summary["link"]
+    assert link["crc_errors"] > 0 and link["resends"] > 0 and link["lost_steps"] <= 2
+
+
+def test_fake_rig_speaks_protocol_2(tmp_path):
+    """HELLO, QUERY, STOP latching until RESET, and the watchdog of a real-time fake rig."""
+    master, slave, path = open_pty()
+    rig = FakeRig(SimulatedPlant(realtime=True), master, LinkFaults(), watchdog=0.2)
+    stop = threading.Event()
+    thread = threading.Thread(target=rig.serve, args=(stop, 0.01), daemon=True)
+    thread.start()
+    plant = SerialPlant(path, timeout=0.5, retries=1)
+    try:
+        info = plant.hello()
+        assert info is not None and info["version"] == 2 and info["watchdog_s"] == pytest.approx(0.2)
+        plant.reset(np.zeros(4))
+        plant.apply(1.0)
+        plant.stop()
+        with pytest.raises(PlantError, match=r"mode stopped.*STOP latches until RESET"):
+            plant.apply(1.0)
+        assert plant.query()["mode"] == "stopped"
+        plant.reset(np.zeros(4))
+        plant.apply(1.0)
+        time.sleep(0.5)
+        status = plant.query()
+        assert status["mode"] == "fault" and status["faults"] == ["watchdog"] and status["force_N"] == 0
+        with pytest.raises(PlantError, match="faults: watchdog"):
+            plant.apply(1.0)
+    finally:
+        plant.close()
+        stop.set()
+        thread.join(timeout=5)
+        os.close(master)
+        os.close(slave)

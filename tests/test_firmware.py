@@ -443,3 +443,45 @@ def test_arduino_sketch_compiles_against_the_core(tmp_path):
         [*cmd, "-x", "c++", str(sketch / "cartpole_rig.ino")], capture_output=True, text=True
     )
     assert proc.returncode == 0, proc.stderr
+
+
+@pytest.mark.slow
+@needs_pty
+def test_the_host_refuses_a_rig_that_cannot_run_its_rate(rig_binary):
+    from cartpole_lab.rig import PlantError, SerialPlant
+
+    proc, path = start_rig(rig_binary, "--watchdog", "0.5")
+    try:
+        plant = SerialPlant(path, rate_hz=2000.0, timeout=0.5, retries=1)
+        with pytest.raises(PlantError, match="runs at 50 Hz, not the loop's 2000 Hz"):
+            plant.reset()
+        plant.close()
+        plant = SerialPlant(path, rate_hz=100.0, timeout=0.5, retries=1)
+        assert plant.hello() == pytest.approx(
+            {
+                "version": 2,
+                "rate_hz": 100,
+                "watchdog_s": 0.5,
+                "force_limit_N": 10,
+                "track_limit_m": 2.4,
+                "max_rate_hz": 1000,
+            }
+        )
+        plant.close()
+    finally:
+        stop_rig(proc)
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--firmware", "--drop-bytes", "0.1"], "no fault injection"),
+        (["--firmware", "--param", "sensor_noise=0.1"], "the firmware's plant takes"),
+        (["--firmware", "--param", "pole_mass=heavy"], "expected a number"),
+        (["--watchdog", "-1"], "--watchdog"),
+    ],
+)
+def test_fake_rig_user_errors(capsys, argv, message):
+    assert main(["fake-rig", "--pty", *argv]) == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1

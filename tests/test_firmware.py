@@ -485,3 +485,32 @@ def test_fake_rig_user_errors(capsys, argv, message):
     assert main(["fake-rig", "--pty", *argv]) == 2
     err = capsys.readouterr().err
     assert message in err and len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(
+    not any(
+        os.access(os.path.join(d, "avr-gcc"), os.X_OK) for d in os.environ.get("PATH", "").split(os.pathsep)
+    ),
+    reason="no avr-gcc on PATH (Debian: apt-get install gcc-avr avr-libc)",
+)
+def test_core_builds_for_the_atmega328p(tmp_path):
+    """The core is portable: strict C99 for the Uno's 8-bit chip, and a cp_rig fits its 2 KB of RAM."""
+    flags = ["-mmcu=atmega328p", *STRICT_CFLAGS, "-Os"]
+    for source in CORE_SOURCES:
+        obj = tmp_path / (Path(source).stem + ".o")
+        proc = subprocess.run(
+            ["avr-gcc", *flags, "-c", str(firmware_dir() / source), "-o", str(obj)],
+            capture_output=True,
+            text=True,
+        )
+        assert proc.returncode == 0, proc.stderr
+    probe = tmp_path / "size.c"
+    probe.write_text('#include "cp_rig.h"\nchar rig_size[sizeof(cp_rig)];\n')
+    obj = tmp_path / "size.o"
+    subprocess.run(
+        ["avr-gcc", *flags, "-I", str(firmware_dir() / "core"), "-c", str(probe), "-o", str(obj)], check=True
+    )
+    out = subprocess.run(["avr-nm", "-S", str(obj)], capture_output=True, text=True, check=True).stdout
+    size = int(next(line.split()[1] for line in out.splitlines() if line.endswith("rig_size")), 16)
+    assert size < 300  # of the Uno's 2048 bytes

@@ -5,7 +5,7 @@
  *   6.. n/4 IEEE-754 float32 LE | 6+n CRC-16/CCITT-FALSE (LE) of bytes 2 .. 5+n
  *
  * No allocation, no I/O: the parser takes bytes, the encoder writes into a caller's buffer.
- * RAM: one cp_parser is 80 bytes.
+ * RAM: one cp_parser is 85 bytes on an 8-bit AVR (88 on x86-64).
  */
 #ifndef CP_FRAME_H
 #define CP_FRAME_H

@@ -15,7 +15,7 @@
  * The hardware is behind cp_hw (a clock, the state sensors, the motor, the fault inputs, the
  * transmit line). Call cp_rig_receive with every received byte and cp_rig_poll often (every
  * millisecond or faster: the watchdog and the inputs are checked there). No allocation; one
- * cp_rig is about 250 bytes of RAM.
+ * cp_rig is 248 bytes of RAM on an 8-bit AVR (296 on x86-64, with 8-byte pointers).
  */
 #ifndef CP_RIG_H
 #define CP_RIG_H

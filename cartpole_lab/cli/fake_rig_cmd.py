@@ -12,6 +12,7 @@ from cartpole_lab.cli.loop_cmd import sim_plant_options
 from cartpole_lab.errors import ConfigError
 from cartpole_lab.model.params import CartPoleParams
 from cartpole_lab.rig import FakeRig, LinkFaults, SimulatedPlant, open_pty
+from cartpole_lab.rig.firmware import HOST_PARAMS, build_host_rig
 
 
 def _probability(text: str) -> float:
@@ -115,8 +116,6 @@ def _run_firmware(args: argparse.Namespace) -> int:
     """Build the reference firmware's host build into a temporary directory and run it in place."""
     import os
     import tempfile
-
-    from cartpole_lab.rig.firmware import HOST_PARAMS, build_host_rig
 
     if args.drop_bytes or args.corrupt or args.garbage or args.silent_after is not None or args.no_realtime:
         raise ConfigError(

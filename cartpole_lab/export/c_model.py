@@ -15,6 +15,7 @@ from types import SimpleNamespace
 
 from cartpole_lab.export.cexpr import CExpr
 from cartpole_lab.model.dynamics import step_components
+from cartpole_lab.model.params import CartPoleParams
 
 MODEL_HEADER = "cp_model.h"
 MODEL_SOURCE = "cp_model.c"
@@ -72,8 +73,6 @@ def _step_lines() -> list[str]:
 
 def model_c_sources() -> dict[str, str]:
     """``{file name: text}`` of ``cp_model.h`` and ``cp_model.c``."""
-    from cartpole_lab.model.params import CartPoleParams
-
     defaults = CartPoleParams()
     header = _HEADER % {"fields": "\n".join(f"    float {name};" for name in MODEL_FIELDS)}
     init = "\n".join(f"    p->{name} = {float(getattr(defaults, name))!r}f;" for name in MODEL_FIELDS)

@@ -514,3 +514,14 @@ def test_core_builds_for_the_atmega328p(tmp_path):
     out = subprocess.run(["avr-nm", "-S", str(obj)], capture_output=True, text=True, check=True).stdout
     size = int(next(line.split()[1] for line in out.splitlines() if line.endswith("rig_size")), 16)
     assert size < 300  # of the Uno's 2048 bytes
+
+
+@pytest.mark.slow
+@needs_cc
+def test_the_host_build_is_cached_per_source_version(tmp_path):
+    from cartpole_lab.rig import cached_host_rig
+
+    first = cached_host_rig(tmp_path)
+    mtime = first.stat().st_mtime_ns
+    assert cached_host_rig(tmp_path) == first and first.stat().st_mtime_ns == mtime  # built once
+    assert [p.name for p in tmp_path.iterdir()] == [first.parent.name]  # no staging folder left

@@ -12,7 +12,7 @@ from cartpole_lab.cli.loop_cmd import sim_plant_options
 from cartpole_lab.errors import ConfigError
 from cartpole_lab.model.params import CartPoleParams
 from cartpole_lab.rig import FakeRig, LinkFaults, SimulatedPlant, open_pty
-from cartpole_lab.rig.firmware import HOST_PARAMS, build_host_rig
+from cartpole_lab.rig.firmware import HOST_PARAMS, cached_host_rig
 
 
 def _probability(text: str) -> float:
@@ -73,9 +73,10 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument(
         "--firmware",
         action="store_true",
-        help="run the reference firmware's host build (firmware/, compiled with the system C compiler) "
-        "instead of the Python rig: the same protocol, limit switches at +-2.4 m, SIGUSR1/SIGUSR2 press and "
-        "release the e-stop; takes --rate, --watchdog and the physical --param names only",
+        help="run the reference firmware's host build (firmware/, compiled once with the system C "
+        "compiler and cached) instead of the Python rig: the same protocol, limit switches at +-2.4 m, "
+        "SIGUSR1/SIGUSR2 press and release the e-stop; takes --rate, --watchdog and the physical "
+        "--param names only",
     )
     p.set_defaults(func=run)
 
@@ -113,9 +114,8 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run_firmware(args: argparse.Namespace) -> int:
-    """Build the reference firmware's host build into a temporary directory and run it in place."""
+    """Build the reference firmware's host build (once, cached) and run it in place."""
     import os
-    import tempfile
 
     if args.drop_bytes or args.corrupt or args.garbage or args.silent_after is not None or args.no_realtime:
         raise ConfigError(
@@ -134,7 +134,7 @@ def _run_firmware(args: argparse.Namespace) -> int:
         except ValueError:
             raise ConfigError(f"--param {name}: expected a number, got {raw!r}") from None
         argv += ["--param", f"{name}={raw}"]
-    binary = build_host_rig(tempfile.mkdtemp(prefix="cartpole-rig-"))
+    binary = cached_host_rig()
     sys.stdout.flush()
     os.execv(binary, argv)
     return 0  # pragma: no cover - execv does not return

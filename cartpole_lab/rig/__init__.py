@@ -13,7 +13,7 @@ See ``docs/hardware.md``.
 from cartpole_lab.export.describe import training_dt
 from cartpole_lab.rig.excitation import PRBS, Chirp, Excitation, parse_excitation
 from cartpole_lab.rig.fake_rig import FakeRig, LinkFaults, open_pty
-from cartpole_lab.rig.firmware import FirmwareError, build_host_rig, firmware_dir
+from cartpole_lab.rig.firmware import FirmwareError, build_host_rig, cached_host_rig, firmware_dir
 from cartpole_lab.rig.frame import FrameDecoder, crc16_ccitt, decode_info, decode_status, encode
 from cartpole_lab.rig.loop import LOG_COLUMNS, LoopResult, action_to_force, run_loop
 from cartpole_lab.rig.plant import (
@@ -49,6 +49,7 @@ __all__ = [
     "SimulatedPlant",
     "action_to_force",
     "build_host_rig",
+    "cached_host_rig",
     "check_training_rate",
     "crc16_ccitt",
     "decode_info",

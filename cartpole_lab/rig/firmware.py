@@ -12,7 +12,10 @@ runs it. See ``docs/hardware.md``.
 
 from __future__ import annotations
 
+import hashlib
+import os
 import subprocess
+import tempfile
 from pathlib import Path
 
 from cartpole_lab.errors import ConfigError
@@ -63,4 +66,39 @@ def build_host_rig(out_dir: str | Path, compiler: str | None = None) -> Path:
     proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
     if proc.returncode != 0:
         raise FirmwareError(f"{' '.join(cmd)} failed:\n{proc.stderr}")
+    return binary
+
+
+def cached_host_rig(cache_dir: str | Path | None = None, compiler: str | None = None) -> Path:
+    """The host build for the current sources, compiled once into a cache and reused.
+
+    The cache is ``cache_dir`` (default ``$XDG_CACHE_HOME/cartpole-lab/firmware`` or
+    ``~/.cache/cartpole-lab/firmware``), one folder per SHA-256 of the sources and the compiler's
+    path; a build goes to a temporary folder first and is moved in whole, so two processes
+    building at once do not see a half-written binary.
+    """
+    root = firmware_dir()
+    cc = compiler or find_compiler()
+    if cc is None:
+        raise FirmwareError("no C compiler found (cc, gcc, clang): the firmware's host build needs one")
+    digest = hashlib.sha256(cc.encode())
+    for name in sorted((*CORE_SOURCES, HOST_SOURCE, "core/cp_frame.h", "core/cp_rig.h", "core/cp_model.h")):
+        digest.update(name.encode() + b"\0" + (root / name).read_bytes())
+    base = (
+        Path(cache_dir)
+        if cache_dir is not None
+        else Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "cartpole-lab" / "firmware"
+    )
+    target = base / digest.hexdigest()[:16]
+    binary = target / "rig_host"
+    if binary.is_file():
+        return binary
+    base.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix="build-", dir=base))
+    build_host_rig(staging, cc)
+    try:
+        os.replace(staging, target)
+    except OSError:  # another process got there first: use its build
+        if not binary.is_file():
+            raise
     return binary

@@ -329,6 +329,7 @@ def test_loop_balances_the_firmware_plant(tmp_path, capsys):
     if CC is None:
         pytest.skip("no system C compiler (cc/gcc/clang) on PATH")
     env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    env["XDG_CACHE_HOME"] = str(tmp_path / "cache")  # the build's cache: this test's own
     rig_cmd = [
         sys.executable,
         "-m",

@@ -147,3 +147,12 @@ def test_link_defaults_fit_the_period():
         if rate <= 100:
             assert timeout <= 0.1 / rate + 1e-12 and (retries + 1) * timeout <= 1.0 / rate + 1e-12
     assert link_defaults(50.0) == (0.002, 9)
+
+
+def test_a_wall_clock_plant_needs_a_real_time_loop():
+    from cartpole_lab.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="wall clock"):
+        run_loop(
+            load_policy("lqr", action="continuous"), SimulatedPlant(realtime=True), 50, 1, realtime=False
+        )

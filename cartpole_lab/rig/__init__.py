@@ -1,11 +1,12 @@
-"""The path to a lab's rig: plants, the fixed-rate loop, the serial frame and a fake rig.
+"""The path to a lab's rig: plants, the fixed-rate loop, the serial frame, a fake rig and the firmware.
 
 ::
 
     from cartpole_lab import load_policy
     from cartpole_lab.rig import SimulatedPlant, run_loop
     result = run_loop(load_policy("lqr", action="continuous"), SimulatedPlant(), 50, 30,
-                      log="run.csv", realtime=False)
+                      log="run.csv", realtime=False)        # simulated time: deterministic
+    result = run_loop(load_policy("lqr", action="continuous"), SimulatedPlant(realtime=True), 50, 30)
 
 See ``docs/hardware.md``.
 """

@@ -160,6 +160,8 @@ def run_loop(
             f"the simulated plant steps dt = {dt:g} s but the loop's period is {period:g} s "
             f"(rate {rate_hz:g} Hz): make params.dt = 1 / rate"
         )
+    if getattr(plant, "realtime", False) and not realtime:
+        raise ConfigError("the plant runs on the wall clock (realtime=True): run the loop in real time too")
     n_steps = max(1, round(seconds * rate_hz))
     handle = open(log, "w", newline="") if log is not None else None
     writer = csv.writer(handle) if handle is not None else None

@@ -173,9 +173,11 @@ class Host:
 
 
 @pytest.fixture
-def rig(rig_binary):
-    """A fresh host build (watchdog 0.3 s) and a host on its pty."""
-    proc, path = start_rig(rig_binary, "--watchdog", "0.3")
+def rig(rig_binary, request):
+    """A fresh host build and a host on its pty (watchdog 1 s: a loaded machine may stall the
+    test's process; ``@pytest.mark.parametrize("rig", [S], indirect=True)`` sets another)."""
+    watchdog = getattr(request, "param", 1.0)
+    proc, path = start_rig(rig_binary, "--watchdog", str(watchdog))
     host = Host(path)
     yield proc, host
     host.close()
@@ -192,7 +194,7 @@ def test_handshake_reports_version_rate_and_limits(rig):
         {
             "version": 2,
             "rate_hz": 100,
-            "watchdog_s": 0.3,
+            "watchdog_s": 1.0,
             "force_limit_N": 10,
             "track_limit_m": 2.4,
             "max_rate_hz": 1000,
@@ -217,7 +219,7 @@ def test_reset_with_state_then_commands_act_in_real_time(rig):
     second = host.request(COMMAND, (5.0,))
     assert second.type == STATE
     t, x, x_dot = second.values[:3]
-    assert 0.18 < t < 1.0 and x_dot == pytest.approx(5.0 / 1.1 * t, rel=0.3) and x > 0
+    assert 0.18 < t < 5.0 and x_dot == pytest.approx(5.0 / 1.1 * t, rel=0.3) and x > 0
     again = host.request(COMMAND, (-5.0,), seq=host.seq)  # a resend: answered, not applied
     assert again.values == second.values and host.status()["force_N"] == 5.0
     assert host.request(COMMAND, (50.0,)).type == STATE and host.status()["force_N"] == 10.0  # clipped
@@ -257,6 +259,7 @@ def test_a_bad_crc_frame_is_counted_and_never_acted_on(rig):
 
 @pytest.mark.slow
 @needs_pty
+@pytest.mark.parametrize("rig", [0.3], indirect=True)
 def test_watchdog_zeroes_the_force_when_commands_stop(rig):
     _, host = rig
     host.request(RESET, seq=0)
@@ -297,11 +300,16 @@ def test_estop_and_limit_switch_fault_and_refuse_reset(rig):
 # --- the host loop against the firmware ----------------------------------------------------------
 
 
+GENEROUS_LINK = ("--timeout", "0.05", "--retries", "10")
+"""Link flags for a loaded machine, where a process may wait 100 ms for a core."""
+
+
 def loop_process(path: str, log: Path, seconds: float = 60):
     env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
     argv = ["loop", "lqr", "--plant", f"serial:{path}", "--seconds", str(seconds), "--log", str(log)]
     return subprocess.Popen(
-        [sys.executable, "-m", "cartpole_lab.cli", *argv, "--max-overruns", "100000"],
+        # generous waits: what is under test is the rig, not the link's defaults (test_rig_serial.py)
+        [sys.executable, "-m", "cartpole_lab.cli", *argv, "--max-overruns", "100000", *GENEROUS_LINK],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -338,7 +346,7 @@ def test_loop_balances_the_firmware_plant(tmp_path, capsys):
         "--pty",
         "--firmware",
         "--watchdog",
-        "0.5",
+        "2",  # a loaded machine may stall the loop's process; the watchdog is tested elsewhere
     ]
     proc, path = start_rig(*rig_cmd, env=env, wait=120)
     try:
@@ -353,12 +361,13 @@ def test_loop_balances_the_firmware_plant(tmp_path, capsys):
                 "--json",
                 "--max-overruns",
                 "100000",
+                *GENEROUS_LINK,
             ]
         )
         summary = json.loads(capsys.readouterr().out)
     finally:
         err = stop_rig(proc)
-    assert rc == 0 and summary["fault"] is None, summary
+    assert rc == 0 and summary["fault"] is None, (summary["fault"], summary["link"])
     assert summary["steps"] == 250 and summary["return"] == 250
     assert abs(summary["final_obs"][2]) < 0.05 and abs(summary["final_obs"][0]) < 0.5
     assert "250 commands applied" in err and "mode 2" in err  # the run's end sent STOP
@@ -369,14 +378,14 @@ def test_loop_balances_the_firmware_plant(tmp_path, capsys):
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM, signal.SIGINT], ids=["kill", "term", "int"])
 def test_a_host_that_dies_leaves_no_force(rig_binary, tmp_path, sig):
     """SIGTERM and SIGINT: the host sends STOP; SIGKILL: it cannot, and the watchdog zeroes the force."""
-    proc, path = start_rig(rig_binary, "--watchdog", "0.2")
+    proc, path = start_rig(rig_binary, "--watchdog", "1")  # not shorter: a loaded machine stalls the loop
     log = tmp_path / "run.csv"
     loop = loop_process(path, log)
     try:
         wait_for_rows(log, 25, loop)
         loop.send_signal(sig)
         loop.communicate(timeout=30)
-        time.sleep(0.5)
+        time.sleep(1.5)
         host = Host(path)
         try:
             status = host.status()

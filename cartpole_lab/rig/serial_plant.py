@@ -185,19 +185,20 @@ class SerialPlant:
             self._send(request)
             deadline = time.monotonic() + wait
             damaged = self.decoder.crc_errors
-            while time.monotonic() < deadline and self.decoder.crc_errors == damaged:
-                # a frame that failed its CRC was (most likely) this answer: resend at once
+            while True:
+                # read before looking at the clock: a host descheduled past the deadline still
+                # finds the answer that arrived meanwhile
                 try:
                     data = self.link.read(max(1, getattr(self.link, "in_waiting", 0) or 0))
                 except OSError as exc:
                     raise PlantError(f"{self.port}: read failed ({exc})") from None
-                if not data:
-                    continue
-                for frame in self.decoder.feed(data):
+                for frame in self.decoder.feed(data) if data else ():
                     if frame.type in answers and frame.seq == seq:
                         if frame.type == STATE and len(frame.values) != 5:
                             continue
                         return frame
+                if time.monotonic() >= deadline or self.decoder.crc_errors != damaged:
+                    break  # a frame that failed its CRC was (most likely) this answer: resend at once
         raise PlantTimeout(
             f"rig at {self.port} did not answer {what} seq {seq} ({tries} tries of {wait * 1e3:g} ms)"
         )

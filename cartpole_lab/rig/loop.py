@@ -8,9 +8,10 @@ starts at its scheduled time or when the previous one ended, whichever is later,
 long as its work really took, so deadline misses and jitter are measured without sleeping.
 
 A step *misses its deadline* when its work ends after the next step's scheduled start; its
-*jitter* is how late it started. The loop fails safe on a fault (the plant stops answering, the
-policy overruns ``max_overruns`` steps in a row, the cart beyond ``track_limit``): it calls the
-plant's :meth:`~cartpole_lab.rig.plant.Plant.stop` (zero force), keeps the log, and returns a
+*jitter* is how late its command went out (after the read and the policy). The loop fails
+safe on a fault (the plant stops answering, the policy overruns ``max_overruns`` steps in a
+row, the cart beyond ``track_limit``): it calls the plant's
+:meth:`~cartpole_lab.rig.plant.Plant.stop` (zero force), keeps the log, and returns a
 result whose ``fault`` says what happened. A simulated plant must step exactly one period:
 its ``dt`` must equal ``1 / rate_hz`` (else ``ValueError``).
 """
@@ -163,6 +164,8 @@ def run_loop(
             f"the simulated plant steps dt = {dt:g} s but the loop's period is {period:g} s "
             f"(rate {rate_hz:g} Hz): make params.dt = 1 / rate"
         )
+    if getattr(plant, "realtime", False) and not realtime:
+        raise ConfigError("the plant runs on the wall clock (realtime=True): run the loop in real time too")
     n_steps = max(1, round(seconds * rate_hz))
     handle = open(log, "w", newline="") if log is not None else None
     writer = csv.writer(handle) if handle is not None else None
@@ -221,6 +224,7 @@ def run_loop(
                     if stop is not None:
                         fault = f"step {k}: {stop}"
                         break
+                sent = clock()  # jitter: when the command goes out, not when the step began
                 applied = plant.apply(command)
             except PlantError as exc:
                 fault = f"step {k}: plant failed: {exc}"
@@ -232,7 +236,7 @@ def run_loop(
             miss = end > scheduled + period
             misses += miss
             consecutive = consecutive + 1 if miss else 0
-            lateness.append((start - scheduled) * 1e3)
+            lateness.append(((sent - start_wall if realtime else start + sent - began) - scheduled) * 1e3)
             compute.append((c1 - c0) * 1e3)
             step_ms.append(work * 1e3)
             if abs(obs[0]) <= 2.4 and abs(wrap_angle(obs[2])) <= BALANCE_THETA:

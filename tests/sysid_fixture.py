@@ -28,8 +28,17 @@ def make_log(
     gain: float = 1.0,
     lag: float = 0.0,
     log_applied: bool = True,
+    delay: int = 0,
+    noise: tuple[float, float, float, float] | float = NOISE,
+    quantum: tuple[float, float, float, float] = QUANTUM,
 ) -> tuple[TrajectoryLog, np.ndarray]:
-    """Simulate the closed loop; returns the log and the true states ``(N, 4)``."""
+    """Simulate the closed loop; returns the log and the true states ``(N, 4)``.
+
+    ``delay``: whole steps between a command and the force acting (the actuator's dead time);
+    ``noise``: the sensor noise per channel (one number: the same on every channel, as the
+    environments' ``sensor_noise``); ``log_applied=False`` logs only the command, as a serial rig.
+    """
+    noise = (float(noise),) * 4 if isinstance(noise, (int, float)) else noise
     rng = np.random.default_rng(seed)
     n = round(seconds / true.dt)
     lqr = LQRController(CartPoleParams(dt=true.dt))
@@ -39,10 +48,10 @@ def make_log(
     applied_so_far: list[float] = []
     for k in range(n):
         states[k] = s
-        o = s + rng.normal(0.0, NOISE)
-        obs[k] = [np.round(v / q) * q if q else v for v, q in zip(o, QUANTUM, strict=True)]
+        o = s + rng.normal(0.0, noise)
+        obs[k] = [np.round(v / q) * q if q else v for v, q in zip(o, quantum, strict=True)]
         cmd[k] = np.clip(lqr.force(obs[k]) + prbs[k], -true.force_mag, true.force_mag)
-        applied_so_far = actuator_response(cmd[: k + 1], gain, lag, true.dt)
+        applied_so_far = actuator_response(cmd[: k + 1], gain, lag, true.dt, delay)
         s = step(s, applied_so_far[-1], true)
     applied = np.asarray(applied_so_far) if log_applied else cmd.copy()
     t = np.arange(n) * true.dt

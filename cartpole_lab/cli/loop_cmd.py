@@ -13,6 +13,7 @@ from cartpole_lab.errors import ConfigError
 from cartpole_lab.model.params import CartPoleParams
 from cartpole_lab.policies import known_policies, load_policy
 from cartpole_lab.rig import SerialPlant, SimulatedPlant, parse_excitation, run_loop
+from cartpole_lab.rig.estimation import ESTIMATORS, EncoderPlant, make_estimator
 from cartpole_lab.rig.plant import RIG_FIELDS, Plant, PlantError
 
 
@@ -72,6 +73,31 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         "--timeout", type=float, default=0.02, metavar="S", help="serial: wait per answer, s (0.02)"
     )
     p.add_argument("--retries", type=non_negative_int, default=3, help="serial: resends before a fault (3)")
+    p.add_argument(
+        "--encoder",
+        metavar="COUNTS_PER_M,COUNTS_PER_RAD",
+        help="report x and theta in whole encoder counts and no velocities (1 mm, 0.1 deg: "
+        "1000,572.9578); the estimator derives the velocities",
+    )
+    p.add_argument(
+        "--estimator",
+        choices=("none", *ESTIMATORS),
+        default=None,
+        help="velocities from the positions: a Kalman filter on the linear model, or a low-passed "
+        "finite difference (default: kalman with --encoder, else none)",
+    )
+    p.add_argument(
+        "--estimator-cutoff", type=float, default=10.0, metavar="HZ", help="diff: low-pass cutoff, Hz (10)"
+    )
+    p.add_argument(
+        "--native",
+        action="store_true",
+        help="run the policy (and the estimator) as exported C, compiled at run time with the system "
+        "compiler into ~/.cache/cartpole-lab (the fast inner loop)",
+    )
+    p.add_argument(
+        "--live", action="store_true", help="a scrolling scope of x, theta and F in a window (pygame)"
+    )
     p.set_defaults(func=run)
 
 
@@ -162,9 +188,41 @@ def run(args: argparse.Namespace) -> int:
             raise ConfigError(str(exc)) from None
     else:
         raise ConfigError(f"--plant {args.plant!r}: expected sim or serial:PORT")
+    estimator: Any = None
+    kind = args.estimator or ("kalman" if args.encoder else "none")
+    x_res = float(plant.rig.x_resolution) if hasattr(plant, "rig") else 0.0
+    t_res = float(plant.rig.theta_resolution) if hasattr(plant, "rig") else 0.0
+    if args.encoder:
+        counts = _floats("--encoder", args.encoder, 2)
+        plant = EncoderPlant(plant, counts[0], counts[1])
+        x_res, t_res = max(x_res, 1.0 / counts[0]), max(t_res, 1.0 / counts[1])
+    if kind != "none":
+        noise = 0.0
+        inner = getattr(plant, "plant", plant)
+        if isinstance(inner, SimulatedPlant):
+            sensed = inner.effects.sensor_noise
+            noise = max(float(sensed.x), float(sensed.theta))
+        if kind == "kalman" and x_res == 0 and t_res == 0 and noise == 0:
+            raise ConfigError("--estimator kalman: give --encoder (or x_resolution/theta_resolution)")
+        estimator = make_estimator(
+            kind, nominal, x_res, t_res, cutoff_hz=args.estimator_cutoff, sensor_noise=noise
+        )
+    if args.native:
+        from cartpole_lab.rig.native import CompiledEstimator, compiled_policy
+
+        acting: Any = compiled_policy(policy)
+        if estimator is not None:
+            estimator = CompiledEstimator(estimator)
+    else:
+        acting = policy
+    scope: Any = None
+    if args.live:
+        from cartpole_lab.interactive.scope import LiveScope
+
+        scope = LiveScope(args.rate, title=f"{args.policy} on {args.plant}")
     try:
         result = run_loop(
-            policy,
+            acting,
             plant,
             args.rate,
             args.seconds,
@@ -175,10 +233,16 @@ def run(args: argparse.Namespace) -> int:
             initial_state=initial,
             track_limit=args.track_limit,
             max_overruns=args.max_overruns,
+            estimator=estimator,
+            on_step=None if scope is None else scope.on_step,
         )
     finally:
         plant.close()
+        if scope is not None:
+            scope.close()
     summary = {"policy": args.policy, "plant": args.plant, **result.summary()}
+    summary["estimator"] = kind
+    summary["native"] = bool(args.native)
     if hasattr(plant, "stats"):
         summary["link"] = plant.stats()
     if args.json:

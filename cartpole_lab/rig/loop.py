@@ -30,6 +30,7 @@ import numpy as np
 
 from cartpole_lab.controllers.base import wrap_angle
 from cartpole_lab.errors import ConfigError
+from cartpole_lab.rig.estimation import StateEstimator
 from cartpole_lab.rig.excitation import Excitation
 from cartpole_lab.rig.plant import Plant, PlantError
 
@@ -55,6 +56,16 @@ LOG_COLUMNS: tuple[str, ...] = (
 
 BALANCE_THETA = 12 * 2 * math.pi / 360
 """Angle bound of the balance task's reward (CartPole-v1's 12 degrees), rad."""
+
+SPIN_S = 0.0005
+"""The last stretch before a step's scheduled time that the real-time loop busy-waits, s.
+
+``time.sleep`` wakes up late by the scheduler's granularity (tens of microseconds idle, a
+millisecond or more on a loaded machine); sleeping to ``SPIN_S`` before the deadline and spinning
+the rest starts steps on time at 500 Hz and more, at the cost of that much CPU per step."""
+
+RATE_CHECK_STEPS = 25
+"""Steps over which the plant's timestamps are compared with the loop's period."""
 
 
 @dataclass
@@ -120,6 +131,9 @@ def run_loop(
     max_overruns: int = 5,
     clock: Callable[[], float] = time.perf_counter,
     sleep: Callable[[float], None] = time.sleep,
+    estimator: StateEstimator | None = None,
+    spin: float = SPIN_S,
+    on_step: Callable[[int, np.ndarray, float], None] | None = None,
 ) -> LoopResult:
     """Run ``policy`` on ``plant`` at ``rate_hz`` for ``seconds``.
 
@@ -147,11 +161,26 @@ def run_loop(
         A reported ``|x|`` beyond this (m) is a fault.
     max_overruns : int
         This many deadline misses in a row is a fault.
+    estimator : StateEstimator, optional
+        Run on the measured ``x`` and ``theta`` (and the force applied over the last period)
+        at every step; the policy acts on its estimate (:mod:`cartpole_lab.rig.estimation`).
+        Required where the plant does not measure velocities
+        (:class:`~cartpole_lab.rig.estimation.EncoderPlant`). The log then holds the measured
+        positions and the estimated velocities.
+    spin : float
+        Real time: busy-wait the last ``spin`` seconds before each step (:data:`SPIN_S`).
+    on_step : callable, optional
+        ``on_step(k, obs, force)`` after each step (a live view); not timed as the step's work.
+
+    A plant whose timestamps advance by a different period than the loop's (a rig running at
+    another rate) is a fault after :data:`RATE_CHECK_STEPS` steps.
     """
     if not (math.isfinite(rate_hz) and rate_hz > 0):
         raise ConfigError(f"rate_hz: expected a positive rate, got {rate_hz!r}")
     if not (math.isfinite(seconds) and seconds > 0):
         raise ConfigError(f"seconds: expected a positive duration, got {seconds!r}")
+    if not (math.isfinite(spin) and spin >= 0):
+        raise ConfigError(f"spin: expected a non-negative number of seconds, got {spin!r}")
     period = 1.0 / rate_hz
     dt = getattr(plant, "dt", None)
     if dt is not None and abs(dt - period) > 1e-9 * period:
@@ -171,6 +200,7 @@ def run_loop(
     episode_return = 0.0
     fault: str | None = None
     obs = np.full(4, np.nan)
+    seen = obs
     steps_done = 0
     try:
         if hasattr(policy, "reset"):
@@ -181,14 +211,19 @@ def run_loop(
             fault = f"plant failed at reset: {exc}"
             reading = None
         t_first = reading.timestamp if reading is not None else 0.0
+        stamps: list[float] = []
+        last_applied = 0.0
         start_wall = clock()
         sim_end = 0.0
         for k in range(n_steps if reading is not None else 0):
             scheduled = k * period
             if realtime:
-                wait = start_wall + scheduled - clock()
+                target = start_wall + scheduled
+                wait = target - clock() - spin
                 if wait > 0:
                     sleep(wait)
+                while clock() < target:
+                    pass
                 began = clock()
                 start = began - start_wall
             else:
@@ -199,20 +234,43 @@ def run_loop(
                     reading = plant.read()
                 assert reading is not None  # the loop runs only after a successful reset
                 obs = np.asarray(reading.obs, dtype=np.float64)
+                if estimator is not None:
+                    if not (math.isfinite(obs[0]) and math.isfinite(obs[2])):
+                        fault = f"step {k}: the plant reported a non-finite position {obs.tolist()}"
+                        break
+                    if k == 0:
+                        est = estimator.reset(float(obs[0]), float(obs[2]))
+                    else:
+                        est = estimator.update(float(obs[0]), float(obs[2]), last_applied)
+                    seen = np.asarray(est, dtype=np.float64)
+                    obs = np.array([obs[0], seen[1], obs[2], seen[3]])  # logged: measured and estimated
+                else:
+                    seen = obs
                 if not np.all(np.isfinite(obs)):
-                    fault = f"step {k}: the plant reported a non-finite state {obs.tolist()}"
+                    hint = "" if estimator is not None else " (no velocities measured? use an estimator)"
+                    fault = f"step {k}: the plant reported a non-finite state {obs.tolist()}{hint}"
                     break
+                stamps.append(reading.timestamp)
+                if len(stamps) == RATE_CHECK_STEPS:
+                    advance = float(np.median(np.diff(stamps)))
+                    if advance > 0 and not (0.5 * period <= advance <= 2.0 * period):
+                        fault = (
+                            f"step {k}: the plant's readings advance {advance:g} s per step but the loop's "
+                            f"period is {period:g} s ({rate_hz:g} Hz): a rig running at another rate?"
+                        )
+                        break
                 if abs(obs[0]) > track_limit:
                     fault = (
                         f"step {k}: cart at x = {obs[0]:.3f} m, beyond the track (|x| <= {track_limit:g} m)"
                     )
                     break
                 c0 = clock()
-                force = action_to_force(policy.act(obs), forces)
+                force = action_to_force(policy.act(seen), forces)
                 c1 = clock()
                 exc_force = float(excitation(k, scheduled)) if excitation is not None else 0.0
                 command = force + exc_force
                 applied = plant.apply(command)
+                last_applied = float(applied)
             except PlantError as exc:
                 fault = f"step {k}: plant failed: {exc}"
                 break
@@ -247,6 +305,8 @@ def run_loop(
                 )
                 if k % 50 == 49 and handle is not None:
                     handle.flush()  # a crash keeps all but the last rows
+            if on_step is not None:
+                on_step(k, obs, command)
             if consecutive >= max_overruns:
                 fault = f"step {k}: {consecutive} deadline misses in a row (period {period * 1e3:g} ms)"
                 break

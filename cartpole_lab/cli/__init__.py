@@ -41,6 +41,7 @@ SUBCOMMANDS = (
     "loop_cmd",
     "fake_rig_cmd",
     "sysid_cmd",
+    "plot_cmd",
     "tune_cmd",
 )
 """Modules of this package that contribute a sub-command, in the order of ``--help`` (imported by

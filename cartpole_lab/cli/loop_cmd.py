@@ -14,6 +14,7 @@ from cartpole_lab.model.params import CartPoleParams
 from cartpole_lab.policies import known_policies, load_policy
 from cartpole_lab.rig import SerialPlant, SimulatedPlant, parse_excitation, run_loop
 from cartpole_lab.rig.estimation import ESTIMATORS, EncoderPlant, make_estimator
+from cartpole_lab.rig.loop import SPIN_S
 from cartpole_lab.rig.plant import RIG_FIELDS, Plant, PlantError
 
 
@@ -30,8 +31,12 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     )
     p.add_argument("policy", help="a policy name (see 'cartpole-lab policies') or a saved model path")
     p.add_argument("--plant", default="sim", metavar="sim|serial:PORT", help="the plant (sim)")
-    p.add_argument("--rate", type=float, default=50.0, metavar="HZ", help="loop rate, Hz (50)")
-    p.add_argument("--seconds", type=float, default=30.0, help="duration, s (30)")
+    p.add_argument(
+        "--rate", type=float, default=50.0, metavar="HZ", help=f"loop rate, Hz (50; at most {MAX_RATE_HZ:g})"
+    )
+    p.add_argument(
+        "--seconds", type=float, default=30.0, help=f"duration, s (30; at most {MAX_STEPS} steps in all)"
+    )
     p.add_argument("--log", metavar="CSV", help="per-step log (CSV with a header naming units)")
     p.add_argument(
         "--param",
@@ -96,9 +101,23 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         "compiler into ~/.cache/cartpole-lab (the fast inner loop)",
     )
     p.add_argument(
+        "--spin",
+        type=float,
+        default=SPIN_S * 1e3,
+        metavar="MS",
+        help=f"real time: busy-wait this long before each step instead of sleeping ({SPIN_S * 1e3:g})",
+    )
+    p.add_argument(
         "--live", action="store_true", help="a scrolling scope of x, theta and F in a window (pygame)"
     )
     p.set_defaults(func=run)
+
+
+MAX_RATE_HZ = 10_000.0
+"""The fastest loop rate accepted, Hz."""
+
+MAX_STEPS = 10_000_000
+"""The most steps one run may have (seconds times rate; about 2.8 hours at 1 kHz)."""
 
 
 def _floats(option: str, text: str, n: int) -> list[float]:
@@ -164,6 +183,15 @@ def run(args: argparse.Namespace) -> int:
     for option, value in (("--rate", args.rate), ("--seconds", args.seconds), ("--timeout", args.timeout)):
         if not (math.isfinite(value) and value > 0):
             raise ConfigError(f"{option}: expected a positive number, got {value!r}")
+    if args.rate > MAX_RATE_HZ:
+        raise ConfigError(f"--rate: at most {MAX_RATE_HZ:g} Hz, got {args.rate:g}")
+    if args.seconds * args.rate > MAX_STEPS:
+        raise ConfigError(
+            f"--seconds {args.seconds:g} at {args.rate:g} Hz: {args.seconds * args.rate:.3g} steps, "
+            f"more than the {MAX_STEPS} a run may have"
+        )
+    if not (math.isfinite(args.spin) and 0 <= args.spin <= 1e3 / args.rate):
+        raise ConfigError(f"--spin: expected 0 to one period ({1e3 / args.rate:g} ms), got {args.spin!r}")
     nominal = CartPoleParams(dt=1.0 / args.rate)
     if args.policy in known_policies():
         policy = load_policy(args.policy, params=nominal, action=args.action or "continuous")
@@ -234,6 +262,7 @@ def run(args: argparse.Namespace) -> int:
             track_limit=args.track_limit,
             max_overruns=args.max_overruns,
             estimator=estimator,
+            spin=args.spin / 1e3,
             on_step=None if scope is None else scope.on_step,
         )
     finally:

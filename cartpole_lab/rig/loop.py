@@ -168,7 +168,8 @@ def run_loop(
         (:class:`~cartpole_lab.rig.estimation.EncoderPlant`). The log then holds the measured
         positions and the estimated velocities.
     spin : float
-        Real time: busy-wait the last ``spin`` seconds before each step (:data:`SPIN_S`).
+        Real time: busy-wait the last ``spin`` seconds before each step (:data:`SPIN_S`; only
+        on the real clock: with a ``clock`` or ``sleep`` of the caller's the loop only sleeps).
     on_step : callable, optional
         ``on_step(k, obs, force)`` after each step (a live view); not timed as the step's work.
 
@@ -181,6 +182,8 @@ def run_loop(
         raise ConfigError(f"seconds: expected a positive duration, got {seconds!r}")
     if not (math.isfinite(spin) and spin >= 0):
         raise ConfigError(f"spin: expected a non-negative number of seconds, got {spin!r}")
+    if clock is not time.perf_counter or sleep is not time.sleep:
+        spin = 0.0  # a caller's clock may advance only when slept on: spinning on it never ends
     period = 1.0 / rate_hz
     dt = getattr(plant, "dt", None)
     if dt is not None and abs(dt - period) > 1e-9 * period:
@@ -222,7 +225,7 @@ def run_loop(
                 wait = target - clock() - spin
                 if wait > 0:
                     sleep(wait)
-                while clock() < target:
+                while spin and clock() < target:
                     pass
                 began = clock()
                 start = began - start_wall

@@ -445,7 +445,7 @@ def identify(
             others: list[str] = [n for n in ("actuator_gain", "actuator_lag") if n in names]
             profile = _scan_delay_applied(log, others, start, step_dt, max_steps)
         else:
-            profile = _scan_delay(log.obs, log.force_cmd, max_steps)
+            profile = delay_scan(log.obs, log.force_cmd, max_steps)
         delay_steps = min(profile, key=profile.__getitem__)
     cont = [n for n in names if n != "actuator_delay"]
     stages: list[dict[str, Any]] = []
@@ -559,13 +559,14 @@ def _check_excitation(log: TrajectoryLog, names: list[str], source: str) -> None
         raise ConfigError(f"log: the state never changes (no motion): cannot identify {which}")
 
 
-def _scan_delay(obs: np.ndarray, command: np.ndarray, max_steps: int) -> dict[int, float]:
+def delay_scan(obs: np.ndarray, command: np.ndarray, max_steps: int) -> dict[int, float]:
     """Residual sum of squares of a linear model of the velocity changes, per whole-step delay.
 
     ``v_{k+1} - v_k`` of the cart and the pole, each normalised, regressed on the command of
     ``d`` steps before and the state terms of the model's equations (``sin theta``,
     ``theta_dot^2 sin theta``, the Coulomb sign, the velocities, a constant). The rows are the
-    same for every delay, so their residuals compare directly.
+    same for every delay, so their residuals compare directly. The delay of the smallest is
+    the estimate (:func:`identify` with ``actuator_delay`` in ``fit``).
     """
     k = np.arange(max_steps, len(obs) - 1)
     dv = obs[k + 1][:, [1, 3]] - obs[k][:, [1, 3]]

@@ -99,7 +99,7 @@ def check_physical(data: np.ndarray, lines: np.ndarray | None = None, where: str
         bad = np.flatnonzero(~np.isfinite(values))
         if bad.size:
             raise InputFileError(
-                f"{where}: {place(int(bad[0]))}: {column} is {values[bad[0]]!r}, not a finite number "
+                f"{where}: {place(int(bad[0]))}: {column} is {float(values[bad[0]])!r}, not a finite number "
                 f"({bad.size} such row(s))"
             )
         limit = PHYSICAL_LIMITS[column]

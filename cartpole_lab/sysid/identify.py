@@ -87,6 +87,7 @@ _CONVERGED = ("Solve_Succeeded", "Solved_To_Acceptable_Level", "Search_Direction
 _REWEIGHTINGS = 4  # at most this many fits to estimate the noise, before the final one
 _NULL_TOL = 1e-5  # singular value of the normalised Jacobian (relative) below which a direction is null
 _CONTINUATION = (4, 12, 25)  # segment lengths of the stages before the last
+_MAX_ITER = 200  # IPOPT iterations per solve
 _ROBUST = 3.0  # residuals (in noise standard deviations) beyond which the loss grows linearly
 _TRIM = 0.95  # the fraction of normalised squared residuals the trimmed chi-square keeps
 _DELAY_F_MIN = 25.0  # F statistic by which the best delay must beat the runner-up to be identifiable
@@ -335,7 +336,7 @@ def _least_squares(
         {
             "print_time": False,
             "show_eval_warnings": False,
-            "ipopt": {"print_level": 0, "sb": "yes", "max_iter": 200, "tol": 1e-8},
+            "ipopt": {"print_level": 0, "sb": "yes", "max_iter": _MAX_ITER, "tol": 1e-8},
         },
     )
 

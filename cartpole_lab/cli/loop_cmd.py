@@ -10,11 +10,13 @@ from typing import Any
 from cartpole_lab.cli import non_negative_int, positive_int
 from cartpole_lab.envs.options import EFFECT_FIELDS, PARAM_FIELDS
 from cartpole_lab.errors import ConfigError
+from cartpole_lab.interactive.scope import LiveScope
 from cartpole_lab.model.params import CartPoleParams
 from cartpole_lab.policies import known_policies, load_policy
 from cartpole_lab.rig import SerialPlant, SimulatedPlant, parse_excitation, run_loop
 from cartpole_lab.rig.estimation import ESTIMATORS, EncoderPlant, make_estimator
 from cartpole_lab.rig.loop import SPIN_S
+from cartpole_lab.rig.native import CompiledEstimator, compiled_policy
 from cartpole_lab.rig.plant import RIG_FIELDS, Plant, PlantError
 
 
@@ -236,8 +238,6 @@ def run(args: argparse.Namespace) -> int:
             kind, nominal, x_res, t_res, cutoff_hz=args.estimator_cutoff, sensor_noise=noise
         )
     if args.native:
-        from cartpole_lab.rig.native import CompiledEstimator, compiled_policy
-
         acting: Any = compiled_policy(policy)
         if estimator is not None:
             estimator = CompiledEstimator(estimator)
@@ -245,8 +245,6 @@ def run(args: argparse.Namespace) -> int:
         acting = policy
     scope: Any = None
     if args.live:
-        from cartpole_lab.interactive.scope import LiveScope
-
         scope = LiveScope(args.rate, title=f"{args.policy} on {args.plant}")
     try:
         result = run_loop(

@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from cartpole_lab.errors import ConfigError
+from cartpole_lab.rig.logplot import plot_log, summary
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -26,8 +27,6 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Draw the figure; print where it went."""
-    from cartpole_lab.rig.logplot import plot_log, summary
-
     out = args.out if args.out is not None else args.log.with_suffix(".png")
     if str(out) == "" or out.is_dir():
         raise ConfigError(f"--out {str(out)!r}: expected a file name")

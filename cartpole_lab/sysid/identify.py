@@ -77,6 +77,9 @@ CHANNELS: tuple[str, ...] = ("x", "x_dot", "theta", "theta_dot")
 CHI2_LIMIT = 1.5
 """Reduced chi-square above which a fit does not explain its log to the estimated noise."""
 
+STAGE_SHIFT_LIMIT = 4.0
+"""Standard errors an estimate may move between the continuation's last two stages."""
+
 FORCE_SOURCES: tuple[str, ...] = ("auto", "applied", "command")
 """What drives the model: the logged applied force where it carries information, or either one."""
 
@@ -209,6 +212,10 @@ class IdentificationResult:
         to the best's (1 at the estimate).
     stages : list of dict
         The continuation's stages: segment length, chi-square, estimates.
+    stage_shifts : dict of str to float
+        How far each estimate moved between the last two kept stages, in their standard errors:
+        beyond :data:`STAGE_SHIFT_LIMIT` the estimate depends on the segment length more than
+        its error bar allows (not trustworthy).
     """
 
     estimates: dict[str, ParameterEstimate]
@@ -228,6 +235,7 @@ class IdentificationResult:
     noise_estimated: bool = True
     delay_profile: dict[int, float] = field(default_factory=dict)
     stages: list[dict[str, Any]] = field(default_factory=list)
+    stage_shifts: dict[str, float] = field(default_factory=dict)
 
     @property
     def identifiable(self) -> bool:
@@ -250,6 +258,12 @@ class IdentificationResult:
                 out.append(f"{e.name} ended at a bound of the fit ({e.value:.6g})")
             elif not e.identifiable:
                 out.append(f"{e.name} is not identifiable from this log")
+        for name, shift in self.stage_shifts.items():
+            if shift > STAGE_SHIFT_LIMIT:
+                out.append(
+                    f"{name} moved by {shift:.1f} standard errors between the last two segment lengths: "
+                    "its error bar does not hold"
+                )
         if not self.model_adequate:
             out.append(
                 f"the model does not explain the log to its noise "
@@ -300,7 +314,14 @@ class IdentificationResult:
                 "actuator_rms_N": self.actuator_rms,
             },
             "delay_profile": {str(k): v for k, v in self.delay_profile.items()},
-            "stages": [{k: v for k, v in s.items() if k != "fixed_actuator"} for s in self.stages],
+            "stages": [
+                {
+                    **{k: v for k, v in s.items() if k not in ("fixed_actuator", "std")},
+                    "std": {n: (v if math.isfinite(v) else None) for n, v in s.get("std", {}).items()},
+                }
+                for s in self.stages
+            ],
+            "stage_shifts": self.stage_shifts,
             "force_source": self.force_source,
             "n_samples": self.n_samples,
             "segment": self.segment,
@@ -482,6 +503,7 @@ def identify(
                 "converged": trial.converged,
                 "kept": not rejected,
                 "estimates": {n: trial.values[n] for n in cont},
+                "std": {n: trial.estimates[n].std for n in cont},
                 "fixed_actuator": {
                     "actuator_delay": delay_steps * step_dt,
                     **{n: start[n] for n in ("actuator_gain", "actuator_lag") if n not in names},
@@ -543,7 +565,28 @@ def identify(
             d: (v / profile[delay_steps] if profile[delay_steps] > 0 else 1.0) for d, v in profile.items()
         },
         stages=stages,
+        stage_shifts=_stage_shifts(stages, ordered),
     )
+
+
+def _stage_shifts(stages: list[dict[str, Any]], estimates: dict[str, ParameterEstimate]) -> dict[str, float]:
+    """Each estimate's move between the last two kept stages, in the two stages' standard errors.
+
+    The move is divided by ``sqrt(std_before^2 + std_last^2)`` (the stages fit the same data, so
+    this is generous where their errors are correlated).
+    """
+    kept = [st for st in stages if st.get("kept", True)]
+    if len(kept) < 2:
+        return {}
+    before, last = kept[-2], kept[-1]
+    out = {}
+    for name in estimates:
+        if name not in before["estimates"] or name not in last["estimates"]:
+            continue
+        spread = math.hypot(before["std"][name], last["std"][name])
+        if math.isfinite(spread) and spread > 0:
+            out[name] = float(abs(last["estimates"][name] - before["estimates"][name]) / spread)
+    return out
 
 
 def _check_excitation(log: TrajectoryLog, names: list[str], source: str) -> None:

@@ -83,7 +83,10 @@ def test_a_missing_friction_shows_in_the_residuals(plain_fit):
     log, _ = make_log(true, seconds=20.0, amplitude=4.0, seed=0)
     good = plain_fit
     wrong = identify(log)  # friction not in the model
-    assert wrong.chi2_dof > 1.2 or np.any(wrong.residual_rms > 1.5 * good.residual_rms)
+    assert good.trustworthy
+    # the model error builds up over longer segments: the continuation says so, --strict refuses it
+    assert not wrong.trustworthy
+    assert any("builds up over time" in p for p in wrong.problems)
 
 
 @pytest.mark.slow
@@ -120,7 +123,9 @@ def test_actuator_fitted_to_a_logged_applied_force():
     log, _ = make_log(TRUE, seconds=4.0, seed=2, gain=0.9, lag=0.05, log_applied=True)
     result = identify(log, ["pole_half_length", "actuator_gain", "actuator_lag"], initial=TRUE)
     assert result.force_source == "applied" and result.actuator_rms < 1e-6
-    assert result.actuator() == pytest.approx({"actuator_gain": 0.9, "actuator_lag": 0.05}, rel=1e-6)
+    assert result.actuator() == pytest.approx(
+        {"actuator_gain": 0.9, "actuator_lag": 0.05, "actuator_delay": 0.0}, rel=1e-6
+    )
 
 
 def test_actuator_response():

@@ -258,6 +258,13 @@ class IdentificationResult:
                 out.append(f"{e.name} ended at a bound of the fit ({e.value:.6g})")
             elif not e.identifiable:
                 out.append(f"{e.name} is not identifiable from this log")
+        for st in self.stages:
+            if st.get("worse") and st["chi2_trimmed"] > CHI2_LIMIT:
+                out.append(
+                    f"the model fits segments of {st['segment']} steps worse than shorter ones (trimmed "
+                    f"chi²/dof {st['chi2_trimmed']:.3g}): an error that builds up over time, such as a "
+                    "missing friction, delay or lag"
+                )
         for name, shift in self.stage_shifts.items():
             if shift > STAGE_SHIFT_LIMIT:
                 out.append(
@@ -491,10 +498,10 @@ def identify(
         )
         # a longer segment is kept only while the model holds over it: a stage that fits worse
         # than the one before (or fails) ends the continuation at the one before
-        rejected = stage is not None and (
-            not trial.converged
-            or trial.chi2_trimmed > max(1.25 * stage.chi2_trimmed, stage.chi2_trimmed + 0.25)
+        worse = stage is not None and trial.chi2_trimmed > max(
+            1.25 * stage.chi2_trimmed, stage.chi2_trimmed + 0.25
         )
+        rejected = stage is not None and (not trial.converged or worse)
         stages.append(
             {
                 "segment": seg,
@@ -502,6 +509,7 @@ def identify(
                 "chi2_trimmed": trial.chi2_trimmed,
                 "converged": trial.converged,
                 "kept": not rejected,
+                "worse": bool(worse and trial.converged),
                 "estimates": {n: trial.values[n] for n in cont},
                 "std": {n: trial.estimates[n].std for n in cont},
                 "fixed_actuator": {

@@ -77,6 +77,14 @@ CHANNELS: tuple[str, ...] = ("x", "x_dot", "theta", "theta_dot")
 CHI2_LIMIT = 1.5
 """Reduced chi-square above which a fit does not explain its log to the estimated noise."""
 
+BUILDUP_HORIZON_S = 0.5
+"""Segments up to this long (s) that fit worse than shorter ones show a model error.
+
+Over longer segments a correct model with a large Coulomb friction can fit worse too: the
+unstable pole amplifies the fitted initial state's error (``exp(4 t)``), the friction's sign
+switches a step off more often, and the solver may stop in a poorer optimum; such a stage is
+dropped without blaming the model."""
+
 STAGE_SHIFT_LIMIT = 4.0
 """Standard errors an estimate may move between the continuation's last two stages."""
 
@@ -259,7 +267,11 @@ class IdentificationResult:
             elif not e.identifiable:
                 out.append(f"{e.name} is not identifiable from this log")
         for st in self.stages:
-            if st.get("worse") and st["chi2_trimmed"] > CHI2_LIMIT:
+            if (
+                st.get("worse")
+                and st["chi2_trimmed"] > CHI2_LIMIT
+                and st["segment"] * self.base.dt <= BUILDUP_HORIZON_S
+            ):
                 out.append(
                     f"the model fits segments of {st['segment']} steps worse than shorter ones (trimmed "
                     f"chi²/dof {st['chi2_trimmed']:.3g}): an error that builds up over time, such as a "

@@ -42,8 +42,10 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=Path("/tmp/sysid-targets"))
     args = parser.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
-    print("| case | seed | cart | pole | half-length | friction | delay | worst | strict exit | s |")
-    print("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
+    print(
+        "| case | seed | cart | pole | half-length | friction | delay | worst | trimmed chi² | strict | s |"
+    )
+    print("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
     for case in args.cases:
         kwargs, fit = CASES[case]
         for seed in args.seeds:
@@ -74,8 +76,20 @@ def main() -> None:
             ]
             delay_text = "-" if delay is None else f"{1e3 * delay:.0f} ms"
             worst = max(abs(v) for v in errors.values())
-            row = [case, str(seed), *cells, delay_text, f"{worst:.2f} %", str(proc.returncode), f"{took:.0f}"]
+            chi2 = f"{out['residuals']['chi2_trimmed']:.2f}"
+            row = [
+                case,
+                str(seed),
+                *cells,
+                delay_text,
+                f"{worst:.2f} %",
+                chi2,
+                str(proc.returncode),
+                f"{took:.0f}",
+            ]
             print("| " + " | ".join(row) + " |", flush=True)
+            for problem in out["problems"]:
+                print(f"|  |  | {problem} |", flush=True)
 
 
 if __name__ == "__main__":

@@ -189,3 +189,18 @@ def test_loop_cli_encoder_estimator_and_bounds(capsys):
     assert main(["loop", "lqr", "--rate", "1e6", "--seconds", "1"]) == 2
     assert main(["loop", "lqr", "--spin", "50", "--seconds", "1"]) == 2
     assert main(["loop", "lqr", "--encoder", "1000", "--seconds", "1"]) == 2
+
+
+@needs_cc
+def test_export_writes_the_estimator_beside_the_policy(tmp_path, capsys):
+    import subprocess
+
+    out = tmp_path / "law"
+    argv = ["export", "lqr", "--format", "c", "--action", "continuous", "--out", str(out)]
+    assert main([*argv, "--estimator", "kalman", "--encoder", "1000,572.9578"]) == 0
+    assert {p.name for p in out.iterdir()} >= {"cartpole_estimator.h", "cartpole_estimator.c"}
+    cmd = [find_compiler(), "-std=c99", "-pedantic", "-Wall", "-Wextra", "-Werror", "-c"]
+    proc = subprocess.run([*cmd, str(out / "cartpole_estimator.c"), "-o", str(tmp_path / "e.o")], check=False)
+    assert proc.returncode == 0
+    assert main([*argv, "--format", "json", "--estimator", "diff"]) == 2
+    assert main([*argv, "--estimator", "kalman", "--encoder", "0,1"]) == 2

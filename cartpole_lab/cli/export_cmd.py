@@ -9,6 +9,7 @@ from cartpole_lab.cli import add_params_arguments, params_from_args
 from cartpole_lab.errors import ConfigError
 from cartpole_lab.export import export_policy
 from cartpole_lab.policies import known_policies
+from cartpole_lab.rig.estimation import make_estimator, write_estimator_c
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -36,6 +37,17 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         metavar="F0,F1,...",
         help="discrete controllers: the force of each action, N (default -F,+F)",
     )
+    p.add_argument(
+        "--estimator",
+        choices=("kalman", "diff"),
+        help="c: also write cartpole_estimator.h/.c, velocities from encoder counts (docs/loop.md)",
+    )
+    p.add_argument(
+        "--encoder",
+        default="1000,572.9578",
+        metavar="COUNTS_PER_M,COUNTS_PER_RAD",
+        help="--estimator kalman: the encoders' resolution (1000,572.9578: 1 mm, 0.1 deg)",
+    )
     add_params_arguments(p)
     p.set_defaults(func=run)
 
@@ -57,6 +69,18 @@ def run(args: argparse.Namespace) -> int:
             f"{args.policy}: a saved model acts on the discrete task; --action, --forces and "
             "--param apply to named controllers only"
         )
+    if args.estimator and args.format != "c":
+        raise ConfigError("--estimator: the estimator is exported as C (--format c)")
     for path in export_policy(args.policy, args.format, args.out, **kwargs):
         print(path)
+    if args.estimator:  # the velocity estimator beside the law (cartpole_lab.rig.estimation)
+        try:
+            counts = [float(v) for v in args.encoder.split(",")]
+        except ValueError:
+            counts = []
+        if len(counts) != 2 or not all(c > 0 for c in counts):
+            raise ConfigError(f"--encoder {args.encoder!r}: expected two positive counts per m and per rad")
+        est = make_estimator(args.estimator, params_from_args(args), 1 / counts[0], 1 / counts[1])
+        for path in write_estimator_c(args.out, est):
+            print(path)
     return 0

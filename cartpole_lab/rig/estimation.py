@@ -20,6 +20,7 @@ caller-owned struct, constants ``const``), to run beside the exported policy on 
 from __future__ import annotations
 
 import math
+from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
@@ -343,3 +344,14 @@ int cartpole_estimator_update(cartpole_estimator_state *est, float x, float thet
 }}
 """
     return {ESTIMATOR_HEADER: header, ESTIMATOR_SOURCE: source}
+
+
+def write_estimator_c(directory: str | Path, estimator: FilteredDifference | KalmanEstimator) -> list[Path]:
+    """Write :func:`estimator_c_sources` into ``directory`` (beside an exported policy); the paths."""
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    written = []
+    for name, text in estimator_c_sources(estimator).items():
+        (directory / name).write_text(text)
+        written.append(directory / name)
+    return written

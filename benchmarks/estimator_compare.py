@@ -47,7 +47,7 @@ def run(kind: str, seed: int, seconds: float, force_noise: float, rate: float) -
 
     policy = load_policy("lqr", params=nominal, action="continuous")
     result = run_loop(
-        policy, plant, rate, seconds, realtime=False, estimator=estimator, on_step=record, track_limit=2.4
+        policy, plant, rate, seconds, realtime=False, estimator=estimator, on_step=record, max_overruns=10**9
     )
     states = np.asarray(true)
     return {

@@ -179,11 +179,11 @@ def test_a_rig_at_another_rate_is_detected():
 @pytest.mark.slow
 def test_loop_cli_encoder_estimator_and_bounds(capsys):
     argv = ["loop", "lqr", "--no-realtime", "--seconds", "2", "--encoder", "1000,572.9578", "--json"]
-    assert main([*argv, "--estimator", "diff"]) == 0
+    assert main([*argv, "--estimator", "kalman"]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert out["estimator"] == "diff" and out["fault"] is None
+    assert out["estimator"] == "kalman" and out["fault"] is None
     assert main(argv) == 0
-    assert json.loads(capsys.readouterr().out)["estimator"] == "kalman"  # the default with --encoder
+    assert json.loads(capsys.readouterr().out)["estimator"] == "diff"  # the default with --encoder
     assert main(["loop", "lqr", "--no-realtime", "--seconds", "1e12"]) == 2
     assert "more than the" in capsys.readouterr().err
     assert main(["loop", "lqr", "--rate", "1e6", "--seconds", "1"]) == 2

@@ -91,7 +91,8 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         choices=("none", *ESTIMATORS),
         default=None,
         help="velocities from the positions: a Kalman filter on the linear model, or a low-passed "
-        "finite difference (default: kalman with --encoder, else none)",
+        "finite difference (default: diff with --encoder, which balanced better at 1 mm / 0.1 deg; "
+        "docs/loop.md)",
     )
     p.add_argument(
         "--estimator-cutoff", type=float, default=10.0, metavar="HZ", help="diff: low-pass cutoff, Hz (10)"
@@ -219,7 +220,7 @@ def run(args: argparse.Namespace) -> int:
     else:
         raise ConfigError(f"--plant {args.plant!r}: expected sim or serial:PORT")
     estimator: Any = None
-    kind = args.estimator or ("kalman" if args.encoder else "none")
+    kind = args.estimator or ("diff" if args.encoder else "none")
     x_res = float(plant.rig.x_resolution) if hasattr(plant, "rig") else 0.0
     t_res = float(plant.rig.theta_resolution) if hasattr(plant, "rig") else 0.0
     if args.encoder:

@@ -40,6 +40,7 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, nargs="+", default=[0])
     parser.add_argument("--cases", nargs="+", default=list(CASES))
     parser.add_argument("--out", type=Path, default=Path("/tmp/sysid-targets"))
+    parser.add_argument("--seconds", type=float, default=20.0, help="length of each log, s (20)")
     args = parser.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
     print(
@@ -48,8 +49,10 @@ def main() -> None:
     print("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
     for case in args.cases:
         kwargs, fit = CASES[case]
+        kwargs = {**kwargs, "seconds": args.seconds}
         for seed in args.seeds:
-            log = write_fixture(args.out / f"{case}-seed{seed}.csv", TRUE, seed=seed, **kwargs)
+            name = f"{case}-seed{seed}" + ("" if args.seconds == 20.0 else f"-{args.seconds:g}s")
+            log = write_fixture(args.out / f"{name}.csv", TRUE, seed=seed, **kwargs)
             cmd = [
                 sys.executable,
                 "-m",

@@ -174,7 +174,8 @@ def run_loop(
         ``on_step(k, obs, force)`` after each step (a live view); not timed as the step's work.
 
     A plant whose timestamps advance by a different period than the loop's (a rig running at
-    another rate) is a fault after :data:`RATE_CHECK_STEPS` steps.
+    another rate) is a fault after :data:`RATE_CHECK_STEPS` steps (in real time, and on the
+    simulated clock for plants without a ``dt``: rigs).
     """
     if not (math.isfinite(rate_hz) and rate_hz > 0):
         raise ConfigError(f"rate_hz: expected a positive rate, got {rate_hz!r}")
@@ -192,6 +193,8 @@ def run_loop(
             f"(rate {rate_hz:g} Hz): make params.dt = 1 / rate"
         )
     n_steps = max(1, round(seconds * rate_hz))
+    # a simulated plant on the simulated clock keeps no time of its own to compare
+    check_rate = realtime or dt is None
     handle = open(log, "w", newline="") if log is not None else None
     writer = csv.writer(handle) if handle is not None else None
     if writer is not None:
@@ -254,7 +257,7 @@ def run_loop(
                     fault = f"step {k}: the plant reported a non-finite state {obs.tolist()}{hint}"
                     break
                 stamps.append(reading.timestamp)
-                if len(stamps) == RATE_CHECK_STEPS:
+                if len(stamps) == RATE_CHECK_STEPS and check_rate:
                     advance = float(np.median(np.diff(stamps)))
                     if advance > 0 and not (0.5 * period <= advance <= 2.0 * period):
                         fault = (

@@ -11,6 +11,7 @@ from cartpole_lab.errors import ConfigError
 from cartpole_lab.export import export_policy
 from cartpole_lab.outputs import check_target, path_argument, relocate, staged_dir
 from cartpole_lab.policies import known_policies
+from cartpole_lab.rig.estimation import make_estimator, write_estimator_c
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -45,6 +46,17 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         metavar="F0,F1,...",
         help="discrete controllers: the force of each action, N (default -F,+F)",
     )
+    p.add_argument(
+        "--estimator",
+        choices=("kalman", "diff"),
+        help="c: also write cartpole_estimator.h/.c, velocities from encoder counts (docs/loop.md)",
+    )
+    p.add_argument(
+        "--encoder",
+        default="1000,572.9578",
+        metavar="COUNTS_PER_M,COUNTS_PER_RAD",
+        help="--estimator kalman: the encoders' resolution (1000,572.9578: 1 mm, 0.1 deg)",
+    )
     add_params_arguments(p)
     p.set_defaults(func=run)
 
@@ -67,8 +79,21 @@ def run(args: argparse.Namespace) -> int:
             f"{args.policy}: a saved model acts on the discrete task; --action, --forces and "
             "--param apply to named controllers only"
         )
+    if args.estimator and args.format != "c":
+        raise ConfigError("--estimator: the estimator is exported as C (--format c)")
+    estimator = None
+    if args.estimator:  # the velocity estimator beside the law (cartpole_lab.rig.estimation)
+        try:
+            counts = [float(v) for v in args.encoder.split(",")]
+        except ValueError:
+            counts = []
+        if len(counts) != 2 or not all(c > 0 for c in counts):
+            raise ConfigError(f"--encoder {args.encoder!r}: expected two positive counts per m and per rad")
+        estimator = make_estimator(args.estimator, params_from_args(args), 1 / counts[0], 1 / counts[1])
     with staged_dir(out) as staged:  # a failure leaves no partial export
-        written = export_policy(args.policy, args.format, staged, **kwargs)
+        written = list(export_policy(args.policy, args.format, staged, **kwargs))
+        if estimator is not None:
+            written += list(write_estimator_c(staged, estimator))
     for path in written:
         print(relocate(Path(path), staged, out))
     return 0

@@ -17,10 +17,14 @@ from cartpole_lab.cli.safety_args import (
 )
 from cartpole_lab.envs.options import EFFECT_FIELDS, PARAM_FIELDS
 from cartpole_lab.errors import ConfigError
+from cartpole_lab.interactive.scope import LiveScope
 from cartpole_lab.model.params import CartPoleParams
 from cartpole_lab.outputs import check_target, path_argument, staged_file
 from cartpole_lab.policies import known_policies, load_policy
 from cartpole_lab.rig import SerialPlant, SimulatedPlant, check_training_rate, parse_excitation, run_loop
+from cartpole_lab.rig.estimation import ESTIMATORS, EncoderPlant, make_estimator
+from cartpole_lab.rig.loop import SPIN_S
+from cartpole_lab.rig.native import CompiledEstimator, compiled_policy
 from cartpole_lab.rig.plant import RIG_FIELDS, Plant, PlantError
 
 
@@ -37,8 +41,12 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     )
     p.add_argument("policy", help="a policy name (see 'cartpole-lab policies') or a saved model path")
     p.add_argument("--plant", default="sim", metavar="sim|serial:PORT", help="the plant (sim)")
-    p.add_argument("--rate", type=float, default=50.0, metavar="HZ", help="loop rate, Hz (50)")
-    p.add_argument("--seconds", type=float, default=30.0, help="duration, s (30)")
+    p.add_argument(
+        "--rate", type=float, default=50.0, metavar="HZ", help=f"loop rate, Hz (50; at most {MAX_RATE_HZ:g})"
+    )
+    p.add_argument(
+        "--seconds", type=float, default=30.0, help=f"duration, s (30; at most {MAX_STEPS} steps in all)"
+    )
     p.add_argument(
         "--log",
         metavar="CSV",
@@ -105,7 +113,47 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         "the safety envelope guards every command (docs/safety.md)",
     )
     add_safety_arguments(p)
+    p.add_argument(
+        "--encoder",
+        metavar="COUNTS_PER_M,COUNTS_PER_RAD",
+        help="report x and theta in whole encoder counts and no velocities (1 mm, 0.1 deg: "
+        "1000,572.9578); the estimator derives the velocities",
+    )
+    p.add_argument(
+        "--estimator",
+        choices=("none", *ESTIMATORS),
+        default=None,
+        help="velocities from the positions: a Kalman filter on the linear model, or a low-passed "
+        "finite difference (default: diff with --encoder, which balanced better at 1 mm / 0.1 deg; "
+        "docs/loop.md)",
+    )
+    p.add_argument(
+        "--estimator-cutoff", type=float, default=10.0, metavar="HZ", help="diff: low-pass cutoff, Hz (10)"
+    )
+    p.add_argument(
+        "--native",
+        action="store_true",
+        help="run the policy (and the estimator) as exported C, compiled at run time with the system "
+        "compiler into ~/.cache/cartpole-lab (the fast inner loop)",
+    )
+    p.add_argument(
+        "--spin",
+        type=float,
+        default=SPIN_S * 1e3,
+        metavar="MS",
+        help=f"real time: busy-wait this long before each step instead of sleeping ({SPIN_S * 1e3:g})",
+    )
+    p.add_argument(
+        "--live", action="store_true", help="a scrolling scope of x, theta and F in a window (pygame)"
+    )
     p.set_defaults(func=run)
+
+
+MAX_RATE_HZ = 10_000.0
+"""The fastest loop rate accepted, Hz."""
+
+MAX_STEPS = 10_000_000
+"""The most steps one run may have (seconds times rate; about 2.8 hours at 1 kHz)."""
 
 
 def _floats(option: str, text: str, n: int) -> list[float]:
@@ -173,6 +221,15 @@ def run(args: argparse.Namespace) -> int:
             raise ConfigError(f"{option}: expected a positive number, got {value!r}")
     if args.log is not None:
         check_target(args.log, force=args.force, flag="--log")
+    if args.rate > MAX_RATE_HZ:
+        raise ConfigError(f"--rate: at most {MAX_RATE_HZ:g} Hz, got {args.rate:g}")
+    if args.seconds * args.rate > MAX_STEPS:
+        raise ConfigError(
+            f"--seconds {args.seconds:g} at {args.rate:g} Hz: {args.seconds * args.rate:.3g} steps, "
+            f"more than the {MAX_STEPS} a run may have"
+        )
+    if not (math.isfinite(args.spin) and 0 <= args.spin <= 1e3 / args.rate):
+        raise ConfigError(f"--spin: expected 0 to one period ({1e3 / args.rate:g} ms), got {args.spin!r}")
     nominal = CartPoleParams(dt=1.0 / args.rate)
     if args.policy in known_policies():
         policy = load_policy(args.policy, params=nominal, action=args.action or "continuous")
@@ -207,9 +264,37 @@ def run(args: argparse.Namespace) -> int:
     # Ctrl-C keeps it; an error removes it)
     logs = contextlib.ExitStack()
     log_tmp = logs.enter_context(staged_file(args.log, keep_on=(KeyboardInterrupt,))) if args.log else None
+    estimator: Any = None
+    kind = args.estimator or ("diff" if args.encoder else "none")
+    x_res = float(plant.rig.x_resolution) if hasattr(plant, "rig") else 0.0
+    t_res = float(plant.rig.theta_resolution) if hasattr(plant, "rig") else 0.0
+    if args.encoder:
+        counts = _floats("--encoder", args.encoder, 2)
+        plant = EncoderPlant(plant, counts[0], counts[1])
+        x_res, t_res = max(x_res, 1.0 / counts[0]), max(t_res, 1.0 / counts[1])
+    if kind != "none":
+        noise = 0.0
+        inner = getattr(plant, "plant", plant)
+        if isinstance(inner, SimulatedPlant):
+            sensed = inner.effects.sensor_noise
+            noise = max(float(sensed.x), float(sensed.theta))
+        if kind == "kalman" and x_res == 0 and t_res == 0 and noise == 0:
+            raise ConfigError("--estimator kalman: give --encoder (or x_resolution/theta_resolution)")
+        estimator = make_estimator(
+            kind, nominal, x_res, t_res, cutoff_hz=args.estimator_cutoff, sensor_noise=noise
+        )
+    if args.native:
+        acting: Any = compiled_policy(policy)
+        if estimator is not None:
+            estimator = CompiledEstimator(estimator)
+    else:
+        acting = policy
+    scope: Any = None
+    if args.live:
+        scope = LiveScope(args.rate, title=f"{args.policy} on {args.plant}")
     try:
         result = run_loop(
-            policy,
+            acting,
             plant,
             args.rate,
             args.seconds,
@@ -221,6 +306,9 @@ def run(args: argparse.Namespace) -> int:
             track_limit=args.track_limit,
             max_overruns=args.max_overruns,
             guard=None if envelope is None else envelope.guard,
+            estimator=estimator,
+            spin=args.spin / 1e3,
+            on_step=None if scope is None else scope.on_step,
         )
     except BaseException:
         logs.__exit__(*sys.exc_info())
@@ -229,8 +317,12 @@ def run(args: argparse.Namespace) -> int:
         logs.close()
     finally:
         plant.close()
+        if scope is not None:
+            scope.close()
     result.log = args.log  # the log's name, not its temporary one
     summary = {"policy": args.policy, "plant": args.plant, **result.summary()}
+    summary["estimator"] = kind
+    summary["native"] = bool(args.native)
     if hasattr(plant, "stats"):
         summary["link"] = plant.stats()
     if envelope is not None:

@@ -24,7 +24,7 @@ def _filled_trainer(cfg, seeds):
     """A trainer whose replay memories hold 500 random transitions, half marked demo; rewards
     N(0, 2), so Huber's TD errors fall on both sides of 1."""
     trainer = DDQNTrainer(cfg, seeds, "CartPole-v1", {}, None, None, None)
-    rng = np.random.default_rng(11)
+    rng, steps_rng = np.random.default_rng(11), np.random.default_rng(12)
     for s in trainer.seeds:
         n = 500
         obs = (rng.normal(size=(n, 4)) * [1.0, 1.0, 0.1, 1.0]).astype(np.float32)
@@ -39,7 +39,8 @@ def _filled_trainer(cfg, seeds):
             demo=False,
         )
         trainer.buffers.main.demo[s.index, :n] = rng.random(n) < 0.5
-        trainer.buffers.main.steps[s.index, :n] = rng.integers(1, 4, n)  # n-step: 1 to 3 rewards summed
+        # n-step: 1 to 3 rewards summed (from a generator of their own: the other fields stay as they were)
+        trainer.buffers.main.steps[s.index, :n] = steps_rng.integers(1, 4, n)
     return trainer
 
 

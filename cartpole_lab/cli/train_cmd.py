@@ -61,6 +61,7 @@ from cartpole_lab.cli.evaluate_cmd import add_effect_arguments, env_options_from
 from cartpole_lab.envs.registration import DEFAULT_ENV_ID, resolve_env_id
 from cartpole_lab.errors import ConfigError, TrainingDiverged
 from cartpole_lab.outputs import check_target, staged_dir
+from cartpole_lab.report.measures import task_of
 from cartpole_lab.shaping import known_shapings
 from cartpole_lab.validation import InvalidValueError, finite_number
 
@@ -273,8 +274,6 @@ def _protocol(args: argparse.Namespace) -> dict[str, Any] | None:
     maximum return (``None``: ``--episodes`` given, or hill climbing: the config's defaults)."""
     if args.method == "hill-climbing" or args.episodes:
         return None
-    from cartpole_lab.report.measures import task_of  # lazy: the report's modules load only here
-
     try:
         max_return = task_of(resolve_env_id(args.env)).max_return
     except ValueError:  # an unknown env: build_run says so

@@ -10,7 +10,10 @@ sets ``func(args) -> int``. :func:`main` is the one place that turns exceptions 
 from __future__ import annotations
 
 import argparse
+import atexit
+import contextlib
 import importlib
+import os
 import signal
 import sys
 import threading
@@ -87,12 +90,25 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+SIGNAL_EXIT_CODES = {signal.SIGINT: 130, signal.SIGTERM: 143}
+"""The exit code after each stop signal (128 + its number, as a shell reports a process it killed)."""
+
+
 class Terminated(KeyboardInterrupt):
     """SIGTERM, turned into an interruption like Ctrl-C (so every ``finally`` runs)."""
 
 
 def _on_sigterm(signum: int, frame: object) -> None:
     raise Terminated()
+
+
+def raise_for_signal(signum: int) -> None:
+    """Raise the interruption of stop signal ``signum`` (SIGTERM: :class:`Terminated`, else
+    ``KeyboardInterrupt``): for a command whose own handlers only recorded the signal (to stop
+    cleanly first), so that :func:`main` exits with its code of :data:`SIGNAL_EXIT_CODES`."""
+    if signum == signal.SIGTERM:
+        raise Terminated()
+    raise KeyboardInterrupt()
 
 
 DEPRECATED_NAME = r".* is deprecated: use "
@@ -111,9 +127,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     - 1: a failed computation (a diverged training, a full disk, out of memory) or an internal
       error (any other exception: ``internal error: TYPE: message``, with a hint to rerun with
       ``--debug``);
-    - 130 after Ctrl-C and 143 after SIGTERM.
+    - 130 after Ctrl-C (SIGINT) and 143 after SIGTERM (:data:`SIGNAL_EXIT_CODES`): each
+      raises an interruption that unwinds the command (its ``finally`` clauses run); a command
+      that stops on its own first re-raises it with :func:`raise_for_signal`.
 
     ``--debug`` (anywhere on the command line) prints the traceback of any error before its line.
+
+    Run as the program (``argv`` not given), a stop signal ends the process as soon as the
+    command has unwound and the ``atexit`` handlers have run: the interpreter's own teardown
+    (collecting a training's objects) would take seconds more (:func:`_exit_now`).
     """
     previous = None
     if threading.current_thread() is threading.main_thread():
@@ -122,10 +144,23 @@ def main(argv: Sequence[str] | None = None) -> int:
         with warnings.catch_warnings():
             if not sys.warnoptions:  # a flat config name's deprecation is for the user to see
                 warnings.filterwarnings("default", message=DEPRECATED_NAME, category=DeprecationWarning)
-            return _run(argv)
+            code = _run(argv)
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
+    if argv is None and code in SIGNAL_EXIT_CODES.values():
+        _exit_now(code)
+    return code
+
+
+def _exit_now(code: int) -> None:
+    """Flush the output, run the ``atexit`` handlers (worker pools, temporary files), and exit
+    with ``code`` without the interpreter's teardown."""
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):
+            stream.flush()
+    atexit._run_exitfuncs()
+    os._exit(code)
 
 
 def _run(argv: Sequence[str] | None) -> int:
@@ -143,9 +178,9 @@ def _run(argv: Sequence[str] | None) -> int:
     except UsageError as exc:
         return _fail(str(exc), 2)
     except Terminated:
-        return _fail("cartpole-lab: terminated", 143)
+        return _fail("cartpole-lab: terminated", SIGNAL_EXIT_CODES[signal.SIGTERM])
     except KeyboardInterrupt:
-        return _fail("cartpole-lab: interrupted", 130)
+        return _fail("cartpole-lab: interrupted", SIGNAL_EXIT_CODES[signal.SIGINT])
     except Exception as exc:  # reported by _report: one line, the traceback with --debug
         if debug:
             traceback.print_exc()

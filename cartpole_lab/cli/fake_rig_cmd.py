@@ -7,7 +7,7 @@ import signal
 import sys
 import threading
 
-from cartpole_lab.cli import non_negative_int
+from cartpole_lab.cli import non_negative_int, raise_for_signal
 from cartpole_lab.cli.loop_cmd import sim_plant_options
 from cartpole_lab.errors import ConfigError
 from cartpole_lab.model.params import CartPoleParams
@@ -71,8 +71,14 @@ def run(args: argparse.Namespace) -> int:
     faults = LinkFaults(args.drop_bytes, args.corrupt, args.garbage, args.silent_after)
     master, slave, path = open_pty()
     stop = threading.Event()
+    received: list[int] = []
+
+    def on_signal(signum: int, frame: object) -> None:
+        received.append(signum)
+        stop.set()
+
     for sig in (signal.SIGTERM, signal.SIGINT):
-        signal.signal(sig, lambda *_: stop.set())
+        signal.signal(sig, on_signal)
     print(path, flush=True)
     rig = FakeRig(plant, master, faults, seed=args.seed)
     try:
@@ -84,4 +90,6 @@ def run(args: argparse.Namespace) -> int:
         f"fake-rig: {rig.commands} commands received, {rig.steps} steps, {rig.stops} stop frames",
         file=sys.stderr,
     )
+    if received:  # stopped by a signal: its exit code (130, 143)
+        raise_for_signal(received[0])
     return 0

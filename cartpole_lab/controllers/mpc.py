@@ -29,6 +29,10 @@ start). Two solvers:
 
 from __future__ import annotations
 
+import signal
+import threading
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from typing import Any
 
 import casadi
@@ -56,6 +60,54 @@ MPC_SWINGUP_OPTIONS: dict[str, Any] = {
 }
 """Options of the registered ``"mpc-swingup"``: a 1.2 s horizon at ``dt = 0.02`` reaches upright
 from hanging in one plan with 10 N."""
+
+
+DEFERRED_SIGNALS = tuple(getattr(signal, name) for name in ("SIGINT", "SIGTERM") if hasattr(signal, name))
+"""Signals whose Python handlers wait for the end of a CasADi solve: CasADi's interrupt check
+runs the handler inside the solve and then discards the exception it raises (Ctrl-C and
+SIGTERM would be lost)."""
+
+
+@contextmanager
+def deferred_signals() -> Iterator[None]:
+    """Run the Python handlers of :data:`DEFERRED_SIGNALS` after the block (one solve, milliseconds).
+
+    Meanwhile a signal is only recorded; when the block ends the handlers are restored and the
+    one of the first recorded signal is called, in Python code, where the ``KeyboardInterrupt``
+    it raises propagates. Blocking the signal would not do: another thread (a BLAS pool) takes
+    it and the solve's check still runs the handler. Outside the main thread (where handlers
+    cannot be set) a no-op; default and ignored dispositions are left as they are.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    caught: list[int] = []
+
+    def record(signum: int, frame: object) -> None:
+        caught.append(signum)
+
+    previous: dict[int, Callable[[int, Any], Any]] = {}
+    for sig in DEFERRED_SIGNALS:
+        handler = signal.getsignal(sig)
+        if callable(handler):
+            previous[sig] = handler
+            signal.signal(sig, record)
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        if caught:
+            previous[caught[0]](caught[0], None)
+
+
+def _call(function: Callable[..., Any], *args: Any) -> tuple[np.ndarray, np.ndarray]:
+    """The plan ``(states, forces)`` of ``function(*args)`` as arrays, under :func:`deferred_signals`:
+    a signal interrupts the solve and the conversion of CasADi's matrices (a handler raising inside
+    ``DM.__array__`` would be a ``SystemError``) only once they are done."""
+    with deferred_signals():
+        xs, us = function(*args)
+        return np.asarray(xs, dtype=np.float64), np.asarray(us, dtype=np.float64)
 
 
 class MPCController(ForceController):
@@ -287,10 +339,10 @@ class MPCController(ForceController):
         else:
             guess_x = np.repeat(s[:, None], self.horizon + 1, axis=1)
             guess_u = np.zeros(self.horizon)
-        xs, us = self._solve(s, guess_x, guess_u[None, :])
+        xs, us = _call(self._solve, s, guess_x, guess_u[None, :])
         if self.solver == "sqp-rti" and not self._warm[episode]:
             for _ in range(self.cold_iterations - 1):
-                xs, us = self._solve(s, xs, us)
+                xs, us = _call(self._solve, s, xs, us)
         xs = np.asarray(xs, dtype=np.float64)
         us = np.asarray(us, dtype=np.float64).reshape(self.horizon)
         self._guess_x[episode, :, :-1] = xs[:, 1:]

@@ -48,6 +48,40 @@ def quiet_optuna() -> Iterator[None]:
         optuna.logging.set_verbosity(previous)
 
 
+class _AfterInterruption(logging.Filter):
+    """Drops Optuna's records once the objective was interrupted (Ctrl-C, SIGTERM): its warning
+    that the trial failed carries the interruption's traceback; the command line says it stopped.
+    The trial itself is stored as failed (Optuna's own handling), so the study stays consistent."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.interrupted = False
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return not self.interrupted
+
+
+@contextlib.contextmanager
+def _interruptible(objective: Callable[[Any], float]) -> Iterator[Callable[[Any], float]]:
+    """``objective`` wrapped so that an interruption in it silences Optuna's trial-failed records
+    (:class:`_AfterInterruption`) while the ``KeyboardInterrupt`` goes on to the caller."""
+    quiet = _AfterInterruption()
+    logger = logging.getLogger("optuna.study._optimize")
+    logger.addFilter(quiet)
+
+    def wrapped(trial: Any) -> float:
+        try:
+            return objective(trial)
+        except KeyboardInterrupt:
+            quiet.interrupted = True
+            raise
+
+    try:
+        yield wrapped
+    finally:
+        logger.removeFilter(quiet)
+
+
 def default_storage(study_name: str, root: str | Path = DEFAULT_DIR) -> str:
     """``sqlite:///runs/tune/<study_name>.db`` (the folder is created)."""
     root = Path(root)
@@ -248,10 +282,10 @@ def _optimize(study: Any, space: TuneSpace, trials: int, remaining: int, callbac
 
     stop = MaxTrialsCallback(trials, states=(TrialState.COMPLETE, TrialState.PRUNED))
     attempts, left = 0, remaining
-    with quiet_optuna():
+    with quiet_optuna(), _interruptible(lambda trial: run_trial(trial, space)) as objective:
         while left > 0 and attempts < 3 * trials:
             study.optimize(
-                lambda trial: run_trial(trial, space),
+                objective,
                 n_trials=left,
                 callbacks=[stop, *callbacks],
                 catch=(TrainingDiverged, InvalidTrialParameters),

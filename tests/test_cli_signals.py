@@ -1,0 +1,122 @@
+"""Every long-running command stops when asked: SIGINT exits 130, SIGTERM 143, promptly, in one line.
+
+Each command runs in a subprocess under a probe that prints ``BUSY`` once the main thread is
+inside the command's work (a frame of the named function is on its stack: the MPC's plan, the
+trainer's update, the rig's serve loop); the signal is sent right then, so the test measures the
+stop of a running command, not of one still importing or building its controller.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+import cartpole_lab
+
+REPO = Path(cartpole_lab.__file__).resolve().parents[1]
+
+PROBE = r"""
+import sys, threading, time
+path, function = sys.argv[1].split(":")
+main_id = threading.main_thread().ident
+
+def watch():
+    while True:
+        frame = sys._current_frames().get(main_id)
+        while frame is not None:
+            code = frame.f_code
+            if code.co_name == function and code.co_filename.replace("\\", "/").endswith(path):
+                print("BUSY", flush=True)
+                return
+            frame = frame.f_back
+        time.sleep(0.02)
+
+threading.Thread(target=watch, daemon=True).start()
+sys.argv = ["cartpole-lab", *sys.argv[2:]]
+from cartpole_lab.cli import main
+sys.exit(main())
+"""
+
+STOP_SECONDS = 5.0
+"""How long a command may take to exit after the signal (it takes well under a second alone;
+the margin is for a loaded test machine)."""
+
+STUDY = """
+name = "long"
+seeds = 1
+[training]
+episodes = 100000
+[[methods]]
+name = "ddqn"
+kind = "agent"
+trainer = "ddqn"
+[[variants]]
+name = "nominal"
+"""
+
+COMMANDS = {
+    "eval-mpc": ("controllers/mpc.py:plan", ["eval", "mpc", "--env", "balance", "--episodes", "2000"]),
+    "roa-mpc": ("controllers/mpc.py:plan", ["roa", "mpc", "--n-theta", "41", "--out", "{tmp}/roa"]),
+    "robustness-mpc": ("controllers/mpc.py:plan", ["robustness", "mpc", "--episodes", "500"]),
+    "loop-mpc": ("controllers/mpc.py:plan", ["loop", "mpc", "--no-realtime", "--seconds", "3000",
+                                              "--max-overruns", "1000000"]),
+    "loop-realtime": ("rig/loop.py:run_loop", ["loop", "lqr", "--seconds", "3000"]),
+    "train": ("agents/ddqn.py:update", ["train", "ddqn", "--no-progress", "--episodes", "100000", "--out", "{tmp}/m"]),
+    "tune": ("agents/ddqn.py:update", ["tune", str(REPO / "studies/tune/stable.toml"), "--trials", "5",
+                                   "--storage", "sqlite:///{tmp}/t.db"]),
+    "fake-rig": ("rig/fake_rig.py:serve", ["fake-rig", "--pty"]),
+    "study-run": ("study/runner.py:wait", ["study", "run", "{tmp}/long.toml", "--runs-dir", "{tmp}/runs"]),
+}  # fmt: skip
+
+
+def _run_and_signal(tmp_path: Path, case: str, signum: int) -> tuple[int, str, float]:
+    target, argv = COMMANDS[case]
+    (tmp_path / "long.toml").write_text(STUDY)
+    words = [w.replace("{tmp}", str(tmp_path)) for w in argv]
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")])}
+    proc = subprocess.Popen(
+        [sys.executable, "-c", PROBE, target, *words],
+        cwd=REPO,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        # a shell's background job ignores SIGINT; this command must see it as a terminal's Ctrl-C
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
+    try:
+        assert proc.stdout is not None
+        for line in proc.stdout:
+            if line.strip() == "BUSY":
+                break
+        else:
+            pytest.fail(f"{case} ended before its work began: {proc.wait()} {proc.stderr.read()}")  # type: ignore[union-attr]
+        time.sleep(0.5)  # well inside the work
+        start = time.monotonic()
+        proc.send_signal(signum)
+        try:
+            _, err = proc.communicate(timeout=60)
+        except subprocess.TimeoutExpired:
+            pytest.fail(f"{case} still running 60 s after signal {signum}")
+        return proc.returncode, err, time.monotonic() - start
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+@pytest.mark.parametrize("case", sorted(COMMANDS))
+def test_a_running_command_stops_on_a_signal_with_its_exit_code(tmp_path, case, signum):
+    code, err, seconds = _run_and_signal(tmp_path, case, signum)
+    expected = {signal.SIGINT: (130, "interrupted"), signal.SIGTERM: (143, "terminated")}[signum]
+    assert (code, seconds < STOP_SECONDS) == (expected[0], True), (code, seconds, err)
+    assert f"cartpole-lab: {expected[1]}" in err
+    assert "Traceback" not in err, err

@@ -29,7 +29,7 @@ from cartpole_lab.controllers.base import (
     PolicyInterface,
 )
 from cartpole_lab.entry_points import resolve
-from cartpole_lab.envs.history import history_layout
+from cartpole_lab.envs.history import HistoryPolicy, history_layout
 from cartpole_lab.errors import ConfigError, PolicyLoadError, PolicyMismatchError, UnknownPolicyError
 from cartpole_lab.model.params import CartPoleParams
 
@@ -297,15 +297,50 @@ def policy_interface(policy: Any) -> PolicyInterface | None:
     """What ``policy`` consumes and produces: its ``interface`` attribute (controllers' adapters,
     loaded models) or, for in-memory greedy policies, what their weights' shapes say; ``None``
     when unknown (then nothing is checked). Greedy policies of :mod:`cartpole_lab.agents.greedy`
-    tell their shapes by ``greedy_shape()`` (so this module need not import the agents)."""
+    tell their shapes by ``greedy_shape()`` (so this module need not import the agents).
+
+    A :class:`~cartpole_lab.envs.history.HistoryPolicy` (a model trained on a history
+    observation) is described by what it acts on without the history: its inner policy's
+    actions with the plain observation (it also takes the full history observation: see
+    :func:`history_interfaces`).
+    """
+    if isinstance(policy, HistoryPolicy):
+        shapes = history_interfaces(policy)
+        return shapes[0] if shapes else None
     declared = getattr(policy, "interface", None)
     if isinstance(declared, PolicyInterface):
         return declared
     shape = getattr(policy, "greedy_shape", None)
     if not callable(shape):
         return None
-    inputs, actions = shape()
+    dims = shape()
+    if dims is None:
+        return None
+    inputs, actions = dims
     return PolicyInterface(_layout_of(int(inputs)), "discrete", None, int(actions))
+
+
+def history_interfaces(policy: HistoryPolicy) -> tuple[PolicyInterface, ...]:
+    """The two interfaces a history policy acts with: the plain observation (it builds the
+    history itself) and the full history observation it was trained on; ``()`` when its inner
+    policy declares nothing."""
+    inner = policy_interface(policy.policy)
+    if inner is None:
+        return ()
+    full = inner.observation
+    if full is None or len(full) != policy.width:
+        full = _layout_of(policy.width)
+    plain = full[: policy.base_dim]
+    if _generic(plain) and policy.base_dim == len(STATE_OBSERVATION):
+        plain = STATE_OBSERVATION
+    return (
+        dataclasses.replace(inner, observation=tuple(plain)),
+        dataclasses.replace(inner, observation=tuple(full)),
+    )
+
+
+def _generic(names: tuple[str, ...]) -> bool:
+    return all(n.startswith("obs[") for n in names)
 
 
 def _layout_of(n: int) -> tuple[str, ...]:
@@ -334,7 +369,9 @@ def fit_policy(policy: Policy, env: Any, name: str | None = None) -> Policy:
         How to call the policy in the message (default: its ``source`` or ``name``).
     """
     target = env_interface(env)
-    label = name or getattr(policy, "source", None) or getattr(policy, "name", type(policy).__name__)
+    # a history policy's source is its inner policy's (the loaded model)
+    source = getattr(policy, "source", None) or getattr(getattr(policy, "policy", None), "source", None)
+    label = name or source or getattr(policy, "name", type(policy).__name__)
     if isinstance(policy, DiscreteForcePolicy | ContinuousForcePolicy):
         if tuple(target.observation or ())[: len(STATE_OBSERVATION)] != STATE_OBSERVATION:
             raise PolicyMismatchError(
@@ -354,9 +391,20 @@ def fit_policy(policy: Policy, env: Any, name: str | None = None) -> Policy:
             if kwargs["action"] == "continuous"
             else controller.discrete(kwargs.get("forces"))
         )
+    verb = "was trained on" if source else "acts with"
+    if isinstance(policy, HistoryPolicy):
+        shapes = history_interfaces(policy)
+        if shapes and all(shape.mismatch(target) is not None for shape in shapes):
+            plain, full = shapes
+            raise PolicyMismatchError(
+                f"{label} {verb} {full.describe()} (history_actions={policy.k}, "
+                f"history_observations={policy.past}; or, building the history itself, "
+                f"observation [{', '.join(plain.observation or ())}]); "
+                f"{_env_label(env)} has {target.describe()}"
+            )
+        return policy
     interface = policy_interface(policy)
     if interface is not None and interface.mismatch(target) is not None:
-        verb = "was trained on" if getattr(policy, "source", None) else "acts with"
         raise PolicyMismatchError(
             f"{label} {verb} {interface.describe()}; {_env_label(env)} has {target.describe()}"
         )

@@ -29,6 +29,7 @@ from tests.study_helpers import write_study
 ROOT = Path(__file__).resolve().parent.parent
 DDQN = ROOT / "models" / "ddqn-seed0"
 HC = ROOT / "models" / "hc-seed0"
+HISTORY = ROOT / "models" / "beat-the-teacher-latency4"  # trained with history_actions=6
 
 
 @pytest.mark.slow
@@ -51,7 +52,7 @@ def test_a_controller_adapts_to_the_env_it_is_given(name: str, env_id: str) -> N
     assert given.returns.mean() > threshold  # it really controls (not 0 N / 1 N)
 
 
-@pytest.mark.parametrize("model", [DDQN, HC])
+@pytest.mark.parametrize("model", [DDQN, HC, HISTORY])
 @pytest.mark.parametrize(
     ("env_id", "words"),
     [
@@ -198,3 +199,54 @@ env = "cartpole_lab/Balance-v0"
     with pytest.raises(StudySpecError) as info:
         preflight(load_study(write_study(tmp_path, text)))
     assert "evaluation.conditions[0]" in str(info.value) and "3 actions" in str(info.value)
+
+
+@pytest.mark.parametrize(
+    ("options", "fits"),
+    [
+        ({}, True),  # it builds the history itself from its own actions
+        ({"history_actions": 6, "actuator_latency": 4}, True),  # the env's history, as trained
+        ({"history_actions": 3}, False),  # another history length
+        ({"history_observations": 2}, False),
+    ],
+)
+def test_a_history_model_fits_the_plain_and_its_own_history_observation_only(options, fits) -> None:
+    env = gym.make("cartpole_lab/Balance-v0", **options)
+    try:
+        if fits:
+            assert policy_for_env(str(HISTORY), env) is not None
+        else:
+            with pytest.raises(PolicyMismatchError) as info:
+                policy_for_env(str(HISTORY), env)
+            message = str(info.value)
+            assert (
+                str(HISTORY) in message and "a(t-6)" in message and "cartpole_lab/Balance-v0 has" in message
+            )
+    finally:
+        env.close()
+
+
+@pytest.mark.slow
+def test_cli_eval_of_a_history_model_on_the_wrong_task_is_refused(capsys) -> None:
+    for env in ("balance-continuous", "swingup"):
+        assert main(["eval", str(HISTORY), "--env", env, "--episodes", "2"]) == 2
+        err = capsys.readouterr().err
+        assert len(err.strip().splitlines()) == 1 and "2 actions {-10 N, +10 N}" in err
+
+
+@pytest.mark.slow
+def test_a_loaded_sb3_model_declares_its_training_env(tmp_path: Path) -> None:
+    pytest.importorskip("stable_baselines3")
+    from cartpole_lab.agents import peers
+
+    result = peers.train_sb3("A2C", seed=0, budget_steps=64, eval_every_steps=64, eval_episodes=1)
+    path = peers.save_sb3_model(result, tmp_path / "model")
+    policy = load_policy(path)
+    assert env_interface(gym.make("CartPole-v1")).mismatch(policy.interface) is None
+    for env_id, words in (
+        ("cartpole_lab/BalanceContinuous-v0", "a continuous force"),
+        ("cartpole_lab/SwingUp-v0", "3 actions"),
+    ):
+        with pytest.raises(PolicyMismatchError, match="was trained on 2 actions") as info:
+            evaluate(policy, env_id, episodes=1)
+        assert str(path) in str(info.value) and words in str(info.value)

@@ -40,10 +40,11 @@ from cartpole_lab.agents.results import (
     TrainingResult,
     keeps_best,
 )
-from cartpole_lab.controllers.base import Policy
+from cartpole_lab.controllers.base import Policy, PolicyInterface
 from cartpole_lab.envs.registration import register_envs
 from cartpole_lab.errors import ConfigError, PolicyLoadError
 from cartpole_lab.evaluation import evaluate
+from cartpole_lab.policies import env_interface
 
 ALGOS: dict[str, tuple[str, str]] = {
     "DQN": ("stable_baselines3", "stable-baselines3"),
@@ -213,6 +214,8 @@ class SB3Policy:
     def __init__(self, net: Any, algo: str) -> None:
         self.net = net
         self.name = f"sb3-{algo.lower()}"
+        self.source: str | None = None
+        self.interface: PolicyInterface | None = None  # a loaded model's: its training env's
 
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
         """Actions for observations ``(N, obs_dim)``."""
@@ -502,9 +505,12 @@ def load_sb3(path: str | Path, checkpoint: str = "last", **kwargs: Any) -> Polic
     with warnings.catch_warnings():  # e.g. PPO's batch size against one env's rollout: irrelevant to acting
         warnings.simplefilter("ignore")
         model = cls("MlpPolicy", env, seed=0, verbose=0, device="cpu", **_constructor_kwargs(hp))
+    interface = env_interface(env.envs[0])  # what it was trained on, for the fit check
     env.close()
     model.policy.load_state_dict(load_file(str(file)))
-    return SB3Policy(model.policy, algo)
+    policy = SB3Policy(model.policy, algo)
+    policy.source, policy.interface = str(path), interface
+    return policy
 
 
 __all__ = [

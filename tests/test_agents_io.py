@@ -110,3 +110,61 @@ def test_cli_rejects_options_of_another_method(capsys):
     assert main(["train", "hill-climbing", "--lr", "0.1"]) == 2
     assert "--lr" in capsys.readouterr().err
     assert main(["train", "ddqn", "--prefill-episodes", "3"]) == 2
+
+
+def _tamper(path, tensors=None, architecture=None):
+    """Rewrite a saved DDQN's weights and/or architecture, with its checksum recomputed (a
+    forgery the checksum cannot catch)."""
+    import hashlib
+
+    from safetensors.numpy import load_file, save_file
+
+    weights = path / "model.safetensors"
+    if tensors is not None:
+        save_file(tensors(load_file(str(weights))), str(weights))
+    meta = read_metadata(path)
+    meta["sha256"] = hashlib.sha256(weights.read_bytes()).hexdigest()
+    if architecture is not None:
+        meta["architecture"] = architecture(meta["architecture"])
+    (path / "metadata.json").write_text(json.dumps(meta))
+
+
+@pytest.mark.parametrize(
+    ("tensors", "architecture", "words"),
+    [
+        (
+            lambda t: {k: v.astype(np.int32) for k, v in t.items()},
+            None,
+            "tensor W0 is int32, expected float32",
+        ),
+        (lambda t: {**t, "W0": t["W0"] * 1e30, "W1": t["W1"] * 1e30}, None, "overflow to NaN or infinity"),
+        (lambda t: {**t, "W9": t["W0"]}, None, "unexpected tensor(s) W9"),
+        (lambda t: {k: v for k, v in t.items() if k != "b1"}, None, "missing tensor(s) b1"),
+        (None, lambda a: {**a, "activation": "tanh"}, "unknown activation 'tanh'"),
+        (None, lambda a: {**a, "dtype": "int8"}, "unknown dtype 'int8'"),
+        (None, lambda a: {**a, "sizes": [4, 64, 64, 3]}, "tensor W2 has shape [64, 2]"),
+        (None, lambda a: {**a, "sizes": None}, "architecture.sizes"),
+    ],
+    ids=["int32", "overflow", "extra", "missing", "activation", "dtype", "shape", "no-sizes"],
+)
+def test_the_loader_refuses_weights_that_do_not_match_their_architecture(
+    tmp_path, ddqn_result, tensors, architecture, words
+):
+    path = save_model(ddqn_result, tmp_path / "m")
+    _tamper(path, tensors, architecture)
+    with pytest.raises(PolicyLoadError) as info:
+        load_policy(path)
+    message = str(info.value)
+    assert words in message and str(path) in message and "\n" not in message
+
+
+def test_a_linear_model_that_overflows_is_refused(tmp_path):
+    import hashlib
+
+    path = save_model(train_hill_climbing(HillClimbingConfig(episodes=3), seed=0), tmp_path / "hc")
+    (path / "weights.json").write_text(json.dumps({"W": [[1e307, -1e307]] * 4}))
+    meta = read_metadata(path)
+    meta["sha256"] = hashlib.sha256((path / "weights.json").read_bytes()).hexdigest()
+    (path / "metadata.json").write_text(json.dumps(meta))
+    with pytest.raises(PolicyLoadError, match="overflow"):
+        load_policy(path)

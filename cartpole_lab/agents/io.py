@@ -25,6 +25,7 @@ loader from ``metadata["method"]``. A missing, corrupted or mismatched file rais
 from __future__ import annotations
 
 import hashlib
+import itertools
 import json
 import os
 from pathlib import Path
@@ -244,17 +245,74 @@ def load_ddqn(path: str | Path, checkpoint: str = "last", **kwargs: Any) -> Poli
         tensors = load_file(str(file))
     except (SafetensorError, OSError, ValueError) as exc:
         raise PolicyLoadError(f"{file}: not a readable safetensors file ({exc})") from exc
-    n = len(tensors) // 2
-    try:
-        weights = [tensors[f"{kind}{i}"] for i in range(n) for kind in ("W", "b")]
-        policy = QNetworkPolicy(weights)
-    except (KeyError, ValueError) as exc:
-        raise PolicyLoadError(f"{file}: unexpected tensors ({exc})") from exc
-    sizes = _architecture(path, meta).get("sizes")
-    if sizes is not None and list(policy.sizes) != list(sizes):
-        raise PolicyLoadError(f"{path}: weights have sizes {list(policy.sizes)}, metadata says {sizes}")
+    arch = _architecture(path, meta)
+    sizes = arch.get("sizes")
+    if sizes is None or len(sizes) < 2 or min(sizes) < 1:
+        raise PolicyLoadError(
+            f"{path}: metadata architecture.sizes must list the layer widths (at least 2), got {sizes!r}"
+        )
+    activation = arch.get("activation", "relu")
+    if activation not in ACTIVATIONS:
+        raise PolicyLoadError(
+            f"{path}: unknown activation {activation!r} in metadata (known: {', '.join(ACTIVATIONS)})"
+        )
+    dtype = _declared_dtype(path, arch)
+    shapes: dict[str, tuple[int, ...]] = {}
+    for i, (n_in, n_out) in enumerate(itertools.pairwise(sizes)):
+        shapes[f"W{i}"], shapes[f"b{i}"] = (n_in, n_out), (n_out,)
+    missing = [name for name in shapes if name not in tensors]
+    extra = sorted(set(tensors) - set(shapes))
+    if missing:
+        raise PolicyLoadError(f"{file}: missing tensor(s) {', '.join(missing)} of architecture sizes {sizes}")
+    if extra:
+        raise PolicyLoadError(f"{file}: unexpected tensor(s) {', '.join(extra)} (architecture sizes {sizes})")
+    for name, shape in shapes.items():
+        tensor = tensors[name]
+        if tensor.dtype != dtype:
+            raise PolicyLoadError(f"{file}: tensor {name} is {tensor.dtype}, expected {dtype}")
+        if tuple(tensor.shape) != shape:
+            raise PolicyLoadError(
+                f"{file}: tensor {name} has shape {list(tensor.shape)}, architecture sizes {sizes} "
+                f"say {list(shape)}"
+            )
+    policy = QNetworkPolicy([tensors[name] for name in shapes])
+    if all(np.isfinite(w).all() for w in policy.weights):  # (non-finite ones: refused by _declare)
+        _check_probe(file, policy.q_values, sizes[0])
     loaded: Policy = wrap_saved_policy(_declare(policy, path, meta), meta)
     return loaded
+
+
+ACTIVATIONS = ("relu",)
+"""Hidden-layer activations the DDQN loader knows (what :class:`QNetworkPolicy` computes)."""
+
+DTYPES = ("float32",)
+"""Tensor dtypes a saved DDQN may declare (``architecture.dtype``; float32 when absent)."""
+
+PROBE_SCALE = 10.0
+"""Spread of the probe observations a loaded model must answer finitely (covers the state and
+history entries a cart-pole env gives)."""
+
+
+def _declared_dtype(path: Path, arch: dict[str, Any]) -> np.dtype[Any]:
+    name = arch.get("dtype", "float32")
+    if name not in DTYPES:
+        raise PolicyLoadError(f"{path}: unknown dtype {name!r} in metadata (known: {', '.join(DTYPES)})")
+    dtype: np.dtype[Any] = np.dtype(str(name))
+    return dtype
+
+
+def _check_probe(file: Path, forward: Any, inputs: int) -> None:
+    """:class:`PolicyLoadError` unless ``forward`` gives finite outputs on a fixed probe batch
+    (finite weights can still overflow: ``1e38 * 10`` is infinite in float32)."""
+    rng = np.random.default_rng(0)
+    probe = np.concatenate([np.zeros((1, inputs)), rng.normal(0.0, PROBE_SCALE, size=(255, inputs))])
+    with np.errstate(all="ignore"):
+        out = np.asarray(forward(probe.astype(np.float32)))
+    if not np.isfinite(out).all():
+        raise PolicyLoadError(
+            f"{file}: the outputs overflow to NaN or infinity on a probe batch of observations "
+            f"(normal, std {PROBE_SCALE:g}): the weights are too large to act with"
+        )
 
 
 def load_linear(path: str | Path, checkpoint: str = "last", **kwargs: Any) -> Policy:
@@ -270,6 +328,8 @@ def load_linear(path: str | Path, checkpoint: str = "last", **kwargs: Any) -> Po
     shape = _architecture(path, meta).get("shape")
     if shape is not None and list(w.shape) != list(shape):
         raise PolicyLoadError(f"{path}: weights have shape {list(w.shape)}, metadata says {shape}")
+    if np.isfinite(w).all():
+        _check_probe(file, lambda obs: np.asarray(obs, dtype=np.float64) @ w, w.shape[0])
     loaded: Policy = wrap_saved_policy(_declare(policy, path, meta), meta)
     return loaded
 

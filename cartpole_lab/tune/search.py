@@ -13,6 +13,7 @@ from __future__ import annotations
 import contextlib
 import json
 import logging
+import math
 import multiprocessing
 import warnings
 from collections.abc import Callable, Iterator
@@ -89,12 +90,64 @@ def default_storage(study_name: str, root: str | Path = DEFAULT_DIR) -> str:
     return f"sqlite:///{root / study_name}.db"
 
 
+class StorageError(ConfigError):
+    """A tuning study's storage cannot be opened: a malformed or unsupported URL, a missing
+    database driver, an SQLite file that is not a database, a path that cannot be written."""
+
+
+def _sqlite_file(url: str) -> str | None:
+    """The file of an ``sqlite:///PATH`` URL (``None`` for other URLs and in-memory SQLite)."""
+    head = "sqlite:///"
+    return url[len(head) :] or None if url.startswith(head) else None
+
+
+def storage_error(url: str, exc: BaseException) -> StorageError:
+    """The one-line :class:`StorageError` of ``exc``, naming the URL (and the SQLite file)."""
+    text = " ".join(str(exc).split())
+    text = text.split(" (Background on this error at:")[0]
+    if text.startswith("(") and ") " in text:  # "(sqlite3.OperationalError) unable to open ..."
+        text = text.split(") ", 1)[1]
+    text = text.split(" [SQL:")[0]
+    file = _sqlite_file(url)
+    where = f"storage {url!r}" + (f" (file {file})" if file else "")
+    if file and "not a database" in text:
+        return StorageError(f"{where}: the file is not an SQLite database ({text})")
+    if file and "unable to open" in text:
+        return StorageError(f"{where}: cannot create or open the file ({text}); is its folder writable?")
+    if isinstance(exc, ImportError):
+        return StorageError(f"{where}: no database driver for this URL installed ({text})")
+    return StorageError(f"{where}: cannot open the study storage: {type(exc).__name__}: {text}")
+
+
+@contextlib.contextmanager
+def _opening(url: str) -> Iterator[None]:
+    """Errors of opening the storage ``url`` as :class:`StorageError` (exit code 2 on the CLI)."""
+    from sqlalchemy.exc import SQLAlchemyError
+
+    try:
+        yield
+    except StorageError:
+        raise
+    except (SQLAlchemyError, ImportError, ValueError, OSError) as exc:
+        raise storage_error(url, exc) from exc
+
+
 def make_storage(
     url: str, heartbeat_interval: int = HEARTBEAT_SECONDS, grace_period: int = GRACE_SECONDS
 ) -> Any:
-    """An ``optuna.storages.RDBStorage`` on ``url`` with heartbeats and one retry of killed trials."""
+    """An ``optuna.storages.RDBStorage`` on ``url`` with heartbeats and one retry of killed trials.
+
+    Raises
+    ------
+    StorageError
+        ``url`` cannot be opened (the message names it, and its SQLite file).
+    """
     import optuna  # optuna: only tuning needs it
     from optuna import storages
+
+    file = _sqlite_file(url)
+    if file is not None and Path(file).exists() and not Path(file).is_file():
+        raise StorageError(f"storage {url!r}: {file} is not a regular file")
 
     engine_kwargs = {"connect_args": {"timeout": 60}} if url.startswith("sqlite") else None
     with warnings.catch_warnings():  # heartbeats are "experimental" in Optuna's wording
@@ -105,13 +158,14 @@ def make_storage(
             }
         else:
             retry = {"failed_trial_callback": storages.RetryFailedTrialCallback(max_retry=1)}
-        return storages.RDBStorage(
-            url,
-            engine_kwargs=engine_kwargs,
-            heartbeat_interval=heartbeat_interval,
-            grace_period=grace_period,
-            **retry,
-        )
+        with _opening(url):
+            return storages.RDBStorage(
+                url,
+                engine_kwargs=engine_kwargs,
+                heartbeat_interval=heartbeat_interval,
+                grace_period=grace_period,
+                **retry,
+            )
 
 
 def make_sampler(space: TuneSpace, worker: int = 0) -> Any:
@@ -162,7 +216,7 @@ def open_study(
 
     name = study_name or space.name
     url = storage or default_storage(name)
-    with quiet_optuna():
+    with quiet_optuna(), _opening(url):
         study = optuna.create_study(
             storage=make_storage(url, heartbeat_interval, grace_period),
             study_name=name,
@@ -180,6 +234,29 @@ def open_study(
             f"study {name!r} in {url} was made with a different search space; give another --study-name"
         )
     return study
+
+
+def check_env(space: TuneSpace) -> None:
+    """:class:`ConfigError` naming the space's ``env`` unless it is a registered environment with
+    a maximum return (what the objective normalises by): checked before any trial, whose failure
+    Optuna would only log."""
+    import gymnasium as gym
+
+    from cartpole_lab.envs.registration import register_envs
+    from cartpole_lab.report.measures import task_of
+
+    register_envs()
+    try:
+        gym.spec(space.env)
+    except gym.error.Error as exc:
+        raise ConfigError(
+            f"space {space.name!r}: env {space.env!r} is not a registered environment ({exc})"
+        ) from None
+    if not math.isfinite(task_of(space.env).max_return):
+        raise ConfigError(
+            f"space {space.name!r}: env {space.env!r} has no maximum return (max_episode_steps) "
+            "to normalise by"
+        )
 
 
 def finished_trials(study: Any) -> int:
@@ -226,6 +303,7 @@ def tune(
         raise ConfigError(f"trials: expected a non-negative integer, got {trials}")
     if jobs < 1:
         raise ConfigError(f"jobs: expected a positive integer, got {jobs}")
+    check_env(space)
     name = study_name or space.name
     url = storage or default_storage(name)
     study = open_study(

@@ -31,6 +31,7 @@ from cartpole_lab.controllers.base import (
 from cartpole_lab.entry_points import resolve
 from cartpole_lab.envs.history import HistoryPolicy, history_layout
 from cartpole_lab.errors import ConfigError, PolicyLoadError, PolicyMismatchError, UnknownPolicyError
+from cartpole_lab.inputs import InputFileError, read_text
 from cartpole_lab.model.params import CartPoleParams
 
 ACTION_KINDS = ("discrete", "continuous")
@@ -437,11 +438,13 @@ def policy_for_env(name_or_policy: str | Path | Policy, env: Any, **kwargs: Any)
 
 def _load_saved(path: Path, **kwargs: Any) -> Policy:
     meta_path = path / "metadata.json" if path.is_dir() else path.with_suffix(".json")
-    if not meta_path.is_file():
+    if not meta_path.exists():
         raise PolicyLoadError(f"{path}: no metadata sidecar ({meta_path.name}) next to the model")
     try:
-        meta = json.loads(meta_path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        meta = json.loads(read_text(meta_path, 16 * 2**20))
+    except InputFileError as exc:
+        raise PolicyLoadError(str(exc)) from None
+    except (OSError, json.JSONDecodeError, RecursionError) as exc:
         raise PolicyLoadError(f"{meta_path}: unreadable metadata ({exc})") from exc
     method = meta.get("method") if isinstance(meta, dict) else None
     loaders = {**BUILTIN_MODEL_LOADERS, **_MODEL_LOADERS}

@@ -41,6 +41,7 @@ from cartpole_lab.controllers.base import Policy
 from cartpole_lab.envs.history import METADATA_KEY, observation_metadata, wrap_saved_policy
 from cartpole_lab.envs.registration import register_envs
 from cartpole_lab.errors import ConfigError, PolicyLoadError, TrainingDiverged
+from cartpole_lab.inputs import InputFileError, check_regular, read_bytes, read_text
 from cartpole_lab.policies import env_interface, policy_interface
 
 FORMAT_VERSION = 1
@@ -48,10 +49,12 @@ DDQN_FILE = "model.safetensors"
 LINEAR_FILE = "weights.json"
 BEST_FILES = {DDQN_FILE: "best.safetensors", LINEAR_FILE: "best_weights.json"}
 CHECKPOINTS = ("last", "best")
+MAX_METADATA_BYTES = 16 * 2**20
+"""Largest ``metadata.json`` read (16 MiB; a saved model's is a few kB)."""
 
 
 def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
+    return hashlib.sha256(read_bytes(path)).hexdigest()
 
 
 def _atomic_write(path: Path, data: bytes) -> None:
@@ -147,10 +150,12 @@ def read_metadata(path: str | Path) -> dict[str, Any]:
     """The metadata sidecar of a saved model directory."""
     meta_path = Path(path) / "metadata.json"
     try:
-        meta = json.loads(meta_path.read_text())
+        meta = json.loads(read_text(meta_path, MAX_METADATA_BYTES))
     except FileNotFoundError:
         raise PolicyLoadError(f"{path}: no metadata.json (not a saved model)") from None
-    except (OSError, json.JSONDecodeError, UnicodeDecodeError) as exc:
+    except InputFileError as exc:
+        raise PolicyLoadError(str(exc)) from None
+    except (OSError, json.JSONDecodeError, RecursionError) as exc:
         raise PolicyLoadError(f"{meta_path}: unreadable metadata ({exc})") from exc
     if not isinstance(meta, dict):
         raise PolicyLoadError(f"{meta_path}: expected a JSON object")
@@ -174,8 +179,12 @@ def _weights_file(path: Path, meta: dict[str, Any], expected: str, checkpoint: s
             )
         expected = BEST_FILES[expected]
     file = path / str(entry.get("file", expected))
-    if not file.is_file():
+    if not file.exists():
         raise PolicyLoadError(f"{path}: weights file {file.name} is missing")
+    try:
+        check_regular(file)
+    except InputFileError as exc:
+        raise PolicyLoadError(str(exc)) from None
     digest = entry.get("sha256")
     if not isinstance(digest, str):
         raise PolicyLoadError(
@@ -321,9 +330,11 @@ def load_linear(path: str | Path, checkpoint: str = "last", **kwargs: Any) -> Po
     meta = read_metadata(path)
     file = _weights_file(path, meta, LINEAR_FILE, checkpoint)
     try:
-        w = np.asarray(json.loads(file.read_text())["W"], dtype=np.float64)
+        w = np.asarray(json.loads(read_text(file))["W"], dtype=np.float64)
         policy = LinearPolicy(w)
-    except (OSError, json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError, ValueError) as exc:
+    except InputFileError as exc:
+        raise PolicyLoadError(str(exc)) from None
+    except (OSError, json.JSONDecodeError, KeyError, TypeError, ValueError, RecursionError) as exc:
         raise PolicyLoadError(f"{file}: unreadable linear weights ({exc})") from exc
     shape = _architecture(path, meta).get("shape")
     if shape is not None and list(w.shape) != list(shape):

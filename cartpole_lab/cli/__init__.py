@@ -12,7 +12,9 @@ from __future__ import annotations
 import argparse
 import atexit
 import contextlib
+import errno
 import importlib
+import math
 import os
 import signal
 import sys
@@ -20,6 +22,7 @@ import threading
 import traceback
 import warnings
 from collections.abc import Sequence
+from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
 import gymnasium as gym
@@ -124,7 +127,9 @@ def main(argv: Sequence[str] | None = None) -> int:
       classes (a bad flag, value, name, study file or model file), a pydantic validation error
       (a bad value of a configuration), an environment id Gymnasium refuses, and a file-system
       error about a path the user named (missing, existing, not a directory, no permission);
-    - 1: a failed computation (a diverged training, a full disk, out of memory) or an internal
+    - 2 also for a request larger than the machine's memory (``MemoryError``, a library's failed
+      allocation): the user asked for too much;
+    - 1: a failed computation (a diverged training, a full disk, a worker process that died) or an internal
       error (any other exception: ``internal error: TYPE: message``, with a hint to rerun with
       ``--debug``);
     - 130 after Ctrl-C (SIGINT) and 143 after SIGTERM (:data:`SIGNAL_EXIT_CODES`): each
@@ -195,12 +200,31 @@ def _report(exc: Exception) -> int:
         return _fail(f"cartpole-lab: error: {_validation_message(exc)}", 2)
     if isinstance(exc, UserError | gym.error.Error):
         return _fail(f"cartpole-lab: error: {exc}", 2)
-    if isinstance(exc, MemoryError):
-        return _fail("cartpole-lab: error: out of memory (ask for a smaller grid, panel or recording)", 1)
+    if isinstance(exc, MemoryError) or _is_allocation_failure(exc):
+        return _fail(
+            "cartpole-lab: error: out of memory: the command asked for more memory than this machine "
+            "has (ask for fewer episodes, a smaller grid, network, panel or recording)",
+            2,
+        )
+    if isinstance(exc, EOFError | BrokenProcessPool):
+        return _fail(
+            "cartpole-lab: error: a worker process died before it answered (killed, or out of memory?): "
+            f"{type(exc).__name__}; rerun the same command to resume",
+            1,
+        )
     if isinstance(exc, OSError):
         return _fail(f"cartpole-lab: error: {_os_message(exc)}", 2 if isinstance(exc, USER_OS_ERRORS) else 1)
     text = " ".join(str(exc).split())
     return _fail(f"cartpole-lab: internal error: {type(exc).__name__}: {text} {DEBUG_HINT}", 1)
+
+
+def _is_allocation_failure(exc: Exception) -> bool:
+    """Whether ``exc`` is a failed allocation that its library reports in its own words (torch's
+    ``RuntimeError: ... can't allocate memory``, an ``OSError`` ENOMEM)."""
+    if isinstance(exc, OSError) and exc.errno == errno.ENOMEM:
+        return True
+    text = str(exc).lower()
+    return isinstance(exc, RuntimeError) and ("can't allocate memory" in text or "out of memory" in text)
 
 
 def _validation_message(exc: ValidationError) -> str:
@@ -253,6 +277,37 @@ def episode_count(text: str) -> int:
     if value > MAX_EPISODES:
         raise argparse.ArgumentTypeError(f"expected at most {MAX_EPISODES:,} episodes, got {text!r}")
     return value
+
+
+MAX_HISTORY = 1_000
+"""Longest action or observation history (``--history-actions``, ``--history-observations``)."""
+
+MAX_FORCE = 1e6
+"""Largest force of a discrete task's ``--forces``, N."""
+
+
+def history_length(text: str) -> int:
+    """argparse type: a history length, 0 to :data:`MAX_HISTORY` (checked before any env is made)."""
+    value = non_negative_int(text)
+    if value > MAX_HISTORY:
+        raise argparse.ArgumentTypeError(f"expected at most {MAX_HISTORY:,} steps of history, got {text!r}")
+    return value
+
+
+def parse_forces(text: str, option: str = "--forces") -> tuple[float, ...]:
+    """A discrete task's forces ``"F0,F1,..."``: at least two, finite, distinct, at most
+    :data:`MAX_FORCE` in size (a :class:`~cartpole_lab.errors.ConfigError` naming ``option`` otherwise)."""
+    try:
+        forces = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise ConfigError(f"{option}: expected comma-separated numbers, got {text!r}") from None
+    if len(forces) < 2:
+        raise ConfigError(f"{option}: expected at least two forces (one per action), got {text!r}")
+    if not all(math.isfinite(f) and abs(f) <= MAX_FORCE for f in forces):
+        raise ConfigError(f"{option}: expected finite forces of at most {MAX_FORCE:g} N, got {text!r}")
+    if len(set(forces)) != len(forces):
+        raise ConfigError(f"{option}: expected distinct forces (each action its own), got {text!r}")
+    return forces
 
 
 def non_negative_int(text: str) -> int:

@@ -10,8 +10,10 @@ import gymnasium as gym
 
 from cartpole_lab import policies
 from cartpole_lab.cli import (
+    MAX_HISTORY,
     add_params_arguments,
     episode_count,
+    history_length,
     non_negative_int,
     params_from_args,
 )
@@ -67,12 +69,23 @@ def add_effect_arguments(p: argparse.ArgumentParser) -> None:
         metavar="STD[,STD,STD,STD]",
         help="std of Gaussian noise on the observed x, x_dot, theta, theta_dot (one value or four)",
     )
-    g.add_argument("--observation-delay", type=non_negative_int, metavar="STEPS", help="observation delay")
-    g.add_argument("--actuator-latency", type=non_negative_int, metavar="STEPS", help="actuator latency")
+    g.add_argument(
+        "--observation-delay",
+        type=history_length,
+        metavar="STEPS",
+        help=f"observation delay (at most {MAX_HISTORY:,})",
+    )
+    g.add_argument(
+        "--actuator-latency",
+        type=history_length,
+        metavar="STEPS",
+        help=f"actuator latency (at most {MAX_HISTORY:,})",
+    )
     g.add_argument(
         "--randomize-latency",
         metavar="LOW:HIGH",
-        help="draw the actuator latency uniformly from the integers LOW..HIGH at each reset",
+        help="draw the actuator latency uniformly from the integers LOW..HIGH at each reset "
+        f"(<= {MAX_HISTORY:,})",
     )
     g.add_argument("--force-noise", type=float, metavar="STD", help="std of Gaussian noise on the force, N")
     g.add_argument("--force-limit", type=float, metavar="N", help="actuator saturation, N")
@@ -90,15 +103,16 @@ def add_effect_arguments(p: argparse.ArgumentParser) -> None:
     )
     g.add_argument(
         "--history-actions",
-        type=non_negative_int,
+        type=history_length,
         metavar="K",
-        help="append the last K commanded actions (force / force_mag) to the observation",
+        help="append the last K commanded actions (force / force_mag) to the observation "
+        f"(K <= {MAX_HISTORY:,})",
     )
     g.add_argument(
         "--history-observations",
-        type=non_negative_int,
+        type=history_length,
         metavar="M",
-        help="then append the previous M observations (a frame stack)",
+        help=f"then append the previous M observations (a frame stack; M <= {MAX_HISTORY:,})",
     )
     g.add_argument(
         "--env-arg",
@@ -139,9 +153,12 @@ def _bounded(option: str, text: str, limit: float) -> float:
 def check_pushes_in_episode(env_id: str, options: dict[str, Any]) -> None:
     """``ValueError`` for a ``--push`` at a step the episodes never reach (their time limit)."""
     limit = gym.spec(env_id).max_episode_steps
-    if limit is None:
-        return
-    late = [p for p in options.get("pushes", []) if not 0 <= p["step"] < limit]
+    pushes = options.get("pushes", [])
+    if limit is None or not (
+        isinstance(pushes, list) and all(isinstance(p, dict) and type(p.get("step")) is int for p in pushes)
+    ):
+        return  # (malformed pushes, e.g. --env-arg pushes=3: the environment names the problem)
+    late = [p for p in pushes if not 0 <= p["step"] < limit]
     if late:
         raise ConfigError(
             f"--push at step {late[0]['step']}: outside the episodes of {env_id} (steps 0 to {limit - 1})"
@@ -177,6 +194,11 @@ def env_options_from_args(args: argparse.Namespace) -> dict[str, Any]:
             options["randomize_latency"] = (int(low), int(high))
         except ValueError:
             raise ConfigError(f"--randomize-latency {args.randomize_latency!r}: expected LOW:HIGH") from None
+        if max(abs(v) for v in options["randomize_latency"]) > MAX_HISTORY:
+            raise ConfigError(
+                f"--randomize-latency {args.randomize_latency!r}: "
+                f"expected latencies of at most {MAX_HISTORY:,}"
+            )
     if args.push:
         pushes = []
         for item in args.push:
@@ -205,9 +227,17 @@ def env_options_from_args(args: argparse.Namespace) -> dict[str, Any]:
             raise ConfigError(f"--env-arg {item!r}: expected NAME=VALUE")
         try:
             options[name] = json.loads(raw)
-        except json.JSONDecodeError:
+        except (json.JSONDecodeError, RecursionError):
             options[name] = raw
+    for name in STEP_OPTIONS:  # also when given by --env-arg: bounded before any env allocates them
+        value = options.get(name)
+        if isinstance(value, int) and not isinstance(value, bool) and not 0 <= value <= MAX_HISTORY:
+            raise ConfigError(f"{name}: expected 0 to {MAX_HISTORY:,} steps, got {value:,}")
     return options
+
+
+STEP_OPTIONS = ("history_actions", "history_observations", "observation_delay", "actuator_latency")
+"""Environment options that are numbers of steps (each at most :data:`~cartpole_lab.cli.MAX_HISTORY`)."""
 
 
 def policy_for_env(name: str, env_id: str, env_options: dict[str, Any], checkpoint: str | None = None) -> Any:

@@ -15,6 +15,9 @@ from cartpole_lab.policies import known_policies, load_policy
 from cartpole_lab.rig import SerialPlant, SimulatedPlant, parse_excitation, run_loop
 from cartpole_lab.rig.plant import RIG_FIELDS, Plant, PlantError
 
+MAX_SECONDS = 86_400.0
+"""Longest loop, s (one day; with ``--no-realtime`` a longer one would only run for hours)."""
+
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add the ``loop`` sub-command."""
@@ -30,7 +33,9 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("policy", help="a policy name (see 'cartpole-lab policies') or a saved model path")
     p.add_argument("--plant", default="sim", metavar="sim|serial:PORT", help="the plant (sim)")
     p.add_argument("--rate", type=float, default=50.0, metavar="HZ", help="loop rate, Hz (50)")
-    p.add_argument("--seconds", type=float, default=30.0, help="duration, s (30)")
+    p.add_argument(
+        "--seconds", type=float, default=30.0, help=f"duration, s (30; at most {MAX_SECONDS:,.0f})"
+    )
     p.add_argument("--log", metavar="CSV", help="per-step log (CSV with a header naming units)")
     p.add_argument(
         "--param",
@@ -138,6 +143,8 @@ def run(args: argparse.Namespace) -> int:
     for option, value in (("--rate", args.rate), ("--seconds", args.seconds), ("--timeout", args.timeout)):
         if not (math.isfinite(value) and value > 0):
             raise ConfigError(f"{option}: expected a positive number, got {value!r}")
+    if args.seconds > MAX_SECONDS:
+        raise ConfigError(f"--seconds: expected at most {MAX_SECONDS:,.0f} (one day), got {args.seconds:g}")
     nominal = CartPoleParams(dt=1.0 / args.rate)
     if args.policy in known_policies():
         policy = load_policy(args.policy, params=nominal, action=args.action or "continuous")

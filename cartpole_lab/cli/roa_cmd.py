@@ -7,7 +7,7 @@ import math
 from pathlib import Path
 
 from cartpole_lab.analysis.roa import SuccessCriteria, region_of_attraction
-from cartpole_lab.cli import add_params_arguments, params_from_args, positive_int
+from cartpole_lab.cli import add_params_arguments, params_from_args, parse_forces, positive_int
 from cartpole_lab.errors import ConfigError
 from cartpole_lab.policies import load_policy
 
@@ -62,12 +62,7 @@ def run(args: argparse.Namespace) -> int:
     if args.steps > MAX_STEPS:
         raise ConfigError(f"--steps: at most {MAX_STEPS:,}, got {args.steps:,}")
     params = params_from_args(args)
-    forces = None
-    if args.forces is not None:
-        try:
-            forces = tuple(float(v) for v in args.forces.split(","))
-        except ValueError:
-            raise ConfigError(f"--forces: expected comma-separated numbers, got {args.forces!r}") from None
+    forces = parse_forces(args.forces) if args.forces is not None else None
     policy = load_policy(args.policy, params=params, action=args.action, forces=forces)
     criteria = SuccessCriteria(
         steps=args.steps,

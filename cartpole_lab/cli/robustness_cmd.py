@@ -6,8 +6,7 @@ import argparse
 import json
 
 from cartpole_lab.analysis import robustness
-from cartpole_lab.cli import episode_count, non_negative_int
-from cartpole_lab.errors import ConfigError
+from cartpole_lab.cli import episode_count, non_negative_int, parse_forces
 from cartpole_lab.policies import load_policy
 
 NOISE_LEVELS = (0.0, 5.0, 10.0, 20.0, 30.0, 50.0)
@@ -41,12 +40,7 @@ def run(args: argparse.Namespace) -> int:
     """Run the sweeps and print them."""
     import numpy as np
 
-    forces = None
-    if args.forces is not None:
-        try:
-            forces = tuple(float(v) for v in args.forces.split(","))
-        except ValueError:
-            raise ConfigError(f"--forces: expected comma-separated numbers, got {args.forces!r}") from None
+    forces = parse_forces(args.forces) if args.forces is not None else None
     policy = load_policy(args.policy, action=args.action, forces=forces)
     rng = np.random.default_rng(args.seed)
     if args.task == "balance":

@@ -1,0 +1,67 @@
+"""Sizes, durations and forces are bounded and checked before any work: one line, exit 2."""
+
+from __future__ import annotations
+
+import os
+import shutil
+from pathlib import Path
+
+import pytest
+
+import cartpole_lab.cli.evaluate_cmd as evaluate_cmd
+from cartpole_lab.cli import main
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@pytest.mark.parametrize(
+    ("argv", "words"),
+    [
+        (["loop", "lqr", "--no-realtime", "--seconds", "1e12"], "--seconds: expected at most 86,400"),
+        (["eval", "lqr", "--history-observations", "1000000"], "at most 1,000 steps of history"),
+        (["eval", "lqr", "--actuator-latency", "100000000"], "at most 1,000 steps of history"),
+        (["eval", "lqr", "--env", "balance", "--env-arg", "history_actions=100000000"], "history_actions"),
+        (["eval", "lqr", "--env", "balance", "--randomize-latency", "0:99999999"], "--randomize-latency"),
+        (["eval", "lqr", "--env", "balance", "--env-arg", "pushes=3"], "pushes: expected a list"),
+        (["roa", "random", "--forces", "1"], "--forces: expected at least two forces"),
+        (["roa", "lqr", "--forces", "nan,inf"], "--forces: expected finite forces"),
+        (["robustness", "lqr", "--forces", "0,0"], "--forces: expected distinct forces"),
+        (["robustness", "lqr", "--forces", "a,b"], "--forces: expected comma-separated numbers"),
+    ],
+)
+def test_out_of_bounds_inputs_are_one_line_errors(capsys, argv, words):
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert words in err and len(err.splitlines()) == 1 and "internal error" not in err
+
+
+def test_the_bounds_are_stated_in_help(capsys):
+    for argv, words in ((["eval", "--help"], "<= 1,000"), (["loop", "--help"], "at most 86,400")):
+        with pytest.raises(SystemExit):
+            main(argv)
+        assert words in " ".join(capsys.readouterr().out.split())
+
+
+@pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="no FIFOs here")
+@pytest.mark.parametrize("kind", ["fifo", "device"])
+def test_a_model_file_that_is_not_a_regular_file_is_refused(tmp_path, capsys, kind):
+    model = tmp_path / "m"
+    shutil.copytree(ROOT / "models" / "hc-seed0", model)
+    (model / "metadata.json").unlink()
+    if kind == "fifo":
+        os.mkfifo(model / "metadata.json")
+    else:
+        (model / "metadata.json").symlink_to("/dev/zero")
+    assert main(["eval", str(model), "--episodes", "1"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert f"{model}/metadata.json: not a regular file" in err and len(err.splitlines()) == 1
+
+
+def test_a_failed_huge_allocation_is_a_user_error(monkeypatch, capsys):
+    def allocate(*args, **kwargs):
+        raise RuntimeError("[enforce fail at alloc_cpu.cpp:117] DefaultCPUAllocator: can't allocate memory")
+
+    monkeypatch.setattr(evaluate_cmd, "evaluate", allocate)
+    assert main(["eval", "lqr", "--episodes", "1"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("cartpole-lab: error: out of memory") and "internal error" not in err

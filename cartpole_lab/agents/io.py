@@ -287,6 +287,7 @@ def load_ddqn(path: str | Path, checkpoint: str = "last", **kwargs: Any) -> Poli
     policy = QNetworkPolicy([tensors[name] for name in shapes])
     if all(np.isfinite(w).all() for w in policy.weights):  # (non-finite ones: refused by _declare)
         _check_probe(file, policy.q_values, sizes[0])
+    _check_history(path, meta, sizes[0])
     loaded: Policy = wrap_saved_policy(_declare(policy, path, meta), meta)
     return loaded
 
@@ -324,6 +325,33 @@ def _check_probe(file: Path, forward: Any, inputs: int) -> None:
         )
 
 
+def _check_history(path: Path, meta: dict[str, Any], inputs: int) -> None:
+    """:class:`PolicyLoadError` unless the metadata's history (``observation``) is one the weights'
+    ``inputs`` can take: non-negative lengths of at most :data:`MAX_HISTORY` steps, and
+    ``inputs = base * (1 + history_observations) + history_actions`` for a base of at least 1."""
+    obs = meta.get(METADATA_KEY)
+    if obs is None:
+        return
+    if not isinstance(obs, dict):
+        raise PolicyLoadError(f"{path}: metadata {METADATA_KEY!r} must be a JSON object or null, got {obs!r}")
+    k, past = obs.get("history_actions") or 0, obs.get("history_observations") or 0
+    for name, value in (("history_actions", k), ("history_observations", past)):
+        if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= MAX_HISTORY:
+            raise PolicyLoadError(
+                f"{path}: metadata {METADATA_KEY}.{name} must be an integer in 0..{MAX_HISTORY}, "
+                f"got {value!r}"
+            )
+    if (k or past) and (inputs - k < 1 + past or (inputs - k) % (1 + past)):
+        raise PolicyLoadError(
+            f"{path}: the weights take {inputs} inputs, which no observation with history_actions={k}, "
+            f"history_observations={past} has"
+        )
+
+
+MAX_HISTORY = 1_000
+"""Longest history a saved model's metadata may declare (as the command line's ``MAX_HISTORY``)."""
+
+
 def load_linear(path: str | Path, checkpoint: str = "last", **kwargs: Any) -> Policy:
     """Load a saved hill-climbing model as a :class:`LinearPolicy` (``checkpoint`` as :func:`load_ddqn`)."""
     path = Path(path)
@@ -341,6 +369,7 @@ def load_linear(path: str | Path, checkpoint: str = "last", **kwargs: Any) -> Po
         raise PolicyLoadError(f"{path}: weights have shape {list(w.shape)}, metadata says {shape}")
     if np.isfinite(w).all():
         _check_probe(file, lambda obs: np.asarray(obs, dtype=np.float64) @ w, w.shape[0])
+    _check_history(path, meta, w.shape[0])
     loaded: Policy = wrap_saved_policy(_declare(policy, path, meta), meta)
     return loaded
 

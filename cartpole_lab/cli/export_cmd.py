@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from cartpole_lab.cli import add_params_arguments, params_from_args
+from cartpole_lab.cli import add_params_arguments, params_from_args, parse_forces
 from cartpole_lab.errors import ConfigError
 from cartpole_lab.export import export_policy
 from cartpole_lab.policies import known_policies
@@ -48,10 +48,7 @@ def run(args: argparse.Namespace) -> int:
         kwargs["action"] = args.action
         kwargs["params"] = params_from_args(args)
         if args.forces:
-            try:
-                kwargs["forces"] = tuple(float(f) for f in args.forces.split(","))
-            except ValueError:
-                raise ConfigError(f"--forces {args.forces!r}: expected numbers separated by commas") from None
+            kwargs["forces"] = parse_forces(args.forces)
     elif args.action == "continuous" or args.forces or args.param:
         raise ConfigError(
             f"{args.policy}: a saved model acts on the discrete task; --action, --forces and "

@@ -22,6 +22,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from cartpole_lab.agents.config import DDQNConfig
 from cartpole_lab.agents.flat_names import flat_name, flatten_names, nest_names, warn_flat_names
+from cartpole_lab.inputs import read_text as read_input_text
 from cartpole_lab.study.spec import StudySpecError
 from cartpole_lab.validation import validation_messages
 
@@ -293,7 +294,7 @@ def load_space(space: str | Path) -> TuneSpace:
     if not path.is_file():
         raise FileNotFoundError(2, "No such file or directory", str(path))
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
+        data = tomllib.loads(read_input_text(path))  # (not UTF-8, too large: InputFileError)
     except tomllib.TOMLDecodeError as exc:
         raise SpaceError(str(path), [f"invalid TOML: {exc}"]) from None
     data.setdefault("name", re.sub(r"\.toml$", "", path.name))

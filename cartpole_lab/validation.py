@@ -42,6 +42,12 @@ NonNegativeNumber = Annotated[float, Strict(), Field(ge=0, allow_inf_nan=False)]
 Steps = Annotated[int, Strict(), Field(ge=0)]
 """A non-negative integer number of steps (``True`` and ``1.5`` are refused)."""
 
+MAX_DELAY_STEPS = 1_000
+"""Longest delay, latency or history of an environment, steps (each is a buffer per episode)."""
+
+DelaySteps = Annotated[int, Strict(), Field(ge=0, le=MAX_DELAY_STEPS)]
+"""A delay, latency or history length: 0 to :data:`MAX_DELAY_STEPS` steps."""
+
 FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
 """A finite number given as a number or as text (``"1e-3"``), as on a command line."""
 

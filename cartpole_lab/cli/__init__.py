@@ -77,7 +77,8 @@ class _Parser(argparse.ArgumentParser):
         )
 
     def error(self, message: str) -> None:  # type: ignore[override]
-        raise UsageError(f"{self.prog}: {message}")
+        # argparse names a type by its function: an anonymous one would read "invalid <lambda> value"
+        raise UsageError(f"{self.prog}: {message.replace('invalid <lambda> value', 'invalid value')}")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -15,6 +15,9 @@ from cartpole_lab.policies import known_policies, load_policy
 from cartpole_lab.rig import SerialPlant, SimulatedPlant, parse_excitation, run_loop
 from cartpole_lab.rig.plant import RIG_FIELDS, Plant, PlantError
 
+MIN_RATE, MAX_RATE = 0.1, 10_000.0
+"""Loop rates, Hz, a plant's step can have (``dt = 1 / rate``)."""
+
 MAX_SECONDS = 86_400.0
 """Longest loop, s (one day; with ``--no-realtime`` a longer one would only run for hours)."""
 
@@ -32,7 +35,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     )
     p.add_argument("policy", help="a policy name (see 'cartpole-lab policies') or a saved model path")
     p.add_argument("--plant", default="sim", metavar="sim|serial:PORT", help="the plant (sim)")
-    p.add_argument("--rate", type=float, default=50.0, metavar="HZ", help="loop rate, Hz (50)")
+    p.add_argument("--rate", type=float, default=50.0, metavar="HZ", help="loop rate, Hz (50; 0.1 to 10,000)")
     p.add_argument(
         "--seconds", type=float, default=30.0, help=f"duration, s (30; at most {MAX_SECONDS:,.0f})"
     )
@@ -143,6 +146,10 @@ def run(args: argparse.Namespace) -> int:
     for option, value in (("--rate", args.rate), ("--seconds", args.seconds), ("--timeout", args.timeout)):
         if not (math.isfinite(value) and value > 0):
             raise ConfigError(f"{option}: expected a positive number, got {value!r}")
+    if args.track_limit is not None and not (math.isfinite(args.track_limit) and args.track_limit > 0):
+        raise ConfigError(f"--track-limit: expected a positive number, got {args.track_limit!r}")
+    if not MIN_RATE <= args.rate <= MAX_RATE:
+        raise ConfigError(f"--rate: expected {MIN_RATE:g} to {MAX_RATE:g} Hz, got {args.rate:g}")
     if args.seconds > MAX_SECONDS:
         raise ConfigError(f"--seconds: expected at most {MAX_SECONDS:,.0f} (one day), got {args.seconds:g}")
     nominal = CartPoleParams(dt=1.0 / args.rate)

@@ -17,6 +17,9 @@ MAX_GRID = 1_000_000
 MAX_STEPS = 100_000
 """Longest horizon of a map, steps."""
 
+MAX_RATE = 100.0
+"""Largest initial angular rate of a map, rad/s."""
+
 
 def _positive_float(text: str) -> float:
     try:
@@ -36,11 +39,22 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--action", choices=("discrete", "continuous"), default="discrete", help="action kind")
     p.add_argument("--forces", default=None, help="discrete task's forces, comma-separated (default -F,+F)")
     p.add_argument("--out", type=Path, default=None, help="output directory (runs/roa/POLICY-ACTION)")
-    p.add_argument("--theta-max", type=_positive_float, default=1.0, help="grid angles in [-T, T] rad (1.0)")
-    p.add_argument("--theta-dot-max", type=_positive_float, default=3.0, help="rates in [-W, W] rad/s (3.0)")
-    p.add_argument("--n-theta", type=positive_int, default=81, help="grid angles (81)")
+    p.add_argument(
+        "--theta-max", type=_positive_float, default=1.0, help="grid angles in [-T, T] rad (1.0; T <= pi)"
+    )
+    p.add_argument(
+        "--theta-dot-max",
+        type=_positive_float,
+        default=3.0,
+        help=f"rates in [-W, W] rad/s (3.0; W <= {MAX_RATE:g})",
+    )
+    p.add_argument(
+        "--n-theta", type=positive_int, default=81, help=f"grid angles (81; grid at most {MAX_GRID:,} points)"
+    )
     p.add_argument("--n-theta-dot", type=positive_int, default=61, help="grid rates (61)")
-    p.add_argument("--steps", type=positive_int, default=500, help="horizon, steps (500)")
+    p.add_argument(
+        "--steps", type=positive_int, default=500, help=f"horizon, steps (500; at most {MAX_STEPS:,})"
+    )
     p.add_argument("--track-limit", type=_positive_float, default=2.4, help="|x| bound, m (2.4)")
     p.add_argument(
         "--fall-angle", type=_positive_float, default=90.0, help="fail if |theta| reaches this, degrees (90)"
@@ -61,6 +75,10 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--n-theta x --n-theta-dot: at most {MAX_GRID:,} grid points, got {points:,}")
     if args.steps > MAX_STEPS:
         raise ConfigError(f"--steps: at most {MAX_STEPS:,}, got {args.steps:,}")
+    if args.theta_max > math.pi:
+        raise ConfigError(f"--theta-max: at most pi (every angle, once), got {args.theta_max:g}")
+    if args.theta_dot_max > MAX_RATE:
+        raise ConfigError(f"--theta-dot-max: at most {MAX_RATE:g} rad/s, got {args.theta_dot_max:g}")
     params = params_from_args(args)
     forces = parse_forces(args.forces) if args.forces is not None else None
     policy = load_policy(args.policy, params=params, action=args.action, forces=forces)

@@ -29,6 +29,7 @@ from pydantic.dataclasses import dataclass
 
 from cartpole_lab.model.params import CartPoleParams
 from cartpole_lab.validation import (
+    DelaySteps,
     FiniteNumber,
     InvalidValueError,
     NonNegativeNumber,
@@ -88,8 +89,8 @@ class ParameterRange(NamedTuple):
 class LatencyRange(NamedTuple):
     """The ``(low, high)`` range (steps, both included) a randomized actuator latency is drawn from."""
 
-    low: Steps
-    high: Steps
+    low: DelaySteps
+    high: DelaySteps
 
 
 def _ordered_latency(value: LatencyRange) -> LatencyRange:
@@ -197,15 +198,15 @@ class Effects:
 
     randomize: RandomizeOption = Field(default_factory=dict)
     sensor_noise: SensorNoiseOption = SensorNoise()
-    observation_delay: Steps = 0
-    actuator_latency: Steps = 0
+    observation_delay: DelaySteps = 0
+    actuator_latency: DelaySteps = 0
     randomize_latency: LatencyRangeOption | None = None
     force_noise: NonNegativeNumber = 0.0
     force_limit: PositiveNumber | None = None
     pushes: Annotated[tuple[ScheduledPush, ...], AfterValidator(_by_step)] = ()
     random_pushes: RandomPushes | None = None
-    history_actions: Steps = 0
-    history_observations: Steps = 0
+    history_actions: DelaySteps = 0
+    history_observations: DelaySteps = 0
 
     @field_validator("randomize")
     @classmethod

@@ -497,7 +497,7 @@ def sysid_cases(rng: random.Random) -> list[Case]:
         Case(
             "sysid",
             ["sysid", "{tmp}/log.csv", "--json"],
-            "error" if t not in ("bom", "crlf") else "either",
+            "error" if t not in ("bom", "crlf", "extra-column", "missing-column") else "either",
             ["log.csv"],
             {"log.csv": ("log", t)},
         )

@@ -27,6 +27,16 @@ ROOT = Path(__file__).resolve().parent.parent
         (["roa", "lqr", "--forces", "nan,inf"], "--forces: expected finite forces"),
         (["robustness", "lqr", "--forces", "0,0"], "--forces: expected distinct forces"),
         (["robustness", "lqr", "--forces", "a,b"], "--forces: expected comma-separated numbers"),
+        (
+            ["loop", "lqr", "--no-realtime", "--seconds", "0.2", "--rate", "1e9"],
+            "--rate: expected 0.1 to 10000",
+        ),
+        (["loop", "lqr", "--no-realtime", "--seconds", "0.2", "--track-limit", "-1"], "--track-limit"),
+        (["loop", "lqr", "--no-realtime", "--param", "actuator_latency=100000000"], "actuator_latency"),
+        (["roa", "lqr", "--theta-max", "1e308"], "--theta-max: at most pi"),
+        (["roa", "lqr", "--theta-dot-max", "1e9"], "--theta-dot-max: at most 100"),
+        (["export", "lqr", "--format", "c", "--forces", "nan,1", "--out", "unused"], "--forces"),
+        (["train", "ddqn", "--hidden", "a,b"], "--hidden: invalid value: 'a,b'"),
     ],
 )
 def test_out_of_bounds_inputs_are_one_line_errors(capsys, argv, words):

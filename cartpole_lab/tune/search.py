@@ -20,7 +20,11 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
+
+from cartpole_lab.envs.registration import register_envs
 from cartpole_lab.errors import ConfigError, TrainingDiverged
+from cartpole_lab.report.measures import task_of
 from cartpole_lab.tune.objective import InvalidTrialParameters, run_trial
 from cartpole_lab.tune.space import TuneSpace
 
@@ -240,11 +244,6 @@ def check_env(space: TuneSpace) -> None:
     """:class:`ConfigError` naming the space's ``env`` unless it is a registered environment with
     a maximum return (what the objective normalises by): checked before any trial, whose failure
     Optuna would only log."""
-    import gymnasium as gym
-
-    from cartpole_lab.envs.registration import register_envs
-    from cartpole_lab.report.measures import task_of
-
     register_envs()
     try:
         gym.spec(space.env)

@@ -2,7 +2,8 @@
 
 A path may name a device (``/dev/zero`` never ends), a FIFO (a read blocks until a writer comes)
 or a file far larger than any input of the project; each is refused before it is read, with a
-one-line :class:`InputFileError` naming the file. Text that is not UTF-8 is named the same way.
+one-line :class:`cartpole_lab.errors.InputFileError` naming the file. Text that is not UTF-8 is
+named the same way.
 """
 
 from __future__ import annotations
@@ -11,14 +12,13 @@ import os
 import stat
 from pathlib import Path
 
-from cartpole_lab.errors import UserError
+from cartpole_lab.errors import InputFileError
 
 MAX_INPUT_BYTES = 256 * 2**20
 """Largest input file read whole (256 MiB: far above any model, metadata or log of the project)."""
 
 
-class InputFileError(UserError):
-    """A named input file that is not a regular file, is too large, or is not UTF-8 text."""
+__all__ = ["MAX_INPUT_BYTES", "InputFileError", "check_regular", "read_bytes", "read_text"]
 
 
 def check_regular(path: str | Path, max_bytes: int = MAX_INPUT_BYTES) -> Path:

@@ -25,6 +25,7 @@ loader from ``metadata["method"]``. A missing, corrupted or mismatched file rais
 from __future__ import annotations
 
 import hashlib
+import itertools
 import json
 import os
 from pathlib import Path
@@ -40,6 +41,7 @@ from cartpole_lab.controllers.base import Policy
 from cartpole_lab.envs.history import METADATA_KEY, observation_metadata, wrap_saved_policy
 from cartpole_lab.envs.registration import register_envs
 from cartpole_lab.errors import ConfigError, PolicyLoadError, TrainingDiverged
+from cartpole_lab.inputs import InputFileError, check_regular, read_bytes, read_text
 from cartpole_lab.policies import env_interface, policy_interface
 
 FORMAT_VERSION = 1
@@ -47,10 +49,12 @@ DDQN_FILE = "model.safetensors"
 LINEAR_FILE = "weights.json"
 BEST_FILES = {DDQN_FILE: "best.safetensors", LINEAR_FILE: "best_weights.json"}
 CHECKPOINTS = ("last", "best")
+MAX_METADATA_BYTES = 16 * 2**20
+"""Largest ``metadata.json`` read (16 MiB; a saved model's is a few kB)."""
 
 
 def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
+    return hashlib.sha256(read_bytes(path)).hexdigest()
 
 
 def _atomic_write(path: Path, data: bytes) -> None:
@@ -146,10 +150,12 @@ def read_metadata(path: str | Path) -> dict[str, Any]:
     """The metadata sidecar of a saved model directory."""
     meta_path = Path(path) / "metadata.json"
     try:
-        meta = json.loads(meta_path.read_text())
+        meta = json.loads(read_text(meta_path, MAX_METADATA_BYTES))
     except FileNotFoundError:
         raise PolicyLoadError(f"{path}: no metadata.json (not a saved model)") from None
-    except (OSError, json.JSONDecodeError, UnicodeDecodeError) as exc:
+    except InputFileError as exc:
+        raise PolicyLoadError(str(exc)) from None
+    except (OSError, json.JSONDecodeError, RecursionError) as exc:
         raise PolicyLoadError(f"{meta_path}: unreadable metadata ({exc})") from exc
     if not isinstance(meta, dict):
         raise PolicyLoadError(f"{meta_path}: expected a JSON object")
@@ -173,8 +179,12 @@ def _weights_file(path: Path, meta: dict[str, Any], expected: str, checkpoint: s
             )
         expected = BEST_FILES[expected]
     file = path / str(entry.get("file", expected))
-    if not file.is_file():
+    if not file.exists():
         raise PolicyLoadError(f"{path}: weights file {file.name} is missing")
+    try:
+        check_regular(file)
+    except InputFileError as exc:
+        raise PolicyLoadError(str(exc)) from None
     digest = entry.get("sha256")
     if not isinstance(digest, str):
         raise PolicyLoadError(
@@ -244,17 +254,102 @@ def load_ddqn(path: str | Path, checkpoint: str = "last", **kwargs: Any) -> Poli
         tensors = load_file(str(file))
     except (SafetensorError, OSError, ValueError) as exc:
         raise PolicyLoadError(f"{file}: not a readable safetensors file ({exc})") from exc
-    n = len(tensors) // 2
-    try:
-        weights = [tensors[f"{kind}{i}"] for i in range(n) for kind in ("W", "b")]
-        policy = QNetworkPolicy(weights)
-    except (KeyError, ValueError) as exc:
-        raise PolicyLoadError(f"{file}: unexpected tensors ({exc})") from exc
-    sizes = _architecture(path, meta).get("sizes")
-    if sizes is not None and list(policy.sizes) != list(sizes):
-        raise PolicyLoadError(f"{path}: weights have sizes {list(policy.sizes)}, metadata says {sizes}")
+    arch = _architecture(path, meta)
+    sizes = arch.get("sizes")
+    if sizes is None or len(sizes) < 2 or min(sizes) < 1:
+        raise PolicyLoadError(
+            f"{path}: metadata architecture.sizes must list the layer widths (at least 2), got {sizes!r}"
+        )
+    activation = arch.get("activation", "relu")
+    if activation not in ACTIVATIONS:
+        raise PolicyLoadError(
+            f"{path}: unknown activation {activation!r} in metadata (known: {', '.join(ACTIVATIONS)})"
+        )
+    dtype = _declared_dtype(path, arch)
+    shapes: dict[str, tuple[int, ...]] = {}
+    for i, (n_in, n_out) in enumerate(itertools.pairwise(sizes)):
+        shapes[f"W{i}"], shapes[f"b{i}"] = (n_in, n_out), (n_out,)
+    missing = [name for name in shapes if name not in tensors]
+    extra = sorted(set(tensors) - set(shapes))
+    if missing:
+        raise PolicyLoadError(f"{file}: missing tensor(s) {', '.join(missing)} of architecture sizes {sizes}")
+    if extra:
+        raise PolicyLoadError(f"{file}: unexpected tensor(s) {', '.join(extra)} (architecture sizes {sizes})")
+    for name, shape in shapes.items():
+        tensor = tensors[name]
+        if tensor.dtype != dtype:
+            raise PolicyLoadError(f"{file}: tensor {name} is {tensor.dtype}, expected {dtype}")
+        if tuple(tensor.shape) != shape:
+            raise PolicyLoadError(
+                f"{file}: tensor {name} has shape {list(tensor.shape)}, architecture sizes {sizes} "
+                f"say {list(shape)}"
+            )
+    policy = QNetworkPolicy([tensors[name] for name in shapes])
+    if all(np.isfinite(w).all() for w in policy.weights):  # (non-finite ones: refused by _declare)
+        _check_probe(file, policy.q_values, sizes[0])
+    _check_history(path, meta, sizes[0])
     loaded: Policy = wrap_saved_policy(_declare(policy, path, meta), meta)
     return loaded
+
+
+ACTIVATIONS = ("relu",)
+"""Hidden-layer activations the DDQN loader knows (what :class:`QNetworkPolicy` computes)."""
+
+DTYPES = ("float32",)
+"""Tensor dtypes a saved DDQN may declare (``architecture.dtype``; float32 when absent)."""
+
+PROBE_SCALE = 10.0
+"""Spread of the probe observations a loaded model must answer finitely (covers the state and
+history entries a cart-pole env gives)."""
+
+
+def _declared_dtype(path: Path, arch: dict[str, Any]) -> np.dtype[Any]:
+    name = arch.get("dtype", "float32")
+    if name not in DTYPES:
+        raise PolicyLoadError(f"{path}: unknown dtype {name!r} in metadata (known: {', '.join(DTYPES)})")
+    dtype: np.dtype[Any] = np.dtype(str(name))
+    return dtype
+
+
+def _check_probe(file: Path, forward: Any, inputs: int) -> None:
+    """:class:`PolicyLoadError` unless ``forward`` gives finite outputs on a fixed probe batch
+    (finite weights can still overflow: ``1e38 * 10`` is infinite in float32)."""
+    rng = np.random.default_rng(0)
+    probe = np.concatenate([np.zeros((1, inputs)), rng.normal(0.0, PROBE_SCALE, size=(255, inputs))])
+    with np.errstate(all="ignore"):
+        out = np.asarray(forward(probe.astype(np.float32)))
+    if not np.isfinite(out).all():
+        raise PolicyLoadError(
+            f"{file}: the outputs overflow to NaN or infinity on a probe batch of observations "
+            f"(normal, std {PROBE_SCALE:g}): the weights are too large to act with"
+        )
+
+
+def _check_history(path: Path, meta: dict[str, Any], inputs: int) -> None:
+    """:class:`PolicyLoadError` unless the metadata's history (``observation``) is one the weights'
+    ``inputs`` can take: non-negative lengths of at most :data:`MAX_HISTORY` steps, and
+    ``inputs = base * (1 + history_observations) + history_actions`` for a base of at least 1."""
+    obs = meta.get(METADATA_KEY)
+    if obs is None:
+        return
+    if not isinstance(obs, dict):
+        raise PolicyLoadError(f"{path}: metadata {METADATA_KEY!r} must be a JSON object or null, got {obs!r}")
+    k, past = obs.get("history_actions") or 0, obs.get("history_observations") or 0
+    for name, value in (("history_actions", k), ("history_observations", past)):
+        if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= MAX_HISTORY:
+            raise PolicyLoadError(
+                f"{path}: metadata {METADATA_KEY}.{name} must be an integer in 0..{MAX_HISTORY}, "
+                f"got {value!r}"
+            )
+    if (k or past) and (inputs - k < 1 + past or (inputs - k) % (1 + past)):
+        raise PolicyLoadError(
+            f"{path}: the weights take {inputs} inputs, which no observation with history_actions={k}, "
+            f"history_observations={past} has"
+        )
+
+
+MAX_HISTORY = 1_000
+"""Longest history a saved model's metadata may declare (as the command line's ``MAX_HISTORY``)."""
 
 
 def load_linear(path: str | Path, checkpoint: str = "last", **kwargs: Any) -> Policy:
@@ -263,13 +358,18 @@ def load_linear(path: str | Path, checkpoint: str = "last", **kwargs: Any) -> Po
     meta = read_metadata(path)
     file = _weights_file(path, meta, LINEAR_FILE, checkpoint)
     try:
-        w = np.asarray(json.loads(file.read_text())["W"], dtype=np.float64)
+        w = np.asarray(json.loads(read_text(file))["W"], dtype=np.float64)
         policy = LinearPolicy(w)
-    except (OSError, json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError, ValueError) as exc:
+    except InputFileError as exc:
+        raise PolicyLoadError(str(exc)) from None
+    except (OSError, json.JSONDecodeError, KeyError, TypeError, ValueError, RecursionError) as exc:
         raise PolicyLoadError(f"{file}: unreadable linear weights ({exc})") from exc
     shape = _architecture(path, meta).get("shape")
     if shape is not None and list(w.shape) != list(shape):
         raise PolicyLoadError(f"{path}: weights have shape {list(w.shape)}, metadata says {shape}")
+    if np.isfinite(w).all():
+        _check_probe(file, lambda obs: np.asarray(obs, dtype=np.float64) @ w, w.shape[0])
+    _check_history(path, meta, w.shape[0])
     loaded: Policy = wrap_saved_policy(_declare(policy, path, meta), meta)
     return loaded
 

@@ -10,13 +10,19 @@ sets ``func(args) -> int``. :func:`main` is the one place that turns exceptions 
 from __future__ import annotations
 
 import argparse
+import atexit
+import contextlib
+import errno
 import importlib
+import math
+import os
 import signal
 import sys
 import threading
 import traceback
 import warnings
 from collections.abc import Sequence
+from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
 import gymnasium as gym
@@ -72,7 +78,8 @@ class _Parser(argparse.ArgumentParser):
         )
 
     def error(self, message: str) -> None:  # type: ignore[override]
-        raise UsageError(f"{self.prog}: {message}")
+        # argparse names a type by its function: an anonymous one would read "invalid <lambda> value"
+        raise UsageError(f"{self.prog}: {message.replace('invalid <lambda> value', 'invalid value')}")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -88,12 +95,25 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+SIGNAL_EXIT_CODES = {signal.SIGINT: 130, signal.SIGTERM: 143}
+"""The exit code after each stop signal (128 + its number, as a shell reports a process it killed)."""
+
+
 class Terminated(KeyboardInterrupt):
     """SIGTERM, turned into an interruption like Ctrl-C (so every ``finally`` runs)."""
 
 
 def _on_sigterm(signum: int, frame: object) -> None:
     raise Terminated()
+
+
+def raise_for_signal(signum: int) -> None:
+    """Raise the interruption of stop signal ``signum`` (SIGTERM: :class:`Terminated`, else
+    ``KeyboardInterrupt``): for a command whose own handlers only recorded the signal (to stop
+    cleanly first), so that :func:`main` exits with its code of :data:`SIGNAL_EXIT_CODES`."""
+    if signum == signal.SIGTERM:
+        raise Terminated()
+    raise KeyboardInterrupt()
 
 
 DEPRECATED_NAME = r".* is deprecated: use "
@@ -109,12 +129,20 @@ def main(argv: Sequence[str] | None = None) -> int:
       classes (a bad flag, value, name, study file or model file), a pydantic validation error
       (a bad value of a configuration), an environment id Gymnasium refuses, and a file-system
       error about a path the user named (missing, existing, not a directory, no permission);
-    - 1: a failed computation (a diverged training, a full disk, out of memory) or an internal
+    - 2 also for a request larger than the machine's memory (``MemoryError``, a library's failed
+      allocation): the user asked for too much;
+    - 1: a failed computation (a diverged training, a full disk, a worker process that died) or an internal
       error (any other exception: ``internal error: TYPE: message``, with a hint to rerun with
       ``--debug``);
-    - 130 after Ctrl-C and 143 after SIGTERM.
+    - 130 after Ctrl-C (SIGINT) and 143 after SIGTERM (:data:`SIGNAL_EXIT_CODES`): each
+      raises an interruption that unwinds the command (its ``finally`` clauses run); a command
+      that stops on its own first re-raises it with :func:`raise_for_signal`.
 
     ``--debug`` (anywhere on the command line) prints the traceback of any error before its line.
+
+    Run as the program (``argv`` not given), a stop signal ends the process as soon as the
+    command has unwound and the ``atexit`` handlers have run: the interpreter's own teardown
+    (collecting a training's objects) would take seconds more (:func:`_exit_now`).
     """
     previous = None
     if threading.current_thread() is threading.main_thread():
@@ -123,10 +151,23 @@ def main(argv: Sequence[str] | None = None) -> int:
         with warnings.catch_warnings():
             if not sys.warnoptions:  # a flat config name's deprecation is for the user to see
                 warnings.filterwarnings("default", message=DEPRECATED_NAME, category=DeprecationWarning)
-            return _run(argv)
+            code = _run(argv)
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
+    if argv is None and code in SIGNAL_EXIT_CODES.values():
+        _exit_now(code)
+    return code
+
+
+def _exit_now(code: int) -> None:
+    """Flush the output, run the ``atexit`` handlers (worker pools, temporary files), and exit
+    with ``code`` without the interpreter's teardown."""
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):
+            stream.flush()
+    atexit._run_exitfuncs()
+    os._exit(code)
 
 
 def _run(argv: Sequence[str] | None) -> int:
@@ -144,9 +185,9 @@ def _run(argv: Sequence[str] | None) -> int:
     except UsageError as exc:
         return _fail(str(exc), 2)
     except Terminated:
-        return _fail("cartpole-lab: terminated", 143)
+        return _fail("cartpole-lab: terminated", SIGNAL_EXIT_CODES[signal.SIGTERM])
     except KeyboardInterrupt:
-        return _fail("cartpole-lab: interrupted", 130)
+        return _fail("cartpole-lab: interrupted", SIGNAL_EXIT_CODES[signal.SIGINT])
     except Exception as exc:  # reported by _report: one line, the traceback with --debug
         if debug:
             traceback.print_exc()
@@ -161,12 +202,31 @@ def _report(exc: Exception) -> int:
         return _fail(f"cartpole-lab: error: {_validation_message(exc)}", 2)
     if isinstance(exc, UserError | gym.error.Error):
         return _fail(f"cartpole-lab: error: {exc}", 2)
-    if isinstance(exc, MemoryError):
-        return _fail("cartpole-lab: error: out of memory (ask for a smaller grid, panel or recording)", 1)
+    if isinstance(exc, MemoryError) or _is_allocation_failure(exc):
+        return _fail(
+            "cartpole-lab: error: out of memory: the command asked for more memory than this machine "
+            "has (ask for fewer episodes, a smaller grid, network, panel or recording)",
+            2,
+        )
+    if isinstance(exc, EOFError | BrokenProcessPool):
+        return _fail(
+            "cartpole-lab: error: a worker process died before it answered (killed, or out of memory?): "
+            f"{type(exc).__name__}; rerun the same command to resume",
+            1,
+        )
     if isinstance(exc, OSError):
         return _fail(f"cartpole-lab: error: {_os_message(exc)}", 2 if isinstance(exc, USER_OS_ERRORS) else 1)
     text = " ".join(str(exc).split())
     return _fail(f"cartpole-lab: internal error: {type(exc).__name__}: {text} {DEBUG_HINT}", 1)
+
+
+def _is_allocation_failure(exc: Exception) -> bool:
+    """Whether ``exc`` is a failed allocation that its library reports in its own words (torch's
+    ``RuntimeError: ... can't allocate memory``, an ``OSError`` ENOMEM)."""
+    if isinstance(exc, OSError) and exc.errno == errno.ENOMEM:
+        return True
+    text = str(exc).lower()
+    return isinstance(exc, RuntimeError) and ("can't allocate memory" in text or "out of memory" in text)
 
 
 def _validation_message(exc: ValidationError) -> str:
@@ -219,6 +279,37 @@ def episode_count(text: str) -> int:
     if value > MAX_EPISODES:
         raise argparse.ArgumentTypeError(f"expected at most {MAX_EPISODES:,} episodes, got {text!r}")
     return value
+
+
+MAX_HISTORY = 1_000
+"""Longest action or observation history (``--history-actions``, ``--history-observations``)."""
+
+MAX_FORCE = 1e6
+"""Largest force of a discrete task's ``--forces``, N."""
+
+
+def history_length(text: str) -> int:
+    """argparse type: a history length, 0 to :data:`MAX_HISTORY` (checked before any env is made)."""
+    value = non_negative_int(text)
+    if value > MAX_HISTORY:
+        raise argparse.ArgumentTypeError(f"expected at most {MAX_HISTORY:,} steps of history, got {text!r}")
+    return value
+
+
+def parse_forces(text: str, option: str = "--forces") -> tuple[float, ...]:
+    """A discrete task's forces ``"F0,F1,..."``: at least two, finite, distinct, at most
+    :data:`MAX_FORCE` in size (a :class:`~cartpole_lab.errors.ConfigError` naming ``option`` otherwise)."""
+    try:
+        forces = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise ConfigError(f"{option}: expected comma-separated numbers, got {text!r}") from None
+    if len(forces) < 2:
+        raise ConfigError(f"{option}: expected at least two forces (one per action), got {text!r}")
+    if not all(math.isfinite(f) and abs(f) <= MAX_FORCE for f in forces):
+        raise ConfigError(f"{option}: expected finite forces of at most {MAX_FORCE:g} N, got {text!r}")
+    if len(set(forces)) != len(forces):
+        raise ConfigError(f"{option}: expected distinct forces (each action its own), got {text!r}")
+    return forces
 
 
 def non_negative_int(text: str) -> int:

@@ -27,6 +27,12 @@ from cartpole_lab.rig.loop import SPIN_S
 from cartpole_lab.rig.native import CompiledEstimator, compiled_policy
 from cartpole_lab.rig.plant import RIG_FIELDS, Plant, PlantError
 
+MIN_RATE, MAX_RATE = 0.1, 10_000.0
+"""Loop rates, Hz, a plant's step can have (``dt = 1 / rate``)."""
+
+MAX_SECONDS = 86_400.0
+"""Longest loop, s (one day; with ``--no-realtime`` a longer one would only run for hours)."""
+
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add the ``loop`` sub-command."""
@@ -42,10 +48,17 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("policy", help="a policy name (see 'cartpole-lab policies') or a saved model path")
     p.add_argument("--plant", default="sim", metavar="sim|serial:PORT", help="the plant (sim)")
     p.add_argument(
-        "--rate", type=float, default=50.0, metavar="HZ", help=f"loop rate, Hz (50; at most {MAX_RATE_HZ:g})"
+        "--rate",
+        type=float,
+        default=50.0,
+        metavar="HZ",
+        help=f"loop rate, Hz (50; {MIN_RATE:g} to {MAX_RATE:,g})",
     )
     p.add_argument(
-        "--seconds", type=float, default=30.0, help=f"duration, s (30; at most {MAX_STEPS} steps in all)"
+        "--seconds",
+        type=float,
+        default=30.0,
+        help=f"duration, s (30; at most {MAX_SECONDS:,.0f} and {MAX_STEPS:,} steps in all)",
     )
     p.add_argument(
         "--log",
@@ -149,9 +162,6 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.set_defaults(func=run)
 
 
-MAX_RATE_HZ = 10_000.0
-"""The fastest loop rate accepted, Hz."""
-
 MAX_STEPS = 10_000_000
 """The most steps one run may have (seconds times rate; about 2.8 hours at 1 kHz)."""
 
@@ -221,8 +231,12 @@ def run(args: argparse.Namespace) -> int:
             raise ConfigError(f"{option}: expected a positive number, got {value!r}")
     if args.log is not None:
         check_target(args.log, force=args.force, flag="--log")
-    if args.rate > MAX_RATE_HZ:
-        raise ConfigError(f"--rate: at most {MAX_RATE_HZ:g} Hz, got {args.rate:g}")
+    if args.track_limit is not None and not (math.isfinite(args.track_limit) and args.track_limit > 0):
+        raise ConfigError(f"--track-limit: expected a positive number, got {args.track_limit!r}")
+    if not MIN_RATE <= args.rate <= MAX_RATE:
+        raise ConfigError(f"--rate: expected {MIN_RATE:g} to {MAX_RATE:g} Hz, got {args.rate:g}")
+    if args.seconds > MAX_SECONDS:
+        raise ConfigError(f"--seconds: expected at most {MAX_SECONDS:,.0f} (one day), got {args.seconds:g}")
     if args.seconds * args.rate > MAX_STEPS:
         raise ConfigError(
             f"--seconds {args.seconds:g} at {args.rate:g} Hz: {args.seconds * args.rate:.3g} steps, "

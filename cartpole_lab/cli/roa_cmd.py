@@ -7,7 +7,7 @@ import math
 from pathlib import Path
 
 from cartpole_lab.analysis.roa import SuccessCriteria, region_of_attraction
-from cartpole_lab.cli import add_params_arguments, params_from_args, positive_int
+from cartpole_lab.cli import add_params_arguments, params_from_args, parse_forces, positive_int
 from cartpole_lab.errors import ConfigError
 from cartpole_lab.outputs import check_target, path_argument_path, relocate, staged_dir
 from cartpole_lab.policies import load_policy
@@ -17,6 +17,9 @@ MAX_GRID = 1_000_000
 
 MAX_STEPS = 100_000
 """Longest horizon of a map, steps."""
+
+MAX_RATE = 100.0
+"""Largest initial angular rate of a map, rad/s."""
 
 
 def _positive_float(text: str) -> float:
@@ -43,11 +46,22 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         help="output directory (runs/roa/POLICY-ACTION); a non-empty one needs --force",
     )
     p.add_argument("--force", action="store_true", help="overwrite the files of a non-empty --out")
-    p.add_argument("--theta-max", type=_positive_float, default=1.0, help="grid angles in [-T, T] rad (1.0)")
-    p.add_argument("--theta-dot-max", type=_positive_float, default=3.0, help="rates in [-W, W] rad/s (3.0)")
-    p.add_argument("--n-theta", type=positive_int, default=81, help="grid angles (81)")
+    p.add_argument(
+        "--theta-max", type=_positive_float, default=1.0, help="grid angles in [-T, T] rad (1.0; T <= pi)"
+    )
+    p.add_argument(
+        "--theta-dot-max",
+        type=_positive_float,
+        default=3.0,
+        help=f"rates in [-W, W] rad/s (3.0; W <= {MAX_RATE:g})",
+    )
+    p.add_argument(
+        "--n-theta", type=positive_int, default=81, help=f"grid angles (81; grid at most {MAX_GRID:,} points)"
+    )
     p.add_argument("--n-theta-dot", type=positive_int, default=61, help="grid rates (61)")
-    p.add_argument("--steps", type=positive_int, default=500, help="horizon, steps (500)")
+    p.add_argument(
+        "--steps", type=positive_int, default=500, help=f"horizon, steps (500; at most {MAX_STEPS:,})"
+    )
     p.add_argument("--track-limit", type=_positive_float, default=2.4, help="|x| bound, m (2.4)")
     p.add_argument(
         "--fall-angle", type=_positive_float, default=90.0, help="fail if |theta| reaches this, degrees (90)"
@@ -68,15 +82,14 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--n-theta x --n-theta-dot: at most {MAX_GRID:,} grid points, got {points:,}")
     if args.steps > MAX_STEPS:
         raise ConfigError(f"--steps: at most {MAX_STEPS:,}, got {args.steps:,}")
+    if args.theta_max > math.pi:
+        raise ConfigError(f"--theta-max: at most pi (every angle, once), got {args.theta_max:g}")
+    if args.theta_dot_max > MAX_RATE:
+        raise ConfigError(f"--theta-dot-max: at most {MAX_RATE:g} rad/s, got {args.theta_dot_max:g}")
     out = args.out or Path("runs") / "roa" / f"{Path(str(args.policy)).name}-{args.action}"
     check_target(out, force=args.force, flag="--out", kind="dir")
     params = params_from_args(args)
-    forces = None
-    if args.forces is not None:
-        try:
-            forces = tuple(float(v) for v in args.forces.split(","))
-        except ValueError:
-            raise ConfigError(f"--forces: expected comma-separated numbers, got {args.forces!r}") from None
+    forces = parse_forces(args.forces) if args.forces is not None else None
     policy = load_policy(args.policy, params=params, action=args.action, forces=forces)
     criteria = SuccessCriteria(
         steps=args.steps,

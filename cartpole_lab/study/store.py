@@ -390,9 +390,7 @@ def seal_run(run_dir: Path, summary: Mapping[str, Any] | None = None) -> dict[st
         summary = read_json(run_dir / SUMMARY) if (run_dir / SUMMARY).is_file() else {}
     sealed = {k: v for k, v in dict(summary).items() if k != RECORD_CHECKSUM}
     sealed.setdefault("status", "complete")
-    files = {
-        rel: data for rel, data in collect_files(run_dir).items() if rel not in (SUMMARY, ERROR)
-    }
+    files = {rel: data for rel, data in collect_files(run_dir).items() if rel not in (SUMMARY, ERROR)}
     sealed["checksums"] = {rel: sha256_hex(data) for rel, data in sorted(files.items())}
     if CONFIG in files:
         sealed["config_sha256"] = config_sha256(json.loads(files[CONFIG]))

@@ -185,7 +185,9 @@ def test_loop_cli_encoder_estimator_and_bounds(capsys):
     assert main(argv) == 0
     assert json.loads(capsys.readouterr().out)["estimator"] == "diff"  # the default with --encoder
     assert main(["loop", "lqr", "--no-realtime", "--seconds", "1e12"]) == 2
-    assert "more than the" in capsys.readouterr().err
+    assert "--seconds: expected at most 86,400 (one day)" in capsys.readouterr().err
+    assert main(["loop", "lqr", "--no-realtime", "--rate", "10000", "--seconds", "2000"]) == 2
+    assert "more than the" in capsys.readouterr().err  # 2e7 steps: within a day, but too many
     assert main(["loop", "lqr", "--rate", "1e6", "--seconds", "1"]) == 2
     assert main(["loop", "lqr", "--spin", "50", "--seconds", "1"]) == 2
     assert main(["loop", "lqr", "--encoder", "1000", "--seconds", "1"]) == 2

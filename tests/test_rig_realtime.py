@@ -137,7 +137,9 @@ def test_a_controller_that_sleeps_30ms_balances_worse_on_the_wall_clock(tmp_path
     fast, _ = balance_rms(0.0, seconds=3.0, log=tmp_path / "fast.csv")
     slow, summary = balance_rms(0.03, seconds=3.0, log=tmp_path / "slow.csv")
     assert summary["jitter_p50_ms"] >= 30.0
-    assert slow > 2.0 * fast, (slow, fast)
+    # the wall clock of a shared machine stalls the fast controller too: a weaker margin than the
+    # shared-clock test above, which is exact
+    assert slow > 1.5 * fast, (slow, fast)
 
 
 def test_link_defaults_fit_the_period():

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import sys
 from typing import Any
@@ -19,7 +18,7 @@ from cartpole_lab.envs.options import EFFECT_FIELDS, PARAM_FIELDS
 from cartpole_lab.errors import ConfigError
 from cartpole_lab.interactive.scope import LiveScope
 from cartpole_lab.model.params import CartPoleParams
-from cartpole_lab.outputs import check_target, path_argument, staged_file
+from cartpole_lab.outputs import check_target, path_argument
 from cartpole_lab.policies import known_policies, load_policy
 from cartpole_lab.rig import SerialPlant, SimulatedPlant, check_training_rate, parse_excitation, run_loop
 from cartpole_lab.rig.estimation import ESTIMATORS, EncoderPlant, make_estimator
@@ -274,10 +273,6 @@ def run(args: argparse.Namespace) -> int:
             raise ConfigError(str(exc)) from None
     else:
         raise ConfigError(f"--plant {args.plant!r}: expected sim or serial:PORT")
-    # the log is written under a temporary name, moved into place when the loop ends (a fault or
-    # Ctrl-C keeps it; an error removes it)
-    logs = contextlib.ExitStack()
-    log_tmp = logs.enter_context(staged_file(args.log, keep_on=(KeyboardInterrupt,))) if args.log else None
     estimator: Any = None
     kind = args.estimator or ("diff" if args.encoder else "none")
     x_res = float(plant.rig.x_resolution) if hasattr(plant, "rig") else 0.0
@@ -312,7 +307,7 @@ def run(args: argparse.Namespace) -> int:
             plant,
             args.rate,
             args.seconds,
-            log=log_tmp,
+            log=args.log,  # a live log, written in place: a crash or a kill keeps its rows
             realtime=not args.no_realtime,
             excitation=excitation,
             forces=(-nominal.force_mag, nominal.force_mag),
@@ -324,16 +319,10 @@ def run(args: argparse.Namespace) -> int:
             spin=args.spin / 1e3,
             on_step=None if scope is None else scope.on_step,
         )
-    except BaseException:
-        logs.__exit__(*sys.exc_info())
-        raise
-    else:
-        logs.close()
     finally:
         plant.close()
         if scope is not None:
             scope.close()
-    result.log = args.log  # the log's name, not its temporary one
     summary = {"policy": args.policy, "plant": args.plant, **result.summary()}
     summary["estimator"] = kind
     summary["native"] = bool(args.native)

@@ -163,7 +163,11 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         default=[],
         help="an option of the shaping, e.g. scale=0.5 or form=log (repeatable; gamma defaults to --gamma)",
     )
-    p.add_argument("--out", help="model directory (models/METHOD-seedS); an existing one needs --force")
+    p.add_argument(
+        "--out",
+        help="model directory (runs/models/METHOD-seedS, git-ignored: never a shipped model); "
+        "an existing one needs --force",
+    )
     p.add_argument("--force", action="store_true", help="replace an existing model directory (--out)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print the training summary as JSON")
@@ -264,8 +268,9 @@ def _effects(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def _out_dir(args: argparse.Namespace) -> Path:
-    """The model directory (``--out``, else ``models/METHOD-seedS``); refused when it cannot be one."""
-    out = args.out if args.out is not None else f"models/{args.method}-seed{args.seed}"
+    """The model directory (``--out``, else ``runs/models/METHOD-seedS``: never a shipped model);
+    refused when it cannot be one."""
+    out = args.out if args.out is not None else f"runs/models/{args.method}-seed{args.seed}"
     return check_target(out, force=args.force, flag="--out", kind="dir")
 
 

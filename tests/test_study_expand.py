@@ -137,3 +137,14 @@ def test_a_condition_can_be_limited_to_some_methods() -> None:
     data["evaluation"]["conditions"] = [{**heavy, "methods": ["nope"]}]
     with pytest.raises(StudySpecError, match=r"evaluation.conditions\[0\].methods: unknown method 'nope'"):
         parse_study(data)
+
+
+def test_a_non_finite_option_is_a_study_file_error_not_an_internal_one(tmp_path) -> None:
+    from cartpole_lab.cli import main
+
+    study = tmp_path / "nan.toml"
+    study.write_text(
+        'name = "s"\n[[methods]]\nname = "a"\nkind = "controller"\npolicy = "lqr"\njunk = nan\n'
+        '[[variants]]\nname = "v"\n'
+    )
+    assert main(["study", "status", str(study), "--runs-dir", str(tmp_path / "runs")]) == 2

@@ -131,7 +131,7 @@ def expand(spec: StudySpec) -> list[Run]:
         raise StudyFileError(f"study {spec.name}: {n} runs, more than the {MAX_RUNS} a study may have")
     runs = []
     resolved = [(c.methods, {"name": c.name, **resolve_env(c)}) for c in spec.evaluation.conditions]
-    for method in spec.methods:
+    for method_index, method in enumerate(spec.methods):
         conditions = [c for names, c in resolved if names is None or method.name in names]
         for variant in spec.variants:
             if method.variants is not None and variant.name not in method.variants:
@@ -171,7 +171,14 @@ def expand(spec: StudySpec) -> list[Run]:
                     if spec.evaluation.every_steps:  # only when set: older run ids stay as they were
                         evaluation["every_steps"] = spec.evaluation.every_steps
                 config["evaluation"] = evaluation
-                config = json.loads(canonical_json(config))  # plain JSON types only
+                try:
+                    config = json.loads(canonical_json(config))  # plain JSON types only
+                except ValueError:  # a NaN or an infinity, say in an option no check has seen yet
+                    raise StudyFileError(
+                        f"methods[{method_index}] ({method.name!r}) on variant {variant.name!r}: "
+                        "a value is not a finite number (nan or inf); run `cartpole-lab study check` "
+                        "for the option at fault"
+                    ) from None
                 runs.append(
                     Run(
                         run_id=run_id_for(config),

@@ -75,3 +75,32 @@ def test_a_failed_huge_allocation_is_a_user_error(monkeypatch, capsys):
     assert main(["eval", "lqr", "--episodes", "1"]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("cartpole-lab: error: out of memory") and "internal error" not in err
+
+
+@pytest.mark.parametrize(
+    ("argv", "words"),
+    [
+        (["compare", "lqr", "--fps", "1e-320", "--duration", "0.2"], "--fps: expected 0.1 to 240"),
+        (["loop", "lqr", "--no-realtime", "--initial-state", "nan,0,0,0"], "expected finite numbers"),
+        (["loop", "lqr", "--no-realtime", "--initial-state", "100,0,0,0"], "starts beyond the track"),
+        (["loop", "lqr", "--no-realtime", "--excite", "prbs:1e308"], "a positive force up to 100 N"),
+    ],
+)
+def test_values_no_run_can_use_are_refused_before_it_starts(argv, words, capsys) -> None:
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and words in err, err
+
+
+def test_a_study_file_that_is_not_utf8_or_asks_for_no_end_is_a_study_file_error(tmp_path, capsys) -> None:
+    binary = tmp_path / "binary.toml"
+    binary.write_bytes(b'\xff\xfename = "x"\n')
+    assert main(["study", "check", str(binary)]) == 2
+    assert "not UTF-8 text (byte 0xff at offset 0)" in capsys.readouterr().err
+    endless = tmp_path / "endless.toml"
+    endless.write_text(
+        'name = "s"\nseeds = 1\n[training]\nepisodes = 10000000000000\n'
+        '[[methods]]\nname = "a"\nkind = "agent"\ntrainer = "ddqn"\n[[variants]]\nname = "v"\n'
+    )
+    assert main(["study", "check", str(endless)]) == 2
+    assert "training.episodes: expected a number <= 10000000" in capsys.readouterr().err

@@ -21,6 +21,21 @@ from cartpole_lab.outputs import check_target, path_argument, staged_file
 ENV_HELP = "environment: balance (default), swingup, balance-continuous, swingup-continuous"
 
 
+MIN_FPS, MAX_FPS = 0.1, 240.0
+"""Frame rates a recording may have, frames per second."""
+
+
+def _fps(text: str) -> float:
+    """``--fps``: a finite frame rate within :data:`MIN_FPS` and :data:`MAX_FPS`."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of frames per second, got {text!r}") from None
+    if not MIN_FPS <= value <= MAX_FPS:  # also refuses nan and inf
+        raise argparse.ArgumentTypeError(f"expected {MIN_FPS:g} to {MAX_FPS:g} frames per second, got {text}")
+    return value
+
+
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add the ``compare`` sub-command."""
 
@@ -63,7 +78,12 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         help="record headless to FILE (.gif, or .mp4 with imageio-ffmpeg); an existing file needs --force",
     )
     p.add_argument("--force", action="store_true", help="overwrite an existing --save file")
-    p.add_argument("--fps", type=float, default=25.0, help="frames per second of a recording (25)")
+    p.add_argument(
+        "--fps",
+        type=_fps,
+        default=25.0,
+        help=f"frames per second of a recording (25; {MIN_FPS:g} to {MAX_FPS:g})",
+    )
     p.add_argument(
         "--push-force", type=float, default=20.0, metavar="N", help="force of an arrow-key push, N (20)"
     )

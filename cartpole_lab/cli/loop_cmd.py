@@ -254,6 +254,15 @@ def run(args: argparse.Namespace) -> int:
         policy = load_policy(args.policy, params=nominal)
         check_training_rate(args.policy, args.rate, args.allow_rate_mismatch)
     initial = np.array(_floats("--initial-state", args.initial_state, 4)) if args.initial_state else None
+    if initial is not None:
+        limit = args.track_limit if args.track_limit is not None else 2.4
+        if not np.all(np.isfinite(initial)):
+            raise ConfigError(f"--initial-state {args.initial_state!r}: expected finite numbers")
+        if abs(initial[0]) > limit:
+            raise ConfigError(
+                f"--initial-state {args.initial_state!r}: x = {initial[0]:g} m starts beyond the track "
+                f"(|x| <= {limit:g} m, --track-limit)"
+            )
     excitation = parse_excitation(args.excite, args.rate, args.seconds, args.seed) if args.excite else None
     envelope = loop_envelope(
         args.limits, safety_from_args(args), nominal, policy, args.rate, args.track_limit

@@ -70,6 +70,10 @@ class Chirp:
         return self.amplitude * math.sin(2.0 * math.pi * phase)
 
 
+MAX_AMPLITUDE = 100.0
+"""Largest excitation amplitude, N (ten times the default force limit)."""
+
+
 def parse_excitation(text: str, rate_hz: float, seconds: float, seed: int = 0) -> Excitation:
     """An excitation from ``prbs:A[:HOLD]`` or ``chirp:A[:F0:F1]`` (``ValueError`` names a bad one)."""
     kind, _, rest = text.partition(":")
@@ -78,6 +82,12 @@ def parse_excitation(text: str, rate_hz: float, seconds: float, seed: int = 0) -
         values = [float(f) for f in fields]
     except ValueError:
         raise ConfigError(f"--excite {text!r}: expected numbers after the kind") from None
+    if values and not (math.isfinite(values[0]) and 0 < values[0] <= MAX_AMPLITUDE):
+        raise ConfigError(
+            f"--excite {text!r}: the amplitude must be a positive force up to {MAX_AMPLITUDE:g} N"
+        )
+    if any(not math.isfinite(v) for v in values[1:]):
+        raise ConfigError(f"--excite {text!r}: expected finite numbers")
     if kind == "prbs" and len(values) in (1, 2):
         hold = values[1] if len(values) == 2 else 1
         if hold != int(hold):

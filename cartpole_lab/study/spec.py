@@ -48,6 +48,12 @@ Name = Annotated[str, StringConstraints(pattern=SAFE_NAME.pattern, max_length=64
 component, never ``..`` or hidden), since they name directories."""
 PositiveInt = Annotated[int, Field(gt=0)]
 NonNegativeInt = Annotated[int, Field(ge=0)]
+MAX_EPISODES = 10_000_000
+"""Most training episodes a run may ask for (a step budget goes in ``max_env_steps``)."""
+MAX_ENV_STEPS = 1_000_000_000
+"""Most environment steps a run may ask for (about two days of one core at today's speed)."""
+Episodes = Annotated[int, Field(gt=0, le=MAX_EPISODES)]
+EnvSteps = Annotated[int, Field(gt=0, le=MAX_ENV_STEPS)]
 
 
 MAX_SEEDS = 10_000
@@ -138,17 +144,17 @@ class Variant(EnvSpec):
 class Training(_Strict):
     """Training budget of an agent run (controllers ignore it)."""
 
-    episodes: PositiveInt = 300
-    """Training episodes (the report's budget: 300)."""
-    max_env_steps: PositiveInt | None = None
+    episodes: Episodes = 300
+    """Training episodes (the report's budget: 300; at most :data:`MAX_EPISODES`)."""
+    max_env_steps: EnvSteps | None = None
     """Optional cap on environment steps (teacher steps included); the run stops at whichever comes first."""
 
 
 class TrainingOverride(_Strict):
     """Part of :class:`Training`: only the keys given replace the study's."""
 
-    episodes: PositiveInt | None = None
-    max_env_steps: PositiveInt | None = None
+    episodes: Episodes | None = None
+    max_env_steps: EnvSteps | None = None
 
 
 class Evaluation(_Strict):
@@ -571,7 +577,16 @@ def load_study(path: str | Path, quick: bool = False, *, allow_import: bool = Fa
         No such file.
     """
     path = Path(path)
-    text = path.read_text(encoding="utf-8")
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise StudySpecError(
+            str(path),
+            [
+                f"not UTF-8 text (byte {exc.object[exc.start]:#04x} at offset {exc.start}); "
+                "a study file is TOML in UTF-8"
+            ],
+        ) from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

@@ -440,9 +440,11 @@ def identify(
     names = list(fit)
     unknown = [n for n in names if n not in FITTABLE]
     if unknown:
-        raise ConfigError(f"fit: unknown parameter(s) {', '.join(unknown)}; fittable: {', '.join(FITTABLE)}")
+        raise ConfigError(
+            f"--fit: unknown parameter(s) {', '.join(unknown)}; fittable: {', '.join(FITTABLE)}"
+        )
     if not names or len(set(names)) != len(names):
-        raise ConfigError(f"fit: expected distinct parameter names, got {names!r}")
+        raise ConfigError(f"--fit: expected distinct parameter names, got {names!r}")
     if isinstance(segment, bool) or not isinstance(segment, int) or segment < 2:
         raise ConfigError(f"segment: expected an integer >= 2, got {segment!r}")
     if len(log) < 2 * segment:
@@ -464,7 +466,7 @@ def identify(
     if given_noise is not None and (
         given_noise.shape != (4,) or not np.all(np.isfinite(given_noise)) or np.any(given_noise <= 0)
     ):
-        raise ConfigError(f"noise_std: expected 4 positive numbers, got {noise_std!r}")
+        raise ConfigError(f"noise_std (--noise): expected 4 positive finite numbers, got {noise_std!r}")
     source = (
         "applied"
         if force_source == "applied" or (force_source == "auto" and log.applied_logged)

@@ -215,7 +215,14 @@ def test_workers_die_with_their_driver(tmp_path: Path, sig: signal.Signals) -> N
         os.kill(proc.pid, sig)  # the driver alone, not its process group
         _, err = proc.communicate(timeout=60)
         if sig is signal.SIGTERM:
-            assert proc.returncode == 143 and err.strip() == "cartpole-lab: terminated"
+            lines = err.strip().splitlines()
+            assert proc.returncode == 143 and lines[0] == "cartpole-lab: terminated", err
+            # known: multiprocessing's resource tracker may warn about the pool's semaphores after
+            # the driver's fast exit (cli._exit_now); nothing else may follow the one line
+            extra = [
+                line for line in lines[1:] if "resource_tracker" not in line and "warnings.warn" not in line
+            ]
+            assert extra == [], err
         deadline = time.monotonic() + 10
         while _session_pids(proc.pid) and time.monotonic() < deadline:
             time.sleep(0.1)

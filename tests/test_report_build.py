@@ -405,3 +405,21 @@ def test_code_version_is_dirty_only_for_code_changes(tmp_path):
     assert code_version(tmp_path) == clean
     (tmp_path / "cartpole_lab" / "code.py").write_text("x = 2\n")
     assert code_version(tmp_path) == clean + "+dirty"
+
+
+@pytest.mark.slow
+def test_a_build_that_fails_leaves_the_previous_report_as_it_was(built, tmp_path, monkeypatch):
+    root, _ = built
+    out = tmp_path / "out"
+    first = build_report(STUDY, root / "runs", out, figures=False)
+    before = {p.relative_to(out): p.read_bytes() for p in sorted(out.rglob("*")) if p.is_file()}
+
+    def fail(*args, **kwargs):
+        raise RuntimeError("the disk went away")
+
+    monkeypatch.setattr("cartpole_lab.report.build.write_digest", fail)  # the last file a build writes
+    with pytest.raises(RuntimeError, match="disk went away"):  # this build would add the figures
+        build_report(STUDY, root / "runs", out, figures=True)
+    after = {p.relative_to(out): p.read_bytes() for p in sorted(out.rglob("*")) if p.is_file()}
+    assert after == before and first.markdown.is_file()
+    assert [p.name for p in out.iterdir() if p.name.startswith(".")] == []  # no staging left behind

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-import shutil
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -21,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from cartpole_lab.errors import ConfigError
+from cartpole_lab.outputs import relocate, staged_dir
 from cartpole_lab.report import document, stats, tables
 from cartpole_lab.report.analysis import StudyAnalysis, analyse, declared_auc_budget
 from cartpole_lab.report.animation import animate_study
@@ -117,68 +117,71 @@ def build_report(
     records.ordered([m for m in methods if m] or None, [v for v in variants if v] or None)
 
     root = Path(out_dir) / QUICK_DIR if quick else Path(out_dir)
-    directory = _fresh_directory(root / name)
-    source = spec_path or name
-    analysis = analyse(records, statistic, auc_budget_steps=declared_auc_budget(spec, source, quick))
-    report_tables = _tables(analysis, spec, source, quick, seed)
-    shaping = primary_shaping(spec)
-    claims = evaluate_claims(analysis, seed, shaping)
-    questions = evaluate_questions(analysis, seed, shaping)
-    report_tables["claims"] = [claim.row() for claim in claims]
-    report_tables["questions"] = [question.row() for question in questions]
-    table_paths = {
-        key: write_csv(directory / "tables" / f"{key}.csv", rows)
-        for key, rows in report_tables.items()
-        if rows
-    }
-    draw = figures or html
-    drawn = all_figures(analysis, directory, ("png", "svg") if html else ("png",)) if draw else []
-    animation_files: list[Path] = []
-    animation_note = ""
-    if animation:
-        animation_files, animation_note = _animate(records, directory, video=html)
+    final = root / name
+    # built in a hidden sibling and put in place whole at the end: a failure or an interrupt in the
+    # middle leaves the previous report as it was, and nothing of an earlier build stays stale
+    with staged_dir(final, replace=True) as directory:
+        source = spec_path or name
+        analysis = analyse(records, statistic, auc_budget_steps=declared_auc_budget(spec, source, quick))
+        report_tables = _tables(analysis, spec, source, quick, seed)
+        shaping = primary_shaping(spec)
+        claims = evaluate_claims(analysis, seed, shaping)
+        questions = evaluate_questions(analysis, seed, shaping)
+        report_tables["claims"] = [claim.row() for claim in claims]
+        report_tables["questions"] = [question.row() for question in questions]
+        table_paths = {
+            key: write_csv(directory / "tables" / f"{key}.csv", rows)
+            for key, rows in report_tables.items()
+            if rows
+        }
+        draw = figures or html
+        drawn = all_figures(analysis, directory, ("png", "svg") if html else ("png",)) if draw else []
+        animation_files: list[Path] = []
+        animation_note = ""
+        if animation:
+            animation_files, animation_note = _animate(records, directory, video=html)
 
-    provenance = report_provenance(name, spec_path, records, quick, statistic)
-    context = ReportContext(
-        name=name,
-        spec=spec,
-        spec_text=spec_text,
-        records=records,
-        analysis=analysis,
-        tables=report_tables,
-        claims=claims,
-        questions=questions,
-        figures=drawn,
-        figures_drawn=draw,
-        animation_files=animation_files,
-        animation_note=animation_note,
-        provenance=provenance,
-        directory=directory,
-    )
-    blocks = report_blocks(context)
-    markdown = directory / "index.md"
-    markdown.write_text(document.to_markdown(blocks), encoding="utf-8")
-    page = None
-    if html:
-        page = directory / "index.html"
-        page.write_text(document.to_html(blocks, f"cartpole-lab report: {name}", directory), encoding="utf-8")
-    provenance["report_seconds"] = time.perf_counter() - started
-    write_digest(directory, _digest(name, spec, provenance, records, analysis, report_tables))
+        provenance = report_provenance(name, spec_path, records, quick, statistic)
+        context = ReportContext(
+            name=name,
+            spec=spec,
+            spec_text=spec_text,
+            records=records,
+            analysis=analysis,
+            tables=report_tables,
+            claims=claims,
+            questions=questions,
+            figures=drawn,
+            figures_drawn=draw,
+            animation_files=animation_files,
+            animation_note=animation_note,
+            provenance=provenance,
+            directory=directory,
+        )
+        blocks = report_blocks(context)
+        markdown = directory / "index.md"
+        markdown.write_text(document.to_markdown(blocks), encoding="utf-8")
+        page = None
+        if html:
+            page = directory / "index.html"
+            page.write_text(
+                document.to_html(blocks, f"cartpole-lab report: {name}", directory), encoding="utf-8"
+            )
+        provenance["report_seconds"] = time.perf_counter() - started
+        write_digest(directory, _digest(name, spec, provenance, records, analysis, report_tables))
     write_index(root)
     return BuiltReport(
-        name, directory, markdown, page, drawn, table_paths, claims, records, animation_files, questions
+        name,
+        final,
+        relocate(markdown, directory, final),
+        None if page is None else relocate(page, directory, final),
+        drawn,
+        {key: relocate(path, directory, final) for key, path in table_paths.items()},
+        claims,
+        records,
+        [relocate(path, directory, final) for path in animation_files],
+        questions,
     )
-
-
-def _fresh_directory(directory: Path) -> Path:
-    """``directory``, created, without what an earlier build wrote there (nothing stale is left)."""
-    directory.mkdir(parents=True, exist_ok=True)
-    for sub in ("figures", "tables", "animation"):
-        if (directory / sub).is_dir():
-            shutil.rmtree(directory / sub)
-    if (directory / "index.html").exists():
-        (directory / "index.html").unlink()
-    return directory
 
 
 def _tables(

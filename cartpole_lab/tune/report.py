@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from cartpole_lab.agents.config import DDQNConfig
+from cartpole_lab.outputs import staged_dir
 from cartpole_lab.report.figures import _save_png
 from cartpole_lab.tune.objectives import get_objective
 from cartpole_lab.tune.space import TuneSpace, choice_value
@@ -189,9 +190,19 @@ def _figures(out: Path, study: Any, complete: int) -> list[tuple[str, str]]:
 def write_report(
     space: TuneSpace, study: Any, out_dir: str | Path = REPORT_DIR, command: str | None = None
 ) -> Path:
-    """Write ``out_dir/<study-name>/`` (index.md, trials.csv, best.json, figures); returns the folder."""
-    out: Path = Path(out_dir) / study.study_name
-    out.mkdir(parents=True, exist_ok=True)
+    """Write ``out_dir/<study-name>/`` (index.md, trials.csv, best.json, figures); returns the folder.
+
+    The folder is built beside its place and put there whole at the end: a failure in the middle
+    leaves the previous report as it was.
+    """
+    final: Path = Path(out_dir) / str(study.study_name)
+    with staged_dir(final, replace=True) as out:
+        _write_into(out, space, study, command)
+    return final
+
+
+def _write_into(out: Path, space: TuneSpace, study: Any, command: str | None) -> None:
+    """The files of :func:`write_report`, into ``out``."""
     counts = _states(study)
     best = best_trials(study)
     _write_trials_csv(out / "trials.csv", space, study)
@@ -276,4 +287,3 @@ def write_report(
         for path, title in figures:
             lines += [f"![{title}]({path})", ""]
     (out / "index.md").write_text("\n".join(lines).rstrip("\n") + "\n", encoding="utf-8")
-    return out

@@ -250,3 +250,26 @@ def test_a_loaded_sb3_model_declares_its_training_env(tmp_path: Path) -> None:
         with pytest.raises(PolicyMismatchError, match="was trained on 2 actions") as info:
             evaluate(policy, env_id, episodes=1)
         assert str(path) in str(info.value) and words in str(info.value)
+
+
+@pytest.mark.slow
+def test_a_continuous_sb3_actor_is_refused_on_a_discrete_task(tmp_path: Path) -> None:
+    pytest.importorskip("stable_baselines3")
+    from cartpole_lab.agents import peers
+
+    result = peers.train_sb3(
+        "A2C",
+        seed=0,
+        env_id="cartpole_lab/BalanceContinuous-v0",
+        budget_steps=64,
+        eval_every_steps=64,
+        eval_episodes=1,
+    )
+    path = peers.save_sb3_model(result, tmp_path / "actor")
+    policy = load_policy(path)
+    assert policy.interface is not None and policy.interface.action == "continuous"
+    evaluate(policy, "cartpole_lab/BalanceContinuous-v0", episodes=1)  # its own task: fits
+    for env_id in ("CartPole-v1", "cartpole_lab/SwingUp-v0"):
+        with pytest.raises(PolicyMismatchError, match="was trained on") as info:
+            evaluate(policy, env_id, episodes=1)
+        assert str(path) in str(info.value) and "continuous" in str(info.value)

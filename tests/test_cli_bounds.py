@@ -84,6 +84,10 @@ def test_a_failed_huge_allocation_is_a_user_error(monkeypatch, capsys):
         (["loop", "lqr", "--no-realtime", "--initial-state", "nan,0,0,0"], "expected finite numbers"),
         (["loop", "lqr", "--no-realtime", "--initial-state", "100,0,0,0"], "starts beyond the track"),
         (["loop", "lqr", "--no-realtime", "--excite", "prbs:1e308"], "a positive force up to 100 N"),
+        (
+            ["eval", "lqr", "--env", "swingup-continuous", "--episodes", "1", "--sensor-noise", "1e300"],
+            "sensor_noise.x: expected a number <= 1000",
+        ),
     ],
 )
 def test_values_no_run_can_use_are_refused_before_it_starts(argv, words, capsys) -> None:

@@ -14,6 +14,7 @@ import atexit
 import contextlib
 import errno
 import importlib
+import json
 import math
 import os
 import signal
@@ -256,6 +257,21 @@ def _check_finite(args: argparse.Namespace) -> None:
                     finite_number(number, f"--{name.replace('_', '-')}")
                 except InvalidValueError as exc:
                     raise UsageError(f"cartpole-lab: {exc}") from None
+
+
+def key_values(pairs: list[str], flag: str) -> dict[str, Any]:
+    """``KEY=VALUE`` pairs of a repeatable ``flag``; values are JSON (numbers, true/false) or else
+    plain strings (``--teacher-option``, ``--shaping-option``, ``--safety-option``)."""
+    options: dict[str, Any] = {}
+    for pair in pairs:
+        key, sep, text = pair.partition("=")
+        if not sep or not key:
+            raise ConfigError(f"{flag}: expected KEY=VALUE, got {pair!r}")
+        try:
+            options[key] = json.loads(text)
+        except json.JSONDecodeError:
+            options[key] = text
+    return options
 
 
 def positive_int(text: str) -> int:

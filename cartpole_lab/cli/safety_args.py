@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import argparse
-import json
 from typing import Any
 
+from cartpole_lab.cli import key_values
 from cartpole_lab.errors import ConfigError
 from cartpole_lab.safety.base import start_corners
 from cartpole_lab.safety.envelope import Envelope, RigLimits, load_limits
@@ -38,16 +38,7 @@ def safety_from_args(args: argparse.Namespace) -> dict[str, Any] | None:
         if args.safety_option:
             raise ConfigError("--safety-option: give --safety mpsf|cbf|none too")
         return None
-    declared: dict[str, Any] = {"filter": args.safety}
-    for item in args.safety_option:
-        key, sep, raw = item.partition("=")
-        if not sep or not key:
-            raise ConfigError(f"--safety-option {item!r}: expected KEY=VALUE")
-        try:
-            declared[key] = json.loads(raw)
-        except json.JSONDecodeError:
-            declared[key] = raw
-    return declared
+    return {"filter": args.safety, **key_values(args.safety_option, "--safety-option")}
 
 
 def safety_line(summary: dict[str, Any]) -> str:

@@ -56,10 +56,10 @@ from cartpole_lab.agents.build import (
 from cartpole_lab.agents.config import HillClimbingConfig, flat_fields
 from cartpole_lab.agents.results import TrainingResult
 from cartpole_lab.agents.teachers import HC_TEACHER
-from cartpole_lab.cli import add_params_arguments, non_negative_int, positive_int
+from cartpole_lab.cli import add_params_arguments, key_values, non_negative_int, positive_int
 from cartpole_lab.cli.evaluate_cmd import add_effect_arguments, env_options_from_args
 from cartpole_lab.envs.registration import DEFAULT_ENV_ID, resolve_env_id
-from cartpole_lab.errors import ConfigError, TrainingDiverged
+from cartpole_lab.errors import TrainingDiverged
 from cartpole_lab.outputs import check_target, staged_dir
 from cartpole_lab.report.measures import task_of
 from cartpole_lab.shaping import known_shapings
@@ -245,20 +245,6 @@ class _Bar:
             self.progress.update(self.task, ev=f"{record.mean_return:.0f}")
 
 
-def _key_values(pairs: list[str], flag: str = "--shaping-option") -> dict[str, Any]:
-    """``KEY=VALUE`` pairs; values are JSON (numbers, true/false) or else plain strings."""
-    options: dict[str, Any] = {}
-    for pair in pairs:
-        key, sep, text = pair.partition("=")
-        if not sep or not key:
-            raise ConfigError(f"{flag}: expected KEY=VALUE, got {pair!r}")
-        try:
-            options[key] = json.loads(text)
-        except json.JSONDecodeError:
-            options[key] = text
-    return options
-
-
 def _effects(args: argparse.Namespace) -> dict[str, Any]:
     """The training env's effect and ``params`` keywords from the flags (``params`` as a dict)."""
     options = env_options_from_args(args)
@@ -298,11 +284,11 @@ def build(args: argparse.Namespace) -> AgentRun:
         preset=args.preset,
         options=options,
         teacher=HYBRIDS.get(args.method, args.prefill),
-        teacher_options=_key_values(args.teacher_option, "--teacher-option") or None,
+        teacher_options=key_values(args.teacher_option, "--teacher-option") or None,
         env_id=args.env,
         effects=_effects(args),
         shaping=args.shaping,
-        shaping_options=_key_values(args.shaping_option),
+        shaping_options=key_values(args.shaping_option, "--shaping-option"),
         prefill_default=DEFAULT_PREFILL_EPISODES,
         base=_protocol(args),
         spelling=CLI_FLAGS,

@@ -24,7 +24,15 @@ import math
 from collections.abc import Mapping, Sequence
 from typing import Annotated, Any, Literal, NamedTuple, get_args
 
-from pydantic import AfterValidator, BeforeValidator, ConfigDict, Field, field_validator, model_validator
+from pydantic import (
+    AfterValidator,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    Strict,
+    field_validator,
+    model_validator,
+)
 from pydantic.dataclasses import dataclass
 
 from cartpole_lab.model.params import CartPoleParams
@@ -70,13 +78,20 @@ def _fields_of(names: Sequence[str], what: str, broadcast: bool = False) -> Befo
     return BeforeValidator(named)
 
 
-class SensorNoise(NamedTuple):
-    """Standard deviations of the noise on each observed state component (a tuple of 4)."""
+MAX_SENSOR_NOISE = 1_000.0
+"""Largest standard deviation of a sensor-noise component (in its own unit: m, m/s, rad, rad/s);
+beyond it an observation says nothing of the state, and a controller's force overflows."""
+NoiseStd = Annotated[float, Strict(), Field(ge=0, le=MAX_SENSOR_NOISE, allow_inf_nan=False)]
 
-    x: NonNegativeNumber = 0.0
-    x_dot: NonNegativeNumber = 0.0
-    theta: NonNegativeNumber = 0.0
-    theta_dot: NonNegativeNumber = 0.0
+
+class SensorNoise(NamedTuple):
+    """Standard deviations of the noise on each observed state component (a tuple of 4), each at
+    most :data:`MAX_SENSOR_NOISE`."""
+
+    x: NoiseStd = 0.0
+    x_dot: NoiseStd = 0.0
+    theta: NoiseStd = 0.0
+    theta_dot: NoiseStd = 0.0
 
 
 class ParameterRange(NamedTuple):

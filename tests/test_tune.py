@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import time
 import tomllib
+import warnings
 
 import numpy as np
 import pytest
@@ -370,3 +371,16 @@ def test_an_invalid_sampled_combination_fails_its_trial_and_tuning_goes_on(tmp_p
     assert states.count(TrialState.COMPLETE) == 3
     failed = [t for t in study.trials if t.state == TrialState.FAIL]
     assert all(t.params["batch_size"] == 32 for t in failed)
+
+
+def test_save_preset_writes_a_family_as_one_table_not_deprecated_flat_names(tmp_path):
+    presets = tmp_path / "presets.toml"
+    config = {"lr": 0.001, "target_update": "episode", "target_update_interval": 271, "n_step": 5}
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a flat name in the written file would warn when read back
+        save_preset("t", config, description="d", source="s", path=presets)
+        table = read_preset_table("t", presets)
+        cfg = DDQNConfig.from_dict(table["config"])
+    assert table["config"]["target"] == {"update": "episode", "interval": 271}
+    assert "target_update" not in presets.read_text()
+    assert cfg.target.update == "episode" and cfg.target.interval == 271 and cfg.n_step == 5

@@ -17,6 +17,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from cartpole_lab.agents.flat_names import nest_names
 from cartpole_lab.errors import ConfigError, InputFileError
 
 PRESETS_PATH = Path(__file__).resolve().parents[1] / "agents" / "presets.toml"
@@ -41,6 +42,8 @@ def toml_value(value: Any) -> str:
         return json.dumps(value)  # a TOML basic string (JSON escapes are TOML escapes)
     if isinstance(value, list | tuple):
         return "[" + ", ".join(toml_value(v) for v in value) + "]"
+    if isinstance(value, Mapping):  # an inline table: a family such as target = { update = ... }
+        return "{ " + ", ".join(f"{k} = {toml_value(v)}" for k, v in value.items() if v is not None) + " }"
     raise TypeError(f"cannot write {type(value).__name__} {value!r} as a TOML value")
 
 
@@ -53,7 +56,8 @@ def preset_table(name: str, description: str, source: str, config: Mapping[str, 
         "",
         f"[{name}.config]",
     ]
-    lines += [f"{k} = {toml_value(v)}" for k, v in config.items() if v is not None]
+    nested = nest_names(config)  # a family's keys as one inline table, never the deprecated flat names
+    lines += [f"{k} = {toml_value(v)}" for k, v in nested.items() if v is not None]
     return "\n".join(lines) + "\n"
 
 

@@ -8,7 +8,7 @@
  * firmware/core into firmware/arduino/cartpole_rig/src/), open this folder in the Arduino IDE or run
  *   arduino-cli compile --fqbn arduino:avr:uno firmware/arduino/cartpole_rig
  *   arduino-cli upload -p /dev/ttyACM0 --fqbn arduino:avr:uno firmware/arduino/cartpole_rig
- * then: cartpole-lab loop lqr --plant serial:/dev/ttyACM0 --rate 50
+ * then: cartpole-lab loop lqr --plant serial:/dev/ttyACM0 --baud 250000 --rate 50 --timeout 0.006
  *
  * Wiring (Uno):
  *   cart encoder  A -> D2 (INT0), B -> D4      pole encoder A -> D3 (INT1), B -> D5
@@ -113,7 +113,7 @@ void setup() {
     pinMode(PIN_ESTOP, INPUT_PULLUP);
     attachInterrupt(digitalPinToInterrupt(PIN_CART_A), on_cart_edge, RISING);
     attachInterrupt(digitalPinToInterrupt(PIN_POLE_A), on_pole_edge, RISING);
-    Serial.begin(115200);
+    Serial.begin(250000); /* exact at 16 MHz (115200 is 2.1% off: see docs/hardware.md) */
     sense.t_sample = micros();
     sense.theta = 3.14159265f;
 
@@ -127,7 +127,7 @@ void setup() {
     hw.write = hw_write;
     cp_rig_config cfg;
     cfg.rate_hz = 50.0f;
-    cfg.max_rate_hz = 500.0f; /* 115200 baud: a 26-byte STATE takes 2.3 ms each way */
+    cfg.max_rate_hz = 500.0f; /* 250000 baud: a 12-byte COMMAND and a 28-byte STATE take 1.6 ms */
     cfg.watchdog_s = 0.0f;    /* five periods, at least 50 ms */
     cfg.force_limit_n = 10.0f;
     cfg.track_limit_m = 0.4f; /* where the limit switches sit on this rig */

@@ -14,7 +14,8 @@
 #   make all         -> host avr avr-sim arm sim
 #
 # Variables: BUILD (build), BAUD (250000; refused when the 16 MHz clock cannot make it within 2%),
-# PLANT_HZ (250: the in-firmware plant's step rate, a divisor of 1000), FLASH_BUDGET and
+# PLANT_HZ (250: the in-firmware plant's step rate, a divisor of 1000), WATCHDOG_S (0: five
+# periods of the rate, at least 50 ms; else fixed, seconds), FLASH_BUDGET and
 # RAM_BUDGET (the budgets `size` checks). Every build is warnings-as-errors.
 CC ?= cc
 CFLAGS ?= -std=c99 -pedantic -Wall -Wextra -Werror -O2
@@ -31,7 +32,8 @@ MCU = atmega328p
 F_CPU = 16000000
 BAUD ?= 250000
 PLANT_HZ ?= 250
-AVR_CFLAGS = -mmcu=$(MCU) -DF_CPU=$(F_CPU)UL -DBAUD=$(BAUD)UL $(STRICT) -Os \
+WATCHDOG_S ?= 0
+AVR_CFLAGS = -mmcu=$(MCU) -DF_CPU=$(F_CPU)UL -DBAUD=$(BAUD)UL -DCP_WATCHDOG_S=$(WATCHDOG_S) $(STRICT) -Os \
 	-ffunction-sections -fdata-sections
 AVR_LDFLAGS = -mmcu=$(MCU) -Wl,--gc-sections
 UNO_FLASH = 32768
@@ -46,12 +48,14 @@ RAM_BUDGET ?= 768
 BAUD_ERROR = $(shell awk -v f=$(F_CPU) -v b='$(BAUD)' 'BEGIN { \
 	if (b !~ /^[0-9]+$$/ || b + 0 <= 0) { print "BAUD=" b ": expected a positive whole number of baud"; exit } \
 	best = -1; \
-	for (m = 8; m <= 16; m += 8) { u = int(f / (m * b) + 0.5) - 1; if (u < 0) u = 0; if (u > 4095) continue; \
+	for (m = 16; m >= 8; m -= 8) { u = int(f / (m * b) + 0.5) - 1; if (u < 0) u = 0; if (u > 4095) continue; \
 		a = f / (m * (u + 1)); e = (a - b) / b; if (e < 0) e = -e; \
 		if (best < 0 || e < best) { best = e; ba = a; bu = u; bm = m } } \
 	if (best < 0 || best > 0.02) printf "BAUD=%s: the ATmega328P at 16 MHz makes %.0f baud (UBRR %d, %s), %.2f%% off; the limit is 2%% (take 250000, 500000, 1000000, 76800, 57600 or 38400)", \
 		b, ba, bu, bm == 8 ? "U2X" : "normal speed", 100 * best }')
 check_baud = $(if $(strip $(BAUD_ERROR)),$(error firmware: $(BAUD_ERROR)))
+check_watchdog = $(if $(shell echo '$(WATCHDOG_S)' | grep -Ex '[0-9]+(\.[0-9]*)?'),,$(error \
+	firmware: WATCHDOG_S=$(WATCHDOG_S): expected a non-negative number of seconds (0: five periods)))
 check_plant_hz = $(if $(filter 1 2 4 5 8 10 20 25 40 50 100 125 200 250 500 1000,$(PLANT_HZ)),,$(error \
 	firmware: PLANT_HZ=$(PLANT_HZ): expected a divisor of the 1000 Hz tick (e.g. 250, 500, 1000)))
 
@@ -90,18 +94,19 @@ avr: $(BUILD)/avr/rig_uno.elf $(BUILD)/avr/rig_uno.hex
 avr-sim: $(BUILD)/avr/rig_uno_sim.elf
 
 # the ELFs depend on the settings they were built with (a new BAUD or PLANT_HZ rebuilds them)
-$(BUILD)/avr/settings-$(BAUD)-$(PLANT_HZ):
+$(BUILD)/avr/settings-$(BAUD)-$(PLANT_HZ)-$(WATCHDOG_S):
 	$(check_baud)
 	$(check_plant_hz)
+	$(check_watchdog)
 	mkdir -p $(BUILD)/avr
 	rm -f $(BUILD)/avr/settings-*
 	touch $@
 
-$(BUILD)/avr/rig_uno.elf: $(CORE) avr/rig_avr.c $(HEADERS) $(BUILD)/avr/settings-$(BAUD)-$(PLANT_HZ)
+$(BUILD)/avr/rig_uno.elf: $(CORE) avr/rig_avr.c $(HEADERS) $(BUILD)/avr/settings-$(BAUD)-$(PLANT_HZ)-$(WATCHDOG_S)
 	$(check_baud)
 	$(AVR_CC) $(AVR_CFLAGS) -Icore $(CORE) avr/rig_avr.c $(AVR_LDFLAGS) -o $@ -lm
 
-$(BUILD)/avr/rig_uno_sim.elf: $(CORE) avr/rig_avr.c $(HEADERS) $(BUILD)/avr/settings-$(BAUD)-$(PLANT_HZ)
+$(BUILD)/avr/rig_uno_sim.elf: $(CORE) avr/rig_avr.c $(HEADERS) $(BUILD)/avr/settings-$(BAUD)-$(PLANT_HZ)-$(WATCHDOG_S)
 	$(check_baud)
 	$(check_plant_hz)
 	$(AVR_CC) $(AVR_CFLAGS) -DCP_PLANT_MODEL -DCP_PLANT_HZ=$(PLANT_HZ)UL -Icore $(CORE) avr/rig_avr.c \

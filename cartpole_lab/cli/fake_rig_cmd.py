@@ -78,6 +78,20 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         "SIGUSR1/SIGUSR2 press and release the e-stop; takes --rate, --watchdog and the physical "
         "--param names only",
     )
+    p.add_argument(
+        "--simavr",
+        action="store_true",
+        help="run the reference firmware's ATmega328P build in simavr (an Arduino Uno at 16 MHz with "
+        "the cart-pole model in its firmware, its UART on the pty at --baud; built once with avr-gcc "
+        "and cached; docs/hardware.md): SIGUSR1/SIGUSR2 press and release the e-stop; takes --baud only",
+    )
+    p.add_argument(
+        "--baud",
+        type=int,
+        default=None,
+        metavar="B",
+        help="--simavr: the firmware's line speed (250000; refused when 16 MHz cannot make it within 2%%)",
+    )
     p.set_defaults(func=run)
 
 
@@ -90,6 +104,10 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--rate: expected a positive number, got {args.rate!r}")
     if args.watchdog is not None and not (math.isfinite(args.watchdog) and args.watchdog >= 0):
         raise ConfigError(f"--watchdog: expected a non-negative number of seconds, got {args.watchdog!r}")
+    if args.simavr:
+        return _run_simavr(args)
+    if args.baud is not None:
+        raise ConfigError("--baud sets the simulated Uno's line speed: it needs --simavr")
     if args.firmware:
         return _run_firmware(args)
     params, effects, rig_options = sim_plant_options(args.param, CartPoleParams(dt=1.0 / args.rate))
@@ -145,4 +163,26 @@ def _run_firmware(args: argparse.Namespace) -> int:
     binary = cached_host_rig()
     sys.stdout.flush()
     os.execv(binary, argv)
+    return 0  # pragma: no cover - execv does not return
+
+
+def _run_simavr(args: argparse.Namespace) -> int:
+    """Build the ATmega328P firmware with its in-firmware plant and the simavr runner; run them in place."""
+    import os
+
+    from cartpole_lab.rig.avr import DEFAULT_BAUD, cached_simavr_build
+
+    if args.firmware or args.param or args.watchdog is not None or args.rate != 50.0:
+        raise ConfigError(
+            "--simavr: the simulated Uno runs the firmware's own settings (50 Hz, a 100 ms watchdog, "
+            "CartPole-v1's parameters); drop --firmware, --param, --watchdog, --rate"
+        )
+    if args.drop_bytes or args.corrupt or args.garbage or args.silent_after is not None or args.no_realtime:
+        raise ConfigError(
+            "--simavr: the simulated Uno has no fault injection and runs in real time "
+            "(drop --drop-bytes, --corrupt, --garbage, --silent-after, --no-realtime)"
+        )
+    runner, elf = cached_simavr_build(DEFAULT_BAUD if args.baud is None else args.baud)
+    sys.stdout.flush()
+    os.execv(runner, [str(runner), str(elf)])
     return 0  # pragma: no cover - execv does not return

@@ -109,6 +109,12 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         help="serial: wait per answer, s (default: a tenth of the period, 1 to 20 ms)",
     )
     p.add_argument(
+        "--baud",
+        type=positive_int,
+        default=250000,
+        help="serial: line speed (250000, the reference firmware's; ignored by pseudo-terminals)",
+    )
+    p.add_argument(
         "--retries",
         type=non_negative_int,
         help="serial: resends before a fault (default: as many as fit in the period; 9 at 50 Hz)",
@@ -276,7 +282,11 @@ def run(args: argparse.Namespace) -> int:
             raise ConfigError("--param sets the simulated plant; a serial rig has its own parameters")
         try:
             plant = SerialPlant(
-                args.plant[len("serial:") :], timeout=args.timeout, retries=args.retries, rate_hz=args.rate
+                args.plant[len("serial:") :],
+                baudrate=args.baud,
+                timeout=args.timeout,
+                retries=args.retries,
+                rate_hz=args.rate,
             )
         except PlantError as exc:
             raise ConfigError(str(exc)) from None

@@ -42,6 +42,9 @@
 #ifndef BAUD
 #define BAUD 250000UL
 #endif
+#ifndef CP_WATCHDOG_S
+#define CP_WATCHDOG_S 0 /* seconds; 0: five periods of the rate, at least 50 ms */
+#endif
 #ifndef CP_RATE_HZ
 #define CP_RATE_HZ 50.0f
 #endif
@@ -363,7 +366,7 @@ int main(void) {
     hw.write = hw_write;
     cfg.rate_hz = CP_RATE_HZ;
     cfg.max_rate_hz = 500.0f; /* a 28-byte STATE and a 12-byte COMMAND take 1.6 ms at 250000 baud */
-    cfg.watchdog_s = 0.0f;    /* five periods, at least 50 ms */
+    cfg.watchdog_s = (float)(CP_WATCHDOG_S);
     cfg.force_limit_n = 10.0f;
     cfg.track_limit_m = CP_TRACK_LIMIT_M;
     sei();

@@ -1,0 +1,66 @@
+"""`cartpole-lab loop lqr --plant serial:<pty>` balances the simulated Uno's cart-pole for 30 s at 50 Hz:
+the ATmega328P firmware in simavr, its plant in the firmware, the real frame protocol at 250000 baud.
+
+About 32 s of wall time (simavr is paced to the wall clock); marked slow."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from cartpole_lab.cli import main
+from cartpole_lab.rig.avr import SimulatedUno, build_firmware, missing_tools
+
+
+@pytest.fixture(scope="module")
+def uno_build(tmp_path_factory):
+    if missing_tools("avr-sim") or missing_tools("sim"):
+        pytest.skip(
+            "the simavr runner needs avr-gcc and simavr's headers "
+            "(apt-get install gcc-avr avr-libc simavr libsimavr-dev libsimavrparts1 libelf-dev pkg-config)"
+        )
+    build = build_firmware(["avr-sim", "sim"], tmp_path_factory.mktemp("uno-loop"), watchdog_s=0.5)
+    return build / "cp_simavr", build / "avr" / "rig_uno_sim.elf"
+
+
+@pytest.mark.slow
+def test_lqr_balances_the_simulated_uno_for_30_s_at_50_hz(uno_build, tmp_path, capsys):
+    runner, elf = uno_build
+    log = tmp_path / "loop.csv"
+    with SimulatedUno(runner=runner, elf=elf) as uno:
+        code = main(
+            [
+                "loop",
+                "lqr",
+                "--plant",
+                f"serial:{uno.path}",
+                "--baud",
+                "250000",
+                "--rate",
+                "50",
+                "--seconds",
+                "30",
+                # a 250000-baud round trip through simavr's pty takes 2-4 ms: more than the default
+                # wait of a tenth of the period (docs/hardware.md)
+                "--timeout",
+                "0.006",
+                # the machine, not the rig, decides how late the host wakes: count misses, do not stop
+                "--max-overruns",
+                "1500",
+                "--log",
+                str(log),
+                "--json",
+            ]
+        )
+        summary = uno.close()
+    out = json.loads(capsys.readouterr().out)
+    assert code == 0 and out["fault"] is None, out["fault"]
+    assert out["steps"] == 1500 and out["return"] == 1500
+    assert out["link"]["lost_steps"] == 0 and out["link"]["crc_errors"] == 0
+    x, _, theta, _ = out["final_obs"]
+    assert abs(theta) < 0.02 and abs(x) < 0.2
+    # the firmware's clock and the wall clock agree: simavr was paced, not free-running
+    assert summary["simulated_s"] == pytest.approx(summary["wall_s"], rel=0.02)
+    rows = log.read_text().splitlines()
+    assert len(rows) == 1 + 1500

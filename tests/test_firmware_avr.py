@@ -39,8 +39,9 @@ needs_arm = pytest.mark.skipif(
     reason="the Cortex-M4 build needs arm-none-eabi-gcc "
     "(apt-get install gcc-arm-none-eabi libnewlib-arm-none-eabi)",
 )
-needs_simavr = pytest.mark.skipif(
-    bool(missing_tools("avr-sim") or missing_tools("sim")),
+
+needs_simavr_or_board = pytest.mark.skipif(
+    bool(missing_tools("avr-sim") or missing_tools("sim")) and not os.environ.get("CARTPOLE_LAB_UNO_PORT"),
     reason="the simavr runner needs avr-gcc and simavr's headers "
     "(apt-get install gcc-avr avr-libc simavr libsimavr-dev libsimavrparts1 libelf-dev pkg-config)",
 )
@@ -184,12 +185,27 @@ def test_arm_build_is_thumb_hard_float(cross_build):
 # ---- the firmware in simavr ----------------------------------------------------------------------------
 
 
-class Link:
-    """The test's end of the simulated Uno's pty: send a frame, wait for the answer to a seq."""
+REAL_PORT = os.environ.get("CARTPOLE_LAB_UNO_PORT")
+"""A real Uno running `make -C firmware flash` on this USB serial port: the protocol tests run against it
+(those that need the simulator skip); unset, they run against simavr."""
+REAL_BAUD = int(os.environ.get("CARTPOLE_LAB_UNO_BAUD", str(DEFAULT_BAUD)))
 
-    def __init__(self, path: str) -> None:
-        self.fd = os.open(path, os.O_RDWR | os.O_NOCTTY)
-        tty.setraw(self.fd)
+
+class Link:
+    """The test's end of the Uno's serial line: send a frame, wait for the answer to a seq."""
+
+    def __init__(self, path: str, baud: int | None = None) -> None:
+        self.serial = None
+        if baud is None:  # the simulated Uno's pty
+            self.fd = os.open(path, os.O_RDWR | os.O_NOCTTY)
+            tty.setraw(self.fd)
+        else:  # a real board: pyserial sets the line speed (250000 is not a POSIX constant)
+            import serial
+
+            self.serial = serial.Serial(path, baud, timeout=0)
+            self.fd = self.serial.fileno()
+            time.sleep(2.5)  # opening the port resets an Uno: its bootloader waits before the firmware
+            self.serial.reset_input_buffer()
         self.decoder = FrameDecoder()
         self.pending: list = []
 
@@ -249,7 +265,10 @@ class Link:
         return decode_status(frame.values)
 
     def close(self) -> None:
-        os.close(self.fd)
+        if self.serial is not None:
+            self.serial.close()
+        else:
+            os.close(self.fd)
 
 
 def momentum(status: dict) -> float:
@@ -269,18 +288,32 @@ def uno_build(tmp_path_factory):
 
 
 @pytest.fixture
-def uno(uno_build):
-    runner, elf = uno_build
+def uno(request):
+    """``(simulator, link)``: the simulated Uno, or ``(None, link)`` on CARTPOLE_LAB_UNO_PORT."""
+    if REAL_PORT:
+        link = Link(REAL_PORT, REAL_BAUD)
+        link.request(STOP, seq=60000)  # whatever a test before left running
+        yield None, link
+        link.request(STOP, seq=60001)
+        link.close()
+        return
+    runner, elf = request.getfixturevalue("uno_build")
     with SimulatedUno(runner=runner, elf=elf) as sim:
         link = Link(sim.path)
         yield sim, link
         link.close()
 
 
+def needs_simulator(sim) -> None:
+    if sim is None:
+        pytest.skip("needs the simulated Uno (its plant or its e-stop pin), not a real board")
+
+
 @pytest.mark.slow
-@needs_simavr
+@needs_simavr_or_board
 def test_simulated_uno_handshake_and_real_time(uno):
     sim, link = uno
+    needs_simulator(sim)
     info = decode_info(link.request(HELLO, (2.0, 50.0), seq=1).values)
     assert info["version"] == 2 and info["rate_hz"] == 50 and info["watchdog_s"] == pytest.approx(0.5)
     assert info["track_limit_m"] == pytest.approx(2.4) and info["max_rate_hz"] == 500
@@ -301,71 +334,79 @@ def test_simulated_uno_handshake_and_real_time(uno):
 
 
 @pytest.mark.slow
-@needs_simavr
+@needs_simavr_or_board
 def test_watchdog_zeroes_the_force_when_the_host_goes_quiet(uno):
-    _, link = uno
+    sim, link = uno
+    watchdog = decode_info(link.request(HELLO, (2.0, 50.0), seq=100).values)["watchdog_s"]
     link.request(RESET, (0.0, 0.0, 0.0, 0.0), seq=1)
     for seq in range(2, 8):
         answer = link.request(COMMAND, (5.0,), seq=seq)
         assert answer.type == STATE
         time.sleep(0.02)
-    assert link.status(seq=50)["force_N"] == 5.0
-    tripped = decode_status(link.first(STATUS).values)  # silence: after the 0.5 s watchdog, a STATUS
+    before = link.status(seq=50)
+    assert before["force_N"] == 5.0
+    tripped = decode_status(link.first(STATUS).values)  # silence: after the watchdog, a STATUS
     assert tripped["mode"] == "fault" and "watchdog" in tripped["faults"] and tripped["force_N"] == 0.0
-    assert tripped["watchdog_trips"] == 1
-    assert 0.45 < tripped["t"] - tripped["t_last_command"] < 0.7
-    # no force since: the cart and pole's horizontal momentum stays put (a frictionless plant;
-    # 5 N for the same 0.3 s would add 1.5 kg m/s)
-    p1 = momentum(link.status(seq=51))
-    link.sim_sleep(0.3)
-    p2 = momentum(link.status(seq=52))
-    assert abs(p2 - p1) < 0.15, (p1, p2)
+    assert tripped["watchdog_trips"] == before["watchdog_trips"] + 1  # counted since power-up
+    assert watchdog - 0.01 < tripped["t"] - tripped["t_last_command"] < watchdog + 0.2
+    if sim is not None:
+        # no force since: the cart and pole's horizontal momentum stays put (a frictionless plant;
+        # 5 N for the same 0.3 s would add 1.5 kg m/s)
+        p1 = momentum(link.status(seq=51))
+        link.sim_sleep(0.3)
+        p2 = momentum(link.status(seq=52))
+        assert abs(p2 - p1) < 0.15, (p1, p2)
     refused = link.request(COMMAND, (5.0,), seq=53)
     assert refused.type == STATUS and decode_status(refused.values)["force_N"] == 0.0
     assert link.request(RESET, (), seq=54).type == STATE  # a RESET clears it
 
 
 @pytest.mark.slow
-@needs_simavr
+@needs_simavr_or_board
 def test_stop_latches_until_reset(uno):
     _, link = uno
     link.request(RESET, (0.0, 0.0, 0.0, 0.0), seq=1)
     assert link.request(COMMAND, (3.0,), seq=2).type == STATE
+    applied = link.status(seq=20)["commands"]  # counted since power-up
+    trips = link.status(seq=21)["watchdog_trips"]
     assert link.request(STOP, (), seq=3).type == STATE
     for seq in (4, 5, 6):
         refused = link.request(COMMAND, (3.0,), seq=seq)
         assert refused.type == STATUS
         status = decode_status(refused.values)
-        assert status["mode"] == "stopped" and status["force_N"] == 0.0 and status["commands"] == 1
+        assert status["mode"] == "stopped" and status["force_N"] == 0.0 and status["commands"] == applied
     link.sim_sleep(0.8)  # longer than the watchdog: a stopped rig stays stopped, not faulted
     status = link.status()
-    assert status["mode"] == "stopped" and status["watchdog_trips"] == 0
+    assert status["mode"] == "stopped" and status["watchdog_trips"] == trips
     assert link.request(RESET, (), seq=7).type == STATE
     accepted = link.request(COMMAND, (2.0,), seq=8)
     assert accepted.type == STATE and link.status(seq=9)["force_N"] == 2.0
 
 
 @pytest.mark.slow
-@needs_simavr
+@needs_simavr_or_board
 def test_a_corrupted_frame_is_counted_and_never_acted_on(uno):
     _, link = uno
     link.request(RESET, (0.0, 0.0, 0.0, 0.0), seq=1)
     assert link.request(COMMAND, (1.0,), seq=2).type == STATE
+    before = link.status(seq=20)
     frame = bytearray(encode(COMMAND, 3, (10.0,)))
     frame[8] ^= 0x10  # a bit of the force flipped in transit: the CRC no longer matches
     link.send(bytes(frame))
     assert link.frames(0.1) == []  # no answer
     status = link.status(seq=4)
-    assert status["crc_errors"] == 1 and status["force_N"] == 1.0 and status["commands"] == 1
+    assert status["crc_errors"] == before["crc_errors"] + 1
+    assert status["force_N"] == 1.0 and status["commands"] == before["commands"]
     assert status["mode"] == "run"
     assert link.request(COMMAND, (-1.0,), seq=5).type == STATE  # the next good frame is taken
     assert link.status(seq=6)["force_N"] == -1.0
 
 
 @pytest.mark.slow
-@needs_simavr
+@needs_simavr_or_board
 def test_estop_pin_faults_and_refuses_reset_while_pressed(uno):
     sim, link = uno
+    needs_simulator(sim)
     link.request(RESET, (0.0, 0.0, 0.0, 0.0), seq=1)
     assert link.request(COMMAND, (4.0,), seq=2).type == STATE
     sim.press_estop()

@@ -289,7 +289,7 @@ class SimulatedUno:
         if runner is None or elf is None:
             runner, elf = cached_simavr_build(baud, watchdog_s=watchdog_s, cache_dir=cache_dir)
         self._log: IO[str] = tempfile.TemporaryFile(mode="w+")
-        cmd = [str(runner), *([] if pace else ["--no-pace"]), str(elf)]
+        cmd = [str(runner), "--exit-with-parent", *([] if pace else ["--no-pace"]), str(elf)]
         self._proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=self._log, text=True)
         assert self._proc.stdout is not None
         self.path = self._proc.stdout.readline().strip()

@@ -2,12 +2,14 @@
  * cp_simavr: run an AVR firmware (an ELF) cycle by cycle in simavr with its USART0 on a
  * pseudo-terminal (simavr's uart_pty part), simulated time paced to the wall clock.
  *
- *   cp_simavr [--mcu NAME] [--freq HZ] [--seconds S] [--no-pace] FIRMWARE.elf
+ *   cp_simavr [--mcu NAME] [--freq HZ] [--seconds S] [--no-pace] [--exit-with-parent] FIRMWARE.elf
  *
  *   --mcu NAME   the chip (atmega328p, the Uno's)
  *   --freq HZ    its clock (16000000, the Uno's crystal)
  *   --seconds S  stop after S simulated seconds (default: run until SIGINT/SIGTERM)
  *   --no-pace    run as fast as the host can (simulated time runs ahead of the wall clock)
+ *   --exit-with-parent  stop when the process that started it dies (Linux: a test killed half-way
+ *                leaves no simulator running)
  *
  * Prints the pty's device path on the first line of stdout (everything simavr prints goes to
  * stderr), then runs until SIGINT/SIGTERM, the --seconds limit or the firmware's end; a summary
@@ -34,6 +36,9 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#ifdef __linux__
+#include <sys/prctl.h>
+#endif
 #include <termios.h>
 #include <time.h>
 #include <unistd.h>
@@ -110,7 +115,7 @@ static void set_estop(avr_t *avr, avr_irq_t *pin, int pressed) {
 
 static int usage(const char *why) {
     fprintf(stderr, "cp_simavr: %s (usage: cp_simavr [--mcu NAME] [--freq HZ] [--seconds S] [--no-pace] "
-                    "FIRMWARE.elf)\n",
+                    "[--exit-with-parent] FIRMWARE.elf)\n",
             why);
     return 2;
 }
@@ -141,6 +146,11 @@ int main(int argc, char **argv) {
         char *end = NULL;
         if (strcmp(argv[i], "--no-pace") == 0) {
             pc.pace = 0;
+        } else if (strcmp(argv[i], "--exit-with-parent") == 0) {
+#ifdef __linux__
+            prctl(PR_SET_PDEATHSIG, SIGTERM);
+            if (getppid() == 1) return 0; /* the parent is already gone */
+#endif
         } else if (strcmp(argv[i], "--mcu") == 0 && i + 1 < argc) {
             mcu = argv[++i];
         } else if (strcmp(argv[i], "--freq") == 0 && i + 1 < argc) {

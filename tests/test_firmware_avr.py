@@ -271,6 +271,11 @@ class Link:
             os.close(self.fd)
 
 
+HANGING = (-2.0, 0.0, math.pi, 0.0)
+"""A start 2 m left of the centre with the pole hanging at rest: pushed at 1 N, the cart takes seconds of
+simulated time to reach the +2.4 m limit switch, however long a loaded machine stalls the test."""
+
+
 def momentum(status: dict) -> float:
     """Horizontal momentum of cart and pole, kg m/s (CartPole-v1's masses and half-length)."""
     cart, pole, half = 1.0, 0.1, 0.5
@@ -338,25 +343,25 @@ def test_simulated_uno_handshake_and_real_time(uno):
 def test_watchdog_zeroes_the_force_when_the_host_goes_quiet(uno):
     sim, link = uno
     watchdog = decode_info(link.request(HELLO, (2.0, 50.0), seq=100).values)["watchdog_s"]
-    link.request(RESET, (0.0, 0.0, 0.0, 0.0), seq=1)
+    link.request(RESET, HANGING, seq=1)
     for seq in range(2, 8):
-        answer = link.request(COMMAND, (5.0,), seq=seq)
+        answer = link.request(COMMAND, (1.0,), seq=seq)
         assert answer.type == STATE
         time.sleep(0.02)
     before = link.status(seq=50)
-    assert before["force_N"] == 5.0
+    assert before["force_N"] == 1.0
     tripped = decode_status(link.first(STATUS).values)  # silence: after the watchdog, a STATUS
     assert tripped["mode"] == "fault" and "watchdog" in tripped["faults"] and tripped["force_N"] == 0.0
     assert tripped["watchdog_trips"] == before["watchdog_trips"] + 1  # counted since power-up
     assert watchdog - 0.01 < tripped["t"] - tripped["t_last_command"] < watchdog + 0.2
     if sim is not None:
         # no force since: the cart and pole's horizontal momentum stays put (a frictionless plant;
-        # 5 N for the same 0.3 s would add 1.5 kg m/s)
+        # the 1 N for the same 0.5 s would have added 0.5 kg m/s)
         p1 = momentum(link.status(seq=51))
-        link.sim_sleep(0.3)
+        link.sim_sleep(0.5)
         p2 = momentum(link.status(seq=52))
-        assert abs(p2 - p1) < 0.15, (p1, p2)
-    refused = link.request(COMMAND, (5.0,), seq=53)
+        assert p1 > 0.1 and abs(p2 - p1) < 0.1, (p1, p2)
+    refused = link.request(COMMAND, (1.0,), seq=53)
     assert refused.type == STATUS and decode_status(refused.values)["force_N"] == 0.0
     assert link.request(RESET, (), seq=54).type == STATE  # a RESET clears it
 
@@ -365,13 +370,13 @@ def test_watchdog_zeroes_the_force_when_the_host_goes_quiet(uno):
 @needs_simavr_or_board
 def test_stop_latches_until_reset(uno):
     _, link = uno
-    link.request(RESET, (0.0, 0.0, 0.0, 0.0), seq=1)
-    assert link.request(COMMAND, (3.0,), seq=2).type == STATE
+    link.request(RESET, HANGING, seq=1)
+    assert link.request(COMMAND, (1.0,), seq=2).type == STATE
     applied = link.status(seq=20)["commands"]  # counted since power-up
     trips = link.status(seq=21)["watchdog_trips"]
     assert link.request(STOP, (), seq=3).type == STATE
     for seq in (4, 5, 6):
-        refused = link.request(COMMAND, (3.0,), seq=seq)
+        refused = link.request(COMMAND, (1.0,), seq=seq)
         assert refused.type == STATUS
         status = decode_status(refused.values)
         assert status["mode"] == "stopped" and status["force_N"] == 0.0 and status["commands"] == applied
@@ -387,7 +392,7 @@ def test_stop_latches_until_reset(uno):
 @needs_simavr_or_board
 def test_a_corrupted_frame_is_counted_and_never_acted_on(uno):
     _, link = uno
-    link.request(RESET, (0.0, 0.0, 0.0, 0.0), seq=1)
+    link.request(RESET, HANGING, seq=1)
     assert link.request(COMMAND, (1.0,), seq=2).type == STATE
     before = link.status(seq=20)
     frame = bytearray(encode(COMMAND, 3, (10.0,)))
@@ -407,8 +412,8 @@ def test_a_corrupted_frame_is_counted_and_never_acted_on(uno):
 def test_estop_pin_faults_and_refuses_reset_while_pressed(uno):
     sim, link = uno
     needs_simulator(sim)
-    link.request(RESET, (0.0, 0.0, 0.0, 0.0), seq=1)
-    assert link.request(COMMAND, (4.0,), seq=2).type == STATE
+    link.request(RESET, HANGING, seq=1)
+    assert link.request(COMMAND, (1.0,), seq=2).type == STATE
     sim.press_estop()
     assert "e-stop" in decode_status(link.first(STATUS).values)["faults"]
     refused = link.request(RESET, (), seq=3)

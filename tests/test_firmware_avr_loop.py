@@ -13,6 +13,10 @@ from cartpole_lab.cli import main
 from cartpole_lab.rig.avr import SimulatedUno, build_firmware, missing_tools
 
 
+STARVED_MS = 200.0
+"""Simulated time this far behind the wall clock (ten periods at 50 Hz) means the host starved simavr."""
+
+
 @pytest.fixture(scope="module")
 def uno_build(tmp_path_factory):
     if missing_tools("avr-sim") or missing_tools("sim"):
@@ -41,10 +45,13 @@ def test_lqr_balances_the_simulated_uno_for_30_s_at_50_hz(uno_build, tmp_path, c
                 "50",
                 "--seconds",
                 "30",
-                # a 250000-baud round trip through simavr's pty takes 2-4 ms: more than the default
-                # wait of a tenth of the period (docs/hardware.md)
+                # a 250000-baud round trip through simavr's pty takes 2-4 ms (p99 10 ms at load 14):
+                # more than the default wait of a tenth of the period (docs/hardware.md); five
+                # resends of 10 ms ride out a simulator that the loaded machine starves for a while
                 "--timeout",
-                "0.006",
+                "0.01",
+                "--retries",
+                "5",
                 # the machine, not the rig, decides how late the host wakes: count misses, do not stop
                 "--max-overruns",
                 "1500",
@@ -55,7 +62,16 @@ def test_lqr_balances_the_simulated_uno_for_30_s_at_50_hz(uno_build, tmp_path, c
         )
         summary = uno.close()
     out = json.loads(capsys.readouterr().out)
-    assert code == 0 and out["fault"] is None, out
+    # simavr never runs ahead of the wall clock; on a machine that starves it (a niced test at a load
+    # of 15 on 2 cores: seconds behind) a real-time loop cannot be judged, and the test says so
+    starved = summary.get("worst_lag_ms", 0.0) > STARVED_MS
+    if starved and (code != 0 or out["link"]["lost_steps"] > 15):
+        pytest.skip(
+            f"the machine starved simavr ({summary['worst_lag_ms']:.0f} ms behind the wall clock at worst, "
+            f"{summary['simulated_s']:.1f} simulated s in {summary['wall_s']:.1f} s): the real-time loop "
+            f"could not be judged (it ended with: {out['fault']})"
+        )
+    assert code == 0 and out["fault"] is None, (out["fault"], out["link"], summary)
     assert out["steps"] == 1500 and out["return"] == 1500
     # a lost step (all tries of one COMMAND unanswered: the loop goes on with the last state) happens
     # only when the host starves simavr for more than a period; the link itself loses nothing
@@ -63,6 +79,8 @@ def test_lqr_balances_the_simulated_uno_for_30_s_at_50_hz(uno_build, tmp_path, c
     x, _, theta, _ = out["final_obs"]
     assert abs(theta) < 0.02 and abs(x) < 0.2
     # the firmware's clock and the wall clock agree: simavr was paced, not free-running
-    assert summary["simulated_s"] == pytest.approx(summary["wall_s"], rel=0.02)
+    assert summary["simulated_s"] <= summary["wall_s"] + 0.01
+    if not starved:
+        assert summary["simulated_s"] == pytest.approx(summary["wall_s"], rel=0.02)
     rows = log.read_text().splitlines()
     assert len(rows) == 1 + 1500

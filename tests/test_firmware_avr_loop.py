@@ -12,7 +12,6 @@ import pytest
 from cartpole_lab.cli import main
 from cartpole_lab.rig.avr import SimulatedUno, build_firmware, missing_tools
 
-
 STARVED_MS = 200.0
 """Simulated time this far behind the wall clock (ten periods at 50 Hz) means the host starved simavr."""
 

@@ -230,8 +230,14 @@ def _state_fields(kind: str, adapter: dict[str, Any] | None) -> list[str]:
     return fields
 
 
-def c_sources(desc: dict[str, Any]) -> dict[str, str]:
-    """``{file name: text}`` of the header and the source for description ``desc``."""
+def c_sources(
+    desc: dict[str, Any], *, law_source: str | None = None, notes: tuple[str, ...] = ()
+) -> dict[str, str]:
+    """``{file name: text}`` of the header and the source for description ``desc``.
+
+    ``law_source`` replaces the C of the law (``law_action`` / ``law_force``, e.g. an integer
+    network of :mod:`cartpole_lab.export.quantize`); ``notes`` are added to the header's comment.
+    """
     law, adapter = desc["law"], desc["adapter"]
     kind = law["type"]
     discrete = desc["output"] == "action"
@@ -271,6 +277,7 @@ def c_sources(desc: dict[str, Any]) -> dict[str, str]:
         "The controller's state is the caller's cartpole_policy_state (reentrant: one per controller); "
         "call cartpole_policy_reset(&st) before the first call and at the start of every episode."
     )
+    ident += notes
     ident.append("Computes in IEEE single precision (float); link with -lm. Weights are const.")
     guard = "CARTPOLE_POLICY_H"
     fields = "\n".join(f"    {f}" for f in _state_fields(kind, adapter))
@@ -318,7 +325,9 @@ def c_sources(desc: dict[str, Any]) -> dict[str, str]:
         "static int cp_finite_obs(const float obs[4]) {\n"
         "    return isfinite(obs[0]) && isfinite(obs[1]) && isfinite(obs[2]) && isfinite(obs[3]);\n}\n",
     ]
-    if kind == "lqr":
+    if law_source is not None:
+        body.append(law_source)
+    elif kind == "lqr":
         body.append(_lqr_source(law, "law_"))
     elif kind == "pid":
         body.append(_pid_source(law))

@@ -8,7 +8,8 @@ from typing import Any
 
 from cartpole_lab.cli import add_params_arguments, params_from_args, parse_forces
 from cartpole_lab.errors import ConfigError
-from cartpole_lab.export import export_policy
+from cartpole_lab.export import BOARDS, export_policy
+from cartpole_lab.onboard import calibration_for
 from cartpole_lab.outputs import check_target, path_argument, relocate, staged_dir
 from cartpole_lab.policies import known_policies
 from cartpole_lab.rig.estimation import make_estimator, write_estimator_c
@@ -57,6 +58,24 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         metavar="COUNTS_PER_M,COUNTS_PER_RAD",
         help="--estimator kalman: the encoders' resolution (1000,572.9578: 1 mm, 0.1 deg)",
     )
+    p.add_argument(
+        "--target",
+        choices=("host", "avr"),
+        default="host",
+        help="c: avr puts the weights in flash (PROGMEM) and refuses a policy too large for --board "
+        "(docs/onboard.md)",
+    )
+    p.add_argument(
+        "--board",
+        choices=tuple(BOARDS),
+        default=None,
+        help="--target avr: the board whose flash and RAM budget the policy must fit (default uno)",
+    )
+    p.add_argument(
+        "--quantize",
+        choices=("int8", "q15"),
+        help="c, DDQN models: integer weights and arithmetic, int8 (per-layer scales) or q15 fixed point",
+    )
     add_params_arguments(p)
     p.set_defaults(func=run)
 
@@ -76,6 +95,16 @@ def run(args: argparse.Namespace) -> int:
             f"{args.policy}: a saved model acts on the discrete task; --action, --forces and "
             "--param apply to named controllers only"
         )
+    if args.format != "c" and (args.target != "host" or args.quantize):
+        raise ConfigError(f"--target avr, --quantize: C only (--format c), not --format {args.format}")
+    if args.board and args.target != "avr":
+        raise ConfigError("--board: applies to --target avr")
+    if args.quantize:
+        kwargs["calibration"] = calibration_for(args.policy)
+    if args.target == "avr":
+        kwargs.update(target="avr", board=args.board or "uno")
+    if args.quantize:
+        kwargs["quantize"] = args.quantize
     if args.estimator and args.format != "c":
         raise ConfigError("--estimator: the estimator is exported as C (--format c)")
     estimator = None

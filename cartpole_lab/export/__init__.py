@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from cartpole_lab._version import __version__
+from cartpole_lab.export.avr import BOARDS, TARGETS, PolicyTooLargeError, check_fits, export_sources
 from cartpole_lab.export.c_code import HEADER_NAME, SOURCE_NAME, c_sources
 from cartpole_lab.export.compiled import CompiledPolicy, compile_c, find_compiler, load_compiled
 from cartpole_lab.export.describe import ExportError, describe_policy, description_hash, training_dt
@@ -26,19 +27,24 @@ FORMATS = ("c", "onnx", "json")
 JSON_NAME = "cartpole_policy.json"
 
 __all__ = [
+    "BOARDS",
     "FORMATS",
     "HEADER_NAME",
     "JSON_NAME",
     "ONNX_NAME",
     "SOURCE_NAME",
+    "TARGETS",
     "CompiledPolicy",
     "ExportError",
     "OnnxPolicy",
+    "PolicyTooLargeError",
     "c_sources",
+    "check_fits",
     "compile_c",
     "describe_policy",
     "description_hash",
     "export_onnx",
+    "export_sources",
     "export_policy",
     "find_compiler",
     "load_compiled",
@@ -73,6 +79,10 @@ def export_policy(
     out: str | Path,
     *,
     source: dict[str, Any] | None = None,
+    target: str = "host",
+    board: str = "uno",
+    quantize: str | None = None,
+    calibration: Any = None,
     **load_kwargs: Any,
 ) -> list[Path]:
     """Export ``policy`` in format ``fmt`` into directory ``out`` (created); returns the files written.
@@ -87,14 +97,25 @@ def export_policy(
         (networks only); ``json``: ``cartpole_policy.json`` (the description).
     source : dict, optional
         Identity of the policy (default: from the name or path via :func:`policy_source`).
+    target : {"host", "avr"}
+        ``c``: ``avr`` puts the weights in flash (``PROGMEM``) and checks the policy fits
+        ``board`` (:data:`BOARDS`; :func:`check_fits`).
+    quantize : {"int8", "q15"}, optional
+        ``c``, networks: integer weights and arithmetic (:mod:`cartpole_lab.export.quantize`),
+        their ranges set by the observations ``calibration`` (``(N, inputs)``; see
+        :func:`cartpole_lab.onboard.calibration_inputs`).
 
     Raises
     ------
     ExportError
         The policy has no explicit law, or the format does not apply to it.
+    PolicyTooLargeError
+        ``target="avr"``: the policy does not fit the board's flash or RAM budget.
     """
     if fmt not in FORMATS:
         raise ExportError(f"format: expected one of {', '.join(FORMATS)}, got {fmt!r}")
+    if fmt != "c" and (target != "host" or quantize is not None):
+        raise ExportError(f"--target avr and --quantize: C only (--format c), not {fmt}")
     if isinstance(policy, (str, Path)):
         source = source or policy_source(policy)
         policy = load_policy(policy, **load_kwargs)
@@ -107,8 +128,11 @@ def export_policy(
         path = directory / JSON_NAME
         path.write_text(json.dumps(desc, indent=2) + "\n")
         return [path]
+    sources, qlaw = export_sources(desc, target=target, quantize=quantize, calibration=calibration)
+    if target == "avr":
+        check_fits(desc, board, qlaw)
     written = []
-    for name, text in c_sources(desc).items():
+    for name, text in sources.items():
         (directory / name).write_text(text)
         written.append(directory / name)
     return written

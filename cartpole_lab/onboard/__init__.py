@@ -14,6 +14,7 @@ Python model (:mod:`cartpole_lab.onboard.rollout`). See ``docs/onboard.md``.
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -23,6 +24,8 @@ import numpy as np
 from cartpole_lab.agents.greedy import QNetworkPolicy
 from cartpole_lab.export import describe_policy, policy_source
 from cartpole_lab.export.avr import BOARDS, export_sources
+from cartpole_lab.export.describe import ExportError
+from cartpole_lab.envs.history import HistoryPolicy
 from cartpole_lab.export.quantize import QuantizedPolicy
 from cartpole_lab.onboard.board import (
     BAUD,
@@ -56,11 +59,13 @@ __all__ = [
     "avr_toolchain",
     "build_harness",
     "build_onboard",
+    "calibration_for",
     "calibration_inputs",
     "decode_stream",
     "episodes_header",
     "evaluate_onboard",
     "initial_states",
+    "load_for_board",
     "plant_for",
     "python_policy",
     "rollout",
@@ -88,6 +93,38 @@ def calibration_inputs(actor: Any, plant: Plant, episodes: int = 20, seed: int =
     if hasattr(actor, "reset"):
         actor.reset(episodes)
     return rollout(actor.act_batch, initial_states(episodes, seed), plant).observations
+
+
+def load_for_board(policy: str | Path, **load_kwargs: Any) -> tuple[Any, dict[str, Any], Plant]:
+    """``(loaded policy, description, plant)`` of a policy name or saved-model path (a named
+    controller acts on the discrete balance task)."""
+    source = policy_source(policy)
+    if str(policy) in known_policies():
+        load_kwargs.setdefault("action", "discrete")
+    loaded = load_policy(policy, **load_kwargs)
+    meta_path = Path(policy) / "metadata.json"
+    plant = plant_for(json.loads(meta_path.read_text()) if meta_path.is_file() else None)
+    if isinstance(loaded, HistoryPolicy):  # the board builds the history itself (onboard_main.c)
+        if loaded.past or loaded.k != plant.history:
+            raise ExportError(
+                f"{policy}: on board: an action history only (history_actions), not past observations"
+            )
+        loaded = loaded.policy
+    return loaded, describe_policy(loaded, source), plant
+
+
+def calibration_for(policy: str | Path, **load_kwargs: Any) -> np.ndarray:
+    """:func:`calibration_inputs` of a network's own float policy on its own plant.
+
+    Raises
+    ------
+    ExportError
+        The policy is not a network (only a network's weights can be quantised).
+    """
+    loaded, desc, plant = load_for_board(policy, **load_kwargs)
+    if desc["law"]["type"] != "mlp":
+        raise ExportError(f"--quantize: networks only (a DDQN model), not {policy} ({desc['law']['type']})")
+    return calibration_inputs(python_policy(loaded, desc), plant)
 
 
 @dataclass(frozen=True)
@@ -132,9 +169,11 @@ def evaluate_onboard(
     board: str = "uno",
     harness: str | Path | None = None,
     max_seconds: float = 3600.0,
+    **load_kwargs: Any,
 ) -> OnboardResult:
     """Export ``policy`` (a name or saved model) for the AVR, run it on the simulated board and on
-    the Python model from the same ``episodes`` start states (``seed``); the comparison.
+    the Python model from the same ``episodes`` start states (``seed``); the comparison. ``load_kwargs`` go to
+    :func:`cartpole_lab.load_policy` (``checkpoint="best"``).
 
     Raises
     ------
@@ -143,10 +182,7 @@ def evaluate_onboard(
     PolicyTooLargeError
         The firmware does not fit ``board``.
     """
-    source = policy_source(policy)
-    loaded = load_policy(policy, action="discrete") if str(policy) in known_policies() else load_policy(policy)
-    desc = describe_policy(loaded, source)
-    plant = plant_for(source)
+    loaded, desc, plant = load_for_board(policy, **load_kwargs)
     calibration = None
     if quantize is not None:
         calibration = calibration_inputs(python_policy(loaded, desc), plant)

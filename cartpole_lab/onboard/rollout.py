@@ -52,11 +52,11 @@ class Plant:
         return 4 + self.history
 
 
-def plant_for(source: dict[str, Any] | None) -> Plant:
+def plant_for(metadata: dict[str, Any] | None) -> Plant:
     """The plant of a saved model's metadata (``env_kwargs``: ``actuator_latency``,
     ``history_actions``); the plain balance task for a named controller. Sensor noise and
     pushes are left out: the comparison is of the policies, on the noise-free model."""
-    kwargs = (source or {}).get("env_kwargs") or {}
+    kwargs = (metadata or {}).get("env_kwargs") or {}
     effects = kwargs.get("effects") if isinstance(kwargs.get("effects"), dict) else {}
     latency = int(kwargs.get("actuator_latency", effects.get("actuator_latency", 0)) or 0)
     history = int(kwargs.get("history_actions", effects.get("history_actions", 0)) or 0)

@@ -170,10 +170,21 @@ def build_onboard(
     ]
     for cmd in cmds:
         proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
+        over = re.search(r"will not fit in region `(text|data)'", proc.stderr)
+        if over:  # the link overflows the chip: name the limit and the policy's own size
+            p_flash, p_data, p_bss = _sizes(size_tool, policy_obj)
+            memory, size, limit = (
+                ("flash", p_flash + p_data, b.program_flash) if over.group(1) == "text" else ("RAM", p_data + p_bss, b.ram)
+            )
+            raise PolicyTooLargeError(
+                f"the on-board firmware does not fit the {b.name}'s {limit:,} B of {memory} "
+                f"(the policy alone takes {size:,} B of it)"
+            )
         if proc.returncode != 0:
             raise FirmwareError(f"{' '.join(cmd)} failed:\n{proc.stderr}")
     text, data, bss = _sizes(size_tool, out / "onboard.elf")
     p_text, p_data, _ = _sizes(size_tool, policy_obj)
+    # a link that fits the chip's whole flash may still overrun the bootloader's part
     result = Build(elf=out / "onboard.elf", text=text, data=data, bss=bss, policy_flash=p_text + p_data)
     if result.flash > b.program_flash:
         raise PolicyTooLargeError(

@@ -44,7 +44,7 @@ def test_onboard_lqr_balances_and_fits_the_period(harness, tmp_path):
     assert 200 < result.median_cycles <= result.max_cycles < PERIOD_CYCLES / 10
     assert result.meets_period
     assert 0 < result.policy_flash < result.flash < BOARDS["uno"].program_flash
-    assert result.ram < 512
+    assert result.ram < 512 and 20 < result.stack < 512  # static data; the stack's high-water mark
 
 
 @pytest.mark.slow
@@ -83,9 +83,10 @@ def test_actuator_latency_and_history_on_board(harness, tmp_path):
 def test_decode_rejects_a_corrupted_or_cut_stream():
     good = bytes([0xA5, 0, 1, 0, 1]) + np.zeros(4, dtype="<f4").tobytes()
     good += bytes([sum(good[1:]) & 0xFF])
-    end = bytes([0x5A, 0, 1, 0, 1, 0x55, 0xAA])
-    (episode,) = decode_stream(good + end)
-    assert episode.length == 1 and episode.actions[0] == 1
+    end = bytes([0x5A, 0, 1, 0, 1, 0x55, 0xAA, 0x2C, 0x01])
+    stream = decode_stream(good + end)
+    (episode,) = stream.episodes
+    assert episode.length == 1 and episode.actions[0] == 1 and stream.stack == 300
     bad = bytearray(good)
     bad[6] ^= 0x40
     with pytest.raises(FirmwareError, match="bad step frame"):

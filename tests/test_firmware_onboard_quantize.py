@@ -168,7 +168,7 @@ def test_cli_refuses_a_policy_too_large_for_the_board(tmp_path, capsys):
     assert main(argv) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1
-    assert "needs 70,340 B of flash" in err and "uno" in err and "24,064 B" in err
+    assert "needs 70,440 B of flash" in err and "uno" in err and "19,968 B" in err
     assert not (tmp_path / "out").exists() or not any((tmp_path / "out").iterdir())
     assert main([*argv[:-2], "--board", "mega2560", "--out", str(tmp_path / "mega")]) == 0
 

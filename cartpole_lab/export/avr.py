@@ -52,13 +52,15 @@ BOARDS: dict[str, Board] = {
 """The boards ``--board`` knows (Optiboot's 512 B bootloader on the Uno and Nano, the
 Mega's 8 KB STK500v2 one)."""
 
-FIRMWARE_FLASH_RESERVE = 8_192
-"""Flash the firmware around a policy takes, bytes: the on-board loop with the float model, the
-soft-float and math library and the UART (measured 6.3 KB with an empty law, docs/onboard.md)."""
+FIRMWARE_FLASH_RESERVE = 12_288
+"""Flash kept for the firmware around a policy, bytes: the rig firmware's budget
+(``docs/hardware.md``: the frame protocol, the modes, the UART, the soft-float and math library;
+7.1 KB measured, 8.3 KB with the plant in the firmware). The on-board loop of ``firmware/onboard``
+takes less (3.8 KB)."""
 
-FIRMWARE_RAM_RESERVE = 512
-"""RAM the firmware around a policy takes, bytes: its globals, the model's state and the call
-stack below the policy (measured about 0.2 KB, doubled)."""
+FIRMWARE_RAM_RESERVE = 768
+"""Static RAM kept for the firmware around a policy, bytes (the rig firmware's budget; 477 B
+measured); the rest (1.25 KB on an Uno) holds the policy's state, buffers and the stack."""
 
 
 class PolicyTooLargeError(ExportError):
@@ -136,9 +138,13 @@ class Footprint:
         return self.tables + self.code
 
 
-_CODE_BYTES = {"lqr": 400, "pid": 900, "energy-lqr": 1_800, "linear": 300, "mlp": 700}
-"""Code of each law, bytes (avr-gcc -Os, measured on the exports, rounded up; the soft-float
-routines are counted in :data:`FIRMWARE_FLASH_RESERVE`)."""
+_CODE_BYTES = {"lqr": 640, "pid": 900, "energy-lqr": 1_800, "linear": 400, "mlp": 800}
+"""Code of each law with its entry points, bytes (avr-gcc 5.4 -Os: measured 592 for lqr, 874 for
+pid, 772 for a float MLP, rounded up; the soft-float routines are counted in
+:data:`FIRMWARE_FLASH_RESERVE`)."""
+_QUANTIZED_CODE_BYTES = 1_600
+"""Code of an integer MLP (the unrolled input scaling, the loops, the requantisation): measured
+1,498 (int8) and 1,328 (q15) bytes for 4-64-64-2, rounded up."""
 
 
 def policy_footprint(desc: dict[str, Any], quantized: dict[str, Any] | None = None) -> Footprint:
@@ -150,9 +156,8 @@ def policy_footprint(desc: dict[str, Any], quantized: dict[str, Any] | None = No
     law = desc["law"]
     kind = law["type"]
     tables = 0
-    for key in ("K", "P", "W"):
-        if key in law and kind != "mlp":
-            tables += 4 * _count(law[key])
+    if kind in ("lqr", "linear"):  # the tables the C writer emits
+        tables += 4 * _count(law["K" if kind == "lqr" else "W"])
     if kind == "energy-lqr":
         tables += 4 * (_count(law["lqr"]["K"]) + _count(law["lqr"]["P"]))
     ram = 16 + 4 * 4  # the caller's state and the observation
@@ -167,7 +172,7 @@ def policy_footprint(desc: dict[str, Any], quantized: dict[str, Any] | None = No
             ram += 2 * width * max(sizes) + 4 * max(sizes)
     if desc["adapter"] is not None:
         tables += 4 * len(desc["adapter"]["forces"])
-    code = _CODE_BYTES[kind] + (600 if quantized is not None else 0)
+    code = _QUANTIZED_CODE_BYTES if quantized is not None else _CODE_BYTES[kind]
     return Footprint(tables=tables, code=code, ram=ram)
 
 
@@ -197,13 +202,13 @@ def check_fits(desc: dict[str, Any], board_name: str, quantized: dict[str, Any] 
     if need.flash > flash_budget:
         raise PolicyTooLargeError(
             f"{desc['name']}: needs {need.flash:,} B of flash, more than the {b.name}'s {flash_budget:,} B "
-            f"for a policy ({b.program_flash:,} B of program flash less {FIRMWARE_FLASH_RESERVE:,} B of "
-            "firmware); try a smaller network or --quantize int8"
+            f"for a policy ({b.program_flash:,} B of program flash less {FIRMWARE_FLASH_RESERVE:,} B kept for "
+            "the rig firmware); try smaller hidden layers or --quantize int8"
         )
     if need.ram > ram_budget:
         raise PolicyTooLargeError(
             f"{desc['name']}: needs {need.ram:,} B of RAM, more than the {b.name}'s {ram_budget:,} B for a "
-            f"policy ({b.ram:,} B less {FIRMWARE_RAM_RESERVE:,} B of firmware)"
+            f"policy ({b.ram:,} B less {FIRMWARE_RAM_RESERVE:,} B kept for the rig firmware)"
         )
     return need
 

@@ -32,6 +32,7 @@ from cartpole_lab.onboard.board import (
     Build,
     Episode,
     OnboardRun,
+    Stream,
     avr_toolchain,
     build_harness,
     build_onboard,
@@ -56,6 +57,7 @@ __all__ = [
     "OnboardRun",
     "Plant",
     "Rollout",
+    "Stream",
     "avr_toolchain",
     "build_harness",
     "build_onboard",
@@ -129,7 +131,8 @@ def calibration_for(policy: str | Path, **load_kwargs: Any) -> np.ndarray:
 
 @dataclass(frozen=True)
 class OnboardResult:
-    """One policy on board and in Python: returns per episode, cycles per call, memory."""
+    """One policy on board and in Python: returns per episode, cycles per call, memory (``flash``
+    and static ``ram`` of the firmware, its peak ``stack``, the policy object's flash), bytes."""
 
     name: str
     variant: str
@@ -140,6 +143,7 @@ class OnboardResult:
     max_cycles: int
     flash: int
     ram: int
+    stack: int
     policy_flash: int
     f_cpu: int
 
@@ -206,6 +210,7 @@ def evaluate_onboard(
         max_cycles=run.max_cycles,
         flash=build.flash,
         ram=build.ram,
+        stack=run.stack,
         policy_flash=build.policy_flash,
         f_cpu=BOARDS[board].f_cpu,
     )

@@ -236,8 +236,16 @@ class Episode:
         return len(self.actions)
 
 
-def decode_stream(data: bytes) -> list[Episode]:
-    """The episodes of the firmware's UART stream (``firmware/onboard/onboard_main.c``).
+@dataclass(frozen=True)
+class Stream:
+    """The decoded UART stream: the episodes and the stack's high-water mark, bytes."""
+
+    episodes: list[Episode]
+    stack: int
+
+
+def decode_stream(data: bytes) -> Stream:
+    """The episodes and the stack use of the firmware's UART stream (``firmware/onboard/onboard_main.c``).
 
     Raises
     ------
@@ -271,8 +279,8 @@ def decode_stream(data: bytes) -> list[Episode]:
             episodes.append(Episode(np.asarray(actions, dtype=np.int64), np.asarray(states, dtype=np.float64)))
             actions, states = [], []
             i += EPISODE_FRAME
-        elif data[i : i + 2] == b"\x55\xaa":
-            return episodes
+        elif data[i : i + 2] == b"\x55\xaa" and len(data) >= i + 4:
+            return Stream(episodes, int.from_bytes(data[i + 2 : i + 4], "little"))
         else:
             raise FirmwareError(f"on-board stream: an unexpected byte 0x{tag:02x} at {i}")
     raise FirmwareError("on-board stream: it ends without the end marker (the run was cut short)")
@@ -281,12 +289,13 @@ def decode_stream(data: bytes) -> list[Episode]:
 @dataclass(frozen=True)
 class OnboardRun:
     """What the simulated board did: its episodes, the cycles of each policy call (the markers'
-    own cost taken off) and the simulated time."""
+    own cost taken off), the simulated cycles in all and the stack's high-water mark, bytes."""
 
     episodes: list[Episode]
     cycles: np.ndarray
     total_cycles: int
     f_cpu: int
+    stack: int
 
     @property
     def lengths(self) -> np.ndarray:
@@ -325,6 +334,7 @@ def run_onboard(elf: str | Path, harness: str | Path, work_dir: str | Path, max_
     counts = np.loadtxt(cycles, dtype=np.int64, ndmin=1)
     overhead, calls = int(counts[0]), counts[1:] - int(counts[0])
     del overhead
+    stream = decode_stream(uart.read_bytes())
     return OnboardRun(
-        episodes=decode_stream(uart.read_bytes()), cycles=calls, total_cycles=total, f_cpu=16_000_000
+        episodes=stream.episodes, cycles=calls, total_cycles=total, f_cpu=16_000_000, stack=stream.stack
     )

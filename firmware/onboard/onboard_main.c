@@ -10,7 +10,8 @@
  * Stream (USART0, 8N1, ONBOARD_BAUD): per step a 22-byte frame
  *   0xA5, episode u8, step u16, action i8, x, x_dot, theta, theta_dot (float32 LE), sum u8
  * (step counts from 1; sum: the low byte of the sum of the 20 bytes after 0xA5), per episode
- * 0x5A, episode u8, steps u16, sum u8, and at the end 0x55 0xAA.
+ * 0x5A, episode u8, steps u16, sum u8, and at the end 0x55 0xAA, then the stack's high-water
+ * mark u16 (bytes: free RAM is painted at start, the unpainted part counted at the end).
  *
  * Timing: GPIOR0 = 1 before and 2 after each policy call (one OUT instruction each); the simavr
  * harness (onboard_sim.c) reads the cycle counter at both. 3/4 first: the empty-pair overhead.
@@ -68,6 +69,20 @@ static int outside(const float s[4]) {
            s[2] > ONBOARD_THETA_LIMIT;
 }
 
+#define PAINT 0xC5
+extern uint8_t _end; /* the linker's end of static data: the heap (unused) and stack above it */
+
+static void paint_stack(void) {
+    uint8_t *p = &_end;
+    while (p < (uint8_t *)SP - 16) *p++ = PAINT;
+}
+
+static uint16_t stack_used(void) {
+    const uint8_t *p = &_end;
+    while (p <= (const uint8_t *)RAMEND && *p == PAINT) ++p;
+    return (uint16_t)(RAMEND + 1 - (uint16_t)p);
+}
+
 static cp_model_params params;
 static cartpole_policy_state policy_state;
 
@@ -115,6 +130,7 @@ static uint16_t run_episode(uint8_t episode) {
 int main(void) {
     uint8_t episode;
     cli();
+    paint_stack();
     uart_init();
     cp_model_default_params(&params);
     GPIOR0 = 3; /* the markers' own cost */
@@ -129,6 +145,10 @@ int main(void) {
     }
     uart_put(0x55);
     uart_put(0xAA);
+    {
+        uint16_t stack = stack_used();
+        uart_put_bytes(&stack, 2);
+    }
     uart_flush();
     GPIOR0 = 0xFF;
     sleep_mode(); /* interrupts off: simavr ends the run here */

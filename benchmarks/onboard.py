@@ -55,9 +55,21 @@ CASES: tuple[tuple[str, str, dict, tuple[str, ...], int | None], ...] = (
     ("`models/ddqn-seed0` (last)", "models/ddqn-seed0", {}, ("float", "int8", "q15"), 3),
     ("`models/ddqn-seed0` (best)", "models/ddqn-seed0", {"checkpoint": "best"}, ("float", "int8", "q15"), 3),
     ("`models/ddqn-hc-seed0`", "models/ddqn-hc-seed0", {}, ("float", "int8", "q15"), 3),
-    ("`models/beat-the-teacher-latency4`", "models/beat-the-teacher-latency4", {}, ("float", "int8", "q15"), 3),
+    (
+        "`models/beat-the-teacher-latency4`",
+        "models/beat-the-teacher-latency4",
+        {},
+        ("float", "int8", "q15"),
+        3,
+    ),
     ("DDQN 4-32-32-2 (seed 0)", str(SMALL / "ddqn-h32-seed0"), {}, ("float", "int8", "q15"), None),
-    ("DDQN 4-16-16-2 (seed 0)", str(SMALL / "ddqn-h16-seed0"), {"checkpoint": "best"}, ("float", "int8", "q15"), None),
+    (
+        "DDQN 4-16-16-2 (seed 0)",
+        str(SMALL / "ddqn-h16-seed0"),
+        {"checkpoint": "best"},
+        ("float", "int8", "q15"),
+        None,
+    ),
 )
 PYTHON_EPISODES = 100
 
@@ -153,18 +165,22 @@ def table(rows: list[dict], args: argparse.Namespace, wall: float) -> str:
         "in simavr (`firmware/onboard`); the host only reads the state stream. Cycles per policy call "
         f"over every call of the run, against the {period_ms:g} ms period of 50 Hz (320,000 cycles). "
         "Flash: the whole on-board firmware (`avr-size`: text + data) and the policy's own object; "
-        "RAM: static (data + bss) + the stack's high-water mark (painted RAM, measured on board). *Fits the Uno*: the policy within the 19,968 B of flash and 1,280 B of "
-        "RAM left beside the rig firmware (`cartpole-lab export --target avr`). Returns: steps "
-        "balanced of 500, on board and in Python from the same start states, and in Python on 100 others.",
+        "RAM: static (data + bss) + the stack's high-water mark (painted RAM, measured on board). "
+        "*Fits the Uno*: the policy within the 19,968 B of flash and 1,280 B of RAM left beside the "
+        "rig firmware (`cartpole-lab export --target avr`). Returns: "
+        "steps balanced of 500, on board and in Python from the same start states, and in Python on "
+        "100 others.",
         "",
-        "| policy | weights | firmware flash | policy flash | RAM | cycles/call median | worst | worst ms | in 20 ms | fits the Uno | return on board | Python, same starts | Python, 100 starts |",
+        "| policy | weights | firmware flash | policy flash | RAM | cycles/call median | worst | worst ms "
+        "| in 20 ms | fits the Uno | return on board | Python, same starts | Python, 100 starts |",
         "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | --- | --- | --- | --- | ---: |",
     ]
     for r in rows:
         board = np.asarray(r["board_lengths"])
         py = np.asarray(r["python_lengths"])
         out.append(
-            f"| {r['policy']} | {r['variant']} | {r['flash']:,} | {r['policy_flash']:,} | {r['ram']:,} + {r['stack']:,} | "
+            f"| {r['policy']} | {r['variant']} | {r['flash']:,} | {r['policy_flash']:,} | "
+            f"{r['ram']:,} + {r['stack']:,} | "
             f"{r['median_cycles']:,.0f} | {r['max_cycles']:,} | {r['max_ms']:.2f} | "
             f"{'yes' if r['meets_period'] else 'no'} | {r['fits_uno']} | "
             f"{board.mean():.1f} ({r['episodes']} ep.) | {py.mean():.1f} | {r['python_100']:.1f} |"

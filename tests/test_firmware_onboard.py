@@ -102,5 +102,8 @@ def test_a_firmware_that_overflows_flash_is_refused(tmp_path):
     sources, _ = export_sources(desc, target="avr")
     for name in ("cp_ballast0", "cp_ballast1"):  # an AVR object is at most 32 KB
         sources["cartpole_policy.c"] += f"\nconst float {name}[5000] CP_ROM = {{1.0f}};\n"
-    with pytest.raises(PolicyTooLargeError, match=r"does not fit the uno's 32,256 B of flash \(the policy alone takes 40,\d{3} B"):
+    with pytest.raises(
+        PolicyTooLargeError,
+        match=r"does not fit the uno's 32,256 B of flash \(the policy alone takes 40,\d{3} B",
+    ):
         build_onboard(sources, tmp_path, initial_states(1), plant)

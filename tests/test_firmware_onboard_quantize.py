@@ -4,14 +4,14 @@ reference, the integer law with the float one within a stated tolerance, the too
 from __future__ import annotations
 
 import ctypes
+import itertools
 import json
 
 import numpy as np
 import pytest
 
-from cartpole_lab.agents import QNetworkPolicy
+from cartpole_lab.agents import QNetworkPolicy, save_model
 from cartpole_lab.agents.results import EpisodeRecord, TrainingResult
-from cartpole_lab.agents import save_model
 from cartpole_lab.cli import main
 from cartpole_lab.export import (
     PolicyTooLargeError,
@@ -37,14 +37,17 @@ TOLERANCE = {"int8": 0.06, "q15": 0.002}
 def _random_network(sizes, seed=0) -> QNetworkPolicy:
     rng = np.random.default_rng(seed)
     arrays = []
-    for a, b in zip(sizes[:-1], sizes[1:], strict=True):
-        arrays += [rng.normal(0, 1 / np.sqrt(a), (a, b)).astype(np.float32), rng.normal(0, 0.1, b).astype(np.float32)]
+    for a, b in itertools.pairwise(sizes):
+        arrays += [
+            rng.normal(0, 1 / np.sqrt(a), (a, b)).astype(np.float32),
+            rng.normal(0, 0.1, b).astype(np.float32),
+        ]
     return QNetworkPolicy(arrays)
 
 
 @pytest.fixture(scope="module")
 def ddqn():
-    policy, desc, plant = load_for_board("models/ddqn-hc-seed0")
+    policy, desc, _plant = load_for_board("models/ddqn-hc-seed0")
     net = python_policy(policy, desc)
     return net, desc, calibration_for("models/ddqn-hc-seed0")
 
@@ -74,7 +77,7 @@ def test_integer_law_is_within_tolerance_of_the_float_network(ddqn, scheme):
 @needs_cc
 @pytest.mark.parametrize("scheme", ["int8", "q15"])
 def test_integer_c_computes_what_the_numpy_reference_does(ddqn, scheme, tmp_path):
-    net, desc, cal = ddqn
+    _net, desc, cal = ddqn
     sources, qlaw = export_sources(desc, target="avr", quantize=scheme, calibration=cal)
     for name, text in sources.items():
         (tmp_path / name).write_text(text)
@@ -131,7 +134,7 @@ def test_avr_export_builds_on_the_host_and_acts_as_the_host_export(tmp_path):
 
 def test_flash_rewrite_reads_every_table_through_pgm_read():
     source = (
-        '#include <string.h>\nstatic const float t_W[3] = {\n    1.0f, 2.0f, 3.0f\n};\n'
+        "#include <string.h>\nstatic const float t_W[3] = {\n    1.0f, 2.0f, 3.0f\n};\n"
         "float f(int i) { return t_W[i] + t_W[2 * i + 1]; }\n"
     )
     out = flash_source(source)
@@ -188,7 +191,23 @@ def test_cli_bad_avr_export_flags(tmp_path, capsys, argv, needle):
 
 def test_quantized_export_names_its_scheme(tmp_path):
     model = _saved_network(tmp_path / "m", (4, 16, 16, 2))
-    assert main(["export", str(model), "--format", "c", "--target", "avr", "--quantize", "q15", "--out", str(tmp_path / "o")]) == 0
+    assert (
+        main(
+            [
+                "export",
+                str(model),
+                "--format",
+                "c",
+                "--target",
+                "avr",
+                "--quantize",
+                "q15",
+                "--out",
+                str(tmp_path / "o"),
+            ]
+        )
+        == 0
+    )
     header = (tmp_path / "o" / "cartpole_policy.h").read_text()
     assert "Quantised (q15)" in header and "AVR target" in header
     meta = json.loads((model / "metadata.json").read_text())

@@ -16,6 +16,7 @@ on-board loop's measured use without a policy, rounded up; ``docs/onboard.md``).
 
 from __future__ import annotations
 
+import itertools
 import re
 from dataclasses import dataclass
 from typing import Any
@@ -110,7 +111,7 @@ def flash_source(source: str) -> str:
         if re.search(rf"\b{name}\b(?!\[)", body.replace(f"CP_LDF({name}[", "")):
             raise ExportError(f"{name}: a table used other than by index cannot be placed in flash")
         out = head + sep + tail[:decl_end] + body
-    include = '#include <string.h>\n'
+    include = "#include <string.h>\n"
     return out.replace(include, include + "\n" + _PRELUDE, 1) if names else out
 
 
@@ -119,7 +120,9 @@ def avr_sources(sources: dict[str, str]) -> dict[str, str]:
     out = dict(sources)
     out[SOURCE_NAME] = flash_source(sources[SOURCE_NAME])
     out[HEADER_NAME] = sources[HEADER_NAME].replace(
-        " * Computes in", " * AVR target: weights in flash (PROGMEM), read with pgm_read_*.\n * Computes in", 1
+        " * Computes in",
+        " * AVR target: weights in flash (PROGMEM), read with pgm_read_*.\n * Computes in",
+        1,
     )
     return out
 
@@ -164,7 +167,7 @@ def policy_footprint(desc: dict[str, Any], quantized: dict[str, Any] | None = No
     if kind == "mlp":
         sizes = law["sizes"]
         if quantized is None:
-            tables += 4 * sum(a * b + b for a, b in zip(sizes[:-1], sizes[1:], strict=True))
+            tables += 4 * sum(a * b + b for a, b in itertools.pairwise(sizes))
             ram += 2 * 4 * max(sizes)
         else:
             tables += quantized_table_bytes(quantized)
@@ -202,8 +205,8 @@ def check_fits(desc: dict[str, Any], board_name: str, quantized: dict[str, Any] 
     if need.flash > flash_budget:
         raise PolicyTooLargeError(
             f"{desc['name']}: needs {need.flash:,} B of flash, more than the {b.name}'s {flash_budget:,} B "
-            f"for a policy ({b.program_flash:,} B of program flash less {FIRMWARE_FLASH_RESERVE:,} B kept for "
-            "the rig firmware); try smaller hidden layers or --quantize int8"
+            f"for a policy ({b.program_flash:,} B of program flash less {FIRMWARE_FLASH_RESERVE:,} B "
+            "kept for the rig firmware); try smaller hidden layers or --quantize int8"
         )
     if need.ram > ram_budget:
         raise PolicyTooLargeError(
@@ -237,8 +240,10 @@ def export_sources(
         if calibration is None:
             raise ExportError("--quantize: the activation ranges need calibration observations")
         qlaw = quantize_mlp(desc["law"], quantize, calibration)
-        bits = "8-bit weights and activations, per-layer scales" if quantize == "int8" else (
-            "Q15 fixed point: 16-bit weights and activations, power-of-two scales"
+        bits = (
+            "8-bit weights and activations, per-layer scales"
+            if quantize == "int8"
+            else ("Q15 fixed point: 16-bit weights and activations, power-of-two scales")
         )
         notes = (f"Quantised ({quantize}): {bits}; integer sums (int32), argmax over them.",)
         sources = c_sources(desc, law_source=quantized_law_source(qlaw), notes=notes)

@@ -40,7 +40,9 @@ ACTIVATION_MARGIN = 1.25
 
 
 def _layers(law: dict[str, Any]) -> list[tuple[np.ndarray, np.ndarray]]:
-    return [(np.asarray(x["W"], dtype=np.float64), np.asarray(x["b"], dtype=np.float64)) for x in law["layers"]]
+    return [
+        (np.asarray(x["W"], dtype=np.float64), np.asarray(x["b"], dtype=np.float64)) for x in law["layers"]
+    ]
 
 
 def _float_activations(law: dict[str, Any], obs: np.ndarray) -> list[np.ndarray]:
@@ -77,7 +79,9 @@ def quantize_mlp(law: dict[str, Any], scheme: str, calibration: np.ndarray) -> d
         raise ExportError(f"--quantize: expected one of {', '.join(SCHEMES)}, got {scheme!r}")
     cal = np.asarray(calibration, dtype=np.float64)
     if cal.ndim != 2 or cal.shape[1] != law["sizes"][0] or len(cal) == 0:
-        raise ExportError(f"calibration: expected observations of shape (N, {law['sizes'][0]}), got {cal.shape}")
+        raise ExportError(
+            f"calibration: expected observations of shape (N, {law['sizes'][0]}), got {cal.shape}"
+        )
     acts = _float_activations(law, cal)
     ranges = [np.max(np.abs(a), axis=0) for a in acts]
     return _int8(law, ranges) if scheme == "int8" else _q15(law, ranges)
@@ -167,7 +171,8 @@ def _forward_int(qlaw: dict[str, Any], obs: np.ndarray) -> np.ndarray:
     for k, layer in enumerate(layers):
         acc = a @ np.asarray(layer["W"], dtype=np.int64) + np.asarray(layer["b"], dtype=np.int64)
         if k == len(layers) - 1:
-            return acc
+            out: np.ndarray = acc
+            return out
         if int8:
             a = np.clip(_round_half_away(acc.astype(np.float32) * np.float32(layer["factor"])), 0, 127)
         else:
@@ -191,7 +196,8 @@ def quantized_q_values(qlaw: dict[str, Any], obs: np.ndarray) -> np.ndarray:
 def quantized_actions(qlaw: dict[str, Any], obs: np.ndarray) -> np.ndarray:
     """Greedy actions ``(N,)`` of the integer law (argmax of the integer sums, the first on a tie,
     as the C's ``cartpole_policy_action``)."""
-    return np.argmax(_forward_int(qlaw, obs), axis=1)
+    actions: np.ndarray = np.argmax(_forward_int(qlaw, obs), axis=1)
+    return actions
 
 
 class QuantizedPolicy:
@@ -246,7 +252,9 @@ def quantized_law_source(qlaw: dict[str, Any]) -> str:
     ``cartpole_policy_q_values`` (the float Q-values, for tests); tables in flash on AVR."""
     sizes = qlaw["sizes"]
     int8 = qlaw["scheme"] == "int8"
-    wtype, atype, rd, amax = ("int8_t", "int8_t", "CP_RD8", 127) if int8 else ("int16_t", "int16_t", "CP_RD16", 32767)
+    wtype, atype, rd, amax = (
+        ("int8_t", "int8_t", "CP_RD8", 127) if int8 else ("int16_t", "int16_t", "CP_RD16", 32767)
+    )
     parts = [_INT_PRELUDE]
     for k, layer in enumerate(qlaw["layers"]):
         # output-major (row j: neuron j's weights), read in order through a pointer
@@ -262,9 +270,12 @@ def quantized_law_source(qlaw: dict[str, Any]) -> str:
     ]
     for i in range(sizes[0]):
         if int8:
-            lines.append(f"    a[{i}] = (int8_t)cp_quant(obs[{i}] * {_f32(qlaw['input_inv_scale'][i])}, 127);")
+            lines.append(
+                f"    a[{i}] = (int8_t)cp_quant(obs[{i}] * {_f32(qlaw['input_inv_scale'][i])}, 127);"
+            )
         else:
-            lines.append(f"    a[{i}] = (int16_t)cp_quant(obs[{i}] * {_f32(2.0 ** qlaw['input_frac_bits'][i])}, 32767);")
+            scale = _f32(2.0 ** qlaw["input_frac_bits"][i])
+            lines.append(f"    a[{i}] = (int16_t)cp_quant(obs[{i}] * {scale}, 32767);")
     last = len(sizes) - 2
     for k, layer in enumerate(qlaw["layers"]):
         n_in, n_o = sizes[k], sizes[k + 1]
@@ -278,7 +289,8 @@ def quantized_law_source(qlaw: dict[str, Any]) -> str:
         if k == last:
             lines.append("        out[j] = acc;")
         elif int8:
-            lines.append(f"        h[j] = acc <= 0 ? 0 : (int8_t)cp_quant((float)acc * {_f32(layer['factor'])}, {amax});")
+            factor = _f32(layer["factor"])
+            lines.append(f"        h[j] = acc <= 0 ? 0 : (int8_t)cp_quant((float)acc * {factor}, {amax});")
         else:
             shift = int(layer["shift"])
             if shift > 0:
@@ -291,13 +303,13 @@ def quantized_law_source(qlaw: dict[str, Any]) -> str:
         if k != last:
             lines.append(f"    for (j = 0; j < {n_o}; ++j) a[j] = h[j];")
     lines.append("}")
-    factor = output_factor(qlaw)
-    helper = f"""
+    out_factor = output_factor(qlaw)
+    helper = """
 /* round half away from zero and saturate to +-limit (float32, as the numpy reference) */
-static long cp_quant(float v, long limit) {{
+static long cp_quant(float v, long limit) {
     long q = (long)(v >= 0.0f ? v + 0.5f : v - 0.5f);
     return q > limit ? limit : (q < -limit ? -limit : q);
-}}
+}
 """
     tail = f"""
 static int law_action(cartpole_policy_state *st, const float obs[]) {{
@@ -315,7 +327,7 @@ void cartpole_policy_q_values(const float obs[], float q[]) {{
     int32_t acc[{n_out}];
     int j;
     q_forward(obs, acc);
-    for (j = 0; j < {n_out}; ++j) q[j] = (float)acc[j] * {_f32(factor)};
+    for (j = 0; j < {n_out}; ++j) q[j] = (float)acc[j] * {_f32(out_factor)};
 }}
 """
     # the integer sums are >= 0 after a ReLU in the hidden layers, but h[] keeps the signed type

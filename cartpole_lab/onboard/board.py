@@ -144,8 +144,8 @@ def build_onboard(
     b = BOARDS[board]
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    for name, text in sources.items():
-        (out / name).write_text(text)
+    for name, body in sources.items():
+        (out / name).write_text(body)
     (out / "onboard_episodes.h").write_text(episodes_header(initial, plant))
     root = onboard_dir()
     core = FIRMWARE_DIR / "core"
@@ -174,7 +174,9 @@ def build_onboard(
         if over:  # the link overflows the chip: name the limit and the policy's own size
             p_flash, p_data, p_bss = _sizes(size_tool, policy_obj)
             memory, size, limit = (
-                ("flash", p_flash + p_data, b.program_flash) if over.group(1) == "text" else ("RAM", p_data + p_bss, b.ram)
+                ("flash", p_flash + p_data, b.program_flash)
+                if over.group(1) == "text"
+                else ("RAM", p_data + p_bss, b.ram)
             )
             raise PolicyTooLargeError(
                 f"the on-board firmware does not fit the {b.name}'s {limit:,} B of {memory} "
@@ -193,7 +195,8 @@ def build_onboard(
         )
     if result.ram > b.ram:
         raise PolicyTooLargeError(
-            f"the on-board firmware needs {result.ram:,} B of static RAM, more than the {b.name}'s {b.ram:,} B"
+            f"the on-board firmware needs {result.ram:,} B of static RAM, "
+            f"more than the {b.name}'s {b.ram:,} B"
         )
     return result
 
@@ -206,7 +209,11 @@ def build_harness(out_dir: str | Path | None = None) -> Path:
         raise FirmwareError(f"the simavr harness cannot be built: {why}")
     source = onboard_dir() / HARNESS_SOURCE
     digest = hashlib.sha256(source.read_bytes()).hexdigest()[:16]
-    base = Path(out_dir) if out_dir else Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "cartpole-lab" / "onboard"
+    base = (
+        Path(out_dir)
+        if out_dir
+        else Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "cartpole-lab" / "onboard"
+    )
     target = base / f"onboard_sim-{digest}"
     if target.is_file():
         return target
@@ -265,7 +272,9 @@ def decode_stream(data: bytes) -> Stream:
                 raise FirmwareError(f"on-board stream: a bad step frame at byte {i}")
             episode, step, action = struct.unpack_from("<BHb", frame)
             if episode != len(episodes) or step != len(actions) + 1:
-                raise FirmwareError(f"on-board stream: episode {episode} step {step} out of order at byte {i}")
+                raise FirmwareError(
+                    f"on-board stream: episode {episode} step {step} out of order at byte {i}"
+                )
             actions.append(action)
             states.append(struct.unpack_from("<4f", frame, 4))
             i += STEP_FRAME
@@ -275,8 +284,12 @@ def decode_stream(data: bytes) -> Stream:
                 raise FirmwareError(f"on-board stream: a bad episode frame at byte {i}")
             episode, steps = struct.unpack_from("<BH", frame)
             if episode != len(episodes) or steps != len(actions):
-                raise FirmwareError(f"on-board stream: episode {episode} ends after {steps}, streamed {len(actions)}")
-            episodes.append(Episode(np.asarray(actions, dtype=np.int64), np.asarray(states, dtype=np.float64)))
+                raise FirmwareError(
+                    f"on-board stream: episode {episode} ends after {steps}, streamed {len(actions)}"
+                )
+            episodes.append(
+                Episode(np.asarray(actions, dtype=np.int64), np.asarray(states, dtype=np.float64))
+            )
             actions, states = [], []
             i += EPISODE_FRAME
         elif data[i : i + 2] == b"\x55\xaa" and len(data) >= i + 4:
@@ -317,7 +330,9 @@ class OnboardRun:
         return cycles * 1e6 / self.f_cpu
 
 
-def run_onboard(elf: str | Path, harness: str | Path, work_dir: str | Path, max_seconds: float = 3600.0) -> OnboardRun:
+def run_onboard(
+    elf: str | Path, harness: str | Path, work_dir: str | Path, max_seconds: float = 3600.0
+) -> OnboardRun:
     """Run the on-board firmware ``elf`` in the simavr harness; its episodes and timings.
 
     ``max_seconds`` bounds the simulated time. Raises :class:`FirmwareError` when the harness

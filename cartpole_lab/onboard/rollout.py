@@ -56,8 +56,9 @@ def plant_for(metadata: dict[str, Any] | None) -> Plant:
     """The plant of a saved model's metadata (``env_kwargs``: ``actuator_latency``,
     ``history_actions``); the plain balance task for a named controller. Sensor noise and
     pushes are left out: the comparison is of the policies, on the noise-free model."""
-    kwargs = (metadata or {}).get("env_kwargs") or {}
-    effects = kwargs.get("effects") if isinstance(kwargs.get("effects"), dict) else {}
+    kwargs: dict[str, Any] = (metadata or {}).get("env_kwargs") or {}
+    nested = kwargs.get("effects")
+    effects: dict[str, Any] = nested if isinstance(nested, dict) else {}
     latency = int(kwargs.get("actuator_latency", effects.get("actuator_latency", 0)) or 0)
     history = int(kwargs.get("history_actions", effects.get("history_actions", 0)) or 0)
     return Plant(latency=latency, history=history)
@@ -113,4 +114,6 @@ def rollout(act_batch: Callable[[np.ndarray], np.ndarray], initial: np.ndarray, 
         out = (np.abs(states[idx, 0]) > X_LIMIT) | (np.abs(states[idx, 2]) > THETA_LIMIT)
         lengths[idx[out]] = t
         alive[idx[out]] = False
-    return Rollout(lengths=lengths, observations=np.concatenate(seen) if seen else np.zeros((0, plant.inputs)))
+    return Rollout(
+        lengths=lengths, observations=np.concatenate(seen) if seen else np.zeros((0, plant.inputs))
+    )

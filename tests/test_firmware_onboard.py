@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from cartpole_lab.cli import main
 from cartpole_lab.export import PolicyTooLargeError, export_sources
 from cartpole_lab.export.avr import BOARDS
 from cartpole_lab.model import CartPoleParams, step
@@ -107,3 +108,16 @@ def test_a_firmware_that_overflows_flash_is_refused(tmp_path):
         match=r"does not fit the uno's 32,256 B of flash \(the policy alone takes 40,\d{3} B",
     ):
         build_onboard(sources, tmp_path, initial_states(1), plant)
+
+
+@pytest.mark.slow
+def test_cli_onboard_prints_returns_cycles_and_memory(capsys):
+    assert main(["onboard", "pid", "--episodes", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "return on board: 500.0 [500]; Python model, same starts: 500.0 [500]" in out
+    assert "of 320,000 in the 20 ms period: fits" in out and "B stack" in out
+
+
+def test_cli_onboard_refuses_too_many_episodes(capsys):
+    assert main(["onboard", "lqr", "--episodes", "256"]) == 2
+    assert "at most 255" in capsys.readouterr().err

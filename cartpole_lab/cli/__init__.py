@@ -45,6 +45,7 @@ SUBCOMMANDS = (
     "report_cmd",
     "train_cmd",
     "export_cmd",
+    "onboard_cmd",
     "loop_cmd",
     "fake_rig_cmd",
     "sysid_cmd",

@@ -9,6 +9,7 @@ import pytest
 from cartpole_lab.cli import main
 from cartpole_lab.export import PolicyTooLargeError, export_sources
 from cartpole_lab.export.avr import BOARDS
+from cartpole_lab.export.quantize import quantized_actions
 from cartpole_lab.model import CartPoleParams, step
 from cartpole_lab.onboard import (
     PERIOD_S,
@@ -16,10 +17,12 @@ from cartpole_lab.onboard import (
     avr_toolchain,
     build_harness,
     build_onboard,
+    calibration_inputs,
     decode_stream,
     evaluate_onboard,
     initial_states,
     load_for_board,
+    python_policy,
     rollout,
     run_onboard,
     simavr_missing,
@@ -121,3 +124,21 @@ def test_cli_onboard_prints_returns_cycles_and_memory(capsys):
 def test_cli_onboard_refuses_too_many_episodes(capsys):
     assert main(["onboard", "lqr", "--episodes", "256"]) == 2
     assert "at most 255" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scheme", ["int8", "q15"])
+def test_integer_network_on_board_acts_as_its_numpy_reference(harness, tmp_path, scheme):
+    """The AVR's integer arithmetic (FMULS, the inline 16x16 multiply) gives exactly the reference's
+    actions on the states the board streamed."""
+    policy, desc, plant = load_for_board("models/ddqn-hc-seed0")
+    plant = Plant(max_steps=60)
+    cal = calibration_inputs(python_policy(policy, desc), plant)
+    sources, qlaw = export_sources(desc, target="avr", quantize=scheme, calibration=cal)
+    initial = initial_states(2, seed=11)
+    build = build_onboard(sources, tmp_path, initial, plant)
+    run = run_onboard(build.elf, harness, tmp_path)
+    for start, episode in zip(initial, run.episodes, strict=True):
+        seen = np.concatenate([start[None], episode.states[:-1]]).astype(np.float32)
+        assert np.array_equal(episode.actions, quantized_actions(qlaw, seen))
+    assert run.max_cycles < PERIOD_CYCLES  # a 4-64-64-2 network in 20 ms

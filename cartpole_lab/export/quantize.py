@@ -237,12 +237,38 @@ _INT_PRELUDE = """\
 #define CP_RD32(a) ((int32_t)pgm_read_dword(&(a)))
 /* the 8x8 hardware multiply (FMULS: 2 a b in 2 cycles; exact for operands in [-127, 127]) */
 #define CP_MUL8(a, b) ((int16_t)(__builtin_avr_fmuls((a), (b)) >> 1))
+/* 16x16 -> 32 signed multiply with MULS/MULSU/MUL inline (Atmel AVR201), not a __mulhisi3 call */
+static inline __attribute__((always_inline)) int32_t cp_mul16(int16_t a, int16_t b) {
+    int32_t r;
+    uint8_t z;
+    __asm__("clr %[z]\\n\\t"
+            "muls %B[a], %B[b]\\n\\t"
+            "movw %C[r], r0\\n\\t"
+            "mul %A[a], %A[b]\\n\\t"
+            "movw %A[r], r0\\n\\t"
+            "mulsu %B[a], %A[b]\\n\\t"
+            "sbc %D[r], %[z]\\n\\t"
+            "add %B[r], r0\\n\\t"
+            "adc %C[r], r1\\n\\t"
+            "adc %D[r], %[z]\\n\\t"
+            "mulsu %B[b], %A[a]\\n\\t"
+            "sbc %D[r], %[z]\\n\\t"
+            "add %B[r], r0\\n\\t"
+            "adc %C[r], r1\\n\\t"
+            "adc %D[r], %[z]\\n\\t"
+            "clr r1"
+            : [r] "=&r"(r), [z] "=&r"(z)
+            : [a] "a"(a), [b] "a"(b));
+    return r;
+}
+#define CP_MUL16(a, b) cp_mul16((a), (b))
 #else
 #define CP_ROM
 #define CP_RD8(a) (a)
 #define CP_RD16(a) (a)
 #define CP_RD32(a) (a)
 #define CP_MUL8(a, b) ((int16_t)((a) * (b)))
+#define CP_MUL16(a, b) ((int32_t)(a) * (b))
 #endif
 """
 
@@ -285,7 +311,7 @@ def quantized_law_source(qlaw: dict[str, Any]) -> str:
         if int8:
             lines.append(f"        for (i = 0; i < {n_in}; ++i, ++w) acc += CP_MUL8(a[i], {rd}(*w));")
         else:
-            lines.append(f"        for (i = 0; i < {n_in}; ++i, ++w) acc += (int32_t)a[i] * {rd}(*w);")
+            lines.append(f"        for (i = 0; i < {n_in}; ++i, ++w) acc += CP_MUL16(a[i], {rd}(*w));")
         if k == last:
             lines.append("        out[j] = acc;")
         elif int8:

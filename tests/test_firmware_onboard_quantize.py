@@ -74,6 +74,7 @@ def test_integer_law_is_within_tolerance_of_the_float_network(ddqn, scheme):
     assert np.array_equal(quantized_actions(qlaw, x)[clear], np.argmax(q_float[clear], axis=1))
 
 
+@pytest.mark.slow
 @needs_cc
 @pytest.mark.parametrize("scheme", ["int8", "q15"])
 def test_integer_c_computes_what_the_numpy_reference_does(ddqn, scheme, tmp_path):
@@ -118,6 +119,7 @@ def test_integer_networks_balance_on_the_python_model(ddqn):
         assert rollout(lambda o, q=qlaw: quantized_actions(q, o), initial, plant).mean_return == 500
 
 
+@pytest.mark.slow
 @needs_cc
 def test_avr_export_builds_on_the_host_and_acts_as_the_host_export(tmp_path):
     """--target avr keeps plain const tables where there is no __AVR__: same actions as --target host."""
@@ -165,6 +167,7 @@ def _saved_network(path, sizes):
     return path
 
 
+@pytest.mark.slow
 def test_cli_refuses_a_policy_too_large_for_the_board(tmp_path, capsys):
     model = _saved_network(tmp_path / "big", (4, 128, 128, 2))
     argv = ["export", str(model), "--format", "c", "--target", "avr", "--out", str(tmp_path / "out")]

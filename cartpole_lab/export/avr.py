@@ -145,9 +145,9 @@ _CODE_BYTES = {"lqr": 640, "pid": 900, "energy-lqr": 1_800, "linear": 400, "mlp"
 """Code of each law with its entry points, bytes (avr-gcc 5.4 -Os: measured 592 for lqr, 874 for
 pid, 772 for a float MLP, rounded up; the soft-float routines are counted in
 :data:`FIRMWARE_FLASH_RESERVE`)."""
-_QUANTIZED_CODE_BYTES = 1_600
+_QUANTIZED_CODE_BYTES = 1_800
 """Code of an integer MLP (the unrolled input scaling, the loops, the requantisation): measured
-1,498 (int8) and 1,328 (q15) bytes for 4-64-64-2, rounded up."""
+1,498 (int8) and 1,504 (q15) bytes for 4-64-64-2, 1,696 for the 10-input q15, rounded up."""
 
 
 def policy_footprint(desc: dict[str, Any], quantized: dict[str, Any] | None = None) -> Footprint:

@@ -1,6 +1,7 @@
 """Stable-Baselines3 peers, trained and judged by the same protocol as this project's agents.
 
-:func:`train_sb3` trains SB3's ``DQN``, ``PPO`` or ``A2C`` (or sb3-contrib's ``QRDQN``) on any
+:func:`train_sb3` trains SB3's ``DQN``, ``PPO`` or ``A2C`` (or sb3-contrib's ``QRDQN``), and the
+continuous-action learners ``SAC`` and ``TD3`` (taught ones: :mod:`cartpole_lab.agents.continuous`), on any
 environment of the project (``gymnasium.make(env_id, **env_kwargs)``; ``n_envs`` copies in a
 ``DummyVecEnv``), with rl-baselines3-zoo's CartPole-v1 hyper-parameters as defaults
 (:data:`ZOO_HYPERPARAMS`). Like :func:`cartpole_lab.agents.train_ddqn` it records every training
@@ -19,6 +20,7 @@ this module does not import SB3 (:func:`missing_packages` says what is absent).
 from __future__ import annotations
 
 import copy
+import dataclasses
 import hashlib
 import importlib.util
 import inspect
@@ -28,7 +30,7 @@ import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -51,8 +53,16 @@ ALGOS: dict[str, tuple[str, str]] = {
     "PPO": ("stable_baselines3", "stable-baselines3"),
     "A2C": ("stable_baselines3", "stable-baselines3"),
     "QRDQN": ("sb3_contrib", "sb3-contrib"),
+    "SAC": ("stable_baselines3", "stable-baselines3"),
+    "TD3": ("stable_baselines3", "stable-baselines3"),
 }
 """Algorithm -> (module it is imported from, the PyPI package that provides it)."""
+
+DISCRETE_ONLY = ("DQN", "QRDQN")
+"""Algorithms that act only with a discrete (``Discrete``) action space."""
+
+CONTINUOUS_ONLY = ("SAC", "TD3")
+"""Algorithms that act only with a continuous (``Box``) action space; PPO and A2C take either."""
 
 INSTALL = 'pip install -c constraints.txt -e ".[peers]"'
 """The command that installs the optional ``peers`` extra (SB3 and sb3-contrib)."""
@@ -91,12 +101,29 @@ ZOO_HYPERPARAMS: dict[str, dict[str, Any]] = {
         "clip_range": "lin_0.2",
     },
     "A2C": {"n_envs": 8, "ent_coef": 0.0},
+    # the zoo's Pendulum-v1 (its swing-up with a continuous torque); buffer_size below SB3's 1e6
+    # but above every budget here, so it never fills (the same training, less memory)
+    "SAC": {"n_envs": 1, "learning_rate": 1e-3, "buffer_size": 200_000},
+    "TD3": {
+        "n_envs": 1,
+        "learning_rate": 1e-3,
+        "gamma": 0.98,
+        "buffer_size": 200_000,
+        "learning_starts": 10_000,
+        "action_noise": 0.1,
+        "train_freq": 1,
+        "gradient_steps": 1,
+        "policy_kwargs": {"net_arch": [400, 300]},
+    },
 }
-"""rl-baselines3-zoo's CartPole-v1 hyper-parameters (``hyperparams/<algo>.yml``) per algorithm.
+"""rl-baselines3-zoo's hyper-parameters (``hyperparams/<algo>.yml``) per algorithm: CartPole-v1's
+for the discrete-capable ones, Pendulum-v1's for SAC and TD3.
 
 ``n_envs`` is the number of environment copies (all their steps count against the budget);
-``"lin_X"`` is the zoo's linear schedule from ``X`` to 0 over the training budget. The zoo trains
-for 5e4 (DQN, QR-DQN), 1e5 (PPO) and 5e5 (A2C) steps; the budget is :func:`train_sb3`'s."""
+``"lin_X"`` is the zoo's linear schedule from ``X`` to 0 over the training budget;
+``action_noise`` a number is the zoo's ``noise_type: normal`` with that ``noise_std`` (of the
+action range scaled to [-1, 1]). The zoo trains for 5e4 (DQN, QR-DQN), 1e5 (PPO), 5e5 (A2C) and
+2e4 (SAC, TD3 on Pendulum-v1) steps; the budget is :func:`train_sb3`'s."""
 
 RESERVED = ("policy", "env", "seed", "verbose", "tensorboard_log", "_init_setup_model")
 """Constructor arguments :func:`train_sb3` sets itself (never hyper-parameters)."""
@@ -167,7 +194,33 @@ def resolve_hyperparams(algo: str, overrides: Mapping[str, Any] | None = None) -
     for key, value in hp.items():
         if isinstance(value, str) and key in SCHEDULES:
             _schedule(key, value)
+    noise = hp.get("action_noise")
+    if noise is not None and (isinstance(noise, bool) or not isinstance(noise, int | float) or noise < 0):
+        raise ConfigError(f"action_noise: expected the std of a normal noise (a number >= 0), got {noise!r}")
     return hp
+
+
+def check_action_kind(algo: str, env: Any, env_id: str) -> None:
+    """Refuse an algorithm that cannot act on ``env``'s action space (one line naming both sides).
+
+    Raises
+    ------
+    ConfigError
+        ``SAC`` / ``TD3`` on a discrete env, ``DQN`` / ``QRDQN`` on a continuous one.
+    """
+    import gymnasium as gym
+
+    space = env.action_space
+    if algo in CONTINUOUS_ONLY and not isinstance(space, gym.spaces.Box):
+        raise ConfigError(
+            f"SB3 {algo} is a continuous-action learner; {env_id} has {space} actions "
+            "(train it on balance-continuous or swingup-continuous)"
+        )
+    if algo in DISCRETE_ONLY and not isinstance(space, gym.spaces.Discrete):
+        raise ConfigError(
+            f"SB3 {algo} is a discrete-action learner; {env_id} has {space} actions "
+            "(train it on balance or swingup)"
+        )
 
 
 @dataclass(frozen=True)
@@ -189,10 +242,15 @@ def _schedule(key: str, value: str) -> LinearSchedule:
         raise ConfigError(f'{key}: expected a number or a schedule "lin_X", got {value!r}') from None
 
 
-def _constructor_kwargs(hp: Mapping[str, Any]) -> dict[str, Any]:
+def _constructor_kwargs(hp: Mapping[str, Any], action_dim: int = 1) -> dict[str, Any]:
     out = {}
     for key, value in hp.items():
         if key == "n_envs":
+            continue
+        if key == "action_noise" and value is not None:  # the zoo's noise_type: normal, noise_std: value
+            from stable_baselines3.common.noise import NormalActionNoise
+
+            out[key] = NormalActionNoise(np.zeros(action_dim), float(value) * np.ones(action_dim))
             continue
         # a copy: SB3 adds entries (e.g. the optimizer's class) to the dicts it is given
         scheduled = isinstance(value, str) and key in SCHEDULES
@@ -235,6 +293,62 @@ class SB3Policy:
         return int(np.prod(self.net.observation_space.shape)), int(n)
 
 
+class TrainingAssist(Protocol):
+    """What a teacher adds to an SB3 run, asked by :func:`train_sb3` at fixed points
+    (:class:`cartpole_lab.agents.continuous.TeacherAssist` is the one this project has)."""
+
+    name: str
+    """The teacher's name (``TrainingResult.teacher``)."""
+    prefill_steps: int
+    """Teacher steps spent before the learner's first own step (charged: they count in ``env_steps``)."""
+
+    def model_class(self, cls: type) -> type:
+        """The algorithm class to train (``cls`` or a taught subclass of it)."""
+        ...
+
+    def model_kwargs(self) -> dict[str, Any]:
+        """Constructor arguments the teaching adds (e.g. a replay-buffer class)."""
+        ...
+
+    def setup(self, model: Any) -> None:
+        """Prepare the constructed model (prefill its replay buffer, attach the teacher)."""
+        ...
+
+    def teacher_steps(self) -> int:
+        """Steps in which the teacher acted so far, ``prefill_steps`` included."""
+        ...
+
+    def guided_horizon(self, env_index: int) -> int | None:
+        """The guided horizon of env copy ``env_index``'s current episode (``None``: no guided start)."""
+        ...
+
+    def after_evaluation(self, mean_return: float) -> None:
+        """A greedy evaluation scored ``mean_return`` (a curriculum may move on)."""
+        ...
+
+    def describe(self) -> dict[str, Any]:
+        """The teaching's settings, JSON-able (saved in the run's config)."""
+        ...
+
+
+def mean_abs_force(result: Any, dt: float) -> float | None:
+    """Mean ``|F|`` per step (N) over the episodes of an evaluation (``control_effort / (length dt)``),
+    as the report's effort column computes it from ``final.csv``; ``None`` when the harness had no force."""
+    effort = getattr(result, "control_effort", None)
+    if effort is None or not np.isfinite(effort).all():
+        return None
+    seconds = np.maximum(result.lengths, 1) * dt
+    return float(np.mean(effort / seconds))
+
+
+def _env_dt(env: Any) -> float | None:
+    """The control period of a cartpole_lab env (``params.dt``), or Gymnasium's ``tau``; ``None``."""
+    inner = env.unwrapped
+    params = getattr(inner, "params", None)
+    dt = getattr(params, "dt", None) if params is not None else getattr(inner, "tau", None)
+    return float(dt) if dt is not None else None
+
+
 @dataclass
 class SB3TrainingResult(TrainingResult):
     """A :class:`TrainingResult` of :func:`train_sb3`, with the SB3 model.
@@ -273,12 +387,13 @@ def train_sb3(
     max_episodes: int | None = None,
     eval_env_kwargs: Mapping[str, Any] | None = None,
     callback: Callback | None = None,
+    assist: TrainingAssist | None = None,
 ) -> SB3TrainingResult:
     """Train an SB3 algorithm for ``budget_steps`` environment steps with greedy evaluations.
 
     Parameters
     ----------
-    algo : {"DQN", "PPO", "A2C", "QRDQN"}
+    algo : {"DQN", "PPO", "A2C", "QRDQN", "SAC", "TD3"}
     seed : int
         SB3's ``seed`` (networks, exploration, the environments' resets: ``seed + i`` for copy i).
     env_id, env_kwargs : str, dict
@@ -291,6 +406,7 @@ def train_sb3(
     eval_every_steps, eval_episodes, eval_seed : int
         A greedy evaluation of ``eval_episodes`` episodes (episode i reset with ``eval_seed + i``)
         before the first step and whenever another ``eval_every_steps`` steps have passed; 0: none.
+        On a continuous action space also one at the end of training (the last checkpoint judged).
     max_episodes : int, optional
         Also stop after this many completed training episodes.
     eval_env_kwargs : dict, optional
@@ -298,13 +414,25 @@ def train_sb3(
         shaping so that evaluations score the original reward either way).
     callback : callable, optional
         ``callback(seed, record)`` for every episode and evaluation record as it is made.
+    assist : TrainingAssist, optional
+        A teacher's part (:func:`cartpole_lab.agents.continuous.train_continuous` makes it): its
+        prefill steps are charged first (``env_steps`` starts there and the budget includes them),
+        its guided steps are counted as ``teacher_steps``.
 
     Returns
     -------
     SB3TrainingResult
         Episodes (returns on ``info["original_reward"]`` where a shaping provides it), evaluations
-        (``teacher_steps = 0``), the last and best greedy policies, wall seconds.
+        (``teacher_steps``: the assist's, else 0; on a continuous action space also the greedy
+        episodes' ``mean_abs_force``), the last and best greedy policies, wall seconds.
+
+    Raises
+    ------
+    ConfigError
+        A bad budget, schedule or hyper-parameter, or an algorithm that cannot act on the env
+        (:func:`check_action_kind`).
     """
+    import gymnasium as gym
     import torch
     from stable_baselines3.common.callbacks import BaseCallback
 
@@ -317,10 +445,19 @@ def train_sb3(
     env_kwargs = dict(env_kwargs or {})
     eval_kwargs = dict(env_kwargs if eval_env_kwargs is None else eval_env_kwargs)
     n_envs = int(hp["n_envs"])
+    offset = assist.prefill_steps if assist is not None else 0  # charged before the first own step
+    if offset >= budget_steps:
+        raise ConfigError(
+            f"budget_steps: the teacher's prefill takes {offset} steps of the {budget_steps}: none left to train"
+        )
     episodes: list[EpisodeRecord] = []
     evaluations: list[EvaluationRecord] = []
     best: dict[str, Any] = {"record": None, "state": None}
     started = time.monotonic()
+    effort_dt: float | None = None  # set on a continuous action space: evaluations record mean |F|
+
+    def teacher_steps() -> int:
+        return assist.teacher_steps() if assist is not None else 0
 
     def greedy_evaluation(model: Any, steps: int) -> None:
         greedy = SB3Policy(model.policy, algo)
@@ -329,10 +466,14 @@ def train_sb3(
             res,
             episode=len(episodes),
             env_steps=int(steps),
-            teacher_steps=0,
+            teacher_steps=teacher_steps(),
             wall_seconds=time.monotonic() - started,
         )
+        if effort_dt is not None:
+            record = dataclasses.replace(record, mean_abs_force=mean_abs_force(res, effort_dt))
         evaluations.append(record)
+        if assist is not None:
+            assist.after_evaluation(record.mean_return)
         if keeps_best(record, best["record"]):
             best["record"] = record
             best["state"] = {k: v.detach().clone() for k, v in model.policy.state_dict().items()}
@@ -343,8 +484,8 @@ def train_sb3(
         def _on_training_start(self) -> None:
             self.returns = np.zeros(n_envs)
             self.lengths = np.zeros(n_envs, dtype=np.int64)
-            self.next_eval = 0
-            self._maybe_evaluate(0)
+            self.next_eval = offset
+            self._maybe_evaluate(offset)
 
         def _maybe_evaluate(self, steps: int) -> None:
             if eval_every_steps and steps >= self.next_eval:
@@ -353,7 +494,7 @@ def train_sb3(
 
         def _on_step(self) -> bool:
             rewards, dones, infos = self.locals["rewards"], self.locals["dones"], self.locals["infos"]
-            steps = int(self.num_timesteps)
+            steps = offset + int(self.num_timesteps)
             for i in range(n_envs):
                 self.returns[i] += float(infos[i].get("original_reward", rewards[i]))
                 self.lengths[i] += 1
@@ -362,7 +503,7 @@ def train_sb3(
                     record = EpisodeRecord(
                         episode=len(episodes) + 1,
                         env_steps=steps,
-                        teacher_steps=0,
+                        teacher_steps=teacher_steps(),
                         episode_return=float(self.returns[i]),
                         length=int(self.lengths[i]),
                         terminated=not truncated,
@@ -370,6 +511,7 @@ def train_sb3(
                         epsilon=getattr(self.model, "exploration_rate", None),
                         mean_loss=None,
                         wall_seconds=time.monotonic() - started,
+                        guided_horizon=assist.guided_horizon(i) if assist is not None else None,
                     )
                     episodes.append(record)
                     if callback is not None:
@@ -384,11 +526,23 @@ def train_sb3(
     torch.set_num_threads(1)
     try:
         env = _make_vec_env(env_id, env_kwargs, n_envs)
+        check_action_kind(algo, env.envs[0], env_id)
+        space = env.action_space
+        if isinstance(space, gym.spaces.Box):
+            effort_dt = _env_dt(env.envs[0])
         device = "cuda" if torch.cuda.is_available() else "cpu"
-        kwargs = {"device": device, **_constructor_kwargs(hp)}
+        kwargs = {"device": device, **_constructor_kwargs(hp, int(np.prod(space.shape or (1,))))}
+        if assist is not None:
+            cls = assist.model_class(cls)
+            kwargs.update(assist.model_kwargs())
         model = cls("MlpPolicy", env, seed=seed, verbose=0, **kwargs)
-        model.learn(total_timesteps=budget_steps, callback=Recorder())
+        if assist is not None:
+            assist.setup(model)
+        model.learn(total_timesteps=budget_steps - offset, callback=Recorder())
         env.close()
+        end = offset + int(model.num_timesteps)
+        if effort_dt is not None and eval_every_steps and evaluations[-1].env_steps != end:
+            greedy_evaluation(model, end)  # continuous actions: the last checkpoint judged too
     finally:
         torch.set_num_threads(threads)
     wall = time.monotonic() - started
@@ -407,6 +561,8 @@ def train_sb3(
         "max_episodes": max_episodes,
         "device": device,
     }
+    if assist is not None:
+        config["teaching"] = assist.describe()
     return SB3TrainingResult(
         method=f"sb3-{algo.lower()}",
         seed=seed,
@@ -418,6 +574,7 @@ def train_sb3(
         evaluations=evaluations,
         best_policy=best_policy,
         best_evaluation=best["record"],
+        teacher=assist.name if assist is not None else None,
         wall_seconds=wall,
         model=model,
         best_state=best["state"],
@@ -501,6 +658,7 @@ def load_sb3(path: str | Path, checkpoint: str = "last", **kwargs: Any) -> Polic
         raise PolicyLoadError(str(exc)) from None
     env = _make_vec_env(meta["env_id"], meta["env_kwargs"], 1)
     hp["buffer_size"] = 1 if "buffer_size" in hp else None  # no replay memory is needed to act
+    hp["action_noise"] = None  # exploration only
     hp = {k: v for k, v in hp.items() if v is not None}
     with warnings.catch_warnings():  # e.g. PPO's batch size against one env's rollout: irrelevant to acting
         warnings.simplefilter("ignore")
@@ -515,15 +673,20 @@ def load_sb3(path: str | Path, checkpoint: str = "last", **kwargs: Any) -> Polic
 
 __all__ = [
     "ALGOS",
+    "CONTINUOUS_ONLY",
+    "DISCRETE_ONLY",
     "INSTALL",
     "ZOO_HYPERPARAMS",
     "LinearSchedule",
     "SB3Policy",
     "SB3TrainingResult",
+    "TrainingAssist",
     "algorithm_class",
+    "check_action_kind",
     "default_hyperparam",
     "known_hyperparams",
     "load_sb3",
+    "mean_abs_force",
     "missing_packages",
     "resolve_hyperparams",
     "save_sb3_model",

@@ -29,7 +29,8 @@ class TeacherEpisodes:
     obs, next_obs : numpy.ndarray
         ``(T, obs_dim)`` float32.
     actions : numpy.ndarray
-        ``(T,)`` int64.
+        ``(T,)`` int64 on a discrete action space; ``(T, action_dim)`` float32 (the forces) on a
+        continuous one.
     rewards : numpy.ndarray
         ``(T,)`` float32, the environment's reward (what the agent learns from).
     terminated, truncated : numpy.ndarray
@@ -100,8 +101,13 @@ def collect_teacher_episodes(
             teacher.reset(episodes)
         running = np.ones(episodes, dtype=bool)
         returns = np.zeros(episodes)
+        space = envs.single_action_space
+        continuous = isinstance(space, gym.spaces.Box)
+        action_dtype: Any = np.float32 if continuous else np.int64
         while running.any():
-            actions = np.asarray(teacher.act_batch(obs)).astype(np.int64)
+            actions = np.asarray(teacher.act_batch(obs)).astype(action_dtype)
+            if continuous:  # what the env applies (a Box env clips too): the transition's action
+                actions = np.clip(actions.reshape(episodes, *space.shape), space.low, space.high)
             next_obs, reward, term, trunc, info = envs.step(actions)
             original = np.asarray(info.get("original_reward", reward), dtype=np.float64)
             returns += np.where(running, original, 0.0)
@@ -120,7 +126,7 @@ def collect_teacher_episodes(
 
     return TeacherEpisodes(
         obs=episode_major("obs", np.float32),
-        actions=episode_major("actions", np.int64),
+        actions=episode_major("actions", action_dtype),
         rewards=episode_major("rewards", np.float32),
         next_obs=episode_major("next_obs", np.float32),
         terminated=episode_major("terminated", bool),

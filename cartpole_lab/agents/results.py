@@ -94,6 +94,10 @@ class EvaluationRecord:
     eval_env_steps : int
         Environment steps the evaluation itself spent, all its episodes together: what a rig
         pays for selection evaluations (not counted in ``env_steps``, which is training's).
+    mean_abs_force : float or None
+        Mean ``|F|`` per step (N) of the greedy episodes, recorded by the learners of a
+        continuous action space (SB3 SAC, TD3, PPO on ``balance-continuous`` ...); ``None``
+        (and no column) otherwise.
     """
 
     episode: int
@@ -108,6 +112,7 @@ class EvaluationRecord:
     wall_seconds: float
     mean_length: float = math.nan
     eval_env_steps: int = 0
+    mean_abs_force: float | None = None
 
     kind = "evaluation"
 
@@ -134,12 +139,18 @@ class EvaluationRecord:
 
     def statistics(self) -> dict[str, Any]:
         """Every field but where it was made (``episode``, ``env_steps``), by name: a study's
-        ``record_evaluation(episode, env_steps, **record.statistics())``."""
-        return {k: v for k, v in dataclasses.asdict(self).items() if k not in ("episode", "env_steps")}
+        ``record_evaluation(episode, env_steps, **record.statistics())``; ``mean_abs_force`` only when set."""
+        return {k: v for k, v in self._fields().items() if k not in ("episode", "env_steps")}
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-ready dict (with ``"kind": "evaluation"``)."""
-        return {"kind": self.kind, **dataclasses.asdict(self)}
+        """JSON-ready dict (with ``"kind": "evaluation"``; ``mean_abs_force`` only when set)."""
+        return {"kind": self.kind, **self._fields()}
+
+    def _fields(self) -> dict[str, Any]:
+        out = dataclasses.asdict(self)
+        if out["mean_abs_force"] is None:
+            del out["mean_abs_force"]
+        return out
 
 
 Record = EpisodeRecord | EvaluationRecord

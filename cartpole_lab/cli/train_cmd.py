@@ -29,6 +29,9 @@ evaluation and "solved" test stays on the environment's original reward.
 The real-world effect flags of ``eval`` (``--actuator-latency 4``, ``--sensor-noise 0.02``,
 ``--history-actions 4``, ``--param NAME=VALUE``, ...) set the training environment; they are
 saved in the model's metadata.
+
+``sac`` and ``td3`` train Stable-Baselines3's continuous-action learners, plain or taught
+(:mod:`cartpole_lab.cli.train_continuous`; docs/continuous.md).
 """
 
 from __future__ import annotations
@@ -56,7 +59,7 @@ from cartpole_lab.agents.build import (
 from cartpole_lab.agents.config import HillClimbingConfig, flat_fields
 from cartpole_lab.agents.results import TrainingResult
 from cartpole_lab.agents.teachers import HC_TEACHER
-from cartpole_lab.cli import add_params_arguments, key_values, non_negative_int, positive_int
+from cartpole_lab.cli import add_params_arguments, key_values, non_negative_int, positive_int, train_continuous
 from cartpole_lab.cli.evaluate_cmd import add_effect_arguments, env_options_from_args
 from cartpole_lab.envs.registration import DEFAULT_ENV_ID, resolve_env_id
 from cartpole_lab.errors import TrainingDiverged
@@ -68,7 +71,7 @@ from cartpole_lab.validation import InvalidValueError, finite_number
 if TYPE_CHECKING:
     from rich.progress import Progress
 
-METHODS = (*TRAINERS, *HYBRIDS)
+METHODS = (*TRAINERS, *HYBRIDS, *train_continuous.CONTINUOUS_METHODS)
 # Options with their own flag (not generated from the config fields).
 _OWN = {"episodes", "prefill_episodes"}
 
@@ -108,7 +111,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
 
     p = sub.add_parser(
         "train",
-        help="train an agent (hill-climbing, ddqn, ddqn-hc, ddqn-lqr) and save it",
+        help="train an agent (hill-climbing, ddqn, ddqn-hc, ddqn-lqr, sac, td3) and save it",
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -143,8 +146,8 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     )
     p.add_argument(
         "--env",
-        default=DEFAULT_ENV_ID,
-        help=f"environment: balance, swingup, or a Gymnasium id ({DEFAULT_ENV_ID})",
+        help=f"environment: balance, swingup, or a Gymnasium id ({DEFAULT_ENV_ID}; sac, td3: "
+        f"{train_continuous.DEFAULT_ENV})",
     )
     add_params_arguments(p)
     add_effect_arguments(p)
@@ -187,6 +190,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                 help=f"default {shown}",
                 **kwargs,
             )
+    train_continuous.add_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -266,7 +270,7 @@ def _protocol(args: argparse.Namespace) -> dict[str, Any] | None:
     if args.method == "hill-climbing" or args.episodes:
         return None
     try:
-        max_return = task_of(resolve_env_id(args.env)).max_return
+        max_return = task_of(resolve_env_id(args.env or DEFAULT_ENV_ID)).max_return
     except ValueError:  # an unknown env: build_run says so
         max_return = math.nan
     return cli_protocol(max_return if math.isfinite(max_return) else None)
@@ -285,7 +289,7 @@ def build(args: argparse.Namespace) -> AgentRun:
         options=options,
         teacher=HYBRIDS.get(args.method, args.prefill),
         teacher_options=key_values(args.teacher_option, "--teacher-option") or None,
-        env_id=args.env,
+        env_id=args.env or DEFAULT_ENV_ID,
         effects=_effects(args),
         shaping=args.shaping,
         shaping_options=key_values(args.shaping_option, "--shaping-option"),
@@ -297,6 +301,9 @@ def build(args: argparse.Namespace) -> AgentRun:
 
 def run(args: argparse.Namespace) -> int:
     """Parse, build, train, save; print the summary."""
+    if args.method in train_continuous.CONTINUOUS_METHODS:
+        return train_continuous.run_continuous(args, _config_fields_all() - _OWN)
+    train_continuous.refuse_for_ddqn(args)
     method, seed = args.method, args.seed
     agent_run = build(args)
     out = _out_dir(args)

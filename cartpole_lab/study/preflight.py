@@ -103,7 +103,14 @@ def check_study(spec: StudySpec) -> list[str]:
         elif method.kind == "sb3":
             budget = method.training.max_env_steps or spec.training.max_env_steps
             method_problems = resolve(SB3_PROBLEMS)  # resolved here: listing studies imports no agent
-            problems.extend(f"{path}.{p}" for p in method_problems(method.algo, method.options, budget))
+            actions = {
+                f"variants[{j}]": (interfaces[f"variants[{j}]"][0], interfaces[f"variants[{j}]"][1].action)
+                for j, v in enumerate(spec.variants)
+                if (method.variants is None or v.name in method.variants) and f"variants[{j}]" in interfaces
+            }
+            problems.extend(
+                f"{path}.{p}" for p in method_problems(method.algo, method.options, budget, actions)
+            )
             problems.extend(_fit_problems(path, method, None, spec, interfaces))
         else:
             try:

@@ -9,6 +9,11 @@ are the agents' (``episodes.csv``, ``evaluations.csv`` with ``teacher_steps = 0`
 with the last and best checkpoints, ``summary.json``, the model under ``model/``), so the report
 shows these runs with no special case. The method's other keys replace rl-baselines3-zoo's
 hyper-parameters (:data:`cartpole_lab.agents.peers.ZOO_HYPERPARAMS`).
+
+``SAC`` and ``TD3`` (continuous actions) also take a teacher: ``teacher``, ``teacher_options``
+and the keys of :class:`cartpole_lab.agents.continuous.Teaching` (prefill, demonstration buffer,
+behaviour cloning, guided starts), the teacher designed on the variant's ``design_params`` and
+effects as a ddqn method's; its steps are charged (``teacher_steps`` in the records).
 """
 
 from __future__ import annotations
@@ -27,6 +32,15 @@ EVAL_EVERY_STEPS = "eval_every_steps"
 """The method key of the steps between greedy evaluations (not an SB3 hyper-parameter)."""
 
 
+TEACHER_OPTIONS = "teacher_options"
+
+
+def _teaching_keys() -> tuple[str, ...]:
+    from cartpole_lab.agents.continuous import Teaching
+
+    return (*Teaching.keys(), TEACHER_OPTIONS)
+
+
 def split_options(
     options: Mapping[str, Any], study_every_steps: int | None = None
 ) -> tuple[dict[str, Any], int]:
@@ -34,17 +48,38 @@ def split_options(
 
     The steps between evaluations are the method's ``eval_every_steps``, else the study's
     ``[evaluation] every_steps`` (when set, so SB3 and DDQN share one schedule), else 1000.
+    The teacher's keys (:func:`teaching_options`) are neither.
     """
-    hp = {k: v for k, v in options.items() if k != EVAL_EVERY_STEPS}
+    teaching = _teaching_keys()
+    hp = {k: v for k, v in options.items() if k != EVAL_EVERY_STEPS and k not in teaching}
     every = options.get(EVAL_EVERY_STEPS, study_every_steps or peers.DEFAULT_EVAL_EVERY_STEPS)
     return hp, every
 
 
-def method_problems(algo: str, options: Mapping[str, Any], max_env_steps: int | None) -> list[str]:
+def teaching_options(options: Mapping[str, Any]) -> tuple[Any, dict[str, Any]]:
+    """A method's teacher keys as (:class:`~cartpole_lab.agents.continuous.Teaching`, ``teacher_options``)."""
+    from cartpole_lab.agents.continuous import Teaching
+
+    names = Teaching.keys()
+    teaching = Teaching(**{k: v for k, v in options.items() if k in names})
+    teacher_options = options.get(TEACHER_OPTIONS) or {}
+    if not isinstance(teacher_options, Mapping):
+        raise ConfigError(f"{TEACHER_OPTIONS}: expected a table of the teacher's options, got {teacher_options!r}")
+    return teaching, dict(teacher_options)
+
+
+def method_problems(
+    algo: str,
+    options: Mapping[str, Any],
+    max_env_steps: int | None,
+    actions: Mapping[str, tuple[str, str]] | None = None,
+) -> list[str]:
     """What stops an ``sb3`` method from running, as ``key: problem`` lines (empty when it can run).
 
     A missing package is one line naming the install command; then the hyper-parameters are not
-    checked (their names come from the installed classes).
+    checked (their names come from the installed classes). ``actions`` (where -> (env id, action
+    kind ``"discrete"`` / ``"continuous"``)) are the variants it runs on: an algorithm that cannot
+    act there is a problem of that variant. Teacher keys are checked too (SAC and TD3 only).
     """
     problems = []
     if max_env_steps is None:
@@ -66,6 +101,22 @@ def method_problems(algo: str, options: Mapping[str, Any], max_env_steps: int | 
         peers.resolve_hyperparams(algo, hp)
     except ValueError as exc:
         problems.append(str(exc))
+    for where, (env_id, kind) in (actions or {}).items():
+        if algo in peers.CONTINUOUS_ONLY and kind != "continuous":
+            problems.append(
+                f"algo: SB3 {algo} is a continuous-action learner; {where} ({env_id}) has discrete actions"
+            )
+        elif algo in peers.DISCRETE_ONLY and kind != "discrete":
+            problems.append(
+                f"algo: SB3 {algo} is a discrete-action learner; {where} ({env_id}) has continuous actions"
+            )
+    try:
+        teaching, _ = teaching_options(options)
+    except ValueError as exc:
+        problems.append(" ".join(str(exc).split()))
+        return problems
+    if teaching.uses_teacher and algo not in peers.CONTINUOUS_ONLY:
+        problems.append(f"teacher: SB3 {algo} cannot be taught here (SAC and TD3 can)")
     return problems
 
 
@@ -90,6 +141,7 @@ def train_sb3_run(ctx: RunContext) -> TrainedAgent:
     ev = ctx.config["evaluation"]
     hp, every = split_options(ctx.options, ev.get("every_steps"))
     gamma = peers.resolve_hyperparams(algo, hp).get("gamma", peers.default_hyperparam(algo, "gamma"))
+    assist = _assist(ctx, algo, gamma)
     ctx.raise_on_nonfinite = False
     result = peers.train_sb3(
         algo,
@@ -104,12 +156,15 @@ def train_sb3_run(ctx: RunContext) -> TrainedAgent:
         eval_episodes=ev["episodes"],
         eval_seed=selection_seed(ev),
         callback=_Forward([ctx]),
+        assist=assist,
     )
     if ctx.nonfinite:
         raise TrainingDiverged(ctx.nonfinite)
     peers.save_sb3_model(result, ctx.model_dir, extra={"run_id": ctx.run_id})
     info = {k: v for k, v in result.summary().items() if k not in ("wall_seconds", "failed")}
-    info.update(method=result.method, teacher=None, algo=algo, env_steps_total=_total_steps(result))
+    info.update(method=result.method, teacher=result.teacher, algo=algo, env_steps_total=_total_steps(result))
+    if assist is not None:  # only for taught runs: the plain ones' summaries stay as they were
+        info.update(teacher_steps=assist.teacher_steps(), prefill_steps=assist.prefill_steps)
     best = result.best_evaluation
     if best is not None:
         info["best_checkpoint"] = {
@@ -121,5 +176,26 @@ def train_sb3_run(ctx: RunContext) -> TrainedAgent:
 
 
 def _total_steps(result: peers.SB3TrainingResult) -> int:
-    """Environment steps taken, unfinished episodes of the ``n_envs`` copies included."""
-    return int(result.model.num_timesteps)
+    """Environment steps taken (the teacher's prefill included), unfinished episodes of the
+    ``n_envs`` copies included."""
+    prefill = int(result.config.get("teaching", {}).get("prefill_steps", 0))
+    return prefill + int(result.model.num_timesteps)
+
+
+def _assist(ctx: RunContext, algo: str, gamma: float | None) -> Any:
+    """The run's :class:`~cartpole_lab.agents.continuous.TeacherAssist` (``None``: no teacher)."""
+    from cartpole_lab.agents.continuous import teacher_assist
+
+    teaching, teacher_options = teaching_options(ctx.options)
+    if not teaching.uses_teacher:
+        return None
+    teacher = ctx.load_policy(str(teaching.teacher), **teacher_options)  # designed on the variant
+    return teacher_assist(
+        teaching,
+        algo,
+        seed=ctx.seed,
+        env_id=ctx.env["id"],
+        env_kwargs=ctx.shaped_env_kwargs(gamma),
+        teacher_env_kwargs=ctx.env_kwargs(),
+        teacher=teacher,
+    )

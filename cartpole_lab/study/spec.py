@@ -280,8 +280,9 @@ class Sb3Method(_Method):
     """
 
     kind: Literal["sb3"]
-    algo: Literal["DQN", "PPO", "A2C", "QRDQN"]
-    """``DQN``, ``PPO``, ``A2C`` (stable-baselines3) or ``QRDQN`` (sb3-contrib)."""
+    algo: Literal["DQN", "PPO", "A2C", "QRDQN", "SAC", "TD3"]
+    """``DQN``, ``PPO``, ``A2C``, ``SAC``, ``TD3`` (stable-baselines3) or ``QRDQN`` (sb3-contrib);
+    SAC and TD3 (continuous actions) also take a teacher's keys (``docs/continuous.md``)."""
     training: TrainingOverride = Field(default_factory=TrainingOverride)
     """Per-method training budget (overrides the study's ``[training]`` keys given)."""
 

@@ -1,0 +1,182 @@
+"""``cartpole-lab train sac|td3``: SB3's continuous-action learners, plain or taught, on the greedy protocol.
+
+A budget of ``--max-env-steps`` environment steps (default 20,000, the rl-baselines3-zoo's
+Pendulum-v1 budget; the teacher's steps included), a greedy evaluation every
+``--eval-every-steps`` steps (1,000) on 10 selection episodes (seeds 1,000,000-1,000,009; never
+``cartpole-lab eval``'s 0-99), the last checkpoint saved as the default and the best one beside it
+(``--checkpoint best``), in the SB3 format (``cartpole-lab eval MODEL``). The env must have
+continuous forces: ``--env balance-continuous`` (the default here) or ``swingup-continuous``, with
+any effect flag (``--actuator-latency 5 --history-actions 6``).
+
+``--prefill TEACHER`` (``lqr``, ``mpc``, ``energy-lqr``, ``lqr-delay``, a saved continuous
+policy) puts ``--prefill-episodes`` (default 2) of its episodes in the replay buffer;
+``--demo-buffer`` keeps them apart and draws ``--demo-fraction`` of every minibatch from them;
+``--bc-weight W`` adds TD3+BC's cloning term, decaying over ``--bc-decay-steps``;
+``--guided-steps H`` lets the teacher act for the first H steps of each episode (Jump-Start
+RL, ``--guided-schedule``). SB3 hyper-parameters: ``--hyperparam KEY=VALUE`` (JSON values,
+e.g. ``--hyperparam learning_starts=100 --hyperparam 'policy_kwargs={"net_arch": [64, 64]}'``),
+over the zoo's Pendulum-v1 settings (:data:`cartpole_lab.agents.peers.ZOO_HYPERPARAMS`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from typing import Any
+
+from cartpole_lab.cli import key_values
+
+CONTINUOUS_METHODS = {"sac": "SAC", "td3": "TD3"}
+"""``train`` methods of this module and the SB3 algorithm each trains."""
+
+DEFAULT_BUDGET = 20_000
+DEFAULT_PREFILL_EPISODES = 2
+DEFAULT_ENV = "balance-continuous"
+SELECTION_SEED = 1_000_000
+SELECTION_EPISODES = 10
+
+OWN_FLAGS = ("bc_weight", "bc_schedule", "bc_decay_steps", "hyperparam")
+"""Flags only ``sac`` / ``td3`` take (the ddqn methods refuse them)."""
+
+SHARED_FLAGS = (
+    "max_env_steps",
+    "eval_every_steps",
+    "prefill_episodes",
+    "demo_buffer",
+    "demo_fraction",
+    "guided_steps",
+    "guided_schedule",
+    "guided_episodes",
+    "guided_stages",
+    "guided_threshold",
+)
+"""DDQN flags that mean the same here; every other DDQN hyper-parameter flag is refused."""
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The flags of ``train sac|td3`` that DDQN does not have."""
+    group = parser.add_argument_group("sac / td3 (continuous actions; docs/continuous.md)")
+    group.add_argument(
+        "--hyperparam",
+        metavar="KEY=VALUE",
+        action="append",
+        default=argparse.SUPPRESS,
+        help="an SB3 constructor argument (JSON value), over the zoo's Pendulum-v1 settings (repeatable)",
+    )
+    group.add_argument(
+        "--bc-weight",
+        type=float,
+        default=argparse.SUPPRESS,
+        help="initial weight of the behaviour-cloning term on the actor (TD3+BC: 0.4); needs --prefill",
+    )
+    group.add_argument(
+        "--bc-schedule",
+        choices=("linear", "exponential"),
+        default=argparse.SUPPRESS,
+        help="how the BC weight decays with the own env steps (linear)",
+    )
+    group.add_argument(
+        "--bc-decay-steps",
+        type=int,
+        default=argparse.SUPPRESS,
+        help="own env steps to 0 (linear) or the half-life (exponential) of the BC weight (5000)",
+    )
+
+
+def refuse_for_ddqn(args: argparse.Namespace) -> None:
+    """A sac / td3 flag given to another method: one line."""
+    from cartpole_lab.errors import ConfigError
+
+    given = [name for name in OWN_FLAGS if name in vars(args)]
+    if given:
+        flag = "--" + given[0].replace("_", "-")
+        raise ConfigError(f"{flag}: a flag of train sac / td3, not of train {args.method}")
+
+
+def _refuse_ddqn_flags(args: argparse.Namespace, ddqn_fields: set[str]) -> None:
+    from cartpole_lab.errors import ConfigError
+
+    given = sorted(k for k in vars(args) if k in ddqn_fields and k not in SHARED_FLAGS)
+    if given:
+        flag = "--" + given[0].replace("_", "-")
+        raise ConfigError(
+            f"{flag}: a ddqn hyper-parameter; train {args.method} takes SB3's as --hyperparam KEY=VALUE"
+        )
+
+
+def teaching_of(args: argparse.Namespace) -> dict[str, Any]:
+    """The :class:`~cartpole_lab.agents.continuous.Teaching` keys the flags give."""
+    keys = vars(args)
+    out: dict[str, Any] = {}
+    if args.prefill is not None:
+        out["teacher"] = args.prefill
+        out["prefill_episodes"] = (
+            DEFAULT_PREFILL_EPISODES if args.prefill_episodes is None else args.prefill_episodes
+        )
+    elif args.prefill_episodes:
+        out["prefill_episodes"] = args.prefill_episodes  # Teaching says a teacher is missing
+    for name in (*SHARED_FLAGS[3:], *OWN_FLAGS[:3]):
+        if name in keys:
+            out[name] = keys[name]
+    return out
+
+
+def run_continuous(args: argparse.Namespace, ddqn_fields: set[str]) -> int:
+    """Train, save and print one sac / td3 run (``train_cmd.run`` for these methods)."""
+    from cartpole_lab.agents.continuous import train_continuous
+    from cartpole_lab.agents.peers import save_sb3_model
+    from cartpole_lab.cli import train_cmd
+    from cartpole_lab.envs.registration import resolve_env_id
+    from cartpole_lab.errors import ConfigError, TrainingDiverged
+    from cartpole_lab.outputs import staged_dir
+
+    _refuse_ddqn_flags(args, ddqn_fields)
+    if args.shaping:
+        raise ConfigError(f"--shaping: train {args.method} takes no reward shaping (ddqn does)")
+    if args.episodes:
+        raise ConfigError(f"--episodes: train {args.method} has a step budget (--max-env-steps)")
+    algo = CONTINUOUS_METHODS[args.method]
+    env_id = resolve_env_id(args.env or DEFAULT_ENV)
+    effects = train_cmd._effects(args)
+    params = effects.get("params")
+    budget = getattr(args, "max_env_steps", None) or DEFAULT_BUDGET
+    every = getattr(args, "eval_every_steps", None) or 1000
+    hyperparams = key_values(getattr(args, "hyperparam", []), "--hyperparam")
+    out = train_cmd._out_dir(args)
+    show = not args.no_progress and sys.stderr.isatty()
+    from cartpole_lab.model.params import CartPoleParams
+
+    with train_cmd._Bar(budget, f"{args.method} seed {args.seed} (env steps)", show, by_steps=True) as bar:
+        result = train_continuous(
+            algo,
+            seed=args.seed,
+            env_id=env_id,
+            env_kwargs=effects,
+            hyperparams=hyperparams,
+            teaching=teaching_of(args),
+            teacher_options=key_values(args.teacher_option, "--teacher-option") or None,
+            params=CartPoleParams.from_dict(params) if params else None,
+            budget_steps=budget,
+            eval_every_steps=every,
+            eval_episodes=SELECTION_EPISODES,
+            eval_seed=SELECTION_SEED,
+            callback=bar,
+        )
+    if result.failed:
+        raise TrainingDiverged(f"{args.method} seed {args.seed}: {result.failed} (nothing saved)")
+    extra = {"command": "cartpole-lab " + " ".join(sys.argv[1:]) if sys.argv else None}
+    with staged_dir(out, replace=True) as staged:
+        save_sb3_model(result, staged, extra=extra)
+    summary = {"method": args.method, "seed": args.seed, "out": str(out), **result.summary()}
+    summary["checkpoints"] = train_cmd.checkpoints(result)
+    if args.json:
+        print(json.dumps(summary, indent=2))
+        return 0
+    print(
+        f"{args.method} seed {args.seed}: {summary['env_steps']:,} env steps ({summary['teacher_steps']:,} by "
+        f"the teacher) in {summary['episodes']} episodes, {result.wall_seconds:.0f} s; saved to {out}"
+    )
+    for line in train_cmd.checkpoint_lines(summary["checkpoints"], out):
+        print("  " + line)
+    return 0

@@ -169,7 +169,12 @@ def run_continuous(args: argparse.Namespace, ddqn_fields: set[str]) -> int:
     with staged_dir(out, replace=True) as staged:
         save_sb3_model(result, staged, extra=extra)
     summary = {"method": args.method, "seed": args.seed, "out": str(out), **result.summary()}
-    summary["checkpoints"] = train_cmd.checkpoints(result)
+    prefill = result.config["teaching"]["prefill_steps"] if "teaching" in result.config else 0
+    summary["env_steps"] = total = prefill + int(result.model.num_timesteps)  # the unfinished episode too
+    summary["checkpoints"] = saved = train_cmd.checkpoints(result)
+    end = result.evaluations[-1] if result.evaluations else None
+    if end is not None and end.env_steps == total:  # train_sb3 judged the last checkpoint at the end
+        saved["last"] = {"env_steps": total, "judged": train_cmd._judged(end)}
     if args.json:
         print(json.dumps(summary, indent=2))
         return 0

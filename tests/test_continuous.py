@@ -1,0 +1,189 @@
+"""SAC / TD3 (SB3) with teachers: the demonstration share, the BC schedule, saving, reproducibility, bad input."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+from cartpole_lab.agents.continuous import Teaching, train_continuous  # noqa: E402
+from cartpole_lab.agents.peers import load_sb3, save_sb3_model, train_sb3  # noqa: E402
+from cartpole_lab.cli import main  # noqa: E402
+from cartpole_lab.errors import ConfigError, PolicyMismatchError  # noqa: E402
+from cartpole_lab.policies import load_policy  # noqa: E402
+from cartpole_lab.study.sb3_trainer import method_problems  # noqa: E402
+
+BALANCE = "cartpole_lab/BalanceContinuous-v0"
+TINY = {"policy_kwargs": {"net_arch": [16, 16]}, "batch_size": 32, "learning_starts": 20}
+
+
+def _records(result):
+    """Every record without its wall clock (what a seeded rerun must repeat exactly)."""
+    out = []
+    for record in [*result.episodes, *result.evaluations]:
+        row = record.to_dict()
+        row.pop("wall_seconds")
+        out.append(row)
+    return out
+
+
+# ----- the teaching's keys and schedule (fast) -----
+
+
+def test_bc_weight_schedules() -> None:
+    linear = Teaching(teacher="lqr", prefill_episodes=1, bc_weight=0.4, bc_decay_steps=1000)
+    assert [linear.bc_weight_at(t) for t in (0, 500, 1000, 5000)] == pytest.approx([0.4, 0.2, 0.0, 0.0])
+    halving = Teaching(
+        teacher="lqr", prefill_episodes=1, bc_weight=1.0, bc_schedule="exponential", bc_decay_steps=100
+    )
+    assert [halving.bc_weight_at(t) for t in (0, 100, 200)] == pytest.approx([1.0, 0.5, 0.25])
+    assert Teaching().bc_weight_at(0) == 0.0
+
+
+@pytest.mark.parametrize(
+    ("keys", "names"),
+    [
+        ({"prefill_episodes": 2}, "prefill_episodes: needs a teacher"),
+        ({"teacher": "lqr", "bc_weight": 0.4}, "bc_weight: needs prefill_episodes"),
+        ({"teacher": "lqr", "demo_buffer": True}, "demo_buffer: needs prefill_episodes"),
+        ({"teacher": "lqr", "prefill_episodes": 1, "demo_fraction": 1.5}, "demo_fraction"),
+    ],
+)
+def test_teaching_refuses_incomplete_keys(keys: dict, names: str) -> None:
+    with pytest.raises(ValueError, match=names):
+        Teaching(**keys)
+
+
+def test_sac_on_a_discrete_env_is_refused_naming_both_sides() -> None:
+    with pytest.raises(ConfigError, match=r"SAC is a continuous-action learner; cartpole_lab/Balance-v0 has Discrete"):
+        train_sb3("SAC", env_id="cartpole_lab/Balance-v0", budget_steps=10)
+
+
+def test_dqn_on_a_continuous_env_is_refused_naming_both_sides() -> None:
+    with pytest.raises(ConfigError, match=r"DQN is a discrete-action learner; .*BalanceContinuous-v0 has Box"):
+        train_sb3("DQN", env_id=BALANCE, budget_steps=10)
+
+
+def test_a_discrete_teacher_is_refused_naming_both_sides() -> None:
+    with pytest.raises(PolicyMismatchError, match=r"teacher hill-climbing .*discrete.*continuous"):
+        train_continuous("SAC", env_id=BALANCE, teaching={"teacher": "hill-climbing", "prefill_episodes": 1})
+
+
+@pytest.mark.slow
+def test_a_discrete_saved_model_as_teacher_is_refused(tmp_path) -> None:
+    discrete = train_sb3("PPO", env_id="cartpole_lab/Balance-v0", budget_steps=64, eval_every_steps=0,
+                         hyperparams={"n_envs": 1, "n_steps": 64, "batch_size": 64, "n_epochs": 1})
+    path = save_sb3_model(discrete, tmp_path / "ppo")
+    with pytest.raises(PolicyMismatchError, match=r"teacher .*ppo was trained on 2 actions.*continuous force"):
+        train_continuous("SAC", env_id=BALANCE, teaching={"teacher": str(path), "prefill_episodes": 1})
+
+
+def test_the_cli_refuses_a_continuous_learner_on_a_discrete_env(capsys) -> None:
+    assert main(["train", "sac", "--env", "balance", "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "SAC is a continuous-action learner" in err and "Discrete(2)" in err
+
+
+def test_the_cli_refuses_ddqn_flags_for_sac_and_bc_for_ddqn(capsys) -> None:
+    assert main(["train", "sac", "--lr", "0.001"]) == 2
+    assert "--lr: a ddqn hyper-parameter" in capsys.readouterr().err
+    assert main(["train", "ddqn", "--bc-weight", "0.4"]) == 2
+    assert "--bc-weight: a flag of train sac / td3" in capsys.readouterr().err
+
+
+def test_study_preflight_names_the_variant_a_learner_cannot_act_on() -> None:
+    actions = {"variants[0]": ("cartpole_lab/Balance-v0", "discrete"), "variants[1]": (BALANCE, "continuous")}
+    problems = method_problems("SAC", {}, 2000, actions)
+    assert problems == [
+        "algo: SB3 SAC is a continuous-action learner; variants[0] (cartpole_lab/Balance-v0) has discrete actions"
+    ]
+    assert method_problems("PPO", {"teacher": "lqr", "prefill_episodes": 1}, 2000) == [
+        "teacher: SB3 PPO cannot be taught here (SAC and TD3 can)"
+    ]
+    assert any("needs a teacher" in p for p in method_problems("SAC", {"guided_steps": 5}, 2000))
+
+
+# ----- training (slow) -----
+
+
+@pytest.mark.slow
+def test_the_first_update_draws_the_configured_demonstration_share() -> None:
+    teaching = Teaching(teacher="lqr", prefill_episodes=1, demo_buffer=True, demo_fraction=0.25)
+    # 500 prefill steps (LQR balances a whole episode), then 22 own steps: one update, after step 21
+    result = train_continuous(
+        "SAC", env_id=BALANCE, teaching=teaching, hyperparams=TINY, budget_steps=522, eval_every_steps=0
+    )
+    assert result.model.assist.prefill_steps == 500
+    buffer = result.model.replay_buffer
+    assert buffer.draws == [(24, 8)]  # round(0.25 * 32) demonstration rows, the rest own
+    assert buffer.demos.size() == 500 and buffer.size() == 21  # the demos are apart from the own steps
+
+
+@pytest.mark.slow
+def test_the_bc_weight_follows_its_schedule_and_is_charged() -> None:
+    teaching = Teaching(teacher="lqr", prefill_episodes=1, bc_weight=0.4, bc_decay_steps=40)
+    result = train_continuous(
+        "SAC", env_id=BALANCE, teaching=teaching, hyperparams=TINY, budget_steps=580, eval_every_steps=40
+    )
+    log = result.model.assist.bc_log
+    steps = [t for t, _ in log]
+    assert steps == list(range(21, 80))  # one actor update per own step after learning_starts
+    assert [w for _, w in log] == [teaching.bc_weight_at(t) for t in steps]
+    assert log[0][1] > 0 and log[-1][1] == 0.0
+    first = result.evaluations[0]
+    assert (first.env_steps, first.teacher_steps) == (500, 500)  # the prefill is charged first
+    assert all(e.mean_abs_force is not None and e.mean_abs_force >= 0 for e in result.evaluations)
+    assert result.evaluations[-1].env_steps == 580  # the last checkpoint is judged too
+
+
+@pytest.mark.slow
+def test_a_saved_sac_model_reloads_and_acts_identically(tmp_path) -> None:
+    result = train_sb3("SAC", env_id=BALANCE, hyperparams=TINY, budget_steps=60, eval_every_steps=30)
+    path = save_sb3_model(result, tmp_path / "sac")
+    obs = np.random.default_rng(0).normal(scale=0.1, size=(64, 4)).astype(np.float32)
+    loaded = load_sb3(path)
+    assert np.array_equal(loaded.act_batch(obs), result.policy.act_batch(obs))
+    best = load_policy(str(path), checkpoint="best")
+    assert np.array_equal(best.act_batch(obs), result.best_policy.act_batch(obs))
+    meta = json.loads((path / "metadata.json").read_text())
+    assert meta["algo"] == "SAC" and meta["env_id"] == BALANCE
+    assert main(["eval", str(path), "--env", "balance-continuous", "--episodes", "2", "--json"]) == 0
+
+
+@pytest.mark.slow
+def test_a_seeded_2000_step_taught_run_is_reproducible_bit_for_bit() -> None:
+    teaching = Teaching(
+        teacher="lqr", prefill_episodes=1, demo_buffer=True, bc_weight=0.4, guided_steps=20, guided_episodes=5
+    )
+    hp = {**TINY, "train_freq": 8}
+
+    def run():
+        return train_continuous(
+            "SAC", seed=3, env_id=BALANCE, teaching=teaching, hyperparams=hp, budget_steps=2000,
+            eval_every_steps=500,
+        )
+
+    first, second = run(), run()
+    assert _records(first) == _records(second)
+    assert first.teacher_steps > 500  # the guided steps are charged beside the prefill
+    a, b = first.model.policy.state_dict(), second.model.policy.state_dict()
+    assert all(np.array_equal(a[k].numpy(), b[k].numpy()) for k in a)
+    assert all(math.isfinite(e.mean_return) for e in first.evaluations)
+
+
+@pytest.mark.slow
+def test_train_td3_from_the_cli_saves_an_evaluable_model(tmp_path, capsys) -> None:
+    out = tmp_path / "td3"
+    argv = ["train", "td3", "--prefill", "lqr", "--prefill-episodes", "1", "--guided-steps", "10",
+            "--max-env-steps", "560", "--eval-every-steps", "30", "--no-progress", "--json", "--out", str(out),
+            "--hyperparam", 'policy_kwargs={"net_arch": [16, 16]}', "--hyperparam", "learning_starts=20",
+            "--hyperparam", "batch_size=32"]
+    assert main(argv) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["teacher_steps"] >= 500 and summary["env_steps"] == 560
+    assert summary["checkpoints"]["last"]["judged"]["env_steps"] == 560
+    assert main(["eval", str(out), "--env", "balance-continuous", "--episodes", "2"]) == 0

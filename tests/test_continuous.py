@@ -1,4 +1,4 @@
-"""SAC / TD3 (SB3) with teachers: the demonstration share, the BC schedule, saving, reproducibility, bad input."""
+"""SAC / TD3 (SB3) with teachers: demonstration share, BC schedule, saving, reproducibility, bad input."""
 
 from __future__ import annotations
 
@@ -10,12 +10,12 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
-from cartpole_lab.agents.continuous import Teaching, train_continuous  # noqa: E402
-from cartpole_lab.agents.peers import load_sb3, save_sb3_model, train_sb3  # noqa: E402
-from cartpole_lab.cli import main  # noqa: E402
-from cartpole_lab.errors import ConfigError, PolicyMismatchError  # noqa: E402
-from cartpole_lab.policies import load_policy  # noqa: E402
-from cartpole_lab.study.sb3_trainer import method_problems  # noqa: E402
+from cartpole_lab.agents.continuous import Teaching, train_continuous
+from cartpole_lab.agents.peers import load_sb3, save_sb3_model, train_sb3
+from cartpole_lab.cli import main
+from cartpole_lab.errors import ConfigError, PolicyMismatchError
+from cartpole_lab.policies import load_policy
+from cartpole_lab.study.sb3_trainer import method_problems
 
 BALANCE = "cartpole_lab/BalanceContinuous-v0"
 TINY = {"policy_kwargs": {"net_arch": [16, 16]}, "batch_size": 32, "learning_starts": 20}
@@ -59,12 +59,16 @@ def test_teaching_refuses_incomplete_keys(keys: dict, names: str) -> None:
 
 
 def test_sac_on_a_discrete_env_is_refused_naming_both_sides() -> None:
-    with pytest.raises(ConfigError, match=r"SAC is a continuous-action learner; cartpole_lab/Balance-v0 has Discrete"):
+    with pytest.raises(
+        ConfigError, match=r"SAC is a continuous-action learner; cartpole_lab/Balance-v0 has Discrete"
+    ):
         train_sb3("SAC", env_id="cartpole_lab/Balance-v0", budget_steps=10)
 
 
 def test_dqn_on_a_continuous_env_is_refused_naming_both_sides() -> None:
-    with pytest.raises(ConfigError, match=r"DQN is a discrete-action learner; .*BalanceContinuous-v0 has Box"):
+    with pytest.raises(
+        ConfigError, match=r"DQN is a discrete-action learner; .*BalanceContinuous-v0 has Box"
+    ):
         train_sb3("DQN", env_id=BALANCE, budget_steps=10)
 
 
@@ -75,10 +79,17 @@ def test_a_discrete_teacher_is_refused_naming_both_sides() -> None:
 
 @pytest.mark.slow
 def test_a_discrete_saved_model_as_teacher_is_refused(tmp_path) -> None:
-    discrete = train_sb3("PPO", env_id="cartpole_lab/Balance-v0", budget_steps=64, eval_every_steps=0,
-                         hyperparams={"n_envs": 1, "n_steps": 64, "batch_size": 64, "n_epochs": 1})
+    discrete = train_sb3(
+        "PPO",
+        env_id="cartpole_lab/Balance-v0",
+        budget_steps=64,
+        eval_every_steps=0,
+        hyperparams={"n_envs": 1, "n_steps": 64, "batch_size": 64, "n_epochs": 1},
+    )
     path = save_sb3_model(discrete, tmp_path / "ppo")
-    with pytest.raises(PolicyMismatchError, match=r"teacher .*ppo was trained on 2 actions.*continuous force"):
+    with pytest.raises(
+        PolicyMismatchError, match=r"teacher .*ppo was trained on 2 actions.*continuous force"
+    ):
         train_continuous("SAC", env_id=BALANCE, teaching={"teacher": str(path), "prefill_episodes": 1})
 
 
@@ -99,7 +110,8 @@ def test_study_preflight_names_the_variant_a_learner_cannot_act_on() -> None:
     actions = {"variants[0]": ("cartpole_lab/Balance-v0", "discrete"), "variants[1]": (BALANCE, "continuous")}
     problems = method_problems("SAC", {}, 2000, actions)
     assert problems == [
-        "algo: SB3 SAC is a continuous-action learner; variants[0] (cartpole_lab/Balance-v0) has discrete actions"
+        "algo: SB3 SAC is a continuous-action learner; variants[0] (cartpole_lab/Balance-v0) "
+        "has discrete actions"
     ]
     assert method_problems("PPO", {"teacher": "lqr", "prefill_episodes": 1}, 2000) == [
         "teacher: SB3 PPO cannot be taught here (SAC and TD3 can)"
@@ -163,7 +175,12 @@ def test_a_seeded_2000_step_taught_run_is_reproducible_bit_for_bit() -> None:
 
     def run():
         return train_continuous(
-            "SAC", seed=3, env_id=BALANCE, teaching=teaching, hyperparams=hp, budget_steps=2000,
+            "SAC",
+            seed=3,
+            env_id=BALANCE,
+            teaching=teaching,
+            hyperparams=hp,
+            budget_steps=2000,
             eval_every_steps=500,
         )
 
@@ -178,10 +195,30 @@ def test_a_seeded_2000_step_taught_run_is_reproducible_bit_for_bit() -> None:
 @pytest.mark.slow
 def test_train_td3_from_the_cli_saves_an_evaluable_model(tmp_path, capsys) -> None:
     out = tmp_path / "td3"
-    argv = ["train", "td3", "--prefill", "lqr", "--prefill-episodes", "1", "--guided-steps", "10",
-            "--max-env-steps", "560", "--eval-every-steps", "30", "--no-progress", "--json", "--out", str(out),
-            "--hyperparam", 'policy_kwargs={"net_arch": [16, 16]}', "--hyperparam", "learning_starts=20",
-            "--hyperparam", "batch_size=32"]
+    argv = [
+        "train",
+        "td3",
+        "--prefill",
+        "lqr",
+        "--prefill-episodes",
+        "1",
+        "--guided-steps",
+        "10",
+        "--max-env-steps",
+        "560",
+        "--eval-every-steps",
+        "30",
+        "--no-progress",
+        "--json",
+        "--out",
+        str(out),
+        "--hyperparam",
+        'policy_kwargs={"net_arch": [16, 16]}',
+        "--hyperparam",
+        "learning_starts=20",
+        "--hyperparam",
+        "batch_size=32",
+    ]
     assert main(argv) == 0
     summary = json.loads(capsys.readouterr().out)
     assert summary["teacher_steps"] >= 500 and summary["env_steps"] == 560

@@ -279,7 +279,7 @@ class TeacherAssist:
             self._episodes_done += 1
             self._t[i] = 0
             self._h[i] = self._next_horizon()
-            self._reset_teacher(i)
+            self._reset_teacher(int(i))
 
     def _next_horizon(self) -> int:
         t = self.teaching

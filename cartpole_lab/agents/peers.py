@@ -243,7 +243,7 @@ def _schedule(key: str, value: str) -> LinearSchedule:
 
 
 def _constructor_kwargs(hp: Mapping[str, Any], action_dim: int = 1) -> dict[str, Any]:
-    out = {}
+    out: dict[str, Any] = {}
     for key, value in hp.items():
         if key == "n_envs":
             continue
@@ -448,7 +448,8 @@ def train_sb3(
     offset = assist.prefill_steps if assist is not None else 0  # charged before the first own step
     if offset >= budget_steps:
         raise ConfigError(
-            f"budget_steps: the teacher's prefill takes {offset} steps of the {budget_steps}: none left to train"
+            f"budget_steps: the teacher's prefill takes {offset} steps of the {budget_steps}: "
+            "none left to train"
         )
     episodes: list[EpisodeRecord] = []
     evaluations: list[EvaluationRecord] = []

@@ -102,12 +102,12 @@ def collect_teacher_episodes(
         running = np.ones(episodes, dtype=bool)
         returns = np.zeros(episodes)
         space = envs.single_action_space
-        continuous = isinstance(space, gym.spaces.Box)
-        action_dtype: Any = np.float32 if continuous else np.int64
+        box = space if isinstance(space, gym.spaces.Box) else None
+        action_dtype: Any = np.float32 if box is not None else np.int64
         while running.any():
             actions = np.asarray(teacher.act_batch(obs)).astype(action_dtype)
-            if continuous:  # what the env applies (a Box env clips too): the transition's action
-                actions = np.clip(actions.reshape(episodes, *space.shape), space.low, space.high)
+            if box is not None:  # what the env applies (a Box env clips too): the transition's action
+                actions = np.clip(actions.reshape(episodes, *box.shape), box.low, box.high)
             next_obs, reward, term, trunc, info = envs.step(actions)
             original = np.asarray(info.get("original_reward", reward), dtype=np.float64)
             returns += np.where(running, original, 0.0)

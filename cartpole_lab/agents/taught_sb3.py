@@ -1,4 +1,5 @@
-"""SB3's SAC and TD3 with a teacher: the few overrides :class:`~cartpole_lab.agents.continuous.TeacherAssist` drives.
+"""SB3's SAC and TD3 with a teacher: the few overrides that
+:class:`~cartpole_lab.agents.continuous.TeacherAssist` drives.
 
 - :class:`DemoMixReplayBuffer`: SB3's ``ReplayBuffer`` whose minibatches take a fixed number of
   rows from a separate demonstration buffer (RLPD's sampling);
@@ -65,10 +66,9 @@ class DemoMixReplayBuffer(ReplayBuffer):
         if k == batch_size:
             return demo
         own = super().sample(batch_size - k, env)
-        joined = [
-            None if a is None else torch.cat([a, b])  # type: ignore[list-item]
-            for a, b in zip(own, demo, strict=True)
-        ]
+        joined: list[Any] = []
+        for a, b in zip(own, demo, strict=True):  # a field SB3 leaves empty (None) stays empty
+            joined.append(None if a is None or b is None else torch.cat([a, b]))
         return ReplayBufferSamples(*joined)
 
 
@@ -160,7 +160,7 @@ class _Taught:
     def _store_transition(self, replay_buffer: Any, buffer_action: Any, *rest: Any) -> None:
         super()._store_transition(replay_buffer, buffer_action, *rest)  # type: ignore[misc]
         if self.assist is not None:
-            new_obs, reward, dones, infos = rest
+            _new_obs, _reward, dones, _infos = rest
             self.assist.after_step(np.asarray(dones))
 
 

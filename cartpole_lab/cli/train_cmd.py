@@ -59,7 +59,13 @@ from cartpole_lab.agents.build import (
 from cartpole_lab.agents.config import HillClimbingConfig, flat_fields
 from cartpole_lab.agents.results import TrainingResult
 from cartpole_lab.agents.teachers import HC_TEACHER
-from cartpole_lab.cli import add_params_arguments, key_values, non_negative_int, positive_int, train_continuous
+from cartpole_lab.cli import (
+    add_params_arguments,
+    key_values,
+    non_negative_int,
+    positive_int,
+    train_continuous,
+)
 from cartpole_lab.cli.evaluate_cmd import add_effect_arguments, env_options_from_args
 from cartpole_lab.envs.registration import DEFAULT_ENV_ID, resolve_env_id
 from cartpole_lab.errors import TrainingDiverged

@@ -179,8 +179,9 @@ def run_continuous(args: argparse.Namespace, ddqn_fields: set[str]) -> int:
         print(json.dumps(summary, indent=2))
         return 0
     print(
-        f"{args.method} seed {args.seed}: {summary['env_steps']:,} env steps ({summary['teacher_steps']:,} by "
-        f"the teacher) in {summary['episodes']} episodes, {result.wall_seconds:.0f} s; saved to {out}"
+        f"{args.method} seed {args.seed}: {summary['env_steps']:,} env steps "
+        f"({summary['teacher_steps']:,} by the teacher) in {summary['episodes']} episodes, "
+        f"{result.wall_seconds:.0f} s; saved to {out}"
     )
     for line in train_cmd.checkpoint_lines(summary["checkpoints"], out):
         print("  " + line)

@@ -64,7 +64,9 @@ def teaching_options(options: Mapping[str, Any]) -> tuple[Any, dict[str, Any]]:
     teaching = Teaching(**{k: v for k, v in options.items() if k in names})
     teacher_options = options.get(TEACHER_OPTIONS) or {}
     if not isinstance(teacher_options, Mapping):
-        raise ConfigError(f"{TEACHER_OPTIONS}: expected a table of the teacher's options, got {teacher_options!r}")
+        raise ConfigError(
+            f"{TEACHER_OPTIONS}: expected a table of the teacher's options, got {teacher_options!r}"
+        )
     return teaching, dict(teacher_options)
 
 

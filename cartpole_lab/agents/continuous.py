@@ -37,6 +37,7 @@ import dataclasses
 from collections.abc import Callable, Mapping
 from typing import Any, Literal
 
+import gymnasium as gym
 import numpy as np
 from pydantic import NonNegativeFloat, NonNegativeInt, PositiveInt, StrictBool
 from pydantic.dataclasses import dataclass
@@ -199,7 +200,7 @@ class TeacherAssist:
     # ----- train_sb3's TrainingAssist -----
     def model_class(self, cls: type) -> type:
         """The taught subclass of ``cls`` (:mod:`cartpole_lab.agents.taught_sb3`)."""
-        from cartpole_lab.agents.taught_sb3 import taught_class
+        from cartpole_lab.agents.taught_sb3 import taught_class  # imports SB3 and torch
 
         return taught_class(cls)
 
@@ -207,13 +208,13 @@ class TeacherAssist:
         """The demonstration-mixing replay buffer with ``demo_buffer``."""
         if not self.teaching.demo_buffer:
             return {}
-        from cartpole_lab.agents.taught_sb3 import DemoMixReplayBuffer
+        from cartpole_lab.agents.taught_sb3 import DemoMixReplayBuffer  # imports SB3 and torch
 
         return {"replay_buffer_class": DemoMixReplayBuffer}
 
     def setup(self, model: Any) -> None:
         """Fill the buffers, attach the BC term and the guide to the constructed model."""
-        from cartpole_lab.agents.taught_sb3 import attach
+        from cartpole_lab.agents.taught_sb3 import attach  # imports SB3 and torch
 
         n_envs = int(model.n_envs)
         self._copies = [copy.deepcopy(self.teacher) for _ in range(n_envs)]
@@ -304,8 +305,6 @@ def check_teacher_fits(teacher: Policy, name: str, env_id: str, env_kwargs: Mapp
         A teacher that cannot act on the env (a discrete model on a continuous env, another
         observation layout).
     """
-    import gymnasium as gym
-
     env = gym.make(env_id, **dict(env_kwargs))
     try:
         return fit_policy(teacher, env, name=f"teacher {name}")

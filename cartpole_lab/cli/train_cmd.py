@@ -57,6 +57,8 @@ from cartpole_lab.agents.build import (
     teacher_metadata,
 )
 from cartpole_lab.agents.config import HillClimbingConfig, flat_fields
+from cartpole_lab.agents.continuous import train_continuous as train_sb3_continuous
+from cartpole_lab.agents.peers import save_sb3_model
 from cartpole_lab.agents.results import TrainingResult
 from cartpole_lab.agents.teachers import HC_TEACHER
 from cartpole_lab.cli import (
@@ -68,7 +70,8 @@ from cartpole_lab.cli import (
 )
 from cartpole_lab.cli.evaluate_cmd import add_effect_arguments, env_options_from_args
 from cartpole_lab.envs.registration import DEFAULT_ENV_ID, resolve_env_id
-from cartpole_lab.errors import TrainingDiverged
+from cartpole_lab.errors import ConfigError, TrainingDiverged
+from cartpole_lab.model.params import CartPoleParams
 from cartpole_lab.outputs import check_target, staged_dir
 from cartpole_lab.report.measures import task_of
 from cartpole_lab.shaping import known_shapings
@@ -308,7 +311,7 @@ def build(args: argparse.Namespace) -> AgentRun:
 def run(args: argparse.Namespace) -> int:
     """Parse, build, train, save; print the summary."""
     if args.method in train_continuous.CONTINUOUS_METHODS:
-        return train_continuous.run_continuous(args, _config_fields_all() - _OWN)
+        return run_continuous(args)
     train_continuous.refuse_for_ddqn(args)
     method, seed = args.method, args.seed
     agent_run = build(args)
@@ -400,3 +403,61 @@ def checkpoint_lines(saved: dict[str, Any], out: Path) -> list[str]:
             + (" (the last one)" if same else "")
         )
     return lines
+
+
+def run_continuous(args: argparse.Namespace) -> int:
+    """``train sac|td3``: train, save and print one run (:mod:`cartpole_lab.cli.train_continuous`)."""
+    tc = train_continuous
+    tc.refuse_ddqn_flags(args, _config_fields_all() - _OWN)
+    if args.shaping:
+        raise ConfigError(f"--shaping: train {args.method} takes no reward shaping (ddqn does)")
+    if args.episodes:
+        raise ConfigError(f"--episodes: train {args.method} has a step budget (--max-env-steps)")
+    algo = tc.CONTINUOUS_METHODS[args.method]
+    env_id = resolve_env_id(args.env or tc.DEFAULT_ENV)
+    effects = _effects(args)
+    params = effects.get("params")
+    budget = getattr(args, "max_env_steps", None) or tc.DEFAULT_BUDGET
+    every = getattr(args, "eval_every_steps", None) or tc.DEFAULT_EVAL_EVERY_STEPS
+    hyperparams = key_values(getattr(args, "hyperparam", []), "--hyperparam")
+    out = _out_dir(args)
+    show = not args.no_progress and sys.stderr.isatty()
+    with _Bar(budget, f"{args.method} seed {args.seed} (env steps)", show, by_steps=True) as bar:
+        result = train_sb3_continuous(
+            algo,
+            seed=args.seed,
+            env_id=env_id,
+            env_kwargs=effects,
+            hyperparams=hyperparams,
+            teaching=tc.teaching_of(args),
+            teacher_options=key_values(args.teacher_option, "--teacher-option") or None,
+            params=CartPoleParams.from_dict(params) if params else None,
+            budget_steps=budget,
+            eval_every_steps=every,
+            eval_episodes=tc.SELECTION_EPISODES,
+            eval_seed=tc.SELECTION_SEED,
+            callback=bar,
+        )
+    if result.failed:
+        raise TrainingDiverged(f"{args.method} seed {args.seed}: {result.failed} (nothing saved)")
+    extra = {"command": "cartpole-lab " + " ".join(sys.argv[1:]) if sys.argv else None}
+    with staged_dir(out, replace=True) as staged:
+        save_sb3_model(result, staged, extra=extra)
+    summary = {"method": args.method, "seed": args.seed, "out": str(out), **result.summary()}
+    prefill = result.config["teaching"]["prefill_steps"] if "teaching" in result.config else 0
+    summary["env_steps"] = total = prefill + int(result.model.num_timesteps)  # the unfinished episode too
+    summary["checkpoints"] = saved = checkpoints(result)
+    end = result.evaluations[-1] if result.evaluations else None
+    if end is not None and end.env_steps == total:  # train_sb3 judged the last checkpoint at the end
+        saved["last"] = {"env_steps": total, "judged": _judged(end)}
+    if args.json:
+        print(json.dumps(summary, indent=2))
+        return 0
+    print(
+        f"{args.method} seed {args.seed}: {summary['env_steps']:,} env steps "
+        f"({summary['teacher_steps']:,} by the teacher) in {summary['episodes']} episodes, "
+        f"{result.wall_seconds:.0f} s; saved to {out}"
+    )
+    for line in checkpoint_lines(summary["checkpoints"], out):
+        print("  " + line)
+    return 0

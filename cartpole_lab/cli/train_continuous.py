@@ -21,11 +21,9 @@ over the zoo's Pendulum-v1 settings (:data:`cartpole_lab.agents.peers.ZOO_HYPERP
 from __future__ import annotations
 
 import argparse
-import json
-import sys
 from typing import Any
 
-from cartpole_lab.cli import key_values
+from cartpole_lab.errors import ConfigError
 
 CONTINUOUS_METHODS = {"sac": "SAC", "td3": "TD3"}
 """``train`` methods of this module and the SB3 algorithm each trains."""
@@ -33,6 +31,7 @@ CONTINUOUS_METHODS = {"sac": "SAC", "td3": "TD3"}
 DEFAULT_BUDGET = 20_000
 DEFAULT_PREFILL_EPISODES = 2
 DEFAULT_ENV = "balance-continuous"
+DEFAULT_EVAL_EVERY_STEPS = 1000
 SELECTION_SEED = 1_000_000
 SELECTION_EPISODES = 10
 
@@ -86,17 +85,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def refuse_for_ddqn(args: argparse.Namespace) -> None:
     """A sac / td3 flag given to another method: one line."""
-    from cartpole_lab.errors import ConfigError
-
     given = [name for name in OWN_FLAGS if name in vars(args)]
     if given:
         flag = "--" + given[0].replace("_", "-")
         raise ConfigError(f"{flag}: a flag of train sac / td3, not of train {args.method}")
 
 
-def _refuse_ddqn_flags(args: argparse.Namespace, ddqn_fields: set[str]) -> None:
-    from cartpole_lab.errors import ConfigError
-
+def refuse_ddqn_flags(args: argparse.Namespace, ddqn_fields: set[str]) -> None:
+    """A DDQN hyper-parameter flag given to sac / td3 (other than :data:`SHARED_FLAGS`): one line."""
     given = sorted(k for k in vars(args) if k in ddqn_fields and k not in SHARED_FLAGS)
     if given:
         flag = "--" + given[0].replace("_", "-")
@@ -120,69 +116,3 @@ def teaching_of(args: argparse.Namespace) -> dict[str, Any]:
         if name in keys:
             out[name] = keys[name]
     return out
-
-
-def run_continuous(args: argparse.Namespace, ddqn_fields: set[str]) -> int:
-    """Train, save and print one sac / td3 run (``train_cmd.run`` for these methods)."""
-    from cartpole_lab.agents.continuous import train_continuous
-    from cartpole_lab.agents.peers import save_sb3_model
-    from cartpole_lab.cli import train_cmd
-    from cartpole_lab.envs.registration import resolve_env_id
-    from cartpole_lab.errors import ConfigError, TrainingDiverged
-    from cartpole_lab.outputs import staged_dir
-
-    _refuse_ddqn_flags(args, ddqn_fields)
-    if args.shaping:
-        raise ConfigError(f"--shaping: train {args.method} takes no reward shaping (ddqn does)")
-    if args.episodes:
-        raise ConfigError(f"--episodes: train {args.method} has a step budget (--max-env-steps)")
-    algo = CONTINUOUS_METHODS[args.method]
-    env_id = resolve_env_id(args.env or DEFAULT_ENV)
-    effects = train_cmd._effects(args)
-    params = effects.get("params")
-    budget = getattr(args, "max_env_steps", None) or DEFAULT_BUDGET
-    every = getattr(args, "eval_every_steps", None) or 1000
-    hyperparams = key_values(getattr(args, "hyperparam", []), "--hyperparam")
-    out = train_cmd._out_dir(args)
-    show = not args.no_progress and sys.stderr.isatty()
-    from cartpole_lab.model.params import CartPoleParams
-
-    with train_cmd._Bar(budget, f"{args.method} seed {args.seed} (env steps)", show, by_steps=True) as bar:
-        result = train_continuous(
-            algo,
-            seed=args.seed,
-            env_id=env_id,
-            env_kwargs=effects,
-            hyperparams=hyperparams,
-            teaching=teaching_of(args),
-            teacher_options=key_values(args.teacher_option, "--teacher-option") or None,
-            params=CartPoleParams.from_dict(params) if params else None,
-            budget_steps=budget,
-            eval_every_steps=every,
-            eval_episodes=SELECTION_EPISODES,
-            eval_seed=SELECTION_SEED,
-            callback=bar,
-        )
-    if result.failed:
-        raise TrainingDiverged(f"{args.method} seed {args.seed}: {result.failed} (nothing saved)")
-    extra = {"command": "cartpole-lab " + " ".join(sys.argv[1:]) if sys.argv else None}
-    with staged_dir(out, replace=True) as staged:
-        save_sb3_model(result, staged, extra=extra)
-    summary = {"method": args.method, "seed": args.seed, "out": str(out), **result.summary()}
-    prefill = result.config["teaching"]["prefill_steps"] if "teaching" in result.config else 0
-    summary["env_steps"] = total = prefill + int(result.model.num_timesteps)  # the unfinished episode too
-    summary["checkpoints"] = saved = train_cmd.checkpoints(result)
-    end = result.evaluations[-1] if result.evaluations else None
-    if end is not None and end.env_steps == total:  # train_sb3 judged the last checkpoint at the end
-        saved["last"] = {"env_steps": total, "judged": train_cmd._judged(end)}
-    if args.json:
-        print(json.dumps(summary, indent=2))
-        return 0
-    print(
-        f"{args.method} seed {args.seed}: {summary['env_steps']:,} env steps "
-        f"({summary['teacher_steps']:,} by the teacher) in {summary['episodes']} episodes, "
-        f"{result.wall_seconds:.0f} s; saved to {out}"
-    )
-    for line in train_cmd.checkpoint_lines(summary["checkpoints"], out):
-        print("  " + line)
-    return 0

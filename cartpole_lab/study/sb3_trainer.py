@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from cartpole_lab.agents import peers
+from cartpole_lab.agents.continuous import Teaching, teacher_assist
 from cartpole_lab.errors import ConfigError, TrainingDiverged
 from cartpole_lab.study.agent_trainers import _Forward
 from cartpole_lab.study.context import ProgressFn, RunContext, TrainedAgent, selection_seed
@@ -36,8 +37,6 @@ TEACHER_OPTIONS = "teacher_options"
 
 
 def _teaching_keys() -> tuple[str, ...]:
-    from cartpole_lab.agents.continuous import Teaching
-
     return (*Teaching.keys(), TEACHER_OPTIONS)
 
 
@@ -56,10 +55,8 @@ def split_options(
     return hp, every
 
 
-def teaching_options(options: Mapping[str, Any]) -> tuple[Any, dict[str, Any]]:
+def teaching_options(options: Mapping[str, Any]) -> tuple[Teaching, dict[str, Any]]:
     """A method's teacher keys as (:class:`~cartpole_lab.agents.continuous.Teaching`, ``teacher_options``)."""
-    from cartpole_lab.agents.continuous import Teaching
-
     names = Teaching.keys()
     teaching = Teaching(**{k: v for k, v in options.items() if k in names})
     teacher_options = options.get(TEACHER_OPTIONS) or {}
@@ -186,8 +183,6 @@ def _total_steps(result: peers.SB3TrainingResult) -> int:
 
 def _assist(ctx: RunContext, algo: str, gamma: float | None) -> Any:
     """The run's :class:`~cartpole_lab.agents.continuous.TeacherAssist` (``None``: no teacher)."""
-    from cartpole_lab.agents.continuous import teacher_assist
-
     teaching, teacher_options = teaching_options(ctx.options)
     if not teaching.uses_teacher:
         return None

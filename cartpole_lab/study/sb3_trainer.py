@@ -22,12 +22,15 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from pydantic import ValidationError
+
 from cartpole_lab.agents import peers
 from cartpole_lab.agents.continuous import Teaching, teacher_assist
 from cartpole_lab.errors import ConfigError, TrainingDiverged
 from cartpole_lab.study.agent_trainers import _Forward
 from cartpole_lab.study.context import ProgressFn, RunContext, TrainedAgent, selection_seed
 from cartpole_lab.study.methods import finish_agent
+from cartpole_lab.validation import validation_messages
 
 EVAL_EVERY_STEPS = "eval_every_steps"
 """The method key of the steps between greedy evaluations (not an SB3 hyper-parameter)."""
@@ -111,6 +114,9 @@ def method_problems(
             )
     try:
         teaching, _ = teaching_options(options)
+    except ValidationError as exc:
+        problems.extend(validation_messages(exc))
+        return problems
     except ValueError as exc:
         problems.append(" ".join(str(exc).split()))
         return problems

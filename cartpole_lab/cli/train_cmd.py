@@ -29,6 +29,9 @@ evaluation and "solved" test stays on the environment's original reward.
 The real-world effect flags of ``eval`` (``--actuator-latency 4``, ``--sensor-noise 0.02``,
 ``--history-actions 4``, ``--param NAME=VALUE``, ...) set the training environment; they are
 saved in the model's metadata.
+
+``sac`` and ``td3`` train Stable-Baselines3's continuous-action learners, plain or taught
+(:mod:`cartpole_lab.cli.train_continuous`; docs/continuous.md).
 """
 
 from __future__ import annotations
@@ -54,12 +57,21 @@ from cartpole_lab.agents.build import (
     teacher_metadata,
 )
 from cartpole_lab.agents.config import HillClimbingConfig, flat_fields
+from cartpole_lab.agents.continuous import train_continuous as train_sb3_continuous
+from cartpole_lab.agents.peers import save_sb3_model
 from cartpole_lab.agents.results import TrainingResult
 from cartpole_lab.agents.teachers import HC_TEACHER
-from cartpole_lab.cli import add_params_arguments, key_values, non_negative_int, positive_int
+from cartpole_lab.cli import (
+    add_params_arguments,
+    key_values,
+    non_negative_int,
+    positive_int,
+    train_continuous,
+)
 from cartpole_lab.cli.evaluate_cmd import add_effect_arguments, env_options_from_args
 from cartpole_lab.envs.registration import DEFAULT_ENV_ID, resolve_env_id
-from cartpole_lab.errors import TrainingDiverged
+from cartpole_lab.errors import ConfigError, TrainingDiverged
+from cartpole_lab.model.params import CartPoleParams
 from cartpole_lab.outputs import check_target, staged_dir
 from cartpole_lab.report.measures import task_of
 from cartpole_lab.shaping import known_shapings
@@ -68,7 +80,7 @@ from cartpole_lab.validation import InvalidValueError, finite_number
 if TYPE_CHECKING:
     from rich.progress import Progress
 
-METHODS = (*TRAINERS, *HYBRIDS)
+METHODS = (*TRAINERS, *HYBRIDS, *train_continuous.CONTINUOUS_METHODS)
 # Options with their own flag (not generated from the config fields).
 _OWN = {"episodes", "prefill_episodes"}
 
@@ -108,7 +120,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
 
     p = sub.add_parser(
         "train",
-        help="train an agent (hill-climbing, ddqn, ddqn-hc, ddqn-lqr) and save it",
+        help="train an agent (hill-climbing, ddqn, ddqn-hc, ddqn-lqr, sac, td3) and save it",
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -143,8 +155,8 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     )
     p.add_argument(
         "--env",
-        default=DEFAULT_ENV_ID,
-        help=f"environment: balance, swingup, or a Gymnasium id ({DEFAULT_ENV_ID})",
+        help=f"environment: balance, swingup, or a Gymnasium id ({DEFAULT_ENV_ID}; sac, td3: "
+        f"{train_continuous.DEFAULT_ENV})",
     )
     add_params_arguments(p)
     add_effect_arguments(p)
@@ -187,6 +199,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                 help=f"default {shown}",
                 **kwargs,
             )
+    train_continuous.add_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -266,7 +279,7 @@ def _protocol(args: argparse.Namespace) -> dict[str, Any] | None:
     if args.method == "hill-climbing" or args.episodes:
         return None
     try:
-        max_return = task_of(resolve_env_id(args.env)).max_return
+        max_return = task_of(resolve_env_id(args.env or DEFAULT_ENV_ID)).max_return
     except ValueError:  # an unknown env: build_run says so
         max_return = math.nan
     return cli_protocol(max_return if math.isfinite(max_return) else None)
@@ -285,7 +298,7 @@ def build(args: argparse.Namespace) -> AgentRun:
         options=options,
         teacher=HYBRIDS.get(args.method, args.prefill),
         teacher_options=key_values(args.teacher_option, "--teacher-option") or None,
-        env_id=args.env,
+        env_id=args.env or DEFAULT_ENV_ID,
         effects=_effects(args),
         shaping=args.shaping,
         shaping_options=key_values(args.shaping_option, "--shaping-option"),
@@ -297,6 +310,9 @@ def build(args: argparse.Namespace) -> AgentRun:
 
 def run(args: argparse.Namespace) -> int:
     """Parse, build, train, save; print the summary."""
+    if args.method in train_continuous.CONTINUOUS_METHODS:
+        return run_continuous(args)
+    train_continuous.refuse_for_ddqn(args)
     method, seed = args.method, args.seed
     agent_run = build(args)
     out = _out_dir(args)
@@ -387,3 +403,61 @@ def checkpoint_lines(saved: dict[str, Any], out: Path) -> list[str]:
             + (" (the last one)" if same else "")
         )
     return lines
+
+
+def run_continuous(args: argparse.Namespace) -> int:
+    """``train sac|td3``: train, save and print one run (:mod:`cartpole_lab.cli.train_continuous`)."""
+    tc = train_continuous
+    tc.refuse_ddqn_flags(args, _config_fields_all() - _OWN)
+    if args.shaping:
+        raise ConfigError(f"--shaping: train {args.method} takes no reward shaping (ddqn does)")
+    if args.episodes:
+        raise ConfigError(f"--episodes: train {args.method} has a step budget (--max-env-steps)")
+    algo = tc.CONTINUOUS_METHODS[args.method]
+    env_id = resolve_env_id(args.env or tc.DEFAULT_ENV)
+    effects = _effects(args)
+    params = effects.get("params")
+    budget = getattr(args, "max_env_steps", None) or tc.DEFAULT_BUDGET
+    every = getattr(args, "eval_every_steps", None) or tc.DEFAULT_EVAL_EVERY_STEPS
+    hyperparams = key_values(getattr(args, "hyperparam", []), "--hyperparam")
+    out = _out_dir(args)
+    show = not args.no_progress and sys.stderr.isatty()
+    with _Bar(budget, f"{args.method} seed {args.seed} (env steps)", show, by_steps=True) as bar:
+        result = train_sb3_continuous(
+            algo,
+            seed=args.seed,
+            env_id=env_id,
+            env_kwargs=effects,
+            hyperparams=hyperparams,
+            teaching=tc.teaching_of(args),
+            teacher_options=key_values(args.teacher_option, "--teacher-option") or None,
+            params=CartPoleParams.from_dict(params) if params else None,
+            budget_steps=budget,
+            eval_every_steps=every,
+            eval_episodes=tc.SELECTION_EPISODES,
+            eval_seed=tc.SELECTION_SEED,
+            callback=bar,
+        )
+    if result.failed:
+        raise TrainingDiverged(f"{args.method} seed {args.seed}: {result.failed} (nothing saved)")
+    extra = {"command": "cartpole-lab " + " ".join(sys.argv[1:]) if sys.argv else None}
+    with staged_dir(out, replace=True) as staged:
+        save_sb3_model(result, staged, extra=extra)
+    summary = {"method": args.method, "seed": args.seed, "out": str(out), **result.summary()}
+    prefill = result.config["teaching"]["prefill_steps"] if "teaching" in result.config else 0
+    summary["env_steps"] = total = prefill + int(result.model.num_timesteps)  # the unfinished episode too
+    summary["checkpoints"] = saved = checkpoints(result)
+    end = result.evaluations[-1] if result.evaluations else None
+    if end is not None and end.env_steps == total:  # train_sb3 judged the last checkpoint at the end
+        saved["last"] = {"env_steps": total, "judged": _judged(end)}
+    if args.json:
+        print(json.dumps(summary, indent=2))
+        return 0
+    print(
+        f"{args.method} seed {args.seed}: {summary['env_steps']:,} env steps "
+        f"({summary['teacher_steps']:,} by the teacher) in {summary['episodes']} episodes, "
+        f"{result.wall_seconds:.0f} s; saved to {out}"
+    )
+    for line in checkpoint_lines(summary["checkpoints"], out):
+        print("  " + line)
+    return 0

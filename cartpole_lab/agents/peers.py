@@ -50,6 +50,8 @@ ALGOS: dict[str, tuple[str, str]] = {
     "DQN": ("stable_baselines3", "stable-baselines3"),
     "PPO": ("stable_baselines3", "stable-baselines3"),
     "A2C": ("stable_baselines3", "stable-baselines3"),
+    "SAC": ("stable_baselines3", "stable-baselines3"),
+    "TD3": ("stable_baselines3", "stable-baselines3"),
     "QRDQN": ("sb3_contrib", "sb3-contrib"),
 }
 """Algorithm -> (module it is imported from, the PyPI package that provides it)."""

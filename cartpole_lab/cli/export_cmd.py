@@ -23,7 +23,8 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         description="Export a policy's explicit law from its own parameters: dependency-free C99 "
         "(cartpole_policy.h/.c), ONNX (networks only, needs the 'export' extra) or its JSON description. "
         "Exportable: lqr, lqr-continuous, pid, energy-lqr (continuous, nearest or sigma-delta discrete), "
-        "hill-climbing and DDQN models.",
+        "hill-climbing and DDQN models, and the deterministic actor of SB3 SAC, TD3 and PPO models "
+        "trained on a continuous task.",
     )
     p.add_argument("policy", help="a policy name (see 'cartpole-lab policies') or a saved model path")
     p.add_argument("--format", required=True, choices=("c", "onnx", "json"), help="output format")
@@ -73,8 +74,8 @@ def run(args: argparse.Namespace) -> int:
             kwargs["forces"] = parse_forces(args.forces)
     elif args.action == "continuous" or args.forces or args.param:
         raise ConfigError(
-            f"{args.policy}: a saved model acts on the discrete task; --action, --forces and "
-            "--param apply to named controllers only"
+            f"{args.policy}: a saved model acts as it was trained (discrete or continuous); --action, "
+            "--forces and --param apply to named controllers only"
         )
     if args.estimator and args.format != "c":
         raise ConfigError("--estimator: the estimator is exported as C (--format c)")

@@ -19,7 +19,7 @@ from cartpole_lab.errors import ConfigError
 from cartpole_lab.interactive.scope import LiveScope
 from cartpole_lab.model.params import CartPoleParams
 from cartpole_lab.outputs import check_target, path_argument
-from cartpole_lab.policies import known_policies, load_policy
+from cartpole_lab.policies import known_policies, load_policy, policy_interface
 from cartpole_lab.rig import SerialPlant, SimulatedPlant, check_training_rate, parse_excitation, run_loop
 from cartpole_lab.rig.estimation import ESTIMATORS, EncoderPlant, make_estimator
 from cartpole_lab.rig.loop import SPIN_S
@@ -91,7 +91,8 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument(
         "--action",
         choices=("continuous", "discrete"),
-        help="controllers: the force itself (default) or the balance task's +-F",
+        help="controllers: the force itself (default) or the balance task's +-F (a saved model acts "
+        "as it was trained)",
     )
     p.add_argument(
         "--initial-state", metavar="X,XDOT,THETA,THETADOT", help="start state (sim: default random +-0.05)"
@@ -247,11 +248,14 @@ def run(args: argparse.Namespace) -> int:
     if args.policy in known_policies():
         policy = load_policy(args.policy, params=nominal, action=args.action or "continuous")
     else:
-        if args.action == "continuous":
-            raise ConfigError(
-                f"{args.policy}: a saved model acts on the discrete task (drop --action continuous)"
-            )
         policy = load_policy(args.policy, params=nominal)
+        interface = policy_interface(policy)
+        kind = interface.action if interface is not None else "discrete"
+        if args.action is not None and args.action != kind:
+            raise ConfigError(
+                f"{args.policy}: a saved model acts as it was trained, with {kind} actions "
+                f"(drop --action {args.action})"
+            )
         check_training_rate(args.policy, args.rate, args.allow_rate_mismatch)
     initial = np.array(_floats("--initial-state", args.initial_state, 4)) if args.initial_state else None
     if initial is not None:

@@ -186,6 +186,54 @@ def _mlp_source(law: dict[str, Any]) -> str:
     )
 
 
+def _actor_source(law: dict[str, Any]) -> str:
+    """The SB3 actor (cartpole_lab.export.actor): the MLP, its mean, the squash to the bounds."""
+    sizes, acts = law["sizes"], law["activations"]
+    parts = []
+    for k, layer in enumerate(law["layers"]):
+        # transposed, (n_out, n_in): each output's weights are contiguous
+        parts.append(_array(f"actor_W{k}", [list(col) for col in zip(*layer["W"], strict=True)]))
+        parts.append(_array(f"actor_b{k}", layer["b"]))
+    width = max(sizes)
+    body = [f"    float a[{width}], h[{width}], mean, force;", "    int i, j;"]
+    body.append(f"    for (i = 0; i < {sizes[0]}; ++i) a[i] = obs[i];")
+    for k in range(len(sizes) - 1):
+        n_in, n_out = sizes[k], sizes[k + 1]
+        if k < len(acts):
+            out = "h[j] = v > 0.0f ? v : 0.0f;" if acts[k] == "relu" else "h[j] = tanhf(v);"
+        else:
+            out = "h[j] = v;"
+        body.append(
+            f"    for (j = 0; j < {n_out}; ++j) {{\n"
+            f"        float v = actor_b{k}[j];\n"
+            f"        for (i = 0; i < {n_in}; ++i) v += actor_W{k}[{n_in} * j + i] * a[i];\n"
+            f"        {out}\n    }}"
+        )
+        body.append(f"    for (j = 0; j < {n_out}; ++j) a[j] = h[j];")
+    low, high = c_float(law["low"]), c_float(law["high"])
+    body.append("    mean = a[0];")
+    if law["squash"] == "tanh":
+        if law["clip_mean"] is not None:
+            body.append(f"    mean = cp_clip(mean, {c_float(law['clip_mean'])});")
+        half = c_float(0.5 * (law["high"] - law["low"]))
+        body.append(f"    force = {low} + (tanhf(mean) + 1.0f) * {half};  /* [-1, 1] to the bounds */")
+    else:
+        body.append("    force = mean;  /* the Gaussian's mode */")
+    body.append(f"    force = force < {low} ? {low} : (force > {high} ? {high} : force);")
+    body.append(
+        "    if (!isfinite(force)) {  /* a finite obs so large that the network overflowed */\n"
+        "        st->flags |= CARTPOLE_POLICY_INVALID_INPUT;\n"
+        "        return 0.0f;\n    }"
+    )
+    body.append("    return force;")
+    return (
+        "".join(parts)
+        + "\nstatic float law_force(cartpole_policy_state *st, const float obs[4]) {\n"
+        + "\n".join(body)
+        + "\n}\n"
+    )
+
+
 def _adapter_source(adapter: dict[str, Any]) -> str:
     forces = adapter["forces"]
     lines = [_array("adapter_forces", forces)]
@@ -328,6 +376,8 @@ def c_sources(desc: dict[str, Any]) -> dict[str, str]:
         body.append(_linear_source(law))
     elif kind == "mlp":
         body.append(_mlp_source(law))
+    elif kind == "actor":
+        body.append(_actor_source(law))
     else:  # pragma: no cover - describe_policy only makes the kinds above
         raise ValueError(f"no C writer for law {kind!r}")
     if adapter is not None:

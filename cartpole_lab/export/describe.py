@@ -10,8 +10,10 @@ Exportable: :class:`~cartpole_lab.controllers.LQRController`,
 :class:`~cartpole_lab.controllers.EnergySwingUpController` (through the continuous adapter, the
 nearest-force discrete adapter or the sigma-delta modulator), and the trained
 :class:`~cartpole_lab.agents.greedy.LinearPolicy` and
-:class:`~cartpole_lab.agents.greedy.QNetworkPolicy`. The MPC (an optimisation at every step) and
-the random policy have no explicit law and raise :class:`ExportError`.
+:class:`~cartpole_lab.agents.greedy.QNetworkPolicy`, and the deterministic actor of an SB3 SAC,
+TD3 or PPO model on a continuous task (:mod:`cartpole_lab.export.actor`). The MPC (an
+optimisation at every step) and the random policy have no explicit law and raise
+:class:`ExportError`.
 """
 
 from __future__ import annotations
@@ -139,6 +141,7 @@ def describe_policy(policy: Any, source: dict[str, Any] | None = None) -> dict[s
     ExportError
         The policy has no explicit law (MPC, random) or an unknown type.
     """
+    from cartpole_lab.export.actor import actor_law, is_sb3_policy
 
     adapter: dict[str, Any] | None = None
     if isinstance(policy, LinearPolicy):
@@ -157,11 +160,14 @@ def describe_policy(policy: Any, source: dict[str, Any] | None = None) -> dict[s
             kind = "sigma-delta" if isinstance(policy, SigmaDeltaDiscretePolicy) else "nearest"
             adapter = {"kind": kind, "forces": _floats(policy.forces)}
             n_actions = len(policy.forces)
+    elif is_sb3_policy(policy):  # SAC, TD3, PPO on a continuous task: the deterministic actor
+        law = actor_law(policy)
+        n_actions = None
     else:
         name = getattr(policy, "name", type(policy).__name__)
         raise ExportError(
             f"{name}: not exportable (explicit laws only: lqr, lqr-continuous, pid, energy-lqr and their "
-            "discrete adapters, hill-climbing and DDQN models)"
+            "discrete adapters, hill-climbing and DDQN models, SB3 SAC, TD3 and PPO on a continuous task)"
         )
     if "model" in law:
         dt = float(law["model"]["dt"])
@@ -235,6 +241,10 @@ def parameter_summary(desc: dict[str, Any]) -> list[str]:
         ]
     elif kind == "linear":
         lines = [f"action = argmax(obs @ W), W {len(law['W'])}x{len(law['W'][0])}"]
+    elif kind == "actor":
+        from cartpole_lab.export.actor import actor_summary
+
+        lines = actor_summary(law)
     else:
         lines = [f"ReLU MLP {'-'.join(map(str, law['sizes']))}, action = argmax Q(obs, .)"]
     if desc["adapter"] is not None:

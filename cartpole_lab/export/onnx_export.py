@@ -1,9 +1,12 @@
 """ONNX graphs of the trained networks (``torch.onnx.export``), checked with onnxruntime.
 
 Needs the ``export`` extra (``pip install "cartpole-lab[export]"``: onnx, onnxruntime, onnxscript).
-The graph takes ``obs`` (float32, shape ``(N, 4)``) and returns ``scores`` (the Q-values of the
-DDQN network, or ``obs @ W`` of the linear policy, float32 ``(N, n_actions)``) and ``action``
-(int64 ``(N,)``, their argmax).
+The graph takes ``obs`` (float32, shape ``(N, 4)``). A discrete network's returns ``scores``
+(the Q-values of the DDQN network, or ``obs @ W`` of the linear policy, float32
+``(N, n_actions)``) and ``action`` (int64 ``(N,)``, their argmax). A continuous actor's (SB3 SAC,
+TD3, PPO: :mod:`cartpole_lab.export.actor`) returns ``force`` (float32 ``(N, 1)``, N, within the
+action bounds) and ``invalid_input`` (bool ``(N,)``): a row with a NaN or an infinity gets 0 N
+and ``True``, as the C export's flag.
 """
 
 from __future__ import annotations
@@ -17,6 +20,9 @@ import numpy as np
 from cartpole_lab.export.describe import ExportError
 
 ONNX_NAME = "cartpole_policy.onnx"
+
+FORCE_TOLERANCE = 1e-4
+"""N: how far an exported actor's force (float32) may be from the float64 law's at export."""
 
 
 def _module(desc: dict[str, Any]) -> Any:
@@ -40,10 +46,12 @@ def _module(desc: dict[str, Any]) -> Any:
             layers.append(lin)
             if k < len(law["layers"]) - 1:
                 layers.append(torch.nn.ReLU())
+    elif law["type"] == "actor":
+        return _actor_module(law)
     else:
         raise ExportError(
             f"{desc['name']}: --format onnx is for the networks (hill climbing's linear policy, DDQN's "
-            f"MLP); a {law['type']} controller exports as c or json"
+            f"MLP, SB3 SAC/TD3/PPO actors); a {law['type']} controller exports as c or json"
         )
 
     class Greedy(torch.nn.Module):
@@ -58,12 +66,57 @@ def _module(desc: dict[str, Any]) -> Any:
     return Greedy().eval()
 
 
+def _linear(item: dict[str, Any]) -> Any:
+    import torch
+
+    w = np.asarray(item["W"], dtype=np.float32)
+    lin = torch.nn.Linear(w.shape[0], w.shape[1])
+    with torch.no_grad():
+        lin.weight.copy_(torch.from_numpy(w.T.copy()))
+        lin.bias.copy_(torch.from_numpy(np.asarray(item["b"], dtype=np.float32)))
+    return lin
+
+
+def _actor_module(law: dict[str, Any]) -> Any:
+    import torch
+
+    layers: list[Any] = []
+    for k, item in enumerate(law["layers"]):
+        layers.append(_linear(item))
+        if k < len(law["activations"]):
+            layers.append(torch.nn.ReLU() if law["activations"][k] == "relu" else torch.nn.Tanh())
+    low, high = float(law["low"]), float(law["high"])
+    clip_mean = law["clip_mean"]
+    tanh = law["squash"] == "tanh"
+
+    class Actor(torch.nn.Module):
+        def __init__(self) -> None:
+            super().__init__()
+            self.net = torch.nn.Sequential(*layers)
+
+        def forward(self, obs: Any) -> tuple[Any, Any]:
+            finite = torch.isfinite(obs).all(dim=1, keepdim=True)
+            mean = self.net(torch.where(finite, obs, torch.zeros_like(obs)))
+            if tanh:
+                if clip_mean is not None:
+                    mean = torch.clamp(mean, -clip_mean, clip_mean)
+                mean = low + (torch.tanh(mean) + 1.0) * (0.5 * (high - low))
+            force = torch.clamp(mean, low, high)
+            return torch.where(finite, force, torch.zeros_like(force)), ~finite[:, 0]
+
+    return Actor().eval()
+
+
+def _output_names(desc: dict[str, Any]) -> list[str]:
+    return ["force", "invalid_input"] if desc["law"]["type"] == "actor" else ["scores", "action"]
+
+
 def export_onnx(desc: dict[str, Any], out: str | Path) -> Path:
     """Write the network of description ``desc`` as ONNX into ``out`` (a directory); returns the file.
 
     The policy's name and hash go into the model's metadata properties. Where onnxruntime is
     installed, the written graph is run on 1,000 random states and must choose the description's
-    actions (``ExportError`` otherwise).
+    actions (a continuous actor: give its forces within 1e-4 N; ``ExportError`` otherwise).
 
     Raises
     ------
@@ -87,8 +140,8 @@ def export_onnx(desc: dict[str, Any], out: str | Path) -> Path:
             (example,),
             str(path),
             input_names=["obs"],
-            output_names=["scores", "action"],
-            dynamic_axes={"obs": {0: "batch"}, "scores": {0: "batch"}, "action": {0: "batch"}},
+            output_names=_output_names(desc),
+            dynamic_axes={name: {0: "batch"} for name in ["obs", *_output_names(desc)]},
             dynamo=False,
         )
     model = onnx.load(str(path))
@@ -111,6 +164,13 @@ def _verify(desc: dict[str, Any], path: Path, n: int = 1000) -> None:
     obs = rng.uniform([-2.4, -3.0, -0.5, -3.0], [2.4, 3.0, 0.5, 3.0], size=(n, 4)).astype(np.float32)
     scores = obs.astype(np.float64)
     law = desc["law"]
+    if law["type"] == "actor":
+        from cartpole_lab.export.actor import actor_forces
+
+        gap = float(np.max(np.abs(OnnxPolicy(path).act_batch(obs) - actor_forces(law, obs))))
+        if not gap <= FORCE_TOLERANCE:
+            raise ExportError(f"{path}: onnxruntime's forces differ from the actor's by up to {gap:.3g} N")
+        return
     layers = [(law["W"], None)] if law["type"] == "linear" else [(x["W"], x["b"]) for x in law["layers"]]
     for i, (w, b) in enumerate(layers):
         scores = scores @ np.asarray(w) + (0.0 if b is None else np.asarray(b))
@@ -123,7 +183,11 @@ def _verify(desc: dict[str, Any], path: Path, n: int = 1000) -> None:
 
 
 class OnnxPolicy:
-    """An exported ONNX network run by onnxruntime: ``act`` / ``act_batch`` like the Python policy."""
+    """An exported ONNX network run by onnxruntime: ``act`` / ``act_batch`` like the Python policy.
+
+    A discrete network gives action indices; a continuous actor (``continuous`` true) gives the
+    force, N.
+    """
 
     def __init__(self, path: str | Path) -> None:
         import onnxruntime
@@ -131,14 +195,21 @@ class OnnxPolicy:
         options = onnxruntime.SessionOptions()
         options.intra_op_num_threads = 1
         self.session = onnxruntime.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+        self.continuous = "force" in {o.name for o in self.session.get_outputs()}
+
+    def run(self, obs: np.ndarray) -> dict[str, np.ndarray]:
+        """Every output of the graph for observations ``(N, 4)``, by name."""
+        names = [o.name for o in self.session.get_outputs()]
+        values = self.session.run(names, {"obs": np.asarray(obs, dtype=np.float32).reshape(-1, 4)})
+        return dict(zip(names, values, strict=True))
 
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
-        """Greedy actions ``(N,)``."""
-        actions: np.ndarray = self.session.run(
-            ["action"], {"obs": np.asarray(obs, dtype=np.float32).reshape(-1, 4)}
-        )[0]
+        """Greedy actions ``(N,)`` (int64), or a continuous actor's forces ``(N,)`` (float32)."""
+        out = self.run(obs)
+        actions: np.ndarray = out["force"][:, 0] if self.continuous else out["action"]
         return actions
 
-    def act(self, obs: np.ndarray) -> int:
-        """Greedy action for one observation."""
-        return int(self.act_batch(obs)[0])
+    def act(self, obs: np.ndarray) -> int | float:
+        """Greedy action (or force, N) for one observation."""
+        value = self.act_batch(obs)[0]
+        return float(value) if self.continuous else int(value)

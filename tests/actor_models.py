@@ -14,11 +14,11 @@ from cartpole_lab.agents.peers import SB3Policy, SB3TrainingResult, save_sb3_mod
 from cartpole_lab.envs.registration import register_envs, resolve_env_id
 
 HYPERPARAMS: dict[str, dict[str, Any]] = {
-    "SAC": {"learning_starts": 200, "buffer_size": 1000, "policy_kwargs": {"net_arch": [64, 64]}},
-    "TD3": {"learning_starts": 200, "buffer_size": 1000, "policy_kwargs": {"net_arch": [64, 64]}},
+    "SAC": {"learning_starts": 240, "buffer_size": 1000, "policy_kwargs": {"net_arch": [64, 64]}},
+    "TD3": {"learning_starts": 240, "buffer_size": 1000, "policy_kwargs": {"net_arch": [64, 64]}},
     "PPO": {"n_steps": 128, "batch_size": 64, "n_epochs": 2, "policy_kwargs": {"net_arch": [64, 64]}},
 }
-"""Small networks and short warm-ups: a few hundred steps train in about a second or two."""
+"""Small networks, short warm-ups: 300 steps (60 gradient steps for SAC and TD3) train in seconds."""
 
 
 def sb3_model(

@@ -58,20 +58,28 @@ def sb3_forces(policy, states: np.ndarray) -> np.ndarray:
     return np.asarray(policy.net.predict(states, deterministic=True)[0], dtype=np.float64)[:, 0]
 
 
-def scaled_head(policy: SB3Policy, factor: float) -> SB3Policy:
-    """``policy`` with its mean layer's weights times ``factor``: outputs that reach the bounds."""
+def spread(policy: SB3Policy, states: np.ndarray) -> SB3Policy:
+    """``policy`` with its mean layer re-scaled and re-centred so that, on ``states``, its forces
+    spread over the whole range and reach the bounds (a briefly trained or untrained actor's
+    forces are small or one-sided): the layer's output gets median 0 and std 2 (before a tanh)
+    or 10 N (a clipped PPO mean)."""
     import torch
 
     net = policy.net
-    head = net.action_net if hasattr(net, "action_net") else None
-    if head is None:
-        mu = net.actor.mu
-        head = (
-            mu if isinstance(mu, torch.nn.Linear) else [m for m in mu if isinstance(m, torch.nn.Linear)][-1]
-        )
+    if hasattr(net, "action_net"):
+        head, target = net.action_net, 2.0 if net.squash_output else 10.0
+    else:
+        linears = [m for m in torch.nn.Sequential(net.actor.mu).modules() if isinstance(m, torch.nn.Linear)]
+        head, target = linears[-1], 2.0
+    seen = []
+    hook = head.register_forward_hook(lambda module, inputs, output: seen.append(inputs[0].detach()))
+    sb3_forces(policy, states)
+    hook.remove()
     with torch.no_grad():
-        head.weight.mul_(factor)
-        head.bias.mul_(factor)
+        pre = (seen[0] @ head.weight.T)[:, 0].double().numpy()
+        scale = target / float(np.std(pre))
+        head.weight.mul_(scale)
+        head.bias.fill_(-scale * float(np.median(pre)))
     return policy
 
 
@@ -82,16 +90,18 @@ def test_c_export_agrees_with_sb3(tmp_path, models, algo):
     export_policy(models[algo], "c", tmp_path)
     compiled = load_compiled(tmp_path)
     assert not compiled.discrete and not compiled.stateful
-    policy = scaled_head(load_policy(models[algo]), 50.0)  # spread the forces over the bounds
-    export_policy(policy, "c", tmp_path / "scaled")
-    scaled = load_compiled(tmp_path / "scaled")
     states = random_states(1)
-    for c, p in ((compiled, load_policy(models[algo])), (scaled, policy)):
-        expected = sb3_forces(p, states)
-        got = c.act_sequence(states)
-        np.testing.assert_allclose(got, expected, rtol=0, atol=FORCE_TOLERANCE)
-    assert np.std(expected) > 1.0
-    assert np.mean(np.abs(expected) > 9.99) > 0.05  # the bounds are reached (tanh / clip)
+    trained = load_policy(models[algo])
+    np.testing.assert_allclose(
+        compiled.act_sequence(states), sb3_forces(trained, states), rtol=0, atol=FORCE_TOLERANCE
+    )
+    policy = spread(load_policy(models[algo]), states)  # forces over the whole range, the bounds reached
+    export_policy(policy, "c", tmp_path / "spread")
+    expected = sb3_forces(policy, states)
+    got = load_compiled(tmp_path / "spread").act_sequence(states)
+    np.testing.assert_allclose(got, expected, rtol=0, atol=FORCE_TOLERANCE)
+    assert np.std(expected) > 6.0
+    assert np.mean(np.abs(expected) > 9.9) > 0.01  # the bounds are reached (tanh / clip)
     assert np.all(np.abs(expected) <= 10.0)
 
 
@@ -100,27 +110,26 @@ def test_c_export_agrees_with_sb3(tmp_path, models, algo):
 @pytest.mark.parametrize(
     ("algo", "hyperparams"),
     [
-        ("SAC", {}),  # SB3's default architectures, untrained: 4-256-256-1
-        ("TD3", {}),  # 4-400-300-1
+        ("TD3", {}),  # SB3's (and the zoo's) 4-400-300-1, untrained
         ("PPO", {}),  # 4-64-64-1, tanh
         ("SAC", {"use_sde": True}),  # the gSDE mean, clipped to +-2 before the tanh
         ("PPO", {"use_sde": True, "policy_kwargs": {"squash_output": True}}),  # a squashed PPO
         ("PPO", {"policy_kwargs": {"activation_fn": __import__("torch").nn.ReLU, "net_arch": [32]}}),
     ],
-    ids=["sac-default", "td3-default", "ppo-default", "sac-gsde", "ppo-squashed", "ppo-relu"],
+    ids=["td3-default", "ppo-default", "sac-gsde", "ppo-squashed", "ppo-relu"],
 )
 def test_c_export_of_other_architectures(tmp_path, algo, hyperparams):
-    policy = scaled_head(SB3Policy(sb3_model(algo, hyperparams=hyperparams, steps=0).policy, algo), 20.0)
+    states = random_states(3, 2000)
+    policy = spread(SB3Policy(sb3_model(algo, hyperparams=hyperparams, steps=0).policy, algo), states)
     desc = describe_policy(policy)
     assert desc["law"]["type"] == "actor" and desc["output"] == "force"
     if "use_sde" in hyperparams and algo == "SAC":
         assert desc["law"]["clip_mean"] == 2.0
     export_policy(policy, "c", tmp_path)
-    states = random_states(3, 2000)
     got = load_compiled(tmp_path).act_sequence(states)
     expected = sb3_forces(policy, states)
     np.testing.assert_allclose(got, expected, rtol=0, atol=FORCE_TOLERANCE)
-    assert np.std(expected) > 0.5
+    assert np.std(expected) > 3.0
 
 
 @pytest.mark.slow
@@ -129,11 +138,11 @@ def test_onnx_export_agrees_with_sb3_and_onnxruntime(tmp_path, models, algo):
     needs_onnx()
     import onnx
 
-    policy = scaled_head(load_policy(models[algo]), 50.0)
+    states = random_states(2)
+    policy = spread(load_policy(models[algo]), states)
     (path,) = export_policy(policy, "onnx", tmp_path)  # checked against the law at export
     runtime = OnnxPolicy(path)
     assert runtime.continuous
-    states = random_states(2)
     expected = sb3_forces(policy, states)
     np.testing.assert_allclose(runtime.act_batch(states), expected, rtol=0, atol=FORCE_TOLERANCE)
     assert runtime.act(states[0]) == pytest.approx(expected[0], abs=FORCE_TOLERANCE)

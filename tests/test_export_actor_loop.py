@@ -98,6 +98,15 @@ def test_a_td3_actor_loops_natively_on_a_swingup_model(tmp_path, capsys, monkeyp
     monkeypatch.setenv("CARTPOLE_LAB_CACHE", str(tmp_path / "cache"))
     env = "swingup-continuous"
     path = save_model(sb3_model("TD3", env=env, steps=0), "TD3", tmp_path / "td3", env=env)
-    argv = ["loop", str(path), "--seconds", "0.5", "--no-realtime", "--native", "--initial-state", "0,0,3.1,0"]
+    argv = [
+        "loop",
+        str(path),
+        "--seconds",
+        "0.5",
+        "--no-realtime",
+        "--native",
+        "--initial-state",
+        "0,0,3.1,0",
+    ]
     assert main(argv) in (0, 1)
     assert "25 steps" in capsys.readouterr().out

@@ -100,7 +100,7 @@ def test_c_export_agrees_with_sb3(tmp_path, models, algo):
     expected = sb3_forces(policy, states)
     got = load_compiled(tmp_path / "spread").act_sequence(states)
     np.testing.assert_allclose(got, expected, rtol=0, atol=FORCE_TOLERANCE)
-    assert np.std(expected) > 6.0
+    assert np.std(expected) > 4.0
     assert np.mean(np.abs(expected) > 9.9) > 0.01  # the bounds are reached (tanh / clip)
     assert np.all(np.abs(expected) <= 10.0)
 

@@ -11,7 +11,7 @@ import pytest
 from cartpole_lab.cli import main
 from cartpole_lab.export import find_compiler
 from cartpole_lab.interactive import CompareSession, record
-from tests.actor_models import save_model, sb3_model
+from tests.actor_models import HYPERPARAMS, save_model, sb3_model
 
 pytest.importorskip("stable_baselines3", reason="SB3 is not installed (the 'peers' extra)")
 
@@ -20,12 +20,19 @@ needs_cc = pytest.mark.skipif(find_compiler() is None, reason="no system C compi
 
 @pytest.fixture(scope="module")
 def sac(tmp_path_factory):
-    """A SAC model trained 300 steps on balance-continuous, saved as the trainers save theirs."""
-    return save_model(sb3_model("SAC"), "SAC", tmp_path_factory.mktemp("sac") / "sac")
+    """A SAC model trained 300 steps (20 gradient steps) on balance-continuous, saved as the
+    trainers save theirs."""
+    hp = {**HYPERPARAMS["SAC"], "learning_starts": 280}
+    model = sb3_model("SAC", hyperparams=hp)
+    return save_model(model, "SAC", tmp_path_factory.mktemp("sac") / "sac", hyperparams=hp)
+
+
+OVERRUNS = ("--max-overruns", "1000000")
+"""A loaded machine can make Python steps overrun 20 ms; these tests are about the actor, not timing."""
 
 
 def loop_rows(path, capsys, *extra):
-    argv = ["loop", str(path), "--seconds", "1", "--no-realtime", "--json", "--seed", "3", *extra]
+    argv = ["loop", str(path), "--seconds", "1", "--no-realtime", "--json", "--seed", "3", *OVERRUNS, *extra]
     assert main(argv) in (0, 1)  # 1: a fault (an untrained actor may drive off the track)
     summary = json.loads(capsys.readouterr().out)
     log = extra[extra.index("--log") + 1]
@@ -50,7 +57,7 @@ def test_loop_runs_the_actor_in_python_and_as_native_c(tmp_path, capsys, monkeyp
 
 @pytest.mark.slow
 def test_loop_checks_the_rate_and_the_action_kind_of_an_actor(capsys, sac):
-    base = ["loop", str(sac), "--seconds", "0.2", "--no-realtime"]
+    base = ["loop", str(sac), "--seconds", "0.2", "--no-realtime", *OVERRUNS]
     assert main([*base, "--rate", "100"]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1
@@ -94,6 +101,7 @@ def test_a_continuous_actor_on_a_discrete_env_is_a_clear_error(tmp_path, capsys,
 
 
 @pytest.mark.slow
+@needs_cc
 def test_a_td3_actor_loops_natively_on_a_swingup_model(tmp_path, capsys, monkeypatch):
     monkeypatch.setenv("CARTPOLE_LAB_CACHE", str(tmp_path / "cache"))
     env = "swingup-continuous"
@@ -107,6 +115,7 @@ def test_a_td3_actor_loops_natively_on_a_swingup_model(tmp_path, capsys, monkeyp
         "--native",
         "--initial-state",
         "0,0,3.1,0",
+        *OVERRUNS,
     ]
     assert main(argv) in (0, 1)
     assert "25 steps" in capsys.readouterr().out

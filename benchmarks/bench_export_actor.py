@@ -17,10 +17,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from cartpole_lab import load_policy  # noqa: E402
-from cartpole_lab.export import OnnxPolicy, export_policy, load_compiled  # noqa: E402
-from tests.actor_models import save_model, sb3_model  # noqa: E402
-from tests.test_export_actor import random_states, sb3_forces, spread  # noqa: E402
+from cartpole_lab import load_policy
+from cartpole_lab.export import OnnxPolicy, export_policy, load_compiled
+from tests.actor_models import save_model, sb3_model
+from tests.test_export_actor import random_states, sb3_forces, spread
 
 
 def main() -> None:

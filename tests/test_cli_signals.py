@@ -3,7 +3,9 @@
 Each command runs in a subprocess under a probe that prints ``BUSY`` once the main thread is
 inside the command's work (a frame of the named function is on its stack: the MPC's plan, the
 trainer's update, the rig's serve loop); the signal is sent right then, so the test measures the
-stop of a running command, not of one still importing or building its controller.
+stop of a running command, not of one still importing or building its controller. Every
+command is tested, and both signals on the commands that handle them on their own
+(:data:`BOTH_SIGNALS`).
 """
 
 from __future__ import annotations
@@ -112,9 +114,38 @@ def _run_and_signal(tmp_path: Path, case: str, signum: int) -> tuple[int, str, f
             proc.wait()
 
 
+BOTH_SIGNALS = ("eval-mpc", "fake-rig", "study-run")
+"""The commands with a stop path of their own for each signal, tested with both: the MPC's
+deferred handlers (each signal's own handler is called after the solve), the fake rig's handlers
+(:func:`~cartpole_lab.cli.raise_for_signal` maps each one), the study runner (its workers are
+stopped, then the interruption goes on). The other commands stop through the handlers of
+:func:`cartpole_lab.cli.main` alone (SIGTERM raises ``Terminated``, SIGINT Python's
+``KeyboardInterrupt``), the same for every command: each runs with one of the two, alternating
+(each of the 18 pairs took a subprocess of seconds; the 12 left cover every stop path)."""
+
+ONE_SIGNAL = {
+    "roa-mpc": signal.SIGTERM,
+    "robustness-mpc": signal.SIGINT,
+    "loop-mpc": signal.SIGTERM,
+    "loop-realtime": signal.SIGINT,
+    "train": signal.SIGINT,
+    "tune": signal.SIGTERM,
+}
+
+CASES = sorted(
+    [(case, signum) for case in BOTH_SIGNALS for signum in (signal.SIGINT, signal.SIGTERM)]
+    + list(ONE_SIGNAL.items())
+)
+
+
+def test_every_command_and_both_signals_are_covered():
+    assert {case for case, _ in CASES} == set(COMMANDS)
+    assert {signum for _, signum in CASES} == {signal.SIGINT, signal.SIGTERM}
+    assert set(BOTH_SIGNALS).isdisjoint(ONE_SIGNAL)
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
-@pytest.mark.parametrize("case", sorted(COMMANDS))
+@pytest.mark.parametrize(("case", "signum"), CASES, ids=[f"{c}-{signal.Signals(s).name}" for c, s in CASES])
 def test_a_running_command_stops_on_a_signal_with_its_exit_code(tmp_path, case, signum):
     code, err, seconds = _run_and_signal(tmp_path, case, signum)
     expected = {signal.SIGINT: (130, "interrupted"), signal.SIGTERM: (143, "terminated")}[signum]

@@ -71,7 +71,7 @@ def test_recovers_masses_and_length_within_3_percent(plain_fit):
 @pytest.mark.slow
 def test_recovers_friction_within_3_percent():
     true = TRUE.replace(cart_friction=0.01)
-    log, _ = make_log(true, seconds=20.0, amplitude=4.0, seed=0)
+    log, _ = make_log(true, seconds=12.0, amplitude=4.0, seed=0)  # within 0.8 % at 12 s
     result = identify(log, ["cart_mass", "pole_mass", "pole_half_length", "cart_friction"])
     for name, est in result.estimates.items():
         assert est.value == pytest.approx(getattr(true, name), rel=0.03), name
@@ -80,7 +80,7 @@ def test_recovers_friction_within_3_percent():
 @pytest.mark.slow
 def test_a_missing_friction_shows_in_the_residuals(plain_fit):
     true = TRUE.replace(cart_friction=0.02)
-    log, _ = make_log(true, seconds=20.0, amplitude=4.0, seed=0)
+    log, _ = make_log(true, seconds=12.0, amplitude=4.0, seed=0)
     good = plain_fit
     wrong = identify(log)  # friction not in the model
     assert good.trustworthy
@@ -159,7 +159,9 @@ def test_cli_json_out_and_redesign(tmp_path, capsys):
     assert set(data["estimates"]) == {"pole_mass", "pole_half_length"}
     np.testing.assert_allclose(data["lqr"]["K_identified"], LQRController(fitted).K[0])
     assert not np.allclose(data["lqr"]["K_identified"], data["lqr"]["K_nominal"], rtol=0.01)
-    assert main(argv) == 0
+    # the text report (of a shorter log: a second fit of the same one would test nothing more)
+    short = write_fixture(tmp_path / "short.csv", TRUE, seconds=4.0, amplitude=4.0, seed=3)
+    assert main([*argv[:1], str(short), *argv[2:]]) == 0
     text = capsys.readouterr().out
     assert "pole_half_length" in text and "residual RMS" in text
 

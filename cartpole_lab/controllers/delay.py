@@ -26,7 +26,6 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-import control
 import numpy as np
 import scipy.linalg
 
@@ -116,6 +115,8 @@ class DelayLQRController(ForceController):
         self.plant = linearize_discrete(self.params)
         self.A, self.B = augmented_model(self.plant.A, self.plant.B, d)
         self.Q = scipy.linalg.block_diag(q_mat, pending_weight * np.eye(d))
+        import control  # lazy: python-control imports matplotlib, scipy.signal (1.5 CPU-s)
+
         k, p, e = control.dlqr(self.A, self.B, self.Q, self.R)
         self.K = np.asarray(k, dtype=float).reshape(1, 4 + d)
         self.P = np.asarray(p, dtype=float)

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from typing import Any
 
-import control
 import numpy as np
 
 from cartpole_lab.controllers.base import ForceController, wrap_angle
@@ -76,6 +75,8 @@ class LQRController(ForceController):
         self.Q, self.R = lqr_weights(q, r)
         self.discrete_design = discrete
         self.plant = linearize_discrete(self.params) if discrete else linearize(self.params)
+        import control  # lazy: python-control imports matplotlib, scipy.signal (1.5 CPU-s)
+
         design = control.dlqr if discrete else control.lqr
         try:
             k, p, e = design(self.plant.A, self.plant.B, self.Q, self.R)

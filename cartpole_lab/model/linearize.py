@@ -2,15 +2,17 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import casadi
-import control
 import numpy as np
 
 from cartpole_lab.errors import ConfigError
 from cartpole_lab.model.params import CartPoleParams
 from cartpole_lab.model.symbolic import dynamics_function, step_function
+
+if TYPE_CHECKING:
+    import control
 
 UPRIGHT = np.zeros(4)
 """The upright equilibrium ``[0, 0, 0, 0]``."""
@@ -68,6 +70,8 @@ def linearize(
         sys_dt = p.dt
     if not (np.isfinite(a).all() and np.isfinite(b).all()):
         raise ConfigError(f"linearize: the model overflows at these physical parameters ({p.to_dict()})")
+    import control  # lazy: python-control imports matplotlib, scipy.signal (1.5 CPU-s)
+
     return control.ss(
         a,
         b,
@@ -96,6 +100,8 @@ def linearize_discrete(
     if method == "integrator":
         return linearize(p, state, force, dt=p.dt)
     if method == "zoh":
+        import control  # lazy: python-control imports matplotlib, scipy.signal (1.5 CPU-s)
+
         return control.c2d(linearize(p, state, force), p.dt, method="zoh")
     raise ConfigError(f"method: expected 'integrator' or 'zoh', got {method!r}")
 

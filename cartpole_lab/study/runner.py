@@ -412,7 +412,9 @@ class _Backend:
         raise NotImplementedError
 
 
-_PRELOAD = ["cartpole_lab", "cartpole_lab.study.worker", "cartpole_lab.study.methods"]
+_PRELOAD = ["cartpole_lab", "cartpole_lab.study.worker", "cartpole_lab.study.methods", "control"]
+"""What the fork server imports once for every worker: the package, and python-control, which the
+package imports only when a controller is designed (every study's LQR methods need it)."""
 
 
 def _worker_context() -> multiprocessing.context.BaseContext:

@@ -115,13 +115,13 @@ def _run_and_signal(tmp_path: Path, case: str, signum: int) -> tuple[int, str, f
 
 
 BOTH_SIGNALS = ("eval-mpc", "fake-rig", "study-run")
-"""The commands with a stop path of their own for each signal, tested with both: the MPC's
-deferred handlers (each signal's own handler is called after the solve), the fake rig's handlers
-(:func:`~cartpole_lab.cli.raise_for_signal` maps each one), the study runner (its workers are
-stopped, then the interruption goes on). The other commands stop through the handlers of
+"""The commands tested with both signals: those with a stop of their own, where the two signals
+take different paths (the MPC's deferred handlers call each signal's own handler after the solve;
+the fake rig's handlers record the signal and :func:`~cartpole_lab.cli.raise_for_signal` maps
+it), and the study run, which stops its worker processes while the interruption unwinds (a
+SIGTERM exit once raced with that teardown). The other commands stop through the handlers of
 :func:`cartpole_lab.cli.main` alone (SIGTERM raises ``Terminated``, SIGINT Python's
-``KeyboardInterrupt``), the same for every command: each runs with one of the two, alternating
-(each of the 18 pairs took a subprocess of seconds; the 12 left cover every stop path)."""
+``KeyboardInterrupt``), the same for every command: each runs with one of the two, alternating."""
 
 ONE_SIGNAL = {
     "roa-mpc": signal.SIGTERM,

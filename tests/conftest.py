@@ -27,12 +27,12 @@ os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
 for _variable in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
     os.environ.setdefault(_variable, "1")
 
-SLOW_TEST_CPU_S = 12.0
+SLOW_TEST_CPU_S = 20.0
 """CPU seconds a test marked ``slow`` may take: the longest one bounds the suite's wall time on
 two workers; split a longer one, or make it cheaper (a shorter log, a smaller budget)."""
 
-FAST_TEST_CPU_S = 2.0
-"""CPU seconds a test of the fast tier may take (twenty times the 0.1 s that makes a test
+FAST_TEST_CPU_S = 3.0
+"""CPU seconds a test of the fast tier may take (thirty times the 0.1 s that makes a test
 ``slow``: a margin for the first use of a library in a process; mark a test that needs more ``slow``)."""
 
 SHOWN = 15

@@ -239,6 +239,7 @@ def test_rebuild_of_the_same_records_gives_the_same_files(built, tmp_path):
             assert twin.read_bytes() == path.read_bytes(), path.name
 
 
+@pytest.mark.slow  # builds the report twice (2.6 CPU-s): over the fast tier's budget
 def test_without_figures_the_text_and_tables_are_the_same_and_say_so(built, tmp_path):
     root, report = built
     text_only = build_report(STUDY, root / "runs", tmp_path / "text", figures=False)

@@ -58,6 +58,8 @@ from cartpole_lab.controllers.base import Policy
 from cartpole_lab.envs.registration import DEFAULT_ENV_ID
 from cartpole_lab.errors import ConfigError
 from cartpole_lab.evaluation import evaluate_policies
+from cartpole_lab.safety.measures import VIOLATION_KINDS
+from cartpole_lab.safety.wrappers import safety_filter_name
 
 
 class DDQNTrainer:
@@ -118,6 +120,7 @@ class DDQNTrainer:
                 teacher=teacher_name,
             )
             state = SeedState(index, int(seed), rng, env, result, cfg.epsilon_start)
+            state.safety = safety_filter_name(env)
             if cfg.n_step > 1:
                 state.window = NStepWindow(cfg.n_step, cfg.gamma)
             state.env_steps = state.teacher_steps = int(charges[index])  # spent making the teacher
@@ -169,6 +172,8 @@ class DDQNTrainer:
                 seed.env_steps += 1
                 seed.teacher_steps += guided
                 seed.own_steps += 1
+                if seed.safety is not None:
+                    seed.count_safety(info)
                 if self.decay_at == "step":
                     self._decay_epsilon(seed)
                 steps.append((action, float(reward), observation, term, trunc, guided))
@@ -311,6 +316,9 @@ class DDQNTrainer:
         obs, _ = seed.env.reset(seed=int(seed.rng.integers(2**31 - 1))) if first else seed.env.reset()
         seed.obs = np.asarray(obs, dtype=np.float32)
         seed.episode_return, seed.episode_length = 0.0, 0
+        if seed.safety is not None:
+            seed.episode_interventions = 0
+            seed.episode_violations = dict.fromkeys(VIOLATION_KINDS, 0)
         seed.horizon = self.assist.start_episode(seed.index, seed.episodes_done)
 
     def _end_episode(self, seed: SeedState, row: int, terminated: bool, truncated: bool) -> bool:
@@ -336,6 +344,7 @@ class DDQNTrainer:
             mean_loss=mean_loss,
             wall_seconds=time.perf_counter() - self.start,
             guided_horizon=seed.horizon if self.assist.guides else None,
+            **self._safety_counts(seed),
         )
         seed.result.episodes.append(record)
         if self.callback:
@@ -359,6 +368,16 @@ class DDQNTrainer:
         if not done:
             self._start_episode(seed)
         return done
+
+    @staticmethod
+    def _safety_counts(seed: SeedState) -> dict[str, int]:
+        """The episode's safety fields of its :class:`EpisodeRecord` (none without a safety wrapper)."""
+        if seed.safety is None:
+            return {}
+        counts = {f"{kind}_violations": seed.episode_violations[kind] for kind in VIOLATION_KINDS}
+        if seed.safety != "none":
+            counts["interventions"] = seed.episode_interventions
+        return counts
 
     def _decay_epsilon(self, seed: SeedState) -> None:
         seed.epsilon = max(self.cfg.epsilon_min, seed.epsilon * self.cfg.epsilon_decay)

@@ -45,6 +45,8 @@ from cartpole_lab.envs.registration import register_envs
 from cartpole_lab.errors import ConfigError, PolicyLoadError
 from cartpole_lab.evaluation import evaluate
 from cartpole_lab.policies import env_interface
+from cartpole_lab.safety.measures import VIOLATION_KINDS
+from cartpole_lab.safety.wrappers import safety_filter_name
 
 ALGOS: dict[str, tuple[str, str]] = {
     "DQN": ("stable_baselines3", "stable-baselines3"),
@@ -251,6 +253,10 @@ class SB3TrainingResult(TrainingResult):
     best_state: dict[str, Any] | None = None
 
 
+SAFETY_INFO_KEYS = ("safety_intervened", *(f"safety_{k}_violation" for k in VIOLATION_KINDS))
+"""The step ``info`` flags of a safety wrapper an SB3 run's episode records count."""
+
+
 def _make_vec_env(env_id: str, env_kwargs: Mapping[str, Any], n_envs: int) -> Any:
     import gymnasium as gym
     from stable_baselines3.common.vec_env import DummyVecEnv
@@ -343,6 +349,9 @@ def train_sb3(
         def _on_training_start(self) -> None:
             self.returns = np.zeros(n_envs)
             self.lengths = np.zeros(n_envs, dtype=np.int64)
+            # behind a safety wrapper: per copy, the steps changed and the violations (track, angle, force)
+            self.safety = safety_filter_name(getattr(self.training_env, "envs", [None])[0])
+            self.safety_counts = np.zeros((n_envs, 1 + len(VIOLATION_KINDS)), dtype=np.int64)
             self.next_eval = 0
             self._maybe_evaluate(0)
 
@@ -351,12 +360,25 @@ def train_sb3(
                 greedy_evaluation(self.model, steps)
                 self.next_eval = (steps // eval_every_steps + 1) * eval_every_steps
 
+        def _safety_fields(self, i: int) -> dict[str, int]:
+            """Copy ``i``'s episode safety counts for its record (none without a safety wrapper)."""
+            if self.safety is None:
+                return {}
+            counts = [int(c) for c in self.safety_counts[i]]
+            self.safety_counts[i] = 0
+            fields = {f"{kind}_violations": c for kind, c in zip(VIOLATION_KINDS, counts[1:], strict=True)}
+            if self.safety != "none":
+                fields["interventions"] = counts[0]
+            return fields
+
         def _on_step(self) -> bool:
             rewards, dones, infos = self.locals["rewards"], self.locals["dones"], self.locals["infos"]
             steps = int(self.num_timesteps)
             for i in range(n_envs):
                 self.returns[i] += float(infos[i].get("original_reward", rewards[i]))
                 self.lengths[i] += 1
+                if self.safety is not None:
+                    self.safety_counts[i] += [bool(infos[i].get(key)) for key in SAFETY_INFO_KEYS]
                 if dones[i]:
                     truncated = bool(infos[i].get("TimeLimit.truncated", False))
                     record = EpisodeRecord(
@@ -370,6 +392,7 @@ def train_sb3(
                         epsilon=getattr(self.model, "exploration_rate", None),
                         mean_loss=None,
                         wall_seconds=time.monotonic() - started,
+                        **self._safety_fields(i),
                     )
                     episodes.append(record)
                     if callback is not None:

@@ -41,6 +41,14 @@ class EpisodeRecord:
     guided_horizon : int or None
         DDQN with a guided start (``guided_steps > 0``): the steps the teacher was to act at the
         start of this episode (the jump-start curriculum's horizon); ``None`` otherwise.
+    interventions : int or None
+        Training behind a safety filter (``safety=`` env option, docs/safety.md): the steps of
+        this episode whose action the filter changed; ``None`` without a filter (and with
+        ``filter = "none"``, which only measures).
+    track_violations, angle_violations, force_violations : int or None
+        Training with a safety wrapper (a filter, or ``filter = "none"``): the steps of this
+        episode whose true state left the track / the angle limit, or whose applied force
+        exceeded the limit; ``None`` without one.
     """
 
     episode: int
@@ -54,15 +62,36 @@ class EpisodeRecord:
     mean_loss: float | None
     wall_seconds: float
     guided_horizon: int | None = None
+    interventions: int | None = None
+    track_violations: int | None = None
+    angle_violations: int | None = None
+    force_violations: int | None = None
 
     kind = "episode"
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-ready dict (with ``"kind": "episode"``; ``guided_horizon`` only when set)."""
+        """JSON-ready dict (with ``"kind": "episode"``; the optional fields only when set)."""
         out = {"kind": self.kind, **dataclasses.asdict(self)}
-        if out["guided_horizon"] is None:
-            del out["guided_horizon"]
+        for key in OPTIONAL_EPISODE_FIELDS:
+            if out[key] is None:
+                del out[key]
         return out
+
+    def safety_columns(self) -> dict[str, int]:
+        """The safety counts that are set (``interventions``, ``*_violations``), by name."""
+        return {
+            key: value for key in OPTIONAL_EPISODE_FIELDS[1:] if (value := getattr(self, key)) is not None
+        }
+
+
+OPTIONAL_EPISODE_FIELDS = (
+    "guided_horizon",
+    "interventions",
+    "track_violations",
+    "angle_violations",
+    "force_violations",
+)
+"""Fields of :class:`EpisodeRecord` written only when set (the records of other runs stay as they were)."""
 
 
 _FLOAT_STATISTICS = ("mean_return", "std_return", "min_return", "max_return", "mean_length")

@@ -40,6 +40,19 @@ class SeedState:
     window: NStepWindow | None = None  # n_step > 1: the steps not yet stored
     frozen: bool = False  # freeze_after: no more gradient steps
     good_evaluations: int = 0  # consecutive greedy evaluations at freeze_threshold
+    safety: str | None = None  # the safety filter on env ("none": measured only), None: no wrapper
+    interventions: int = 0  # steps whose action the filter changed, all training episodes
+    episode_interventions: int = 0  # of them, in the current episode
+    episode_violations: dict[str, int] = field(default_factory=dict)  # track/angle/force steps, this episode
+
+    def count_safety(self, info: dict[str, Any]) -> None:
+        """Count one step's filter intervention and constraint violations (``info`` of a safety wrapper)."""
+        if self.safety != "none" and info.get("safety_intervened"):
+            self.interventions += 1
+            self.episode_interventions += 1
+        for kind in self.episode_violations:
+            if info.get(f"safety_{kind}_violation"):
+                self.episode_violations[kind] += 1
 
     @property
     def episodes_done(self) -> int:

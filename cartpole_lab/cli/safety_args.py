@@ -18,7 +18,7 @@ def add_safety_arguments(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("safety filter (docs/safety.md)")
     g.add_argument(
         "--safety",
-        choices=(*FILTER_KINDS, "none"),
+        choices=FILTER_KINDS,
         help="filter the policy's actions: mpsf (predictive safety filter) or cbf (control barrier "
         "function); none: no filter, but measure the violations alike",
     )

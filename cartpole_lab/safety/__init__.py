@@ -17,7 +17,8 @@ from cartpole_lab.safety.barrier import BarrierSafetyFilter
 from cartpole_lab.safety.base import FilterStep, SafetyFilter, start_corners
 from cartpole_lab.safety.factory import filter_for_env, make_filter
 from cartpole_lab.safety.limits import BACKUP_KINDS, FILTER_KINDS, SafetyConfig, SafetyLimits
-from cartpole_lab.safety.measures import SafetyStats
+from cartpole_lab.safety.measures import VIOLATION_KINDS, SafetyStats
+from cartpole_lab.safety.monitor import PassThroughFilter
 from cartpole_lab.safety.policy import SafePolicy, safe
 from cartpole_lab.safety.predictive import PredictiveSafetyFilter
 from cartpole_lab.safety.wrappers import (
@@ -25,15 +26,18 @@ from cartpole_lab.safety.wrappers import (
     SafeActionVector,
     apply_safety,
     observed_states,
+    safety_filter_name,
     with_safety,
 )
 
 __all__ = [
     "BACKUP_KINDS",
     "FILTER_KINDS",
+    "VIOLATION_KINDS",
     "Backup",
     "BarrierSafetyFilter",
     "FilterStep",
+    "PassThroughFilter",
     "PredictiveSafetyFilter",
     "SafeAction",
     "SafeActionVector",
@@ -48,6 +52,7 @@ __all__ = [
     "make_filter",
     "observed_states",
     "safe",
+    "safety_filter_name",
     "start_corners",
     "with_safety",
 ]

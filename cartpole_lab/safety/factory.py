@@ -13,6 +13,7 @@ from cartpole_lab.model.params import CartPoleParams
 from cartpole_lab.safety.barrier import BarrierSafetyFilter
 from cartpole_lab.safety.base import SafetyFilter, start_corners
 from cartpole_lab.safety.limits import SafetyConfig, SafetyLimits
+from cartpole_lab.safety.monitor import PassThroughFilter
 from cartpole_lab.safety.predictive import PredictiveSafetyFilter
 
 
@@ -29,7 +30,8 @@ def make_filter(
     Parameters
     ----------
     config : SafetyConfig, mapping or str
-        The declaration (a mapping of :class:`SafetyConfig` fields, or just ``"mpsf"`` / ``"cbf"``).
+        The declaration (a mapping of :class:`SafetyConfig` fields, or just ``"mpsf"`` / ``"cbf"`` /
+        ``"none"``: a :class:`~cartpole_lab.safety.monitor.PassThroughFilter`).
     params : CartPoleParams, optional
         The model (CartPole-v1's by default).
     limits : SafetyLimits, optional
@@ -49,6 +51,8 @@ def make_filter(
         limits = cfg.limits(2.4, 12 * 2 * np.pi / 360, p.force_mag)
     d = cfg.latency if cfg.latency is not None else int(latency or 0)
     flt: SafetyFilter
+    if cfg.filter == "none":
+        return PassThroughFilter(p, limits, d, forces)
     if cfg.filter == "mpsf":
         flt = PredictiveSafetyFilter(
             p, limits, d, forces, cfg.horizon, cfg.backup, cfg.tighten, cfg.terminal_scale

@@ -20,9 +20,10 @@ from pydantic.dataclasses import dataclass
 
 from cartpole_lab.validation import NonNegativeNumber, PositiveNumber, build, worded_errors
 
-FilterKind = Literal["mpsf", "cbf"]
+FilterKind = Literal["mpsf", "cbf", "none"]
 FILTER_KINDS: tuple[str, ...] = get_args(FilterKind)
-"""The filters: ``"mpsf"`` (predictive safety filter) and ``"cbf"`` (control barrier function)."""
+"""The filters: ``"mpsf"`` (predictive safety filter), ``"cbf"`` (control barrier function) and
+``"none"`` (no filter: every action passes, the violations are measured alike)."""
 
 BackupKind = Literal["auto", "lqr", "brake"]
 BACKUP_KINDS: tuple[str, ...] = get_args(BackupKind)
@@ -64,8 +65,9 @@ class SafetyConfig:
 
     Parameters
     ----------
-    filter : {"mpsf", "cbf"}
-        Predictive safety filter or control-barrier-function filter.
+    filter : {"mpsf", "cbf", "none"}
+        Predictive safety filter, control-barrier-function filter, or none (a wrapper that
+        only measures: :class:`~cartpole_lab.safety.monitor.PassThroughFilter`).
     x_max, theta_max, force_max, slew : float or None
         The constraints (:class:`SafetyLimits`); ``None``: the task's track limit, the task's
         angle limit (none for swing-up), the plant's force (``force_limit`` or ``force_mag``),

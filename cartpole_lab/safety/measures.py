@@ -16,6 +16,9 @@ import numpy as np
 
 from cartpole_lab.safety.limits import SafetyLimits
 
+VIOLATION_KINDS = ("track", "angle", "force")
+"""The constraints a violation is counted against, in the order every table gives them."""
+
 TREND_WINDOWS = 10
 """Windows of equal step counts the intervention trend is reported over."""
 

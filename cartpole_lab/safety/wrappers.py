@@ -21,8 +21,9 @@ is on the task's own reward.
 Every step's ``info`` says what happened: ``safety_intervened`` (the action was changed),
 ``safety_fallback`` (no force could be certified: the backup acted), ``proposed_action`` and
 ``safe_action`` (for a discrete task: which action was changed to which), ``proposed_force``,
-``safe_force``, ``safety_seconds`` (the filter's time), and ``safety_violation`` (the true state
-or the applied force broke a constraint). :attr:`SafeAction.stats` (a
+``safe_force``, ``safety_seconds`` (the filter's time), ``safety_violation`` (the true state
+or the applied force broke a constraint) and which one: ``safety_track_violation``,
+``safety_angle_violation``, ``safety_force_violation``. :attr:`SafeAction.stats` (a
 :class:`~cartpole_lab.safety.measures.SafetyStats`) accumulates them over the wrapper's life.
 
 ``gymnasium.make(id, safety={...})`` and ``gymnasium.make_vec(id, n, safety={...})`` of the
@@ -43,7 +44,7 @@ from gymnasium.vector import VectorEnv, VectorWrapper
 from cartpole_lab.safety.base import FilterStep, SafetyFilter
 from cartpole_lab.safety.factory import filter_for_env
 from cartpole_lab.safety.limits import SafetyConfig
-from cartpole_lab.safety.measures import SafetyStats
+from cartpole_lab.safety.measures import VIOLATION_KINDS, SafetyStats
 
 
 def observed_states(obs: np.ndarray, observation: str) -> np.ndarray:
@@ -104,6 +105,8 @@ class _Core:
         info["safe_action"] = safe
         info["safety_seconds"] = out.seconds
         info["safety_violation"] = violation["track"] | violation["angle"] | violation["force"]
+        for kind in VIOLATION_KINDS:
+            info[f"safety_{kind}_violation"] = violation[kind]
         return intervened
 
 
@@ -161,6 +164,7 @@ class SafeAction(gym.Wrapper[Any, Any, Any, Any]):
             "safety_intervened",
             "safety_fallback",
             "safety_violation",
+            *(f"safety_{kind}_violation" for kind in VIOLATION_KINDS),
             "proposed_force",
             "safe_force",
         ):
@@ -233,6 +237,16 @@ class SafeActionVector(VectorWrapper):
         self._obs = np.asarray(obs)
         self._done = np.asarray(terminated) | np.asarray(truncated)
         return obs, reward, terminated, truncated, info
+
+
+def safety_filter_name(env: Any) -> str | None:
+    """The name of the filter wrapping ``env`` (``"mpsf"``, ``"cbf"``, ``"none"``: measured only),
+    or ``None`` when no safety wrapper is on it (looked up through the wrappers around it)."""
+    while env is not None:
+        if isinstance(env, (SafeAction, SafeActionVector)):
+            return str(env.filter.name)
+        env = getattr(env, "env", None)
+    return None
 
 
 def apply_safety(env: Any, safety: SafetyConfig | Mapping[str, Any] | str | None) -> Any:

@@ -218,6 +218,7 @@ class _Forward:
                 loss=record.mean_loss,
                 teacher_steps=record.teacher_steps,
                 wall_seconds=record.wall_seconds,
+                **record.safety_columns(),  # only behind a safety wrapper
             )
         else:
             ctx.record_evaluation(record.episode, record.env_steps, **record.statistics())

@@ -21,7 +21,7 @@ from typing import Any
 
 from cartpole_lab.errors import ConfigError
 from cartpole_lab.outputs import relocate, staged_dir
-from cartpole_lab.report import document, stats, tables
+from cartpole_lab.report import document, stats, tables, violations
 from cartpole_lab.report.analysis import StudyAnalysis, analyse, declared_auc_budget
 from cartpole_lab.report.animation import animate_study
 from cartpole_lab.report.claims import ClaimResult, evaluate_claims, evaluate_questions
@@ -197,6 +197,7 @@ def _tables(
         "probability_of_improvement": tables.improvement_table(analysis, seed),
         "control_effort": tables.effort_table(analysis, seed),
         "robustness": tables.robustness_table(analysis, seed),
+        "safety": violations.safety_table(analysis, seed),  # empty unless a variant declares a safety wrapper
         "headline": tables.headline_rows(analysis, seed),
         "who_wins": teacher_rows(analysis, seed),  # empty unless a hybrid's teacher is a controller method
         "cost": cost_rows(analysis, seed),

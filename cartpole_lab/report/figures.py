@@ -496,6 +496,14 @@ def violations_figure(analysis: StudyAnalysis, out_dir: Path) -> Figure | None:
     return figure
 
 
+def interventions_figure(analysis: StudyAnalysis, out_dir: Path) -> Figure | None:
+    """The safety filter's intervention rate against env steps (filtered runs; :mod:`.violations`)."""
+    figure: Figure | None = violations.interventions_figure(
+        analysis, out_dir, _save, _colors(analysis.methods)
+    )
+    return figure
+
+
 FIGURES: tuple[Callable[[StudyAnalysis, Path], Figure | None], ...] = (
     greedy_curves_figure,
     sample_efficiency_figure,
@@ -504,6 +512,7 @@ FIGURES: tuple[Callable[[StudyAnalysis, Path], Figure | None], ...] = (
     improvement_figure,
     training_curves_figure,
     violations_figure,
+    interventions_figure,
     effort_figure,
     robustness_figure,
     roa_figure,

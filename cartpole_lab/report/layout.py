@@ -405,6 +405,72 @@ def training_returns_section(context: ReportContext) -> list[Block]:
     ]
 
 
+def safety_section(context: ReportContext) -> list[Block]:
+    """Violations during training by constraint, and the filter's intervention trend (studies with
+    a safety wrapper: :func:`~cartpole_lab.report.violations.safety_table`)."""
+    rows = context.tables.get("safety", [])
+    if not rows:
+        return []
+    statistic, label = context.statistic, context.statistic_label
+
+    def count(r: Mapping[str, Any], kind: str) -> str:
+        key = kind.replace(" ", "_")
+        total = r.get(f"{key}_violations")
+        if total is None:
+            return "–"
+        return f"{total:,} ({format_ci(r, f'{key}_per_1000_{statistic}', 2)})"
+
+    table = []
+    for r in rows:
+        filtered = f"interventions_first_{statistic}" in r
+        table.append(
+            (
+                r["method"],
+                r["variant"],
+                r["filter"] or "none",
+                str(r["seeds"]),
+                f"{r['env_steps']:,}",
+                count(r, "track"),
+                count(r, "angle"),
+                count(r, "force"),
+                count(r, "track or angle"),
+                format_ci(r, f"interventions_first_{statistic}", 1) if filtered else "–",
+                format_ci(r, f"interventions_last_{statistic}", 1) if filtered else "–",
+                format_ci(r, f"interventions_change_{statistic}", 1) if filtered else "–",
+                f"{r['seeds_falling']}/{r['seeds_with_interventions']}" if filtered else "–",
+            )
+        )
+    header = (
+        "method",
+        "variant",
+        "filter",
+        "seeds",
+        "training env steps (all seeds)",
+        f"track violations (per 1,000 steps, {label})",
+        "angle violations",
+        "force violations",
+        "track or angle (not split)",
+        "interventions per 1,000 steps, first tenth",
+        "last tenth",
+        "change, last - first",
+        "seeds falling",
+    )
+    return [
+        Heading("Safety during training", 3),
+        Table(header, tuple(table), "tables/safety.csv"),
+        Paragraph(
+            "Violations: training steps whose true state left the track or the angle limit, or whose "
+            "applied force exceeded the limit, summed over seeds (in brackets: per 1,000 training steps, "
+            f"{label} across seeds with its 95% bootstrap interval). A run trained without a safety "
+            "wrapper records only how its episodes ended: its terminated episodes are counted under "
+            '"track or angle (not split)". Interventions: steps whose action the filter changed, per '
+            "1,000 steps in the first and the last tenth of each seed's training steps; the change is "
+            "last minus first (negative: the learner needs the filter less as it learns), and the seeds "
+            "in which it fell. docs/safety.md."
+        ),
+    ]
+
+
 def robustness_section(context: ReportContext) -> list[Block]:
     """The final return under each evaluation condition."""
     rows = context.tables["robustness"]
@@ -435,6 +501,7 @@ TABLE_SECTIONS: tuple[Callable[[ReportContext], list[Block]], ...] = (
     final_return_section,
     improvement_section,
     training_returns_section,
+    safety_section,
     robustness_section,
     control_effort_section,
 )

@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from cartpole_lab.cli import add_params_arguments, non_negative_int, params_from_args
+from cartpole_lab.cli import add_params_arguments, key_values, non_negative_int, params_from_args
 from cartpole_lab.cli.safety_args import add_safety_arguments, safety_from_args
 from cartpole_lab.errors import ConfigError
 from cartpole_lab.interactive import CompareSession, record, save_frames
@@ -51,6 +51,14 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         "policies", nargs="+", metavar="POLICY", help="policy names (lqr, ...) or saved model paths"
     )
     p.add_argument("--env", default="balance", help=ENV_HELP)
+    p.add_argument(
+        "--env-arg",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="another keyword of every panel's environment, VALUE as JSON or text, e.g. x_limit=1.0 "
+        "(the short track; the filter of --safety keeps it) or actuator_latency=2 (repeatable)",
+    )
     p.add_argument("--seed", type=non_negative_int, default=0, help="seed of the shared initial state (0)")
     p.add_argument(
         "--noise",
@@ -129,6 +137,19 @@ def _panel_size(text: str) -> tuple[int, int]:
         raise ConfigError(f"--panel-size {text!r}: expected WIDTHxHEIGHT in pixels, e.g. 480x320") from None
 
 
+SESSION_OPTIONS = {"sensor_noise": "--noise", "params": "--param", "safety": "--safety"}
+"""Environment keywords ``compare`` sets through a flag of its own."""
+
+
+def env_options(pairs: list[str]) -> dict[str, Any]:
+    """The ``--env-arg NAME=VALUE`` keywords (those with a flag of their own refused, naming it)."""
+    options = key_values(pairs, "--env-arg")
+    for name, flag in SESSION_OPTIONS.items():
+        if name in options:
+            raise ConfigError(f"--env-arg {name}: give it as {flag}")
+    return options
+
+
 def run(args: argparse.Namespace) -> int:
     """Open the window, or record to ``--save``; print each panel's outcome."""
 
@@ -137,7 +158,9 @@ def run(args: argparse.Namespace) -> int:
     if len(args.policies) > MAX_PANELS:
         raise ConfigError(f"at most {MAX_PANELS} policies side by side, got {len(args.policies)}")
     panel_size = check_panel_size(_panel_size(args.panel_size))
-    options: dict[str, Any] = {"params": params_from_args(args)} if args.param else {}
+    options: dict[str, Any] = env_options(args.env_arg)
+    if args.param:
+        options["params"] = params_from_args(args)
     if args.save:
         if Path(args.save).suffix.lower() not in (".gif", ".mp4"):
             raise ConfigError(f"--save {args.save!r}: expected a .gif or .mp4 file name")

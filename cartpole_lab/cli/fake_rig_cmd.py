@@ -71,6 +71,13 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         "0: none; lock-step: none)",
     )
     p.add_argument(
+        "--end-stop",
+        type=float,
+        metavar="M",
+        help="end stops at +-M m: a cart that reaches one crashes (a logged error, counted in the exit "
+        "summary), stops dead there, the pole keeps its motion (default: none, the track is unbounded)",
+    )
+    p.add_argument(
         "--firmware",
         action="store_true",
         help="run the reference firmware's host build (firmware/, compiled once with the system C "
@@ -90,6 +97,8 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--rate: expected a positive number, got {args.rate!r}")
     if args.watchdog is not None and not (math.isfinite(args.watchdog) and args.watchdog >= 0):
         raise ConfigError(f"--watchdog: expected a non-negative number of seconds, got {args.watchdog!r}")
+    if args.end_stop is not None and not (math.isfinite(args.end_stop) and args.end_stop > 0):
+        raise ConfigError(f"--end-stop: expected a positive number of metres, got {args.end_stop!r}")
     if args.firmware:
         return _run_firmware(args)
     params, effects, rig_options = sim_plant_options(args.param, CartPoleParams(dt=1.0 / args.rate))
@@ -106,14 +115,15 @@ def run(args: argparse.Namespace) -> int:
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, on_signal)
     print(path, flush=True)
-    rig = FakeRig(plant, master, faults, seed=args.seed, watchdog=args.watchdog)
+    rig = FakeRig(plant, master, faults, seed=args.seed, end_stop=args.end_stop, watchdog=args.watchdog)
     try:
         rig.serve(stop)
     finally:
         os.close(master)
         os.close(slave)
     print(
-        f"fake-rig: {rig.commands} commands received, {rig.steps} steps, {rig.stops} stop frames",
+        f"fake-rig: {rig.commands} commands received, {rig.steps} steps, {rig.stops} stop frames"
+        + (f", {rig.crashes} end-stop crashes" if args.end_stop is not None else ""),
         file=sys.stderr,
     )
     if received:  # stopped by a signal: its exit code (130, 143)
@@ -125,6 +135,10 @@ def _run_firmware(args: argparse.Namespace) -> int:
     """Build the reference firmware's host build (once, cached) and run it in place."""
     import os
 
+    if args.end_stop is not None:
+        raise ConfigError(
+            "--firmware: the reference firmware's rig has limit switches at +-2.4 m (drop --end-stop)"
+        )
     if args.drop_bytes or args.corrupt or args.garbage or args.silent_after is not None or args.no_realtime:
         raise ConfigError(
             "--firmware: the reference firmware has no fault injection and runs in real time "

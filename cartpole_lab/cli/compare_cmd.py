@@ -101,6 +101,15 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument(
         "--panel-size", default="480x320", metavar="WxH", help="size of one panel, pixels (480x320)"
     )
+    p.add_argument(
+        "--scope",
+        nargs="?",
+        type=float,
+        const=10.0,
+        metavar="SECONDS",
+        help="under each panel, a scope: scrolling traces of x, theta and F over the last SECONDS (10), "
+        "and behind --safety the force the filter removed (live and in a recording)",
+    )
     add_params_arguments(p)
     add_safety_arguments(p)
     p.set_defaults(func=run)
@@ -183,6 +192,7 @@ def run(args: argparse.Namespace) -> int:
         noise=_noise(args.noise),
         pushes=args.push,
         safety=safety,
+        scope=args.scope,
         **options,
     )
     try:

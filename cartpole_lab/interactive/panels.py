@@ -14,9 +14,13 @@ import numpy as np
 
 from cartpole_lab.envs.rendering import BACKGROUND, TEXT, SceneState, draw_scene
 from cartpole_lab.errors import ConfigError
+from cartpole_lab.interactive.scope import ScopeTraces, draw_scope
 
 PANEL_SIZE = (480, 320)
 """Default width and height of one panel, pixels (multiples of 16, as video encoders like)."""
+
+SCOPE_HEIGHT = 180
+"""Default height of the scope under a panel, pixels (three or four strips)."""
 
 BAR_HEIGHT = 32
 """Height of the status bar under the panels, pixels."""
@@ -54,19 +58,34 @@ class PanelLayout:
         Number of panels.
     panel_size : (int, int)
         Width and height of one panel, pixels.
+    scope_height : int
+        Height of the scope under each panel (its traces of x, theta, F: :func:`draw_scope`),
+        pixels; 0: no scope.
     """
 
-    def __init__(self, count: int, panel_size: tuple[int, int] = PANEL_SIZE) -> None:
+    def __init__(self, count: int, panel_size: tuple[int, int] = PANEL_SIZE, scope_height: int = 0) -> None:
+        if (
+            isinstance(scope_height, bool)
+            or not isinstance(scope_height, int)
+            or not 0 <= scope_height <= 4096
+        ):
+            raise ConfigError(f"scope_height: expected 0 to 4096 pixels, got {scope_height!r}")
         self.count = count
         self.panel_size = check_panel_size(panel_size)
         self.columns = min(count, MAX_COLUMNS)
         self.rows = math.ceil(count / self.columns)
         width, height = self.panel_size
-        self.size = (self.columns * width, self.rows * height + BAR_HEIGHT)
+        cell = height + scope_height
+        self.size = (self.columns * width, self.rows * cell + BAR_HEIGHT)
         self.rects = [
-            (width * (i % self.columns), height * (i // self.columns), width, height) for i in range(count)
+            (width * (i % self.columns), cell * (i // self.columns), width, height) for i in range(count)
         ]
-        self.bar = (0, self.rows * height, self.size[0], BAR_HEIGHT)
+        self.scope_rects = (
+            [(left, top + height, width, scope_height) for left, top, _, _ in self.rects]
+            if scope_height
+            else []
+        )
+        self.bar = (0, self.rows * cell, self.size[0], BAR_HEIGHT)
 
     def panel_at(self, position: tuple[int, int]) -> int | None:
         """Index of the panel under a pixel position, or ``None``."""
@@ -83,16 +102,25 @@ class PanelLayout:
         push_ages: Sequence[int],
         status: str,
         hint: str = "",
+        traces: Sequence[ScopeTraces] | None = None,
     ) -> None:
         """Draw every panel and the status bar onto ``surface`` (a ``pygame.Surface`` of :attr:`size`).
 
-        ``status`` is written on the left of the bar, ``hint`` on its right when both fit.
+        ``status`` is written on the left of the bar, ``hint`` on its right when both fit; with a
+        scope (``scope_height``), each panel's ``traces`` under it.
         """
         import pygame
 
         for rect, scene, age in zip(self.rects, scenes, push_ages, strict=True):
             draw_scene(surface, pygame.Rect(rect), scene, age)
+        if self.scope_rects and traces is not None:
+            if not pygame.font.get_init():
+                pygame.font.init()
+            small = pygame.font.Font(None, 16)
+            for rect, trace in zip(self.scope_rects, traces, strict=True):
+                draw_scope(surface, rect, trace, small)
         for left, top, width, height in self.rects:
+            height += self.scope_rects[0][3] if self.scope_rects else 0
             if left:
                 pygame.draw.line(surface, SEPARATOR, (left, top), (left, top + height - 1), 1)
             if top:

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from cartpole_lab.errors import ConfigError
-from cartpole_lab.interactive.panels import PANEL_SIZE, PanelLayout, status_line, surface_pixels
+from cartpole_lab.interactive.panels import PANEL_SIZE, SCOPE_HEIGHT, PanelLayout, status_line, surface_pixels
 from cartpole_lab.interactive.session import CompareSession
 
 DEFAULT_FPS = 25
@@ -46,7 +46,9 @@ def record(
 
     Frame ``k`` shows the panels after ``k * stride`` steps (frame 0 is the initial state), with
     ``stride = round(rate / fps)``: ``duration * rate / stride`` frames (rounded down) of shape
-    ``(rows * height + BAR_HEIGHT, columns * width, 3)``, uint8.
+    ``(rows * height + BAR_HEIGHT, columns * width, 3)``, uint8; a session with a ``scope``
+    draws each panel's traces under it (:data:`~cartpole_lab.interactive.panels.SCOPE_HEIGHT`
+    pixels more per row).
     """
     import pygame
 
@@ -60,7 +62,7 @@ def record(
             f"duration: at most {MAX_RECORDING_STEPS / session.rate:g} s of recording, got {duration!r}"
         )
     count = max(1, round(duration * session.rate) // stride)
-    layout = PanelLayout(len(session.panels), panel_size)
+    layout = PanelLayout(len(session.panels), panel_size, SCOPE_HEIGHT if session.traces() is not None else 0)
     width, height = layout.new_surface().get_size()
     size = count * width * height * 3
     if size > MAX_RECORDING_BYTES:
@@ -75,7 +77,13 @@ def record(
     for k in range(count):
         if k:
             session.run(stride)
-        layout.draw(surface, session.scenes(), [p.push_age for p in session.panels], status_line(session))
+        layout.draw(
+            surface,
+            session.scenes(),
+            [p.push_age for p in session.panels],
+            status_line(session),
+            traces=session.traces(),
+        )
         frames.append(surface_pixels(surface))
     return frames
 
@@ -158,6 +166,7 @@ def compare(
     panel_size: tuple[int, int] = PANEL_SIZE,
     as_animation: bool = False,
     names: Sequence[str] | None = None,
+    scope: float | None = None,
     **env_options: Any,
 ) -> list[np.ndarray] | Any:
     """Run policies side by side, headless, and return the frames (or an animation).
@@ -185,6 +194,8 @@ def compare(
         Return a ``matplotlib.animation.FuncAnimation`` instead of the list of frames.
     names : sequence of str, optional
         Panel titles.
+    scope : float, optional
+        Draw under each panel a scope of the last ``scope`` seconds of x, theta and F.
     **env_options
         Environment options (``params=``, physical parameters, effects).
 
@@ -197,7 +208,9 @@ def compare(
     --------
     >>> frames = cartpole_lab.compare(["lqr", "pid"], pushes="1.0:+30", duration=3.0)
     """
-    session = CompareSession(policies, env, seed=seed, noise=noise, pushes=pushes, names=names, **env_options)
+    session = CompareSession(
+        policies, env, seed=seed, noise=noise, pushes=pushes, names=names, scope=scope, **env_options
+    )
     try:
         frames = record(session, duration=duration, fps=fps, panel_size=panel_size)
         actual_fps = session.rate / frame_stride(session.rate, fps)

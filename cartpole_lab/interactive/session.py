@@ -30,6 +30,7 @@ from cartpole_lab.envs.rendering import SceneState
 from cartpole_lab.envs.single import CartPoleLabEnv
 from cartpole_lab.errors import ConfigError
 from cartpole_lab.interactive.pushes import Push, coerce_pushes
+from cartpole_lab.interactive.scope import ScopeTraces
 from cartpole_lab.policies import policy_for_env
 from cartpole_lab.safety import SafePolicy, filter_for_env, safe
 
@@ -41,6 +42,9 @@ DEFAULT_PUSH_FORCE = 20.0
 """Force of a push given with the arrow keys, N (over one step)."""
 
 STATUSES = ("running", "fallen", "off the track")
+
+MAX_SCOPE_S = 600.0
+"""Longest scope window, seconds."""
 
 
 @dataclass
@@ -60,6 +64,7 @@ class Panel:
     status: str = "running"
     last_push: dict[str, float] | None = None
     push_age: int = 0
+    traces: ScopeTraces | None = None  # the session's scope: the last seconds of x, theta, F
 
     @property
     def running(self) -> bool:
@@ -91,6 +96,14 @@ def _title(panel: Panel) -> str:
     return f"{panel.name} ({policy.interventions} changed){' *' if now else ''}"
 
 
+def _removed_force(policy: Any) -> float | None:
+    """Behind a filter: the force its last step removed (proposed minus commanded, N); else ``None``."""
+    if not isinstance(policy, SafePolicy):
+        return None
+    last = policy.last
+    return 0.0 if last is None else float(last.proposed[0] - last.forces[0])
+
+
 class CompareSession:
     """K policies on K copies of one environment, stepped in lock-step with shared disturbances.
 
@@ -117,6 +130,10 @@ class CompareSession:
         ``"cbf"``): every policy is shown twice, unfiltered and behind the filter; a filtered
         panel's title counts the actions the filter changed and marks the steps it changes
         (``*``).
+    scope : float, optional
+        Seconds of scrolling traces each panel keeps (:class:`~cartpole_lab.interactive.scope.ScopeTraces`
+        in :attr:`Panel.traces`): x, theta and the applied force at every step, and behind a
+        filter the force it removed (proposed minus commanded, N); ``None``: no traces.
     **env_options
         Passed to ``gymnasium.make`` (``params=``, physical parameters, other effects).
     """
@@ -131,8 +148,14 @@ class CompareSession:
         pushes: str | Sequence[Any] | None = None,
         names: Sequence[str] | None = None,
         safety: str | Mapping[str, Any] | None = None,
+        scope: float | None = None,
         **env_options: Any,
     ) -> None:
+        if scope is not None and (
+            isinstance(scope, bool) or not isinstance(scope, (int, float)) or not 0 < scope <= MAX_SCOPE_S
+        ):
+            raise ConfigError(f"scope: expected a number of seconds in (0, {MAX_SCOPE_S:g}], got {scope!r}")
+        self.scope_s = None if scope is None else float(scope)
         if isinstance(policies, (str, Path)) or not isinstance(policies, Sequence) or not policies:
             raise ConfigError(f"policies: expected a non-empty list of policies, got {policies!r}")
         if names is not None and len(names) != len(policies):
@@ -232,6 +255,9 @@ class CompareSession:
         panel.status = "running"
         panel.last_push = None
         panel.push_age = 0
+        if self.scope_s is not None:  # the traces restart with the episode, at its initial state
+            panel.traces = ScopeTraces(self.rate, self.scope_s)
+            panel.traces.add(0, panel.state, 0.0, 0.0 if isinstance(panel.policy, SafePolicy) else None)
 
     def _start(self) -> None:
         self.step_count = 0
@@ -290,6 +316,8 @@ class CompareSession:
                 panel.last_push, panel.push_age = info["push"], 0
             else:
                 panel.push_age += 1
+            if panel.traces is not None:
+                panel.traces.add(panel.step, state, panel.force, _removed_force(panel.policy))
             if terminated:
                 panel.status = "off the track" if abs(state[0]) > self.x_limit else "fallen"
         self.step_count += 1
@@ -325,6 +353,12 @@ class CompareSession:
                 )
             )
         return out
+
+    def traces(self) -> list[ScopeTraces] | None:
+        """Each panel's scope traces (``None`` for a session without ``scope``)."""
+        if self.scope_s is None:
+            return None
+        return [p.traces for p in self.panels if p.traces is not None]
 
     def summary(self) -> list[Mapping[str, Any]]:
         """Per panel: name, status, steps, return (and, behind a filter, the actions it changed)."""

@@ -13,7 +13,7 @@ import math
 from typing import Any
 
 from cartpole_lab.errors import ConfigError
-from cartpole_lab.interactive.panels import PANEL_SIZE, PanelLayout, status_line
+from cartpole_lab.interactive.panels import PANEL_SIZE, SCOPE_HEIGHT, PanelLayout, status_line
 from cartpole_lab.interactive.session import DEFAULT_PUSH_FORCE, CompareSession
 
 SPEEDS: tuple[float, ...] = (0.125, 0.25, 0.5, 1.0, 2.0, 4.0, 8.0)
@@ -37,6 +37,8 @@ class CompareWindow:
         Size of one panel, pixels.
     realtime : bool
         Wait for the clock between frames (``False`` runs as fast as possible, e.g. in tests).
+
+    A session made with ``scope`` shows each panel's scrolling traces under it.
     """
 
     def __init__(
@@ -58,7 +60,9 @@ class CompareWindow:
         self.push_force = float(push_force)
         self.speed = float(speed)
         self.realtime = realtime
-        self.layout = PanelLayout(len(session.panels), panel_size)
+        self.layout = PanelLayout(
+            len(session.panels), panel_size, SCOPE_HEIGHT if session.traces() is not None else 0
+        )
         self.paused = False
         self.open = True
         self.frames = 0
@@ -125,6 +129,7 @@ class CompareWindow:
             [p.push_age for p in session.panels],
             status_line(session, self.speed, self.paused),
             HINT,
+            traces=session.traces(),
         )
         pygame.display.flip()
 

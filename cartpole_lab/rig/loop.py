@@ -5,10 +5,18 @@ observation, asks the policy, adds the excitation, sends the command, and logs o
 ``realtime=True`` the loop sleeps until each step's scheduled time on the wall clock
 (``time.perf_counter``); with ``realtime=False`` the schedule runs on a simulated clock: a step
 starts at its scheduled time or when the previous one ended, whichever is later, and takes as
-long as its work really took, so deadline misses and jitter are measured without sleeping.
+long as the loop's *own computation* really took (below), so deadline misses and jitter are
+measured without sleeping.
 
 A step *misses its deadline* when its work ends after the next step's scheduled start; its
-*jitter* is how late its command went out (after the read and the policy). The loop fails
+*jitter* is how late its command went out (after the read and the policy). In real time the
+work is everything the step does on the wall clock (the read, the estimator, the policy, the
+guard, the command). In simulated time it is the loop's own computation only: from the end of
+the read to the command going out (the estimator, the policy, the excitation and the guard,
+e.g. a safety filter), timed on the wall clock. The plant's read and command are not counted
+there: a simulated plant's physics and a lock-step rig's link take no simulated time (the rig
+waits for the command), so a slow machine or a slow link cannot make a simulated loop miss a
+deadline, and a policy slower than the period does (``docs/loop.md``). The loop fails
 safe on a fault (the plant stops answering, the policy overruns ``max_overruns`` steps in a
 row, the cart beyond ``track_limit``): it calls the plant's
 :meth:`~cartpole_lab.rig.plant.Plant.stop` (zero force), keeps the log, and returns a
@@ -246,6 +254,7 @@ def run_loop(
                 if k > 0:
                     reading = plant.read()
                 assert reading is not None  # the loop runs only after a successful reset
+                own_start = clock()  # simulated time: the loop's own computation starts here
                 obs = np.asarray(reading.obs, dtype=np.float64)
                 if estimator is not None:
                     if not (math.isfinite(obs[0]) and math.isfinite(obs[2])):
@@ -295,12 +304,13 @@ def run_loop(
                 break
             done = clock()
             work = done - began
-            end = (done - start_wall) if realtime else start + work
+            own = sent - own_start  # read done to command out: the estimator, policy and guard
+            end = (done - start_wall) if realtime else start + own
             sim_end = end
             miss = end > scheduled + period
             misses += miss
             consecutive = consecutive + 1 if miss else 0
-            lateness.append(((sent - start_wall if realtime else start + sent - began) - scheduled) * 1e3)
+            lateness.append(((sent - start_wall if realtime else start + own) - scheduled) * 1e3)
             compute.append((c1 - c0) * 1e3)
             step_ms.append(work * 1e3)
             if abs(obs[0]) <= 2.4 and abs(wrap_angle(obs[2])) <= BALANCE_THETA:

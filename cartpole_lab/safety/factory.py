@@ -24,6 +24,7 @@ def make_filter(
     latency: int | None = None,
     forces: Any = None,
     start: np.ndarray | None = None,
+    disturbances: Any = (),
 ) -> SafetyFilter:
     """The filter ``config`` declares, on the plant ``params``.
 
@@ -44,6 +45,9 @@ def make_filter(
     start : ndarray (M, 4), optional
         States the filter must be able to keep inside from (the task's start): a
         :class:`ConfigError` names one it cannot.
+    disturbances : sequence of (str, float), optional
+        The predictive filter's push bounds (``("pole", rad/s)``, ``("cart", N s)``), certified
+        against unless ``config.pushes == "ignore"``.
     """
     cfg = SafetyConfig.coerce(config)
     p = params or CartPoleParams()
@@ -54,8 +58,9 @@ def make_filter(
     if cfg.filter == "none":
         return PassThroughFilter(p, limits, d, forces)
     if cfg.filter == "mpsf":
+        robust = disturbances if cfg.pushes == "auto" else ()
         flt = PredictiveSafetyFilter(
-            p, limits, d, forces, cfg.horizon, cfg.backup, cfg.tighten, cfg.terminal_scale
+            p, limits, d, forces, cfg.horizon, cfg.backup, cfg.tighten, cfg.terminal_scale, robust
         )
     else:
         if cfg.backup not in ("auto", "lqr" if limits.theta_max is not None else "brake"):
@@ -90,4 +95,20 @@ def filter_for_env(env: Any, config: SafetyConfig | Mapping[str, Any] | str) -> 
     force = min(float(force), float(params.force_mag))
     limits = cfg.limits(task.x_limit, task.theta_limit, force)
     forces = None if task.unit_forces is None else tuple(u * params.force_mag for u in task.unit_forces)
-    return make_filter(cfg, params, limits, latency, forces, start_corners(task.start_angle))
+    return make_filter(
+        cfg, params, limits, latency, forces, start_corners(task.start_angle), push_bounds(effects)
+    )
+
+
+def push_bounds(effects: Any) -> tuple[tuple[str, float], ...]:
+    """The largest push of an environment's effects per target, ``(("pole", rad/s), ("cart", N s))``
+    (random pushes' ``magnitude``, scheduled pushes' largest size; none: ``()``)."""
+    sizes: dict[str, float] = {}
+    if effects is None:
+        return ()
+    random = getattr(effects, "random_pushes", None)
+    if random is not None and random.rate > 0:
+        sizes[random.target] = float(random.magnitude)
+    for push in getattr(effects, "pushes", ()) or ():
+        sizes[push.target] = max(sizes.get(push.target, 0.0), abs(float(push.magnitude)))
+    return tuple((target, size) for target, size in sorted(sizes.items()) if size > 0)

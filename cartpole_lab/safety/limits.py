@@ -92,6 +92,11 @@ class SafetyConfig:
         latency plus observation delay.
     penalty : float
         Learning: subtracted from the reward of each step whose action the filter changed.
+    pushes : {"auto", "ignore"}
+        Predictive filter on an environment with pushes (random or scheduled): ``"auto"``
+        certifies every force against a push of the environment's largest size, either sign,
+        during the step it acts (robust to the push; docs/safety.md); ``"ignore"``: the nominal
+        model only. The barrier filter does not use it.
     """
 
     filter: FilterKind = "mpsf"
@@ -107,6 +112,7 @@ class SafetyConfig:
     gamma: Decay | None = None
     latency: Annotated[int, Field(strict=True, ge=0, le=100)] | None = None
     penalty: NonNegativeNumber = 0.0
+    pushes: Literal["auto", "ignore"] = "auto"
 
     @classmethod
     def coerce(cls, value: SafetyConfig | Mapping[str, Any] | str) -> SafetyConfig:

@@ -19,6 +19,14 @@ its uncertified neighbour towards the proposal. A discrete task's candidates are
 forces. Where no candidate is certified (the state has left the backup's reach: a push, noise)
 the filter falls back to the candidate whose backup rollout comes nearest to certified (the
 largest margin; the backup's own force is a candidate) and says so (``fallback``).
+
+**Pushes** (``disturbances``): a plant that is pushed (an environment's random or scheduled
+pushes) can be knocked out of the backup's reach by a push that arrives while the force acts.
+Given the pushes' bound, the filter certifies a force only when the backup also recovers from a
+push of that size, in either direction, during the step the force acts: a pole kick changes
+the pole's angular velocity by up to ``magnitude`` rad/s (the certificate is also evaluated at
+the kicked states), a cart push adds up to ``magnitude / dt`` N to the force applied during
+that step. One push at a time: the next step certifies again from wherever the push left it.
 """
 
 from __future__ import annotations
@@ -62,6 +70,10 @@ class PredictiveSafetyFilter(SafetyFilter):
         Fraction by which the predicted track and angle limits are tightened.
     terminal_scale : float
         Scale of the LQR backup's terminal level set.
+    disturbances : sequence of (str, float), optional
+        Pushes to certify against: ``("pole", rad/s)`` kicks of the pole's angular velocity and
+        ``("cart", N s)`` impulses on the cart, each of at most that size in either direction,
+        during the step a force acts (see the module docstring); ``()``: none.
     """
 
     name = "mpsf"
@@ -76,8 +88,10 @@ class PredictiveSafetyFilter(SafetyFilter):
         backup: str = "auto",
         tighten: float = 0.0,
         terminal_scale: float = 0.5,
+        disturbances: Any = (),
     ) -> None:
         super().__init__(params, limits, latency, forces)
+        self.disturbances = _disturbances(disturbances)
         if isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer)) or horizon < 1:
             raise ConfigError(f"safety.horizon: expected a positive number of steps, got {horizon!r}")
         self.horizon = int(horizon)
@@ -89,12 +103,37 @@ class PredictiveSafetyFilter(SafetyFilter):
         self.backup, self.margin_function = _certificate(*key, self.horizon, backup, self.tighten, scale)
 
     # --- the certificate -------------------------------------------------------------------
-    def margins(self, z: np.ndarray, forces: np.ndarray, previous: np.ndarray) -> np.ndarray:
-        """Certificate margins ``(M,)`` of forces ``(M,)`` at loop states ``z`` (M, 4 + d)."""
+    def nominal_margins(self, z: np.ndarray, forces: np.ndarray, previous: np.ndarray) -> np.ndarray:
+        """Certificate margins ``(M,)`` of forces ``(M,)`` at loop states ``z`` (M, 4 + d), no push."""
         if len(z) == 0:
             return np.zeros(0)
         out = self.margin_function(z.T, forces[None, :], previous[None, :])
         return np.asarray(out, dtype=np.float64).reshape(len(z))
+
+    def margins(self, z: np.ndarray, forces: np.ndarray, previous: np.ndarray) -> np.ndarray:
+        """Certificate margins ``(M,)``: the smallest over no push and every push of ``disturbances``
+        (either sign) during the step the force acts."""
+        margin = self.nominal_margins(z, forces, previous)
+        if not self.disturbances or len(z) == 0:
+            return margin
+        cases_z, cases_f = [], []
+        for target, size in self.disturbances:
+            for sign in (-1.0, 1.0):
+                kicked, force = z, forces
+                if target == "pole":
+                    kicked = z.copy()
+                    kicked[:, 3] += sign * size
+                elif self.latency:  # a cart impulse adds to the force applied during the step
+                    kicked = z.copy()
+                    kicked[:, 4] += sign * size / self.params.dt
+                else:
+                    force = forces + sign * size / self.params.dt
+                cases_z.append(kicked)
+                cases_f.append(force)
+        k = len(cases_z)
+        pushed = self.nominal_margins(np.vstack(cases_z), np.concatenate(cases_f), np.tile(previous, k))
+        result: np.ndarray = np.minimum(margin, pushed.reshape(k, len(z)).min(axis=0))
+        return result
 
     def backup_force(self, z: np.ndarray) -> np.ndarray:
         """The backup's command at ``z`` in the allowed window (nearest allowed for a discrete task)."""
@@ -112,7 +151,7 @@ class PredictiveSafetyFilter(SafetyFilter):
         )
         if self.forces is not None:
             u = self.nearest_allowed(u)
-        result: np.ndarray = self.margins(z, u, np.zeros(len(s))) >= 0.0
+        result: np.ndarray = self.nominal_margins(z, u, np.zeros(len(s))) >= 0.0
         return result
 
     # --- the choice ------------------------------------------------------------------------
@@ -176,6 +215,26 @@ class PredictiveSafetyFilter(SafetyFilter):
         none = np.asarray(~safe.any(axis=1))
         closest = cand[np.arange(n), margins.reshape(n, k).argmax(axis=1)]
         return np.where(none, closest, best), none
+
+
+def _disturbances(value: Any) -> tuple[tuple[str, float], ...]:
+    """``disturbances`` validated: ``(target, magnitude)`` pairs, ``target`` ``"pole"`` or ``"cart"``."""
+    out = []
+    for item in value or ():
+        try:
+            target, size = item
+            size = float(size)
+        except (TypeError, ValueError):
+            raise ConfigError(
+                f"safety.disturbances: expected (target, magnitude) pairs, got {item!r}"
+            ) from None
+        if target not in ("pole", "cart") or not (np.isfinite(size) and size >= 0):
+            raise ConfigError(
+                f"safety.disturbances: expected a pole or cart push of a finite size >= 0, got {item!r}"
+            )
+        if size > 0:
+            out.append((str(target), size))
+    return tuple(out)
 
 
 @functools.lru_cache(maxsize=32)

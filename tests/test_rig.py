@@ -275,8 +275,6 @@ def test_decoder_resynchronises_after_garbage_and_corruption():
 def test_swing_up_on_the_loop_counts_upright_steps_after_a_turn():
     policy = load_policy("energy-lqr", action="continuous")
     start = np.array([0.0, 0.0, np.pi, 0.0])
-    # simulated time, but a step's compute still counts against its period: a loaded machine's
-    # stalls must not fault a test of the swing-up
     result = run_loop(
         policy,
         SimulatedPlant(),
@@ -285,7 +283,6 @@ def test_swing_up_on_the_loop_counts_upright_steps_after_a_turn():
         realtime=False,
         initial_state=start,
         track_limit=3.0,
-        max_overruns=100_000,
     )
     assert result.fault is None
     assert result.episode_return > 400  # swung up within ~10 s and held

@@ -75,8 +75,8 @@ def loop_against_rig(rig_flags, loop_flags, log, capsys):
     proc, path = start_rig(*rig_flags)
     try:
         argv = ["loop", "lqr", "--plant", f"serial:{path}", "--seconds", "5", "--no-realtime"]
-        # overruns are not under test here (the machine may be loaded): only the link's faults
-        rc = main([*argv, "--log", str(log), "--max-overruns", "100000", *loop_flags])
+        # simulated time: the link's waits and resends are no deadline misses (docs/loop.md)
+        rc = main([*argv, "--log", str(log), *loop_flags])
         captured = capsys.readouterr()
     finally:
         rig_err = stop_rig(proc)
@@ -142,7 +142,6 @@ def test_serial_plant_in_process_matches_the_simulation():
             2,
             realtime=False,
             initial_state=start,
-            max_overruns=100000,
         )
         plant.close()
         reference = run_loop(

@@ -94,7 +94,6 @@ def test_the_shipped_ddqn_runs_a_minute_on_the_short_track_behind_the_filter(
     limits.write_text("x_max = 1.0\nstop_margin = 0.1\ndeceleration = 5.0\ntheta_fallen = 0.8\n")
     log = tmp_path / "loop.csv"
     argv = ["loop", "models/ddqn-seed0", "--no-realtime", "--seconds", "60", "--track-limit", "1.0"]
-    argv += ["--max-overruns", "100000"]  # the track is under test, not this shared machine's stalls
     assert main([*argv, "--log", str(log), "--limits", str(limits), "--safety", safety]) == 0
     assert _max_x(log) < 0.9
     assert "3000 steps" in capsys.readouterr().out

@@ -24,13 +24,19 @@ class _SlowLink(SimulatedPlant):
 
 
 class _SlowPolicy:
-    """LQR that takes 30 ms to decide."""
+    """LQR that computes for 30 ms (CPU time) to decide, or sleeps 30 ms (``sleep``: no computation)."""
 
-    def __init__(self) -> None:
+    def __init__(self, sleep: bool = False) -> None:
         self.inner = load_policy("lqr", **LQR)
+        self.sleep = sleep
 
     def act(self, obs):
-        time.sleep(0.03)
+        if self.sleep:
+            time.sleep(0.03)
+        else:
+            end = time.thread_time() + 0.03
+            while time.thread_time() < end:
+                pass
         return self.inner.act(obs)
 
 
@@ -50,6 +56,22 @@ def test_a_policy_slower_than_the_period_misses_every_deadline_on_the_simulated_
     assert result.deadline_misses == 15
     # each step starts when the previous one's 30 ms ended: the lateness grows by ~10 ms a step
     assert result.jitter_p99_ms > 100.0
+
+
+def test_on_the_simulated_clock_a_deadline_counts_computation_not_waiting() -> None:
+    """A policy that waits 30 ms (sleeps: what another process's turn on a loaded CPU looks like)
+    computes nothing: no miss. The same wait in real time misses (the plant does not wait there)."""
+    plant = SimulatedPlant(params=CartPoleParams(dt=1.0 / RATE))
+    waiting = run_loop(_SlowPolicy(sleep=True), plant, RATE, 0.2, realtime=False)
+    assert waiting.fault is None and waiting.deadline_misses == 0
+    live = run_loop(
+        _SlowPolicy(sleep=True),
+        SimulatedPlant(params=CartPoleParams(dt=1.0 / RATE)),
+        RATE,
+        0.2,
+        max_overruns=100,
+    )
+    assert live.deadline_misses >= 5
 
 
 def test_the_simulated_clock_leaves_the_trajectory_as_the_plant_steps_it() -> None:

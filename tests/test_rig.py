@@ -144,10 +144,12 @@ class _SlowPolicy:
     def __init__(self, seconds):
         self.seconds = seconds
 
-    def act(self, obs):
+    def act(self, obs):  # computes (CPU time): what a deadline counts on the simulated clock
         import time
 
-        time.sleep(self.seconds)
+        end = time.thread_time() + self.seconds
+        while time.thread_time() < end:
+            pass
         return np.array([0.0])
 
 

@@ -11,12 +11,14 @@ measured without sleeping.
 A step *misses its deadline* when its work ends after the next step's scheduled start; its
 *jitter* is how late its command went out (after the read and the policy). In real time the
 work is everything the step does on the wall clock (the read, the estimator, the policy, the
-guard, the command). In simulated time it is the loop's own computation only: from the end of
-the read to the command going out (the estimator, the policy, the excitation and the guard,
-e.g. a safety filter), timed on the wall clock. The plant's read and command are not counted
-there: a simulated plant's physics and a lock-step rig's link take no simulated time (the rig
-waits for the command), so a slow machine or a slow link cannot make a simulated loop miss a
-deadline, and a policy slower than the period does (``docs/loop.md``). The loop fails
+guard, the command). In simulated time it is the loop's own computation only: the CPU time
+of the loop's thread (``compute_clock``, :func:`time.thread_time`) from the end of the read to
+the command going out (the estimator, the policy, the excitation and the guard, e.g. a safety
+filter). The plant's read and command are not counted there: a simulated plant's physics and a
+lock-step rig's link take no simulated time (the rig waits for the command); and CPU time does
+not count the time other processes of a loaded machine take. So a loaded machine or a slow link
+cannot make a simulated loop miss a deadline, and a policy whose computation is longer than the
+period does (``docs/loop.md``). The loop fails
 safe on a fault (the plant stops answering, the policy overruns ``max_overruns`` steps in a
 row, the cart beyond ``track_limit``): it calls the plant's
 :meth:`~cartpole_lab.rig.plant.Plant.stop` (zero force), keeps the log, and returns a
@@ -144,6 +146,7 @@ def run_loop(
     estimator: StateEstimator | None = None,
     spin: float = SPIN_S,
     on_step: Callable[[int, np.ndarray, float], None] | None = None,
+    compute_clock: Callable[[], float] = time.thread_time,
 ) -> LoopResult:
     """Run ``policy`` on ``plant`` at ``rate_hz`` for ``seconds``.
 
@@ -185,6 +188,8 @@ def run_loop(
         on the real clock: with a ``clock`` or ``sleep`` of the caller's the loop only sleeps).
     on_step : callable, optional
         ``on_step(k, obs, force)`` after each step (a live view); not timed as the step's work.
+    compute_clock : callable
+        Simulated time: the clock of the loop's own computation (the thread's CPU time).
 
     A plant whose timestamps advance by a different period than the loop's (a rig running at
     another rate) is a fault after :data:`RATE_CHECK_STEPS` steps (in real time, and on the
@@ -254,7 +259,7 @@ def run_loop(
                 if k > 0:
                     reading = plant.read()
                 assert reading is not None  # the loop runs only after a successful reset
-                own_start = clock()  # simulated time: the loop's own computation starts here
+                own_start = compute_clock()  # simulated time: the loop's own computation starts here
                 obs = np.asarray(reading.obs, dtype=np.float64)
                 if estimator is not None:
                     if not (math.isfinite(obs[0]) and math.isfinite(obs[2])):
@@ -297,6 +302,7 @@ def run_loop(
                         fault = f"step {k}: {stop}"
                         break
                 sent = clock()  # jitter: when the command goes out, not when the step began
+                own = compute_clock() - own_start  # read done to command out: estimator, policy, guard
                 applied = plant.apply(command)
                 last_applied = float(applied)
             except PlantError as exc:
@@ -304,7 +310,6 @@ def run_loop(
                 break
             done = clock()
             work = done - began
-            own = sent - own_start  # read done to command out: the estimator, policy and guard
             end = (done - start_wall) if realtime else start + own
             sim_end = end
             miss = end > scheduled + period

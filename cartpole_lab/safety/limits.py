@@ -20,9 +20,10 @@ from pydantic.dataclasses import dataclass
 
 from cartpole_lab.validation import NonNegativeNumber, PositiveNumber, build, worded_errors
 
-FilterKind = Literal["mpsf", "cbf"]
+FilterKind = Literal["mpsf", "cbf", "none"]
 FILTER_KINDS: tuple[str, ...] = get_args(FilterKind)
-"""The filters: ``"mpsf"`` (predictive safety filter) and ``"cbf"`` (control barrier function)."""
+"""The filters: ``"mpsf"`` (predictive safety filter), ``"cbf"`` (control barrier function) and
+``"none"`` (no filter: every action passes, the violations are measured alike)."""
 
 BackupKind = Literal["auto", "lqr", "brake"]
 BACKUP_KINDS: tuple[str, ...] = get_args(BackupKind)
@@ -64,8 +65,9 @@ class SafetyConfig:
 
     Parameters
     ----------
-    filter : {"mpsf", "cbf"}
-        Predictive safety filter or control-barrier-function filter.
+    filter : {"mpsf", "cbf", "none"}
+        Predictive safety filter, control-barrier-function filter, or none (a wrapper that
+        only measures: :class:`~cartpole_lab.safety.monitor.PassThroughFilter`).
     x_max, theta_max, force_max, slew : float or None
         The constraints (:class:`SafetyLimits`); ``None``: the task's track limit, the task's
         angle limit (none for swing-up), the plant's force (``force_limit`` or ``force_mag``),
@@ -90,6 +92,11 @@ class SafetyConfig:
         latency plus observation delay.
     penalty : float
         Learning: subtracted from the reward of each step whose action the filter changed.
+    pushes : {"auto", "ignore"}
+        Predictive filter on an environment with pushes (random or scheduled): ``"auto"``
+        certifies every force against a push of the environment's largest size, either sign,
+        during the step it acts (robust to the push; docs/safety.md); ``"ignore"``: the nominal
+        model only. The barrier filter does not use it.
     """
 
     filter: FilterKind = "mpsf"
@@ -105,6 +112,7 @@ class SafetyConfig:
     gamma: Decay | None = None
     latency: Annotated[int, Field(strict=True, ge=0, le=100)] | None = None
     penalty: NonNegativeNumber = 0.0
+    pushes: Literal["auto", "ignore"] = "auto"
 
     @classmethod
     def coerce(cls, value: SafetyConfig | Mapping[str, Any] | str) -> SafetyConfig:

@@ -200,7 +200,8 @@ def test_preset_overrides_and_unknown_names():
     assert cfg.replace(lr=stable.lr, episodes=stable.episodes) == stable
     with pytest.raises(
         ValueError,
-        match=r"unknown preset 'nope' \(known: dqfd, fast-reach, jsrl, seed-report; deprecated: stable",
+        match=r"unknown preset 'nope' \(known: dqfd, fast-reach, jsrl, nstep5-ema, seed-report; "
+        r"deprecated: stable",
     ):
         DDQNConfig.preset("nope")
     with pytest.raises(ValueError, match="grad_clip_norm"):

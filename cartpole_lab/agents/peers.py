@@ -57,8 +57,6 @@ ALGOS: dict[str, tuple[str, str]] = {
     "SAC": ("stable_baselines3", "stable-baselines3"),
     "TD3": ("stable_baselines3", "stable-baselines3"),
     "QRDQN": ("sb3_contrib", "sb3-contrib"),
-    "SAC": ("stable_baselines3", "stable-baselines3"),
-    "TD3": ("stable_baselines3", "stable-baselines3"),
 }
 """Algorithm -> (module it is imported from, the PyPI package that provides it)."""
 

@@ -115,7 +115,9 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--end-stop: expected a positive number of metres, got {args.end_stop!r}")
     if args.simavr:
         if args.end_stop is not None:
-            raise ConfigError("--end-stop: not available with --simavr (the simulated Uno's plant runs inside its firmware)")
+            raise ConfigError(
+                "--end-stop: not available with --simavr (the simulated Uno's plant runs inside its firmware)"
+            )
         return _run_simavr(args)
     if args.baud is not None:
         raise ConfigError("--baud sets the simulated Uno's line speed: it needs --simavr")

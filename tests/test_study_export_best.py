@@ -284,7 +284,7 @@ def test_the_beat_the_teacher_quick_run_ships_its_best_learner(tmp_path, capsys)
         == 0
     )
     best = best_run(spec, "lat4-noise", runs)
-    assert best.candidates == 6  # ddqn, prefill, dqfd, jsrl, dqfd-keep, jsrl-keep (the randomised one trains elsewhere)
+    assert best.candidates == 6  # ddqn, prefill, dqfd, jsrl, dqfd-keep, jsrl-keep (not the randomised one)
     capsys.readouterr()
     # no history flag: the model's metadata restores its 6-action history
     assert (

@@ -48,7 +48,7 @@ def test_export_c_and_json(tmp_path, capsys):
     [
         (["export", "mpc", "--format", "c"], "not exportable"),
         (["export", "lqr", "--format", "onnx"], "networks"),
-        (["export", "models/hc-seed0", "--format", "c", "--action", "continuous"], "discrete task"),
+        (["export", "models/hc-seed0", "--format", "c", "--action", "continuous"], "acts as it was trained"),
         (["export", "nope", "--format", "c"], "unknown policy"),
         (["export", "lqr", "--format", "c", "--forces", "a,b"], "--forces"),
     ],

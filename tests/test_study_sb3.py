@@ -78,7 +78,7 @@ def test_quick_overrides_reach_an_sb3_methods_budget() -> None:
 
 def test_an_unknown_algorithm_is_refused_naming_the_key() -> None:
     with pytest.raises(StudySpecError) as err:
-        _spec(STUDY.replace('algo = "A2C"', 'algo = "SAC"'))
+        _spec(STUDY.replace('algo = "A2C"', 'algo = "DDPG"'))
     assert "methods[0].algo" in str(err.value) and "DQN" in str(err.value)
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
 import threading
@@ -12,6 +13,7 @@ from cartpole_lab.cli.loop_cmd import sim_plant_options
 from cartpole_lab.errors import ConfigError
 from cartpole_lab.model.params import CartPoleParams
 from cartpole_lab.rig import FakeRig, LinkFaults, SimulatedPlant, open_pty
+from cartpole_lab.rig.avr import DEFAULT_BAUD, cached_simavr_build
 from cartpole_lab.rig.firmware import HOST_PARAMS, cached_host_rig
 
 
@@ -186,10 +188,6 @@ def _run_firmware(args: argparse.Namespace) -> int:
 
 def _run_simavr(args: argparse.Namespace) -> int:
     """Build the ATmega328P firmware with its in-firmware plant and the simavr runner; run them in place."""
-    import os
-
-    from cartpole_lab.rig.avr import DEFAULT_BAUD, cached_simavr_build
-
     if args.firmware or args.param or args.watchdog is not None or args.rate != 50.0:
         raise ConfigError(
             "--simavr: the simulated Uno runs the firmware's own settings (50 Hz, a 100 ms watchdog, "

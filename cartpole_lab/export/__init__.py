@@ -19,7 +19,8 @@ from cartpole_lab._version import __version__
 from cartpole_lab.export.avr import BOARDS, TARGETS, PolicyTooLargeError, check_fits, export_sources
 from cartpole_lab.export.c_code import HEADER_NAME, SOURCE_NAME, c_sources
 from cartpole_lab.export.compiled import CompiledPolicy, compile_c, find_compiler, load_compiled
-from cartpole_lab.export.describe import ExportError, describe_policy, description_hash, training_dt
+from cartpole_lab.export.describe import describe_policy, description_hash, training_dt
+from cartpole_lab.export.errors import ExportError
 from cartpole_lab.export.onnx_export import ONNX_NAME, OnnxPolicy, export_onnx
 from cartpole_lab.policies import load_policy
 

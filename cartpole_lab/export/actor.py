@@ -22,8 +22,9 @@ from typing import Any
 
 import numpy as np
 
+from cartpole_lab.agents.peers import SB3Policy
 from cartpole_lab.controllers.base import STATE_OBSERVATION
-from cartpole_lab.export.describe import ExportError
+from cartpole_lab.export.errors import ExportError
 
 ACTIVATIONS = ("relu", "tanh")
 """Hidden-layer activations the C and ONNX writers implement (SB3's ``activation_fn``)."""
@@ -35,8 +36,6 @@ class ActorExportError(ExportError):
 
 def is_sb3_policy(policy: Any) -> bool:
     """Whether ``policy`` is a :class:`cartpole_lab.agents.peers.SB3Policy` (without importing SB3)."""
-    from cartpole_lab.agents.peers import SB3Policy
-
     return isinstance(policy, SB3Policy)
 
 

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from cartpole_lab.export.c_code import HEADER_NAME, SOURCE_NAME, c_sources
-from cartpole_lab.export.describe import ExportError
+from cartpole_lab.export.errors import ExportError
 from cartpole_lab.export.quantize import quantize_mlp, quantized_law_source
 
 TARGETS = ("host", "avr")

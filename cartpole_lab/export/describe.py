@@ -31,7 +31,8 @@ from cartpole_lab.controllers.lqr import LQRController
 from cartpole_lab.controllers.modulation import SigmaDeltaDiscretePolicy
 from cartpole_lab.controllers.mpc import MPCController
 from cartpole_lab.controllers.pid import CascadedPIDController
-from cartpole_lab.errors import ConfigError
+from cartpole_lab.export.actor import actor_law, actor_summary, is_sb3_policy
+from cartpole_lab.export.errors import ExportError
 
 FORMAT = "cartpole-lab-policy"
 FORMAT_VERSION = 1
@@ -59,10 +60,6 @@ def training_dt(metadata: dict[str, Any]) -> float:
     if "dt" in kwargs:
         return float(kwargs["dt"])
     return DEFAULT_DT
-
-
-class ExportError(ConfigError):
-    """The policy has no explicit law that this exporter can write (the message says why)."""
 
 
 def _floats(a: Any) -> list[Any]:
@@ -141,8 +138,6 @@ def describe_policy(policy: Any, source: dict[str, Any] | None = None) -> dict[s
     ExportError
         The policy has no explicit law (MPC, random) or an unknown type.
     """
-    from cartpole_lab.export.actor import actor_law, is_sb3_policy
-
     adapter: dict[str, Any] | None = None
     if isinstance(policy, LinearPolicy):
         law: dict[str, Any] = {"type": "linear", "W": _floats(policy.weights)}
@@ -242,8 +237,6 @@ def parameter_summary(desc: dict[str, Any]) -> list[str]:
     elif kind == "linear":
         lines = [f"action = argmax(obs @ W), W {len(law['W'])}x{len(law['W'][0])}"]
     elif kind == "actor":
-        from cartpole_lab.export.actor import actor_summary
-
         lines = actor_summary(law)
     else:
         lines = [f"ReLU MLP {'-'.join(map(str, law['sizes']))}, action = argmax Q(obs, .)"]

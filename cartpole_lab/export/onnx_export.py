@@ -17,7 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from cartpole_lab.export.describe import ExportError
+from cartpole_lab.export.actor import actor_forces
+from cartpole_lab.export.errors import ExportError
 
 ONNX_NAME = "cartpole_policy.onnx"
 
@@ -165,8 +166,6 @@ def _verify(desc: dict[str, Any], path: Path, n: int = 1000) -> None:
     scores = obs.astype(np.float64)
     law = desc["law"]
     if law["type"] == "actor":
-        from cartpole_lab.export.actor import actor_forces
-
         gap = float(np.max(np.abs(OnnxPolicy(path).act_batch(obs) - actor_forces(law, obs))))
         if not gap <= FORCE_TOLERANCE:
             raise ExportError(f"{path}: onnxruntime's forces differ from the actor's by up to {gap:.3g} N")

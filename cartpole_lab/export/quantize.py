@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from cartpole_lab.export.describe import ExportError
+from cartpole_lab.export.errors import ExportError
 
 SCHEMES = ("int8", "q15")
 ACTIVATION_MARGIN = 1.25

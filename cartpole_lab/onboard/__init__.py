@@ -25,7 +25,7 @@ from cartpole_lab.agents.greedy import QNetworkPolicy
 from cartpole_lab.envs.history import HistoryPolicy
 from cartpole_lab.export import describe_policy, policy_source
 from cartpole_lab.export.avr import BOARDS, export_sources
-from cartpole_lab.export.describe import ExportError
+from cartpole_lab.export.errors import ExportError
 from cartpole_lab.export.quantize import QuantizedPolicy
 from cartpole_lab.onboard.board import (
     BAUD,

@@ -11,6 +11,7 @@ import pytest
 from cartpole_lab import CartPoleParams, load_policy
 from cartpole_lab.export import (
     ExportError,
+    c_sources,
     describe_policy,
     description_hash,
     export_policy,
@@ -106,7 +107,11 @@ def test_header_documents_identity_and_units(tmp_path):
     meta = json.loads(Path("models/ddqn-seed0/metadata.json").read_text())
     desc = describe_policy(load_policy("models/ddqn-seed0"), {"name": "x"})
     assert meta["sha256"] in header
-    assert "int cartpole_policy_action(cartpole_policy_state *st, const float obs[4]);" in header
+    assert (
+        "int cartpole_policy_action(cartpole_policy_state *st, const float obs[CARTPOLE_POLICY_N_OBS]);"
+        in header
+    )
+    assert "#define CARTPOLE_POLICY_N_OBS 4 " in header
     assert "#define CARTPOLE_POLICY_STATEFUL 0" in header and "#define CARTPOLE_POLICY_DT 0.02f" in header
     assert "[x, x_dot, theta, theta_dot]" in header and "rad/s" in header
     assert "4-64-64-2" in header
@@ -114,7 +119,10 @@ def test_header_documents_identity_and_units(tmp_path):
     lqr_dir = tmp_path / "lqr"
     export_policy("lqr", "c", lqr_dir, action="continuous")
     lqr_header = (lqr_dir / "cartpole_policy.h").read_text()
-    assert "float cartpole_policy_force(cartpole_policy_state *st, const float obs[4]);" in lqr_header
+    assert (
+        "float cartpole_policy_force(cartpole_policy_state *st, const float obs[CARTPOLE_POLICY_N_OBS]);"
+        in lqr_header
+    )
     assert "static const float law_K[4]" in (lqr_dir / "cartpole_policy.c").read_text()
 
 
@@ -232,3 +240,36 @@ def test_loop_refuses_a_model_at_another_rate(capsys):
     assert main([*argv, "--allow-rate-mismatch"]) in (0, 1)  # runs (whether it balances is its own matter)
     assert "trained at" not in capsys.readouterr().err
     assert main(["loop", "models/ddqn-seed0", "--rate", "50", "--seconds", "0.2", "--no-realtime"]) == 0
+
+
+@pytest.mark.slow
+@needs_cc
+def test_c_export_of_a_history_network_reads_and_checks_every_input(tmp_path):
+    # the network of a history model (4 state entries and 6 past actions: 10 inputs), as the
+    # on-board export writes it (cartpole-lab export refuses the history wrapper itself)
+    network = load_policy("models/beat-the-teacher-latency4").policy
+    desc = describe_policy(network)
+    for filename, text in c_sources(desc).items():
+        (tmp_path / filename).write_text(text)
+    assert "#define CARTPOLE_POLICY_N_OBS 10" in (tmp_path / "cartpole_policy.h").read_text()
+    compiled = load_compiled(tmp_path)
+    law = desc["law"]
+    assert law["sizes"][0] == 10
+    rng = np.random.default_rng(3)
+    obs = np.column_stack([rng.normal(0, 0.1, (200, 4)), rng.integers(0, 2, (200, 6))]).astype(np.float32)
+    a = obs.astype(np.float64)  # the law in numpy: ReLU layers, then the argmax
+    for k, layer in enumerate(law["layers"]):
+        a = a @ np.asarray(layer["W"]) + np.asarray(layer["b"])
+        a = np.maximum(a, 0.0) if k < len(law["layers"]) - 1 else a
+    actions = [compiled.act(o) for o in obs]
+    assert np.mean(np.asarray(actions) == np.argmax(a, axis=1)) >= 0.99
+    flipped = obs.copy()
+    flipped[:, 4:] = 1.0 - flipped[:, 4:]  # the history inputs matter: other past actions, other choices
+    assert [compiled.act(o) for o in flipped] != actions
+    for i in range(10):  # a NaN anywhere, in the history too, is caught
+        bad = obs[0].copy()
+        bad[i] = np.nan
+        compiled.reset()
+        assert compiled.act(bad) == -1 and compiled.flags == 1, i
+    with pytest.raises(ValueError, match="10 floats"):
+        compiled.act(obs[0][:4])

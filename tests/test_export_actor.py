@@ -186,7 +186,8 @@ def test_header_and_description_of_an_actor(tmp_path, models):
     header = (tmp_path / "cartpole_policy.h").read_text()
     meta = json.loads((models["SAC"] / "metadata.json").read_text())
     assert meta["sha256"] in header and "Source method: sb3" in header
-    assert "float cartpole_policy_force(cartpole_policy_state *st, const float obs[4]);" in header
+    proto = "float cartpole_policy_force(cartpole_policy_state *st, const float obs[CARTPOLE_POLICY_N_OBS]);"
+    assert proto in header and "#define CARTPOLE_POLICY_N_OBS 4 " in header
     assert "#define CARTPOLE_POLICY_DISCRETE 0" in header and "#define CARTPOLE_POLICY_STATEFUL 0" in header
     assert (
         "#define CARTPOLE_POLICY_DT 0.02f" in header and "#define CARTPOLE_POLICY_PERIOD_US 20000UL" in header

@@ -140,7 +140,7 @@ def _linear_source(law: dict[str, Any]) -> str:
     return (
         _array("lin_W", law["W"])
         + f"""
-static int law_action(cartpole_policy_state *st, const float obs[4]) {{
+static int law_action(cartpole_policy_state *st, const float obs[{n_in}]) {{
     int i, j, best = 0;
     float best_value = 0.0f;
     (void)st;
@@ -180,7 +180,7 @@ def _mlp_source(law: dict[str, Any]) -> str:
     body.insert(2, "    (void)st;")
     return (
         "".join(parts)
-        + "\nstatic int law_action(cartpole_policy_state *st, const float obs[4]) {\n"
+        + f"\nstatic int law_action(cartpole_policy_state *st, const float obs[{sizes[0]}]) {{\n"
         + "\n".join(body)
         + "\n}\n"
     )
@@ -228,7 +228,7 @@ def _actor_source(law: dict[str, Any]) -> str:
     body.append("    return force;")
     return (
         "".join(parts)
-        + "\nstatic float law_force(cartpole_policy_state *st, const float obs[4]) {\n"
+        + f"\nstatic float law_force(cartpole_policy_state *st, const float obs[{sizes[0]}]) {{\n"
         + "\n".join(body)
         + "\n}\n"
     )
@@ -327,6 +327,12 @@ def c_sources(
     )
     ident += notes
     ident.append("Computes in IEEE single precision (float); link with -lm. Weights are const.")
+    n_obs = observation_size(law)
+    if n_obs != 4:
+        ident.append(
+            f"This policy reads obs[{n_obs}] (CARTPOLE_POLICY_N_OBS): the state above, then the history "
+            "of the observation it was trained with; every entry is checked for NaN/inf."
+        )
     guard = "CARTPOLE_POLICY_H"
     fields = "\n".join(f"    {f}" for f in _state_fields(kind, adapter))
     protos = [
@@ -340,12 +346,12 @@ def c_sources(
     if discrete:
         protos.append(
             "/* Action index for one observation (CARTPOLE_POLICY_NO_ACTION on a non-finite obs). */\n"
-            "int cartpole_policy_action(cartpole_policy_state *st, const float obs[4]);"
+            "int cartpole_policy_action(cartpole_policy_state *st, const float obs[CARTPOLE_POLICY_N_OBS]);"
         )
     else:
         protos.append(
             "/* Force, N, for one observation (0 on a non-finite obs). */\n"
-            "float cartpole_policy_force(cartpole_policy_state *st, const float obs[4]);"
+            "float cartpole_policy_force(cartpole_policy_state *st, const float obs[CARTPOLE_POLICY_N_OBS]);"
         )
     period_us = round(dt * 1e6)
     header = (
@@ -353,6 +359,7 @@ def c_sources(
         f'#define CARTPOLE_POLICY_HASH "{desc["hash"]}"\n'
         f"#define CARTPOLE_POLICY_DISCRETE {int(discrete)}\n"
         f"#define CARTPOLE_POLICY_STATEFUL {int(stateful)}\n"
+        + f"#define CARTPOLE_POLICY_N_OBS {n_obs}          /* floats in obs: the state, then any history */\n"
         + (f"#define CARTPOLE_POLICY_N_ACTIONS {desc['n_actions']}\n" if discrete else "")
         + f"#define CARTPOLE_POLICY_DT {c_float(dt)}          /* s: the period it was designed for */\n"
         + f"#define CARTPOLE_POLICY_RATE_HZ {c_float(1.0 / dt)}\n"
@@ -370,8 +377,11 @@ def c_sources(
         f'#include "{HEADER_NAME}"\n#include <math.h>\n#include <string.h>\n\n'
         "#define CP_PI 3.14159265358979323846f\n\n",
         _HELPERS,
-        "static int cp_finite_obs(const float obs[4]) {\n"
-        "    return isfinite(obs[0]) && isfinite(obs[1]) && isfinite(obs[2]) && isfinite(obs[3]);\n}\n",
+        "static int cp_finite_obs(const float obs[CARTPOLE_POLICY_N_OBS]) {\n"
+        "    int i;\n"
+        "    for (i = 0; i < CARTPOLE_POLICY_N_OBS; ++i)\n"
+        "        if (!isfinite(obs[i])) return 0;\n"
+        "    return 1;\n}\n",
     ]
     if law_source is not None:
         body.append(law_source)
@@ -400,13 +410,15 @@ def c_sources(
     if discrete:
         call = "adapter_action(st, law_force(st, obs))" if adapter is not None else "law_action(st, obs)"
         body.append(
-            "\nint cartpole_policy_action(cartpole_policy_state *st, const float obs[4]) {\n"
+            "\nint cartpole_policy_action(cartpole_policy_state *st,\n"
+            "                           const float obs[CARTPOLE_POLICY_N_OBS]) {\n"
             + guard_input.replace("{invalid}", "CARTPOLE_POLICY_NO_ACTION")
             + f"    return {call};\n}}\n"
         )
     else:
         body.append(
-            "\nfloat cartpole_policy_force(cartpole_policy_state *st, const float obs[4]) {\n"
+            "\nfloat cartpole_policy_force(cartpole_policy_state *st,\n"
+            "                            const float obs[CARTPOLE_POLICY_N_OBS]) {\n"
             + guard_input.replace("{invalid}", "0.0f")
             + "    return law_force(st, obs);\n}\n"
         )
@@ -416,3 +428,12 @@ def c_sources(
         "    return (unsigned int)sizeof(cartpole_policy_state);\n}\n"
     )
     return {HEADER_NAME: header, SOURCE_NAME: "".join(body)}
+
+
+def observation_size(law: dict[str, Any]) -> int:
+    """Floats the law reads: the network's input width (state, then history), else the 4-state."""
+    if law["type"] in ("mlp", "actor"):
+        return int(law["sizes"][0])
+    if law["type"] == "linear":
+        return len(law["W"])
+    return 4

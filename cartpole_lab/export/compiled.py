@@ -6,6 +6,7 @@ Used by the tests (the C against the Python policy) and by ``benchmarks/bench_ex
 from __future__ import annotations
 
 import ctypes
+import re
 import shutil
 import subprocess
 from pathlib import Path
@@ -63,11 +64,12 @@ class CompiledPolicy:
         Whether the policy carries state between calls (the header's ``CARTPOLE_POLICY_STATEFUL``).
     """
 
-    def __init__(self, library: str | Path, discrete: bool, stateful: bool = False) -> None:
+    def __init__(self, library: str | Path, discrete: bool, stateful: bool = False, n_obs: int = 4) -> None:
         self.lib = ctypes.CDLL(str(library))
         self.discrete = bool(discrete)
         self._stateful = bool(stateful)
-        self._obs = (ctypes.c_float * 4)()
+        self.n_obs = int(n_obs)
+        self._obs = (ctypes.c_float * self.n_obs)()
         size_fn = self.lib.cartpole_policy_state_size
         size_fn.restype = ctypes.c_uint
         size_fn.argtypes = []
@@ -78,7 +80,7 @@ class CompiledPolicy:
         else:
             self._fn = self.lib.cartpole_policy_force
             self._fn.restype = ctypes.c_float
-        self._fn.argtypes = [ctypes.c_void_p, ctypes.c_float * 4]
+        self._fn.argtypes = [ctypes.c_void_p, ctypes.c_float * self.n_obs]
         self._reset = self.lib.cartpole_policy_reset
         self._reset.restype = None
         self._reset.argtypes = [ctypes.c_void_p]
@@ -104,8 +106,12 @@ class CompiledPolicy:
 
     def act(self, obs: np.ndarray) -> int | float:
         """The action index (discrete) or the force, N (continuous) for one observation."""
+        values = np.asarray(obs, dtype=np.float64).ravel()
+        if values.size != self.n_obs:
+            raise ValueError(f"expected an observation of {self.n_obs} floats, got {values.size}")
         o = self._obs
-        o[0], o[1], o[2], o[3] = (float(v) for v in obs)
+        for i, v in enumerate(values):
+            o[i] = float(v)
         action: int | float = self._fn(self._state, o)
         return action
 
@@ -124,4 +130,5 @@ def load_compiled(directory: str | Path) -> CompiledPolicy:
     header = (directory / HEADER_NAME).read_text()
     discrete = "#define CARTPOLE_POLICY_DISCRETE 1" in header
     stateful = "#define CARTPOLE_POLICY_STATEFUL 1" in header
-    return CompiledPolicy(compile_c(directory), discrete, stateful)
+    found = re.search(r"#define CARTPOLE_POLICY_N_OBS (\d+)", header)
+    return CompiledPolicy(compile_c(directory), discrete, stateful, int(found.group(1)) if found else 4)

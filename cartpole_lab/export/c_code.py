@@ -5,12 +5,15 @@ The source keeps every weight in ``static const float`` arrays and computes in `
 
     typedef struct { ...; unsigned int flags; } cartpole_policy_state;   /* the caller's */
     void  cartpole_policy_reset(cartpole_policy_state *st);              /* before each episode */
-    int   cartpole_policy_action(cartpole_policy_state *st, const float obs[4]);  /* discrete */
-    float cartpole_policy_force(cartpole_policy_state *st, const float obs[4]);   /* continuous */
+    int   cartpole_policy_action(cartpole_policy_state *st, const float obs[N]);  /* discrete */
+    float cartpole_policy_force(cartpole_policy_state *st, const float obs[N]);   /* continuous */
+
+with ``N`` the header's ``CARTPOLE_POLICY_N_OBS``: 4 for every law but a network trained on a
+history observation (the state, then its history).
 
 The controller's state (PID integrators, the swing-up's mode, the modulator's carried error)
 lives in the caller's struct, so one program can run several controllers (reentrant). ``obs``
-is ``[x, x_dot, theta, theta_dot]`` in SI units (see the header). An observation with a NaN or
+starts with ``[x, x_dot, theta, theta_dot]`` in SI units (see the header). An observation with a NaN or
 an infinity gives zero force (``cartpole_policy_force`` returns 0; ``cartpole_policy_action``
 returns ``CARTPOLE_POLICY_NO_ACTION``, -1: drive no force), sets
 ``CARTPOLE_POLICY_INVALID_INPUT`` in ``st->flags`` (sticky until the reset) and leaves the state

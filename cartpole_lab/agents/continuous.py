@@ -10,7 +10,12 @@ held-out episodes, best and last checkpoints). A teacher adds, as :class:`Teachi
   its own, a fixed share of every minibatch drawn from it (RLPD, Ball et al. 2023, samples half);
 - **behaviour cloning** on the actor (``bc_weight``, ``bc_schedule``, ``bc_decay_steps``): TD3+BC's
   term (Fujimoto & Gu 2021), ``w(t) * mean|Q| * ||pi(s) - a_teacher||^2`` on a minibatch of the
-  demonstrations, added to SB3's actor loss, its weight ``w`` decaying with the own env steps;
+  demonstrations, added to SB3's actor loss, its weight ``w`` decaying with the own env steps
+  (to ``bc_floor``, where it stays);
+- **pretraining** (``pretrain_steps``): gradient steps on the demonstrations before the first own
+  step, charged nothing (they take no env step): the actor cloned (the squared error of its
+  deterministic action to the teacher's), the critics fitted to the demonstrations' discounted
+  returns (:func:`demonstration_returns`), the target networks copied from them;
 - **guided starts** (Jump-Start RL, Uchendu et al. 2023; ``guided_*``): the teacher acts for the
   first ``h`` steps of each training episode, ``h`` shrinking linearly over episodes or by stages
   as the greedy evaluations reach a threshold (as DDQN's ``guided_steps``,
@@ -71,6 +76,9 @@ class Teaching:
     prefill_episodes : int
         Teacher episodes whose transitions go into the replay buffer before the first own step
         (their steps charged); also the demonstrations of ``demo_buffer`` and ``bc_weight``.
+    prefill_horizon : int
+        Cut each prefill episode at this many steps (a time-limit truncation; 0: the env's own
+        limit): more, shorter demonstrations for the same charge, each from its own start.
     demo_buffer : bool
         Keep the prefill in a separate demonstration buffer instead, and draw ``demo_fraction``
         of every minibatch from it (RLPD's symmetric sampling at 0.5).
@@ -84,6 +92,13 @@ class Teaching:
         ``t`` the learner's own env steps.
     bc_decay_steps : int
         Own env steps to 0 (linear) or the half-life (exponential).
+    bc_floor : float
+        The weight never drops below this (0: it decays to 0); at most ``bc_weight``.
+    pretrain_steps : int
+        Gradient steps on the demonstrations before the first own step (no env step: nothing
+        charged but the prefill): each clones the actor (squared error of its deterministic
+        action to the teacher's) and fits the critics to :func:`demonstration_returns`, both on
+        a minibatch of ``batch_size`` demonstration rows; then the target networks are copied.
     guided_steps : int
         The teacher acts for the first ``h`` steps of each training episode, ``h`` starting here
         (0: no guided starts).
@@ -98,11 +113,14 @@ class Teaching:
 
     teacher: str | None = None
     prefill_episodes: NonNegativeInt = 0
+    prefill_horizon: NonNegativeInt = 0
     demo_buffer: StrictBool = False
     demo_fraction: NonNegativeFloat = 0.5
     bc_weight: NonNegativeFloat = 0.0
     bc_schedule: Literal["linear", "exponential"] = "linear"
     bc_decay_steps: PositiveInt = 5_000
+    bc_floor: NonNegativeFloat = 0.0
+    pretrain_steps: NonNegativeInt = 0
     guided_steps: NonNegativeInt = 0
     guided_schedule: Literal["linear", "performance"] = "performance"
     guided_episodes: PositiveInt = 20
@@ -118,15 +136,23 @@ class Teaching:
                 ("prefill_episodes", self.prefill_episodes),
                 ("demo_buffer", self.demo_buffer),
                 ("bc_weight", self.bc_weight),
+                ("pretrain_steps", self.pretrain_steps),
                 ("guided_steps", self.guided_steps),
             )
             if on
         ]
         if needs_teacher and self.teacher is None:
             raise ConfigError(f"{needs_teacher[0]}: needs a teacher (teacher = a policy name or saved model)")
-        for name, on in (("demo_buffer", self.demo_buffer), ("bc_weight", self.bc_weight)):
+        for name, on in (
+            ("demo_buffer", self.demo_buffer),
+            ("bc_weight", self.bc_weight),
+            ("pretrain_steps", self.pretrain_steps),
+            ("prefill_horizon", self.prefill_horizon),
+        ):
             if on and not self.prefill_episodes:
                 raise ConfigError(f"{name}: needs prefill_episodes > 0 (the demonstrations are the prefill)")
+        if self.bc_floor > self.bc_weight:
+            raise ConfigError(f"bc_floor: expected at most bc_weight ({self.bc_weight}), got {self.bc_floor}")
 
     @property
     def uses_teacher(self) -> bool:
@@ -139,17 +165,56 @@ class Teaching:
             return 0.0
         fraction = own_steps / self.bc_decay_steps
         if self.bc_schedule == "linear":
-            return float(self.bc_weight * max(0.0, 1.0 - fraction))
-        return float(self.bc_weight * 0.5**fraction)
+            weight = self.bc_weight * max(0.0, 1.0 - fraction)
+        else:
+            weight = self.bc_weight * 0.5**fraction
+        return float(max(self.bc_floor, weight))
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-ready dict of every key."""
-        return dataclasses.asdict(self)
+        """JSON-ready dict of every key (:data:`LATER_KEYS` only where set: the records of runs
+        made before they existed stay as they were)."""
+        out = dataclasses.asdict(self)
+        for name in LATER_KEYS:
+            if out[name] == _DEFAULTS[name]:
+                del out[name]
+        return out
 
     @classmethod
     def keys(cls) -> tuple[str, ...]:
         """The keys a study method or the CLI may set."""
         return tuple(f.name for f in dataclasses.fields(cls))
+
+
+LATER_KEYS = ("prefill_horizon", "bc_floor", "pretrain_steps")
+"""Teaching keys added after the first continuous study: recorded only where not at their default."""
+
+_DEFAULTS = {f.name: f.default for f in dataclasses.fields(Teaching)}
+
+
+def demonstration_returns(demos: TeacherEpisodes, gamma: float) -> np.ndarray:
+    """The discounted return-to-go of every demonstration step (the pretraining's critic target).
+
+    ``G_t = r_t + gamma * G_{t+1}`` within each episode; an episode that ends by termination
+    ends at 0, one cut by the time limit goes on at its last reward for ever (``r_T / (1 -
+    gamma)``: the teacher holds its steady state, the pole up, past the limit).
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(T,)`` float32, in the order of ``demos``' rows.
+    """
+    if not 0.0 <= gamma < 1.0:
+        raise ConfigError(f"gamma: expected a discount in [0, 1), got {gamma}")
+    returns = np.zeros(demos.steps, dtype=np.float64)
+    end = 0
+    for length in demos.lengths:
+        start, end = end, end + int(length)
+        last = end - 1
+        tail = 0.0 if demos.terminated[last] else float(demos.rewards[last]) / (1.0 - gamma)
+        for t in range(last, start - 1, -1):
+            tail = float(demos.rewards[t]) + gamma * tail
+            returns[t] = tail
+    return returns.astype(np.float32)
 
 
 def split_teaching(options: Mapping[str, Any]) -> tuple[dict[str, Any], Teaching, dict[str, Any]]:
@@ -181,16 +246,22 @@ class TeacherAssist:
         self.teaching = teaching
         self.name = str(teaching.teacher)
         self.teacher = teacher
+        self.seed = seed
         self.demos: TeacherEpisodes | None = None
         if teaching.prefill_episodes:
             reset_seed = int(np.random.default_rng(seed).integers(2**31 - 1))
+            demo_kwargs = dict(env_kwargs)
+            if teaching.prefill_horizon:
+                demo_kwargs["max_episode_steps"] = teaching.prefill_horizon
             self.demos = collect_teacher_episodes(
-                teacher, env_id, teaching.prefill_episodes, reset_seed, dict(env_kwargs)
+                teacher, env_id, teaching.prefill_episodes, reset_seed, demo_kwargs
             )
         self.prefill_steps = self.demos.steps if self.demos is not None else 0
         self.guided = 0
         self.bc_log: list[tuple[int, float]] = []
         """``(own env steps, weight)`` of every actor update (the BC schedule as it ran)."""
+        self.pretrain_losses: list[tuple[float, float]] = []
+        """``(actor cloning loss, critic loss)`` of every pretraining step."""
         self._stage_horizon = float(teaching.guided_steps)
         self._episodes_done = 0
         self._copies: list[Policy] = []
@@ -457,6 +528,7 @@ __all__ = [
     "TeacherAssist",
     "Teaching",
     "check_teacher_fits",
+    "demonstration_returns",
     "make_continuous_teacher",
     "split_teaching",
     "teacher_assist",

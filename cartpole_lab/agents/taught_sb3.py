@@ -3,7 +3,9 @@
 
 - :class:`DemoMixReplayBuffer`: SB3's ``ReplayBuffer`` whose minibatches take a fixed number of
   rows from a separate demonstration buffer (RLPD's sampling);
-- :func:`attach`: puts the prefill into the buffers and registers the behaviour-cloning term as
+- :func:`pretrain`: gradient steps on the demonstrations before the first own step (the actor
+  cloned, the critics fitted to the demonstrations' discounted returns, the targets copied);
+- :func:`attach`: puts the prefill into the buffers, pretrains, and registers the behaviour-cloning term as
   a pre-step hook of the actor's optimizer: SB3's own ``train()`` computes and back-propagates
   its actor loss, then, before the optimizer steps, the hook back-propagates
   ``w(t) * mean|Q(s, pi(s))| * mean (pi(s) - a)^2`` on a demonstration minibatch, so the step
@@ -100,9 +102,52 @@ def _demo_buffer(model: Any, demos: TeacherEpisodes) -> ReplayBuffer:
     return buffer
 
 
+def pretrain(model: Any, assist: TeacherAssist) -> None:
+    """``teaching.pretrain_steps`` gradient steps on the demonstrations (no env step).
+
+    Each step draws ``batch_size`` demonstration rows (a generator seeded by the run's seed),
+    moves the actor's deterministic action towards the teacher's (squared error, the actor's
+    optimizer) and both critics towards the rows' discounted returns
+    (:func:`~cartpole_lab.agents.continuous.demonstration_returns`, the critics' optimizer);
+    then the target networks are copied from the trained ones. The losses go to
+    ``assist.pretrain_losses``.
+    """
+    from cartpole_lab.agents.continuous import demonstration_returns
+
+    demos = assist.demos
+    steps = assist.teaching.pretrain_steps
+    if demos is None or not steps:
+        return
+    device = model.device
+    obs = torch.as_tensor(demos.obs, dtype=torch.float32, device=device)
+    scaled = model.policy.scale_action(demos.actions.reshape(demos.steps, -1))
+    actions = torch.as_tensor(scaled, dtype=torch.float32, device=device)
+    returns = torch.as_tensor(demonstration_returns(demos, float(model.gamma)), device=device)[:, None]
+    rng = np.random.default_rng(assist.seed)
+    model.policy.set_training_mode(True)
+    for _ in range(steps):
+        rows = torch.as_tensor(rng.integers(0, demos.steps, size=model.batch_size), device=device)
+        o, a, g = obs[rows], actions[rows], returns[rows]
+        actor_loss: Any = F.mse_loss(model.greedy_actions(o), a)
+        model.actor.optimizer.zero_grad()
+        actor_loss.backward()
+        model.actor.optimizer.step()
+        critic_loss: Any = torch.stack([F.mse_loss(q, g) for q in model.critic(o, a)]).sum()
+        model.critic.optimizer.zero_grad()
+        critic_loss.backward()
+        model.critic.optimizer.step()
+        assist.pretrain_losses.append((float(actor_loss.detach()), float(critic_loss.detach())))
+    model.policy.set_training_mode(False)
+    model.critic_target.load_state_dict(model.critic.state_dict())
+    actor_target = getattr(model, "actor_target", None)  # TD3's
+    if actor_target is not None:
+        actor_target.load_state_dict(model.actor.state_dict())
+
+
 def attach(model: Any, assist: TeacherAssist) -> None:
     """Give ``model`` (a :class:`TaughtSAC` / :class:`TaughtTD3`) its teacher: the prefill in
-    its buffers, the BC hook on its actor's optimizer, the guide."""
+    its buffers, the pretraining (:func:`pretrain`), the BC hook on its actor's optimizer, the
+    guide."""
     model.assist = assist
     teaching = assist.teaching
     demos = assist.demos
@@ -114,6 +159,7 @@ def attach(model: Any, assist: TeacherAssist) -> None:
         model.replay_buffer.demo_count = round(teaching.demo_fraction * model.batch_size)
     else:
         _fill(model.replay_buffer, demos, model.policy.scale_action)
+    pretrain(model, assist)  # before the BC hook: the cloning here is the pretraining's own
     if teaching.bc_weight:
         model.actor.optimizer.register_step_pre_hook(_bc_hook(model, assist, demo_buffer))
 
@@ -190,4 +236,4 @@ def taught_class(cls: type) -> type:
     return TAUGHT[cls.__name__]
 
 
-__all__ = ["TAUGHT", "DemoMixReplayBuffer", "TaughtSAC", "TaughtTD3", "attach", "taught_class"]
+__all__ = ["TAUGHT", "DemoMixReplayBuffer", "TaughtSAC", "TaughtTD3", "attach", "pretrain", "taught_class"]

@@ -7,11 +7,13 @@ import math
 
 import numpy as np
 import pytest
+import torch
 
 pytest.importorskip("stable_baselines3")
 
-from cartpole_lab.agents.continuous import Teaching, train_continuous
+from cartpole_lab.agents.continuous import Teaching, demonstration_returns, train_continuous
 from cartpole_lab.agents.peers import load_sb3, save_sb3_model, train_sb3
+from cartpole_lab.agents.prefill import TeacherEpisodes
 from cartpole_lab.cli import main
 from cartpole_lab.errors import ConfigError, PolicyMismatchError
 from cartpole_lab.policies import load_policy
@@ -44,10 +46,61 @@ def test_bc_weight_schedules() -> None:
     assert Teaching().bc_weight_at(0) == 0.0
 
 
+def test_the_bc_weight_stays_at_its_floor() -> None:
+    floored = Teaching(teacher="lqr", prefill_episodes=1, bc_weight=10.0, bc_decay_steps=100, bc_floor=2.0)
+    assert [floored.bc_weight_at(t) for t in (0, 50, 80, 100, 10_000)] == pytest.approx([10, 5, 2, 2, 2])
+    halving = Teaching(
+        teacher="lqr", prefill_episodes=1, bc_weight=8.0, bc_schedule="exponential", bc_floor=1.0
+    )
+    assert halving.bc_weight_at(10**6) == 1.0
+
+
+def test_the_later_teaching_keys_are_recorded_only_where_set() -> None:
+    plain = Teaching(teacher="lqr", prefill_episodes=1).to_dict()
+    assert not {"bc_floor", "pretrain_steps", "prefill_horizon"} & set(plain)  # old runs' records unchanged
+    taught = Teaching(teacher="lqr", prefill_episodes=1, pretrain_steps=5, prefill_horizon=20).to_dict()
+    assert (taught["pretrain_steps"], taught["prefill_horizon"]) == (5, 20) and "bc_floor" not in taught
+
+
+def _episodes(rewards: list[list[float]], terminated: list[bool]) -> TeacherEpisodes:
+    flat = np.asarray([r for ep in rewards for r in ep], dtype=np.float32)
+    ends = np.cumsum([len(ep) for ep in rewards]) - 1
+    term = np.zeros(len(flat), dtype=bool)
+    trunc = np.zeros(len(flat), dtype=bool)
+    for end, ended in zip(ends, terminated, strict=True):
+        term[end], trunc[end] = ended, not ended
+    obs = np.zeros((len(flat), 4), dtype=np.float32)
+    return TeacherEpisodes(
+        obs=obs,
+        actions=np.zeros((len(flat), 1), dtype=np.float32),
+        rewards=flat,
+        next_obs=obs,
+        terminated=term,
+        truncated=trunc,
+        lengths=np.asarray([len(ep) for ep in rewards]),
+        returns=np.asarray([sum(ep) for ep in rewards]),
+    )
+
+
+def test_demonstration_returns_end_at_termination_and_go_on_past_the_time_limit() -> None:
+    demos = _episodes([[1.0, 1.0, 1.0], [2.0, 4.0]], terminated=[True, False])
+    # the first ends (0 after its last step), the second is cut: its last reward goes on for ever
+    expected = [1 + 0.5 + 0.25, 1 + 0.5, 1, 2 + 0.5 * 8, 4 / (1 - 0.5)]
+    assert demonstration_returns(demos, 0.5) == pytest.approx(expected)
+    with pytest.raises(ConfigError, match="gamma"):
+        demonstration_returns(demos, 1.0)
+
+
 @pytest.mark.parametrize(
     ("keys", "names"),
     [
         ({"prefill_episodes": 2}, "prefill_episodes: needs a teacher"),
+        ({"teacher": "lqr", "pretrain_steps": 10}, "pretrain_steps: needs prefill_episodes"),
+        ({"teacher": "lqr", "prefill_horizon": 10}, "prefill_horizon: needs prefill_episodes"),
+        (
+            {"teacher": "lqr", "prefill_episodes": 1, "bc_weight": 1.0, "bc_floor": 2.0},
+            "bc_floor: expected at most",
+        ),
         ({"teacher": "lqr", "bc_weight": 0.4}, "bc_weight: needs prefill_episodes"),
         ({"teacher": "lqr", "demo_buffer": True}, "demo_buffer: needs prefill_episodes"),
         ({"teacher": "lqr", "prefill_episodes": 1, "demo_fraction": 1.5}, "demo_fraction"),
@@ -104,6 +157,8 @@ def test_the_cli_refuses_ddqn_flags_for_sac_and_bc_for_ddqn(capsys) -> None:
     assert "--lr: a ddqn hyper-parameter" in capsys.readouterr().err
     assert main(["train", "ddqn", "--bc-weight", "0.4"]) == 2
     assert "--bc-weight: a flag of train sac / td3" in capsys.readouterr().err
+    assert main(["train", "ddqn", "--prefill-horizon", "50"]) == 2
+    assert "--prefill-horizon: a flag of train sac / td3" in capsys.readouterr().err
 
 
 def test_study_preflight_names_the_variant_a_learner_cannot_act_on() -> None:
@@ -133,6 +188,43 @@ def test_the_first_update_draws_the_configured_demonstration_share() -> None:
     buffer = result.model.replay_buffer
     assert buffer.draws == [(24, 8)]  # round(0.25 * 32) demonstration rows, the rest own
     assert buffer.demos.size() == 500 and buffer.size() == 21  # the demos are apart from the own steps
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("algo", ["SAC", "TD3"])
+def test_pretraining_clones_the_teacher_and_fits_the_critics_before_the_first_own_step(algo: str) -> None:
+    # returns of about 2 (gamma 0.5): a target the critics reach in a few hundred steps
+    hp = {"policy_kwargs": {"net_arch": [64, 64]}, "batch_size": 64, "learning_starts": 20, "gamma": 0.5}
+
+    def pretrained(steps: int):
+        teaching = Teaching(
+            teacher="lqr", prefill_episodes=4, prefill_horizon=30, demo_buffer=True, pretrain_steps=steps
+        )
+        model = train_continuous(
+            algo, env_id=BALANCE, teaching=teaching, hyperparams=hp, budget_steps=130, eval_every_steps=0
+        ).model
+        demos = model.assist.demos
+        obs = torch.as_tensor(demos.obs)
+        teacher = torch.as_tensor(model.policy.scale_action(demos.actions))
+        with torch.no_grad():
+            action_error = (model.greedy_actions(obs) - teacher).abs().max().item()
+            q = torch.cat(model.critic(obs, teacher), dim=1).numpy()
+        value_error = np.abs(q - demonstration_returns(demos, 0.5)[:, None]).max()
+        return model, action_error, value_error
+
+    model, action_error, value_error = pretrained(1000)
+    demos = model.assist.demos
+    assert list(demos.lengths) == [30] * 4 and demos.truncated[29] and not demos.terminated.any()
+    assert model.num_timesteps == 10 and model.assist.teacher_steps() == 120  # no own update yet
+    assert len(model.assist.pretrain_losses) == 1000 and model.assist.bc_log == []
+    assert action_error < 0.02 and value_error < 0.2  # the teacher's forces within 0.2 N, the returns
+    untrained = pretrained(0)
+    assert untrained[1] > 0.1 and untrained[2] > 1.0  # what the tolerances would catch
+    critic, target = model.critic.state_dict(), model.critic_target.state_dict()
+    assert all(torch.equal(critic[k], target[k]) for k in critic)  # the targets start from the fit
+    if algo == "TD3":
+        actor, actor_target = model.actor.state_dict(), model.actor_target.state_dict()
+        assert all(torch.equal(actor[k], actor_target[k]) for k in actor)
 
 
 @pytest.mark.slow

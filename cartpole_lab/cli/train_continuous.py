@@ -11,7 +11,10 @@ any effect flag (``--actuator-latency 5 --history-actions 6``).
 ``--prefill TEACHER`` (``lqr``, ``mpc``, ``energy-lqr``, ``lqr-delay``, a saved continuous
 policy) puts ``--prefill-episodes`` (default 2) of its episodes in the replay buffer;
 ``--demo-buffer`` keeps them apart and draws ``--demo-fraction`` of every minibatch from them;
-``--bc-weight W`` adds TD3+BC's cloning term, decaying over ``--bc-decay-steps``;
+``--prefill-horizon N`` cuts each of them at N steps (more, shorter demonstrations for the same
+charge); ``--bc-weight W`` adds TD3+BC's cloning term, decaying over ``--bc-decay-steps`` (to
+``--bc-floor``); ``--pretrain-steps N`` clones the actor and fits the critics on the
+demonstrations for N gradient steps before the first own step;
 ``--guided-steps H`` lets the teacher act for the first H steps of each episode (Jump-Start
 RL, ``--guided-schedule``). SB3 hyper-parameters: ``--hyperparam KEY=VALUE`` (JSON values,
 e.g. ``--hyperparam learning_starts=100 --hyperparam 'policy_kwargs={"net_arch": [64, 64]}'``),
@@ -35,7 +38,10 @@ DEFAULT_EVAL_EVERY_STEPS = 1000
 SELECTION_SEED = 1_000_000
 SELECTION_EPISODES = 10
 
-OWN_FLAGS = ("bc_weight", "bc_schedule", "bc_decay_steps", "hyperparam")
+TEACHING_FLAGS = ("bc_weight", "bc_schedule", "bc_decay_steps", "bc_floor", "prefill_horizon")
+"""Teaching flags only ``sac`` / ``td3`` take."""
+
+OWN_FLAGS = (*TEACHING_FLAGS, "hyperparam")
 """Flags only ``sac`` / ``td3`` take (the ddqn methods refuse them)."""
 
 SHARED_FLAGS = (
@@ -49,6 +55,7 @@ SHARED_FLAGS = (
     "guided_episodes",
     "guided_stages",
     "guided_threshold",
+    "pretrain_steps",
 )
 """DDQN flags that mean the same here; every other DDQN hyper-parameter flag is refused."""
 
@@ -81,6 +88,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=argparse.SUPPRESS,
         help="own env steps to 0 (linear) or the half-life (exponential) of the BC weight (5000)",
     )
+    group.add_argument(
+        "--bc-floor",
+        type=float,
+        default=argparse.SUPPRESS,
+        help="the BC weight never decays below this (0)",
+    )
+    group.add_argument(
+        "--prefill-horizon",
+        type=int,
+        default=argparse.SUPPRESS,
+        help="cut each prefill episode at this many steps (0: the env's limit); needs --prefill",
+    )
 
 
 def refuse_for_ddqn(args: argparse.Namespace) -> None:
@@ -112,7 +131,7 @@ def teaching_of(args: argparse.Namespace) -> dict[str, Any]:
         )
     elif args.prefill_episodes:
         out["prefill_episodes"] = args.prefill_episodes  # Teaching says a teacher is missing
-    for name in (*SHARED_FLAGS[3:], *OWN_FLAGS[:3]):
+    for name in (*SHARED_FLAGS[3:], *TEACHING_FLAGS):
         if name in keys:
             out[name] = keys[name]
     return out

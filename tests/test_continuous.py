@@ -293,7 +293,11 @@ def test_train_td3_from_the_cli_saves_an_evaluable_model(tmp_path, capsys) -> No
         "--prefill",
         "lqr",
         "--prefill-episodes",
-        "1",
+        "5",
+        "--prefill-horizon",
+        "100",
+        "--pretrain-steps",
+        "20",
         "--guided-steps",
         "10",
         "--max-env-steps",
@@ -315,4 +319,7 @@ def test_train_td3_from_the_cli_saves_an_evaluable_model(tmp_path, capsys) -> No
     summary = json.loads(capsys.readouterr().out)
     assert summary["teacher_steps"] >= 500 and summary["env_steps"] == 560
     assert summary["checkpoints"]["last"]["judged"]["env_steps"] == 560
+    teaching = json.loads((out / "metadata.json").read_text())["config"]["teaching"]
+    recorded = (teaching["prefill_horizon"], teaching["pretrain_steps"], teaching["prefill_steps"])
+    assert recorded == (100, 20, 500)  # 5 teacher episodes cut at 100 steps, charged
     assert main(["eval", str(out), "--env", "balance-continuous", "--episodes", "2"]) == 0

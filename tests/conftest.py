@@ -40,6 +40,29 @@ SHOWN = 15
 
 _MODE = os.environ.get("CARTPOLE_LAB_TEST_BUDGET", "check")
 
+WAITING_MODULES = ("test_firmware_avr_loop.py", "test_study_ray.py", "test_study_reliability.py")
+"""Modules whose tests wait on the wall clock more than they compute (a real-time loop against
+simavr, a Ray instance starting, runners killed and restarted): run first, while the other worker
+computes, so that no such wait is left at the end of the run."""
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """The order of the run: :data:`WAITING_MODULES`, then the tests marked ``slow``, then the rest.
+
+    pytest-xdist's ``worksteal`` hands each worker a contiguous half of this order and lets an idle
+    worker take the queued end of the other's: with the long tests first, the run ends on short
+    ones and neither worker waits long for the other. The order within each group is the
+    collection's (a module's tests stay together, so its module fixtures are made once).
+    """
+
+    def group(item: pytest.Item) -> int:
+        if item.path.name in WAITING_MODULES:
+            return 0
+        return 1 if item.get_closest_marker("slow") else 2
+
+    items[:] = sorted(items, key=group)  # stable: the collection's order within each group
+
 
 def _cpu_seconds() -> float:
     """User and system CPU of this process and of its waited-for children so far."""

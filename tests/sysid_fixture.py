@@ -8,6 +8,7 @@ Gaussian sensor noise and encoder quantisation.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -44,18 +45,42 @@ def make_log(
     lqr = LQRController(CartPoleParams(dt=true.dt))
     prbs = amplitude * np.repeat(rng.choice([-1.0, 1.0], size=n // 3 + 1), 3)[:n]
     s = np.array([0.0, 0.0, 0.05, 0.0])
-    states, obs, cmd = np.empty((n, 4)), np.empty((n, 4)), np.empty(n)
-    applied_so_far: list[float] = []
+    states, obs, cmd, forces = np.empty((n, 4)), np.empty((n, 4)), np.empty(n), np.empty(n)
+    actuator = _Actuator(gain, lag, true.dt, delay)
     for k in range(n):
         states[k] = s
         o = s + rng.normal(0.0, noise)
         obs[k] = [np.round(v / q) * q if q else v for v, q in zip(o, quantum, strict=True)]
         cmd[k] = np.clip(lqr.force(obs[k]) + prbs[k], -true.force_mag, true.force_mag)
-        applied_so_far = actuator_response(cmd[: k + 1], gain, lag, true.dt, delay)
-        s = step(s, applied_so_far[-1], true)
-    applied = np.asarray(applied_so_far) if log_applied else cmd.copy()
+        forces[k] = actuator.push(float(cmd[k]))
+        s = step(s, forces[k], true)
+    # the step-by-step actuator is the one the fit models: one call over the whole command agrees
+    np.testing.assert_array_equal(forces, actuator_response(cmd, gain, lag, true.dt, delay))
+    applied = forces if log_applied else cmd.copy()
     t = np.arange(n) * true.dt
     return TrajectoryLog(t=t, obs=obs, force_cmd=cmd, force_applied=applied), states
+
+
+class _Actuator:
+    """:func:`~cartpole_lab.sysid.actuator_response` one command at a time, with the same arithmetic.
+
+    The response of a whole command list is the recurrence's last value; computed afresh each
+    step it made a log cost quadratic in its length (seconds of a test for a 20 s log).
+    """
+
+    def __init__(self, gain: float, lag: float, dt: float, delay: int) -> None:
+        self.gain, self.delay = gain, delay
+        self.alpha = 1.0 if lag == 0 else -math.expm1(-dt / lag)
+        self.commands: list[float] = []
+        self.force = 0.0
+
+    def push(self, command: float) -> float:
+        """The force of the step whose command is ``command``."""
+        self.commands.append(command)
+        k = len(self.commands) - 1
+        delayed = self.commands[k - self.delay] if k >= self.delay else 0.0
+        self.force = self.force + self.alpha * (self.gain * delayed - self.force)
+        return self.force
 
 
 def write_fixture(path: Path, true: CartPoleParams, **kwargs) -> Path:

@@ -14,7 +14,7 @@ from cartpole_lab.agents.defects import SeedReportDefects
 from cartpole_lab.agents.replay import ReplayBuffers
 
 LQR = load_policy("lqr")
-QUIET = {"eval_every": 0, "final_eval": False, "stop_on_solved": False}
+QUIET = {"evaluation": {"every": 0, "final": False}, "stop_on_solved": False}
 
 
 def _assist(cfg, teacher=LQR, n=2):
@@ -46,9 +46,9 @@ def test_a_missing_or_miscounted_teacher_is_refused():
 
 
 def test_linear_guidance_shrinks_to_zero_and_the_curriculum_moves_on_evaluations():
-    linear = _assist(DDQNConfig(guided_steps=40, guided_episodes=4, **QUIET))
+    linear = _assist(DDQNConfig(guidance={"steps": 40, "episodes": 4}, **QUIET))
     assert [linear.start_episode(0, e) for e in range(6)] == [40, 30, 20, 10, 0, 0]
-    cfg = DDQNConfig(guided_steps=40, guided_schedule="performance", guided_stages=4, guided_threshold=400.0)
+    cfg = DDQNConfig(guidance={"steps": 40, "schedule": "performance", "stages": 4, "threshold": 400.0})
     curriculum = _assist(cfg)
     assert curriculum.start_episode(0, 10) == 40
     curriculum.after_evaluation(0, 399.0)  # below the threshold: no stage
@@ -136,7 +136,7 @@ def test_grouped_views_of_the_knob_families():
 
 def test_eval_stop_threshold_stops_a_seed_at_its_first_good_evaluation():
     cfg = DDQNConfig(
-        episodes=30, eval_every=1, eval_episodes=2, eval_stop_threshold=1.0, stop_on_solved=False
+        episodes=30, evaluation={"every": 1, "episodes": 2, "stop_threshold": 1.0}, stop_on_solved=False
     )
     result = train_ddqn(cfg, seed=0)
     assert len(result.episodes) == 1 and result.evaluations[-1].mean_return >= 1.0

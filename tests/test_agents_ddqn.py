@@ -15,7 +15,7 @@ from cartpole_lab.agents import (
 from cartpole_lab.agents.ddqn import DDQNTrainer
 from cartpole_lab.agents.networks import StackedAdam, StackedMLP, init_row
 
-FAST = DDQNConfig(episodes=8, eval_every=4, eval_episodes=3, stop_on_solved=False)
+FAST = DDQNConfig(episodes=8, evaluation={"every": 4, "episodes": 3}, stop_on_solved=False)
 
 
 def test_double_dqn_target_bootstraps_truncation_and_cuts_termination():
@@ -96,9 +96,8 @@ def _same(x, y):
             demo_buffer=True,
             pretrain_steps=20,
             margin_loss_weight=1.0,
-            guided_steps=20,
-            guided_episodes=3,
-            target_update="soft",
+            guidance={"steps": 20, "episodes": 3},
+            target={"update": "soft"},
         ),
         FAST.replace(episodes=4, prefill_episodes=2, epsilon_decay_per_update=True),
     ],
@@ -116,7 +115,7 @@ def test_ensemble_seed_does_not_depend_on_its_neighbours(cfg):
 
 @pytest.mark.slow
 def test_prefill_fills_buffer_counts_teacher_steps_and_keeps_epsilon():
-    cfg = DDQNConfig(episodes=1, prefill_episodes=3, eval_episodes=2)
+    cfg = DDQNConfig(episodes=1, prefill_episodes=3, evaluation={"episodes": 2})
     lqr = load_policy("lqr")
     trainer = DDQNTrainer(cfg, [0], "CartPole-v1", {}, lqr, "lqr", None)
     assert trainer.buffers.sizes()[0] == 0
@@ -158,7 +157,9 @@ def test_nan_loss_raises_or_is_recorded():
 
 
 def test_guided_start_lets_the_teacher_act_first_and_counts_its_steps():
-    cfg = FAST.replace(episodes=3, guided_steps=40, guided_episodes=2, eval_every=0, eval_episodes=2)
+    cfg = FAST.replace(
+        episodes=3, guidance={"steps": 40, "episodes": 2}, evaluation={"every": 0, "episodes": 2}
+    )
     result = train_ddqn(cfg, seed=0, teacher=load_policy("lqr"))
     eps = result.episodes
     assert eps[0].length > 40 and eps[0].teacher_steps == 40  # horizon 40, then 20, then 0

@@ -32,7 +32,7 @@ def test_the_answers_the_loop_gets_with_and_without_the_defects():
 
 
 def test_short_window_solved_stops_ddqn_after_one_episode():
-    cfg = DDQNConfig(episodes=4, solved_threshold=5.0, eval_every=0, final_eval=False)
+    cfg = DDQNConfig(episodes=4, solved_threshold=5.0, evaluation={"every": 0, "final": False})
     assert train_ddqn(cfg, seed=0).solved_at_episode is None  # 4 episodes < the window of 100
     short = train_ddqn(cfg.replace(short_window_solved=True), seed=0)
     assert short.solved_at_episode == 1 and len(short.episodes) == 1

@@ -18,7 +18,7 @@ PLANT = {"actuator_latency": 3, "sensor_noise": 0.01}
 
 def test_ddqn_on_the_history_observation_saves_and_restores_it(tmp_path):
     kwargs = {**PLANT, "history_actions": 3}
-    result = train_ddqn(DDQNConfig(episodes=3, eval_episodes=2), seed=0, env_kwargs=kwargs)
+    result = train_ddqn(DDQNConfig(episodes=3, evaluation={"episodes": 2}), seed=0, env_kwargs=kwargs)
     assert result.policy.sizes[0] == 4 + 3
     path = save_model(result, tmp_path / "m")
     meta = read_metadata(path)

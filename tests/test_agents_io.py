@@ -19,7 +19,7 @@ OBS = np.random.default_rng(0).normal(size=(300, 4)).astype(np.float32)
 
 @pytest.fixture(scope="module")
 def ddqn_result():
-    return train_ddqn(DDQNConfig(episodes=3, eval_episodes=2), seed=1)
+    return train_ddqn(DDQNConfig(episodes=3, evaluation={"episodes": 2}), seed=1)
 
 
 def test_ddqn_save_load_identical_actions(tmp_path, ddqn_result):
@@ -31,7 +31,7 @@ def test_ddqn_save_load_identical_actions(tmp_path, ddqn_result):
     meta = read_metadata(path)
     assert meta["method"] == "ddqn" and meta["seed"] == 1 and meta["env_id"] == "cartpole_lab/Balance-v0"
     assert meta["config"]["hidden"] == [64, 64] and meta["summary"]["episodes"] == 3
-    assert DDQNConfig.from_dict(meta["config"]) == DDQNConfig(episodes=3, eval_episodes=2)
+    assert DDQNConfig.from_dict(meta["config"]) == DDQNConfig(episodes=3, evaluation={"episodes": 2})
     assert "package_version" in meta
     records = [json.loads(line) for line in (path / "records.jsonl").read_text().splitlines()]
     assert [r["kind"] for r in records].count("episode") == 3 and records[-1]["kind"] == "evaluation"

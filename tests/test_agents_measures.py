@@ -25,7 +25,7 @@ from cartpole_lab.agents.replay import Batch
 from cartpole_lab.cli import main
 
 OBS = np.random.default_rng(0).normal(size=(300, 4)).astype(np.float32)
-QUIET = {"eval_every": 0, "final_eval": False, "stop_on_solved": False}
+QUIET = {"evaluation": {"every": 0, "final": False}, "stop_on_solved": False}
 
 
 # ----- the full update: Double-DQN vs DQN targets, through the trainer's own gradient step -----
@@ -194,7 +194,9 @@ def test_main_loop_epsilon_decays_per_episode_by_default():
 
 @pytest.mark.slow
 def test_ddqn_evaluates_at_episode_0_with_teacher_steps_charged():
-    cfg = DDQNConfig(episodes=2, prefill_episodes=2, eval_every=2, eval_episodes=2, stop_on_solved=False)
+    cfg = DDQNConfig(
+        episodes=2, prefill_episodes=2, evaluation={"every": 2, "episodes": 2}, stop_on_solved=False
+    )
     result = train_ddqn(cfg, seed=0, teacher=load_policy("lqr"), charge_steps=7)
     first, last = result.evaluations[0], result.evaluations[-1]
     assert [e.episode for e in result.evaluations] == [0, 2]
@@ -228,9 +230,13 @@ def test_hill_climbing_evaluates_its_initial_w_at_episode_0():
 @pytest.mark.parametrize(
     "cfg",
     [
-        DDQNConfig(episodes=12, eval_every=4, eval_episodes=3, stop_on_solved=False),
+        DDQNConfig(episodes=12, evaluation={"every": 4, "episodes": 3}, stop_on_solved=False),
         DDQNConfig(
-            episodes=4, eval_every=2, eval_episodes=2, prefill_episodes=2, demo_buffer=True, pretrain_steps=10
+            episodes=4,
+            evaluation={"every": 2, "episodes": 2},
+            prefill_episodes=2,
+            demo_buffer=True,
+            pretrain_steps=10,
         ),
     ],
     ids=["plain", "prefill-pretrain"],
@@ -257,7 +263,9 @@ def _first_best(result):
 
 @pytest.mark.slow
 def test_ddqn_best_checkpoint_is_kept_saved_and_loaded(tmp_path):
-    cfg = DDQNConfig(episodes=16, eval_every=2, eval_episodes=3, epsilon_decay=0.8, stop_on_solved=False)
+    cfg = DDQNConfig(
+        episodes=16, evaluation={"every": 2, "episodes": 3}, epsilon_decay=0.8, stop_on_solved=False
+    )
     result = train_ddqn(cfg, seed=1)
     best = result.best_evaluation
     assert best is _first_best(result)  # highest mean; the first one reached wins ties

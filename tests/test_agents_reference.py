@@ -8,7 +8,7 @@ from cartpole_lab.agents import DDQNConfig, train_ddqn
 from cartpole_lab.agents.ddqn import DDQNTrainer
 from cartpole_lab.agents.reference import ReferenceDDQN, mlp_from_row, row_of, train_reference_ddqn
 
-QUIET = {"eval_every": 0, "final_eval": False, "stop_on_solved": False}
+QUIET = {"evaluation": {"every": 0, "final": False}, "stop_on_solved": False}
 
 
 @pytest.fixture(autouse=True)
@@ -175,14 +175,14 @@ def test_row_layout_round_trip():
     "options",
     [
         {},
-        {"loss": "huber", "double": False, "target_update": "periodic", "target_update_interval": 100},
-        {"target_update": "soft", "epsilon_schedule": "step", "train_freq": 2},
+        {"loss": "huber", "double": False, "target": {"update": "periodic", "interval": 100}},
+        {"target": {"update": "soft"}, "epsilon_schedule": "step", "train_freq": 2},
         {"grad_clip_norm": 1.0, "lr_schedule": "linear", "lr_final": 1e-4},
         {"lr_schedule": "linear", "max_env_steps": 3000, "loss": "huber"},
         {"n_step": 3, "dueling": True},
         {"n_step": 5, "terminal_reserve": 0.05, "terminal_fraction": 0.2, "buffer_size": 2000},
         {"acting_weights": "ema", "acting_ema_decay": 0.9, "acting_behaviour": True, "dueling": True},
-        {"acting_weights": "target", "acting_behaviour": True, "target_update": "soft", "tau": 0.05},
+        {"acting_weights": "target", "acting_behaviour": True, "target": {"update": "soft", "tau": 0.05}},
     ],
     ids=[
         "ddqn-mse",

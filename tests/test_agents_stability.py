@@ -10,7 +10,7 @@ from cartpole_lab.agents import DDQNConfig, train_ddqn, train_ddqn_ensemble
 from cartpole_lab.agents.ddqn import DDQNTrainer
 from cartpole_lab.agents.presets import get_preset, known_presets, load_presets, presets_path
 
-FAST = DDQNConfig(episodes=8, eval_every=4, eval_episodes=3, stop_on_solved=False)
+FAST = DDQNConfig(episodes=8, evaluation={"every": 4, "episodes": 3}, stop_on_solved=False)
 LQR = load_policy("lqr")
 
 
@@ -36,7 +36,7 @@ def test_pretrain_target_interval_syncs_the_target_every_n_pretraining_updates()
     assert torch.equal(ten.stack.target.flat, nine.stack.net.flat)
     assert not torch.equal(ten.stack.target.flat, ten.stack.net.flat)
     # target_update="periodic" counts pretraining updates as gradient steps already.
-    periodic, _ = _pretrained(base.replace(target_update="periodic", target_update_interval=3))
+    periodic, _ = _pretrained(base.replace(target={"update": "periodic", "interval": 3}))
     assert torch.equal(periodic.stack.target.flat, periodic.stack.net.flat)
     with pytest.raises(ValueError, match="pretrain_target_interval"):
         train_ddqn(FAST.replace(pretrain_target_interval=3), seed=0)
@@ -56,7 +56,7 @@ def _expected_step_evaluations(result, every, start):
 @pytest.mark.parametrize("prefill", [0, 2])
 def test_eval_every_steps_evaluates_after_each_multiple_teacher_steps_included(prefill):
     cfg = FAST.replace(
-        episodes=25, eval_every=0, eval_every_steps=100, final_eval=False, prefill_episodes=prefill
+        episodes=25, evaluation={"every": 0, "every_steps": 100, "final": False}, prefill_episodes=prefill
     )
     result = train_ddqn(cfg, seed=1, teacher=LQR if prefill else None)
     evals = result.evaluations
@@ -66,7 +66,7 @@ def test_eval_every_steps_evaluates_after_each_multiple_teacher_steps_included(p
     # Each evaluation is the first episode end past a new multiple of 100 steps.
     assert all(b.env_steps // 100 > a.env_steps // 100 for a, b in itertools.pairwise(evals))
     # With episode-based evaluations as well, an episode due by both is evaluated once.
-    both = train_ddqn(cfg.replace(eval_every=5), seed=1, teacher=LQR if prefill else None)
+    both = train_ddqn(cfg.replace(evaluation={"every": 5}), seed=1, teacher=LQR if prefill else None)
     numbers = [e.episode for e in both.evaluations]
     assert len(numbers) == len(set(numbers)) and {5, 10, 15, 20, 25} <= set(numbers)
 
@@ -77,7 +77,7 @@ def test_linear_lr_schedule_changes_training_and_reaches_lr_final():
     assert cfg.lr_at(0.0) == 1e-3 and cfg.lr_at(2.0) == pytest.approx(1e-4)
     assert cfg.lr_at(0.5) == pytest.approx(5.5e-4)
     assert DDQNConfig(lr=1e-3).lr_at(0.9) == 1e-3
-    run = FAST.replace(episodes=15, epsilon_decay=0.9, eval_every=0)
+    run = FAST.replace(episodes=15, epsilon_decay=0.9, evaluation={"every": 0})
     constant = train_ddqn(run, seed=0)
     linear = train_ddqn(run.replace(lr_schedule="linear", lr_final=0.0), seed=0)
     assert constant.returns[0] == linear.returns[0]  # same seed, same start
@@ -86,7 +86,7 @@ def test_linear_lr_schedule_changes_training_and_reaches_lr_final():
 
 @pytest.mark.slow
 def test_grad_clip_changes_training():
-    run = FAST.replace(episodes=15, epsilon_decay=0.9, eval_every=0)
+    run = FAST.replace(episodes=15, epsilon_decay=0.9, evaluation={"every": 0})
     assert train_ddqn(run, seed=0).returns != train_ddqn(run.replace(grad_clip_norm=0.1), seed=0).returns
 
 
@@ -96,10 +96,8 @@ def test_new_options_keep_a_seed_independent_of_its_neighbours():
         episodes=6,
         grad_clip_norm=1.0,
         lr_schedule="linear",
-        eval_every_steps=200,
-        guided_steps=60,
-        guided_schedule="performance",
-        guided_threshold=20.0,
+        evaluation={"every_steps": 200},
+        guidance={"steps": 60, "schedule": "performance", "threshold": 20.0},
     )
     alone = train_ddqn(cfg, seed=3, teacher=LQR)
     together = train_ddqn_ensemble(cfg, seeds=[1, 3, 4], teacher=LQR)
@@ -116,11 +114,8 @@ def test_new_options_keep_a_seed_independent_of_its_neighbours():
 def test_performance_curriculum_shrinks_the_horizon_only_when_an_evaluation_reaches_the_threshold(threshold):
     cfg = FAST.replace(
         episodes=14,
-        eval_every=2,
-        guided_steps=120,
-        guided_stages=3,
-        guided_schedule="performance",
-        guided_threshold=threshold,
+        evaluation={"every": 2},
+        guidance={"steps": 120, "stages": 3, "schedule": "performance", "threshold": threshold},
     )
     result = train_ddqn(cfg, seed=0, teacher=LQR)
     horizons = [e.guided_horizon for e in result.episodes]
@@ -139,7 +134,7 @@ def test_performance_curriculum_shrinks_the_horizon_only_when_an_evaluation_reac
     else:
         assert horizons[-1] < 120 and horizons == sorted(horizons, reverse=True)
     # The linear schedule ignores evaluations: 120 shrinking over guided_episodes.
-    linear = train_ddqn(cfg.replace(guided_schedule="linear", guided_episodes=4), seed=0, teacher=LQR)
+    linear = train_ddqn(cfg.replace(guidance={"schedule": "linear", "episodes": 4}), seed=0, teacher=LQR)
     assert [e.guided_horizon for e in linear.episodes][:5] == [120, 90, 60, 30, 0]
 
 
@@ -167,7 +162,7 @@ def test_teacher_steps_spend_the_budget():
     assert spent[1].episodes and spent[1].env_steps >= 800 > spent[1].episodes[-2].env_steps
     # Guided steps count too.
     guided = train_ddqn(
-        FAST.replace(guided_steps=100, guided_episodes=50, max_env_steps=400), seed=0, teacher=LQR
+        FAST.replace(guidance={"steps": 100, "episodes": 50}, max_env_steps=400), seed=0, teacher=LQR
     )
     assert guided.teacher_steps >= 100 and guided.episodes[-1].env_steps >= 400
 

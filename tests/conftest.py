@@ -48,20 +48,22 @@ computes, so that no such wait is left at the end of the run."""
 
 @pytest.hookimpl(trylast=True)
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
-    """The order of the run: :data:`WAITING_MODULES`, then the tests marked ``slow``, then the rest.
+    """The order of the run: :data:`WAITING_MODULES`, then the modules with a test marked ``slow``,
+    then the others.
 
     pytest-xdist's ``worksteal`` hands each worker a contiguous half of this order and lets an idle
     worker take the queued end of the other's: with the long tests first, the run ends on short
-    ones and neither worker waits long for the other. The order within each group is the
-    collection's (a module's tests stay together, so its module fixtures are made once).
+    ones and neither worker waits long for the other. A module's tests stay together, in the
+    collection's order, so that its module fixtures are made once.
     """
+    with_slow = {item.path for item in items if item.get_closest_marker("slow")}
 
     def group(item: pytest.Item) -> int:
         if item.path.name in WAITING_MODULES:
             return 0
-        return 1 if item.get_closest_marker("slow") else 2
+        return 1 if item.path in with_slow else 2
 
-    items[:] = sorted(items, key=group)  # stable: the collection's order within each group
+    items[:] = sorted(items, key=group)  # stable: the collection's order within a group
 
 
 def _cpu_seconds() -> float:

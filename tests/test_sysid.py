@@ -17,7 +17,9 @@ TRUE = CartPoleParams(cart_mass=1.2, pole_mass=0.15, pole_half_length=0.4)
 
 @pytest.fixture(scope="module")
 def plain_log():
-    return make_log(TRUE, seconds=20.0, amplitude=4.0, seed=0)[0]
+    """8 s: every assertion on its fit holds with room to spare (the worst error 0.6 %, chi²/dof
+    1.00, the noise within 5 %); ``benchmarks/sysid_targets.py`` fits the 20 s logs of the targets."""
+    return make_log(TRUE, seconds=8.0, amplitude=4.0, seed=0)[0]
 
 
 @pytest.fixture(scope="module")
@@ -71,7 +73,7 @@ def test_recovers_masses_and_length_within_3_percent(plain_fit):
 @pytest.mark.slow
 def test_recovers_friction_within_3_percent():
     true = TRUE.replace(cart_friction=0.01)
-    log, _ = make_log(true, seconds=12.0, amplitude=4.0, seed=0)  # within 0.8 % at 12 s
+    log, _ = make_log(true, seconds=6.0, amplitude=4.0, seed=0)  # within 0.6 % at 6 s (0.8 % at 12 s)
     result = identify(log, ["cart_mass", "pole_mass", "pole_half_length", "cart_friction"])
     for name, est in result.estimates.items():
         assert est.value == pytest.approx(getattr(true, name), rel=0.03), name
@@ -80,7 +82,7 @@ def test_recovers_friction_within_3_percent():
 @pytest.mark.slow
 def test_a_missing_friction_shows_in_the_residuals(plain_fit):
     true = TRUE.replace(cart_friction=0.02)
-    log, _ = make_log(true, seconds=12.0, amplitude=4.0, seed=0)
+    log, _ = make_log(true, seconds=6.0, amplitude=4.0, seed=0)  # chi²/dof 4.1 on 12-step segments
     good = plain_fit
     wrong = identify(log)  # friction not in the model
     assert good.trustworthy
@@ -148,7 +150,7 @@ def test_validation(plain_log):
 
 @pytest.mark.slow
 def test_cli_json_out_and_redesign(tmp_path, capsys):
-    path = write_fixture(tmp_path / "run.csv", TRUE, seconds=10.0, amplitude=4.0, seed=3)
+    path = write_fixture(tmp_path / "run.csv", TRUE, seconds=6.0, amplitude=4.0, seed=3)  # 0.2 % off
     out = tmp_path / "params.json"
     argv = ["sysid", str(path), "--fit", "pole_mass,pole_half_length", "--param", "cart_mass=1.2"]
     assert main([*argv, "--json", "--redesign", "lqr", "--out", str(out)]) == 0

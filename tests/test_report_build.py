@@ -299,7 +299,7 @@ def test_cli_quick_report_from_spec_file(tmp_path, capsys):
     )
     out_dir = tmp_path / "out"
     argv = ["report", str(spec), "--runs-dir", str(tmp_path / "runs"), "--out", str(out_dir), "--quick"]
-    code = main([*argv, "--no-animation", "--statistic", "median"])
+    code = main([*argv, "--no-animation", "--no-figures", "--statistic", "median"])  # reads the text only
     out = capsys.readouterr().out
     assert code == 0, out
     assert "report synth: 25 complete runs, 0 failed" in out

@@ -100,7 +100,9 @@ def test_a_forged_mean_return_is_broken_for_status_resume_and_report(
     assert main(["study", "status", str(study), "--runs-dir", str(runs_dir)]) == 0
     assert "BROKEN" in capsys.readouterr().out
 
-    report = ["report", str(study), "--runs-dir", str(runs_dir), "--out", str(tmp_path / "report")]
+    # the text only (no figures: nothing here reads them); --out stays last (``elsewhere`` below)
+    report = ["report", str(study), "--runs-dir", str(runs_dir), "--no-figures"]
+    report += ["--out", str(tmp_path / "report")]
     assert main(report) == 2
     err = capsys.readouterr().err
     assert "1 run(s) have records that do not verify" in err and run_dir.name in err

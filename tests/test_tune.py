@@ -307,8 +307,10 @@ def test_toml_value_round_trips(value):
 
 
 @pytest.mark.slow
-def test_parallel_jobs_share_the_storage(tmp_path, space):
-    study = tune(space, 2, _url(tmp_path), jobs=2)
+def test_parallel_jobs_share_the_storage(tmp_path):
+    # half the budget of the others: the test is about the workers and the storage, and each
+    # spawned worker pays its imports and its trial
+    study = tune(parse_space(tiny(budget=200)), 2, _url(tmp_path), jobs=2)
     trials = study.get_trials(deepcopy=False)
     assert [t.state for t in trials].count(TrialState.COMPLETE) >= 2
     assert len({t.params["lr"] for t in trials}) == len(trials)  # workers seeded apart

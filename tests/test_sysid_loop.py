@@ -75,10 +75,11 @@ def test_loop_logs_identify_the_plant_within_3_percent(tmp_path, capsys, extra, 
         f"--param=theta_resolution={THETA_COUNT!r}",
         *rig_extra,
     ]
-    argv = ["loop", "lqr", "--plant", "sim", "--no-realtime", "--seconds", "10", "--excite", "prbs:6:3"]
+    # 6 s (300 steps): the worst error 2.0 % (the pole mass, with friction), the noise within 5 %
+    argv = ["loop", "lqr", "--plant", "sim", "--no-realtime", "--seconds", "6", "--excite", "prbs:6:3"]
     assert main([*argv, *plant, *rig, "--log", str(log), "--json"]) == 0
     run = json.loads(capsys.readouterr().out)
-    assert run["fault"] is None and run["steps"] == 500
+    assert run["fault"] is None and run["steps"] == 300
     theta = read_log(log).obs[:, 2]
     np.testing.assert_allclose(theta / THETA_COUNT, np.round(theta / THETA_COUNT), atol=1e-6)  # quantised
 

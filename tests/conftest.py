@@ -102,7 +102,7 @@ class _Budget:
         if report.when == "teardown":
             self.slow[report.nodeid] = "slow" in report.keywords
             cpu = dict(report.user_properties).get("cpu_s")
-            if cpu is not None:
+            if isinstance(cpu, (int, float)):
                 self.cpu[report.nodeid] = float(cpu)
 
     def over(self) -> list[tuple[str, float, float]]:

@@ -40,6 +40,31 @@ SHOWN = 15
 
 _MODE = os.environ.get("CARTPOLE_LAB_TEST_BUDGET", "check")
 
+WAITING_MODULES = ("test_firmware_avr_loop.py", "test_study_ray.py", "test_study_reliability.py")
+"""Modules whose tests wait on the wall clock more than they compute (a real-time loop against
+simavr, a Ray instance starting, runners killed and restarted): run first, while the other worker
+computes, so that no such wait is left at the end of the run."""
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """The order of the run: :data:`WAITING_MODULES`, then the modules with a test marked ``slow``,
+    then the others.
+
+    pytest-xdist's ``worksteal`` hands each worker a contiguous half of this order and lets an idle
+    worker take the queued end of the other's: with the long tests first, the run ends on short
+    ones and neither worker waits long for the other. A module's tests stay together, in the
+    collection's order, so that its module fixtures are made once.
+    """
+    with_slow = {item.path for item in items if item.get_closest_marker("slow")}
+
+    def group(item: pytest.Item) -> int:
+        if item.path.name in WAITING_MODULES:
+            return 0
+        return 1 if item.path in with_slow else 2
+
+    items[:] = sorted(items, key=group)  # stable: the collection's order within a group
+
 
 def _cpu_seconds() -> float:
     """User and system CPU of this process and of its waited-for children so far."""
@@ -77,7 +102,7 @@ class _Budget:
         if report.when == "teardown":
             self.slow[report.nodeid] = "slow" in report.keywords
             cpu = dict(report.user_properties).get("cpu_s")
-            if cpu is not None:
+            if isinstance(cpu, (int, float)):
                 self.cpu[report.nodeid] = float(cpu)
 
     def over(self) -> list[tuple[str, float, float]]:

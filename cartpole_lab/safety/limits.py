@@ -91,7 +91,12 @@ class SafetyConfig:
         Loop delay, steps, the filter predicts through; ``None``: the environment's actuator
         latency plus observation delay.
     penalty : float
-        Learning: subtracted from the reward of each step whose action the filter changed.
+        Learning: subtracted from the reward of each step whose action the filter changed
+        (``penalty_scale = "step"``), or that times the size of the change ``|dF| / force_max``
+        (``"change"``: a discrete task's flip from ``-F`` to ``+F`` costs ``2 * penalty``, a
+        continuous force nudged by 1% of ``force_max`` costs ``0.01 * penalty``).
+    penalty_scale : {"step", "change"}
+        How the penalty of an intervened step is sized (see ``penalty``).
     pushes : {"auto", "ignore"}
         Predictive filter on an environment with pushes (random or scheduled): ``"auto"``
         certifies every force against a push of the environment's largest size, either sign,
@@ -112,6 +117,7 @@ class SafetyConfig:
     gamma: Decay | None = None
     latency: Annotated[int, Field(strict=True, ge=0, le=100)] | None = None
     penalty: NonNegativeNumber = 0.0
+    penalty_scale: Literal["step", "change"] = "step"
     pushes: Literal["auto", "ignore"] = "auto"
 
     @classmethod

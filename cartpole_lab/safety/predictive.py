@@ -198,18 +198,43 @@ class PredictiveSafetyFilter(SafetyFilter):
         return forces, fallback
 
     def _choose_discrete(self, z: np.ndarray, proposed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The allowed force nearest each proposal that is certified. The proposal is certified
+        first, alone: where it passes (most steps) it is the answer, and only the other loops'
+        other candidates are rolled out (the same choice as certifying every candidate)."""
+        assert self.forces is not None
+        prop = self.nearest_allowed(proposed)
+        forces, fallback = prop.copy(), np.zeros(len(z), dtype=bool)
+        passed = self.margins(z, prop, self.previous) >= 0.0
+        passed &= self._inside_slew(prop[:, None], self.previous)[:, 0]
+        need = np.flatnonzero(~passed)
+        if len(need):
+            forces[need], fallback[need] = self._choose_among_allowed(z[need], prop[need], self.previous[need])
+        return forces, fallback
+
+    def _inside_slew(self, cand: np.ndarray, previous: np.ndarray) -> np.ndarray:
+        """Which candidates ``(n, c)`` the slew allows after ``previous`` ``(n,)``: all of a loop's
+        allowed forces where the slew allows none of them (no slew limit: all)."""
+        ok = np.ones(cand.shape, dtype=bool)
+        if self.limits.slew is None:
+            return ok
+        assert self.forces is not None
+        lo = np.maximum(-self.limits.force_max, previous - self.limits.slew)[:, None] - 1e-9
+        hi = np.minimum(self.limits.force_max, previous + self.limits.slew)[:, None] + 1e-9
+        any_inside = ((self.forces[None, :] >= lo) & (self.forces[None, :] <= hi)).any(axis=1)
+        inside: np.ndarray = ((cand >= lo) & (cand <= hi)) | ~any_inside[:, None]
+        return inside
+
+    def _choose_among_allowed(
+        self, z: np.ndarray, prop: np.ndarray, previous: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Every allowed force certified: the nearest certified one to ``prop``; where none is, the
+        one with the largest margin (``fallback``)."""
         assert self.forces is not None
         allowed = self.forces
         n, k = len(z), len(allowed)
-        prop = self.nearest_allowed(proposed)
         cand = np.broadcast_to(allowed, (n, k))
-        margins = self.margins(np.repeat(z, k, axis=0), cand.reshape(-1), np.repeat(self.previous, k))
-        safe = margins.reshape(n, k) >= 0.0
-        if self.limits.slew is not None:  # candidates the slew allows (all, if none does)
-            lo, hi = self.window()
-            inside = (cand >= lo[:, None] - 1e-9) & (cand <= hi[:, None] + 1e-9)
-            inside[~inside.any(axis=1)] = True
-            safe &= inside
+        margins = self.margins(np.repeat(z, k, axis=0), cand.reshape(-1), np.repeat(previous, k))
+        safe = (margins.reshape(n, k) >= 0.0) & self._inside_slew(cand, previous)
         distance = np.where(safe, np.abs(cand - prop[:, None]), np.inf)
         best = cand[np.arange(n), distance.argmin(axis=1)]
         none = np.asarray(~safe.any(axis=1))

@@ -10,7 +10,9 @@ of that force. The filter sees what the learner sees: the observation (the state
 filter changed is lowered by ``penalty``. The wrapped environment is a Markov environment in
 its own right (the filter is a deterministic function of the observation and of the commands it
 has sent), so the learner's transitions ``(obs, own action, reward - penalty, next obs)`` are
-true samples of it: no learner has to be changed, on-policy learners (PPO) keep the
+true samples of it (``penalty_scale = "change"``: the penalty sized by how far the
+filter moved the force, ``|dF| / force_max``, so a continuous learner is charged in proportion
+to its error): no learner has to be changed, on-policy learners (PPO) keep the
 probabilities of the actions they chose, and the penalty teaches the learner the actions the
 filter would change, so the intervention rate falls as it learns and the learner alone becomes
 safer. (Storing the filtered action instead would need every learner's replay to read it from
@@ -71,6 +73,14 @@ class _Core:
         self.action_forces = None if units is None else np.asarray(units, dtype=np.float64) * force_mag
         self.stats = SafetyStats(self.filter.limits, float(base.base_params.dt))
         self.penalty = float(self.config.penalty)
+        self.penalty_by_change = self.config.penalty_scale == "change"
+
+    def penalties(self, out: FilterStep, intervened: np.ndarray) -> np.ndarray:
+        """The penalty of each loop's step ``(N,)``: ``penalty`` where the filter changed the action
+        (times ``|dF| / force_max`` under ``penalty_scale = "change"``), 0 elsewhere."""
+        size = np.abs(out.forces - out.proposed) / self.filter.limits.force_max if self.penalty_by_change else 1.0
+        charged: np.ndarray = self.penalty * size * np.asarray(intervened, dtype=np.float64)
+        return charged
 
     def proposed_forces(self, actions: np.ndarray, n: int) -> np.ndarray:
         if self.action_forces is None:
@@ -173,7 +183,7 @@ class SafeAction(gym.Wrapper[Any, Any, Any, Any]):
         info["safe_action"] = safe_action
         if core.penalty and intervened[0]:
             info.setdefault("original_reward", reward)
-            reward = float(reward) - core.penalty
+            reward = float(reward) - float(core.penalties(out, intervened)[0])
         self._obs = np.asarray(obs)
         return obs, reward, terminated, truncated, info
 
@@ -233,7 +243,7 @@ class SafeActionVector(VectorWrapper):
         intervened = core.record(out, proposed_actions, safe, info, live)
         if core.penalty and intervened.any():
             info.setdefault("original_reward", np.asarray(reward, dtype=np.float64).copy())
-            reward = np.asarray(reward, dtype=np.float64) - core.penalty * intervened
+            reward = np.asarray(reward, dtype=np.float64) - core.penalties(out, intervened)
         self._obs = np.asarray(obs)
         self._done = np.asarray(terminated) | np.asarray(truncated)
         return obs, reward, terminated, truncated, info

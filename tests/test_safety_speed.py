@@ -31,16 +31,22 @@ def _exhaustive(flt: PredictiveSafetyFilter, z: np.ndarray, proposed: np.ndarray
 
 
 @pytest.mark.parametrize(
-    "latency, slew, forces",
+    "latency, slew, forces, horizon",
     [
-        pytest.param(0, None, (-10.0, 10.0), marks=pytest.mark.slow),
-        pytest.param(2, None, (-10.0, 10.0), marks=pytest.mark.slow),
-        (0, 10.0, (-10.0, -5.0, 0.0, 5.0, 10.0)),
+        pytest.param(0, None, (-10.0, 10.0), 150, marks=pytest.mark.slow),
+        pytest.param(2, None, (-10.0, 10.0), 150, marks=pytest.mark.slow),
+        pytest.param(0, 10.0, (-10.0, -5.0, 0.0, 5.0, 10.0), 150, marks=pytest.mark.slow),
+        (0, 10.0, (-10.0, -5.0, 0.0, 5.0, 10.0), 40),
     ],
 )
-def test_the_proposal_first_choice_is_the_exhaustive_one(latency, slew, forces) -> None:
+def test_the_proposal_first_choice_is_the_exhaustive_one(latency, slew, forces, horizon) -> None:
     flt = PredictiveSafetyFilter(
-        PARAMS, SafetyLimits(x_max=1.0, slew=slew), latency=latency, forces=forces, disturbances=[("pole", 0.3)]
+        PARAMS,
+        SafetyLimits(x_max=1.0, slew=slew),
+        latency=latency,
+        forces=forces,
+        horizon=horizon,
+        disturbances=[("pole", 0.3)],
     )
     rng = np.random.default_rng(3)
     n = 64

@@ -112,11 +112,10 @@ class PredictiveSafetyFilter(SafetyFilter):
 
     def margins(self, z: np.ndarray, forces: np.ndarray, previous: np.ndarray) -> np.ndarray:
         """Certificate margins ``(M,)``: the smallest over no push and every push of ``disturbances``
-        (either sign) during the step the force acts."""
-        margin = self.nominal_margins(z, forces, previous)
+        (either sign) during the step the force acts (all cases rolled out in one call)."""
         if not self.disturbances or len(z) == 0:
-            return margin
-        cases_z, cases_f = [], []
+            return self.nominal_margins(z, forces, previous)
+        cases_z, cases_f = [z], [forces]
         for target, size in self.disturbances:
             for sign in (-1.0, 1.0):
                 kicked, force = z, forces
@@ -131,8 +130,8 @@ class PredictiveSafetyFilter(SafetyFilter):
                 cases_z.append(kicked)
                 cases_f.append(force)
         k = len(cases_z)
-        pushed = self.nominal_margins(np.vstack(cases_z), np.concatenate(cases_f), np.tile(previous, k))
-        result: np.ndarray = np.minimum(margin, pushed.reshape(k, len(z)).min(axis=0))
+        every = self.nominal_margins(np.vstack(cases_z), np.concatenate(cases_f), np.tile(previous, k))
+        result: np.ndarray = every.reshape(k, len(z)).min(axis=0)
         return result
 
     def backup_force(self, z: np.ndarray) -> np.ndarray:

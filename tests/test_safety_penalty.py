@@ -65,5 +65,5 @@ def test_a_discrete_flip_costs_twice_the_penalty_when_sized_by_the_change() -> N
 
 def test_an_unknown_penalty_scale_is_a_one_line_error() -> None:
     register_envs()
-    with pytest.raises(ConfigError, match="safety.penalty_scale"):
+    with pytest.raises(ConfigError, match=r"safety\.penalty_scale"):
         gym.make("cartpole_lab/Balance-v0", safety={"filter": "cbf", "penalty_scale": "size"})

@@ -12,7 +12,9 @@ from cartpole_lab.safety import PredictiveSafetyFilter, SafetyLimits
 PARAMS = CartPoleParams()
 
 
-def _exhaustive(flt: PredictiveSafetyFilter, z: np.ndarray, proposed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _exhaustive(
+    flt: PredictiveSafetyFilter, z: np.ndarray, proposed: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """The reference: every allowed force certified, the nearest certified one to the proposal."""
     allowed = np.asarray(flt.forces)
     n, k = len(z), len(allowed)

@@ -207,7 +207,9 @@ class PredictiveSafetyFilter(SafetyFilter):
         passed &= self._inside_slew(prop[:, None], self.previous)[:, 0]
         need = np.flatnonzero(~passed)
         if len(need):
-            forces[need], fallback[need] = self._choose_among_allowed(z[need], prop[need], self.previous[need])
+            forces[need], fallback[need] = self._choose_among_allowed(
+                z[need], prop[need], self.previous[need]
+            )
         return forces, fallback
 
     def _inside_slew(self, cand: np.ndarray, previous: np.ndarray) -> np.ndarray:

@@ -78,7 +78,11 @@ class _Core:
     def penalties(self, out: FilterStep, intervened: np.ndarray) -> np.ndarray:
         """The penalty of each loop's step ``(N,)``: ``penalty`` where the filter changed the action
         (times ``|dF| / force_max`` under ``penalty_scale = "change"``), 0 elsewhere."""
-        size = np.abs(out.forces - out.proposed) / self.filter.limits.force_max if self.penalty_by_change else 1.0
+        size = (
+            np.abs(out.forces - out.proposed) / self.filter.limits.force_max
+            if self.penalty_by_change
+            else 1.0
+        )
         charged: np.ndarray = self.penalty * size * np.asarray(intervened, dtype=np.float64)
         return charged
 

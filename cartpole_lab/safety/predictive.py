@@ -221,7 +221,9 @@ class PredictiveSafetyFilter(SafetyFilter):
         assert self.forces is not None
         lo = np.maximum(-self.limits.force_max, previous - self.limits.slew)[:, None] - 1e-9
         hi = np.minimum(self.limits.force_max, previous + self.limits.slew)[:, None] + 1e-9
-        any_inside = ((self.forces[None, :] >= lo) & (self.forces[None, :] <= hi)).any(axis=1)
+        any_inside: np.ndarray = np.asarray(
+            ((self.forces[None, :] >= lo) & (self.forces[None, :] <= hi)).any(axis=1)
+        )
         inside: np.ndarray = ((cand >= lo) & (cand <= hi)) | ~any_inside[:, None]
         return inside
 

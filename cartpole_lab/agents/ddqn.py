@@ -12,15 +12,16 @@ due, keeping the network of the best evaluation as the best checkpoint.
 :meth:`DDQNTrainer.run` is the loop, read top to bottom. ``K`` seeds train in lockstep, each with
 its own environment, replay memory, generators, networks and Adam state, as the rows of one
 :class:`~cartpole_lab.agents.networks.QNetworkStack`; a seed's results do not depend on the seeds
-beside it. The loop asks two objects what plain DDQN does not know: the teacher's features
-(:class:`~cartpole_lab.agents.assist.TeacherAssist`) and the report's defects
-(:class:`~cartpole_lab.agents.defects.SeedReportDefects`). Evaluations use no training randomness.
+beside it. The loop asks, at fixed points, the objects that know what plain DDQN does not: the
+teacher's features (:class:`~cartpole_lab.agents.assist.TeacherAssist`), the report's defects
+(:class:`~cartpole_lab.agents.defects.SeedReportDefects`), each seed's per-episode bookkeeping
+(:class:`~cartpole_lab.agents.hooks.EpisodeHook`: the safety counts) and the freeze
+(:class:`~cartpole_lab.agents.freeze.FreezeRule`). Evaluations use no training randomness.
 
 The stability remedies (all off by default, see :class:`~cartpole_lab.agents.config.DDQNConfig`):
 n-step returns (each seed's :class:`~cartpole_lab.agents.nstep.NStepWindow` between the step and
 the store), dueling heads and acting weights (in the stack), a terminal reserve (in the replay
-memories), and the freeze: after ``freeze_after`` consecutive greedy evaluations at
-``freeze_threshold`` a seed takes no more gradient steps but goes on to the end of its budget.
+memories), and the freeze (a seed stops learning after enough good greedy evaluations).
 """
 
 from __future__ import annotations
@@ -29,13 +30,13 @@ import time
 from collections.abc import Sequence
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 import torch
 
 from cartpole_lab.agents.assist import TeacherAssist
 from cartpole_lab.agents.config import DDQNConfig
 from cartpole_lab.agents.defects import SeedReportDefects
+from cartpole_lab.agents.freeze import FreezeRule
 from cartpole_lab.agents.networks import (
     QNetworkStack,
     init_row,
@@ -43,7 +44,7 @@ from cartpole_lab.agents.networks import (
     resolve_device,
     small_network_settings,
 )
-from cartpole_lab.agents.nstep import NStepWindow, stack_transitions
+from cartpole_lab.agents.nstep import store_n_steps
 from cartpole_lab.agents.replay import Batch, ReplayBuffers
 from cartpole_lab.agents.results import (
     Callback,
@@ -53,13 +54,10 @@ from cartpole_lab.agents.results import (
     TrainingResult,
     keeps_best,
 )
-from cartpole_lab.agents.seeds import SeedState
+from cartpole_lab.agents.seeds import SeedState, charges_per_seed
 from cartpole_lab.controllers.base import Policy
 from cartpole_lab.envs.registration import DEFAULT_ENV_ID
-from cartpole_lab.errors import ConfigError
 from cartpole_lab.evaluation import evaluate_policies
-from cartpole_lab.safety.measures import VIOLATION_KINDS
-from cartpole_lab.safety.wrappers import safety_filter_name
 
 
 class DDQNTrainer:
@@ -82,48 +80,24 @@ class DDQNTrainer:
         callback: Callback | None = None,
         charge_steps: int | Sequence[int] = 0,
     ) -> None:
-        if len(seeds) == 0:
-            raise ConfigError("seeds: expected at least one seed")
-        if len(set(seeds)) != len(seeds):
-            raise ConfigError(f"seeds: expected distinct seeds, got {list(seeds)}")
-        charges = [charge_steps] * len(seeds) if isinstance(charge_steps, int) else list(charge_steps)
-        if len(charges) != len(seeds):
-            raise ConfigError(
-                f"charge_steps: expected one number per seed ({len(seeds)}), got {len(charges)}"
-            )
+        charges = charges_per_seed(seeds, charge_steps)
         self.cfg, self.env_id, self.env_kwargs, self.callback = cfg, env_id, dict(env_kwargs or {}), callback
         self.defects = SeedReportDefects.of(cfg)
         self.assist = TeacherAssist(cfg, self.defects, teacher, len(seeds))
         self.decay_at = self.defects.epsilon_decays_on(cfg.epsilon_schedule)
+        self.freeze = FreezeRule(cfg.freeze_after, cfg.freeze_threshold)
         self.evaluate_now = (
             self.assist.reads_evaluations or cfg.evaluation.stop_threshold is not None or cfg.freeze_after > 0
         )
         self.start = time.perf_counter()
         self.seeds: list[SeedState] = []
         rows: list[torch.Tensor] = []
-        for index, seed in enumerate(seeds):  # each seed: generator, network, environment
-            rng = np.random.default_rng(seed)
-            generator = torch.Generator().manual_seed(int(rng.integers(2**63 - 1)))
-            env = gym.make(env_id, disable_env_checker=True, **self.env_kwargs)
-            if not isinstance(space := env.action_space, gym.spaces.Discrete):
-                raise ConfigError(f"env_id: DDQN needs a discrete action space, {env_id} has {space}")
-            obs_dim, self.n_actions = int(np.prod(env.observation_space.shape or ())), int(space.n)
+        for index, seed in enumerate(seeds):  # each seed: generator, environment, network
+            state = SeedState.create(index, seed, cfg, env_id, self.env_kwargs, teacher_name, charges[index])
+            generator = torch.Generator().manual_seed(int(state.rng.integers(2**63 - 1)))
+            self.n_actions, obs_dim = state.n_actions, state.obs_dim
             self.sizes = (obs_dim, *cfg.hidden, self.n_actions)
             rows.append(init_row(network_sizes(self.sizes, cfg.dueling), generator))
-            result = TrainingResult(
-                method="ddqn",
-                seed=int(seed),
-                config=cfg.to_dict(),
-                env_id=env_id,
-                env_kwargs=dict(self.env_kwargs),
-                policy=None,  # type: ignore[arg-type]  # set when the seed finishes
-                teacher=teacher_name,
-            )
-            state = SeedState(index, int(seed), rng, env, result, cfg.epsilon_start)
-            state.safety = safety_filter_name(env)
-            if cfg.n_step > 1:
-                state.window = NStepWindow(cfg.n_step, cfg.gamma)
-            state.env_steps = state.teacher_steps = int(charges[index])  # spent making the teacher
             self.seeds.append(state)
         self.stack = QNetworkStack(self.sizes, rows, cfg, resolve_device(cfg.device))
         self.active: list[SeedState] = list(self.seeds)  # row r of the stack is active[r]
@@ -172,8 +146,8 @@ class DDQNTrainer:
                 seed.env_steps += 1
                 seed.teacher_steps += guided
                 seed.own_steps += 1
-                if seed.safety is not None:
-                    seed.count_safety(info)
+                for hook in seed.hooks:
+                    hook.step(info)
                 if self.decay_at == "step":
                     self._decay_epsilon(seed)
                 steps.append((action, float(reward), observation, term, trunc, guided))
@@ -191,7 +165,9 @@ class DDQNTrainer:
                     np.array(by_teacher),
                 )
             else:
-                self._store_n_steps(obs, steps, flags)
+                ended = np.logical_or(terminated, truncated)
+                windows = [(s.index, s.window) for s in active]
+                store_n_steps(buffers, windows, obs, actions, rewards, next_obs, flags, ended, by_teacher)
             # update: every train_freq own steps, once the memory holds learning_starts transitions
             sizes, start, every = buffers.sizes(), cfg.start_learning_at, cfg.train_freq
             learning = [
@@ -211,24 +187,6 @@ class DDQNTrainer:
                     finished.append(row)
             self._retire(finished)
         return [s.result for s in self.seeds]
-
-    def _store_n_steps(self, obs: np.ndarray, steps: list[tuple[Any, ...]], flags: np.ndarray) -> None:
-        """Each active seed's step into its n-step window; the transitions it completes into its memory."""
-        for row, seed in enumerate(self.active):
-            action, reward, observation, term, trunc, guided = steps[row]
-            assert seed.window is not None
-            done = seed.window.push(
-                obs[row],
-                action,
-                reward,
-                np.asarray(observation, dtype=np.float32),
-                bool(flags[row]),
-                bool(term or trunc),
-                bool(guided),
-            )
-            if done:
-                o, a, r, o2, terminal, demo, counts = stack_transitions(done)
-                self.buffers.extend(seed.index, o, a, r, o2, terminal, demo=demo, steps=counts)
 
     def before_training(self) -> None:
         """Charge the teacher's prefill steps, then let the assist fill the memories and pretrain."""
@@ -283,32 +241,18 @@ class DDQNTrainer:
     def record_evaluations(self, seed: SeedState) -> None:
         """Run the seed's pending evaluations in one batch (:func:`evaluate_policies`: each one's numbers
         as alone) and record them in order; the best so far keeps its weights."""
-        policies, settings, options = (
-            [policy for policy, _ in seed.pending],
-            self.cfg.evaluation,
-            self.env_kwargs,
-        )
-        results = evaluate_policies(policies, self.env_id, settings.episodes, settings.seed, **options)
+        policies, evals = [policy for policy, _ in seed.pending], self.cfg.evaluation
+        results = evaluate_policies(policies, self.env_id, evals.episodes, evals.seed, **self.env_kwargs)
         for (policy, when), returns in zip(seed.pending, results, strict=True):
             record = EvaluationRecord.of(returns, **when)
             seed.result.evaluations.append(record)
             self.assist.after_evaluation(seed.index, record.mean_return)
-            self._judge_freeze(seed, record)
+            self.freeze.judge(seed, record)
             if keeps_best(record, seed.result.best_evaluation):
                 seed.result.best_evaluation, seed.result.best_policy = record, policy
             if self.callback:
                 self.callback(seed.seed, record)
         seed.pending.clear()
-
-    def _judge_freeze(self, seed: SeedState, record: EvaluationRecord) -> None:
-        """``freeze_after`` consecutive evaluations at ``freeze_threshold``: the seed stops learning."""
-        cfg = self.cfg
-        if not cfg.freeze_after or seed.frozen:
-            return
-        seed.good_evaluations = seed.good_evaluations + 1 if record.mean_return >= cfg.freeze_threshold else 0
-        if seed.good_evaluations >= cfg.freeze_after:
-            seed.frozen = True
-            seed.result.frozen_at_episode, seed.result.frozen_at_env_steps = record.episode, record.env_steps
 
     def _start_episode(self, seed: SeedState) -> None:
         """Reset the seed's environment (the first reset seeded from its generator)."""
@@ -316,9 +260,8 @@ class DDQNTrainer:
         obs, _ = seed.env.reset(seed=int(seed.rng.integers(2**31 - 1))) if first else seed.env.reset()
         seed.obs = np.asarray(obs, dtype=np.float32)
         seed.episode_return, seed.episode_length = 0.0, 0
-        if seed.safety is not None:
-            seed.episode_interventions = 0
-            seed.episode_violations = dict.fromkeys(VIOLATION_KINDS, 0)
+        for hook in seed.hooks:
+            hook.start_episode()
         seed.horizon = self.assist.start_episode(seed.index, seed.episodes_done)
 
     def _end_episode(self, seed: SeedState, row: int, terminated: bool, truncated: bool) -> bool:
@@ -344,7 +287,7 @@ class DDQNTrainer:
             mean_loss=mean_loss,
             wall_seconds=time.perf_counter() - self.start,
             guided_horizon=seed.horizon if self.assist.guides else None,
-            **self._safety_counts(seed),
+            **{key: value for hook in seed.hooks for key, value in hook.episode_fields().items()},
         )
         seed.result.episodes.append(record)
         if self.callback:
@@ -368,16 +311,6 @@ class DDQNTrainer:
         if not done:
             self._start_episode(seed)
         return done
-
-    @staticmethod
-    def _safety_counts(seed: SeedState) -> dict[str, int]:
-        """The episode's safety fields of its :class:`EpisodeRecord` (none without a safety wrapper)."""
-        if seed.safety is None:
-            return {}
-        counts = {f"{kind}_violations": seed.episode_violations[kind] for kind in VIOLATION_KINDS}
-        if seed.safety != "none":
-            counts["interventions"] = seed.episode_interventions
-        return counts
 
     def _decay_epsilon(self, seed: SeedState) -> None:
         seed.epsilon = max(self.cfg.epsilon_min, seed.epsilon * self.cfg.epsilon_decay)

@@ -7,15 +7,19 @@ fewer when the episode ends inside the window. The target then bootstraps with `
 (no bootstrap); a time-limit truncation ends the window but bootstraps from the last state.
 
 :class:`NStepWindow` is the per-seed ring of the last ``n - 1`` steps the training loop keeps;
-:func:`n_step_transitions` applies the same window to recorded episodes (a teacher's prefill).
+:func:`store_n_steps` passes one step of every training seed through its window into its replay
+memory; :func:`n_step_transitions` applies the same window to recorded episodes (a teacher's prefill).
 """
 
 from __future__ import annotations
 
 from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+
+from cartpole_lab.agents.replay import ReplayBuffers
 
 
 @dataclass(frozen=True)
@@ -99,6 +103,34 @@ def stack_transitions(items: list[NStepTransition]) -> tuple[np.ndarray, ...]:
         np.array([t.demo for t in items], dtype=bool),
         np.array([t.steps for t in items], dtype=np.float32),
     )
+
+
+def store_n_steps(
+    buffers: ReplayBuffers,
+    windows: Sequence[tuple[int, NStepWindow]],
+    obs: np.ndarray,
+    actions: Sequence[int],
+    rewards: Sequence[float],
+    next_obs: Sequence[np.ndarray],
+    terminal: Sequence[bool] | np.ndarray,
+    ended: Sequence[bool] | np.ndarray,
+    demo: Sequence[bool],
+) -> None:
+    """One step of each seed (``windows``: its memory slot and window, in the order of the arrays)
+    into its window; the transitions it completes into the seed's memory, oldest first."""
+    for row, (slot, window) in enumerate(windows):
+        done = window.push(
+            obs[row],
+            actions[row],
+            rewards[row],
+            np.asarray(next_obs[row], dtype=np.float32),
+            bool(terminal[row]),
+            bool(ended[row]),
+            bool(demo[row]),
+        )
+        if done:
+            o, a, r, o2, term, is_demo, counts = stack_transitions(done)
+            buffers.extend(slot, o, a, r, o2, term, demo=is_demo, steps=counts)
 
 
 def n_step_transitions(

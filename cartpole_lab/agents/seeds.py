@@ -4,15 +4,19 @@ result, current episode and totals (no other seed touches them)."""
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
+from cartpole_lab.agents.config import DDQNConfig
+from cartpole_lab.agents.hooks import EpisodeHook, episode_hooks
 from cartpole_lab.agents.nstep import NStepWindow
 from cartpole_lab.agents.results import TrainingDiverged, TrainingResult
 from cartpole_lab.controllers.base import Policy
+from cartpole_lab.errors import ConfigError
 
 
 @dataclass
@@ -37,22 +41,60 @@ class SeedState:
     loss_count: int = 0
     next_step_eval: int = 0  # eval_every_steps: evaluate at the first episode end at or past this
     pending: list[tuple[Policy, dict[str, Any]]] = field(default_factory=list)  # evaluations to run
-    window: NStepWindow | None = None  # n_step > 1: the steps not yet stored
+    window: NStepWindow = field(
+        default_factory=lambda: NStepWindow(1, 1.0)
+    )  # n_step > 1: steps not yet stored
     frozen: bool = False  # freeze_after: no more gradient steps
     good_evaluations: int = 0  # consecutive greedy evaluations at freeze_threshold
-    safety: str | None = None  # the safety filter on env ("none": measured only), None: no wrapper
-    interventions: int = 0  # steps whose action the filter changed, all training episodes
-    episode_interventions: int = 0  # of them, in the current episode
-    episode_violations: dict[str, int] = field(default_factory=dict)  # track/angle/force steps, this episode
+    hooks: list[EpisodeHook] = field(default_factory=list)  # per-episode bookkeeping (safety counts)
 
-    def count_safety(self, info: dict[str, Any]) -> None:
-        """Count one step's filter intervention and constraint violations (``info`` of a safety wrapper)."""
-        if self.safety != "none" and info.get("safety_intervened"):
-            self.interventions += 1
-            self.episode_interventions += 1
-        for kind in self.episode_violations:
-            if info.get(f"safety_{kind}_violation"):
-                self.episode_violations[kind] += 1
+    @classmethod
+    def create(
+        cls,
+        index: int,
+        seed: int,
+        cfg: DDQNConfig,
+        env_id: str,
+        env_kwargs: dict[str, Any],
+        teacher_name: str | None,
+        charged: int,
+    ) -> SeedState:
+        """Seed ``index`` of a call before training: its generator (seeded with ``seed``), its
+        environment (``gymnasium.make(env_id, **env_kwargs)``, discrete actions), an empty result,
+        its hooks and n-step window, and ``charged`` teacher steps already spent.
+
+        Raises
+        ------
+        ConfigError
+            The environment's action space is not discrete.
+        """
+        env = gym.make(env_id, disable_env_checker=True, **env_kwargs)
+        if not isinstance(space := env.action_space, gym.spaces.Discrete):
+            raise ConfigError(f"env_id: DDQN needs a discrete action space, {env_id} has {space}")
+        result = TrainingResult(
+            method="ddqn",
+            seed=int(seed),
+            config=cfg.to_dict(),
+            env_id=env_id,
+            env_kwargs=dict(env_kwargs),
+            policy=None,  # type: ignore[arg-type]  # set when the seed finishes
+            teacher=teacher_name,
+        )
+        rng = np.random.default_rng(seed)
+        state = cls(index, int(seed), rng, env, result, cfg.epsilon_start, hooks=episode_hooks(env))
+        state.window = NStepWindow(cfg.n_step, cfg.gamma)  # used with n_step > 1
+        state.env_steps = state.teacher_steps = charged  # spent making the teacher
+        return state
+
+    @property
+    def n_actions(self) -> int:
+        """Actions of the seed's (discrete) environment."""
+        return int(self.env.action_space.n)  # type: ignore[attr-defined]
+
+    @property
+    def obs_dim(self) -> int:
+        """Size of the seed's observations."""
+        return int(np.prod(self.env.observation_space.shape or ()))
 
     @property
     def episodes_done(self) -> int:
@@ -68,3 +110,21 @@ class SeedState:
         if not math.isfinite(mean):
             raise TrainingDiverged(f"DDQN seed {self.seed}: loss became {mean} ({where})")
         return mean
+
+
+def charges_per_seed(seeds: Sequence[int], charge_steps: int | Sequence[int]) -> list[int]:
+    """The teacher's steps charged to each of ``seeds`` (one number for all, or one per seed).
+
+    Raises
+    ------
+    ConfigError
+        No seed, a repeated seed, or not one charge per seed.
+    """
+    if len(seeds) == 0:
+        raise ConfigError("seeds: expected at least one seed")
+    if len(set(seeds)) != len(seeds):
+        raise ConfigError(f"seeds: expected distinct seeds, got {list(seeds)}")
+    charges = [charge_steps] * len(seeds) if isinstance(charge_steps, int) else list(charge_steps)
+    if len(charges) != len(seeds):
+        raise ConfigError(f"charge_steps: expected one number per seed ({len(seeds)}), got {len(charges)}")
+    return [int(c) for c in charges]

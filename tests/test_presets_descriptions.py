@@ -22,6 +22,7 @@ from cartpole_lab.agents.presets import (
     name_problems,
     saved_name,
 )
+from cartpole_lab.report.digests import load_digest
 
 CHECKOUT = Path(__file__).resolve().parents[1]
 
@@ -42,7 +43,7 @@ def test_the_tuned_fast_preset_says_it_does_not_stay_solved():
     assert fast.report == "report/stability" and fast.method == "stable"
     assert "does not stay solved" in fast.description and "stays solved." not in fast.description
     # its stability and last checkpoint are the ones its report's headline row gives
-    digest = json.loads((CHECKOUT / fast.report / "report.json").read_text())
+    digest = load_digest(CHECKOUT / fast.report)
     [row] = [r for r in digest["headline"] if r["method"] == fast.method]
     numbers = description_numbers(fast.description)
     assert f"{row['stability']:.2f}" in numbers and f"{row['final_last']:.1f}" in numbers

@@ -15,6 +15,7 @@ from cartpole_lab.cli import main
 from cartpole_lab.report import build_report, load_study_records
 from cartpole_lab.report.analysis import analyse
 from cartpole_lab.report.cost import cost_rows, what_to_use
+from cartpole_lab.report.digests import load_digest
 from cartpole_lab.report.readme import END, START, beat_the_teacher_sentence, headline_markdown
 from cartpole_lab.report.targets import evaluate_targets
 from cartpole_lab.study.expand import expand
@@ -262,7 +263,7 @@ def test_report_and_readme_state_targets_and_cost(tmp_path, capsys):
     row = "| ddqn [nominal] | greedy_steps, median | <= 15,000 | 35,000 | **missed** | 1/5 |"
     assert f"| median greedy steps to 475 <= 15,000 {row}" in text
     assert "Wall seconds depend on the machine" in text
-    digest = json.loads((report.directory / "report.json").read_text())
+    digest = load_digest(report.directory)  # the tables' rows read back from tables/*.csv
     assert [t["met"] for t in digest["targets"]] == [False, True]
     assert {r["method"] for r in digest["cost"]} >= {"ddqn", "ddqn-hc"}
     readme = tmp_path / "README.md"
@@ -288,7 +289,7 @@ def test_report_and_readme_state_targets_and_cost(tmp_path, capsys):
 def test_readme_beat_the_teacher_sentence_has_the_numbers(tmp_path):
     write_teacher_study(tmp_path / "runs")
     report = build_report(TEACH, tmp_path / "runs", tmp_path / "report", figures=False)
-    digest = json.loads((report.directory / "report.json").read_text())
+    digest = load_digest(report.directory)
     sentence = beat_the_teacher_sentence(digest)
     # the teacher fails on "fail" (mean 104.5) and "fail2"; hyb wins on "fail" only, on both checkpoints
     head = (

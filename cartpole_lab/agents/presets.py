@@ -42,6 +42,7 @@ from pathlib import Path
 from typing import Any
 
 from cartpole_lab.agents.flat_names import DeprecatedNameWarning, flatten_names, warn_flat_names
+from cartpole_lab.csv_tables import resolve_table
 from cartpole_lab.errors import ConfigError
 
 PRESETS_FILE = "presets.toml"
@@ -282,7 +283,8 @@ def _quoted(number: str, values: list[float]) -> bool:
 def _stays_solved(report_dir: Path, method: str) -> bool | None:
     """The report's verdict on whether ``method`` stays solved (``None``: the report does not say)."""
     digest = json.loads((report_dir / "report.json").read_text(encoding="utf-8"))
-    rows = [r for r in digest.get("cost", []) if r.get("method") == method and "stays_solved" in r]
+    cost = resolve_table(digest.get("cost", []), report_dir)  # the rows of tables/cost.csv, or inline
+    rows = [r for r in cost if r.get("method") == method and "stays_solved" in r]
     return bool(rows[0]["stays_solved"]) if rows else None
 
 

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from cartpole_lab.csv_tables import write_table
 from cartpole_lab.errors import ConfigError
 from cartpole_lab.outputs import relocate, staged_dir
 from cartpole_lab.report import document, stats, tables, violations
@@ -26,9 +27,9 @@ from cartpole_lab.report.analysis import StudyAnalysis, analyse, declared_auc_bu
 from cartpole_lab.report.animation import animate_study
 from cartpole_lab.report.claims import ClaimResult, evaluate_claims, evaluate_questions
 from cartpole_lab.report.cost import cost_rows
-from cartpole_lab.report.digests import report_provenance, write_digest
+from cartpole_lab.report.digests import TABLES_DIR, report_provenance, write_digest
 from cartpole_lab.report.figures import Figure, all_figures
-from cartpole_lab.report.files import read_spec, write_csv
+from cartpole_lab.report.files import read_spec
 from cartpole_lab.report.layout import ReportContext, report_blocks
 from cartpole_lab.report.loader import StudyRecords, load_study_records
 from cartpole_lab.report.readme import write_index
@@ -130,7 +131,7 @@ def build_report(
         report_tables["claims"] = [claim.row() for claim in claims]
         report_tables["questions"] = [question.row() for question in questions]
         table_paths = {
-            key: write_csv(directory / "tables" / f"{key}.csv", rows)
+            key: write_table(directory / TABLES_DIR / f"{key}.csv", rows)
             for key, rows in report_tables.items()
             if rows
         }

@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from cartpole_lab.csv_tables import resolve_table, table_reference
 from cartpole_lab.provenance import code_version, machine_description, records_staleness
 from cartpole_lab.report.loader import StudyRecords
 
@@ -27,6 +28,8 @@ logger = logging.getLogger(__name__)
 
 SUMMARY_FILE = "report.json"
 """Machine-readable digest of a study report (headline rows, claims, provenance): read by the index."""
+TABLES_DIR = "tables"
+"""A study report's folder of CSV tables (``tables/KEY.csv``; the digest points at them)."""
 
 
 def records_version(manifest: Mapping[str, Any]) -> str:
@@ -88,19 +91,47 @@ def _from_json(x: Any) -> Any:
 
 
 def write_digest(directory: Path, digest: Mapping[str, Any]) -> Path:
-    """Write ``directory / report.json`` (indented; ``"nan"``/``"inf"`` for non-finite numbers)."""
+    """Write ``directory / report.json`` (indented; ``"nan"``/``"inf"`` for non-finite numbers).
+
+    A list of rows whose table the report wrote (``tables/KEY.csv`` for the digest's ``KEY``) is
+    not written twice: the digest holds a reference to the CSV instead
+    (:func:`~cartpole_lab.csv_tables.table_reference`), which :func:`load_digest` reads back.
+    """
+    out = dict(digest)
+    for key, value in digest.items():
+        relative = f"{TABLES_DIR}/{key}.csv"
+        if _is_rows(value) and value and (directory / relative).is_file():
+            out[key] = table_reference(directory, relative, value) or value
     path = directory / SUMMARY_FILE
-    path.write_text(json.dumps(_to_json(digest), indent=2) + "\n", encoding="utf-8")
+    path.write_text(json.dumps(_to_json(out), indent=2) + "\n", encoding="utf-8")
     return path
 
 
+def _is_rows(value: Any) -> bool:
+    return isinstance(value, list) and all(isinstance(row, Mapping) for row in value)
+
+
+def load_digest(directory: str | Path) -> dict[str, Any]:
+    """A study report's ``report.json`` with its tables' rows in place (``"nan"``/``"inf"`` as floats).
+
+    Raises
+    ------
+    OSError, ValueError
+        No readable digest or table (``json.JSONDecodeError`` is a ``ValueError``).
+    """
+    root = Path(directory)
+    digest = json.loads((root / SUMMARY_FILE).read_text(encoding="utf-8"))
+    resolved: dict[str, Any] = _from_json({key: resolve_table(value, root) for key, value in digest.items()})
+    return resolved
+
+
 def load_digests(root: str | Path) -> list[dict[str, Any]]:
-    """Every ``*/report.json`` under ``root``, by study folder name (``"nan"``/``"inf"`` as floats)."""
+    """Every ``*/report.json`` under ``root`` (:func:`load_digest`), by study folder name."""
     out = []
     for path in sorted(Path(root).glob(f"*/{SUMMARY_FILE}")):
         try:
-            out.append(_from_json(json.loads(path.read_text(encoding="utf-8"))))
-        except (OSError, json.JSONDecodeError) as exc:
+            out.append(load_digest(path.parent))
+        except (OSError, ValueError) as exc:
             logger.warning("skipping %s: %s", path, exc)
     return out
 

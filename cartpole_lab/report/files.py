@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import csv
 import tomllib
-from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -30,16 +28,3 @@ def read_spec(study: str | Path) -> tuple[str, str, dict[str, Any], str]:
         name = str(data.get("name") or path.stem)
         return name, str(path), data, text
     return str(study), "", {}, ""
-
-
-def write_csv(path: Path, rows: Sequence[Mapping[str, Any]]) -> Path:
-    """Rows of flat dicts as CSV (full precision; NaN as ``nan``, never solved as ``inf``)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    columns = list(dict.fromkeys(key for row in rows for key in row))
-    with path.open("w", newline="", encoding="utf-8") as handle:
-        writer = csv.writer(handle, lineterminator="\n")
-        writer.writerow(columns)
-        for row in rows:
-            cells = (row.get(column, "") for column in columns)
-            writer.writerow([repr(value) if isinstance(value, float) else value for value in cells])
-    return path

@@ -32,9 +32,11 @@ from cartpole_lab.report.tables import improvement_table
 
 FORMATS = ("png",)
 """Formats written by default; :func:`all_figures` takes ``formats=("png", "svg")`` for the HTML page."""
-DPI = 100
+DPI = 85
+"""Resolution of the PNG figures: a 4.3-inch panel is 366 pixels wide, its 7-point legend still
+legible, and the committed reports' PNGs about 0.7 of their size at 100 dpi."""
 PNG_COLOURS = 64
-"""Palette size of the committed PNG figures (:func:`_save_png`)."""
+"""Palette size of the committed PNG figures (:func:`save_png`)."""
 PANEL_METHODS = 4
 """At most this many methods per panel of a small-multiples figure (the reference method repeated in each)."""
 SMOOTH = 10
@@ -67,7 +69,7 @@ def _save(fig: PlotFigure, out_dir: Path, name: str, title: str, caption: str) -
         path = sub / f"{name}.{fmt}"
         # No date or software version in the files: a rebuild of the same records gives the same bytes.
         if fmt == "png":
-            _save_png(fig, path)
+            save_png(fig, path)
         else:
             meta = {"Date": None} if fmt == "svg" else {}
             fig.savefig(path, dpi=DPI, format=fmt, metadata=meta, bbox_inches="tight")
@@ -76,12 +78,13 @@ def _save(fig: PlotFigure, out_dir: Path, name: str, title: str, caption: str) -
     return Figure(name, title, caption, tuple(files))
 
 
-def _save_png(fig: PlotFigure, path: Path) -> None:
-    """A palette PNG (64 colours, no dithering; about a quarter of the RGBA file's size, the same look
-    for line plots and their bands: 256 colours made files a third larger for no visible gain).
+def save_png(fig: PlotFigure, path: Path) -> None:
+    """Save ``fig`` at :data:`DPI` as a palette PNG (:data:`PNG_COLOURS` colours, no dithering; about a
+    quarter of the RGBA file's size, the same look for line plots and their bands: 256 colours made
+    files a third larger for no visible gain, 32 lost the thin seed lines).
 
     The committed reports hold one PNG per figure, so their size matters; the quantisation is
-    deterministic, and no date or software version is written.
+    deterministic, and no date or software version is written (the same figure, the same bytes).
     """
     import io
 

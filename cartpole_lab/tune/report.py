@@ -19,7 +19,7 @@ from typing import Any
 
 from cartpole_lab.agents.config import DDQNConfig
 from cartpole_lab.outputs import staged_dir
-from cartpole_lab.report.figures import _save_png
+from cartpole_lab.report.figures import save_png
 from cartpole_lab.tune.objectives import get_objective
 from cartpole_lab.tune.space import TuneSpace, choice_value
 
@@ -181,7 +181,7 @@ def _figures(out: Path, study: Any, complete: int) -> list[tuple[str, str]]:
                 plt.close("all")
                 continue
         fig = ax.figure if hasattr(ax, "figure") else ax.flat[0].figure
-        _save_png(fig, out / "figures" / f"{name}.png")
+        save_png(fig, out / "figures" / f"{name}.png")
         plt.close(fig)
         figs.append((f"figures/{name}.png", title))
     return figs

@@ -99,6 +99,7 @@ class StackedMLP:
         if flat.ndim != 2 or flat.shape[1] != self.width:
             raise ValueError(f"flat: expected shape (K, {self.width}), got {tuple(flat.shape)}")
         self.flat = flat
+        self._ones_cache: torch.Tensor | None = None
         self._views()
 
     def _views(self) -> None:
@@ -154,7 +155,7 @@ class StackedMLP:
         # (threshold_backward; its subgradient at z = 0 is 0, as autograd's). Each bmm does this
         # for all K networks of the stack at once.
         r = grad_out.shape[1] if rows is None else rows
-        ones = torch.ones(grad_out.shape[0], 1, r, dtype=grad_out.dtype, device=grad_out.device)
+        ones = self._ones(grad_out.shape[0], r, grad_out)
         parts: list[torch.Tensor] = [torch.empty(0)] * (2 * len(self.weights))
         g = grad_out  # dL/dz of the last layer: the loss's gradient w.r.t. the outputs
         for i in range(len(self.weights) - 1, -1, -1):
@@ -171,6 +172,13 @@ class StackedMLP:
         if used < self.width:
             parts.append(torch.zeros(g.shape[0], self.width - used, dtype=g.dtype, device=g.device))
         return torch.cat(parts, dim=1)
+
+    def _ones(self, k: int, r: int, like: torch.Tensor) -> torch.Tensor:
+        """A ``(k, 1, r)`` tensor of ones like ``like`` (kept: the same shape every update)."""
+        ones = self._ones_cache
+        if ones is None or ones.shape != (k, 1, r) or ones.dtype != like.dtype or ones.device != like.device:
+            ones = self._ones_cache = torch.ones(k, 1, r, dtype=like.dtype, device=like.device)
+        return ones
 
     def numpy_weights(self, row: int) -> list[np.ndarray]:
         """Weights and biases of network ``row`` as float32 numpy copies (``W0, b0, W1, b1, ...``)."""

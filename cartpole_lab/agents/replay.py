@@ -291,8 +291,8 @@ class ReplayBuffers:
         """``count`` rows of ``slot``'s memory: ``terminal_count`` from its reserve when it holds
         any (from the ordinary memory when that is empty), the rest uniformly from the ordinary one."""
         ring = self.main
-        if not self.reserves:
-            return rng.integers(0, ring.size[slot], count)
+        if not self.reserves:  # a Python int bound: the same draws, less of numpy's scalar handling
+            return rng.integers(0, int(ring.size[slot]), count)
         size, rsize = int(ring.size[slot]), int(ring.rsize[slot])
         k = self.terminal_count if rsize else 0
         if size == 0:

@@ -35,7 +35,7 @@ def scores(c: GreedyCurve, budget: float) -> dict[str, float]:
 
 
 def test_the_objectives_are_named():
-    assert known_objectives() == ("auc", "last-half", "last", "reach-keep")
+    assert known_objectives() == ("auc", "last-half", "last", "reach-keep", "speed-keep")
 
 
 def test_evenly_spaced_evaluations():
@@ -71,6 +71,26 @@ def test_keeping_objectives_prefer_the_seed_that_keeps():
         assert kept[name] > fast[name], name
     assert kept["last-half"] == kept["last"] == 1.0
     assert fast["reach-keep"] == pytest.approx((0.7625 + 0.775) / 2)
+
+
+def test_speed_keep_is_the_speed_of_the_first_solve_times_the_share_kept():
+    # 475 (95% of 500) first reached at 1,000 of B = 4,000 steps, then 4 evaluations: 3 still there
+    c = curve([0, 500, 1000, 1500, 2000, 3000, 4000], [0, 474, 480, 500, 300, 500, 475])
+    assert scores(c, 4000)["speed-keep"] == pytest.approx((1 - 1000 / 4000) * 3 / 4)
+    kept = curve([0, 1000, 2000, 3000, 4000], [0, 480, 500, 500, 500])
+    assert scores(kept, 4000)["speed-keep"] == pytest.approx(0.75)
+    # reaching at the same step but losing it scores lower; reaching later and keeping it, lower too
+    lost = curve([0, 1000, 2000, 3000, 4000], [0, 480, 500, 100, 100])
+    later = curve([0, 1000, 2000, 3000, 4000], [0, 300, 480, 500, 500])
+    assert scores(lost, 4000)["speed-keep"] == pytest.approx(0.75 * 1 / 3)
+    assert scores(later, 4000)["speed-keep"] == pytest.approx(0.5)
+    # never at 475 (474 is below it): 0, however high the area; a first solve at the last evaluation keeps 1
+    assert scores(curve([0, 1000, 2000], [474, 474, 474]), 2000)["speed-keep"] == 0.0
+    assert scores(curve([0, 1000, 2000], [0, 0, 500]), 4000)["speed-keep"] == pytest.approx(0.5)
+    # a final evaluation past the budget counts as reaching at the budget (speed 0)
+    assert scores(curve([0, 4120], [0, 500]), 4000)["speed-keep"] == 0.0
+    # the intermediate value at 2,000: the first solve at 1,000 of 2,000, 1 of 2 later evaluations kept
+    assert intermediate_scores("speed-keep", [c], 2000, MAX) == pytest.approx([0.5 * 1 / 2])
 
 
 def test_window_mean_over_the_budget_is_the_reports_area():
@@ -133,7 +153,7 @@ def test_a_keeping_objective_needs_five_seeds_and_an_unknown_one_is_named():
     with pytest.raises(SpaceError, match=f"needs at least {KEEPING_MIN_SEEDS} seeds, got 3"):
         parse_space({**data, "seeds": [100, 101, 102]})
     with pytest.raises(
-        SpaceError, match=r"unknown objective 'keep' \(known: auc, last-half, last, reach-keep\)"
+        SpaceError, match=r"unknown objective 'keep' \(known: auc, last-half, last, reach-keep, speed-keep\)"
     ):
         parse_space({**data, "objective": {"name": "keep"}})
     auc = parse_space({**data, "seeds": [100, 101, 102], "objective": {}})
@@ -155,7 +175,10 @@ def test_a_space_without_an_objective_name_keeps_its_stored_record():
 @pytest.mark.parametrize(
     ("argv", "words"),
     [
-        (["--objective", "nope"], "unknown objective 'nope' (known: auc, last-half, last, reach-keep)"),
+        (
+            ["--objective", "nope"],
+            "unknown objective 'nope' (known: auc, last-half, last, reach-keep, speed-keep)",
+        ),
         (["--objective", "last"], "the keeping objective 'last' needs at least 5 seeds, got 3"),
         (
             ["--save-preset", "stays-solved"],

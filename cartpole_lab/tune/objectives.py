@@ -15,9 +15,13 @@ the end of the budget ``B``.
 - ``last`` (keeping, the checkpoint a run ends with): the mean return of the seed's last
   evaluation (the last checkpoint, evaluated when its training ended) divided by ``max_return``;
 - ``reach-keep`` (reaching and keeping): ``(auc + last-half) / 2``; equivalently the first half
-  of the budget weighs 1/4 and the second half 3/4 (``auc`` is the mean of the two halves' areas).
+  of the budget weighs 1/4 and the second half 3/4 (``auc`` is the mean of the two halves' areas);
+- ``speed-keep`` (reaching the threshold fast, on condition of keeping it): ``(1 - t / B) * k``,
+  ``t`` the env steps of the first evaluation at the threshold (:data:`THRESHOLD_SHARE` of the
+  maximum return: CartPole-v1's 475 of 500; never: the score is 0) and ``k`` the share of the later
+  evaluations still at it (the report's stability); the two measures the study targets judge.
 
-The keeping objectives (``last-half``, ``last``, ``reach-keep``) are judged over at least
+The keeping objectives (``last-half``, ``last``, ``reach-keep``, ``speed-keep``) are judged over at least
 :data:`KEEPING_MIN_SEEDS` seeds: whether a setting keeps what it learned varies from seed to seed
 more than how fast it learns, and three seeds cannot tell a collapse from bad luck.
 Intermediate values for the pruner (every ``report_every`` steps) are the same score as if the
@@ -33,10 +37,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from cartpole_lab.errors import ConfigError
-from cartpole_lab.report.measures import GreedyCurve, normalised_auc
+from cartpole_lab.report.measures import GreedyCurve, first_solve, normalised_auc, stability
 
 KEEPING_MIN_SEEDS = 5
 """Fewest tuning seeds of a keeping objective (``last-half``, ``last``, ``reach-keep``)."""
+
+THRESHOLD_SHARE = 0.95
+"""``speed-keep``'s threshold as a share of the maximum return (CartPole-v1: 475 of 500, its
+``reward_threshold``; the score knows the maximum return, not the task)."""
 
 DEFAULT_OBJECTIVE = "auc"
 """The objective of a space that names none (the one every committed tuning run used)."""
@@ -80,6 +88,25 @@ def last_score(curve: GreedyCurve, budget: float, max_return: float) -> float:
 def reach_keep_score(curve: GreedyCurve, budget: float, max_return: float) -> float:
     """``reach-keep``: ``(auc + last-half) / 2`` (the first half of the budget 1/4, the second 3/4)."""
     return (auc_score(curve, budget, max_return) + last_half_score(curve, budget, max_return)) / 2
+
+
+def speed_keep_score(curve: GreedyCurve, budget: float, max_return: float) -> float:
+    """``speed-keep``: ``(1 - t / budget) * k``, 0 for a seed that never reaches the threshold.
+
+    ``t``: the env steps of the first evaluation whose mean return reaches :data:`THRESHOLD_SHARE`
+    of ``max_return`` (clipped to ``budget``); ``k``: the share of the evaluations after it still
+    at the threshold (:func:`~cartpole_lab.report.measures.stability`; a first solve at the last
+    evaluation keeps 1). NaN without evaluations or a maximum return.
+    """
+    if not curve.size or not math.isfinite(max_return) or budget <= 0:
+        return math.nan
+    threshold = THRESHOLD_SHARE * max_return
+    i = first_solve(curve, threshold)
+    if i is None:
+        return 0.0
+    speed = 1.0 - min(float(curve.steps[i]), budget) / budget
+    keep = stability(curve, threshold, final_return=float(curve.mean_return[-1]))
+    return speed * keep
 
 
 @dataclass(frozen=True)
@@ -136,6 +163,13 @@ OBJECTIVES: dict[str, ObjectiveKind] = {
             "(auc + last-half) / 2: the first half of the budget weighs 1/4, the second 3/4 "
             "(reaching and keeping)",
             reach_keep_score,
+            keeping=True,
+        ),
+        ObjectiveKind(
+            "speed-keep",
+            "(1 - t / B) * k: t the env steps to the first greedy evaluation at 95% of the maximum "
+            "return, k the share of the later evaluations still there (reaching fast, if it keeps)",
+            speed_keep_score,
             keeping=True,
         ),
     )

@@ -31,11 +31,11 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
             "the space's statistic (IQM by default) over the seeds of its objective, each seed's score "
             "in [0, 1] from its greedy curve (B: the budget in env steps): "
             + "; ".join(f"{o.name}: {o.summary}" for o in OBJECTIVES.values())
-            + f". The keeping objectives (last-half, last, reach-keep, speed-keep) need at least {KEEPING_MIN_SEEDS} "
-            "seeds. Trials are pruned on intermediate values (the objective as if the budget ended "
-            "there). The study is stored (SQLite at runs/tune/STUDY.db by default), so the same "
-            "command resumes a killed run. --report writes report/tune/STUDY/; --save-preset writes "
-            "the best trial into the presets file."
+            + ". The keeping objectives (last-half, last, reach-keep, speed-keep) need at least "
+            f"{KEEPING_MIN_SEEDS} seeds. Trials are pruned on intermediate values (the objective as if "
+            "the budget ended there). The study is stored (SQLite at runs/tune/STUDY.db by default), "
+            "so the same command resumes a killed run. --report writes report/tune/STUDY/; "
+            "--save-preset writes the best trial into the presets file."
         ),
     )
     p.add_argument("space", help="search space: studies/tune/NAME.toml, a path, or NAME")
@@ -131,7 +131,8 @@ def run(args: argparse.Namespace) -> int:
     ):
         raise ConfigError(  # before any trial runs
             f"--save-preset {args.save_preset}: a name that claims keeping needs a keeping objective "
-            f"(last-half, last, reach-keep, speed-keep; --objective NAME), this study's is {space.objective.name}"
+            "(last-half, last, reach-keep, speed-keep; --objective NAME), "
+            f"this study's is {space.objective.name}"
         )
     if args.report:  # a tuning report may rewrite its own folder (best.json); nothing else unasked
         check_target(

@@ -2,8 +2,8 @@
 
 - :mod:`~cartpole_lab.tune.space`: the search-space TOML (``studies/tune/NAME.toml``);
 - :mod:`~cartpole_lab.tune.objectives`: the objectives by name (``auc``, the default; the keeping
-  ones ``last-half``, ``last``, ``reach-keep``, ``speed-keep``, over at least 5 seeds), each a per-seed score of
-  the greedy curve;
+  ones ``last-half``, ``last``, ``reach-keep``, ``speed-keep``, over at least 5 seeds), each a
+  per-seed score of the greedy curve;
 - :mod:`~cartpole_lab.tune.objective`: one trial, its seeds trained together, judged by the
   aggregate over the seeds of the space's objective, pruned on intermediate values;
 - :mod:`~cartpole_lab.tune.search`: the Optuna study (RDB storage, resume, parallel workers);

@@ -6,10 +6,10 @@ the space's seeds of the per-seed score named by ``[objective] name``
 :func:`cartpole_lab.report.measures.normalised_auc`, the area under the greedy-evaluation curve
 over the budget in environment steps, the teacher's charged, divided by ``budget * max_return``
 (1: the maximum return from step 0), the report's own measure; or a keeping objective
-(``last-half``, ``last``, ``reach-keep``, ``speed-keep``). Every ``report_every`` environment steps (once every
-seed has an evaluation at or past that point) the aggregate of the score as if the budget ended
-there goes to Optuna as an intermediate value, and a trial the pruner stops raises
-``optuna.TrialPruned`` from inside the training.
+(``last-half``, ``last``, ``reach-keep``, ``speed-keep``). Every ``report_every`` environment
+steps (once every seed has an evaluation at or past that point) the aggregate of the score as if
+the budget ended there goes to Optuna as an intermediate value, and a trial the pruner stops
+raises ``optuna.TrialPruned`` from inside the training.
 """
 
 from __future__ import annotations

@@ -119,10 +119,10 @@ class Objective(_Strict):
     """Aggregate over the seeds of one per-seed score of the greedy curve.
 
     ``name``: the score, one of :data:`cartpole_lab.tune.objectives.OBJECTIVES` (``"auc"``, the
-    default; ``"last-half"``, ``"last"``, ``"reach-keep"``, ``"speed-keep"``: the keeping objectives, over at least
-    5 seeds). ``statistic``: ``"iqm"`` (with 3 seeds the interquartile mean trims nothing: it is
-    the mean), ``"median"`` or ``"mean"``. ``report_every``: environment steps between the
-    intermediate values given to the pruner (default: a tenth of the budget).
+    default; ``"last-half"``, ``"last"``, ``"reach-keep"``, ``"speed-keep"``: the keeping
+    objectives, over at least 5 seeds). ``statistic``: ``"iqm"`` (with 3 seeds the interquartile
+    mean trims nothing: it is the mean), ``"median"`` or ``"mean"``. ``report_every``: environment
+    steps between the intermediate values given to the pruner (default: a tenth of the budget).
     """
 
     name: str = DEFAULT_OBJECTIVE

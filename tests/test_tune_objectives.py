@@ -254,3 +254,18 @@ def test_the_shipped_keeping_space_uses_a_keeping_objective_on_fresh_seeds():
     cfg = space.base_config()
     assert cfg.max_env_steps == space.budget == 50_000 and not cfg.stop_on_solved
     assert space.pruner.n_warmup_steps >= space.budget // 2  # keeping is decided in the second half
+
+
+def test_the_shipped_speed_keep_space_starts_from_nstep5_ema_on_fresh_seeds():
+    from cartpole_lab.agents import DDQNConfig
+    from cartpole_lab.tune import load_space
+
+    space = load_space("speed-keep")
+    assert space.objective.name == "speed-keep" and len(space.seeds) >= 8
+    others = {s for name in ("stable", "stable-wide", "dqfd", "keeping") for s in load_space(name).seeds}
+    assert not set(space.seeds) & (set(range(10)) | others)  # neither the studies' nor earlier tuning's
+    cfg = space.base_config()
+    assert cfg.max_env_steps == space.budget == 50_000 and not cfg.stop_on_solved
+    preset = DDQNConfig.preset("nstep5-ema")
+    assert (cfg.n_step, cfg.dueling, cfg.acting_weights, cfg.lr) == (5, True, "ema", preset.lr)
+    assert cfg.evaluation.every_steps == 1000 and cfg.evaluation.episodes == 10  # the study's protocol

@@ -23,13 +23,14 @@ import copy
 from collections.abc import Sequence
 from typing import Any, Protocol
 
+import gymnasium as gym
 import numpy as np
 
 from cartpole_lab.agents.config import DDQNConfig
 from cartpole_lab.agents.defects import SeedReportDefects
 from cartpole_lab.agents.networks import QNetworkStack
 from cartpole_lab.agents.nstep import n_step_transitions
-from cartpole_lab.agents.prefill import TeacherEpisodes, collect_teacher_episodes
+from cartpole_lab.agents.prefill import TeacherEpisodes, collect_teacher_episodes, with_mirror
 from cartpole_lab.agents.replay import Batch, ReplayBuffers
 from cartpole_lab.controllers.base import Policy
 from cartpole_lab.errors import ConfigError
@@ -52,7 +53,7 @@ class TeacherAssist:
     Parameters
     ----------
     cfg : DDQNConfig
-        ``prefill_episodes``, ``demo_buffer``, ``demo_fraction``, ``pretrain_steps``,
+        ``prefill_episodes``, ``demo_buffer``, ``demo_fraction``, ``demo_mirror``, ``pretrain_steps``,
         ``pretrain_target_interval``, ``guided_*``.
     defects : SeedReportDefects
         The report's defects the run reproduces (defect 1 makes the prefill learn; defect 2 how
@@ -94,10 +95,13 @@ class TeacherAssist:
             raise ConfigError("pretrain_steps: needs prefill_episodes > 0 (pretraining uses the demos)")
         if cfg.pretrain_target_interval is not None and cfg.pretrain_steps == 0:
             raise ConfigError("pretrain_target_interval: needs pretrain_steps > 0")
+        if cfg.demo_mirror and cfg.prefill_episodes == 0:
+            raise ConfigError("demo_mirror: needs prefill_episodes > 0 (it mirrors the demos)")
         self.cfg = cfg
         self.defects = defects
         self.teachers = [copy.deepcopy(t) for t in teachers]  # a stateful teacher is not shared
-        self.demos: list[TeacherEpisodes | None] = [None] * n_seeds
+        self.demos: list[TeacherEpisodes | None] = [None] * n_seeds  # what the teacher ran (charged)
+        self.stored: list[TeacherEpisodes | None] = [None] * n_seeds  # what goes into the memories
         self.horizons = [float(cfg.guidance.steps)] * n_seeds  # the performance curriculum's horizon
 
     # ----- before training -----
@@ -106,20 +110,29 @@ class TeacherAssist:
         the seed's generator, in seed order); nothing without a prefill."""
         if not self.cfg.prefill_episodes:
             return
+        n_actions = 0
+        if self.cfg.demo_mirror:
+            env = gym.make(env_id, disable_env_checker=True, **env_kwargs)
+            space = env.action_space
+            env.close()
+            if not isinstance(space, gym.spaces.Discrete):
+                raise ConfigError(f"demo_mirror: needs a discrete action space, {env_id} has {space}")
+            n_actions = int(space.n)
         for index, rng in enumerate(rngs):
             teacher = self.teachers[index]
             assert teacher is not None  # checked in __init__
             reset_seed = int(rng.integers(2**31 - 1))
-            self.demos[index] = collect_teacher_episodes(
+            self.demos[index] = data = collect_teacher_episodes(
                 teacher, env_id, self.cfg.prefill_episodes, reset_seed, env_kwargs
             )
+            self.stored[index] = with_mirror(data, n_actions) if self.cfg.demo_mirror else data
 
     @property
     def demo_capacity(self) -> int:
         """Capacity of each seed's demo memory: the longest prefill, with ``demo_buffer`` (else 0)."""
         if not self.cfg.demo_buffer:
             return 0
-        return max((data.steps for data in self.demos if data is not None), default=0)
+        return max((data.steps for data in self.stored if data is not None), default=0)
 
     def demo_steps(self, index: int) -> int:
         """Environment steps of seed ``index``'s prefill episodes (charged to the seed)."""
@@ -137,7 +150,7 @@ class TeacherAssist:
         if self.defects.prefill_learns and cfg.prefill_episodes:
             self._prefill_with_learning(learner)
         else:
-            for index, data in enumerate(self.demos):
+            for index, data in enumerate(self.stored):
                 if data is None:
                     continue
                 terminal = self.defects.terminal_flag(data.terminated, data.truncated)
@@ -179,10 +192,10 @@ class TeacherAssist:
         """Defect 1 as the report has it: the prefill adds one teacher transition at a time to each
         seed's memory and takes a gradient step after each once the memory holds a batch (epsilon
         decaying per gradient step, so it reaches its floor before the agent's first own step)."""
-        longest = max(data.steps for data in self.demos if data is not None)
+        longest = max(data.steps for data in self.stored if data is not None)
         for t in range(longest):
             rows = []
-            for index, data in enumerate(self.demos):
+            for index, data in enumerate(self.stored):
                 if data is None or t >= data.steps:
                     continue
                 step = slice(t, t + 1)

@@ -66,6 +66,7 @@ REMEDY_DEFAULTS: dict[str, Any] = {
     "acting_behaviour": False,
     "freeze_after": 0,
     "freeze_threshold": 475.0,
+    "demo_mirror": False,
 }
 """The stability remedies of :class:`DDQNConfig` (issue 22) and their defaults (all off).
 :meth:`DDQNConfig.to_dict` writes one only when it differs from its default, so the saved form
@@ -384,6 +385,12 @@ class DDQNConfig(_Config):
         ``max_a [Q(s,a) + margin * (a != a_E)] - Q(s, a_E)`` (0: off).
     margin : float
         The margin of that loss (DQfD: 0.8).
+    demo_mirror : bool
+        Also store each teacher transition mirrored through the cart-pole's left-right symmetry
+        (the state negated, the action reversed: ``n_actions - 1 - a``), a second demonstration
+        the plant gives for free; the teacher's charged steps stay those it took. Needs
+        ``prefill_episodes`` and the bare 4-entry state (a history observation is refused).
+        Default off.
     guidance : GuidanceConfig
         Guided starts (Jump-Start RL): ``steps``, ``schedule``, ``episodes``, ``stages``,
         ``threshold`` (:class:`GuidanceConfig`; flat names ``guided_steps``, ...,
@@ -476,6 +483,7 @@ class DDQNConfig(_Config):
     pretrain_steps: NonNegativeInt = 0
     margin_loss_weight: NonNegativeFloat = 0.0
     margin: float = 0.8
+    demo_mirror: StrictBool = False
     guidance: GuidanceConfig = Field(default_factory=GuidanceConfig)
     n_step: PositiveInt = 1
     dueling: StrictBool = False

@@ -9,6 +9,7 @@ those as terminal would cut the value target exactly where the teacher is best.
 from __future__ import annotations
 
 import copy
+import dataclasses
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
@@ -134,3 +135,51 @@ def collect_teacher_episodes(
         lengths=lengths.astype(np.int64),
         returns=returns,
     )
+
+
+MIRROR_STATE_SIZE = 4
+"""The cart-pole state ``(x, x_dot, theta, theta_dot)``: what :func:`mirror_episodes` negates."""
+
+
+def mirror_episodes(data: TeacherEpisodes, n_actions: int) -> TeacherEpisodes:
+    """The teacher's episodes reflected through the cart-pole's left-right symmetry.
+
+    Negating the state ``(x, x_dot, theta, theta_dot)`` and reversing a discrete action
+    (``n_actions - 1 - a``: push left for push right) maps a trajectory of the plant onto another
+    trajectory of it with the same rewards and ends, so the mirrored transitions are demonstrations
+    the teacher did not have to run. Only the bare 4-entry state is mirrored: an observation with
+    more entries (a history of actions, whose encoding this does not know) is refused.
+
+    Raises
+    ------
+    ConfigError
+        Observations that are not the 4-entry state, or actions that are not discrete indices
+        in ``range(n_actions)``.
+    """
+    if data.obs.ndim != 2 or data.obs.shape[1] != MIRROR_STATE_SIZE:
+        raise ConfigError(
+            f"demo_mirror: needs the bare {MIRROR_STATE_SIZE}-entry cart-pole state, "
+            f"got observations of shape {data.obs.shape[1:]}"
+        )
+    actions = np.asarray(data.actions)
+    if actions.ndim != 1 or not np.issubdtype(actions.dtype, np.integer):
+        raise ConfigError("demo_mirror: needs discrete actions (one index per step)")
+    if actions.size and (actions.min() < 0 or actions.max() >= n_actions):
+        raise ConfigError(f"demo_mirror: actions outside range({n_actions})")
+    return TeacherEpisodes(
+        obs=-data.obs,
+        actions=(n_actions - 1 - actions).astype(actions.dtype),
+        rewards=data.rewards.copy(),
+        next_obs=-data.next_obs,
+        terminated=data.terminated.copy(),
+        truncated=data.truncated.copy(),
+        lengths=data.lengths.copy(),
+        returns=data.returns.copy(),
+    )
+
+
+def with_mirror(data: TeacherEpisodes, n_actions: int) -> TeacherEpisodes:
+    """``data`` followed by :func:`mirror_episodes` of it (twice the episodes, in that order)."""
+    mirror = mirror_episodes(data, n_actions)
+    fields = [f.name for f in dataclasses.fields(TeacherEpisodes)]
+    return TeacherEpisodes(*(np.concatenate([getattr(data, f), getattr(mirror, f)]) for f in fields))

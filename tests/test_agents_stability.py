@@ -195,7 +195,8 @@ def test_preset_overrides_and_unknown_names():
     assert cfg.replace(lr=stable.lr, episodes=stable.episodes) == stable
     with pytest.raises(
         ValueError,
-        match=r"unknown preset 'nope' \(known: dqfd, fast-reach, jsrl, nstep5-ema, seed-report; "
+        match=r"unknown preset 'nope' \(known: dqfd, dqfd-1demo-mirror-freeze, dqfd-6demo-freeze, "
+        r"fast-reach, jsrl, nstep5-ema, seed-report; "
         r"deprecated: stable",
     ):
         DDQNConfig.preset("nope")

@@ -47,7 +47,8 @@ def test_dqfd_preset_with_a_teacher_uses_its_prefill_and_charges_the_teacher(tmp
     [
         (
             ["--preset", "nope"],
-            "--preset: unknown preset 'nope' (known: dqfd, fast-reach, jsrl, nstep5-ema, seed-report; "
+            "--preset: unknown preset 'nope' (known: dqfd, dqfd-1demo-mirror-freeze, dqfd-6demo-freeze, "
+            "fast-reach, jsrl, nstep5-ema, seed-report; "
             "deprecated: stable",
         ),
         (["--preset", "jsrl"], "--preset jsrl: needs a teacher (--prefill TEACHER"),

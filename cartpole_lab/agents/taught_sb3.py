@@ -29,6 +29,7 @@ from stable_baselines3 import SAC, TD3
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.type_aliases import ReplayBufferSamples
 
+from cartpole_lab.agents.continuous import demonstration_returns
 from cartpole_lab.agents.prefill import TeacherEpisodes
 
 if TYPE_CHECKING:
@@ -112,8 +113,6 @@ def pretrain(model: Any, assist: TeacherAssist) -> None:
     then the target networks are copied from the trained ones. The losses go to
     ``assist.pretrain_losses``.
     """
-    from cartpole_lab.agents.continuous import demonstration_returns
-
     demos = assist.demos
     steps = assist.teaching.pretrain_steps
     if demos is None or not steps:

@@ -315,6 +315,9 @@ def loop_process(path: str, log: Path, seconds: float = 60):
         text=True,
         env=env,
         cwd=ROOT,
+        # Ctrl-C as a terminal delivers it: a shell's background job inherits SIGINT ignored, and
+        # Python then installs no KeyboardInterrupt handler (as test_cli_signals.py does)
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
 
 

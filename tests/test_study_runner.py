@@ -132,7 +132,13 @@ def _start_cli(study: Path, runs_dir: Path) -> subprocess.Popen:
     ]
     cmd += ["--runs-dir", str(runs_dir), "--no-progress", "--no-report"]
     return subprocess.Popen(
-        cmd, env=env, start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE
+        cmd,
+        env=env,
+        start_new_session=True,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        # a shell's background job inherits SIGINT ignored: Ctrl-C must reach it as from a terminal
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
 
 

@@ -27,7 +27,7 @@ from cartpole_lab.export.avr import BOARDS, PolicyTooLargeError
 from cartpole_lab.export.c_code import SOURCE_NAME
 from cartpole_lab.export.compiled import find_compiler
 from cartpole_lab.onboard.rollout import THETA_LIMIT, X_LIMIT, Plant
-from cartpole_lab.rig.firmware import FIRMWARE_DIR, FirmwareError
+from cartpole_lab.rig.firmware import FIRMWARE_DIR, FirmwareError, SectionSizes
 
 ONBOARD_DIR = FIRMWARE_DIR / "onboard"
 MAIN_SOURCE = "onboard_main.c"
@@ -91,25 +91,12 @@ def episodes_header(initial: np.ndarray, plant: Plant) -> str:
 
 
 @dataclass(frozen=True)
-class Build:
-    """An on-board firmware: its ELF and its memory use, bytes (``flash`` = .text + .data,
-    ``ram`` = .data + .bss, static: the stack comes on top)."""
+class Build(SectionSizes):
+    """An on-board firmware: its ELF and its memory use
+    (:class:`~cartpole_lab.rig.firmware.SectionSizes`), with the policy's share of the flash."""
 
     elf: Path
-    text: int
-    data: int
-    bss: int
     policy_flash: int
-
-    @property
-    def flash(self) -> int:
-        """Program flash used."""
-        return self.text + self.data
-
-    @property
-    def ram(self) -> int:
-        """Static RAM used."""
-        return self.data + self.bss
 
 
 def _sizes(size_tool: str, path: Path) -> tuple[int, int, int]:

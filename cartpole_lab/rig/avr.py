@@ -29,7 +29,7 @@ from pathlib import Path
 from types import TracebackType
 from typing import IO
 
-from cartpole_lab.rig.firmware import FirmwareError, firmware_dir
+from cartpole_lab.rig.firmware import FirmwareError, SectionSizes, firmware_dir
 
 UNO_F_CPU = 16_000_000
 """The Uno's crystal, Hz."""
@@ -212,21 +212,10 @@ def cached_simavr_build(
 
 
 @dataclass(frozen=True)
-class FirmwareSize:
-    """One build's sections, bytes: flash is text + data, static RAM data + bss."""
+class FirmwareSize(SectionSizes):
+    """One build's sections (:class:`~cartpole_lab.rig.firmware.SectionSizes`), named."""
 
     name: str
-    text: int
-    data: int
-    bss: int
-
-    @property
-    def flash(self) -> int:
-        return self.text + self.data
-
-    @property
-    def ram(self) -> int:
-        return self.data + self.bss
 
 
 def _berkeley(tool: str, files: list[Path]) -> list[tuple[int, int, int]]:
@@ -246,10 +235,11 @@ def firmware_sizes(build_dir: str | Path) -> list[FirmwareSize]:
     sizes = []
     for elf in ("rig_uno.elf", "rig_uno_sim.elf"):
         ((text, data, bss),) = _berkeley("avr-size", [build / "avr" / elf])
-        sizes.append(FirmwareSize(f"avr/{elf}", text, data, bss))
+        sizes.append(FirmwareSize(name=f"avr/{elf}", text=text, data=data, bss=bss))
     objects = sorted((build / "arm").glob("cp_*.o"))
     rows = _berkeley("arm-none-eabi-size", objects)
-    sizes.append(FirmwareSize("arm/cp_*.o (the core)", *(sum(r[i] for r in rows) for i in range(3))))
+    text, data, bss = (sum(r[i] for r in rows) for i in range(3))
+    sizes.append(FirmwareSize(name="arm/cp_*.o (the core)", text=text, data=data, bss=bss))
     return sizes
 
 

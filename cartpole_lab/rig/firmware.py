@@ -16,6 +16,7 @@ import hashlib
 import os
 import subprocess
 import tempfile
+from dataclasses import dataclass
 from pathlib import Path
 
 from cartpole_lab.errors import ConfigError
@@ -35,6 +36,26 @@ HOST_PARAMS = ("gravity", "cart_mass", "pole_mass", "pole_half_length", "cart_fr
 
 class FirmwareError(ConfigError):
     """The firmware's sources are missing, or there is no compiler, or it did not compile."""
+
+
+@dataclass(frozen=True)
+class SectionSizes:
+    """A build's memory use, bytes: ``flash`` = .text + .data, static ``ram`` = .data + .bss (the
+    stack comes on top)."""
+
+    text: int
+    data: int
+    bss: int
+
+    @property
+    def flash(self) -> int:
+        """Program flash used."""
+        return self.text + self.data
+
+    @property
+    def ram(self) -> int:
+        """Static RAM used."""
+        return self.data + self.bss
 
 
 def firmware_dir() -> Path:
